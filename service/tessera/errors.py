@@ -1,0 +1,55 @@
+"""Domain exceptions, one tree; the API maps them to HTTP in one place (api/errors.py)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+class TesseraError(Exception):
+    """Base of every error Tessera raises on purpose."""
+
+
+@dataclass(frozen=True)
+class FieldError:
+    """One problem with an input: where (JSON path like ``objects[3].radius``) and which rule."""
+
+    path: str
+    message: str
+
+    def __str__(self) -> str:
+        return f"{self.path}: {self.message}" if self.path else self.message
+
+    def as_dict(self) -> dict[str, str]:
+        return {"path": self.path, "message": self.message}
+
+
+class SceneError(TesseraError):
+    """A scene broke one or more rules of the scene format."""
+
+    def __init__(self, errors: list[FieldError]):
+        self.errors = list(errors)
+        super().__init__("invalid scene: " + "; ".join(str(e) for e in self.errors))
+
+
+class LimitError(TesseraError):
+    """A valid scene exceeds a configured limit (pixels, objects, depth x samples, ...)."""
+
+    def __init__(self, errors: list[FieldError]):
+        self.errors = list(errors)
+        super().__init__("scene exceeds server limits: " + "; ".join(str(e) for e in self.errors))
+
+
+class DeviceError(TesseraError):
+    """An OpenCL device failed to build or run a kernel."""
+
+
+class NoDeviceError(DeviceError):
+    """No usable OpenCL device is left."""
+
+
+class RenderCanceled(TesseraError):
+    """The render was canceled before it finished."""
+
+
+class RenderTimeout(TesseraError):
+    """The render ran past its time limit."""

@@ -1,0 +1,71 @@
+"""The one entry point for rendering a scene on OpenCL devices.
+
+``render(scene)`` compiles the scene on the host (float64), picks/builds the
+specialised kernel variant, splits the image into tiles, runs them on the
+local devices through the tile scheduler and assembles the linear float image.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from .scene.model import Scene
+
+
+@dataclass
+class RenderStats:
+    """What a render cost and what it compiled in."""
+
+    width: int
+    height: int
+    samples: int  # base samples per pixel (adaptive refinement is counted in ``rays``)
+    render_seconds: float = 0.0  # kernel wall time, all tiles (first tile start to last tile end)
+    compile_seconds: float = 0.0  # program build or cache load
+    total_seconds: float = 0.0  # whole call, host compile + upload + render + assembly
+    rays: int = 0  # primary + shadow + secondary rays actually traced
+    tiles: int = 0
+    compile_cache: str = "miss"  # "memory", "disk" or "miss"
+    features: list[str] = field(default_factory=list)  # compiled in
+    skipped: list[str] = field(default_factory=list)  # compiled out
+    devices: list[str] = field(default_factory=list)
+    tiles_per_device: dict[str, int] = field(default_factory=dict)
+    refined_pixels: int = 0  # adaptive: pixels that took max_samples
+
+    @property
+    def rays_per_second(self) -> float:
+        return self.rays / self.render_seconds if self.render_seconds > 0 else 0.0
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        d["rays_per_second"] = self.rays_per_second
+        return d
+
+
+@dataclass
+class RenderResult:
+    image: np.ndarray  # float32 (height, width, 3), linear radiance
+    stats: RenderStats
+
+
+TileCallback = Callable[["TileResult"], None]  # noqa: F821  (schedule.tiles.TileResult)
+
+
+def render(
+    scene: Scene,
+    *,
+    tile_size: int | None = None,
+    on_tile: TileCallback | None = None,
+    cancel: threading.Event | None = None,
+    scene_dir: str | None = None,
+    options: dict | None = None,
+) -> RenderResult:
+    """Render ``scene`` on the process's default local engine (see ``engine.py``)."""
+    from .engine import default_engine
+
+    return default_engine().render(
+        scene, tile_size=tile_size, on_tile=on_tile, cancel=cancel, scene_dir=scene_dir, options=options
+    )

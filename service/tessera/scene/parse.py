@@ -1,0 +1,106 @@
+"""Turn JSON (text, bytes or dicts) into a validated :class:`Scene`, with errors that
+name the JSON path and the rule (``objects[3].radius: Input should be greater than 0``)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from pydantic import ValidationError
+
+from ..errors import FieldError, SceneError
+from .model import LIGHT_TYPES, SHAPE_TYPES, Scene, SceneReferenceError
+
+# Tags pydantic puts into error locations for our tagged unions: dropped from paths.
+_TYPE_TAGS = set(SHAPE_TYPES) | set(LIGHT_TYPES) | {"group"}
+_MATERIAL_TAGS = {"name", "inline"}
+
+
+def format_loc(loc: tuple[Any, ...]) -> str:
+    """('objects', 3, 'sphere', 'radius') -> 'objects[3].radius'."""
+    parts: list[str] = []
+    prev: Any = None
+    for item in loc:
+        if isinstance(item, int):
+            parts.append(f"[{item}]")
+        elif (isinstance(prev, int) and item in _TYPE_TAGS) or (
+            prev == "material" and item in _MATERIAL_TAGS
+        ):
+            pass  # union tag, not a key of the document
+        elif item in ("function-after", "function-before", "function-plain"):
+            pass
+        else:
+            parts.append(("." if parts else "") + str(item))
+        prev = item
+    return "".join(parts)
+
+
+def _message(err: dict[str, Any]) -> str:
+    msg = err["msg"]
+    if msg.startswith("Value error, "):
+        msg = msg[len("Value error, ") :]
+    if err["type"] == "extra_forbidden":
+        msg = "unknown key (not part of the scene format)"
+    return msg
+
+
+def errors_from_validation(exc: ValidationError, prefix: str = "") -> list[FieldError]:
+    out: list[FieldError] = []
+    for err in exc.errors(include_url=False):
+        ctx_err = (err.get("ctx") or {}).get("error")
+        if isinstance(ctx_err, SceneReferenceError):
+            for text in ctx_err.errors:
+                path, _, message = text.partition(": ")
+                out.append(FieldError(prefix + path, message))
+            continue
+        path = format_loc(tuple(err["loc"]))
+        if prefix:
+            path = prefix + ("." + path if path and not path.startswith("[") else path)
+        out.append(FieldError(path, _message(err)))
+    return out
+
+
+def _reject_constant(name: str) -> float:
+    raise ValueError(f"{name} is not a finite number")
+
+
+def loads_json(text: str | bytes) -> Any:
+    """Parse JSON, rejecting NaN/Infinity literals, with a clear error on bad syntax."""
+    try:
+        return json.loads(text, parse_constant=_reject_constant)
+    except ValueError as e:  # JSONDecodeError is a ValueError
+        raise SceneError([FieldError("", f"malformed JSON: {e}")]) from None
+
+
+def parse_scene(data: Any) -> Scene:
+    """Validate a scene given as a dict (or JSON text/bytes)."""
+    if isinstance(data, str | bytes):
+        data = loads_json(data)
+    if isinstance(data, Scene):
+        return data
+    if not isinstance(data, dict):
+        raise SceneError([FieldError("", "a scene must be a JSON object")])
+    _check_finite(data, "")
+    try:
+        return Scene.model_validate(data)
+    except ValidationError as e:
+        raise SceneError(errors_from_validation(e)) from None
+
+
+def _check_finite(value: Any, path: str) -> None:
+    """Python's json accepts NaN; dicts built in code may carry inf: reject both by path."""
+    if isinstance(value, float) and not math.isfinite(value):
+        raise SceneError([FieldError(path, "must be a finite number (NaN and Infinity are rejected)")])
+    if isinstance(value, dict):
+        for k, v in value.items():
+            _check_finite(v, f"{path}.{k}" if path else str(k))
+    elif isinstance(value, list | tuple):
+        for i, v in enumerate(value):
+            _check_finite(v, f"{path}[{i}]")
+
+
+def load_scene(path: str | Path) -> Scene:
+    """Read and validate a scene file."""
+    return parse_scene(Path(path).read_bytes())
