@@ -1,0 +1,182 @@
+"""The one settings root of the service (pydantic-settings, environment prefix ``TESSERA_``).
+
+Every setting has an environment variable: top-level ones are ``TESSERA_<NAME>``
+(``TESSERA_DATA_DIR``, ``TESSERA_PORT``, ...), nested ones use a double underscore
+(``TESSERA_LIMITS__MAX_PIXELS``, ``TESSERA_JOBS__MAX_RUNNING``). Two shortcuts read
+better in a shell and are what the README shows:
+
+* ``TESSERA_API_KEYS=key1,key2`` sets ``auth.api_keys`` (a comma list; JSON works too);
+* ``TESSERA_MAX_RUNNING=2`` sets ``jobs.max_running``.
+
+The CLI (``tessera serve``) maps its flags onto the same names and passes them as
+init arguments, which win over the environment.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Annotated, Any
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic.fields import FieldInfo
+from pydantic_settings import (
+    BaseSettings,
+    NoDecode,
+    PydanticBaseSettingsSource,
+    SettingsConfigDict,
+)
+
+ENV_PREFIX = "TESSERA_"
+
+
+class _Plain(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class Limits(_Plain):
+    """What the server accepts; a scene beyond these is rejected before it is started."""
+
+    max_pixels: int = Field(16_777_216, ge=1, description="width x height (default 4096 x 4096)")
+    max_objects: int = Field(10_000, ge=1, description="objects, groups and their children counted")
+    max_depth_x_samples: int = Field(
+        4096,
+        ge=1,
+        description="max(1, image.max_depth) x samples per pixel (adaptive.max_samples when set)",
+    )
+    max_body_bytes: int = Field(
+        32 * 1024 * 1024, ge=1024, description="largest request body (textures travel as base64)"
+    )
+    max_batch: int = Field(1000, ge=1, description="scenes in one POST /v1/jobs")
+    sync_timeout_s: float = Field(
+        120.0, gt=0, description="time limit of a synchronous POST /v1/render (504 past it)"
+    )
+    max_sync_renders: int = Field(
+        2, ge=1, description="synchronous renders run at once; more wait (inside their time limit)"
+    )
+
+
+class Jobs(_Plain):
+    """The durable job queue."""
+
+    max_running: int = Field(1, ge=1, description="jobs rendering at once")
+    max_queued: int = Field(1000, ge=1, description="queued jobs before POST /v1/jobs answers 429")
+    max_attempts: int = Field(
+        3,
+        ge=1,
+        description="times a job is started (interrupted by a crash or a device error) before it fails",
+    )
+    retry_after_s: int = Field(5, ge=1, description="Retry-After of a 429 when the queue is full")
+    progress_interval_s: float = Field(
+        0.5, ge=0, description="least time between two progress writes of one job to SQLite"
+    )
+
+
+class Auth(_Plain):
+    """Optional bearer-token authentication."""
+
+    api_keys: Annotated[list[str], NoDecode] = Field(
+        default_factory=list,
+        description="accepted bearer tokens; empty turns authentication off (TESSERA_API_KEYS=a,b)",
+    )
+
+    @field_validator("api_keys", mode="before")
+    @classmethod
+    def _split(cls, v: Any) -> Any:
+        return _split_list(v)
+
+
+class Cache(_Plain):
+    """The content-addressed result cache (scene hash + format)."""
+
+    enabled: bool = Field(True, description="serve identical requests from stored results")
+    max_bytes: int = Field(
+        1024**3, ge=0, description="size of the synchronous-render cache folder before old entries go"
+    )
+
+
+def _split_list(v: Any) -> Any:
+    """``"a, b"`` or ``'["a","b"]'`` -> ``["a", "b"]``; lists pass through."""
+    if isinstance(v, str):
+        text = v.strip()
+        if text.startswith("["):
+            return json.loads(text)
+        return [p.strip() for p in text.split(",") if p.strip()]
+    return v
+
+
+class _ShortcutEnv(PydanticBaseSettingsSource):
+    """The flat shortcuts ``TESSERA_API_KEYS`` and ``TESSERA_MAX_RUNNING`` (see module doc)."""
+
+    _MAP = {"API_KEYS": ("auth", "api_keys"), "MAX_RUNNING": ("jobs", "max_running")}
+
+    def get_field_value(self, field: FieldInfo, field_name: str) -> tuple[Any, str, bool]:
+        return None, field_name, False  # unused: __call__ builds the whole dict
+
+    def __call__(self) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for env, (section, key) in self._MAP.items():
+            value = os.environ.get(ENV_PREFIX + env)
+            if value is not None:
+                out.setdefault(section, {})[key] = value
+        return out
+
+
+class Settings(BaseSettings):
+    """Everything the service reads at start-up; ``create_app(settings)`` takes one."""
+
+    model_config = SettingsConfigDict(
+        env_prefix=ENV_PREFIX, env_nested_delimiter="__", extra="ignore", validate_default=True
+    )
+
+    host: str = Field("127.0.0.1", description="address uvicorn binds")
+    port: int = Field(8000, ge=0, le=65535, description="port uvicorn binds (0: any free port)")
+    data_dir: Path = Field(
+        Path("data"), description="SQLite job store (jobs.sqlite3) and results/ live here"
+    )
+    devices: str | None = Field(
+        None, description="OpenCL device selection passed to the engine (e.g. 'cpu', 'all', '0,1')"
+    )
+    tile_size: int | None = Field(None, ge=1, le=4096, description="tile edge in pixels (engine default)")
+    texture_dir: Path | None = Field(
+        None, description="folder that scene textures with a 'path' are read from; none: such scenes are rejected"
+    )
+    log_level: str = Field("info", description="uvicorn log level")
+    limits: Limits = Field(default_factory=Limits)
+    jobs: Jobs = Field(default_factory=Jobs)
+    auth: Auth = Field(default_factory=Auth)
+    cache: Cache = Field(default_factory=Cache)
+
+    @classmethod
+    def settings_customise_sources(
+        cls,
+        settings_cls: type[BaseSettings],
+        init_settings: PydanticBaseSettingsSource,
+        env_settings: PydanticBaseSettingsSource,
+        dotenv_settings: PydanticBaseSettingsSource,
+        file_secret_settings: PydanticBaseSettingsSource,
+    ) -> tuple[PydanticBaseSettingsSource, ...]:
+        # Earlier sources win: flags (init) > TESSERA_* > shortcuts > .env > secrets.
+        return (
+            init_settings,
+            env_settings,
+            _ShortcutEnv(settings_cls),
+            dotenv_settings,
+            file_secret_settings,
+        )
+
+    @property
+    def db_path(self) -> Path:
+        """The SQLite job store."""
+        return self.data_dir / "jobs.sqlite3"
+
+    @property
+    def results_dir(self) -> Path:
+        """Finished job results (content-addressed files)."""
+        return self.data_dir / "results"
+
+    @property
+    def cache_dir(self) -> Path:
+        """Results of synchronous renders, kept for the result cache (size-bounded)."""
+        return self.data_dir / "cache"
