@@ -92,7 +92,9 @@ class Cache(_Plain):
 
     enabled: bool = Field(True, description="serve identical requests from stored results")
     max_bytes: int = Field(
-        1024**3, ge=0, description="size of the synchronous-render cache folder before old entries go"
+        1024**3,
+        ge=0,
+        description="size of the synchronous-render cache folder before old entries go",
     )
 
 
@@ -138,9 +140,12 @@ class Settings(BaseSettings):
     devices: str | None = Field(
         None, description="OpenCL device selection passed to the engine (e.g. 'cpu', 'all', '0,1')"
     )
-    tile_size: int | None = Field(None, ge=1, le=4096, description="tile edge in pixels (engine default)")
+    tile_size: int | None = Field(
+        None, ge=1, le=4096, description="tile edge in pixels (engine default)"
+    )
     texture_dir: Path | None = Field(
-        None, description="folder that scene textures with a 'path' are read from; none: such scenes are rejected"
+        None,
+        description="folder that scene textures with a 'path' are read from; none: such scenes are rejected",
     )
     log_level: str = Field("info", description="uvicorn log level")
     limits: Limits = Field(default_factory=Limits)
