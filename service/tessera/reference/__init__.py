@@ -1,0 +1,50 @@
+"""Independent float64 reference renderer for Tessera scenes (vectorised NumPy).
+
+The ground truth against which the OpenCL kernels are tested: it follows
+SCENE_FORMAT.md to the letter and shares no code with the kernels or the host
+scene compiler (it reads only the pydantic scene model).
+
+    from tessera.reference import render_reference
+    img = render_reference(scene, width=320, height=240)  # float64 (H, W, 3)
+
+Also exported for analytic tests: ``intersect_shape`` (one shape in object
+space), ``flatten_scene`` (world-space primitives with ``Primitive.intersect``),
+``camera_rays``, ``trace_rays`` and the shading helpers.
+"""
+
+from .render import (
+    SPAWN_EPS,
+    Primitive,
+    ReferenceTracer,
+    attenuation,
+    camera_rays,
+    flatten_scene,
+    reflect,
+    refract,
+    render_reference,
+    sample_offsets,
+    spot_factor,
+    trace_rays,
+)
+from .shapes import intersect_shape, intersect_shape_parts, is_closed
+from .textures import sample_texture, surface_uv
+
+__all__ = [
+    "SPAWN_EPS",
+    "Primitive",
+    "ReferenceTracer",
+    "attenuation",
+    "camera_rays",
+    "flatten_scene",
+    "intersect_shape",
+    "intersect_shape_parts",
+    "is_closed",
+    "reflect",
+    "refract",
+    "render_reference",
+    "sample_offsets",
+    "sample_texture",
+    "spot_factor",
+    "surface_uv",
+    "trace_rays",
+]

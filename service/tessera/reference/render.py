@@ -1,0 +1,445 @@
+"""The float64 reference renderer: SCENE_FORMAT.md written out in vectorised NumPy.
+
+It is the ground truth for the OpenCL kernels and shares no code with them or
+with the host compiler: it reads only the pydantic scene model.  Rays travel as
+arrays (a wavefront): each recursion level intersects all its rays against all
+objects, shades the hits and traces the spawned reflected/refracted rays as one
+batch, so Python loops run over objects, lights and depth, never over pixels.
+
+Numerical choices (where the spec leaves room):
+
+* Hits need ``t > 0``.  Spawned rays (shadow, reflected, refracted) start at the
+  hit point moved along the unit normal by ``SPAWN_EPS * max(1, |p|)`` (1e-9
+  relative, about 10^6 float64 ulps) to the side the new ray leaves on, so they
+  cannot find the surface they start on, yet a refracted ray still finds the far
+  side of the same closed shape.  Objects thinner than about 1e-9 |p| are not
+  resolved.
+* A shadow ray to a point or spot light ends at ``1 - SHADOW_SHORTEN`` of the way
+  to the light (objects closer than the light; one touching the light does not
+  count); to a directional light it is unbounded.  Shadow rays are traced only
+  where N.L > 0 (elsewhere the light's term is 0 whatever S is).
+* Lighting uses the hit point itself (not the offset origin) for L, d and V.
+* ``max(0, R.V)^n`` with n = 0 is 1 (NumPy's 0**0), as pow() in C.
+* The spot angle x is computed as atan2(|a x b|, a . b) (accurate near 0).
+* When a material has no ``ambient``, O_a is its ``diffuse`` key, not the
+  textured diffuse colour (the texture changes O_d only; see ``AMBIENT_TEXTURED``).
+* ``image.adaptive`` is ignored: the reference always takes the base samples.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..scene.model import (
+    DirectionalLight,
+    Group,
+    Material,
+    Scene,
+    SpotLight,
+    compose,
+)
+from .shapes import intersect_shape_parts, is_closed, params_of
+from .textures import as_rgb, load_textures, sample_texture, surface_uv
+
+SPAWN_EPS = 1e-9
+SHADOW_SHORTEN = 1e-9
+AMBIENT_TEXTURED = False  # O_a default = untextured diffuse (see module docstring)
+CHUNK_RAYS = 1 << 17  # primary rays per batch (bounds memory)
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1] + a[:, 2] * b[:, 2]
+
+
+def _normalize(v: np.ndarray) -> np.ndarray:
+    return v / np.sqrt(_dot(v, v))[:, None]
+
+
+# --------------------------------------------------------------------------- scene flattening
+
+
+@dataclass
+class Primitive:
+    """One shape of the flattened scene: kind, object-space parameters, world matrix, material."""
+
+    kind: str
+    params: dict
+    matrix: np.ndarray  # object -> world, 4x4
+    material: Material
+    inverse: np.ndarray = field(init=False)  # world -> object
+    closed: bool = field(init=False)
+    identity: bool = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.matrix = np.asarray(self.matrix, dtype=np.float64)
+        self.inverse = np.linalg.inv(self.matrix)
+        self.closed = is_closed(self.kind, self.params)
+        self.identity = bool(np.array_equal(self.matrix, np.eye(4)))
+
+    def to_object(self, o: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Ray into object space by the inverse matrix; d is not renormalised (t is kept)."""
+        if self.identity:
+            return o, d
+        a = self.inverse[:3, :3]
+        return o @ a.T + self.inverse[:3, 3], d @ a.T
+
+    def point_to_object(self, p: np.ndarray) -> np.ndarray:
+        if self.identity:
+            return p
+        return p @ self.inverse[:3, :3].T + self.inverse[:3, 3]
+
+    def normal_to_world(self, n: np.ndarray) -> np.ndarray:
+        """Object normals to unit world normals by the inverse transpose."""
+        if self.identity:
+            return n
+        return _normalize(n @ self.inverse[:3, :3])
+
+    def intersect(self, origins, dirs, t_min: float = 0.0):
+        """World-space nearest hit: ``(t, unit world normal, part)``."""
+        o = np.atleast_2d(np.asarray(origins, dtype=np.float64))
+        d = np.atleast_2d(np.asarray(dirs, dtype=np.float64))
+        o, d = np.broadcast_arrays(o, d)
+        oo, dd = self.to_object(np.ascontiguousarray(o), np.ascontiguousarray(d))
+        t, n, part = intersect_shape_parts(self.kind, self.params, oo, dd, t_min)
+        hit = np.isfinite(t)
+        nw = np.zeros_like(n)
+        if hit.any():
+            nw[hit] = self.normal_to_world(n[hit])
+        return t, nw, part
+
+
+def resolve_material(scene: Scene, ref) -> Material:
+    """A name from ``scene.materials``, an inline material, or the default material."""
+    if ref is None:
+        return Material()
+    if isinstance(ref, str):
+        return scene.materials[ref]
+    return ref
+
+
+def flatten_scene(scene: Scene) -> list[Primitive]:
+    """Primitives with world matrices: an object's own transform first, then its groups'."""
+    prims: list[Primitive] = []
+
+    def walk(objs, parent: np.ndarray) -> None:
+        for obj in objs:
+            m = parent @ compose(obj.transform)
+            if isinstance(obj, Group):
+                walk(obj.children, m)
+            else:
+                prims.append(Primitive(obj.type, params_of(obj.type, obj), m, resolve_material(scene, obj.material)))
+
+    walk(scene.objects, np.eye(4))
+    return prims
+
+
+# --------------------------------------------------------------------------- camera
+
+
+def camera_rays(scene: Scene, width: int, height: int, xs, ys) -> tuple[np.ndarray, np.ndarray]:
+    """Primary rays through film positions x + sx, y + sy (arrays; row 0 at the top)."""
+    cam = scene.camera
+    eye = np.asarray(cam.eye, dtype=np.float64)
+    w = np.subtract(cam.look_at, cam.eye, dtype=np.float64)
+    w /= np.linalg.norm(w)
+    u = np.cross(w, np.asarray(cam.up, dtype=np.float64))
+    u /= np.linalg.norm(u)
+    v = np.cross(u, w)
+    h = math.tan(math.radians(cam.fov_y) / 2)
+    a = width / height
+    xs = np.asarray(xs, dtype=np.float64).ravel()
+    ys = np.asarray(ys, dtype=np.float64).ravel()
+    px = (2 * xs / width - 1) * h * a
+    py = (1 - 2 * ys / height) * h
+    d = _normalize(w + px[:, None] * u + py[:, None] * v)
+    return np.broadcast_to(eye, d.shape).copy(), d
+
+
+def sample_offsets(samples: int) -> tuple[np.ndarray, np.ndarray]:
+    """Sub-pixel offsets ((i + 0.5) / n, (j + 0.5) / n) of an n x n grid."""
+    n = math.isqrt(samples)
+    if n * n != samples or n < 1:
+        raise ValueError(f"samples must be a perfect square, got {samples}")
+    g = (np.arange(n) + 0.5) / n
+    sx, sy = np.meshgrid(g, g, indexing="xy")
+    return sx.ravel(), sy.ravel()
+
+
+# --------------------------------------------------------------------------- shading helpers
+
+
+def reflect(d: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """D - 2 (D.N) N."""
+    return d - 2 * _dot(d, n)[:, None] * n
+
+
+def refract(d: np.ndarray, n: np.ndarray, eta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Snell refraction of unit ``d`` at unit ``n`` facing against d; returns (T, tir mask).
+
+    cos_i = -D.N, k = 1 - eta^2 (1 - cos_i^2); T = eta D + (eta cos_i - sqrt(k)) N.
+    Where k < 0 (total internal reflection) T is the reflected direction.
+    """
+    eta = np.broadcast_to(np.asarray(eta, dtype=np.float64), (len(d),))
+    cos_i = -_dot(d, n)
+    k = 1 - eta * eta * (1 - cos_i * cos_i)
+    tir = k < 0
+    t = eta[:, None] * d + (eta * cos_i - np.sqrt(np.maximum(k, 0.0)))[:, None] * n
+    t = np.where(tir[:, None], reflect(d, n), t)
+    return _normalize(t), tir
+
+
+def attenuation(coeffs, dist: np.ndarray) -> np.ndarray:
+    """f_att = min(1, 1 / (c1 + c2 d + c3 d^2)); 1 where the denominator is 0."""
+    c1, c2, c3 = (float(c) for c in coeffs)
+    den = c1 + c2 * dist + c3 * dist * dist
+    with np.errstate(divide="ignore"):
+        return np.where(den > 0, np.minimum(1.0, 1.0 / np.where(den > 0, den, 1.0)), 1.0)
+
+
+def spot_factor(axis, to_point: np.ndarray, angle: float, penumbra: float) -> np.ndarray:
+    """Spot cone factor for unit vectors ``to_point`` from the light (angles in degrees)."""
+    a = np.asarray(axis, dtype=np.float64)
+    a = a / np.linalg.norm(a)
+    cr = np.cross(to_point, a)
+    x = np.degrees(np.arctan2(np.sqrt(_dot(cr, cr)), to_point @ a))
+    inner = angle - penumbra
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = (x - inner) / (penumbra if penumbra > 0 else 1.0)
+    soft = 1 - (3 * u * u - 2 * u * u * u)
+    return np.where(x <= inner, 1.0, np.where(x > angle, 0.0, soft))
+
+
+# --------------------------------------------------------------------------- the tracer
+
+
+class ReferenceTracer:
+    """Whitted ray tracing of one scene in float64; see the module docstring."""
+
+    def __init__(self, scene: Scene, textures: dict[str, np.ndarray] | None = None, scene_dir: str | None = None):
+        self.scene = scene
+        self.prims = flatten_scene(scene)
+        self.image = scene.image
+        self.max_depth = scene.image.max_depth
+        self.background = np.asarray(scene.image.background, dtype=np.float64)
+        co = scene.coefficients
+        self.ka, self.kd, self.ks = float(co.ka), float(co.kd), float(co.ks)
+        self.ambient = np.asarray(scene.ambient, dtype=np.float64)
+        # Material table, one row per primitive.
+        mats = [p.material for p in self.prims]
+        self.m_diffuse = np.array([m.diffuse for m in mats], dtype=np.float64).reshape(-1, 3)
+        self.m_ambient = np.array(
+            [m.ambient if m.ambient is not None else m.diffuse for m in mats], dtype=np.float64
+        ).reshape(-1, 3)
+        self.m_specular = np.array([m.specular for m in mats], dtype=np.float64).reshape(-1, 3)
+        self.m_shininess = np.array([m.shininess for m in mats], dtype=np.float64)
+        self.m_reflective = np.array([m.reflective for m in mats], dtype=np.float64).reshape(-1, 3)
+        self.m_transparent = np.array([m.transparent for m in mats], dtype=np.float64).reshape(-1, 3)
+        self.m_ior = np.array([m.ior for m in mats], dtype=np.float64)
+        self.m_closed = np.array([p.closed for p in self.prims], dtype=bool)
+        # Textures, only when some material uses one.
+        self.textured = [k for k, m in enumerate(mats) if m.texture is not None]
+        self.textures: dict[str, np.ndarray] = {}
+        if self.textured:
+            if textures is None:
+                textures = load_textures(scene, scene_dir)
+            self.textures = {k: as_rgb(v) for k, v in textures.items()}
+
+    # ------------------------------------------------------------------ intersection
+
+    def intersect(self, o: np.ndarray, d: np.ndarray):
+        """Nearest hit over all primitives: (t, prim index, unit world normal, part)."""
+        n = len(o)
+        best_t = np.full(n, np.inf)
+        best_k = np.full(n, -1, dtype=np.int64)
+        best_n = np.zeros((n, 3))
+        best_part = np.zeros(n, dtype=np.int8)
+        for k, prim in enumerate(self.prims):
+            oo, dd = prim.to_object(o, d)
+            t, nobj, part = intersect_shape_parts(prim.kind, prim.params, oo, dd, 0.0)
+            idx = np.nonzero(t < best_t)[0]
+            if len(idx) == 0:
+                continue
+            best_t[idx] = t[idx]
+            best_k[idx] = k
+            best_n[idx] = prim.normal_to_world(nobj[idx])
+            best_part[idx] = part[idx]
+        return best_t, best_k, best_n, best_part
+
+    def occluded(self, o: np.ndarray, d: np.ndarray, t_max: np.ndarray) -> np.ndarray:
+        """True where some object is hit with 0 < t < t_max."""
+        occ = np.zeros(len(o), dtype=bool)
+        for prim in self.prims:
+            idx = np.nonzero(~occ)[0]
+            if len(idx) == 0:
+                break
+            oo, dd = prim.to_object(o[idx], d[idx])
+            t, _, _ = intersect_shape_parts(prim.kind, prim.params, oo, dd, 0.0)
+            occ[idx[t < t_max[idx]]] = True
+        return occ
+
+    # ------------------------------------------------------------------ shading
+
+    def _diffuse_colour(self, k: np.ndarray, p: np.ndarray, part: np.ndarray) -> np.ndarray:
+        """O_d per hit, with textures blended in: O_d' = (1 - b) O_d + b T(u, v)."""
+        od = self.m_diffuse[k]
+        for j in self.textured:
+            sel = np.nonzero(k == j)[0]
+            if len(sel) == 0:
+                continue
+            prim = self.prims[j]
+            tex = prim.material.texture
+            uu, vv = surface_uv(prim.kind, prim.params, prim.point_to_object(p[sel]), part[sel])
+            texel = sample_texture(self.textures[tex.image], uu, vv, tex.repeat, tex.filter)
+            od[sel] = (1 - tex.blend) * od[sel] + tex.blend * texel
+        return od
+
+    def _light_terms(self, p, nf, view, od, os_, shin):
+        """sum_m S_m f_att I_m (kd O_d max(0, N.L) + ks O_s max(0, R.V)^n) per hit."""
+        out = np.zeros_like(p)
+        eps = SPAWN_EPS * np.maximum(1.0, np.sqrt(_dot(p, p)))
+        for light in self.scene.lights:
+            color = np.asarray(light.color, dtype=np.float64)
+            if isinstance(light, DirectionalLight):
+                ldir = -np.asarray(light.direction, dtype=np.float64)
+                ldir = np.broadcast_to(ldir / np.linalg.norm(ldir), p.shape)
+                scale = np.ones(len(p))
+            else:
+                to_light = np.asarray(light.position, dtype=np.float64) - p
+                dist = np.sqrt(_dot(to_light, to_light))
+                ldir = to_light / np.where(dist > 0, dist, 1.0)[:, None]
+                scale = attenuation(light.attenuation, dist)
+                if isinstance(light, SpotLight):
+                    scale = scale * spot_factor(light.direction, -ldir, light.angle, light.penumbra)
+            nl = _dot(nf, ldir)
+            lit = np.nonzero((nl > 0) & (scale > 0))[0]
+            if len(lit) == 0 or not np.any(color > 0):
+                continue
+            # Shadow rays from the offset point towards the light.
+            if self.image.shadows:
+                origin = p[lit] + eps[lit, None] * nf[lit]
+                if isinstance(light, DirectionalLight):
+                    sdir = np.ascontiguousarray(ldir[lit])
+                    tmax = np.full(len(lit), np.inf)
+                else:
+                    sdir = np.asarray(light.position, dtype=np.float64) - origin
+                    tmax = np.full(len(lit), 1.0 - SHADOW_SHORTEN)
+                lit = lit[~self.occluded(origin, sdir, tmax)]
+                if len(lit) == 0:
+                    continue
+            n_l = nl[lit][:, None]
+            nn = nf[lit]
+            ll = ldir[lit]
+            r = 2 * n_l * nn - ll
+            rv = np.maximum(0.0, _dot(r, view[lit]))
+            spec = rv ** shin[lit]
+            term = self.kd * od[lit] * n_l + self.ks * os_[lit] * spec[:, None]
+            out[lit] += scale[lit, None] * color * term
+        return out
+
+    def trace(self, o: np.ndarray, d: np.ndarray, depth: int = 0) -> np.ndarray:
+        """Radiance (n, 3) of rays with unit directions ``d`` at recursion ``depth``."""
+        out = np.empty((len(o), 3))
+        out[:] = self.background
+        if len(o) == 0:
+            return out
+        t, k, nrm, part = self.intersect(o, d)
+        hit = np.nonzero(np.isfinite(t))[0]
+        if len(hit) == 0:
+            return out
+        out[hit] = self._shade(o[hit], d[hit], t[hit], k[hit], nrm[hit], part[hit], depth)
+        return out
+
+    def _shade(self, o, d, t, k, n, part, depth):
+        # Hit point, view vector, normal turned to face V.
+        p = o + t[:, None] * d
+        view = -d
+        front = _dot(n, view) >= 0
+        nf = np.where(front[:, None], n, -n)
+        od = self._diffuse_colour(k, p, part)
+        oa = od if AMBIENT_TEXTURED else self.m_ambient[k]
+        # Local Phong term.
+        color = self.ka * oa * self.ambient
+        color = color + self._light_terms(p, nf, view, od, self.m_specular[k], self.m_shininess[k])
+        if depth >= self.max_depth:
+            return color
+        # Secondary rays, traced as one batch: reflected, then refracted.
+        o_r = self.m_reflective[k]
+        o_t = self.m_transparent[k]
+        eps = (SPAWN_EPS * np.maximum(1.0, np.sqrt(_dot(p, p))))[:, None]
+        ri = np.nonzero(np.any(o_r > 0, axis=1))[0]
+        ti = np.nonzero(np.any(o_t > 0, axis=1))[0]
+        if len(ri) == 0 and len(ti) == 0:
+            return color
+        r_dir = reflect(d[ri], nf[ri])
+        r_org = p[ri] + eps[ri] * nf[ri]
+        # Refraction: closed shapes bend (eta = 1/ior entering, ior leaving; TIR -> reflected
+        # ray on the near side); thin sheets let the ray go on unbent.
+        closed = self.m_closed[k[ti]]
+        ior = self.m_ior[k[ti]]
+        eta = np.where(front[ti], 1.0 / ior, ior)
+        t_dir, tir = refract(d[ti], nf[ti], eta)
+        t_dir = np.where(closed[:, None], t_dir, d[ti])
+        side = np.where((closed & tir)[:, None], 1.0, -1.0)
+        t_org = p[ti] + side * eps[ti] * nf[ti]
+        child = self.trace(np.concatenate([r_org, t_org]), np.concatenate([r_dir, t_dir]), depth + 1)
+        if self.image.clamp_bounces:
+            child = np.clip(child, 0.0, 1.0)
+        color[ri] += o_r[ri] * child[: len(ri)]
+        color[ti] += o_t[ti] * child[len(ri) :]
+        return color
+
+
+# --------------------------------------------------------------------------- public entry points
+
+
+def trace_rays(
+    scene: Scene,
+    origins,
+    dirs,
+    *,
+    textures: dict[str, np.ndarray] | None = None,
+    scene_dir: str | None = None,
+) -> np.ndarray:
+    """Radiance (n, 3) of world rays as primary rays (depth 0); ``dirs`` are normalised here."""
+    o = np.atleast_2d(np.asarray(origins, dtype=np.float64))
+    d = np.atleast_2d(np.asarray(dirs, dtype=np.float64))
+    o, d = np.broadcast_arrays(o, d)
+    tracer = ReferenceTracer(scene, textures, scene_dir)
+    return tracer.trace(np.ascontiguousarray(o), _normalize(np.ascontiguousarray(d)), 0)
+
+
+def render_reference(
+    scene: Scene,
+    *,
+    width: int | None = None,
+    height: int | None = None,
+    samples: int | None = None,
+    textures: dict[str, np.ndarray] | None = None,
+    scene_dir: str | None = None,
+) -> np.ndarray:
+    """Render ``scene`` to float64 (H, W, 3) linear radiance, unclamped.
+
+    ``width``/``height`` override the image size (same camera; the aspect ratio
+    follows the new size); ``samples`` overrides ``image.samples`` (a perfect
+    square n*n, sub-pixel offsets ((i + 0.5)/n, (j + 0.5)/n), equal weights).
+    ``textures`` maps texture names to float (h, w, 3) arrays in [0, 1]; when
+    None the scene's textures are loaded (``path`` relative to ``scene_dir``).
+    """
+    w = int(width if width is not None else scene.image.width)
+    h = int(height if height is not None else scene.image.height)
+    s = int(samples if samples is not None else scene.image.samples)
+    sx, sy = sample_offsets(s)
+    tracer = ReferenceTracer(scene, textures, scene_dir)
+    out = np.zeros((h * w, 3))
+    px_per_chunk = max(1, CHUNK_RAYS // s)
+    for start in range(0, h * w, px_per_chunk):
+        pix = np.arange(start, min(start + px_per_chunk, h * w))
+        x = (pix % w)[:, None] + sx[None, :]
+        y = (pix // w)[:, None] + sy[None, :]
+        o, d = camera_rays(scene, w, h, x, y)
+        rad = tracer.trace(o, d, 0)
+        out[pix] = rad.reshape(len(pix), s, 3).sum(axis=1) / s
+    return out.reshape(h, w, 3)
