@@ -1,0 +1,552 @@
+"""Image output (and input, for tests and textures) through OpenImageIO.
+
+Every file is written by OpenImageIO's own plugins; nothing here encodes a
+format by hand.  The output rules are the "Output" section of
+``SCENE_FORMAT.md``:
+
+* float formats (``exr``, ``exr32``, ``tiff``, ``hdr``) store linear radiance
+  as is (``exr`` rounds to half, ``hdr`` to RGBE's shared 8-bit mantissa);
+* 8-bit formats (``png``, ``jpeg``) clamp to [0, 1], apply the exact sRGB
+  transfer curve unless ``encoding == "linear"``, and round to the nearest
+  code: ``code = floor(255 * v + 0.5)`` (round half up).
+
+The 8-bit conversion is defined on float32 radiance (the engine's precision;
+float64 input is rounded to float32 first) and evaluated as if in float64::
+
+    v = 12.92 * x                      if x < 0.0031308
+    v = 1.055 * x ** (1 / 2.4) - 0.055 otherwise
+
+It is computed with a table, not with ``pow`` per pixel: for every float32
+``x`` in [0, 1] the code only changes at 255 thresholds, so the table holds,
+per bucket of 2**15 consecutive float32 bit patterns, the code at the start
+of the bucket and the (at most one) threshold inside it.  The result is
+bit-for-bit the float64 formula (checked exhaustively by a slow test) and
+costs two gathers per value instead of a ``pow``.  NaN encodes as 0,
++Inf as 255.
+
+OpenImageIO's Python binding cannot write to memory (no IOProxy), so
+:func:`encode_image` writes a temporary file in :func:`tempfile.gettempdir`
+(``TMPDIR``) and reads the bytes back; for a 1280x720 PNG that costs well
+under a millisecond next to the encoding itself (a tmpfs and the page cache
+measured the same here).
+
+Metadata: every file gets ``Software = "Tessera <version>"``, an
+``ImageDescription`` holding a JSON object (``{"renderer": "Tessera 0.1.0",
+"render_seconds": ..., ...}``) and one ``tessera:<key>`` attribute per
+metadata entry.  Which of them survive is the format's business: EXR keeps
+all of them typed, PNG keeps all of them as text, JPEG and TIFF keep
+``Software`` and ``ImageDescription`` (so the JSON carries everything), and
+OpenImageIO's Radiance HDR writer stores no metadata at all.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import tempfile
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import OpenImageIO as oiio
+
+from . import __version__
+
+__all__ = [
+    "DEFAULT_JPEG_QUALITY",
+    "DEFAULT_PNG_COMPRESSION",
+    "DEFAULT_PNG_FILTER",
+    "FORMATS",
+    "MEDIA_TYPES",
+    "ImageFormat",
+    "encode_image",
+    "format_for_path",
+    "linear_to_u8",
+    "parse_format",
+    "read_image",
+    "read_metadata",
+    "software_name",
+    "write_image",
+]
+
+Encoding = Literal["srgb", "linear"]
+
+
+@dataclass(frozen=True)
+class ImageFormat:
+    """One output format: what OpenImageIO calls it and how pixels are stored."""
+
+    name: str  # our name (the ``?format=`` / ``--format`` value)
+    oiio_format: str  # OpenImageIO plugin name
+    extension: str  # canonical file extension, with the dot
+    media_type: str  # MIME type of the file
+    pixel_type: str  # OpenImageIO TypeDesc name of the stored channels
+    description: str
+
+    @property
+    def eight_bit(self) -> bool:
+        """True for the display formats that store 8-bit codes (clamped, sRGB or linear)."""
+        return self.pixel_type == "uint8"
+
+
+FORMATS: dict[str, ImageFormat] = {
+    f.name: f
+    for f in (
+        ImageFormat("png", "png", ".png", "image/png", "uint8", "PNG, 8-bit, lossless"),
+        ImageFormat("jpeg", "jpeg", ".jpg", "image/jpeg", "uint8", "JPEG, 8-bit, lossy"),
+        ImageFormat("tiff", "tiff", ".tiff", "image/tiff", "float", "TIFF, 32-bit float, linear"),
+        ImageFormat(
+            "exr", "openexr", ".exr", "image/x-exr", "half", "OpenEXR, 16-bit half, linear"
+        ),
+        ImageFormat(
+            "exr32", "openexr", ".exr", "image/x-exr", "float", "OpenEXR, 32-bit float, linear"
+        ),
+        ImageFormat("hdr", "hdr", ".hdr", "image/vnd.radiance", "float", "Radiance RGBE, linear"),
+    )
+}
+"""Output formats by name, in the order clients see them."""
+
+MEDIA_TYPES: dict[str, str] = {name: f.media_type for name, f in FORMATS.items()}
+"""Format name -> MIME type (``exr`` and ``exr32`` share ``image/x-exr``)."""
+
+# Other spellings parse_format accepts (names, extensions and MIME types).
+_ALIASES: dict[str, str] = {
+    "jpg": "jpeg",
+    "jpe": "jpeg",
+    "tif": "tiff",
+    "tiff32": "tiff",
+    "openexr": "exr",
+    "exr16": "exr",
+    "exr-half": "exr",
+    "exr-float": "exr32",
+    "exr-float32": "exr32",
+    "rgbe": "hdr",
+    "radiance": "hdr",
+    "pic": "hdr",
+    "image/jpg": "jpeg",
+    "image/pjpeg": "jpeg",
+    "image/tiff-fx": "tiff",
+    "image/exr": "exr",
+    "image/aces": "exr",
+    "application/x-exr": "exr",
+    "image/x-hdr": "hdr",
+    "image/vnd.radiance": "hdr",
+    "image/x-radiance": "hdr",
+}
+for _name, _fmt in FORMATS.items():
+    _ALIASES.setdefault(_fmt.media_type, _name)  # first format of a MIME type wins: exr
+
+DEFAULT_PNG_COMPRESSION = 1
+"""zlib level for PNG. Measured on a 1280x720 render-like image (2 cores):
+level 1 = 13-17 ms and 120 KB, level 3 = 20-23 ms, level 6 = 46 ms and 76 KB;
+the HTTP service encodes every response, so speed wins."""
+
+DEFAULT_PNG_FILTER = 0x20
+"""libpng row filter PNG_FILTER_UP.  libpng's default (adaptive: try all five
+filters per row) costs ~35 ms on 1280x720 before zlib even starts; UP alone
+is nearly free and compresses smooth shading as well (and far better than
+no filter on vertical gradients: 590 KB vs 1.8 MB)."""
+
+DEFAULT_JPEG_QUALITY = 95
+"""JPEG quality (OpenImageIO ``Compression = "jpeg:95"``), chroma 4:4:4."""
+
+_KEY_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+_INT32 = (-(2**31), 2**31 - 1)
+
+
+def software_name() -> str:
+    """The ``Software`` attribute every file carries: ``"Tessera <version>"``."""
+    return f"Tessera {__version__}"
+
+
+# --------------------------------------------------------------------------- formats
+
+
+def parse_format(name_or_mime: str) -> str:
+    """Normalise a format name, alias, file extension or MIME type to a key of FORMATS.
+
+    ``"PNG"``, ``".jpg"``, ``"image/jpeg; q=0.9"``, ``"exr-float"`` are all
+    accepted; anything else raises ``ValueError`` naming the choices.
+    """
+    if not isinstance(name_or_mime, str):
+        raise ValueError(f"image format must be a string, got {type(name_or_mime).__name__}")
+    key = name_or_mime.split(";", 1)[0].strip().lower()
+    if key.startswith(".") and "/" not in key:
+        key = key[1:]
+    if key in FORMATS:
+        return key
+    if key in _ALIASES:
+        return _ALIASES[key]
+    choices = ", ".join(FORMATS)
+    types = ", ".join(sorted(set(MEDIA_TYPES.values())))
+    raise ValueError(
+        f"unknown image format {name_or_mime!r}: expected one of {choices} "
+        f"(or a file extension, or a media type: {types})"
+    )
+
+
+def format_for_path(path: str | os.PathLike[str]) -> str:
+    """The format a file name implies (``out.exr`` -> ``"exr"``, half float)."""
+    suffix = Path(path).suffix
+    if not suffix:
+        raise ValueError(f"cannot tell the image format of {str(path)!r}: no file extension")
+    try:
+        return parse_format(suffix)
+    except ValueError:
+        raise ValueError(
+            f"cannot tell the image format of {str(path)!r} from its extension {suffix!r}: "
+            f"use one of {', '.join(sorted({f.extension for f in FORMATS.values()} | {'.jpeg', '.tif'}))}"
+        ) from None
+
+
+# --------------------------------------------------------------------------- 8-bit encoding
+
+_BUCKET_SHIFT = 15  # 2**15 float32 bit patterns per bucket: < 1/255 relative width near 1
+_ONE_BITS = 0x3F800000  # bit pattern of 1.0f
+
+
+def _srgb_curve(x: np.ndarray) -> np.ndarray:
+    """The sRGB transfer curve of the spec, in float64."""
+    return np.where(x < 0.0031308, 12.92 * x, 1.055 * np.power(x, 1.0 / 2.4) - 0.055)
+
+
+def _linear_curve(x: np.ndarray) -> np.ndarray:
+    return x
+
+
+_CURVES = {"srgb": _srgb_curve, "linear": _linear_curve}
+
+
+def _codes_f64(bits: np.ndarray, encoding: str) -> np.ndarray:
+    """Reference: 8-bit codes of the float32 values with these bit patterns, via float64."""
+    x = np.asarray(bits, dtype=np.uint32).view(np.float32).astype(np.float64)
+    v = _CURVES[encoding](x)
+    return np.floor(v * 255.0 + 0.5).astype(np.int64)
+
+
+class _CodeTable:
+    """Per-bucket code at the bucket start and the one threshold inside (see module doc)."""
+
+    def __init__(self, encoding: str):
+        # Lower-bound search, for k = 1..255 at once, of the first bit pattern with code >= k
+        # (the code is non-decreasing in x; code(0) = 0 and code(1.0) = 255).
+        k = np.arange(1, 256, dtype=np.int64)
+        lo = np.zeros(255, dtype=np.int64)
+        hi = np.full(255, _ONE_BITS, dtype=np.int64)
+        while np.any(lo < hi):
+            mid = (lo + hi) // 2
+            up = _codes_f64(mid.astype(np.uint32), encoding) >= k
+            hi = np.where(up, mid, hi)
+            lo = np.where(up, lo, mid + 1)
+        thresholds = lo  # thresholds[k-1]: first pattern with code >= k
+
+        n_buckets = (_ONE_BITS >> _BUCKET_SHIFT) + 1
+        starts = np.arange(n_buckets, dtype=np.int64) << _BUCKET_SHIFT
+        self.base = _codes_f64(starts.astype(np.uint32), encoding).astype(np.uint8)
+        # A threshold exactly at a bucket start is already in base; others move one bucket's code.
+        inner = thresholds[(thresholds & ((1 << _BUCKET_SHIFT) - 1)) != 0]
+        buckets = inner >> _BUCKET_SHIFT
+        if len(np.unique(buckets)) != len(buckets):
+            raise AssertionError("two 8-bit thresholds in one bucket; lower _BUCKET_SHIFT")
+        # Threshold per bucket as a float32 value (+inf: no threshold in this bucket).
+        self.threshold = np.full(n_buckets, np.inf, dtype=np.float32)
+        self.threshold[buckets] = inner.astype(np.uint32).view(np.float32)
+
+    def encode(self, x: np.ndarray, out: np.ndarray) -> None:
+        """Write the uint8 codes of flat float32 ``x`` into ``out`` (same length).
+
+        ``fmax``/``fmin`` clamp to [0, 1] and send NaN to 0; the bucket index
+        masks off the sign bit, so -0.0 lands in bucket 0 (code 0, no threshold).
+        """
+        n = x.size
+        y = np.empty(n, dtype=np.float32)
+        idx = np.empty(n, dtype=np.intp)
+        thr = np.empty(n, dtype=np.float32)
+        up = np.empty(n, dtype=np.bool_)
+        np.fmax(x, np.float32(0.0), out=y)
+        np.fmin(y, np.float32(1.0), out=y)
+        np.right_shift(y.view(np.int32), _BUCKET_SHIFT, out=idx, casting="unsafe")
+        np.bitwise_and(idx, 0xFFFF, out=idx)
+        np.take(self.base, idx, out=out)
+        np.take(self.threshold, idx, out=thr)
+        np.greater_equal(y, thr, out=up)
+        np.add(out, up, out=out, casting="unsafe")
+
+
+_TABLES: dict[str, _CodeTable] = {}
+
+
+def _table(encoding: str) -> _CodeTable:
+    table = _TABLES.get(encoding)
+    if table is None:
+        table = _TABLES[encoding] = _CodeTable(encoding)
+    return table
+
+
+def linear_to_u8(image: np.ndarray, encoding: Encoding = "srgb") -> np.ndarray:
+    """8-bit codes of linear radiance: clamp, sRGB curve (unless ``"linear"``), round half up."""
+    _check_encoding(encoding)
+    x = np.asarray(image, dtype=np.float32)
+    out = np.empty(x.shape, dtype=np.uint8)
+    flat_in, flat_out = x.reshape(-1), out.reshape(-1)
+    table = _table(encoding)
+    step = 1 << 16  # chunks that stay in cache: 19 ms for 1280x720x3 vs 34 ms in one pass
+    for i in range(0, flat_in.size, step):
+        table.encode(flat_in[i : i + step], flat_out[i : i + step])
+    return out
+
+
+def _check_encoding(encoding: str) -> None:
+    if encoding not in _CURVES:
+        raise ValueError(f"encoding must be 'srgb' or 'linear', got {encoding!r}")
+
+
+# --------------------------------------------------------------------------- writing
+
+
+def _as_pixels(image: np.ndarray, fmt: ImageFormat) -> np.ndarray:
+    a = np.asarray(image)
+    if not np.issubdtype(a.dtype, np.floating):
+        raise ValueError(f"image must hold floating-point linear radiance, got dtype {a.dtype}")
+    if a.ndim == 2:
+        a = a[:, :, None]
+    if a.ndim != 3 or a.shape[2] not in (1, 3, 4) or a.shape[0] < 1 or a.shape[1] < 1:
+        raise ValueError(
+            f"image must have shape (height, width) or (height, width, 1|3|4), got {a.shape}"
+        )
+    if fmt.name == "hdr" and a.shape[2] != 3:
+        raise ValueError(f"Radiance HDR stores exactly 3 channels, got {a.shape[2]}")
+    if fmt.name == "jpeg" and a.shape[2] == 4:
+        raise ValueError("JPEG has no alpha channel: pass 1 or 3 channels")
+    return a
+
+
+def _attribute_value(value: Any, typed: bool) -> Any:
+    """An OpenImageIO attribute value: int (int32), float or str; text when not ``typed``."""
+    if isinstance(value, np.generic):
+        value = value.item()
+    if typed and isinstance(value, bool):
+        return int(value)
+    if typed and isinstance(value, int) and _INT32[0] <= value <= _INT32[1]:
+        return value
+    if typed and isinstance(value, float):
+        return value
+    if isinstance(value, str):
+        return value
+    if isinstance(value, list | tuple) and all(isinstance(v, str) for v in value):
+        return ",".join(value)
+    return json.dumps(value, default=_json_default, allow_nan=True)
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, set | frozenset):
+        return sorted(value)
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"metadata value of type {type(value).__name__} is not JSON-serialisable")
+
+
+def _spec(
+    height: int,
+    width: int,
+    channels: int,
+    fmt: ImageFormat,
+    encoding: str,
+    metadata: Mapping[str, Any] | None,
+) -> oiio.ImageSpec:
+    spec = oiio.ImageSpec(width, height, channels, fmt.pixel_type)
+    meta = dict(metadata or {})
+    for key in meta:
+        if not isinstance(key, str) or not _KEY_RE.match(key):
+            raise ValueError(f"metadata key {key!r} must be an identifier (letters, digits, _)")
+    spec.attribute("Software", software_name())
+    description = {"renderer": software_name(), **meta}
+    spec.attribute(
+        "ImageDescription", json.dumps(description, default=_json_default, sort_keys=False)
+    )
+    typed = fmt.oiio_format == "openexr"  # PNG keeps only text attributes, others none
+    for key, value in meta.items():
+        spec.attribute(f"tessera:{key}", _attribute_value(value, typed))
+    if fmt.eight_bit:
+        spec.attribute(
+            "oiio:ColorSpace", "srgb_rec709_scene" if encoding == "srgb" else "lin_rec709_scene"
+        )
+    else:
+        spec.attribute("oiio:ColorSpace", "lin_rec709_scene")
+    if fmt.name == "png":
+        spec.attribute("png:compressionLevel", DEFAULT_PNG_COMPRESSION)
+        spec.attribute("png:filter", DEFAULT_PNG_FILTER)
+    elif fmt.name == "jpeg":
+        spec.attribute("Compression", f"jpeg:{DEFAULT_JPEG_QUALITY}")
+        spec.attribute("jpeg:subsampling", "4:4:4")
+    elif fmt.oiio_format in ("openexr", "tiff"):
+        spec.attribute("compression", "zip")
+    return spec
+
+
+def _write_file(
+    path: str,
+    image: np.ndarray,
+    fmt: ImageFormat,
+    encoding: str,
+    metadata: Mapping[str, Any] | None,
+) -> None:
+    _check_encoding(encoding)
+    pixels = _as_pixels(image, fmt)
+    if fmt.eight_bit:
+        data = linear_to_u8(pixels, encoding)
+    else:
+        data = np.ascontiguousarray(pixels, dtype=np.float32)
+    height, width, channels = data.shape
+    spec = _spec(height, width, channels, fmt, encoding, metadata)
+    out = oiio.ImageOutput.create(fmt.oiio_format)
+    if out is None:
+        raise RuntimeError(f"OpenImageIO has no {fmt.oiio_format} writer: {oiio.geterror()}")
+    try:
+        if not out.open(path, spec):
+            raise OSError(f"cannot write {path}: {out.geterror()}")
+        if not out.write_image(data):
+            raise OSError(f"cannot write {path}: {out.geterror()}")
+    finally:
+        out.close()
+
+
+def encode_image(
+    image: np.ndarray,
+    fmt: str,
+    *,
+    encoding: Encoding = "srgb",
+    metadata: Mapping[str, Any] | None = None,
+) -> bytes:
+    """The bytes of an image file of format ``fmt`` (a name, extension or MIME type).
+
+    ``image`` is linear radiance, float, shape (h, w[, c]).  ``encoding`` only
+    matters for 8-bit formats.  ``metadata`` maps identifier keys to str, int,
+    float, bool or JSON-serialisable values (see the module doc for where they go).
+    """
+    f = FORMATS[parse_format(fmt)]
+    fd, tmp = tempfile.mkstemp(prefix="tessera-", suffix=f.extension)
+    os.close(fd)
+    try:
+        _write_file(tmp, image, f, encoding, metadata)
+        with open(tmp, "rb") as fh:
+            return fh.read()
+    finally:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+
+
+def write_image(
+    path: str | os.PathLike[str],
+    image: np.ndarray,
+    *,
+    fmt: str | None = None,
+    encoding: Encoding = "srgb",
+    metadata: Mapping[str, Any] | None = None,
+) -> str:
+    """Write ``image`` to ``path``; the format is ``fmt`` or the file extension's. Returns it."""
+    name = parse_format(fmt) if fmt is not None else format_for_path(path)
+    _write_file(os.fspath(path), image, FORMATS[name], encoding, metadata)
+    return name
+
+
+# --------------------------------------------------------------------------- reading
+
+_MAGIC: tuple[tuple[bytes, str], ...] = (
+    (b"\x89PNG\r\n\x1a\n", ".png"),
+    (b"\xff\xd8\xff", ".jpg"),
+    (b"II*\x00", ".tif"),
+    (b"MM\x00*", ".tif"),
+    (b"v/1\x01", ".exr"),
+    (b"#?", ".hdr"),
+)
+
+
+def _suffix_for(data: bytes) -> str:
+    for magic, suffix in _MAGIC:
+        if data.startswith(magic):
+            return suffix
+    raise ValueError("not a PNG, JPEG, TIFF, OpenEXR or Radiance HDR file (unknown signature)")
+
+
+class _Source:
+    """A path to open: the given one, or a temporary file holding the given bytes."""
+
+    def __init__(self, source: str | os.PathLike[str] | bytes | bytearray | memoryview):
+        self._tmp: str | None = None
+        if isinstance(source, bytes | bytearray | memoryview):
+            data = bytes(source)
+            fd, self._tmp = tempfile.mkstemp(prefix="tessera-", suffix=_suffix_for(data))
+            with os.fdopen(fd, "wb") as fh:
+                fh.write(data)
+            self.path = self._tmp
+        else:
+            self.path = os.fspath(source)
+
+    def __enter__(self) -> str:
+        return self.path
+
+    def __exit__(self, *exc: object) -> None:
+        if self._tmp is not None:
+            os.unlink(self._tmp)
+
+
+def _open(path: str) -> oiio.ImageInput:
+    inp = oiio.ImageInput.open(path)
+    if inp is None:
+        raise ValueError(f"cannot read image {path}: {oiio.geterror()}")
+    return inp
+
+
+def read_image(source: str | os.PathLike[str] | bytes | bytearray | memoryview) -> np.ndarray:
+    """Pixels of an image file (path or bytes) as float32 (h, w, channels).
+
+    Values are as stored: 8-bit codes become ``code / 255`` (no sRGB decoding),
+    half and float channels are returned as float32.
+    """
+    with _Source(source) as path:
+        inp = _open(path)
+        try:
+            pixels = inp.read_image(format="float")
+            if pixels is None:
+                raise ValueError(f"cannot read image {path}: {inp.geterror()}")
+        finally:
+            inp.close()
+    pixels = np.asarray(pixels, dtype=np.float32)
+    if pixels.ndim == 2:
+        pixels = pixels[:, :, None]
+    return pixels
+
+
+def read_metadata(
+    source: str | os.PathLike[str] | bytes | bytearray | memoryview,
+) -> dict[str, Any]:
+    """Every attribute OpenImageIO reads back from an image file (path or bytes).
+
+    The key ``"tessera"`` holds the decoded ``ImageDescription`` JSON when the
+    file has one (``{}`` otherwise).
+    """
+    with _Source(source) as path:
+        inp = _open(path)
+        try:
+            spec = inp.spec()
+            attrs: dict[str, Any] = {a.name: a.value for a in spec.extra_attribs}
+            attrs["oiio:format"] = inp.format_name()
+        finally:
+            inp.close()
+    description = attrs.get("ImageDescription")
+    try:
+        decoded = json.loads(description) if isinstance(description, str) else {}
+    except ValueError:
+        decoded = {}
+    attrs["tessera"] = decoded if isinstance(decoded, dict) else {}
+    return attrs
