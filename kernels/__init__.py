@@ -1,0 +1,1 @@
+"""OpenCL C sources of Tessera's kernels (data files; see tessera.device.program)."""

@@ -1,0 +1,136 @@
+/* _types.cl: scalar precision, feature-flag guards and the structs shared with the host
+ * (mirrored by service/tessera/device/layout.py; a test compares sizeof/offsetof). */
+#pragma OPENCL FP_CONTRACT OFF
+
+/* Every feature flag must be defined to 0 or 1 by the host (device/program.py). */
+#if !defined(TESSERA_HAS_SPHERE) || !defined(TESSERA_HAS_BOX) || !defined(TESSERA_HAS_CYLINDER) || \
+    !defined(TESSERA_HAS_CONE) || !defined(TESSERA_HAS_PLANE) || !defined(TESSERA_HAS_POINT) ||      \
+    !defined(TESSERA_HAS_DIRECTIONAL) || !defined(TESSERA_HAS_SPOT) || !defined(TESSERA_SHADOWS) ||  \
+    !defined(TESSERA_REFLECTION) || !defined(TESSERA_REFRACTION) || !defined(TESSERA_MAX_DEPTH) ||   \
+    !defined(TESSERA_SUPERSAMPLE) || !defined(TESSERA_USE_BVH) || !defined(TESSERA_CLAMP_BOUNCES) || \
+    !defined(TESSERA_TEXTURES) || !defined(TESSERA_TRANSFORMS) || !defined(TESSERA_SPECULAR) ||      \
+    !defined(TESSERA_DOUBLE)
+#error "a TESSERA_* feature flag is missing: the host must define every flag to 0 or 1"
+#endif
+
+#if TESSERA_DOUBLE
+#pragma OPENCL EXTENSION cl_khr_fp64 : enable
+typedef double real;
+typedef double2 real2;
+typedef double3 real3;
+typedef double4 real4;
+typedef long3 ireal3;
+#define as_ireal3 as_long3
+#define as_real3 as_double3
+#define convert_real3 convert_double3
+#define convert_ireal3 convert_long3
+#define REAL_MAX DBL_MAX
+#else
+typedef float real;
+typedef float2 real2;
+typedef float3 real3;
+typedef float4 real4;
+typedef int3 ireal3;
+#define as_ireal3 as_int3
+#define as_real3 as_float3
+#define convert_real3 convert_float3
+#define convert_ireal3 convert_int3
+#define REAL_MAX FLT_MAX
+#endif
+#define R(x) ((real)(x))
+#define V3(v) ((real3)((real)(v).x, (real)(v).y, (real)(v).z))
+
+/* Shape and light type codes (layout.py: SHAPE_CODES, LIGHT_CODES). */
+#define SHAPE_SPHERE 0u
+#define SHAPE_BOX 1u
+#define SHAPE_CYLINDER 2u
+#define SHAPE_CONE 3u
+#define SHAPE_PLANE 4u
+
+#define LIGHT_POINT 0u
+#define LIGHT_DIRECTIONAL 1u
+#define LIGHT_SPOT 2u
+
+/* Object flags. */
+#define OBJ_IDENTITY 1u /* params are already in world (camera-relative) space */
+#define OBJ_CAPPED 2u   /* cylinder/cone: caps present (closed surface) */
+
+/* A primitive. m0..m2: rows of the world->object affine map (camera-relative world).
+ * p0: sphere (cx, cy, cz, r); box min (x, y, z, -); cylinder/cone (r, y0, y1, -);
+ *     plane (nx, ny, nz, d) in world space with n.x = d.
+ * p1: box max (x, y, z, -). */
+typedef struct {
+    float4 m0, m1, m2;
+    float4 p0, p1;
+    uint type;
+    uint material;
+    uint flags;
+    uint pad;
+} Object;
+
+/* A material with the global coefficients and the ambient light folded in on the host:
+ * ambient = ka*O_a*I_a, diffuse = kd*O_d, specular = ks*O_s. */
+typedef struct {
+    float4 ambient;     /* xyz: ka*O_a*I_a */
+    float4 diffuse;     /* xyz: kd*O_d; w: shininess */
+    float4 specular;    /* xyz: ks*O_s; w: ior */
+    float4 reflective;  /* xyz: O_r */
+    float4 transparent; /* xyz: O_t */
+    float4 tex;         /* x: repeat u, y: repeat v, z: blend, w: kd (to scale texels) */
+    int texture;        /* index into the texture table, -1: none */
+    int tex_filter;     /* 0 nearest, 1 bilinear */
+    int pad0, pad1;
+} Material;
+
+/* A light. pos: point/spot position (camera-relative), or for directional lights the unit
+ * vector towards the light. atten: (c1, c2, c3) in scene-normalized units.
+ * spot: (axis x, y, z, outer angle rad); spot2: (inner angle rad, penumbra rad, -, -). */
+typedef struct {
+    float4 pos;
+    float4 color;
+    float4 atten;
+    float4 spot;
+    float4 spot2;
+    uint type;
+    uint pad0, pad1, pad2;
+} Light;
+
+/* BVH node: bmin.w holds (as uint bits) the first child index (inner) or the first entry in
+ * the object index list (leaf); bmax.w holds the object count (0 for inner nodes). */
+typedef struct {
+    float4 bmin;
+    float4 bmax;
+} BVHNode;
+
+/* A texture in the shared texel buffer: offset of its first texel, width, height. */
+typedef struct {
+    uint offset;
+    uint width;
+    uint height;
+    uint pad;
+} TextureInfo;
+
+/* Per-launch constants (camera basis, sizes, thresholds). */
+typedef struct {
+    float4 u, v, w;     /* camera basis; eye is the origin (camera-relative world) */
+    float4 background;  /* xyz */
+    float h;            /* tan(fov_y/2) */
+    float aspect;       /* width / height */
+    float weight_cutoff;/* rays with max weight below this are not traced */
+    float pad0;
+    uint width, height;
+    uint n_objects;     /* non-plane objects (BVH or brute-force list) */
+    uint n_planes;
+    uint n_lights;
+    uint n_nodes;
+    uint pad1, pad2;
+} Params;
+
+/* The record of the nearest hit. */
+typedef struct {
+    real t;
+    uint object;
+    real3 n_obj;  /* object-space normal (unnormalized) for transformed shapes, else world */
+    real3 p_obj;  /* object-space hit point (textures) */
+    uint part;    /* which surface part: 0 side/body, 1 cap y0 / face..., used by textures */
+} Hit;

@@ -1,0 +1,149 @@
+"""Kernel program assembly, specialisation flags and the build cache.
+
+One OpenCL source is assembled from the small ``.cl`` files of ``kernels/`` in a declared
+order, each preceded by a ``#line`` marker so build errors name the real file and line.
+Files are read with ``importlib.resources`` so an installed wheel finds them.  A variant
+is specialised by ``-D TESSERA_*`` flags from :class:`KernelFeatures`.
+
+Caching: built programs are kept per (source + options, device) in the process; on disk,
+PoCL's own kernel cache (``POCL_CACHE_DIR``, pointed under Tessera's cache folder by
+``configure_environment``) keeps the compiled binaries, so a second process building the
+same variant loads it instead of compiling.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import threading
+import time
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+from ..scene.compile import KernelFeatures
+
+# The declared order of the sources: types, helpers, shapes, dispatch, shading, camera, entry.
+SOURCES = [
+    "common/_types.cl",
+    "common/_funcs.cl",
+    "shapes/sphere.cl",
+    "shapes/box.cl",
+    "shapes/cylinder.cl",
+    "shapes/cone.cl",
+    "shapes/plane.cl",
+    "shapes/dispatch.cl",
+    "shading/lights.cl",
+    "shading/texture.cl",
+    "shading/phong.cl",
+    "camera/camera.cl",
+    "entry/render.cl",
+]
+
+BUILD_OPTIONS = ["-cl-fp32-correctly-rounded-divide-sqrt", "-cl-std=CL1.2"]
+
+
+def cache_dir() -> Path:
+    base = os.environ.get("TESSERA_CACHE_DIR") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "tessera"
+    )
+    return Path(base)
+
+
+def configure_environment() -> None:
+    """Set PoCL/pyopencl cache variables before the first OpenCL call (idempotent).
+
+    pyopencl's own binary cache makes PoCL build twice; PoCL's kernel cache is the disk
+    cache we rely on."""
+    os.environ.setdefault("PYOPENCL_NO_CACHE", "1")
+    os.environ.setdefault("POCL_CACHE_DIR", str(cache_dir() / "pocl"))
+    os.environ.setdefault("PYOPENCL_COMPILER_OUTPUT", "0")
+
+
+_source_lock = threading.Lock()
+_source_text: str | None = None
+
+
+def kernel_source() -> str:
+    """The assembled kernel source (without the flags)."""
+    global _source_text
+    with _source_lock:
+        if _source_text is None:
+            root = resources.files("tessera.kernels")
+            parts = []
+            for rel in SOURCES:
+                text = root.joinpath(rel).read_text(encoding="utf-8")
+                parts.append(f'#line 1 "{rel}"\n{text}\n')
+            _source_text = "".join(parts)
+        return _source_text
+
+
+def build_options(features: KernelFeatures) -> list[str]:
+    return [f"-D{k}={v}" for k, v in sorted(features.defines().items())] + BUILD_OPTIONS
+
+
+def variant_key(features: KernelFeatures, device_id: str) -> str:
+    h = hashlib.sha256(kernel_source().encode())
+    h.update(" ".join(build_options(features)).encode())
+    h.update(device_id.encode())
+    return h.hexdigest()[:24]
+
+
+@dataclass
+class BuiltProgram:
+    program: object  # pyopencl.Program
+    features: KernelFeatures
+    seconds: float
+    cache: str  # "memory", "disk" or "miss"
+
+
+class ProgramCache:
+    """Built programs of one device, per feature set. Thread-safe; one build at a time per
+    key (a second caller waits for the first build instead of compiling again)."""
+
+    def __init__(self, context, device) -> None:  # pyopencl types
+        self.context = context
+        self.device = device
+        self.device_id = f"{device.platform.name}|{device.name}|{device.driver_version}"
+        self._programs: dict[str, BuiltProgram] = {}
+        self._locks: dict[str, threading.Lock] = {}
+        self._lock = threading.Lock()
+        self.hits = 0
+        self.misses = 0
+
+    def get(self, features: KernelFeatures) -> BuiltProgram:
+        import pyopencl as cl
+
+        key = variant_key(features, self.device_id)
+        with self._lock:
+            if key in self._programs:
+                self.hits += 1
+                bp = self._programs[key]
+                return BuiltProgram(bp.program, features, 0.0, "memory")
+            lock = self._locks.setdefault(key, threading.Lock())
+        with lock:
+            with self._lock:
+                if key in self._programs:
+                    self.hits += 1
+                    return BuiltProgram(self._programs[key].program, features, 0.0, "memory")
+            marker = cache_dir() / "variants" / key
+            t0 = time.perf_counter()
+            prg = cl.Program(self.context, kernel_source())
+            try:
+                prg.build(options=build_options(features), devices=[self.device])
+            except cl.RuntimeError as e:
+                from ..errors import DeviceError
+
+                raise DeviceError(f"kernel build failed on {self.device.name}: {e}") from e
+            seconds = time.perf_counter() - t0
+            cache = "disk" if marker.exists() else "miss"
+            try:
+                marker.parent.mkdir(parents=True, exist_ok=True)
+                marker.touch()
+            except OSError:
+                pass
+            built = BuiltProgram(prg, features, seconds, cache)
+            with self._lock:
+                self._programs[key] = built
+                self.misses += 1
+            return built
