@@ -23,6 +23,7 @@ from .render import (
     refract,
     render_reference,
     sample_offsets,
+    spawn_origin,
     spot_factor,
     trace_rays,
 )
@@ -44,6 +45,7 @@ __all__ = [
     "render_reference",
     "sample_offsets",
     "sample_texture",
+    "spawn_origin",
     "spot_factor",
     "surface_uv",
     "trace_rays",

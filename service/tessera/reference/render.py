@@ -171,6 +171,14 @@ def sample_offsets(samples: int) -> tuple[np.ndarray, np.ndarray]:
 # --------------------------------------------------------------------------- shading helpers
 
 
+def spawn_origin(p: np.ndarray, n: np.ndarray, side=1.0) -> np.ndarray:
+    """Origin of a ray spawned at hit points ``p``: moved by SPAWN_EPS * max(1, |p|) along
+    the unit normal ``n`` (``side`` +1) or against it (``side`` -1)."""
+    eps = SPAWN_EPS * np.maximum(1.0, np.sqrt(_dot(p, p)))
+    side = np.broadcast_to(np.asarray(side, dtype=np.float64), (len(p),))
+    return p + (side * eps)[:, None] * n
+
+
 def reflect(d: np.ndarray, n: np.ndarray) -> np.ndarray:
     """D - 2 (D.N) N."""
     return d - 2 * _dot(d, n)[:, None] * n
@@ -299,7 +307,6 @@ class ReferenceTracer:
     def _light_terms(self, p, nf, view, od, os_, shin):
         """sum_m S_m f_att I_m (kd O_d max(0, N.L) + ks O_s max(0, R.V)^n) per hit."""
         out = np.zeros_like(p)
-        eps = SPAWN_EPS * np.maximum(1.0, np.sqrt(_dot(p, p)))
         for light in self.scene.lights:
             color = np.asarray(light.color, dtype=np.float64)
             if isinstance(light, DirectionalLight):
@@ -319,7 +326,7 @@ class ReferenceTracer:
                 continue
             # Shadow rays from the offset point towards the light.
             if self.image.shadows:
-                origin = p[lit] + eps[lit, None] * nf[lit]
+                origin = spawn_origin(p[lit], nf[lit])
                 if isinstance(light, DirectionalLight):
                     sdir = np.ascontiguousarray(ldir[lit])
                     tmax = np.full(len(lit), np.inf)
@@ -368,13 +375,12 @@ class ReferenceTracer:
         # Secondary rays, traced as one batch: reflected, then refracted.
         o_r = self.m_reflective[k]
         o_t = self.m_transparent[k]
-        eps = (SPAWN_EPS * np.maximum(1.0, np.sqrt(_dot(p, p))))[:, None]
         ri = np.nonzero(np.any(o_r > 0, axis=1))[0]
         ti = np.nonzero(np.any(o_t > 0, axis=1))[0]
         if len(ri) == 0 and len(ti) == 0:
             return color
         r_dir = reflect(d[ri], nf[ri])
-        r_org = p[ri] + eps[ri] * nf[ri]
+        r_org = spawn_origin(p[ri], nf[ri])
         # Refraction: closed shapes bend (eta = 1/ior entering, ior leaving; TIR -> reflected
         # ray on the near side); thin sheets let the ray go on unbent.
         closed = self.m_closed[k[ti]]
@@ -382,8 +388,8 @@ class ReferenceTracer:
         eta = np.where(front[ti], 1.0 / ior, ior)
         t_dir, tir = refract(d[ti], nf[ti], eta)
         t_dir = np.where(closed[:, None], t_dir, d[ti])
-        side = np.where((closed & tir)[:, None], 1.0, -1.0)
-        t_org = p[ti] + side * eps[ti] * nf[ti]
+        side = np.where(closed & tir, 1.0, -1.0)
+        t_org = spawn_origin(p[ti], nf[ti], side)
         child = self.trace(np.concatenate([r_org, t_org]), np.concatenate([r_dir, t_dir]), depth + 1)
         if self.image.clamp_bounces:
             child = np.clip(child, 0.0, 1.0)

@@ -207,7 +207,8 @@ def cylinder(o, d, radius, y0, y1, capped=True, t_min=0.0):
     t0, t1 = _stable_roots(a, b, c, disc)
     cands = []
     for tr in (t0, t1):
-        y = o[:, 1] + tr * d[:, 1]
+        tr = np.where(ok, tr, np.inf)
+        y = o[:, 1] + np.where(ok, tr, 0.0) * d[:, 1]
         good = ok & (tr > t_min) & (y >= y0) & (y <= y1)
         cands.append((np.where(good, tr, np.inf), PART_SIDE))
     if capped:
@@ -252,8 +253,9 @@ def cone(o, d, radius, y0, y1, capped=True, t_min=0.0):
     r1 = np.where(quad, np.where(ok_q, t1, np.inf), np.inf)
     cands = []
     for tr in (r0, r1):
-        y = o[:, 1] + tr * dy
-        good = np.isfinite(tr) & (tr > t_min) & (y >= y0) & (y <= y1)
+        fin = np.isfinite(tr)
+        y = o[:, 1] + np.where(fin, tr, 0.0) * dy
+        good = fin & (tr > t_min) & (y >= y0) & (y <= y1)
         cands.append((np.where(good, tr, np.inf), PART_SIDE))
     if capped:
         cands += _caps(o, d, r, (y0,), (PART_CAP_BOTTOM,), t_min)
