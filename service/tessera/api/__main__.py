@@ -1,0 +1,5 @@
+"""``python -m tessera.api``: serve with settings from the environment."""
+
+from .server import serve
+
+serve()

@@ -1,0 +1,105 @@
+"""The app factory: ``create_app(settings)`` builds the FastAPI app; its lifespan opens
+the job store, the result folders, the job runner and the engine, and closes them.
+
+Nothing is opened at import time, and one process (one uvicorn worker) owns the
+devices. Tests inject a fake engine with ``engine_factory``.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from importlib.resources import files
+from pathlib import Path
+from typing import Any
+
+from fastapi import FastAPI
+from fastapi.openapi.utils import get_openapi
+from starlette.concurrency import run_in_threadpool
+from starlette.staticfiles import StaticFiles
+
+from .. import __version__
+from ..scene.model import Scene
+from ..settings import Settings
+from . import devices, examples, health, jobs, render
+from .errors import install as install_errors
+from .middleware import BodyLimit, RequestMetrics
+from .schemas import JobRequestDoc
+from .state import AppState, EngineFactory
+
+log = logging.getLogger("tessera.api")
+
+DESCRIPTION = """Tessera renders ray-traced scenes on OpenCL devices.
+
+* `POST /v1/render` renders a scene and returns the image;
+* `POST /v1/jobs` queues durable jobs (one scene or a batch) with progress over SSE;
+* errors are JSON: `{"error": {"code", "message", "errors": [{"path", "message"}]}}`.
+"""
+
+
+def web_directory() -> Path | None:
+    """The folder of the web page (package ``tessera.web``), if it is installed with an index."""
+    try:
+        root = files("tessera.web")
+    except (ModuleNotFoundError, TypeError):
+        return None
+    path = Path(str(root))
+    return path if (path / "index.html").is_file() else None
+
+
+def _openapi(app: FastAPI) -> dict[str, Any]:
+    """FastAPI's schema plus the Scene and job-request schemas the raw-body routes read."""
+    if app.openapi_schema:
+        return app.openapi_schema
+    schema = get_openapi(
+        title=app.title, version=app.version, description=app.description, routes=app.routes
+    )
+    components = schema.setdefault("components", {}).setdefault("schemas", {})
+    for name, model in (("Scene", Scene), ("JobRequestDoc", JobRequestDoc)):
+        js = model.model_json_schema(ref_template="#/components/schemas/{model}")
+        components.update(js.pop("$defs", {}))
+        components[name] = js
+    app.openapi_schema = schema
+    return schema
+
+
+def create_app(
+    settings: Settings | None = None, *, engine_factory: EngineFactory | None = None
+) -> FastAPI:
+    """Build the app. ``engine_factory(settings)`` opens the engine (default: tessera.engine)."""
+    settings = settings or Settings()
+    state = AppState(settings, engine_factory)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        await run_in_threadpool(state.open)
+        log.info("tessera %s serving, data in %s", __version__, settings.data_dir)
+        try:
+            yield
+        finally:
+            await run_in_threadpool(state.close)
+
+    app = FastAPI(
+        title="Tessera",
+        version=__version__,
+        description=DESCRIPTION,
+        lifespan=lifespan,
+    )
+    app.state.tessera = state
+    install_errors(app, retry_after_s=settings.jobs.retry_after_s)
+    for module in (render, jobs, devices, examples, health):
+        app.include_router(module.router)
+    app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]
+
+    web = web_directory()
+    if web is not None:
+        # Last, so every API route wins; html=True serves index.html at "/".
+        app.mount("/", StaticFiles(directory=web, html=True), name="web")
+    else:
+        log.info("no web page installed (package tessera.web has no index.html)")
+
+    # Outermost first: metrics see every answer, including the body limit's 413.
+    app.add_middleware(BodyLimit, max_bytes=settings.limits.max_body_bytes)
+    app.add_middleware(RequestMetrics, metrics=state.metrics)
+    return app

@@ -1,0 +1,198 @@
+"""Every error the API answers, in one place: domain exceptions -> status + JSON body.
+
+The body is the contract's (docs/api-contract.md)::
+
+    {"error": {"code": "scene_invalid", "message": "...", "errors": [{"path": ..., "message": ...}]}}
+
+Handlers are registered by :func:`install`; routes raise either a domain
+exception (``SceneError``, ``LimitError``, ``RenderTimeout``, ``QueueFull``, ...)
+or an :class:`HTTPError` for conditions that exist only over HTTP.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from ..errors import (
+    FieldError,
+    LimitError,
+    NoDeviceError,
+    RenderCanceled,
+    RenderTimeout,
+    SceneError,
+    TesseraError,
+)
+from ..jobs.store import ClientTokenConflict, QueueFull
+from ..scene.parse import format_loc
+
+log = logging.getLogger("tessera.api")
+
+
+class HTTPError(Exception):
+    """An error that only exists over HTTP (bad format, unknown id, no token, ...)."""
+
+    def __init__(
+        self,
+        status: int,
+        code: str,
+        message: str,
+        *,
+        errors: list[FieldError] | None = None,
+        headers: dict[str, str] | None = None,
+    ):
+        super().__init__(message)
+        self.status = status
+        self.code = code
+        self.message = message
+        self.errors = errors or []
+        self.headers = headers or {}
+
+
+class MalformedJSON(HTTPError):
+    """The body is not JSON."""
+
+    def __init__(self, message: str):
+        super().__init__(400, "malformed_json", message)
+
+
+class BadFormat(HTTPError):
+    """``?format=`` names no known format (400) or ``Accept`` allows none (406)."""
+
+    def __init__(self, message: str, *, status: int = 400):
+        super().__init__(status, "bad_format", message, errors=[FieldError("format", message)])
+
+
+class NotFound(HTTPError):
+    """No such resource (or not this token's)."""
+
+    def __init__(self, message: str = "not found"):
+        super().__init__(404, "not_found", message)
+
+
+class Conflict(HTTPError):
+    """The resource is not in a state that allows the request."""
+
+    def __init__(self, message: str):
+        super().__init__(409, "conflict", message)
+
+
+class Unauthorized(HTTPError):
+    """A bearer token is required and the request had none (or an unknown one)."""
+
+    def __init__(self, message: str = "a valid bearer token is required"):
+        super().__init__(401, "unauthorized", message, headers={"WWW-Authenticate": "Bearer"})
+
+
+class Unavailable(HTTPError):
+    """The engine is not open (yet, or at all)."""
+
+    def __init__(self, message: str, *, retry_after: int = 2):
+        super().__init__(503, "unavailable", message, headers={"Retry-After": str(retry_after)})
+
+
+class BodyTooLarge(LimitError):
+    """The request body is larger than ``limits.max_body_bytes`` (413)."""
+
+    def __init__(self, limit: int):
+        self.limit = limit
+        super().__init__([FieldError("", f"request body larger than {limit} bytes")])
+
+
+def error_body(code: str, message: str, errors: list[FieldError] | None = None) -> dict[str, Any]:
+    """The contract's error object."""
+    return {
+        "error": {"code": code, "message": message, "errors": [e.as_dict() for e in errors or []]}
+    }
+
+
+def error_response(
+    status: int,
+    code: str,
+    message: str,
+    errors: list[FieldError] | None = None,
+    headers: dict[str, str] | None = None,
+) -> JSONResponse:
+    """A JSONResponse with the contract's error body."""
+    return JSONResponse(error_body(code, message, errors), status_code=status, headers=headers)
+
+
+def _request_errors(exc: RequestValidationError) -> list[FieldError]:
+    """FastAPI's query/path errors with locations like ``query.limit`` -> ``limit``."""
+    out = []
+    for err in exc.errors():
+        loc = tuple(err.get("loc", ()))
+        if loc and loc[0] in ("query", "path", "header", "body"):
+            loc = loc[1:]
+        out.append(FieldError(format_loc(loc), str(err.get("msg", "invalid"))))
+    return out
+
+
+def install(app: FastAPI, *, retry_after_s: int) -> None:
+    """Register the handlers that turn every exception into the contract's body."""
+
+    @app.exception_handler(HTTPError)
+    async def _http_error(request: Request, exc: HTTPError) -> JSONResponse:
+        return error_response(exc.status, exc.code, exc.message, exc.errors, exc.headers)
+
+    @app.exception_handler(SceneError)
+    async def _scene(request: Request, exc: SceneError) -> JSONResponse:
+        return error_response(422, "scene_invalid", str(exc), exc.errors)
+
+    @app.exception_handler(LimitError)
+    async def _limit(request: Request, exc: LimitError) -> JSONResponse:
+        status = 413 if isinstance(exc, BodyTooLarge) else 422
+        return error_response(status, "limit_exceeded", str(exc), exc.errors)
+
+    @app.exception_handler(QueueFull)
+    async def _queue_full(request: Request, exc: QueueFull) -> JSONResponse:
+        return error_response(
+            429, "queue_full", str(exc), headers={"Retry-After": str(retry_after_s)}
+        )
+
+    @app.exception_handler(ClientTokenConflict)
+    async def _token_conflict(request: Request, exc: ClientTokenConflict) -> JSONResponse:
+        return error_response(409, "conflict", str(exc), [FieldError("client_token", str(exc))])
+
+    @app.exception_handler(RenderTimeout)
+    async def _timeout(request: Request, exc: RenderTimeout) -> JSONResponse:
+        return error_response(504, "render_timeout", str(exc))
+
+    @app.exception_handler(RenderCanceled)
+    async def _canceled(request: Request, exc: RenderCanceled) -> JSONResponse:
+        return error_response(503, "render_timeout", str(exc) or "the render was stopped")
+
+    @app.exception_handler(NoDeviceError)
+    async def _no_device(request: Request, exc: NoDeviceError) -> JSONResponse:
+        return error_response(503, "unavailable", str(exc), headers={"Retry-After": "10"})
+
+    @app.exception_handler(TesseraError)
+    async def _tessera(request: Request, exc: TesseraError) -> JSONResponse:
+        log.error("render failed: %s", exc)
+        return error_response(500, "internal", f"{type(exc).__name__}: {exc}")
+
+    @app.exception_handler(RequestValidationError)
+    async def _validation(request: Request, exc: RequestValidationError) -> JSONResponse:
+        errors = _request_errors(exc)
+        message = "invalid request: " + "; ".join(str(e) for e in errors)
+        return error_response(422, "invalid_request", message, errors)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _starlette(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        codes = {404: "not_found", 405: "method_not_allowed", 401: "unauthorized"}
+        return error_response(
+            exc.status_code,
+            codes.get(exc.status_code, "http_error"),
+            str(exc.detail),
+            headers=dict(exc.headers or {}),
+        )
+
+    @app.exception_handler(Exception)
+    async def _internal(request: Request, exc: Exception) -> JSONResponse:
+        log.exception("unhandled error on %s %s", request.method, request.url.path)
+        return error_response(500, "internal", "internal server error")

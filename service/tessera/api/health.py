@@ -1,0 +1,58 @@
+"""``/healthz`` (the process answers), ``/readyz`` (it can render), ``/metrics`` (Prometheus)."""
+
+from __future__ import annotations
+
+import time
+
+from fastapi import APIRouter, Depends, Response
+from fastapi.responses import JSONResponse
+from prometheus_client import CONTENT_TYPE_LATEST
+from starlette.concurrency import run_in_threadpool
+
+from .. import __version__
+from .deps import State, owner
+from .errors import error_body
+
+router = APIRouter(tags=["health"])
+
+
+@router.get("/healthz", summary="Liveness: the process answers")
+async def healthz(state: State) -> dict:
+    """Always 200 while the server runs (no token needed)."""
+    return {
+        "status": "ok",
+        "version": __version__,
+        "uptime_s": round(time.time() - state.started_at, 3),
+    }
+
+
+@router.get("/readyz", summary="Readiness: the engine is open with a healthy device")
+async def readyz(state: State) -> JSONResponse:
+    """200 once the engine is open and at least one device is healthy, else 503 (no token needed)."""
+    engine = state.engines.engine
+    if engine is None:
+        if state.engines.error:
+            status, message = "error", f"no render engine: {state.engines.error}"
+        else:
+            status, message = "starting", "the render engine is starting"
+        body = {**error_body("unavailable", message), "status": status}
+        return JSONResponse(body, status_code=503, headers={"Retry-After": "2"})
+    devices = await run_in_threadpool(engine.devices)
+    healthy = [d for d in devices if d.get("healthy", True)]
+    if not healthy:
+        body = {**error_body("unavailable", "no healthy device"), "status": "degraded"}
+        return JSONResponse(body, status_code=503, headers={"Retry-After": "10"})
+    return JSONResponse({"status": "ready", "devices": len(healthy)})
+
+
+@router.get(
+    "/metrics",
+    summary="Prometheus metrics (text format)",
+    response_class=Response,
+    dependencies=[Depends(owner)],
+    responses={200: {"content": {CONTENT_TYPE_LATEST.split(";")[0]: {}}}},
+)
+async def metrics(state: State) -> Response:
+    """Requests, render seconds, rays, queue depth, jobs by state, compile-cache hits."""
+    text = await run_in_threadpool(state.metrics.render_text)
+    return Response(text, media_type=CONTENT_TYPE_LATEST)

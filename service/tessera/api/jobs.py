@@ -1,0 +1,325 @@
+"""``/v1/jobs``: durable batch renders (submit, list, status, cancel, image, SSE events)."""
+
+from __future__ import annotations
+
+import asyncio
+import hashlib
+import json
+from typing import Annotated, Any
+
+import numpy as np
+from fastapi import APIRouter, Depends, Query, Request, Response
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse, StreamingResponse
+from pydantic import ValidationError
+from starlette.concurrency import run_in_threadpool
+
+from ..errors import FieldError, LimitError, SceneError
+from ..imageio import FORMATS, MEDIA_TYPES, parse_format
+from ..jobs import STATUSES, JobRecord, NewJob
+from ..scene.parse import errors_from_validation
+from .deps import Owner, Results, Runner, State, Store, owner
+from .errors import BadFormat, Conflict, NotFound
+from .render import FORMAT_DOC, IMAGE_RESPONSES, stats_headers
+from .scenes import AcceptedScene, accept_scene, load_json, negotiate_format
+from .schemas import Job, JobPage, JobRequest, Submitted
+from .state import encode
+
+router = APIRouter(prefix="/v1/jobs", tags=["jobs"], dependencies=[Depends(owner)])
+
+KEEPALIVE_S = 15.0
+
+
+def _job_or_404(store: Any, job_id: str, who: str | None) -> JobRecord:
+    rec = store.get(job_id, who)
+    if rec is None:
+        raise NotFound(f"no job {job_id!r}")
+    return rec
+
+
+def _prepare(state: Any, body: bytes) -> tuple[JobRequest, str, list[AcceptedScene], str]:
+    """Validate the envelope and every scene (paths prefixed ``scene`` / ``scenes[i]``)."""
+    settings = state.settings
+    data = load_json(body)
+    if not isinstance(data, dict):
+        raise SceneError([FieldError("", "the body must be a JSON object with scene or scenes")])
+    try:
+        req = JobRequest.model_validate(data)
+    except ValidationError as e:
+        errors = [FieldError(err.path or "scene", err.message) for err in errors_from_validation(e)]
+        raise SceneError(errors) from None
+    try:
+        fmt = parse_format(req.format)
+    except ValueError as e:
+        raise BadFormat(str(e)) from None
+    if req.scene is not None:
+        scenes = [accept_scene(req.scene, settings.limits, settings.texture_dir, "scene")]
+    else:
+        assert req.scenes is not None
+        if len(req.scenes) > settings.limits.max_batch:
+            raise LimitError(
+                [
+                    FieldError(
+                        "scenes",
+                        f"{len(req.scenes)} scenes is above this server's batch limit "
+                        f"of {settings.limits.max_batch}",
+                    )
+                ]
+            )
+        scenes, errors = [], []
+        for i, sc in enumerate(req.scenes):
+            try:
+                scenes.append(
+                    accept_scene(sc, settings.limits, settings.texture_dir, f"scenes[{i}]")
+                )
+            except SceneError as e:
+                errors.extend(e.errors)
+        if errors:
+            raise SceneError(errors)
+    request_hash = hashlib.sha256(
+        json.dumps(
+            [[s.digest for s in scenes], fmt, req.priority, req.name], separators=(",", ":")
+        ).encode()
+    ).hexdigest()
+    return req, fmt, scenes, request_hash
+
+
+@router.post(
+    "",
+    status_code=202,
+    response_model=Submitted,
+    summary="Queue one scene or a batch",
+    responses={
+        429: {"description": "queue_full, with Retry-After"},
+        409: {"description": "client_token reused for another request"},
+        422: {"description": "scene_invalid / limit_exceeded, with JSON paths"},
+    },
+    openapi_extra={
+        "requestBody": {
+            "required": True,
+            "content": {
+                "application/json": {"schema": {"$ref": "#/components/schemas/JobRequestDoc"}}
+            },
+        }
+    },
+)
+async def submit(
+    request: Request, state: State, store: Store, results: Results, runner: Runner, who: Owner
+) -> JSONResponse:
+    """Accepted jobs are committed to SQLite before this answers 202. A scene whose
+    result is already stored is done at once (``cache_hit: true``)."""
+    body = await request.body()
+    req, fmt, scenes, request_hash = await run_in_threadpool(_prepare, state, body)
+    cache_on = state.settings.cache.enabled
+    new = []
+    for sc in scenes:
+        job = NewJob(
+            scene_json=sc.canonical,
+            scene_hash=sc.digest,
+            width=sc.width,
+            height=sc.height,
+            format=fmt,
+            priority=req.priority,
+            name=req.name,
+        )
+        if cache_on:
+            hit = results.find(sc.digest, fmt)
+            if hit is not None and hit.path.is_relative_to(results.results_dir):
+                job.cached_result = str(hit.path.relative_to(results.results_dir))
+                job.cached_stats = hit.stats
+        new.append(job)
+    records, created = await run_in_threadpool(
+        store.submit,
+        new,
+        max_queued=state.settings.jobs.max_queued,
+        owner=who,
+        client_token=req.client_token,
+        request_hash=request_hash,
+    )
+    if created:
+        hits = sum(1 for j in new if j.cached_result is not None)
+        if cache_on:
+            state.metrics.result_cache.labels("hit").inc(hits)
+            state.metrics.result_cache.labels("miss").inc(len(new) - hits)
+        runner.wake()
+    all_hit = bool(records) and all(r.cache_hit for r in records)
+    headers = {"X-Cache": "hit" if all_hit else "miss"}
+    if not created:
+        headers["X-Idempotent-Replay"] = "true"
+    if len(records) == 1:
+        headers["Location"] = f"/v1/jobs/{records[0].id}"
+    return JSONResponse(
+        {"jobs": [r.as_api() for r in records], "ids": [r.id for r in records]},
+        status_code=202,
+        headers=headers,
+    )
+
+
+@router.get("", response_model=JobPage, summary="List jobs (newest first)")
+def list_jobs(
+    store: Store,
+    who: Owner,
+    status: Annotated[
+        list[str] | None,
+        Query(
+            description="filter: one or more of " + ", ".join(STATUSES) + " (repeat or comma list)"
+        ),
+    ] = None,
+    limit: Annotated[int, Query(ge=1, le=500)] = 50,
+    offset: Annotated[int, Query(ge=0)] = 0,
+) -> dict:
+    """A page of the caller's jobs."""
+    wanted = [s.strip() for item in status or [] for s in item.split(",") if s.strip()]
+    bad = [s for s in wanted if s not in STATUSES]
+    if bad:
+        raise RequestValidationError(
+            [
+                {
+                    "loc": ("query", "status"),
+                    "msg": f"unknown status {b!r}: expected one of {', '.join(STATUSES)}",
+                    "type": "value_error",
+                }
+                for b in bad
+            ]
+        )
+    records, total = store.page(owner=who, statuses=wanted, limit=limit, offset=offset)
+    return {"jobs": [r.as_api() for r in records], "total": total, "limit": limit, "offset": offset}
+
+
+@router.get("/{job_id}", response_model=Job, summary="A job's status and progress")
+def get_job(job_id: str, store: Store, who: Owner) -> dict:
+    """Status, progress (tiles done of total), timings, error, links."""
+    return _job_or_404(store, job_id, who).as_api()
+
+
+@router.delete("/{job_id}", response_model=Job, summary="Cancel a queued or running job")
+def cancel_job(job_id: str, state: State, store: Store, runner: Runner, who: Owner) -> dict:
+    """A running job stops between tiles; 409 when it had already finished."""
+    rec, before = store.cancel(job_id, who)
+    if rec is None:
+        raise NotFound(f"no job {job_id!r}")
+    if before in ("done", "failed", "canceled"):
+        raise Conflict(f"job {job_id} is already {before}")
+    if before == "running":
+        runner.cancel(job_id)
+    if before == "queued":  # a running job is counted by the runner when it stops
+        state.metrics.renders.labels("job", "canceled").inc()
+    body = rec.as_api()
+    state.hub.publish(job_id, "done", body)
+    return body
+
+
+def _encoding(rec: JobRecord) -> str:
+    try:
+        return json.loads(rec.scene_json)["image"]["encoding"]
+    except (ValueError, KeyError, TypeError):
+        return "srgb"
+
+
+@router.get(
+    "/{job_id}/image",
+    response_class=Response,
+    responses={**IMAGE_RESPONSES, 409: {"description": "not done (and not ?partial=1)"}},
+    summary="The job's image (or, with ?partial=1, the tiles done so far)",
+)
+async def job_image(
+    job_id: str,
+    request: Request,
+    store: Store,
+    results: Results,
+    runner: Runner,
+    who: Owner,
+    format_: Annotated[str | None, Query(alias="format", description=FORMAT_DOC)] = None,
+    partial: Annotated[bool, Query(description="while running: the tiles done so far")] = False,
+) -> Response:
+    """The finished image in the job's format, or another one (``?format=`` / Accept)."""
+    rec = _job_or_404(store, job_id, who)
+    fmt = negotiate_format(format_, request.headers.get("accept"), default=rec.format)
+    media_type = MEDIA_TYPES[fmt]
+    filename = f"{rec.id}{FORMATS[fmt].extension}"
+    if rec.status != "done":
+        if not partial:
+            raise Conflict(
+                f"job {job_id} is {rec.status}; add ?partial=1 for the tiles done so far"
+            )
+        snap = runner.partial(job_id)
+        if snap is None:
+            image, done, total = (
+                np.zeros((rec.height, rec.width, 3), np.float32),
+                0,
+                rec.tiles_total,
+            )
+        else:
+            image, done, total = snap
+        data = await run_in_threadpool(encode, image, fmt, _encoding(rec))
+        return Response(
+            data,
+            media_type=media_type,
+            headers={
+                "X-Partial": "1",
+                "X-Job-Status": rec.status,
+                "X-Tiles-Done": str(done),
+                "X-Tiles-Total": str(total),
+                "Cache-Control": "no-store",
+                "Content-Disposition": f'inline; filename="{filename}"',
+            },
+        )
+    data = None
+    if fmt == rec.format and rec.result_path:
+        data = await run_in_threadpool(results.read_job_result, rec.result_path)
+    if data is None:
+        linear = await run_in_threadpool(results.linear_image, rec.scene_hash)
+        if linear is None:
+            raise NotFound(f"the result of job {job_id} is no longer stored")
+        data = await run_in_threadpool(encode, linear, fmt, _encoding(rec), rec.stats)
+    headers = stats_headers(rec.stats, "hit" if rec.cache_hit else "miss", rec.scene_hash)
+    headers["Content-Disposition"] = f'inline; filename="{filename}"'
+    headers["X-Job-Status"] = rec.status
+    return Response(data, media_type=media_type, headers=headers)
+
+
+def _sse(name: str, data: dict) -> str:
+    return f"event: {name}\ndata: {json.dumps(data, separators=(',', ':'))}\n\n"
+
+
+@router.get(
+    "/{job_id}/events",
+    response_class=StreamingResponse,
+    responses={200: {"content": {"text/event-stream": {}}}},
+    summary="Server-Sent Events: status, a tile event per finished tile, done",
+)
+async def job_events(job_id: str, state: State, store: Store, who: Owner) -> StreamingResponse:
+    """``status`` (Job) now and on each change, ``tile`` per finished tile, then ``done``
+    (Job, also for failed and canceled) and the stream closes."""
+    _job_or_404(store, job_id, who)
+    sub = state.hub.subscribe(job_id)  # before reading the state again: no change is lost
+
+    async def stream():
+        try:
+            yield "retry: 2000\n\n"
+            rec = store.get(job_id)
+            if rec is None:
+                return
+            yield _sse("status", rec.as_api())
+            if rec.final:
+                yield _sse("done", rec.as_api())
+                return
+            while True:
+                try:
+                    event = await asyncio.wait_for(sub.queue.get(), KEEPALIVE_S)
+                except TimeoutError:
+                    yield ": keepalive\n\n"
+                    continue
+                if event is None:  # server shutting down
+                    return
+                yield _sse(event.name, event.data)
+                if event.name == "done":
+                    return
+        finally:
+            state.hub.unsubscribe(sub)
+
+    return StreamingResponse(
+        stream(),
+        media_type="text/event-stream",
+        headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"},
+    )

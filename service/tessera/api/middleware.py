@@ -1,0 +1,102 @@
+"""Pure ASGI middleware (cheaper than BaseHTTPMiddleware on the hot path).
+
+* :class:`BodyLimit` answers 413 for a body past ``limits.max_body_bytes``:
+  at once when ``Content-Length`` says so, or as soon as a chunked body
+  crosses the limit (the route then sees :class:`~tessera.api.errors.BodyTooLarge`).
+* :class:`RequestMetrics` counts requests by method, route template and status.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from typing import Any
+
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from .errors import BodyTooLarge, error_body
+from .metrics import Metrics
+
+
+class BodyLimit:
+    """Reject request bodies larger than ``max_bytes`` with 413 ``limit_exceeded``."""
+
+    def __init__(self, app: ASGIApp, max_bytes: int):
+        self.app = app
+        self.max_bytes = max_bytes
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        for name, value in scope.get("headers", ()):
+            if name == b"content-length":
+                try:
+                    length = int(value)
+                except ValueError:
+                    length = -1
+                if length > self.max_bytes:
+                    await _send_413(send, self.max_bytes)
+                    return
+                break
+        seen = 0
+
+        async def counted() -> Message:
+            nonlocal seen
+            message = await receive()
+            if message["type"] == "http.request":
+                seen += len(message.get("body", b""))
+                if seen > self.max_bytes:
+                    raise BodyTooLarge(self.max_bytes)
+            return message
+
+        await self.app(scope, counted, send)
+
+
+async def _send_413(send: Send, limit: int) -> None:
+    exc = BodyTooLarge(limit)
+    body = json.dumps(error_body("limit_exceeded", str(exc), exc.errors)).encode()
+    await send(
+        {
+            "type": "http.response.start",
+            "status": 413,
+            "headers": [
+                (b"content-type", b"application/json"),
+                (b"content-length", str(len(body)).encode()),
+                (b"connection", b"close"),
+            ],
+        }
+    )
+    await send({"type": "http.response.body", "body": body})
+
+
+class RequestMetrics:
+    """Count every HTTP request and time it, labelled by the matched route template."""
+
+    def __init__(self, app: ASGIApp, metrics: Metrics):
+        self.app = app
+        self.metrics = metrics
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        status = 500
+        t0 = time.perf_counter()
+
+        async def send_status(message: Message) -> None:
+            nonlocal status
+            if message["type"] == "http.response.start":
+                status = message["status"]
+            await send(message)
+
+        try:
+            await self.app(scope, receive, send_status)
+        finally:
+            route: Any = scope.get("route")
+            template = getattr(route, "path", None)
+            if template is None or template == "":
+                template = "static" if route is not None else "unmatched"
+            self.metrics.observe_request(
+                scope.get("method", "GET"), template, status, time.perf_counter() - t0
+            )

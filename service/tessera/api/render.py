@@ -1,0 +1,99 @@
+"""``POST /v1/render``: a scene in, the image out (synchronously, within a time limit)."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, BackgroundTasks, Depends, Query, Request, Response
+
+from ..imageio import FORMATS, MEDIA_TYPES
+from .deps import Results, State, owner
+from .scenes import accept_scene, load_json, negotiate_format
+
+router = APIRouter(prefix="/v1", tags=["render"], dependencies=[Depends(owner)])
+
+FORMAT_DOC = "output format: " + ", ".join(FORMATS) + " (default: Accept header, then png)"
+
+IMAGE_RESPONSES: dict[int | str, dict] = {
+    200: {
+        "content": {mt: {} for mt in sorted(set(MEDIA_TYPES.values()))},
+        "description": "the image",
+    },
+    400: {"description": "malformed JSON or unknown ?format="},
+    406: {"description": "Accept names no image format this server writes"},
+    413: {"description": "request body too large"},
+    422: {"description": "scene_invalid (with JSON paths) or limit_exceeded"},
+    504: {"description": "render_timeout"},
+}
+
+
+def cache_policy(header: str | None, enabled: bool) -> tuple[bool, bool]:
+    """(read the cache, write the cache) from ``Cache-Control`` (no-cache, no-store)."""
+    if not enabled:
+        return False, False
+    directives = {d.strip().lower() for d in (header or "").split(",")}
+    return "no-cache" not in directives, "no-store" not in directives
+
+
+def stats_headers(stats: dict | None, cache: str, digest: str) -> dict[str, str]:
+    """The contract's render headers (X-Render-Seconds, X-Rays, ..., X-Cache, X-Scene-Hash)."""
+    h = {"X-Cache": cache, "X-Scene-Hash": digest}
+    if stats:
+        h["X-Render-Seconds"] = f"{float(stats.get('render_seconds', 0.0)):.6f}"
+        h["X-Total-Seconds"] = f"{float(stats.get('total_seconds', 0.0)):.6f}"
+        h["X-Rays-Per-Second"] = f"{float(stats.get('rays_per_second', 0.0)):.0f}"
+        h["X-Rays"] = str(int(stats.get("rays", 0)))
+        h["X-Samples"] = str(int(stats.get("samples", 0)))
+        h["X-Features"] = ",".join(stats.get("features") or [])
+        h["X-Features-Skipped"] = ",".join(stats.get("skipped") or [])
+        h["X-Compile-Cache"] = str(stats.get("compile_cache", "miss"))
+        h["X-Devices"] = ",".join(stats.get("devices") or [])
+    return h
+
+
+@router.post(
+    "/render",
+    response_class=Response,
+    responses=IMAGE_RESPONSES,
+    summary="Render a scene and return the image",
+    openapi_extra={
+        "requestBody": {
+            "required": True,
+            "content": {"application/json": {"schema": {"$ref": "#/components/schemas/Scene"}}},
+        }
+    },
+)
+async def render(
+    request: Request,
+    state: State,
+    results: Results,
+    background: BackgroundTasks,
+    format_: Annotated[str | None, Query(alias="format", description=FORMAT_DOC)] = None,
+) -> Response:
+    """Render synchronously. Identical requests may come from the result cache
+    (``X-Cache: hit``); send ``Cache-Control: no-cache`` to force a render and
+    ``no-store`` to keep the result out of the cache."""
+    settings = state.settings
+    fmt = negotiate_format(format_, request.headers.get("accept"))
+    data = load_json(await request.body())
+    accepted = accept_scene(data, settings.limits, settings.texture_dir)
+    read_cache, write_cache = cache_policy(
+        request.headers.get("cache-control"), settings.cache.enabled
+    )
+    media_type = MEDIA_TYPES[fmt]
+    if read_cache:
+        hit = results.find(accepted.digest, fmt)
+        if hit is not None:
+            state.metrics.result_cache.labels("hit").inc()
+            return Response(
+                hit.data,
+                media_type=media_type,
+                headers=stats_headers(hit.stats, "hit", accepted.digest),
+            )
+        state.metrics.result_cache.labels("miss").inc()
+    image, stats = await state.render_sync(accepted.scene, fmt)
+    if write_cache:
+        background.add_task(results.write_cache, accepted.digest, fmt, image, stats)
+    return Response(
+        image, media_type=media_type, headers=stats_headers(stats, "miss", accepted.digest)
+    )

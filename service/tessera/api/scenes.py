@@ -1,0 +1,218 @@
+"""From request bytes to an accepted scene: JSON, validation, server limits, textures, format.
+
+A scene is *accepted* only when it parses, validates, fits every limit of
+``Settings.limits`` and its texture files (if any) are inside the texture
+folder; nothing is rendered or queued before that. Errors carry JSON paths
+(``scenes[2].objects[0].radius``) prefixed by where the scene sat in the body.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from ..cs1230 import convert_cs1230, is_cs1230
+from ..errors import FieldError, LimitError, SceneError
+from ..imageio import parse_format
+from ..jobs.results import canonical_json, scene_hash
+from ..scene import parse_scene
+from ..scene.model import Group, Scene
+from ..scene.textures import load_textures, resolve_inside
+from ..settings import Limits
+from .errors import BadFormat, MalformedJSON
+
+
+@dataclass(frozen=True)
+class AcceptedScene:
+    """A validated scene within limits, with its canonical JSON and content hash."""
+
+    scene: Scene
+    canonical: str
+    digest: str
+
+    @property
+    def width(self) -> int:
+        return self.scene.image.width
+
+    @property
+    def height(self) -> int:
+        return self.scene.image.height
+
+
+def load_json(body: bytes) -> Any:
+    """Parse a request body as JSON (400 ``malformed_json`` when it is not).
+
+    NaN/Infinity literals are let through here so the scene rules reject them by
+    path (422), like every other non-finite number.
+    """
+    if not body.strip():
+        raise MalformedJSON("the request body is empty: send a JSON object")
+    try:
+        return json.loads(body)
+    except UnicodeDecodeError as e:
+        raise MalformedJSON(f"the request body is not UTF-8: {e}") from None
+    except ValueError as e:
+        raise MalformedJSON(f"malformed JSON: {e}") from None
+
+
+def _prefixed(errors: list[FieldError], prefix: str) -> list[FieldError]:
+    if not prefix:
+        return errors
+    out = []
+    for e in errors:
+        path = e.path
+        if not path:
+            path = prefix
+        elif path.startswith("["):
+            path = prefix + path
+        else:
+            path = f"{prefix}.{path}"
+        out.append(FieldError(path, e.message))
+    return out
+
+
+def count_objects(objects: list[Any]) -> int:
+    """Every object of the tree: primitives, groups and their children."""
+    n = 0
+    stack = list(objects)
+    while stack:
+        o = stack.pop()
+        n += 1
+        if isinstance(o, Group):
+            stack.extend(o.children)
+    return n
+
+
+def check_limits(scene: Scene, limits: Limits, prefix: str = "") -> None:
+    """Raise :class:`LimitError` (422 ``limit_exceeded``) naming each limit the scene breaks."""
+    errors: list[FieldError] = []
+    img = scene.image
+    pixels = img.width * img.height
+    if pixels > limits.max_pixels:
+        errors.append(
+            FieldError(
+                "image",
+                f"{img.width} x {img.height} = {pixels} pixels is above this server's limit "
+                f"of {limits.max_pixels}",
+            )
+        )
+    n = count_objects(scene.objects)
+    if n > limits.max_objects:
+        errors.append(
+            FieldError(
+                "objects", f"{n} objects is above this server's limit of {limits.max_objects}"
+            )
+        )
+    samples = img.adaptive.max_samples if img.adaptive is not None else img.samples
+    cost = max(1, img.max_depth) * samples
+    if cost > limits.max_depth_x_samples:
+        errors.append(
+            FieldError(
+                "image.max_depth",
+                f"max(1, max_depth) x samples = {max(1, img.max_depth)} x {samples} = {cost} "
+                f"is above this server's limit of {limits.max_depth_x_samples}",
+            )
+        )
+    if errors:
+        raise LimitError(_prefixed(errors, prefix))
+
+
+def texture_files(scene: Scene, texture_dir: Path | None, prefix: str = "") -> list[Path]:
+    """Decode every texture now (so a bad one is a 422, not a failed job) and return the
+    files of the ``path`` textures, each checked to lie inside ``texture_dir``."""
+    if not scene.textures:
+        return []
+    base = str(texture_dir) if texture_dir is not None else None
+    try:
+        load_textures(scene, texture_dir=base)
+        return [
+            resolve_inside(base, tex.path, f"textures.{name}.path")  # type: ignore[arg-type]
+            for name, tex in scene.textures.items()
+            if tex.path is not None
+        ]
+    except SceneError as e:
+        raise SceneError(_prefixed(e.errors, prefix)) from None
+
+
+def accept_scene(
+    data: Any, limits: Limits, texture_dir: Path | None, prefix: str = ""
+) -> AcceptedScene:
+    """Validate ``data`` (a parsed JSON value; a CS1230 scenefile is converted first),
+    check limits and textures, hash it."""
+    try:
+        if is_cs1230(data):
+            data = convert_cs1230(data)
+        scene = parse_scene(data if isinstance(data, dict | Scene) else _not_object(data))
+    except SceneError as e:
+        raise SceneError(_prefixed(e.errors, prefix)) from None
+    check_limits(scene, limits, prefix)
+    files = texture_files(scene, texture_dir, prefix)
+    canonical = canonical_json(scene)
+    return AcceptedScene(scene, canonical, scene_hash(canonical, files))
+
+
+def _not_object(data: Any) -> Any:
+    raise SceneError([FieldError("", f"a scene must be a JSON object, got {_json_type(data)}")])
+
+
+def _json_type(v: Any) -> str:
+    if isinstance(v, list):
+        return "an array"
+    if isinstance(v, str):
+        return "a string"
+    if isinstance(v, bool):
+        return "a boolean"
+    if isinstance(v, int | float):
+        return "a number"
+    if v is None:
+        return "null"
+    return type(v).__name__
+
+
+# --------------------------------------------------------------------------- formats
+
+
+def _accept_entries(accept: str) -> list[tuple[str, float]]:
+    entries = []
+    for i, part in enumerate(accept.split(",")):
+        media, *params = [p.strip() for p in part.split(";")]
+        if not media:
+            continue
+        q = 1.0
+        for p in params:
+            k, _, v = p.partition("=")
+            if k.strip().lower() == "q":
+                try:
+                    q = float(v)
+                except ValueError:
+                    q = 0.0
+        entries.append((media.lower(), q, i))
+    entries.sort(key=lambda e: (-e[1], e[2]))
+    return [(m, q) for m, q, _ in entries]
+
+
+def negotiate_format(query: str | None, accept: str | None, default: str = "png") -> str:
+    """The output format: ``?format=`` first (400 if unknown), then ``Accept`` (406 if none fits)."""
+    if query is not None:
+        try:
+            return parse_format(query)
+        except ValueError as e:
+            raise BadFormat(str(e), status=400) from None
+    if not accept:
+        return default
+    for media, q in _accept_entries(accept):
+        if q <= 0:
+            continue
+        if media in ("*/*", "image/*"):
+            return default
+        try:
+            return parse_format(media)
+        except ValueError:
+            continue
+    raise BadFormat(
+        f"no image format this server writes is acceptable (Accept: {accept}); "
+        "use image/png, image/jpeg, image/tiff, image/x-exr or image/vnd.radiance",
+        status=406,
+    )

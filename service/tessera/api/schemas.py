@@ -1,0 +1,135 @@
+"""Request and response models of the API (docs/api-contract.md), for validation and /docs.
+
+Scenes inside request bodies are validated by ``tessera.scene.parse_scene``
+(paths like ``scenes[2].objects[0].radius``), not here; these models give the
+envelope and the OpenAPI page.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from ..scene.model import Scene
+
+JobStatus = Literal["queued", "running", "done", "failed", "canceled"]
+
+
+class JobRequest(BaseModel):
+    """``POST /v1/jobs``: one scene or a batch, with options shared by every job."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    scene: dict[str, Any] | None = Field(None, description="one scene (see the Scene schema)")
+    scenes: list[dict[str, Any]] | None = Field(
+        None, min_length=1, description="a batch (e.g. the frames of an animation): one job each"
+    )
+    priority: int = Field(0, ge=-1000, le=1000, description="higher runs first; ties by age")
+    format: str = Field("png", description="png, jpeg, tiff, exr, exr32 or hdr")
+    name: str | None = Field(None, max_length=200, description="a label for people")
+    client_token: str | None = Field(
+        None,
+        min_length=1,
+        max_length=200,
+        description="idempotent submit: the same token and body return the same jobs",
+    )
+
+    @model_validator(mode="after")
+    def _one_of(self) -> JobRequest:
+        if (self.scene is None) == (self.scenes is None):
+            raise ValueError("give exactly one of scene or scenes")
+        return self
+
+
+class JobRequestDoc(JobRequest):
+    """Only for /docs: the same envelope with the scene schema spelt out."""
+
+    scene: Scene | None = None  # type: ignore[assignment]
+    scenes: list[Scene] | None = None  # type: ignore[assignment]
+
+
+class Progress(BaseModel):
+    tiles_done: int
+    tiles_total: int
+
+
+class JobLinks(BaseModel):
+    self: str
+    image: str
+    events: str
+
+
+class Job(BaseModel):
+    """A job as every endpoint returns it."""
+
+    id: str
+    name: str | None
+    batch: str | None
+    index: int
+    status: JobStatus
+    priority: int
+    format: str
+    created_at: str
+    started_at: str | None
+    finished_at: str | None
+    progress: Progress
+    error: str | None
+    stats: dict[str, Any] | None
+    width: int
+    height: int
+    attempts: int = Field(description="times the job was started (retries after a crash count)")
+    cache_hit: bool = Field(description="served from the result cache without rendering")
+    scene_hash: str
+    links: JobLinks
+
+
+class Submitted(BaseModel):
+    """``POST /v1/jobs`` answer (202)."""
+
+    jobs: list[Job]
+    ids: list[str]
+
+
+class JobPage(BaseModel):
+    """``GET /v1/jobs``: a page, newest first."""
+
+    jobs: list[Job]
+    total: int
+    limit: int
+    offset: int
+
+
+class Device(BaseModel):
+    model_config = ConfigDict(extra="allow")
+
+    id: int
+    name: str
+    type: str
+    platform: str
+    healthy: bool
+    error: str | None = None
+    tiles: int = 0
+    busy_seconds: float = 0.0
+    rays: int = 0
+
+
+class Devices(BaseModel):
+    devices: list[Device]
+
+
+class FieldErrorOut(BaseModel):
+    path: str
+    message: str
+
+
+class ErrorDetail(BaseModel):
+    code: str
+    message: str
+    errors: list[FieldErrorOut] = []
+
+
+class ErrorBody(BaseModel):
+    """Every 4xx/5xx."""
+
+    error: ErrorDetail

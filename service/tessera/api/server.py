@@ -1,0 +1,36 @@
+"""Run the app under uvicorn with one worker (the process that owns the devices).
+
+``python -m tessera.api`` does the same as ``tessera serve`` with settings from
+``TESSERA_*`` variables only.
+"""
+
+from __future__ import annotations
+
+import logging
+
+from ..settings import Settings
+
+GRACEFUL_SHUTDOWN_S = 5
+"""Seconds open requests (SSE streams, long renders) get after SIGTERM before they are cut."""
+
+
+def serve(settings: Settings | None = None) -> None:
+    """Serve until SIGINT/SIGTERM: running jobs are stopped between tiles and re-queued."""
+    import uvicorn
+
+    from .app import create_app
+
+    settings = settings or Settings()
+    level = settings.log_level.lower()
+    logging.basicConfig(
+        level=level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s"
+    )
+    uvicorn.run(
+        create_app(settings),
+        host=settings.host,
+        port=settings.port,
+        workers=1,
+        log_level=level,
+        timeout_graceful_shutdown=GRACEFUL_SHUTDOWN_S,
+        access_log=level == "debug",
+    )

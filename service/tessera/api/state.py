@@ -1,0 +1,199 @@
+"""The app's resources, created by ``create_app`` and opened/closed by its lifespan.
+
+Opening order: result folders, the SQLite store (and crash recovery), the job
+runner's threads, then the engine in a background thread (OpenCL contexts and
+kernel builds can take seconds; ``/healthz`` answers meanwhile and ``/readyz``
+says 503 until the engine is open). Closing reverses it: the runner stops and
+re-queues what was running, streams end, the store closes.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import threading
+import time
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
+
+import numpy as np
+
+from .. import __version__
+from ..errors import RenderTimeout
+from ..imageio import encode_image
+from ..jobs import EngineSlot, EventHub, JobRunner, JobStore, ResultStore
+from ..scene.model import Scene
+from ..settings import Settings
+from .errors import Unavailable
+from .metrics import Metrics
+
+log = logging.getLogger("tessera.api")
+
+EngineFactory = Callable[[Settings], Any]
+
+SYNC_PRIORITY = 1_000_000
+"""Engine priority of a synchronous render: an interactive request goes before job tiles."""
+
+
+def default_engine_factory(settings: Settings) -> Any:
+    """Open the OpenCL engine the settings describe (``tessera.engine.Engine``)."""
+    from ..engine import DEFAULT_TILE, Engine
+
+    return Engine(settings.devices, tile_size=settings.tile_size or DEFAULT_TILE)
+
+
+def encode(image: np.ndarray, fmt: str, encoding: str, stats: dict | None = None) -> bytes:
+    """Encode a linear image, carrying a few render facts as file metadata."""
+    meta: dict[str, Any] = {"tessera_version": __version__}
+    if stats:
+        for key in ("render_seconds", "total_seconds", "rays", "samples", "compile_cache"):
+            if key in stats:
+                meta[key] = stats[key]
+    return encode_image(image, fmt, encoding=encoding, metadata=meta)  # type: ignore[arg-type]
+
+
+class AppState:
+    """Everything the routes use, reached through ``deps.py``."""
+
+    def __init__(self, settings: Settings, engine_factory: EngineFactory | None = None):
+        self.settings = settings
+        self.engine_factory = engine_factory or default_engine_factory
+        self.engines = EngineSlot()
+        self.hub = EventHub()
+        self.metrics = Metrics(self._job_counts)
+        self.store: JobStore | None = None
+        self.results: ResultStore | None = None
+        self.runner: JobRunner | None = None
+        self.started_at = time.time()
+        self._sync_pool: ThreadPoolExecutor | None = None
+        self._engine_thread: threading.Thread | None = None
+
+    def _job_counts(self) -> dict[str, int]:
+        return self.store.counts() if self.store is not None else {}
+
+    # ------------------------------------------------------------ lifecycle
+
+    def open(self) -> None:
+        """Open the store (recovering after a crash), start the runner and the engine."""
+        s = self.settings
+        s.data_dir.mkdir(parents=True, exist_ok=True)
+        self.results = ResultStore(s.results_dir, s.cache_dir, cache_max_bytes=s.cache.max_bytes)
+        self.store = JobStore(s.db_path)
+        requeued, failed = self.store.recover(s.jobs.max_attempts)
+        if requeued or failed:
+            log.warning(
+                "recovered after an unclean stop: %d job(s) re-queued, %d failed",
+                len(requeued),
+                len(failed),
+            )
+        self._sync_pool = ThreadPoolExecutor(
+            max_workers=s.limits.max_sync_renders, thread_name_prefix="tessera-sync"
+        )
+        self.runner = JobRunner(
+            store=self.store,
+            results=self.results,
+            engines=self.engines,
+            hub=self.hub,
+            encode=lambda img, fmt, enc: encode(img, fmt, enc),
+            max_running=s.jobs.max_running,
+            max_attempts=s.jobs.max_attempts,
+            progress_interval_s=s.jobs.progress_interval_s,
+            tile_size=s.tile_size,
+            texture_dir=s.texture_dir,
+            observe=self.metrics.observe_render,
+        )
+        self.runner.start()
+        self._engine_thread = threading.Thread(
+            target=self._open_engine, name="tessera-engine-open", daemon=True
+        )
+        self._engine_thread.start()
+
+    def _open_engine(self) -> None:
+        t0 = time.monotonic()
+        try:
+            engine = self.engine_factory(self.settings)
+        except Exception as e:  # no device, no driver: the service stays up and says why
+            log.exception("could not open the render engine")
+            self.engines.fail(f"{type(e).__name__}: {e}")
+            return
+        log.info("render engine open in %.2f s", time.monotonic() - t0)
+        self.engines.set(engine)
+
+    def close(self) -> None:
+        """Stop the runner (re-queueing running jobs), end streams, close the store."""
+        if self.runner is not None:
+            self.runner.stop(timeout=10.0)
+        self.hub.close()
+        if self._sync_pool is not None:
+            self._sync_pool.shutdown(wait=False, cancel_futures=True)
+        engine = self.engines.engine
+        close = getattr(engine, "close", None)
+        if callable(close):
+            try:
+                close()
+            except Exception:
+                log.exception("closing the engine failed")
+        if self.store is not None:
+            self.store.close()
+
+    # ------------------------------------------------------------ rendering
+
+    def engine(self) -> Any:
+        """The open engine, or 503 ``unavailable``."""
+        engine = self.engines.engine
+        if engine is None:
+            if self.engines.error:
+                raise Unavailable(f"no render engine: {self.engines.error}", retry_after=30)
+            raise Unavailable("the render engine is starting", retry_after=2)
+        return engine
+
+    async def render_sync(self, scene: Scene, fmt: str) -> tuple[bytes, dict]:
+        """Render and encode on the sync pool within ``limits.sync_timeout_s`` (504 past it)."""
+        engine = self.engine()
+        assert self._sync_pool is not None
+        cancel = threading.Event()
+        s = self.settings
+
+        def work() -> tuple[bytes, dict]:
+            if cancel.is_set():  # timed out while waiting for a free slot
+                raise RenderTimeout("the render waited past the time limit")
+            result = engine.render(
+                scene,
+                tile_size=s.tile_size,
+                on_tile=None,
+                cancel=cancel,
+                options=None,
+                priority=SYNC_PRIORITY,
+                timeout=max(0.001, deadline - time.monotonic()),
+                texture_dir=str(s.texture_dir) if s.texture_dir else None,
+            )
+            stats = result.stats.as_dict()
+            return encode(result.image, fmt, scene.image.encoding, stats), stats
+
+        timeout = s.limits.sync_timeout_s
+        deadline = time.monotonic() + timeout
+        loop = asyncio.get_running_loop()
+        fut = loop.run_in_executor(self._sync_pool, work)
+        try:
+            # the engine stops itself at the deadline; the margin covers encoding
+            data, stats = await asyncio.wait_for(asyncio.shield(fut), timeout + 5.0)
+        except (TimeoutError, RenderTimeout):
+            cancel.set()
+            fut.add_done_callback(_swallow)
+            self.metrics.observe_render("sync", "timeout", None)
+            raise RenderTimeout(
+                f"the render took longer than this server's limit of {timeout:g} s "
+                "(use POST /v1/jobs for long renders)"
+            ) from None
+        except Exception:
+            self.metrics.observe_render("sync", "failed", None)
+            raise
+        self.metrics.observe_render("sync", "done", stats)
+        return data, stats
+
+
+def _swallow(fut: asyncio.Future) -> None:
+    """Retrieve the exception of an abandoned render so asyncio does not log it."""
+    if not fut.cancelled():
+        fut.exception()

@@ -1,0 +1,322 @@
+"""The job runner: a bounded number of worker threads that render queued jobs.
+
+Each worker claims the next job from the store (priority, then submission
+order), renders it with ``engine.render`` in its own thread, and on every tile:
+
+* copies the tile into the job's partial image (``GET /v1/jobs/{id}/image?partial=1``),
+* publishes a ``tile`` event (SSE),
+* writes progress to SQLite at most every ``jobs.progress_interval_s``.
+
+Cancellation sets the job's ``threading.Event``; the engine stops between tiles.
+At shutdown running jobs are stopped the same way and put back in the queue,
+so the next start finishes them (as it does after a crash, via ``store.recover``).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from ..errors import DeviceError, NoDeviceError, RenderCanceled, TesseraError
+from ..scene import parse_scene
+from ..scene.model import Scene
+from .events import EventHub
+from .results import ResultStore
+from .store import JobRecord, JobStore
+
+log = logging.getLogger("tessera.jobs")
+
+
+class Engine(Protocol):
+    """What the service needs of ``tessera.engine.Engine``."""
+
+    def render(self, scene: Scene, **kwargs: Any) -> Any: ...  # -> RenderResult
+
+    def devices(self) -> list[dict]: ...
+
+
+Encoder = Callable[[np.ndarray, str, str], bytes]  # (linear image, format, encoding) -> bytes
+RenderObserver = Callable[[str, str, dict | None], None]  # (kind, status, stats)
+
+
+class EngineSlot:
+    """The engine, opened in the background at start-up; users wait for it."""
+
+    def __init__(self) -> None:
+        self._ready = threading.Event()
+        self.engine: Engine | None = None
+        self.error: str | None = None
+
+    def set(self, engine: Engine) -> None:
+        """The engine is open."""
+        self.engine = engine
+        self._ready.set()
+
+    def fail(self, error: str) -> None:
+        """Opening the engine failed (no device): renders answer 503."""
+        self.error = error
+        self._ready.set()
+
+    @property
+    def ready(self) -> bool:
+        """True once opening finished (successfully or not)."""
+        return self._ready.is_set()
+
+    def wait(self, timeout: float | None = None) -> Engine | None:
+        """The engine, once open; None on timeout or failure."""
+        self._ready.wait(timeout)
+        return self.engine
+
+
+@dataclass(eq=False)
+class RunningJob:
+    """A job being rendered: its cancel switch, its partial image, its progress."""
+
+    record: JobRecord
+    cancel: threading.Event = field(default_factory=threading.Event)
+    shutdown: bool = False  # canceled because the server stops: re-queue, don't cancel
+    image: np.ndarray | None = None
+    tiles_done: int = 0
+    tiles_total: int = 0
+    last_write: float = 0.0
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+
+class JobRunner:
+    """Worker threads that take queued jobs from the store and render them."""
+
+    def __init__(
+        self,
+        *,
+        store: JobStore,
+        results: ResultStore,
+        engines: EngineSlot,
+        hub: EventHub,
+        encode: Encoder,
+        max_running: int,
+        max_attempts: int,
+        progress_interval_s: float,
+        tile_size: int | None = None,
+        texture_dir: Path | None = None,
+        observe: RenderObserver | None = None,
+    ):
+        self.store = store
+        self.results = results
+        self.engines = engines
+        self.hub = hub
+        self.encode = encode
+        self.max_running = max_running
+        self.max_attempts = max_attempts
+        self.progress_interval_s = progress_interval_s
+        self.tile_size = tile_size
+        self.texture_dir = texture_dir
+        self.observe = observe
+        self._wake = threading.Condition()
+        self._stopping = False
+        self._threads: list[threading.Thread] = []
+        self._running: dict[str, RunningJob] = {}
+        self._running_lock = threading.Lock()
+
+    # ------------------------------------------------------------ control
+
+    def start(self) -> None:
+        """Start the worker threads."""
+        for i in range(self.max_running):
+            t = threading.Thread(target=self._worker, name=f"tessera-job-{i}", daemon=True)
+            t.start()
+            self._threads.append(t)
+
+    def wake(self) -> None:
+        """A job was queued: let an idle worker look."""
+        with self._wake:
+            self._wake.notify_all()
+
+    def stop(self, timeout: float = 10.0) -> None:
+        """Stop taking jobs; stop running ones between tiles and put them back in the queue."""
+        with self._wake:
+            self._stopping = True
+            self._wake.notify_all()
+        with self._running_lock:
+            for rj in self._running.values():
+                rj.shutdown = True
+                rj.cancel.set()
+        deadline = time.monotonic() + timeout
+        for t in self._threads:
+            t.join(max(0.0, deadline - time.monotonic()))
+
+    def cancel(self, job_id: str) -> bool:
+        """Stop a running job (the store already says 'canceled'); False if not running here."""
+        with self._running_lock:
+            rj = self._running.get(job_id)
+        if rj is None:
+            return False
+        rj.cancel.set()
+        return True
+
+    def running_ids(self) -> list[str]:
+        """Ids of the jobs rendering now."""
+        with self._running_lock:
+            return list(self._running)
+
+    def partial(self, job_id: str) -> tuple[np.ndarray, int, int] | None:
+        """A copy of a running job's image so far, with tiles done and total."""
+        with self._running_lock:
+            rj = self._running.get(job_id)
+        if rj is None:
+            return None
+        with rj.lock:
+            if rj.image is None:
+                return None
+            return rj.image.copy(), rj.tiles_done, rj.tiles_total
+
+    # ------------------------------------------------------------ workers
+
+    def _worker(self) -> None:
+        while True:
+            with self._wake:
+                if self._stopping:
+                    return
+            engine = self.engines.wait(timeout=1.0)
+            if engine is None:
+                if self.engines.ready:  # opening failed: jobs wait for a restart
+                    with self._wake:
+                        self._wake.wait(5.0)
+                continue
+            with self._wake:
+                if self._stopping:
+                    return
+                job = self.store.claim_next()
+                if job is None:
+                    self._wake.wait(1.0)
+                    continue
+            try:
+                self._run(engine, job)
+            except Exception:  # never let a worker die; the job is marked failed
+                log.exception("job %s crashed the runner", job.id)
+                self.store.finish(job.id, "failed", error="internal error in the job runner")
+                self._publish_final(job.id)
+
+    def _publish_final(self, job_id: str) -> None:
+        rec = self.store.get(job_id)
+        if rec is not None:
+            self.hub.publish(job_id, "done" if rec.final else "status", rec.as_api())
+
+    def _run(self, engine: Engine, job: JobRecord) -> None:
+        rj = RunningJob(job)
+        with self._running_lock:
+            self._running[job.id] = rj
+        try:
+            self.hub.publish(job.id, "status", job.as_api())
+            self._render(engine, rj)
+        finally:
+            with self._running_lock:
+                self._running.pop(job.id, None)
+            self._publish_final(job.id)
+
+    def _on_tile(self, rj: RunningJob, tr: Any) -> None:
+        """Engine callback (any render thread): partial image, SSE event, throttled progress."""
+        t = tr.tile
+        with rj.lock:
+            if rj.image is not None:
+                rj.image[t.y : t.y + t.h, t.x : t.x + t.w] = tr.pixels
+            rj.tiles_done = max(rj.tiles_done, tr.tiles_done)
+            rj.tiles_total = tr.tiles_total
+            now = time.monotonic()
+            write = now - rj.last_write >= self.progress_interval_s
+            if write:
+                rj.last_write = now
+            done, total = rj.tiles_done, rj.tiles_total
+        self.hub.publish(
+            rj.record.id,
+            "tile",
+            {
+                "x": t.x,
+                "y": t.y,
+                "w": t.w,
+                "h": t.h,
+                "tiles_done": done,
+                "tiles_total": total,
+                "device": tr.device,
+            },
+        )
+        if write:
+            self.store.update_progress(rj.record.id, done, total)
+
+    def _render(self, engine: Engine, rj: RunningJob) -> None:
+        job = rj.record
+        try:
+            scene = parse_scene(job.scene_json)
+        except TesseraError as e:
+            self.store.finish(job.id, "failed", error=str(e))
+            return
+        rj.image = np.zeros((job.height, job.width, 3), dtype=np.float32)
+        t0 = time.monotonic()
+        try:
+            result = engine.render(
+                scene,
+                tile_size=self.tile_size,
+                on_tile=lambda tr: self._on_tile(rj, tr),
+                cancel=rj.cancel,
+                options=None,
+                priority=job.priority,
+                texture_dir=str(self.texture_dir) if self.texture_dir else None,
+            )
+        except RenderCanceled:
+            self._stopped(rj)
+            return
+        except (DeviceError, NoDeviceError) as e:
+            if rj.cancel.is_set():
+                self._stopped(rj)
+            elif job.attempts < self.max_attempts:
+                log.warning("job %s: device error, re-queued: %s", job.id, e)
+                self.store.requeue(job.id, error=f"retrying after a device error: {e}")
+                self.wake()
+            else:
+                self.store.finish(job.id, "failed", error=f"device error: {e}")
+                self._observe("failed", None)
+            return
+        except TesseraError as e:
+            self.store.finish(job.id, "failed", error=str(e))
+            self._observe("failed", None)
+            return
+        except Exception as e:
+            log.exception("job %s failed", job.id)
+            self.store.finish(job.id, "failed", error=f"internal error: {type(e).__name__}: {e}")
+            self._observe("failed", None)
+            return
+        if rj.cancel.is_set():  # canceled after the last tile: the request wins
+            self._stopped(rj)
+            return
+        stats = result.stats.as_dict()
+        stats.setdefault("wall_seconds", time.monotonic() - t0)
+        data = self.encode(result.image, job.format, scene.image.encoding)
+        rel = self.results.write_job_result(job.scene_hash, job.format, data, result.image, stats)
+        with rj.lock:
+            rj.image = np.asarray(result.image, dtype=np.float32)
+        total = result.stats.tiles or rj.tiles_total
+        self.store.finish(
+            job.id, "done", stats=stats, result_path=rel, tiles_done=total, tiles_total=total
+        )
+        self._observe("done", stats)
+
+    def _stopped(self, rj: RunningJob) -> None:
+        """The render stopped on its cancel switch: re-queue (shutdown) or confirm canceled."""
+        if rj.shutdown:
+            self.store.requeue(rj.record.id)
+        else:
+            self.store.finish(rj.record.id, "canceled", error="canceled by request")
+            self._observe("canceled", None)
+
+    def _observe(self, status: str, stats: dict | None) -> None:
+        if self.observe is not None:
+            try:
+                self.observe("job", status, stats)
+            except Exception:
+                log.exception("metrics observer failed")
