@@ -201,3 +201,22 @@ def test_reintersect_from_offset_points(shape):
         # grazing a rim, which random directions practically never do)
         dist = t_in * np.linalg.norm(w, axis=1)
         assert (dist > 100 * SPAWN_EPS * np.maximum(1, np.linalg.norm(p, axis=1))).all()
+
+
+def test_bounding_sphere_culling_is_conservative():
+    """The tracer's culled nearest hit equals the brute-force minimum over all primitives."""
+    from tessera.reference import ReferenceTracer
+
+    rng = np.random.default_rng(3)
+    objs = [{**s, "transform": random_transform(rng)} for s in CONVEX for _ in range(3)]
+    objs = [{**o, "transform": o["transform"][:2] + [{"translate": (rng.normal(size=3) * 3).tolist()}]} for o in objs]
+    sc = scene_with(objs + [{"type": "plane", "point": [0, -30, 0]}])
+    tracer = ReferenceTracer(sc)
+    o = rng.normal(size=(4000, 3)) * 8
+    d = rng.normal(size=(4000, 3))
+    t, k, n, _ = tracer.intersect(o, d)
+    brute = np.stack([p.intersect(o, d)[0] for p in tracer.prims], axis=1)
+    np.testing.assert_array_equal(t, brute.min(axis=1))
+    hit = np.isfinite(t)
+    assert hit.sum() > 1000
+    np.testing.assert_array_equal(k[hit], brute[hit].argmin(axis=1))

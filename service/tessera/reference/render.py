@@ -58,6 +58,17 @@ def _normalize(v: np.ndarray) -> np.ndarray:
     return v / np.sqrt(_dot(v, v))[:, None]
 
 
+def _apply(m: np.ndarray, x: np.ndarray, shift: np.ndarray | None = None) -> np.ndarray:
+    """Rows ``x`` (n, 3) times ``m.T`` (+ shift), column by column (NumPy's small-matrix
+    matmul is an order of magnitude slower than this on (n, 3) x (3, 3))."""
+    out = np.empty_like(x)
+    for i in range(3):
+        out[:, i] = x[:, 0] * m[i, 0] + x[:, 1] * m[i, 1] + x[:, 2] * m[i, 2]
+        if shift is not None:
+            out[:, i] += shift[i]
+    return out
+
+
 # --------------------------------------------------------------------------- scene flattening
 
 
@@ -73,29 +84,68 @@ class Primitive:
     closed: bool = field(init=False)
     identity: bool = field(init=False)
 
+    bound: tuple[np.ndarray, float] | None = field(init=False)  # world bounding sphere
+
     def __post_init__(self) -> None:
         self.matrix = np.asarray(self.matrix, dtype=np.float64)
         self.inverse = np.linalg.inv(self.matrix)
         self.closed = is_closed(self.kind, self.params)
         self.identity = bool(np.array_equal(self.matrix, np.eye(4)))
+        self.bound = self._bounding_sphere()
+
+    def _bounding_sphere(self) -> tuple[np.ndarray, float] | None:
+        """A world sphere containing the shape (None for the infinite plane): the
+        object-space sphere mapped by the matrix, radius times its largest stretch."""
+        p = self.params
+        if self.kind == "sphere":
+            c, r = np.asarray(p["center"], dtype=np.float64), float(p["radius"])
+        elif self.kind == "box":
+            lo, hi = np.asarray(p["min"], dtype=np.float64), np.asarray(p["max"], dtype=np.float64)
+            c, r = (lo + hi) / 2, float(np.linalg.norm(hi - lo)) / 2
+        elif self.kind in ("cylinder", "cone"):
+            half = (p["y1"] - p["y0"]) / 2
+            c, r = np.array([0.0, p["y0"] + half, 0.0]), math.hypot(p["radius"], half)
+        else:
+            return None
+        centre = self.matrix[:3, :3] @ c + self.matrix[:3, 3]
+        return centre, r * float(np.linalg.norm(self.matrix[:3, :3], 2))
+
+    def candidates(self, o: np.ndarray, d: np.ndarray) -> np.ndarray | None:
+        """Indices of the rays that may hit the shape at t > 0 (None: all of them).
+
+        Conservative culling by the bounding sphere, padded by 1e-6 of its radius plus
+        1e-9 of the distance to its centre, far above the rounding of this test.
+        """
+        if self.bound is None:
+            return None
+        centre, radius = self.bound
+        f = o - centre
+        a = _dot(d, d)
+        b = _dot(f, d)
+        ff = _dot(f, f)
+        pad = radius * (1 + 1e-6) + 1e-9 * np.sqrt(ff)
+        # Closest approach of the line to the centre: |f|^2 - b^2 / a.
+        closest2 = ff - b * b / a
+        ok = (ff <= pad * pad) | ((b < 0) & (closest2 <= pad * pad))
+        return np.nonzero(ok)[0]
 
     def to_object(self, o: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Ray into object space by the inverse matrix; d is not renormalised (t is kept)."""
         if self.identity:
             return o, d
         a = self.inverse[:3, :3]
-        return o @ a.T + self.inverse[:3, 3], d @ a.T
+        return _apply(a, o, self.inverse[:3, 3]), _apply(a, d)
 
     def point_to_object(self, p: np.ndarray) -> np.ndarray:
         if self.identity:
             return p
-        return p @ self.inverse[:3, :3].T + self.inverse[:3, 3]
+        return _apply(self.inverse[:3, :3], p, self.inverse[:3, 3])
 
     def normal_to_world(self, n: np.ndarray) -> np.ndarray:
         """Object normals to unit world normals by the inverse transpose."""
         if self.identity:
             return n
-        return _normalize(n @ self.inverse[:3, :3])
+        return _normalize(_apply(self.inverse[:3, :3].T, n))
 
     def intersect(self, origins, dirs, t_min: float = 0.0):
         """World-space nearest hit: ``(t, unit world normal, part)``."""
@@ -265,15 +315,22 @@ class ReferenceTracer:
         best_n = np.zeros((n, 3))
         best_part = np.zeros(n, dtype=np.int8)
         for k, prim in enumerate(self.prims):
-            oo, dd = prim.to_object(o, d)
-            t, nobj, part = intersect_shape_parts(prim.kind, prim.params, oo, dd, 0.0)
-            idx = np.nonzero(t < best_t)[0]
-            if len(idx) == 0:
+            cand = prim.candidates(o, d)
+            if cand is None:
+                oo, dd = prim.to_object(o, d)
+            elif len(cand) == 0:
                 continue
-            best_t[idx] = t[idx]
+            else:
+                oo, dd = prim.to_object(o[cand], d[cand])
+            t, nobj, part = intersect_shape_parts(prim.kind, prim.params, oo, dd, 0.0)
+            rows = np.nonzero(t < (best_t if cand is None else best_t[cand]))[0]
+            if len(rows) == 0:
+                continue
+            idx = rows if cand is None else cand[rows]
+            best_t[idx] = t[rows]
             best_k[idx] = k
-            best_n[idx] = prim.normal_to_world(nobj[idx])
-            best_part[idx] = part[idx]
+            best_n[idx] = prim.normal_to_world(nobj[rows])
+            best_part[idx] = part[rows]
         return best_t, best_k, best_n, best_part
 
     def occluded(self, o: np.ndarray, d: np.ndarray, t_max: np.ndarray) -> np.ndarray:
@@ -283,6 +340,11 @@ class ReferenceTracer:
             idx = np.nonzero(~occ)[0]
             if len(idx) == 0:
                 break
+            cand = prim.candidates(o[idx], d[idx])
+            if cand is not None:
+                idx = idx[cand]
+                if len(idx) == 0:
+                    continue
             oo, dd = prim.to_object(o[idx], d[idx])
             t, _, _ = intersect_shape_parts(prim.kind, prim.params, oo, dd, 0.0)
             occ[idx[t < t_max[idx]]] = True
