@@ -330,6 +330,7 @@ class _Context:
     """What primitives and lights need while the tree is parsed."""
 
     err: _Errors
+    kd: float
     ks: float
     kt: float
     stage: dict[str, Any]
@@ -482,7 +483,7 @@ def _parse_primitive(prim: dict, path: str, ctx: _Context) -> dict | None:
 
     # The course's material starts all zero with diffuse [1, 1, 1].
     mat: dict[str, Any] = {
-        "diffuse": [1.0, 1.0, 1.0],
+        "diffuse": [ctx.kd, ctx.kd, ctx.kd],
         "ambient": [0.0, 0.0, 0.0],
         "specular": [0.0, 0.0, 0.0],
         "shininess": 0.0,
@@ -490,13 +491,15 @@ def _parse_primitive(prim: dict, path: str, ctx: _Context) -> dict | None:
         "transparent": [0.0, 0.0, 0.0],
     }
     ok = True
-    for key in ("diffuse", "ambient", "specular"):
+    for key in ("ambient", "specular"):
         if key in prim:
             c = _color(prim, key, path, err)
             ok = ok and c is not None
             mat[key] = c
-    # Reflected rays are weighted by ks * O_r, refracted ones by kt * O_t.
-    for key, k in (("reflective", ctx.ks), ("transparent", ctx.kt)):
+    # The course weights the untextured diffuse colour by kd, the texel not
+    # (kd is folded into O_d and the scene's kd is 1); reflected rays by
+    # ks * O_r, refracted ones by kt * O_t.
+    for key, k in (("diffuse", ctx.kd), ("reflective", ctx.ks), ("transparent", ctx.kt)):
         if key in prim:
             c = _color(prim, key, path, err)
             ok = ok and c is not None
@@ -681,7 +684,7 @@ def convert_cs1230(
     textures: dict[str, dict] = {}
     resolve = _texture_resolver(base_dir, embed_textures, relative_to, err)
 
-    ctx = _Context(err, ks, kt, settings, textures, {}, resolve)
+    ctx = _Context(err, kd, ks, kt, settings, textures, {}, resolve)
 
     # templateGroups: parsed in order; each sees the ones before it -------
     for i, t in enumerate(_array(data, "templateGroups", "", err)):
@@ -737,7 +740,7 @@ def convert_cs1230(
             "encoding": "linear",
         },
         "ambient": [1.0, 1.0, 1.0],
-        "coefficients": {"ka": ka, "kd": kd, "ks": ks},
+        "coefficients": {"ka": ka, "kd": 1.0, "ks": ks},  # kd is in each diffuse colour
         "lights": lights,
         "objects": objects,
     }

@@ -1,0 +1,375 @@
+"""Conformance with the CS1230 course's reference images: discovery, rendering, comparison.
+
+The course's scenefiles and the images its solution rendered live in
+``../shared/conformance/cs1230/`` next to the repository (never copied into
+it): ``<stage>/required/[<topic>/]<scene>.json`` with the image at
+``<stage>/required_outputs/[<topic>/]<scene>.png``.  Each scene is imported
+with the settings of its stage (:mod:`tessera.cs1230.importer`), rendered and
+compared with its image in 8-bit: a pixel is *off* when one of its channels
+differs by more than :data:`TOLERANCE` (2/255); the report gives the fraction
+of pixels off and the mean absolute difference (in 1/255) per scene.
+
+Two renderers:
+
+* ``kernels``: ``tessera.render.render`` (OpenCL) at the full 1024 x 768;
+* ``reference``: the float64 NumPy renderer (``tessera.reference``), at full
+  resolution but only on every ``row_step``-th row of the image, so it costs
+  a fraction of a full render while every compared pixel is exactly the pixel
+  of the course's image (same film position, same ray; no resampling, edges
+  included).
+
+A smaller ``size`` (1024/k x 768/k) renders k x k samples per pixel on the
+grid of the k x k full-resolution pixel centres it covers and compares with
+the reference image averaged over those pixels: the same rays, so the
+comparison stays fair at edges (the reference renderer clamps and quantises
+each sample as the course did before averaging; the kernels can only average).
+
+    python -m tessera.cs1230.conformance [--renderer reference|kernels] [--size WxH]
+        [--row-step N] [--scene SUBSTRING] [--out DIR] [--data DIR]
+
+prints the per-scene table (and writes ours / reference / diff images to
+``--out``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..scene.model import Scene
+from .importer import DEFAULT_HEIGHT, DEFAULT_WIDTH
+from .load import load_any_scene
+
+TOLERANCE = 2  # 8-bit levels: a pixel is "off" when a channel differs by more than this
+MAX_FRACTION_OFF = 0.01  # the bound of the issue: at most 1% of the pixels off, per scene
+STAGE_NAMES = ("intersect", "illuminate")
+ENV_DATA_DIR = "TESSERA_CS1230_DIR"
+
+
+def default_data_dir() -> Path:
+    """``$TESSERA_CS1230_DIR``, else ``<repository>/../shared/conformance/cs1230``."""
+    env = os.environ.get(ENV_DATA_DIR)
+    if env:
+        return Path(env)
+    repo_root = Path(__file__).resolve().parents[3]  # service/tessera/cs1230/conformance.py
+    return repo_root.parent / "shared" / "conformance" / "cs1230"
+
+
+@dataclass(frozen=True)
+class Case:
+    """One course scene and the image the course rendered of it."""
+
+    stage: str
+    name: str  # e.g. "texture_tests/texture_cube" or "unit_cube"
+    scene_path: Path
+    image_path: Path
+
+    @property
+    def id(self) -> str:
+        return f"{self.stage}/{self.name}"
+
+
+def discover(data_dir: str | Path | None = None) -> list[Case]:
+    """Every scene under ``<stage>/required`` that has its reference image, in a stable order."""
+    root = Path(data_dir) if data_dir is not None else default_data_dir()
+    cases: list[Case] = []
+    for stage in STAGE_NAMES:
+        scenes = root / stage / "required"
+        outputs = root / stage / "required_outputs"
+        for path in sorted(scenes.rglob("*.json")):
+            rel = path.relative_to(scenes).with_suffix("")
+            image = outputs / rel.with_suffix(".png")
+            if not image.is_file():  # the intersect stage keeps its images in one folder
+                image = outputs / (rel.name + ".png")
+            if image.is_file():
+                cases.append(Case(stage, rel.as_posix(), path, image))
+    return cases
+
+
+def load_case(case: Case, *, width: int = DEFAULT_WIDTH, height: int = DEFAULT_HEIGHT) -> Scene:
+    """The case's scene, imported with its stage's settings (textures embedded)."""
+    data = json.loads(case.scene_path.read_text())
+    return load_any_scene(
+        data, base_dir=case.scene_path.parent, stage=case.stage, width=width, height=height
+    )
+
+
+def read_image_u8(path: str | Path) -> np.ndarray:
+    """An 8-bit image as uint8 (H, W, 3) (OpenImageIO; alpha dropped, grey expanded)."""
+    import OpenImageIO as oiio
+
+    buf = oiio.ImageBuf(str(path))
+    if buf.has_error:
+        raise OSError(f"cannot read {path}: {buf.geterror()}")
+    px = np.asarray(buf.get_pixels(oiio.UINT8))
+    if px.ndim == 2:
+        px = px[:, :, None]
+    if px.shape[2] < 3:
+        px = np.repeat(px[:, :, :1], 3, axis=2)
+    return np.ascontiguousarray(px[:, :, :3])
+
+
+def write_image_u8(path: str | Path, pixels: np.ndarray) -> None:
+    """Write uint8 (H, W, 3) pixels (PNG by the file's suffix)."""
+    import OpenImageIO as oiio
+
+    px = np.ascontiguousarray(pixels, dtype=np.uint8)
+    out = oiio.ImageOutput.create(str(path))
+    if out is None:
+        raise OSError(f"cannot write {path}: {oiio.geterror()}")
+    out.open(str(path), oiio.ImageSpec(px.shape[1], px.shape[0], px.shape[2], "uint8"))
+    out.write_image(px)
+    out.close()
+
+
+def to_u8(linear: np.ndarray) -> np.ndarray:
+    """Linear radiance -> 8-bit as the course (and Tessera's ``encoding: linear``) stores it."""
+    return np.round(np.clip(np.asarray(linear, dtype=np.float64), 0.0, 1.0) * 255.0).astype(
+        np.uint8
+    )
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """How far one rendering is from its reference image (both 8-bit)."""
+
+    pixels: int
+    off: int  # pixels with a channel off by more than TOLERANCE levels
+    mean_abs: float  # mean absolute difference over all channels, in 1/255
+    max_abs: int
+
+    @property
+    def fraction_off(self) -> float:
+        return self.off / self.pixels if self.pixels else 0.0
+
+
+def compare(ours: np.ndarray, reference: np.ndarray, tolerance: float = TOLERANCE) -> Comparison:
+    """Compare two (…, 3) images given in 8-bit levels (integer or averaged float)."""
+    a = np.asarray(ours, dtype=np.float64)
+    b = np.asarray(reference, dtype=np.float64)
+    if a.shape != b.shape:
+        raise ValueError(f"image shapes differ: {a.shape} vs {b.shape}")
+    diff = np.abs(a - b)
+    per_pixel = diff.reshape(-1, 3).max(axis=1)
+    return Comparison(
+        pixels=len(per_pixel),
+        off=int(np.count_nonzero(per_pixel > tolerance + 1e-9)),
+        mean_abs=float(diff.mean()),
+        max_abs=int(np.ceil(diff.max() - 1e-9)) if diff.size else 0,
+    )
+
+
+def diff_image(ours: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """A picture of the difference: black where within tolerance, |diff| x 8 elsewhere."""
+    d = np.abs(np.asarray(ours, dtype=np.float64) - np.asarray(reference, dtype=np.float64))
+    d = np.where(d.max(axis=-1, keepdims=True) > TOLERANCE, d * 8.0, 0.0)
+    return np.clip(np.round(d), 0, 255).astype(np.uint8)
+
+
+# --------------------------------------------------------------------------- renderers
+
+
+def _factor(width: int, height: int, full_w: int, full_h: int) -> int:
+    """k with (width, height) = (full_w / k, full_h / k); ValueError otherwise."""
+    if full_w % width or full_h % height or full_w // width != full_h // height:
+        raise ValueError(
+            f"size {width}x{height} must be the reference size {full_w}x{full_h} divided by an integer"
+        )
+    return full_w // width
+
+
+def downsample(image: np.ndarray, k: int) -> np.ndarray:
+    """Average k x k pixel blocks (float)."""
+    if k == 1:
+        return np.asarray(image, dtype=np.float64)
+    h, w, c = image.shape
+    return np.asarray(image, dtype=np.float64).reshape(h // k, k, w // k, k, c).mean(axis=(1, 3))
+
+
+def render_reference_rows(scene: Scene, rows: np.ndarray, k: int = 1) -> np.ndarray:
+    """Reference-renderer pixels of the given rows of a (width, height) = scene.image render.
+
+    Each pixel takes k x k samples on the grid ((i + 0.5)/k, (j + 0.5)/k); each
+    sample is clamped and quantised to 8 bits before the average, as if the
+    course's full-resolution image had been averaged.  Returns float (len(rows), W, 3)
+    in 8-bit levels.
+    """
+    from ..reference import ReferenceTracer, camera_rays
+
+    w, h = scene.image.width, scene.image.height
+    tracer = ReferenceTracer(scene)
+    g = (np.arange(k) + 0.5) / k
+    sx, sy = (a.ravel() for a in np.meshgrid(g, g, indexing="xy"))
+    out = np.zeros((len(rows), w, 3))
+    chunk = max(1, (1 << 17) // (w * k * k))
+    for start in range(0, len(rows), chunk):
+        rr = np.asarray(rows[start : start + chunk])
+        x = np.broadcast_to(np.arange(w)[None, :, None], (len(rr), w, k * k)) + sx
+        y = np.broadcast_to(rr[:, None, None], (len(rr), w, k * k)) + sy
+        o, d = camera_rays(scene, w, h, x, y)
+        rad = tracer.trace(o, d, 0).reshape(len(rr), w, k * k, 3)
+        out[start : start + len(rr)] = to_u8(rad).astype(np.float64).mean(axis=2)
+    return out
+
+
+@dataclass
+class Result:
+    """One case rendered and compared."""
+
+    case: Case
+    comparison: Comparison | None
+    seconds: float
+    error: str | None = None
+    ours: np.ndarray | None = None  # 8-bit levels, the compared pixels
+    reference: np.ndarray | None = None
+
+
+def run_case(
+    case: Case,
+    renderer: str = "reference",
+    *,
+    size: tuple[int, int] | None = None,
+    row_step: int = 1,
+) -> Result:
+    """Render one case with ``renderer`` ("reference" or "kernels") and compare it."""
+    ref_full = read_image_u8(case.image_path)
+    full_h, full_w = ref_full.shape[:2]
+    width, height = size if size is not None else (full_w, full_h)
+    k = _factor(width, height, full_w, full_h)
+    ref = downsample(ref_full, k)
+    t0 = time.perf_counter()
+    try:
+        scene = load_case(case, width=width, height=height)
+        if renderer == "reference":
+            rows = np.arange(0, height, max(1, row_step))
+            ours = render_reference_rows(scene, rows, k)
+            ref = ref[rows]
+        elif renderer == "kernels":
+            from ..render import render
+
+            if k > 1:
+                scene = scene.model_copy(
+                    update={"image": scene.image.model_copy(update={"samples": k * k})}
+                )
+            image = render(scene).image
+            ours = to_u8(image).astype(np.float64)
+        else:
+            raise ValueError(f"unknown renderer {renderer!r} (reference or kernels)")
+    except Exception as e:  # a failed render is a row of the report, not the end of it
+        return Result(case, None, time.perf_counter() - t0, f"{type(e).__name__}: {e}")
+    seconds = time.perf_counter() - t0
+    return Result(case, compare(ours, ref), seconds, ours=ours, reference=ref)
+
+
+def run(
+    cases: Iterable[Case],
+    renderer: str = "reference",
+    *,
+    size: tuple[int, int] | None = None,
+    row_step: int = 1,
+    on_result: Callable[[Result], None] | None = None,
+) -> list[Result]:
+    """:func:`run_case` over ``cases``."""
+    results = []
+    for case in cases:
+        r = run_case(case, renderer, size=size, row_step=row_step)
+        if on_result is not None:
+            on_result(r)
+        results.append(r)
+    return results
+
+
+def format_row(r: Result) -> str:
+    """One line of the table: scene, % pixels off, mean abs diff, max, seconds."""
+    if r.comparison is None:
+        return f"| {r.case.id} | error | | | {r.seconds:.1f} | {r.error} |"
+    c = r.comparison
+    verdict = "ok" if c.fraction_off <= MAX_FRACTION_OFF else "FAIL"
+    return (
+        f"| {r.case.id} | {100 * c.fraction_off:.3f} | {c.mean_abs:.3f} | {c.max_abs} "
+        f"| {r.seconds:.1f} | {verdict} |"
+    )
+
+
+TABLE_HEADER = (
+    "| scene | % pixels > 2/255 | mean abs diff (1/255) | max diff | seconds | |\n"
+    "|---|---:|---:|---:|---:|---|"
+)
+
+
+def save_images(r: Result, out_dir: str | Path) -> None:
+    """Write ours / reference / diff of one result (8-bit PNGs) under ``out_dir``."""
+    if r.ours is None or r.reference is None:
+        return
+    base = Path(out_dir) / r.case.stage / r.case.name
+    base.parent.mkdir(parents=True, exist_ok=True)
+    ours = np.clip(np.round(r.ours), 0, 255).astype(np.uint8)
+    ref = np.clip(np.round(r.reference), 0, 255).astype(np.uint8)
+    write_image_u8(f"{base}.ours.png", ours)
+    write_image_u8(f"{base}.reference.png", ref)
+    write_image_u8(f"{base}.diff.png", diff_image(r.ours, r.reference))
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WxH, got {text!r}") from None
+    return w, h
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Print the per-scene conformance table; exit 1 when a scene is over the bound."""
+    ap = argparse.ArgumentParser(
+        prog="python -m tessera.cs1230.conformance", description=__doc__.split("\n\n")[0]
+    )
+    ap.add_argument("--renderer", choices=("reference", "kernels"), default="reference")
+    ap.add_argument("--size", type=_size, default=None, help="WxH: 1024x768 (default) / k")
+    ap.add_argument(
+        "--row-step", type=int, default=1, help="reference renderer: every Nth row (default 1)"
+    )
+    ap.add_argument("--scene", action="append", default=[], help="only scenes containing this")
+    ap.add_argument("--out", type=Path, default=None, help="write ours/reference/diff PNGs here")
+    ap.add_argument("--data", type=Path, default=None, help="the conformance folder")
+    args = ap.parse_args(argv)
+
+    cases = [c for c in discover(args.data) if not args.scene or any(s in c.id for s in args.scene)]
+    if not cases:
+        print(f"no scenes found under {args.data or default_data_dir()}", file=sys.stderr)
+        return 2
+    size = args.size or (DEFAULT_WIDTH, DEFAULT_HEIGHT)
+    print(
+        f"renderer: {args.renderer}, size {size[0]}x{size[1]}"
+        + (
+            f", every {args.row_step}th row"
+            if args.renderer == "reference" and args.row_step > 1
+            else ""
+        )
+    )
+    print(TABLE_HEADER)
+
+    def show(r: Result) -> None:
+        print(format_row(r), flush=True)
+        if args.out is not None:
+            save_images(r, args.out)
+
+    results = run(cases, args.renderer, size=args.size, row_step=args.row_step, on_result=show)
+    bad = [
+        r for r in results if r.comparison is None or r.comparison.fraction_off > MAX_FRACTION_OFF
+    ]
+    print(
+        f"{len(results) - len(bad)} of {len(results)} scenes within {100 * MAX_FRACTION_OFF:g}% of pixels off"
+    )
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
