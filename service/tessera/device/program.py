@@ -40,7 +40,7 @@ SOURCES = [
     "entry/render.cl",
 ]
 
-BUILD_OPTIONS = ["-cl-fp32-correctly-rounded-divide-sqrt", "-cl-std=CL1.2"]
+BUILD_OPTIONS = [opt for opt in os.environ.get("TESSERA_CL_OPTIONS", "-cl-fp32-correctly-rounded-divide-sqrt -cl-std=CL1.2").split()]
 
 
 def cache_dir() -> Path:

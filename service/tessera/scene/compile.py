@@ -290,7 +290,7 @@ def compile_scene(
     if use_bvh:
         tree, order = build_bvh(lo, hi)
         nodes = np.zeros(len(tree), dtype=L.BVH_NODE)
-        for i, (bmin, bmax, first, count) in enumerate(tree):
+        for i, (bmin, bmax, _first, _count) in enumerate(tree):
             # Round outward so float32 boxes still contain the float64 ones.
             nodes[i]["bmin"][:3] = np.nextafter(bmin.astype(np.float32), np.float32(-np.inf))
             nodes[i]["bmax"][:3] = np.nextafter(bmax.astype(np.float32), np.float32(np.inf))
