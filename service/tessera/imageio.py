@@ -374,11 +374,10 @@ def _spec(
     typed = fmt.oiio_format == "openexr"  # PNG keeps only text attributes, others none
     for key, value in meta.items():
         spec.attribute(f"tessera:{key}", _attribute_value(value, typed))
-    if fmt.eight_bit:
-        spec.attribute(
-            "oiio:ColorSpace", "srgb_rec709_scene" if encoding == "srgb" else "lin_rec709_scene"
-        )
-    else:
+    if fmt.eight_bit and encoding == "linear":
+        # Tag linear codes (PNG: gAMA 1.0 instead of the sRGB chunk). Only here: the tag makes
+        # OpenImageIO load its colour configuration, ~150 ms once per process. sRGB is the
+        # 8-bit writers' default and linear the float writers', so nothing else needs a tag.
         spec.attribute("oiio:ColorSpace", "lin_rec709_scene")
     if fmt.name == "png":
         spec.attribute("png:compressionLevel", DEFAULT_PNG_COMPRESSION)
@@ -532,15 +531,17 @@ def read_metadata(
 ) -> dict[str, Any]:
     """Every attribute OpenImageIO reads back from an image file (path or bytes).
 
-    The key ``"tessera"`` holds the decoded ``ImageDescription`` JSON when the
-    file has one (``{}`` otherwise).
+    Added keys: ``"oiio:format"`` (the reading plugin), ``"oiio:pixel_type"``
+    (the stored channel type) and ``"tessera"``: the decoded ``ImageDescription``
+    JSON when the file has one (``{}`` otherwise).
     """
     with _Source(source) as path:
         inp = _open(path)
         try:
             spec = inp.spec()
             attrs: dict[str, Any] = {a.name: a.value for a in spec.extra_attribs}
-            attrs["oiio:format"] = inp.format_name()
+            attrs["oiio:format"] = inp.format_name()  # plugin that read it: "png", "openexr", ...
+            attrs["oiio:pixel_type"] = str(spec.format)  # stored channel type: "uint8", "half", ...
         finally:
             inp.close()
     description = attrs.get("ImageDescription")
