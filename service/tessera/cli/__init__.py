@@ -1,0 +1,115 @@
+"""The ``tessera`` command line: one argparse parser, one module per subcommand.
+
+Adding a subcommand: create ``tessera/cli/NAME.py`` with::
+
+    def register(subparsers: argparse._SubParsersAction) -> None:
+        p = subparsers.add_parser("NAME", help="...", description="...")
+        p.add_argument(...)
+        p.set_defaults(func=run)
+
+    def run(args: argparse.Namespace) -> int:  # the exit status
+        ...
+
+and append ``"NAME"`` to :data:`COMMANDS`.  A module may register several
+subcommands.  Modules are imported when the parser is built; one that fails
+to import does not break the others: its name (when the module name is the
+command name) still appears and answers with the import error, exit status 1.
+
+Exit statuses: 0 success, 1 failure while running (device, I/O, a command
+that could not load), 2 invalid input (usage, an invalid scene, an unknown
+format), 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from .. import __version__
+
+__all__ = [
+    "COMMANDS",
+    "EXIT_FAILURE",
+    "EXIT_INTERRUPTED",
+    "EXIT_OK",
+    "EXIT_USAGE",
+    "build_parser",
+    "main",
+]
+
+COMMANDS: list[str] = [
+    "render",
+    "examples",
+    "schema",
+    "submit",
+    "status",
+    "wait",
+    "get",
+    "cancel",
+    "devices",
+]
+"""Modules of this package that register subcommands, in ``--help`` order."""
+
+EXIT_OK = 0
+EXIT_FAILURE = 1
+EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
+
+
+def _register_unavailable(
+    subparsers: argparse._SubParsersAction, name: str, error: BaseException
+) -> None:
+    """A stand-in for a command whose module failed to import: it reports why when run."""
+    reason = f"{type(error).__name__}: {error}"
+    p = subparsers.add_parser(
+        name, help=f"(unavailable: {reason})", add_help=False, prefix_chars="\0"
+    )
+    p.add_argument("rest", nargs=argparse.REMAINDER)
+
+    def run(args: argparse.Namespace) -> int:
+        print(f"tessera {name}: this command is unavailable: {reason}", file=sys.stderr)
+        return EXIT_FAILURE
+
+    p.set_defaults(func=run)
+
+
+def build_parser(commands: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The full parser, with every importable subcommand of ``commands`` (default COMMANDS)."""
+    parser = argparse.ArgumentParser(
+        prog="tessera",
+        description="Tessera: a ray-tracing render service on OpenCL.",
+    )
+    parser.add_argument("--version", action="version", version=f"tessera {__version__}")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMANDS if commands is None else commands:
+        try:
+            module = importlib.import_module(f"{__name__}.{name}")
+            register = module.register
+        except Exception as e:  # one broken command must not break the others
+            _register_unavailable(subparsers, name, e)
+            continue
+        register(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line (``argv`` defaults to ``sys.argv[1:]``); returns the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
+    func = getattr(args, "func", None)
+    if func is None:
+        parser.print_help(sys.stderr)
+        return EXIT_USAGE
+    try:
+        return int(func(args) or 0)
+    except KeyboardInterrupt:
+        print("tessera: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except BrokenPipeError:  # e.g. ``tessera schema | head``: stop quietly, as other tools do
+        import os
+
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return EXIT_FAILURE

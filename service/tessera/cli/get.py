@@ -1,0 +1,65 @@
+"""``tessera get ID -o FILE``: download a job's image (the format follows FILE's suffix
+unless ``--format`` says otherwise; ``--partial`` takes the tiles done so far)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from . import EXIT_OK, EXIT_USAGE
+from ._remote import add_connection_args, client, report
+
+FORMATS = ("png", "jpeg", "tiff", "exr", "hdr")
+SUFFIXES = {
+    ".png": "png",
+    ".jpg": "jpeg",
+    ".jpeg": "jpeg",
+    ".tif": "tiff",
+    ".tiff": "tiff",
+    ".exr": "exr",
+    ".hdr": "hdr",
+}
+
+
+def format_for_suffix(path: Path) -> str | None:
+    """``out.exr`` -> ``exr``; an unknown or missing suffix -> None."""
+    return SUFFIXES.get(path.suffix.lower())
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "get",
+        help="download a job's image",
+        description="Write a finished job's image to FILE ('-' for stdout). The format is "
+        "--format, else FILE's suffix (.png .jpg .tif .exr .hdr), else the job's.",
+    )
+    p.add_argument("id", metavar="ID", help="a job id (j_...)")
+    p.add_argument("-o", "--output", required=True, metavar="FILE", help="where to write")
+    p.add_argument("--format", choices=FORMATS, help="image format")
+    p.add_argument(
+        "--partial", action="store_true", help="the tiles finished so far (a running job)"
+    )
+    add_connection_args(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    to_stdout = args.output == "-"
+    out = None if to_stdout else Path(args.output)
+    fmt = args.format or (format_for_suffix(out) if out is not None else None)
+    if out is not None and out.is_dir():
+        print(f"tessera get: {out} is a folder: name the file", file=sys.stderr)
+        return EXIT_USAGE
+    with client(args) as tc:
+        try:
+            data = tc.job_image(args.id, partial=args.partial, format=fmt)
+            if out is None:
+                sys.stdout.buffer.write(data)
+                sys.stdout.flush()
+            else:
+                out.write_bytes(data)
+                print(f"wrote {out} ({len(data)} bytes)", file=sys.stderr)
+        except Exception as e:  # report() prints the known kinds, re-raises the rest
+            return report(args, e)
+    return EXIT_OK

@@ -1,0 +1,315 @@
+"""``tessera render``: render a scene file (or a shipped example) to an image file.
+
+    tessera render SCENE.json -o out.png [--samples N] [--max-depth D] [--tile T]
+                   [--width W] [--height H] [--encoding srgb|linear] [--format F]
+                   [--reference] [--devices SPEC]
+    tessera render --example showcase -o showcase.exr
+
+The scene is validated first (each problem printed as ``path: message``,
+exit status 2); the overrides replace fields of ``image`` and are validated
+by the same model (``--samples 3`` is rejected like ``"samples": 3``).  The
+image is written with :mod:`tessera.imageio`, carrying the render's
+statistics as metadata, and a short report goes to stdout (to stderr when
+the image itself goes to stdout with ``-o -``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any, TextIO
+
+import numpy as np
+from pydantic import ValidationError
+
+from ..errors import FieldError, SceneError, TesseraError
+from ..imageio import FORMATS, encode_image, format_for_path, parse_format, write_image
+from ..scene import Scene, load_scene
+from ..scene.model import Image
+from ..scene.parse import errors_from_validation
+from . import EXIT_FAILURE, EXIT_OK, EXIT_USAGE
+
+# (flag, image field) for the overrides, in the order they are reported.
+OVERRIDES: tuple[tuple[str, str], ...] = (
+    ("width", "width"),
+    ("height", "height"),
+    ("samples", "samples"),
+    ("max_depth", "max_depth"),
+    ("encoding", "encoding"),
+)
+
+
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def _non_negative(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "render",
+        help="render a scene file or a shipped example to an image",
+        description="Render a Tessera scene (JSON) to an image file. The image size, samples, "
+        "depth and encoding come from the scene unless overridden here.",
+    )
+    p.add_argument("scene", nargs="?", help="scene file (JSON); or use --example")
+    p.add_argument(
+        "--example", metavar="NAME", help="render a shipped example (see 'tessera examples')"
+    )
+    p.add_argument(
+        "-o",
+        "--output",
+        required=True,
+        metavar="FILE",
+        help="image file to write; its extension picks the format unless --format; '-' = stdout",
+    )
+    p.add_argument(
+        "--format",
+        metavar="F",
+        help=f"image format: {', '.join(FORMATS)} (exr = half float, exr32 = 32-bit float)",
+    )
+    p.add_argument(
+        "--samples", type=_positive, metavar="N", help="samples per pixel (a perfect square)"
+    )
+    p.add_argument("--max-depth", type=_non_negative, metavar="D", help="recursion depth (0-16)")
+    p.add_argument("--width", type=_positive, metavar="W", help="image width in pixels")
+    p.add_argument("--height", type=_positive, metavar="H", help="image height in pixels")
+    p.add_argument(
+        "--encoding", choices=("srgb", "linear"), help="8-bit encoding (overrides image.encoding)"
+    )
+    p.add_argument(
+        "--tile", type=_positive, metavar="T", help="tile edge in pixels (engine default)"
+    )
+    p.add_argument(
+        "--devices",
+        metavar="SPEC",
+        help="OpenCL devices for the engine (sets TESSERA_DEVICES, e.g. 'cpu', 'all', '0,1')",
+    )
+    p.add_argument(
+        "--reference",
+        action="store_true",
+        help="render with the float64 NumPy reference renderer instead of OpenCL (slow)",
+    )
+    p.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
+    p.set_defaults(func=run)
+
+
+def _print_errors(errors: list[FieldError], source: str) -> None:
+    n = len(errors)
+    print(
+        f"tessera render: invalid scene {source} ({n} error{'s' if n != 1 else ''}):",
+        file=sys.stderr,
+    )
+    for e in errors:
+        print(str(e), file=sys.stderr)
+
+
+def apply_overrides(scene: Scene, overrides: dict[str, Any]) -> Scene:
+    """``scene`` with fields of ``image`` replaced, validated by the model (SceneError on a bad value)."""
+    if not overrides:
+        return scene
+    data = scene.image.model_dump()
+    data.update(overrides)
+    try:
+        image = Image.model_validate(data)
+    except ValidationError as e:
+        raise SceneError(errors_from_validation(e, prefix="image")) from None
+    return scene.model_copy(update={"image": image})
+
+
+def _load(args: argparse.Namespace) -> tuple[Scene, str, str | None]:
+    """(scene, name for messages, directory for relative texture paths)."""
+    if args.example is not None:
+        from ..examples import example_path, load_example
+
+        try:
+            scene = load_example(args.example)
+        except KeyError as e:
+            raise _UsageError(str(e.args[0])) from None
+        return scene, f"example {args.example!r}", str(example_path(args.example).parent)
+    path = Path(args.scene)
+    try:
+        scene = load_scene(path)
+    except OSError as e:
+        raise _UsageError(f"cannot read scene {path}: {e.strerror or e}") from None
+    return scene, str(path), str(path.resolve().parent)
+
+
+class _UsageError(Exception):
+    """Bad input that is not a scene rule (exit status 2)."""
+
+
+def _output_format(args: argparse.Namespace) -> str:
+    if args.format is not None:
+        return parse_format(args.format)
+    if args.output == "-":
+        return "png"
+    return format_for_path(args.output)
+
+
+def run(args: argparse.Namespace) -> int:
+    if (args.scene is None) == (args.example is None):
+        print("tessera render: give a scene file or --example NAME (not both)", file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        fmt = _output_format(args)
+        scene, source, scene_dir = _load(args)
+        overrides = {
+            field: getattr(args, flag)
+            for flag, field in OVERRIDES
+            if getattr(args, flag) is not None
+        }
+        scene = apply_overrides(scene, overrides)
+    except SceneError as e:
+        _print_errors(e.errors, args.scene if args.example is None else f"example {args.example!r}")
+        return EXIT_USAGE
+    except (_UsageError, ValueError) as e:
+        print(f"tessera render: {e}", file=sys.stderr)
+        return EXIT_USAGE
+
+    report = sys.stderr if args.output == "-" else sys.stdout
+    if args.devices is not None:
+        os.environ["TESSERA_DEVICES"] = args.devices
+    try:
+        image, stats = _render(scene, args, scene_dir)
+    except SceneError as e:  # rules only the compiler can check (textures, ...)
+        _print_errors(e.errors, source)
+        return EXIT_USAGE
+    except TesseraError as e:
+        print(f"tessera render: {type(e).__name__}: {e}", file=sys.stderr)
+        return EXIT_FAILURE
+    except ImportError as e:
+        print(f"tessera render: the renderer is not available: {e}", file=sys.stderr)
+        return EXIT_FAILURE
+
+    metadata = _metadata(scene, source, stats)
+    t0 = time.perf_counter()
+    try:
+        if args.output == "-":
+            data = encode_image(image, fmt, encoding=scene.image.encoding, metadata=metadata)
+            sys.stdout.buffer.write(data)
+            sys.stdout.buffer.flush()
+        else:
+            write_image(
+                args.output, image, fmt=fmt, encoding=scene.image.encoding, metadata=metadata
+            )
+    except OSError as e:
+        print(f"tessera render: cannot write {args.output}: {e}", file=sys.stderr)
+        return EXIT_FAILURE
+    encode_seconds = time.perf_counter() - t0
+    if not args.quiet:
+        _report(report, args, scene, fmt, stats, encode_seconds)
+    return EXIT_OK
+
+
+def _render(
+    scene: Scene, args: argparse.Namespace, scene_dir: str | None
+) -> tuple[np.ndarray, dict[str, Any]]:
+    """The linear image and a stats dict (RenderStats.as_dict() layout where it applies)."""
+    if args.reference:
+        from ..reference import render_reference
+
+        t0 = time.perf_counter()
+        image = render_reference(scene, scene_dir=scene_dir)
+        seconds = time.perf_counter() - t0
+        stats: dict[str, Any] = {
+            "renderer": "reference",
+            "width": scene.image.width,
+            "height": scene.image.height,
+            "samples": scene.image.samples,
+            "render_seconds": seconds,
+            "total_seconds": seconds,
+        }
+        return image, stats
+    from ..render import render
+
+    result = render(scene, tile_size=args.tile, scene_dir=scene_dir)
+    stats = result.stats.as_dict()
+    stats["renderer"] = "opencl"
+    return result.image, stats
+
+
+# Stats copied into the image's metadata (when present).
+_META_KEYS = (
+    "renderer",
+    "width",
+    "height",
+    "samples",
+    "render_seconds",
+    "compile_seconds",
+    "total_seconds",
+    "rays",
+    "rays_per_second",
+    "tiles",
+    "compile_cache",
+    "features",
+    "skipped",
+    "devices",
+    "refined_pixels",
+)
+
+
+def _metadata(scene: Scene, source: str, stats: dict[str, Any]) -> dict[str, Any]:
+    meta = {key: stats[key] for key in _META_KEYS if key in stats}
+    meta["max_depth"] = scene.image.max_depth
+    meta["encoding"] = scene.image.encoding
+    meta["scene"] = source
+    return meta
+
+
+def _report(
+    out: TextIO,
+    args: argparse.Namespace,
+    scene: Scene,
+    fmt: str,
+    stats: dict[str, Any],
+    encode_s: float,
+) -> None:
+    img = scene.image
+    target = "stdout" if args.output == "-" else args.output
+    enc = f", {img.encoding}" if FORMATS[fmt].eight_bit else ", linear"
+    print(
+        f"wrote {target} ({fmt}, {img.width}x{img.height}{enc}; encode {encode_s * 1000:.0f} ms)",
+        file=out,
+    )
+    samples = f"{img.samples} per pixel"
+    if img.adaptive is not None:
+        samples += f", adaptive up to {img.adaptive.max_samples} ({stats.get('refined_pixels', 0)} pixels refined)"
+    if stats["renderer"] == "reference":
+        print(f"render   {stats['render_seconds']:.3f} s (float64 reference renderer)", file=out)
+        print(f"samples  {samples}, max depth {img.max_depth}", file=out)
+        return
+    print(
+        f"render   {stats['render_seconds']:.3f} s  (compile {stats['compile_seconds']:.3f} s, "
+        f"cache {stats['compile_cache']}; total {stats['total_seconds']:.3f} s)",
+        file=out,
+    )
+    print(
+        f"rays     {stats['rays'] / 1e6:.2f} M  ({stats['rays_per_second'] / 1e6:.1f} Mrays/s, "
+        f"{stats['tiles']} tiles)",
+        file=out,
+    )
+    print(f"samples  {samples}, max depth {img.max_depth}", file=out)
+    print(f"features {', '.join(stats['features']) or '-'}", file=out)
+    print(f"skipped  {', '.join(stats['skipped']) or '-'}", file=out)
+    if stats.get("devices"):
+        per = stats.get("tiles_per_device") or {}
+        devices = ", ".join(f"{d} ({per[d]} tiles)" if d in per else d for d in stats["devices"])
+        print(f"devices  {devices}", file=out)

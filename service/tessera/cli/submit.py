@@ -1,0 +1,95 @@
+"""``tessera submit SCENE.json...``: queue scenes on a server as jobs (one batch), print the
+job ids; ``--wait`` follows them with a progress bar and ``-o DIR`` saves the images."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from . import EXIT_FAILURE, EXIT_OK
+from ._remote import add_connection_args, client, follow, report
+
+FORMATS = ("png", "jpeg", "tiff", "exr", "hdr")
+EXTENSIONS = {"png": ".png", "jpeg": ".jpg", "tiff": ".tif", "exr": ".exr", "hdr": ".hdr"}
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "submit",
+        help="queue scene files as jobs on a server",
+        description="Queue one or more scene files (JSON) on a Tessera server as one batch. "
+        "Prints one job id per line. With --wait (or -o), follows each job with a progress "
+        "bar on stderr and exits 1 if any failed or was canceled.",
+    )
+    p.add_argument("scenes", nargs="+", metavar="SCENE.json", help="scene files")
+    p.add_argument("--priority", type=int, default=0, help="higher runs first (default 0)")
+    p.add_argument("--name", help="a name for the job(s)")
+    p.add_argument("--format", choices=FORMATS, help="image format (server default: png)")
+    p.add_argument("--wait", action="store_true", help="wait for the jobs to finish")
+    p.add_argument(
+        "-o",
+        "--output-dir",
+        metavar="DIR",
+        type=Path,
+        help="save each finished image to DIR/<scene name>.<ext> (implies --wait)",
+    )
+    p.add_argument("--timeout", type=float, metavar="S", help="give up waiting after S seconds")
+    p.add_argument("--json", action="store_true", help="print the jobs as JSON")
+    add_connection_args(p)
+    p.set_defaults(func=run)
+
+
+def _output_names(paths: list[str], formats: list[str]) -> list[str]:
+    """File names for the results: the scene file's stem, made unique within the batch."""
+    names: list[str] = []
+    seen: dict[str, int] = {}
+    for p, fmt in zip(paths, formats, strict=True):
+        ext = EXTENSIONS.get(fmt, "." + fmt)
+        stem = Path(p).stem or "scene"
+        n = seen.get(stem, 0)
+        seen[stem] = n + 1
+        names.append(f"{stem}{ext}" if n == 0 else f"{stem}-{n}{ext}")
+    return names
+
+
+def run(args: argparse.Namespace) -> int:
+    wait = args.wait or args.output_dir is not None
+    sources = [Path(s).name for s in args.scenes]
+    with client(args) as tc:
+        try:
+            jobs = tc.submit(
+                list(args.scenes), priority=args.priority, name=args.name, format=args.format
+            )
+        except Exception as e:  # report() prints the known kinds, re-raises the rest
+            return report(args, e, sources=sources)
+        if args.json:
+            print(json.dumps([j.raw for j in jobs], indent=2))
+        else:
+            for job in jobs:
+                print(job.id)
+        sys.stdout.flush()
+        if not wait:
+            return EXIT_OK
+        status = EXIT_OK
+        if args.output_dir is not None:
+            args.output_dir.mkdir(parents=True, exist_ok=True)
+        names = _output_names(args.scenes, [j.format for j in jobs])
+        for job, source, out_name in zip(jobs, sources, names, strict=True):
+            try:
+                follow(job, label=source, timeout=args.timeout)
+                if job.status != "done":
+                    print(
+                        f"tessera submit: {source}: job {job.id} {job.status}"
+                        + (f": {job.error}" if job.error else ""),
+                        file=sys.stderr,
+                    )
+                    status = EXIT_FAILURE
+                    continue
+                if args.output_dir is not None:
+                    path = job.save(args.output_dir / out_name)
+                    print(f"{source}: wrote {path}", file=sys.stderr)
+            except Exception as e:
+                status = max(status, report(args, e, sources=sources))
+        return status
