@@ -291,6 +291,7 @@ class ReferenceTracer:
         self.m_ambient = np.array(
             [m.ambient if m.ambient is not None else m.diffuse for m in mats], dtype=np.float64
         ).reshape(-1, 3)
+        self.m_ambient_is_diffuse = np.array([m.ambient is None for m in mats], dtype=bool)
         self.m_specular = np.array([m.specular for m in mats], dtype=np.float64).reshape(-1, 3)
         self.m_shininess = np.array([m.shininess for m in mats], dtype=np.float64)
         self.m_reflective = np.array([m.reflective for m in mats], dtype=np.float64).reshape(-1, 3)
@@ -428,7 +429,9 @@ class ReferenceTracer:
         front = _dot(n, view) >= 0
         nf = np.where(front[:, None], n, -n)
         od = self._diffuse_colour(k, p, part)
-        oa = od if AMBIENT_TEXTURED else self.m_ambient[k]
+        oa = self.m_ambient[k]
+        if AMBIENT_TEXTURED and self.textured:
+            oa = np.where(self.m_ambient_is_diffuse[k][:, None], od, oa)
         # Local Phong term.
         color = self.ka * oa * self.ambient
         color = color + self._light_terms(p, nf, view, od, self.m_specular[k], self.m_shininess[k])

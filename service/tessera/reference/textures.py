@@ -203,7 +203,7 @@ def read_image_file(path: str) -> np.ndarray:
     if inp is None:
         raise ValueError(f"cannot read texture {path!r}: {oiio.geterror()}")
     try:
-        pixels = inp.read_image()  # native type: uint8 stays uint8
+        pixels = inp.read_image(inp.spec().format)  # native type: uint8 stays uint8
     finally:
         inp.close()
     if pixels is None:
