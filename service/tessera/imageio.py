@@ -36,7 +36,9 @@ Metadata: every file gets ``Software = "Tessera <version>"``, an
 metadata entry.  Which of them survive is the format's business: EXR keeps
 all of them typed, PNG keeps all of them as text, JPEG and TIFF keep
 ``Software`` and ``ImageDescription`` (so the JSON carries everything), and
-OpenImageIO's Radiance HDR writer stores no metadata at all.
+OpenImageIO's Radiance HDR writer stores no metadata at all.  No timestamp
+is written, so the same image gives the same bytes, except TIFF: its writer
+stamps ``DateTime`` itself.
 """
 
 from __future__ import annotations

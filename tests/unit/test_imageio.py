@@ -182,12 +182,16 @@ def test_channel_counts(fmt: str) -> None:
 
 
 def test_encoding_is_deterministic() -> None:
+    """Same input, same bytes, except TIFF: OpenImageIO's TIFF writer stamps DateTime."""
     img = smooth_image()
     meta = {"render_seconds": 0.5, "samples": 4}
     for fmt in tio.FORMATS:
-        assert tio.encode_image(img, fmt, metadata=meta) == tio.encode_image(
-            img, fmt, metadata=meta
-        ), fmt
+        a = tio.encode_image(img, fmt, metadata=meta)
+        b = tio.encode_image(img, fmt, metadata=meta)
+        if fmt == "tiff":
+            assert np.array_equal(tio.read_image(a), tio.read_image(b))
+        else:
+            assert a == b, fmt
 
 
 def test_read_from_path_and_bytes_agree(tmp_path) -> None:
