@@ -701,3 +701,51 @@ def test_converted_rotation_matches_the_course_convention():
     ((_, m),) = world_shapes(convert_cs1230(course([group])))
     np.testing.assert_allclose(m @ [0, 0, 0, 1], [0, 1, 0, 1], atol=1e-12)
     assert math.isclose(np.linalg.det(m[:3, :3]), 1.0)
+
+
+# --------------------------------------------------------------------------- tessera convert
+
+
+def test_cli_convert_writes_paths_relative_to_the_output(course_tree, capsys):
+    from tessera.cli import main
+
+    scene, _ = course_tree
+    out = scene.parents[1] / "converted.json"  # in the texture root
+    assert main(["convert", str(scene), "-o", str(out), "--stage", "intersect"]) == 0
+    s = json.loads(out.read_text())
+    assert s["image"]["max_depth"] == 0 and "textures" not in s  # the intersect stage has none
+    assert main(["convert", str(scene), "-o", str(out)]) == 0
+    s = json.loads(out.read_text())
+    assert s["textures"] == {"textures/tex.png": {"path": "textures/tex.png"}}
+    parse_scene(s)
+
+
+def test_cli_convert_refuses_with_paths(course_tree, tmp_path, capsys):
+    from tessera.cli import main
+
+    scene, png = course_tree
+    elsewhere = tmp_path / "out" / "s.json"
+    elsewhere.parent.mkdir()
+    assert main(["convert", str(scene), "-o", str(elsewhere)]) == 2
+    assert "groups[0].primitives[0].textureFile" in capsys.readouterr().err
+    assert not elsewhere.exists()
+    assert main(["convert", str(scene), "-o", str(elsewhere), "--embed-textures"]) == 0
+    (tex,) = json.loads(elsewhere.read_text())["textures"].values()
+    assert base64.b64decode(tex["data"]) == png
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(course([{"primitives": [{"type": "mesh", "meshFile": "x.obj"}]}])))
+    assert main(["convert", str(bad), "-o", "-"]) == 2
+    assert "groups[0].primitives[0].type: meshes" in capsys.readouterr().err
+    tessera = tmp_path / "t.json"
+    tessera.write_text(json.dumps(TESSERA))
+    assert main(["convert", str(tessera), "-o", "-"]) == 2
+
+
+def test_cli_convert_to_stdout(tmp_path, capsys):
+    from tessera.cli import main
+
+    src = tmp_path / "s.json"
+    src.write_text(json.dumps(course()))
+    assert main(["convert", str(src), "-o", "-", "--width", "64", "--height", "48"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert (s["image"]["width"], s["image"]["height"]) == (64, 48)

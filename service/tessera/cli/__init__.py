@@ -49,6 +49,7 @@ COMMANDS: list[str] = [
     "get",
     "cancel",
     "devices",
+    "convert",
 ]
 """Modules of this package that register subcommands, in ``--help`` order."""
 

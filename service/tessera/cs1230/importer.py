@@ -829,7 +829,7 @@ def _texture_resolver(
         if p.startswith("/") or (len(p) > 1 and p[1] == ":") or ".." in p.split("/"):
             err.add(
                 path,
-                "an absolute path or one with '..' cannot be passed on; embed the texture instead",
+                "an absolute path or one with '..' cannot be passed on; embed the texture instead (--embed-textures)",
             )
             return None
         return {"path": posixpath.normpath(p)}
@@ -852,7 +852,7 @@ def _texture_resolver(
         except ValueError:
             err.add(
                 path,
-                f"texture {src} is outside {rel_base}, the folder the Tessera scene's paths are relative to; embed the texture instead",
+                f"texture {src} is outside {rel_base}, the folder the Tessera scene's paths are relative to; embed the texture instead (--embed-textures)",
             )
             return None
         return {"path": rel.as_posix()}

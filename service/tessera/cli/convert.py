@@ -1,0 +1,139 @@
+"""``tessera convert``: write the Tessera scene equivalent to a Brown CSCI 1230 scenefile.
+
+    tessera convert IN.json -o OUT.json [--stage intersect|illuminate] [--embed-textures]
+                    [--width W] [--height H]
+
+The course scenefile is converted by :func:`tessera.cs1230.convert_cs1230` and
+the result validated by the scene model before anything is written; each
+problem is printed as ``path: message`` (course paths such as
+``groups[0].primitives[2].type``), exit status 2.  Textures (``textureFile``,
+relative to the scene file's grandparent folder, as the course resolves them)
+are written as paths relative to OUT's folder, so ``tessera render OUT.json``
+finds them; a texture outside that folder needs ``--embed-textures`` (base64
+in the scene, which then stands alone).  ``-o -`` writes to stdout (paths
+relative to the current folder).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from ..cs1230 import STAGES, convert_cs1230, is_cs1230
+from ..cs1230.importer import DEFAULT_HEIGHT, DEFAULT_STAGE, DEFAULT_WIDTH
+from ..errors import FieldError, SceneError
+from ..scene.parse import loads_json, parse_scene
+from . import EXIT_FAILURE, EXIT_OK, EXIT_USAGE
+
+
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "convert",
+        help="convert a CS1230 course scenefile to a Tessera scene",
+        description="Convert a Brown CSCI 1230 JSON scenefile (globalData, cameraData, groups, "
+        "templateGroups) to the equivalent Tessera scene, with the render settings of a course "
+        "stage.",
+    )
+    p.add_argument("input", metavar="IN.json", help="the CS1230 scenefile")
+    p.add_argument(
+        "-o",
+        "--output",
+        required=True,
+        metavar="OUT.json",
+        help="Tessera scene to write; '-' = stdout",
+    )
+    p.add_argument(
+        "--stage",
+        choices=tuple(STAGES),
+        help=f"render as this course stage did (default: {DEFAULT_STAGE} settings); stating it also "
+        "ignores the camera's aperture/focalLength, as the course's ray tracer does",
+    )
+    p.add_argument(
+        "--embed-textures",
+        action="store_true",
+        help="embed the texture files as base64 (the scene then needs no files beside it)",
+    )
+    p.add_argument(
+        "--width", type=_positive, default=DEFAULT_WIDTH, metavar="W", help="default 1024"
+    )
+    p.add_argument(
+        "--height", type=_positive, default=DEFAULT_HEIGHT, metavar="H", help="default 768"
+    )
+    p.set_defaults(func=run)
+
+
+def _print_errors(errors: list[FieldError], source: str) -> None:
+    n = len(errors)
+    print(
+        f"tessera convert: cannot convert {source} ({n} error{'s' if n != 1 else ''}):",
+        file=sys.stderr,
+    )
+    for e in errors:
+        print(str(e), file=sys.stderr)
+
+
+def _count_shapes(objects: list[dict]) -> int:
+    return sum(_count_shapes(o["children"]) if o["type"] == "group" else 1 for o in objects)
+
+
+def run(args: argparse.Namespace) -> int:
+    src = Path(args.input)
+    try:
+        data = loads_json(src.read_bytes())
+    except OSError as e:
+        print(f"tessera convert: cannot read {src}: {e.strerror or e}", file=sys.stderr)
+        return EXIT_USAGE
+    except SceneError as e:
+        _print_errors(e.errors, str(src))
+        return EXIT_USAGE
+    if not is_cs1230(data):
+        print(
+            f"tessera convert: {src} is not a CS1230 scenefile (no globalData or cameraData); "
+            "a Tessera scene needs no conversion",
+            file=sys.stderr,
+        )
+        return EXIT_USAGE
+    to_stdout = args.output == "-"
+    out_dir = Path.cwd() if to_stdout else Path(args.output).resolve().parent
+    try:
+        scene = convert_cs1230(
+            data,
+            stage=args.stage,
+            width=args.width,
+            height=args.height,
+            base_dir=src.resolve().parent,
+            embed_textures=args.embed_textures,
+            relative_to=out_dir,
+        )
+        parse_scene(scene)  # the importer checks everything; this is the contract with render
+    except SceneError as e:
+        _print_errors(e.errors, str(src))
+        return EXIT_USAGE
+    text = json.dumps(scene, indent=2) + "\n"
+    if to_stdout:
+        sys.stdout.write(text)
+        return EXIT_OK
+    try:
+        Path(args.output).write_text(text)
+    except OSError as e:
+        print(f"tessera convert: cannot write {args.output}: {e.strerror or e}", file=sys.stderr)
+        return EXIT_FAILURE
+    n_obj = _count_shapes(scene["objects"])
+    print(
+        f"tessera convert: wrote {args.output} ({n_obj} shape{'s' if n_obj != 1 else ''}, "
+        f"{len(scene['lights'])} light(s), {len(scene.get('textures', {}))} texture(s), "
+        f"stage {args.stage or DEFAULT_STAGE})"
+    )
+    return EXIT_OK
