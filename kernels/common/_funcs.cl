@@ -1,50 +1,72 @@
-/* _funcs.cl: small numeric helpers shared by the shapes and the integrator. */
+/* _funcs.cl: per-lane 3-vector arithmetic, ray-origin offsetting and the stable quadratic,
+ * shared by the shapes and the integrator. */
 
-/* Map a world-space (camera-relative) point/vector into an object's space. */
-inline real3 xform_point(const __global Object* o, real3 p) {
-    return (real3)(dot(V3(o->m0), p) + (real)o->m0.w, dot(V3(o->m1), p) + (real)o->m1.w,
-                   dot(V3(o->m2), p) + (real)o->m2.w);
+inline v3 v3_make(vreal x, vreal y, vreal z) { v3 r = {x, y, z}; return r; }
+inline v3 v3_splat(float4 s) { return v3_make(VR(s.x), VR(s.y), VR(s.z)); }
+inline v3 v3_add(v3 a, v3 b) { return v3_make(a.x + b.x, a.y + b.y, a.z + b.z); }
+inline v3 v3_sub(v3 a, v3 b) { return v3_make(a.x - b.x, a.y - b.y, a.z - b.z); }
+inline v3 v3_mul(v3 a, v3 b) { return v3_make(a.x * b.x, a.y * b.y, a.z * b.z); }
+inline v3 v3_scale(v3 a, vreal s) { return v3_make(a.x * s, a.y * s, a.z * s); }
+inline v3 v3_neg(v3 a) { return v3_make(-a.x, -a.y, -a.z); }
+inline vreal v3_dot(v3 a, v3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
+inline v3 v3_madd(v3 a, v3 b, vreal s) { return v3_make(a.x + b.x * s, a.y + b.y * s, a.z + b.z * s); }
+inline v3 v3_normalize(v3 a) {
+    vreal inv = VR(1.0) / sqrt(v3_dot(a, a));
+    return v3_scale(a, inv);
 }
-inline real3 xform_vector(const __global Object* o, real3 d) {
-    return (real3)(dot(V3(o->m0), d), dot(V3(o->m1), d), dot(V3(o->m2), d));
+/* Lanes where m is set take b, the others keep a. */
+inline v3 v3_select(v3 a, v3 b, vmask m) {
+    return v3_make(select(a.x, b.x, m), select(a.y, b.y, m), select(a.z, b.z, m));
+}
+inline vreal v3_max(v3 a) { return fmax(a.x, fmax(a.y, a.z)); }
+
+/* Uniform affine maps of an object (rows m0..m2: world -> object). */
+inline v3 xform_point(const __global Object* o, v3 p) {
+    return v3_make(VR(o->m0.x) * p.x + VR(o->m0.y) * p.y + VR(o->m0.z) * p.z + VR(o->m0.w),
+                   VR(o->m1.x) * p.x + VR(o->m1.y) * p.y + VR(o->m1.z) * p.z + VR(o->m1.w),
+                   VR(o->m2.x) * p.x + VR(o->m2.y) * p.y + VR(o->m2.z) * p.z + VR(o->m2.w));
+}
+inline v3 xform_vector(const __global Object* o, v3 d) {
+    return v3_make(VR(o->m0.x) * d.x + VR(o->m0.y) * d.y + VR(o->m0.z) * d.z,
+                   VR(o->m1.x) * d.x + VR(o->m1.y) * d.y + VR(o->m1.z) * d.z,
+                   VR(o->m2.x) * d.x + VR(o->m2.y) * d.y + VR(o->m2.z) * d.z);
 }
 /* Normals transform with the inverse transpose: n_w = transpose(M^-1) n_obj. */
-inline real3 xform_normal(const __global Object* o, real3 n) {
-    return V3(o->m0) * n.x + V3(o->m1) * n.y + V3(o->m2) * n.z;
+inline v3 xform_normal(const __global Object* o, v3 n) {
+    return v3_make(VR(o->m0.x) * n.x + VR(o->m1.x) * n.y + VR(o->m2.x) * n.z,
+                   VR(o->m0.y) * n.x + VR(o->m1.y) * n.y + VR(o->m2.y) * n.z,
+                   VR(o->m0.z) * n.x + VR(o->m1.z) * n.y + VR(o->m2.z) * n.z);
 }
 
 /* Offset a spawned ray's origin off the surface along n (the side the new ray leaves to),
  * by a constant number of ULPs (Ray Tracing Gems ch. 6, Waechter & Binder); near the
  * origin, where ULPs vanish, by a small absolute amount. The host normalizes the scene to
  * unit scale around the camera, so the constants are scale-free. */
-inline real3 offset_ray(real3 p, real3 n) {
+inline vreal offset_component(vreal p, vreal n) {
     const real origin = R(1.0 / 32.0);
     const real float_scale = R(1.0 / 65536.0);
     const real int_scale = R(256.0);
-    ireal3 of_i = convert_ireal3(int_scale * n);
-    ireal3 bits = as_ireal3(p);
-    ireal3 moved = bits + select(of_i, -of_i, isless(p, (real3)(R(0.0))));
-    real3 p_i = as_real3(moved);
-    real3 p_f = p + float_scale * n;
-    return select(p_i, p_f, isless(fabs(p), (real3)(origin)));
+    vmask of_i = CONVERT_VMASK(int_scale * n);
+    vmask bits = AS_VMASK(p);
+    vreal p_i = AS_VREAL(bits + select(of_i, -of_i, p < VR(0.0)));
+    return select(p_i, p + float_scale * n, fabs(p) < VR(origin));
+}
+inline v3 offset_ray(v3 p, v3 n) {
+    return v3_make(offset_component(p.x, n.x), offset_component(p.y, n.y),
+                   offset_component(p.z, n.z));
 }
 
-/* Roots of a t^2 + 2 hb t + c = 0 given the discriminant disc = hb^2 - a c >= 0, without
- * cancellation: q = -(hb + sign(hb) sqrt(disc)); the roots are c/q and q/a (ordered). */
-inline int solve_quadratic(real a, real hb, real c, real disc, real* t0, real* t1) {
-    if (disc < R(0.0)) return 0;
-    real s = sqrt(disc);
-    real q = -(hb + copysign(s, hb));
-    real r0, r1;
-    if (q == R(0.0)) { /* hb == 0 and disc == 0: double root at 0 (or c == 0) */
-        r0 = r1 = R(0.0);
-    } else {
-        r0 = c / q;
-        r1 = q / a;
-    }
+/* Roots of a t^2 + 2 hb t + c = 0 per lane given disc = hb^2 - a c, without cancellation:
+ * q = -(hb + sign(hb) sqrt(disc)); the roots are c/q and q/a, returned ordered. Lanes with
+ * disc < 0 return false in the mask. */
+inline vmask solve_quadratic(vreal a, vreal hb, vreal c, vreal disc, vreal* t0, vreal* t1) {
+    vmask ok = disc >= VR(0.0);
+    vreal s = sqrt(fmax(disc, VR(0.0)));
+    vreal q = -(hb + copysign(s, hb));
+    vmask qz = q == VR(0.0);
+    vreal r0 = select(c / q, VR(0.0), qz);
+    vreal r1 = select(q / a, VR(0.0), qz);
     *t0 = fmin(r0, r1);
     *t1 = fmax(r0, r1);
-    return 1;
+    return ok;
 }
-
-inline real max3(real3 v) { return fmax(v.x, fmax(v.y, v.z)); }

@@ -38,7 +38,45 @@ typedef int3 ireal3;
 #define REAL_MAX FLT_MAX
 #endif
 #define R(x) ((real)(x))
-#define V3(v) ((real3)((real)(v).x, (real)(v).y, (real)(v).z))
+
+/* Packets: every work-item traces TESSERA_PACKET rays at once as OpenCL vectors (SIMD
+ * lanes), so each object test, light loop and shading step is one vector instruction
+ * stream; control flow branches only on whole-packet conditions (any / all lanes). */
+#ifndef TESSERA_PACKET
+#error "TESSERA_PACKET (8 or 16) must be defined by the host"
+#endif
+#define _CAT(a, b) a##b
+#define CAT(a, b) _CAT(a, b)
+#if TESSERA_DOUBLE
+#define REAL_NAME double
+#define MASK_NAME long
+#else
+#define REAL_NAME float
+#define MASK_NAME int
+#endif
+typedef CAT(REAL_NAME, TESSERA_PACKET) vreal; /* one value per lane */
+typedef CAT(MASK_NAME, TESSERA_PACKET) vmask; /* -1 (true) or 0 per lane; also lane ints */
+typedef MASK_NAME mask_t;                     /* one lane of a vmask */
+#define VLOAD CAT(vload, TESSERA_PACKET)
+#define VSTORE CAT(vstore, TESSERA_PACKET)
+#define CONVERT_VREAL CAT(CAT(convert_, REAL_NAME), TESSERA_PACKET)
+#define CONVERT_VMASK CAT(CAT(convert_, MASK_NAME), TESSERA_PACKET)
+#define AS_VMASK CAT(CAT(as_, MASK_NAME), TESSERA_PACKET)
+#define AS_VREAL CAT(CAT(as_, REAL_NAME), TESSERA_PACKET)
+#define VR(x) ((vreal)((real)(x)))
+#define VM(x) ((vmask)(x))
+#if TESSERA_PACKET == 8
+#define LANE_IDS ((vmask)(0, 1, 2, 3, 4, 5, 6, 7))
+#elif TESSERA_PACKET == 16
+#define LANE_IDS ((vmask)(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15))
+#else
+#error "TESSERA_PACKET must be 8 or 16"
+#endif
+
+/* A 3-vector per lane (structure of arrays). */
+typedef struct {
+    vreal x, y, z;
+} v3;
 
 /* Shape and light type codes (layout.py: SHAPE_CODES, LIGHT_CODES). */
 #define SHAPE_SPHERE 0u
@@ -126,11 +164,14 @@ typedef struct {
     uint pad1, pad2;
 } Params;
 
-/* The record of the nearest hit. */
+/* The nearest hit of each lane, with everything shading needs recorded at the moment the
+ * hit is accepted (the object is uniform across lanes then): no per-lane shape dispatch. */
 typedef struct {
-    real t;
-    uint object;
-    real3 n_obj;  /* object-space normal (unnormalized) for transformed shapes, else world */
-    real3 p_obj;  /* object-space hit point (textures) */
-    uint part;    /* which surface part: 0 side/body, 1 cap y0 / face..., used by textures */
+    vreal t;     /* REAL_MAX: no hit */
+    vmask mat;   /* material index of the object hit */
+    v3 n;        /* world normal, unnormalized, outward for closed shapes */
+    vmask closed;/* the shape has an inside (refraction bends) */
+#if TESSERA_TEXTURES
+    vreal u, v;  /* texture coordinates */
+#endif
 } Hit;

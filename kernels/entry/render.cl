@@ -1,6 +1,6 @@
-/* render.cl: the integrator (Whitted ray tree on an explicit stack, no recursion) and the
- * __kernel entry points: a tile of pixels, a list of pixels (adaptive refinement) and a
- * layout probe for the host's struct mirror. */
+/* render.cl: the integrator (Whitted ray tree on an explicit stack of packets, no
+ * recursion) and the __kernel entry points: a tile of pixels, a list of pixels (adaptive
+ * refinement) and a layout probe for the host's struct mirror. */
 
 #define TRACE_ARGS                                                                           \
     const __constant Params *P, const __global Object *objects,                             \
@@ -11,69 +11,76 @@
 
 #define STACK_SIZE (TESSERA_MAX_DEPTH + 2)
 
+/* A packet of rays of one depth. */
 typedef struct {
-    real3 o, d;
-    real3 w;   /* absolute weight: product of the weights from the primary ray down */
-    real3 rel; /* weight into the parent ray (O_r or O_t of the surface that spawned it) */
+    v3 o, d;
+    v3 w;         /* absolute weight: product of the weights from the primary ray down */
+    v3 rel;       /* weight into the parent ray (O_r or O_t of the surface that spawned it) */
+    vmask active; /* lanes that carry a ray */
     int depth;
-    int parent; /* clamped mode: index of the parent node */
-} RayItem;
+    int parent;   /* clamped mode: node index of the parent packet */
+} RayPacket;
 
-/* Shade the nearest hit of ray (o, d): local term, and the secondary rays it spawns. */
-inline real3 shade_hit(TRACE_ARGS, real3 o, real3 d, const Hit* hit, int depth, real3 w,
-                       RayItem* kids, int* n_kids, uint* rays) {
-    const __global Object* ob = &objects[hit->object];
-    const __global Material* m = &materials[ob->material];
-    real3 p = o + hit->t * d;
-    real3 Ng = hit_normal(ob, hit);
-    bool front = dot(Ng, d) < R(0.0); /* entering a closed object */
-    real3 N = front ? Ng : -Ng;
-    real3 V = -d;
-    real3 diffuse = V3(m->diffuse);
+/* Shade the nearest hits of a packet: returns the local term per lane (background where
+ * the ray missed) and the secondary packets it spawns. */
+inline v3 shade_packet(TRACE_ARGS, const RayPacket* r, RayPacket* kids, int* n_kids, vmask* rays) {
+    Hit hit;
+    hit.t = VR(REAL_MAX);
+    hit.mat = VM(0);
+    hit.n = v3_make(VR(0.0), VR(0.0), VR(1.0));
+    hit.closed = VM(0);
 #if TESSERA_TEXTURES
-    if (m->texture >= 0) {
-        real3 T = texture_lookup(m, texels, texinfo, texture_uv(ob, hit));
-        real b = (real)m->tex.z;
-        diffuse = (R(1.0) - b) * diffuse + b * (real)m->tex.w * T;
-    }
+    hit.u = VR(0.0);
+    hit.v = VR(0.0);
 #endif
-    real3 direct = shade_local(P, objects, nodes, order, lights, m, diffuse, p, N, V, rays);
+    *rays -= r->active;
     *n_kids = 0;
+    scene_intersect(P, objects, nodes, order, r->o, r->d, r->active, &hit);
+    vmask hitm = r->active & (hit.t < VR(REAL_MAX));
+    v3 bg = v3_splat(P->background);
+    if (!any(hitm)) return bg;
+
+    MatPacket m = gather_material(materials, hit.mat, hitm);
+    v3 p = v3_madd(r->o, r->d, hit.t);
+    v3 Ng = v3_normalize(hit.n);
+    vmask front = v3_dot(Ng, r->d) < VR(0.0); /* entering a closed object */
+    v3 N = v3_select(v3_neg(Ng), Ng, front);
+    v3 V = v3_neg(r->d);
+    v3 diffuse = m.diffuse;
+#if TESSERA_TEXTURES
+    diffuse = textured_diffuse(materials, texels, texinfo, hit.mat, hitm, diffuse, hit.u, hit.v);
+#endif
+    v3 direct = shade_local(P, objects, nodes, order, lights, &m, diffuse, p, N, V, hitm, rays);
+    direct = v3_select(bg, direct, hitm);
+
 #if TESSERA_REFLECTION || TESSERA_REFRACTION
-    if (depth < TESSERA_MAX_DEPTH) {
-        real3 refl = d - R(2.0) * dot(d, N) * N;
+    if (r->depth < TESSERA_MAX_DEPTH) {
+        vreal cut = VR(P->weight_cutoff);
+        v3 refl = v3_madd(r->d, N, VR(-2.0) * v3_dot(r->d, N));
 #if TESSERA_REFLECTION
-        real3 wr = w * V3(m->reflective);
-        if (max3(wr) > (real)P->weight_cutoff) {
-            kids[*n_kids] = (RayItem){offset_ray(p, N), refl, wr, V3(m->reflective), depth + 1, 0};
-            *n_kids += 1;
+        v3 wr = v3_mul(r->w, m.reflective);
+        vmask rm = hitm & (v3_max(wr) > cut);
+        if (any(rm)) {
+            RayPacket k = {offset_ray(p, N), refl, wr, m.reflective, rm, r->depth + 1, 0};
+            kids[(*n_kids)++] = k;
         }
 #endif
 #if TESSERA_REFRACTION
-        real3 wt = w * V3(m->transparent);
-        if (max3(wt) > (real)P->weight_cutoff) {
-            bool closed = ob->type == SHAPE_SPHERE || ob->type == SHAPE_BOX ||
-                          ((ob->type == SHAPE_CYLINDER || ob->type == SHAPE_CONE) &&
-                           (ob->flags & OBJ_CAPPED));
-            real3 dir = d, org;
-            if (closed) {
-                /* Snell: eta = 1/ior entering, ior leaving; TIR takes the reflected ray. */
-                real ior = (real)m->specular.w;
-                real eta = front ? R(1.0) / ior : ior;
-                real cosi = -dot(d, N);
-                real k = R(1.0) - eta * eta * (R(1.0) - cosi * cosi);
-                if (k < R(0.0)) {
-                    dir = refl;
-                    org = offset_ray(p, N);
-                } else {
-                    dir = normalize(eta * d + (eta * cosi - sqrt(k)) * N);
-                    org = offset_ray(p, -N);
-                }
-            } else {
-                org = offset_ray(p, -N); /* thin sheet: the ray goes on unbent */
-            }
-            kids[*n_kids] = (RayItem){org, dir, wt, V3(m->transparent), depth + 1, 0};
-            *n_kids += 1;
+        v3 wt = v3_mul(r->w, m.transparent);
+        vmask tm = hitm & (v3_max(wt) > cut);
+        if (any(tm)) {
+            /* Snell: eta = 1/ior entering, ior leaving; TIR takes the reflected ray. Thin
+             * sheets (planes, open cylinders and cones) let the ray go on unbent. */
+            vreal eta = select(m.ior, VR(1.0) / m.ior, front);
+            vreal cosi = -v3_dot(r->d, N);
+            vreal k2 = VR(1.0) - eta * eta * (VR(1.0) - cosi * cosi);
+            vmask tir = hit.closed & (k2 < VR(0.0));
+            vmask bend = hit.closed & ~tir;
+            v3 tdir = v3_normalize(v3_add(v3_scale(r->d, eta), v3_scale(N, eta * cosi - sqrt(fmax(k2, VR(0.0))))));
+            v3 dir = v3_select(v3_select(r->d, tdir, bend), refl, tir);
+            v3 org = offset_ray(p, v3_select(v3_neg(N), N, tir));
+            RayPacket k = {org, dir, wt, m.transparent, tm, r->depth + 1, 0};
+            kids[(*n_kids)++] = k;
         }
 #endif
     }
@@ -82,86 +89,82 @@ inline real3 shade_hit(TRACE_ARGS, real3 o, real3 d, const Hit* hit, int depth, 
 }
 
 #if !TESSERA_CLAMP_BOUNCES
-/* Radiance of a primary ray: the ray tree in depth-first order, each ray carrying the
+/* Radiance of a packet of primary rays: the ray tree depth first, each ray carrying the
  * product of the weights above it; a ray whose weight is below the cutoff is not traced. */
-inline real3 trace(TRACE_ARGS, real3 o, real3 d, uint* rays) {
-    RayItem stack[STACK_SIZE];
+inline v3 trace(TRACE_ARGS, v3 o, v3 d, vmask active, vmask* rays) {
+    RayPacket stack[STACK_SIZE];
     int sp = 0;
-    stack[sp++] = (RayItem){o, d, (real3)(R(1.0)), (real3)(R(1.0)), 0, -1};
-    real3 color = (real3)(R(0.0));
+    v3 one = v3_make(VR(1.0), VR(1.0), VR(1.0));
+    RayPacket primary = {o, d, one, one, active, 0, -1};
+    stack[sp++] = primary;
+    v3 color = v3_make(VR(0.0), VR(0.0), VR(0.0));
     while (sp > 0) {
-        RayItem r = stack[--sp];
-        *rays += 1u;
-        Hit hit;
-        hit.t = REAL_MAX;
-        if (!scene_intersect(P, objects, nodes, order, r.o, r.d, &hit)) {
-            color += r.w * V3(P->background);
-            continue;
-        }
-        RayItem kids[2];
+        RayPacket r = stack[--sp];
+        RayPacket kids[2];
         int n_kids;
-        real3 direct = shade_hit(TRACE_PASS, r.o, r.d, &hit, r.depth, r.w, kids, &n_kids, rays);
-        color += r.w * direct;
+        v3 direct = shade_packet(TRACE_PASS, &r, kids, &n_kids, rays);
+        v3 w = v3_make(select(VR(0.0), r.w.x, r.active), select(VR(0.0), r.w.y, r.active),
+                       select(VR(0.0), r.w.z, r.active));
+        color = v3_add(color, v3_mul(w, direct));
         for (int k = 0; k < n_kids; ++k) stack[sp++] = kids[k];
     }
     return color;
 }
 #else
-/* Clamped bounces: a ray returns clamp(local + O_r trace(refl) + O_t trace(refr), 0, 1), so
- * children must finish before their parent: post-order on a node stack. Node weights are
- * relative to the parent; the cutoff uses the absolute weight. */
-inline real3 trace(TRACE_ARGS, real3 o, real3 d, uint* rays) {
-    RayItem stack[STACK_SIZE];
-    real3 acc[STACK_SIZE + 1];
-    real3 wrel[STACK_SIZE + 1];
+/* Clamped bounces: a secondary ray returns clamp(local + O_r trace(refl) + O_t trace(refr),
+ * 0, 1) into its parent (the primary ray is not clamped), so children finish before their
+ * parent: post-order over a node stack of packets. A finished node is on top of the node
+ * stack (depth-first order), so popping it frees its slot. */
+inline v3 trace(TRACE_ARGS, v3 o, v3 d, vmask active, vmask* rays) {
+    RayPacket stack[STACK_SIZE];
+    v3 acc[STACK_SIZE + 1];
+    v3 wrel[STACK_SIZE + 1];
+    vmask act[STACK_SIZE + 1];
     int parent[STACK_SIZE + 1];
     int pending[STACK_SIZE + 1];
     int sp = 0, np = 0;
-    real3 result = (real3)(R(0.0));
-    stack[sp++] = (RayItem){o, d, (real3)(R(1.0)), (real3)(R(1.0)), 0, -1};
+    v3 zero = v3_make(VR(0.0), VR(0.0), VR(0.0));
+    v3 one = v3_make(VR(1.0), VR(1.0), VR(1.0));
+    v3 result = zero;
+    RayPacket primary = {o, d, one, one, active, 0, -1};
+    stack[sp++] = primary;
     while (sp > 0) {
-        RayItem r = stack[--sp];
-        *rays += 1u;
+        RayPacket r = stack[--sp];
         int n = np++;
         parent[n] = r.parent;
         wrel[n] = r.rel;
-        pending[n] = 0;
-        Hit hit;
-        hit.t = REAL_MAX;
-        if (!scene_intersect(P, objects, nodes, order, r.o, r.d, &hit)) {
-            acc[n] = V3(P->background);
-        } else {
-            RayItem kids[2];
-            int n_kids;
-            acc[n] = shade_hit(TRACE_PASS, r.o, r.d, &hit, r.depth, r.w, kids, &n_kids, rays);
-            for (int k = 0; k < n_kids; ++k) {
-                kids[k].parent = n;
-                stack[sp++] = kids[k];
-            }
-            pending[n] = n_kids;
+        act[n] = r.active;
+        RayPacket kids[2];
+        int n_kids;
+        acc[n] = shade_packet(TRACE_PASS, &r, kids, &n_kids, rays);
+        for (int k = 0; k < n_kids; ++k) {
+            kids[k].parent = n;
+            stack[sp++] = kids[k];
         }
-        /* Finish every node whose children are all done, bottom-up; a finished node is on
-         * top of the node stack (depth-first order), so popping it frees its slot. */
+        pending[n] = n_kids;
         while (n >= 0 && pending[n] == 0) {
-            real3 v = clamp(acc[n], R(0.0), R(1.0));
-            int p = parent[n];
+            int pn = parent[n];
             np = n;
-            if (p < 0) {
-                result = v;
+            if (pn < 0) {
+                result = acc[n];
                 break;
             }
-            acc[p] += wrel[n] * v;
-            pending[p] -= 1;
-            n = p;
+            v3 v = v3_make(clamp(acc[n].x, VR(0.0), VR(1.0)), clamp(acc[n].y, VR(0.0), VR(1.0)),
+                           clamp(acc[n].z, VR(0.0), VR(1.0)));
+            v3 add = v3_mul(wrel[n], v);
+            acc[pn] = v3_select(acc[pn], v3_add(acc[pn], add), act[n]);
+            pending[pn] -= 1;
+            n = pn;
         }
     }
     return result;
 }
 #endif
 
-inline float4 render_pixel(TRACE_ARGS, uint x, uint y, int n) {
-    real3 sum = (real3)(R(0.0));
-    uint rays = 0u;
+/* The pixels of lanes (x, y); lanes not in valid are skipped. Returns the average over the
+ * n x n sub-pixel grid and the number of rays traced per lane. */
+inline v3 render_packet(TRACE_ARGS, vreal x, vreal y, vmask valid, int n, vmask* rays) {
+    v3 sum = v3_make(VR(0.0), VR(0.0), VR(0.0));
     real inv_n = R(1.0) / (real)n;
     for (int j = 0; j < n; ++j) {
         for (int i = 0; i < n; ++i) {
@@ -170,34 +173,60 @@ inline float4 render_pixel(TRACE_ARGS, uint x, uint y, int n) {
 #else
             real sx = R(0.5), sy = R(0.5);
 #endif
-            real3 d = primary_direction(P, x, y, sx, sy);
-            sum += trace(TRACE_PASS, (real3)(R(0.0)), d, &rays);
+            v3 d = primary_direction(P, x, y, sx, sy);
+            v3 c = trace(TRACE_PASS, v3_make(VR(0.0), VR(0.0), VR(0.0)), d, valid, rays);
+            sum = v3_add(sum, c);
         }
     }
-    real3 c = sum / (real)(n * n);
-    return (float4)((float)c.x, (float)c.y, (float)c.z, (float)rays);
+    return v3_scale(sum, VR(R(1.0) / (real)(n * n)));
 }
 
-/* One tile: work-item (gx, gy) renders pixel (x0 + gx, y0 + gy); the global size is padded
- * to a fixed multiple so every tile uses the same compiled work-group function. */
+inline void store_packet(__global float4* out, int base, int count, v3 c, vmask rays) {
+    real r[TESSERA_PACKET], g[TESSERA_PACKET], b[TESSERA_PACKET];
+    mask_t k[TESSERA_PACKET];
+    VSTORE(c.x, 0, r);
+    VSTORE(c.y, 0, g);
+    VSTORE(c.z, 0, b);
+    VSTORE(rays, 0, k);
+    for (int l = 0; l < count; ++l) out[base + l] = (float4)((float)r[l], (float)g[l], (float)b[l], (float)k[l]);
+}
+
+/* One tile: work-item (gx, gy) renders the TESSERA_PACKET pixels starting at
+ * (x0 + gx * TESSERA_PACKET, y0 + gy). The launch is padded to a fixed size so every tile
+ * uses the same compiled work-group function. */
 __kernel void render_tile(TRACE_ARGS, int x0, int y0, int tw, int th, int n,
                           __global float4* out) {
     int gx = get_global_id(0), gy = get_global_id(1);
-    if (gx >= tw || gy >= th) return;
-    out[gy * tw + gx] = render_pixel(TRACE_PASS, (uint)(x0 + gx), (uint)(y0 + gy), n);
+    int lx = gx * TESSERA_PACKET;
+    if (lx >= tw || gy >= th) return;
+    vmask lanes = LANE_IDS;
+    vmask valid = (VM(lx) + lanes) < VM(tw);
+    vreal x = CONVERT_VREAL(VM(x0 + lx) + lanes);
+    vreal y = VR(y0 + gy);
+    vmask rays = VM(0);
+    v3 c = render_packet(TRACE_PASS, x, y, valid, n, &rays);
+    store_packet(out, gy * tw + lx, min(TESSERA_PACKET, tw - lx), c, rays);
 }
 
 /* A list of pixels (adaptive refinement): pixel ids are y * width + x. */
 __kernel void render_pixels(TRACE_ARGS, __global const uint* ids, int count, int n,
                             __global float4* out) {
-    int g = get_global_id(0);
-    if (g >= count) return;
-    uint id = ids[g];
-    out[g] = render_pixel(TRACE_PASS, id % P->width, id / P->width, n);
+    int base = get_global_id(0) * TESSERA_PACKET;
+    if (base >= count) return;
+    mask_t xs[TESSERA_PACKET], ys[TESSERA_PACKET];
+    for (int l = 0; l < TESSERA_PACKET; ++l) {
+        uint id = ids[min(base + l, count - 1)];
+        xs[l] = (mask_t)(id % P->width);
+        ys[l] = (mask_t)(id / P->width);
+    }
+    vmask valid = (VM(base) + LANE_IDS) < VM(count);
+    vmask rays = VM(0);
+    v3 c = render_packet(TRACE_PASS, CONVERT_VREAL(VLOAD(0, xs)), CONVERT_VREAL(VLOAD(0, ys)), valid, n, &rays);
+    store_packet(out, base, min(TESSERA_PACKET, count - base), c, rays);
 }
 
 #ifndef offsetof
-#define offsetof(T, f) ((uint)((size_t)&(((__private T*)0)->f)))
+#define offsetof(T, f) ((uint)((size_t) & (((__private T*)0)->f)))
 #endif
 /* sizeof and offsetof of the shared structs, for the host's layout check. */
 __kernel void layout_probe(__global uint* out) {

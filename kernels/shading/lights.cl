@@ -1,34 +1,33 @@
-/* lights.cl: direction, distance and unshadowed intensity of each light kind at a point. */
+/* lights.cl: direction, distance and unshadowed intensity factor of one (uniform) light at
+ * each lane's point. */
 
-/* Returns the light's intensity at p (color * f_att * spot factor); L: unit vector to the
- * light; dist: distance to it (REAL_MAX for directional lights). */
-inline real3 light_sample(const __global Light* lt, real3 p, real3* L, real* dist) {
-    real3 color = V3(lt->color);
+/* Returns f_att times the spot factor per lane (1 for directional lights); *L: unit vector
+ * to the light; *dist: distance to it (REAL_MAX for directional lights). */
+inline vreal light_sample(const __global Light* lt, v3 p, v3* L, vreal* dist) {
 #if TESSERA_HAS_DIRECTIONAL
     if (lt->type == LIGHT_DIRECTIONAL) {
-        *L = V3(lt->pos);
-        *dist = REAL_MAX;
-        return color;
+        *L = v3_splat(lt->pos);
+        *dist = VR(REAL_MAX);
+        return VR(1.0);
     }
 #endif
-    real3 to = V3(lt->pos) - p;
-    real d = length(to);
-    *L = to / d;
+    v3 to = v3_sub(v3_splat(lt->pos), p);
+    vreal d = sqrt(v3_dot(to, to));
+    *L = v3_scale(to, VR(1.0) / d);
     *dist = d;
     /* f_att = min(1, 1 / (c1 + c2 d + c3 d^2)); a zero denominator means no attenuation. */
-    real den = (real)lt->atten.x + (real)lt->atten.y * d + (real)lt->atten.z * d * d;
-    real f = den > R(0.0) ? fmin(R(1.0), R(1.0) / den) : R(1.0);
+    vreal den = VR(lt->atten.x) + VR(lt->atten.y) * d + VR(lt->atten.z) * d * d;
+    vreal f = select(VR(1.0), fmin(VR(1.0), VR(1.0) / den), den > VR(0.0));
 #if TESSERA_HAS_SPOT
     if (lt->type == LIGHT_SPOT) {
         /* x: angle between the spot axis and the ray from the light to the point. */
-        real x = acos(clamp(-dot(V3(lt->spot), *L), R(-1.0), R(1.0)));
-        real outer = (real)lt->spot.w, inner = (real)lt->spot2.x, pen = (real)lt->spot2.y;
-        if (x > outer) return (real3)(R(0.0));
-        if (x > inner) {
-            real u = (x - inner) / pen;
-            f *= R(1.0) - (R(3.0) * u * u - R(2.0) * u * u * u);
-        }
+        vreal x = acos(clamp(-v3_dot(v3_splat(lt->spot), *L), VR(-1.0), VR(1.0)));
+        real outer = lt->spot.w, inner = lt->spot2.x, pen = lt->spot2.y;
+        vreal u = (x - VR(inner)) / VR(pen);
+        vreal smooth = VR(1.0) - (VR(3.0) * u * u - VR(2.0) * u * u * u);
+        f = select(f, f * smooth, x > VR(inner));
+        f = select(f, VR(0.0), x > VR(outer));
     }
 #endif
-    return color * f;
+    return f;
 }

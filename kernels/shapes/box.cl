@@ -1,39 +1,29 @@
-/* box.cl: ray-box (axis-aligned in object space) intersection by slabs. */
+/* box.cl: ray-box (axis-aligned in object space) intersection by slabs, for a packet. */
 
-/* Nearest face hit in (tmin, tmax). part: 0..5 = -x, +x, -y, +y, -z, +z face. */
-inline bool box_intersect(real3 bmin, real3 bmax, real3 o, real3 d, real tmin, real tmax,
-                          real* t_out, uint* part) {
-    real3 inv = R(1.0) / d;
-    real3 ta = (bmin - o) * inv;
-    real3 tb = (bmax - o) * inv;
+/* Nearest face hit in (0, tmax) per lane; *n_out: the face's outward normal. */
+inline vmask box_intersect(float4 lo4, float4 hi4, v3 o, v3 d, vreal tmax, vreal* t_out, v3* n_out) {
+    v3 inv = v3_make(VR(1.0) / d.x, VR(1.0) / d.y, VR(1.0) / d.z);
+    vreal ax = (VR(lo4.x) - o.x) * inv.x, bx = (VR(hi4.x) - o.x) * inv.x;
+    vreal ay = (VR(lo4.y) - o.y) * inv.y, by = (VR(hi4.y) - o.y) * inv.y;
+    vreal az = (VR(lo4.z) - o.z) * inv.z, bz = (VR(hi4.z) - o.z) * inv.z;
     /* fmin/fmax drop the NaN of 0 * inf (origin on a slab plane, ray parallel to it). */
-    real3 tn = fmin(ta, tb);
-    real3 tf = fmax(ta, tb);
-    real t_near = fmax(fmax(tn.x, tn.y), tn.z);
-    real t_far = fmin(fmin(tf.x, tf.y), tf.z);
-    if (t_near > t_far) return false;
-    /* Entering face if it is ahead, else the exit face (ray starts inside). */
-    real t;
-    int axis;
-    bool entering = t_near > tmin;
-    if (entering) {
-        t = t_near;
-        axis = (t_near == tn.x) ? 0 : ((t_near == tn.y) ? 1 : 2);
-    } else {
-        t = t_far;
-        axis = (t_far == tf.x) ? 0 : ((t_far == tf.y) ? 1 : 2);
-    }
-    if (t <= tmin || t >= tmax) return false;
-    /* Which side of the slab: entering through the min face when d > 0 along the axis. */
-    real da = axis == 0 ? d.x : (axis == 1 ? d.y : d.z);
-    bool positive_face = entering ? (da < R(0.0)) : (da > R(0.0));
+    vreal nx = fmin(ax, bx), ny = fmin(ay, by), nz = fmin(az, bz);
+    vreal fx = fmax(ax, bx), fy = fmax(ay, by), fz = fmax(az, bz);
+    vreal t_near = fmax(fmax(nx, ny), nz);
+    vreal t_far = fmin(fmin(fx, fy), fz);
+    /* The entering face if it is ahead, else the exit face (ray starts inside). */
+    vmask entering = t_near > VR(0.0);
+    vreal t = select(t_far, t_near, entering);
+    vmask ok = (t_near <= t_far) & (t > VR(0.0)) & (t < tmax);
+    /* Axis of the face: the slab whose entry (or exit) distance is t. */
+    vmask on_x = select(fx == t, nx == t, entering);
+    vmask on_y = select(fy == t, ny == t, entering) & ~on_x;
+    vmask on_z = ~(on_x | on_y);
+    /* Outward: against d when entering, along d when leaving. */
+    vreal sx = select(select(VR(1.0), VR(-1.0), d.x < VR(0.0)), select(VR(-1.0), VR(1.0), d.x < VR(0.0)), entering);
+    vreal sy = select(select(VR(1.0), VR(-1.0), d.y < VR(0.0)), select(VR(-1.0), VR(1.0), d.y < VR(0.0)), entering);
+    vreal sz = select(select(VR(1.0), VR(-1.0), d.z < VR(0.0)), select(VR(-1.0), VR(1.0), d.z < VR(0.0)), entering);
+    *n_out = v3_make(select(VR(0.0), sx, on_x), select(VR(0.0), sy, on_y), select(VR(0.0), sz, on_z));
     *t_out = t;
-    *part = (uint)(2 * axis + (positive_face ? 1 : 0));
-    return true;
-}
-
-inline real3 box_normal(uint part) {
-    real s = (part & 1u) ? R(1.0) : R(-1.0);
-    uint axis = part >> 1;
-    return (real3)(axis == 0u ? s : R(0.0), axis == 1u ? s : R(0.0), axis == 2u ? s : R(0.0));
+    return ok;
 }

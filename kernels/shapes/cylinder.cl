@@ -1,58 +1,44 @@
 /* cylinder.cl: the seed lecture's finite cylinder x^2 + z^2 = r^2, y0 <= y <= y1, with
- * optional caps (discs at y0 and y1). part: 0 side, 1 cap at y0, 2 cap at y1. */
+ * optional caps (discs at y0 and y1), for a packet. Object space: p0 = (r, y0, y1, -). */
 
-/* Caps: the planes y = y0 and y = y1 inside the disc of radius r (shared with the cone). */
-inline void disc_hit(real yc, real r, real3 o, real3 d, real tmin, real* best, uint* part,
-                     uint which) {
-    if (d.y == R(0.0)) return;
-    real t = (yc - o.y) / d.y;
-    if (t <= tmin || t >= *best) return;
-    real x = o.x + t * d.x, z = o.z + t * d.z;
-    if (x * x + z * z <= r * r) {
-        *best = t;
-        *part = which;
-    }
+/* A cap: the plane y = yc inside the disc of radius r (shared with the cone). Updates the
+ * lanes whose cap hit is nearer than *best, with the cap normal (0, ny, 0). */
+inline void disc_hit(real yc, real r, real ny, v3 o, v3 d, vreal* best, v3* n, vmask* any_hit) {
+    vreal t = (VR(yc) - o.y) / d.y;
+    vreal x = o.x + t * d.x, z = o.z + t * d.z;
+    vmask ok = (d.y != VR(0.0)) & (t > VR(0.0)) & (t < *best) & (x * x + z * z <= VR(r * r));
+    *best = select(*best, t, ok);
+    *n = v3_select(*n, v3_make(VR(0.0), VR(ny), VR(0.0)), ok);
+    *any_hit |= ok;
 }
 
-inline bool cylinder_intersect(real r, real y0, real y1, bool capped, real3 o, real3 d, real tmin,
-                               real tmax, real* t_out, uint* part) {
-    real best = tmax;
-    uint p = 0u;
+inline vmask cylinder_intersect(float4 p0, bool capped, v3 o, v3 d, vreal tmax, vreal* t_out, v3* n_out) {
+    real r = p0.x, y0 = p0.y, y1 = p0.z;
+    vreal best = tmax;
+    v3 n = v3_make(VR(0.0), VR(0.0), VR(0.0));
+    vmask hit = VM(0);
     /* Side: a t^2 + 2 hb t + c = 0 in the xz-plane, stable discriminant as for spheres. */
-    real a = d.x * d.x + d.z * d.z;
-    if (a > R(0.0)) {
-        real hb = o.x * d.x + o.z * d.z;
-        real lx = o.x - (hb / a) * d.x, lz = o.z - (hb / a) * d.z;
-        real ll = sqrt(lx * lx + lz * lz);
-        real disc = a * (r - ll) * (r + ll);
-        real t0, t1;
-        if (solve_quadratic(a, hb, o.x * o.x + o.z * o.z - r * r, disc, &t0, &t1)) {
-            /* Keep a root only where the side exists (y0 <= y <= y1). */
-            real ya = o.y + t0 * d.y;
-            if (t0 > tmin && t0 < best && ya >= y0 && ya <= y1) {
-                best = t0;
-                p = 0u;
-            } else {
-                real yb = o.y + t1 * d.y;
-                if (t1 > tmin && t1 < best && yb >= y0 && yb <= y1) {
-                    best = t1;
-                    p = 0u;
-                }
-            }
-        }
-    }
+    vreal a = d.x * d.x + d.z * d.z;
+    vreal hb = o.x * d.x + o.z * d.z;
+    vreal lx = o.x - (hb / a) * d.x, lz = o.z - (hb / a) * d.z;
+    vreal ll = sqrt(lx * lx + lz * lz);
+    vreal disc = a * (VR(r) - ll) * (VR(r) + ll);
+    vreal t0, t1;
+    vmask ok = solve_quadratic(a, hb, o.x * o.x + o.z * o.z - VR(r * r), disc, &t0, &t1) & (a > VR(0.0));
+    /* Keep a root only where the side exists (y0 <= y <= y1): nearer root first. */
+    vreal ya = o.y + t0 * d.y, yb = o.y + t1 * d.y;
+    vmask oka = ok & (t0 > VR(0.0)) & (t0 < best) & (ya >= VR(y0)) & (ya <= VR(y1));
+    vmask okb = ok & ~oka & (t1 > VR(0.0)) & (t1 < best) & (yb >= VR(y0)) & (yb <= VR(y1));
+    vreal ts = select(t1, t0, oka);
+    vmask side = oka | okb;
+    best = select(best, ts, side);
+    n = v3_select(n, v3_make(o.x + ts * d.x, VR(0.0), o.z + ts * d.z), side);
+    hit = side;
     if (capped) {
-        disc_hit(y0, r, o, d, tmin, &best, &p, 1u);
-        disc_hit(y1, r, o, d, tmin, &best, &p, 2u);
+        disc_hit(y0, r, R(-1.0), o, d, &best, &n, &hit);
+        disc_hit(y1, r, R(1.0), o, d, &best, &n, &hit);
     }
-    if (best >= tmax) return false;
     *t_out = best;
-    *part = p;
-    return true;
-}
-
-inline real3 cylinder_normal(real3 p, uint part) {
-    if (part == 1u) return (real3)(R(0.0), R(-1.0), R(0.0));
-    if (part == 2u) return (real3)(R(0.0), R(1.0), R(0.0));
-    return (real3)(p.x, R(0.0), p.z);
+    *n_out = n;
+    return hit;
 }

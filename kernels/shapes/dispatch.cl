@@ -1,134 +1,139 @@
 /* dispatch.cl: the one switch over shape types, and the scene walk (BVH or brute force
- * over the bounded objects; planes apart) for closest hit and any hit. */
+ * over the bounded objects; planes apart) for closest hit and any hit, per packet. The
+ * object is the same for every lane, so the switch is a uniform branch. */
 
-/* Intersect one bounded or plane object; on a nearer hit, fill the hit record. */
-inline bool object_intersect(const __global Object* ob, uint index, real3 ro, real3 rd, real tmin,
-                             Hit* hit) {
-    real3 o = ro, d = rd;
+/* Intersect one object with the active lanes; where it is nearer, record the hit. */
+inline void object_intersect(const __global Object* ob, v3 ro, v3 rd, vmask active, Hit* hit) {
+    v3 o = ro, d = rd;
+#if TESSERA_TRANSFORMS
+    bool xf = !(ob->flags & OBJ_IDENTITY);
+    if (xf) {
+        o = xform_point(ob, ro);
+        d = xform_vector(ob, rd);
+    }
+#endif
+    vreal t = hit->t;
+    v3 n = v3_make(VR(0.0), VR(0.0), VR(0.0));
+    vmask ok = VM(0);
+    bool closed = true;
+    switch (ob->type) {
+#if TESSERA_HAS_SPHERE
+        case SHAPE_SPHERE: ok = sphere_intersect(ob->p0, o, d, hit->t, &t); break;
+#endif
+#if TESSERA_HAS_BOX
+        case SHAPE_BOX: ok = box_intersect(ob->p0, ob->p1, o, d, hit->t, &t, &n); break;
+#endif
+#if TESSERA_HAS_CYLINDER
+        case SHAPE_CYLINDER:
+            closed = (ob->flags & OBJ_CAPPED) != 0u;
+            ok = cylinder_intersect(ob->p0, closed, o, d, hit->t, &t, &n);
+            break;
+#endif
+#if TESSERA_HAS_CONE
+        case SHAPE_CONE:
+            closed = (ob->flags & OBJ_CAPPED) != 0u;
+            ok = cone_intersect(ob->p0, closed, o, d, hit->t, &t, &n);
+            break;
+#endif
+#if TESSERA_HAS_PLANE
+        case SHAPE_PLANE:
+            closed = false;
+            ok = plane_intersect(ob->p0, o, d, hit->t, &t);
+            n = v3_splat(ob->p0);
+            break;
+#endif
+        default: break;
+    }
+    ok &= active;
+    if (!any(ok)) return;
+    /* Build the hit record once the object is known to be nearer for some lanes. */
+    v3 p_obj = v3_madd(o, d, t);
+#if TESSERA_HAS_SPHERE
+    if (ob->type == SHAPE_SPHERE) n = sphere_normal(ob->p0, p_obj);
+#endif
+#if TESSERA_TEXTURES
+    vreal u, v;
+    texture_uv(ob, p_obj, n, &u, &v);
+    hit->u = select(hit->u, u, ok);
+    hit->v = select(hit->v, v, ok);
+#endif
+#if TESSERA_TRANSFORMS
+    if (xf) n = xform_normal(ob, n);
+#endif
+    hit->t = select(hit->t, t, ok);
+    hit->mat = select(hit->mat, VM((int)ob->material), ok);
+    hit->n = v3_select(hit->n, n, ok);
+    hit->closed = select(hit->closed, VM(closed ? -1 : 0), ok);
+}
+
+/* Any hit in (0, tmax) for the active lanes: shadow rays. */
+inline vmask object_occluded(const __global Object* ob, v3 ro, v3 rd, vreal tmax, vmask active) {
+    v3 o = ro, d = rd;
 #if TESSERA_TRANSFORMS
     if (!(ob->flags & OBJ_IDENTITY)) {
         o = xform_point(ob, ro);
         d = xform_vector(ob, rd);
     }
 #endif
-    real t;
-    uint part = 0u;
-    bool ok = false;
+    vreal t;
+    v3 n;
+    vmask ok = VM(0);
     switch (ob->type) {
 #if TESSERA_HAS_SPHERE
-        case SHAPE_SPHERE: ok = sphere_intersect(V3(ob->p0), (real)ob->p0.w, o, d, tmin, hit->t, &t); break;
+        case SHAPE_SPHERE: ok = sphere_intersect(ob->p0, o, d, tmax, &t); break;
 #endif
 #if TESSERA_HAS_BOX
-        case SHAPE_BOX: ok = box_intersect(V3(ob->p0), V3(ob->p1), o, d, tmin, hit->t, &t, &part); break;
+        case SHAPE_BOX: ok = box_intersect(ob->p0, ob->p1, o, d, tmax, &t, &n); break;
 #endif
 #if TESSERA_HAS_CYLINDER
-        case SHAPE_CYLINDER:
-            ok = cylinder_intersect((real)ob->p0.x, (real)ob->p0.y, (real)ob->p0.z,
-                                    (ob->flags & OBJ_CAPPED) != 0u, o, d, tmin, hit->t, &t, &part);
-            break;
+        case SHAPE_CYLINDER: ok = cylinder_intersect(ob->p0, (ob->flags & OBJ_CAPPED) != 0u, o, d, tmax, &t, &n); break;
 #endif
 #if TESSERA_HAS_CONE
-        case SHAPE_CONE:
-            ok = cone_intersect((real)ob->p0.x, (real)ob->p0.y, (real)ob->p0.z,
-                                (ob->flags & OBJ_CAPPED) != 0u, o, d, tmin, hit->t, &t, &part);
-            break;
+        case SHAPE_CONE: ok = cone_intersect(ob->p0, (ob->flags & OBJ_CAPPED) != 0u, o, d, tmax, &t, &n); break;
 #endif
 #if TESSERA_HAS_PLANE
-        case SHAPE_PLANE: ok = plane_intersect(V3(ob->p0), (real)ob->p0.w, o, d, tmin, hit->t, &t); break;
+        case SHAPE_PLANE: ok = plane_intersect(ob->p0, o, d, tmax, &t); break;
 #endif
         default: break;
     }
-    if (ok) {
-        hit->t = t;
-        hit->object = index;
-        hit->part = part;
-        hit->p_obj = o + t * d;
-    }
-    return ok;
+    return ok & active;
 }
 
-/* Any hit in (tmin, tmax): shadow rays stop at the first blocker. */
-inline bool object_occluded(const __global Object* ob, real3 ro, real3 rd, real tmin, real tmax) {
-    Hit h;
-    h.t = tmax;
-    return object_intersect(ob, 0u, ro, rd, tmin, &h);
-}
-
-/* Slab test of a BVH node box against the ray, within (0, tmax). */
-inline bool node_hit(const __global BVHNode* nd, real3 ro, real3 inv, real tmax) {
-    real3 ta = (V3(nd->bmin) - ro) * inv;
-    real3 tb = (V3(nd->bmax) - ro) * inv;
-    real3 tn = fmin(ta, tb), tf = fmax(ta, tb);
-    real t0 = fmax(fmax(tn.x, tn.y), fmax(tn.z, R(0.0)));
-    real t1 = fmin(fmin(tf.x, tf.y), fmin(tf.z, tmax));
-    return t0 <= t1;
+/* Slab test of a BVH node box against the active lanes, within (0, tmax). */
+inline vmask node_hit(const __global BVHNode* nd, v3 ro, v3 inv, vreal tmax, vmask active) {
+    vreal ax = (VR(nd->bmin.x) - ro.x) * inv.x, bx = (VR(nd->bmax.x) - ro.x) * inv.x;
+    vreal ay = (VR(nd->bmin.y) - ro.y) * inv.y, by = (VR(nd->bmax.y) - ro.y) * inv.y;
+    vreal az = (VR(nd->bmin.z) - ro.z) * inv.z, bz = (VR(nd->bmax.z) - ro.z) * inv.z;
+    vreal t0 = fmax(fmax(fmin(ax, bx), fmin(ay, by)), fmax(fmin(az, bz), VR(0.0)));
+    vreal t1 = fmin(fmin(fmax(ax, bx), fmax(ay, by)), fmin(fmax(az, bz), tmax));
+    return active & (t0 <= t1);
 }
 
 #define BVH_STACK 64
 
 /* Closest hit over the whole scene. Objects [0, n_objects) are bounded (BVH order when the
  * BVH is on), [n_objects, n_objects + n_planes) are planes. */
-inline bool scene_intersect(const __constant Params* P, const __global Object* objects,
-                            const __global BVHNode* nodes, const __global uint* order, real3 ro,
-                            real3 rd, Hit* hit) {
-    bool any = false;
+inline void scene_intersect(const __constant Params* P, const __global Object* objects,
+                            const __global BVHNode* nodes, const __global uint* order, v3 ro,
+                            v3 rd, vmask active, Hit* hit) {
 #if TESSERA_HAS_PLANE
     for (uint i = P->n_objects; i < P->n_objects + P->n_planes; ++i)
-        any |= object_intersect(&objects[i], i, ro, rd, R(0.0), hit);
+        object_intersect(&objects[i], ro, rd, active, hit);
 #endif
 #if TESSERA_USE_BVH
-    real3 inv = R(1.0) / rd;
+    if (P->n_nodes == 0u) return;
+    v3 inv = v3_make(VR(1.0) / rd.x, VR(1.0) / rd.y, VR(1.0) / rd.z);
     uint stack[BVH_STACK];
     int sp = 0;
     uint node = 0u;
-    if (P->n_nodes == 0u) return any;
     while (true) {
         const __global BVHNode* nd = &nodes[node];
-        if (node_hit(nd, ro, inv, hit->t)) {
-            uint count = as_uint(nd->bmax.w);
-            uint first = as_uint(nd->bmin.w);
-            if (count > 0u) {
-                for (uint k = first; k < first + count; ++k) {
-                    uint i = order[k];
-                    any |= object_intersect(&objects[i], i, ro, rd, R(0.0), hit);
-                }
-            } else {
-                /* Visit the child whose box starts nearer first; the other waits. */
-                stack[sp++] = first + 1u;
-                node = first;
-                continue;
-            }
-        }
-        if (sp == 0) break;
-        node = stack[--sp];
-    }
-#else
-    for (uint i = 0u; i < P->n_objects; ++i) any |= object_intersect(&objects[i], i, ro, rd, R(0.0), hit);
-#endif
-    return any;
-}
-
-inline bool scene_occluded(const __constant Params* P, const __global Object* objects,
-                           const __global BVHNode* nodes, const __global uint* order, real3 ro,
-                           real3 rd, real tmax) {
-#if TESSERA_HAS_PLANE
-    for (uint i = P->n_objects; i < P->n_objects + P->n_planes; ++i)
-        if (object_occluded(&objects[i], ro, rd, R(0.0), tmax)) return true;
-#endif
-#if TESSERA_USE_BVH
-    real3 inv = R(1.0) / rd;
-    uint stack[BVH_STACK];
-    int sp = 0;
-    uint node = 0u;
-    if (P->n_nodes == 0u) return false;
-    while (true) {
-        const __global BVHNode* nd = &nodes[node];
-        if (node_hit(nd, ro, inv, tmax)) {
+        if (any(node_hit(nd, ro, inv, hit->t, active))) {
             uint count = as_uint(nd->bmax.w);
             uint first = as_uint(nd->bmin.w);
             if (count > 0u) {
                 for (uint k = first; k < first + count; ++k)
-                    if (object_occluded(&objects[order[k]], ro, rd, R(0.0), tmax)) return true;
+                    object_intersect(&objects[order[k]], ro, rd, active, hit);
             } else {
                 stack[sp++] = first + 1u;
                 node = first;
@@ -139,32 +144,51 @@ inline bool scene_occluded(const __constant Params* P, const __global Object* ob
         node = stack[--sp];
     }
 #else
-    for (uint i = 0u; i < P->n_objects; ++i)
-        if (object_occluded(&objects[i], ro, rd, R(0.0), tmax)) return true;
+    for (uint i = 0u; i < P->n_objects; ++i) object_intersect(&objects[i], ro, rd, active, hit);
 #endif
-    return false;
 }
 
-/* World-space unit normal at a hit, from the object-space point and surface part. */
-inline real3 hit_normal(const __global Object* ob, const Hit* hit) {
-    real3 n;
-    switch (ob->type) {
-#if TESSERA_HAS_SPHERE
-        case SHAPE_SPHERE: n = sphere_normal(V3(ob->p0), hit->p_obj); break;
-#endif
-#if TESSERA_HAS_BOX
-        case SHAPE_BOX: n = box_normal(hit->part); break;
-#endif
-#if TESSERA_HAS_CYLINDER
-        case SHAPE_CYLINDER: n = cylinder_normal(hit->p_obj, hit->part); break;
-#endif
-#if TESSERA_HAS_CONE
-        case SHAPE_CONE: n = cone_normal((real)ob->p0.x, (real)ob->p0.y, (real)ob->p0.z, hit->p_obj, hit->part); break;
-#endif
-        default: n = V3(ob->p0); break; /* plane: world normal */
+/* Lanes whose ray (ro, rd) is blocked in (0, tmax); stops once every active lane is. */
+inline vmask scene_occluded(const __constant Params* P, const __global Object* objects,
+                            const __global BVHNode* nodes, const __global uint* order, v3 ro,
+                            v3 rd, vreal tmax, vmask active) {
+    vmask occ = VM(0);
+#if TESSERA_HAS_PLANE
+    for (uint i = P->n_objects; i < P->n_objects + P->n_planes; ++i) {
+        occ |= object_occluded(&objects[i], ro, rd, tmax, active & ~occ);
+        if (!any(active & ~occ)) return occ;
     }
-#if TESSERA_TRANSFORMS
-    if (!(ob->flags & OBJ_IDENTITY) && ob->type != SHAPE_PLANE) n = xform_normal(ob, n);
 #endif
-    return normalize(n);
+#if TESSERA_USE_BVH
+    if (P->n_nodes == 0u) return occ;
+    v3 inv = v3_make(VR(1.0) / rd.x, VR(1.0) / rd.y, VR(1.0) / rd.z);
+    uint stack[BVH_STACK];
+    int sp = 0;
+    uint node = 0u;
+    while (true) {
+        const __global BVHNode* nd = &nodes[node];
+        if (any(node_hit(nd, ro, inv, tmax, active & ~occ))) {
+            uint count = as_uint(nd->bmax.w);
+            uint first = as_uint(nd->bmin.w);
+            if (count > 0u) {
+                for (uint k = first; k < first + count; ++k) {
+                    occ |= object_occluded(&objects[order[k]], ro, rd, tmax, active & ~occ);
+                    if (!any(active & ~occ)) return occ;
+                }
+            } else {
+                stack[sp++] = first + 1u;
+                node = first;
+                continue;
+            }
+        }
+        if (sp == 0) break;
+        node = stack[--sp];
+    }
+#else
+    for (uint i = 0u; i < P->n_objects; ++i) {
+        occ |= object_occluded(&objects[i], ro, rd, tmax, active & ~occ);
+        if (!any(active & ~occ)) return occ;
+    }
+#endif
+    return occ;
 }

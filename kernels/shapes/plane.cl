@@ -1,11 +1,10 @@
 /* plane.cl: infinite two-sided plane n.x = dist, stored in world (camera-relative) space. */
 
-inline bool plane_intersect(real3 n, real dist, real3 o, real3 d, real tmin, real tmax,
-                            real* t_out) {
-    real dn = dot(n, d);
-    if (dn == R(0.0)) return false; /* parallel: never hit (grazing along the plane) */
-    real t = (dist - dot(n, o)) / dn;
-    if (t <= tmin || t >= tmax) return false;
+inline vmask plane_intersect(float4 nd, v3 o, v3 d, vreal tmax, vreal* t_out) {
+    v3 n = v3_splat(nd);
+    vreal dn = v3_dot(n, d);
+    vreal t = (VR(nd.w) - v3_dot(n, o)) / dn;
     *t_out = t;
-    return true;
+    /* dn == 0: parallel, never hit (grazing along the plane). */
+    return (dn != VR(0.0)) & (t > VR(0.0)) & (t < tmax);
 }

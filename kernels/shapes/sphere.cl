@@ -1,22 +1,22 @@
-/* sphere.cl: ray-sphere intersection (closest hit and any hit), stable quadratic. */
+/* sphere.cl: ray-sphere intersection for a packet against one (uniform) sphere. */
 
-/* Nearest root of |o + t d - c|^2 = r^2 in (tmin, tmax); d need not be unit length. */
-inline bool sphere_intersect(real3 c, real r, real3 o, real3 d, real tmin, real tmax, real* t_out) {
-    real3 f = o - c;
-    real a = dot(d, d);
-    real hb = dot(f, d);
-    /* Discriminant as a (r - |l|)(r + |l|) with l = f - (f.d / a) d: no cancellation
-     * for small spheres seen from far away (Ray Tracing Gems ch. 7). */
-    real3 l = f - (hb / a) * d;
-    real ll = length(l);
-    real disc = a * (r - ll) * (r + ll);
-    real t0, t1;
-    if (!solve_quadratic(a, hb, dot(f, f) - r * r, disc, &t0, &t1)) return false;
-    /* Pick the nearest root inside (tmin, tmax). */
-    real t = (t0 > tmin) ? t0 : t1;
-    if (t <= tmin || t >= tmax) return false;
+/* Nearest root of |o + t d - c|^2 = r^2 in (0, tmax) per lane; d need not be unit length. */
+inline vmask sphere_intersect(float4 cr, v3 o, v3 d, vreal tmax, vreal* t_out) {
+    v3 f = v3_sub(o, v3_splat(cr));
+    vreal r = VR(cr.w);
+    vreal a = v3_dot(d, d);
+    vreal hb = v3_dot(f, d);
+    /* Discriminant as a (r - |l|)(r + |l|) with l = f - (f.d / a) d: no cancellation for
+     * small spheres seen from far away (Ray Tracing Gems ch. 7). */
+    v3 l = v3_madd(f, d, -(hb / a));
+    vreal ll = sqrt(v3_dot(l, l));
+    vreal disc = a * (r - ll) * (r + ll);
+    vreal t0, t1;
+    vmask ok = solve_quadratic(a, hb, v3_dot(f, f) - r * r, disc, &t0, &t1);
+    /* Pick the nearest root inside (0, tmax). */
+    vreal t = select(t1, t0, t0 > VR(0.0));
     *t_out = t;
-    return true;
+    return ok & (t > VR(0.0)) & (t < tmax);
 }
 
-inline real3 sphere_normal(real3 c, real3 p) { return p - c; }
+inline v3 sphere_normal(float4 cr, v3 p) { return v3_sub(p, v3_splat(cr)); }

@@ -32,9 +32,9 @@ SOURCES = [
     "shapes/cylinder.cl",
     "shapes/cone.cl",
     "shapes/plane.cl",
+    "shading/texture.cl",
     "shapes/dispatch.cl",
     "shading/lights.cl",
-    "shading/texture.cl",
     "shading/phong.cl",
     "camera/camera.cl",
     "entry/render.cl",
@@ -78,13 +78,27 @@ def kernel_source() -> str:
         return _source_text
 
 
-def build_options(features: KernelFeatures) -> list[str]:
-    return [f"-D{k}={v}" for k, v in sorted(features.defines().items())] + BUILD_OPTIONS
+def build_options(features: KernelFeatures, packet: int = 8) -> list[str]:
+    defines = [f"-D{k}={v}" for k, v in sorted(features.defines().items())]
+    return [*defines, f"-DTESSERA_PACKET={packet}", *BUILD_OPTIONS]
 
 
-def variant_key(features: KernelFeatures, device_id: str) -> str:
+def packet_width(device) -> int:
+    """Rays per work-item: the device's preferred float vector width (16 on AVX-512 CPUs),
+    at least 8."""
+    try:
+        w = int(device.preferred_vector_width_float)
+    except Exception:  # noqa: BLE001 - any driver quirk: fall back to 8
+        w = 8
+    forced = os.environ.get("TESSERA_PACKET")
+    if forced:
+        return int(forced)
+    return 16 if w >= 16 else 8
+
+
+def variant_key(features: KernelFeatures, device_id: str, packet: int = 8) -> str:
     h = hashlib.sha256(kernel_source().encode())
-    h.update(" ".join(build_options(features)).encode())
+    h.update(" ".join(build_options(features, packet)).encode())
     h.update(device_id.encode())
     return h.hexdigest()[:24]
 
@@ -105,6 +119,7 @@ class ProgramCache:
         self.context = context
         self.device = device
         self.device_id = f"{device.platform.name}|{device.name}|{device.driver_version}"
+        self.packet = packet_width(device)
         self._programs: dict[str, BuiltProgram] = {}
         self._locks: dict[str, threading.Lock] = {}
         self._lock = threading.Lock()
@@ -114,7 +129,7 @@ class ProgramCache:
     def get(self, features: KernelFeatures) -> BuiltProgram:
         import pyopencl as cl
 
-        key = variant_key(features, self.device_id)
+        key = variant_key(features, self.device_id, self.packet)
         with self._lock:
             if key in self._programs:
                 self.hits += 1
@@ -130,7 +145,7 @@ class ProgramCache:
             t0 = time.perf_counter()
             prg = cl.Program(self.context, kernel_source())
             try:
-                prg.build(options=build_options(features), devices=[self.device])
+                prg.build(options=build_options(features, self.packet), devices=[self.device])
             except cl.RuntimeError as e:
                 from ..errors import DeviceError
 

@@ -223,10 +223,14 @@ class DeviceRunner:
         bp = bp or self.program(cs.features)
         sb = self._scene(cs)
         k = self._kernel(bp, "render_tile")
-        g = self.padded(max(tile_size, w, h))
+        size = max(tile_size, w, h)
+        # Each work-item traces a packet of W pixels of one row; the launch is padded to the
+        # tile size so every tile runs the same work-group function.
+        gx = (size + self.programs.packet - 1) // self.programs.packet
+        gy = self.padded(size)
         out = self._output(max(w * h, 1))
         k.set_args(*sb.args(), np.int32(x), np.int32(y), np.int32(w), np.int32(h), np.int32(samples), out)
-        cl.enqueue_nd_range_kernel(self.queue, k, (g, g), (LOCAL, LOCAL))
+        cl.enqueue_nd_range_kernel(self.queue, k, (gx, gy), (gx, LOCAL))
         res = np.empty((max(w * h, 1), 4), dtype=np.float32)
         cl.enqueue_copy(self.queue, res, out, is_blocking=True)
         res = res[: w * h]
@@ -247,7 +251,8 @@ class DeviceRunner:
                             hostbuf=np.ascontiguousarray(ids, dtype=np.uint32))
         out = self._output(n)
         k.set_args(*sb.args(), ids_buf, np.int32(n), np.int32(samples), out)
-        cl.enqueue_nd_range_kernel(self.queue, k, (self.padded(n) if n else LOCAL,), (LOCAL,))
+        packets = (n + self.programs.packet - 1) // self.programs.packet
+        cl.enqueue_nd_range_kernel(self.queue, k, (self.padded(max(packets, 1)),), (LOCAL,))
         res = np.empty((max(n, 1), 4), dtype=np.float32)
         cl.enqueue_copy(self.queue, res, out, is_blocking=True)
         res = res[:n]
