@@ -50,6 +50,7 @@ COMMANDS: list[str] = [
     "cancel",
     "devices",
     "convert",
+    "serve",
 ]
 """Modules of this package that register subcommands, in ``--help`` order."""
 
