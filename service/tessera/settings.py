@@ -41,7 +41,7 @@ class Limits(_Plain):
     max_pixels: int = Field(16_777_216, ge=1, description="width x height (default 4096 x 4096)")
     max_objects: int = Field(10_000, ge=1, description="objects, groups and their children counted")
     max_depth_x_samples: int = Field(
-        4096,
+        1024,
         ge=1,
         description="max(1, image.max_depth) x samples per pixel (adaptive.max_samples when set)",
     )
