@@ -282,3 +282,27 @@ def test_pydantic_params_accepted():
 
     t, _ = intersect_shape("sphere", Sphere(center=(0, 0, 3), radius=0.5), (0, 0, 0), (0, 0, 1))
     assert t[0] == pytest.approx(2.5, abs=TOL)
+
+
+@pytest.mark.parametrize("kind", ["sphere", "cylinder", "cone"])
+def test_far_origin_hits_lie_on_the_surface(kind):
+    # Origins 1e5 away aimed near the shape: the hit point must satisfy the implicit
+    # equation to ~1e-16 of |o| (up to ~1e-14 next to the cone's singular apex), far
+    # below the 1e-9 spawn offset. (The cone's b^2 - ac alone is only good to ~1e-10
+    # of |o| here.)
+    rng = np.random.default_rng(5)
+    o = rng.normal(size=(5000, 3))
+    o *= 1e5 / np.linalg.norm(o, axis=1)[:, None]
+    d = rng.normal(size=(5000, 3)) * 0.5 - o
+    t, _, part = intersect_shape_parts(kind, {"radius": 0.9}, o, d)
+    side = np.isfinite(t) & (part == PART_SIDE)
+    assert side.sum() > 500
+    p = o[side] + t[side, None] * d[side]
+    if kind == "sphere":
+        dist = np.linalg.norm(p, axis=1) - 0.9
+    elif kind == "cylinder":
+        dist = np.hypot(p[:, 0], p[:, 2]) - 0.9
+    else:  # distance to the cone line rho = 0.45 (1 - y), slope factor 2/sqrt5
+        dist = (np.hypot(p[:, 0], p[:, 2]) - 0.45 * (1 - p[:, 1])) * 2 / math.sqrt(5)
+    assert np.abs(dist).max() < 1e-13 * 1e5
+    assert np.median(np.abs(dist)) < 1e-15 * 1e5

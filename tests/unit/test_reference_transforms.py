@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 import pytest
-from tessera.reference import SPAWN_EPS, flatten_scene, spawn_origin
+from tessera.reference import flatten_scene, spawn_origin
 from tessera.scene import parse_scene
 
 
@@ -172,11 +172,13 @@ def random_transform(rng):
     return [{"scale": scale}, {"rotate": {"axis": axis, "angle": float(rng.uniform(0, 360))}}, {"translate": shift}]
 
 
+@pytest.mark.parametrize("seed", range(3))
 @pytest.mark.parametrize("shape", CONVEX, ids=[s["type"] for s in CONVEX])
-def test_reintersect_from_offset_points(shape):
-    """pbrt-v4 Reintersect: spawned rays on the outside of a convex shape never hit it;
-    on the inside they find the far side at a distance well above the offset."""
-    rng = np.random.default_rng(abs(hash(shape["type"])) % 2**32)
+def test_reintersect_from_offset_points(shape, seed):
+    """pbrt-v4 Reintersect: rays spawned from offset hit points never find the surface
+    they left. Outside a convex shape: no hit at all. Inside: the next hit is an exit
+    (outward normal along the ray), never a re-entry through the starting point."""
+    rng = np.random.default_rng(1000 * seed + CONVEX.index(shape))
     for _ in range(20):
         (prim,) = flatten_scene(scene_with([{**shape, "transform": random_transform(rng)}]))
         centre = prim.matrix[:3, 3]
@@ -194,13 +196,10 @@ def test_reintersect_from_offset_points(shape):
         w = np.where((np.sum(w * nn, axis=1) < 0)[:, None], -w, w)
         t_out, _, _ = prim.intersect(spawn_origin(p, nn, 1.0), w)
         assert np.isinf(t_out).all()
-        # Inward: the far side, never the surface just left.
-        t_in, _, _ = prim.intersect(spawn_origin(p, nn, -1.0), -w)
+        # Inward: some hit, and it leaves the shape.
+        t_in, n_in, _ = prim.intersect(spawn_origin(p, nn, -1.0), -w)
         assert np.isfinite(t_in).all()
-        # (the far side lies well beyond 100 offsets for shapes this size, except for rays
-        # grazing a rim, which random directions practically never do)
-        dist = t_in * np.linalg.norm(w, axis=1)
-        assert (dist > 100 * SPAWN_EPS * np.maximum(1, np.linalg.norm(p, axis=1))).all()
+        assert (np.sum(n_in * -w, axis=1) > 0).all()
 
 
 def test_bounding_sphere_culling_is_conservative():

@@ -27,7 +27,10 @@ Conventions (SCENE_FORMAT.md, "Objects"):
 Quadrics use the cancellation-free roots of Ray Tracing Gems ch. 7 (NOTES.md):
 the discriminant from the closest-approach vector ``l`` and
 ``q = -(b + sign(b) sqrt(disc))``, ``t0 = c / q``, ``t1 = q / a``.  A zero
-discriminant (tangent ray) counts as a hit.
+discriminant (tangent ray) counts as a hit.  The cone has no such geometric form
+for its discriminant, so its roots are polished by Newton steps on the quadratic
+restarted at the root (kept only where they lower the residual); every quadric's
+hit points then satisfy the surface equation to ~1e-16 of |origin|.
 """
 
 from __future__ import annotations
@@ -230,6 +233,25 @@ def cylinder(o, d, radius, y0, y1, capped=True, t_min=0.0):
     return t, n, np.where(hit, part, 0).astype(np.int8)
 
 
+def _cone_residual(o, d, k2, y1, t):
+    """(c', b') of the cone quadratic restarted at o + t d: F(o + t d) and half its slope."""
+    px = o[:, 0] + t * d[:, 0]
+    pz = o[:, 2] + t * d[:, 2]
+    h = y1 - (o[:, 1] + t * d[:, 1])
+    return px * px + pz * pz - k2 * h * h, px * d[:, 0] + pz * d[:, 2] + k2 * h * d[:, 1]
+
+
+def _cone_newton(o, d, k2, y1, t):
+    """One Newton step t + s, s = -c' / (2 b'), kept only where it lowers |F|
+    (near tangency b' ~ 0 and the step is not to be trusted)."""
+    fin = np.isfinite(t)
+    tt = np.where(fin, t, 0.0)
+    c, b = _cone_residual(o, d, k2, y1, tt)
+    t_new = tt + np.where(b != 0, -c / np.where(b != 0, 2 * b, 1.0), 0.0)
+    c_new, _ = _cone_residual(o, d, k2, y1, t_new)
+    return np.where(fin & (np.abs(c_new) < np.abs(c)), t_new, t)
+
+
 def cone(o, d, radius, y0, y1, capped=True, t_min=0.0):
     """Cone: base disc of ``radius`` at y0, apex at y1; x^2 + z^2 = (k (y1 - y))^2."""
     r = float(radius)
@@ -251,6 +273,11 @@ def cone(o, d, radius, y0, y1, capped=True, t_min=0.0):
     ok_q = quad & (disc >= 0)
     r0 = np.where(quad, np.where(ok_q, t0, np.inf), t_lin)
     r1 = np.where(quad, np.where(ok_q, t1, np.inf), np.inf)
+    # b^2 - a c cancels for far origins (no geometric form as for spheres): polish each
+    # root by two Newton steps on the quadratic restarted at the root, o' = o + t d.
+    for _ in range(2):
+        r0 = _cone_newton(o, d, k2, y1, r0)
+        r1 = _cone_newton(o, d, k2, y1, r1)
     cands = []
     for tr in (r0, r1):
         fin = np.isfinite(tr)
