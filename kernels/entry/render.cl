@@ -246,3 +246,39 @@ __kernel void layout_probe(__global uint* out) {
     out[12] = offsetof(Params, width);
     out[13] = offsetof(Params, n_nodes);
 }
+
+/* Closest hit of arbitrary rays (tests and tools): out = (t, nx, ny, nz) with the unit
+ * world normal facing the ray's origin side as stored (outward for closed shapes); t is
+ * REAL_MAX where the ray misses. Directions need not be unit length. */
+__kernel void probe_rays(TRACE_ARGS, __global const float4* origins, __global const float4* dirs,
+                         int count, __global float4* out) {
+    int base = get_global_id(0) * TESSERA_PACKET;
+    if (base >= count) return;
+    real ox[TESSERA_PACKET], oy[TESSERA_PACKET], oz[TESSERA_PACKET];
+    real dx[TESSERA_PACKET], dy[TESSERA_PACKET], dz[TESSERA_PACKET];
+    for (int l = 0; l < TESSERA_PACKET; ++l) {
+        int i = min(base + l, count - 1);
+        ox[l] = origins[i].x; oy[l] = origins[i].y; oz[l] = origins[i].z;
+        dx[l] = dirs[i].x; dy[l] = dirs[i].y; dz[l] = dirs[i].z;
+    }
+    Hit hit;
+    hit.t = VR(REAL_MAX);
+    hit.mat = VM(0);
+    hit.n = v3_make(VR(0.0), VR(0.0), VR(1.0));
+    hit.closed = VM(0);
+#if TESSERA_TEXTURES
+    hit.u = VR(0.0);
+    hit.v = VR(0.0);
+#endif
+    vmask valid = (VM(base) + LANE_IDS) < VM(count);
+    scene_intersect(P, objects, nodes, order, v3_make(VLOAD(0, ox), VLOAD(0, oy), VLOAD(0, oz)),
+                    v3_make(VLOAD(0, dx), VLOAD(0, dy), VLOAD(0, dz)), valid, &hit);
+    v3 n = v3_normalize(hit.n);
+    real t[TESSERA_PACKET], nx[TESSERA_PACKET], ny[TESSERA_PACKET], nz[TESSERA_PACKET];
+    VSTORE(hit.t, 0, t);
+    VSTORE(n.x, 0, nx);
+    VSTORE(n.y, 0, ny);
+    VSTORE(n.z, 0, nz);
+    for (int l = 0; l < min(TESSERA_PACKET, count - base); ++l)
+        out[base + l] = (float4)((float)t[l], (float)nx[l], (float)ny[l], (float)nz[l]);
+}

@@ -23,7 +23,7 @@ from .scene.model import Scene
 from .schedule.scheduler import Frame, LocalScheduler, WorkItem
 from .schedule.tiles import Tile, split_tiles
 
-DEFAULT_TILE = 64
+DEFAULT_TILE = 128  # CPU: ~16 work-groups per launch; smaller tiles pay PoCL launch overhead
 REFINE_CHUNK = 4096  # pixels per adaptive-refinement work item
 
 

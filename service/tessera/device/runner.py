@@ -194,6 +194,16 @@ class DeviceRunner:
             loc.out_size = n
         return loc.out
 
+    def _bind_scene(self, k, sb: _SceneBuffers, n: int) -> None:
+        """Set the scene's buffer arguments of kernel ``k`` unless they are already set."""
+        bound = getattr(self._local, "bound", None)
+        if bound is None:
+            bound = self._local.bound = {}
+        if bound.get(id(k)) is not sb:
+            for i, b in enumerate(sb.args()[:n]):
+                k.set_arg(i, b)
+            bound[id(k)] = sb
+
     @staticmethod
     def padded(n: int) -> int:
         return (n + LOCAL - 1) // LOCAL * LOCAL
@@ -229,12 +239,18 @@ class DeviceRunner:
         gx = (size + self.programs.packet - 1) // self.programs.packet
         gy = self.padded(size)
         out = self._output(max(w * h, 1))
-        k.set_args(*sb.args(), np.int32(x), np.int32(y), np.int32(w), np.int32(h), np.int32(samples), out)
+        self._bind_scene(k, sb, 8)
+        k.set_arg(8, np.int32(x))
+        k.set_arg(9, np.int32(y))
+        k.set_arg(10, np.int32(w))
+        k.set_arg(11, np.int32(h))
+        k.set_arg(12, np.int32(samples))
+        k.set_arg(13, out)
         cl.enqueue_nd_range_kernel(self.queue, k, (gx, gy), (gx, LOCAL))
         res = np.empty((max(w * h, 1), 4), dtype=np.float32)
         cl.enqueue_copy(self.queue, res, out, is_blocking=True)
         res = res[: w * h]
-        rays = int(res[:, 3].astype(np.int64).sum())
+        rays = int(res[:, 3].sum(dtype=np.float64))
         return res[:, :3].reshape(h, w, 3), rays
 
     def render_pixels(self, cs: CompiledScene, ids: np.ndarray, samples: int,
@@ -257,6 +273,37 @@ class DeviceRunner:
         cl.enqueue_copy(self.queue, res, out, is_blocking=True)
         res = res[:n]
         return res[:, :3], int(res[:, 3].astype(np.int64).sum())
+
+    def probe_rays(self, cs: CompiledScene, origins: np.ndarray, dirs: np.ndarray,
+                   bp: BuiltProgram | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Closest hit of world-space rays (n, 3) against the compiled scene: (t, normal) in
+        world units (t = inf on a miss). The rays are mapped into the kernel's normalized
+        camera-relative space in float64 first, exactly as the scene was."""
+        import pyopencl as cl
+
+        bp = bp or self.program(cs.features)
+        sb = self._scene(cs)
+        k = self._kernel(bp, "probe_rays")
+        o = np.atleast_2d(np.asarray(origins, dtype=np.float64))
+        d = np.atleast_2d(np.asarray(dirs, dtype=np.float64))
+        o, d = np.broadcast_arrays(o, d)
+        n = len(o)
+        o4 = np.zeros((n, 4), dtype=np.float32)
+        d4 = np.zeros((n, 4), dtype=np.float32)
+        o4[:, :3] = (o - cs.eye) / cs.scale
+        d4[:, :3] = d
+        mf = cl.mem_flags
+        ob = cl.Buffer(self.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=o4)
+        db = cl.Buffer(self.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=d4)
+        out = cl.Buffer(self.context, mf.WRITE_ONLY, size=max(n, 1) * 16)
+        k.set_args(*sb.args(), ob, db, np.int32(n), out)
+        packets = (n + self.programs.packet - 1) // self.programs.packet
+        cl.enqueue_nd_range_kernel(self.queue, k, (self.padded(max(packets, 1)),), (LOCAL,))
+        res = np.empty((max(n, 1), 4), dtype=np.float32)
+        cl.enqueue_copy(self.queue, res, out, is_blocking=True)
+        res = res[:n].astype(np.float64)
+        t = np.where(res[:, 0] >= np.finfo(np.float32).max, np.inf, res[:, 0] * cs.scale)
+        return t, res[:, 1:4]
 
     def probe_layout(self) -> np.ndarray:
         """sizeof/offsetof of the kernel structs as this device's compiler lays them out."""
