@@ -40,7 +40,7 @@ REPO_ROOT = Path(__file__).resolve().parents[2]
 DATA_DIR = REPO_ROOT.parent / "shared" / "conformance" / "cs1230"
 ARTIFACTS = REPO_ROOT / "artifacts" / "cs1230"
 MAX_MEAN_ABS = 1.0  # 1/255, see the module docstring
-REFERENCE_ROW_STEP = 4
+REFERENCE_ROW_STEP = 4  # a quarter of the pixels, each exact (a full render: ~80 s for all 31)
 
 CASES = discover(DATA_DIR) if DATA_DIR.is_dir() else []
 IDS = [c.id for c in CASES]
