@@ -240,3 +240,8 @@ def test_render_loads_textures_from_scene_dir(tmp_path):
     out = render_reference(sc, scene_dir=str(tmp_path))
     # Every pixel sees the floor lit from above with N.L = 1: the texel (1, 0, 0.2).
     np.testing.assert_allclose(out, np.broadcast_to([1.0, 0.0, 0.2], out.shape), atol=TOL)
+
+
+def test_missing_texture_image_is_a_clear_error():
+    with pytest.raises(ValueError, match="chk"):
+        render_reference(textured_floor(), textures={"other": CHECKER})

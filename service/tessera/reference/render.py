@@ -305,6 +305,9 @@ class ReferenceTracer:
             if textures is None:
                 textures = load_textures(scene, scene_dir)
             self.textures = {k: as_rgb(v) for k, v in textures.items()}
+            missing = sorted({mats[j].texture.image for j in self.textured} - set(self.textures))
+            if missing:
+                raise ValueError(f"no image given for texture(s) {', '.join(missing)}")
 
     # ------------------------------------------------------------------ intersection
 
