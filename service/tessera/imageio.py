@@ -142,15 +142,16 @@ for _name, _fmt in FORMATS.items():
     _ALIASES.setdefault(_fmt.media_type, _name)  # first format of a MIME type wins: exr
 
 DEFAULT_PNG_COMPRESSION = 1
-"""zlib level for PNG. Measured on a 1280x720 render-like image (2 cores):
-level 1 = 13-17 ms and 120 KB, level 3 = 20-23 ms, level 6 = 46 ms and 76 KB;
-the HTTP service encodes every response, so speed wins."""
+"""zlib level for PNG: the HTTP service encodes every response, so speed wins.
+CPU time to write 1280x720 renders of the examples (filter NONE; 2-core machine):
+showcase level 1 = 21 ms / 286 KiB, level 3 = 23 ms / 267 KiB, level 6 = 42 ms / 198 KiB."""
 
-DEFAULT_PNG_FILTER = 0x20
-"""libpng row filter PNG_FILTER_UP.  libpng's default (adaptive: try all five
-filters per row) costs ~35 ms on 1280x720 before zlib even starts; UP alone
-is nearly free and compresses smooth shading as well (and far better than
-no filter on vertical gradients: 590 KB vs 1.8 MB)."""
+DEFAULT_PNG_FILTER = 0x08
+"""libpng row filter PNG_FILTER_NONE.  On rendered images (flat background, runs of
+equal 8-bit values) no filter is both the fastest and about the smallest at level 1:
+showcase 21 ms / 286 KiB vs UP 27 ms / 311 KiB, PAETH 38 ms / 308 KiB and libpng's
+default adaptive choice 64 ms / 308 KiB (it tries all five filters on every row);
+bench 12 ms vs 16 (UP) and 43 (adaptive).  Only synthetic smooth gradients favour UP."""
 
 DEFAULT_JPEG_QUALITY = 95
 """JPEG quality (OpenImageIO ``Compression = "jpeg:95"``), chroma 4:4:4."""
@@ -245,23 +246,30 @@ class _CodeTable:
             lo = np.where(up, lo, mid + 1)
         thresholds = lo  # thresholds[k-1]: first pattern with code >= k
 
-        n_buckets = (_ONE_BITS >> _BUCKET_SHIFT) + 1
-        starts = np.arange(n_buckets, dtype=np.int64) << _BUCKET_SHIFT
-        self.base = _codes_f64(starts.astype(np.uint32), encoding).astype(np.uint8)
+        # Buckets cover all 2**32 patterns, so any index is valid: [0, 1] as computed,
+        # (1, +inf] 255, and NaNs and negatives (the sign bit set: -0.0, or whatever
+        # fmax lets through) 0.
+        n_unit = (_ONE_BITS >> _BUCKET_SHIFT) + 1  # buckets that start in [0, 1]
+        n_buckets = 1 << (32 - _BUCKET_SHIFT)
+        starts = np.arange(n_unit, dtype=np.int64) << _BUCKET_SHIFT
+        self.base = np.zeros(n_buckets, dtype=np.uint8)
+        self.base[:n_unit] = _codes_f64(starts.astype(np.uint32), encoding)
+        self.base[n_unit : (0x7F800000 >> _BUCKET_SHIFT) + 1] = 255  # (1, +inf]
         # A threshold exactly at a bucket start is already in base; others move one bucket's code.
         inner = thresholds[(thresholds & ((1 << _BUCKET_SHIFT) - 1)) != 0]
         buckets = inner >> _BUCKET_SHIFT
         if len(np.unique(buckets)) != len(buckets):
             raise AssertionError("two 8-bit thresholds in one bucket; lower _BUCKET_SHIFT")
-        # Threshold per bucket as a float32 value (+inf: no threshold in this bucket).
-        self.threshold = np.full(n_buckets, np.inf, dtype=np.float32)
+        # Threshold per bucket as a float32 value; NaN (every comparison false): none here.
+        self.threshold = np.full(n_buckets, np.nan, dtype=np.float32)
         self.threshold[buckets] = inner.astype(np.uint32).view(np.float32)
 
     def encode(self, x: np.ndarray, out: np.ndarray) -> None:
         """Write the uint8 codes of flat float32 ``x`` into ``out`` (same length).
 
-        ``fmax``/``fmin`` clamp to [0, 1] and send NaN to 0; the bucket index
-        masks off the sign bit, so -0.0 lands in bucket 0 (code 0, no threshold).
+        ``fmax(x, 0)`` sends NaN and negatives to 0 (-0.0 may stay, and NumPy's
+        scalar loop returns a signalling NaN quieted: both land in code-0 buckets);
+        values above 1 need no clamp, their buckets hold 255.  Six passes, no ``pow``.
         """
         n = x.size
         y = np.empty(n, dtype=np.float32)
@@ -269,9 +277,7 @@ class _CodeTable:
         thr = np.empty(n, dtype=np.float32)
         up = np.empty(n, dtype=np.bool_)
         np.fmax(x, np.float32(0.0), out=y)
-        np.fmin(y, np.float32(1.0), out=y)
-        np.right_shift(y.view(np.int32), _BUCKET_SHIFT, out=idx, casting="unsafe")
-        np.bitwise_and(idx, 0xFFFF, out=idx)
+        np.right_shift(y.view(np.uint32), _BUCKET_SHIFT, out=idx, casting="unsafe")
         np.take(self.base, idx, out=out)
         np.take(self.threshold, idx, out=thr)
         np.greater_equal(y, thr, out=up)
@@ -295,7 +301,7 @@ def linear_to_u8(image: np.ndarray, encoding: Encoding = "srgb") -> np.ndarray:
     out = np.empty(x.shape, dtype=np.uint8)
     flat_in, flat_out = x.reshape(-1), out.reshape(-1)
     table = _table(encoding)
-    step = 1 << 16  # chunks that stay in cache: 19 ms for 1280x720x3 vs 34 ms in one pass
+    step = 1 << 16  # chunks that stay in cache: ~15 ms for 1280x720x3 vs ~30 ms in one pass
     for i in range(0, flat_in.size, step):
         table.encode(flat_in[i : i + step], flat_out[i : i + step])
     return out

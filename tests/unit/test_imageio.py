@@ -73,8 +73,8 @@ def test_linear_to_u8_matches_formula(encoding: str) -> None:
 def test_linear_to_u8_every_threshold(encoding: str) -> None:
     """Around each of the 255 places the code changes, the table agrees with the formula."""
     table = tio._table(encoding)
-    inner = table.threshold[np.isfinite(table.threshold)]
-    starts = (np.arange(table.base.size, dtype=np.uint32) << 15).view(np.float32)
+    inner = table.threshold[~np.isnan(table.threshold)]
+    starts = (np.arange((0x7F800000 >> 15) + 1, dtype=np.uint32) << 15).view(np.float32)  # to +inf
     probes = np.concatenate(
         [
             inner,
@@ -87,6 +87,19 @@ def test_linear_to_u8_every_threshold(encoding: str) -> None:
     assert np.array_equal(
         tio.linear_to_u8(probes, encoding).astype(np.int64), srgb_codes(probes, encoding)
     )
+
+
+@pytest.mark.parametrize("encoding", ["srgb", "linear"])
+def test_linear_to_u8_special_bit_patterns(encoding: str) -> None:
+    """NaNs of every kind -> 0, negatives (-0.0, denormals, -inf) -> 0, above 1 up to +inf -> 255."""
+    bits = np.array(
+        [0x7F800001, 0x7F807FFF, 0x7FC00000, 0x7FFFFFFF, 0xFFC00000, 0xFF800001]  # NaNs
+        + [0x80000000, 0x80000001, 0xBF800000, 0xFF800000]  # -0.0, -denormal, -1, -inf
+        + [0x3F800001, 0x40000000, 0x7F7FFFFF, 0x7F800000],  # just above 1, 2, max, +inf
+        dtype=np.uint32,
+    )
+    expected = [0] * 10 + [255] * 4
+    assert tio.linear_to_u8(bits.view(np.float32), encoding).tolist() == expected
 
 
 @pytest.mark.slow
