@@ -23,9 +23,9 @@ inline void texture_uv(const __global Object* ob, v3 p, v3 n, vreal* u_out, vrea
         }
         case SHAPE_BOX: {
             /* 0..1 across the box on each axis; the face from the normal. */
-            vreal qx = (p.x - VR(ob->p0.x)) / VR(ob->p1.x - ob->p0.x);
-            vreal qy = (p.y - VR(ob->p0.y)) / VR(ob->p1.y - ob->p0.y);
-            vreal qz = (p.z - VR(ob->p0.z)) / VR(ob->p1.z - ob->p0.z);
+            vreal qx = clamp((p.x - VR(ob->p0.x)) / VR(ob->p1.x - ob->p0.x), VR(0.0), VR(1.0));
+            vreal qy = clamp((p.y - VR(ob->p0.y)) / VR(ob->p1.y - ob->p0.y), VR(0.0), VR(1.0));
+            vreal qz = clamp((p.z - VR(ob->p0.z)) / VR(ob->p1.z - ob->p0.z), VR(0.0), VR(1.0));
             vmask fx = n.x != VR(0.0), fy = n.y != VR(0.0);
             vmask pos = (n.x > VR(0.0)) | (n.y > VR(0.0)) | (n.z > VR(0.0));
             /* x faces: u along -z (+x) or +z (-x); y faces: u along x, v along -z (+y) or +z
@@ -42,16 +42,19 @@ inline void texture_uv(const __global Object* ob, v3 p, v3 n, vreal* u_out, vrea
             real r = ob->p0.x, y0 = ob->p0.y, y1 = ob->p0.z;
             vmask cap = (n.x == VR(0.0)) & (n.z == VR(0.0)) & (fabs(n.y) == VR(1.0)) &
                         ((p.y == VR(y0)) | (p.y == VR(y1)) | (n.y < VR(0.0)));
-            vreal us = angle_u(p.x, p.z), vs = (p.y - VR(y0)) / VR(y1 - y0);
-            vreal uc = (p.x + VR(r)) / VR(2.0 * r);
-            vreal vc = select((p.z + VR(r)) / VR(2.0 * r), (VR(r) - p.z) / VR(2.0 * r), n.y > VR(0.0));
+            vreal us = angle_u(p.x, p.z);
+            vreal vs = clamp((p.y - VR(y0)) / VR(y1 - y0), VR(0.0), VR(1.0));
+            vreal uc = clamp(VR(0.5) + p.x / VR(2.0 * r), VR(0.0), VR(1.0));
+            vreal vc = clamp(select(VR(0.5) + p.z / VR(2.0 * r), VR(0.5) - p.z / VR(2.0 * r), n.y > VR(0.0)),
+                             VR(0.0), VR(1.0));
             u = select(us, uc, cap);
             v = select(vs, vc, cap);
             break;
         }
-        default: { /* plane: world x and z, repeating every unit */
-            u = p.x - floor(p.x);
-            v = p.z - floor(p.z);
+        default: { /* plane: its tangent frame; the host stores u, v as affine maps of the
+                    * normalized world point in m0, m1 (offsets reduced by the period) */
+            u = VR(ob->m0.x) * p.x + VR(ob->m0.y) * p.y + VR(ob->m0.z) * p.z + VR(ob->m0.w);
+            v = VR(ob->m1.x) * p.x + VR(ob->m1.y) * p.y + VR(ob->m1.z) * p.z + VR(ob->m1.w);
             break;
         }
     }
@@ -65,23 +68,27 @@ inline float4 texel_at(const __global float4* texels, const __global TextureInfo
     return texels[ti->offset + (uint)iy * ti->width + (uint)ix];
 }
 
-/* Texel colour of one lane at (u, v) with the material's repeat; v = 0 is the bottom row. */
+/* Texel colour of one lane at (u, v) with the material's repeat (docs/textures.md):
+ * nearest: col = floor(U w) mod w, row = h - 1 - (floor(V h) mod h); bilinear between the
+ * four nearest texel centres (counted from the bottom), wrapping. */
+inline int wrap_index(real x, int n) {
+    int i = (int)(x - floor(x / (real)n) * (real)n);
+    return i >= n ? i - n : (i < 0 ? i + n : i);
+}
+
 inline float4 texture_lookup(const __global Material* m, const __global float4* texels,
                              const __global TextureInfo* infos, real u, real v) {
     const __global TextureInfo* ti = &infos[m->texture];
-    real su = u * m->tex.x, sv = v * m->tex.y;
-    su = su - floor(su);
-    sv = sv - floor(sv);
-    real w = (real)ti->width, h = (real)ti->height;
-    if (m->tex_filter == 0) return texel_at(texels, ti, (int)floor(su * w), (int)floor((R(1.0) - sv) * h));
-    /* Bilinear between the four nearest texel centres, wrapping at the edges. */
-    real fx = su * w - R(0.5), fy = (R(1.0) - sv) * h - R(0.5);
-    real x0 = floor(fx), y0 = floor(fy);
-    float ax = (float)(fx - x0), ay = (float)(fy - y0);
-    int W_ = (int)ti->width, H_ = (int)ti->height;
-    int ix0 = ((int)x0 % W_ + W_) % W_, iy0 = ((int)y0 % H_ + H_) % H_;
-    int ix1 = (ix0 + 1) % W_, iy1 = (iy0 + 1) % H_;
-    float4 c00 = texel_at(texels, ti, ix0, iy0), c10 = texel_at(texels, ti, ix1, iy0);
-    float4 c01 = texel_at(texels, ti, ix0, iy1), c11 = texel_at(texels, ti, ix1, iy1);
-    return mix(mix(c00, c10, ax), mix(c01, c11, ax), ay);
+    int w = (int)ti->width, h = (int)ti->height;
+    real U = u * (real)m->tex.x, V = v * (real)m->tex.y;
+    if (m->tex_filter == 0)
+        return texel_at(texels, ti, wrap_index(floor(U * (real)w), w), h - 1 - wrap_index(floor(V * (real)h), h));
+    real x = U * (real)w - R(0.5), y = V * (real)h - R(0.5);
+    real x0 = floor(x), y0 = floor(y);
+    float fx = (float)(x - x0), fy = (float)(y - y0);
+    int c0 = wrap_index(x0, w), c1 = wrap_index(x0 + R(1.0), w);
+    int r0 = h - 1 - wrap_index(y0, h), r1 = h - 1 - wrap_index(y0 + R(1.0), h);
+    float4 a = texel_at(texels, ti, c0, r0), b = texel_at(texels, ti, c1, r0);
+    float4 c = texel_at(texels, ti, c0, r1), d = texel_at(texels, ti, c1, r1);
+    return (1.0f - fx) * (1.0f - fy) * a + fx * (1.0f - fy) * b + (1.0f - fx) * fy * c + fx * fy * d;
 }

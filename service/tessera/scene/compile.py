@@ -163,6 +163,27 @@ def _similarity_scale(a: np.ndarray) -> float | None:
     return math.sqrt(s2)
 
 
+def _plane_uv_maps(rec, s: M.Plane, matrix: np.ndarray, eye: np.ndarray, S: float, repeat) -> None:
+    """Texture coordinates of a plane as affine maps of the normalized world point x'
+    (world = eye + S x'): u = (world - p0) . t_u with the tangent frame of docs/textures.md,
+    in the plane's object space. The constant is reduced modulo the texture period 1/repeat
+    in float64, so a plane far from the origin keeps full float32 resolution."""
+    n = np.asarray(s.normal, dtype=np.float64)
+    n = n / np.linalg.norm(n)
+    h = np.array([0.0, 0.0, -1.0]) if abs(n[1]) > max(abs(n[0]), abs(n[2])) else np.array([0.0, 1.0, 0.0])
+    tu = np.cross(h, n)
+    tu /= np.linalg.norm(tu)
+    tv = np.cross(n, tu)
+    # Object-space coordinates of a world point: inv(matrix) world; u = (obj - p0) . t_u.
+    inv = np.linalg.inv(matrix)
+    p0 = np.asarray(s.point, dtype=np.float64)
+    for row, t, rep in (("m0", tu, repeat[0]), ("m1", tv, repeat[1])):
+        g = t @ inv[:3, :3]  # gradient of u with respect to world
+        c = float(t @ (inv[:3, :3] @ eye + inv[:3, 3] - p0))
+        period = 1.0 / rep
+        rec[row] = (*(g * S), c - period * math.floor(c / period))
+
+
 def scene_scale(scene: M.Scene, flat: list[_Flat]) -> float:
     """S: the median distance from the eye to the far side of each bounded object (the
     size of what the camera sees); |look_at - eye| when there are none."""
@@ -258,11 +279,19 @@ def compile_scene(
             nw /= np.linalg.norm(nw)
             rec["p0"] = (*nw, float(nw @ p[:3]))
             rec["flags"] = L.OBJ_IDENTITY
+            mat = mat_list[obj_mats[fi]]
+            if mat.texture is not None:
+                _plane_uv_maps(rec, s, f.matrix, eye, S, mat.texture.repeat)
             continue
         blo, bhi = _transform_box(n, *_bounds_object_space(s))
         lo[slot], hi[slot] = blo, bhi
-        sim = _similarity_scale(a) if isinstance(s, M.Sphere) else None
-        diag = isinstance(s, M.Box) and np.count_nonzero(a - np.diag(np.diag(a))) == 0
+        # Bake into world space when the kernel can skip the matrix: spheres under a
+        # similarity, boxes under a positive scale + translation. A textured sphere keeps its
+        # matrix unless it is not rotated (the texture turns with the object).
+        is_diag = np.count_nonzero(a - np.diag(np.diag(a))) == 0 and bool(np.all(np.diag(a) > 0))
+        textured = mat_list[obj_mats[fi]].texture is not None
+        sim = _similarity_scale(a) if isinstance(s, M.Sphere) and (is_diag or not textured) else None
+        diag = isinstance(s, M.Box) and is_diag
         if sim is not None:  # sphere under a similarity: bake into a world-space sphere
             c = n @ np.append(np.asarray(s.center, dtype=np.float64), 1.0)
             rec["p0"] = (*c[:3], s.radius * sim)

@@ -45,7 +45,7 @@ def read_texture_file(path: str | os.PathLike, where: str) -> np.ndarray:
     if inp is None:
         raise SceneError([FieldError(where, f"cannot read texture image: {oiio.geterror() or path}")])
     try:
-        px = inp.read_image(0, 0, 0, -1, oiio.FLOAT)
+        px = inp.read_image(oiio.FLOAT)  # every channel, as float (8-bit: v / 255)
     finally:
         inp.close()
     if px is None:
