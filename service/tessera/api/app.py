@@ -17,7 +17,9 @@ from typing import Any
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 from starlette.concurrency import run_in_threadpool
+from starlette.routing import Match, Mount
 from starlette.staticfiles import StaticFiles
+from starlette.types import Scope
 
 from .. import __version__
 from ..scene.model import Scene
@@ -46,6 +48,32 @@ def web_directory() -> Path | None:
         return None
     path = Path(str(root))
     return path if (path / "index.html").is_file() else None
+
+
+class WebMount(Mount):
+    """The web page at ``/``, matching only ``/`` and files that exist in its folder, so
+    every other path still gets the API's JSON 404 or 405."""
+
+    def __init__(self, directory: Path):
+        self.directory = directory.resolve()
+        super().__init__("/", app=StaticFiles(directory=self.directory, html=True), name="web")
+
+    def matches(self, scope: Scope) -> tuple[Match, Scope]:
+        match, child = super().matches(scope)
+        if match is Match.NONE:
+            return match, child
+        rel = scope.get("path", "/").lstrip("/")
+        if rel and not _inside_file(self.directory, rel):
+            return Match.NONE, {}
+        return match, child
+
+
+def _inside_file(root: Path, rel: str) -> bool:
+    try:
+        p = (root / rel).resolve()
+    except (OSError, ValueError):
+        return False
+    return p.is_relative_to(root) and p.is_file()
 
 
 def _openapi(app: FastAPI) -> dict[str, Any]:
@@ -95,7 +123,7 @@ def create_app(
     web = web_directory()
     if web is not None:
         # Last, so every API route wins; html=True serves index.html at "/".
-        app.mount("/", StaticFiles(directory=web, html=True), name="web")
+        app.router.routes.append(WebMount(web))
     else:
         log.info("no web page installed (package tessera.web has no index.html)")
 
