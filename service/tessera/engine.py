@@ -1,7 +1,8 @@
 """The local render engine: devices, their workers and the render of one scene.
 
 ``Engine.render`` compiles the scene on the host, builds (or fetches) the specialised
-program on every device, submits the image's tiles to the scheduler, waits, and, for
+program on every device (``Scheduler.prepare``), submits the frame to the scheduler (which
+cuts it into tiles of each device's own size and hands them out centre-out), waits, and, for
 adaptive supersampling, refines the pixels whose neighbours differ by more than the
 threshold in a second pass over the whole base image (so the result does not depend on
 the tiling).
@@ -12,18 +13,18 @@ from __future__ import annotations
 import os
 import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from .errors import RenderTimeout
+from .errors import RenderCanceled, RenderTimeout
 from .render import RenderResult, RenderStats
 from .scene.compile import CompiledScene, RenderOptions, compile_scene
 from .scene.model import Scene
-from .schedule.scheduler import Frame, LocalScheduler, WorkItem
-from .schedule.tiles import Tile, split_tiles
+from .schedule.scheduler import Frame, FrameHandle, LocalScheduler, Scheduler
+from .schedule.tiles import TilePolicy
 
 DEFAULT_TILE = 128  # CPU: ~16 work-groups per launch; smaller tiles pay PoCL launch overhead
+GPU_TILE_MIN = 256  # a GPU's tile: the smallest DEFAULT_TILE * 2**k at least this big
 REFINE_CHUNK = 4096  # pixels per adaptive-refinement work item
 
 
@@ -41,26 +42,36 @@ def refine_mask(base: np.ndarray, threshold: float) -> np.ndarray:
 
 
 class Engine:
-    """Local OpenCL devices behind a tile scheduler."""
+    """Local OpenCL devices behind a tile scheduler.
 
-    def __init__(self, devices: str | None = None, *, tile_size: int = DEFAULT_TILE, runners=None) -> None:
+    ``tile_size`` is the CPU tile edge and the base of the per-device policy (a GPU takes
+    ``tile_size * 2**k >= gpu_tile_min``); ``render(tile_size=N)`` makes every device use N.
+    The image does not depend on either: a pixel is a pure function of scene and pixel.
+    """
+
+    def __init__(self, devices: str | None = None, *, tile_size: int = DEFAULT_TILE, runners=None,
+                 gpu_tile_min: int = GPU_TILE_MIN, scheduler: Scheduler | None = None) -> None:
         from .device.runner import DeviceRunner, select_devices
 
-        if runners is None:
+        if runners is None and scheduler is None:
             runners = [DeviceRunner(info, dev) for info, dev in select_devices(devices)]
-        self.runners = runners
+        self.runners = list(runners or [])
         self.tile_size = tile_size
-        self.scheduler = LocalScheduler(runners)
+        self.policy = TilePolicy(base=tile_size, gpu_min=gpu_tile_min)
+        self.scheduler: Scheduler = scheduler or LocalScheduler(self.runners, policy=self.policy)
 
     # ------------------------------------------------------------------ API
     def devices(self) -> list[dict]:
+        """Every device with its health, tile size and counters (``GET /v1/devices``)."""
         return self.scheduler.devices()
 
     def close(self) -> None:
+        """Stop the device workers."""
         self.scheduler.close()
 
     def compile(self, scene: Scene, *, scene_dir: str | None = None, options=None,
                 texture_dir: str | None = None) -> CompiledScene:
+        """The host side of a render: scene -> flat arrays (textures loaded)."""
         opts = options if isinstance(options, RenderOptions) else RenderOptions(**(options or {}))
         textures = None
         if any(True for _ in scene.textures):
@@ -73,6 +84,7 @@ class Engine:
                cancel: threading.Event | None = None, scene_dir: str | None = None,
                options=None, priority: int = 0, timeout: float | None = None,
                texture_dir: str | None = None) -> RenderResult:
+        """Render ``scene``; ``on_tile`` gets each tile as it lands (from device threads)."""
         t_start = time.perf_counter()
         cs = self.compile(scene, scene_dir=scene_dir, options=options, texture_dir=texture_dir)
         return self.render_compiled(cs, tile_size=tile_size, on_tile=on_tile, cancel=cancel,
@@ -80,25 +92,23 @@ class Engine:
 
     def render_compiled(self, cs: CompiledScene, *, tile_size: int | None = None, on_tile=None,
                         cancel: threading.Event | None = None, priority: int = 0,
-                        timeout: float | None = None, t_start: float | None = None) -> RenderResult:
+                        timeout: float | None = None, t_start: float | None = None,
+                        order: str = "centre") -> RenderResult:
+        """Render an already compiled scene (see ``render``)."""
         t_start = t_start or time.perf_counter()
-        tile = tile_size or self.tile_size
         cancel = cancel or threading.Event()
         deadline = None if timeout is None else t_start + timeout
+        frame = Frame(cs, cs.samples, tile_size=tile_size, order=order, priority=priority,
+                      on_tile=on_tile, cancel_event=cancel)
 
         # Build the variant on every healthy device now: compile time is not render time.
-        compile_s, cache = self._warm_up(cs, tile)
-
-        tiles = split_tiles(cs.width, cs.height, tile)
-        frame = Frame(cs, [WorkItem(t) for t in tiles], cs.samples, tile, priority, on_tile, cancel)
-        self._run(frame, deadline)
+        compile_s, cache = self.scheduler.prepare(frame)
+        handle = self._run(frame, deadline)
         image = np.zeros((cs.height, cs.width, 3), dtype=np.float32)
-        for i, (pixels, _dev) in frame.results.items():
-            t = tiles[i]
-            image[t.y : t.y + t.h, t.x : t.x + t.w] = pixels
-        render_s = (frame.last_end or 0) - (frame.first_start or 0)
-        rays = frame.rays
-        per_device = dict(frame.per_device)
+        for r in handle.results:
+            t = r.tile
+            image[t.y : t.y + t.h, t.x : t.x + t.w] = r.pixels
+        handles = [handle]
         refined = 0
 
         if cs.adaptive_threshold is not None:
@@ -106,63 +116,48 @@ class Engine:
             ids = np.flatnonzero(mask).astype(np.uint32)
             refined = len(ids)
             if refined:
-                items = [WorkItem(Tile(k, 0, 0, 0, 0), ids[s : s + REFINE_CHUNK])
-                         for k, s in enumerate(range(0, refined, REFINE_CHUNK))]
-                f2 = Frame(cs, items, cs.adaptive_samples, tile, priority, None, cancel)
-                self._run(f2, deadline)
+                f2 = Frame(cs, cs.adaptive_samples, pixel_ids=ids, chunk=REFINE_CHUNK,
+                           priority=priority, cancel_event=cancel)
+                h2 = self._run(f2, deadline)
                 flat = image.reshape(-1, 3)
-                for k, (vals, _dev) in f2.results.items():
-                    flat[items[k].pixel_ids] = vals
-                render_s += (f2.last_end or 0) - (f2.first_start or 0)
-                rays += f2.rays
-                for d, n in f2.per_device.items():
-                    per_device[d] = per_device.get(d, 0) + n
+                for r in h2.results:
+                    flat[r.pixel_ids] = r.pixels
+                handles.append(h2)
 
+        per_device: dict[str, int] = {}
+        seconds: dict[str, float] = {}
+        for h in handles:
+            for d, n in h.tiles_per_device.items():
+                per_device[d] = per_device.get(d, 0) + n
+            for d, sec in h.seconds_per_device.items():
+                seconds[d] = seconds.get(d, 0.0) + sec
         stats = RenderStats(
-            width=cs.width, height=cs.height, samples=cs.samples, render_seconds=render_s,
-            compile_seconds=compile_s, total_seconds=time.perf_counter() - t_start, rays=rays,
-            tiles=len(tiles), compile_cache=cache, features=cs.features.compiled(),
-            skipped=cs.features.skipped(), devices=[r.info.name for r in self.runners if r.healthy],
-            tiles_per_device=per_device, refined_pixels=refined,
+            width=cs.width, height=cs.height, samples=cs.samples,
+            render_seconds=sum((h.last_end or 0) - (h.first_start or 0) for h in handles),
+            compile_seconds=compile_s, total_seconds=time.perf_counter() - t_start,
+            rays=sum(h.rays for h in handles), tiles=handle.tiles_total, compile_cache=cache,
+            features=cs.features.compiled(), skipped=cs.features.skipped(),
+            devices=[d["label"] for d in self.scheduler.devices() if d["healthy"]],
+            tiles_per_device=per_device, refined_pixels=refined, tile_size=handle.tile_size,
+            tile_sizes=dict(handle.tile_sizes), tiles_rendered=sum(per_device.values()),
+            requeued_tiles=sum(h.requeued for h in handles),
+            device_seconds={d: round(v, 6) for d, v in seconds.items()},
+            kernel_seconds=sum(h.kernel_seconds for h in handles),
         )  # fmt: skip
         return RenderResult(image, stats)
 
     # ------------------------------------------------------------------ internals
-    def _warm_up(self, cs: CompiledScene, tile: int) -> tuple[float, str]:
-        from .errors import DeviceError, NoDeviceError
-
-        healthy = [r for r in self.runners if r.healthy]
-        if not healthy:
-            raise NoDeviceError("no healthy OpenCL device left")
-        t0 = time.perf_counter()
-        caches: list[str] = []
-
-        def one(r) -> None:
-            try:
-                caches.append(r.program(cs.features).cache)
-                r.warm_up(cs, tile)
-            except DeviceError as e:
-                r.healthy, r.error = False, str(e)
-
-        if len(healthy) == 1:
-            one(healthy[0])
-        else:
-            with ThreadPoolExecutor(len(healthy)) as ex:
-                list(ex.map(one, healthy))
-        if not any(r.healthy for r in self.runners):
-            raise NoDeviceError("kernel build failed on every device: " + "; ".join(
-                f"{r.info.name}: {r.error}" for r in self.runners))
-        order = {"miss": 0, "disk": 1, "memory": 2}
-        cache = min(caches, key=order.__getitem__) if caches else "memory"
-        return time.perf_counter() - t0, cache
-
-    def _run(self, frame: Frame, deadline: float | None) -> None:
-        self.scheduler.submit(frame)
+    def _run(self, frame: Frame, deadline: float | None) -> FrameHandle:
+        handle = self.scheduler.submit(frame)
         try:
-            frame.wait(None if deadline is None else max(0.0, deadline - time.perf_counter()))
+            handle.wait(None if deadline is None else max(0.0, deadline - time.perf_counter()))
         except TimeoutError:
-            frame.cancel()
+            self.scheduler.cancel(handle)
             raise RenderTimeout("render ran past its time limit") from None
+        except RenderCanceled:
+            self.scheduler.cancel(handle)
+            raise
+        return handle
 
 
 _default: Engine | None = None

@@ -27,13 +27,19 @@ class RenderStats:
     compile_seconds: float = 0.0  # program build or cache load
     total_seconds: float = 0.0  # whole call, host compile + upload + render + assembly
     rays: int = 0  # primary + shadow + secondary rays actually traced
-    tiles: int = 0
+    tiles: int = 0  # grid tiles of ``tile_size`` covering the image (progress total)
     compile_cache: str = "miss"  # "memory", "disk" or "miss"
     features: list[str] = field(default_factory=list)  # compiled in
     skipped: list[str] = field(default_factory=list)  # compiled out
     devices: list[str] = field(default_factory=list)
     tiles_per_device: dict[str, int] = field(default_factory=dict)
     refined_pixels: int = 0  # adaptive: pixels that took max_samples
+    tile_size: int = 0  # the grid tile that ``tiles`` counts (the smallest size in use)
+    tile_sizes: dict[str, int] = field(default_factory=dict)  # tile edge per device
+    tiles_rendered: int = 0  # work items actually launched (larger tiles cover several)
+    requeued_tiles: int = 0  # items re-run on another device after a device fault
+    device_seconds: dict[str, float] = field(default_factory=dict)  # busy time per device
+    kernel_seconds: float = 0.0  # device time from profiling events (0 where not recorded)
 
     @property
     def rays_per_second(self) -> float:

@@ -24,21 +24,81 @@ SCENE_SLOTS = 4  # scenes whose buffers stay resident per device
 
 @dataclass
 class DeviceInfo:
+    """One OpenCL device as Tessera lists it (``GET /v1/devices`` shows these fields).
+
+    ``index`` is unique in a process: the global index of a root device in
+    :func:`list_devices`, or a number after all of them for a sub-device made by
+    fission (``parent`` then names the root's index). ``label`` is unique among the
+    devices an engine uses (the name, with ``#index`` added where names repeat) and keys
+    per-device statistics. Devices of one ``kind`` (platform, model, driver) compute
+    bit-identical pixels.
+    """
+
     index: int
     name: str
     platform: str
     type: str
     compute_units: int
     fp64: bool
+    vendor: str = ""
+    driver: str = ""
+    model: str = ""  # the device's own name (``name`` adds the sub-device suffix)
+    parent: int | None = None  # sub-device: the root device's index
+    label: str = ""
+
+    def __post_init__(self) -> None:
+        self.model = self.model or self.name
+        self.label = self.label or self.name
+
+    @property
+    def kind(self) -> str:
+        """Platform, model and driver: devices of one kind give bit-identical images."""
+        return f"{self.platform}|{self.model}|{self.driver}"
 
 
 @dataclass
 class DeviceCounters:
-    tiles: int = 0
+    """What one device has done since the engine opened (``GET /v1/devices``)."""
+
+    tiles: int = 0  # work items finished: image tiles and pixel-list chunks
+    pixels: int = 0
     rays: int = 0
-    busy_seconds: float = 0.0
+    busy_seconds: float = 0.0  # host wall time inside tile launches (upload, kernel, read-back)
+    kernel_seconds: float = 0.0  # device time of kernel launches (OpenCL profiling events)
+    launches: int = 0  # kernel launches recorded by ``DeviceRunner.launch``
     failures: int = 0
+    last_error: str | None = None
     lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
+
+    def record_tile(self, pixels: int, rays: int, seconds: float) -> None:
+        """One finished work item."""
+        with self.lock:
+            self.tiles += 1
+            self.pixels += pixels
+            self.rays += rays
+            self.busy_seconds += seconds
+
+    def record_launches(self, count: int, seconds: float) -> None:
+        """Kernel launches and their device time."""
+        with self.lock:
+            self.launches += count
+            self.kernel_seconds += seconds
+
+    def record_failure(self, error: str) -> None:
+        """A build or launch that failed."""
+        with self.lock:
+            self.failures += 1
+            self.last_error = error
+
+    def snapshot(self) -> dict:
+        """The counters as a plain dict (a consistent copy)."""
+        with self.lock:
+            return {
+                "tiles": self.tiles, "pixels": self.pixels, "rays": self.rays,
+                "busy_seconds": round(self.busy_seconds, 6),
+                "kernel_seconds": round(self.kernel_seconds, 6), "launches": self.launches,
+                "failures": self.failures, "last_error": self.last_error,
+            }  # fmt: skip
 
 
 def _device_type(dev) -> str:
@@ -54,12 +114,29 @@ def _device_type(dev) -> str:
     return "other"
 
 
+def _info(index: int, d, platform: str, **extra) -> DeviceInfo:
+    name = d.name.strip()
+    return DeviceInfo(
+        index=index,
+        name=extra.pop("name", name),
+        platform=platform,
+        type=_device_type(d),
+        compute_units=d.max_compute_units,
+        fp64="cl_khr_fp64" in d.extensions,
+        vendor=d.vendor.strip(),
+        driver=d.driver_version.strip(),
+        model=name,
+        **extra,
+    )
+
+
 def list_devices() -> list[tuple[DeviceInfo, object]]:
-    """Every OpenCL device of every platform, with a global index."""
+    """Every OpenCL device of every platform, with a global index (platform order, then
+    device order). A platform that fails to list its devices is skipped."""
     configure_environment()
     import pyopencl as cl
 
-    out = []
+    out: list[tuple[DeviceInfo, object]] = []
     try:
         platforms = cl.get_platforms()
     except cl.Error:
@@ -70,43 +147,152 @@ def list_devices() -> list[tuple[DeviceInfo, object]]:
         except cl.Error:
             continue
         for d in devs:
-            info = DeviceInfo(
-                index=len(out),
-                name=d.name.strip(),
-                platform=p.name.strip(),
-                type=_device_type(d),
-                compute_units=d.max_compute_units,
-                fp64="cl_khr_fp64" in d.extensions,
-            )
-            out.append((info, d))
+            out.append((_info(len(out), d, p.name.strip()), d))
+    return out
+
+
+DEVICE_TYPES = ("cpu", "gpu", "accelerator")
+
+
+@dataclass(frozen=True)
+class DeviceTerm:
+    """One comma-separated term of a device spec: a selector and an optional split."""
+
+    selector: str  # "all", a device type, a global index (digits) or a name fragment
+    split: int = 1  # "/N": N sub-devices per chosen device (device fission)
+
+    def matches(self, info: DeviceInfo) -> bool:
+        """Whether ``info`` is chosen by this term's selector."""
+        s = self.selector
+        if s == "all":
+            return True
+        if s in DEVICE_TYPES:
+            return info.type == s
+        if s.isdigit():
+            return info.index == int(s)
+        return any(s in f.lower() for f in (info.name, info.platform, info.vendor))
+
+
+def parse_device_spec(spec: str | None) -> list[DeviceTerm]:
+    """Parse ``--devices`` / ``TESSERA_DEVICES``.
+
+    Grammar (case-insensitive, spaces ignored around terms)::
+
+        spec     := term ("," term)*            empty or unset: "cpu"
+        term     := selector ["/" N]
+        selector := "all" | "cpu" | "gpu" | "accelerator"
+                  | INDEX                      a global index from ``tessera devices``
+                  | FRAGMENT                   part of a device, platform or vendor name
+
+    ``/N`` splits each chosen device into N sub-devices (device fission, where the
+    driver supports it): ``cpu/2`` renders on two halves of the CPU.
+    """
+    from ..errors import DeviceError
+
+    text = (spec or "").strip().lower()
+    if not text:
+        text = "cpu"
+    terms: list[DeviceTerm] = []
+    for raw in text.split(","):
+        part = raw.strip()
+        if not part:
+            continue
+        split = 1
+        if "/" in part:
+            part, _, n = part.rpartition("/")
+            part = part.strip()
+            if not n.strip().isdigit() or int(n) < 1:
+                raise DeviceError(f"device spec {spec!r}: '/{n}' must be a positive sub-device count")
+            split = int(n)
+        if not part:
+            raise DeviceError(f"device spec {spec!r}: a term has no device before '/'")
+        terms.append(DeviceTerm(part, split))
+    if not terms:
+        raise DeviceError(f"device spec {spec!r} names no device")
+    return terms
+
+
+def match_devices(infos: list[DeviceInfo], spec: str | None) -> list[tuple[DeviceInfo, int]]:
+    """The devices ``spec`` chooses from ``infos``, each with its sub-device count, in
+    the order of the spec's terms (a device chosen twice keeps its first place).
+
+    Every term must choose at least one device: a typo is an error naming what exists.
+    """
+    from ..errors import NoDeviceError
+
+    def available() -> str:
+        return ", ".join(f"{i.index}: {i.name} ({i.type}, {i.platform})" for i in infos) or "none"
+
+    chosen: list[tuple[DeviceInfo, int]] = []
+    seen: set[int] = set()
+    for term in parse_device_spec(spec):
+        hits = [i for i in infos if term.matches(i)]
+        if not hits:
+            raise NoDeviceError(f"no OpenCL device matches {term.selector!r} (devices: {available()})")
+        for i in hits:
+            if i.index not in seen:
+                seen.add(i.index)
+                chosen.append((i, term.split))
+    return chosen
+
+
+def _unique_labels(infos: list[DeviceInfo]) -> None:
+    """Make ``label`` unique: the name, with ``#index`` where two devices share a name."""
+    counts: dict[str, int] = {}
+    for i in infos:
+        counts[i.name] = counts.get(i.name, 0) + 1
+    for i in infos:
+        i.label = i.name if counts[i.name] == 1 else f"{i.name} #{i.index}"
+
+
+def split_device(info: DeviceInfo, device, n: int, first_index: int) -> list[tuple[DeviceInfo, object]]:
+    """``n`` sub-devices of ``device`` by fission (compute units shared out as evenly as
+    possible: BY_COUNTS where supported, else EQUALLY)."""
+    import pyopencl as cl
+
+    from ..errors import DeviceError
+
+    cu = device.max_compute_units
+    if n > cu:
+        raise DeviceError(f"cannot split {info.name} into {n} sub-devices: it has {cu} compute units")
+    props = device.partition_properties or []
+    P = cl.device_partition_property
+    try:
+        if P.BY_COUNTS in props:
+            counts = [cu // n + (1 if k < cu % n else 0) for k in range(n)]
+            subs = device.create_sub_devices([P.BY_COUNTS, *counts, P.BY_COUNTS_LIST_END])
+        elif P.EQUALLY in props and cu % n == 0:
+            subs = device.create_sub_devices([P.EQUALLY, cu // n])
+        else:
+            raise DeviceError(f"{info.name} does not support splitting into {n} equal sub-devices")
+    except cl.Error as e:
+        raise DeviceError(f"device fission failed on {info.name}: {e}") from e
+    out = []
+    for k, d in enumerate(subs[:n]):
+        sub = _info(first_index + k, d, info.platform, name=f"{info.name} [{k + 1}/{n}]",
+                    parent=info.index)  # fmt: skip
+        out.append((sub, d))
     return out
 
 
 def select_devices(spec: str | None) -> list[tuple[DeviceInfo, object]]:
-    """Choose devices by spec: "all", "cpu", "gpu", or a comma list of global indices or
-    name fragments (case-insensitive). Default: the PoCL CPU device(s)."""
+    """Choose devices by spec (see :func:`parse_device_spec`): "all", "cpu", "gpu", or a
+    comma list of global indices or name fragments, each optionally split "/N" into
+    sub-devices. Default: the PoCL CPU device(s). Raises ``NoDeviceError`` naming the
+    available devices when a term matches none."""
     devices = list_devices()
-    spec = (spec or "cpu").strip().lower()
-    if spec == "all":
-        chosen = devices
-    elif spec in ("cpu", "gpu"):
-        chosen = [d for d in devices if d[0].type == spec]
-    else:
-        chosen = []
-        for part in (s.strip() for s in spec.split(",")):
-            if not part:
-                continue
-            if part.isdigit():
-                chosen += [d for d in devices if d[0].index == int(part)]
-            else:
-                chosen += [d for d in devices if part in d[0].name.lower() or part in d[0].platform.lower()]
-        seen: set[int] = set()
-        chosen = [d for d in chosen if not (d[0].index in seen or seen.add(d[0].index))]
-    if not chosen:
-        from ..errors import NoDeviceError
-
-        names = ", ".join(f"{i.index}: {i.name} ({i.platform})" for i, _ in devices) or "none"
-        raise NoDeviceError(f"no OpenCL device matches {spec!r}; available: {names}")
+    by_index = {i.index: d for i, d in devices}
+    chosen: list[tuple[DeviceInfo, object]] = []
+    next_index = len(devices)
+    for info, split in match_devices([i for i, _ in devices], spec):
+        dev = by_index[info.index]
+        if split == 1:
+            chosen.append((info, dev))
+        else:
+            subs = split_device(info, dev, split, next_index)
+            next_index += len(subs)
+            chosen += subs
+    _unique_labels([i for i, _ in chosen])
     return chosen
 
 
@@ -143,7 +329,16 @@ class DeviceRunner:
         self.info = info
         self.device = device
         self.context = cl.Context([device])
-        self.queue = cl.CommandQueue(self.context, device)
+        # Profiling events cost ~7 us a launch on PoCL (a tile takes ~1 ms): always on, so
+        # every launch made through ``launch`` reports its device time.
+        try:
+            self.queue = cl.CommandQueue(
+                self.context, device, properties=cl.command_queue_properties.PROFILING_ENABLE
+            )
+            self.profiling = True
+        except cl.Error:
+            self.queue = cl.CommandQueue(self.context, device)
+            self.profiling = False
         self.programs = ProgramCache(self.context, device)
         self.counters = DeviceCounters()
         self.healthy = True
@@ -203,6 +398,43 @@ class DeviceRunner:
             for i, b in enumerate(sb.args()[:n]):
                 k.set_arg(i, b)
             bound[id(k)] = sb
+
+    # ------------------------------------------------------------------ launch wrapper
+    def launch(self, kernel, global_size: tuple[int, ...], local_size: tuple[int, ...] | None,
+               wait_for=None):
+        """Enqueue ``kernel``: every kernel launch of this runner goes through here.
+
+        The event is kept (per calling thread) until :meth:`collect_launches` reads its
+        profiling times, after the work that follows it has completed, so the wrapper
+        adds no synchronisation of its own. Returns the event."""
+        import pyopencl as cl
+
+        ev = cl.enqueue_nd_range_kernel(self.queue, kernel, global_size, local_size,
+                                        wait_for=wait_for)  # fmt: skip
+        events = getattr(self._local, "events", None)
+        if events is None:
+            events = self._local.events = []
+        events.append(ev)
+        return ev
+
+    def collect_launches(self) -> tuple[int, float]:
+        """The launches made by this thread since the last call and their device seconds
+        (from profiling events; 0.0 where profiling is off). Adds both to the counters."""
+        import pyopencl as cl
+
+        events = getattr(self._local, "events", None) or []
+        self._local.events = []
+        seconds = 0.0
+        for ev in events:
+            try:
+                ev.wait()
+                if self.profiling:
+                    seconds += (ev.profile.end - ev.profile.start) * 1e-9
+            except cl.Error:  # a failed launch raised where it was made; nothing to time
+                pass
+        if events:
+            self.counters.record_launches(len(events), seconds)
+        return len(events), seconds
 
     @staticmethod
     def padded(n: int) -> int:

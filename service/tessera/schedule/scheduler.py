@@ -1,31 +1,57 @@
-"""The tile scheduler behind a small interface: submit a frame's tiles, receive each tile
-as it lands, cancel. ``LocalScheduler`` runs one worker thread per local OpenCL device,
-all pulling from one shared, lock-guarded repository (dynamic load balancing: a fast
-device simply takes more tiles). Tiles of concurrent frames interleave by frame priority,
-then submission order. A device that fails is taken out of service and its tile re-queued
-for the others; a frame fails only when no device is left.
+"""The tile scheduler behind a small interface: submit a frame, receive each tile as it
+lands, cancel.
 
-A cluster backend (Ray) implements the same ``Scheduler`` protocol.
+``Scheduler`` is the protocol the engine uses (``prepare``, ``submit``, ``cancel``, plus
+``devices`` and ``close``); a frame's results come back through its ``FrameHandle``
+(``on_tile`` per tile as it lands, ``wait()`` for all of them). A cluster backend (Ray)
+implements the same protocol with the same ``Frame`` and ``FrameHandle``.
+
+``LocalScheduler`` runs one worker thread per local OpenCL device. All of them pull from
+one lock-guarded repository (dynamic load balancing: a fast device simply takes more
+tiles; no static split):
+
+* **Per-device tile sizes.** A frame is cut into *blocks* of the largest tile size among
+  its devices, in the frame's order (centre-out by default). A device with a smaller tile
+  size cuts the next block into tiles of its own size and takes them one by one; a device
+  with the block size takes whole blocks. Sizes nest (``TilePolicy``), so every piece lies
+  on the grid of the smallest size and progress counts those *grid tiles*.
+* **Fair interleaving.** Frames of higher priority go first. Frames of equal priority
+  share the devices: each pick goes to the frame that has been given the least work
+  (pixels x samples, a virtual clock started at the current minimum when a frame
+  arrives), so concurrent jobs progress together instead of first-come-first-served.
+* **Faults.** A device whose build or launch raises is taken out of service (logged, its
+  error shown by ``devices()``); its tile goes back to the front of its frame and runs on
+  another device. A frame fails only when no device is left (``NoDeviceError``), or when
+  one tile has failed on ``max_attempts`` devices (a tile that kills every device it
+  touches should not take the whole machine down).
+* **Cancellation.** A canceled frame hands out no further tiles on any device; tiles
+  already running finish (a kernel launch is not interruptible) and are dropped. ``wait``
+  returns at once.
 """
 
 from __future__ import annotations
 
-import heapq
 import itertools
 import logging
+import math
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
 from ..errors import DeviceError, NoDeviceError, RenderCanceled
 from ..scene.compile import CompiledScene
-from .tiles import Tile, TileResult
+from .tiles import Tile, TilePolicy, TileResult, cells, nested_sizes, split_tiles, subdivide
 
 log = logging.getLogger("tessera.schedule")
+
+WAIT_POLL_S = 0.02  # how often ``FrameHandle.wait`` looks at an external cancel event
+MAX_ATTEMPTS = 3  # devices one tile may fail on before its frame fails
 
 
 @dataclass
@@ -34,192 +60,468 @@ class WorkItem:
 
     tile: Tile
     pixel_ids: np.ndarray | None = None  # adaptive refinement: pixel ids of this chunk
+    nominal: int = 0  # the tile size this rectangle was cut at (0 for a pixel list)
+    attempts: int = 0  # devices it failed on
+
+    @property
+    def pixels(self) -> int:
+        """Pixels this item renders."""
+        return len(self.pixel_ids) if self.pixel_ids is not None else self.tile.pixels
 
 
 @dataclass
 class Frame:
-    """A set of work items of one compiled scene, with its progress and result."""
+    """What to render, backend-neutral: an image of ``scene`` (cut into tiles by the
+    scheduler) or, with ``pixel_ids``, a list of its pixels (cut into ``chunk``-sized
+    items)."""
 
     scene: CompiledScene
-    items: list[WorkItem]
     samples: int
-    tile_size: int
+    tile_size: int | None = None  # every device uses this size; None: each device its own
+    order: str = "centre"
+    pixel_ids: np.ndarray | None = None
+    chunk: int = 4096
     priority: int = 0
     on_tile: Callable[[TileResult], None] | None = None
     cancel_event: threading.Event = field(default_factory=threading.Event)
-    # filled in by the scheduler
-    seq: int = 0
-    done: int = 0
-    rays: int = 0
-    results: dict[int, tuple[np.ndarray, str]] = field(default_factory=dict)
-    error: BaseException | None = None
-    finished: threading.Event = field(default_factory=threading.Event)
-    first_start: float | None = None
-    last_end: float | None = None
-    per_device: dict[str, int] = field(default_factory=dict)
 
     def cancel(self) -> None:
+        """Stop handing out this frame's tiles."""
         self.cancel_event.set()
 
-    def wait(self, timeout: float | None = None) -> None:
-        """Block until every item is done; raises the frame's error (or RenderCanceled)."""
-        while not self.finished.wait(0.05 if timeout is None else min(timeout, 0.05)):
-            if self.cancel_event.is_set():
-                break
-            if timeout is not None:
-                timeout -= 0.05
-                if timeout <= 0:
+
+class FrameHandle:
+    """A submitted frame: its results as they land, its progress and its outcome.
+
+    Backends call :meth:`land` once per finished item and :meth:`fail` on a fatal
+    error; ``land`` serialises the frame's ``on_tile`` calls, so ``tiles_done`` grows
+    in callback order and ``wait`` returns only after the last callback.
+    """
+
+    def __init__(self, frame: Frame, tiles_total: int, tile_size: int = 0) -> None:
+        self.frame = frame
+        self.tiles_total = tiles_total
+        self.tile_size = tile_size  # the grid tile that progress counts
+        self.tiles_done = 0
+        self.results: list[TileResult] = []
+        self.error: BaseException | None = None
+        self.finished = threading.Event()
+        self.first_start: float | None = None
+        self.last_end: float | None = None
+        self.rays = 0
+        self.kernel_seconds = 0.0
+        self.requeued = 0  # items re-run after a device fault
+        self.tiles_per_device: dict[str, int] = {}
+        self.seconds_per_device: dict[str, float] = {}
+        self.tile_sizes: dict[str, int] = {}
+        self._lock = threading.Lock()
+        if tiles_total == 0:
+            self.finished.set()
+
+    @property
+    def canceled(self) -> bool:
+        """The frame was canceled (its remaining tiles are not rendered)."""
+        return self.frame.cancel_event.is_set()
+
+    def cancel(self) -> None:
+        """Cancel: no further tiles start; ``wait`` raises ``RenderCanceled``."""
+        self.frame.cancel_event.set()
+
+    def land(self, item: WorkItem, pixels: np.ndarray, device: str, t0: float, t1: float,
+             rays: int, grid_tiles: int, kernel_seconds: float | None = None) -> None:
+        """Record a finished item and report it (``on_tile``). Ignored once canceled or
+        failed."""
+        with self._lock:
+            if self.finished.is_set() or self.canceled:
+                return
+            self.tiles_done += grid_tiles
+            self.rays += rays
+            if kernel_seconds:
+                self.kernel_seconds += kernel_seconds
+            self.tiles_per_device[device] = self.tiles_per_device.get(device, 0) + 1
+            self.seconds_per_device[device] = self.seconds_per_device.get(device, 0.0) + (t1 - t0)
+            self.first_start = t0 if self.first_start is None else min(self.first_start, t0)
+            self.last_end = t1 if self.last_end is None else max(self.last_end, t1)
+            result = TileResult(item.tile, pixels, device, t1 - t0, rays, self.tiles_done,
+                                self.tiles_total, item.pixel_ids, kernel_seconds)  # fmt: skip
+            self.results.append(result)
+            if self.frame.on_tile is not None:
+                try:
+                    self.frame.on_tile(result)
+                except Exception:  # a listener's bug must not kill a device worker
+                    log.exception("on_tile callback failed")
+            if self.tiles_done >= self.tiles_total:
+                self.finished.set()
+
+    def fail(self, error: BaseException) -> None:
+        """End the frame with ``error`` (the first error wins)."""
+        with self._lock:
+            if not self.finished.is_set():
+                self.error = error
+                self.finished.set()
+
+    def wait(self, timeout: float | None = None) -> list[TileResult]:
+        """Block until every item has landed; returns the results (landing order).
+
+        Raises the frame's error, ``RenderCanceled`` once canceled (at once: tiles still
+        running are dropped) or ``TimeoutError``."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            if self.canceled and not self.finished.is_set():
+                raise RenderCanceled("render canceled")
+            wait = WAIT_POLL_S
+            if deadline is not None:
+                left = deadline - time.monotonic()
+                if left <= 0:
                     raise TimeoutError("frame did not finish in time")
+                wait = min(wait, left)
+            if self.finished.wait(wait):
+                break
         if self.error is not None:
             raise self.error
-        if self.cancel_event.is_set() and self.done < len(self.items):
+        if self.tiles_done < self.tiles_total:  # pragma: no cover - finished implies done
             raise RenderCanceled("render canceled")
+        return self.results
 
 
 class Scheduler(Protocol):
-    """What the engine needs from a tile backend."""
+    """What the engine needs from a tile backend (local workers now, Ray later)."""
 
-    def submit(self, frame: Frame) -> Frame: ...
+    def prepare(self, frame: Frame) -> tuple[float, str]:
+        """Build what ``frame`` needs on every device; (seconds, worst cache level)."""
+        ...
 
-    def devices(self) -> list[dict]: ...
+    def submit(self, frame: Frame) -> FrameHandle:
+        """Queue the frame's tiles; results arrive through the handle."""
+        ...
 
-    def close(self) -> None: ...
+    def cancel(self, handle: FrameHandle) -> None:
+        """Stop the frame's remaining tiles on every device."""
+        ...
+
+    def devices(self) -> list[dict]:
+        """Each device: identity, health (and why not), tile size and counters."""
+        ...
+
+    def close(self) -> None:
+        """Stop the workers; frames still queued fail with ``RenderCanceled``."""
+        ...
+
+
+class _FrameState:
+    """The repository's view of one frame: its pending items and its share of the devices.
+
+    Pending image work is ``blocks`` (whole tiles of the largest size, in frame order)
+    and ``pieces`` (tiles already cut to a smaller size, per size, in frame order).
+    Guarded by the scheduler's lock.
+    """
+
+    def __init__(self, handle: FrameHandle, seq: int, sizes: dict[int, int], vtime: float) -> None:
+        self.handle = handle
+        self.frame = handle.frame
+        self.seq = seq
+        self.sizes = sizes  # runner index -> tile size for this frame
+        self.cell = handle.tile_size
+        self.vtime = vtime  # work handed out so far (pixels x samples), for fairness
+        self.blocks: deque[WorkItem] = deque()
+        self.pieces: dict[int, deque[WorkItem]] = {}
+        self.in_flight = 0
+        self.dispatched = 0
+        self._index = itertools.count()
+
+    def pending(self) -> bool:
+        """Items wait to be handed out."""
+        return bool(self.blocks) or any(self.pieces.values())
+
+    def _cut(self, item: WorkItem, size: int) -> WorkItem:
+        """Cut ``item`` into ``size`` tiles; keep all but the first for later."""
+        cs = self.frame.scene
+        parts = [WorkItem(Tile(-1, t.x, t.y, t.w, t.h), nominal=size, attempts=item.attempts)
+                 for t in subdivide(item.tile, size, cs.width, cs.height, self.frame.order)]  # fmt: skip
+        q = self.pieces.setdefault(size, deque())
+        q.extendleft(reversed(parts[1:]))  # before later ones: this block came first
+        return parts[0]
+
+    def take(self, size: int) -> WorkItem:
+        """The next item for a device whose tile size is ``size`` (``pending()`` holds)."""
+        q = self.pieces.get(size)
+        if q:
+            item = q.popleft()
+        elif self.blocks:
+            item = self.blocks.popleft()
+            if item.pixel_ids is None and item.nominal > size:
+                item = self._cut(item, size)
+        else:  # the frame's tail: another size's pieces
+            sizes = [s for s, q in self.pieces.items() if q]
+            smaller = [s for s in sizes if s <= size]
+            s = max(smaller) if smaller else min(sizes)
+            item = self.pieces[s].popleft()
+            if item.nominal > size:
+                item = self._cut(item, size)
+        if item.pixel_ids is None:  # number the tiles of a frame in the order handed out
+            t = item.tile
+            item.tile = Tile(next(self._index), t.x, t.y, t.w, t.h)
+        self.in_flight += 1
+        self.dispatched += 1
+        self.vtime += item.pixels * max(self.frame.samples, 1)
+        return item
+
+    def put_back(self, item: WorkItem) -> None:
+        """A failed item goes back to the front, to run on another device."""
+        if item.pixel_ids is not None or item.nominal >= max(self.sizes.values()):
+            self.blocks.appendleft(item)
+        else:
+            self.pieces.setdefault(item.nominal, deque()).appendleft(item)
 
 
 class LocalScheduler:
-    """Workers over local ``DeviceRunner``s pulling from one priority queue of tiles."""
+    """Workers over local ``DeviceRunner``s pulling from one shared tile repository."""
 
-    def __init__(self, runners: list) -> None:
-        self.runners = runners
-        self._heap: list[tuple[int, int, int, Frame]] = []
+    def __init__(self, runners: list, *, policy: TilePolicy | None = None,
+                 max_attempts: int = MAX_ATTEMPTS) -> None:  # fmt: skip
+        self.runners = list(runners)
+        self.policy = policy or TilePolicy()
+        self.max_attempts = max_attempts
+        self._active: list[_FrameState] = []
         self._cv = threading.Condition()
         self._seq = itertools.count()
         self._closed = False
         self._threads = [
-            threading.Thread(target=self._worker, args=(r,), name=f"tessera-dev{r.info.index}", daemon=True)
-            for r in runners
+            threading.Thread(target=self._worker, args=(k, r), daemon=True,
+                             name=f"tessera-dev{r.info.index}")  # fmt: skip
+            for k, r in enumerate(self.runners)
         ]
         for t in self._threads:
             t.start()
 
     # ------------------------------------------------------------------ interface
-    def submit(self, frame: Frame) -> Frame:
+    def tile_size_for(self, runner, frame: Frame | None = None) -> int:
+        """The tile edge ``runner`` renders ``frame`` with (the frame's override, else the
+        policy's size for the device's type)."""
+        if frame is not None and frame.tile_size:
+            return frame.tile_size
+        return self.policy.size_for(runner.info.type)
+
+    def prepare(self, frame: Frame) -> tuple[float, str]:
+        """Build the frame's program variant on every healthy device, in parallel, and
+        compile the launch shape of each device's tile size, so tile timings are render
+        time only. A device whose build fails is taken out of service; raises
+        ``NoDeviceError`` when none is left. Returns (seconds, cache) where cache is the
+        coldest of "miss", "disk", "memory"."""
+        healthy = [r for r in self.runners if r.healthy]
+        if not healthy:
+            raise NoDeviceError(self._none_left_message())
+        t0 = time.perf_counter()
+        caches: list[str] = []
+        cs = frame.scene
+
+        def one(r) -> None:
+            try:
+                caches.append(r.program(cs.features).cache)
+                if frame.pixel_ids is None:
+                    r.warm_up(cs, self.tile_size_for(r, frame))
+            except Exception as e:  # a build or first-launch failure: the device is out
+                self.device_failed(r, e, "build")
+
+        if len(healthy) == 1:
+            one(healthy[0])
+        else:
+            with ThreadPoolExecutor(len(healthy), thread_name_prefix="tessera-build") as ex:
+                list(ex.map(one, healthy))
+        if not any(r.healthy for r in self.runners):
+            raise NoDeviceError("kernel build failed on every device: " + "; ".join(
+                f"{r.info.label}: {r.error}" for r in self.runners))  # fmt: skip
+        order = {"miss": 0, "disk": 1, "memory": 2}
+        cache = min(caches, key=lambda c: order.get(c, 0)) if caches else "memory"
+        return time.perf_counter() - t0, cache
+
+    def submit(self, frame: Frame) -> FrameHandle:
+        """Queue the frame's tiles (cut for the devices healthy now); returns its handle."""
+        cs = frame.scene
         with self._cv:
-            if not any(r.healthy for r in self.runners):
-                frame.error = NoDeviceError("no healthy OpenCL device left")
-                frame.finished.set()
-                return frame
-            frame.seq = next(self._seq)
-            if not frame.items:
-                frame.finished.set()
-            for i in range(len(frame.items)):
-                heapq.heappush(self._heap, (-frame.priority, frame.seq, i, frame))
+            healthy = [(k, r) for k, r in enumerate(self.runners) if r.healthy]
+            if self._closed or not healthy:
+                handle = FrameHandle(frame, 1)
+                handle.fail(NoDeviceError(self._none_left_message()) if not self._closed
+                            else RenderCanceled("the scheduler is closed"))  # fmt: skip
+                return handle
+            sizes = {k: self.tile_size_for(r, frame) for k, r in healthy}
+            if not nested_sizes(sizes.values()):  # sizes that do not nest: all use the smallest
+                smallest = min(sizes.values())
+                sizes = dict.fromkeys(sizes, smallest)
+            cell, block = min(sizes.values()), max(sizes.values())
+            if frame.pixel_ids is not None:
+                ids = frame.pixel_ids
+                step = max(frame.chunk, 1)
+                items = [WorkItem(Tile(k, 0, 0, 0, 0), ids[s : s + step])
+                         for k, s in enumerate(range(0, len(ids), step))]  # fmt: skip
+                total = len(items)
+            else:
+                items = [WorkItem(t, nominal=block)
+                         for t in split_tiles(cs.width, cs.height, block, frame.order)]  # fmt: skip
+                total = math.ceil(cs.width / cell) * math.ceil(cs.height / cell)
+            handle = FrameHandle(frame, total, cell)
+            handle.tile_sizes = {self.runners[k].info.label: s for k, s in sizes.items()}
+            if total == 0:
+                return handle
+            same = [f.vtime for f in self._active if f.frame.priority == frame.priority]
+            fs = _FrameState(handle, next(self._seq), sizes, min(same, default=0.0))
+            fs.blocks.extend(items)
+            self._active.append(fs)
             self._cv.notify_all()
-        return frame
+        return handle
+
+    def cancel(self, handle: FrameHandle) -> None:
+        """Stop the frame's remaining tiles on every device (running ones finish and are
+        dropped)."""
+        handle.cancel()
+        with self._cv:
+            self._drop_canceled()
 
     def devices(self) -> list[dict]:
+        """Each device: id, label, name, type, platform, health and error, tile size and
+        counters (tiles, pixels, rays, busy/kernel seconds, launches, failures)."""
         out = []
         for r in self.runners:
-            c = r.counters
+            i = r.info
             out.append({
-                "id": r.info.index, "name": r.info.name, "type": r.info.type,
-                "platform": r.info.platform, "compute_units": r.info.compute_units,
-                "fp64": r.info.fp64, "healthy": r.healthy, "error": r.error,
-                "tiles": c.tiles, "rays": c.rays, "busy_seconds": round(c.busy_seconds, 6),
-                "failures": c.failures, "program_cache_hits": r.programs.hits,
+                "id": i.index, "label": i.label, "name": i.name, "type": i.type,
+                "platform": i.platform, "vendor": i.vendor, "driver": i.driver,
+                "compute_units": i.compute_units, "fp64": i.fp64, "parent": i.parent,
+                "healthy": r.healthy, "error": r.error,
+                "tile_size": self.tile_size_for(r),
+                **r.counters.snapshot(),
+                "program_cache_hits": r.programs.hits,
                 "program_cache_misses": r.programs.misses,
             })  # fmt: skip
         return out
 
     def close(self) -> None:
+        """Stop the workers (each finishes its current tile); queued frames are canceled."""
         with self._cv:
             self._closed = True
+            for fs in self._active:
+                fs.handle.fail(RenderCanceled("the scheduler was closed"))
+            self._active.clear()
             self._cv.notify_all()
         for t in self._threads:
-            t.join(timeout=5)
+            t.join(timeout=10)
 
-    # ------------------------------------------------------------------ workers
-    def _next(self) -> tuple[int, Frame] | None:
-        with self._cv:
-            while True:
-                if self._closed:
-                    return None
-                while self._heap:
-                    _, _, i, frame = heapq.heappop(self._heap)
-                    if frame.cancel_event.is_set() or frame.error is not None:
-                        self._finish_if_drained(frame)
-                        continue
-                    return i, frame
-                self._cv.wait()
-
-    def _finish_if_drained(self, frame: Frame) -> None:
-        if not any(f is frame for *_, f in self._heap):
-            frame.finished.set()
-
-    def _worker(self, runner) -> None:
-        while runner.healthy:
-            job = self._next()
-            if job is None:
-                return
-            i, frame = job
-            item = frame.items[i]
-            t0 = time.perf_counter()
-            try:
-                if item.pixel_ids is not None:
-                    pixels, rays = runner.render_pixels(frame.scene, item.pixel_ids, frame.samples)
-                else:
-                    t = item.tile
-                    pixels, rays = runner.render_tile(frame.scene, t.x, t.y, t.w, t.h, frame.tile_size, frame.samples)
-            except Exception as e:  # a device fault: take it out, re-run the tile elsewhere
-                self._device_failed(runner, e, i, frame)
-                return
-            t1 = time.perf_counter()
-            with runner.counters.lock:
-                runner.counters.tiles += 1
-                runner.counters.rays += rays
-                runner.counters.busy_seconds += t1 - t0
-            self._complete(frame, i, item, pixels, rays, runner.info.name, t0, t1)
-
-    def _complete(self, frame, i, item, pixels, rays, device, t0, t1) -> None:
-        with self._cv:
-            if i in frame.results:
-                return
-            frame.results[i] = (pixels, device)
-            frame.done += 1
-            frame.rays += rays
-            frame.per_device[device] = frame.per_device.get(device, 0) + 1
-            frame.first_start = t0 if frame.first_start is None else min(frame.first_start, t0)
-            frame.last_end = t1 if frame.last_end is None else max(frame.last_end, t1)
-            done, total = frame.done, len(frame.items)
-        if frame.on_tile is not None:
-            try:
-                frame.on_tile(TileResult(item.tile, pixels, device, t1 - t0, rays, done, total))
-            except Exception:  # a listener's bug must not kill a device worker
-                log.exception("on_tile callback failed")
-        if done == total:
-            frame.finished.set()
-
-    def _device_failed(self, runner, exc: BaseException, i: int, frame: Frame) -> None:
-        log.error("device %s failed, taking it out of service: %s", runner.info.name, exc)
+    def device_failed(self, runner, exc: BaseException, what: str = "launch") -> None:
+        """Take ``runner`` out of service (logged; ``devices()`` shows the error). When no
+        device is left, every queued frame fails with ``NoDeviceError``."""
+        message = f"{what} failed: {type(exc).__name__}: {exc}"
+        log.error("device %s taken out of service: %s", runner.info.label, message)
+        runner.counters.record_failure(message)
         with self._cv:
             runner.healthy = False
-            runner.error = str(exc)
-            runner.counters.failures += 1
-            if not isinstance(exc, DeviceError) and not _is_cl_error(exc):
-                pass  # still treated as a device fault: the tile is re-run elsewhere
-            heapq.heappush(self._heap, (-frame.priority, frame.seq, i, frame))
-            if not any(r.healthy for r in self.runners):
-                err = NoDeviceError(f"no healthy OpenCL device left (last error: {exc})")
-                for *_, f in self._heap:
-                    f.error = err
-                    f.finished.set()
-                self._heap.clear()
+            runner.error = message
+            self._fail_all_if_none_left()
             self._cv.notify_all()
 
+    # ------------------------------------------------------------------ repository
+    def _none_left_message(self) -> str:
+        why = "; ".join(f"{r.info.label}: {r.error}" for r in self.runners if r.error)
+        return "no OpenCL device is left in service" + (f" ({why})" if why else "")
 
-def _is_cl_error(exc: BaseException) -> bool:
-    try:
-        import pyopencl as cl
-    except ImportError:  # pragma: no cover
-        return False
-    return isinstance(exc, cl.Error)
+    def _fail_all_if_none_left(self) -> None:
+        if any(r.healthy for r in self.runners):
+            return
+        err = NoDeviceError(self._none_left_message())
+        for fs in self._active:
+            fs.handle.fail(err)
+        self._active.clear()
+
+    def _drop_canceled(self) -> None:
+        keep = []
+        for fs in self._active:
+            if fs.handle.canceled or fs.handle.finished.is_set():
+                if fs.handle.canceled:
+                    log.info("frame %d canceled after %d of %d tiles handed out", fs.seq,
+                             fs.dispatched, fs.dispatched + len(fs.blocks))  # fmt: skip
+                fs.blocks.clear()
+                fs.pieces.clear()
+            else:
+                keep.append(fs)
+        self._active[:] = keep
+
+    def _pick(self) -> _FrameState | None:
+        """Highest priority first; among equals, the frame given the least work so far."""
+        best: _FrameState | None = None
+        for fs in self._active:
+            if not fs.pending():
+                continue
+            if best is None or (-fs.frame.priority, fs.vtime, fs.seq) < (
+                -best.frame.priority, best.vtime, best.seq):  # fmt: skip
+                best = fs
+        return best
+
+    def _next(self, k: int, runner) -> tuple[_FrameState, WorkItem] | None:
+        with self._cv:
+            while True:
+                if self._closed or not runner.healthy:
+                    return None
+                if any(fs.handle.canceled or fs.handle.finished.is_set() for fs in self._active):
+                    self._drop_canceled()
+                fs = self._pick()
+                if fs is not None:
+                    size = fs.sizes.get(k) or min(fs.sizes.values())
+                    return fs, fs.take(size)
+                self._cv.wait()
+
+    def _retire(self, fs: _FrameState) -> None:
+        if fs.in_flight == 0 and not fs.pending() and fs in self._active:
+            self._active.remove(fs)
+
+    def _worker(self, k: int, runner) -> None:
+        programs: dict[Any, Any] = {}  # features -> built program (no re-hash per tile)
+        while True:
+            job = self._next(k, runner)
+            if job is None:
+                return
+            fs, item = job
+            frame = fs.frame
+            cs = frame.scene
+            size = fs.sizes.get(k) or min(fs.sizes.values())
+            t0 = time.perf_counter()
+            try:
+                bp = programs.get(cs.features)
+                if bp is None:
+                    bp = programs[cs.features] = runner.program(cs.features)
+                    if len(programs) > 16:
+                        programs.pop(next(iter(programs)))
+                if item.pixel_ids is not None:
+                    pixels, rays = runner.render_pixels(cs, item.pixel_ids, frame.samples, bp=bp)
+                else:
+                    t = item.tile
+                    pixels, rays = runner.render_tile(cs, t.x, t.y, t.w, t.h, size, frame.samples,
+                                                      bp=bp)  # fmt: skip
+                _, kernel_s = runner.collect_launches()
+            except Exception as e:  # a device fault: take it out, re-run the tile elsewhere
+                self._item_failed(runner, e, fs, item)
+                return
+            t1 = time.perf_counter()
+            runner.counters.record_tile(item.pixels, rays, t1 - t0)
+            with self._cv:
+                fs.in_flight -= 1
+                self._retire(fs)
+            grid = 1 if item.pixel_ids is not None else cells(item.tile, fs.cell)
+            fs.handle.land(item, pixels, runner.info.label, t0, t1, rays, grid,
+                           kernel_s if runner.counters.launches else None)  # fmt: skip
+
+    def _item_failed(self, runner, exc: BaseException, fs: _FrameState, item: WorkItem) -> None:
+        try:
+            runner.collect_launches()
+        except Exception:  # the device is going out anyway
+            pass
+        with self._cv:
+            fs.in_flight -= 1
+            item.attempts += 1
+            if item.attempts >= self.max_attempts:
+                fs.handle.fail(DeviceError(
+                    f"tile at ({item.tile.x}, {item.tile.y}) failed on {item.attempts} devices; "
+                    f"last: {runner.info.label}: {type(exc).__name__}: {exc}"))  # fmt: skip
+            elif not fs.handle.canceled:
+                fs.put_back(item)
+                fs.handle.requeued += 1
+        self.device_failed(runner, exc, "launch")

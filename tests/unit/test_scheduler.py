@@ -1,0 +1,368 @@
+"""The tile scheduler on fake devices (no OpenCL): per-device tile sizes, progress, fair
+interleaving by priority, faults, cancellation, closing.
+
+A ``FakeRunner`` has the interface ``LocalScheduler`` uses of ``DeviceRunner``; its pixels
+are a pure function of the pixel (as the kernel's are), so an assembled image is exact
+whatever device rendered which tile. The real-device versions of these checks are in
+``tests/kernels/test_multidevice.py``.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from tessera.device.runner import DeviceCounters, DeviceInfo
+from tessera.errors import DeviceError, NoDeviceError, RenderCanceled
+from tessera.schedule.scheduler import Frame, FrameHandle, LocalScheduler, Scheduler
+from tessera.schedule.tiles import TilePolicy, TileResult, check_coverage
+
+
+def expected(width: int, height: int) -> np.ndarray:
+    ys, xs = np.mgrid[0:height, 0:width].astype(np.float32)
+    return np.stack([xs, ys, xs * 1000 + ys], -1)
+
+
+class FakeRunner:
+    """A device: renders the pixel function, optionally slowly, optionally failing."""
+
+    def __init__(self, index: int, type_: str = "cpu", delay: float = 0.0,
+                 fault_after: int | None = None, fail_build: bool = False,
+                 gate: threading.Event | None = None) -> None:  # fmt: skip
+        self.info = DeviceInfo(index, f"fake{index}", "Fake", type_, 1, True)
+        self.healthy = True
+        self.error: str | None = None
+        self.counters = DeviceCounters()
+        self.programs = SimpleNamespace(hits=0, misses=0)
+        self.delay = delay
+        self.fault_after = fault_after
+        self.fail_build = fail_build
+        self.gate = gate
+        self.calls: list[tuple] = []  # (x, y, w, h, launch size) or ("ids", n)
+        self.warmed: list[int] = []
+
+    def program(self, features):
+        if self.fail_build:
+            raise DeviceError(f"kernel build failed on fake{self.info.index}")
+        return SimpleNamespace(cache="memory")
+
+    def warm_up(self, cs, tile_size: int) -> float:
+        self.warmed.append(tile_size)
+        return 0.0
+
+    def _step(self) -> None:
+        if self.gate is not None:
+            self.gate.wait(5)
+        if self.delay:
+            time.sleep(self.delay)
+        if self.fault_after is not None:
+            if self.fault_after <= 0:
+                raise DeviceError(f"injected fault on fake{self.info.index}")
+            self.fault_after -= 1
+
+    def render_tile(self, cs, x, y, w, h, tile_size, samples, bp=None):
+        self._step()
+        assert w <= tile_size and h <= tile_size, "a device got a tile larger than its size"
+        self.calls.append((x, y, w, h, tile_size))
+        return expected(cs.width, cs.height)[y : y + h, x : x + w].copy(), w * h * samples
+
+    def render_pixels(self, cs, ids, samples, bp=None):
+        self._step()
+        self.calls.append(("ids", len(ids)))
+        return expected(cs.width, cs.height).reshape(-1, 3)[ids].copy(), len(ids) * samples
+
+    def collect_launches(self) -> tuple[int, float]:
+        return 0, 0.0
+
+
+def scene(width: int = 200, height: int = 120, samples: int = 1):
+    return SimpleNamespace(width=width, height=height, samples=samples, features=("f",), key="k")
+
+
+def assemble(handle: FrameHandle, cs) -> np.ndarray:
+    image = np.full((cs.height, cs.width, 3), -1, dtype=np.float32)
+    for r in handle.results:
+        t = r.tile
+        image[t.y : t.y + t.h, t.x : t.x + t.w] = r.pixels
+    return image
+
+
+@pytest.fixture
+def make():
+    made: list[LocalScheduler] = []
+
+    def factory(runners, **kw) -> LocalScheduler:
+        s = LocalScheduler(runners, **kw)
+        made.append(s)
+        return s
+
+    yield factory
+    for s in made:
+        s.close()
+
+
+def test_local_scheduler_is_a_scheduler(make) -> None:
+    s: Scheduler = make([FakeRunner(0)])
+    assert callable(s.submit) and callable(s.cancel) and callable(s.prepare)
+
+
+@pytest.mark.parametrize("width,height,tile", [(200, 120, 64), (333, 201, 37), (64, 64, 64), (5, 3, 16)])
+def test_one_device_renders_every_pixel_once(make, width, height, tile) -> None:
+    r = FakeRunner(0)
+    s = make([r])
+    cs = scene(width, height)
+    seen: list[TileResult] = []
+    h = s.submit(Frame(cs, 1, tile_size=tile, on_tile=seen.append))
+    h.wait(5)
+    assert np.array_equal(assemble(h, cs), expected(width, height))
+    check_coverage([x.tile for x in h.results], width, height)
+    assert [x.tiles_done for x in seen] == list(range(1, len(seen) + 1))
+    assert seen[-1].tiles_done == seen[-1].tiles_total == h.tiles_total
+    assert r.counters.tiles == len(seen) and r.counters.pixels == width * height
+
+
+def test_mixed_tile_sizes_share_a_frame(make) -> None:
+    """A CPU with 32-pixel tiles and a GPU with 128-pixel tiles: both take tiles of their
+    own size from one frame, progress counts 32-pixel grid tiles, every pixel once."""
+    cpu, gpu = FakeRunner(0, "cpu", delay=0.002), FakeRunner(1, "gpu", delay=0.004)
+    s = make([cpu, gpu], policy=TilePolicy(base=32, gpu_min=128))
+    cs = scene(700, 450)
+    seen: list[TileResult] = []
+    h = s.submit(Frame(cs, 1, on_tile=seen.append))
+    h.wait(10)
+    assert np.array_equal(assemble(h, cs), expected(700, 450))
+    check_coverage([x.tile for x in h.results], 700, 450)
+    assert h.tiles_total == 22 * 15 and seen[-1].tiles_done == h.tiles_total
+    assert cpu.calls and gpu.calls
+    assert {c[4] for c in cpu.calls} == {32} and {c[4] for c in gpu.calls} == {128}
+    assert any(c[2] == 128 and c[3] == 128 for c in gpu.calls)  # whole blocks on the GPU
+    assert h.tile_sizes == {"fake0": 32, "fake1": 128}
+    assert s.devices()[1]["tile_size"] == 128
+
+
+def test_override_gives_every_device_one_size(make) -> None:
+    cpu, gpu = FakeRunner(0, "cpu"), FakeRunner(1, "gpu")
+    s = make([cpu, gpu], policy=TilePolicy(base=32, gpu_min=128))
+    h = s.submit(Frame(scene(), 1, tile_size=48))
+    h.wait(5)
+    assert {c[4] for c in cpu.calls + gpu.calls} == {48}
+
+
+def test_prepare_warms_each_device_at_its_size(make) -> None:
+    cpu, gpu = FakeRunner(0, "cpu"), FakeRunner(1, "gpu")
+    s = make([cpu, gpu], policy=TilePolicy(base=32, gpu_min=128))
+    seconds, cache = s.prepare(Frame(scene(), 1))
+    assert cpu.warmed == [32] and gpu.warmed == [128] and cache == "memory" and seconds >= 0
+
+
+def test_centre_out_first(make) -> None:
+    r = FakeRunner(0)
+    s = make([r])
+    h = s.submit(Frame(scene(640, 480), 1, tile_size=64))
+    h.wait(5)
+    x, y, w, hh, _ = r.calls[0]
+    assert x <= 320 <= x + w and y <= 240 <= y + hh
+
+
+def test_pixel_list_frame(make) -> None:
+    r0, r1 = FakeRunner(0), FakeRunner(1)
+    s = make([r0, r1])
+    cs = scene(100, 80)
+    ids = np.arange(0, 8000, 3, dtype=np.uint32)
+    h = s.submit(Frame(cs, 4, pixel_ids=ids, chunk=100))
+    results = h.wait(5)
+    flat = np.full((8000, 3), -1, dtype=np.float32)
+    for x in results:
+        flat[x.pixel_ids] = x.pixels
+    assert np.array_equal(flat[ids], expected(100, 80).reshape(-1, 3)[ids])
+    assert h.tiles_total == len(results) == 27
+
+
+def test_higher_priority_goes_first(make) -> None:
+    gate = threading.Event()
+    r = FakeRunner(0, gate=gate)
+    s = make([r])
+    order: list[str] = []
+    low = s.submit(Frame(scene(), 1, tile_size=32, priority=0, on_tile=lambda t: order.append("low")))
+    high = s.submit(Frame(scene(), 1, tile_size=32, priority=5, on_tile=lambda t: order.append("high")))
+    gate.set()
+    low.wait(5)
+    high.wait(5)
+    # The device may already hold one low tile when the high frame arrives; after it, every
+    # high tile goes before the remaining low ones.
+    rest = order[1:] if order[0] == "low" else order
+    assert rest[: high.tiles_total] == ["high"] * high.tiles_total
+
+
+def test_equal_priority_frames_interleave(make) -> None:
+    gate = threading.Event()
+    r = FakeRunner(0, gate=gate)
+    s = make([r])
+    order: list[str] = []
+    a = s.submit(Frame(scene(), 1, tile_size=32, on_tile=lambda t: order.append("a")))
+    b = s.submit(Frame(scene(), 1, tile_size=32, on_tile=lambda t: order.append("b")))
+    gate.set()
+    a.wait(5)
+    b.wait(5)
+    n = a.tiles_total
+    assert len(order) == 2 * n
+    # Fair share: in every prefix, neither frame is more than two tiles ahead.
+    lead = 0
+    for who in order:
+        lead += 1 if who == "a" else -1
+        assert abs(lead) <= 2, order
+
+
+def test_late_frame_does_not_starve_the_early_one(make) -> None:
+    gate = threading.Event()
+    r = FakeRunner(0, gate=gate)
+    s = make([r])
+    order: list[str] = []
+    a = s.submit(Frame(scene(), 1, tile_size=16, on_tile=lambda t: order.append("a")))
+    gate.set()
+    while len(order) < 10:
+        time.sleep(0.001)
+    b = s.submit(Frame(scene(), 1, tile_size=16, on_tile=lambda t: order.append("b")))
+    a.wait(5)
+    b.wait(5)
+    after = order[order.index("b") :]
+    # b starts at a's virtual time (not at zero): the two then alternate.
+    assert abs(after[:20].count("a") - after[:20].count("b")) <= 2
+
+
+def test_device_fault_loses_no_tile(make) -> None:
+    bad, good = FakeRunner(0, fault_after=3, delay=0.002), FakeRunner(1, delay=0.002)
+    s = make([bad, good])
+    cs = scene(333, 201)
+    h = s.submit(Frame(cs, 1, tile_size=32))
+    h.wait(10)
+    assert np.array_equal(assemble(h, cs), expected(333, 201))
+    check_coverage([x.tile for x in h.results], 333, 201)
+    assert h.requeued == 1
+    d = {x["label"]: x for x in s.devices()}
+    assert d["fake0"]["healthy"] is False and "injected fault" in d["fake0"]["error"]
+    assert d["fake0"]["failures"] == 1 and d["fake0"]["tiles"] == 3
+    assert d["fake1"]["healthy"] is True and d["fake1"]["tiles"] == len(h.results) - 3
+    # The next frame runs on what is left.
+    h2 = s.submit(Frame(cs, 1, tile_size=64))
+    h2.wait(5)
+    assert {x.device for x in h2.results} == {"fake1"}
+
+
+def test_last_device_failing_fails_the_frame_clearly(make) -> None:
+    a, b = FakeRunner(0, fault_after=1), FakeRunner(1, fault_after=2)
+    s = make([a, b])
+    h = s.submit(Frame(scene(), 1, tile_size=16))
+    with pytest.raises(NoDeviceError, match="no OpenCL device is left") as e:
+        h.wait(5)
+    assert "fake0" in str(e.value) and "fake1" in str(e.value)
+    with pytest.raises(NoDeviceError):
+        s.submit(Frame(scene(), 1)).wait(1)
+    with pytest.raises(NoDeviceError):
+        s.prepare(Frame(scene(), 1))
+
+
+def test_build_failure_takes_a_device_out(make) -> None:
+    bad, good = FakeRunner(0, fail_build=True), FakeRunner(1)
+    s = make([bad, good])
+    f = Frame(scene(), 1, tile_size=32)
+    s.prepare(f)
+    assert not bad.healthy and "build failed" in bad.error
+    h = s.submit(f)
+    h.wait(5)
+    assert {x.device for x in h.results} == {"fake1"}
+    good.fail_build = True
+    with pytest.raises(NoDeviceError, match="kernel build failed on every device"):
+        s.prepare(f)
+
+
+def test_a_tile_that_kills_devices_fails_its_frame(make) -> None:
+    """A tile that fails on ``max_attempts`` devices fails its frame with that reason."""
+    runners = [FakeRunner(k, fault_after=0) for k in range(2)]
+    s = make(runners, max_attempts=2)
+    h = s.submit(Frame(scene(32, 32), 1, tile_size=32))  # one tile
+    with pytest.raises(DeviceError, match="failed on 2 devices"):
+        h.wait(5)
+
+
+def test_cancel_stops_handing_out_tiles(make) -> None:
+    runners = [FakeRunner(0, delay=0.01), FakeRunner(1, delay=0.01)]
+    s = make(runners)
+    landed: list[TileResult] = []
+    frame = Frame(scene(640, 480), 1, tile_size=16)  # 1200 tiles
+
+    def on_tile(t: TileResult) -> None:
+        landed.append(t)
+        if len(landed) == 6:
+            frame.cancel()
+
+    frame.on_tile = on_tile
+    h = s.submit(frame)
+    t0 = time.monotonic()
+    with pytest.raises(RenderCanceled):
+        h.wait(10)
+    assert time.monotonic() - t0 < 2
+    time.sleep(0.1)
+    rendered = sum(r.counters.tiles for r in runners)
+    assert rendered <= 6 + len(runners)  # at most the tiles already running
+    assert len(landed) == 6  # tiles landing after the cancel are dropped
+    # Devices go on with other work at once.
+    h2 = s.submit(Frame(scene(64, 64), 1, tile_size=32))
+    h2.wait(5)
+
+
+def test_cancel_through_the_scheduler(make) -> None:
+    gate = threading.Event()
+    r = FakeRunner(0, gate=gate)
+    s = make([r])
+    h = s.submit(Frame(scene(), 1, tile_size=16))
+    s.cancel(h)
+    gate.set()
+    with pytest.raises(RenderCanceled):
+        h.wait(5)
+    time.sleep(0.05)
+    assert r.counters.tiles <= 1
+
+
+def test_wait_times_out(make) -> None:
+    gate = threading.Event()
+    s = make([FakeRunner(0, gate=gate)])
+    h = s.submit(Frame(scene(), 1, tile_size=16))
+    with pytest.raises(TimeoutError):
+        h.wait(0.05)
+    gate.set()
+
+
+def test_on_tile_errors_do_not_kill_workers(make) -> None:
+    r = FakeRunner(0)
+    s = make([r])
+
+    def boom(t: TileResult) -> None:
+        raise RuntimeError("listener bug")
+
+    s.submit(Frame(scene(), 1, tile_size=64, on_tile=boom)).wait(5)
+    assert r.healthy
+    s.submit(Frame(scene(), 1, tile_size=64)).wait(5)
+
+
+def test_close_cancels_queued_frames() -> None:
+    gate = threading.Event()
+    s = LocalScheduler([FakeRunner(0, gate=gate)])
+    h = s.submit(Frame(scene(), 1, tile_size=16))
+    closer = threading.Thread(target=s.close)
+    closer.start()
+    gate.set()
+    closer.join(5)
+    with pytest.raises(RenderCanceled):
+        h.wait(1)
+    with pytest.raises(RenderCanceled):
+        s.submit(Frame(scene(), 1)).wait(1)
+
+
+def test_empty_image_finishes_at_once(make) -> None:
+    s = make([FakeRunner(0)])
+    h = s.submit(Frame(scene(), 1, pixel_ids=np.zeros(0, dtype=np.uint32)))
+    assert h.wait(1) == []
