@@ -52,7 +52,7 @@ def medium_scene(k: int = 0) -> dict:
 def variant(scene: dict, k: int) -> dict:
     """The same scene with another background: a different hash, the same cost."""
     out = copy.deepcopy(scene)
-    out["image"]["background"] = [0.01 * (k % 50), 0.0, 0.0]
+    out["image"]["background"] = [0.001 * k, 0.0, 0.0]
     return out
 
 
