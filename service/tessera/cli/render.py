@@ -25,9 +25,10 @@ from typing import Any, TextIO
 import numpy as np
 from pydantic import ValidationError
 
+from ..cs1230 import load_any_scene
 from ..errors import FieldError, SceneError, TesseraError
 from ..imageio import FORMATS, encode_image, format_for_path, parse_format, write_image
-from ..scene import Scene, load_scene
+from ..scene import Scene
 from ..scene.model import Image
 from ..scene.parse import errors_from_validation
 from . import EXIT_FAILURE, EXIT_OK, EXIT_USAGE
@@ -107,6 +108,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         action="store_true",
         help="render with the float64 NumPy reference renderer instead of OpenCL (slow)",
     )
+    p.add_argument(
+        "--stage",
+        choices=("intersect", "illuminate"),
+        help="CS1230 scenefiles: render as that course stage did (default: illuminate settings)",
+    )
     p.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(func=run)
 
@@ -146,7 +152,8 @@ def _load(args: argparse.Namespace) -> tuple[Scene, str, str | None]:
         return scene, f"example {args.example!r}", str(example_path(args.example).parent)
     path = Path(args.scene)
     try:
-        scene = load_scene(path)
+        # A Tessera scene or a CS1230 scenefile (detected by its globalData/cameraData keys).
+        scene = load_any_scene(path.read_bytes(), base_dir=path.resolve().parent, stage=args.stage)
     except OSError as e:
         raise _UsageError(f"cannot read scene {path}: {e.strerror or e}") from None
     return scene, str(path), str(path.resolve().parent)
