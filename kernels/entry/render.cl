@@ -191,38 +191,44 @@ inline void store_packet(__global float4* out, int base, int count, v3 c, vmask 
     for (int l = 0; l < count; ++l) out[base + l] = (float4)((float)r[l], (float)g[l], (float)b[l], (float)k[l]);
 }
 
-/* One tile: work-item (gx, gy) renders the TESSERA_PACKET pixels starting at
- * (x0 + gx * TESSERA_PACKET, y0 + gy). The launch is padded to a fixed size so every tile
- * uses the same compiled work-group function. */
-__kernel void render_tile(TRACE_ARGS, int x0, int y0, int tw, int th, int n,
-                          __global float4* out) {
-    int gx = get_global_id(0), gy = get_global_id(1);
-    int lx = gx * TESSERA_PACKET;
-    if (lx >= tw || gy >= th) return;
+/* One launch renders either a tile or a list of pixels (one kernel, so the integrator is
+ * compiled once). Tile mode (count == 0): work-item (gx, gy) renders the TESSERA_PACKET
+ * pixels starting at (x0 + gx * TESSERA_PACKET, y0 + gy) of the tw x th tile at (x0, y0);
+ * the launch is padded to a fixed size so every tile uses the same compiled work-group
+ * function. List mode (count > 0, adaptive refinement): work-item g renders pixel ids
+ * [g * TESSERA_PACKET, ...) of ids (y * width + x). */
+__kernel void render(TRACE_ARGS, int x0, int y0, int tw, int th, int n,
+                     __global const uint* ids, int count, __global float4* out) {
     vmask lanes = LANE_IDS;
-    vmask valid = (VM(lx) + lanes) < VM(tw);
-    vreal x = CONVERT_VREAL(VM(x0 + lx) + lanes);
-    vreal y = VR(y0 + gy);
+    vreal x, y;
+    vmask valid;
+    int base, store;
+    if (count == 0) {
+        int gx = get_global_id(0), gy = get_global_id(1);
+        int lx = gx * TESSERA_PACKET;
+        if (lx >= tw || gy >= th) return;
+        valid = (VM(lx) + lanes) < VM(tw);
+        x = CONVERT_VREAL(VM(x0 + lx) + lanes);
+        y = VR(y0 + gy);
+        base = gy * tw + lx;
+        store = min(TESSERA_PACKET, tw - lx);
+    } else {
+        base = (get_global_id(1) * get_global_size(0) + get_global_id(0)) * TESSERA_PACKET;
+        if (base >= count) return;
+        mask_t xs[TESSERA_PACKET], ys[TESSERA_PACKET];
+        for (int l = 0; l < TESSERA_PACKET; ++l) {
+            uint id = ids[min(base + l, count - 1)];
+            xs[l] = (mask_t)(id % P->width);
+            ys[l] = (mask_t)(id / P->width);
+        }
+        valid = (VM(base) + lanes) < VM(count);
+        x = CONVERT_VREAL(VLOAD(0, xs));
+        y = CONVERT_VREAL(VLOAD(0, ys));
+        store = min(TESSERA_PACKET, count - base);
+    }
     vmask rays = VM(0);
     v3 c = render_packet(TRACE_PASS, x, y, valid, n, &rays);
-    store_packet(out, gy * tw + lx, min(TESSERA_PACKET, tw - lx), c, rays);
-}
-
-/* A list of pixels (adaptive refinement): pixel ids are y * width + x. */
-__kernel void render_pixels(TRACE_ARGS, __global const uint* ids, int count, int n,
-                            __global float4* out) {
-    int base = get_global_id(0) * TESSERA_PACKET;
-    if (base >= count) return;
-    mask_t xs[TESSERA_PACKET], ys[TESSERA_PACKET];
-    for (int l = 0; l < TESSERA_PACKET; ++l) {
-        uint id = ids[min(base + l, count - 1)];
-        xs[l] = (mask_t)(id % P->width);
-        ys[l] = (mask_t)(id / P->width);
-    }
-    vmask valid = (VM(base) + LANE_IDS) < VM(count);
-    vmask rays = VM(0);
-    v3 c = render_packet(TRACE_PASS, CONVERT_VREAL(VLOAD(0, xs)), CONVERT_VREAL(VLOAD(0, ys)), valid, n, &rays);
-    store_packet(out, base, min(TESSERA_PACKET, count - base), c, rays);
+    store_packet(out, base, store, c, rays);
 }
 
 #ifndef offsetof

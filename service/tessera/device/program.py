@@ -6,9 +6,11 @@ Files are read with ``importlib.resources`` so an installed wheel finds them.  A
 is specialised by ``-D TESSERA_*`` flags from :class:`KernelFeatures`.
 
 Caching: built programs are kept per (source + options, device) in the process; on disk,
-PoCL's own kernel cache (``POCL_CACHE_DIR``, pointed under Tessera's cache folder by
-``configure_environment``) keeps the compiled binaries, so a second process building the
-same variant loads it instead of compiling.
+each variant's program binary is saved under ``<cache>/programs/<key>.bin`` (the key hashes
+the full source, the options and the device/driver), and PoCL's own kernel cache
+(``POCL_CACHE_DIR``, pointed under Tessera's cache folder by ``configure_environment``)
+keeps the work-group functions, so a second process loads the variant instead of
+compiling it (about 20 ms instead of seconds).
 """
 
 from __future__ import annotations
@@ -111,6 +113,10 @@ class BuiltProgram:
     cache: str  # "memory", "disk" or "miss"
 
 
+def _binary_path(key: str) -> Path:
+    return cache_dir() / "programs" / f"{key}.bin"
+
+
 class ProgramCache:
     """Built programs of one device, per feature set. Thread-safe; one build at a time per
     key (a second caller waits for the first build instead of compiling again)."""
@@ -123,8 +129,38 @@ class ProgramCache:
         self._programs: dict[str, BuiltProgram] = {}
         self._locks: dict[str, threading.Lock] = {}
         self._lock = threading.Lock()
-        self.hits = 0
-        self.misses = 0
+        self.hits = 0  # found in this process
+        self.disk_hits = 0  # loaded from the saved binary
+        self.misses = 0  # compiled from source
+
+    def _load_binary(self, key: str, features: KernelFeatures):
+        """The program from this device's saved binary, or (None, "miss")."""
+        import pyopencl as cl
+
+        path = _binary_path(key)
+        try:
+            binary = path.read_bytes()
+        except OSError:
+            return None, "miss"
+        try:
+            prg = cl.Program(self.context, [self.device], [binary])
+            prg.build(options=build_options(features, self.packet), devices=[self.device])
+            return prg, "disk"
+        except cl.Error:  # stale or corrupt: rebuild from source and overwrite it
+            return None, "miss"
+
+    def _save_binary(self, key: str, prg) -> None:
+        import pyopencl as cl
+
+        try:
+            (binary,) = prg.get_info(cl.program_info.BINARIES)
+            path = _binary_path(key)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(f".{os.getpid()}.tmp")
+            tmp.write_bytes(bytes(binary))
+            os.replace(tmp, path)  # atomic: concurrent processes never read half a file
+        except (OSError, cl.Error):
+            pass  # the disk cache is an optimisation only
 
     def get(self, features: KernelFeatures) -> BuiltProgram:
         import pyopencl as cl
@@ -141,24 +177,24 @@ class ProgramCache:
                 if key in self._programs:
                     self.hits += 1
                     return BuiltProgram(self._programs[key].program, features, 0.0, "memory")
-            marker = cache_dir() / "variants" / key
             t0 = time.perf_counter()
-            prg = cl.Program(self.context, kernel_source())
-            try:
-                prg.build(options=build_options(features, self.packet), devices=[self.device])
-            except cl.RuntimeError as e:
-                from ..errors import DeviceError
+            prg, cache = self._load_binary(key, features)
+            if prg is None:
+                prg = cl.Program(self.context, kernel_source())
+                try:
+                    prg.build(options=build_options(features, self.packet), devices=[self.device])
+                except cl.RuntimeError as e:
+                    from ..errors import DeviceError
 
-                raise DeviceError(f"kernel build failed on {self.device.name}: {e}") from e
+                    raise DeviceError(f"kernel build failed on {self.device.name}: {e}") from e
+                self._save_binary(key, prg)
+                cache = "miss"
             seconds = time.perf_counter() - t0
-            cache = "disk" if marker.exists() else "miss"
-            try:
-                marker.parent.mkdir(parents=True, exist_ok=True)
-                marker.touch()
-            except OSError:
-                pass
             built = BuiltProgram(prg, features, seconds, cache)
             with self._lock:
                 self._programs[key] = built
-                self.misses += 1
+                if cache == "disk":
+                    self.disk_hits += 1
+                else:
+                    self.misses += 1
             return built
