@@ -436,6 +436,14 @@ class DeviceRunner:
             self.counters.record_launches(len(events), seconds)
         return len(events), seconds
 
+    def _no_ids(self):
+        """A one-element placeholder for the pixel-list argument in tile mode."""
+        import pyopencl as cl
+
+        if getattr(self, "_ids_placeholder", None) is None:
+            self._ids_placeholder = cl.Buffer(self.context, cl.mem_flags.READ_ONLY, size=4)
+        return self._ids_placeholder
+
     @staticmethod
     def padded(n: int) -> int:
         return (n + LOCAL - 1) // LOCAL * LOCAL
@@ -464,7 +472,7 @@ class DeviceRunner:
             self._maybe_fault()
         bp = bp or self.program(cs.features)
         sb = self._scene(cs)
-        k = self._kernel(bp, "render_tile")
+        k = self._kernel(bp, "render")
         size = max(tile_size, w, h)
         # Each work-item traces a packet of W pixels of one row; the launch is padded to the
         # tile size so every tile runs the same work-group function.
@@ -472,13 +480,12 @@ class DeviceRunner:
         gy = self.padded(size)
         out = self._output(max(w * h, 1))
         self._bind_scene(k, sb, 8)
-        k.set_arg(8, np.int32(x))
-        k.set_arg(9, np.int32(y))
-        k.set_arg(10, np.int32(w))
-        k.set_arg(11, np.int32(h))
-        k.set_arg(12, np.int32(samples))
-        k.set_arg(13, out)
-        cl.enqueue_nd_range_kernel(self.queue, k, (gx, gy), (gx, LOCAL))
+        for i, v in enumerate((x, y, w, h, samples), start=8):
+            k.set_arg(i, np.int32(v))
+        k.set_arg(13, self._no_ids())
+        k.set_arg(14, np.int32(0))  # tile mode
+        k.set_arg(15, out)
+        self.launch(k, (gx, gy), (gx, LOCAL))
         res = np.empty((max(w * h, 1), 4), dtype=np.float32)
         cl.enqueue_copy(self.queue, res, out, is_blocking=True)
         res = res[: w * h]
@@ -493,14 +500,19 @@ class DeviceRunner:
         self._maybe_fault()
         bp = bp or self.program(cs.features)
         sb = self._scene(cs)
-        k = self._kernel(bp, "render_pixels")
+        k = self._kernel(bp, "render")
         n = len(ids)
         ids_buf = cl.Buffer(self.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
                             hostbuf=np.ascontiguousarray(ids, dtype=np.uint32))
         out = self._output(n)
-        k.set_args(*sb.args(), ids_buf, np.int32(n), np.int32(samples), out)
+        self._bind_scene(k, sb, 8)
+        for i, v in enumerate((0, 0, 0, 0, samples), start=8):
+            k.set_arg(i, np.int32(v))
+        k.set_arg(13, ids_buf)
+        k.set_arg(14, np.int32(n))  # list mode
+        k.set_arg(15, out)
         packets = (n + self.programs.packet - 1) // self.programs.packet
-        cl.enqueue_nd_range_kernel(self.queue, k, (self.padded(max(packets, 1)),), (LOCAL,))
+        self.launch(k, (self.padded(max(packets, 1)),), (LOCAL,))
         res = np.empty((max(n, 1), 4), dtype=np.float32)
         cl.enqueue_copy(self.queue, res, out, is_blocking=True)
         res = res[:n]
