@@ -1,0 +1,112 @@
+"""``tessera bench``: run time against error on the shipped scene set (see :mod:`tessera.bench`).
+
+    tessera bench [--quick] [--out DIR] [--scenes NAME ...] [--repeat N]
+                  [--size WxH] [--truth-samples N] [--no-povray] [--no-process]
+
+``--quick`` runs a small subset (a few scenes and sweep points at 128x72, the
+speed section at 640x360) in under a minute on a 2-core machine; CI runs it
+without asserting times.  Writes ``bench.json``, ``bench.md``,
+``time_vs_error.png`` and ``heatmaps/`` under ``--out`` (default
+``bench-results``) and prints the Markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from . import EXIT_FAILURE, EXIT_OK, EXIT_USAGE
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WxH, got {text!r}") from None
+    if w < 8 or h < 8:
+        raise argparse.ArgumentTypeError(f"size must be at least 8x8, got {text!r}")
+    return w, h
+
+
+def _positive(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
+    return v
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``bench`` subcommand."""
+    p = subparsers.add_parser(
+        "bench",
+        help="benchmark run time against error (and against POV-Ray when installed)",
+        description="Render the bench scene set over a sweep of time/error settings; report "
+        "wall/kernel time, Mrays/s, compile times and the error against the float64 reference "
+        "(RMSE, PSNR, max abs, >1/255, FLIP), POV-Ray's time and image difference, the "
+        "renderer's speed targets; write JSON, Markdown, a time-vs-error plot and heat maps.",
+    )
+    p.add_argument("--quick", action="store_true", help="small subset, under a minute (CI)")
+    p.add_argument("--out", default="bench-results", metavar="DIR", help="output folder")
+    p.add_argument("--scenes", nargs="+", metavar="NAME", help="bench scenes to run (default: all)")
+    p.add_argument("--repeat", type=_positive, metavar="N", help="timed runs per point (median)")
+    p.add_argument("--size", type=_size, metavar="WxH", help="sweep image size")
+    p.add_argument("--truth-samples", type=_positive, metavar="N",
+                   help="samples of the ground-truth reference (a perfect square)")
+    p.add_argument("--speed-size", type=_size, metavar="WxH", help="size of the speed section")
+    p.add_argument("--jobs", type=_positive, metavar="N", help="reference worker processes")
+    p.add_argument("--no-povray", action="store_true", help="do not run POV-Ray")
+    p.add_argument("--no-process", action="store_true", help="skip the whole-process comparison")
+    p.add_argument("--no-plots", action="store_true", help="tables only")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the bench and print the Markdown report; exit 2 on bad arguments."""
+    import math
+
+    from ..bench import SCENES, BenchConfig, markdown_report, run_bench
+
+    names = {s.name for s in SCENES}
+    if args.scenes:
+        bad = [s for s in args.scenes for s in s.split(",") if s and s not in names]
+        if bad:
+            print(f"tessera bench: unknown scene(s) {', '.join(bad)}; choose from "
+                  f"{', '.join(sorted(names))}", file=sys.stderr)
+            return EXIT_USAGE
+    if args.truth_samples and math.isqrt(args.truth_samples) ** 2 != args.truth_samples:
+        print("tessera bench: --truth-samples must be a perfect square", file=sys.stderr)
+        return EXIT_USAGE
+    overrides: dict = {
+        "repeat": args.repeat,
+        "speed_repeat": args.repeat,
+        "truth_samples": args.truth_samples,
+        "jobs": args.jobs,
+        "scenes": tuple(s for v in args.scenes for s in v.split(",") if s) if args.scenes else None,
+    }
+    if args.size:
+        overrides["width"], overrides["height"] = args.size
+    if args.speed_size:
+        overrides["speed_width"], overrides["speed_height"] = args.speed_size
+    if args.no_povray:
+        overrides["povray"] = False
+    if args.no_process:
+        overrides["process"] = False
+    if args.no_plots:
+        overrides["plots"] = False
+    if not args.quiet:
+        overrides["log"] = lambda line: print(line, file=sys.stderr, flush=True)
+    cfg = BenchConfig.preset(args.out, quick=args.quick, **overrides)
+    try:
+        report = run_bench(cfg)
+    except ValueError as e:
+        print(f"tessera bench: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    except Exception as e:  # a device or subprocess failure: report, exit 1
+        print(f"tessera bench: failed: {type(e).__name__}: {e}", file=sys.stderr)
+        return EXIT_FAILURE
+    print(markdown_report(report))
+    return EXIT_OK

@@ -1,0 +1,369 @@
+"""Export a Tessera scene as POV-Ray 3.7 scene description language (SDL).
+
+``tessera export --pov SCENE.json -o OUT.pov`` writes the scene so that
+
+    povray +IOUT.pov +Oout.png +FN +W<width> +H<height> -A +WT2 -D -V -P File_Gamma=1.0
+
+renders the same image as Tessera (linear radiance clamped to 8 bits), up to the
+approximations listed below.  The mapping follows ``shared/peers/bench_scene.pov``,
+checked there to agree with an independent float64 renderer to 1/255:
+
+* **Camera.**  POV's ``angle`` is the *horizontal* field of view:
+  ``2 atan(tan(fov_y / 2) * aspect)``; ``up y`` and ``right -x*aspect`` make the
+  image right-handed (the spec's ``u = w x up`` points to the right of the image)
+  and ``sky`` carries the scene's ``up`` vector.
+* **Shapes.**  sphere, box, cylinder (``open`` when uncapped), cone (apex radius 0,
+  ``open`` when uncapped) and plane in object space; each primitive's composed
+  object-to-world transform (groups flattened, float64) is written as one ``matrix``
+  (POV multiplies row vectors, so the 3x4 is written transposed).
+* **Finish.**  ``pigment = kd * O_d``, ``diffuse 1``, ``brilliance 1``;
+  ``ambient = ka * I_a * O_a / (kd * O_d)`` per channel with ``ambient_light 1``;
+  ``phong = ks * O_s``, ``phong_size = n``; ``reflection { rgb O_r }`` (no Fresnel,
+  no metallic); ``max_trace_level = max_depth + 1`` and ``adc_bailout 0``.
+* **Refraction.**  ``transmit = O_t`` with the pigment divided by ``1 - O_t`` (POV
+  scales ambient and diffuse by the opacity), ``interior { ior }`` for closed
+  shapes (sphere, box, capped cylinder/cone); open shapes and planes get no
+  interior, so rays pass unbent as the spec's thin sheets.  No Fresnel.
+* **Opaque shadows.**  POV lets light through transparent objects; the spec's
+  shadows are opaque.  A transparent object is written ``no_shadow`` together with
+  an invisible opaque twin (``no_image no_reflection``) that only shadow rays see.
+  ``image.shadows: false`` writes every object ``no_shadow``.
+* **Lights.**  POV's fade is ``2 / (1 + (d / fade_distance)^fade_power)``.  The
+  spec's ``f_att = min(1, 1 / (c1 + c2 d + c3 d^2))`` maps exactly when
+  ``c1 >= 1`` and at most one of ``c2, c3`` is non-zero: colour ``I / (2 c1)``,
+  ``fade_power 1`` with ``fade_distance c1 / c2``, or ``fade_power 2`` with
+  ``fade_distance sqrt(c1 / c3)``; ``c2 = c3 = 0`` is an unattenuated light of
+  colour ``I / c1``.  Directional lights are ``parallel`` lights placed far
+  outside the scene.  Spot lights are ``spotlight`` with ``radius = angle -
+  penumbra``, ``falloff = angle``, ``tightness 0``.
+
+Approximations (each written as a comment into the exported file where it applies):
+
+* attenuation with both ``c2`` and ``c3`` non-zero, or ``c1 < 1`` (where the spec's
+  ``min(1, ...)`` clamp is active near the light): a ``fade_power 2`` light fitted
+  to match ``f_att`` at the distance from the light to the camera's ``look_at``;
+* colour-dependent ``specular`` (POV's phong amount is a scalar: the channel mean
+  is used) and colour-dependent ``transparent`` (POV's ``transmit`` is a scalar:
+  the channel mean is used);
+* ``ambient`` where ``kd * O_d`` is 0 in a channel (POV multiplies ambient by the
+  pigment): that channel's ambient is lost;
+* ``O_t = 1`` with a non-zero diffuse colour (fully transmitting yet coloured);
+* spot penumbra: POV blends in cos(angle) with a smoothstep, the spec in angle;
+* ``clamp_bounces: true`` (POV never clamps intermediate radiance);
+* textures (the untextured diffuse colour is exported);
+* ``image.samples`` / ``adaptive``: render POV with ``-A`` (one ray per pixel
+  centre) or its own antialiasing; the sample grids differ.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .scene import model as M
+from .scene.model import Scene
+
+__all__ = ["PovExport", "export_pov", "povray_command", "write_pov"]
+
+
+def _num(x: float) -> str:
+    """A float in POV syntax with enough digits to round-trip float64."""
+    x = float(x)
+    if x == 0.0:
+        return "0"
+    if x == int(x) and abs(x) < 1e15:
+        return str(int(x))
+    return repr(x)
+
+
+def _vec(v) -> str:
+    return "<" + ", ".join(_num(c) for c in v) + ">"
+
+
+def _rgb(v) -> str:
+    return "rgb " + _vec(v)
+
+
+@dataclass
+class PovExport:
+    """The exported SDL text and the approximations it had to make."""
+
+    text: str
+    approximations: list[str] = field(default_factory=list)
+    width: int = 0
+    height: int = 0
+
+
+@dataclass
+class _Flat:
+    shape: M.Sphere | M.Box | M.Cylinder | M.Cone | M.Plane
+    matrix: np.ndarray
+    path: str
+
+
+def _flatten(scene: Scene) -> Iterator[_Flat]:
+    """Primitives with their composed object-to-world matrices (float64)."""
+
+    def walk(objs: list, parent: np.ndarray, prefix: str) -> Iterator[_Flat]:
+        for i, o in enumerate(objs):
+            path = f"{prefix}[{i}]"
+            m = parent @ M.compose(o.transform)
+            if isinstance(o, M.Group):
+                yield from walk(o.children, m, f"{path}.children")
+            else:
+                yield _Flat(o, m, path)
+
+    yield from walk(scene.objects, np.eye(4), "objects")
+
+
+def _matrix(m: np.ndarray) -> str:
+    """POV ``matrix`` of a column-vector affine 4x4 (POV multiplies row vectors)."""
+    cols = [m[0:3, j] for j in range(4)]  # row j of POV's matrix = column j of ours
+    return "matrix <" + ", ".join(_num(c) for col in cols for c in col) + ">"
+
+
+def _resolve(scene: Scene, ref: M.MaterialRef | None) -> M.Material:
+    if ref is None:
+        return M.Material()
+    if isinstance(ref, str):
+        return scene.materials[ref]
+    return ref
+
+
+def _closed(shape: M.Sphere | M.Box | M.Cylinder | M.Cone | M.Plane) -> bool:
+    if isinstance(shape, M.Sphere | M.Box):
+        return True
+    if isinstance(shape, M.Cylinder):  # Cone subclasses Cylinder
+        return bool(shape.capped)
+    return False
+
+
+def _geometry(shape: M.Sphere | M.Box | M.Cylinder | M.Cone | M.Plane) -> tuple[str, str]:
+    """(POV keyword, its body) of a shape in object space."""
+    if isinstance(shape, M.Sphere):
+        return "sphere", f"{_vec(shape.center)}, {_num(shape.radius)}"
+    if isinstance(shape, M.Box):
+        return "box", f"{_vec(shape.min)}, {_vec(shape.max)}"
+    if isinstance(shape, M.Cone):
+        body = (
+            f"<0, {_num(shape.y0)}, 0>, {_num(shape.radius)}, <0, {_num(shape.y1)}, 0>, 0"
+        )
+        return "cone", body + ("" if shape.capped else " open")
+    if isinstance(shape, M.Cylinder):
+        body = f"<0, {_num(shape.y0)}, 0>, <0, {_num(shape.y1)}, 0>, {_num(shape.radius)}"
+        return "cylinder", body + ("" if shape.capped else " open")
+    n = np.asarray(shape.normal, dtype=np.float64)
+    n = n / np.linalg.norm(n)
+    d = float(n @ np.asarray(shape.point, dtype=np.float64))
+    return "plane", f"{_vec(n)}, {_num(d)}"
+
+
+def _texture(scene: Scene, mat: M.Material, notes: list[str], where: str) -> str:
+    """``pigment``/``finish`` (and ``interior`` handled by the caller) of a material."""
+    co = scene.coefficients
+    od = co.kd * np.asarray(mat.diffuse, dtype=np.float64)
+    oa = np.asarray(mat.ambient if mat.ambient is not None else mat.diffuse, dtype=np.float64)
+    amb_target = co.ka * oa * np.asarray(scene.ambient, dtype=np.float64)
+    ot = np.asarray(mat.transparent, dtype=np.float64)
+    transmit = float(ot.mean())
+    if float(ot.max() - ot.min()) > 1e-12:
+        notes.append(f"{where}: colour-dependent transparent {tuple(ot)}: transmit {transmit:.6g}")
+    opacity = 1.0 - transmit
+    if opacity > 1e-12:
+        pigment = od / opacity
+    else:
+        pigment = np.zeros(3)
+        if od.max() > 0:
+            notes.append(f"{where}: transparent 1 with a non-zero diffuse colour: diffuse lost")
+    ambient = np.zeros(3)
+    for c in range(3):
+        if od[c] > 0:
+            ambient[c] = amb_target[c] / od[c]
+        elif amb_target[c] > 0:
+            notes.append(f"{where}: ambient in channel {c} where kd*O_d is 0: lost in POV")
+    os_ = co.ks * np.asarray(mat.specular, dtype=np.float64)
+    phong = float(os_.mean())
+    if float(os_.max() - os_.min()) > 1e-12:
+        notes.append(f"{where}: colour-dependent specular {tuple(os_)}: phong {phong:.6g}")
+    if mat.texture is not None:
+        notes.append(f"{where}: texture {mat.texture.image!r} not exported (untextured diffuse)")
+    pig = f"rgbt <{_num(pigment[0])}, {_num(pigment[1])}, {_num(pigment[2])}, {_num(transmit)}>"
+    fin = [f"ambient {_rgb(ambient)}", "diffuse 1", "brilliance 1", "specular 0"]
+    if phong > 0:
+        fin.append(f"phong {_num(phong)} phong_size {_num(mat.shininess)}")
+    if max(mat.reflective) > 0:
+        fin.append(f"reflection {{ {_rgb(mat.reflective)} }}")
+    return f"  pigment {{ {pig} }}\n  finish {{ {' '.join(fin)} }}\n"
+
+
+def _fade(c: tuple[float, float, float], color: np.ndarray, d_ref: float,
+          notes: list[str], where: str) -> str:
+    """Colour and fade of a point/spot light with spec attenuation ``c``."""
+    c1, c2, c3 = (float(x) for x in c)
+    exact = c1 >= 1.0 and (c2 == 0.0 or c3 == 0.0)
+    if exact and c2 == 0.0 and c3 == 0.0:
+        return f"color {_rgb(color / c1)}"
+    if exact and c3 == 0.0:
+        return f"color {_rgb(color / (2 * c1))} fade_distance {_num(c1 / c2)} fade_power 1"
+    if exact:
+        return f"color {_rgb(color / (2 * c1))} fade_distance {_num(math.sqrt(c1 / c3))} fade_power 2"
+    # Fit POV's 2 (I / 2) / (1 + (d / D)^2) to f_att at d_ref: D = d_ref / sqrt(1/f - 1).
+    den = c1 + c2 * d_ref + c3 * d_ref * d_ref
+    f_ref = 1.0 if den <= 0 else min(1.0, 1.0 / den)
+    notes.append(
+        f"{where}: attenuation {c} has no exact POV fade: fitted fade_power 2 at d = {d_ref:.6g}"
+    )
+    if den <= 0:
+        return f"color {_rgb(color)}"
+    if f_ref >= 1.0:
+        return f"color {_rgb(color)}"
+    D = d_ref / math.sqrt(1.0 / f_ref - 1.0)
+    return f"color {_rgb(color / 2)} fade_distance {_num(D)} fade_power 2"
+
+
+def _scene_radius(scene: Scene, flat: list[_Flat]) -> tuple[np.ndarray, float]:
+    """Centre and radius of a sphere holding the camera, the lights and bounded objects."""
+    pts = [np.asarray(scene.camera.eye, dtype=np.float64),
+           np.asarray(scene.camera.look_at, dtype=np.float64)]
+    for lt in scene.lights:
+        if not isinstance(lt, M.DirectionalLight):
+            pts.append(np.asarray(lt.position, dtype=np.float64))
+    for f in flat:
+        pts.append(f.matrix[:3, 3].copy())
+        if not isinstance(f.shape, M.Plane):
+            pts.append(f.matrix[:3, :3] @ _centre(f.shape) + f.matrix[:3, 3])
+    p = np.array(pts)
+    lo, hi = p.min(axis=0), p.max(axis=0)
+    centre = 0.5 * (lo + hi)
+    radius = float(np.linalg.norm(hi - lo)) + 1.0
+    for f in flat:
+        if not isinstance(f.shape, M.Plane):
+            radius += 2.0 * _extent(f)
+    return centre, radius
+
+
+def _centre(shape: M.Sphere | M.Box | M.Cylinder | M.Cone) -> np.ndarray:
+    if isinstance(shape, M.Sphere):
+        return np.asarray(shape.center, dtype=np.float64)
+    if isinstance(shape, M.Box):
+        return 0.5 * (np.asarray(shape.min, dtype=np.float64) + np.asarray(shape.max, dtype=np.float64))
+    return np.array([0.0, 0.5 * (shape.y0 + shape.y1), 0.0])
+
+
+def _extent(f: _Flat) -> float:
+    s = f.shape
+    if isinstance(s, M.Sphere):
+        r = s.radius
+    elif isinstance(s, M.Box):
+        r = 0.5 * float(np.linalg.norm(np.subtract(s.max, s.min)))
+    else:
+        r = math.hypot(s.radius, 0.5 * (s.y1 - s.y0))
+    return r * float(np.linalg.norm(f.matrix[:3, :3], 2))
+
+
+def export_pov(scene: Scene, *, width: int | None = None, height: int | None = None,
+               source: str = "") -> PovExport:
+    """The POV-Ray 3.7 SDL of ``scene`` (``width``/``height`` override the image size used
+    for the camera's aspect ratio)."""
+    notes: list[str] = []
+    img = scene.image
+    w = int(width or img.width)
+    h = int(height or img.height)
+    aspect = w / h
+    cam = scene.camera
+    flat = list(_flatten(scene))
+    out: list[str] = []
+    out.append(f"// Exported by tessera export --pov{(' from ' + source) if source else ''}.\n")
+    out.append(
+        f"// Render: povray +I<this file> +Oout.png +FN +W{w} +H{h} -A +WT2 -D -V -P "
+        "File_Gamma=1.0\n"
+    )
+    out.append("#version 3.7;\n\n")
+    out.append("global_settings {\n  assumed_gamma 1.0\n")
+    out.append(f"  max_trace_level {img.max_depth + 1}\n  adc_bailout 0\n  ambient_light rgb 1\n}}\n\n")
+    out.append(f"background {{ {_rgb(img.background)} }}\n\n")
+    if img.clamp_bounces:
+        notes.append("image.clamp_bounces: POV does not clamp intermediate radiance")
+    if img.samples > 1 or img.adaptive is not None:
+        notes.append("image.samples/adaptive: use POV's own antialiasing (+A...); grids differ")
+
+    hfov = math.degrees(2.0 * math.atan(math.tan(math.radians(cam.fov_y) / 2.0) * aspect))
+    out.append(
+        "camera {\n  perspective\n"
+        f"  location {_vec(cam.eye)}\n"
+        f"  sky {_vec(cam.up)}\n"
+        "  up y\n"
+        f"  right -x*{_num(aspect)}\n"
+        f"  angle {_num(hfov)}\n"
+        f"  look_at {_vec(cam.look_at)}\n}}\n\n"
+    )
+
+    look_at = np.asarray(cam.look_at, dtype=np.float64)
+    centre, radius = _scene_radius(scene, flat)
+    for i, lt in enumerate(scene.lights):
+        where = f"lights[{i}]"
+        color = np.asarray(lt.color, dtype=np.float64)
+        if isinstance(lt, M.DirectionalLight):
+            d = np.asarray(lt.direction, dtype=np.float64)
+            d = d / np.linalg.norm(d)
+            loc = centre - d * radius * 100.0
+            out.append(
+                f"light_source {{ {_vec(loc)} color {_rgb(color)} parallel "
+                f"point_at {_vec(loc + d)} }}\n"
+            )
+            continue
+        pos = np.asarray(lt.position, dtype=np.float64)
+        d_ref = float(np.linalg.norm(look_at - pos))
+        fade = _fade(lt.attenuation, color, d_ref, notes, where)
+        if isinstance(lt, M.SpotLight):
+            axis = np.asarray(lt.direction, dtype=np.float64)
+            if lt.penumbra > 0:
+                notes.append(f"{where}: spot penumbra blends in cos(angle) in POV, in angle in the spec")
+            out.append(
+                f"light_source {{ {_vec(pos)} {fade}\n  spotlight point_at {_vec(pos + axis)} "
+                f"radius {_num(lt.angle - lt.penumbra)} falloff {_num(lt.angle)} tightness 0 }}\n"
+            )
+        else:
+            out.append(f"light_source {{ {_vec(pos)} {fade} }}\n")
+    out.append("\n")
+
+    for f in flat:
+        mat = _resolve(scene, f.shape.material)
+        kw, body = _geometry(f.shape)
+        xf = "" if np.array_equal(f.matrix, np.eye(4)) else f"  {_matrix(f.matrix)}\n"
+        transparent = max(mat.transparent) > 0
+        closed = _closed(f.shape)
+        interior = f"  interior {{ ior {_num(mat.ior)} }}\n" if transparent and closed else ""
+        shadow = ""
+        if not img.shadows or transparent:
+            shadow = "  no_shadow\n"
+        out.append(f"// {f.path} ({f.shape.type})\n")
+        out.append(f"{kw} {{ {body}\n{_texture(scene, mat, notes, f.path)}{interior}{xf}{shadow}}}\n")
+        if transparent and img.shadows:
+            out.append(
+                f"{kw} {{ {body}  // opaque twin: casts the spec's opaque shadow\n"
+                f"  pigment {{ rgb 0 }}\n{xf}  no_image no_reflection\n}}\n"
+            )
+    if notes:
+        out.append("\n// Approximations:\n" + "".join(f"//   {n}\n" for n in notes))
+    return PovExport("".join(out), notes, w, h)
+
+
+def write_pov(scene: Scene, path: str | Path, **kwargs) -> PovExport:
+    """Export ``scene`` to ``path`` (see :func:`export_pov`)."""
+    exp = export_pov(scene, **kwargs)
+    Path(path).write_text(exp.text, encoding="utf-8")
+    return exp
+
+
+def povray_command(pov: str | Path, out_png: str | Path, width: int, height: int,
+                   threads: int = 2, executable: str = "povray") -> list[str]:
+    """The command line that renders an exported file like the peers benchmark."""
+    return [
+        executable, f"+I{pov}", f"+O{out_png}", "+FN", f"+W{width}", f"+H{height}", "-A",
+        f"+WT{threads}", "-D", "-V", "-P", "File_Gamma=1.0",
+    ]
