@@ -65,6 +65,8 @@ MAX_RECONNECTS = 5
 
 IMAGE_FORMATS = ("png", "jpeg", "tiff", "exr", "hdr")
 _UNSET: Any = object()
+# Image routes negotiate the format from Accept when ?format= is absent: take the default.
+_IMAGE_ACCEPT = {"Accept": "*/*"}
 
 
 class _Deadline(Exception):
@@ -288,7 +290,7 @@ class Client(_BaseClient):
                 response = self._http.send(request, stream=stream)
             except httpx.HTTPError as e:
                 retryable = retry_transport and _can_retry_transport(e, method)
-                delay = self.retry.delay(attempt) if retryable else None
+                delay = self.retry.delay(attempt, connect=True) if retryable else None
                 if delay is None:
                     raise _transport_error(e, f"{method} {self.base_url}{path}") from e
                 time.sleep(delay)
@@ -322,6 +324,7 @@ class Client(_BaseClient):
             "/v1/render",
             json=scene_json(scene),
             params=self._format_params(format),
+            headers=_IMAGE_ACCEPT,
             timeout=self.render_timeout if timeout is _UNSET else timeout,
         )
         return RenderResult.from_response(response.content, format, response.headers)
@@ -423,18 +426,32 @@ class Client(_BaseClient):
         if partial:
             params["partial"] = "1"
         response = self._send(
-            "GET", self._job_path(job_id, "/image"), params=params, timeout=self.render_timeout
+            "GET",
+            self._job_path(job_id, "/image"),
+            params=params,
+            headers=_IMAGE_ACCEPT,
+            timeout=self.render_timeout,
         )
         return response.content
 
-    def job_events(self, job_id: str) -> Iterator[JobEvent]:
+    def job_events(self, job_id: str, *, timeout: float | None = None) -> Iterator[JobEvent]:
         """The job's events (``status``, ``tile``..., ``done``) as they happen.
 
         The iterator ends after the ``done`` event. A dropped or silent stream is reopened
         (the server then repeats the status); if the job finished meanwhile, a ``done``
-        event is made from its state.
+        event is made from its state. ``timeout`` (seconds, for the whole iteration)
+        raises :class:`WaitTimeout`.
         """
-        return self._events(job_id, deadline=None)
+        deadline = None if timeout is None else time.monotonic() + timeout
+        last: JobInfo | None = None
+        with closing(self._events(job_id, deadline=deadline)) as events:
+            try:
+                for event in events:
+                    if isinstance(event, StatusEvent | DoneEvent):
+                        last = event.job
+                    yield event
+            except _Deadline:
+                raise WaitTimeout(last or self.get_job(job_id), timeout or 0.0) from None
 
     def _events(self, job_id: str, *, deadline: float | None) -> Iterator[JobEvent]:
         path = self._job_path(job_id, "/events")
@@ -578,7 +595,7 @@ class AsyncClient(_BaseClient):
                 response = await self._http.send(request, stream=stream)
             except httpx.HTTPError as e:
                 retryable = retry_transport and _can_retry_transport(e, method)
-                delay = self.retry.delay(attempt) if retryable else None
+                delay = self.retry.delay(attempt, connect=True) if retryable else None
                 if delay is None:
                     raise _transport_error(e, f"{method} {self.base_url}{path}") from e
                 await asyncio.sleep(delay)
@@ -612,6 +629,7 @@ class AsyncClient(_BaseClient):
             "/v1/render",
             json=scene_json(scene),
             params=self._format_params(format),
+            headers=_IMAGE_ACCEPT,
             timeout=self.render_timeout if timeout is _UNSET else timeout,
         )
         return RenderResult.from_response(response.content, format, response.headers)
@@ -712,13 +730,30 @@ class AsyncClient(_BaseClient):
         if partial:
             params["partial"] = "1"
         response = await self._send(
-            "GET", self._job_path(job_id, "/image"), params=params, timeout=self.render_timeout
+            "GET",
+            self._job_path(job_id, "/image"),
+            params=params,
+            headers=_IMAGE_ACCEPT,
+            timeout=self.render_timeout,
         )
         return response.content
 
-    def job_events(self, job_id: str) -> AsyncIterator[JobEvent]:
+    async def job_events(
+        self, job_id: str, *, timeout: float | None = None
+    ) -> AsyncIterator[JobEvent]:
         """The job's events as they happen; see :meth:`Client.job_events`."""
-        return self._events(job_id, deadline=None)
+        deadline = None if timeout is None else time.monotonic() + timeout
+        last: JobInfo | None = None
+        events = self._events(job_id, deadline=deadline)
+        try:
+            async for event in events:
+                if isinstance(event, StatusEvent | DoneEvent):
+                    last = event.job
+                yield event
+        except _Deadline:
+            raise WaitTimeout(last or await self.get_job(job_id), timeout or 0.0) from None
+        finally:
+            await events.aclose()  # type: ignore[attr-defined]
 
     async def _events(self, job_id: str, *, deadline: float | None) -> AsyncIterator[JobEvent]:
         path = self._job_path(job_id, "/events")

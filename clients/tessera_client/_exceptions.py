@@ -91,7 +91,7 @@ class APIError(TesseraClientError):
     def __str__(self) -> str:
         head = " ".join(str(p) for p in (self.status_code, self.code) if p)
         text = f"{head}: {self.message}" if head else self.message
-        if self.errors:
+        if not all(str(e) in self.message for e in self.errors):  # else the message lists them
             text += "".join(f"\n  {e}" for e in self.errors)
         return text
 

@@ -199,9 +199,13 @@ class Job(JobInfo):
             self.raise_for_status()
         return self
 
-    def events(self) -> Iterator[JobEvent]:
-        """Iterate the job's progress events until its ``done`` event (SSE)."""
-        for event in self._c().job_events(self.id):
+    def events(self, *, timeout: float | None = None) -> Iterator[JobEvent]:
+        """Iterate the job's progress events until its ``done`` event (SSE).
+
+        This job follows the ``status``/``done`` events; ``timeout`` raises
+        :class:`WaitTimeout`.
+        """
+        for event in self._c().job_events(self.id, timeout=timeout):
             if isinstance(event, DoneEvent | StatusEvent):
                 self._update(event.job)
             yield event
@@ -257,9 +261,9 @@ class AsyncJob(JobInfo):
             self.raise_for_status()
         return self
 
-    async def events(self) -> AsyncIterator[JobEvent]:
+    async def events(self, *, timeout: float | None = None) -> AsyncIterator[JobEvent]:
         """Iterate the job's progress events until its ``done`` event (SSE)."""
-        async for event in self._c().job_events(self.id):
+        async for event in self._c().job_events(self.id, timeout=timeout):
             if isinstance(event, DoneEvent | StatusEvent):
                 self._update(event.job)
             yield event
@@ -333,6 +337,8 @@ class RenderResult:
     compile_cache: str | None = None
     cache_hit: bool | None = None
     scene_hash: str | None = None
+    total_seconds: float | None = None
+    devices: list[str] = field(default_factory=list)
     headers: dict[str, str] = field(default_factory=dict, repr=False)
 
     @classmethod
@@ -363,6 +369,8 @@ class RenderResult:
             compile_cache=h.get("x-compile-cache"),
             cache_hit=None if cache is None else cache.lower() == "hit",
             scene_hash=h.get("x-scene-hash"),
+            total_seconds=num("x-total-seconds", float),
+            devices=csv("x-devices"),
             headers=h,
         )
 

@@ -4,7 +4,8 @@ What is retried, and why it is safe:
 
 * 429 (queue full) and 503 (unavailable): the server refused the request before doing
   any work, so repeating it cannot duplicate a job or a render;
-* connection errors (nothing reached the server).
+* connection errors (nothing reached the server), a few times only: a server that is
+  down stays down, and the caller should hear about it within seconds.
 
 A read time-out is *not* retried for ``POST``: the server may have accepted the request.
 (``submit`` still sends a ``client_token``, so a retry by hand is idempotent.)
@@ -32,6 +33,7 @@ class Retry:
     """
 
     total: int = 5  # retries after the first try; 0 turns retrying off
+    connect: int = 2  # of which at most this many for a failed connection (server down?)
     backoff: float = 0.5  # seconds before the first retry without Retry-After
     max_backoff: float = 30.0
     jitter: float = 0.25  # 0.25: each computed delay is scaled by a factor in [0.75, 1.25]
@@ -39,12 +41,23 @@ class Retry:
     statuses: frozenset[int] = RETRY_STATUSES
 
     def __post_init__(self) -> None:
-        if self.total < 0 or self.backoff < 0 or self.max_backoff < 0 or not 0 <= self.jitter <= 1:
+        if (
+            self.total < 0
+            or self.connect < 0
+            or self.backoff < 0
+            or self.max_backoff < 0
+            or not 0 <= self.jitter <= 1
+        ):
             raise ValueError("Retry: total, backoff and max_backoff must be >= 0, jitter in [0, 1]")
 
-    def delay(self, attempt: int, retry_after: str | None = None) -> float | None:
-        """Seconds to wait before retry ``attempt`` (0-based); ``None``: do not retry."""
-        if attempt >= self.total:
+    def delay(
+        self, attempt: int, retry_after: str | None = None, *, connect: bool = False
+    ) -> float | None:
+        """Seconds to wait before retry ``attempt`` (0-based); ``None``: do not retry.
+
+        ``connect``: the try failed to connect (limited by :attr:`connect` as well).
+        """
+        if attempt >= self.total or (connect and attempt >= self.connect):
             return None
         server = parse_retry_after(retry_after)
         if server is not None:
