@@ -161,7 +161,8 @@ typedef struct {
     uint n_planes;
     uint n_lights;
     uint n_nodes;
-    uint pad1, pad2;
+    uint max_depth; /* the scene's depth; TESSERA_MAX_DEPTH only bounds it (stack size) */
+    uint shadows;   /* image.shadows (the generic variant tests it at run time) */
 } Params;
 
 /* The nearest hit of each lane, with everything shading needs recorded at the moment the

@@ -54,7 +54,7 @@ inline v3 shade_packet(TRACE_ARGS, const RayPacket* r, RayPacket* kids, int* n_k
     direct = v3_select(bg, direct, hitm);
 
 #if TESSERA_REFLECTION || TESSERA_REFRACTION
-    if (r->depth < TESSERA_MAX_DEPTH) {
+    if (r->depth < TESSERA_MAX_DEPTH && r->depth < (int)P->max_depth) {
         vreal cut = VR(P->weight_cutoff);
         v3 refl = v3_madd(r->d, N, VR(-2.0) * v3_dot(r->d, N));
 #if TESSERA_REFLECTION
@@ -251,6 +251,7 @@ __kernel void layout_probe(__global uint* out) {
     out[11] = offsetof(Params, h);
     out[12] = offsetof(Params, width);
     out[13] = offsetof(Params, n_nodes);
+    out[14] = offsetof(Params, shadows);
 }
 
 /* Closest hit of arbitrary rays (tests and tools): out = (t, nx, ny, nz) with the unit

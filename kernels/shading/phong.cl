@@ -101,9 +101,11 @@ inline v3 shade_local(const __constant Params* P, const __global Object* objects
         vmask lit = active & (ndotl > VR(0.0)) & (f > VR(0.0));
         if (!any(lit)) continue;
 #if TESSERA_SHADOWS
-        *rays -= lit; /* one shadow ray per lit lane (masks are -1) */
-        lit &= ~scene_occluded(P, objects, nodes, order, origin, L, dist, lit);
-        if (!any(lit)) continue;
+        if (P->shadows) {
+            *rays -= lit; /* one shadow ray per lit lane (masks are -1) */
+            lit &= ~scene_occluded(P, objects, nodes, order, origin, L, dist, lit);
+            if (!any(lit)) continue;
+        }
 #endif
         v3 c = v3_scale(diffuse, ndotl);
 #if TESSERA_SPECULAR

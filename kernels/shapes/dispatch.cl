@@ -121,7 +121,10 @@ inline void scene_intersect(const __constant Params* P, const __global Object* o
         object_intersect(&objects[i], ro, rd, active, hit);
 #endif
 #if TESSERA_USE_BVH
-    if (P->n_nodes == 0u) return;
+    if (P->n_nodes == 0u) { /* the generic variant on a scene compiled without a BVH */
+        for (uint i = 0u; i < P->n_objects; ++i) object_intersect(&objects[i], ro, rd, active, hit);
+        return;
+    }
     v3 inv = v3_make(VR(1.0) / rd.x, VR(1.0) / rd.y, VR(1.0) / rd.z);
     uint stack[BVH_STACK];
     int sp = 0;
@@ -160,7 +163,13 @@ inline vmask scene_occluded(const __constant Params* P, const __global Object* o
     }
 #endif
 #if TESSERA_USE_BVH
-    if (P->n_nodes == 0u) return occ;
+    if (P->n_nodes == 0u) {
+        for (uint i = 0u; i < P->n_objects; ++i) {
+            occ |= object_occluded(&objects[i], ro, rd, tmax, active & ~occ);
+            if (!any(active & ~occ)) return occ;
+        }
+        return occ;
+    }
     v3 inv = v3_make(VR(1.0) / rd.x, VR(1.0) / rd.y, VR(1.0) / rd.z);
     uint stack[BVH_STACK];
     int sp = 0;

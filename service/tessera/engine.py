@@ -10,6 +10,7 @@ the tiling).
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import threading
 import time
@@ -18,7 +19,7 @@ import numpy as np
 
 from .errors import RenderCanceled, RenderTimeout
 from .render import RenderResult, RenderStats
-from .scene.compile import CompiledScene, RenderOptions, compile_scene
+from .scene.compile import CompiledScene, KernelFeatures, RenderOptions, compile_scene
 from .scene.model import Scene
 from .schedule.scheduler import Frame, FrameHandle, LocalScheduler, Scheduler
 from .schedule.tiles import TilePolicy
@@ -98,11 +99,13 @@ class Engine:
         t_start = t_start or time.perf_counter()
         cancel = cancel or threading.Event()
         deadline = None if timeout is None else t_start + timeout
+        cs, stand_in = self._choose_variant(cs)
         frame = Frame(cs, cs.samples, tile_size=tile_size, order=order, priority=priority,
                       on_tile=on_tile, cancel_event=cancel)
 
         # Build the variant on every healthy device now: compile time is not render time.
         compile_s, cache = self.scheduler.prepare(frame)
+        cache = stand_in or cache
         handle = self._run(frame, deadline)
         image = np.zeros((cs.height, cs.width, 3), dtype=np.float32)
         for r in handle.results:
@@ -146,7 +149,39 @@ class Engine:
         )  # fmt: skip
         return RenderResult(image, stats)
 
+    def prewarm(self) -> None:
+        """Build the generic (all-features) float variants and their launch shapes in the
+        background, so a scene of a new kind renders at once with them while its specialised
+        variant compiles (a service calls this at start-up)."""
+        from .scene.model import Scene
+
+        probe = Scene.model_validate({"camera": {"eye": [0, 0, 1], "look_at": [0, 0, 0]},
+                                      "image": {"width": 8, "height": 8}})
+        base = self.compile(probe)
+        for r in self.runners:
+            tile = self.policy.size_for(r.info.type)
+            for clamp in (False, True):
+                cs = dataclasses.replace(base, features=KernelFeatures.everything(clamp_bounces=clamp))
+                r.prepare_in_background(cs, tile)
+
     # ------------------------------------------------------------------ internals
+    def _choose_variant(self, cs: CompiledScene) -> tuple[CompiledScene, str | None]:
+        """The specialised variant when every device has it (built or on disk); else the
+        generic variant when every device has that, while the specialised one builds in the
+        background (the image is the same: see KernelFeatures.everything); else the
+        specialised one, built now."""
+        runners = [r for r in self.runners if r.healthy]
+        spec = cs.features
+        if not runners or all(r.programs.ready(spec) for r in runners):
+            return cs, None
+        generic = spec.generic()
+        if generic != spec and all(r.programs.ready(generic) for r in runners):
+            for r in runners:
+                tile = self.policy.size_for(r.info.type)
+                r.prepare_in_background(cs, tile)
+            return dataclasses.replace(cs, features=generic), "generic"
+        return cs, None
+
     def _run(self, frame: Frame, deadline: float | None) -> FrameHandle:
         handle = self.scheduler.submit(frame)
         try:

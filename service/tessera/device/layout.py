@@ -58,7 +58,7 @@ PARAMS = _struct(
     [("u", _f4), ("v", _f4), ("w", _f4), ("background", _f4),
      ("h", np.float32), ("aspect", np.float32), ("weight_cutoff", np.float32), ("pad0", np.float32),
      ("width", np.uint32), ("height", np.uint32), ("n_objects", np.uint32), ("n_planes", np.uint32),
-     ("n_lights", np.uint32), ("n_nodes", np.uint32), ("pad1", np.uint32), ("pad2", np.uint32)],
+     ("n_lights", np.uint32), ("n_nodes", np.uint32), ("max_depth", np.uint32), ("shadows", np.uint32)],
     112,
 )  # fmt: skip
 
@@ -78,6 +78,7 @@ PROBE = [
     ("offsetof(Params, h)", PARAMS.fields["h"][1]),
     ("offsetof(Params, width)", PARAMS.fields["width"][1]),
     ("offsetof(Params, n_nodes)", PARAMS.fields["n_nodes"][1]),
+    ("offsetof(Params, shadows)", PARAMS.fields["shadows"][1]),
 ]
 
 

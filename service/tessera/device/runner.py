@@ -348,6 +348,7 @@ class DeviceRunner:
         self._local = threading.local()  # kernels and output buffers, per calling thread
         self._warm: set[tuple] = set()
         self._warm_lock = threading.Lock()
+        self._preparing: set[tuple] = set()
         self.fault_after: int | None = None  # tests: fail after this many tiles
 
     # ------------------------------------------------------------------ resources
@@ -447,6 +448,26 @@ class DeviceRunner:
     @staticmethod
     def padded(n: int) -> int:
         return (n + LOCAL - 1) // LOCAL * LOCAL
+
+    def prepare_in_background(self, cs: CompiledScene, tile_size: int) -> None:
+        """Build ``cs.features`` and compile its work-group function for ``tile_size`` on a
+        daemon thread (no-op while one is under way for the same variant and size)."""
+        key = (cs.features, self.padded(tile_size))
+        with self._warm_lock:
+            if key in self._preparing:
+                return
+            self._preparing.add(key)
+
+        def work() -> None:
+            try:
+                self.warm_up(cs, tile_size)
+            except Exception:  # noqa: BLE001 - a failed build surfaces on the next render
+                pass
+            finally:
+                with self._warm_lock:
+                    self._preparing.discard(key)
+
+        threading.Thread(target=work, name=f"tessera-prepare{self.info.index}", daemon=True).start()
 
     def warm_up(self, cs: CompiledScene, tile_size: int) -> float:
         """Build (or fetch) the program and make PoCL compile the work-group function for

@@ -60,9 +60,16 @@ class KernelFeatures:
         return [f.name for f in fields(self) if getattr(self, f.name) is False]
 
     @classmethod
-    def everything(cls, *, max_depth: int = 16, clamp_bounces: bool = False, double: bool = False) -> KernelFeatures:
-        """The all-features variant (specialization off)."""
-        return cls(max_depth=max_depth, clamp_bounces=clamp_bounces, double=double)
+    def everything(cls, *, clamp_bounces: bool = False, double: bool = False) -> KernelFeatures:
+        """The all-features ("generic") variant: every shape, light and effect compiled in,
+        depth bounded by 16 and tested at run time. It renders any scene with the same
+        ``clamp_bounces`` and precision, bit for bit as the specialised variant does (the
+        code it adds is skipped or adds exact zeros)."""
+        return cls(max_depth=16, clamp_bounces=clamp_bounces, double=double)
+
+    def generic(self) -> KernelFeatures:
+        """The all-features variant that can stand in for this one."""
+        return KernelFeatures.everything(clamp_bounces=self.clamp_bounces, double=self.double)
 
 
 @dataclass(frozen=True)
@@ -393,9 +400,7 @@ def compile_scene(
         double=opts.double,
     )
     if not opts.specialize:
-        feats = KernelFeatures.everything(
-            max_depth=max(max_depth, 0), clamp_bounces=img.clamp_bounces, double=opts.double
-        )
+        feats = feats.generic()
 
     # Ray-weight cutoff: a subtree under weight w adds at most w * B to the pixel, with B
     # the largest radiance any ray can return; below half an 8-bit step it cannot matter.
@@ -435,6 +440,8 @@ def compile_scene(
     p["n_objects"], p["n_planes"] = len(bounded), len(planes)
     p["n_lights"] = len(scene.lights)
     p["n_nodes"] = len(nodes) if use_bvh else 0
+    p["max_depth"] = max_depth
+    p["shadows"] = int(img.shadows)
 
     adaptive = img.adaptive if opts.adaptive else None
     import hashlib
