@@ -51,6 +51,7 @@ COMMANDS: list[str] = [
     "devices",
     "convert",
     "serve",
+    "bench_devices",
 ]
 """Modules of this package that register subcommands, in ``--help`` order."""
 
