@@ -366,3 +366,18 @@ def test_empty_image_finishes_at_once(make) -> None:
     s = make([FakeRunner(0)])
     h = s.submit(Frame(scene(), 1, pixel_ids=np.zeros(0, dtype=np.uint32)))
     assert h.wait(1) == []
+
+
+def test_on_tile_may_cancel_through_the_scheduler(make) -> None:
+    runners = [FakeRunner(0, delay=0.002), FakeRunner(1, delay=0.002, fault_after=4)]
+    s = make(runners)
+    box: dict[str, FrameHandle] = {}
+
+    def on_tile(t: TileResult) -> None:
+        if t.tiles_done >= 8:
+            s.cancel(box["h"])  # takes the scheduler's lock from inside a landing
+
+    box["h"] = s.submit(Frame(scene(640, 480), 1, tile_size=16, on_tile=on_tile))
+    with pytest.raises(RenderCanceled):
+        box["h"].wait(5)
+    s.submit(Frame(scene(64, 64), 1, tile_size=32)).wait(5)

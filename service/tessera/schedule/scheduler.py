@@ -192,8 +192,44 @@ class Scheduler(Protocol):
         ...
 
     def submit(self, frame: Frame) -> FrameHandle:
-        """Queue the frame's tiles; results arrive through the handle."""
-        ...
+        """Queue the frame's tiles (cut for the devices healthy now); returns its handle."""
+        with self._cv:
+            closed = self._closed
+            healthy = [(k, r) for k, r in enumerate(self.runners) if r.healthy]
+            if not closed and healthy:
+                return self._enqueue(frame, healthy)
+        refused = FrameHandle(frame, 1)
+        refused.fail(RenderCanceled("the scheduler is closed") if closed
+                     else NoDeviceError(self._none_left_message()))  # fmt: skip
+        return refused
+
+    def _enqueue(self, frame: Frame, healthy: list[tuple[int, Any]]) -> FrameHandle:
+        """Cut ``frame`` into blocks for the ``healthy`` devices and queue it (under the lock)."""
+        cs = frame.scene
+        sizes = {k: self.tile_size_for(r, frame) for k, r in healthy}
+        if not nested_sizes(sizes.values()):  # sizes that do not nest: all use the smallest
+            sizes = dict.fromkeys(sizes, min(sizes.values()))
+        cell, block = min(sizes.values()), max(sizes.values())
+        if frame.pixel_ids is not None:
+            ids = frame.pixel_ids
+            step = max(frame.chunk, 1)
+            items = [WorkItem(Tile(k, 0, 0, 0, 0), ids[s : s + step])
+                     for k, s in enumerate(range(0, len(ids), step))]  # fmt: skip
+            total = len(items)
+        else:
+            items = [WorkItem(t, nominal=block)
+                     for t in split_tiles(cs.width, cs.height, block, frame.order)]  # fmt: skip
+            total = math.ceil(cs.width / cell) * math.ceil(cs.height / cell)
+        handle = FrameHandle(frame, total, cell)
+        handle.tile_sizes = {self.runners[k].info.label: s for k, s in sizes.items()}
+        if total == 0:
+            return handle
+        same = [f.vtime for f in self._active if f.frame.priority == frame.priority]
+        fs = _FrameState(handle, next(self._seq), sizes, min(same, default=0.0))
+        fs.blocks.extend(items)
+        self._active.append(fs)
+        self._cv.notify_all()
+        return handle
 
     def cancel(self, handle: FrameHandle) -> None:
         """Stop the frame's remaining tiles on every device."""
@@ -341,10 +377,13 @@ class LocalScheduler:
         with self._cv:
             healthy = [(k, r) for k, r in enumerate(self.runners) if r.healthy]
             if self._closed or not healthy:
-                handle = FrameHandle(frame, 1)
-                handle.fail(NoDeviceError(self._none_left_message()) if not self._closed
-                            else RenderCanceled("the scheduler is closed"))  # fmt: skip
-                return handle
+                refused = FrameHandle(frame, 1)
+                closed = self._closed
+        if self._closed or not healthy:
+            refused.fail(RenderCanceled("the scheduler is closed") if closed
+                         else NoDeviceError(self._none_left_message()))  # fmt: skip
+            return refused
+        with self._cv:
             sizes = {k: self.tile_size_for(r, frame) for k, r in healthy}
             if not nested_sizes(sizes.values()):  # sizes that do not nest: all use the smallest
                 smallest = min(sizes.values())
@@ -400,10 +439,11 @@ class LocalScheduler:
         """Stop the workers (each finishes its current tile); queued frames are canceled."""
         with self._cv:
             self._closed = True
-            for fs in self._active:
-                fs.handle.fail(RenderCanceled("the scheduler was closed"))
+            queued = [fs.handle for fs in self._active]
             self._active.clear()
             self._cv.notify_all()
+        for h in queued:
+            h.fail(RenderCanceled("the scheduler was closed"))
         for t in self._threads:
             t.join(timeout=10)
 
@@ -416,21 +456,28 @@ class LocalScheduler:
         with self._cv:
             runner.healthy = False
             runner.error = message
-            self._fail_all_if_none_left()
+            stranded = self._strand_all_if_none_left()
             self._cv.notify_all()
+        if stranded:
+            err = NoDeviceError(self._none_left_message())
+            for h in stranded:
+                h.fail(err)
 
     # ------------------------------------------------------------------ repository
     def _none_left_message(self) -> str:
         why = "; ".join(f"{r.info.label}: {r.error}" for r in self.runners if r.error)
         return "no OpenCL device is left in service" + (f" ({why})" if why else "")
 
-    def _fail_all_if_none_left(self) -> None:
+    def _strand_all_if_none_left(self) -> list[FrameHandle]:
+        """With no device left, drop every queued frame and return their handles (failed
+        by the caller once the lock is released: ``land`` holds a handle's lock while it
+        calls ``on_tile``, which may call ``cancel``, so handles are never locked under the
+        scheduler's lock)."""
         if any(r.healthy for r in self.runners):
-            return
-        err = NoDeviceError(self._none_left_message())
-        for fs in self._active:
-            fs.handle.fail(err)
+            return []
+        stranded = [fs.handle for fs in self._active]
         self._active.clear()
+        return stranded
 
     def _drop_canceled(self) -> None:
         keep = []
@@ -514,14 +561,20 @@ class LocalScheduler:
             runner.collect_launches()
         except Exception:  # the device is going out anyway
             pass
+        poisoned = False
         with self._cv:
             fs.in_flight -= 1
             item.attempts += 1
             if item.attempts >= self.max_attempts:
-                fs.handle.fail(DeviceError(
-                    f"tile at ({item.tile.x}, {item.tile.y}) failed on {item.attempts} devices; "
-                    f"last: {runner.info.label}: {type(exc).__name__}: {exc}"))  # fmt: skip
+                poisoned = True
+                fs.blocks.clear()
+                fs.pieces.clear()
+                self._retire(fs)
             elif not fs.handle.canceled:
                 fs.put_back(item)
                 fs.handle.requeued += 1
+        if poisoned:
+            fs.handle.fail(DeviceError(
+                f"tile at ({item.tile.x}, {item.tile.y}) failed on {item.attempts} devices; "
+                f"last: {runner.info.label}: {type(exc).__name__}: {exc}"))  # fmt: skip
         self.device_failed(runner, exc, "launch")
