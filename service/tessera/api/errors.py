@@ -96,6 +96,13 @@ class Unavailable(HTTPError):
         super().__init__(503, "unavailable", message, headers={"Retry-After": str(retry_after)})
 
 
+class InternalError(HTTPError):
+    """A bug (ours or the engine's): 500 with no internals in the body; the log has them."""
+
+    def __init__(self) -> None:
+        super().__init__(500, "internal", "internal server error (see the server log)")
+
+
 class BodyTooLarge(LimitError):
     """The request body is larger than ``limits.max_body_bytes`` (413)."""
 

@@ -20,12 +20,12 @@ from typing import Any
 import numpy as np
 
 from .. import __version__
-from ..errors import RenderTimeout
+from ..errors import RenderTimeout, TesseraError
 from ..imageio import encode_image
 from ..jobs import EngineSlot, EventHub, JobRunner, JobStore, ResultStore
 from ..scene.model import Scene
 from ..settings import Settings
-from .errors import Unavailable
+from .errors import InternalError, Unavailable
 from .metrics import Metrics
 
 log = logging.getLogger("tessera.api")
@@ -186,9 +186,13 @@ class AppState:
                 f"the render took longer than this server's limit of {timeout:g} s "
                 "(use POST /v1/jobs for long renders)"
             ) from None
-        except Exception:
+        except TesseraError:
             self.metrics.observe_render("sync", "failed", None)
             raise
+        except Exception:
+            log.exception("synchronous render failed")
+            self.metrics.observe_render("sync", "failed", None)
+            raise InternalError() from None
         self.metrics.observe_render("sync", "done", stats)
         return data, stats
 
