@@ -109,7 +109,7 @@ def decode(data: bytes, suffix: str = ".png") -> Any:
 # --------------------------------------------------------------------------- scenes
 
 _unique = itertools.count(1)
-_RUN = int(time.time() * 1000) % 1_000_000  # distinct across runs against one external server
+RUN = int(time.time() * 1000) % 1_000_000  # distinct across runs against one external server
 
 
 def example(name: str = "spec") -> dict[str, Any]:
@@ -124,7 +124,7 @@ def unique(scene: dict[str, Any]) -> dict[str, Any]:
     n = next(_unique)
     image = out.setdefault("image", {})
     base = list(image.get("background", [0.0, 0.0, 0.0]))
-    base[2] = float(base[2]) + (_RUN * 1000 + n) * 1e-12
+    base[2] = float(base[2]) + (RUN * 1000 + n) * 1e-12
     image["background"] = base
     return out
 

@@ -1,0 +1,814 @@
+// app.js: the Tessera page. Talks only to the server that served it (relative URLs under
+// v1/, see docs/api-contract.md):
+//
+// * Render view: load a shipped example or edit a scene (JSON in a textarea, line gutter);
+//   Render submits it as a job, follows the job's SSE stream, draws each finished tile as
+//   it lands (the partial image, fetched at most one at a time) and shows the final image
+//   with a download link. The server's field errors are placed at their JSON path in the
+//   editor (gutter marker + message list; clicking selects the field).
+// * Jobs view: submit a batch, a table of jobs polled once a second with state, progress,
+//   cancel and open.
+
+import { JSONSyntaxError, lineColumn, locate, parseWithSpans } from "./jsonspan.js";
+import { streamEvents } from "./sse.js";
+
+const $ = (sel) => document.querySelector(sel);
+const TOKEN_KEY = "tessera.token";
+const SCENE_KEY = "tessera.scene";
+const EXT = { png: "png", jpeg: "jpg", tiff: "tif", exr: "exr", hdr: "hdr" };
+const TERMINAL = new Set(["done", "failed", "canceled"]);
+
+// --------------------------------------------------------------------------- HTTP
+
+class ApiError extends Error {
+  constructor(status, body) {
+    const err = body?.error ?? {};
+    super(err.message || `HTTP ${status}`);
+    this.status = status;
+    this.code = err.code || "";
+    this.errors = Array.isArray(err.errors) ? err.errors : [];
+  }
+}
+
+function authHeaders() {
+  const token = $("#token").value.trim();
+  return token ? { Authorization: `Bearer ${token}` } : {};
+}
+
+/** fetch() a v1 path; JSON in and out; ApiError for 4xx/5xx (the contract's error body). */
+async function api(path, { method = "GET", body, raw = false, signal } = {}) {
+  const headers = { ...authHeaders() };
+  if (body !== undefined) headers["Content-Type"] = "application/json";
+  if (!raw) headers.Accept = "application/json";
+  const response = await fetch(path, {
+    method,
+    headers,
+    body: body === undefined ? undefined : JSON.stringify(body),
+    signal,
+  });
+  if (!response.ok) {
+    let parsed = null;
+    try { parsed = await response.json(); } catch { /* not JSON */ }
+    throw new ApiError(response.status, parsed);
+  }
+  return raw ? response : response.json();
+}
+
+async function imageBlob(jobId, { format = "png", partial = false } = {}) {
+  const q = new URLSearchParams({ format });
+  if (partial) q.set("partial", "1");
+  const response = await api(`v1/jobs/${encodeURIComponent(jobId)}/image?${q}`, { raw: true });
+  return response.blob();
+}
+
+/** JSON with 2-space indents, but arrays of plain values (vectors, colours) on one line. */
+export function prettyJSON(value, indent = "") {
+  const inner = indent + "  ";
+  if (Array.isArray(value)) {
+    if (!value.length) return "[]";
+    if (value.every((v) => v === null || typeof v !== "object")) {
+      return `[${value.map((v) => JSON.stringify(v)).join(", ")}]`;
+    }
+    return `[\n${value.map((v) => inner + prettyJSON(v, inner)).join(",\n")}\n${indent}]`;
+  }
+  if (value && typeof value === "object") {
+    const keys = Object.keys(value);
+    if (!keys.length) return "{}";
+    const body = keys.map((k) => `${inner}${JSON.stringify(k)}: ${prettyJSON(value[k], inner)}`);
+    return `{\n${body.join(",\n")}\n${indent}}`;
+  }
+  return JSON.stringify(value);
+}
+
+// --------------------------------------------------------------------------- header
+
+function setupTabs() {
+  for (const tab of document.querySelectorAll("nav [role=tab]")) {
+    tab.addEventListener("click", () => showView(tab.dataset.view));
+  }
+  const fromHash = location.hash === "#jobs" ? "jobs-view" : "render-view";
+  showView(fromHash);
+}
+
+function showView(id) {
+  for (const tab of document.querySelectorAll("nav [role=tab]")) {
+    const on = tab.dataset.view === id;
+    tab.setAttribute("aria-selected", String(on));
+    document.getElementById(tab.dataset.view).hidden = !on;
+  }
+  history.replaceState(null, "", id === "jobs-view" ? "#jobs" : "#render");
+  if (id === "jobs-view") jobs.start();
+  else jobs.stop();
+}
+
+async function checkServer() {
+  const pill = $("#server-status");
+  try {
+    const r = await fetch("readyz");
+    pill.textContent = r.ok ? "ready" : "starting…";
+    pill.className = `pill ${r.ok ? "ready" : ""}`;
+    if (!r.ok) setTimeout(checkServer, 2000);
+    else loadDevices();
+  } catch {
+    pill.textContent = "unreachable";
+    pill.className = "pill down";
+    setTimeout(checkServer, 3000);
+  }
+}
+
+async function loadDevices() {
+  try {
+    const { devices } = await api("v1/devices");
+    $("#devices").textContent = "Devices: " + devices
+      .map((d) => `${d.name} (${d.type}${d.healthy ? "" : ", unhealthy"})`).join(" · ");
+  } catch { /* the footer stays empty */ }
+}
+
+// --------------------------------------------------------------------------- editor
+
+const editor = {
+  textarea: null,
+  gutter: null,
+  spans: null, // Map path -> span, from the last successful parse
+  errorLines: new Map(), // line -> [messages]
+
+  init() {
+    this.textarea = $("#scene-editor");
+    this.gutter = $("#gutter");
+    this.textarea.addEventListener("input", () => {
+      localStorage.setItem(SCENE_KEY, this.textarea.value);
+      this.clearErrors();
+      this.check();
+    });
+    this.textarea.addEventListener("scroll", () => {
+      this.gutter.scrollTop = this.textarea.scrollTop;
+      this.renderMarks();
+    });
+    this.textarea.addEventListener("keydown", (e) => {
+      if (e.key === "Tab") { // indent instead of leaving the field
+        e.preventDefault();
+        document.execCommand("insertText", false, "  ");
+      }
+    });
+    this.gutter.addEventListener("click", (e) => {
+      const line = Number(e.target.dataset?.line);
+      if (line) this.selectLine(line);
+    });
+    $("#format-json").addEventListener("click", () => {
+      try {
+        this.set(prettyJSON(JSON.parse(this.textarea.value)));
+      } catch { this.check(); }
+    });
+    this.set(localStorage.getItem(SCENE_KEY) || "");
+  },
+
+  set(text) {
+    this.textarea.value = text;
+    localStorage.setItem(SCENE_KEY, text);
+    this.clearErrors();
+    this.check();
+  },
+
+  /** Parse the text; show a syntax error at its place. Returns the value or undefined. */
+  check() {
+    const text = this.textarea.value;
+    const status = $("#syntax-status");
+    if (!text.trim()) {
+      status.textContent = "";
+      this.renderGutter();
+      return undefined;
+    }
+    try {
+      const { value, spans } = parseWithSpans(text);
+      this.spans = spans;
+      status.textContent = "JSON ok";
+      status.className = "hint";
+      this.renderGutter();
+      updatePlaceholders(value);
+      return value;
+    } catch (e) {
+      if (!(e instanceof JSONSyntaxError)) throw e;
+      status.textContent = `syntax error, line ${e.line}`;
+      status.className = "hint bad";
+      this.errorLines = new Map([[e.line, [e.message]]]);
+      this.renderGutter();
+      showErrorList($("#scene-errors"), [{ path: "", message: `malformed JSON: ${e.message}`, line: e.line, offset: e.offset }]);
+      return undefined;
+    }
+  },
+
+  renderGutter() {
+    const lines = this.textarea.value.split("\n").length;
+    const frag = document.createDocumentFragment();
+    for (let n = 1; n <= Math.max(lines, 1); n++) {
+      const div = document.createElement("div");
+      div.textContent = n;
+      div.dataset.line = n;
+      const msgs = this.errorLines.get(n);
+      if (msgs) {
+        div.className = "error";
+        div.title = msgs.join("\n");
+      }
+      frag.appendChild(div);
+    }
+    this.gutter.replaceChildren(frag);
+    this.gutter.scrollTop = this.textarea.scrollTop;
+    $("#editor").classList.toggle("has-errors", this.errorLines.size > 0);
+    this.renderMarks();
+  },
+
+  /** The error messages at the end of their lines, over the textarea. */
+  renderMarks() {
+    const marks = $("#marks");
+    const style = getComputedStyle(this.textarea);
+    const lineH = parseFloat(style.lineHeight) || 18;
+    const top = parseFloat(style.paddingTop) || 0;
+    marks.style.left = `${this.gutter.offsetWidth}px`;
+    const height = this.textarea.clientHeight;
+    const items = [];
+    for (const [line, msgs] of this.errorLines) {
+      const y = top + (line - 1) * lineH - this.textarea.scrollTop;
+      if (y < -lineH || y > height) continue;
+      const div = document.createElement("div");
+      div.className = "mark";
+      div.dataset.line = line;
+      div.style.top = `${y}px`;
+      div.textContent = msgs.join(" · ");
+      div.title = msgs.join("\n");
+      items.push(div);
+    }
+    marks.replaceChildren(...items);
+  },
+
+  clearErrors() {
+    this.errorLines = new Map();
+    $("#scene-errors").replaceChildren();
+    for (const el of document.querySelectorAll(".field-msg")) el.textContent = "";
+    for (const el of document.querySelectorAll(".settings .invalid")) el.classList.remove("invalid");
+    this.renderGutter();
+  },
+
+  /** Place the server's field errors (paths relative to the scene) in the editor. */
+  showErrors(errors) {
+    const text = this.textarea.value;
+    const placed = errors.map((err) => {
+      const hit = this.spans ? locate(this.spans, err.path) : null;
+      if (!hit) return { ...err };
+      const { line } = lineColumn(text, hit.span.keyStart);
+      if (!this.errorLines.has(line)) this.errorLines.set(line, []);
+      this.errorLines.get(line).push(`${err.path || "scene"}: ${err.message}`);
+      return { ...err, line, offset: hit.span.keyStart, end: hit.span.end, exact: hit.exact, at: hit.path };
+    });
+    this.renderGutter();
+    showErrorList($("#scene-errors"), placed);
+    for (const err of errors) { // errors about the output settings: also next to their input
+      const msg = document.querySelector(`.field-msg[data-for="${CSS.escape(err.path)}"]`);
+      if (msg) {
+        msg.textContent = err.message;
+        msg.previousElementSibling?.classList.add("invalid");
+      }
+    }
+    if (placed[0]?.offset !== undefined) this.select(placed[0].offset, placed[0].end);
+  },
+
+  select(start, end = start) {
+    this.textarea.focus();
+    this.textarea.setSelectionRange(start, end);
+    const line = lineColumn(this.textarea.value, start).line;
+    const lineH = parseFloat(getComputedStyle(this.textarea).lineHeight) || 18;
+    this.textarea.scrollTop = Math.max(0, (line - 4) * lineH);
+  },
+
+  selectLine(line) {
+    const lines = this.textarea.value.split("\n");
+    let start = 0;
+    for (let i = 0; i < line - 1; i++) start += lines[i].length + 1;
+    this.select(start, start + (lines[line - 1] || "").length);
+  },
+};
+
+/** Fill an error list: each item names the field path, the rule and the editor line. */
+function showErrorList(ul, errors) {
+  ul.replaceChildren(...errors.map((err) => {
+    const li = document.createElement("li");
+    li.className = "field-error";
+    li.dataset.path = err.path ?? "";
+    const code = document.createElement("code");
+    code.textContent = err.path || "(scene)";
+    li.append(code, document.createTextNode(err.message));
+    if (err.line) {
+      const where = document.createElement("span");
+      where.className = "where";
+      where.textContent = err.exact === false ? `line ${err.line} (in ${err.at || "the scene"})` : `line ${err.line}`;
+      li.append(where);
+      li.dataset.line = err.line;
+      if (err.offset !== undefined) li.addEventListener("click", () => editor.select(err.offset, err.end));
+    }
+    return li;
+  }));
+}
+
+/** Split the server's paths: "scene.objects[0]" / "scenes[2].x" -> scene-relative paths. */
+function sceneRelative(errors, index = 0) {
+  return errors.map((e) => {
+    let path = e.path || "";
+    const single = /^scene(\.|$)/.exec(path);
+    const batch = /^scenes\[(\d+)\](\.|$)/.exec(path);
+    if (single) path = path.slice(single[0].length);
+    else if (batch && Number(batch[1]) === index) path = path.slice(batch[0].length);
+    return { ...e, path };
+  });
+}
+
+// --------------------------------------------------------------------------- examples
+
+async function loadExamples() {
+  const select = $("#example-select");
+  try {
+    const { examples } = await api("v1/examples");
+    select.replaceChildren(select.options[0]);
+    for (const name of examples) {
+      const opt = document.createElement("option");
+      opt.value = opt.textContent = name;
+      select.appendChild(opt);
+    }
+    fillBatchExamples(examples);
+    if (!editor.textarea.value.trim() && examples.length) {
+      const first = examples.includes("spec") ? "spec" : examples[0];
+      select.value = first;
+      await loadExample(first);
+    }
+  } catch (e) {
+    $("#render-status").textContent = `Could not list examples: ${e.message}`;
+  }
+}
+
+async function loadExample(name) {
+  try {
+    const scene = await api(`v1/examples/${encodeURIComponent(name)}`);
+    editor.set(prettyJSON(scene));
+    $("#render-status").textContent = `Loaded example “${name}”.`;
+  } catch (e) {
+    $("#render-status").textContent = `Could not load ${name}: ${e.message}`;
+  }
+}
+
+function updatePlaceholders(scene) {
+  const img = (scene && typeof scene === "object" && scene.image) || {};
+  $("#opt-width").placeholder = img.width ?? 640;
+  $("#opt-height").placeholder = img.height ?? 480;
+  $("#opt-samples").options[0].textContent = `scene (${img.samples ?? 1})`;
+}
+
+function setupSettings() {
+  const samples = $("#opt-samples");
+  for (let n = 1; n <= 16; n++) {
+    const opt = document.createElement("option");
+    opt.value = String(n * n);
+    opt.textContent = `${n * n} (${n}×${n})`;
+    samples.appendChild(opt);
+  }
+  for (const id of ["#opt-width", "#opt-height", "#opt-samples"]) {
+    $(id).addEventListener("input", () => {
+      $(id).classList.remove("invalid");
+      const msg = $(id).nextElementSibling;
+      if (msg?.classList.contains("field-msg")) msg.textContent = "";
+    });
+  }
+}
+
+/** The editor's scene with the output settings applied (undefined when it does not parse). */
+function sceneFromEditor() {
+  const scene = editor.check();
+  if (scene === undefined) {
+    if (!editor.textarea.value.trim()) {
+      showErrorList($("#scene-errors"), [{ path: "", message: "the editor is empty: pick an example or paste a scene" }]);
+    }
+    return undefined;
+  }
+  if (scene === null || typeof scene !== "object" || Array.isArray(scene)) return scene; // the server says why
+  const image = { ...(typeof scene.image === "object" && scene.image ? scene.image : {}) };
+  const w = $("#opt-width").value, h = $("#opt-height").value, s = $("#opt-samples").value;
+  if (w !== "") image.width = Number(w);
+  if (h !== "") image.height = Number(h);
+  if (s !== "") image.samples = Number(s);
+  return Object.keys(image).length || scene.image !== undefined ? { ...scene, image } : scene;
+}
+
+// --------------------------------------------------------------------------- render
+
+const render = {
+  job: null,
+  abort: null,
+  started: 0,
+  partialBusy: false,
+  partialWanted: false,
+  downloadURL: null,
+
+  init() {
+    $("#render-btn").addEventListener("click", () => this.start());
+    $("#cancel-btn").addEventListener("click", () => this.cancel());
+  },
+
+  status(text) { $("#render-status").textContent = text; },
+
+  async start() {
+    editor.clearErrors();
+    const scene = sceneFromEditor();
+    if (scene === undefined) return;
+    const format = $("#opt-format").value;
+    this.abort?.abort();
+    $("#render-btn").disabled = true;
+    this.status("Submitting…");
+    let job;
+    try {
+      ({ jobs: [job] } = await api("v1/jobs", { method: "POST", body: { scene, format } }));
+    } catch (e) {
+      $("#render-btn").disabled = false;
+      if (e instanceof ApiError && e.errors.length) {
+        editor.showErrors(sceneRelative(e.errors));
+        this.status(`The server rejected the scene (${e.code || e.status}).`);
+      } else {
+        showErrorList($("#scene-errors"), [{ path: "", message: e.message }]);
+        this.status(`Submit failed: ${e.message}`);
+      }
+      return;
+    }
+    this.follow(job);
+  },
+
+  /** Show a job's progress live, then its image. */
+  async follow(job) {
+    this.job = job;
+    this.started = performance.now();
+    this.abort = new AbortController();
+    const { signal } = this.abort;
+    $("#render-btn").disabled = false;
+    $("#cancel-btn").disabled = false;
+    $("#download").hidden = true;
+    $("#result-image").hidden = true;
+    $("#render-stats").replaceChildren();
+    $("#render-job").textContent = `job ${job.id}`;
+    const vp = $("#viewport");
+    vp.dataset.job = job.id;
+    vp.dataset.tiles = "0";
+    vp.dataset.partials = "0";
+    this.resetCanvas(job.width || 640, job.height || 480);
+    this.progress(job);
+    let final = null;
+    try {
+      await streamEvents(`v1/jobs/${encodeURIComponent(job.id)}/events`, {
+        headers: authHeaders(),
+        signal,
+        onEvent: (ev) => {
+          if (this.job?.id !== job.id) return;
+          let data;
+          try { data = JSON.parse(ev.data); } catch { return; }
+          if (ev.event === "status") this.progress(data);
+          else if (ev.event === "tile") this.tile(data);
+          else if (ev.event === "done") final = data;
+        },
+      });
+    } catch (e) {
+      if (signal.aborted) return;
+      this.status(`Lost the event stream (${e.message}); polling.`);
+    }
+    if (this.job?.id !== job.id) return;
+    while (!final || !TERMINAL.has(final.status)) { // stream ended early: ask until finished
+      await new Promise((r) => setTimeout(r, 500));
+      if (this.job?.id !== job.id) return;
+      try { final = await api(`v1/jobs/${encodeURIComponent(job.id)}`); } catch { /* retry */ }
+      if (final) this.progress(final);
+    }
+    await this.finish(final);
+  },
+
+  resetCanvas(w, h) {
+    for (const c of [$("#live-canvas"), $("#tile-overlay")]) {
+      c.width = w;
+      c.height = h;
+      c.getContext("2d").clearRect(0, 0, w, h);
+    }
+    const ctx = $("#live-canvas").getContext("2d");
+    ctx.fillStyle = "#20242c";
+    ctx.fillRect(0, 0, w, h);
+  },
+
+  progress(job) {
+    const p = job.progress || {};
+    const done = p.tiles_done || 0, total = p.tiles_total || 0;
+    $("#render-progress").value = total ? done / total : 0;
+    const secs = ((performance.now() - this.started) / 1000).toFixed(1);
+    const tiles = total ? ` · ${done}/${total} tiles` : "";
+    this.status(`${job.status}${tiles} · ${secs} s`);
+  },
+
+  tile(t) {
+    const vp = $("#viewport");
+    vp.dataset.tiles = String(Number(vp.dataset.tiles || 0) + 1); // tiles drawn (tests read it)
+    $("#render-progress").value = t.tiles_total ? t.tiles_done / t.tiles_total : 0;
+    const secs = (performance.now() - this.started) / 1000;
+    const eta = t.tiles_done ? (secs / t.tiles_done) * (t.tiles_total - t.tiles_done) : 0;
+    this.status(`running · ${t.tiles_done}/${t.tiles_total} tiles · ${secs.toFixed(1)} s · ETA ${eta.toFixed(1)} s`);
+    const overlay = $("#tile-overlay").getContext("2d");
+    overlay.strokeStyle = "rgba(255, 196, 0, .9)";
+    overlay.lineWidth = 1;
+    overlay.strokeRect(t.x + 0.5, t.y + 0.5, t.w - 1, t.h - 1);
+    this.partialWanted = true;
+    this.pullPartial();
+  },
+
+  /** Fetch the partial image, one request at a time; tiles landing meanwhile coalesce. */
+  async pullPartial() {
+    if (this.partialBusy || !this.partialWanted || !this.job) return;
+    this.partialBusy = true;
+    this.partialWanted = false;
+    const id = this.job.id;
+    try {
+      const blob = await imageBlob(id, { partial: true });
+      const bitmap = await createImageBitmap(blob);
+      if (this.job?.id === id) {
+        $("#live-canvas").getContext("2d").drawImage(bitmap, 0, 0);
+        const vp = $("#viewport");
+        vp.dataset.partials = String(Number(vp.dataset.partials || 0) + 1);
+        const overlay = $("#tile-overlay");
+        overlay.getContext("2d").clearRect(0, 0, overlay.width, overlay.height);
+      }
+    } catch { /* a partial image is best effort */ }
+    this.partialBusy = false;
+    if (this.partialWanted) this.pullPartial();
+  },
+
+  async finish(job) {
+    $("#cancel-btn").disabled = true;
+    this.progress(job);
+    if (job.status !== "done") {
+      const why = job.error ? `: ${job.error}` : "";
+      this.status(`Job ${job.status}${why}`);
+      return;
+    }
+    try {
+      const png = await imageBlob(job.id, { format: "png" });
+      const img = $("#result-image");
+      if (img.src) URL.revokeObjectURL(img.src);
+      img.src = URL.createObjectURL(png);
+      await img.decode();
+      img.hidden = false;
+      $("#live-canvas").getContext("2d").drawImage(img, 0, 0);
+      const overlay = $("#tile-overlay");
+      overlay.getContext("2d").clearRect(0, 0, overlay.width, overlay.height);
+      await this.prepareDownload(job);
+    } catch (e) {
+      this.status(`Could not fetch the image: ${e.message}`);
+      return;
+    }
+    this.showStats(job);
+    const secs = ((performance.now() - this.started) / 1000).toFixed(1);
+    this.status(`done · ${job.width}×${job.height} · ${secs} s`);
+  },
+
+  async prepareDownload(job) {
+    const fmt = job.format || "png";
+    const blob = await imageBlob(job.id, { format: fmt });
+    if (this.downloadURL) URL.revokeObjectURL(this.downloadURL);
+    this.downloadURL = URL.createObjectURL(blob);
+    const a = $("#download");
+    a.href = this.downloadURL;
+    a.download = `${job.name || job.id}.${EXT[fmt] || fmt}`;
+    a.textContent = `Download ${fmt.toUpperCase()} (${(blob.size / 1024).toFixed(0)} KiB)`;
+    a.hidden = false;
+  },
+
+  showStats(job) {
+    const s = job.stats;
+    if (!s) return;
+    const rows = [
+      ["render", `${(s.render_seconds ?? 0).toFixed(3)} s`],
+      ["rays", `${s.rays ?? "?"} (${((s.rays_per_second ?? 0) / 1e6).toFixed(2)} M/s)`],
+      ["tiles", `${s.tiles ?? "?"}`],
+      ["devices", (s.devices || []).join(", ")],
+      ["compile", `${(s.compile_seconds ?? 0).toFixed(3)} s (${s.compile_cache ?? "?"})`],
+      ["features", (s.features || []).join(", ")],
+    ];
+    $("#render-stats").replaceChildren(...rows.flatMap(([k, v]) => {
+      const dt = document.createElement("dt"); dt.textContent = k;
+      const dd = document.createElement("dd"); dd.textContent = v;
+      return [dt, dd];
+    }));
+  },
+
+  async cancel() {
+    if (!this.job) return;
+    $("#cancel-btn").disabled = true;
+    try {
+      const job = await api(`v1/jobs/${encodeURIComponent(this.job.id)}`, { method: "DELETE" });
+      this.progress(job);
+    } catch (e) {
+      this.status(`Cancel failed: ${e.message}`);
+    }
+  },
+};
+
+// --------------------------------------------------------------------------- jobs
+
+function fillBatchExamples(names) {
+  const box = $("#batch-examples");
+  box.replaceChildren(...names.map((name) => {
+    const label = document.createElement("label");
+    const input = document.createElement("input");
+    input.type = "checkbox";
+    input.value = name;
+    input.name = "batch-example";
+    label.append(input, document.createTextNode(` ${name}`));
+    return label;
+  }));
+}
+
+const jobs = {
+  timer: null,
+  rows: new Map(),
+
+  init() {
+    $("#batch-form").addEventListener("submit", (e) => { e.preventDefault(); this.submitBatch(); });
+    $("#jobs-filter").addEventListener("change", () => this.refresh());
+    $("#jobs-table tbody").addEventListener("click", (e) => this.onAction(e));
+  },
+
+  start() {
+    if (this.timer) return;
+    this.refresh();
+    this.timer = setInterval(() => this.refresh(), 1000);
+  },
+
+  stop() {
+    clearInterval(this.timer);
+    this.timer = null;
+  },
+
+  async submitBatch() {
+    const status = $("#batch-status");
+    const errorsList = $("#batch-errors");
+    errorsList.replaceChildren();
+    const names = [...document.querySelectorAll("input[name=batch-example]:checked")].map((i) => i.value);
+    const copies = Math.max(1, Number($("#batch-copies").value) || 1);
+    const scenes = [];
+    const sources = [];
+    try {
+      for (const name of names) {
+        const scene = await api(`v1/examples/${encodeURIComponent(name)}`);
+        for (let i = 0; i < copies; i++) { scenes.push(scene); sources.push(name); }
+      }
+    } catch (e) {
+      status.textContent = `Could not load the examples: ${e.message}`;
+      return;
+    }
+    if ($("#batch-editor").checked) {
+      const scene = sceneFromEditor();
+      if (scene === undefined) { status.textContent = "The editor's scene is not valid JSON."; return; }
+      for (let i = 0; i < copies; i++) { scenes.push(scene); sources.push("editor"); }
+    }
+    if (!scenes.length) { status.textContent = "Pick at least one scene."; return; }
+    const body = { scenes, priority: Number($("#batch-priority").value) || 0, format: $("#batch-format").value };
+    const name = $("#batch-name").value.trim();
+    if (name) body.name = name;
+    $("#batch-submit").disabled = true;
+    status.textContent = `Submitting ${scenes.length} scene(s)…`;
+    try {
+      const { ids } = await api("v1/jobs", { method: "POST", body });
+      status.textContent = `Queued ${ids.length} job(s).`;
+      this.refresh();
+    } catch (e) {
+      status.textContent = `Rejected: ${e.message}`;
+      showErrorList(errorsList, e.errors?.length ? e.errors.map((err) => {
+        const m = /^scenes\[(\d+)\]/.exec(err.path || "");
+        return m ? { ...err, message: `${err.message} (${sources[Number(m[1])]})` } : err;
+      }) : [{ path: "", message: e.message }]);
+    } finally {
+      $("#batch-submit").disabled = false;
+    }
+  },
+
+  async refresh() {
+    const q = new URLSearchParams({ limit: "50" });
+    const filter = $("#jobs-filter").value;
+    if (filter) q.set("status", filter);
+    let page;
+    try { page = await api(`v1/jobs?${q}`); } catch (e) {
+      $("#jobs-total").textContent = `Could not list jobs: ${e.message}`;
+      return;
+    }
+    $("#jobs-total").textContent = `${page.total} job(s)`;
+    $("#jobs-empty").hidden = page.jobs.length > 0;
+    const tbody = $("#jobs-table tbody");
+    const seen = new Set();
+    page.jobs.forEach((job, i) => {
+      seen.add(job.id);
+      let tr = this.rows.get(job.id);
+      if (!tr) { tr = this.row(job.id); this.rows.set(job.id, tr); }
+      this.update(tr, job);
+      if (tbody.children[i] !== tr) tbody.insertBefore(tr, tbody.children[i] || null);
+    });
+    for (const [id, tr] of this.rows) {
+      if (!seen.has(id)) { tr.remove(); this.rows.delete(id); }
+    }
+  },
+
+  row(id) {
+    const tr = document.createElement("tr");
+    tr.dataset.jobId = id;
+    tr.innerHTML = `<td class="id"></td><td class="name"></td><td><span class="status"></span></td>
+      <td><progress max="1" value="0"></progress> <span class="tiles hint"></span></td>
+      <td class="priority"></td><td class="size"></td><td class="created"></td>
+      <td class="acts"><button type="button" class="cancel-btn">Cancel</button>
+      <button type="button" class="open-btn">Open</button></td>`;
+    tr.querySelector(".id").textContent = id;
+    return tr;
+  },
+
+  update(tr, job) {
+    tr.dataset.status = job.status;
+    tr.querySelector(".name").textContent = job.name ?? "";
+    const st = tr.querySelector(".status");
+    st.textContent = job.status;
+    st.className = `status ${job.status}`;
+    st.title = job.error || "";
+    const p = job.progress || {};
+    tr.querySelector("progress").value = p.tiles_total ? p.tiles_done / p.tiles_total : job.status === "done" ? 1 : 0;
+    tr.querySelector(".tiles").textContent = p.tiles_total ? `${p.tiles_done}/${p.tiles_total}` : "";
+    tr.querySelector(".priority").textContent = job.priority;
+    tr.querySelector(".size").textContent = job.width ? `${job.width}×${job.height}` : "";
+    tr.querySelector(".created").textContent = job.created_at ? new Date(job.created_at).toLocaleTimeString() : "";
+    tr.querySelector(".cancel-btn").hidden = TERMINAL.has(job.status);
+    tr.querySelector(".open-btn").hidden = job.status !== "done";
+    tr.job = job;
+  },
+
+  async onAction(e) {
+    const button = e.target.closest("button");
+    const tr = e.target.closest("tr");
+    if (!button || !tr) return;
+    const id = tr.dataset.jobId;
+    if (button.classList.contains("cancel-btn")) {
+      button.disabled = true;
+      try {
+        this.update(tr, await api(`v1/jobs/${encodeURIComponent(id)}`, { method: "DELETE" }));
+      } catch (err) {
+        tr.querySelector(".status").title = err.message;
+      }
+      button.disabled = false;
+    } else if (button.classList.contains("open-btn")) {
+      await this.open(tr.job);
+    }
+  },
+
+  async open(job) {
+    const viewer = $("#job-viewer");
+    try {
+      const png = await imageBlob(job.id, { format: "png" });
+      const img = $("#job-preview");
+      if (img.src) URL.revokeObjectURL(img.src);
+      img.src = URL.createObjectURL(png);
+      const fmt = job.format || "png";
+      const file = fmt === "png" ? png : await imageBlob(job.id, { format: fmt });
+      const a = $("#job-download");
+      if (a.href) URL.revokeObjectURL(a.href);
+      a.href = URL.createObjectURL(file);
+      a.download = `${job.name || job.id}.${EXT[fmt] || fmt}`;
+      a.textContent = `Download ${fmt.toUpperCase()}`;
+      $("#job-viewer-title").textContent = `Result of ${job.id}`;
+      const s = job.stats;
+      $("#job-viewer-info").textContent = s
+        ? `${job.width}×${job.height} · ${(s.render_seconds ?? 0).toFixed(2)} s · ${((s.rays_per_second ?? 0) / 1e6).toFixed(2)} Mrays/s`
+        : `${job.width}×${job.height}`;
+      viewer.hidden = false;
+      viewer.scrollIntoView({ block: "nearest" });
+    } catch (err) {
+      $("#job-viewer-info").textContent = `Could not open ${job.id}: ${err.message}`;
+      viewer.hidden = false;
+    }
+  },
+};
+
+// --------------------------------------------------------------------------- start
+
+function init() {
+  const token = $("#token");
+  token.value = localStorage.getItem(TOKEN_KEY) || "";
+  token.addEventListener("change", () => {
+    localStorage.setItem(TOKEN_KEY, token.value.trim());
+    loadDevices();
+    if ($("#example-select").options.length <= 1) loadExamples();
+  });
+  const select = $("#example-select");
+  select.addEventListener("change", () => select.value && loadExample(select.value));
+  editor.init();
+  setupSettings();
+  render.init();
+  jobs.init();
+  setupTabs();
+  checkServer();
+  loadExamples();
+  document.body.dataset.ready = "1"; // for tests: the handlers are in place
+}
+
+init();

@@ -1,0 +1,210 @@
+"""The web page in a real browser (Debian's Chromium via Playwright) against a real server.
+
+Each test leaves a screenshot in ``artifacts/screenshots/``; a failing one also leaves
+``FAILED-<test>.png``.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+import live_servers  # loaded by conftest.py from tests/client/
+import tessera_client
+from web_helpers import screenshot
+
+RENDER_TIMEOUT_MS = 180_000  # a cold kernel build plus the render on a slow machine
+
+
+def open_page(page: Any, server: Any, view: str = "render") -> None:
+    """Load the page and wait until its scripts are ready and an example is in the editor."""
+    page.goto(f"{server.url}/#{view}")
+    page.wait_for_selector("body[data-ready='1']")
+    if view == "render":
+        page.wait_for_function("document.querySelector('#scene-editor').value.length > 20")
+
+
+def set_editor(page: Any, scene: dict[str, Any]) -> str:
+    """Replace the editor's text with ``scene`` (2-space JSON, as a user would paste it)."""
+    text = json.dumps(scene, indent=2)
+    page.fill("#scene-editor", text)
+    return text
+
+
+def line_of(text: str, needle: str) -> int:
+    """1-based line of the first occurrence of ``needle``."""
+    return text[: text.index(needle)].count("\n") + 1
+
+
+def test_page_loads(page: Any, live_server: Any) -> None:
+    open_page(page, live_server)
+    assert page.title() == "Tessera"
+    page.wait_for_selector("#server-status.ready")
+    options = page.eval_on_selector_all("#example-select option", "os => os.map(o => o.value)")
+    assert "spec" in options
+    assert page.input_value("#example-select") == "spec"
+    scene = json.loads(page.input_value("#scene-editor"))
+    assert scene == live_servers.example("spec")
+    page.wait_for_selector("#devices:has-text('Devices:')")
+    screenshot(page, "page-loads")
+    assert page.page_errors == []
+
+
+def test_render_example_and_watch_tiles(page: Any, live_server: Any) -> None:
+    open_page(page, live_server)
+    page.select_option("#example-select", "spec")
+    page.wait_for_function("document.querySelector('#render-status').textContent.includes('spec')")
+    # Output settings of the page override the scene; a width of this run misses the cache
+    # (also on a long-lived TESSERA_TEST_SERVER).
+    width = 600 + live_servers.RUN % 64
+    page.fill("#opt-width", str(width))
+    page.fill("#opt-height", "480")
+    page.select_option("#opt-samples", "9")
+    page.click("#render-btn")
+    page.wait_for_selector("#result-image:not([hidden])", timeout=RENDER_TIMEOUT_MS)
+    status = page.text_content("#render-status")
+    assert status.startswith("done"), status
+    natural = page.eval_on_selector("#result-image", "img => [img.naturalWidth, img.naturalHeight]")
+    assert natural == [width, 480]
+    viewport = page.locator("#viewport")
+    # Tiles were drawn as they arrived, from partial images fetched during the render.
+    assert int(viewport.get_attribute("data-tiles")) > 0
+    assert int(viewport.get_attribute("data-partials")) > 0
+    # The download link holds the image in the chosen format.
+    assert page.get_attribute("#download", "download").endswith(".png")
+    size = page.evaluate(
+        "async () => (await (await fetch(document.querySelector('#download').href)).blob()).size"
+    )
+    assert size > 1000
+    assert "rays" in page.inner_text("#render-stats")
+    job_id = viewport.get_attribute("data-job")
+    with tessera_client.Client(live_server.url) as tc:
+        job = tc.get_job(job_id)
+    assert job.status == "done" and (job.width, job.height) == (width, 480)
+    screenshot(page, "render-example")
+    assert page.page_errors == []
+
+
+def test_invalid_scene_shows_the_error_at_the_field(page: Any, live_server: Any) -> None:
+    open_page(page, live_server)
+    scene, path = live_servers.invalid_scene()
+    text = set_editor(page, scene)
+    page.click("#render-btn")
+    item = page.locator(f".field-error[data-path='{path}']")
+    item.wait_for()
+    assert "Input should be greater than 0" in item.inner_text()
+    # The offending line is marked in the gutter, and the message sits at that line.
+    expected_line = line_of(text, '"radius": -1')
+    assert item.get_attribute("data-line") == str(expected_line)
+    marked = page.eval_on_selector_all(".gutter .error", "els => els.map(e => e.dataset.line)")
+    assert marked == [str(expected_line)]
+    mark = page.locator(f".marks .mark[data-line='{expected_line}']")
+    assert "greater than 0" in mark.inner_text() and mark.is_visible()
+    # The field is selected in the editor.
+    selected = page.evaluate(
+        "() => { const t = document.querySelector('#scene-editor');"
+        " return t.value.slice(t.selectionStart, t.selectionEnd); }"
+    )
+    assert selected.startswith('"radius": -1')
+    assert "rejected" in page.text_content("#render-status")
+    screenshot(page, "invalid-scene")
+    # Editing clears the marks; a syntax error is shown before anything is sent.
+    page.fill("#scene-editor", '{"camera": {"eye": [0, 0, 5],\n  "look_at": [0, 0, 0]\n')
+    page.click("#render-btn")
+    syntax = page.locator(".field-error[data-path='']")
+    syntax.wait_for()
+    assert "malformed JSON" in syntax.inner_text()
+    assert page.eval_on_selector_all(".gutter .error", "els => els.length") == 1
+    screenshot(page, "syntax-error")
+    assert page.page_errors == []
+
+
+def test_output_setting_errors_show_next_to_their_input(page: Any, live_server: Any) -> None:
+    open_page(page, live_server)
+    page.select_option("#opt-samples", "4")
+    page.fill("#opt-width", "0")
+    page.click("#render-btn")
+    msg = page.locator(".field-msg[data-for='image.width']")
+    msg.wait_for()
+    assert "greater than or equal to 1" in msg.inner_text()
+    assert "invalid" in (page.get_attribute("#opt-width", "class") or "")
+    screenshot(page, "setting-error")
+
+
+def test_cancel_a_render(page: Any, live_server: Any) -> None:
+    open_page(page, live_server)
+    set_editor(page, live_servers.slow_scene())  # ~15 s on two cores
+    page.click("#render-btn")
+    page.wait_for_function(
+        "Number(document.querySelector('#viewport').dataset.tiles || 0) > 0",
+        timeout=RENDER_TIMEOUT_MS,
+    )
+    assert page.is_enabled("#cancel-btn")
+    screenshot(page, "cancel-running")
+    page.click("#cancel-btn")
+    page.wait_for_function(
+        "document.querySelector('#render-status').textContent.includes('canceled')"
+    )
+    job_id = page.get_attribute("#viewport", "data-job")
+    with tessera_client.Client(live_server.url) as tc:
+        assert tc.get_job(job_id).status == "canceled"
+    assert page.is_hidden("#result-image")
+    screenshot(page, "cancel-done")
+    assert page.page_errors == []
+
+
+def test_jobs_view_batch_cancel_open(page: Any, live_server: Any) -> None:
+    with tessera_client.Client(live_server.url) as tc:
+        slow = tc.submit(live_servers.slow_scene(), name="to-cancel", priority=10)
+        open_page(page, live_server, "jobs")
+        assert page.is_visible("#jobs-view") and page.is_hidden("#render-view")
+        # A batch from the shipped examples: two copies of "spec" at the back of the queue.
+        page.check("input[name=batch-example][value=spec]")
+        page.fill("#batch-copies", "2")
+        page.fill("#batch-name", "web-batch")
+        page.fill("#batch-priority", "-1")
+        page.click("#batch-submit")
+        page.wait_for_function(
+            "document.querySelector('#batch-status').textContent.includes('Queued 2')"
+        )
+        batch = [j for j in tc.list_jobs(limit=500).jobs if j.name == "web-batch"]
+        assert len(batch) == 2 and batch[0].batch == batch[1].batch
+        # The slow job is listed with its state; Cancel in its row cancels it.
+        row = page.locator(f"#jobs-table tr[data-job-id='{slow.id}']")
+        row.wait_for()
+        assert row.locator(".name").inner_text() == "to-cancel"
+        screenshot(page, "jobs-before-cancel")
+        row.locator(".cancel-btn").click()
+        page.wait_for_selector(f"#jobs-table tr[data-job-id='{slow.id}'][data-status='canceled']")
+        assert tc.get_job(slow.id).status == "canceled"
+        # The batch then runs; a done row opens its result.
+        for job in batch:
+            job.wait(timeout=RENDER_TIMEOUT_MS / 1000, raise_on_failure=True)
+        done_row = page.locator(f"#jobs-table tr[data-job-id='{batch[0].id}'][data-status='done']")
+        done_row.wait_for()
+        assert done_row.locator("progress").get_attribute("value") == "1"
+        done_row.locator(".open-btn").click()
+        page.wait_for_selector("#job-viewer:not([hidden])")
+        page.wait_for_function("document.querySelector('#job-preview').naturalWidth > 0")
+        natural = page.eval_on_selector("#job-preview", "i => [i.naturalWidth, i.naturalHeight]")
+        spec = live_servers.example("spec")["image"]
+        assert natural == [spec["width"], spec["height"]]
+        assert page.get_attribute("#job-download", "download").endswith(".png")
+        screenshot(page, "jobs-view")
+    assert page.page_errors == []
+
+
+def test_token_field(page: Any, server_factory: Any) -> None:
+    srv = server_factory(env={"TESSERA_API_KEYS": "web-key"})
+    page.goto(srv.url + "/")
+    page.wait_for_selector("body[data-ready='1']")
+    page.wait_for_function(
+        "document.querySelector('#render-status').textContent.includes('bearer token')"
+    )
+    page.fill("#token", "web-key")
+    page.dispatch_event("#token", "change")
+    page.wait_for_function("document.querySelector('#scene-editor').value.length > 20")
+    assert "spec" in page.eval_on_selector_all(
+        "#example-select option", "os => os.map(o => o.value)"
+    )
+    screenshot(page, "token")
