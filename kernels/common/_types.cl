@@ -25,6 +25,7 @@ typedef long3 ireal3;
 #define convert_real3 convert_double3
 #define convert_ireal3 convert_long3
 #define REAL_MAX DBL_MAX
+#define REAL_TINY DBL_MIN
 #else
 typedef float real;
 typedef float2 real2;
@@ -36,6 +37,7 @@ typedef int3 ireal3;
 #define convert_real3 convert_float3
 #define convert_ireal3 convert_int3
 #define REAL_MAX FLT_MAX
+#define REAL_TINY FLT_MIN
 #endif
 #define R(x) ((real)(x))
 

@@ -110,7 +110,10 @@ inline v3 shade_local(const __constant Params* P, const __global Object* objects
         v3 c = v3_scale(diffuse, ndotl);
 #if TESSERA_SPECULAR
         v3 Rm = v3_sub(v3_scale(N, VR(2.0) * ndotl), L);
-        vreal rv = fmax(VR(0.0), v3_dot(Rm, V));
+        /* PoCL's vector pow returns inf for subnormal bases (e.g. pow(1e-308, 32) in
+         * double16): lift the base to the smallest normal value, which changes no result
+         * that is not already ~0 (and keeps max(0, R.V)^0 = 1). */
+        vreal rv = fmax(VR(REAL_TINY), v3_dot(Rm, V));
         c = v3_add(c, v3_scale(m->specular, pow(rv, m->shininess)));
 #endif
         vreal s = select(VR(0.0), f, lit);
