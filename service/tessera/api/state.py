@@ -118,6 +118,12 @@ class AppState:
             self.engines.fail(f"{type(e).__name__}: {e}")
             return
         log.info("render engine open in %.2f s", time.monotonic() - t0)
+        prewarm = getattr(engine, "prewarm", None)
+        if callable(prewarm):  # generic kernels stand in while new variants compile
+            try:
+                prewarm()
+            except Exception:  # noqa: BLE001 - an optimisation only
+                log.exception("pre-building the generic kernels failed")
         self.engines.set(engine)
 
     def close(self) -> None:
