@@ -1,5 +1,8 @@
 """FastAPI dependencies: the app state, its parts, and the caller's identity.
 
+Every dependency is ``async def``: they never block, and FastAPI would otherwise run
+each plain ``def`` one in the thread pool (a thread hop apiece, on every request).
+
 Authentication: when ``auth.api_keys`` is non-empty every route that depends
 on :func:`owner` needs ``Authorization: Bearer <key>``; the caller is then
 identified by the sha256 of the key (stored with each job, never the key), and
@@ -22,7 +25,7 @@ from .metrics import Metrics
 from .state import AppState
 
 
-def get_state(request: Request) -> AppState:
+async def get_state(request: Request) -> AppState:
     """The app's :class:`AppState`."""
     return request.app.state.tessera
 
@@ -30,30 +33,30 @@ def get_state(request: Request) -> AppState:
 State = Annotated[AppState, Depends(get_state)]
 
 
-def get_settings(state: State) -> Settings:
+async def get_settings(state: State) -> Settings:
     """The app's settings."""
     return state.settings
 
 
-def get_store(state: State) -> JobStore:
+async def get_store(state: State) -> JobStore:
     """The job store (open while the app runs)."""
     assert state.store is not None
     return state.store
 
 
-def get_results(state: State) -> ResultStore:
+async def get_results(state: State) -> ResultStore:
     """Result files and the result cache."""
     assert state.results is not None
     return state.results
 
 
-def get_runner(state: State) -> JobRunner:
+async def get_runner(state: State) -> JobRunner:
     """The job runner."""
     assert state.runner is not None
     return state.runner
 
 
-def get_metrics(state: State) -> Metrics:
+async def get_metrics(state: State) -> Metrics:
     """The app's metrics."""
     return state.metrics
 
@@ -63,7 +66,7 @@ def token_hash(token: str) -> str:
     return hashlib.sha256(token.encode()).hexdigest()
 
 
-def owner(request: Request, state: State) -> str | None:
+async def owner(request: Request, state: State) -> str | None:
     """The caller's owner id (token hash), or None without auth; 401 for a missing/wrong token."""
     keys = state.settings.auth.api_keys
     if not keys:

@@ -52,6 +52,7 @@ COMMANDS: list[str] = [
     "convert",
     "serve",
     "bench_devices",
+    "bench_http",
 ]
 """Modules of this package that register subcommands, in ``--help`` order."""
 
