@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import logging
 import os
 import time
 import uuid
@@ -48,6 +49,8 @@ if TYPE_CHECKING:
     import numpy as np
 
 __version__ = "0.1.0"
+
+log = logging.getLogger("tessera_client")
 
 DEFAULT_SERVER = "http://127.0.0.1:8000"
 SERVER_ENV = "TESSERA_SERVER"
@@ -293,6 +296,7 @@ class Client(_BaseClient):
                 delay = self.retry.delay(attempt, connect=True) if retryable else None
                 if delay is None:
                     raise _transport_error(e, f"{method} {self.base_url}{path}") from e
+                log.info("%s %s failed (%s); retrying in %.1f s", method, path, e, delay)
                 time.sleep(delay)
                 attempt += 1
                 continue
@@ -304,6 +308,13 @@ class Client(_BaseClient):
             if response.status_code in self.retry.statuses:
                 delay = self.retry.delay(attempt, response.headers.get("retry-after"))
                 if delay is not None:
+                    log.info(
+                        "%s %s answered %d; retrying in %.1f s",
+                        method,
+                        path,
+                        response.status_code,
+                        delay,
+                    )
                     time.sleep(delay)
                     attempt += 1
                     continue
@@ -598,6 +609,7 @@ class AsyncClient(_BaseClient):
                 delay = self.retry.delay(attempt, connect=True) if retryable else None
                 if delay is None:
                     raise _transport_error(e, f"{method} {self.base_url}{path}") from e
+                log.info("%s %s failed (%s); retrying in %.1f s", method, path, e, delay)
                 await asyncio.sleep(delay)
                 attempt += 1
                 continue
@@ -609,6 +621,13 @@ class AsyncClient(_BaseClient):
             if response.status_code in self.retry.statuses:
                 delay = self.retry.delay(attempt, response.headers.get("retry-after"))
                 if delay is not None:
+                    log.info(
+                        "%s %s answered %d; retrying in %.1f s",
+                        method,
+                        path,
+                        response.status_code,
+                        delay,
+                    )
                     await asyncio.sleep(delay)
                     attempt += 1
                     continue

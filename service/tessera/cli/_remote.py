@@ -42,9 +42,18 @@ def add_connection_args(p: argparse.ArgumentParser) -> None:
 
 
 def client(args: argparse.Namespace) -> tessera_client.Client:
-    """A client for ``args.server`` with ``args.token``."""
+    """A client for ``args.server`` with ``args.token``; its retries are told on stderr."""
+    import logging
+
     import tessera_client
 
+    log = logging.getLogger("tessera_client")
+    if not log.handlers:
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter(f"{prog(args)}: %(message)s"))
+        log.addHandler(handler)
+        log.setLevel(logging.INFO)
+        log.propagate = False
     return tessera_client.Client(args.server, token=args.token)
 
 
