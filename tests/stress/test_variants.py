@@ -1,0 +1,75 @@
+"""Every setting the bench sweeps renders what the float64 reference renders with the same
+sample pattern: samples 1/4/9/16, adaptive refinement, max depth, the ray-weight cutoff
+"auto" vs 0, float vs double kernels, tile sizes, the all-features kernel, BVH on and off.
+
+The bench (``tessera bench``) reports these as its *exact* errors; this test bounds them:
+at most ``BOUND`` of the pixels off by more than 1/255 (8-bit sRGB) per scene and setting.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pytest
+from stress_helpers import frac_off, sized, worst_pixels
+from tessera.examples import load_example
+from tessera.reference import render_reference
+
+W, H = 64, 36
+BOUND = 0.005
+SCENES = ("spec", "bench", "showcase", "thin", "glass_tir")
+
+VARIANTS: dict[str, tuple[dict, dict]] = {  # name: (RenderOptions fields, render kwargs)
+    "base": ({}, {}),
+    "samples=4": ({"samples": 4}, {}),
+    "samples=9": ({"samples": 9}, {}),
+    "samples=16": ({"samples": 16}, {}),
+    "max_depth=1": ({"max_depth": 1}, {}),
+    "cutoff=0": ({"weight_cutoff": 0.0}, {}),
+    "double": ({"double": True}, {}),
+    "all-features": ({"specialize": False}, {}),
+    "bvh=on": ({"use_bvh": True}, {}),
+    "bvh=off": ({"use_bvh": False}, {}),
+    "tile=16": ({}, {"tile_size": 16}),
+    "tile=256": ({}, {"tile_size": 256}),
+}
+
+
+@functools.cache
+def _reference(name: str, samples: int, max_depth: int | None) -> np.ndarray:
+    extra = {} if max_depth is None else {"max_depth": max_depth}
+    return render_reference(sized(load_example(name), W, H, samples=samples, **extra))
+
+
+@pytest.mark.parametrize("variant", list(VARIANTS))
+@pytest.mark.parametrize("name", SCENES)
+def test_setting_matches_the_reference(cl_engine, name: str, variant: str) -> None:
+    opts, kwargs = VARIANTS[variant]
+    if name == "glass_tir" and opts.get("samples", 1) > 4:
+        pytest.skip("glass_tir: the reference at 9+ spp costs > 10 s; 4 spp covers it")
+    scene = sized(load_example(name), W, H)
+    r = cl_engine.render(scene, options=opts, **kwargs)
+    img = r.image
+    assert np.isfinite(img).all(), f"{name} {variant}: non-finite pixels"
+    samples = opts.get("samples", scene.image.samples)
+    ref = _reference(name, samples, opts.get("max_depth"))
+    f = frac_off(img, ref)
+    per_px = r.stats.rays / (W * H)
+    assert f <= BOUND, (f"{name} at {W}x{H}, {variant}: {f:.2%} of pixels off by > 1/255 from the "
+                        f"reference at {samples} spp (bound {BOUND:.1%}); {per_px:.1f} rays/pixel; "
+                        f"worst: {worst_pixels(img, ref)}")
+
+
+def test_adaptive_refines_to_the_max_samples_reference(cl_engine) -> None:
+    """Threshold 0: every pixel with a differing neighbour is refined to max_samples; those
+    pixels must match the reference at max_samples, the others the base reference."""
+    scene = sized(load_example("showcase"), W, H, adaptive={"threshold": 0.0, "max_samples": 4})
+    r = cl_engine.render(scene)
+    from tessera.engine import refine_mask
+
+    base = cl_engine.render(sized(load_example("showcase"), W, H)).image
+    mask = refine_mask(base, 0.0)
+    want = np.where(mask[..., None], _reference("showcase", 4, None), _reference("showcase", 1, None))
+    f = frac_off(r.image, want)
+    assert f <= BOUND, f"adaptive t=0: {f:.2%} of pixels off (bound {BOUND:.1%}): {worst_pixels(r.image, want)}"
