@@ -13,7 +13,7 @@ from conftest import CLEAN_EXIT, Server, start_server
 from helpers import long_scene, spec_scene, submit, variant, wait_job
 
 LIMITS = {
-    "TESSERA_LIMITS__MAX_PIXELS": "200000",
+    "TESSERA_LIMITS__MAX_PIXELS": "1000000",
     "TESSERA_LIMITS__MAX_OBJECTS": "20",
     "TESSERA_LIMITS__MAX_DEPTH_X_SAMPLES": "16",
     "TESSERA_LIMITS__MAX_BODY_BYTES": "65536",
@@ -64,7 +64,7 @@ def _nested(n: int) -> dict:
 
 
 OVER = {
-    "pixels": (spec_scene(500, 401), "image"),
+    "pixels": (spec_scene(1001, 1000), "image"),
     "objects": (_many_spheres(21), "objects"),
     "objects in groups": (_nested(21), "objects"),  # the group and its children count
     "depth x samples": (spec_scene(8, 8, samples=4, max_depth=5), "image.max_depth"),
@@ -129,9 +129,10 @@ def test_batch_over_the_limit(lc: httpx.Client) -> None:
 
 
 def _slow_small(k: int) -> dict:
-    """Within this server's limits and still seconds long: 440 x 440, 16 samples, depth 1."""
+    """Within this server's limits and still many seconds long: 1000 x 1000, 16 samples,
+    depth 1 (the tests that use it cancel it or let it time out)."""
     s = variant(long_scene(), k)
-    s["image"].update(width=440, height=440, samples=16, max_depth=1)
+    s["image"].update(width=1000, height=1000, samples=16, max_depth=1)
     return s
 
 
