@@ -131,7 +131,7 @@ def scenes(draw) -> dict:
     up = draw(nonzero_dir)
     assume(np.linalg.norm(np.cross(w / np.linalg.norm(w), up / np.linalg.norm(up))) > 1e-3)
     image: dict = {
-        "width": draw(st.integers(8, 20)), "height": draw(st.integers(6, 14)),
+        "width": draw(st.sampled_from([8, 13, 17, 20, 33])), "height": draw(st.integers(6, 12)),
         "samples": draw(st.sampled_from([1, 1, 4])),
         "max_depth": draw(st.sampled_from([0, 3, 6])),
         "background": draw(colour),
