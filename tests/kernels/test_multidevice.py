@@ -214,6 +214,10 @@ def child_spec(out: Path) -> dict:
 
 
 def _child_main(argv: list[str]) -> int:
+    import faulthandler
+
+    # A child that hangs prints every thread's stack (the test shows stderr) and exits.
+    faulthandler.dump_traceback_later(CHILD_TIMEOUT - 20, exit=True)
     scenario, out = argv[0], Path(argv[1])
     sys.path.insert(0, str(ROOT / "service"))
     funcs = {"reference": child_reference, "multi": child_multi, "fault": child_fault,
@@ -236,7 +240,7 @@ def run_child(tmp: Path, scenario: str, pocl_devices: str | None, *args: str) ->
     if pocl_devices is not None:
         env["POCL_DEVICES"] = pocl_devices
     p = subprocess.run([sys.executable, str(HERE), scenario, str(out), *args], env=env,
-                       capture_output=True, text=True, timeout=CHILD_TIMEOUT)  # fmt: skip
+                       capture_output=True, text=True, timeout=CHILD_TIMEOUT + 30)  # fmt: skip
     assert p.returncode == 0, f"child {scenario} failed:\n{p.stdout}\n{p.stderr}"
     facts = json.loads((out / "facts.json").read_text())
     with np.load(out / "images.npz") as z:
