@@ -132,3 +132,26 @@ def test_cs1230_scenefile_body(client: httpx.Client) -> None:
     r = client.post("/v1/render", json=course)
     assert r.status_code == 200, r.text
     assert r.headers["content-type"] == "image/png"
+
+
+def test_concurrent_renders_and_a_job(client: httpx.Client, server) -> None:
+    """More sync requests than render slots, different kernel variants, a job beside them:
+    every request is answered correctly."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from helpers import submit, variant, wait_job
+
+    job = submit(client, {"scene": variant(spec_scene(96, 64, max_depth=2), 301)})
+    scenes = [variant(spec_scene(40, 30, max_depth=1 + k % 3), 310 + k) for k in range(8)]
+
+    def one(scene: dict) -> bytes:
+        with server.client() as c:
+            r = c.post("/v1/render?format=exr32", json=scene, headers=NO_CACHE)
+            assert r.status_code == 200, r.text
+            return r.content
+
+    with ThreadPoolExecutor(6) as pool:
+        images = list(pool.map(one, scenes))
+    for data, scene in zip(images, scenes, strict=True):
+        compare_with_reference(data, "exr32", scene)
+    wait_job(client, job["id"])

@@ -84,6 +84,32 @@ def _prepare(state: Any, body: bytes) -> tuple[JobRequest, str, list[AcceptedSce
     return req, fmt, scenes, request_hash
 
 
+def _prepare_jobs(
+    state: Any, results: Any, body: bytes
+) -> tuple[JobRequest, str, list[NewJob], str]:
+    """Validate the body and build the jobs, done at once where the result is stored
+    (runs in the thread pool: validation and cache lookups touch CPU and disk)."""
+    req, fmt, scenes, request_hash = _prepare(state, body)
+    new = []
+    for sc in scenes:
+        job = NewJob(
+            scene_json=sc.canonical,
+            scene_hash=sc.digest,
+            width=sc.width,
+            height=sc.height,
+            format=fmt,
+            priority=req.priority,
+            name=req.name,
+        )
+        if state.settings.cache.enabled:
+            hit = results.find(sc.digest, fmt)
+            if hit is not None and hit.path.is_relative_to(results.results_dir):
+                job.cached_result = str(hit.path.relative_to(results.results_dir))
+                job.cached_stats = hit.stats
+        new.append(job)
+    return req, fmt, new, request_hash
+
+
 @router.post(
     "",
     status_code=202,
@@ -109,25 +135,8 @@ async def submit(
     """Accepted jobs are committed to SQLite before this answers 202. A scene whose
     result is already stored is done at once (``cache_hit: true``)."""
     body = await request.body()
-    req, fmt, scenes, request_hash = await run_in_threadpool(_prepare, state, body)
+    req, fmt, new, request_hash = await run_in_threadpool(_prepare_jobs, state, results, body)
     cache_on = state.settings.cache.enabled
-    new = []
-    for sc in scenes:
-        job = NewJob(
-            scene_json=sc.canonical,
-            scene_hash=sc.digest,
-            width=sc.width,
-            height=sc.height,
-            format=fmt,
-            priority=req.priority,
-            name=req.name,
-        )
-        if cache_on:
-            hit = results.find(sc.digest, fmt)
-            if hit is not None and hit.path.is_relative_to(results.results_dir):
-                job.cached_result = str(hit.path.relative_to(results.results_dir))
-                job.cached_stats = hit.stats
-        new.append(job)
     records, created = await run_in_threadpool(
         store.submit,
         new,
