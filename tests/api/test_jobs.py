@@ -11,6 +11,7 @@ from collections.abc import Iterator
 import httpx
 import numpy as np
 import pytest
+from conftest import Server
 from helpers import (
     compare_with_reference,
     decode,
@@ -208,7 +209,9 @@ def _read_events(client: httpx.Client, url: str, timeout: float = 60.0) -> list[
     return events
 
 
-def test_sse_progress_from_queued_to_done(client: httpx.Client, server, blocker: dict) -> None:
+def test_sse_progress_from_queued_to_done(
+    client: httpx.Client, server: Server, blocker: dict
+) -> None:
     scene = variant(spec_scene(160, 96), 61)  # 5 x 3 tiles of 32 px
     job = submit(client, {"scene": scene})
     got: list = []
@@ -243,7 +246,7 @@ def test_sse_of_a_finished_job_closes_at_once(client: httpx.Client) -> None:
     assert events[-1][1]["status"] == "done"
 
 
-def test_sse_of_a_canceled_job(client: httpx.Client, server, blocker: dict) -> None:
+def test_sse_of_a_canceled_job(client: httpx.Client, server: Server, blocker: dict) -> None:
     queued = submit(client, {"scene": variant(spec_scene(16, 16), 72)})
     got: list = []
     reader = threading.Thread(

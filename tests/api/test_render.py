@@ -3,10 +3,13 @@ format negotiation, the render headers, the result cache."""
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import httpx
 import numpy as np
 import pytest
-from helpers import compare_with_reference, decode, spec_scene
+from conftest import Server
+from helpers import compare_with_reference, decode, spec_scene, submit, variant, wait_job
 from tessera.imageio import MEDIA_TYPES
 
 FORMATS = ["png", "jpeg", "tiff", "exr", "exr32", "hdr"]
@@ -134,13 +137,9 @@ def test_cs1230_scenefile_body(client: httpx.Client) -> None:
     assert r.headers["content-type"] == "image/png"
 
 
-def test_concurrent_renders_and_a_job(client: httpx.Client, server) -> None:
+def test_concurrent_renders_and_a_job(client: httpx.Client, server: Server) -> None:
     """More sync requests than render slots, different kernel variants, a job beside them:
     every request is answered correctly."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    from helpers import submit, variant, wait_job
-
     job = submit(client, {"scene": variant(spec_scene(96, 64, max_depth=2), 301)})
     scenes = [variant(spec_scene(40, 30, max_depth=1 + k % 3), 310 + k) for k in range(8)]
 
