@@ -312,3 +312,37 @@ def test_kernel_rays_along_the_axis(cl_device, kind: str, capped: bool, seed: in
             bad.append(f"axis ray {i} o={o[i].tolist()} d={d[i].tolist()}: expected t in {ok} "
                        f"(apex or beyond), got {t[i]!r}")
     assert not bad, "\n".join(bad[:5])
+
+
+@stress_settings(20)
+@given(seed=seeds)
+def test_kernel_box_rays_in_slab_planes_give_no_nan(cl_device, seed: int) -> None:
+    """Rays parallel to a box face with the origin exactly in that face's plane make the
+    slab test compute 0 * inf = NaN; fmin/fmax must drop it (hit or miss per the oracle
+    where unambiguous, never NaN)."""
+    w = World("box", seed, max_stretch=1.0, scale_exp=0.0, offset_exp=0.0)
+    w.m = np.eye(4)
+    w.inv = np.eye(4)
+    w.stretch, w.kappa = 1.0, 1.0
+    w.centre = np.zeros(3)
+    w.eye = np.array([0.3, 0.4, 6.0])
+    cs = compile_scene(parse_scene(w.scene()))
+    lo, hi = np.asarray(w.p["min"]), np.asarray(w.p["max"])
+    o, d = [], []
+    rng = w.rng
+    for _ in range(32):
+        ax = int(rng.integers(0, 3))
+        start = rng.uniform(lo * 1.5, hi * 1.5)
+        start[ax] = lo[ax] if rng.integers(0, 2) else hi[ax]  # exactly in a slab plane
+        target = rng.uniform(lo * 1.5, hi * 1.5)
+        target[ax] = start[ax]  # parallel to the slab
+        o.append(start - (target - start) * 3)
+        d.append(target - start)
+    o, d = np.array(o), np.array(d)
+    keep = np.linalg.norm(d, axis=1) > 0
+    o, d = o[keep], d[keep] / np.linalg.norm(d[keep], axis=1)[:, None]
+    t, nrm = cl_device.probe_rays(cs, o, d)
+    assert not np.isnan(t).any(), "slab-plane ray gave t = NaN"
+    assert np.isfinite(nrm[np.isfinite(t)]).all()
+    bad = check_hits(w, o, d, t, RES_TOL, cs.scale, "kernel")
+    assert not bad, "\n".join(bad[:5])

@@ -12,7 +12,7 @@ import functools
 
 import numpy as np
 import pytest
-from stress_helpers import frac_off, sized, worst_pixels
+from stress_helpers import frac_off, sized, srgb8, worst_pixels
 from tessera.examples import load_example
 from tessera.reference import render_reference
 
@@ -73,3 +73,27 @@ def test_adaptive_refines_to_the_max_samples_reference(cl_engine) -> None:
     want = np.where(mask[..., None], _reference("showcase", 4, None), _reference("showcase", 1, None))
     f = frac_off(r.image, want)
     assert f <= BOUND, f"adaptive t=0: {f:.2%} of pixels off (bound {BOUND:.1%}): {worst_pixels(r.image, want)}"
+
+
+@pytest.mark.parametrize("name", ["thin", "far", "tiny", "huge", "showcase", "many"])
+def test_bvh_walk_equals_brute_force(cl_engine, name: str) -> None:
+    """The BVH changes the cost, never the image: its float32 boxes are rounded outward
+    (``nextafter``) so they contain the float64 bounds even for the 5e-4-thin sheets of
+    ``thin`` and the 1e-4-scaled ``tiny``."""
+    scene = sized(load_example(name), W, H)
+    a = cl_engine.render(scene, options={"use_bvh": True}).image
+    b = cl_engine.render(scene, options={"use_bvh": False}).image
+    diff = np.abs(a - b).max()
+    assert diff <= 1e-6, f"{name}: BVH vs brute force differ by {diff:g}: {worst_pixels(a, b)}"
+
+
+@pytest.mark.parametrize("name", ["glass_tir", "showcase", "bench", "thin"])
+def test_auto_weight_cutoff_is_invisible_in_8_bits(cl_engine, name: str) -> None:
+    """The "auto" cutoff drops only subtrees that cannot move the 8-bit result by more than
+    half a step: against no cutoff, no pixel moves by more than one 8-bit code."""
+    scene = sized(load_example(name), W, H)
+    a = cl_engine.render(scene).image
+    b = cl_engine.render(scene, options={"weight_cutoff": 0.0}).image
+    d = np.abs(np.round(srgb8(a) * 255) - np.round(srgb8(b) * 255)).max() if scene.image.encoding == "srgb" \
+        else np.abs(np.round(np.clip(a, 0, 1) * 255) - np.round(np.clip(b, 0, 1) * 255)).max()
+    assert d <= 1, f"{name}: auto cutoff moved a pixel by {d:g} 8-bit codes: {worst_pixels(a, b)}"
