@@ -5,10 +5,13 @@ shipped ``bench`` example by default, 1280x720) through the engine's scheduler o
 *device configuration*, at each tile size, ``--repeats`` times, and prints a table of
 medians:
 
-* **configurations**: one PoCL CPU device; two PoCL devices (``POCL_DEVICES="pthread
-  pthread"``: two devices that share PoCL's one thread pool); two sub-devices of the CPU
-  by device fission (``--devices 0/2``: half the compute units each). PoCL reads
-  ``POCL_DEVICES`` at platform start, so every configuration runs in its own child process.
+* **configurations**: one PoCL CPU device (``--devices 0``); two PoCL devices (``0,1``
+  under ``POCL_DEVICES="pthread pthread"``: two devices sharing PoCL's one thread pool);
+  two sub-devices of the CPU by device fission (``0/2``: half the compute units each).
+  PoCL reads ``POCL_DEVICES`` at platform start, so the measurements run in one child
+  process with it set, each configuration an engine of its own, and the runs are
+  interleaved (repeat, tile size, configuration): load from other work on the machine
+  falls on every configuration alike, not on whichever happened to run last.
 * **per run**: wall time (submit to the last tile landed), the process's CPU time over the
   same span (``time.process_time``: every thread, PoCL's workers included, so it stays
   honest when other work shares the machine), Mpixel/s and Mrays/s on wall time and
@@ -36,22 +39,22 @@ from pathlib import Path
 from typing import Any
 
 TILES = (16, 32, 64, 128, 256)
+POCL_DEVICES = "pthread pthread"  # the measuring process's PoCL devices: two CPU devices
 
 
 @dataclass(frozen=True)
 class DeviceConfig:
-    """A device configuration: the PoCL device list and the Tessera device spec."""
+    """A device configuration: a Tessera device spec and what it means."""
 
     name: str
-    pocl_devices: str | None  # POCL_DEVICES for the child (None: PoCL's default)
-    spec: str  # TESSERA_DEVICES / --devices
+    spec: str  # TESSERA_DEVICES / --devices, under the measuring process's POCL_DEVICES
     description: str
 
 
 CONFIGS: dict[str, DeviceConfig] = {
-    "one": DeviceConfig("one", None, "cpu", "1 PoCL CPU device"),
-    "two": DeviceConfig("two", "pthread pthread", "all", "2 PoCL devices (pthread x2, one pool)"),
-    "fission": DeviceConfig("fission", None, "0/2", "2 sub-devices of the CPU (fission)"),
+    "one": DeviceConfig("one", "0", "1 PoCL CPU device"),
+    "two": DeviceConfig("two", "0,1", "2 PoCL devices (pthread x2, one pool)"),
+    "fission": DeviceConfig("fission", "0/2", "2 sub-devices of the CPU (fission)"),
 }
 
 
@@ -75,94 +78,113 @@ def _load_scene(scene: str, width: int | None, height: int | None):
     return sc
 
 
-def measure(spec: str, scene: str = "bench", *, width: int | None = None,
+def _timed(engine, cs, tile: int) -> dict[str, float]:
+    """One scheduled render of ``cs`` at ``tile``: wall, CPU, busy and kernel seconds."""
+    from .schedule.scheduler import Frame
+
+    w0, c0 = time.perf_counter(), time.process_time()
+    h = engine.scheduler.submit(Frame(cs, cs.samples, tile_size=tile))
+    results = h.wait()
+    w1, c1 = time.perf_counter(), time.process_time()
+    return {
+        "wall": w1 - w0, "cpu": c1 - c0, "rays": h.rays,
+        "busy": sum(r.seconds for r in results), "kernel": h.kernel_seconds,
+        "tiles": len(results), **{f"dev:{d}": n for d, n in h.tiles_per_device.items()},
+    }  # fmt: skip
+
+
+def measure(specs: dict[str, str], scene: str = "bench", *, width: int | None = None,
             height: int | None = None, tiles: tuple[int, ...] = TILES, repeats: int = 5,
-            overhead: bool = True) -> dict[str, Any]:  # fmt: skip
-    """Render ``scene`` on the devices of ``spec`` in this process: per tile size, the
-    median wall/CPU time of ``repeats`` scheduled renders (after a warm-up), and with
-    ``overhead`` the scheduler's overhead at the default tile size."""
+            overhead: str | None = "one") -> dict[str, Any]:  # fmt: skip
+    """Render ``scene`` in this process on each configuration of ``specs`` (name -> device
+    spec), every tile size, ``repeats`` times, interleaved; per configuration and tile size
+    the medians. With ``overhead`` (a configuration name) also the scheduler's overhead on
+    that configuration's first device at the default tile size."""
     from .engine import DEFAULT_TILE, Engine
     from .schedule.scheduler import Frame
     from .schedule.tiles import split_tiles
 
-    engine = Engine(spec)
+    engines = {name: Engine(spec) for name, spec in specs.items()}
     try:
-        cs = engine.compile(_load_scene(scene, width, height))
-        for tile in tiles:  # build and compile every launch shape before timing
-            f = Frame(cs, cs.samples, tile_size=tile)
-            engine.scheduler.prepare(f)
-            engine.scheduler.submit(f).wait()
-        runs: dict[int, list[dict[str, float]]] = {t: [] for t in tiles}
+        first = next(iter(engines.values()))
+        cs = first.compile(_load_scene(scene, width, height))
+        for engine in engines.values():  # build and compile every launch shape before timing
+            for tile in (*tiles, DEFAULT_TILE):
+                f = Frame(cs, cs.samples, tile_size=tile)
+                engine.scheduler.prepare(f)
+                engine.scheduler.submit(f).wait()
+        runs: dict[tuple[str, int], list[dict[str, float]]] = {
+            (n, t): [] for n in engines for t in tiles
+        }
         bare: list[tuple[float, float]] = []
         sched: list[tuple[float, float, float]] = []
-        runner = engine.runners[0]
-        bp = runner.program(cs.features)
-        default_tiles = split_tiles(cs.width, cs.height, DEFAULT_TILE)
+        probe = engines.get(overhead) if overhead else None
+        if probe is not None:
+            runner = probe.runners[0]
+            bp = runner.program(cs.features)
+            default_tiles = split_tiles(cs.width, cs.height, DEFAULT_TILE)
         for _ in range(repeats):
             for tile in tiles:
-                w0, c0 = time.perf_counter(), time.process_time()
-                h = engine.scheduler.submit(Frame(cs, cs.samples, tile_size=tile))
-                results = h.wait()
-                w1, c1 = time.perf_counter(), time.process_time()
-                runs[tile].append({
-                    "wall": w1 - w0, "cpu": c1 - c0, "rays": h.rays,
-                    "busy": sum(r.seconds for r in results), "kernel": h.kernel_seconds,
-                    "tiles": len(results),
-                    **{f"dev:{d}": n for d, n in h.tiles_per_device.items()},
-                })  # fmt: skip
-            if overhead and len(engine.runners) == 1:
+                for name, engine in engines.items():
+                    runs[(name, tile)].append(_timed(engine, cs, tile))
+            if probe is not None:
                 # The same tiles through a bare loop, then through the scheduler.
                 w0, c0 = time.perf_counter(), time.process_time()
                 for t in default_tiles:
                     runner.render_tile(cs, t.x, t.y, t.w, t.h, DEFAULT_TILE, cs.samples, bp=bp)
                 runner.collect_launches()
                 bare.append((time.perf_counter() - w0, time.process_time() - c0))
-                w0, c0 = time.perf_counter(), time.process_time()
-                h = engine.scheduler.submit(Frame(cs, cs.samples, tile_size=DEFAULT_TILE))
-                results = h.wait()
-                wall = time.perf_counter() - w0
-                sched.append((wall, time.process_time() - c0, sum(r.seconds for r in results)))
+                r = _timed(probe, cs, DEFAULT_TILE)
+                sched.append((r["wall"], r["cpu"], r["busy"]))
         out: dict[str, Any] = {
-            "spec": spec, "devices": [d["label"] for d in engine.devices()],
             "scene": scene, "width": cs.width, "height": cs.height, "samples": cs.samples,
-            "repeats": repeats, "default_tile": DEFAULT_TILE, "tiles": {},
+            "repeats": repeats, "default_tile": DEFAULT_TILE, "configs": {},
         }  # fmt: skip
-        for tile, rs in runs.items():
-            keys = sorted({k for r in rs for k in r})
-            out["tiles"][str(tile)] = {k: _median([r.get(k, 0.0) for r in rs]) for k in keys}
-        if bare and sched:
+        for name, engine in engines.items():
+            c: dict[str, Any] = {"spec": specs[name], "tiles": {},
+                                 "devices": [d["label"] for d in engine.devices()]}  # fmt: skip
+            for tile in tiles:
+                rs = runs[(name, tile)]
+                keys = sorted({k for r in rs for k in r})
+                c["tiles"][str(tile)] = {k: _median([r.get(k, 0.0) for r in rs]) for k in keys}
+            out["configs"][name] = c
+        if bare and sched and overhead:
             bw, bc = _median([b[0] for b in bare]), _median([b[1] for b in bare])
             sw, sc = _median([s[0] for s in sched]), _median([s[1] for s in sched])
-            out["overhead"] = {
+            out["configs"][overhead]["overhead"] = {
                 "bare_wall": bw, "bare_cpu": bc, "sched_wall": sw, "sched_cpu": sc,
                 "gap_pct": 100 * _median([(s[0] - s[2]) / s[0] for s in sched]),
                 "wall_pct": 100 * (sw - bw) / bw, "cpu_pct": 100 * (sc - bc) / bc,
             }  # fmt: skip
         return out
     finally:
-        engine.close()
+        for engine in engines.values():
+            engine.close()
 
 
-def run_config(config: DeviceConfig, **kw: Any) -> dict[str, Any]:
-    """``measure`` in a child process with the configuration's ``POCL_DEVICES``."""
+def bench(configs: list[str] | None = None, *, pocl_devices: str = POCL_DEVICES,
+          **kw: Any) -> list[dict[str, Any]]:  # fmt: skip
+    """Measure the configurations (default: all of ``CONFIGS``) in one child process with
+    ``POCL_DEVICES=pocl_devices``; one result dict per configuration, in order."""
+    names = configs or list(CONFIGS)
     env = dict(os.environ)
-    env.pop("POCL_DEVICES", None)
-    if config.pocl_devices:
-        env["POCL_DEVICES"] = config.pocl_devices
-    request = json.dumps({"spec": config.spec, **kw, "tiles": list(kw.get("tiles", TILES))})
+    env["POCL_DEVICES"] = pocl_devices
+    env.pop("TESSERA_DEVICES", None)
+    request = json.dumps({"specs": {n: CONFIGS[n].spec for n in names}, **kw,
+                          "tiles": list(kw.get("tiles", TILES)),
+                          "overhead": "one" if "one" in names else None})  # fmt: skip
     p = subprocess.run([sys.executable, "-m", "tessera.bench_devices", "--child", request],
                        env=env, capture_output=True, text=True)  # fmt: skip
     if p.returncode != 0:
-        raise RuntimeError(f"{config.name}: child failed ({p.returncode}):\n{p.stderr[-4000:]}")
-    result = json.loads(p.stdout.strip().splitlines()[-1])
-    result["config"] = config.name
-    result["description"] = config.description
-    return result
-
-
-def bench(configs: list[str] | None = None, **kw: Any) -> list[dict[str, Any]]:
-    """Every configuration in turn (one child process each)."""
-    return [run_config(CONFIGS[name], **kw) for name in (configs or list(CONFIGS))]
+        raise RuntimeError(f"benchmark child failed ({p.returncode}):\n{p.stderr[-4000:]}")
+    data = json.loads(p.stdout.strip().splitlines()[-1])
+    results = []
+    for n in names:
+        r = {k: v for k, v in data.items() if k != "configs"}
+        r.update(data["configs"][n])
+        r["config"], r["description"] = n, CONFIGS[n].description
+        results.append(r)
+    return results
 
 
 def format_table(results: list[dict[str, Any]]) -> str:
@@ -174,8 +196,8 @@ def format_table(results: list[dict[str, Any]]) -> str:
     one = {t: v for t, v in r0["tiles"].items()} if r0["config"] == "one" else None
     lines = [
         f"scene {r0['scene']} {r0['width']}x{r0['height']}, {r0['samples']} spp; "
-        f"medians of {r0['repeats']} runs; wall = submit to last tile, cpu = process CPU "
-        "time (all threads)",
+        f"medians of {r0['repeats']} interleaved runs; wall = submit to last tile, cpu = "
+        "process CPU time (all threads)",
         "",
         f"{'configuration':<40} {'tile':>4} {'tiles':>5} {'wall ms':>8} {'cpu ms':>7} "
         f"{'Mpix/s':>7} {'Mray/s':>7} {'Mpix/cpu-s':>10} {'vs 1 (wall)':>11} "
@@ -220,6 +242,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="comma list of tile sizes (default 16,32,64,128,256)")  # fmt: skip
     p.add_argument("--configs", default=",".join(CONFIGS),
                    help=f"comma list of configurations: {', '.join(CONFIGS)}")  # fmt: skip
+    p.add_argument("--pocl-devices", default=POCL_DEVICES,
+                   help=f"POCL_DEVICES of the measuring process (default {POCL_DEVICES!r})")  # fmt: skip
     p.add_argument("--quick", action="store_true", help="640x360, 3 repeats")
     p.add_argument("--json", metavar="PATH", help="also write the results as JSON")
 
@@ -236,8 +260,8 @@ def main_args(args: argparse.Namespace) -> int:
     width, height, repeats = args.width, args.height, args.repeats
     if args.quick:
         width, height, repeats = width or 640, height or 360, min(repeats, 3)
-    results = bench(configs, scene=args.scene, width=width, height=height, tiles=tiles,
-                    repeats=repeats)  # fmt: skip
+    results = bench(configs, pocl_devices=args.pocl_devices, scene=args.scene, width=width,
+                    height=height, tiles=tiles, repeats=repeats)  # fmt: skip
     print(format_table(results))
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=1))
@@ -246,9 +270,9 @@ def main_args(args: argparse.Namespace) -> int:
 
 def _child(request: str) -> int:
     kw = json.loads(request)
-    spec = kw.pop("spec")
+    specs = kw.pop("specs")
     kw["tiles"] = tuple(kw["tiles"])
-    print(json.dumps(measure(spec, **kw)))
+    print(json.dumps(measure(specs, **kw)))
     return 0
 
 
