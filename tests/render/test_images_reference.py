@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import copy
 import json
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -222,6 +223,7 @@ def compare(name: str, image: np.ndarray, reference: np.ndarray, encoding: str, 
     (ARTIFACTS / "table.md").write_text(
         "| case | > 1/255 | bound | mean abs | bound | max | |\n|---|---|---|---|---|---|---|\n"
         + "\n".join(_table[k] for k in sorted(_table)) + "\n")
+    shutil.rmtree(ARTIFACTS / name, ignore_errors=True)  # a stale failure of an earlier run
     if res.frac > frac_bound or res.mae > mae_bound or bad.any():
         folder = save_failure(name, a, b)
         pytest.fail(
