@@ -104,7 +104,9 @@ def test_result_cache_hit_and_bypass(client: httpx.Client) -> None:
             break
     assert second.headers["x-cache"] == "hit"
     assert second.headers["x-scene-hash"] == first.headers["x-scene-hash"]
-    assert second.content == first.content
+    # (a miss while the first entry was being written may have stored its own copy: same
+    # pixels, its own render time in the metadata)
+    assert np.array_equal(decode(second.content, "png"), decode(first.content, "png"))
     assert second.headers["x-rays"] == first.headers["x-rays"]  # stats kept with the entry
     # another format of the same scene is another entry
     other = client.post("/v1/render?format=tiff", json=scene)
