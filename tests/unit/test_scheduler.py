@@ -381,3 +381,14 @@ def test_on_tile_may_cancel_through_the_scheduler(make) -> None:
     with pytest.raises(RenderCanceled):
         box["h"].wait(5)
     s.submit(Frame(scene(64, 64), 1, tile_size=32)).wait(5)
+
+
+def test_two_workers_per_device(make) -> None:
+    r0, r1 = FakeRunner(0, delay=0.001), FakeRunner(1, delay=0.001)
+    s = make([r0, r1], workers_per_device=2)
+    cs = scene(333, 201)
+    h = s.submit(Frame(cs, 1, tile_size=16))
+    h.wait(10)
+    assert np.array_equal(assemble(h, cs), expected(333, 201))
+    check_coverage([x.tile for x in h.results], 333, 201)
+    assert r0.counters.tiles + r1.counters.tiles == len(h.results)

@@ -52,6 +52,7 @@ log = logging.getLogger("tessera.schedule")
 
 WAIT_POLL_S = 0.02  # how often ``FrameHandle.wait`` looks at an external cancel event
 MAX_ATTEMPTS = 3  # devices one tile may fail on before its frame fails
+WORKERS_PER_DEVICE = 1  # worker threads (tiles in flight) per device
 
 
 @dataclass
@@ -311,10 +312,17 @@ class _FrameState:
 
 
 class LocalScheduler:
-    """Workers over local ``DeviceRunner``s pulling from one shared tile repository."""
+    """Workers over local ``DeviceRunner``s pulling from one shared tile repository.
+
+    ``workers_per_device`` threads pull for each device (``DeviceRunner`` keeps kernels and
+    output buffers per thread): with two, a device's next tile is enqueued while the host
+    reads back and lands the last one. One is the default: on a shared 2-core PoCL host the
+    gain did not stand out of the noise.
+    """
 
     def __init__(self, runners: list, *, policy: TilePolicy | None = None,
-                 max_attempts: int = MAX_ATTEMPTS) -> None:  # fmt: skip
+                 max_attempts: int = MAX_ATTEMPTS,
+                 workers_per_device: int = WORKERS_PER_DEVICE) -> None:  # fmt: skip
         self.runners = list(runners)
         self.policy = policy or TilePolicy()
         self.max_attempts = max_attempts
@@ -322,10 +330,12 @@ class LocalScheduler:
         self._cv = threading.Condition()
         self._seq = itertools.count()
         self._closed = False
+        self.workers_per_device = max(1, workers_per_device)
         self._threads = [
             threading.Thread(target=self._worker, args=(k, r), daemon=True,
-                             name=f"tessera-dev{r.info.index}")  # fmt: skip
+                             name=f"tessera-dev{r.info.index}.{j}")  # fmt: skip
             for k, r in enumerate(self.runners)
+            for j in range(self.workers_per_device)
         ]
         for t in self._threads:
             t.start()
