@@ -987,6 +987,21 @@ def markdown_report(report: dict[str, Any]) -> str:
             lines.append(f"| {t['target']} | {_f(t['value'])} {t['unit']} | "
                          f"{'≤' if t['lower_is_better'] else '≥'} {t['goal']} {t['unit']} | {met} |")
         lines.append("")
+    if report["scenes"]:
+        lines += ["## Summary: base settings per scene", "",
+                  "| scene | size | kernel ms | Mrays/s | exact >1/255 | exact max | truth FLIP "
+                  "| POV trace ms | Tessera/POV time | POV vs reference >1/255 |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
+        for name, s in report["scenes"].items():
+            b = s["points"][0]
+            pv = s.get("povray") or {}
+            ok = pv and "error" not in pv
+            lines.append(
+                f"| {name} | {s['width']}x{s['height']} | {_ms(b['kernel'])} | {_f(b['mrays_per_second'])} "
+                f"| {_f(b['exact']['frac_off'], '.3%')} | {_f(b['exact']['max_abs'])} | {_f(b['truth']['flip'], '.4f')} "
+                f"| {_ms(pv['trace']) if ok else '–'} | {_f(pv.get('tessera_over_povray')) if ok else '–'} "
+                f"| {_f(pv['vs_reference']['frac_off'], '.2%') if ok else '–'} |")
+        lines.append("")
     for name, s in report["scenes"].items():
         lines += [f"## {name} ({s['width']}x{s['height']}, truth {s['truth_samples']} spp, "
                   f"{s['encoding']})", ""]
