@@ -392,3 +392,22 @@ def test_two_workers_per_device(make) -> None:
     assert np.array_equal(assemble(h, cs), expected(333, 201))
     check_coverage([x.tile for x in h.results], 333, 201)
     assert r0.counters.tiles + r1.counters.tiles == len(h.results)
+
+
+@pytest.mark.parametrize("dies", ["cpu", "gpu"])
+def test_fault_with_mixed_tile_sizes_loses_no_tile(make, dies) -> None:
+    """The GPU's block goes back whole and the CPU cuts it; or the CPU's cut pieces are
+    left and the GPU renders them (at its own launch size)."""
+    cpu = FakeRunner(0, "cpu", delay=0.001, fault_after=6 if dies == "cpu" else None)
+    gpu = FakeRunner(1, "gpu", delay=0.002, fault_after=2 if dies == "gpu" else None)
+    s = make([cpu, gpu], policy=TilePolicy(base=32, gpu_min=128))
+    cs = scene(700, 450)
+    h = s.submit(Frame(cs, 1))
+    h.wait(10)
+    assert np.array_equal(assemble(h, cs), expected(700, 450))
+    check_coverage([x.tile for x in h.results], 700, 450)
+    assert h.requeued == 1 and h.results[-1].tiles_done == h.tiles_total
+    dead, alive = (cpu, gpu) if dies == "cpu" else (gpu, cpu)
+    assert not dead.healthy and alive.healthy
+    if dies == "cpu":
+        assert any(c[2] <= 32 and c[4] == 128 for c in gpu.calls)  # pieces on the GPU
