@@ -13,7 +13,10 @@ In-process and HTTP renders alternate, so drift (thermal, other load) hits both.
 
 Reported per size: the in-process render, the same plus PNG encoding, the HTTP request
 (render + PNG + transfer), and the overhead of HTTP over the in-process render in ms
-and % (with and without the PNG encoding counted as overhead).
+and % (with and without the PNG encoding counted as overhead). Two processes render on
+one machine, so the last two columns also give, per request, the server's own engine
+time (``X-Total-Seconds``) and what the request cost beyond it (validation, hashing,
+PNG, HTTP): the overhead without the noise of comparing two processes.
 """
 
 from __future__ import annotations
@@ -52,6 +55,7 @@ class Row:
     overhead_vs_png_ms: float
     overhead_vs_png_pct: float
     server_total_ms: float
+    beyond_engine_ms: float  # per request: HTTP wall - the server's own engine time
 
 
 def load_scene(name: str) -> dict:
@@ -147,6 +151,9 @@ def measure(url: str, scene: dict, n: int, token: str | None = None) -> Row:
         overhead_vs_png_ms=round(h - p, 3),
         overhead_vs_png_pct=round(100 * (h - p) / p, 2),
         server_total_ms=round(med(server_total) * 1e3, 3),
+        beyond_engine_ms=round(
+            med([w - e for w, e in zip(http, server_total, strict=True)]) * 1e3, 3
+        ),
     )
 
 
@@ -184,13 +191,13 @@ def main_args(args: argparse.Namespace) -> int:
     print(f"scene {args.scene}, median of {args.n}, ms")
     print(
         f"{'size':>10} {'in-proc':>9} {'+png':>9} {'HTTP':>9} {'overhead':>9} {'%':>7} "
-        f"{'vs +png':>9} {'%':>7}"
+        f"{'vs +png':>9} {'%':>7} {'srv eng':>9} {'HTTP-eng':>9}"
     )
     for r in rows:
         print(
             f"{r.size:>10} {r.inproc_ms:9.2f} {r.inproc_png_ms:9.2f} {r.http_ms:9.2f} "
             f"{r.overhead_ms:9.2f} {r.overhead_pct:6.1f}% {r.overhead_vs_png_ms:9.2f} "
-            f"{r.overhead_vs_png_pct:6.1f}%"
+            f"{r.overhead_vs_png_pct:6.1f}% {r.server_total_ms:9.2f} {r.beyond_engine_ms:9.2f}"
         )
     for r in rows:
         if r.size == "1280x720" and args.scene == "bench":
