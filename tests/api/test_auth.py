@@ -60,15 +60,17 @@ def test_every_endpoint_needs_a_valid_token(
     auth_server: Server, method: str, path: str, header: str | None
 ) -> None:
     headers = {"Authorization": header} if header else {}
-    r = httpx.request(method, auth_server.url + path, headers=headers, json=spec_scene(8, 8))
+    r = httpx.request(
+        method, auth_server.url + path, headers=headers, json=spec_scene(8, 8), timeout=60
+    )
     assert r.status_code == 401, (r.status_code, r.text)
     assert r.json()["error"]["code"] == "unauthorized"
     assert r.headers["www-authenticate"] == "Bearer"
 
 
 def test_health_needs_no_token(auth_server: Server) -> None:
-    assert httpx.get(auth_server.url + "/healthz").status_code == 200
-    assert httpx.get(auth_server.url + "/readyz").status_code == 200
+    assert httpx.get(auth_server.url + "/healthz", timeout=60).status_code == 200
+    assert httpx.get(auth_server.url + "/readyz", timeout=60).status_code == 200
 
 
 def test_a_token_sees_only_its_own_jobs(auth_server: Server) -> None:
