@@ -7,6 +7,7 @@ thread-safe), so kernels are fetched once per program and reused.
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections import OrderedDict
@@ -501,7 +502,8 @@ class DeviceRunner:
         gy = self.padded(size)
         out = self._output(max(w * h, 1))
         self._bind_scene(k, sb, 8)
-        for i, v in enumerate((x, y, w, h, samples), start=8):
+        # the kernel takes the grid edge n of the n x n sub-pixel grid
+        for i, v in enumerate((x, y, w, h, math.isqrt(samples)), start=8):
             k.set_arg(i, np.int32(v))
         k.set_arg(13, self._no_ids())
         k.set_arg(14, np.int32(0))  # tile mode
@@ -527,7 +529,7 @@ class DeviceRunner:
                             hostbuf=np.ascontiguousarray(ids, dtype=np.uint32))
         out = self._output(n)
         self._bind_scene(k, sb, 8)
-        for i, v in enumerate((0, 0, 0, 0, samples), start=8):
+        for i, v in enumerate((0, 0, 0, 0, math.isqrt(samples)), start=8):
             k.set_arg(i, np.int32(v))
         k.set_arg(13, ids_buf)
         k.set_arg(14, np.int32(n))  # list mode
