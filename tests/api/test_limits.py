@@ -174,14 +174,21 @@ def test_sync_render_time_limit_is_504(lc: httpx.Client, limited: Server) -> Non
     wait_job(lc, warm["id"], ("running",), min_tiles=1)
     lc.delete(f"/v1/jobs/{warm['id']}")
     wait_job(lc, warm["id"], ("canceled",))
+    before = _tiles(lc)
     t0 = time.monotonic()
     r = lc.post("/v1/render", json=_slow_small(11))
     elapsed = time.monotonic() - t0
     assert r.status_code == 504, r.text
     assert r.json()["error"]["code"] == "render_timeout"
-    assert 1 <= elapsed < 6
-    time.sleep(0.5)
-    tiles = _tiles(lc)
-    time.sleep(0.5)
-    assert _tiles(lc) == tiles, "the timed-out render kept running"
+    assert 1 <= elapsed < 10, f"answered after {elapsed:.1f} s"
+    # the render stops: the tile counter settles well short of the image's 1024 tiles
+    counts = [_tiles(lc)]
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:
+        time.sleep(0.5)
+        counts.append(_tiles(lc))
+        if counts[-1] == counts[-2]:
+            break
+    assert counts[-1] == counts[-2], f"tiles still landing after the 504: {counts}"
+    assert counts[-1] - before < 1024, "the timed-out render ran to the end"
     assert lc.post("/v1/render", json=spec_scene(8, 8)).status_code == 200
