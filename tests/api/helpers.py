@@ -172,3 +172,21 @@ def submit(client: httpx.Client, body: dict) -> dict:
     r = client.post("/v1/jobs", json=body)
     assert r.status_code == 202, r.text
     return r.json()["jobs"][0]
+
+
+def tiles_rendered(client: httpx.Client) -> int:
+    """Tiles every device has rendered so far (GET /v1/devices)."""
+    return sum(d["tiles"] for d in client.get("/v1/devices").json()["devices"])
+
+
+def settled_tiles(client: httpx.Client, timeout: float = 10.0, step: float = 0.5) -> int:
+    """Wait until no tile lands for ``step`` seconds (a tile already on a device may still
+    finish after a cancel); the count then. Fails if tiles keep landing for ``timeout``."""
+    counts = [tiles_rendered(client)]
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        time.sleep(step)
+        counts.append(tiles_rendered(client))
+        if counts[-1] == counts[-2]:
+            return counts[-1]
+    raise AssertionError(f"tiles still landing after {timeout} s: {counts}")

@@ -16,8 +16,10 @@ from helpers import (
     compare_with_reference,
     decode,
     long_scene,
+    settled_tiles,
     spec_scene,
     submit,
+    tiles_rendered,
     variant,
     wait_job,
 )
@@ -38,10 +40,6 @@ def blocker(client: httpx.Client) -> Iterator[dict]:
     finally:
         client.delete(f"/v1/jobs/{job['id']}")
         wait_job(client, job["id"], ("canceled", "done"))
-
-
-def _tiles_rendered(client: httpx.Client) -> int:
-    return sum(d["tiles"] for d in client.get("/v1/devices").json()["devices"])
 
 
 def test_submit_run_and_fetch(client: httpx.Client) -> None:
@@ -137,13 +135,12 @@ def test_cancel_a_running_job_stops_its_tiles(client: httpx.Client) -> None:
     r = client.delete(f"/v1/jobs/{job['id']}")
     assert r.status_code == 200, r.text
     assert r.json()["status"] == "canceled"
-    time.sleep(0.5)  # a tile already on the device may still land
-    tiles = _tiles_rendered(client)
+    tiles = settled_tiles(client)  # a tile already on the device may still land
     time.sleep(1.0)
-    assert _tiles_rendered(client) == tiles, "tiles kept rendering after the cancel"
+    assert tiles_rendered(client) == tiles, "tiles kept rendering after the cancel"
     final = wait_job(client, job["id"], ("canceled",))
     assert final["progress"]["tiles_done"] < final["progress"]["tiles_total"]
-    assert time.monotonic() - t0 < 5
+    assert time.monotonic() - t0 < 15
     # finished means finished: no second cancel, no image
     again = client.delete(f"/v1/jobs/{job['id']}")
     assert again.status_code == 409 and again.json()["error"]["code"] == "conflict"

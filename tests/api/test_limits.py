@@ -10,7 +10,7 @@ from collections.abc import Iterator
 import httpx
 import pytest
 from conftest import CLEAN_EXIT, Server, start_server
-from helpers import long_scene, spec_scene, submit, variant, wait_job
+from helpers import long_scene, settled_tiles, spec_scene, submit, tiles_rendered, variant, wait_job
 
 LIMITS = {
     "TESSERA_LIMITS__MAX_PIXELS": "1000000",
@@ -47,10 +47,6 @@ def _renders(client: httpx.Client) -> float:
     return total
 
 
-def _tiles(client: httpx.Client) -> int:
-    return sum(d["tiles"] for d in client.get("/v1/devices").json()["devices"])
-
-
 def _many_spheres(n: int) -> dict:
     s = spec_scene(16, 16)
     s["objects"] = [{"type": "sphere", "center": [i, 0, 0], "radius": 0.1} for i in range(n)]
@@ -78,7 +74,7 @@ OVER = {
 @pytest.mark.parametrize("what", list(OVER))
 def test_scene_over_a_limit_is_rejected_and_never_started(lc: httpx.Client, what: str) -> None:
     scene, path = OVER[what]
-    renders, tiles, jobs = _renders(lc), _tiles(lc), lc.get("/v1/jobs").json()["total"]
+    renders, tiles, jobs = _renders(lc), tiles_rendered(lc), lc.get("/v1/jobs").json()["total"]
     r = lc.post("/v1/render", json=scene)
     assert r.status_code == 422, r.text
     err = r.json()["error"]
@@ -87,7 +83,11 @@ def test_scene_over_a_limit_is_rejected_and_never_started(lc: httpx.Client, what
     r = lc.post("/v1/jobs", json={"scenes": [spec_scene(8, 8), scene]})
     assert r.status_code == 422 and r.json()["error"]["code"] == "limit_exceeded"
     assert f"scenes[1].{path}" in [e["path"] for e in r.json()["error"]["errors"]]
-    assert (_renders(lc), _tiles(lc), lc.get("/v1/jobs").json()["total"]) == (renders, tiles, jobs)
+    assert (_renders(lc), tiles_rendered(lc), lc.get("/v1/jobs").json()["total"]) == (
+        renders,
+        tiles,
+        jobs,
+    )
 
 
 def test_at_the_limits_is_fine(lc: httpx.Client) -> None:
@@ -174,7 +174,7 @@ def test_sync_render_time_limit_is_504(lc: httpx.Client, limited: Server) -> Non
     wait_job(lc, warm["id"], ("running",), min_tiles=1)
     lc.delete(f"/v1/jobs/{warm['id']}")
     wait_job(lc, warm["id"], ("canceled",))
-    before = _tiles(lc)
+    before = tiles_rendered(lc)
     t0 = time.monotonic()
     r = lc.post("/v1/render", json=_slow_small(11))
     elapsed = time.monotonic() - t0
@@ -182,13 +182,5 @@ def test_sync_render_time_limit_is_504(lc: httpx.Client, limited: Server) -> Non
     assert r.json()["error"]["code"] == "render_timeout"
     assert 1 <= elapsed < 10, f"answered after {elapsed:.1f} s"
     # the render stops: the tile counter settles well short of the image's 1024 tiles
-    counts = [_tiles(lc)]
-    deadline = time.monotonic() + 10
-    while time.monotonic() < deadline:
-        time.sleep(0.5)
-        counts.append(_tiles(lc))
-        if counts[-1] == counts[-2]:
-            break
-    assert counts[-1] == counts[-2], f"tiles still landing after the 504: {counts}"
-    assert counts[-1] - before < 1024, "the timed-out render ran to the end"
+    assert settled_tiles(lc) - before < 1024, "the timed-out render ran to the end"
     assert lc.post("/v1/render", json=spec_scene(8, 8)).status_code == 200
