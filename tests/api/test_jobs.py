@@ -4,9 +4,8 @@ submits, the result cache, cancellation (queued and running), partial images, SS
 from __future__ import annotations
 
 import json
-import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 import httpx
 import numpy as np
@@ -188,8 +187,15 @@ def test_partial_image_of_a_queued_job_is_black(client: httpx.Client, blocker: d
     client.delete(f"/v1/jobs/{queued['id']}")
 
 
-def _read_events(client: httpx.Client, url: str, timeout: float = 60.0) -> list[tuple[str, dict]]:
-    """Every SSE event of a stream until the server closes it."""
+def _read_events(
+    client: httpx.Client,
+    url: str,
+    timeout: float = 60.0,
+    after_first: Callable[[], object] | None = None,
+) -> list[tuple[str, dict]]:
+    """Every SSE event of a stream until the server closes it. ``after_first`` runs once
+    the first event arrived: the server subscribes the stream before it sends that one,
+    so nothing that ``after_first`` sets off can be missed."""
     events: list[tuple[str, dict]] = []
     name, data = None, []
     with client.stream("GET", url, timeout=timeout) as r:
@@ -203,6 +209,8 @@ def _read_events(client: httpx.Client, url: str, timeout: float = 60.0) -> list[
             elif line == "" and name is not None:
                 events.append((name, json.loads("\n".join(data))))
                 name, data = None, []
+                if len(events) == 1 and after_first is not None:
+                    after_first()
     return events
 
 
@@ -210,16 +218,13 @@ def test_sse_progress_from_queued_to_done(
     client: httpx.Client, server: Server, blocker: dict
 ) -> None:
     scene = variant(spec_scene(160, 96), 61)  # 5 x 3 tiles of 32 px
-    job = submit(client, {"scene": scene})
-    got: list = []
-    reader = threading.Thread(
-        target=lambda: got.extend(_read_events(server.client(), job["links"]["events"]))
-    )
-    reader.start()
-    time.sleep(0.5)  # the stream is open and the job still queued behind the blocker
-    client.delete(f"/v1/jobs/{blocker['id']}")
-    reader.join(60)
-    assert not reader.is_alive()
+    job = submit(client, {"scene": scene})  # queued behind the blocker
+    with server.client() as other:
+        got = _read_events(
+            other,
+            job["links"]["events"],
+            after_first=lambda: client.delete(f"/v1/jobs/{blocker['id']}"),
+        )
     names = [n for n, _ in got]
     assert names[0] == "status" and got[0][1]["status"] == "queued"
     assert names[-1] == "done" and got[-1][1]["status"] == "done"
@@ -245,15 +250,13 @@ def test_sse_of_a_finished_job_closes_at_once(client: httpx.Client) -> None:
 
 def test_sse_of_a_canceled_job(client: httpx.Client, server: Server, blocker: dict) -> None:
     queued = submit(client, {"scene": variant(spec_scene(16, 16), 72)})
-    got: list = []
-    reader = threading.Thread(
-        target=lambda: got.extend(_read_events(server.client(), queued["links"]["events"]))
-    )
-    reader.start()
-    time.sleep(0.3)
-    client.delete(f"/v1/jobs/{queued['id']}")
-    reader.join(20)
-    assert not reader.is_alive()
+    with server.client() as other:
+        got = _read_events(
+            other,
+            queued["links"]["events"],
+            after_first=lambda: client.delete(f"/v1/jobs/{queued['id']}"),
+        )
+    assert got[0][1]["status"] == "queued"
     assert got[-1][0] == "done" and got[-1][1]["status"] == "canceled"
 
 

@@ -3,6 +3,7 @@ format negotiation, the render headers, the result cache."""
 
 from __future__ import annotations
 
+import time
 from concurrent.futures import ThreadPoolExecutor
 
 import httpx
@@ -98,10 +99,11 @@ def test_result_cache_hit_and_bypass(client: httpx.Client) -> None:
     same = dict(reversed(list(scene.items())))
     same["version"] = 1
     same["image"] = {**scene["image"], "max_depth": 5}
-    for _ in range(50):  # the cache is written after the response: give it a moment
+    for _ in range(100):  # the cache is written after the response: give it a moment
         second = client.post("/v1/render", json=same)
         if second.headers["x-cache"] == "hit":
             break
+        time.sleep(0.05)
     assert second.headers["x-cache"] == "hit"
     assert second.headers["x-scene-hash"] == first.headers["x-scene-hash"]
     # (a miss while the first entry was being written may have stored its own copy: same
