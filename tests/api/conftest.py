@@ -63,6 +63,10 @@ def _die_with_parent() -> None:  # runs in the child between fork and exec
         pass
 
 
+class PortTaken(Exception):
+    """Someone bound the free port between our look and the server's bind."""
+
+
 @dataclass
 class Server:
     """A running ``tessera serve`` child process."""
@@ -95,6 +99,8 @@ class Server:
         last = "no answer"
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
+                if "address already in use" in self.log().lower():
+                    raise PortTaken(self.port)
                 pytest.fail(f"server exited with {self.proc.returncode}:\n{self.log()[-4000:]}")
             try:
                 r = httpx.get(self.url + "/readyz", timeout=2.0)
@@ -135,39 +141,47 @@ def start_server(
     args: list[str] | None = None,
     wait: bool = True,
 ) -> Server:
-    """Start ``python -m tessera.cli serve`` on a free port with ``data_dir``."""
+    """Start ``python -m tessera.cli serve`` on a free port with ``data_dir``
+    (a new port if another process took the first one meanwhile)."""
     data_dir.mkdir(parents=True, exist_ok=True)
-    port = free_port()
     full_env = {k: v for k, v in os.environ.items() if not k.startswith("TESSERA_")}
     full_env.update(BASE_ENV)
     full_env.update(env or {})
-    log_path = data_dir.parent / f"{data_dir.name}-server-{port}.log"
-    cmd = [
-        sys.executable,
-        "-m",
-        "tessera.cli",
-        "serve",
-        "--host",
-        "127.0.0.1",
-        "--port",
-        str(port),
-        "--data-dir",
-        str(data_dir),
-        *(args or []),
-    ]
-    with open(log_path, "ab") as log:
-        proc = subprocess.Popen(
-            cmd, env=full_env, stdout=log, stderr=subprocess.STDOUT, preexec_fn=_die_with_parent
-        )
-    server = Server(data_dir, port, full_env, proc, log_path)
-    _LIVE.append(server)
-    if wait:
+    for attempt in range(3):
+        port = free_port()
+        log_path = data_dir.parent / f"{data_dir.name}-server-{port}.log"
+        cmd = [
+            sys.executable,
+            "-m",
+            "tessera.cli",
+            "serve",
+            "--host",
+            "127.0.0.1",
+            "--port",
+            str(port),
+            "--data-dir",
+            str(data_dir),
+            *(args or []),
+        ]
+        with open(log_path, "ab") as log:
+            proc = subprocess.Popen(
+                cmd, env=full_env, stdout=log, stderr=subprocess.STDOUT, preexec_fn=_die_with_parent
+            )
+        server = Server(data_dir, port, full_env, proc, log_path)
+        _LIVE.append(server)
+        if not wait:
+            return server
         try:
             server.wait_ready()
+            return server
+        except PortTaken:
+            server.stop()
+            if attempt == 2:
+                raise
         except BaseException:
             server.stop()
             raise
-    return server
+    raise AssertionError("unreachable")
 
 
 @pytest.fixture(scope="session")
