@@ -133,6 +133,10 @@ class AppState:
         self.hub.close()
         if self._sync_pool is not None:
             self._sync_pool.shutdown(wait=False, cancel_futures=True)
+        if self._engine_thread is not None:
+            # an engine still opening must finish first, or it is never closed (and its
+            # device threads abort the interpreter at exit)
+            self._engine_thread.join(timeout=60.0)
         engine = self.engines.engine
         close = getattr(engine, "close", None)
         if callable(close):
