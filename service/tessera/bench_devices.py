@@ -17,9 +17,11 @@ medians:
   honest when other work shares the machine), Mpixel/s and Mrays/s on wall time and
   Mpixel per CPU-second, the tiles each device took.
 * **scheduler overhead** at the default tile size, on one device: the share of the wall
-  time the device was *not* inside a tile launch (picking, landing, callbacks, wake-ups),
-  and the scheduled render against a bare loop calling ``DeviceRunner.render_tile`` over
-  the same tiles (wall and CPU), interleaved run by run.
+  time the device was *not* inside a tile launch (picking, landing, callbacks, wake-ups);
+  the scheduled render against a bare loop calling ``DeviceRunner.render_tile`` over the
+  same tiles on a thread (wall and CPU, interleaved run by run: noisy on a loaded
+  machine); and the scheduler's own CPU per tile with a device that renders instantly,
+  as a share of the real render.
 
 Every number is a median over the repeats; a shared machine is noisy, so compare CPU-time
 columns where wall times disagree.
@@ -33,6 +35,7 @@ import os
 import statistics
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -76,6 +79,52 @@ def _load_scene(scene: str, width: int | None, height: int | None):
         data["image"].update({k: v for k, v in (("width", width), ("height", height)) if v})
         sc = parse_scene(data)
     return sc
+
+
+class _NullRunner:
+    """A device that renders instantly (zeros): what is left of a render is the scheduler's
+    own cost (pick, cut, land, count)."""
+
+    def __init__(self) -> None:
+        from types import SimpleNamespace
+
+        import numpy as np
+
+        from .device.runner import DeviceCounters, DeviceInfo
+
+        self.info = DeviceInfo(0, "null", "none", "cpu", 1, False)
+        self.healthy, self.error = True, None
+        self.counters = DeviceCounters()
+        self.programs = SimpleNamespace(hits=0, misses=0)
+        self._zeros = np.zeros((1024, 1024, 3), dtype=np.float32)
+
+    def program(self, features: Any) -> Any:
+        return None
+
+    def render_tile(self, cs: Any, x: int, y: int, w: int, h: int, tile_size: int,
+                    samples: int, bp: Any = None) -> tuple[Any, int]:  # fmt: skip
+        return self._zeros[:h, :w], w * h
+
+    def collect_launches(self) -> tuple[int, float]:
+        return 0, 0.0
+
+
+def scheduler_cost(cs: Any, tile: int, repeats: int = 5) -> dict[str, float]:
+    """Seconds of CPU and wall per tile that the scheduler itself spends on a frame of
+    ``cs`` at ``tile`` (a null device; medians of ``repeats`` frames)."""
+    from .schedule.scheduler import Frame, LocalScheduler
+
+    sched = LocalScheduler([_NullRunner()])
+    try:
+        walls, cpus = [], []
+        for _ in range(repeats):
+            w0, c0 = time.perf_counter(), time.process_time()
+            n = len(sched.submit(Frame(cs, cs.samples, tile_size=tile)).wait())
+            walls.append((time.perf_counter() - w0) / n)
+            cpus.append((time.process_time() - c0) / n)
+        return {"wall_per_tile": _median(walls), "cpu_per_tile": _median(cpus)}
+    finally:
+        sched.close()
 
 
 def _timed(engine, cs, tile: int) -> dict[str, float]:
@@ -128,11 +177,19 @@ def measure(specs: dict[str, str], scene: str = "bench", *, width: int | None = 
                 for name, engine in engines.items():
                     runs[(name, tile)].append(_timed(engine, cs, tile))
             if probe is not None:
-                # The same tiles through a bare loop, then through the scheduler.
+                # The same tiles through a bare loop on a thread of its own (as every device
+                # worker is: the main thread runs the same loop a few % faster here), then
+                # through the scheduler.
+                def loop() -> None:
+                    for t in default_tiles:
+                        runner.render_tile(cs, t.x, t.y, t.w, t.h, DEFAULT_TILE, cs.samples,
+                                           bp=bp)  # fmt: skip
+                    runner.collect_launches()
+
                 w0, c0 = time.perf_counter(), time.process_time()
-                for t in default_tiles:
-                    runner.render_tile(cs, t.x, t.y, t.w, t.h, DEFAULT_TILE, cs.samples, bp=bp)
-                runner.collect_launches()
+                th = threading.Thread(target=loop)
+                th.start()
+                th.join()
                 bare.append((time.perf_counter() - w0, time.process_time() - c0))
                 r = _timed(probe, cs, DEFAULT_TILE)
                 sched.append((r["wall"], r["cpu"], r["busy"]))
@@ -151,10 +208,14 @@ def measure(specs: dict[str, str], scene: str = "bench", *, width: int | None = 
         if bare and sched and overhead:
             bw, bc = _median([b[0] for b in bare]), _median([b[1] for b in bare])
             sw, sc = _median([s[0] for s in sched]), _median([s[1] for s in sched])
+            own = scheduler_cost(cs, DEFAULT_TILE, repeats)
+            n = len(default_tiles)
             out["configs"][overhead]["overhead"] = {
                 "bare_wall": bw, "bare_cpu": bc, "sched_wall": sw, "sched_cpu": sc,
                 "gap_pct": 100 * _median([(s[0] - s[2]) / s[0] for s in sched]),
                 "wall_pct": 100 * (sw - bw) / bw, "cpu_pct": 100 * (sc - bc) / bc,
+                "own_cpu_per_tile": own["cpu_per_tile"],
+                "own_pct": 100 * own["cpu_per_tile"] * n / sw,
             }  # fmt: skip
         return out
     finally:
@@ -224,10 +285,12 @@ def format_table(results: list[dict[str, Any]]) -> str:
         if o:
             lines.append(
                 f"scheduler overhead, {r['description']}, tile {r['default_tile']}: device idle "
-                f"between launches {o['gap_pct']:.2f}% of wall; scheduled vs bare render_tile "
+                f"between launches {o['gap_pct']:.2f}% of wall; scheduled vs a bare render_tile "
                 f"loop: wall {o['wall_pct']:+.2f}% ({1e3 * o['sched_wall']:.1f} vs "
                 f"{1e3 * o['bare_wall']:.1f} ms), cpu {o['cpu_pct']:+.2f}% "
-                f"({1e3 * o['sched_cpu']:.1f} vs {1e3 * o['bare_cpu']:.1f} ms)"
+                f"({1e3 * o['sched_cpu']:.1f} vs {1e3 * o['bare_cpu']:.1f} ms); the "
+                f"scheduler's own CPU (null device) {1e6 * o['own_cpu_per_tile']:.1f} us per "
+                f"tile = {o['own_pct']:.2f}% of the render"
             )
     return "\n".join(lines)
 
