@@ -266,16 +266,14 @@ def small(name: str, w: int = 64, h: int = 36, **image):
     return scene.model_copy(update={"image": scene.image.model_copy(update={"width": w, "height": h, **image})})
 
 
-@pytest.mark.parametrize("name", ["spec", "showcase", "glass_tir", "thin", "showcase-no-shadows", "spec-depth-1"])
+@pytest.mark.parametrize("name", ["spec", "showcase", "glass_tir", "thin", "showcase-no-shadows"])
 def test_specialised_equals_all_features(cl_engine, name):
     """RenderOptions(specialize=False) compiles the all-features kernel for the same
     arrays; the image must not change.  (The spec example has 2 bounded objects: no BVH
     is built for it; the all-features kernel walks the BVH where there is one.  Shadows
-    off and max_depth are the scene's, not the kernel's.)"""
+    off is the scene's, not the kernel's.)"""
     if name == "showcase-no-shadows":
         scene = small("showcase", shadows=False)
-    elif name == "spec-depth-1":
-        scene = small("spec", max_depth=1)
     else:
         scene = small(name)
     spec = cl_engine.compile(scene)

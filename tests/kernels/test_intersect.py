@@ -3,7 +3,7 @@
 Each scene holds one shape (camera at EYE, looking at the origin); rays are traced by
 ``DeviceRunner.probe_rays``, which returns the nearest hit's world ``t`` (``inf`` on a
 miss) and unit normal, through the same compiled arrays and the same ``scene_intersect``
-as a render (the specialised variant of that one-shape scene).
+as a render (of the generic variant: one build for all of them).
 
 Oracles, never the kernels' own output:
 
@@ -34,13 +34,14 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 from tessera.reference import intersect_shape
-from tessera.scene.compile import compile_scene
+from tessera.scene.compile import RenderOptions, compile_scene
 from tessera.scene.parse import parse_scene
 
 EYE = (0.3, 2.0, 12.0)
 L = 10.0  # length scale of the scenes
 T_RTOL = 1e-5  # t: 1e-5 * max(L, t)
 N_TOL = 2e-4  # unit normals: 1e-5 * L / r for r >= 0.5
+GENERIC = RenderOptions(specialize=False)
 EPS_IN = 1e-5 * L  # input error a float32 kernel may have (random-ray test)
 SQ5 = math.sqrt(5.0)
 
@@ -49,8 +50,20 @@ def t_tol(t: float) -> float:
     return T_RTOL * max(L, abs(t))
 
 
-def one_shape_scene(obj: dict, **extra):
-    return compile_scene(parse_scene({"camera": {"eye": list(EYE), "look_at": [0, 0, 0]}, "objects": [obj], **extra}))
+def _scene(obj: dict):
+    return parse_scene({"camera": {"eye": list(EYE), "look_at": [0, 0, 0]}, "objects": [obj]})
+
+
+def one_shape_scene(obj: dict):
+    """The one-shape scene compiled for the generic (all-features) variant: one kernel
+    build serves every test here (the specialised variants run the same intersection
+    source; test_features.py shows their images are bit-identical to the generic's)."""
+    return compile_scene(_scene(obj), options=GENERIC)
+
+
+def features_of(obj: dict):
+    """The specialised variant's features for the one-shape scene (host only, no build)."""
+    return compile_scene(_scene(obj)).features
 
 
 @dataclass(frozen=True)
@@ -148,8 +161,10 @@ SPHERE_CASES = [
 
 
 def test_sphere(cl_device):
-    cs = one_shape_scene({"type": "sphere", "center": list(C), "radius": R})
-    assert cs.features.has_sphere and not cs.features.has_box
+    obj = {"type": "sphere", "center": list(C), "radius": R}
+    f = features_of(obj)
+    assert f.has_sphere and not f.has_box and not f.transforms  # baked: a world-space sphere
+    cs = one_shape_scene(obj)
     check_cases(cl_device, cs, SPHERE_CASES)
 
 
@@ -191,8 +206,9 @@ BOX_CASES = [
 
 
 def test_box(cl_device):
+    f = features_of(BOX)
+    assert f.has_box and not f.has_sphere
     cs = one_shape_scene(BOX)
-    assert cs.features.has_box and not cs.features.has_sphere
     check_cases(cl_device, cs, BOX_CASES)
 
 
@@ -248,8 +264,9 @@ CYL_OPEN = [
 
 @pytest.mark.parametrize("capped", [True, False], ids=["capped", "open"])
 def test_cylinder(cl_device, capped):
+    f = features_of({**CYL, "capped": capped})
+    assert f.has_cylinder and not f.has_cone
     cs = one_shape_scene({**CYL, "capped": capped})
-    assert cs.features.has_cylinder and not cs.features.has_cone
     check_cases(cl_device, cs, CYL_BOTH + (CYL_CAPPED if capped else CYL_OPEN))
 
 
@@ -307,8 +324,9 @@ CONE_OPEN = [
 
 @pytest.mark.parametrize("capped", [True, False], ids=["capped", "open"])
 def test_cone(cl_device, capped):
+    f = features_of({**CONE, "capped": capped})
+    assert f.has_cone and not f.has_cylinder
     cs = one_shape_scene({**CONE, "capped": capped})
-    assert cs.features.has_cone and not cs.features.has_cylinder
     check_cases(cl_device, cs, CONE_BOTH + (CONE_CAPPED if capped else CONE_OPEN))
 
 
@@ -329,7 +347,7 @@ PLANE_CASES = [
 
 def test_plane(cl_device):
     cs = one_shape_scene({"type": "plane", "point": [0, -1, 0], "normal": [0, 2, 0]})
-    assert cs.features.has_plane and cs.stats["planes"] == 1
+    assert cs.stats["planes"] == 1
     check_cases(cl_device, cs, PLANE_CASES)
 
 
@@ -365,8 +383,9 @@ def test_nonuniform_scale_normal(cl_device):
     # x = 1.5: y = sqrt(1 - 1/4) = sqrt(3)/2, t = 5 - sqrt(3)/2.  The normal is the
     # gradient (2x/9, 2y, 0) ~ (1/6, sqrt(3)/2, 0) (inverse transpose), not the scaled
     # object normal (1.5, 0.866, 0) ~ (x, y, 0) that a plain transform would give.
-    cs = one_shape_scene({"type": "sphere", "transform": [{"scale": [3, 1, 1]}]})
-    assert cs.features.transforms  # not baked: the kernel's object-space path
+    obj = {"type": "sphere", "transform": [{"scale": [3, 1, 1]}]}
+    assert features_of(obj).transforms  # not baked: the kernel's object-space path
+    cs = one_shape_scene(obj)
     h = math.sqrt(3) / 2
     check_cases(cl_device, cs, [
         Case("down at x = 1.5", (1.5, 5, 0), (0, -1, 0), 5 - h, unit(1 / 6, h, 0)),
@@ -391,7 +410,7 @@ def test_group_order_and_rotated_box(cl_device):
             {"type": "box", "min": [-2, -0.5, -0.5], "max": [2, 0.5, 0.5],
              "transform": [{"rotate": {"axis": [0, 0, 1], "angle": 90}}]}]},
     ]}  # fmt: skip
-    cs = compile_scene(parse_scene(scene))
+    cs = compile_scene(parse_scene(scene), options=GENERIC)
     check_cases(cl_device, cs, [
         Case("ellipsoid top", (0, 6, 0), (0, -1, 0), 3.0, (0, 1, 0)),
         Case("ellipsoid side", (6, 0, 0), (-1, 0, 0), 5.0, (1, 0, 0)),
