@@ -35,7 +35,7 @@ def test_wheel_contents_and_installed_kernels(tmp_path: Path) -> None:
         "import tessera, tessera.device.program as p, tessera.examples as ex;"
         "print(tessera.__file__);"
         "src = p.kernel_source();"
-        "assert '__kernel void render_tile' in src;"
+        "assert '__kernel void render(' in src;"
         "ex.load_example('showcase')"
     )
     out = subprocess.run(

@@ -15,6 +15,7 @@ compiling it (about 20 ms instead of seconds).
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 import threading
@@ -98,8 +99,21 @@ def packet_width(device) -> int:
     return 16 if w >= 16 else 8
 
 
+_source_digest: bytes | None = None
+
+
+def _source_hash() -> bytes:
+    """sha256 of the assembled source, computed once per process."""
+    global _source_digest
+    if _source_digest is None:
+        _source_digest = hashlib.sha256(kernel_source().encode()).digest()
+    return _source_digest
+
+
+@functools.lru_cache(maxsize=1024)
 def variant_key(features: KernelFeatures, device_id: str, packet: int = 8) -> str:
-    h = hashlib.sha256(kernel_source().encode())
+    """Cache key of a variant: the full source, the options and the device."""
+    h = hashlib.sha256(_source_hash())
     h.update(" ".join(build_options(features, packet)).encode())
     h.update(device_id.encode())
     return h.hexdigest()[:24]

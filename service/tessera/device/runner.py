@@ -565,9 +565,10 @@ class DeviceRunner:
         out = cl.Buffer(self.context, mf.WRITE_ONLY, size=max(n, 1) * 16)
         k.set_args(*sb.args(), ob, db, np.int32(n), out)
         packets = (n + self.programs.packet - 1) // self.programs.packet
-        cl.enqueue_nd_range_kernel(self.queue, k, (self.padded(max(packets, 1)),), (LOCAL,))
+        self.launch(k, (self.padded(max(packets, 1)),), (LOCAL,))
         res = np.empty((max(n, 1), 4), dtype=np.float32)
         cl.enqueue_copy(self.queue, res, out, is_blocking=True)
+        self.collect_launches()
         res = res[:n].astype(np.float64)
         t = np.where(res[:, 0] >= np.finfo(np.float32).max, np.inf, res[:, 0] * cs.scale)
         return t, res[:, 1:4]
@@ -582,9 +583,10 @@ class DeviceRunner:
         k = self._kernel(bp, "layout_probe")
         out = cl.Buffer(self.context, cl.mem_flags.WRITE_ONLY, size=4 * len(L.PROBE))
         k.set_args(out)
-        cl.enqueue_nd_range_kernel(self.queue, k, (1,), None)
+        self.launch(k, (1,), None)
         res = np.empty(len(L.PROBE), dtype=np.uint32)
         cl.enqueue_copy(self.queue, res, out, is_blocking=True)
+        self.collect_launches()
         return res
 
     def _maybe_fault(self) -> None:
