@@ -34,14 +34,13 @@ def test_linear_encoding_and_odd_sizes(client: httpx.Client) -> None:
     compare_with_reference(r.content, "png", scene)
 
 
-def test_supersampled_render_reports_its_samples(client: httpx.Client) -> None:
-    # (supersampled images against the reference are the renderer tests' business)
+def test_supersampled_render_matches_the_reference(client: httpx.Client) -> None:
     scene = spec_scene(48, 32, samples=4)
     r = client.post("/v1/render?format=exr32", json=scene, headers=NO_CACHE)
     assert r.status_code == 200, r.text
     assert r.headers["x-samples"] == "4"
     assert int(r.headers["x-rays"]) >= 48 * 32 * 4
-    assert decode(r.content, "exr32").shape == (32, 48, 3)
+    compare_with_reference(r.content, "exr32", scene)
 
 
 @pytest.mark.parametrize(
