@@ -137,8 +137,9 @@ CASES = {
     # The spec's own example.  Measured: 0.000%, 3.7e-8.
     "spec": Case(lambda: example("spec"), 0.0005, 2e-5),
     # A flat box, a wire thinner than a pixel, a plane at a grazing angle.
-    # Measured: 0.15%, 1.2e-4 (the wire's column).
-    "thin": Case(lambda: example("thin"), 0.005, 4e-4),
+    # Measured: 0.000%, 1.9e-6 (0.15%, 1.2e-4 in the wire's column before the kernels'
+    # quadrics were solved from the ray's closest approach, cb8211f).
+    "thin": Case(lambda: example("thin"), 0.0005, 2e-5),
     # ~400 objects: the BVH path.  Measured: 0.026%, 4.6e-5.
     "many": Case(lambda: example("many", edit=_lift_ground), 0.001, 1.5e-4),
     # The showcase moved 1e5 away from the origin: camera-relative precision.
@@ -152,9 +153,8 @@ CASES = {
     # Spot lights (hard and soft edge), attenuation, textures, nested non-uniform scale.
     "spots": Case(_spots, 0.0005, 2e-5),
     # Supersampling: 4 and 9 samples per pixel on the spec's grid ((i + 0.5) / n) at
-    # 128 x 96 (one pixel = 0.008%).  Measured with the kernel's grid edge set to
-    # sqrt(samples) (see the bug in the report: it traces samples^2): 0.033% (4 pixels),
-    # 1.0e-5 and 0.057% (7 pixels), 7.7e-6.
+    # 128 x 96 (one pixel = 0.008%).  Measured: 0.024% (3 pixels), 3.5e-6 and 0.049%
+    # (6 pixels), 7.1e-6.  (Before cb8211f the kernel traced samples^2 per pixel: 9.9%.)
     "showcase-4spp": Case(lambda: example("showcase", 128, 96, samples=4), 0.0015, 3e-5),
     "showcase-9spp": Case(lambda: example("showcase", 128, 96, samples=9), 0.0015, 3e-5),
 }
@@ -289,9 +289,9 @@ def test_adaptive_matches_reference(cl_engine, cl_device, base_samples, max_samp
     spec's rule (a neighbour differs by more than the threshold), computed here from the
     reference's own base image; borderline pixels, where float32 and float64 fall on
     different sides of the threshold, are few and count against the usual bound.
-    Measured (grid edge sqrt(samples), as for the supersampling cases): 24% of the pixels
-    refined, exactly the rule's count; 0.057% / 0.049% / 0.049% of pixels > 1/255, mean
-    abs 7.8e-6 / 7.6e-6 / 7.3e-6.  Bounds 0.15% and 3e-5."""
+    Measured: 24% of the pixels refined, exactly the rule's count; 0.049% / 0.024% /
+    0.024% of pixels > 1/255 for (1, 9) / (1, 16) / (4, 16), mean abs 7.2e-6 / 4.1e-6 /
+    3.8e-6.  Bounds 0.15% and 3e-5."""
     threshold = 0.05
     name = f"adaptive-{base_samples}-{max_samples}"
     scene = parse_scene(example("showcase", 128, 96, samples=base_samples,
