@@ -35,16 +35,16 @@ def spec_scene(width: int = 64, height: int = 48, **image: Any) -> dict:
 
 
 def long_scene(k: int = 0) -> dict:
-    """A scene that renders for many seconds on two CPU cores (920 tiles of 32 px);
-    tests that use it cancel it. ``k`` changes only the background (another hash)."""
-    scene = spec_scene(1280, 720, samples=16)
+    """A scene that renders for many seconds on two CPU cores (2040 tiles of 32 px, 64
+    samples); tests that use it cancel it. ``k`` changes only the background (another hash)."""
+    scene = spec_scene(1920, 1080, samples=64)
     scene["image"]["background"] = [0.0, 0.0, 0.001 * k]
     return scene
 
 
 def medium_scene(k: int = 0) -> dict:
-    """A scene that renders for a couple of seconds (2040 tiles of 32 px)."""
-    scene = spec_scene(1920, 1080, samples=4)
+    """A scene that renders for a couple of seconds (2040 tiles of 32 px, 16 samples)."""
+    scene = spec_scene(1920, 1080, samples=16)
     scene["image"]["background"] = [0.0, 0.001 * k, 0.0]
     return scene
 

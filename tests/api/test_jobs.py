@@ -170,9 +170,9 @@ def test_partial_image_while_running(client: httpx.Client, blocker: dict) -> Non
     assert r.status_code == 200, r.text
     assert r.headers["x-partial"] == "1" and r.headers["x-job-status"] == "running"
     done, total = int(r.headers["x-tiles-done"]), int(r.headers["x-tiles-total"])
-    assert 20 <= done < total == 920
+    assert 20 <= done < total == 2040
     img = decode(r.content, "png")
-    assert img.shape == (720, 1280, 3)
+    assert img.shape == (1080, 1920, 3)
     lit = (img.max(axis=2) > 0).mean()  # rendered tiles show the scene, the rest is black
     assert 0 < lit < 1
     exr = client.get(url, params={"partial": 1, "format": "exr"})

@@ -13,7 +13,7 @@ from conftest import CLEAN_EXIT, Server, start_server
 from helpers import long_scene, settled_tiles, spec_scene, submit, tiles_rendered, variant, wait_job
 
 LIMITS = {
-    "TESSERA_LIMITS__MAX_PIXELS": "1000000",
+    "TESSERA_LIMITS__MAX_PIXELS": "4000000",
     "TESSERA_LIMITS__MAX_OBJECTS": "20",
     "TESSERA_LIMITS__MAX_DEPTH_X_SAMPLES": "16",
     "TESSERA_LIMITS__MAX_BODY_BYTES": "65536",
@@ -60,7 +60,7 @@ def _nested(n: int) -> dict:
 
 
 OVER = {
-    "pixels": (spec_scene(1001, 1000), "image"),
+    "pixels": (spec_scene(2001, 2000), "image"),
     "objects": (_many_spheres(21), "objects"),
     "objects in groups": (_nested(21), "objects"),  # the group and its children count
     "depth x samples": (spec_scene(8, 8, samples=4, max_depth=5), "image.max_depth"),
@@ -129,10 +129,10 @@ def test_batch_over_the_limit(lc: httpx.Client) -> None:
 
 
 def _slow_small(k: int) -> dict:
-    """Within this server's limits and still many seconds long: 1000 x 1000, 16 samples,
+    """Within this server's limits and still many seconds long: 2000 x 2000, 16 samples,
     depth 1 (the tests that use it cancel it or let it time out)."""
     s = variant(long_scene(), k)
-    s["image"].update(width=1000, height=1000, samples=16, max_depth=1)
+    s["image"].update(width=2000, height=2000, samples=16, max_depth=1)
     return s
 
 
@@ -181,6 +181,6 @@ def test_sync_render_time_limit_is_504(lc: httpx.Client, limited: Server) -> Non
     assert r.status_code == 504, r.text
     assert r.json()["error"]["code"] == "render_timeout"
     assert 1 <= elapsed < 10, f"answered after {elapsed:.1f} s"
-    # the render stops: the tile counter settles well short of the image's 1024 tiles
-    assert settled_tiles(lc) - before < 1024, "the timed-out render ran to the end"
+    # the render stops: the tile counter settles well short of the image's 3969 tiles
+    assert settled_tiles(lc) - before < 3969, "the timed-out render ran to the end"
     assert lc.post("/v1/render", json=spec_scene(8, 8)).status_code == 200
