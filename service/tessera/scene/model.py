@@ -31,6 +31,7 @@ from pydantic import (
 )
 
 SINGULAR_TOLERANCE = 1e-12
+_IDENTITY = np.eye(4)
 PARALLEL_TOLERANCE = 1e-9
 MAX_SAMPLES = 256
 
@@ -417,26 +418,32 @@ class Scene(_Strict):
             if isinstance(mat, str):
                 if mat not in self.materials:
                     errors.append(f"{path}.material: unknown material {mat!r} (not a key of materials)")
-                    return
-                mat = self.materials[mat]
+                return  # a named material's own fields are checked once, under materials
             if isinstance(mat, Material) and mat.texture is not None:
                 if mat.texture.image not in self.textures:
                     errors.append(
                         f"{path}.material.texture.image: unknown texture {mat.texture.image!r}"
                     )
 
-        def walk(objs: list, prefix: str) -> None:
+        def walk(objs: list, prefix: str, parent: np.ndarray) -> None:
             for i, o in enumerate(objs):
                 p = f"{prefix}[{i}]"
+                m = parent @ compose(o.transform) if o.transform else parent
+                if o.transform and parent is not _IDENTITY:
+                    # Each operation was fine on its own; the composition may not be.
+                    try:
+                        check_invertible(m)
+                    except ValueError as e:
+                        errors.append(f"{p}.transform: composed with its groups' transforms, {e}")
                 if isinstance(o, Group):
-                    walk(o.children, f"{p}.children")
+                    walk(o.children, f"{p}.children", m)
                 else:
                     check_material(o.material, p)
 
         for name, m in self.materials.items():
             if m.texture is not None and m.texture.image not in self.textures:
                 errors.append(f"materials.{name}.texture.image: unknown texture {m.texture.image!r}")
-        walk(self.objects, "objects")
+        walk(self.objects, "objects", _IDENTITY)
         if errors:
             raise SceneReferenceError(errors)
         return self

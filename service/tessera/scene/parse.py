@@ -62,14 +62,20 @@ def errors_from_validation(exc: ValidationError, prefix: str = "") -> list[Field
     return out
 
 
-def _reject_constant(name: str) -> float:
-    raise ValueError(f"{name} is not a finite number")
+class NonFinite(float):
+    """A NaN/Infinity literal read from JSON, kept so its path can be named."""
+
+    def __new__(cls, literal: str) -> NonFinite:
+        obj = super().__new__(cls, float(literal.replace("Infinity", "inf")))
+        obj.literal = literal
+        return obj
 
 
 def loads_json(text: str | bytes) -> Any:
-    """Parse JSON, rejecting NaN/Infinity literals, with a clear error on bad syntax."""
+    """Parse JSON with a clear error on bad syntax. NaN/Infinity literals (which Python's
+    json accepts) come back as :class:`NonFinite` so validation names their path."""
     try:
-        return json.loads(text, parse_constant=_reject_constant)
+        return json.loads(text, parse_constant=NonFinite)
     except ValueError as e:  # JSONDecodeError is a ValueError
         raise SceneError([FieldError("", f"malformed JSON: {e}")]) from None
 
@@ -92,7 +98,8 @@ def parse_scene(data: Any) -> Scene:
 def _check_finite(value: Any, path: str) -> None:
     """Python's json accepts NaN; dicts built in code may carry inf: reject both by path."""
     if isinstance(value, float) and not math.isfinite(value):
-        raise SceneError([FieldError(path, "must be a finite number (NaN and Infinity are rejected)")])
+        literal = getattr(value, "literal", repr(value))
+        raise SceneError([FieldError(path, f"must be a finite number ({literal} is rejected)")])
     if isinstance(value, dict):
         for k, v in value.items():
             _check_finite(v, f"{path}.{k}" if path else str(k))
