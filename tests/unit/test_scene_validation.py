@@ -106,7 +106,7 @@ CASES = [
     ("up parallel", _set("camera.up", [0, 0, -3]), "camera", "parallel"),
     ("up zero", _set("camera.up", [0, 0, 0]), "camera", "non-zero"),
     ("eye too short", _set("camera.eye", [0, 1]), "camera.eye[2]", "required"),
-    ("eye not a vector", _set("camera.eye", "0,1,6"), "camera.eye", "tuple"),
+    ("eye not a vector", _set("camera.eye", "0,1,6"), "camera.eye", "array"),  # JSON-mode wording (strict validation)
     # ------------------------------------------------------------------ image
     ("width 0", _set("image.width", 0), "image.width", "greater than or equal to 1"),
     ("width 16385", _set("image.width", 16385), "image.width", "less than or equal to 16384"),
@@ -294,3 +294,14 @@ def test_composed_transform_near_singular():
     errs = errors_of(data)
     assert any(e.path.startswith("objects[5].children[0]") and "singular" in e.message for e in errs), \
         [str(e) for e in errs]
+
+
+@pytest.mark.parametrize(
+    ("value", "rule"),
+    [("640", "valid integer"), (True, "valid integer"), (640.5, "valid integer"), ([640], "valid integer")],
+)
+def test_numbers_are_strict(value, rule):
+    """A string, a boolean or a fraction is not an integer (no silent coercion)."""
+    errs = errors_of(broken(_set("image.width", value)))
+    assert [e.path for e in errs] == ["image.width"], [str(e) for e in errs]
+    assert rule in errs[0].message.lower()

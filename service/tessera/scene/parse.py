@@ -90,7 +90,12 @@ def parse_scene(data: Any) -> Scene:
         raise SceneError([FieldError("", "a scene must be a JSON object")])
     _check_finite(data, "")
     try:
-        return Scene.model_validate(data)
+        # Strict JSON-mode validation: "640" or true is not a number, 1.5 not an integer.
+        return Scene.model_validate_json(json.dumps(data), strict=True)
+    except (TypeError, ValueError) as e:
+        if isinstance(e, ValidationError):
+            raise SceneError(errors_from_validation(e)) from None
+        raise SceneError([FieldError("", f"not JSON data: {e}")]) from None
     except ValidationError as e:
         raise SceneError(errors_from_validation(e)) from None
 
