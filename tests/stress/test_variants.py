@@ -3,7 +3,10 @@ sample pattern: samples 1/4/9/16, adaptive refinement, max depth, the ray-weight
 "auto" vs 0, float vs double kernels, tile sizes, the all-features kernel, BVH on and off.
 
 The bench (``tessera bench``) reports these as its *exact* errors; this test bounds them:
-at most ``BOUND`` of the pixels off by more than 1/255 (8-bit sRGB) per scene and setting.
+at most ``BOUND`` of the pixels off by more than 1/255 (8-bit sRGB) per scene and setting,
+1 % for ``glass_tir``: its stripes lie on the floor and the glass slab on the stripes with
+coplanar faces (exact ties between two surfaces, seen through glass: either answer is
+right, and which one a renderer picks is rounding).
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from tessera.reference import render_reference
 
 W, H = 64, 36
 BOUND = 0.005
+BOUNDS = {"glass_tir": 0.01}  # coplanar contact faces: see the module doc
 SCENES = ("spec", "bench", "showcase", "thin", "glass_tir")
 
 VARIANTS: dict[str, tuple[dict, dict]] = {  # name: (RenderOptions fields, render kwargs)
@@ -56,8 +60,9 @@ def test_setting_matches_the_reference(cl_engine, name: str, variant: str) -> No
     ref = _reference(name, samples, opts.get("max_depth"))
     f = frac_off(img, ref)
     per_px = r.stats.rays / (W * H)
-    assert f <= BOUND, (f"{name} at {W}x{H}, {variant}: {f:.2%} of pixels off by > 1/255 from the "
-                        f"reference at {samples} spp (bound {BOUND:.1%}); {per_px:.1f} rays/pixel; "
+    bound = BOUNDS.get(name, BOUND)
+    assert f <= bound, (f"{name} at {W}x{H}, {variant}: {f:.2%} of pixels off by > 1/255 from the "
+                        f"reference at {samples} spp (bound {bound:.1%}); {per_px:.1f} rays/pixel; "
                         f"worst: {worst_pixels(img, ref)}")
 
 
