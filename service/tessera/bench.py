@@ -287,8 +287,10 @@ def flip_error(test: np.ndarray, reference: np.ndarray) -> tuple[float, np.ndarr
     return float(mean), fmap
 
 
-def pareto_front(points: Sequence[tuple[float, float]]) -> list[int]:
-    """Indices of the points not dominated in (time, error), both minimised, by time."""
+def pareto_front(points: Sequence[tuple[float, float]], rtol: float = 0.005) -> list[int]:
+    """Indices of the points not dominated in (time, error), both minimised, by time; a
+    slower point joins the front only if it lowers the error by more than ``rtol``
+    (relative), so timing noise between equal-error settings does not zigzag the front."""
     order = sorted(range(len(points)), key=lambda i: (points[i][0], points[i][1]))
     front: list[int] = []
     best = math.inf
@@ -296,7 +298,7 @@ def pareto_front(points: Sequence[tuple[float, float]]) -> list[int]:
         t, e = points[i]
         if not (math.isfinite(t) and math.isfinite(e)):
             continue
-        if e < best:
+        if e < best * (1.0 - rtol) or not front:
             front.append(i)
             best = e
     return front
@@ -1075,8 +1077,9 @@ def plot_time_vs_error(report: dict[str, Any], path: Path) -> None:
                                 textcoords="offset points")
             ax.set_xscale("log")
             ax.set_yscale("log")
-            ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
-            ax.yaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+            for axis in (ax.xaxis, ax.yaxis):
+                axis.set_major_formatter(matplotlib.ticker.FuncFormatter(_tick))
+                axis.set_minor_formatter(matplotlib.ticker.FuncFormatter(_tick))
             ax.set_title(f"{name} ({s['width']}x{s['height']})", fontsize=9)
             ax.set_xlabel("wall time (ms, median)", fontsize=8)
             ax.set_ylabel(f"truth {metric.upper()}", fontsize=8)
@@ -1101,6 +1104,14 @@ def _colormap(values: np.ndarray, name: str) -> np.ndarray:
     lut = np.asarray(matplotlib.colormaps[name](np.linspace(0.0, 1.0, 256)))[:, :3]
     idx = np.clip(np.round(np.nan_to_num(values) * 255.0), 0, 255).astype(np.int64)
     return lut[idx]
+
+
+def _tick(v: float, _pos: int) -> str:
+    """Log-axis tick labels at 1, 2 and 5 times a power of ten only."""
+    if v <= 0:
+        return ""
+    m = v / 10.0 ** math.floor(math.log10(v))
+    return f"{v:g}" if any(abs(m - k) < 1e-6 for k in (1, 2, 5)) else ""
 
 
 def heat_map(name: str, image: np.ndarray, truth: np.ndarray, encoding: str, path: Path) -> dict:
