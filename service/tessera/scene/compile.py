@@ -21,7 +21,7 @@ from ..device import layout as L
 from . import model as M
 from .bvh import build_bvh
 
-BVH_MIN_OBJECTS = 8  # below this a brute-force loop is as fast as the BVH walk
+BVH_MIN_OBJECTS = 4  # below this a brute-force loop is as fast as the BVH walk (bench_scene, 5 bounded objects: the BVH is 1.2x faster)
 SRGB_MAX_SLOPE = 12.92  # steepest part of the sRGB curve (linear segment near black)
 
 
