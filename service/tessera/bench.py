@@ -832,6 +832,7 @@ def _speed_section(engine, cfg: BenchConfig, out: Path, pov: str | None,
         "bench": (bench_s, Point("speed", "bench")),
         "bench_all_features": (bench_s, Point("speed", "bench all-features", specialize=False)),
         "bench_bvh": (bench_s, Point("speed", "bench bvh=on", use_bvh=True)),
+        "bench_brute_force": (bench_s, Point("speed", "bench bvh=off", use_bvh=False)),
         "many": (many_s, Point("speed", "many")),
         "many_brute_force": (many_s, Point("speed", "many bvh=off", use_bvh=False)),
     }
@@ -852,7 +853,7 @@ def _speed_section(engine, cfg: BenchConfig, out: Path, pov: str | None,
 
     rec["specialized_speedup"] = ratio("bench_all_features", "bench")
     rec["bvh_speedup_many"] = ratio("many_brute_force", "many")
-    rec["bvh_speedup_bench"] = ratio("bench", "bench_bvh")
+    rec["bvh_speedup_bench"] = ratio("bench_brute_force", "bench_bvh")
     rec["many_over_bench"] = ratio("many", "bench")
     if pov:
         t0 = time.perf_counter()

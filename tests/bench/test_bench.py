@@ -52,12 +52,15 @@ def test_pareto_front() -> None:
 
 
 def test_sweep_points_cover_every_setting() -> None:
+    from tessera.scene.compile import BVH_MIN_OBJECTS
+
     scene = load_example("bench")
-    pts = B.sweep_points(scene, B.GROUPS, n_bounded=6)
+    pts = B.sweep_points(scene, B.GROUPS, n_bounded=5)
     labels = [p.label for p in pts]
     assert labels[0] == "base"
+    flip = "bvh=off" if 5 >= BVH_MIN_OBJECTS else "bvh=on"  # the opposite of the default
     for want in ("samples=4", "samples=9", "samples=16", "adaptive t=0.01", "max_depth=0", "cutoff=0",
-                 "double", "tile=16", "tile=256", "all-features", "bvh=on"):
+                 "double", "tile=16", "tile=256", "all-features", flip):
         assert want in labels, labels
     many = B.sweep_points(load_example("many"), ["bvh"], n_bounded=400)
     assert many[-1].label == "bvh=off" and many[-1].use_bvh is False
