@@ -51,6 +51,8 @@ COMMANDS: list[str] = [
     "devices",
     "convert",
     "serve",
+    "bench",
+    "export",
     "bench_devices",
     "bench_http",
 ]
