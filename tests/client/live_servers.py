@@ -137,8 +137,10 @@ def small_scene(width: int = 64, height: int = 48, **image: Any) -> dict[str, An
 
 
 def slow_scene() -> dict[str, Any]:
-    """A scene that renders for many seconds on two CPU cores: tests that use it cancel it."""
-    return small_scene(1280, 720, samples=16)
+    """A scene that renders for a minute or more on two CPU cores (196 samples per pixel, depth
+    5: 980 <= the default depth x samples limit of 1024): tests that use it cancel it, so it
+    must not finish before they do, however fast the kernels get."""
+    return small_scene(1280, 720, samples=196)
 
 
 def invalid_scene() -> tuple[dict[str, Any], str]:
