@@ -27,7 +27,7 @@ from tessera.scene import Scene, parse_scene
 from tessera.scene.model import Box, Cone, Cylinder, Group, Plane, Sphere, compose
 
 REQUIRED = {"spec", "showcase", "bench", "many", "glass_tir", "far", "tiny", "huge", "thin"}
-SHARED = Path("/work/shared")
+SHARED = Path(__file__).resolve().parents[2].parent / "shared"  # beside the checkout
 
 
 def test_every_required_example_is_shipped() -> None:

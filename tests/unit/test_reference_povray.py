@@ -1,6 +1,6 @@
 """The reference renderer against an independent peer: POV-Ray 3.7 on the shared bench scene.
 
-``/work/shared/peers/bench_scene.{json,pov}`` describe the same scene (the .pov
+``../shared/peers/bench_scene.{json,pov}`` describe the same scene (the .pov
 file explains each translation: horizontal FOV, attenuation, POV's opacity and
 shadow conventions). POV-Ray's 8-bit output with ``File_Gamma=1.0`` is
 round(clamp(v) * 255), so the two agree to 1/255 except where a silhouette
@@ -23,7 +23,8 @@ import pytest
 from tessera.reference import render_reference
 from tessera.scene import load_scene
 
-PEERS = Path("/work/shared/peers")
+# ../shared beside the checkout (CI lays a copy of shared/ next to its clone).
+PEERS = Path(__file__).resolve().parents[2].parent / "shared" / "peers"
 
 pytestmark = pytest.mark.skipif(
     shutil.which("povray") is None or not (PEERS / "bench_scene.pov").exists(),
