@@ -24,15 +24,7 @@ typedef struct {
 /* Shade the nearest hits of a packet: returns the local term per lane (background where
  * the ray missed) and the secondary packets it spawns. */
 inline v3 shade_packet(TRACE_ARGS, const RayPacket* r, RayPacket* kids, int* n_kids, vmask* rays) {
-    Hit hit;
-    hit.t = VR(REAL_MAX);
-    hit.mat = VM(0);
-    hit.n = v3_make(VR(0.0), VR(0.0), VR(1.0));
-    hit.closed = VM(0);
-#if TESSERA_TEXTURES
-    hit.u = VR(0.0);
-    hit.v = VR(0.0);
-#endif
+    Hit hit = no_hit();
     *rays -= r->active;
     *n_kids = 0;
     scene_intersect(P, objects, nodes, order, r->o, r->d, r->active, &hit);
@@ -268,15 +260,7 @@ __kernel void probe_rays(TRACE_ARGS, __global const float4* origins, __global co
         ox[l] = origins[i].x; oy[l] = origins[i].y; oz[l] = origins[i].z;
         dx[l] = dirs[i].x; dy[l] = dirs[i].y; dz[l] = dirs[i].z;
     }
-    Hit hit;
-    hit.t = VR(REAL_MAX);
-    hit.mat = VM(0);
-    hit.n = v3_make(VR(0.0), VR(0.0), VR(1.0));
-    hit.closed = VM(0);
-#if TESSERA_TEXTURES
-    hit.u = VR(0.0);
-    hit.v = VR(0.0);
-#endif
+    Hit hit = no_hit();
     vmask valid = (VM(base) + LANE_IDS) < VM(count);
     scene_intersect(P, objects, nodes, order, v3_make(VLOAD(0, ox), VLOAD(0, oy), VLOAD(0, oz)),
                     v3_make(VLOAD(0, dx), VLOAD(0, dy), VLOAD(0, dz)), valid, &hit);

@@ -2,6 +2,20 @@
  * over the bounded objects; planes apart) for closest hit and any hit, per packet. The
  * object is the same for every lane, so the switch is a uniform branch. */
 
+/* The hit record before any object is tested: no hit on every lane. */
+inline Hit no_hit(void) {
+    Hit hit;
+    hit.t = VR(REAL_MAX);
+    hit.mat = VM(0);
+    hit.n = v3_make(VR(0.0), VR(0.0), VR(1.0));
+    hit.closed = VM(0);
+#if TESSERA_TEXTURES
+    hit.u = VR(0.0);
+    hit.v = VR(0.0);
+#endif
+    return hit;
+}
+
 /* Intersect one object with the active lanes; where it is nearer, record the hit. */
 inline void object_intersect(const __global Object* ob, v3 ro, v3 rd, vmask active, Hit* hit) {
     v3 o = ro, d = rd;
