@@ -12,6 +12,7 @@ arrays as the original.  Attenuation is rescaled to match (c2 S, c3 S^2).
 
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass, field, fields
 
@@ -237,13 +238,15 @@ def compile_scene(
     # Materials: one table entry per distinct material used by an object.
     co = scene.coefficients
     ia = np.asarray(scene.ambient, dtype=np.float64)
-    mat_index: dict[int, int] = {}
+    mat_index: dict[tuple, int] = {}
     mat_list: list[M.Material] = []
     tex_names = sorted(scene.textures)
     obj_mats: list[int] = []
     for f in flat:
         mat = _resolve_material(scene, f.shape.material)
-        key = id(mat) if not isinstance(f.shape.material, str) else hash(("name", f.shape.material))
+        ref = f.shape.material
+        # One entry per named material, one for the default, one per inline material.
+        key = ("name", ref) if isinstance(ref, str) else ("default",) if ref is None else ("inline", id(ref))
         if key not in mat_index:
             mat_index[key] = len(mat_list)
             mat_list.append(mat)
@@ -444,8 +447,6 @@ def compile_scene(
     p["shadows"] = int(img.shadows)
 
     adaptive = img.adaptive if opts.adaptive else None
-    import hashlib
-
     digest = hashlib.sha256()
     for arr in (params, objects, materials, lights, nodes, order, texture_info):
         digest.update(arr.tobytes())
