@@ -457,6 +457,21 @@ class ReferenceCache:
 # --------------------------------------------------------------------------- kernels
 
 
+def _merge_timings(recs: list[dict[str, Any]]) -> dict[str, Any]:
+    """One record from several single-run records of the same configuration (the first
+    record's compile and feature facts; timings pooled over all)."""
+    if len(recs) == 1:
+        return recs[0]
+    out = dict(recs[0])
+    walls = [r["wall"]["median"] for r in recs]  # each record holds one timed run
+    kern = [r["kernel"]["median"] for r in recs]
+    out["wall"] = _stats(walls)
+    out["kernel"] = _stats(kern)
+    k_med = float(np.median(kern))
+    out["mrays_per_second"] = (out["rays"] / k_med / 1e6) if k_med > 0 else None
+    return out
+
+
 def _time_render(engine, scene: Scene, point: Point, repeat: int) -> tuple[dict[str, Any], np.ndarray]:
     """Warm-up render (compile time and cache state), then ``repeat`` timed renders."""
     sc = point.scene(scene)
@@ -551,7 +566,7 @@ t0 = time.perf_counter()
 from tessera.engine import Engine
 from tessera.scene import load_scene
 from tessera.scene.compile import RenderOptions
-engine = Engine()
+engine = Engine(stand_in=False)
 t1 = time.perf_counter()
 scene = load_scene(sys.argv[1])
 opts = RenderOptions(**json.loads(sys.argv[2]))
@@ -715,7 +730,7 @@ def run_bench(cfg: BenchConfig) -> dict[str, Any]:
     # 2. Kernels, scene by scene.
     from .engine import Engine
 
-    engine = Engine(tile_size=DEFAULT_TILE)
+    engine = Engine(tile_size=DEFAULT_TILE, stand_in=False)  # no background builds while timing
     report: dict[str, Any] = {
         "version": 1,
         "command": "tessera bench" + (" --quick" if cfg.quick else ""),
@@ -838,8 +853,17 @@ def _speed_section(engine, cfg: BenchConfig, out: Path, pov: str | None,
     }
     rows: dict[str, Any] = {}
     images: dict[str, np.ndarray] = {}
-    for key, (sc, p) in runs.items():
-        r, images[key] = _time_render(engine, sc, p, cfg.speed_repeat)
+    # Interleaved: one timed render of each configuration per round, so a change in the
+    # machine's load falls on every configuration alike (the ratios are what we report).
+    rounds: dict[str, list[tuple[dict[str, Any], np.ndarray]]] = {k: [] for k in runs}
+    for i in range(max(1, cfg.speed_repeat)):
+        for key, (sc, p) in runs.items():
+            if key.endswith("brute_force") and key.startswith("many") and i > 0:
+                continue  # ~3 s each: one timed run is plenty for a 17x ratio
+            rounds[key].append(_time_render(engine, sc, p, 1))
+    for key in runs:
+        r = _merge_timings([x[0] for x in rounds[key]])
+        images[key] = rounds[key][-1][1]
         rows[key] = r
         log(f"  {key:20s} kernel {r['kernel']['median'] * 1e3:8.2f} ms  "
             f"{(r['mrays_per_second'] or 0):7.2f} Mrays/s  compile {r['compile_seconds']:.3f} s "

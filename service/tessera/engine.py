@@ -51,13 +51,18 @@ class Engine:
     """
 
     def __init__(self, devices: str | None = None, *, tile_size: int = DEFAULT_TILE, runners=None,
-                 gpu_tile_min: int = GPU_TILE_MIN, scheduler: Scheduler | None = None) -> None:
+                 gpu_tile_min: int = GPU_TILE_MIN, scheduler: Scheduler | None = None,
+                 stand_in: bool = True) -> None:
         from .device.runner import DeviceRunner, select_devices
 
         if runners is None and scheduler is None:
             runners = [DeviceRunner(info, dev) for info, dev in select_devices(devices)]
         self.runners = list(runners or [])
         self.tile_size = tile_size
+        # Let the generic variant render while a new specialised one builds (a service);
+        # False: always wait for the specialised build (benchmarks: no background compile
+        # competes with the timed renders).
+        self.stand_in = stand_in
         self.policy = TilePolicy(base=tile_size, gpu_min=gpu_tile_min)
         self.scheduler: Scheduler = scheduler or LocalScheduler(self.runners, policy=self.policy)
 
@@ -172,7 +177,7 @@ class Engine:
         specialised one, built now."""
         runners = [r for r in self.runners if r.healthy]
         spec = cs.features
-        if not runners or all(r.programs.ready(spec) for r in runners):
+        if not self.stand_in or not runners or all(r.programs.ready(spec) for r in runners):
             return cs, None
         generic = spec.generic()
         if generic != spec and all(r.programs.ready(generic) for r in runners):
