@@ -194,43 +194,7 @@ class Scheduler(Protocol):
 
     def submit(self, frame: Frame) -> FrameHandle:
         """Queue the frame's tiles (cut for the devices healthy now); returns its handle."""
-        with self._cv:
-            closed = self._closed
-            healthy = [(k, r) for k, r in enumerate(self.runners) if r.healthy]
-            if not closed and healthy:
-                return self._enqueue(frame, healthy)
-        refused = FrameHandle(frame, 1)
-        refused.fail(RenderCanceled("the scheduler is closed") if closed
-                     else NoDeviceError(self._none_left_message()))  # fmt: skip
-        return refused
-
-    def _enqueue(self, frame: Frame, healthy: list[tuple[int, Any]]) -> FrameHandle:
-        """Cut ``frame`` into blocks for the ``healthy`` devices and queue it (under the lock)."""
-        cs = frame.scene
-        sizes = {k: self.tile_size_for(r, frame) for k, r in healthy}
-        if not nested_sizes(sizes.values()):  # sizes that do not nest: all use the smallest
-            sizes = dict.fromkeys(sizes, min(sizes.values()))
-        cell, block = min(sizes.values()), max(sizes.values())
-        if frame.pixel_ids is not None:
-            ids = frame.pixel_ids
-            step = max(frame.chunk, 1)
-            items = [WorkItem(Tile(k, 0, 0, 0, 0), ids[s : s + step])
-                     for k, s in enumerate(range(0, len(ids), step))]  # fmt: skip
-            total = len(items)
-        else:
-            items = [WorkItem(t, nominal=block)
-                     for t in split_tiles(cs.width, cs.height, block, frame.order)]  # fmt: skip
-            total = math.ceil(cs.width / cell) * math.ceil(cs.height / cell)
-        handle = FrameHandle(frame, total, cell)
-        handle.tile_sizes = {self.runners[k].info.label: s for k, s in sizes.items()}
-        if total == 0:
-            return handle
-        same = [f.vtime for f in self._active if f.frame.priority == frame.priority]
-        fs = _FrameState(handle, next(self._seq), sizes, min(same, default=0.0))
-        fs.blocks.extend(items)
-        self._active.append(fs)
-        self._cv.notify_all()
-        return handle
+        ...
 
     def cancel(self, handle: FrameHandle) -> None:
         """Stop the frame's remaining tiles on every device."""
@@ -383,41 +347,42 @@ class LocalScheduler:
 
     def submit(self, frame: Frame) -> FrameHandle:
         """Queue the frame's tiles (cut for the devices healthy now); returns its handle."""
-        cs = frame.scene
         with self._cv:
+            closed = self._closed
             healthy = [(k, r) for k, r in enumerate(self.runners) if r.healthy]
-            if self._closed or not healthy:
-                refused = FrameHandle(frame, 1)
-                closed = self._closed
-        if self._closed or not healthy:
-            refused.fail(RenderCanceled("the scheduler is closed") if closed
-                         else NoDeviceError(self._none_left_message()))  # fmt: skip
-            return refused
-        with self._cv:
-            sizes = {k: self.tile_size_for(r, frame) for k, r in healthy}
-            if not nested_sizes(sizes.values()):  # sizes that do not nest: all use the smallest
-                smallest = min(sizes.values())
-                sizes = dict.fromkeys(sizes, smallest)
-            cell, block = min(sizes.values()), max(sizes.values())
-            if frame.pixel_ids is not None:
-                ids = frame.pixel_ids
-                step = max(frame.chunk, 1)
-                items = [WorkItem(Tile(k, 0, 0, 0, 0), ids[s : s + step])
-                         for k, s in enumerate(range(0, len(ids), step))]  # fmt: skip
-                total = len(items)
-            else:
-                items = [WorkItem(t, nominal=block)
-                         for t in split_tiles(cs.width, cs.height, block, frame.order)]  # fmt: skip
-                total = math.ceil(cs.width / cell) * math.ceil(cs.height / cell)
-            handle = FrameHandle(frame, total, cell)
-            handle.tile_sizes = {self.runners[k].info.label: s for k, s in sizes.items()}
-            if total == 0:
-                return handle
-            same = [f.vtime for f in self._active if f.frame.priority == frame.priority]
-            fs = _FrameState(handle, next(self._seq), sizes, min(same, default=0.0))
-            fs.blocks.extend(items)
-            self._active.append(fs)
-            self._cv.notify_all()
+            if not closed and healthy:
+                return self._enqueue(frame, healthy)
+        refused = FrameHandle(frame, 1)
+        refused.fail(RenderCanceled("the scheduler is closed") if closed
+                     else NoDeviceError(self._none_left_message()))  # fmt: skip
+        return refused
+
+    def _enqueue(self, frame: Frame, healthy: list[tuple[int, Any]]) -> FrameHandle:
+        """Cut ``frame`` into blocks for the ``healthy`` devices and queue it (under the lock)."""
+        cs = frame.scene
+        sizes = {k: self.tile_size_for(r, frame) for k, r in healthy}
+        if not nested_sizes(sizes.values()):  # sizes that do not nest: all use the smallest
+            sizes = dict.fromkeys(sizes, min(sizes.values()))
+        cell, block = min(sizes.values()), max(sizes.values())
+        if frame.pixel_ids is not None:
+            ids = frame.pixel_ids
+            step = max(frame.chunk, 1)
+            items = [WorkItem(Tile(k, 0, 0, 0, 0), ids[s : s + step])
+                     for k, s in enumerate(range(0, len(ids), step))]  # fmt: skip
+            total = len(items)
+        else:
+            items = [WorkItem(t, nominal=block)
+                     for t in split_tiles(cs.width, cs.height, block, frame.order)]  # fmt: skip
+            total = math.ceil(cs.width / cell) * math.ceil(cs.height / cell)
+        handle = FrameHandle(frame, total, cell)
+        handle.tile_sizes = {self.runners[k].info.label: s for k, s in sizes.items()}
+        if total == 0:
+            return handle
+        same = [f.vtime for f in self._active if f.frame.priority == frame.priority]
+        fs = _FrameState(handle, next(self._seq), sizes, min(same, default=0.0))
+        fs.blocks.extend(items)
+        self._active.append(fs)
+        self._cv.notify_all()
         return handle
 
     def cancel(self, handle: FrameHandle) -> None:
