@@ -16,6 +16,7 @@ import argparse
 import sys
 
 from . import EXIT_FAILURE, EXIT_OK, EXIT_USAGE
+from ._args import positive
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -26,16 +27,6 @@ def _size(text: str) -> tuple[int, int]:
     if w < 8 or h < 8:
         raise argparse.ArgumentTypeError(f"size must be at least 8x8, got {text!r}")
     return w, h
-
-
-def _positive(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
-    return v
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -51,12 +42,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--quick", action="store_true", help="small subset, under a minute (CI)")
     p.add_argument("--out", default="bench-results", metavar="DIR", help="output folder")
     p.add_argument("--scenes", nargs="+", metavar="NAME", help="bench scenes to run (default: all)")
-    p.add_argument("--repeat", type=_positive, metavar="N", help="timed runs per point (median)")
+    p.add_argument("--repeat", type=positive, metavar="N", help="timed runs per point (median)")
     p.add_argument("--size", type=_size, metavar="WxH", help="sweep image size")
-    p.add_argument("--truth-samples", type=_positive, metavar="N",
+    p.add_argument("--truth-samples", type=positive, metavar="N",
                    help="samples of the ground-truth reference (a perfect square)")
     p.add_argument("--speed-size", type=_size, metavar="WxH", help="size of the speed section")
-    p.add_argument("--jobs", type=_positive, metavar="N", help="reference worker processes")
+    p.add_argument("--jobs", type=positive, metavar="N", help="reference worker processes")
     p.add_argument("--no-povray", action="store_true", help="do not run POV-Ray")
     p.add_argument("--no-process", action="store_true", help="skip the whole-process comparison")
     p.add_argument("--no-plots", action="store_true", help="tables only")

@@ -26,16 +26,7 @@ from ..cs1230.importer import DEFAULT_HEIGHT, DEFAULT_STAGE, DEFAULT_WIDTH
 from ..errors import FieldError, SceneError
 from ..scene.parse import loads_json, parse_scene
 from . import EXIT_FAILURE, EXIT_OK, EXIT_USAGE
-
-
-def _positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
+from ._args import positive
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -66,10 +57,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="embed the texture files as base64 (the scene then needs no files beside it)",
     )
     p.add_argument(
-        "--width", type=_positive, default=DEFAULT_WIDTH, metavar="W", help="default 1024"
+        "--width", type=positive, default=DEFAULT_WIDTH, metavar="W", help="default 1024"
     )
     p.add_argument(
-        "--height", type=_positive, default=DEFAULT_HEIGHT, metavar="H", help="default 768"
+        "--height", type=positive, default=DEFAULT_HEIGHT, metavar="H", help="default 768"
     )
     p.set_defaults(func=run)
 

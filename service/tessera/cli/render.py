@@ -32,6 +32,7 @@ from ..scene import Scene
 from ..scene.model import Image
 from ..scene.parse import errors_from_validation
 from . import EXIT_FAILURE, EXIT_OK, EXIT_USAGE
+from ._args import non_negative, positive
 
 # (flag, image field) for the overrides, in the order they are reported.
 OVERRIDES: tuple[tuple[str, str], ...] = (
@@ -43,24 +44,8 @@ OVERRIDES: tuple[tuple[str, str], ...] = (
 )
 
 
-def _positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
 
 
-def _non_negative(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
-    return value
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -87,16 +72,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help=f"image format: {', '.join(FORMATS)} (exr = half float, exr32 = 32-bit float)",
     )
     p.add_argument(
-        "--samples", type=_positive, metavar="N", help="samples per pixel (a perfect square)"
+        "--samples", type=positive, metavar="N", help="samples per pixel (a perfect square)"
     )
-    p.add_argument("--max-depth", type=_non_negative, metavar="D", help="recursion depth (0-16)")
-    p.add_argument("--width", type=_positive, metavar="W", help="image width in pixels")
-    p.add_argument("--height", type=_positive, metavar="H", help="image height in pixels")
+    p.add_argument("--max-depth", type=non_negative, metavar="D", help="recursion depth (0-16)")
+    p.add_argument("--width", type=positive, metavar="W", help="image width in pixels")
+    p.add_argument("--height", type=positive, metavar="H", help="image height in pixels")
     p.add_argument(
         "--encoding", choices=("srgb", "linear"), help="8-bit encoding (overrides image.encoding)"
     )
     p.add_argument(
-        "--tile", type=_positive, metavar="T", help="tile edge in pixels (engine default)"
+        "--tile", type=positive, metavar="T", help="tile edge in pixels (engine default)"
     )
     p.add_argument(
         "--devices",
