@@ -1,74 +1,341 @@
-"""Bounding-volume hierarchy over the bounded objects, built on the host (float64 boxes),
-walked in the kernel (kernels/shapes/dispatch.cl). Planes are unbounded and kept apart.
+"""Bounding-volume hierarchy over boxes, built on the host with NumPy (float64 boxes in,
+compact 32-byte float32 nodes out), walked in the kernel (kernels/shapes/dispatch.cl).
 
-Binned surface-area heuristic on centroids, leaves of at most ``LEAF_SIZE`` objects.
+A linear BVH: 63-bit Morton codes of the box centroids on one cubic grid, one argsort,
+then the hierarchy top-down one *level* at a time: every node covers a range of the
+sorted codes and splits where its highest differing bit flips (one vectorised
+``searchsorted`` over all nodes of the level; identical codes split the range in the
+middle). Leaf boxes come from ``minimum/maximum.reduceat`` over the sorted boxes, inner
+boxes from their children, bottom-up by level. Nothing is done per node in Python, so
+the cost is a few dozen array passes: no JIT, no compiled dependency.
+
+Why not the previous recursive binned SAH: it cost ~45 numpy reductions per node
+(seconds at 100k boxes, minutes at 1M).
+
+Depth: a node is split by its Morton bit only while a worst-case child (one primitive
+fewer) could still be split in the middle down to leaves within ``MAX_DEPTH`` levels;
+otherwise it is split in the middle (balanced), so the depth never exceeds ``MAX_DEPTH``
+whatever the input (chains of exponentially spaced centroids over identical clusters).
+
+Split axis and child order: the axis along which the two children's box centres lie
+furthest apart; the child with the lower centre on it comes first (records of a pair are
+swapped where needed), which is what near-first traversal by the ray's sign wants.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from tessera.device.layout import BVH_NODE
+
 LEAF_SIZE = 2
-_BINS = 12
+MAX_DEPTH = 64  # levels (nodes on the longest root-to-leaf path); the kernel's stack is 64
+_MORTON_BITS = 21  # per axis: 63-bit codes
+_COUNT_MASK = (1 << 30) - 1
 
 
-def _area(lo: np.ndarray, hi: np.ndarray) -> float:
-    e = np.maximum(hi - lo, 0.0)
-    return float(e[0] * e[1] + e[1] * e[2] + e[2] * e[0])
+_SPREAD7 = np.array(
+    [sum(((i >> b) & 1) << (3 * b) for b in range(7)) for i in range(128)], dtype=np.uint64
+)
 
 
-def build_bvh(lo: np.ndarray, hi: np.ndarray) -> tuple[list[tuple], np.ndarray]:
-    """Build over boxes ``lo``/``hi`` (n, 3). Returns (nodes, order): each node is
-    (bmin, bmax, first, count) with count == 0 for inner nodes whose children are at
-    ``first`` and ``first + 1``; ``order`` lists object indices leaf by leaf."""
-    centroids = 0.5 * (lo + hi)
+def _spread3(q: np.ndarray) -> np.ndarray:
+    """Spread the 21 bits of ``q`` (int64 in [0, 2^21)) to every third bit (bit i -> 3i),
+    seven bits at a time through a 128-entry table."""
+    x = _SPREAD7[q & 127]
+    x |= _SPREAD7[(q >> 7) & 127] << np.uint64(21)
+    x |= _SPREAD7[q >> 14] << np.uint64(42)
+    return x
 
-    def split(idx: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-        if len(idx) <= LEAF_SIZE:
-            return None
-        c = centroids[idx]
-        cmin, cmax = c.min(axis=0), c.max(axis=0)
-        extent = cmax - cmin
-        axis = int(np.argmax(extent))
-        if extent[axis] <= 0.0:  # all centroids coincide: split the list in half
-            half = len(idx) // 2
-            return idx[:half], idx[half:]
-        # Bin centroids along the widest axis; pick the cheapest boundary (SAH).
-        b = np.minimum(((c[:, axis] - cmin[axis]) / extent[axis] * _BINS).astype(int), _BINS - 1)
-        best_cost, best_k = np.inf, -1
-        for k in range(1, _BINS):
-            lm = b < k
-            if not lm.any() or lm.all():
-                continue
-            li, ri = idx[lm], idx[~lm]
-            cost = _area(lo[li].min(0), hi[li].max(0)) * len(li) + _area(
-                lo[ri].min(0), hi[ri].max(0)
-            ) * len(ri)
-            if cost < best_cost:
-                best_cost, best_k = cost, k
-        if best_k < 0:
-            half = len(idx) // 2
-            s = idx[np.argsort(c[:, axis], kind="stable")]
-            return s[:half], s[half:]
-        return idx[b < best_k], idx[b >= best_k]
 
-    nodes: list[list] = []
-    order: list[int] = []
+def morton_codes(cols: list[np.ndarray]) -> np.ndarray:
+    """63-bit Morton codes of points given as three coordinate columns, quantised on one
+    cubic grid over their bounds (a cube, not per-axis scaling, so a long thin scene is
+    split along its long axis first). Bit ``3 i + 2 - a`` holds bit ``i`` of axis ``a``."""
+    cmin = [float(c.min()) for c in cols]
+    cmax = [float(c.max()) for c in cols]
+    if not np.isfinite(cmin + cmax).all():
+        raise ValueError("boxes must be finite")
+    ext = max(b - a for a, b in zip(cmin, cmax, strict=True))
+    scale = (2.0**_MORTON_BITS - 1.0) / ext if ext > 0.0 else 0.0
+    code = np.zeros(len(cols[0]), dtype=np.uint64)
+    for a, c in enumerate(cols):
+        q = ((c - cmin[a]) * scale).astype(np.int64)  # in [0, 2^21 - 1]
+        np.clip(q, 0, 2**_MORTON_BITS - 1, out=q)
+        code |= _spread3(q) << np.uint64(2 - a)
+    return code
 
-    def emit(slot: int, idx: np.ndarray) -> None:
-        nodes[slot] = [lo[idx].min(axis=0), hi[idx].max(axis=0), 0, 0]
-        parts = split(idx)
-        if parts is None:
-            nodes[slot][2], nodes[slot][3] = len(order), len(idx)
-            order.extend(int(i) for i in idx)
-            return
-        first = len(nodes)  # children sit side by side: first and first + 1
-        nodes.extend([None, None])  # type: ignore[list-item]
-        nodes[slot][2] = first
-        emit(first, parts[0])
-        emit(first + 1, parts[1])
 
-    if len(lo):
-        nodes.append(None)  # type: ignore[arg-type]
-        emit(0, np.arange(len(lo)))
-    return [tuple(nd) for nd in nodes], np.asarray(order, dtype=np.uint32)
+def _highest_bit(x: np.ndarray) -> np.ndarray:
+    """floor(log2(x)) for uint64 x > 0, exact (float64 rounding corrected)."""
+    h = np.floor(np.log2(x.astype(np.float64))).astype(np.int64)
+    h -= (x >> h.astype(np.uint64)) == 0  # rounded up to the next power of two
+    return h
+
+
+def _levels_needed(m: np.ndarray, leaf_size: int) -> np.ndarray:
+    """Levels below a node of ``m`` primitives when split in the middle down to leaves."""
+    q = -(-m // leaf_size)  # ceil(m / leaf_size)
+    return np.ceil(np.log2(np.maximum(q, 1))).astype(np.int64)
+
+
+def build_bvh(
+    lo: np.ndarray, hi: np.ndarray, *, leaf_size: int = LEAF_SIZE
+) -> tuple[np.ndarray, np.ndarray]:
+    """Build over boxes ``lo``/``hi`` (n, 3) float64. Returns ``(nodes, order)``.
+
+    ``nodes`` (dtype ``BVH_NODE``): root at 0; an inner node's children sit at ``first``
+    and ``first + 1``, the first on the lower side of the node's split axis. ``bmin.w`` holds
+    ``first`` as uint32 bits (children for inner nodes, first position in ``order`` for
+    leaves); ``bmax.w`` holds uint32 bits: primitive count in the low 30 bits (0 for inner
+    nodes), split axis in bits 30-31 (inner nodes). Boxes are float32 rounded outward.
+    ``order`` (uint32) lists primitive indices leaf by leaf. Depth <= ``MAX_DEPTH``.
+    """
+    lo = np.asarray(lo, dtype=np.float64).reshape(-1, 3)
+    hi = np.asarray(hi, dtype=np.float64).reshape(-1, 3)
+    n = len(lo)
+    if len(hi) != n:
+        raise ValueError(f"lo has {n} boxes, hi {len(hi)}")
+    if not 1 <= leaf_size <= _COUNT_MASK:
+        raise ValueError(f"leaf_size {leaf_size} is not in [1, {_COUNT_MASK}]")
+    if n == 0:
+        return np.zeros(0, dtype=BVH_NODE), np.zeros(0, dtype=np.uint32)
+    if n >= 2**32:
+        raise ValueError(f"{n} boxes: at most 2^32 - 1")
+
+    codes = morton_codes([0.5 * lo[:, a] + 0.5 * hi[:, a] for a in range(3)])
+    order = np.argsort(codes)
+    k = codes[order]
+    del codes
+
+    # Top-down, one level at a time: every node covers a range [s, e) of the sorted codes.
+    # Each level's nodes are in increasing s, so the searchsorted keys come sorted.
+    lv_s, lv_e, lv_inner = [], [], []
+    s = np.zeros(1, dtype=np.int64)
+    e = np.full(1, n, dtype=np.int64)
+    depth = 1
+    one = np.uint64(1)
+    while len(s):
+        m = e - s
+        inner = m > leaf_size
+        lv_s.append(s)
+        lv_e.append(e)
+        lv_inner.append(inner)
+        si, ei = s[inner], e[inner]
+        if not len(si):
+            break
+        ks = k[si]
+        x = ks ^ k[ei - 1]
+        forced = depth + 1 + _levels_needed(m[inner] - 1, leaf_size) > MAX_DEPTH
+        mid = (si + ei) // 2  # identical codes, or too deep: split the range in the middle
+        morton = (x != 0) & ~forced
+        if morton.any():
+            h = _highest_bit(x[morton]).astype(np.uint64)
+            thr = ((ks[morton] >> (h + one)) << (h + one)) | (one << h)
+            mid[morton] = np.searchsorted(k, thr)
+        # children of this level's inner nodes, pairwise: [s, mid), [mid, e)
+        s = np.stack([si, mid], axis=1).ravel()
+        e = np.stack([mid, ei], axis=1).ravel()
+        depth += 1
+    with np.errstate(over="ignore", invalid="ignore"):  # beyond float32: infinite boxes
+        return _assemble(lo, hi, order, lv_s, lv_e, lv_inner)
+
+
+def _assemble(lo, hi, order, lv_s, lv_e, lv_inner):
+    n = len(order)
+    offs = np.concatenate([[0], np.cumsum([len(a) for a in lv_s])])
+    total = int(offs[-1])
+    s_all = np.concatenate(lv_s)
+    inner_all = np.concatenate(lv_inner)
+    count = np.concatenate(lv_e) - s_all
+    count[inner_all] = 0
+    first = s_all  # leaves: their first position in order; inner nodes: set below
+    inner_lv = [offs[lvl] + np.flatnonzero(inner) for lvl, inner in enumerate(lv_inner)]
+    for lvl, idx in enumerate(inner_lv):  # children of level l at offs[l+1] + 2 * rank
+        first[idx] = offs[lvl + 1] + 2 * np.arange(len(idx))
+    leaf_idx = np.flatnonzero(~inner_all)
+    leaf_s = s_all[leaf_idx]
+    # Leaves partition [0, n) of the sorted boxes: reduceat over their starts, in order.
+    starts = np.sort(leaf_s)
+    rank = np.empty(n, dtype=np.int64)
+    rank[starts] = np.arange(len(starts))
+    r = rank[leaf_s]
+    box = np.empty((6, total), dtype=np.float32)  # bmin xyz, bmax xyz
+    down, up = np.float32(-np.inf), np.float32(np.inf)
+    for a in range(3):
+        # Rounding each box outward first gives the same leaf box as rounding the union.
+        c = np.nextafter(lo[:, a].astype(np.float32), down)[order]
+        box[a, leaf_idx] = np.minimum.reduceat(c, starts)[r]
+        c = np.nextafter(hi[:, a].astype(np.float32), up)[order]
+        box[a + 3, leaf_idx] = np.maximum.reduceat(c, starts)[r]
+    # Inner bounds bottom-up: the union of the children's rounded boxes.
+    for idx in reversed(inner_lv):
+        if len(idx):
+            f = first[idx]
+            for a in range(6):
+                op = np.minimum if a < 3 else np.maximum
+                box[a, idx] = op(box[a, f], box[a, f + 1])
+
+    # Split axis: where the children's centres lie furthest apart; the lower child first.
+    inner_idx = np.flatnonzero(inner_all)
+    f = first[inner_idx]
+    d = np.empty((3, len(f)), dtype=np.float64)
+    for a in range(3):  # centre sums as check_bvh computes them, so the signs agree
+        c0 = box[a, f].astype(np.float64) + box[a + 3, f]
+        d[a] = (box[a, f + 1].astype(np.float64) + box[a + 3, f + 1]) - c0
+    axis = np.argmax(np.abs(d), axis=0)
+    swap = d[axis, np.arange(len(f))] < 0
+    count[inner_idx] = axis << 30
+
+    cols = np.empty((total, 8), dtype=np.uint32)
+    cols[:, 0:3] = box[0:3].T.view(np.uint32)
+    cols[:, 3] = first
+    cols[:, 4:7] = box[3:6].T.view(np.uint32)
+    cols[:, 7] = count
+    pos = np.arange(total)  # swapped pairs trade places (an involution)
+    sw = f[swap]
+    pos[sw] = sw + 1
+    pos[sw + 1] = sw
+    nodes = np.take(cols, pos, axis=0).view(BVH_NODE).reshape(total)
+    return nodes, order.astype(np.uint32)
+
+
+def decode(nodes: np.ndarray) -> tuple[np.ndarray, ...]:
+    """(bmin (k,3) float32, bmax (k,3) float32, first, count, axis) of ``nodes``."""
+    k = len(nodes)
+    fv = nodes.view(np.float32).reshape(k, 8)
+    uv = nodes.view(np.uint32).reshape(k, 8)
+    return (
+        fv[:, 0:3],
+        fv[:, 4:7],
+        uv[:, 3].astype(np.int64),
+        (uv[:, 7] & np.uint32(_COUNT_MASK)).astype(np.int64),
+        (uv[:, 7] >> np.uint32(30)).astype(np.int64),
+    )
+
+
+def _areas(bmin: np.ndarray, bmax: np.ndarray) -> np.ndarray:
+    ex = np.maximum(bmax.astype(np.float64) - bmin, 0.0)
+    return ex[:, 0] * ex[:, 1] + ex[:, 1] * ex[:, 2] + ex[:, 2] * ex[:, 0]
+
+
+def sah_cost(nodes: np.ndarray, c_trav: float = 1.0, c_isect: float = 1.0) -> float:
+    """Expected cost of a ray that hits the root box: sum over inner nodes of
+    area/area(root) * c_trav plus over leaves of area/area(root) * count * c_isect."""
+    if len(nodes) == 0:
+        return 0.0
+    bmin, bmax, _first, count, _axis = decode(nodes)
+    a = _areas(bmin, bmax)
+    root = a[0]
+    if not root > 0.0:  # infinite or degenerate root: every node counts as hit
+        a = np.ones_like(a)
+        root = 1.0
+    w = np.where(count > 0, count * c_isect, c_trav)
+    return float(np.sum(a * w) / root)
+
+
+def tree_depth(nodes: np.ndarray) -> int:
+    """Levels of the tree (a lone leaf root: 1); assumes a well-formed tree."""
+    if len(nodes) == 0:
+        return 0
+    _bmin, _bmax, first, count, _axis = decode(nodes)
+    frontier, depth = np.zeros(1, dtype=np.int64), 0
+    while len(frontier) and depth <= len(nodes):
+        depth += 1
+        f = first[frontier[count[frontier] == 0]]
+        frontier = np.concatenate([f, f + 1])
+    return depth
+
+
+def check_bvh(nodes: np.ndarray, order: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> list[str]:
+    """What is wrong with ``(nodes, order)`` as a BVH over boxes ``lo``/``hi``; empty when
+    valid: every primitive reachable exactly once, child boxes inside their parent,
+    primitive boxes inside their leaf (float32, rounded outward), counts and axis bits well
+    formed, inner children ordered along the axis (by box centre), depth <= MAX_DEPTH."""
+    lo = np.asarray(lo, dtype=np.float64).reshape(-1, 3)
+    hi = np.asarray(hi, dtype=np.float64).reshape(-1, 3)
+    n = len(lo)
+    errs: list[str] = []
+
+    def bad(mask: np.ndarray, what: str) -> None:
+        idx = np.flatnonzero(mask)
+        if len(idx):
+            errs.append(f"{what}: {len(idx)} node(s), e.g. {idx[:5].tolist()}")
+
+    if nodes.dtype != BVH_NODE:
+        return [f"nodes have dtype {nodes.dtype}, not BVH_NODE"]
+    order = np.asarray(order)
+    if order.dtype != np.uint32:
+        errs.append(f"order has dtype {order.dtype}, not uint32")
+    if n == 0:
+        if len(nodes) or len(order):
+            errs.append("no boxes but nodes or order are not empty")
+        return errs
+    if len(nodes) == 0:
+        return errs + ["no nodes for a non-empty set of boxes"]
+    k = len(nodes)
+    bmin, bmax, first, count, axis = decode(nodes)
+    leaf = count > 0
+    inner = ~leaf
+    bad(inner & (axis == 3), "inner node with axis bits 3")
+    bad(leaf & (axis != 0), "leaf with axis bits set")
+    bad(inner & (first + 1 >= k), "children index out of range")
+    bad(leaf & (first + count > len(order)), "leaf range past the end of order")
+    bad(np.any(bmin > bmax, axis=1), "empty box (bmin > bmax)")
+    if errs:
+        return errs
+
+    # Walk level by level from the root: each node reached exactly once, depth bounded.
+    seen = np.zeros(k, dtype=np.int64)
+    frontier, depth = np.zeros(1, dtype=np.int64), 0
+    while len(frontier):
+        depth += 1
+        if depth > MAX_DEPTH:
+            errs.append(f"depth exceeds {MAX_DEPTH} levels")
+            break
+        np.add.at(seen, frontier, 1)
+        if seen.max() > 1:
+            errs.append("a node is reachable more than once (shared child or cycle)")
+            break
+        par = frontier[inner[frontier]]
+        f = first[par]
+        for j in (0, 1):
+            ch = f + j
+            out = np.any(bmin[ch] < bmin[par], axis=1) | np.any(bmax[ch] > bmax[par], axis=1)
+            bad(np.isin(np.arange(k), ch[out]), f"child {j} box outside its parent box")
+        ax = axis[par]
+        c0 = bmin[f, ax].astype(np.float64) + bmax[f, ax]
+        c1 = bmin[f + 1, ax].astype(np.float64) + bmax[f + 1, ax]
+        bad(np.isin(np.arange(k), par[c0 > c1]), "first child not on the lower side of the axis")
+        frontier = np.concatenate([f, f + 1])
+    bad(seen == 0, "unreachable node")
+    if errs:
+        return errs
+
+    # Leaves' ranges of order: every position once, every primitive once.
+    lf = np.flatnonzero(leaf & (seen > 0))
+    pos_count = np.zeros(len(order) + 1, dtype=np.int64)
+    np.add.at(pos_count, first[lf], 1)
+    np.add.at(pos_count, first[lf] + count[lf], -1)
+    cover = np.cumsum(pos_count)[:-1]
+    if np.any(cover != 1):
+        errs.append("leaf ranges do not cover order exactly once")
+    prim = order.astype(np.int64)
+    if len(order) != n or np.any(prim >= n) or np.any(np.bincount(prim, minlength=n) != 1):
+        errs.append(f"order is not a permutation of the {n} primitives")
+        return errs
+    owner = np.repeat(lf, count[lf])  # leaf of each position, positions sorted by first
+    starts = np.repeat(first[lf], count[lf]) + (
+        np.arange(len(owner)) - np.repeat(np.cumsum(count[lf]) - count[lf], count[lf])
+    )
+    leaf_of = np.empty(len(order), dtype=np.int64)
+    leaf_of[starts] = owner
+    p = prim
+    outside = np.any(lo[p] < bmin[leaf_of], axis=1) | np.any(hi[p] > bmax[leaf_of], axis=1)
+    if outside.any():
+        i = np.flatnonzero(outside)[:5]
+        errs.append(
+            f"primitive box outside its leaf box: {len(np.flatnonzero(outside))} "
+            f"primitive(s), e.g. {p[i].tolist()} in leaves {leaf_of[i].tolist()}"
+        )
+    return errs
