@@ -55,6 +55,34 @@ class Limits(_Plain):
     max_sync_renders: int = Field(
         2, ge=1, description="synchronous renders run at once; more wait (inside their time limit)"
     )
+    max_lights: int = Field(1000, ge=0, description="lights of one scene")
+    max_materials: int = Field(10_000, ge=0, description="named materials of one scene")
+    max_textures: int = Field(64, ge=0, description="textures of one scene")
+    max_string_chars: int = Field(
+        1024, ge=16, description="longest string or key in a body (texture data excepted)"
+    )
+    max_json_depth: int = Field(
+        128, ge=8, le=400, description="deepest nesting of arrays and objects in a body"
+    )
+    max_texture_bytes: int = Field(
+        64 * 1024 * 1024,
+        ge=1,
+        description="decoded size (float32 texels) of one texture; its header is read first",
+    )
+    max_scene_texture_bytes: int = Field(
+        128 * 1024 * 1024, ge=1, description="decoded size of every used texture of one scene"
+    )
+    workers: int = Field(
+        2, ge=1, le=64, description="worker processes for big bodies and texture decoding"
+    )
+    worker_memory_bytes: int = Field(
+        1024**3, ge=256 * 1024**2, description="address-space limit of each worker process"
+    )
+    offload_bytes: int = Field(
+        64 * 1024,
+        ge=0,
+        description="bodies at least this large are parsed and validated in a worker process",
+    )
 
 
 class Jobs(_Plain):
@@ -70,6 +98,30 @@ class Jobs(_Plain):
     retry_after_s: int = Field(5, ge=1, description="Retry-After of a 429 when the queue is full")
     progress_interval_s: float = Field(
         0.5, ge=0, description="least time between two progress writes of one job to SQLite"
+    )
+    time_limit_s: float = Field(
+        3600.0, gt=0, description="longest a job may render (compile included); it fails past it"
+    )
+    storage_retry_s: float = Field(
+        2.0, gt=0, description="wait between tries to store a finished result the disk refused"
+    )
+
+
+class Http(_Plain):
+    """Connection hygiene of the HTTP server (uvicorn, h11)."""
+
+    header_timeout_s: float = Field(
+        10.0, gt=0, description="a connection must send a request's complete headers within this"
+    )
+    body_timeout_s: float = Field(
+        60.0, gt=0, description="a request's whole body must arrive within this (408 past it)"
+    )
+    max_header_bytes: int = Field(
+        16 * 1024, ge=1024, description="largest request line + headers (431/400 past it)"
+    )
+    keep_alive_s: int = Field(5, ge=1, description="idle keep-alive connections close after this")
+    max_connections: int = Field(
+        1000, ge=1, description="open connections before new requests get 503"
     )
 
 
@@ -152,6 +204,12 @@ class Settings(BaseSettings):
     jobs: Jobs = Field(default_factory=Jobs)
     auth: Auth = Field(default_factory=Auth)
     cache: Cache = Field(default_factory=Cache)
+    http: Http = Field(default_factory=Http)
+    min_free_bytes: int = Field(
+        16 * 1024 * 1024,
+        ge=0,
+        description="free space the data folder needs: below it submits are 507, /readyz 503",
+    )
 
     @classmethod
     def settings_customise_sources(

@@ -255,8 +255,9 @@ def test_result_cache_prunes_oldest(tmp_path: Path) -> None:
     assert rs.find(f"{0:064x}", "png") is None and rs.find(f"{1:064x}", "png") is None
     hit = rs.find(f"{3:064x}", "png")
     assert hit is not None and hit.stats == {"rays": 3}
-    rel = rs.write_job_result("f" * 64, "png", b"img", np.ones((2, 2, 3), np.float32), {})
-    assert rs.read_job_result(rel) == b"img"
+    rel, digest = rs.write_job_result("f" * 64, "png", b"img", np.ones((2, 2, 3), np.float32), {})
+    assert rs.read_job_result(rel, digest) == b"img"
+    assert rs.read_job_result(rel) == b"img"  # the checksum beside it
     assert rs.linear_image("f" * 64).shape == (2, 2, 3)
 
 

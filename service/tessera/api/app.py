@@ -128,6 +128,10 @@ def create_app(
         log.info("no web page installed (package tessera.web has no index.html)")
 
     # Outermost first: metrics see every answer, including the body limit's 413.
-    app.add_middleware(BodyLimit, max_bytes=settings.limits.max_body_bytes)
+    app.add_middleware(
+        BodyLimit,
+        max_bytes=settings.limits.max_body_bytes,
+        timeout_s=settings.http.body_timeout_s,
+    )
     app.add_middleware(RequestMetrics, metrics=state.metrics)
     return app

@@ -12,12 +12,16 @@ or an :class:`HTTPError` for conditions that exist only over HTTP.
 from __future__ import annotations
 
 import logging
+import re
+import tempfile
+from pathlib import Path
 from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.requests import ClientDisconnect
 
 from ..errors import (
     FieldError,
@@ -28,8 +32,9 @@ from ..errors import (
     SceneError,
     TesseraError,
 )
-from ..jobs.store import ClientTokenConflict, QueueFull
+from ..jobs.store import ClientTokenConflict, QueueFull, StorageError
 from ..scene.parse import format_loc
+from .workers import WorkerCrashed
 
 log = logging.getLogger("tessera.api")
 
@@ -111,10 +116,68 @@ class BodyTooLarge(LimitError):
         super().__init__([FieldError("", f"request body larger than {limit} bytes")])
 
 
+class RequestTimeout(HTTPError):
+    """The body did not arrive within ``http.body_timeout_s`` (408)."""
+
+    def __init__(self, seconds: float):
+        super().__init__(
+            408,
+            "request_timeout",
+            f"the request body did not arrive within this server's limit of {seconds:g} s",
+            headers={"Connection": "close"},
+        )
+
+
+class InsufficientStorage(HTTPError):
+    """The store cannot write (disk full, read-only): 507 with Retry-After."""
+
+    def __init__(self, message: str, *, retry_after: int = 30):
+        super().__init__(
+            507, "insufficient_storage", message, headers={"Retry-After": str(retry_after)}
+        )
+
+
+# Absolute paths on this server (temporary files, the data and texture folders) never
+# reach a client: they are cut out of every message.
+_PATH = re.compile(r"(?<![\w.])/(?:[\w.+-]+/)*[\w.+-]+")
+_scrub_roots: list[str] = [tempfile.gettempdir()]
+_SYSTEM_DIRS = frozenset(
+    "tmp var home root usr etc opt srv mnt media proc dev sys run work data private".split()
+)
+
+
+def scrub_roots(*roots: Any) -> None:
+    """Folders whose paths :func:`scrub` hides (the data and texture folders)."""
+    for r in roots:
+        if r is not None:
+            text = str(Path(r).resolve())
+            if text not in _scrub_roots:
+                _scrub_roots.append(text)
+
+
+def scrub(text: str) -> str:
+    """``text`` without absolute server paths (each becomes ``<path>``)."""
+    if "/" not in text:
+        return text
+
+    def repl(m: re.Match) -> str:
+        path = m.group(0)
+        top = path.split("/", 2)[1]
+        if top in _SYSTEM_DIRS or any(path.startswith(r) for r in _scrub_roots):
+            return "<path>"
+        return path
+
+    return _PATH.sub(repl, text)
+
+
 def error_body(code: str, message: str, errors: list[FieldError] | None = None) -> dict[str, Any]:
-    """The contract's error object."""
+    """The contract's error object (server paths scrubbed from every message)."""
     return {
-        "error": {"code": code, "message": message, "errors": [e.as_dict() for e in errors or []]}
+        "error": {
+            "code": code,
+            "message": scrub(message),
+            "errors": [{"path": e.path, "message": scrub(e.message)} for e in errors or []],
+        }
     }
 
 
@@ -138,6 +201,20 @@ def _request_errors(exc: RequestValidationError) -> list[FieldError]:
             loc = loc[1:]
         out.append(FieldError(format_loc(loc), str(err.get("msg", "invalid"))))
     return out
+
+
+def allowed_methods(app: Any, scope: dict) -> list[str]:
+    """Every method some route serves at this path (HEAD with GET)."""
+    from starlette.routing import Match, Route
+
+    methods: set[str] = set()
+    for route in app.router.routes:
+        if not isinstance(route, Route) or route.methods is None:
+            continue
+        match, _ = route.matches({**scope, "method": next(iter(route.methods))})
+        if match is Match.FULL:
+            methods |= set(route.methods)
+    return sorted(methods)
 
 
 def install(app: FastAPI, *, retry_after_s: int) -> None:
@@ -178,6 +255,25 @@ def install(app: FastAPI, *, retry_after_s: int) -> None:
     async def _no_device(request: Request, exc: NoDeviceError) -> JSONResponse:
         return error_response(503, "unavailable", str(exc), headers={"Retry-After": "10"})
 
+    @app.exception_handler(StorageError)
+    async def _storage(request: Request, exc: StorageError) -> JSONResponse:
+        log.warning("storage: %s", exc)
+        return error_response(
+            507,
+            "insufficient_storage",
+            f"{exc}; try again later",
+            headers={"Retry-After": str(max(retry_after_s, 10))},
+        )
+
+    @app.exception_handler(WorkerCrashed)
+    async def _worker_crashed(request: Request, exc: WorkerCrashed) -> JSONResponse:
+        return error_response(422, "limit_exceeded", str(exc), [FieldError("", str(exc))])
+
+    @app.exception_handler(ClientDisconnect)
+    async def _disconnect(request: Request, exc: ClientDisconnect) -> JSONResponse:
+        log.info("client went away during %s %s", request.method, request.url.path)
+        return error_response(400, "client_disconnected", "the client closed the connection")
+
     @app.exception_handler(TesseraError)
     async def _tessera(request: Request, exc: TesseraError) -> JSONResponse:
         log.error("render failed: %s", exc)
@@ -192,11 +288,16 @@ def install(app: FastAPI, *, retry_after_s: int) -> None:
     @app.exception_handler(StarletteHTTPException)
     async def _starlette(request: Request, exc: StarletteHTTPException) -> JSONResponse:
         codes = {404: "not_found", 405: "method_not_allowed", 401: "unauthorized"}
+        headers = dict(exc.headers or {})
+        if exc.status_code == 405:
+            # Starlette names only the methods of the first route that matched the path;
+            # /v1/jobs/{id} is two routes (GET, DELETE): every route's methods count.
+            headers["Allow"] = ", ".join(allowed_methods(request.app, request.scope))
         return error_response(
             exc.status_code,
             codes.get(exc.status_code, "http_error"),
             str(exc.detail),
-            headers=dict(exc.headers or {}),
+            headers=headers,
         )
 
     @app.exception_handler(Exception)

@@ -26,7 +26,11 @@ async def healthz(state: State) -> dict:
     }
 
 
-@router.get("/readyz", summary="Readiness: the engine is open with a healthy device")
+@router.get(
+    "/readyz",
+    summary="Readiness: the engine is open with a healthy device and the store can write",
+    responses={503: {"description": "starting, no device, or the store cannot write"}},
+)
 async def readyz(state: State) -> JSONResponse:
     """200 once the engine is open and at least one device is healthy, else 503 (no token needed)."""
     engine = state.engines.engine
@@ -41,6 +45,10 @@ async def readyz(state: State) -> JSONResponse:
     healthy = [d for d in devices if d.get("healthy", True)]
     if not healthy:
         body = {**error_body("unavailable", "no healthy device"), "status": "degraded"}
+        return JSONResponse(body, status_code=503, headers={"Retry-After": "10"})
+    problem = await run_in_threadpool(state.check_storage)
+    if problem is not None:  # results and jobs cannot be written: do not send work here
+        body = {**error_body("unavailable", problem), "status": "storage"}
         return JSONResponse(body, status_code=503, headers={"Retry-After": "10"})
     return JSONResponse({"status": "ready", "devices": len(healthy)})
 

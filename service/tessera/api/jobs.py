@@ -3,31 +3,28 @@
 from __future__ import annotations
 
 import asyncio
-import hashlib
 import json
 from typing import Annotated, Any
 
-import numpy as np
 from fastapi import APIRouter, Depends, Query, Request, Response
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, StreamingResponse
-from pydantic import ValidationError
 from starlette.concurrency import run_in_threadpool
 
-from ..errors import FieldError, LimitError, SceneError
-from ..imageio import FORMATS, MEDIA_TYPES, parse_format
+from ..imageio import FORMATS, MEDIA_TYPES
 from ..jobs import STATUSES, JobRecord, NewJob
-from ..scene.parse import errors_from_validation
 from .deps import Owner, Results, Runner, State, Store, owner
-from .errors import BadFormat, Conflict, NotFound
+from .errors import Conflict, InsufficientStorage, NotFound
+from .prepare import PreparedJobs, prepare_jobs
 from .render import FORMAT_DOC, IMAGE_RESPONSES, stats_headers
-from .scenes import AcceptedScene, accept_scene, load_json, negotiate_format
-from .schemas import Job, JobPage, JobRequest, Submitted
+from .scenes import negotiate_format
+from .schemas import Job, JobPage, Submitted
 from .state import encode
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"], dependencies=[Depends(owner)])
 
 KEEPALIVE_S = 15.0
+MAX_OFFSET = 2**53  # SQLite integers are 64-bit: a larger offset is a 422, not an overflow
 
 
 def _job_or_404(store: Any, job_id: str, who: str | None) -> JobRecord:
@@ -37,77 +34,28 @@ def _job_or_404(store: Any, job_id: str, who: str | None) -> JobRecord:
     return rec
 
 
-def _prepare(state: Any, body: bytes) -> tuple[JobRequest, str, list[AcceptedScene], str]:
-    """Validate the envelope and every scene (paths prefixed ``scene`` / ``scenes[i]``)."""
-    settings = state.settings
-    data = load_json(body)
-    if not isinstance(data, dict):
-        raise SceneError([FieldError("", "the body must be a JSON object with scene or scenes")])
-    try:
-        req = JobRequest.model_validate(data)
-    except ValidationError as e:
-        errors = [FieldError(err.path or "scene", err.message) for err in errors_from_validation(e)]
-        raise SceneError(errors) from None
-    try:
-        fmt = parse_format(req.format)
-    except ValueError as e:
-        raise BadFormat(str(e)) from None
-    if req.scene is not None:
-        scenes = [accept_scene(req.scene, settings.limits, settings.texture_dir, "scene")]
-    else:
-        assert req.scenes is not None
-        if len(req.scenes) > settings.limits.max_batch:
-            raise LimitError(
-                [
-                    FieldError(
-                        "scenes",
-                        f"{len(req.scenes)} scenes is above this server's batch limit "
-                        f"of {settings.limits.max_batch}",
-                    )
-                ]
-            )
-        scenes, errors = [], []
-        for i, sc in enumerate(req.scenes):
-            try:
-                scenes.append(
-                    accept_scene(sc, settings.limits, settings.texture_dir, f"scenes[{i}]")
-                )
-            except SceneError as e:
-                errors.extend(e.errors)
-        if errors:
-            raise SceneError(errors)
-    request_hash = hashlib.sha256(
-        json.dumps(
-            [[s.digest for s in scenes], fmt, req.priority, req.name], separators=(",", ":")
-        ).encode()
-    ).hexdigest()
-    return req, fmt, scenes, request_hash
-
-
-def _prepare_jobs(
-    state: Any, results: Any, body: bytes
-) -> tuple[JobRequest, str, list[NewJob], str]:
-    """Validate the body and build the jobs, done at once where the result is stored
-    (runs in the thread pool: validation and cache lookups touch CPU and disk)."""
-    req, fmt, scenes, request_hash = _prepare(state, body)
+def _build_jobs(state: Any, results: Any, prepared: PreparedJobs, who: str | None) -> list[NewJob]:
+    """The jobs to insert, done at once where this caller's result is stored (runs in
+    the thread pool: cache lookups read and hash files)."""
     new = []
-    for sc in scenes:
+    for sc in prepared.scenes:
         job = NewJob(
             scene_json=sc.canonical,
             scene_hash=sc.digest,
             width=sc.width,
             height=sc.height,
-            format=fmt,
-            priority=req.priority,
-            name=req.name,
+            format=prepared.format,
+            priority=prepared.priority,
+            name=prepared.name,
         )
         if state.settings.cache.enabled:
-            hit = results.find(sc.digest, fmt)
+            hit = results.find(sc.digest, prepared.format, who)
             if hit is not None and hit.path.is_relative_to(results.results_dir):
                 job.cached_result = str(hit.path.relative_to(results.results_dir))
                 job.cached_stats = hit.stats
+                job.cached_sha256 = hit.sha256
         new.append(job)
-    return req, fmt, new, request_hash
+    return new
 
 
 @router.post(
@@ -119,6 +67,7 @@ def _prepare_jobs(
         429: {"description": "queue_full, with Retry-After"},
         409: {"description": "client_token reused for another request"},
         422: {"description": "scene_invalid / limit_exceeded, with JSON paths"},
+        507: {"description": "insufficient_storage: the job store cannot write (Retry-After)"},
     },
     openapi_extra={
         "requestBody": {
@@ -135,15 +84,19 @@ async def submit(
     """Accepted jobs are committed to SQLite before this answers 202. A scene whose
     result is already stored is done at once (``cache_hit: true``)."""
     body = await request.body()
-    req, fmt, new, request_hash = await run_in_threadpool(_prepare_jobs, state, results, body)
+    prepared: PreparedJobs = await state.prepare(prepare_jobs, body)
+    problem = await run_in_threadpool(state.check_storage)
+    if problem is not None:
+        raise InsufficientStorage(f"{problem}; the jobs were not accepted, try again later")
+    new = await run_in_threadpool(_build_jobs, state, results, prepared, who)
     cache_on = state.settings.cache.enabled
     records, created = await run_in_threadpool(
         store.submit,
         new,
         max_queued=state.settings.jobs.max_queued,
         owner=who,
-        client_token=req.client_token,
-        request_hash=request_hash,
+        client_token=prepared.client_token,
+        request_hash=prepared.request_hash,
     )
     if created:
         hits = sum(1 for j in new if j.cached_result is not None)
@@ -175,7 +128,7 @@ def list_jobs(
         ),
     ] = None,
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Annotated[int, Query(ge=0, le=MAX_OFFSET)] = 0,
 ) -> dict:
     """A page of the caller's jobs."""
     wanted = [s.strip() for item in status or [] for s in item.split(",") if s.strip()]
@@ -234,6 +187,7 @@ def _encoding(rec: JobRecord) -> str:
 async def job_image(
     job_id: str,
     request: Request,
+    state: State,
     store: Store,
     results: Results,
     runner: Runner,
@@ -242,7 +196,7 @@ async def job_image(
     partial: Annotated[bool, Query(description="while running: the tiles done so far")] = False,
 ) -> Response:
     """The finished image in the job's format, or another one (``?format=`` / Accept)."""
-    rec = _job_or_404(store, job_id, who)
+    rec = await run_in_threadpool(_job_or_404, store, job_id, who)
     fmt = negotiate_format(format_, request.headers.get("accept"), default=rec.format)
     media_type = MEDIA_TYPES[fmt]
     filename = f"{rec.id}{FORMATS[fmt].extension}"
@@ -252,15 +206,17 @@ async def job_image(
                 f"job {job_id} is {rec.status}; add ?partial=1 for the tiles done so far"
             )
         snap = runner.partial(job_id)
-        if snap is None:
-            image, done, total = (
-                np.zeros((rec.height, rec.width, 3), np.float32),
-                0,
-                rec.tiles_total,
+        encoding = _encoding(rec)
+        if snap is None:  # queued (or between tiles): one cached black image per size
+            done, total = 0, rec.tiles_total
+            data = await run_in_threadpool(
+                state.partial_black, rec.width, rec.height, fmt, encoding
             )
         else:
             image, done, total = snap
-        data = await run_in_threadpool(encode, image, fmt, _encoding(rec))
+            async with state.partial_slots:  # a few encodes at once, not one per request
+                data = await run_in_threadpool(encode, image, fmt, encoding)
+            del image
         return Response(
             data,
             media_type=media_type,
@@ -275,10 +231,19 @@ async def job_image(
         )
     data = None
     if fmt == rec.format and rec.result_path:
-        data = await run_in_threadpool(results.read_job_result, rec.result_path)
+        data = await run_in_threadpool(results.read_job_result, rec.result_path, rec.result_sha256)
     if data is None:
-        linear = await run_in_threadpool(results.linear_image, rec.scene_hash)
+        linear = await run_in_threadpool(
+            results.linear_image, rec.scene_hash, rec.owner, (rec.height, rec.width)
+        )
         if linear is None:
+            # missing or failing its checksum: never served; the job renders again
+            if await run_in_threadpool(store.rerun, job_id):
+                runner.wake()
+                raise Conflict(
+                    f"the stored result of job {job_id} is missing or failed its checksum; "
+                    "the job was queued to render again"
+                )
             raise NotFound(f"the result of job {job_id} is no longer stored")
         data = await run_in_threadpool(encode, linear, fmt, _encoding(rec), rec.stats)
     headers = stats_headers(rec.stats, "hit" if rec.cache_hit else "miss", rec.scene_hash)
@@ -300,13 +265,13 @@ def _sse(name: str, data: dict) -> str:
 async def job_events(job_id: str, state: State, store: Store, who: Owner) -> StreamingResponse:
     """``status`` (Job) now and on each change, ``tile`` per finished tile, then ``done``
     (Job, also for failed and canceled) and the stream closes."""
-    _job_or_404(store, job_id, who)
+    await run_in_threadpool(_job_or_404, store, job_id, who)
     sub = state.hub.subscribe(job_id)  # before reading the state again: no change is lost
 
     async def stream():
         try:
             yield "retry: 2000\n\n"
-            rec = store.get(job_id)
+            rec = await run_in_threadpool(store.get, job_id)
             if rec is None:
                 return
             yield _sse("status", rec.as_api())

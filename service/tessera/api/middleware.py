@@ -8,22 +8,25 @@
 
 from __future__ import annotations
 
+import asyncio
 import json
 import time
 from typing import Any
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from .errors import BodyTooLarge, error_body
+from .errors import BodyTooLarge, RequestTimeout, error_body
 from .metrics import Metrics
 
 
 class BodyLimit:
-    """Reject request bodies larger than ``max_bytes`` with 413 ``limit_exceeded``."""
+    """Reject request bodies larger than ``max_bytes`` with 413 ``limit_exceeded``, and
+    bodies that do not arrive within ``timeout_s`` with 408 (a slow-loris body)."""
 
-    def __init__(self, app: ASGIApp, max_bytes: int):
+    def __init__(self, app: ASGIApp, max_bytes: int, timeout_s: float | None = None):
         self.app = app
         self.max_bytes = max_bytes
+        self.timeout_s = timeout_s
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -40,14 +43,27 @@ class BodyLimit:
                     return
                 break
         seen = 0
+        complete = False
+        deadline = None if self.timeout_s is None else time.monotonic() + self.timeout_s
 
         async def counted() -> Message:
-            nonlocal seen
-            message = await receive()
+            nonlocal seen, complete
+            if complete or deadline is None:
+                # the body is in: later receives wait for a disconnect (SSE), unbounded
+                message = await receive()
+            else:
+                try:
+                    message = await asyncio.wait_for(
+                        receive(), max(0.001, deadline - time.monotonic())
+                    )
+                except TimeoutError:
+                    raise RequestTimeout(self.timeout_s or 0.0) from None
             if message["type"] == "http.request":
                 seen += len(message.get("body", b""))
                 if seen > self.max_bytes:
                     raise BodyTooLarge(self.max_bytes)
+                if not message.get("more_body", False):
+                    complete = True
             return message
 
         await self.app(scope, counted, send)

@@ -5,10 +5,12 @@ from __future__ import annotations
 from typing import Annotated
 
 from fastapi import APIRouter, BackgroundTasks, Depends, Query, Request, Response
+from starlette.concurrency import run_in_threadpool
 
 from ..imageio import FORMATS, MEDIA_TYPES
-from .deps import Results, State, owner
-from .scenes import accept_scene, load_json, negotiate_format
+from .deps import Owner, Results, State, owner
+from .prepare import prepare_render
+from .scenes import negotiate_format
 
 router = APIRouter(prefix="/v1", tags=["render"], dependencies=[Depends(owner)])
 
@@ -68,21 +70,22 @@ async def render(
     state: State,
     results: Results,
     background: BackgroundTasks,
+    who: Owner,
     format_: Annotated[str | None, Query(alias="format", description=FORMAT_DOC)] = None,
 ) -> Response:
-    """Render synchronously. Identical requests may come from the result cache
-    (``X-Cache: hit``); send ``Cache-Control: no-cache`` to force a render and
-    ``no-store`` to keep the result out of the cache."""
+    """Render synchronously. Identical requests of the same caller may come from the
+    result cache (``X-Cache: hit``); send ``Cache-Control: no-cache`` to force a render
+    and ``no-store`` to keep the result out of the cache."""
     settings = state.settings
     fmt = negotiate_format(format_, request.headers.get("accept"))
-    data = load_json(await request.body())
-    accepted = accept_scene(data, settings.limits, settings.texture_dir)
+    # parsing, validation, texture checks and hashing: off the event loop
+    accepted = await state.prepare(prepare_render, await request.body())
     read_cache, write_cache = cache_policy(
         request.headers.get("cache-control"), settings.cache.enabled
     )
     media_type = MEDIA_TYPES[fmt]
     if read_cache:
-        hit = results.find(accepted.digest, fmt)
+        hit = await run_in_threadpool(results.find, accepted.digest, fmt, who)
         if hit is not None:
             state.metrics.result_cache.labels("hit").inc()
             return Response(
@@ -93,7 +96,7 @@ async def render(
         state.metrics.result_cache.labels("miss").inc()
     image, stats = await state.render_sync(accepted.scene, fmt)
     if write_cache:
-        background.add_task(results.write_cache, accepted.digest, fmt, image, stats)
+        background.add_task(results.write_cache, accepted.digest, fmt, image, stats, who)
     return Response(
         image, media_type=media_type, headers=stats_headers(stats, "miss", accepted.digest)
     )

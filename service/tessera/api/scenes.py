@@ -8,7 +8,6 @@ folder; nothing is rendered or queued before that. Errors carry JSON paths
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -19,42 +18,27 @@ from ..imageio import parse_format
 from ..jobs.results import canonical_json, scene_hash
 from ..scene import parse_scene
 from ..scene.model import Group, Scene
-from ..scene.textures import load_textures, resolve_inside
+from ..scene.textures import TextureBudget, check_textures, resolve_inside
 from ..settings import Limits
-from .errors import BadFormat, MalformedJSON
+from . import guard
+from .errors import BadFormat
 
 
 @dataclass(frozen=True)
 class AcceptedScene:
-    """A validated scene within limits, with its canonical JSON and content hash."""
+    """A validated scene within limits, with its canonical JSON and content hash
+    (``scene`` is None where only the canonical form travels, e.g. for jobs)."""
 
-    scene: Scene
+    scene: Scene | None
     canonical: str
     digest: str
-
-    @property
-    def width(self) -> int:
-        return self.scene.image.width
-
-    @property
-    def height(self) -> int:
-        return self.scene.image.height
+    width: int
+    height: int
 
 
-def load_json(body: bytes) -> Any:
-    """Parse a request body as JSON (400 ``malformed_json`` when it is not).
-
-    NaN/Infinity literals are let through here so the scene rules reject them by
-    path (422), like every other non-finite number.
-    """
-    if not body.strip():
-        raise MalformedJSON("the request body is empty: send a JSON object")
-    try:
-        return json.loads(body)
-    except UnicodeDecodeError as e:
-        raise MalformedJSON(f"the request body is not UTF-8: {e}") from None
-    except ValueError as e:
-        raise MalformedJSON(f"malformed JSON: {e}") from None
+def load_json(body: bytes, max_depth: int | None = None) -> Any:
+    """Parse a request body as JSON (400 ``malformed_json`` when it is not); see guard.py."""
+    return guard.load_json(body, max_depth)
 
 
 def _prefixed(errors: list[FieldError], prefix: str) -> list[FieldError]:
@@ -105,6 +89,13 @@ def check_limits(scene: Scene, limits: Limits, prefix: str = "") -> None:
                 "objects", f"{n} objects is above this server's limit of {limits.max_objects}"
             )
         )
+    if len(scene.lights) > limits.max_lights:
+        errors.append(
+            FieldError(
+                "lights",
+                f"{len(scene.lights)} lights is above this server's limit of {limits.max_lights}",
+            )
+        )
     samples = img.adaptive.max_samples if img.adaptive is not None else img.samples
     cost = max(1, img.max_depth) * samples
     if cost > limits.max_depth_x_samples:
@@ -119,38 +110,75 @@ def check_limits(scene: Scene, limits: Limits, prefix: str = "") -> None:
         raise LimitError(_prefixed(errors, prefix))
 
 
-def texture_files(scene: Scene, texture_dir: Path | None, prefix: str = "") -> list[Path]:
-    """Decode every texture now (so a bad one is a 422, not a failed job) and return the
-    files of the ``path`` textures, each checked to lie inside ``texture_dir``."""
+def texture_budget(limits: Limits) -> TextureBudget:
+    """The texture decode budget the limits give."""
+    return TextureBudget(limits.max_texture_bytes, limits.max_scene_texture_bytes)
+
+
+def texture_files(
+    scene: Scene, texture_dir: Path | None, prefix: str = "", limits: Limits | None = None
+) -> list[Path]:
+    """Check the used textures (header within budget, then a full decode, in a worker
+    process when the service installed one) and return the files of the ``path``
+    textures, each checked to lie inside ``texture_dir``."""
     if not scene.textures:
         return []
     base = str(texture_dir) if texture_dir is not None else None
     try:
-        load_textures(scene, texture_dir=base)
-        return [
-            resolve_inside(base, tex.path, f"textures.{name}.path")  # type: ignore[arg-type]
-            for name, tex in scene.textures.items()
-            if tex.path is not None
-        ]
+        check_textures(scene, texture_dir=base, budget=texture_budget(limits) if limits else None)
+        files = []
+        for name, tex in scene.textures.items():
+            if tex.path is None:
+                continue
+            where = f"textures.{name}.path"
+            if base is None:
+                raise SceneError(
+                    [FieldError(where, "texture paths need a texture folder (none configured)")]
+                )
+            files.append(resolve_inside(base, tex.path, where))
+        return files
+    except LimitError as e:
+        raise LimitError(_prefixed(e.errors, prefix)) from None
     except SceneError as e:
         raise SceneError(_prefixed(e.errors, prefix)) from None
 
 
 def accept_scene(
-    data: Any, limits: Limits, texture_dir: Path | None, prefix: str = ""
+    data: Any,
+    limits: Limits,
+    texture_dir: Path | None,
+    prefix: str = "",
+    *,
+    keep_model: bool = True,
+    tree_checked: bool = False,
 ) -> AcceptedScene:
     """Validate ``data`` (a parsed JSON value; a CS1230 scenefile is converted first),
-    check limits and textures, hash it."""
+    check limits and textures, hash it. Counts are checked on the raw document first,
+    so a scene far past a limit costs one walk, not a validation."""
     try:
+        if not tree_checked:
+            guard.check_tree(data, limits)
         if is_cs1230(data):
-            data = convert_cs1230(data)
+            data = convert_cs1230(data, max_expanded=limits.max_objects + limits.max_lights)
+        guard.check_counts(data, limits)
         scene = parse_scene(data if isinstance(data, dict | Scene) else _not_object(data))
+    except LimitError as e:
+        raise LimitError(_prefixed(e.errors, prefix)) from None
     except SceneError as e:
         raise SceneError(_prefixed(e.errors, prefix)) from None
+    except RecursionError:
+        message = f"nesting too deep (this server's limit is {limits.max_json_depth})"
+        raise LimitError([FieldError(prefix, message)]) from None
     check_limits(scene, limits, prefix)
-    files = texture_files(scene, texture_dir, prefix)
+    files = texture_files(scene, texture_dir, prefix, limits)
     canonical = canonical_json(scene)
-    return AcceptedScene(scene, canonical, scene_hash(canonical, files))
+    return AcceptedScene(
+        scene if keep_model else None,
+        canonical,
+        scene_hash(canonical, files),
+        scene.image.width,
+        scene.image.height,
+    )
 
 
 def _not_object(data: Any) -> Any:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import logging
 
 from ..settings import Settings
+from .protocol import guarded_protocol
 
 GRACEFUL_SHUTDOWN_S = 5
 """Seconds open requests (SSE streams, long renders) get after SIGTERM before they are cut."""
@@ -25,6 +26,7 @@ def serve(settings: Settings | None = None) -> None:
     logging.basicConfig(
         level=level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s"
     )
+    http = settings.http
     uvicorn.run(
         create_app(settings),
         host=settings.host,
@@ -33,4 +35,10 @@ def serve(settings: Settings | None = None) -> None:
         log_level=level,
         timeout_graceful_shutdown=GRACEFUL_SHUTDOWN_S,
         access_log=level == "debug",
+        # connection hygiene: headers within header_timeout_s and max_header_bytes (h11),
+        # idle keep-alive closed, at most max_connections open (503 past it)
+        http=guarded_protocol(http.header_timeout_s),
+        h11_max_incomplete_event_size=http.max_header_bytes,
+        timeout_keep_alive=http.keep_alive_s,
+        limit_concurrency=http.max_connections,
     )

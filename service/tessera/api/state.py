@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import shutil
 import threading
 import time
 from collections.abc import Callable
@@ -18,15 +19,19 @@ from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
+from starlette.concurrency import run_in_threadpool
 
 from .. import __version__
 from ..errors import RenderTimeout, TesseraError
 from ..imageio import encode_image
 from ..jobs import EngineSlot, EventHub, JobRunner, JobStore, ResultStore
 from ..scene.model import Scene
+from ..scene.textures import decode_jobs, set_decoder
 from ..settings import Settings
-from .errors import InternalError, Unavailable
+from .errors import InternalError, Unavailable, scrub_roots
 from .metrics import Metrics
+from .scenes import texture_budget
+from .workers import Workers
 
 log = logging.getLogger("tessera.api")
 
@@ -68,6 +73,13 @@ class AppState:
         self.started_at = time.time()
         self._sync_pool: ThreadPoolExecutor | None = None
         self._engine_thread: threading.Thread | None = None
+        lim = settings.limits
+        self.workers = Workers(lim.workers, lim.worker_memory_bytes, texture_budget(lim))
+        self.storage_problem: str | None = None  # why results/jobs cannot be written now
+        self._storage_checked = 0.0
+        self._partials: dict[tuple, bytes] = {}  # black images of queued jobs, by size
+        self._partial_lock = threading.Lock()
+        self.partial_slots = asyncio.Semaphore(2)  # partial images encoded at once
 
     def _job_counts(self) -> dict[str, int]:
         return self.store.counts() if self.store is not None else {}
@@ -78,6 +90,10 @@ class AppState:
         """Open the store (recovering after a crash), start the runner and the engine."""
         s = self.settings
         s.data_dir.mkdir(parents=True, exist_ok=True)
+        scrub_roots(s.data_dir, s.texture_dir)
+        # decoding and big bodies in worker processes (a bomb kills a worker, not us)
+        self.workers.start()
+        set_decoder(self._decode, texture_budget(s.limits))
         self.results = ResultStore(s.results_dir, s.cache_dir, cache_max_bytes=s.cache.max_bytes)
         self.store = JobStore(s.db_path)
         requeued, failed = self.store.recover(s.jobs.max_attempts)
@@ -102,6 +118,9 @@ class AppState:
             tile_size=s.tile_size,
             texture_dir=s.texture_dir,
             observe=self.metrics.observe_render,
+            time_limit_s=s.jobs.time_limit_s,
+            storage_retry_s=s.jobs.storage_retry_s,
+            on_storage=self._on_storage,
         )
         self.runner.start()
         self._engine_thread = threading.Thread(
@@ -146,6 +165,63 @@ class AppState:
                 log.exception("closing the engine failed")
         if self.store is not None:
             self.store.close()
+        set_decoder(None)
+        self.workers.close()
+
+    # ------------------------------------------------------------ workers, storage
+
+    def _decode(self, jobs: list, budget: Any, want: bool) -> list:
+        return self.workers.call(decode_jobs, jobs, budget, want)
+
+    def _on_storage(self, problem: str | None) -> None:
+        self.storage_problem = problem
+
+    def check_storage(self, *, max_age_s: float = 1.0) -> str | None:
+        """Why results or jobs cannot be written now (None: they can). Probed at most
+        every ``max_age_s``: free space against ``min_free_bytes``, then a test write
+        in the result folders and the job store. Blocks: call it from a thread."""
+        now = time.monotonic()
+        if now - self._storage_checked < max_age_s:
+            return self.storage_problem
+        self._storage_checked = now
+        s = self.settings
+        problem = None
+        try:
+            free = shutil.disk_usage(s.data_dir).free
+            if free < s.min_free_bytes:
+                problem = (
+                    f"the data folder has {free} bytes free, under this server's minimum of "
+                    f"{s.min_free_bytes}"
+                )
+        except OSError as e:
+            problem = f"the data folder cannot be read: {e.strerror or e}"
+        if problem is None and self.results is not None:
+            problem = self.results.writable()
+        if problem is None and self.store is not None:
+            problem = self.store.writable()
+        self.storage_problem = problem
+        return problem
+
+    async def prepare(self, fn: Callable[..., Any], body: bytes) -> Any:
+        """``fn(body, limits, texture_dir)`` (see prepare.py) off the event loop: in a
+        worker process for bodies of ``limits.offload_bytes`` and more, else a thread."""
+        lim, tdir = self.settings.limits, self.settings.texture_dir
+        if len(body) >= lim.offload_bytes:
+            return await run_in_threadpool(self.workers.call, fn, body, lim, tdir)
+        return await run_in_threadpool(fn, body, lim, tdir)
+
+    def partial_black(self, width: int, height: int, fmt: str, encoding: str) -> bytes:
+        """The encoded black image of a queued job: made once per size and format (a
+        4096^2 float image is 192 MB to build), then served from memory."""
+        key = (width, height, fmt, encoding)
+        with self._partial_lock:
+            data = self._partials.get(key)
+            if data is None:
+                data = encode(np.zeros((height, width, 3), np.float32), fmt, encoding)
+                if len(self._partials) >= 16:
+                    self._partials.pop(next(iter(self._partials)))
+                self._partials[key] = data
+            return data
 
     # ------------------------------------------------------------ rendering
 

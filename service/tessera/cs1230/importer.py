@@ -568,8 +568,16 @@ def _expand(
     out_lights: list[dict],
     active: set[int],
     count: list[int],
+    limit: int = MAX_PRIMITIVES,
 ) -> list[dict]:
-    """Tessera objects for ``node`` (lights go to ``out_lights`` in world space)."""
+    """Tessera objects for ``node`` (lights go to ``out_lights`` in world space).
+
+    ``count[0]`` counts every node visited, light and primitive as it expands (so a
+    template that holds nothing, used twice per level, is bounded too); past
+    ``limit`` the expansion stops."""
+    count[0] += 1
+    if count[0] > limit:
+        return []
     if id(node) in active:
         ctx.err.add(
             node.path,
@@ -579,6 +587,9 @@ def _expand(
     active.add(id(node))
     world = parent @ node.matrix
     for lp, light in node.lights:
+        count[0] += 1
+        if count[0] > limit:
+            break
         if light["type"] not in ctx.stage["lights"]:
             continue
         w = dict(light)
@@ -598,11 +609,11 @@ def _expand(
         count[0] += 1
         children.append(shape)
     for child in node.children:
-        if count[0] > MAX_PRIMITIVES:
+        if count[0] > limit:
             break
-        children.extend(_expand(child, world, ctx, out_lights, active, count))
+        children.extend(_expand(child, world, ctx, out_lights, active, count, limit))
     active.discard(id(node))
-    if count[0] > MAX_PRIMITIVES:
+    if count[0] > limit:
         return []
     if not node.ops:
         return children
@@ -623,6 +634,7 @@ def convert_cs1230(
     base_dir: str | Path | None = None,
     embed_textures: bool = False,
     relative_to: str | Path | None = None,
+    max_expanded: int | None = None,
 ) -> dict:
     """Convert a CS1230 scenefile (a parsed JSON dict) to a Tessera scene dict.
 
@@ -721,9 +733,15 @@ def convert_cs1230(
 
     lights: list[dict] = []
     count = [0]
-    objects = _expand(root, np.eye(4), ctx, lights, set(), count)
-    if count[0] > MAX_PRIMITIVES:
-        err.add("templateGroups", f"the scene expands to more than {MAX_PRIMITIVES} primitives")
+    # max_expanded (the server: its object + light limits) bounds nodes, lights and
+    # primitives counted together as templates expand.
+    limit = MAX_PRIMITIVES if max_expanded is None else min(MAX_PRIMITIVES, max_expanded)
+    objects = _expand(root, np.eye(4), ctx, lights, set(), count, limit)
+    if count[0] > limit:
+        err.add(
+            "templateGroups",
+            f"the scene expands to more than {limit} groups, lights and primitives",
+        )
     err.raise_if_any()
 
     scene: dict[str, Any] = {

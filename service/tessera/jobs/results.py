@@ -11,7 +11,12 @@ Layout under the data directory::
     results/ab/<key>.<fmt>     a finished job's image, in the job's format (kept)
     results/ab/<key>.json      its RenderStats and media type
     results/ab/<hash>.npy      the job's linear float32 image (other formats are encoded from it)
+    results/ab/<hash>.npy.json its sha256 and shape
     cache/ab/<key>.<fmt>       synchronous renders (pruned, oldest first, past cache.max_bytes)
+
+With auth, ``<hash>`` and ``<key>`` are per tenant (:func:`scoped`). Every file's
+sha256 is kept (the ``.json`` beside it; a job's also in the job store) and checked
+on every read: a file that fails is removed and is a cache miss, never served.
 
 Files appear atomically (write a temporary file, fsync, rename), so a crash
 never leaves a half-written result behind a 'done' job.
@@ -21,6 +26,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import os
 import tempfile
 import threading
@@ -31,6 +37,8 @@ import numpy as np
 
 from .. import __version__
 from ..scene.model import Scene
+
+log = logging.getLogger("tessera.jobs")
 
 
 def canonical_json(scene: Scene) -> str:
@@ -55,6 +63,19 @@ def scene_hash(canonical: str, texture_files: list[Path] | None = None) -> str:
 def result_key(scene_digest: str, fmt: str) -> str:
     """Key of one (scene, format) result; the version is in it so an upgrade misses."""
     return hashlib.sha256(f"{scene_digest}\0{fmt}\0{__version__}".encode()).hexdigest()
+
+
+def scoped(scene_digest: str, owner: str | None) -> str:
+    """The digest results are stored under: per tenant (API key), so one tenant never
+    learns from ``X-Cache`` or ``cache_hit`` what another rendered. Without auth
+    (owner None) it is the scene digest itself."""
+    if owner is None:
+        return scene_digest
+    return hashlib.sha256(f"{owner}\0{scene_digest}".encode()).hexdigest()
+
+
+def sha256_hex(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
 
 
 def _atomic_write(path: Path, data: bytes, *, durable: bool) -> None:
@@ -88,6 +109,7 @@ class StoredResult:
     data: bytes
     stats: dict | None
     path: Path
+    sha256: str | None = None
 
 
 class ResultStore:
@@ -118,75 +140,148 @@ class ResultStore:
     # ------------------------------------------------------------ job results
 
     def write_job_result(
-        self, scene_digest: str, fmt: str, data: bytes, image: np.ndarray, stats: dict
-    ) -> str:
-        """Store a finished job's image (encoded and linear) durably; returns the relative path."""
-        key = result_key(scene_digest, fmt)
+        self,
+        scene_digest: str,
+        fmt: str,
+        data: bytes,
+        image: np.ndarray,
+        stats: dict,
+        owner: str | None = None,
+    ) -> tuple[str, str]:
+        """Store a finished job's image (encoded and linear) durably, with checksums;
+        returns (relative path, sha256 of the encoded file). Raises OSError (a full
+        disk) with nothing half-written."""
+        scope = scoped(scene_digest, owner)
+        key = result_key(scope, fmt)
         rel = self._rel(f"{key}.{fmt}")
+        npy = _npy_bytes(image)
+        _atomic_write(self.results_dir / self._rel(f"{scope}.npy"), npy, durable=True)
         _atomic_write(
-            self.results_dir / self._rel(f"{scene_digest}.npy"),
-            _npy_bytes(image),
+            self.results_dir / self._rel(f"{scope}.npy.json"),
+            json.dumps({"sha256": sha256_hex(npy), "shape": list(np.shape(image))}).encode(),
             durable=True,
         )
+        digest = sha256_hex(data)
         _atomic_write(
             self.results_dir / self._rel(f"{key}.json"),
-            json.dumps({"stats": stats, "format": fmt}).encode(),
+            json.dumps({"stats": stats, "format": fmt, "sha256": digest}).encode(),
             durable=True,
         )
         _atomic_write(self.results_dir / rel, data, durable=True)
-        return rel
+        return rel, digest
 
-    def read_job_result(self, rel: str) -> bytes | None:
-        """The bytes of a stored job result, None when the file is gone."""
+    def read_job_result(self, rel: str, sha256: str | None = None) -> bytes | None:
+        """The bytes of a stored job result; None when the file is gone or fails its
+        checksum (``sha256`` from the job store, else the file's metadata)."""
+        path = self.results_dir / rel
         try:
-            return (self.results_dir / rel).read_bytes()
-        except OSError:
-            return None
-
-    def linear_image(self, scene_digest: str) -> np.ndarray | None:
-        """The float32 linear image a job stored for this scene, if any."""
-        path = self.results_dir / self._rel(f"{scene_digest}.npy")
-        try:
-            return np.load(path, allow_pickle=False)
+            data = path.read_bytes()
         except (OSError, ValueError):
             return None
+        if sha256 is None:
+            sha256 = _meta(path.with_suffix(".json")).get("sha256")
+        if sha256 is None or sha256_hex(data) != sha256:
+            log.warning("result file %s fails its checksum: not served", rel)
+            _drop(path)
+            return None
+        return data
+
+    def linear_image(
+        self,
+        scene_digest: str,
+        owner: str | None = None,
+        shape: tuple[int, int] | None = None,
+    ) -> np.ndarray | None:
+        """The float32 linear image a job stored for this scene, if any, verified: its
+        checksum, dtype float32 and shape (height, width, 3)."""
+        scope = scoped(scene_digest, owner)
+        path = self.results_dir / self._rel(f"{scope}.npy")
+        meta = _meta(path.with_name(path.name + ".json"))
+        try:
+            raw = path.read_bytes()
+        except (OSError, ValueError):
+            return None
+        if meta.get("sha256") != sha256_hex(raw):
+            log.warning("linear result %s fails its checksum: not used", path.name)
+            _drop(path)
+            return None
+        try:
+            import io
+
+            img = np.load(io.BytesIO(raw), allow_pickle=False)
+        except (OSError, ValueError, EOFError):
+            return None
+        want = (shape[0], shape[1], 3) if shape is not None else None
+        if img.dtype != np.float32 or img.ndim != 3 or img.shape[2] != 3:
+            return None
+        if want is not None and img.shape != want:
+            log.warning(
+                "linear result %s has shape %s, not %s: not used", path.name, img.shape, want
+            )
+            return None
+        return img
 
     # ------------------------------------------------------------ the cache
 
-    def find(self, scene_digest: str, fmt: str) -> StoredResult | None:
-        """An encoded result for (scene, format): job results first, then the cache."""
-        key = result_key(scene_digest, fmt)
+    def find(self, scene_digest: str, fmt: str, owner: str | None = None) -> StoredResult | None:
+        """An encoded result for (scene, format, tenant): job results first, then the
+        cache. A file that fails its checksum is removed and counts as a miss."""
+        key = result_key(scoped(scene_digest, owner), fmt)
         for root in (self.results_dir, self.cache_dir):
             img = root / self._rel(f"{key}.{fmt}")
-            meta = root / self._rel(f"{key}.json")
+            meta_path = root / self._rel(f"{key}.json")
             try:
                 data = img.read_bytes()
-            except OSError:
+            except (OSError, ValueError):
                 continue
-            try:
-                stats = json.loads(meta.read_text())["stats"]
-            except (OSError, ValueError, KeyError):
-                stats = None
+            meta = _meta(meta_path)
+            if meta.get("sha256") != sha256_hex(data):
+                log.warning("result %s fails its checksum: a cache miss", img.name)
+                _drop(img)
+                continue
+            stats = meta.get("stats")
             if root is self.cache_dir:
                 try:
                     os.utime(img)  # LRU: a hit keeps an entry young
                 except OSError:
                     pass
-            return StoredResult(data, stats, img)
+            return StoredResult(data, stats, img, meta["sha256"])
         return None
 
-    def write_cache(self, scene_digest: str, fmt: str, data: bytes, stats: dict) -> None:
-        """Keep a synchronous render's bytes for later identical requests (then prune)."""
+    def write_cache(
+        self, scene_digest: str, fmt: str, data: bytes, stats: dict, owner: str | None = None
+    ) -> None:
+        """Keep a synchronous render's bytes for later identical requests (then prune).
+        A full disk only means the result is not kept (logged)."""
         if self.cache_max_bytes <= 0:
             return
-        key = result_key(scene_digest, fmt)
-        _atomic_write(
-            self.cache_dir / self._rel(f"{key}.json"),
-            json.dumps({"stats": stats, "format": fmt}).encode(),
-            durable=False,
-        )
-        _atomic_write(self.cache_dir / self._rel(f"{key}.{fmt}"), data, durable=False)
+        key = result_key(scoped(scene_digest, owner), fmt)
+        try:
+            _atomic_write(
+                self.cache_dir / self._rel(f"{key}.json"),
+                json.dumps({"stats": stats, "format": fmt, "sha256": sha256_hex(data)}).encode(),
+                durable=False,
+            )
+            _atomic_write(self.cache_dir / self._rel(f"{key}.{fmt}"), data, durable=False)
+        except OSError as e:
+            log.warning("result cache not written: %s", e.strerror or e)
+            return
         self.prune()
+
+    def writable(self) -> str | None:
+        """None when results can be written now, else why not (a probe file per folder)."""
+        for root in (self.results_dir, self.cache_dir):
+            try:
+                fd, tmp = tempfile.mkstemp(dir=root, prefix=".tmp-probe-")
+                try:
+                    os.write(fd, b"x")
+                    os.fsync(fd)
+                finally:
+                    os.close(fd)
+                    os.unlink(tmp)
+            except OSError as e:
+                return f"{root.name}/ is not writable: {e.strerror or e}"
+        return None
 
     def prune(self) -> None:
         """Drop the oldest cache entries until the folder is under ``cache_max_bytes``."""
@@ -212,6 +307,22 @@ class ResultStore:
                     except OSError:
                         pass
                 total -= size
+
+
+def _meta(path: Path) -> dict:
+    try:
+        meta = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    return meta if isinstance(meta, dict) else {}
+
+
+def _drop(path: Path) -> None:
+    """Remove a corrupt result (so the next render writes it again)."""
+    try:
+        path.unlink()
+    except OSError:
+        pass
 
 
 def _npy_bytes(image: np.ndarray) -> bytes:

@@ -24,12 +24,12 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from ..errors import DeviceError, NoDeviceError, RenderCanceled, TesseraError
+from ..errors import DeviceError, NoDeviceError, RenderCanceled, RenderTimeout, TesseraError
 from ..scene import parse_scene
 from ..scene.model import Scene
 from .events import EventHub
 from .results import ResultStore
-from .store import JobRecord, JobStore
+from .store import JobRecord, JobStore, is_storage_fault
 
 log = logging.getLogger("tessera.jobs")
 
@@ -106,6 +106,9 @@ class JobRunner:
         tile_size: int | None = None,
         texture_dir: Path | None = None,
         observe: RenderObserver | None = None,
+        time_limit_s: float | None = None,
+        storage_retry_s: float = 2.0,
+        on_storage: Callable[[str | None], None] | None = None,
     ):
         self.store = store
         self.results = results
@@ -118,6 +121,9 @@ class JobRunner:
         self.tile_size = tile_size
         self.texture_dir = texture_dir
         self.observe = observe
+        self.time_limit_s = time_limit_s
+        self.storage_retry_s = storage_retry_s
+        self.on_storage = on_storage
         self._wake = threading.Condition()
         self._stopping = False
         self._threads: list[threading.Thread] = []
@@ -192,16 +198,28 @@ class JobRunner:
             with self._wake:
                 if self._stopping:
                     return
-                job = self.store.claim_next()
+                try:
+                    job = self.store.claim_next()
+                except Exception as e:  # noqa: BLE001 - a full disk: wait, do not die
+                    log.warning("cannot claim a job: %s", e)
+                    self._wake.wait(self.storage_retry_s)
+                    continue
                 if job is None:
                     self._wake.wait(1.0)
                     continue
             try:
                 self._run(engine, job)
-            except Exception:  # never let a worker die; the job is marked failed
+            except Exception as e:  # never let a worker die; the job is marked failed
                 log.exception("job %s crashed the runner", job.id)
-                self.store.finish(job.id, "failed", error="internal error in the job runner")
-                self._publish_final(job.id)
+                try:
+                    self.store.finish(
+                        job.id,
+                        "failed",
+                        error=f"internal error in the job runner: {type(e).__name__}",
+                    )
+                    self._publish_final(job.id)
+                except Exception:  # noqa: BLE001 - the store is failing: recover() at start
+                    log.exception("job %s: could not record the failure", job.id)
 
     def _publish_final(self, job_id: str) -> None:
         rec = self.store.get(job_id)
@@ -266,6 +284,7 @@ class JobRunner:
                 cancel=rj.cancel,
                 options=None,
                 priority=job.priority,
+                timeout=self.time_limit_s,
                 texture_dir=str(self.texture_dir) if self.texture_dir else None,
             )
         except RenderCanceled:
@@ -282,6 +301,18 @@ class JobRunner:
                 self.store.finish(job.id, "failed", error=f"device error: {e}")
                 self._observe("failed", None)
             return
+        except RenderTimeout:
+            if rj.cancel.is_set():
+                self._stopped(rj)
+                return
+            self.store.finish(
+                job.id,
+                "failed",
+                error=f"time limit: the render took longer than this server's job limit of "
+                f"{self.time_limit_s:g} s (jobs.time_limit_s)",
+            )
+            self._observe("failed", None)
+            return
         except TesseraError as e:
             self.store.finish(job.id, "failed", error=str(e))
             self._observe("failed", None)
@@ -297,14 +328,61 @@ class JobRunner:
         stats = result.stats.as_dict()
         stats.setdefault("wall_seconds", time.monotonic() - t0)
         data = self.encode(result.image, job.format, scene.image.encoding)
-        rel = self.results.write_job_result(job.scene_hash, job.format, data, result.image, stats)
         with rj.lock:
             rj.image = np.asarray(result.image, dtype=np.float32)
         total = result.stats.tiles or rj.tiles_total
-        self.store.finish(
-            job.id, "done", stats=stats, result_path=rel, tiles_done=total, tiles_total=total
-        )
-        self._observe("done", stats)
+        self._store_result(rj, data, result.image, stats, total)
+
+    def _store_result(
+        self, rj: RunningJob, data: bytes, image: np.ndarray, stats: dict, total: int
+    ) -> None:
+        """Write the result and mark the job done; while the disk refuses (full, read-only)
+        keep the image and try again every ``storage_retry_s`` (the job stays running, a
+        stop re-queues it), so space coming back finishes the job instead of failing it."""
+        job = rj.record
+        failing = False
+        while True:
+            try:
+                rel, digest = self.results.write_job_result(
+                    job.scene_hash, job.format, data, image, stats, owner=job.owner
+                )
+                self.store.finish(
+                    job.id,
+                    "done",
+                    stats=stats,
+                    result_path=rel,
+                    tiles_done=total,
+                    tiles_total=total,
+                    result_sha256=digest,
+                )
+            except Exception as e:
+                if not is_storage_fault(e):
+                    raise
+                if not failing:
+                    log.warning("job %s: result not stored (%s); retrying", job.id, e)
+                    failing = True
+                self._storage(f"results cannot be written: {e}")
+                with self._wake:
+                    stopping = self._stopping
+                if stopping or rj.cancel.wait(self.storage_retry_s):
+                    try:
+                        self._stopped(rj)
+                    except Exception as e2:  # noqa: BLE001 - recover() re-queues it at start
+                        log.warning("job %s: could not record the stop: %s", job.id, e2)
+                    return
+                continue
+            if failing:
+                log.info("job %s: result stored after the disk recovered", job.id)
+                self._storage(None)
+            self._observe("done", stats)
+            return
+
+    def _storage(self, problem: str | None) -> None:
+        if self.on_storage is not None:
+            try:
+                self.on_storage(problem)
+            except Exception:  # noqa: BLE001
+                log.exception("storage observer failed")
 
     def _stopped(self, rj: RunningJob) -> None:
         """The render stopped on its cancel switch: re-queue (shutdown) or confirm canceled."""

@@ -76,6 +76,25 @@ class ClientTokenConflict(TesseraError):
     """A client token was reused for a different request."""
 
 
+class StorageError(TesseraError):
+    """The store cannot write now (disk full, read-only, I/O error): 507 over HTTP."""
+
+
+_STORAGE_WORDS = ("full", "readonly", "read-only", "disk i/o", "unable to open", "no space")
+
+
+def is_storage_fault(e: BaseException) -> bool:
+    """Whether an error says the disk refused a write (rather than a bug)."""
+    if isinstance(e, StorageError):
+        return True
+    if isinstance(e, OSError):
+        return True
+    if isinstance(e, sqlite3.OperationalError | sqlite3.DatabaseError):
+        text = str(e).lower()
+        return any(w in text for w in _STORAGE_WORDS)
+    return False
+
+
 def _iso(t: float | None) -> str | None:
     if t is None:
         return None
@@ -101,6 +120,7 @@ class NewJob:
     # set when the result cache already holds the image: the job is inserted as done
     cached_result: str | None = None
     cached_stats: dict | None = None
+    cached_sha256: str | None = None
 
 
 @dataclass
@@ -131,6 +151,7 @@ class JobRecord:
     cache_hit: bool
     owner: str | None
     client_token: str | None
+    result_sha256: str | None = None
 
     @property
     def final(self) -> bool:
@@ -166,14 +187,14 @@ class JobRecord:
 _COLUMNS = (
     "seq, id, batch, idx, name, status, priority, format, scene, scene_hash, width, height, "
     "created_at, started_at, finished_at, tiles_done, tiles_total, attempts, error, stats, "
-    "result_path, cache_hit, owner, client_token"
+    "result_path, cache_hit, owner, client_token, result_sha256"
 )
 
 
 def _record(row: tuple) -> JobRecord:
     (seq, id_, batch, idx, name, status, priority, fmt, scene, scene_hash, width, height,
      created, started, finished, done, total, attempts, error, stats, result, hit, owner,
-     token) = row  # fmt: skip
+     token, result_sha) = row  # fmt: skip
     return JobRecord(
         seq=seq,
         id=id_,
@@ -199,6 +220,7 @@ def _record(row: tuple) -> JobRecord:
         cache_hit=bool(hit),
         owner=owner,
         client_token=token,
+        result_sha256=result_sha,
     )
 
 
@@ -218,6 +240,9 @@ class JobStore:
         self._db.execute("PRAGMA synchronous=FULL")  # a 202'd job survives power loss too
         self._db.execute("PRAGMA busy_timeout=30000")
         self._db.executescript(_SCHEMA)
+        cols = {row[1] for row in self._db.execute("PRAGMA table_info(jobs)")}
+        if "result_sha256" not in cols:  # stores from before result checksums
+            self._db.execute("ALTER TABLE jobs ADD COLUMN result_sha256 TEXT")
 
     def close(self) -> None:
         """Close the connection (checkpointing the WAL)."""
@@ -275,8 +300,8 @@ class JobStore:
                     self._db.execute(
                         "INSERT INTO jobs (id, batch, idx, name, status, priority, format, scene, "
                         "scene_hash, width, height, created_at, started_at, finished_at, stats, "
-                        "result_path, cache_hit, owner, client_token, request_hash) "
-                        "VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
+                        "result_path, cache_hit, owner, client_token, request_hash, result_sha256) "
+                        "VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
                         (
                             jid,
                             batch,
@@ -298,11 +323,17 @@ class JobStore:
                             owner,
                             client_token,
                             request_hash,
+                            j.cached_sha256 if done else None,
                         ),
                     )
                 self._db.execute("COMMIT")
-            except sqlite3.Error:
-                self._db.execute("ROLLBACK")
+            except sqlite3.Error as e:
+                try:
+                    self._db.execute("ROLLBACK")
+                except sqlite3.Error:
+                    pass
+                if is_storage_fault(e):
+                    raise StorageError(f"the job store cannot write: {e}") from None
                 raise
         return [r for r in (self.get(i) for i in ids) if r is not None], True
 
@@ -338,13 +369,15 @@ class JobStore:
         result_path: str | None = None,
         tiles_done: int | None = None,
         tiles_total: int | None = None,
+        result_sha256: str | None = None,
     ) -> bool:
         """Move a running job to a final state; False when it was not running (e.g. canceled)."""
         assert status in FINAL_STATUSES
         with self._lock:
             cur = self._db.execute(
                 "UPDATE jobs SET status = ?, finished_at = ?, error = ?, stats = ?, result_path = ?, "
-                "tiles_done = COALESCE(?, tiles_done), tiles_total = COALESCE(?, tiles_total) "
+                "tiles_done = COALESCE(?, tiles_done), tiles_total = COALESCE(?, tiles_total), "
+                "result_sha256 = ? "
                 "WHERE id = ? AND status = 'running'",
                 (
                     status,
@@ -354,6 +387,7 @@ class JobStore:
                     result_path,
                     tiles_done,
                     tiles_total,
+                    result_sha256,
                     job_id,
                 ),
             )
@@ -368,6 +402,33 @@ class JobStore:
                 (error, job_id),
             )
             return cur.rowcount == 1
+
+    def rerun(self, job_id: str) -> bool:
+        """Put a done job back in the queue (its stored result failed its checksum)."""
+        with self._lock:
+            cur = self._db.execute(
+                "UPDATE jobs SET status = 'queued', started_at = NULL, finished_at = NULL, "
+                "tiles_done = 0, result_path = NULL, result_sha256 = NULL, cache_hit = 0, "
+                "error = 'the stored result failed its checksum; rendering again' "
+                "WHERE id = ? AND status = 'done'",
+                (job_id,),
+            )
+            return cur.rowcount == 1
+
+    def writable(self) -> str | None:
+        """None when the store can write now, else why not (a write in a rolled-back
+        transaction: it needs the journal, which a full or read-only disk refuses)."""
+        with self._lock:
+            try:
+                self._db.execute("BEGIN IMMEDIATE")
+                try:
+                    self._db.execute("CREATE TABLE IF NOT EXISTS _probe (x)")
+                    self._db.execute("INSERT INTO _probe VALUES (randomblob(8192))")
+                finally:
+                    self._db.execute("ROLLBACK")
+            except sqlite3.Error as e:
+                return f"the job store cannot write: {e}"
+        return None
 
     def cancel(self, job_id: str, owner: str | None = None) -> tuple[JobRecord | None, str | None]:
         """Cancel a queued or running job: ``(record after, status before)``.

@@ -1,0 +1,99 @@
+"""From request bytes to accepted work, as plain functions of (body, limits, texture
+folder): they run in a thread for small bodies and in a worker process
+(:mod:`tessera.api.workers`) for large ones, never on the event loop.
+
+What comes back is picklable: an :class:`~tessera.api.scenes.AcceptedScene` (with its
+model for a synchronous render, without for jobs, whose scenes travel as canonical
+JSON) and the job envelope.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+from pydantic import ValidationError
+
+from ..errors import FieldError, LimitError, SceneError
+from ..imageio import parse_format
+from ..scene.parse import errors_from_validation
+from ..settings import Limits
+from . import guard
+from .errors import BadFormat
+from .scenes import AcceptedScene, accept_scene
+from .schemas import JobRequest
+
+
+def prepare_render(body: bytes, limits: Limits, texture_dir: Path | None) -> AcceptedScene:
+    """``POST /v1/render``: the body as an accepted scene (model kept)."""
+    data = guard.load_json(body, limits.max_json_depth)
+    return accept_scene(data, limits, texture_dir)
+
+
+@dataclass(frozen=True)
+class PreparedJobs:
+    """``POST /v1/jobs``: the envelope's options and the accepted scenes (no models)."""
+
+    priority: int
+    name: str | None
+    client_token: str | None
+    format: str
+    scenes: list[AcceptedScene]
+    request_hash: str
+
+
+def prepare_jobs(body: bytes, limits: Limits, texture_dir: Path | None) -> PreparedJobs:
+    """Validate the envelope and every scene (paths prefixed ``scene`` / ``scenes[i]``)."""
+    data = guard.load_json(body, limits.max_json_depth)
+    guard.check_tree(data, limits)
+    if not isinstance(data, dict):
+        raise SceneError([FieldError("", "the body must be a JSON object with scene or scenes")])
+    scenes_raw = data.get("scenes")
+    if isinstance(scenes_raw, list) and len(scenes_raw) > limits.max_batch:
+        raise LimitError(
+            [
+                FieldError(
+                    "scenes",
+                    f"{len(scenes_raw)} scenes is above this server's batch limit "
+                    f"of {limits.max_batch}",
+                )
+            ]
+        )
+    try:
+        # strict: "priority": "5" or true is not an integer, as in scenes
+        req = JobRequest.model_validate(data, strict=True)
+    except ValidationError as e:
+        errors = [FieldError(err.path or "scene", err.message) for err in errors_from_validation(e)]
+        raise SceneError(errors) from None
+    try:
+        fmt = parse_format(req.format)
+    except ValueError as e:
+        raise BadFormat(str(e)) from None
+    if req.scene is not None:
+        scenes = [
+            accept_scene(
+                req.scene, limits, texture_dir, "scene", keep_model=False, tree_checked=True
+            )
+        ]
+    else:
+        assert req.scenes is not None
+        scenes, errors = [], []
+        for i, sc in enumerate(req.scenes):
+            try:
+                scenes.append(
+                    accept_scene(
+                        sc, limits, texture_dir, f"scenes[{i}]", keep_model=False, tree_checked=True
+                    )
+                )
+            except SceneError as e:
+                errors.extend(e.errors)
+        if errors:
+            raise SceneError(errors)
+    request_hash = hashlib.sha256(
+        json.dumps(
+            [[s.digest for s in scenes], fmt, req.priority, req.name], separators=(",", ":")
+        ).encode()
+    ).hexdigest()
+    return PreparedJobs(req.priority, req.name, req.client_token, fmt, scenes, request_hash)
