@@ -10,7 +10,23 @@ boxes from their children, bottom-up by level. Nothing is done per node in Pytho
 the cost is a few dozen array passes: no JIT, no compiled dependency.
 
 Why not the previous recursive binned SAH: it cost ~45 numpy reductions per node
-(seconds at 100k boxes, minutes at 1M).
+(9 s at 100k boxes, minutes at 1M); this builder takes ~30 ms at 100k and ~0.4 s at 1M
+(scripts/bench_bvh.py).
+
+Quality, measured against that binned SAH (12 bins, widest axis) as SAH cost ratios
+(c_trav = c_isect = 1): sphere grids 1.00-1.01; 24 random scenes of 200-500 boxes
+(uniform, heavy-tailed, long and thin, dense cluster with outliers) mean 1.065, worst
+1.24, some below 1; a UV-sphere mesh 1.10. The cubic Morton grid (not per-axis) is what
+keeps long thin scenes close. Refinements tried and left out because they did not pay:
+  * SAH choice among equal-count positions along the Morton order (top 8 levels): worse
+    (mean 1.19), the cuts are not cell-aligned and the Morton splits below turn ragged;
+  * SAH choice among the Morton cell boundaries 2-6 bits below each node's split, every
+    level: random mean 1.065 -> 1.03, but mixed on 20k-box scenes (heavy-tailed 1.03 ->
+    0.95, cluster-with-outliers 1.01 -> 1.05, mesh and long scenes unchanged) for 10-50%
+    more build time;
+  * an exhaustive SAH sweep over small nodes (<= 4..16 boxes): 0.5-1.5% for 1.5-4x time.
+The remaining gap sits at the bottom levels (measured per level on the mesh): SAH groups
+boxes by size and overlap, which centroid order cannot see.
 
 Depth: a node is split by its Morton bit only while a worst-case child (one primitive
 fewer) could still be split in the middle down to leaves within ``MAX_DEPTH`` levels;
