@@ -4,7 +4,8 @@
 
 /* Every feature flag must be defined to 0 or 1 by the host (device/program.py). */
 #if !defined(TESSERA_HAS_SPHERE) || !defined(TESSERA_HAS_BOX) || !defined(TESSERA_HAS_CYLINDER) || \
-    !defined(TESSERA_HAS_CONE) || !defined(TESSERA_HAS_PLANE) || !defined(TESSERA_HAS_POINT) ||      \
+    !defined(TESSERA_HAS_CONE) || !defined(TESSERA_HAS_PLANE) || !defined(TESSERA_HAS_MESH) ||       \
+    !defined(TESSERA_HAS_POINT) ||                                                                   \
     !defined(TESSERA_HAS_DIRECTIONAL) || !defined(TESSERA_HAS_SPOT) || !defined(TESSERA_SHADOWS) ||  \
     !defined(TESSERA_REFLECTION) || !defined(TESSERA_REFRACTION) || !defined(TESSERA_MAX_DEPTH) ||   \
     !defined(TESSERA_SUPERSAMPLE) || !defined(TESSERA_USE_BVH) || !defined(TESSERA_CLAMP_BOUNCES) || \
@@ -86,6 +87,7 @@ typedef struct {
 #define SHAPE_CYLINDER 2u
 #define SHAPE_CONE 3u
 #define SHAPE_PLANE 4u
+#define SHAPE_MESH 5u
 
 #define LIGHT_POINT 0u
 #define LIGHT_DIRECTIONAL 1u
@@ -93,11 +95,14 @@ typedef struct {
 
 /* Object flags. */
 #define OBJ_IDENTITY 1u /* params are already in world (camera-relative) space */
-#define OBJ_CAPPED 2u   /* cylinder/cone: caps present (closed surface) */
+#define OBJ_CAPPED 2u   /* cylinder/cone: caps present (closed surface); mesh: closed */
+#define OBJ_SMOOTH 4u   /* mesh: interpolate vertex normals */
+#define OBJ_UV 8u       /* mesh: per-corner (u, v) in its attribute records */
 
 /* A primitive. m0..m2: rows of the world->object affine map (camera-relative world).
  * p0: sphere (cx, cy, cz, r); box min (x, y, z, -); cylinder/cone (r, y0, y1, -);
- *     plane (nx, ny, nz, d) in world space with n.x = d.
+ *     plane (nx, ny, nz, d) in world space with n.x = d;
+ *     mesh (root node, first triangle, first attribute, -) as uint bits (mesh.cl).
  * p1: box max (x, y, z, -). */
 typedef struct {
     float4 m0, m1, m2;
@@ -174,6 +179,7 @@ typedef struct {
     vmask mat;   /* material index of the object hit */
     v3 n;        /* world normal, unnormalized, outward for closed shapes */
     vmask closed;/* the shape has an inside (refraction bends) */
+    vmask prio;  /* tie priority of the object hit (dispatch.cl: object_prio) */
 #if TESSERA_TEXTURES
     vreal u, v;  /* texture coordinates */
 #endif

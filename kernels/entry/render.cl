@@ -6,8 +6,9 @@
     const __constant Params *P, const __global Object *objects,                             \
         const __global Material *materials, const __global Light *lights,                   \
         const __global BVHNode *nodes, const __global uint *order,                          \
-        const __global float4 *texels, const __global TextureInfo *texinfo
-#define TRACE_PASS P, objects, materials, lights, nodes, order, texels, texinfo
+        const __global float4 *texels, const __global TextureInfo *texinfo,                 \
+        const __global float4 *geom
+#define TRACE_PASS P, objects, materials, lights, nodes, order, texels, texinfo, geom
 
 #define STACK_SIZE (TESSERA_MAX_DEPTH + 2)
 
@@ -27,7 +28,7 @@ inline v3 shade_packet(TRACE_ARGS, const RayPacket* r, RayPacket* kids, int* n_k
     Hit hit = no_hit();
     *rays -= r->active;
     *n_kids = 0;
-    scene_intersect(P, objects, nodes, order, r->o, r->d, r->active, &hit);
+    scene_intersect(P, objects, nodes, order, geom, r->o, r->d, r->active, &hit);
     vmask hitm = r->active & (hit.t < VR(REAL_MAX));
     v3 bg = v3_splat(P->background);
     if (!any(hitm)) return bg;
@@ -42,7 +43,7 @@ inline v3 shade_packet(TRACE_ARGS, const RayPacket* r, RayPacket* kids, int* n_k
 #if TESSERA_TEXTURES
     diffuse = textured_diffuse(materials, texels, texinfo, hit.mat, hitm, diffuse, hit.u, hit.v);
 #endif
-    v3 direct = shade_local(P, objects, nodes, order, lights, &m, diffuse, p, N, V, hitm, rays);
+    v3 direct = shade_local(P, objects, nodes, order, geom, lights, &m, diffuse, p, N, V, hitm, rays);
     direct = v3_select(bg, direct, hitm);
 
 #if TESSERA_REFLECTION || TESSERA_REFRACTION
@@ -262,7 +263,7 @@ __kernel void probe_rays(TRACE_ARGS, __global const float4* origins, __global co
     }
     Hit hit = no_hit();
     vmask valid = (VM(base) + LANE_IDS) < VM(count);
-    scene_intersect(P, objects, nodes, order, v3_make(VLOAD(0, ox), VLOAD(0, oy), VLOAD(0, oz)),
+    scene_intersect(P, objects, nodes, order, geom, v3_make(VLOAD(0, ox), VLOAD(0, oy), VLOAD(0, oz)),
                     v3_make(VLOAD(0, dx), VLOAD(0, dy), VLOAD(0, dz)), valid, &hit);
     v3 n = v3_normalize(hit.n);
     real t[TESSERA_PACKET], nx[TESSERA_PACKET], ny[TESSERA_PACKET], nz[TESSERA_PACKET];

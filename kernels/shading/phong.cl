@@ -86,7 +86,7 @@ inline v3 textured_diffuse(const __global Material* materials, const __global fl
 
 inline v3 shade_local(const __constant Params* P, const __global Object* objects,
                       const __global BVHNode* nodes, const __global uint* order,
-                      const __global Light* lights, const MatPacket* m, v3 diffuse, v3 p, v3 N,
+                      const __global float4* geom, const __global Light* lights, const MatPacket* m, v3 diffuse, v3 p, v3 N,
                       v3 V, vmask active, vmask* rays) {
     v3 color = m->ambient;
 #if TESSERA_SHADOWS
@@ -103,7 +103,7 @@ inline v3 shade_local(const __constant Params* P, const __global Object* objects
 #if TESSERA_SHADOWS
         if (P->shadows) {
             *rays -= lit; /* one shadow ray per lit lane (masks are -1) */
-            lit &= ~scene_occluded(P, objects, nodes, order, origin, L, dist, lit);
+            lit &= ~scene_occluded(P, objects, nodes, order, geom, origin, L, dist, lit);
             if (!any(lit)) continue;
         }
 #endif

@@ -9,6 +9,7 @@ inline Hit no_hit(void) {
     hit.mat = VM(0);
     hit.n = v3_make(VR(0.0), VR(0.0), VR(1.0));
     hit.closed = VM(0);
+    hit.prio = VM(0x7fffffff);
 #if TESSERA_TEXTURES
     hit.u = VR(0.0);
     hit.v = VR(0.0);
@@ -16,8 +17,11 @@ inline Hit no_hit(void) {
     return hit;
 }
 
-/* Intersect one object with the active lanes; where it is nearer, record the hit. */
-inline void object_intersect(const __global Object* ob, v3 ro, v3 rd, vmask active, Hit* hit) {
+/* Intersect one object with the active lanes; where it is nearer, record the hit. An
+ * exact tie in t goes to the lower ``prio`` (see object_prio), so the image does not
+ * depend on the order the BVH visits objects in. */
+inline void object_intersect(const __global Object* ob, int prio, const __global BVHNode* nodes,
+                             const __global float4* geom, v3 ro, v3 rd, vmask active, Hit* hit) {
     v3 o = ro, d = rd;
 #if TESSERA_TRANSFORMS
     bool xf = !(ob->flags & OBJ_IDENTITY);
@@ -27,38 +31,54 @@ inline void object_intersect(const __global Object* ob, v3 ro, v3 rd, vmask acti
     }
 #endif
     vreal t = hit->t;
+    vreal tmax = nextafter(hit->t, VR(REAL_MAX)); /* ties reach the priority test */
     v3 n = v3_make(VR(0.0), VR(0.0), VR(0.0));
     vmask ok = VM(0);
     bool closed = true;
+#if TESSERA_HAS_MESH && TESSERA_TEXTURES
+    vreal mu = VR(0.0), mv = VR(0.0);
+#endif
     switch (ob->type) {
 #if TESSERA_HAS_SPHERE
-        case SHAPE_SPHERE: ok = sphere_intersect(ob->p0, o, d, hit->t, &t); break;
+        case SHAPE_SPHERE: ok = sphere_intersect(ob->p0, o, d, tmax, &t); break;
 #endif
 #if TESSERA_HAS_BOX
-        case SHAPE_BOX: ok = box_intersect(ob->p0, ob->p1, o, d, hit->t, &t, &n); break;
+        case SHAPE_BOX: ok = box_intersect(ob->p0, ob->p1, o, d, tmax, &t, &n); break;
 #endif
 #if TESSERA_HAS_CYLINDER
         case SHAPE_CYLINDER:
             closed = (ob->flags & OBJ_CAPPED) != 0u;
-            ok = cylinder_intersect(ob->p0, closed, o, d, hit->t, &t, &n);
+            ok = cylinder_intersect(ob->p0, closed, o, d, tmax, &t, &n);
             break;
 #endif
 #if TESSERA_HAS_CONE
         case SHAPE_CONE:
             closed = (ob->flags & OBJ_CAPPED) != 0u;
-            ok = cone_intersect(ob->p0, closed, o, d, hit->t, &t, &n);
+            ok = cone_intersect(ob->p0, closed, o, d, tmax, &t, &n);
             break;
 #endif
 #if TESSERA_HAS_PLANE
         case SHAPE_PLANE:
             closed = false;
-            ok = plane_intersect(ob->p0, o, d, hit->t, &t);
+            ok = plane_intersect(ob->p0, o, d, tmax, &t);
             n = v3_splat(ob->p0);
             break;
 #endif
+#if TESSERA_HAS_MESH
+        case SHAPE_MESH: {
+            closed = (ob->flags & OBJ_CAPPED) != 0u;
+            vreal u_, v_;
+            ok = mesh_intersect(ob, nodes, geom, o, d, active, tmax, &t, &n, &u_, &v_);
+#if TESSERA_TEXTURES
+            mu = u_;
+            mv = v_;
+#endif
+            break;
+        }
+#endif
         default: break;
     }
-    ok &= active;
+    ok &= active & ((t < hit->t) | (VM(prio) < hit->prio));
     if (!any(ok)) return;
     /* Build the hit record once the object is known to be nearer for some lanes. */
     v3 p_obj = v3_madd(o, d, t);
@@ -67,7 +87,13 @@ inline void object_intersect(const __global Object* ob, v3 ro, v3 rd, vmask acti
 #endif
 #if TESSERA_TEXTURES
     vreal u, v;
-    texture_uv(ob, p_obj, n, &u, &v);
+#if TESSERA_HAS_MESH
+    if (ob->type == SHAPE_MESH) {
+        u = mu;
+        v = mv;
+    } else
+#endif
+        texture_uv(ob, p_obj, n, &u, &v);
     hit->u = select(hit->u, u, ok);
     hit->v = select(hit->v, v, ok);
 #endif
@@ -78,10 +104,12 @@ inline void object_intersect(const __global Object* ob, v3 ro, v3 rd, vmask acti
     hit->mat = select(hit->mat, VM((int)ob->material), ok);
     hit->n = v3_select(hit->n, n, ok);
     hit->closed = select(hit->closed, VM(closed ? -1 : 0), ok);
+    hit->prio = select(hit->prio, VM(prio), ok);
 }
 
 /* Any hit in (0, tmax) for the active lanes: shadow rays. */
-inline vmask object_occluded(const __global Object* ob, v3 ro, v3 rd, vreal tmax, vmask active) {
+inline vmask object_occluded(const __global Object* ob, const __global BVHNode* nodes,
+                             const __global float4* geom, v3 ro, v3 rd, vreal tmax, vmask active) {
     v3 o = ro, d = rd;
 #if TESSERA_TRANSFORMS
     if (!(ob->flags & OBJ_IDENTITY)) {
@@ -108,52 +136,53 @@ inline vmask object_occluded(const __global Object* ob, v3 ro, v3 rd, vreal tmax
 #if TESSERA_HAS_PLANE
         case SHAPE_PLANE: ok = plane_intersect(ob->p0, o, d, tmax, &t); break;
 #endif
+#if TESSERA_HAS_MESH
+        case SHAPE_MESH: ok = mesh_occluded(ob, nodes, geom, o, d, tmax, active); break;
+#endif
         default: break;
     }
     return ok & active;
 }
 
-/* Slab test of a BVH node box against the active lanes, within (0, tmax). */
-inline vmask node_hit(const __global BVHNode* nd, v3 ro, v3 inv, vreal tmax, vmask active) {
-    vreal ax = (VR(nd->bmin.x) - ro.x) * inv.x, bx = (VR(nd->bmax.x) - ro.x) * inv.x;
-    vreal ay = (VR(nd->bmin.y) - ro.y) * inv.y, by = (VR(nd->bmax.y) - ro.y) * inv.y;
-    vreal az = (VR(nd->bmin.z) - ro.z) * inv.z, bz = (VR(nd->bmax.z) - ro.z) * inv.z;
-    vreal t0 = fmax(fmax(fmin(ax, bx), fmin(ay, by)), fmax(fmin(az, bz), VR(0.0)));
-    vreal t1 = fmin(fmin(fmax(ax, bx), fmax(ay, by)), fmin(fmax(az, bz), tmax));
-    return active & (t0 <= t1);
-}
 
-#define BVH_STACK 64
+/* Tie priority of object slot i: planes first, then the bounded objects in slot order,
+ * the order of a brute-force loop (so BVH on and off give the same image). */
+inline int object_prio(const __constant Params* P, uint i) {
+    return (int)(i >= P->n_objects ? i - P->n_objects : i + P->n_planes);
+}
 
 /* Closest hit over the whole scene. Objects [0, n_objects) are bounded (BVH order when the
  * BVH is on), [n_objects, n_objects + n_planes) are planes. */
 inline void scene_intersect(const __constant Params* P, const __global Object* objects,
-                            const __global BVHNode* nodes, const __global uint* order, v3 ro,
-                            v3 rd, vmask active, Hit* hit) {
+                            const __global BVHNode* nodes, const __global uint* order,
+                            const __global float4* geom, v3 ro, v3 rd, vmask active, Hit* hit) {
 #if TESSERA_HAS_PLANE
     for (uint i = P->n_objects; i < P->n_objects + P->n_planes; ++i)
-        object_intersect(&objects[i], ro, rd, active, hit);
+        object_intersect(&objects[i], object_prio(P, i), nodes, geom, ro, rd, active, hit);
 #endif
 #if TESSERA_USE_BVH
     if (P->n_nodes == 0u) { /* the generic variant on a scene compiled without a BVH */
-        for (uint i = 0u; i < P->n_objects; ++i) object_intersect(&objects[i], ro, rd, active, hit);
+        for (uint i = 0u; i < P->n_objects; ++i) object_intersect(&objects[i], object_prio(P, i), nodes, geom, ro, rd, active, hit);
         return;
     }
-    v3 inv = v3_make(VR(1.0) / rd.x, VR(1.0) / rd.y, VR(1.0) / rd.z);
+    v3 inv = safe_inverse(rd);
+    uint signs = packet_dir_signs(rd, active);
     uint stack[BVH_STACK];
     int sp = 0;
     uint node = 0u;
     while (true) {
         const __global BVHNode* nd = &nodes[node];
         if (any(node_hit(nd, ro, inv, hit->t, active))) {
-            uint count = as_uint(nd->bmax.w);
-            uint first = as_uint(nd->bmin.w);
+            uint count = NODE_COUNT(nd);
+            uint first = NODE_FIRST(nd);
             if (count > 0u) {
                 for (uint k = first; k < first + count; ++k)
-                    object_intersect(&objects[order[k]], ro, rd, active, hit);
+                    object_intersect(&objects[order[k]], object_prio(P, order[k]), nodes, geom, ro, rd, active, hit);
             } else {
-                stack[sp++] = first + 1u;
-                node = first;
+                /* Near child first: hits found there shrink hit->t and cull the far one. */
+                uint near_first = (signs >> NODE_AXIS(nd)) & 1u;
+                stack[sp++] = first + 1u - near_first;
+                node = first + near_first;
                 continue;
             }
         }
@@ -161,41 +190,41 @@ inline void scene_intersect(const __constant Params* P, const __global Object* o
         node = stack[--sp];
     }
 #else
-    for (uint i = 0u; i < P->n_objects; ++i) object_intersect(&objects[i], ro, rd, active, hit);
+    for (uint i = 0u; i < P->n_objects; ++i) object_intersect(&objects[i], object_prio(P, i), nodes, geom, ro, rd, active, hit);
 #endif
 }
 
 /* Lanes whose ray (ro, rd) is blocked in (0, tmax); stops once every active lane is. */
 inline vmask scene_occluded(const __constant Params* P, const __global Object* objects,
-                            const __global BVHNode* nodes, const __global uint* order, v3 ro,
-                            v3 rd, vreal tmax, vmask active) {
+                            const __global BVHNode* nodes, const __global uint* order,
+                            const __global float4* geom, v3 ro, v3 rd, vreal tmax, vmask active) {
     vmask occ = VM(0);
 #if TESSERA_HAS_PLANE
     for (uint i = P->n_objects; i < P->n_objects + P->n_planes; ++i) {
-        occ |= object_occluded(&objects[i], ro, rd, tmax, active & ~occ);
+        occ |= object_occluded(&objects[i], nodes, geom, ro, rd, tmax, active & ~occ);
         if (!any(active & ~occ)) return occ;
     }
 #endif
 #if TESSERA_USE_BVH
     if (P->n_nodes == 0u) {
         for (uint i = 0u; i < P->n_objects; ++i) {
-            occ |= object_occluded(&objects[i], ro, rd, tmax, active & ~occ);
+            occ |= object_occluded(&objects[i], nodes, geom, ro, rd, tmax, active & ~occ);
             if (!any(active & ~occ)) return occ;
         }
         return occ;
     }
-    v3 inv = v3_make(VR(1.0) / rd.x, VR(1.0) / rd.y, VR(1.0) / rd.z);
+    v3 inv = safe_inverse(rd);
     uint stack[BVH_STACK];
     int sp = 0;
     uint node = 0u;
     while (true) {
         const __global BVHNode* nd = &nodes[node];
         if (any(node_hit(nd, ro, inv, tmax, active & ~occ))) {
-            uint count = as_uint(nd->bmax.w);
-            uint first = as_uint(nd->bmin.w);
+            uint count = NODE_COUNT(nd);
+            uint first = NODE_FIRST(nd);
             if (count > 0u) {
                 for (uint k = first; k < first + count; ++k) {
-                    occ |= object_occluded(&objects[order[k]], ro, rd, tmax, active & ~occ);
+                    occ |= object_occluded(&objects[order[k]], nodes, geom, ro, rd, tmax, active & ~occ);
                     if (!any(active & ~occ)) return occ;
                 }
             } else {
@@ -209,7 +238,7 @@ inline vmask scene_occluded(const __constant Params* P, const __global Object* o
     }
 #else
     for (uint i = 0u; i < P->n_objects; ++i) {
-        occ |= object_occluded(&objects[i], ro, rd, tmax, active & ~occ);
+        occ |= object_occluded(&objects[i], nodes, geom, ro, rd, tmax, active & ~occ);
         if (!any(active & ~occ)) return occ;
     }
 #endif

@@ -677,10 +677,9 @@ def _scene_of(name: str) -> tuple[Scene, str | None]:
 
 
 def _n_bounded(scene: Scene) -> int:
-    from .scene import model as M
-    from .scene.compile import flatten
+    from .scene.flat import KIND, flatten
 
-    return sum(1 for f in flatten(scene) if not isinstance(f.shape, M.Plane))
+    return int(np.count_nonzero(flatten(scene).kind != KIND["plane"]))
 
 
 def run_bench(cfg: BenchConfig) -> dict[str, Any]:

@@ -20,6 +20,7 @@ import numpy as np
 from .errors import RenderCanceled, RenderTimeout
 from .render import RenderResult, RenderStats
 from .scene.compile import CompiledScene, KernelFeatures, RenderOptions, compile_scene
+from .scene.flat import flatten
 from .scene.model import Scene
 from .schedule.scheduler import Frame, FrameHandle, LocalScheduler, Scheduler
 from .schedule.tiles import TilePolicy
@@ -84,7 +85,13 @@ class Engine:
             from .scene.textures import load_textures
 
             textures = load_textures(scene, scene_dir=scene_dir, texture_dir=texture_dir)
-        return compile_scene(scene, options=opts, textures=textures)
+        meshes = None
+        flat = flatten(scene)
+        if flat.meshes:
+            from .scene.meshes import load_meshes
+
+            meshes = load_meshes(flat, scene_dir=scene_dir, asset_dir=texture_dir)
+        return compile_scene(scene, options=opts, textures=textures, meshes=meshes)
 
     def render(self, scene: Scene, *, tile_size: int | None = None, on_tile=None,
                cancel: threading.Event | None = None, scene_dir: str | None = None,

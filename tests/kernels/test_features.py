@@ -137,6 +137,7 @@ FLAG_OFF = {
     "has_cylinder": (_without_objects({"cylinder"}), False),
     "has_cone": (_without_objects({"cone"}), False),
     "has_plane": (_without_objects({"plane"}), False),
+    "has_mesh": (_without_objects({"mesh"}), False),
     "has_point": (_without_lights("point"), False),
     "has_directional": (_without_lights("directional"), False),
     "has_spot": (_without_lights("spot"), False),

@@ -30,7 +30,8 @@ from tessera.examples import example_text, load_example
 from tessera.examples.make_variants import transform_scene
 from tessera.reference import render_reference
 from tessera.scene import parse_scene
-from tessera.scene.compile import compile_scene, flatten
+from tessera.scene.compile import compile_scene
+from tessera.scene.flat import flatten
 
 W, H = 160, 90
 SCALE_BOUND = 0.001
@@ -198,9 +199,10 @@ def test_deep_nested_non_uniform_transforms(cl_engine) -> None:
     # The same primitives under their composed float64 matrices, one op each.
     flat = flatten(scene)
     objs = []
-    for f in flat:
-        o = f.shape.model_dump(mode="json", exclude_none=True)
-        o["transform"] = [] if np.array_equal(f.matrix, np.eye(4)) else [matrix_op(f.matrix)]
+    for _i, shape, matrix, mat in flat.items():
+        o = shape.model_dump(mode="json", exclude_none=True)
+        o["transform"] = [] if np.array_equal(matrix, np.eye(4)) else [matrix_op(matrix)]
+        o["material"] = mat.model_dump(mode="json", exclude_none=True)
         objs.append(o)
     data2 = dict(data, objects=objs)
     img2 = _render(cl_engine, parse_scene(data2))

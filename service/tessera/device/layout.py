@@ -10,11 +10,15 @@ from __future__ import annotations
 
 import numpy as np
 
-SHAPE_CODES = {"sphere": 0, "box": 1, "cylinder": 2, "cone": 3, "plane": 4}
+from ..scene.flat import KINDS
+
+SHAPE_CODES = {k: i for i, k in enumerate(KINDS)}  # the flat scene's kinds are the kernel's codes
 LIGHT_CODES = {"point": 0, "directional": 1, "spot": 2}
 
 OBJ_IDENTITY = 1
-OBJ_CAPPED = 2
+OBJ_CAPPED = 2  # cylinder/cone caps; mesh: closed
+OBJ_SMOOTH = 4  # mesh: interpolate vertex normals
+OBJ_UV = 8  # mesh: per-corner (u, v) in the attribute records
 
 _f4 = (np.float32, 4)
 

@@ -35,6 +35,8 @@ SOURCES = [
     "shapes/cylinder.cl",
     "shapes/cone.cl",
     "shapes/plane.cl",
+    "shapes/bvh.cl",
+    "shapes/mesh.cl",
     "shading/texture.cl",
     "shapes/dispatch.cl",
     "shading/lights.cl",

@@ -21,6 +21,7 @@ from .program import BuiltProgram, ProgramCache, configure_environment
 
 LOCAL = 8  # work-group edge: global sizes are padded to multiples of it
 SCENE_SLOTS = 4  # scenes whose buffers stay resident per device
+SCENE_ARGS = 9  # leading kernel arguments that are scene buffers (_SceneBuffers.args)
 
 
 @dataclass
@@ -315,10 +316,12 @@ class _SceneBuffers:
         self.order = buf(cs.order)
         self.texels = buf(cs.texels)
         self.texinfo = buf(cs.texture_info)
+        self.geometry = buf(cs.geometry)
 
     def args(self) -> tuple:
+        """The scene's buffers in the order of the kernels' TRACE_ARGS (kernels/entry/render.cl)."""
         return (self.params, self.objects, self.materials, self.lights, self.nodes, self.order,
-                self.texels, self.texinfo)  # fmt: skip
+                self.texels, self.texinfo, self.geometry)  # fmt: skip
 
 
 class DeviceRunner:
@@ -501,13 +504,13 @@ class DeviceRunner:
         gx = (size + self.programs.packet - 1) // self.programs.packet
         gy = self.padded(size)
         out = self._output(max(w * h, 1))
-        self._bind_scene(k, sb, 8)
+        self._bind_scene(k, sb, SCENE_ARGS)
         # the kernel takes the grid edge n of the n x n sub-pixel grid
-        for i, v in enumerate((x, y, w, h, math.isqrt(samples)), start=8):
+        for i, v in enumerate((x, y, w, h, math.isqrt(samples)), start=SCENE_ARGS):
             k.set_arg(i, np.int32(v))
-        k.set_arg(13, self._no_ids())
-        k.set_arg(14, np.int32(0))  # tile mode
-        k.set_arg(15, out)
+        k.set_arg(SCENE_ARGS + 5, self._no_ids())
+        k.set_arg(SCENE_ARGS + 6, np.int32(0))  # tile mode
+        k.set_arg(SCENE_ARGS + 7, out)
         self.launch(k, (gx, gy), (gx, LOCAL))
         res = np.empty((max(w * h, 1), 4), dtype=np.float32)
         cl.enqueue_copy(self.queue, res, out, is_blocking=True)
@@ -528,12 +531,12 @@ class DeviceRunner:
         ids_buf = cl.Buffer(self.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
                             hostbuf=np.ascontiguousarray(ids, dtype=np.uint32))
         out = self._output(n)
-        self._bind_scene(k, sb, 8)
-        for i, v in enumerate((0, 0, 0, 0, math.isqrt(samples)), start=8):
+        self._bind_scene(k, sb, SCENE_ARGS)
+        for i, v in enumerate((0, 0, 0, 0, math.isqrt(samples)), start=SCENE_ARGS):
             k.set_arg(i, np.int32(v))
-        k.set_arg(13, ids_buf)
-        k.set_arg(14, np.int32(n))  # list mode
-        k.set_arg(15, out)
+        k.set_arg(SCENE_ARGS + 5, ids_buf)
+        k.set_arg(SCENE_ARGS + 6, np.int32(n))  # list mode
+        k.set_arg(SCENE_ARGS + 7, out)
         packets = (n + self.programs.packet - 1) // self.programs.packet
         self.launch(k, (self.padded(max(packets, 1)),), (LOCAL,))
         res = np.empty((max(n, 1), 4), dtype=np.float32)

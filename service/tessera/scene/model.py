@@ -25,8 +25,12 @@ from pydantic import (
     ConfigDict,
     Discriminator,
     Field,
+    PrivateAttr,
+    SerializationInfo,
+    SerializerFunctionWrapHandler,
     Tag,
     field_validator,
+    model_serializer,
     model_validator,
 )
 
@@ -210,9 +214,7 @@ class Texture(_Strict):
         if (self.data is None) == (self.path is None):
             raise ValueError("exactly one of data or path is required")
         if self.path is not None:
-            p = self.path.replace("\\", "/")
-            if p.startswith("/") or (len(p) > 1 and p[1] == ":") or ".." in p.split("/"):
-                raise ValueError("path must be relative and must not contain '..'")
+            check_relative_path(self.path)
         return self
 
 
@@ -364,6 +366,63 @@ class Plane(_Object):
     _nz = field_validator("normal")(lambda cls, v: _nonzero(v, "normal"))
 
 
+def check_relative_path(p: str) -> str:
+    """A path inside the allowed folder: relative, no '..' component, no NUL byte."""
+    q = p.replace("\\", "/")
+    if "\x00" in q:
+        raise ValueError("path must not contain a NUL byte")
+    if q.startswith("/") or (len(q) > 1 and q[1] == ":") or ".." in q.split("/"):
+        raise ValueError("path must be relative and must not contain '..'")
+    return p
+
+
+MeshFace = Annotated[list[Annotated[int, Field(ge=0)]], Field(min_length=3)]
+
+
+class Mesh(_Object):
+    """A triangle mesh in object space: from an OBJ/PLY ``file`` or inline ``vertices`` and
+    ``faces`` (zero-based; polygons with more than 3 vertices are split into a fan).
+    ``normals`` and ``uvs`` (one per vertex) are an inline extension of the spec."""
+
+    type: Literal["mesh"] = "mesh"
+    file: str | None = Field(None, description="OBJ or PLY file, resolved like a texture path")
+    vertices: list[Vec3] | None = Field(None, description="object-space vertex positions")
+    faces: list[MeshFace] | None = Field(None, description="vertex indices per face (zero-based)")
+    normals: list[Vec3] | None = Field(None, description="per-vertex normals (inline meshes)")
+    uvs: list[tuple[float, float]] | None = Field(None, description="per-vertex (u, v) (inline meshes)")
+    smooth: bool = Field(False, description="interpolate vertex normals where the mesh has them")
+    closed: bool = Field(False, description="the mesh encloses a volume (refraction bends)")
+
+    @field_validator("file")
+    @classmethod
+    def _relative(cls, v: str | None) -> str | None:
+        return None if v is None else check_relative_path(v)
+
+    @model_validator(mode="after")
+    def _one_source(self) -> Mesh:
+        inline = self.vertices is not None or self.faces is not None
+        if (self.file is None) == (not inline):
+            raise ValueError("a mesh has exactly one of file or vertices + faces")
+        if self.file is not None:
+            if self.normals is not None or self.uvs is not None:
+                raise ValueError("normals and uvs come from the file for a file mesh")
+            return self
+        if not self.vertices or not self.faces:
+            raise ValueError("an inline mesh needs non-empty vertices and faces")
+        n = len(self.vertices)
+        for i, f in enumerate(self.faces):
+            bad = [k for k in f if k >= n]
+            if bad:
+                raise ValueError(
+                    f"faces[{i}]: vertex index {bad[0]} is out of range (the mesh has {n} vertices)"
+                )
+        for key in ("normals", "uvs"):
+            got = getattr(self, key)
+            if got is not None and len(got) != n:
+                raise ValueError(f"{key} must have one entry per vertex ({n}), got {len(got)}")
+        return self
+
+
 class Group(_Strict):
     type: Literal["group"] = "group"
     transform: Transform = ()
@@ -377,14 +436,14 @@ class Group(_Strict):
         return v
 
 
-Primitive = Union[Sphere, Box, Cylinder, Cone, Plane]  # noqa: UP007
+Primitive = Union[Sphere, Box, Cylinder, Cone, Plane, Mesh]  # noqa: UP007
 Object = Annotated[
-    Union[Sphere, Box, Cylinder, Cone, Plane, Group],  # noqa: UP007
+    Union[Sphere, Box, Cylinder, Cone, Plane, Mesh, Group],  # noqa: UP007
     Field(discriminator="type"),
 ]
 Group.model_rebuild()
 
-SHAPE_TYPES = ("sphere", "box", "cylinder", "cone", "plane")
+SHAPE_TYPES = ("sphere", "box", "cylinder", "cone", "plane", "mesh")
 LIGHT_TYPES = ("point", "directional", "spot")
 
 
@@ -409,6 +468,37 @@ class Scene(_Strict):
     materials: dict[str, Material] = Field(default_factory=dict)
     objects: list[Object] = Field(default_factory=list)
     textures: dict[str, Texture] = Field(default_factory=dict)
+
+    # The flattened primitives (scene/flat.py), cached; a scene read by the bulk fast path
+    # (scene/bulk.py) carries its primitives only here and ``objects`` is empty.
+    _flat: Any = PrivateAttr(None)
+
+    @property
+    def is_bulk(self) -> bool:
+        """True when the primitives live only in the flat columns (bulk fast path)."""
+        return self._flat is not None and getattr(self._flat, "bulk", False)
+
+    def object_count(self) -> int:
+        """Primitives and groups in the scene (groups are not counted for bulk scenes,
+        which arrive flattened)."""
+        if self.is_bulk:
+            return len(self._flat)
+        n, stack = 0, list(self.objects)
+        while stack:
+            o = stack.pop()
+            n += 1
+            if isinstance(o, Group):
+                stack.extend(o.children)
+        return n
+
+    @model_serializer(mode="wrap")
+    def _serialize(self, handler: SerializerFunctionWrapHandler, info: SerializationInfo) -> Any:
+        data = handler(self)
+        if self.is_bulk and isinstance(data, dict):
+            # The flat primitives, each with its composed matrix (a group's transform folded
+            # in), every default spelt out: the same scene, deterministically.
+            data["objects"] = self._flat.to_objects(json=info.mode == "json")
+        return data
 
     @model_validator(mode="after")
     def _check_references(self) -> Scene:

@@ -88,6 +88,11 @@ def parse_scene(data: Any) -> Scene:
         return data
     if not isinstance(data, dict):
         raise SceneError([FieldError("", "a scene must be a JSON object")])
+    from .bulk import try_bulk
+
+    bulk = try_bulk(data)
+    if bulk is not None:
+        return bulk
     _check_finite(data, "")
     try:
         # Strict JSON-mode validation: "640" or true is not a number, 1.5 not an integer.

@@ -17,10 +17,9 @@ import math
 from dataclasses import dataclass, field, fields
 
 import numpy as np
-
-from ..device import layout as L
-from . import model as M
-from .bvh import build_bvh
+from legacy_bvh import build_bvh
+from tessera.device import layout as L
+from tessera.scene import model as M
 
 BVH_MIN_OBJECTS = 4  # below this a brute-force loop is as fast as the BVH walk (bench_scene, 5 bounded objects: the BVH is 1.2x faster)
 SRGB_MAX_SLOPE = 12.92  # steepest part of the sRGB curve (linear segment near black)

@@ -1,0 +1,166 @@
+"""``compile_scene``: the pure host-side step between the scene and OpenCL.
+
+Split by part, as LuxCore splits its compiled scene: ``geometry`` (object table, scene
+scale, BVHs, meshes), ``materials``, ``lights``, ``camera``, ``texels``; ``features`` holds
+the kernel feature set and the render options. The input is the one flattening of the
+scene (``scene/flat.py``: columns, no Python loop per primitive); the output the numpy
+structured arrays of ``device/layout.py``. No pyopencl import: unit-testable anywhere.
+
+Precision is the host's job. Everything is expressed relative to the camera and divided
+by a scene scale S (float64), so the kernel always works near the origin at unit scale:
+a scene 1e5 from the origin, or scaled by 1e-4 or 1e4, compiles to (nearly) the same
+arrays as the original. Attenuation is rescaled to match (c2 S, c3 S^2).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import model as M
+from ..flat import flatten
+from .camera import camera_params
+from .features import KernelFeatures, RenderOptions
+from .geometry import BVH_MIN_OBJECTS, build_geometry
+from .lights import light_table
+from .materials import material_table, weight_cutoff
+from .texels import texel_table
+
+__all__ = [
+    "BVH_MIN_OBJECTS",
+    "CompiledScene",
+    "KernelFeatures",
+    "RenderOptions",
+    "compile_scene",
+    "flatten",
+]
+
+
+@dataclass
+class CompiledScene:
+    """Everything a device needs for one scene, as flat arrays (layout.py dtypes)."""
+
+    width: int
+    height: int
+    samples: int
+    adaptive_threshold: float | None
+    adaptive_samples: int
+    features: KernelFeatures
+    params: np.ndarray
+    objects: np.ndarray
+    materials: np.ndarray
+    lights: np.ndarray
+    nodes: np.ndarray
+    order: np.ndarray
+    texels: np.ndarray
+    texture_info: np.ndarray
+    scale: float
+    eye: np.ndarray
+    geometry: np.ndarray = field(default_factory=lambda: np.zeros((1, 4), dtype=np.float32))
+    key: str = ""  # content hash, so devices can keep uploaded buffers per scene
+    stats: dict = field(default_factory=dict)
+
+    def nbytes(self) -> int:
+        """Bytes the arrays take on a device."""
+        return sum(int(a.nbytes) for a in (self.params, self.objects, self.materials, self.lights,
+                                            self.nodes, self.order, self.texels, self.texture_info,
+                                            self.geometry))  # fmt: skip
+
+
+def compile_scene(
+    scene: M.Scene,
+    *,
+    options: RenderOptions | None = None,
+    textures: dict[str, np.ndarray] | None = None,
+    meshes: list | None = None,
+) -> CompiledScene:
+    """Compile a validated scene. ``textures`` maps texture names to float arrays (h, w, 3)
+    (see ``scene/textures.py``), required when a used material has a texture; ``meshes``
+    holds the loaded mesh data (``scene/meshes.py``), one per ``flatten(scene).meshes``
+    entry, required when the scene has meshes."""
+    opts = options or RenderOptions()
+    img = scene.image
+    samples = opts.samples or img.samples
+    max_depth = img.max_depth if opts.max_depth is None else opts.max_depth
+    flat = flatten(scene)
+    if flat.meshes and (meshes is None or len(meshes) != len(flat.meshes)):
+        raise ValueError("compile_scene: the scene has meshes; pass the loaded mesh data")
+    used = flat.materials
+
+    mats = material_table(scene, used)
+    textured = np.array([m.texture is not None for m in used], dtype=bool)
+    repeats = [m.texture.repeat if m.texture is not None else (1.0, 1.0) for m in used]
+    geo = build_geometry(flat, scene.camera, textured, repeats, meshes or [], opts.use_bvh)
+    S = geo.scale
+    eye = np.asarray(scene.camera.eye, dtype=np.float64)
+    lights = light_table(scene.lights, eye, S)
+    used_tex = bool(textured.any())
+    texels, texture_info = texel_table(scene, textures, used_tex)
+
+    kinds = flat.kinds()
+    lkinds = {lt.type for lt in scene.lights}
+    reflection = max_depth > 0 and any(max(m.reflective) > 0 for m in used)
+    refraction = max_depth > 0 and any(max(m.transparent) > 0 for m in used)
+    secondary = reflection or refraction
+    co = scene.coefficients
+    feats = KernelFeatures(
+        has_sphere="sphere" in kinds,
+        has_box="box" in kinds,
+        has_cylinder="cylinder" in kinds,
+        has_cone="cone" in kinds,
+        has_plane="plane" in kinds,
+        has_mesh="mesh" in kinds,
+        has_point="point" in lkinds,
+        has_directional="directional" in lkinds,
+        has_spot="spot" in lkinds,
+        shadows=img.shadows and bool(scene.lights) and len(flat) > 0,
+        reflection=reflection,
+        refraction=refraction,
+        max_depth=max_depth if secondary else 0,
+        supersample=samples > 1 or (img.adaptive is not None and opts.adaptive),
+        use_bvh=geo.use_bvh,
+        clamp_bounces=img.clamp_bounces and secondary,
+        textures=used_tex,
+        transforms=geo.any_transform,
+        specular=co.ks > 0 and bool(scene.lights) and any(max(m.specular) > 0 for m in used),
+        double=opts.double,
+    )
+    if not opts.specialize:
+        feats = feats.generic()
+
+    cutoff = weight_cutoff(scene, used, mats, max_depth, opts.weight_cutoff)
+    params = camera_params(scene, cutoff, max_depth)
+    p = params[0]
+    p["n_objects"], p["n_planes"] = geo.n_bounded, geo.n_planes
+    p["n_lights"] = len(scene.lights)
+    p["n_nodes"] = geo.n_tlas_nodes if geo.use_bvh else 0
+
+    adaptive = img.adaptive if opts.adaptive else None
+    digest = hashlib.sha256()
+    for arr in (params, geo.objects, mats, lights, geo.nodes, geo.order, texture_info, geo.geometry):
+        digest.update(arr.tobytes())
+    digest.update(texels.tobytes())
+    return CompiledScene(
+        width=img.width,
+        height=img.height,
+        samples=samples,
+        adaptive_threshold=adaptive.threshold if adaptive else None,
+        adaptive_samples=adaptive.max_samples if adaptive else samples,
+        features=feats,
+        params=params,
+        objects=geo.objects,
+        materials=mats,
+        lights=lights,
+        nodes=geo.nodes,
+        order=geo.order,
+        texels=texels,
+        texture_info=texture_info,
+        scale=S,
+        eye=eye,
+        geometry=geo.geometry,
+        key=digest.hexdigest(),
+        stats={"objects": len(flat), "planes": geo.n_planes, "bvh_nodes": int(p["n_nodes"]),
+               "cutoff": cutoff, "triangles": geo.triangles},  # fmt: skip
+    )

@@ -1,0 +1,350 @@
+"""Geometry: the object table, the scene scale, the top-level BVH and the triangle meshes,
+all as array operations over the flat scene (no Python loop per primitive; planes, which
+are few and unbounded, are packed one by one).
+
+Everything is expressed relative to the camera and divided by the scene scale S (float64),
+so the kernel works near the origin at unit scale. Norms and dot products are written out
+element-wise (not BLAS calls), so the packed arrays do not depend on the BLAS numpy links.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ...device import layout as L
+from .. import model as M
+from ..bvh import build_bvh
+from ..flat import FLAG_CAPPED, FLAG_SMOOTH, KIND, FlatScene
+
+BVH_MIN_OBJECTS = 4  # below this a brute-force loop is as fast as the BVH walk (bench_scene, 5 bounded objects: the BVH is 1.2x faster)
+_SPHERE, _BOX, _CYL, _CONE, _PLANE, _MESH = (KIND[k] for k in ("sphere", "box", "cylinder", "cone", "plane", "mesh"))
+
+
+def _norm(v: np.ndarray) -> np.ndarray:
+    return np.sqrt((v[..., 0] * v[..., 0] + v[..., 1] * v[..., 1]) + v[..., 2] * v[..., 2])
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return (a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1]) + a[..., 2] * b[..., 2]
+
+
+def check_invertible_many(m: np.ndarray) -> np.ndarray:
+    """Indices of the matrices whose linear part is singular or near-singular (the rule
+    of ``model.check_invertible``, vectorised)."""
+    a = m[:, :3, :3]
+    det = np.linalg.det(a) if len(a) else np.zeros(0)
+    scale = np.prod(_norm(np.swapaxes(a, 1, 2)), axis=1)
+    bad = ~np.isfinite(det) | (scale == 0.0) | (np.abs(det) < M.SINGULAR_TOLERANCE * scale)
+    return np.flatnonzero(bad)
+
+
+def object_bounds(flat: FlatScene, mesh_bounds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Object-space boxes (n, 3) of every primitive (planes: zeros, never used)."""
+    k, p = flat.kind, flat.params
+    lo = np.zeros((len(k), 3))
+    hi = np.zeros((len(k), 3))
+    s = k == _SPHERE
+    lo[s] = p[s, :3] - p[s, 3:4]
+    hi[s] = p[s, :3] + p[s, 3:4]
+    b = k == _BOX
+    lo[b], hi[b] = p[b, :3], p[b, 3:6]
+    c = (k == _CYL) | (k == _CONE)
+    r = p[c, 0]
+    lo[c] = np.stack([-r, p[c, 1], -r], axis=1)
+    hi[c] = np.stack([r, p[c, 2], r], axis=1)
+    m = k == _MESH
+    if m.any():
+        lo[m] = mesh_bounds[flat.mesh[m], 0]
+        hi[m] = mesh_bounds[flat.mesh[m], 1]
+    return lo, hi
+
+
+_CORNER_BITS = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], dtype=bool)
+
+
+def transform_boxes(m: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World boxes of object boxes under affine maps m (n, 4, 4): the box of the 8 corners."""
+    corners = np.where(_CORNER_BITS[None], hi[:, None, :], lo[:, None, :])  # (n, 8, 3)
+    c4 = np.concatenate([corners, np.ones((len(lo), 8, 1))], axis=2)
+    w = np.matmul(c4, np.swapaxes(m, 1, 2))[..., :3]
+    return w.min(axis=1), w.max(axis=1)
+
+
+def scene_scale(camera: M.Camera, kind: np.ndarray, matrix: np.ndarray, lo: np.ndarray,
+                hi: np.ndarray) -> float:
+    """S: the median distance from the eye to the far side of each bounded object (the
+    size of what the camera sees); |look_at - eye| when there are none."""
+    eye = np.asarray(camera.eye, dtype=np.float64)
+    bounded = kind != _PLANE
+    if bounded.any():
+        wlo, whi = transform_boxes(matrix[bounded], lo[bounded], hi[bounded])
+        centre, radius = 0.5 * (wlo + whi), 0.5 * _norm(whi - wlo)
+        s = float(np.median(_norm(centre - eye) + radius))
+        if s > 0 and math.isfinite(s):
+            return s
+    return float(math.sqrt(sum((a - b) ** 2 for a, b in zip(camera.look_at, eye, strict=True))))
+
+
+def _similarity_scale(a: np.ndarray) -> np.ndarray:
+    """s (n,) where a linear map is a rotation times a uniform scale s > 0, else NaN."""
+    g = np.matmul(np.swapaxes(a, 1, 2), a)
+    s2 = np.trace(g, axis1=1, axis2=2) / 3.0
+    dev = np.abs(g - s2[:, None, None] * np.eye(3)).max(axis=(1, 2))
+    ok = (s2 > 0) & (dev <= 1e-12 * s2)
+    return np.where(ok, np.sqrt(np.where(ok, s2, 1.0)), np.nan)
+
+
+def _plane_uv_maps(rec, point, normal, matrix: np.ndarray, eye: np.ndarray, S: float, repeat) -> None:
+    """Texture coordinates of a plane as affine maps of the normalized world point x'
+    (world = eye + S x'): u = (world - p0) . t_u with the tangent frame of docs/textures.md,
+    in the plane's object space. The constant is reduced modulo the texture period 1/repeat
+    in float64, so a plane far from the origin keeps full float32 resolution."""
+    n = np.asarray(normal, dtype=np.float64)
+    n = n / np.linalg.norm(n)
+    h = np.array([0.0, 0.0, -1.0]) if abs(n[1]) > max(abs(n[0]), abs(n[2])) else np.array([0.0, 1.0, 0.0])
+    tu = np.cross(h, n)
+    tu /= np.linalg.norm(tu)
+    tv = np.cross(n, tu)
+    inv = np.linalg.inv(matrix)
+    p0 = np.asarray(point, dtype=np.float64)
+    for row, t, rep in (("m0", tu, repeat[0]), ("m1", tv, repeat[1])):
+        g = t @ inv[:3, :3]  # gradient of u with respect to world
+        c = float(t @ (inv[:3, :3] @ eye + inv[:3, 3] - p0))
+        period = 1.0 / rep
+        rec[row] = (*(g * S), c - period * math.floor(c / period))
+
+
+@dataclass
+class MeshPack:
+    """Every distinct mesh's triangles (object space, re-centred) and bottom-level BVH."""
+
+    centre: np.ndarray  # (k, 3) float64: subtracted from the vertices
+    bounds: np.ndarray  # (k, 2, 3) float64: object-space box
+    nodes: list[np.ndarray]  # per mesh: BVH_NODE array (local indices)
+    triangles: np.ndarray  # (t, 3, 4) float32: v0, v1, v2 per triangle, BVH order
+    attrs: np.ndarray  # (a, 4, 4) float32: normals and (u, v) per triangle corner
+    tri_base: np.ndarray  # (k,) first triangle of each mesh
+    attr_base: np.ndarray  # (k,) first attribute record, -1: none
+    has_normals: np.ndarray  # (k,) bool
+    has_uvs: np.ndarray  # (k,) bool
+
+
+def pack_meshes(meshes: list) -> MeshPack:
+    """Re-centre each mesh (its vertices relative to its box centre keep float32 precision
+    wherever the file places them), build its BVH over triangle boxes and lay out its
+    triangles in leaf order."""
+    k = len(meshes)
+    centre = np.zeros((k, 3))
+    bounds = np.zeros((k, 2, 3))
+    nodes, tris, attrs = [], [], []
+    tri_base = np.zeros(k, dtype=np.int64)
+    attr_base = np.full(k, -1, dtype=np.int64)
+    has_n = np.zeros(k, dtype=bool)
+    has_uv = np.zeros(k, dtype=bool)
+    n_tri = n_attr = 0
+    for i, md in enumerate(meshes):
+        v = np.asarray(md.vertices, dtype=np.float64)
+        f = np.asarray(md.faces, dtype=np.int64)
+        vlo, vhi = v.min(axis=0), v.max(axis=0)
+        c = 0.5 * (vlo + vhi)
+        centre[i] = c
+        bounds[i] = (vlo, vhi)
+        rel = v - c
+        corners = rel[f]  # (m, 3, 3)
+        tlo, thi = corners.min(axis=1), corners.max(axis=1)
+        tree, order = build_bvh(tlo, thi)
+        nodes.append(tree)
+        tri = np.zeros((len(f), 3, 4), dtype=np.float32)
+        tri[:, :, :3] = corners[order]
+        tris.append(tri)
+        tri_base[i] = n_tri
+        n_tri += len(f)
+        normals = getattr(md, "normals", None)
+        uvs = getattr(md, "uvs", None)
+        has_n[i] = normals is not None
+        has_uv[i] = uvs is not None
+        if normals is not None or uvs is not None:
+            a = np.zeros((len(f), 4, 4), dtype=np.float32)
+            fo = f[order]
+            if normals is not None:
+                nv = np.asarray(normals, dtype=np.float64)[fo]  # (m, 3, 3)
+                a[:, 0, :3], a[:, 1, :3], a[:, 2, :3] = nv[:, 0], nv[:, 1], nv[:, 2]
+            if uvs is not None:
+                uv = np.asarray(uvs, dtype=np.float64)[fo]  # (m, 3, 2)
+                a[:, 0, 3], a[:, 1, 3] = uv[:, 0, 0], uv[:, 0, 1]
+                a[:, 2, 3], a[:, 3, 0] = uv[:, 1, 0], uv[:, 1, 1]
+                a[:, 3, 1], a[:, 3, 2] = uv[:, 2, 0], uv[:, 2, 1]
+            attrs.append(a)
+            attr_base[i] = n_attr
+            n_attr += len(f)
+    return MeshPack(
+        centre=centre, bounds=bounds, nodes=nodes,
+        triangles=np.concatenate(tris) if tris else np.zeros((0, 3, 4), dtype=np.float32),
+        attrs=np.concatenate(attrs) if attrs else np.zeros((0, 4, 4), dtype=np.float32),
+        tri_base=tri_base, attr_base=attr_base, has_normals=has_n, has_uvs=has_uv,
+    )  # fmt: skip
+
+
+def _u32(x) -> np.ndarray:
+    return np.asarray(x, dtype=np.uint32).view(np.float32)
+
+
+@dataclass
+class Geometry:
+    objects: np.ndarray
+    nodes: np.ndarray
+    order: np.ndarray
+    geometry: np.ndarray  # float4 records: triangles, then attributes
+    scale: float
+    n_bounded: int
+    n_planes: int
+    n_tlas_nodes: int
+    use_bvh: bool
+    any_transform: bool
+    triangles: int
+
+
+def build_geometry(flat: FlatScene, camera: M.Camera, textured: np.ndarray, repeats: list,
+                   meshes: list, use_bvh: bool | None) -> Geometry:
+    """Pack the object table (bounded objects first, then planes), the BVHs and the mesh
+    triangles. ``textured[j]`` says whether material j has a texture (a textured sphere
+    keeps its matrix so the texture turns with it); ``repeats[j]`` its repeat."""
+    bad = check_invertible_many(flat.matrix)
+    if len(bad):
+        i = int(bad[0])
+        raise ValueError(f"{flat.path(i)}.transform: composed with its groups' transforms, "
+                         "the transform is singular or near-singular")  # fmt: skip
+    pack = pack_meshes(meshes)
+    # Meshes are packed re-centred: their object space is shifted by their box centre.
+    lo_obj, hi_obj = object_bounds(flat, pack.bounds - pack.centre[:, None, :])
+    is_mesh = flat.kind == _MESH
+    matrix = flat.matrix
+    if is_mesh.any():
+        matrix = matrix.copy()
+        shift = np.tile(np.eye(4), (int(is_mesh.sum()), 1, 1))
+        shift[:, :3, 3] = pack.centre[flat.mesh[is_mesh]]
+        matrix[is_mesh] = np.matmul(matrix[is_mesh], shift)
+    S = scene_scale(camera, flat.kind, matrix, lo_obj, hi_obj)
+    eye = np.asarray(camera.eye, dtype=np.float64)
+    to_local = np.diag([1.0 / S, 1.0 / S, 1.0 / S, 1.0]) @ np.block(
+        [[np.eye(3), -eye[:, None]], [np.zeros((1, 3)), np.ones((1, 1))]]
+    )
+
+    kind = flat.kind
+    bounded = np.flatnonzero(kind != _PLANE)
+    planes = np.flatnonzero(kind == _PLANE)
+    slots = np.concatenate([bounded, planes])
+    n = len(slots)
+    objects = np.zeros(max(1, n), dtype=L.OBJECT)
+    obj = objects[:n]
+    obj["type"] = kind[slots].astype(np.uint32)  # flat kinds are the kernel's shape codes
+    obj["material"] = flat.material[slots].astype(np.uint32)
+
+    nb = len(bounded)
+    N = np.matmul(to_local[None], matrix[bounded])  # object -> normalized world
+    a = N[:, :3, :3]
+    blo, bhi = transform_boxes(N, lo_obj[bounded], hi_obj[bounded])
+    kb = kind[bounded]
+    p = flat.params[bounded]
+    off = a - a * np.eye(3)
+    diag = np.diagonal(a, axis1=1, axis2=2)
+    is_diag = ~np.any(off != 0.0, axis=(1, 2)) & np.all(diag > 0, axis=1)
+    tex = textured[flat.material[bounded]] if len(textured) else np.zeros(nb, dtype=bool)
+    sph = kb == _SPHERE
+    sim = np.full(nb, np.nan)
+    cand = sph & (is_diag | ~tex)
+    if cand.any():
+        sim[cand] = _similarity_scale(a[cand])
+    bake_s = cand & np.isfinite(sim)
+    bake_b = (kb == _BOX) & is_diag
+    keep = ~(bake_s | bake_b)
+    ob = obj[:nb]
+    if bake_s.any():
+        c4 = np.concatenate([p[bake_s, :3], np.ones((int(bake_s.sum()), 1))], axis=1)
+        c = np.matmul(N[bake_s], c4[..., None])[..., 0]
+        ob["p0"][bake_s] = np.concatenate([c[:, :3], (p[bake_s, 3] * sim[bake_s])[:, None]], axis=1)
+    if bake_b.any():
+        ob["p0"][bake_b, :3] = blo[bake_b]
+        ob["p1"][bake_b, :3] = bhi[bake_b]
+    flags = np.where(bake_s | bake_b, L.OBJ_IDENTITY, 0).astype(np.uint32)
+    if keep.any():
+        inv = np.linalg.inv(N[keep])
+        ob["m0"][keep], ob["m1"][keep], ob["m2"][keep] = inv[:, 0], inv[:, 1], inv[:, 2]
+        pk, kk = p[keep], kb[keep]
+        p0 = np.zeros((len(pk), 4))
+        p1 = np.zeros((len(pk), 4))
+        s_ = kk == _SPHERE
+        p0[s_] = pk[s_, :4]
+        b_ = kk == _BOX
+        p0[b_, :3], p1[b_, :3] = pk[b_, :3], pk[b_, 3:6]
+        c_ = (kk == _CYL) | (kk == _CONE)
+        p0[c_, :3] = pk[c_, :3]
+        ob["p0"][keep], ob["p1"][keep] = p0, p1
+    fl = flat.flags[bounded]
+    capped = ((kb == _CYL) | (kb == _CONE) | (kb == _MESH)) & ((fl & FLAG_CAPPED) != 0)
+    flags |= np.where(capped, L.OBJ_CAPPED, 0).astype(np.uint32)
+    if is_mesh.any():
+        mb = kb == _MESH
+        mi = flat.mesh[bounded][mb]
+        smooth = ((fl[mb] & FLAG_SMOOTH) != 0) & pack.has_normals[mi]
+        flags[mb] |= np.where(smooth, L.OBJ_SMOOTH, 0).astype(np.uint32)
+        flags[mb] |= np.where(pack.has_uvs[mi], L.OBJ_UV, 0).astype(np.uint32)
+    ob["flags"] = flags
+    any_transform = bool(keep.any())
+
+    # Planes: few; packed one by one.
+    co_eye = eye
+    for slot, fi in zip(range(nb, n), planes, strict=True):
+        rec = objects[slot]
+        nm = to_local @ flat.matrix[fi]
+        pt, nrm = flat.params[fi, :3], flat.params[fi, 3:6]
+        pp = nm @ np.append(pt, 1.0)
+        nw = np.linalg.inv(nm[:3, :3]).T @ nrm
+        nw /= np.linalg.norm(nw)
+        rec["p0"] = (*nw, float(nw @ pp[:3]))
+        rec["flags"] = L.OBJ_IDENTITY
+        j = int(flat.material[fi])
+        if len(textured) and textured[j]:
+            _plane_uv_maps(rec, pt, nrm, flat.matrix[fi], co_eye, S, repeats[j])
+
+    # Top-level BVH over the bounded objects; then each mesh's own BVH after it.
+    want = use_bvh if use_bvh is not None else nb >= BVH_MIN_OBJECTS
+    want = bool(want and nb > 0)
+    if want:
+        tlas, order = build_bvh(blo, bhi)
+    else:
+        tlas, order = np.zeros(0, dtype=L.BVH_NODE), np.zeros(0, dtype=np.uint32)
+    parts = [tlas]
+    base = len(tlas)
+    roots = np.zeros(len(meshes), dtype=np.int64)
+    for i, t in enumerate(pack.nodes):
+        t = t.copy()
+        first = t["bmin"][:, 3].view(np.uint32)
+        cw = t["bmax"][:, 3].view(np.uint32)
+        leaf = (cw & np.uint32(0x3FFFFFFF)) != 0
+        # Inner: children move with the block; leaf: triangles are global indices.
+        first[:] = np.where(leaf, first + np.uint32(pack.tri_base[i]), first + np.uint32(base))
+        roots[i] = base
+        base += len(t)
+        parts.append(t)
+    nodes = np.concatenate(parts) if base else np.zeros(1, dtype=L.BVH_NODE)
+    if is_mesh.any():
+        mb = kb == _MESH
+        mi = flat.mesh[bounded][mb]
+        recs = np.zeros((len(mi), 4), dtype=np.uint32)
+        recs[:, 0] = roots[mi]
+        recs[:, 1] = pack.tri_base[mi]
+        recs[:, 2] = np.where(pack.attr_base[mi] >= 0, pack.attr_base[mi] * 4 + 3 * len(pack.triangles), 0xFFFFFFFF)
+        ob["p0"][mb] = recs.view(np.float32)
+    geometry = np.concatenate([pack.triangles.reshape(-1, 4), pack.attrs.reshape(-1, 4)])
+    if not len(geometry):
+        geometry = np.zeros((1, 4), dtype=np.float32)
+    return Geometry(
+        objects=objects, nodes=nodes, order=order if len(order) else np.zeros(1, dtype=np.uint32),
+        geometry=geometry, scale=S, n_bounded=nb, n_planes=len(planes), n_tlas_nodes=len(tlas),
+        use_bvh=want, any_transform=any_transform or bool(is_mesh.any()),
+        triangles=len(pack.triangles),
+    )  # fmt: skip

@@ -1,0 +1,56 @@
+"""Materials: one table entry per distinct material reference, with the global
+coefficients and the ambient light folded in; and the ray-weight cutoff they imply."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ...device import layout as L
+from .. import model as M
+
+SRGB_MAX_SLOPE = 12.92  # steepest part of the sRGB curve (linear segment near black)
+
+
+def material_table(scene: M.Scene, used: list[M.Material]) -> np.ndarray:
+    """The MATERIAL records of ``used`` (the flat scene's materials, in table order)."""
+    co = scene.coefficients
+    ia = np.asarray(scene.ambient, dtype=np.float64)
+    tex_names = sorted(scene.textures)
+    materials = np.zeros(max(1, len(used)), dtype=L.MATERIAL)
+    for i, m in enumerate(used):
+        oa = np.asarray(m.ambient if m.ambient is not None else m.diffuse)
+        materials[i]["ambient"][:3] = co.ka * oa * ia
+        materials[i]["diffuse"][:3] = co.kd * np.asarray(m.diffuse)
+        materials[i]["diffuse"][3] = m.shininess
+        materials[i]["specular"][:3] = co.ks * np.asarray(m.specular)
+        materials[i]["specular"][3] = m.ior
+        materials[i]["reflective"][:3] = m.reflective
+        materials[i]["transparent"][:3] = m.transparent
+        materials[i]["texture"] = -1
+        if m.texture is not None:
+            materials[i]["texture"] = tex_names.index(m.texture.image)
+            materials[i]["tex"] = (m.texture.repeat[0], m.texture.repeat[1], m.texture.blend, co.kd)
+            materials[i]["tex_filter"] = 1 if m.texture.filter == "bilinear" else 0
+    return materials
+
+
+def weight_cutoff(scene: M.Scene, used: list[M.Material], materials: np.ndarray, max_depth: int,
+                  setting: float | str) -> float:
+    """Ray-weight cutoff: a subtree under weight w adds at most w * B to the pixel, with B
+    the largest radiance any ray can return; below half an 8-bit step it cannot matter."""
+    if setting != "auto":
+        return float(setting) if isinstance(setting, int | float) else 0.0
+    img, co = scene.image, scene.coefficients
+    step = 0.5 / 255.0 / (SRGB_MAX_SLOPE if img.encoding == "srgb" else 1.0)
+    if img.clamp_bounces:
+        bound = 1.0
+    else:
+        light_sum = sum(max(lt.color) for lt in scene.lights)
+        local = max(
+            [max(materials[i]["ambient"][:3]) + light_sum * (
+                max(co.kd * max(max(m.diffuse), 1.0 if m.texture else 0.0), 0.0) + co.ks * max(m.specular)
+            ) for i, m in enumerate(used)] + [max(img.background)] + [0.0]
+        )  # fmt: skip
+        rmax = max([max(np.add(m.reflective, m.transparent)) for m in used] + [0.0])
+        bound = local * sum(rmax**k for k in range(max_depth + 1))
+    return step / bound if bound > 0 else 0.0

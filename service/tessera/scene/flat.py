@@ -1,0 +1,222 @@
+"""The one flattening of a scene: every primitive with its composed object->world matrix
+and its resolved material, as columns (NumPy arrays), in document order (depth first,
+a group's children in list order).
+
+The compiler, the POV-Ray exporter and the reference renderer all read this, so a group's
+transform, the material a primitive ends up with and the order of primitives (which
+breaks exact ties) are decided in one place. Small scenes are flattened from the
+validated pydantic model; big ones arrive already flat from the bulk fast path
+(``scene/bulk.py``), which never builds one model per object.
+
+Parameter columns, ``params[i, :6]`` by kind (object space):
+
+========  =========================================
+sphere    cx, cy, cz, r
+box       min x, y, z, max x, y, z
+cylinder  r, y0, y1 (cone the same)
+plane     point x, y, z, normal x, y, z
+mesh      (none: ``mesh[i]`` indexes ``meshes``)
+========  =========================================
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import model as M
+
+KINDS = ("sphere", "box", "cylinder", "cone", "plane", "mesh")
+KIND = {k: i for i, k in enumerate(KINDS)}
+
+FLAG_CAPPED = 1  # cylinder/cone caps present; mesh: closed
+FLAG_SMOOTH = 2  # mesh: interpolate vertex normals
+
+
+@dataclass
+class FlatScene:
+    """Primitives as columns (see the module docstring for ``params``)."""
+
+    kind: np.ndarray  # int8 (n,): index into KINDS
+    params: np.ndarray  # float64 (n, 6)
+    flags: np.ndarray  # uint8 (n,): FLAG_*
+    matrix: np.ndarray  # float64 (n, 4, 4): object -> world
+    material: np.ndarray  # int32 (n,): index into materials
+    materials: list[M.Material]  # resolved, one per distinct reference
+    mesh: np.ndarray  # int32 (n,): index into meshes, -1 for analytic shapes
+    meshes: list[M.Mesh] = field(default_factory=list)  # one per distinct mesh source
+    paths: list[str] | None = None  # JSON path per primitive (None: computed on demand)
+    _path_fn: object = None
+    bulk: bool = False  # from the bulk fast path: the scene's ``objects`` list is empty
+    material_refs: list | None = None  # bulk: per material, its name, None or the inline model
+
+    def __len__(self) -> int:
+        return len(self.kind)
+
+    def path(self, i: int) -> str:
+        """The JSON path of primitive ``i`` (for error messages)."""
+        if self.paths is not None:
+            return self.paths[i]
+        if callable(self._path_fn):
+            return self._path_fn(i)
+        return f"objects[{i}]"
+
+    def count(self, kind: str) -> int:
+        return int(np.count_nonzero(self.kind == KIND[kind]))
+
+    def kinds(self) -> set[str]:
+        return {KINDS[k] for k in np.unique(self.kind)}
+
+    def primitive(self, i: int) -> M.Sphere | M.Box | M.Cylinder | M.Cone | M.Plane | M.Mesh:
+        """Primitive ``i`` as a model in its object space (no transform, no material: those
+        are ``matrix[i]`` and ``materials[material[i]]``); for the exporter and the
+        reference renderer, which work per object."""
+        k = KINDS[int(self.kind[i])]
+        p = [float(x) for x in self.params[i]]
+        capped = bool(self.flags[i] & FLAG_CAPPED)
+        if k == "sphere":
+            return M.Sphere.model_construct(center=tuple(p[:3]), radius=p[3])
+        if k == "box":
+            return M.Box.model_construct(min=tuple(p[:3]), max=tuple(p[3:6]))
+        if k == "cylinder":
+            return M.Cylinder.model_construct(radius=p[0], y0=p[1], y1=p[2], capped=capped)
+        if k == "cone":
+            return M.Cone.model_construct(radius=p[0], y0=p[1], y1=p[2], capped=capped)
+        if k == "plane":
+            return M.Plane.model_construct(point=tuple(p[:3]), normal=tuple(p[3:6]))
+        return self.meshes[int(self.mesh[i])]
+
+    def to_objects(self, *, json: bool = True) -> list[dict]:
+        """The primitives as scene objects, each with its composed matrix as its transform
+        (none when identity) and its material reference: the canonical form of a bulk
+        scene (``Scene.model_dump``)."""
+        refs = self.material_refs or [None] * len(self.materials)
+        mode = "json" if json else "python"
+        ref_out = [r.model_dump(mode=mode) if isinstance(r, M.Material) else r for r in refs]
+        out = []
+        eye = np.eye(4)
+        for i in range(len(self)):
+            d = self.primitive(i).model_dump(mode=mode)
+            m = self.matrix[i]
+            d["transform"] = [] if np.array_equal(m, eye) else [{"matrix": m.tolist()}]
+            d["material"] = ref_out[int(self.material[i])]
+            out.append(d)
+        return out
+
+    def items(self) -> Iterator[tuple[int, object, np.ndarray, M.Material]]:
+        """(index, primitive model, object->world matrix, material) for every primitive."""
+        for i in range(len(self)):
+            yield i, self.primitive(i), self.matrix[i], self.materials[int(self.material[i])]
+
+
+def material_key(ref: M.MaterialRef | None) -> tuple:
+    """One material-table entry per named material, one for the default, one per inline
+    material object."""
+    if isinstance(ref, str):
+        return ("name", ref)
+    if ref is None:
+        return ("default",)
+    return ("inline", id(ref))
+
+
+def resolve_material(scene: M.Scene, ref: M.MaterialRef | None) -> M.Material:
+    if ref is None:
+        return M.Material()
+    if isinstance(ref, str):
+        return scene.materials[ref]
+    return ref
+
+
+def _row(o) -> tuple[int, list[float], int]:
+    """(kind, params, flags) of one primitive model."""
+    if isinstance(o, M.Sphere):
+        return KIND["sphere"], [*o.center, o.radius, 0.0, 0.0], 0
+    if isinstance(o, M.Box):
+        return KIND["box"], [*o.min, *o.max], 0
+    if isinstance(o, M.Cylinder):  # and Cone
+        return KIND[o.type], [o.radius, o.y0, o.y1, 0.0, 0.0, 0.0], FLAG_CAPPED if o.capped else 0
+    if isinstance(o, M.Plane):
+        return KIND["plane"], [*o.point, *o.normal], 0
+    if isinstance(o, M.Mesh):
+        flags = (FLAG_CAPPED if o.closed else 0) | (FLAG_SMOOTH if o.smooth else 0)
+        return KIND["mesh"], [0.0] * 6, flags
+    raise TypeError(f"not a primitive: {type(o).__name__}")
+
+
+def mesh_key(o: M.Mesh) -> tuple:
+    """Meshes are shared by source: the same ``file`` is loaded once and instanced."""
+    return ("file", o.file) if o.file is not None else ("inline", id(o))
+
+
+def flatten_models(scene: M.Scene) -> FlatScene:
+    """Flatten the pydantic object tree (a group's transform applies after its children's
+    own), depth first in list order."""
+    kinds: list[int] = []
+    params: list[list[float]] = []
+    flags: list[int] = []
+    mats: list[np.ndarray] = []
+    mat_of: list[int] = []
+    mesh_of: list[int] = []
+    paths: list[str] = []
+    mat_index: dict[tuple, int] = {}
+    materials: list[M.Material] = []
+    mesh_index: dict[tuple, int] = {}
+    meshes: list[M.Mesh] = []
+
+    # An explicit stack (no recursion): (objects, parent matrix, path prefix, next index).
+    stack: list[tuple[list, np.ndarray, str, int]] = [(scene.objects, np.eye(4), "objects", 0)]
+    while stack:
+        objs, parent, prefix, i = stack.pop()
+        if i >= len(objs):
+            continue
+        stack.append((objs, parent, prefix, i + 1))
+        o = objs[i]
+        path = f"{prefix}[{i}]"
+        m = parent @ M.compose(o.transform) if o.transform else parent
+        if isinstance(o, M.Group):
+            stack.append((o.children, m, f"{path}.children", 0))
+            continue
+        k, p, f = _row(o)
+        kinds.append(k)
+        params.append(p)
+        flags.append(f)
+        mats.append(m)
+        paths.append(path)
+        key = material_key(o.material)
+        if key not in mat_index:
+            mat_index[key] = len(materials)
+            materials.append(resolve_material(scene, o.material))
+        mat_of.append(mat_index[key])
+        if isinstance(o, M.Mesh):
+            mk = mesh_key(o)
+            if mk not in mesh_index:
+                mesh_index[mk] = len(meshes)
+                meshes.append(o)
+            mesh_of.append(mesh_index[mk])
+        else:
+            mesh_of.append(-1)
+
+    n = len(kinds)
+    return FlatScene(
+        kind=np.asarray(kinds, dtype=np.int8),
+        params=np.asarray(params, dtype=np.float64).reshape(n, 6),
+        flags=np.asarray(flags, dtype=np.uint8),
+        matrix=np.asarray(mats, dtype=np.float64).reshape(n, 4, 4),
+        material=np.asarray(mat_of, dtype=np.int32),
+        materials=materials,
+        mesh=np.asarray(mesh_of, dtype=np.int32),
+        meshes=meshes,
+        paths=paths,
+    )
+
+
+def flatten(scene: M.Scene) -> FlatScene:
+    """The scene's primitives as columns: from the bulk fast path when the scene came
+    through it, else from the model tree (cached on the scene either way)."""
+    flat = scene.__pydantic_private__.get("_flat") if scene.__pydantic_private__ else None
+    if flat is None:
+        flat = flatten_models(scene)
+        scene._flat = flat
+    return flat
