@@ -65,12 +65,16 @@ class Limits(_Plain):
         128, ge=8, le=400, description="deepest nesting of arrays and objects in a body"
     )
     max_texture_bytes: int = Field(
-        64 * 1024 * 1024,
+        48 * 1024 * 1024,
         ge=1,
-        description="decoded size (float32 texels) of one texture; its header is read first",
+        description="decoded size (float32 texels) of one texture (2048 x 2048 RGB); its "
+        "header is read first",
     )
     max_scene_texture_bytes: int = Field(
-        128 * 1024 * 1024, ge=1, description="decoded size of every used texture of one scene"
+        48 * 1024 * 1024,
+        ge=1,
+        description="decoded size of every used texture of one scene together (the engine "
+        "holds about 5x this while it compiles the scene)",
     )
     workers: int = Field(
         2, ge=1, le=64, description="worker processes for big bodies and texture decoding"

@@ -132,6 +132,7 @@ def create_app(
         BodyLimit,
         max_bytes=settings.limits.max_body_bytes,
         timeout_s=settings.http.body_timeout_s,
+        max_header_bytes=settings.http.max_header_bytes,
     )
     app.add_middleware(RequestMetrics, metrics=state.metrics)
     return app

@@ -204,17 +204,22 @@ def _request_errors(exc: RequestValidationError) -> list[FieldError]:
 
 
 def allowed_methods(app: Any, scope: dict) -> list[str]:
-    """Every method some route serves at this path (HEAD with GET)."""
-    from starlette.routing import Match, Route
+    """Every method some route serves at this path (asked of each route, so included
+    routers and mounts answer for themselves)."""
+    from starlette.routing import Match
 
-    methods: set[str] = set()
-    for route in app.router.routes:
-        if not isinstance(route, Route) or route.methods is None:
-            continue
-        match, _ = route.matches({**scope, "method": next(iter(route.methods))})
-        if match is Match.FULL:
-            methods |= set(route.methods)
-    return sorted(methods)
+    out = []
+    for method in ("GET", "HEAD", "POST", "PUT", "PATCH", "DELETE"):
+        probe = {**scope, "method": method}
+        for route in app.router.routes:
+            try:
+                match, _ = route.matches(probe)
+            except Exception:  # noqa: BLE001 - a route that cannot judge this scope
+                continue
+            if match is Match.FULL and getattr(route, "name", None) != "web":
+                out.append(method)
+                break
+    return out
 
 
 def install(app: FastAPI, *, retry_after_s: int) -> None:

@@ -23,16 +23,36 @@ class BodyLimit:
     """Reject request bodies larger than ``max_bytes`` with 413 ``limit_exceeded``, and
     bodies that do not arrive within ``timeout_s`` with 408 (a slow-loris body)."""
 
-    def __init__(self, app: ASGIApp, max_bytes: int, timeout_s: float | None = None):
+    def __init__(
+        self,
+        app: ASGIApp,
+        max_bytes: int,
+        timeout_s: float | None = None,
+        max_header_bytes: int | None = None,
+    ):
         self.app = app
         self.max_bytes = max_bytes
         self.timeout_s = timeout_s
+        self.max_header_bytes = max_header_bytes
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
-        for name, value in scope.get("headers", ()):
+        headers = scope.get("headers", ())
+        if self.max_header_bytes is not None:
+            # h11 bounds headers that arrive in pieces; a large read can bring them whole
+            size = sum(len(k) + len(v) + 4 for k, v in headers)
+            if size > self.max_header_bytes:
+                await _send_error(
+                    send,
+                    431,
+                    "limit_exceeded",
+                    f"request headers of {size} bytes are above this server's limit of "
+                    f"{self.max_header_bytes}",
+                )
+                return
+        for name, value in headers:
             if name == b"content-length":
                 try:
                     length = int(value)
@@ -71,11 +91,15 @@ class BodyLimit:
 
 async def _send_413(send: Send, limit: int) -> None:
     exc = BodyTooLarge(limit)
-    body = json.dumps(error_body("limit_exceeded", str(exc), exc.errors)).encode()
+    await _send_error(send, 413, "limit_exceeded", str(exc), exc.errors)
+
+
+async def _send_error(send: Send, status: int, code: str, message: str, errors=None) -> None:
+    body = json.dumps(error_body(code, message, errors)).encode()
     await send(
         {
             "type": "http.response.start",
-            "status": 413,
+            "status": status,
             "headers": [
                 (b"content-type", b"application/json"),
                 (b"content-length", str(len(body)).encode()),

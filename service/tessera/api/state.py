@@ -58,6 +58,11 @@ def encode(image: np.ndarray, fmt: str, encoding: str, stats: dict | None = None
     return encode_image(image, fmt, encoding=encoding, metadata=meta)  # type: ignore[arg-type]
 
 
+def encode_black(width: int, height: int, fmt: str, encoding: str) -> bytes:
+    """A black image of this size, encoded (runs in a worker process)."""
+    return encode(np.zeros((height, width, 3), np.float32), fmt, encoding)
+
+
 class AppState:
     """Everything the routes use, reached through ``deps.py``."""
 
@@ -216,8 +221,8 @@ class AppState:
         key = (width, height, fmt, encoding)
         with self._partial_lock:
             data = self._partials.get(key)
-            if data is None:
-                data = encode(np.zeros((height, width, 3), np.float32), fmt, encoding)
+            if data is None:  # built in a worker process: its memory, not ours
+                data = self.workers.call(encode_black, width, height, fmt, encoding)
                 if len(self._partials) >= 16:
                     self._partials.pop(next(iter(self._partials)))
                 self._partials[key] = data
