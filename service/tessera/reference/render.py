@@ -1,7 +1,10 @@
 """The float64 reference renderer: SCENE_FORMAT.md written out in vectorised NumPy.
 
 It is the ground truth for the OpenCL kernels and shares no code with them or
-with the host compiler: it reads only the pydantic scene model.  Rays travel as
+with the host compiler: it reads the scene through ``tessera.scene.flat.flatten`` (the
+one flattening: primitives in object space, composed object->world matrices, resolved
+materials, in document order), so big scenes from the bulk fast path, whose ``objects``
+list is empty, render like the same scene validated through the model.  Rays travel as
 arrays (a wavefront): each recursion level intersects all its rays against all
 objects, shades the hits and traces the spawned reflected/refracted rays as one
 batch, so Python loops run over objects, lights and depth, never over pixels.
@@ -24,6 +27,24 @@ Numerical choices (where the spec leaves room):
 * When a material has no ``ambient``, O_a is its ``diffuse`` key, not the
   textured diffuse colour (the texture changes O_d only; see ``AMBIENT_TEXTURED``).
 * ``image.adaptive`` is ignored: the reference always takes the base samples.
+
+Triangle meshes (SCENE_FORMAT.md "Meshes"; intersection and normals in :mod:`.mesh`):
+
+* The surface is two-sided; the lighting normal is the geometric triangle normal, or with
+  ``smooth: true`` and vertex normals the interpolated one, turned to face V like every
+  normal.  Spawned rays are offset along the *geometric* normal (turned to face V), so a
+  smooth normal can never put a spawned ray's origin on the wrong side of the triangle
+  (for analytic shapes the two normals are the same vector).
+* ``closed: true`` meshes refract like closed shapes; entering or leaving is told by the
+  geometric normal, oriented outwards by the sign of the mesh's volume (a consistently
+  wound mesh works whichever way it is wound; an inconsistently wound one is the user's
+  error and refracts wrongly where its faces point inwards).  Open meshes (the default) are
+  thin sheets: the refracted ray goes on unbent.
+* Textured materials use the (u, v) interpolated from the per-vertex uvs at the hit point
+  (v = 0 at the bottom of the image, as for the other shapes); a mesh without uvs ignores
+  its material's texture (its O_d is the plain diffuse).
+* Meshes are given as loaded MeshData (``meshes=``, one per ``flatten(scene).meshes``
+  entry), or loaded here with ``tessera.scene.meshes.load_meshes`` (``scene_dir``).
 """
 
 from __future__ import annotations
@@ -33,15 +54,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..scene.flat import FLAG_CAPPED, FLAG_SMOOTH, KINDS, flatten
 from ..scene.model import (
     DirectionalLight,
-    Group,
     Material,
     Scene,
     SpotLight,
-    compose,
 )
-from .shapes import intersect_shape_parts, is_closed, params_of
+from .mesh import MeshGeometry, intersect_mesh, mesh_normals, mesh_uv
+from .shapes import intersect_shape_parts, is_closed
 from .textures import as_rgb, load_textures, sample_texture, surface_uv
 
 SPAWN_EPS = 1e-9
@@ -74,7 +95,10 @@ def _apply(m: np.ndarray, x: np.ndarray, shift: np.ndarray | None = None) -> np.
 
 @dataclass
 class Primitive:
-    """One shape of the flattened scene: kind, object-space parameters, world matrix, material."""
+    """One shape of the flattened scene: kind, object-space parameters, world matrix, material.
+
+    For ``kind == "mesh"`` the parameters are ``{"mesh": MeshGeometry, "smooth": bool,
+    "closed": bool}`` and ``part`` numbers the triangle hit."""
 
     kind: str
     params: dict
@@ -89,9 +113,13 @@ class Primitive:
     def __post_init__(self) -> None:
         self.matrix = np.asarray(self.matrix, dtype=np.float64)
         self.inverse = np.linalg.inv(self.matrix)
-        self.closed = is_closed(self.kind, self.params)
+        self.closed = bool(self.params["closed"]) if self.kind == "mesh" else is_closed(self.kind, self.params)
         self.identity = bool(np.array_equal(self.matrix, np.eye(4)))
         self.bound = self._bounding_sphere()
+
+    @property
+    def mesh(self) -> MeshGeometry | None:
+        return self.params["mesh"] if self.kind == "mesh" else None
 
     def _bounding_sphere(self) -> tuple[np.ndarray, float] | None:
         """A world sphere containing the shape (None for the infinite plane): the
@@ -105,6 +133,8 @@ class Primitive:
         elif self.kind in ("cylinder", "cone"):
             half = (p["y1"] - p["y0"]) / 2
             c, r = np.array([0.0, p["y0"] + half, 0.0]), math.hypot(p["radius"], half)
+        elif self.kind == "mesh":
+            c, r = p["mesh"].bound_centre, p["mesh"].bound_radius
         else:
             return None
         centre = self.matrix[:3, :3] @ c + self.matrix[:3, 3]
@@ -147,42 +177,89 @@ class Primitive:
             return n
         return _normalize(_apply(self.inverse[:3, :3].T, n))
 
+    def hit_object(self, oo: np.ndarray, dd: np.ndarray, t_min: float = 0.0):
+        """Object-space nearest hit: ``(t, part)`` and a function of the rows to keep that
+        gives their ``(shading normal, geometric normal)`` in object space (the same
+        array for analytic shapes)."""
+        if self.kind == "mesh":
+            geom = self.params["mesh"]
+            t, tri = intersect_mesh(geom, oo, dd, t_min)
+            smooth = bool(self.params["smooth"])
+            return t, tri, lambda rows: mesh_normals(geom, smooth, oo[rows], dd[rows], tri[rows])
+        t, n, part = intersect_shape_parts(self.kind, self.params, oo, dd, t_min)
+
+        def normals(rows):
+            nr = n[rows]
+            return nr, nr
+
+        return t, part.astype(np.int64), normals
+
+    def hit_before(self, oo: np.ndarray, dd: np.ndarray, t_max: np.ndarray) -> np.ndarray:
+        """Object-space any-hit: True where the shape is hit with 0 < t < t_max."""
+        if self.kind == "mesh":
+            t, _ = intersect_mesh(self.params["mesh"], oo, dd, 0.0, t_max)
+        else:
+            t, _, _ = intersect_shape_parts(self.kind, self.params, oo, dd, 0.0)
+        return t < t_max
+
     def intersect(self, origins, dirs, t_min: float = 0.0):
-        """World-space nearest hit: ``(t, unit world normal, part)``."""
+        """World-space nearest hit: ``(t, unit world normal, part)`` (for meshes the
+        shading normal, and the triangle index as part)."""
         o = np.atleast_2d(np.asarray(origins, dtype=np.float64))
         d = np.atleast_2d(np.asarray(dirs, dtype=np.float64))
         o, d = np.broadcast_arrays(o, d)
         oo, dd = self.to_object(np.ascontiguousarray(o), np.ascontiguousarray(d))
-        t, n, part = intersect_shape_parts(self.kind, self.params, oo, dd, t_min)
+        t, part, normals = self.hit_object(oo, dd, t_min)
         hit = np.isfinite(t)
-        nw = np.zeros_like(n)
+        nw = np.zeros_like(oo)
         if hit.any():
-            nw[hit] = self.normal_to_world(n[hit])
+            nw[hit] = self.normal_to_world(normals(np.nonzero(hit)[0])[0])
         return t, nw, part
 
 
-def resolve_material(scene: Scene, ref) -> Material:
-    """A name from ``scene.materials``, an inline material, or the default material."""
-    if ref is None:
-        return Material()
-    if isinstance(ref, str):
-        return scene.materials[ref]
-    return ref
+def _params(kind: str, p: np.ndarray, capped: bool) -> dict:
+    """The shape parameters of one ``FlatScene.params`` row (see ``scene/flat.py``)."""
+    v = [float(x) for x in p]
+    if kind == "sphere":
+        return {"center": tuple(v[:3]), "radius": v[3]}
+    if kind == "box":
+        return {"min": tuple(v[:3]), "max": tuple(v[3:6])}
+    if kind in ("cylinder", "cone"):
+        return {"radius": v[0], "y0": v[1], "y1": v[2], "capped": capped}
+    return {"point": tuple(v[:3]), "normal": tuple(v[3:6])}
 
 
-def flatten_scene(scene: Scene) -> list[Primitive]:
-    """Primitives with world matrices: an object's own transform first, then its groups'."""
+def scene_meshes(scene: Scene, meshes=None, scene_dir: str | None = None) -> list[MeshGeometry]:
+    """MeshGeometry per ``flatten(scene).meshes`` entry: from the given MeshData list, else
+    loaded by ``tessera.scene.meshes.load_meshes`` (files relative to ``scene_dir``)."""
+    flat = flatten(scene)
+    if not flat.meshes:
+        return []
+    if meshes is None:
+        from ..scene.meshes import load_meshes
+
+        meshes = load_meshes(flat, scene_dir=scene_dir)
+    if len(meshes) != len(flat.meshes):
+        raise ValueError(f"the scene has {len(flat.meshes)} distinct meshes, {len(meshes)} given")
+    return [m if isinstance(m, MeshGeometry) else MeshGeometry(m) for m in meshes]
+
+
+def flatten_scene(scene: Scene, meshes=None, scene_dir: str | None = None) -> list[Primitive]:
+    """Primitives with world matrices (``tessera.scene.flat.flatten``: an object's own
+    transform first, then its groups'), in document order; ``meshes`` as for
+    :func:`scene_meshes`."""
+    flat = flatten(scene)
+    geoms = scene_meshes(scene, meshes, scene_dir)
     prims: list[Primitive] = []
-
-    def walk(objs, parent: np.ndarray) -> None:
-        for obj in objs:
-            m = parent @ compose(obj.transform)
-            if isinstance(obj, Group):
-                walk(obj.children, m)
-            else:
-                prims.append(Primitive(obj.type, params_of(obj.type, obj), m, resolve_material(scene, obj.material)))
-
-    walk(scene.objects, np.eye(4))
+    for i in range(len(flat)):
+        kind = KINDS[int(flat.kind[i])]
+        flags = int(flat.flags[i])
+        if kind == "mesh":
+            params = {"mesh": geoms[int(flat.mesh[i])], "smooth": bool(flags & FLAG_SMOOTH),
+                      "closed": bool(flags & FLAG_CAPPED)}
+        else:
+            params = _params(kind, flat.params[i], bool(flags & FLAG_CAPPED))
+        prims.append(Primitive(kind, params, flat.matrix[i], flat.materials[int(flat.material[i])]))
     return prims
 
 
@@ -276,9 +353,10 @@ def spot_factor(axis, to_point: np.ndarray, angle: float, penumbra: float) -> np
 class ReferenceTracer:
     """Whitted ray tracing of one scene in float64; see the module docstring."""
 
-    def __init__(self, scene: Scene, textures: dict[str, np.ndarray] | None = None, scene_dir: str | None = None):
+    def __init__(self, scene: Scene, textures: dict[str, np.ndarray] | None = None, scene_dir: str | None = None,
+                 meshes=None):
         self.scene = scene
-        self.prims = flatten_scene(scene)
+        self.prims = flatten_scene(scene, meshes, scene_dir)
         self.image = scene.image
         self.max_depth = scene.image.max_depth
         self.background = np.asarray(scene.image.background, dtype=np.float64)
@@ -298,8 +376,11 @@ class ReferenceTracer:
         self.m_transparent = np.array([m.transparent for m in mats], dtype=np.float64).reshape(-1, 3)
         self.m_ior = np.array([m.ior for m in mats], dtype=np.float64)
         self.m_closed = np.array([p.closed for p in self.prims], dtype=bool)
-        # Textures, only when some material uses one.
-        self.textured = [k for k, m in enumerate(mats) if m.texture is not None]
+        # Textures, only when some material uses one (and, on a mesh, the mesh has uvs).
+        self.textured = [
+            k for k, (m, p) in enumerate(zip(mats, self.prims, strict=True))
+            if m.texture is not None and (p.kind != "mesh" or p.mesh.uvs is not None)
+        ]
         self.textures: dict[str, np.ndarray] = {}
         if self.textured:
             if textures is None:
@@ -313,11 +394,18 @@ class ReferenceTracer:
 
     def intersect(self, o: np.ndarray, d: np.ndarray):
         """Nearest hit over all primitives: (t, prim index, unit world normal, part)."""
+        t, k, n, _, part = self.intersect_full(o, d)
+        return t, k, n, part
+
+    def intersect_full(self, o: np.ndarray, d: np.ndarray):
+        """Nearest hit over all primitives: (t, prim index, unit world shading normal,
+        unit world geometric normal, part); the two normals differ only on smooth meshes."""
         n = len(o)
         best_t = np.full(n, np.inf)
         best_k = np.full(n, -1, dtype=np.int64)
         best_n = np.zeros((n, 3))
-        best_part = np.zeros(n, dtype=np.int8)
+        best_g = np.zeros((n, 3))
+        best_part = np.zeros(n, dtype=np.int64)
         for k, prim in enumerate(self.prims):
             cand = prim.candidates(o, d)
             if cand is None:
@@ -326,16 +414,19 @@ class ReferenceTracer:
                 continue
             else:
                 oo, dd = prim.to_object(o[cand], d[cand])
-            t, nobj, part = intersect_shape_parts(prim.kind, prim.params, oo, dd, 0.0)
+            t, part, normals = prim.hit_object(oo, dd, 0.0)
             rows = np.nonzero(t < (best_t if cand is None else best_t[cand]))[0]
             if len(rows) == 0:
                 continue
             idx = rows if cand is None else cand[rows]
             best_t[idx] = t[rows]
             best_k[idx] = k
-            best_n[idx] = prim.normal_to_world(nobj[rows])
+            n_shade, n_geo = normals(rows)
+            nw = prim.normal_to_world(n_shade)
+            best_n[idx] = nw
+            best_g[idx] = nw if n_geo is n_shade else prim.normal_to_world(n_geo)
             best_part[idx] = part[rows]
-        return best_t, best_k, best_n, best_part
+        return best_t, best_k, best_n, best_g, best_part
 
     def occluded(self, o: np.ndarray, d: np.ndarray, t_max: np.ndarray) -> np.ndarray:
         """True where some object is hit with 0 < t < t_max."""
@@ -350,8 +441,7 @@ class ReferenceTracer:
                 if len(idx) == 0:
                     continue
             oo, dd = prim.to_object(o[idx], d[idx])
-            t, _, _ = intersect_shape_parts(prim.kind, prim.params, oo, dd, 0.0)
-            occ[idx[t < t_max[idx]]] = True
+            occ[idx[prim.hit_before(oo, dd, t_max[idx])]] = True
         return occ
 
     # ------------------------------------------------------------------ shading
@@ -365,13 +455,17 @@ class ReferenceTracer:
                 continue
             prim = self.prims[j]
             tex = prim.material.texture
-            uu, vv = surface_uv(prim.kind, prim.params, prim.point_to_object(p[sel]), part[sel])
+            if prim.kind == "mesh":
+                uu, vv = mesh_uv(prim.mesh, prim.point_to_object(p[sel]), part[sel])
+            else:
+                uu, vv = surface_uv(prim.kind, prim.params, prim.point_to_object(p[sel]), part[sel])
             texel = sample_texture(self.textures[tex.image], uu, vv, tex.repeat, tex.filter)
             od[sel] = (1 - tex.blend) * od[sel] + tex.blend * texel
         return od
 
-    def _light_terms(self, p, nf, view, od, os_, shin):
-        """sum_m S_m f_att I_m (kd O_d max(0, N.L) + ks O_s max(0, R.V)^n) per hit."""
+    def _light_terms(self, p, nf, gf, view, od, os_, shin):
+        """sum_m S_m f_att I_m (kd O_d max(0, N.L) + ks O_s max(0, R.V)^n) per hit; ``gf``
+        the geometric normal facing V (shadow rays start on its side)."""
         out = np.zeros_like(p)
         for light in self.scene.lights:
             color = np.asarray(light.color, dtype=np.float64)
@@ -392,7 +486,7 @@ class ReferenceTracer:
                 continue
             # Shadow rays from the offset point towards the light.
             if self.image.shadows:
-                origin = spawn_origin(p[lit], nf[lit])
+                origin = spawn_origin(p[lit], gf[lit])
                 if isinstance(light, DirectionalLight):
                     sdir = np.ascontiguousarray(ldir[lit])
                     tmax = np.full(len(lit), np.inf)
@@ -418,26 +512,29 @@ class ReferenceTracer:
         out[:] = self.background
         if len(o) == 0:
             return out
-        t, k, nrm, part = self.intersect(o, d)
+        t, k, nrm, geo, part = self.intersect_full(o, d)
         hit = np.nonzero(np.isfinite(t))[0]
         if len(hit) == 0:
             return out
-        out[hit] = self._shade(o[hit], d[hit], t[hit], k[hit], nrm[hit], part[hit], depth)
+        out[hit] = self._shade(o[hit], d[hit], t[hit], k[hit], nrm[hit], geo[hit], part[hit], depth)
         return out
 
-    def _shade(self, o, d, t, k, n, part, depth):
-        # Hit point, view vector, normal turned to face V.
+    def _shade(self, o, d, t, k, n, g, part, depth):
+        # Hit point, view vector, normals turned to face V: the shading normal n for the
+        # lighting and the bounce directions, the geometric normal g for the side (entering
+        # or leaving) and the spawn offsets (n and g are equal except on smooth meshes).
         p = o + t[:, None] * d
         view = -d
-        front = _dot(n, view) >= 0
-        nf = np.where(front[:, None], n, -n)
+        nf = np.where((_dot(n, view) >= 0)[:, None], n, -n)
+        front = _dot(g, view) >= 0
+        gf = np.where(front[:, None], g, -g)
         od = self._diffuse_colour(k, p, part)
         oa = self.m_ambient[k]
         if AMBIENT_TEXTURED and self.textured:
             oa = np.where(self.m_ambient_is_diffuse[k][:, None], od, oa)
         # Local Phong term.
         color = self.ka * oa * self.ambient
-        color = color + self._light_terms(p, nf, view, od, self.m_specular[k], self.m_shininess[k])
+        color = color + self._light_terms(p, nf, gf, view, od, self.m_specular[k], self.m_shininess[k])
         if depth >= self.max_depth:
             return color
         # Secondary rays, traced as one batch: reflected, then refracted.
@@ -448,7 +545,7 @@ class ReferenceTracer:
         if len(ri) == 0 and len(ti) == 0:
             return color
         r_dir = reflect(d[ri], nf[ri])
-        r_org = spawn_origin(p[ri], nf[ri])
+        r_org = spawn_origin(p[ri], gf[ri])
         # Refraction: closed shapes bend (eta = 1/ior entering, ior leaving; TIR -> reflected
         # ray on the near side); thin sheets let the ray go on unbent.
         closed = self.m_closed[k[ti]]
@@ -457,7 +554,7 @@ class ReferenceTracer:
         t_dir, tir = refract(d[ti], nf[ti], eta)
         t_dir = np.where(closed[:, None], t_dir, d[ti])
         side = np.where(closed & tir, 1.0, -1.0)
-        t_org = spawn_origin(p[ti], nf[ti], side)
+        t_org = spawn_origin(p[ti], gf[ti], side)
         child = self.trace(np.concatenate([r_org, t_org]), np.concatenate([r_dir, t_dir]), depth + 1)
         if self.image.clamp_bounces:
             child = np.clip(child, 0.0, 1.0)
@@ -476,12 +573,13 @@ def trace_rays(
     *,
     textures: dict[str, np.ndarray] | None = None,
     scene_dir: str | None = None,
+    meshes=None,
 ) -> np.ndarray:
     """Radiance (n, 3) of world rays as primary rays (depth 0); ``dirs`` are normalised here."""
     o = np.atleast_2d(np.asarray(origins, dtype=np.float64))
     d = np.atleast_2d(np.asarray(dirs, dtype=np.float64))
     o, d = np.broadcast_arrays(o, d)
-    tracer = ReferenceTracer(scene, textures, scene_dir)
+    tracer = ReferenceTracer(scene, textures, scene_dir, meshes)
     return tracer.trace(np.ascontiguousarray(o), _normalize(np.ascontiguousarray(d)), 0)
 
 
@@ -493,6 +591,7 @@ def render_reference(
     samples: int | None = None,
     textures: dict[str, np.ndarray] | None = None,
     scene_dir: str | None = None,
+    meshes=None,
 ) -> np.ndarray:
     """Render ``scene`` to float64 (H, W, 3) linear radiance, unclamped.
 
@@ -501,12 +600,15 @@ def render_reference(
     square n*n, sub-pixel offsets ((i + 0.5)/n, (j + 0.5)/n), equal weights).
     ``textures`` maps texture names to float (h, w, 3) arrays in [0, 1]; when
     None the scene's textures are loaded (``path`` relative to ``scene_dir``).
+    ``meshes``: loaded MeshData, one per ``tessera.scene.flat.flatten(scene).meshes``
+    entry; when None they are loaded by ``tessera.scene.meshes.load_meshes`` (files
+    relative to ``scene_dir``).
     """
     w = int(width if width is not None else scene.image.width)
     h = int(height if height is not None else scene.image.height)
     s = int(samples if samples is not None else scene.image.samples)
     sx, sy = sample_offsets(s)
-    tracer = ReferenceTracer(scene, textures, scene_dir)
+    tracer = ReferenceTracer(scene, textures, scene_dir, meshes)
     out = np.zeros((h * w, 3))
     px_per_chunk = max(1, CHUNK_RAYS // s)
     for start in range(0, h * w, px_per_chunk):
