@@ -265,7 +265,10 @@ class JobRunner:
             },
         )
         if write:
-            self.store.update_progress(rj.record.id, done, total)
+            try:
+                self.store.update_progress(rj.record.id, done, total)
+            except Exception as e:  # noqa: BLE001 - a full disk must not stop the render
+                log.warning("job %s: progress not recorded: %s", rj.record.id, e)
 
     def _render(self, engine: Engine, rj: RunningJob) -> None:
         job = rj.record
