@@ -2,16 +2,20 @@
 
 The ground truth against which the OpenCL kernels are tested: it follows
 SCENE_FORMAT.md to the letter and shares no code with the kernels or the host
-scene compiler (it reads only the pydantic scene model).
+scene compiler (it reads the scene through ``tessera.scene.flat.flatten``, the one
+flattening, so bulk-path scenes render like the model's).
 
     from tessera.reference import render_reference
     img = render_reference(scene, width=320, height=240)  # float64 (H, W, 3)
+    img = render_reference(scene, meshes=[mesh_data])     # triangle meshes, loaded
 
 Also exported for analytic tests: ``intersect_shape`` (one shape in object
-space), ``flatten_scene`` (world-space primitives with ``Primitive.intersect``),
+space), ``intersect_mesh`` and ``MeshGeometry`` (triangle meshes, :mod:`.mesh`),
+``flatten_scene`` (world-space primitives with ``Primitive.intersect``),
 ``camera_rays``, ``trace_rays`` and the shading helpers.
 """
 
+from .mesh import MeshGeometry, intersect_mesh
 from .render import (
     SPAWN_EPS,
     Primitive,
@@ -32,11 +36,13 @@ from .textures import sample_texture, surface_uv
 
 __all__ = [
     "SPAWN_EPS",
+    "MeshGeometry",
     "Primitive",
     "ReferenceTracer",
     "attenuation",
     "camera_rays",
     "flatten_scene",
+    "intersect_mesh",
     "intersect_shape",
     "intersect_shape_parts",
     "is_closed",
