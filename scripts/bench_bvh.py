@@ -6,7 +6,7 @@ the centres are computed here with the same formula rather than through 100 MB o
 and the triangle boxes of a UV sphere of 1M triangles. Prints a Markdown table.
 
     .venv/bin/python scripts/bench_bvh.py [--sizes 400,10000,100000,1000000]
-        [--mesh-triangles 1000000] [--old-max 100000] [--repeat 3]
+        [--mesh-triangles 100000,1000000] [--old-max 100000] [--repeat 3]
 """
 
 from __future__ import annotations
@@ -84,15 +84,15 @@ def _fmt_t(t: float | None) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default="400,10000,100000,1000000")
-    ap.add_argument("--mesh-triangles", type=int, default=1_000_000)
+    ap.add_argument("--mesh-triangles", default="1000000", help="comma list; empty for none")
     ap.add_argument("--old-max", type=int, default=100_000, help="largest N the old builder runs")
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
     reference_build = _oracle()
 
     scenes = [(f"sphere grid {int(n):,}", sphere_grid(int(n))) for n in args.sizes.split(",")]
-    if args.mesh_triangles:
-        lo, hi = uv_sphere_triangles(args.mesh_triangles)
+    for nt in filter(None, args.mesh_triangles.split(",")):
+        lo, hi = uv_sphere_triangles(int(nt))
         scenes.append((f"UV sphere mesh, {len(lo):,} triangles", (lo, hi)))
 
     print(

@@ -203,16 +203,18 @@ def _assemble(lo, hi, order, lv_s, lv_e, lv_inner):
     swap = d[axis, np.arange(len(f))] < 0
     count[inner_idx] = axis << 30
 
-    cols = np.empty((total, 8), dtype=np.uint32)
-    cols[:, 0:3] = box[0:3].T.view(np.uint32)
-    cols[:, 3] = first
-    cols[:, 4:7] = box[3:6].T.view(np.uint32)
-    cols[:, 7] = count
-    pos = np.arange(total)  # swapped pairs trade places (an involution)
-    sw = f[swap]
-    pos[sw] = sw + 1
-    pos[sw + 1] = sw
-    nodes = np.take(cols, pos, axis=0).view(BVH_NODE).reshape(total)
+    nodes = np.empty(total, dtype=BVH_NODE)
+    uv = nodes.view(np.uint32).reshape(total, 8)
+    uv[:, 0:3] = box[0:3].T.view(np.uint32)
+    uv[:, 3] = first
+    uv[:, 4:7] = box[3:6].T.view(np.uint32)
+    uv[:, 7] = count
+    sw = f[swap]  # swapped pairs trade places, whole 32-byte records at a time
+    if len(sw):
+        rec = nodes.view(np.dtype((np.void, BVH_NODE.itemsize)))
+        tmp = rec[sw]
+        rec[sw] = rec[sw + 1]
+        rec[sw + 1] = tmp
     return nodes, order.astype(np.uint32)
 
 
