@@ -381,3 +381,17 @@ def test_inline_errors_name_the_json_path():
     assert _inline_errors(vertices=verts)[0].startswith("objects[2].vertices[5][1]: not a number")
     assert _inline_errors(normals=[[0, 0, 1]] * 3)[0].startswith("objects[2].normals: 3 normals")
     assert _inline_errors(uvs=[[0, 0, 0]] * 8)[0].startswith("objects[2].uvs[0]:")
+
+
+def test_obj_corner_forms_mixed_within_a_file(tmp_path):
+    """'1/1/1 2 3/1' has as many slashes as three 'v/vt' corners: must be read per corner."""
+    text = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nvt 0.5 0.5\nvn 0 0 1\n"
+    text += "f 1/1/1 2 3/1\nf 2 4 3/1\n"
+    m = load_mesh_file(_write(tmp_path, "mixed.obj", text), W)
+    assert m.vertices[m.faces].tolist() == [
+        [[0, 0, 0], [1, 0, 0], [0, 1, 0]],
+        [[1, 0, 0], [1, 1, 0], [0, 1, 0]],
+    ]
+    assert m.uvs[m.faces[0, 0]].tolist() == [0.5, 0.5] and m.uvs[m.faces[0, 1]].tolist() == [0, 0]
+    assert m.normals[m.faces[0, 0]].tolist() == [0, 0, 1]
+    assert m.uvs[m.faces[1, 2]].tolist() == [0.5, 0.5]

@@ -202,6 +202,16 @@ def _token_counts(blob: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     return np.add.reduceat(tok.view(np.uint8), offsets, dtype=np.int64)
 
 
+def _slashes_per_token(blob: np.ndarray) -> np.ndarray:
+    """The number of '/' in each whitespace-separated token of ``blob``."""
+    ws = _WS[blob]
+    tok = ~ws
+    tok[1:] &= ws[:-1]
+    starts = np.flatnonzero(tok)
+    at = np.searchsorted(starts, np.flatnonzero(blob == 47), side="right") - 1
+    return np.bincount(at, minlength=len(starts))
+
+
 def _obj_numbers(
     lines: _Lines,
     idx: np.ndarray,
@@ -291,6 +301,8 @@ def _load_obj(p: Path, where: str) -> MeshData:
     slashes = raw.count(b"/")
     doubles = raw.count(b"//")
     fields = None
+    if slashes and np.any(_slashes_per_token(blob) != slashes // ncorner):
+        slashes = -1  # corners of different forms: the line-by-line reader
     if slashes == 0:
         fields, has_t, has_n = 1, False, False
     elif slashes == 2 * ncorner and doubles == ncorner:
