@@ -10,13 +10,14 @@ boxes from their children, bottom-up by level. Nothing is done per node in Pytho
 the cost is a few dozen array passes: no JIT, no compiled dependency.
 
 Why not the previous recursive binned SAH: it cost ~45 numpy reductions per node
-(9 s at 100k boxes, minutes at 1M); this builder takes ~30 ms at 100k and ~0.4 s at 1M
-(scripts/bench_bvh.py).
+(9-13 s at 100k boxes, minutes at 1M); this builder takes ~25 ms at 100k and ~0.4 s at
+1M, up to ~0.9 s for the first call of a process (fresh memory pages cost ~3 ms/MB on
+the 2-core VM; peak temporaries are ~200 MB at 1M boxes). See scripts/bench_bvh.py.
 
 Quality, measured against that binned SAH (12 bins, widest axis) as SAH cost ratios
 (c_trav = c_isect = 1): sphere grids 1.00-1.01; 24 random scenes of 200-500 boxes
 (uniform, heavy-tailed, long and thin, dense cluster with outliers) mean 1.065, worst
-1.24, some below 1; a UV-sphere mesh 1.10. The cubic Morton grid (not per-axis) is what
+1.24, some below 1; UV-sphere meshes (20k, 100k triangles) 1.10. The cubic Morton grid (not per-axis) is what
 keeps long thin scenes close. Refinements tried and left out because they did not pay:
   * SAH choice among equal-count positions along the Morton order (top 8 levels): worse
     (mean 1.19), the cuts are not cell-aligned and the Morton splits below turn ragged;
@@ -31,7 +32,9 @@ boxes by size and overlap, which centroid order cannot see.
 Depth: a node is split by its Morton bit only while a worst-case child (one primitive
 fewer) could still be split in the middle down to leaves within ``MAX_DEPTH`` levels;
 otherwise it is split in the middle (balanced), so the depth never exceeds ``MAX_DEPTH``
-whatever the input (chains of exponentially spaced centroids over identical clusters).
+levels whatever the input (chains of exponentially spaced centroids over identical
+clusters), and the kernel's stack (one entry per inner node above the current node)
+holds at most ``MAX_DEPTH - 1`` entries.
 
 Split axis and child order: the axis along which the two children's box centres lie
 furthest apart; the child with the lower centre on it comes first (records of a pair are
@@ -42,7 +45,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from tessera.device.layout import BVH_NODE
+from ..device.layout import BVH_NODE
 
 LEAF_SIZE = 2
 MAX_DEPTH = 64  # levels (nodes on the longest root-to-leaf path); the kernel's stack is 64
@@ -320,11 +323,15 @@ def check_bvh(nodes: np.ndarray, order: np.ndarray, lo: np.ndarray, hi: np.ndarr
         for j in (0, 1):
             ch = f + j
             out = np.any(bmin[ch] < bmin[par], axis=1) | np.any(bmax[ch] > bmax[par], axis=1)
-            bad(np.isin(np.arange(k), ch[out]), f"child {j} box outside its parent box")
+            if out.any():
+                bad(np.isin(np.arange(k), ch[out]), f"child {j} box outside its parent box")
         ax = axis[par]
         c0 = bmin[f, ax].astype(np.float64) + bmax[f, ax]
         c1 = bmin[f + 1, ax].astype(np.float64) + bmax[f + 1, ax]
-        bad(np.isin(np.arange(k), par[c0 > c1]), "first child not on the lower side of the axis")
+        if np.any(c0 > c1):
+            bad(
+                np.isin(np.arange(k), par[c0 > c1]), "first child not on the lower side of the axis"
+            )
         frontier = np.concatenate([f, f + 1])
     bad(seen == 0, "unreachable node")
     if errs:
