@@ -27,7 +27,7 @@ from ..settings import Settings
 from . import devices, examples, health, jobs, render
 from .errors import install as install_errors
 from .middleware import BodyLimit, RequestMetrics
-from .schemas import JobRequestDoc
+from .schemas import ErrorBody, JobRequestDoc
 from .state import AppState, EngineFactory
 
 log = logging.getLogger("tessera.api")
@@ -76,18 +76,89 @@ def _inside_file(root: Path, rel: str) -> bool:
     return p.is_relative_to(root) and p.is_file()
 
 
+# Every status an operation can answer besides its own (the error body for each), so
+# clients and schemathesis's conformance checks know them all. Per operation:
+_COMMON = {
+    400: "malformed request, or the client went away mid-body",
+    401: "unauthorized: a bearer token is required (when API keys are set)",
+    408: "request_timeout: the body did not arrive within http.body_timeout_s",
+    413: "limit_exceeded: body larger than limits.max_body_bytes",
+    422: "invalid_request / scene_invalid / limit_exceeded, with JSON paths",
+    431: "limit_exceeded: request headers larger than http.max_header_bytes",
+    503: "unavailable: over http.max_connections, or the engine is not open",
+}
+_EXTRA: dict[tuple[str, str], dict[int, str]] = {
+    ("post", "/v1/render"): {
+        406: "bad_format: Accept names no format this server writes",
+        504: "render_timeout: past limits.sync_timeout_s",
+    },
+    ("post", "/v1/jobs"): {
+        409: "conflict: client_token reused for another request",
+        429: "queue_full, with Retry-After",
+        507: "insufficient_storage: the store cannot write now, with Retry-After",
+    },
+    ("get", "/v1/jobs/{job_id}"): {404: "not_found"},
+    ("delete", "/v1/jobs/{job_id}"): {404: "not_found", 409: "conflict: already finished"},
+    ("get", "/v1/jobs/{job_id}/image"): {
+        404: "not_found (no such job, or its result is no longer stored)",
+        406: "bad_format: Accept names no format this server writes",
+        409: "conflict: not done (add ?partial=1), or re-rendering a result that failed "
+        "its checksum",
+    },
+    ("get", "/v1/jobs/{job_id}/events"): {404: "not_found"},
+    ("get", "/v1/examples/{name}"): {404: "not_found"},
+}
+_STATUS_PATTERN = (
+    "^(|(queued|running|done|failed|canceled)(,(queued|running|done|failed|canceled))*)$"
+)
+
+
+def _document_errors(schema: dict[str, Any]) -> None:
+    error = {"application/json": {"schema": {"$ref": "#/components/schemas/ErrorBody"}}}
+    for path, ops in schema.get("paths", {}).items():
+        for method, op in ops.items():
+            if not isinstance(op, dict) or "responses" not in op:
+                continue
+            responses = op["responses"]
+            for status, text in {**_COMMON, **_EXTRA.get((method, path), {})}.items():
+                entry = responses.setdefault(str(status), {"description": text})
+                if not str(status).startswith("2"):
+                    entry["content"] = error
+            for p in op.get("parameters", []):
+                if p.get("name") == "status" and p.get("in") == "query":
+                    items = p.get("schema", {}).get("anyOf", [{}])[0].get("items")
+                    if isinstance(items, dict):
+                        items["pattern"] = _STATUS_PATTERN
+
+
 def _openapi(app: FastAPI) -> dict[str, Any]:
-    """FastAPI's schema plus the Scene and job-request schemas the raw-body routes read."""
+    """FastAPI's schema plus the Scene and job-request schemas the raw-body routes read,
+    and every error status of every operation with the error body's schema."""
     if app.openapi_schema:
         return app.openapi_schema
     schema = get_openapi(
         title=app.title, version=app.version, description=app.description, routes=app.routes
     )
     components = schema.setdefault("components", {}).setdefault("schemas", {})
-    for name, model in (("Scene", Scene), ("JobRequestDoc", JobRequestDoc)):
+    for name, model in (
+        ("Scene", Scene),
+        ("JobRequestDoc", JobRequestDoc),
+        ("ErrorBody", ErrorBody),
+    ):
         js = model.model_json_schema(ref_template="#/components/schemas/{model}")
         components.update(js.pop("$defs", {}))
         components[name] = js
+    # exactly one of scene or scenes (the model's validator says so in words)
+    doc = components["JobRequestDoc"]
+    doc["oneOf"] = [{"required": ["scene"]}, {"required": ["scenes"]}]
+    props = doc.get("properties", {})
+    props["scene"] = {"$ref": "#/components/schemas/Scene"}
+    props["scenes"] = {
+        "type": "array",
+        "items": {"$ref": "#/components/schemas/Scene"},
+        "minItems": 1,
+    }
+    _document_errors(schema)
     app.openapi_schema = schema
     return schema
 
