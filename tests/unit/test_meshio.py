@@ -122,6 +122,11 @@ def test_obj_tolerates_the_usual_extras(tmp_path):
 OBJ_BASE = "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\n"
 
 
+def test_obj_with_byte_order_mark(tmp_path):
+    p = _write(tmp_path, "bom.obj", b"\xef\xbb\xbf" + (OBJ_BASE + "f 1 2 3\n").encode())
+    assert load_mesh_file(p, W).faces.tolist() == [[0, 1, 2]]
+
+
 @pytest.mark.parametrize(
     "body, line, words",
     [

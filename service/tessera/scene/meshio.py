@@ -272,6 +272,8 @@ def _load_obj(p: Path, where: str) -> MeshData:
         data = p.read_bytes()
     except OSError as e:
         raise _fail(where, f"cannot read mesh file {name}: {e.strerror or e}") from None
+    if data.startswith(b"\xef\xbb\xbf"):  # a UTF-8 byte-order mark
+        data = data[3:]
     lines = _Lines(data)
     # A keyword may follow leading whitespace: re-read with every line stripped (rare).
     lead = np.flatnonzero(_WS[lines.c0] & (lines.c0 != 10))
