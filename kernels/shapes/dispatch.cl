@@ -214,6 +214,7 @@ inline vmask scene_occluded(const __constant Params* P, const __global Object* o
         return occ;
     }
     v3 inv = safe_inverse(rd);
+    uint signs = packet_dir_signs(rd, active);
     uint stack[BVH_STACK];
     int sp = 0;
     uint node = 0u;
@@ -228,8 +229,10 @@ inline vmask scene_occluded(const __constant Params* P, const __global Object* o
                     if (!any(active & ~occ)) return occ;
                 }
             } else {
-                stack[sp++] = first + 1u;
-                node = first;
+                /* Near child first: occluders next to the surface are met soonest. */
+                uint near_first = (signs >> NODE_AXIS(nd)) & 1u;
+                stack[sp++] = first + 1u - near_first;
+                node = first + near_first;
                 continue;
             }
         }

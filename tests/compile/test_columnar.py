@@ -117,7 +117,7 @@ def test_bulk_flat_matches_model_flat() -> None:
     data = _kind_mix(2 * BULK_MIN)
     a, b = flatten(parse_scene(data)), flatten(_model_path(data))
     assert len(a) == len(b) == 2 * BULK_MIN + 1
-    for name in ("kind", "params", "flags", "matrix", "mesh"):
+    for name in ("kind", "params", "flags", "matrix", "mesh"):  # matrix: per primitive
         assert getattr(a, name).tobytes() == getattr(b, name).tobytes(), name
     ma = [a.materials[i].model_dump_json() for i in a.material]
     mb = [b.materials[i].model_dump_json() for i in b.material]

@@ -80,6 +80,13 @@ BASE = {
          "transform": [{"translate": [-2.8, 0, 0.8]}]},
         {"type": "cone", "radius": 0.6, "y0": 0, "y1": 1.5, "material": "yellow", "capped": False,
          "transform": [{"translate": [0.2, 0, -2.5]}]},
+        # An octahedron: smooth normals, its own (u, v) under the checker, closed.
+        {"type": "mesh", "material": "floor", "smooth": True, "closed": True,
+         "vertices": [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]],
+         "faces": [[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]],
+         "normals": [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]],
+         "uvs": [[0, 0.5], [0.5, 0.5], [0.25, 1], [0.25, 0], [0.75, 0.5], [1, 0.5]],
+         "transform": [{"scale": 0.45}, {"translate": [-0.6, 2.2, 0.8]}]},
     ],
 }  # fmt: skip
 

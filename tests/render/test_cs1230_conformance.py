@@ -117,3 +117,25 @@ def test_kernels_match_the_course(case: Case, kernel_table: _Table):
 @pytest.mark.parametrize("case", CASES, ids=IDS)
 def test_reference_renderer_matches_the_course(case: Case, reference_table: _Table):
     _check(run_case(case, "reference", row_step=REFERENCE_ROW_STEP), reference_table, "reference")
+
+
+BUNNY = DATA_DIR / "intersect" / "extra_credit" / "bunny_mesh.json"
+BUNNY_IMAGE = DATA_DIR / "intersect" / "extra_credit_outputs" / "bunny_mesh.png"
+
+
+@pytest.mark.skipif(not BUNNY.is_file(), reason=f"the course's bunny_mesh scene is not at {BUNNY} (../shared absent)")
+def test_bunny_mesh_matches_the_course_image():
+    """The course's mesh primitive (meshFile, relative to the grandparent folder like
+    textures): an OBJ of 4968 triangles under nested group transforms, flat normals."""
+    import numpy as np
+    from tessera.cs1230 import load_any_scene
+    from tessera.cs1230.conformance import read_image_u8
+    from tessera.render import render
+
+    scene = load_any_scene(BUNNY.read_bytes(), base_dir=BUNNY.parent, stage="intersect")
+    img = render(scene).image
+    got = np.round(np.clip(img, 0, 1) * 255).astype(np.int16)
+    want = read_image_u8(BUNNY_IMAGE).astype(np.int16)
+    off = float(np.mean(np.abs(got - want).max(axis=2) > 2))
+    print(f"bunny_mesh: {100 * off:.4f}% of pixels off by more than 2/255")
+    assert off <= MAX_FRACTION_OFF

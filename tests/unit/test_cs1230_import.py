@@ -490,11 +490,9 @@ def test_exponential_templates_are_bounded(monkeypatch):
 # --------------------------------------------------------------------------- refusals
 
 
-@pytest.mark.parametrize("kind", ["mesh", "torus", "octahedron", "capsule", "teapot", 3])
+@pytest.mark.parametrize("kind", ["torus", "octahedron", "capsule", "teapot", 3])
 def test_unsupported_primitives_are_refused(kind):
     prim = {"type": kind}
-    if kind == "mesh":
-        prim["meshFile"] = "bunny.obj"
     with pytest.raises(SceneError) as exc:
         convert_cs1230(
             course(
@@ -503,8 +501,30 @@ def test_unsupported_primitives_are_refused(kind):
         )
     (e,) = exc.value.errors
     assert e.path == "groups[1].groups[0].primitives[1].type"
-    if kind == "mesh":
-        assert "meshes" in e.message
+
+
+def test_meshes_pass_on_their_file_or_embed_it(tmp_path):
+    # Without the scene's folder the path is passed on (a server resolves it).
+    out = convert_cs1230(course([{"primitives": [{"type": "mesh", "meshFile": "meshes/m.obj"}]}]))
+    (mesh,) = out["objects"]  # an identity group is flattened away
+    assert mesh["type"] == "mesh" and mesh["file"] == "meshes/m.obj"
+    # With it, meshFile is relative to the grandparent (like textureFile) and embedded.
+    (tmp_path / "meshes").mkdir()
+    (tmp_path / "meshes" / "m.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3 4\n")
+    (tmp_path / "scenes").mkdir()
+    d = course([{"primitives": [{"type": "mesh", "meshFile": "meshes/m.obj"}]}])
+    out = convert_cs1230(d, base_dir=tmp_path / "scenes")
+    (mesh,) = out["objects"]
+    assert mesh["vertices"][1] == [1.0, 0.0, 0.0]
+    assert mesh["faces"] == [[0, 1, 2], [0, 2, 3]]  # the quad split into a fan
+    d = course([{"primitives": [{"type": "mesh", "meshFile": "meshes/nope.obj"}]}])
+    with pytest.raises(SceneError) as exc:
+        convert_cs1230(d, base_dir=tmp_path / "scenes")
+    (e,) = exc.value.errors
+    assert e.path == "groups[0].primitives[0].meshFile" and "not found" in e.message
+    with pytest.raises(SceneError) as exc:
+        convert_cs1230(course([{"primitives": [{"type": "mesh"}]}]))
+    assert [e.path for e in exc.value.errors] == ["groups[0].primitives[0].meshFile"]
 
 
 @pytest.mark.parametrize(
@@ -562,7 +582,7 @@ def test_every_problem_is_reported_at_once():
     d["cameraData"]["heightAngle"] = -1
     assert sorted(refused(d)) == [
         "cameraData.heightAngle",
-        "groups[0].primitives[0].type",
+        "groups[0].primitives[0].meshFile",
         "groups[0].primitives[1].type",
     ]
 
@@ -735,7 +755,7 @@ def test_cli_convert_refuses_with_paths(course_tree, tmp_path, capsys):
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps(course([{"primitives": [{"type": "mesh", "meshFile": "x.obj"}]}])))
     assert main(["convert", str(bad), "-o", "-"]) == 2
-    assert "groups[0].primitives[0].type: meshes" in capsys.readouterr().err
+    assert "groups[0].primitives[0].meshFile: mesh file not found" in capsys.readouterr().err
     tessera = tmp_path / "t.json"
     tessera.write_text(json.dumps(TESSERA))
     assert main(["convert", str(tessera), "-o", "-"]) == 2

@@ -87,7 +87,6 @@ DEFAULT_HEIGHT = 768
 
 #: Primitive types of the course format (all versions) that Tessera cannot render.
 UNSUPPORTED_PRIMITIVES = {
-    "mesh": "meshes (meshFile) are not supported",
     "torus": "the torus is not supported",
     "octahedron": "the octahedron is not supported",
     "capsule": "the capsule is not supported",
@@ -338,6 +337,8 @@ class _Context:
     texture_names: dict[str, str]  # resolved source -> name
     # (textureFile, its JSON path) -> the Tessera texture entry, None when invalid
     resolve_texture: Callable[[str, str], dict | None]
+    # (meshFile, its JSON path) -> the Tessera mesh keys (file or inline data), None when invalid
+    resolve_mesh: Callable[[str, str], dict | None] | None = None
     templates: dict[str, _Node] = field(default_factory=dict)
 
 
@@ -475,9 +476,19 @@ def _parse_primitive(prim: dict, path: str, ctx: _Context) -> dict | None:
             tp, UNSUPPORTED_PRIMITIVES[kind] + " (Tessera renders cube, sphere, cylinder and cone)"
         )
         return None
-    if kind not in UNIT_SHAPES:
-        err.add(tp, f"unknown primitive type {kind!r} (cube, sphere, cylinder or cone)")
+    if kind not in UNIT_SHAPES and kind != "mesh":
+        err.add(tp, f"unknown primitive type {kind!r} (cube, sphere, cylinder, cone or mesh)")
         return None
+    mesh_keys: dict | None = None
+    if kind == "mesh":
+        mp = _join(path, "meshFile")
+        file = prim.get("meshFile")
+        if not isinstance(file, str) or not file:
+            err.add(mp, "required for a mesh: a non-empty path relative to the scene file's grandparent folder")
+            return None
+        mesh_keys = ctx.resolve_mesh(file, mp) if ctx.resolve_mesh is not None else None
+        if mesh_keys is None:
+            return None
     if "bumpMapFile" in prim:
         err.add(_join(path, "bumpMapFile"), "bump mapping is not supported")
 
@@ -539,7 +550,7 @@ def _parse_primitive(prim: dict, path: str, ctx: _Context) -> dict | None:
             mat["texture"] = {"image": name, "repeat": repeat, "blend": blend, "filter": "nearest"}
     if not ok:
         return None
-    shape = dict(UNIT_SHAPES[kind])
+    shape = {"type": "mesh", **mesh_keys} if mesh_keys is not None else dict(UNIT_SHAPES[kind])
     shape["material"] = mat
     return shape
 
@@ -696,7 +707,8 @@ def convert_cs1230(
     textures: dict[str, dict] = {}
     resolve = _texture_resolver(base_dir, embed_textures, relative_to, err)
 
-    ctx = _Context(err, kd, ks, kt, settings, textures, {}, resolve)
+    ctx = _Context(err, kd, ks, kt, settings, textures, {}, resolve,
+                   _mesh_resolver(base_dir, err))
 
     # templateGroups: parsed in order; each sees the ones before it -------
     for i, t in enumerate(_array(data, "templateGroups", "", err)):
@@ -833,6 +845,44 @@ def _camera(cd: Any, err: _Errors, *, stage_given: bool) -> dict:
             "illuminate) to render as it did",
         )
     return cam
+
+
+def _mesh_resolver(base_dir: str | Path | None, err: _Errors) -> Callable[[str, str], dict | None]:
+    """How a ``meshFile`` becomes Tessera mesh keys. Like ``textureFile`` it is relative to
+    the scene file's grandparent folder; with the scene file's folder known the mesh is read
+    (``scene/meshio.py``) and embedded inline (vertices, faces, and normals and uvs where the
+    file has them), so the converted scene renders from anywhere, as embedded textures do;
+    without it the path is passed on as written (a server resolves it in its asset folder)."""
+    root = Path(base_dir).resolve().parent if base_dir is not None else None
+
+    def resolve(file: str, path: str) -> dict | None:
+        p = file.replace("\\", "/")
+        if root is None:
+            if p.startswith("/") or (len(p) > 1 and p[1] == ":") or ".." in p.split("/"):
+                err.add(path, "an absolute path or one with '..' cannot be passed on")
+                return None
+            return {"file": posixpath.normpath(p)}
+        from ..errors import SceneError
+        from ..scene.meshio import load_mesh_file
+
+        src = (root / p).resolve()
+        if not src.is_file():
+            err.add(path, f"mesh file not found: {p} (meshFile is relative to the scene file's grandparent folder)")
+            return None
+        try:
+            md = load_mesh_file(src, path)
+        except SceneError as e:
+            for fe in e.errors:
+                err.add(fe.path, fe.message)
+            return None
+        out: dict[str, Any] = {"vertices": md.vertices.tolist(), "faces": md.faces.tolist()}
+        if md.normals is not None:
+            out["normals"] = md.normals.tolist()
+        if md.uvs is not None:
+            out["uvs"] = md.uvs.tolist()
+        return out
+
+    return resolve
 
 
 def _texture_resolver(

@@ -43,6 +43,7 @@ _FIELDS: dict[str, dict[str, tuple[str, Any]]] = {
     "plane": {"point": ("vec3", (0.0, 0.0, 0.0)), "normal": ("vec3", (0.0, 1.0, 0.0))},
 }
 _ALLOWED = {k: frozenset(_COMMON | set(f)) for k, f in _FIELDS.items()}
+_PLAIN = frozenset(_FIELDS)
 _object_adapter: TypeAdapter | None = None
 
 
@@ -55,21 +56,6 @@ def _adapter() -> TypeAdapter:
     if _object_adapter is None:
         _object_adapter = TypeAdapter(M.Object)
     return _object_adapter
-
-
-def count_primitives(objects: Any, limit: int) -> int:
-    """Primitives in the object tree, counting stops at ``limit`` (cheap pre-check)."""
-    n, stack = 0, [objects]
-    while stack and n < limit:
-        objs = stack.pop()
-        if not isinstance(objs, list):
-            continue
-        for o in objs:
-            if isinstance(o, dict) and o.get("type") == "group":
-                stack.append(o.get("children"))
-            else:
-                n += 1
-    return n
 
 
 def _strict_model(cls, data: Any):
@@ -109,20 +95,33 @@ class _Walk:
         }
         # Objects validated one by one: (seq, model, world matrix, list id, index).
         self.singles: list[tuple[int, Any, np.ndarray, int, int]] = []
+        # Whole lists of plain primitives: (dicts, their types, first seq, group, list id).
+        self.runs: list[tuple[list, list, int, int, int]] = []
 
     def walk(self, objs: Any, gid: int, prefix: str, depth: int) -> None:
         if not isinstance(objs, list) or depth > MAX_DEPTH:
             raise _GiveUp
         lid = len(self.prefixes)
         self.prefixes.append(prefix)
+        try:
+            kinds = [o.get("type") for o in objs]
+        except AttributeError:  # an item that is not a JSON object
+            raise _GiveUp from None
+        plain = _PLAIN
+        special = [i for i, (o, t) in enumerate(zip(objs, kinds, strict=True))
+                   if t not in plain or ("transform" in o and o["transform"] != [])]  # fmt: skip
+        if not special:
+            # The common case: a list of plain primitives, one contiguous run of sequence
+            # numbers, split per kind later as arrays.
+            self.runs.append((objs, kinds, self.seq, gid, lid))
+            self.seq += len(objs)
+            return
         buckets = self.buckets
+        special_set = set(special)
         for i, o in enumerate(objs):
-            if type(o) is not dict:
-                raise _GiveUp
-            t = o.get("type")
-            tr = o.get("transform", ())
-            b = buckets.get(t) if type(tr) in (list, tuple) and not tr else None
-            if b is not None:
+            t = kinds[i]
+            if i not in special_set:
+                b = buckets[t]
                 b[0].append(o)
                 b[1].append(self.seq)
                 b[2].append(gid)
@@ -154,6 +153,34 @@ class _Walk:
                         raise _GiveUp from None
                 self.singles.append((self.seq, model, world, lid, i))
                 self.seq += 1
+
+    def per_kind(self):
+        """(kind, dicts, seqs, gids, list ids, indices) per kind, runs and buckets together."""
+        for k in _FIELDS:
+            objs, seqs, gids, lids, idx = (list(x) for x in self.buckets[k])
+            parts = [(objs, np.asarray(seqs, dtype=np.int64), np.asarray(gids, dtype=np.int32),
+                      np.asarray(lids, dtype=np.int32), np.asarray(idx, dtype=np.int32))]  # fmt: skip
+            for run_objs, kinds, start, gid, lid in self.runs:
+                if k not in kinds:
+                    continue
+                if kinds.count(k) == len(kinds):
+                    sel = np.arange(len(kinds), dtype=np.int32)
+                    chosen = run_objs
+                else:
+                    sel = np.flatnonzero(np.fromiter((t == k for t in kinds), dtype=bool,
+                                                     count=len(kinds))).astype(np.int32)  # fmt: skip
+                    chosen = [run_objs[i] for i in sel]
+                n = len(sel)
+                parts.append((chosen, start + sel.astype(np.int64), np.full(n, gid, np.int32),
+                              np.full(n, lid, np.int32), sel))  # fmt: skip
+            parts = [p for p in parts if len(p[0])]
+            if not parts:
+                continue
+            if len(parts) == 1:
+                yield (k, *parts[0])
+            else:
+                yield (k, [o for p in parts for o in p[0]], *(np.concatenate([p[j] for p in parts])
+                                                                for j in range(1, 5)))
 
 
 def _strict_model_object(o: dict):
@@ -260,7 +287,7 @@ class _Materials:
         # Most scenes use a few names: map the distinct references, not each object.
         if all(type(r) is str for r in refs):
             uniq = {r: self.index(r) for r in set(refs)}
-            return np.fromiter((uniq[r] for r in refs), dtype=np.int32, count=len(refs))
+            return np.array(list(map(uniq.__getitem__, refs)), dtype=np.int32)
         return np.fromiter((self.index(r) for r in refs), dtype=np.int32, count=len(refs))
 
 
@@ -268,7 +295,8 @@ def try_bulk(data: dict) -> M.Scene | None:
     """The scene through the fast path, or None when the model path must decide (a small
     scene, or anything the fast path does not accept exactly)."""
     objects = data.get("objects")
-    if not isinstance(objects, list) or count_primitives(objects, BULK_MIN) < BULK_MIN:
+    if not isinstance(objects, list) or (len(objects) < BULK_MIN and not any(
+            isinstance(o, dict) and o.get("type") == "group" for o in objects)):
         return None
     try:
         rest = {k: v for k, v in data.items() if k != "objects"}
@@ -286,6 +314,8 @@ def try_bulk(data: dict) -> M.Scene | None:
 def _flatten(scene: M.Scene, objects: list) -> FlatScene:
     w = _Walk()
     w.walk(objects, 0, "objects", 0)
+    if w.seq < BULK_MIN:
+        raise _GiveUp  # a small scene: the model path is as fast and keeps its models
     mats = _Materials(scene)
     n = w.seq
     kind = np.zeros(n, dtype=np.int8)
@@ -297,10 +327,7 @@ def _flatten(scene: M.Scene, objects: list) -> FlatScene:
     list_id = np.zeros(n, dtype=np.int32)
     index = np.zeros(n, dtype=np.int32)
     own: dict[int, np.ndarray] = {}
-    for k, (objs, seqs, gids, lids, idx) in w.buckets.items():
-        if not objs:
-            continue
-        s = np.asarray(seqs, dtype=np.int64)
+    for k, objs, s, gids, lids, idx in w.per_kind():
         p, f = _check_kind(k, objs)
         kind[s], params[s], flags[s] = KIND[k], p, f
         gid[s], list_id[s], index[s] = gids, lids, idx
@@ -330,16 +357,17 @@ def _flatten(scene: M.Scene, objects: list) -> FlatScene:
     materials = [mats.materials[j] for j in order]
     refs = [mats.refs[j] for j in order]
 
-    group_mats = np.asarray(w.group_mats)
-    matrix = group_mats[gid]
+    matrices = list(w.group_mats)
     for seq, m in own.items():
-        matrix[seq] = m
+        gid[seq] = len(matrices)
+        matrices.append(m)
     prefixes = w.prefixes
 
     def path(i: int) -> str:
         return f"{prefixes[int(list_id[i])]}[{int(index[i])}]"
 
-    flat = FlatScene(kind=kind, params=params, flags=flags, matrix=matrix, material=material,
+    flat = FlatScene(kind=kind, params=params, flags=flags, matrix_id=gid,
+                     matrices=np.asarray(matrices).reshape(len(matrices), 4, 4), material=material,
                      materials=materials, mesh=mesh, meshes=meshes, _path_fn=path, bulk=True,
                      material_refs=refs)  # fmt: skip
     return flat

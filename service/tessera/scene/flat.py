@@ -42,7 +42,8 @@ class FlatScene:
     kind: np.ndarray  # int8 (n,): index into KINDS
     params: np.ndarray  # float64 (n, 6)
     flags: np.ndarray  # uint8 (n,): FLAG_*
-    matrix: np.ndarray  # float64 (n, 4, 4): object -> world
+    matrix_id: np.ndarray  # int32 (n,): index into matrices
+    matrices: np.ndarray  # float64 (k, 4, 4): the distinct object -> world maps
     material: np.ndarray  # int32 (n,): index into materials
     materials: list[M.Material]  # resolved, one per distinct reference
     mesh: np.ndarray  # int32 (n,): index into meshes, -1 for analytic shapes
@@ -54,6 +55,15 @@ class FlatScene:
 
     def __len__(self) -> int:
         return len(self.kind)
+
+    @property
+    def matrix(self) -> np.ndarray:
+        """(n, 4, 4) object -> world per primitive (built on first use; big scenes share a
+        few matrices, so prefer ``matrices[matrix_id]`` per distinct one)."""
+        m = self.__dict__.get("_matrix")
+        if m is None:
+            m = self.__dict__["_matrix"] = self.matrices[self.matrix_id]
+        return m
 
     def path(self, i: int) -> str:
         """The JSON path of primitive ``i`` (for error messages)."""
@@ -156,7 +166,9 @@ def flatten_models(scene: M.Scene) -> FlatScene:
     kinds: list[int] = []
     params: list[list[float]] = []
     flags: list[int] = []
-    mats: list[np.ndarray] = []
+    mats: list[np.ndarray] = []  # distinct matrices (a primitive without its own transform
+    mat_ids: dict[int, int] = {}  # shares its group's matrix object)
+    mid: list[int] = []
     mat_of: list[int] = []
     mesh_of: list[int] = []
     paths: list[str] = []
@@ -182,7 +194,11 @@ def flatten_models(scene: M.Scene) -> FlatScene:
         kinds.append(k)
         params.append(p)
         flags.append(f)
-        mats.append(m)
+        k_m = mat_ids.get(id(m))
+        if k_m is None:
+            k_m = mat_ids[id(m)] = len(mats)
+            mats.append(m)
+        mid.append(k_m)
         paths.append(path)
         key = material_key(o.material)
         if key not in mat_index:
@@ -203,7 +219,8 @@ def flatten_models(scene: M.Scene) -> FlatScene:
         kind=np.asarray(kinds, dtype=np.int8),
         params=np.asarray(params, dtype=np.float64).reshape(n, 6),
         flags=np.asarray(flags, dtype=np.uint8),
-        matrix=np.asarray(mats, dtype=np.float64).reshape(n, 4, 4),
+        matrix_id=np.asarray(mid, dtype=np.int32),
+        matrices=np.asarray(mats, dtype=np.float64).reshape(len(mats), 4, 4),
         material=np.asarray(mat_of, dtype=np.int32),
         materials=materials,
         mesh=np.asarray(mesh_of, dtype=np.int32),

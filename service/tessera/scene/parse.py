@@ -3,8 +3,11 @@ name the JSON path and the rule (``objects[3].radius: Input should be greater th
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import json
 import math
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -71,11 +74,26 @@ class NonFinite(float):
         return obj
 
 
+@contextlib.contextmanager
+def gc_paused() -> Iterator[None]:
+    """No cyclic garbage collection while a document's objects are built: a million small
+    containers trigger hundreds of full collections that find nothing (json.loads of a
+    1M-object scene: 2.0 s with the collector, 0.9 s without)."""
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
+
+
 def loads_json(text: str | bytes) -> Any:
     """Parse JSON with a clear error on bad syntax. NaN/Infinity literals (which Python's
     json accepts) come back as :class:`NonFinite` so validation names their path."""
     try:
-        return json.loads(text, parse_constant=NonFinite)
+        with gc_paused():
+            return json.loads(text, parse_constant=NonFinite)
     except ValueError as e:  # JSONDecodeError is a ValueError
         raise SceneError([FieldError("", f"malformed JSON: {e}")]) from None
 
@@ -90,7 +108,8 @@ def parse_scene(data: Any) -> Scene:
         raise SceneError([FieldError("", "a scene must be a JSON object")])
     from .bulk import try_bulk
 
-    bulk = try_bulk(data)
+    with gc_paused():
+        bulk = try_bulk(data)
     if bulk is not None:
         return bulk
     _check_finite(data, "")

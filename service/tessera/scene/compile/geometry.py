@@ -65,22 +65,70 @@ def object_bounds(flat: FlatScene, mesh_bounds: np.ndarray) -> tuple[np.ndarray,
 _CORNER_BITS = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], dtype=bool)
 
 
-def transform_boxes(m: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """World boxes of object boxes under affine maps m (n, 4, 4): the box of the 8 corners."""
-    corners = np.where(_CORNER_BITS[None], hi[:, None, :], lo[:, None, :])  # (n, 8, 3)
-    c4 = np.concatenate([corners, np.ones((len(lo), 8, 1))], axis=2)
-    w = np.matmul(c4, np.swapaxes(m, 1, 2))[..., :3]
-    return w.min(axis=1), w.max(axis=1)
+def is_axis_aligned(m: np.ndarray) -> np.ndarray:
+    """(n,) True where the linear part of m (n, 4, 4) is diagonal (a scale per axis)."""
+    a = m[:, :3, :3]
+    return ~((a[:, 0, 1] != 0) | (a[:, 0, 2] != 0) | (a[:, 1, 0] != 0) | (a[:, 1, 2] != 0)
+             | (a[:, 2, 0] != 0) | (a[:, 2, 1] != 0))  # fmt: skip
 
 
-def scene_scale(camera: M.Camera, kind: np.ndarray, matrix: np.ndarray, lo: np.ndarray,
-                hi: np.ndarray) -> float:
+def transform_boxes(m: np.ndarray, ids: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World boxes of object boxes under affine maps ``m[ids]`` (m: the distinct maps): the
+    box of the 8 corners. Under an axis-aligned map each world coordinate depends on one
+    object coordinate, so the corners' extremes are those of x * s + t at lo and hi: the
+    same numbers as the matrix product gives (zero terms add exactly), without 8 corners."""
+    out_lo = np.empty_like(lo)
+    out_hi = np.empty_like(hi)
+    ax_u = is_axis_aligned(m)
+    ax = ax_u[ids]
+    if ax.all():
+        d_u = np.stack([m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]], axis=1)
+        d, t = d_u[ids], m[ids, :3, 3]
+        a, b = lo * d + t, hi * d + t
+        return np.minimum(a, b), np.maximum(a, b)
+    if ax.any():
+        d_u = np.stack([m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]], axis=1)
+        i_a = ids[ax]
+        d, t = d_u[i_a], m[i_a, :3, 3]
+        a, b = lo[ax] * d + t, hi[ax] * d + t
+        out_lo[ax], out_hi[ax] = np.minimum(a, b), np.maximum(a, b)
+    rest = ~ax
+    lo_r, hi_r = lo[rest], hi[rest]
+    corners = np.where(_CORNER_BITS[None], hi_r[:, None, :], lo_r[:, None, :])  # (n, 8, 3)
+    c4 = np.concatenate([corners, np.ones((len(lo_r), 8, 1))], axis=2)
+    w = np.matmul(c4, np.swapaxes(m[ids[rest]], 1, 2))[..., :3]
+    out_lo[rest], out_hi[rest] = w.min(axis=1), w.max(axis=1)
+    return out_lo, out_hi
+
+
+def to_normalized(to_local: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """to_local @ m for every m (k, 4, 4); axis-aligned ones element-wise (to_local is a
+    uniform scale and a translation: the same numbers as the product)."""
+    out = np.empty_like(m)
+    ax = is_axis_aligned(m)
+    if ax.any():
+        s, t = to_local[0, 0], to_local[:3, 3]
+        ma = m[ax]
+        na = np.zeros_like(ma)
+        for i in range(3):
+            na[:, i, i] = s * ma[:, i, i]
+            na[:, i, 3] = s * ma[:, i, 3] + t[i]
+        na[:, 3, 3] = 1.0
+        out[ax] = na
+    rest = ~ax
+    if rest.any():
+        out[rest] = np.matmul(to_local[None], m[rest])
+    return out
+
+
+def scene_scale(camera: M.Camera, kind: np.ndarray, matrices: np.ndarray, ids: np.ndarray,
+                lo: np.ndarray, hi: np.ndarray) -> float:
     """S: the median distance from the eye to the far side of each bounded object (the
     size of what the camera sees); |look_at - eye| when there are none."""
     eye = np.asarray(camera.eye, dtype=np.float64)
     bounded = kind != _PLANE
     if bounded.any():
-        wlo, whi = transform_boxes(matrix[bounded], lo[bounded], hi[bounded])
+        wlo, whi = transform_boxes(matrices, ids[bounded], lo[bounded], hi[bounded])
         centre, radius = 0.5 * (wlo + whi), 0.5 * _norm(whi - wlo)
         s = float(np.median(_norm(centre - eye) + radius))
         if s > 0 and math.isfinite(s):
@@ -88,7 +136,7 @@ def scene_scale(camera: M.Camera, kind: np.ndarray, matrix: np.ndarray, lo: np.n
     return float(math.sqrt(sum((a - b) ** 2 for a, b in zip(camera.look_at, eye, strict=True))))
 
 
-def _similarity_scale(a: np.ndarray) -> np.ndarray:
+def _similarity_scale(a: np.ndarray) -> np.ndarray:  # (k, 3, 3) -> (k,)
     """s (n,) where a linear map is a rotation times a uniform scale s > 0, else NaN."""
     g = np.matmul(np.swapaxes(a, 1, 2), a)
     s2 = np.trace(g, axis1=1, axis2=2) / 3.0
@@ -212,22 +260,25 @@ def build_geometry(flat: FlatScene, camera: M.Camera, textured: np.ndarray, repe
     """Pack the object table (bounded objects first, then planes), the BVHs and the mesh
     triangles. ``textured[j]`` says whether material j has a texture (a textured sphere
     keeps its matrix so the texture turns with it); ``repeats[j]`` its repeat."""
-    bad = check_invertible_many(flat.matrix)
+    bad = check_invertible_many(flat.matrices)
     if len(bad):
-        i = int(bad[0])
+        i = int(np.flatnonzero(np.isin(flat.matrix_id, bad))[0])
         raise ValueError(f"{flat.path(i)}.transform: composed with its groups' transforms, "
                          "the transform is singular or near-singular")  # fmt: skip
     pack = pack_meshes(meshes)
-    # Meshes are packed re-centred: their object space is shifted by their box centre.
+    # Meshes are packed re-centred: their object space is shifted by their box centre, so
+    # each mesh instance gets a matrix of its own (instances are few).
     lo_obj, hi_obj = object_bounds(flat, pack.bounds - pack.centre[:, None, :])
     is_mesh = flat.kind == _MESH
-    matrix = flat.matrix
+    matrices, ids = flat.matrices, flat.matrix_id
     if is_mesh.any():
-        matrix = matrix.copy()
-        shift = np.tile(np.eye(4), (int(is_mesh.sum()), 1, 1))
-        shift[:, :3, 3] = pack.centre[flat.mesh[is_mesh]]
-        matrix[is_mesh] = np.matmul(matrix[is_mesh], shift)
-    S = scene_scale(camera, flat.kind, matrix, lo_obj, hi_obj)
+        mi = np.flatnonzero(is_mesh)
+        shift = np.tile(np.eye(4), (len(mi), 1, 1))
+        shift[:, :3, 3] = pack.centre[flat.mesh[mi]]
+        ids = ids.copy()
+        ids[mi] = len(matrices) + np.arange(len(mi))
+        matrices = np.concatenate([matrices, np.matmul(matrices[flat.matrix_id[mi]], shift)])
+    S = scene_scale(camera, flat.kind, matrices, ids, lo_obj, hi_obj)
     eye = np.asarray(camera.eye, dtype=np.float64)
     to_local = np.diag([1.0 / S, 1.0 / S, 1.0 / S, 1.0]) @ np.block(
         [[np.eye(3), -eye[:, None]], [np.zeros((1, 3)), np.ones((1, 1))]]
@@ -244,34 +295,46 @@ def build_geometry(flat: FlatScene, camera: M.Camera, textured: np.ndarray, repe
     obj["material"] = flat.material[slots].astype(np.uint32)
 
     nb = len(bounded)
-    N = np.matmul(to_local[None], matrix[bounded])  # object -> normalized world
-    a = N[:, :3, :3]
-    blo, bhi = transform_boxes(N, lo_obj[bounded], hi_obj[bounded])
+    # Per distinct matrix: the normalized map, whether it is diagonal with a positive scale,
+    # its similarity scale; per object only gathers.
+    N_u = to_normalized(to_local, matrices)  # object -> normalized world
+    a_u = N_u[:, :3, :3]
+    diag_u = is_axis_aligned(N_u) & np.all(np.diagonal(a_u, axis1=1, axis2=2) > 0, axis=1)
+    sim_u = _similarity_scale(a_u)
+    idb = ids[bounded]
+    blo, bhi = transform_boxes(N_u, idb, lo_obj[bounded], hi_obj[bounded])
     kb = kind[bounded]
     p = flat.params[bounded]
-    off = a - a * np.eye(3)
-    diag = np.diagonal(a, axis1=1, axis2=2)
-    is_diag = ~np.any(off != 0.0, axis=(1, 2)) & np.all(diag > 0, axis=1)
+    is_diag = diag_u[idb]
     tex = textured[flat.material[bounded]] if len(textured) else np.zeros(nb, dtype=bool)
     sph = kb == _SPHERE
-    sim = np.full(nb, np.nan)
+    sim = sim_u[idb]
     cand = sph & (is_diag | ~tex)
-    if cand.any():
-        sim[cand] = _similarity_scale(a[cand])
     bake_s = cand & np.isfinite(sim)
     bake_b = (kb == _BOX) & is_diag
     keep = ~(bake_s | bake_b)
     ob = obj[:nb]
     if bake_s.any():
-        c4 = np.concatenate([p[bake_s, :3], np.ones((int(bake_s.sum()), 1))], axis=1)
-        c = np.matmul(N[bake_s], c4[..., None])[..., 0]
-        ob["p0"][bake_s] = np.concatenate([c[:, :3], (p[bake_s, 3] * sim[bake_s])[:, None]], axis=1)
+        i_s = idb[bake_s]
+        c = p[bake_s, :3]
+        ax = is_axis_aligned(N_u)[i_s]
+        centre = np.empty_like(c)
+        if ax.any():  # x * s + t per axis: the product's numbers
+            d_u = np.stack([N_u[:, 0, 0], N_u[:, 1, 1], N_u[:, 2, 2]], axis=1)
+            centre[ax] = c[ax] * d_u[i_s[ax]] + N_u[i_s[ax], :3, 3]
+        if (~ax).any():
+            c4 = np.concatenate([c[~ax], np.ones((int((~ax).sum()), 1))], axis=1)
+            centre[~ax] = np.matmul(N_u[i_s[~ax]], c4[..., None])[..., 0][:, :3]
+        ob["p0"][bake_s] = np.concatenate([centre, (p[bake_s, 3] * sim[bake_s])[:, None]], axis=1)
     if bake_b.any():
         ob["p0"][bake_b, :3] = blo[bake_b]
         ob["p1"][bake_b, :3] = bhi[bake_b]
     flags = np.where(bake_s | bake_b, L.OBJ_IDENTITY, 0).astype(np.uint32)
     if keep.any():
-        inv = np.linalg.inv(N[keep])
+        used_u = np.unique(idb[keep])
+        inv_u = np.zeros_like(N_u)
+        inv_u[used_u] = np.linalg.inv(N_u[used_u])
+        inv = inv_u[idb[keep]]
         ob["m0"][keep], ob["m1"][keep], ob["m2"][keep] = inv[:, 0], inv[:, 1], inv[:, 2]
         pk, kk = p[keep], kb[keep]
         p0 = np.zeros((len(pk), 4))
@@ -299,7 +362,8 @@ def build_geometry(flat: FlatScene, camera: M.Camera, textured: np.ndarray, repe
     co_eye = eye
     for slot, fi in zip(range(nb, n), planes, strict=True):
         rec = objects[slot]
-        nm = to_local @ flat.matrix[fi]
+        world = flat.matrices[flat.matrix_id[fi]]
+        nm = to_local @ world
         pt, nrm = flat.params[fi, :3], flat.params[fi, 3:6]
         pp = nm @ np.append(pt, 1.0)
         nw = np.linalg.inv(nm[:3, :3]).T @ nrm
@@ -308,7 +372,7 @@ def build_geometry(flat: FlatScene, camera: M.Camera, textured: np.ndarray, repe
         rec["flags"] = L.OBJ_IDENTITY
         j = int(flat.material[fi])
         if len(textured) and textured[j]:
-            _plane_uv_maps(rec, pt, nrm, flat.matrix[fi], co_eye, S, repeats[j])
+            _plane_uv_maps(rec, pt, nrm, world, co_eye, S, repeats[j])
 
     # Top-level BVH over the bounded objects; then each mesh's own BVH after it.
     want = use_bvh if use_bvh is not None else nb >= BVH_MIN_OBJECTS
