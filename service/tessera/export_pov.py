@@ -15,7 +15,19 @@ checked there to agree with an independent float64 renderer to 1/255:
 * **Shapes.**  sphere, box, cylinder (``open`` when uncapped), cone (apex radius 0,
   ``open`` when uncapped) and plane in object space; each primitive's composed
   object-to-world transform (groups flattened, float64) is written as one ``matrix``
-  (POV multiplies row vectors, so the 3x4 is written transposed).
+  (POV multiplies row vectors, so the 3x4 is written transposed).  The primitives are
+  read through ``tessera.scene.flat.flatten`` (the one flattening: the same order,
+  matrices and materials as the compiler and the reference; bulk-path scenes, whose
+  ``objects`` list is empty, included).
+* **Meshes.**  Each distinct mesh source is ``#declare``d once as a ``mesh2`` (one more
+  declaration only where the same mesh is also used with another ``smooth`` or ``closed``
+  setting): ``vertex_vectors``, ``normal_vectors`` when ``smooth`` and the mesh has vertex
+  normals (POV interpolates them barycentrically, as the spec), ``uv_vectors`` when the
+  mesh has (u, v) and a material using it has a texture, ``face_indices`` (POV reuses
+  them for the normals and uvs), and ``inside_vector`` for ``closed`` meshes (which also
+  get the ``interior``, as closed shapes do); each object is ``object { NAME ... matrix
+  <...> }``.  POV stores mesh vertices in single precision (about 1e-7 relative).  Mesh
+  data come from ``meshes=`` or are loaded with ``tessera.scene.meshes.load_meshes``.
 * **Finish.**  ``pigment = kd * O_d``, ``diffuse 1``, ``brilliance 1``;
   ``ambient = ka * I_a * O_a / (kd * O_d)`` per channel with ``ambient_light 1``;
   ``phong = ks * O_s``, ``phong_size = n``; ``reflection { rgb O_r }`` (no Fresnel,
@@ -50,7 +62,8 @@ Approximations (each written as a comment into the exported file where it applie
 * ``O_t = 1`` with a non-zero diffuse colour (fully transmitting yet coloured);
 * spot penumbra: POV blends in cos(angle) with a smoothstep, the spec in angle;
 * ``clamp_bounces: true`` (POV never clamps intermediate radiance);
-* textures (the untextured diffuse colour is exported);
+* textures (the untextured diffuse colour is exported; a mesh without (u, v) ignores
+  its texture in the spec too, so that is no approximation);
 * ``image.samples`` / ``adaptive``: render POV with ``-A`` (one ray per pixel
   centre) or its own antialiasing; the sample grids differ.
 """
@@ -58,13 +71,13 @@ Approximations (each written as a comment into the exported file where it applie
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from .scene import model as M
+from .scene.flat import FLAG_CAPPED, FLAG_SMOOTH, FlatScene, flatten
 from .scene.model import Scene
 
 __all__ = ["PovExport", "export_pov", "povray_command", "write_pov"]
@@ -100,24 +113,77 @@ class PovExport:
 
 @dataclass
 class _Flat:
-    shape: M.Sphere | M.Box | M.Cylinder | M.Cone | M.Plane
+    """One primitive of ``flatten(scene)``: object-space shape, object->world matrix,
+    resolved material, JSON path, and for a mesh its loaded data and flags."""
+
+    shape: M.Sphere | M.Box | M.Cylinder | M.Cone | M.Plane | M.Mesh
     matrix: np.ndarray
+    material: M.Material
     path: str
+    mesh: int = -1  # index into the scene's distinct meshes
+    data: object = None  # MeshData of a mesh
+    smooth: bool = False
+    closed: bool = False
 
 
-def _flatten(scene: Scene) -> Iterator[_Flat]:
-    """Primitives with their composed object-to-world matrices (float64)."""
+def _primitives(flat: FlatScene, meshes: list) -> list[_Flat]:
+    out = []
+    for i, shape, m, mat in flat.items():
+        k = int(flat.mesh[i])
+        f = _Flat(shape, m, mat, flat.path(i))
+        if k >= 0:
+            flags = int(flat.flags[i])
+            f.mesh, f.data = k, meshes[k]
+            f.closed = bool(flags & FLAG_CAPPED)
+            f.smooth = bool(flags & FLAG_SMOOTH) and getattr(meshes[k], "normals", None) is not None
+        out.append(f)
+    return out
 
-    def walk(objs: list, parent: np.ndarray, prefix: str) -> Iterator[_Flat]:
-        for i, o in enumerate(objs):
-            path = f"{prefix}[{i}]"
-            m = parent @ M.compose(o.transform)
-            if isinstance(o, M.Group):
-                yield from walk(o.children, m, f"{path}.children")
-            else:
-                yield _Flat(o, m, path)
 
-    yield from walk(scene.objects, np.eye(4), "objects")
+def _load_meshes(scene: Scene, flat: FlatScene, meshes, scene_dir) -> list:
+    if not flat.meshes:
+        return []
+    if meshes is None:
+        from .scene.meshes import load_meshes
+
+        meshes = load_meshes(flat, scene_dir=scene_dir)
+    if len(meshes) != len(flat.meshes):
+        raise ValueError(f"the scene has {len(flat.meshes)} distinct meshes, {len(meshes)} given")
+    return list(meshes)
+
+
+def _mesh_numbers(a: np.ndarray) -> list[str]:
+    """``<a, b, ...>`` per row of a float array, each number as :func:`_num` writes it
+    (plain decimal that round-trips float64; never a NumPy repr)."""
+    rows = np.asarray(a, dtype=np.float64).tolist()
+    return ["<" + ", ".join(_num(x) for x in row) + ">" for row in rows]
+
+
+def _mesh_name(k: int, smooth: bool, closed: bool) -> str:
+    return f"Tessera_mesh_{k}" + ("_smooth" if smooth else "") + ("_closed" if closed else "")
+
+
+def _mesh2(name: str, data, smooth: bool, closed: bool, uv: bool, where: str) -> str:
+    """``#declare NAME = mesh2 { ... }`` of one mesh variant."""
+    v = np.asarray(data.vertices, dtype=np.float64)
+    f = np.asarray(data.faces, dtype=np.int64)
+    label = getattr(data, "name", "") or where
+    out = [f"// mesh {label}: {len(v)} vertices, {len(f)} triangles\n", f"#declare {name} = mesh2 {{\n"]
+
+    def block(key: str, items: list[str]) -> None:
+        out.append(f"  {key} {{ {len(items)},\n    " + ",\n    ".join(items) + "\n  }\n")
+
+    block("vertex_vectors", _mesh_numbers(v))
+    if smooth:
+        block("normal_vectors", _mesh_numbers(data.normals))
+    if uv:
+        block("uv_vectors", _mesh_numbers(data.uvs))
+    block("face_indices", [f"<{a}, {b}, {c}>" for a, b, c in f.tolist()])
+    if closed:
+        # Any direction not in a face's plane; POV counts crossings along it for inside.
+        out.append("  inside_vector <0.2672612419124244, 0.5345224838248488, 0.8017837257372732>\n")
+    out.append("}\n\n")
+    return "".join(out)
 
 
 def _matrix(m: np.ndarray) -> str:
@@ -126,15 +192,9 @@ def _matrix(m: np.ndarray) -> str:
     return "matrix <" + ", ".join(_num(c) for col in cols for c in col) + ">"
 
 
-def _resolve(scene: Scene, ref: M.MaterialRef | None) -> M.Material:
-    if ref is None:
-        return M.Material()
-    if isinstance(ref, str):
-        return scene.materials[ref]
-    return ref
-
-
-def _closed(shape: M.Sphere | M.Box | M.Cylinder | M.Cone | M.Plane) -> bool:
+def _closed(shape: M.Sphere | M.Box | M.Cylinder | M.Cone | M.Plane | M.Mesh) -> bool:
+    if isinstance(shape, M.Mesh):
+        return bool(shape.closed)
     if isinstance(shape, M.Sphere | M.Box):
         return True
     if isinstance(shape, M.Cylinder):  # Cone subclasses Cylinder
@@ -162,8 +222,9 @@ def _geometry(shape: M.Sphere | M.Box | M.Cylinder | M.Cone | M.Plane) -> tuple[
     return "plane", f"{_vec(n)}, {_num(d)}"
 
 
-def _texture(scene: Scene, mat: M.Material, notes: list[str], where: str) -> str:
-    """``pigment``/``finish`` (and ``interior`` handled by the caller) of a material."""
+def _texture(scene: Scene, mat: M.Material, notes: list[str], where: str, textured: bool = True) -> str:
+    """``pigment``/``finish`` (and ``interior`` handled by the caller) of a material;
+    ``textured`` False where the spec itself ignores the texture (a mesh without uvs)."""
     co = scene.coefficients
     od = co.kd * np.asarray(mat.diffuse, dtype=np.float64)
     oa = np.asarray(mat.ambient if mat.ambient is not None else mat.diffuse, dtype=np.float64)
@@ -189,7 +250,7 @@ def _texture(scene: Scene, mat: M.Material, notes: list[str], where: str) -> str
     phong = float(os_.mean())
     if float(os_.max() - os_.min()) > 1e-12:
         notes.append(f"{where}: colour-dependent specular {tuple(os_)}: phong {phong:.6g}")
-    if mat.texture is not None:
+    if mat.texture is not None and textured:
         notes.append(f"{where}: texture {mat.texture.image!r} not exported (untextured diffuse)")
     pig = f"rgbt <{_num(pigment[0])}, {_num(pigment[1])}, {_num(pigment[2])}, {_num(transmit)}>"
     fin = [f"ambient {_rgb(ambient)}", "diffuse 1", "brilliance 1", "specular 0"]
@@ -235,7 +296,7 @@ def _scene_radius(scene: Scene, flat: list[_Flat]) -> tuple[np.ndarray, float]:
     for f in flat:
         pts.append(f.matrix[:3, 3].copy())
         if not isinstance(f.shape, M.Plane):
-            pts.append(f.matrix[:3, :3] @ _centre(f.shape) + f.matrix[:3, 3])
+            pts.append(f.matrix[:3, :3] @ _centre(f.shape, f.data) + f.matrix[:3, 3])
     p = np.array(pts)
     lo, hi = p.min(axis=0), p.max(axis=0)
     centre = 0.5 * (lo + hi)
@@ -246,7 +307,15 @@ def _scene_radius(scene: Scene, flat: list[_Flat]) -> tuple[np.ndarray, float]:
     return centre, radius
 
 
-def _centre(shape: M.Sphere | M.Box | M.Cylinder | M.Cone) -> np.ndarray:
+def _mesh_bound(data) -> tuple[np.ndarray, float]:
+    v = np.asarray(data.vertices, dtype=np.float64)
+    c = 0.5 * (v.min(axis=0) + v.max(axis=0))
+    return c, float(np.sqrt(((v - c) ** 2).sum(axis=1).max()))
+
+
+def _centre(shape, data=None) -> np.ndarray:
+    if isinstance(shape, M.Mesh):
+        return _mesh_bound(data)[0]
     if isinstance(shape, M.Sphere):
         return np.asarray(shape.center, dtype=np.float64)
     if isinstance(shape, M.Box):
@@ -256,7 +325,9 @@ def _centre(shape: M.Sphere | M.Box | M.Cylinder | M.Cone) -> np.ndarray:
 
 def _extent(f: _Flat) -> float:
     s = f.shape
-    if isinstance(s, M.Sphere):
+    if isinstance(s, M.Mesh):
+        r = _mesh_bound(f.data)[1]
+    elif isinstance(s, M.Sphere):
         r = s.radius
     elif isinstance(s, M.Box):
         r = 0.5 * float(np.linalg.norm(np.subtract(s.max, s.min)))
@@ -266,16 +337,19 @@ def _extent(f: _Flat) -> float:
 
 
 def export_pov(scene: Scene, *, width: int | None = None, height: int | None = None,
-               source: str = "") -> PovExport:
+               source: str = "", meshes: list | None = None, scene_dir: str | None = None) -> PovExport:
     """The POV-Ray 3.7 SDL of ``scene`` (``width``/``height`` override the image size used
-    for the camera's aspect ratio)."""
+    for the camera's aspect ratio). ``meshes``: loaded MeshData, one per
+    ``flatten(scene).meshes`` entry; when None they are loaded by
+    ``tessera.scene.meshes.load_meshes`` (files relative to ``scene_dir``)."""
     notes: list[str] = []
     img = scene.image
     w = int(width or img.width)
     h = int(height or img.height)
     aspect = w / h
     cam = scene.camera
-    flat = list(_flatten(scene))
+    fs = flatten(scene)
+    flat = _primitives(fs, _load_meshes(scene, fs, meshes, scene_dir))
     out: list[str] = []
     out.append(f"// Exported by tessera export --pov{(' from ' + source) if source else ''}.\n")
     out.append(
@@ -331,18 +405,35 @@ def export_pov(scene: Scene, *, width: int | None = None, height: int | None = N
             out.append(f"light_source {{ {_vec(pos)} {fade} }}\n")
     out.append("\n")
 
+    # Meshes: one declaration per distinct mesh (and smooth/closed variant).
+    declared: dict[tuple[int, bool, bool], str] = {}
     for f in flat:
-        mat = _resolve(scene, f.shape.material)
-        kw, body = _geometry(f.shape)
+        if f.mesh < 0 or (f.mesh, f.smooth, f.closed) in declared:
+            continue
+        key = (f.mesh, f.smooth, f.closed)
+        uv = getattr(f.data, "uvs", None) is not None and any(
+            g.mesh == f.mesh and g.material.texture is not None for g in flat)
+        declared[key] = _mesh_name(*key)
+        out.append(_mesh2(declared[key], f.data, f.smooth, f.closed, uv, f.path))
+
+    for f in flat:
+        mat = f.material
+        if f.mesh >= 0:
+            kw, body = "object", declared[(f.mesh, f.smooth, f.closed)]
+            textured = getattr(f.data, "uvs", None) is not None
+            closed = f.closed
+        else:
+            kw, body = _geometry(f.shape)
+            textured = True
+            closed = _closed(f.shape)
         xf = "" if np.array_equal(f.matrix, np.eye(4)) else f"  {_matrix(f.matrix)}\n"
         transparent = max(mat.transparent) > 0
-        closed = _closed(f.shape)
         interior = f"  interior {{ ior {_num(mat.ior)} }}\n" if transparent and closed else ""
         shadow = ""
         if not img.shadows or transparent:
             shadow = "  no_shadow\n"
         out.append(f"// {f.path} ({f.shape.type})\n")
-        out.append(f"{kw} {{ {body}\n{_texture(scene, mat, notes, f.path)}{interior}{xf}{shadow}}}\n")
+        out.append(f"{kw} {{ {body}\n{_texture(scene, mat, notes, f.path, textured)}{interior}{xf}{shadow}}}\n")
         if transparent and img.shadows:
             out.append(
                 f"{kw} {{ {body}  // opaque twin: casts the spec's opaque shadow\n"

@@ -196,3 +196,205 @@ def test_povray_camera_with_another_up_vector(tmp_path) -> None:
     ref = np.clip(render_reference(scene, width=96, height=54), 0, 1)
     d8 = np.abs(np.round(pov * 255) - np.round(ref * 255)).max(axis=2)
     assert float(np.mean(d8 > 1)) <= 0.005
+
+
+# --------------------------------------------------------------------------- meshes (mesh2)
+
+_CUBE_V = np.array([[x, y, z] for x in (-1.0, 1.0) for y in (-1.0, 1.0) for z in (-1.0, 1.0)])
+_CUBE_F = np.array([t for a, b, c, d in [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4),
+                                         (1, 5, 7, 3)] for t in ((a, b, c), (a, c, d))])
+
+
+def _mesh(vertices, faces, normals=None, uvs=None, name="m"):
+    """A MeshData-like object (``scene/meshio.py``'s attributes)."""
+    from types import SimpleNamespace
+
+    return SimpleNamespace(vertices=np.asarray(vertices, dtype=np.float64), faces=np.asarray(faces, dtype=np.int64),
+                           normals=None if normals is None else np.asarray(normals, dtype=np.float64),
+                           uvs=None if uvs is None else np.asarray(uvs, dtype=np.float64), name=name)
+
+
+def _octa_sphere(levels: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """A unit sphere from the octahedron, each triangle split in four ``levels`` times;
+    counter-clockwise seen from outside."""
+    verts = [np.array(p, dtype=np.float64) for p in
+             [(1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1)]]
+    faces = [(0, 2, 4), (2, 1, 4), (1, 3, 4), (3, 0, 4), (2, 0, 5), (1, 2, 5), (3, 1, 5), (0, 3, 5)]
+    mids: dict[tuple[int, int], int] = {}
+
+    def mid(i: int, j: int) -> int:
+        key = (min(i, j), max(i, j))
+        if key not in mids:
+            m = verts[i] + verts[j]
+            verts.append(m / np.linalg.norm(m))
+            mids[key] = len(verts) - 1
+        return mids[key]
+
+    for _ in range(levels):
+        faces = [t for a, b, c in faces for ab, bc, ca in [(mid(a, b), mid(b, c), mid(c, a))]
+                 for t in ((a, ab, ca), (b, bc, ab), (c, ca, bc), (ab, bc, ca))]
+    return np.array(verts), np.array(faces, dtype=np.int64)
+
+
+def _block(sdl: str, name: str, key: str) -> tuple[int, list[list[float]]]:
+    """(declared count, rows) of ``key { n, <...>, ... }`` inside ``#declare name``."""
+    decl = sdl[sdl.index(f"#declare {name} = mesh2 {{"):]
+    decl = decl[: decl.index("\n}\n")]
+    body = re.search(key + r" \{ (\d+),\n(.*?)\n  \}", decl, re.S)
+    assert body, f"{key} missing in {name}"
+    rows = [[float(x) for x in r.split(",")] for r in re.findall(r"<([^>]*)>", body.group(2))]
+    return int(body.group(1)), rows
+
+
+def _mesh_scene(objects: list, **over) -> dict:
+    mats = {"red": {"diffuse": [0.8, 0.2, 0.1], "specular": [0.5, 0.5, 0.5], "shininess": 20,
+                    "reflective": [0.3, 0.3, 0.3]},
+            "matte": {"diffuse": [0.7, 0.7, 0.7], "specular": [0.4, 0.4, 0.4], "shininess": 30},
+            "floor": {"diffuse": [0.3, 0.6, 0.3], "reflective": [0.2, 0.2, 0.2]},
+            "clear": {"diffuse": [0, 0, 0], "transparent": [1, 1, 1], "ior": 1.5},
+            "checker": {"diffuse": [0.5, 0.5, 0.5], "texture": {"image": "t"}}}
+    data = _scene(camera={"eye": [2.5, 3.2, 6], "look_at": [0, 0.8, 0], "fov_y": 40},
+                  image={"width": 96, "height": 72, "max_depth": 4, "background": [0.1, 0.1, 0.2]},
+                  ambient=[0.1, 0.1, 0.1],
+                  lights=[{"type": "point", "position": [4, 6, 3], "color": [0.8, 0.8, 0.8]},
+                          {"type": "directional", "direction": [-1, -2, -0.5], "color": [0.3, 0.3, 0.3]}],
+                  materials=mats, textures={"t": {"path": "t.png"}},
+                  objects=[{"type": "plane", "material": "floor"}, *objects])
+    data.update(over)
+    return data
+
+
+_XF = [{"rotate": {"axis": [0, 1, 0], "angle": 25}}, {"translate": [0, 1.25, 0]}]
+
+
+def test_mesh2_declared_once_and_instanced_with_matrices() -> None:
+    """Two objects with one mesh file: one ``mesh2`` with the vertices (exact round trip)
+    and faces, two ``object { NAME ... matrix }`` instances; plain numbers only."""
+    v = _CUBE_V * np.array([0.1, 1.0 / 3.0, 2.0])  # numbers that need all 17 digits
+    objs = [{"type": "mesh", "file": "c.obj", "material": "red", "transform": _XF},
+            {"type": "mesh", "file": "c.obj", "material": "matte", "transform": [{"translate": [2, 0, 0]}]}]
+    sdl = export_pov(parse_scene(_mesh_scene(objs)), meshes=[_mesh(v, _CUBE_F)]).text
+    assert sdl.count("= mesh2 {") == 1 and "#declare Tessera_mesh_0 = mesh2 {" in sdl
+    n, rows = _block(sdl, "Tessera_mesh_0", "vertex_vectors")
+    assert n == 8 and np.array_equal(np.array(rows), v)
+    n, rows = _block(sdl, "Tessera_mesh_0", "face_indices")
+    assert n == 12 and np.array_equal(np.array(rows), _CUBE_F)
+    assert "normal_vectors" not in sdl and "uv_vectors" not in sdl and "inside_vector" not in sdl
+    inst = re.findall(r"object \{ Tessera_mesh_0\n(.*?)\n\}", sdl, re.S)
+    assert len(inst) == 2 and all("pigment" in i and "finish" in i for i in inst)
+    m = _nums(re.search(r"matrix <([^>]*)>", inst[1]).group(1))
+    assert m == [1, 0, 0, 0, 1, 0, 0, 0, 1, 2, 0, 0]
+    assert not re.search(r"np\.|float64|array\(|nan|inf", sdl)
+
+
+def test_mesh2_normals_uvs_and_closed_follow_the_object() -> None:
+    """normal_vectors only for ``smooth`` with vertex normals, uv_vectors only with uvs and
+    a textured material, inside_vector and interior only for closed glass; the same mesh
+    used smooth and flat is declared once per variant."""
+    v, f = _octa_sphere(1)
+    uvs = np.stack([0.5 + np.arctan2(v[:, 2], v[:, 0]) / (2 * np.pi), 0.5 + np.arcsin(v[:, 1]) / np.pi], 1)
+    objs = [{"type": "mesh", "file": "s.obj", "smooth": True, "material": "checker"},
+            {"type": "mesh", "file": "s.obj", "material": "matte", "transform": [{"translate": [2, 0, 0]}]},
+            {"type": "mesh", "file": "n.obj", "smooth": True, "closed": True, "material": "clear"},
+            {"type": "mesh", "file": "o.obj", "material": "clear", "transform": [{"translate": [-2, 0, 0]}]},
+            {"type": "mesh", "file": "o.obj", "material": "checker", "transform": [{"translate": [-4, 0, 0]}]}]
+    meshes = [_mesh(v, f, normals=v, uvs=uvs), _mesh(v, f), _mesh(v, f)]
+    exp = export_pov(parse_scene(_mesh_scene(objs)), meshes=meshes)
+    sdl = exp.text
+    assert sdl.count("= mesh2 {") == 4
+    n, rows = _block(sdl, "Tessera_mesh_0_smooth", "normal_vectors")
+    assert n == len(v) and np.array_equal(np.array(rows), v)
+    n, rows = _block(sdl, "Tessera_mesh_0_smooth", "uv_vectors")
+    assert n == len(v) and np.array_equal(np.array(rows), uvs)
+    flat0 = sdl[sdl.index("#declare Tessera_mesh_0 = mesh2"):].split("\n}\n")[0]
+    assert "normal_vectors" not in flat0 and "uv_vectors" in flat0  # flat instance, same textured mesh
+    # Smooth asked, but the mesh has no normals: a flat mesh2; closed: inside_vector.
+    closed = sdl[sdl.index("#declare Tessera_mesh_1_closed = mesh2"):].split("\n}\n")[0]
+    assert "normal_vectors" not in closed and "uv_vectors" not in closed and "inside_vector <" in closed
+    assert re.search(r"object \{ Tessera_mesh_1_closed\n[^}]*\}\n[^}]*\}\n  interior \{ ior 1.5 \}", sdl)
+    open_inst = sdl[sdl.index("object { Tessera_mesh_2\n"):].split("\n}\n")[0]
+    assert "interior" not in open_inst and "no_shadow" in open_inst
+    # Transparent meshes get the opaque shadow twin, as shapes do.
+    assert sdl.count("object { Tessera_mesh_1_closed  // opaque twin") == 1
+    assert sdl.count("object { Tessera_mesh_2  // opaque twin") == 1
+    # A texture on a mesh with uvs is an approximation (not exported); without uvs it is not.
+    assert [a for a in exp.approximations if "texture" in a] == ["objects[1]: texture 't' not exported "
+                                                                 "(untextured diffuse)"]
+    assert "uv_vectors" not in sdl[sdl.index("#declare Tessera_mesh_2 = mesh2"):].split("\n}\n")[0]
+
+
+def test_export_reads_bulk_scenes_through_the_flattening() -> None:
+    """A 600-sphere scene from the bulk fast path (no ``objects``) exports the same
+    geometry as its model-path twin (path comments aside)."""
+    import json
+
+    from tessera.scene.model import Scene
+
+    kids = [{"type": "sphere", "center": [i % 25 * 0.4 - 5, 0.3, -(i // 25) * 0.4], "radius": 0.15,
+             **({"material": "red"} if i % 3 == 0 else {})} for i in range(600)]
+    data = _mesh_scene([{"type": "group", "transform": [{"rotate": {"axis": [0, 1, 0], "angle": 10}}],
+                         "children": kids[:300]}, *kids[300:],
+                        {"type": "mesh", "file": "c.obj", "closed": True, "material": "clear"}])
+    text = json.dumps(data)
+    bulk = parse_scene(text)
+    model = Scene.model_validate_json(text, strict=True)
+    assert bulk.is_bulk and not bulk.objects
+    a = export_pov(bulk, meshes=[_mesh(_CUBE_V, _CUBE_F)]).text
+    b = export_pov(model, meshes=[_mesh(_CUBE_V, _CUBE_F)]).text
+
+    def strip(s: str) -> str:
+        return re.sub(r"^// objects.*$", "", s, flags=re.M)
+
+    assert a.count("sphere {") == 600 and strip(a) == strip(b)
+
+
+def test_export_mesh_count_must_match() -> None:
+    sc = parse_scene(_mesh_scene([{"type": "mesh", "file": "a.obj"}, {"type": "mesh", "file": "b.obj"}]))
+    with pytest.raises(ValueError, match="2 distinct meshes, 1 given"):
+        export_pov(sc, meshes=[_mesh(_CUBE_V, _CUBE_F)])
+
+
+def _pov_vs_reference(scene, meshes, tmp_path, w: int = 96, h: int = 72, tag: str = "s") -> np.ndarray:
+    """8-bit code difference per pixel between POV-Ray's render of the export and the
+    reference's."""
+    from tessera.imageio import read_image
+
+    write_pov(scene, tmp_path / f"{tag}.pov", width=w, height=h, meshes=meshes)
+    res = subprocess.run(povray_command(f"{tag}.pov", f"{tag}.png", w, h), cwd=tmp_path, capture_output=True,
+                         text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    pov = np.asarray(read_image(str(tmp_path / f"{tag}.png")), dtype=np.float64)[..., :3]
+    ref = np.clip(render_reference(scene, width=w, height=h, meshes=meshes), 0, 1)
+    return np.abs(np.round(pov * 255) - np.round(ref * 255)).max(axis=2)
+
+
+@pytest.mark.skipif(POVRAY is None, reason="povray is not installed (apt-get install -y povray)")
+def test_povray_renders_exported_meshes_like_the_reference(tmp_path) -> None:
+    """Closed reflective cube mesh, smooth and flat instances of one sphere mesh (one
+    scaled non-uniformly), shadows and reflections: POV-Ray's mesh2 render against the
+    reference, within 1/255 in all but 0.5 % of the pixels (measured: 0 pixels off)."""
+    v, f = _octa_sphere(3)
+    objs = [{"type": "mesh", "file": "c.obj", "closed": True, "material": "red", "transform": _XF},
+            {"type": "mesh", "file": "s.obj", "smooth": True, "material": "matte",
+             "transform": [{"scale": [0.7, 0.5, 0.7]}, {"translate": [1.9, 0.5, 0.6]}]},
+            {"type": "mesh", "file": "s.obj", "material": "matte",
+             "transform": [{"scale": 0.6}, {"translate": [-1.9, 0.6, 0.2]}]}]
+    d = _pov_vs_reference(parse_scene(_mesh_scene(objs)), [_mesh(_CUBE_V, _CUBE_F), _mesh(v, f, normals=v)], tmp_path)
+    assert float(np.mean(d > 1)) <= 0.005
+
+
+@pytest.mark.skipif(POVRAY is None, reason="povray is not installed (apt-get install -y povray)")
+def test_povray_refracts_closed_meshes_and_not_open_ones(tmp_path) -> None:
+    """A clear cube mesh, closed (refracts: interior) and open (thin sheet: no interior),
+    shadows off: POV-Ray agrees with the reference on both within 1/255 in all but 0.5 %
+    (measured: 0 pixels off), and the two images differ."""
+    image = {"width": 96, "height": 72, "max_depth": 6, "background": [0.1, 0.1, 0.2], "shadows": False}
+    obj = {"type": "mesh", "file": "c.obj", "material": "clear", "transform": _XF}
+    cube = [_mesh(_CUBE_V, _CUBE_F)]
+    closed = parse_scene(_mesh_scene([dict(obj, closed=True)], image=image))
+    sheet = parse_scene(_mesh_scene([obj], image=image))
+    assert float(np.mean(_pov_vs_reference(closed, cube, tmp_path, tag="closed") > 1)) <= 0.005
+    assert float(np.mean(_pov_vs_reference(sheet, cube, tmp_path, tag="open") > 1)) <= 0.005
+    a = render_reference(closed, width=48, height=36, meshes=cube)
+    b = render_reference(sheet, width=48, height=36, meshes=cube)
+    assert np.mean(np.abs(a - b).max(axis=2) > 2 / 255) > 0.05
