@@ -23,6 +23,7 @@ force, 47 M pairs/s effective with the cluster cull, i.e. about 0.035 s per 1,00
 from __future__ import annotations
 
 import json
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -490,3 +491,26 @@ def test_meshes_load_from_the_scene_folder(tmp_path) -> None:
     box = render_reference(scene(with_floor({"type": "box", "material": "red", "transform": CUBE_XF}),
                                  image={"width": 32, "height": 24, "max_depth": 2}))
     assert np.abs(loaded - box).max() <= 1e-12
+
+
+_COURSE = Path(__file__).resolve().parents[2].parent / "shared" / "conformance" / "cs1230" / "intersect"
+BUNNY = _COURSE / "extra_credit" / "bunny_mesh.json"
+
+
+@pytest.mark.skipif(not BUNNY.is_file(), reason=f"the course's bunny_mesh scene is not at {BUNNY} (../shared absent)")
+def test_reference_bunny_matches_the_course_image() -> None:
+    """An independent renderer's image: the course solution's bunny (4,968 triangles under
+    nested transforms), every 4th row at 1024 x 768. Measured over the full image: 57
+    pixels of 786,432 (0.007 %, on the silhouette) off by more than 2/255; bound 0.1 %."""
+    from tessera.cs1230 import load_any_scene
+    from tessera.cs1230.conformance import read_image_u8, render_reference_rows
+
+    scene = load_any_scene(BUNNY.read_bytes(), base_dir=BUNNY.parent, stage="intersect")
+    want = read_image_u8(_COURSE / "extra_credit_outputs" / "bunny_mesh.png").astype(np.float64)
+    rows = np.arange(0, scene.image.height, 4)
+    got = render_reference_rows(scene, rows)
+    off = np.abs(got - want[rows]).max(axis=2) > 2
+    assert float(np.mean(off)) <= 0.001
+    # The bunny is there: ~4 % of the pixels are not the backdrop's colour.
+    backdrop = np.array([229.0, 170.0, 178.0])
+    assert np.mean(np.abs(got - backdrop).max(axis=2) > 8) > 0.02
