@@ -82,6 +82,7 @@ class RunningJob:
     record: JobRecord
     cancel: threading.Event = field(default_factory=threading.Event)
     shutdown: bool = False  # canceled because the server stops: re-queue, don't cancel
+    requested: bool = False  # a cancel or a stop asked for (the engine sets cancel on a timeout)
     image: np.ndarray | None = None
     tiles_done: int = 0
     tiles_total: int = 0
@@ -152,6 +153,7 @@ class JobRunner:
         with self._running_lock:
             for rj in self._running.values():
                 rj.shutdown = True
+                rj.requested = True
                 rj.cancel.set()
         deadline = time.monotonic() + timeout
         for t in self._threads:
@@ -163,6 +165,7 @@ class JobRunner:
             rj = self._running.get(job_id)
         if rj is None:
             return False
+        rj.requested = True
         rj.cancel.set()
         return True
 
@@ -305,7 +308,7 @@ class JobRunner:
                 self._observe("failed", None)
             return
         except RenderTimeout:
-            if rj.cancel.is_set():
+            if rj.requested:
                 self._stopped(rj)
                 return
             self.store.finish(

@@ -1,0 +1,75 @@
+"""Isolation (issue 11): decoding runs in worker processes under a memory limit, so a
+texture that needs more memory than a worker may use kills (or fails) that worker,
+never the API process or another job; a job past the per-job time limit fails with
+that cause while the next job renders."""
+
+from __future__ import annotations
+
+import base64
+import threading
+from collections.abc import Iterator
+
+import pytest
+from conftest import Server, start_server
+from helpers import long_scene, spec_scene, submit, wait_job
+from test_hostile import Bounded, png, textured
+
+MB = 1024 * 1024
+
+
+@pytest.fixture(scope="module")
+def isolated(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    srv = start_server(
+        tmp_path_factory.mktemp("isolated") / "data",
+        env={
+            # budgets far above what a worker may hold: the memory limit is what stops it
+            "TESSERA_LIMITS__MAX_TEXTURE_BYTES": str(4096 * MB),
+            "TESSERA_LIMITS__MAX_SCENE_TEXTURE_BYTES": str(4096 * MB),
+            "TESSERA_LIMITS__WORKER_MEMORY_BYTES": str(512 * MB),
+            "TESSERA_JOBS__TIME_LIMIT_S": "1.5",
+        },
+    )
+    try:
+        yield srv
+    finally:
+        srv.stop()
+
+
+def test_decode_past_the_worker_memory_limit_is_refused(isolated: Server) -> None:
+    bomb = base64.b64encode(png(8192, 8192)).decode()  # 805 MB of float texels
+    with isolated.client() as c:
+        other = submit(c, {"scene": spec_scene(32, 24)})
+        errors: list = []
+
+        def hostile() -> None:
+            with isolated.client() as cc:
+                for _ in range(2):
+                    errors.append(
+                        cc.post("/v1/jobs", json={"scene": textured({"t": {"data": bomb}}, "t")})
+                    )
+
+        with Bounded(isolated):
+            t = threading.Thread(target=hostile)
+            t.start()
+            t.join(300)
+        for r in errors:
+            assert r.status_code == 422, r.text[:300]
+            body = r.json()["error"]
+            assert body["code"] == "limit_exceeded"
+            assert "memory" in body["message"]
+        # the job beside it is untouched, and the service goes on
+        assert wait_job(c, other["id"])["status"] == "done"
+        r = c.post(
+            "/v1/render",
+            json=textured({"t": {"data": base64.b64encode(png(8, 8, 200)).decode()}}, "t"),
+        )
+        assert r.status_code == 200
+
+
+def test_job_past_the_time_limit_fails_with_its_cause(isolated: Server) -> None:
+    with isolated.client() as c:
+        slow = submit(c, {"scene": long_scene(5)})  # many seconds: cannot finish in 1.5 s
+        after = submit(c, {"scene": spec_scene(16, 16)})
+        failed = wait_job(c, slow["id"], ("failed",), timeout=120)
+        assert "time limit" in failed["error"] and "jobs.time_limit_s" in failed["error"]
+        assert wait_job(c, after["id"])["status"] == "done"
