@@ -14,10 +14,14 @@ Bounds measured here (this machine, NumPy float64):
 * open glass sheet (O_t = 1, shadows off) against the scene without it: ~1e-10 (the spawn
   offsets move the continuing ray by 1e-9 relative); bound 1e-7.
 
-Cost of the reference on a mesh (``reference/mesh.py``; 2-core shared machine, 65,536
-rays against the 1,280-triangle icosphere): 20 M (ray, triangle) pairs/s tested brute
-force, 47 M pairs/s effective with the cluster cull, i.e. about 0.035 s per 1,000 rays on a
-1k-triangle mesh. Ground truth for small meshes, not a renderer for big ones.
+* the course's bunny (4,968 triangles) against the course solution's image: 57 of 786,432
+  pixels (0.007 %, silhouette) off by more than 2/255; bound 0.1 % on every 4th row.
+
+Cost of the reference on a mesh (``reference/mesh.py``; 2-core shared machine): 20 M
+(ray, triangle) pairs/s tested brute force; with the cluster cull 46 M pairs/s effective
+for 65,536 random rays through the 1,280-triangle icosphere (36 k rays/s), and the bunny at
+1024 x 768 in 3 s. Ground truth for meshes of thousands of triangles, not a renderer for
+big ones.
 """
 
 from __future__ import annotations
@@ -282,6 +286,22 @@ def test_rays_exactly_on_the_edges_of_a_grid_hit_it() -> None:
         t, tri = intersect_mesh(geom, p + off, np.broadcast_to(-off, p.shape).copy())
         assert np.all(tri >= 0), f"{np.sum(tri < 0)} leaks for slope {slope}"
         assert np.all(np.abs(t - 1) <= 1e-15)
+
+
+def test_one_triangle_is_two_sided_needs_t_positive_and_degenerate_ones_are_never_hit() -> None:
+    """A triangle is hit from both sides at the same t with the same (unflipped) geometric
+    normal; a ray starting on it (t = 0) or beside it misses; a zero-area triangle is
+    never hit, even by a ray through its points."""
+    v = [[0, 0, 0], [1, 0, 0], [0, 1, 0], [2, 2, 0], [3, 3, 0], [4, 4, 0]]
+    geom = MeshGeometry(mesh_data(v, [(0, 1, 2), (3, 4, 5)]))
+    o = np.array([[0.25, 0.25, 2.0], [0.25, 0.25, -3.0], [0.25, 0.25, 0.0], [0.8, 0.8, 1.0], [3.0, 3.0, 1.0]])
+    d = np.array([[0, 0, -1.0], [0, 0, 1.0], [0, 0, 1.0], [0, 0, -1.0], [0, 0, -1.0]])
+    t, tri = intersect_mesh(geom, o, d)
+    assert t[0] == 2.0 and t[1] == 3.0 and tri[0] == tri[1] == 0
+    assert np.all(tri[2:] == -1) and np.all(np.isinf(t[2:]))
+    (prim,) = flatten_scene(scene([{"type": "mesh", "file": "t.obj"}]), meshes=[mesh_data(v, [(0, 1, 2), (3, 4, 5)])])
+    _, n, _ = prim.intersect(o[:2], d[:2])
+    assert np.array_equal(n, [[0, 0, 1.0], [0, 0, 1.0]])
 
 
 # --------------------------------------------------------------------------- normals

@@ -34,7 +34,12 @@ cluster's bounding box (padded by 1e-7 of its size and position, so the cull nev
 ray the exact test would accept: the padding is nine orders above the rounding of either
 test). The pairs are worked in blocks of at most ``PAIR_BLOCK`` (ray, triangle) pairs, so
 memory stays near 20 * 8 * PAIR_BLOCK bytes (about 20 MB) whatever the mesh or ray count.
-The rate is measured in ``tests/unit/test_reference_mesh.py``'s module docstring.
+Measured on the 2-core development machine: 20 M (ray, triangle) pairs per second tested
+(the brute-force rate, whatever the mesh); with the cull, 65,536 random rays through an
+icosphere run at 46 M pairs/s effective on 1,280 triangles and 107 M on 5,120, and the
+course's 4,968-triangle bunny renders at 1024 x 768 in 3 s (260 k camera rays/s, ~1.3 G
+pairs/s effective: most rays meet one or two clusters). Fine for ground truth on meshes
+of thousands of triangles; a mesh of a million would want a real BVH.
 """
 
 from __future__ import annotations
