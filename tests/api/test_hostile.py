@@ -82,6 +82,7 @@ class Bounded:
         assert r.status_code == 200
         peak = _status_kb(self.srv.proc.pid, "VmHWM")
         self.raised = peak - self.before
+        print(f"[rss] peak raise {self.raised / MB:.1f} MB")
         assert self.raised <= RSS_BOUND, f"peak RSS rose by {self.raised / MB:.0f} MB"
 
 

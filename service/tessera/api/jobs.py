@@ -205,18 +205,21 @@ async def job_image(
             raise Conflict(
                 f"job {job_id} is {rec.status}; add ?partial=1 for the tiles done so far"
             )
-        snap = runner.partial(job_id)
         encoding = _encoding(rec)
-        if snap is None:  # queued (or between tiles): one cached black image per size
+        # a few snapshots at once (each copies the job's float image), never one per request
+        async with state.partial_slots:
+            snap = runner.partial(job_id)
+            have = snap is not None
+            if snap is not None:
+                image, done, total = snap
+                snap = None
+                data = await run_in_threadpool(encode, image, fmt, encoding)
+                del image
+        if not have:  # queued (or between tiles): one cached black image per size
             done, total = 0, rec.tiles_total
             data = await run_in_threadpool(
                 state.partial_black, rec.width, rec.height, fmt, encoding
             )
-        else:
-            image, done, total = snap
-            async with state.partial_slots:  # a few encodes at once, not one per request
-                data = await run_in_threadpool(encode, image, fmt, encoding)
-            del image
         return Response(
             data,
             media_type=media_type,
