@@ -60,6 +60,10 @@ Approximations (each written as a comment into the exported file where it applie
 * ``ambient`` where ``kd * O_d`` is 0 in a channel (POV multiplies ambient by the
   pigment): that channel's ambient is lost;
 * ``O_t = 1`` with a non-zero diffuse colour (fully transmitting yet coloured);
+* transparent thin sheets (planes, open cylinders/cones, open meshes): POV passes a ray
+  through a surface without an ``interior`` without spending a trace level, the spec
+  spends one depth per crossing, so the images differ where a ray tree reaches
+  ``max_depth`` through sheets (three clear planes at ``max_depth`` 2: every pixel);
 * spot penumbra: POV blends in cos(angle) with a smoothstep, the spec in angle;
 * ``clamp_bounces: true`` (POV never clamps intermediate radiance);
 * textures (the untextured diffuse colour is exported; a mesh without (u, v) ignores
@@ -429,6 +433,9 @@ def export_pov(scene: Scene, *, width: int | None = None, height: int | None = N
         xf = "" if np.array_equal(f.matrix, np.eye(4)) else f"  {_matrix(f.matrix)}\n"
         transparent = max(mat.transparent) > 0
         interior = f"  interior {{ ior {_num(mat.ior)} }}\n" if transparent and closed else ""
+        if transparent and not closed:
+            notes.append(f"{f.path}: transparent thin sheet: a ray passing through it does not count "
+                         "against POV's max_trace_level (it does against max_depth)")
         shadow = ""
         if not img.shadows or transparent:
             shadow = "  no_shadow\n"

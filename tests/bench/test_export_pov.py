@@ -398,3 +398,15 @@ def test_povray_refracts_closed_meshes_and_not_open_ones(tmp_path) -> None:
     a = render_reference(closed, width=48, height=36, meshes=cube)
     b = render_reference(sheet, width=48, height=36, meshes=cube)
     assert np.mean(np.abs(a - b).max(axis=2) > 2 / 255) > 0.05
+
+
+def test_transparent_thin_sheets_are_listed_as_approximations() -> None:
+    """POV spends no trace level on a ray passing through a surface without interior (the
+    spec spends one depth per crossing: three clear planes at max_depth 2 differ from the
+    reference in every pixel, measured), so each transparent open object is listed."""
+    objs = [{"type": "mesh", "file": "c.obj", "material": "clear"},
+            {"type": "mesh", "file": "c.obj", "closed": True, "material": "clear"},
+            {"type": "mesh", "file": "c.obj", "material": "matte"}]
+    exp = export_pov(parse_scene(_mesh_scene(objs)), meshes=[_mesh(_CUBE_V, _CUBE_F)])
+    sheets = [a for a in exp.approximations if "thin sheet" in a]
+    assert [a.split(":")[0] for a in sheets] == ["objects[1]"]  # not the closed one, not the opaque ones
