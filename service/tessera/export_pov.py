@@ -60,6 +60,10 @@ Approximations (each written as a comment into the exported file where it applie
 * ``ambient`` where ``kd * O_d`` is 0 in a channel (POV multiplies ambient by the
   pigment): that channel's ambient is lost;
 * ``O_t = 1`` with a non-zero diffuse colour (fully transmitting yet coloured);
+* total internal reflection in a closed object with ``O_t < 1`` and ``ior != 1``: POV
+  weights the internally reflected ray by 1, the spec by ``O_t`` (a glass box with
+  ``O_t = 0.85``: 8.5 % of the pixels off by up to 34/255; with the weight 1 in the
+  reference, none);
 * transparent thin sheets (planes, open cylinders/cones, open meshes): POV passes a ray
   through a surface without an ``interior`` without spending a trace level, the spec
   spends one depth per crossing, so the images differ where a ray tree reaches
@@ -433,6 +437,9 @@ def export_pov(scene: Scene, *, width: int | None = None, height: int | None = N
         xf = "" if np.array_equal(f.matrix, np.eye(4)) else f"  {_matrix(f.matrix)}\n"
         transparent = max(mat.transparent) > 0
         interior = f"  interior {{ ior {_num(mat.ior)} }}\n" if transparent and closed else ""
+        if transparent and closed and mat.ior != 1.0 and min(mat.transparent) < 1.0:
+            notes.append(f"{f.path}: transparent {tuple(mat.transparent)} < 1 with ior {mat.ior:g}: POV "
+                         "weights a totally internally reflected ray by 1, the spec by O_t")
         if transparent and not closed:
             notes.append(f"{f.path}: transparent thin sheet: a ray passing through it does not count "
                          "against POV's max_trace_level (it does against max_depth)")

@@ -410,3 +410,18 @@ def test_transparent_thin_sheets_are_listed_as_approximations() -> None:
     exp = export_pov(parse_scene(_mesh_scene(objs)), meshes=[_mesh(_CUBE_V, _CUBE_F)])
     sheets = [a for a in exp.approximations if "thin sheet" in a]
     assert [a.split(":")[0] for a in sheets] == ["objects[1]"]  # not the closed one, not the opaque ones
+
+
+def test_partial_transparency_with_total_internal_reflection_is_listed() -> None:
+    """POV gives a totally internally reflected ray the weight 1, the spec O_t (measured: a
+    glass box of O_t = 0.85, ior 1.5 is 8.5 % off POV's image, and none off with weight 1 in
+    the reference): listed for closed objects with O_t < 1 and ior != 1 only."""
+    mats = {"g": {"diffuse": [0, 0, 0], "transparent": [0.85, 0.85, 0.85], "ior": 1.5},
+            "one": {"diffuse": [0, 0, 0], "transparent": [1, 1, 1], "ior": 1.5},
+            "air": {"diffuse": [0, 0, 0], "transparent": [0.85, 0.85, 0.85], "ior": 1.0}}
+    objs = [{"type": "box", "material": "g"}, {"type": "mesh", "file": "c.obj", "closed": True, "material": "g"},
+            {"type": "box", "material": "one"}, {"type": "box", "material": "air"},
+            {"type": "mesh", "file": "c.obj", "material": "g"}]
+    exp = export_pov(parse_scene(_scene(materials=mats, objects=objs)), meshes=[_mesh(_CUBE_V, _CUBE_F)])
+    tir = [a.split(":")[0] for a in exp.approximations if "totally internally reflected" in a]
+    assert tir == ["objects[0]", "objects[1]"]
