@@ -33,6 +33,11 @@ Plane (point p0, unit normal n): an orthonormal tangent frame (t_u, t_v) with
     u = (p - p0) . t_u,  v = (p - p0) . t_v      (one texture tile per unit length)
 (for n = +y this is u = x, v = -z like the box's top face; for n = +z, u = x, v = y).
 
+Mesh (SCENE_FORMAT.md "Meshes"): the per-vertex (u, v) of the file (or inline ``uvs``)
+interpolated with the barycentric weights of the hit point in its triangle (v = 0 at the
+bottom of the image, the OBJ ``vt`` convention); a mesh without (u, v) ignores its
+material's texture.  Computed in :func:`.mesh.mesh_uv`.
+
 Texel lookup (image of w x h texels, row 0 the top row of the file), with the
 material's ``repeat`` (r_u, r_v): U = u r_u, V = v r_v, then
     nearest:  col = floor(U w) mod w,   row = h - 1 - (floor(V h) mod h)
