@@ -20,6 +20,7 @@ import time
 import httpx
 from conftest import Server
 from helpers import spec_scene
+from test_hostile import RSS_BOUND, Bounded
 
 P99_BOUND_S = 0.050
 
@@ -75,10 +76,12 @@ def test_healthz_p99_while_a_million_objects_are_validated(server: Server) -> No
     assert len(body) > 16_000_000
     out: dict = {}
     sender = threading.Thread(target=_send_raw, args=(server, body, out))
-    t0 = time.perf_counter()
-    sender.start()
-    lat = _poll_while(server, sender)
-    sender.join(120)
+    with Bounded(server) as mem:  # and the API process's peak RSS raise stays bounded
+        t0 = time.perf_counter()
+        sender.start()
+        lat = _poll_while(server, sender)
+        sender.join(120)
+    assert mem.raised <= RSS_BOUND
     took = out["done"] - t0
     head = out["response"].split(b"\r\n", 1)[0]
     assert b" 422 " in head, out["response"][:300]

@@ -54,7 +54,11 @@ def scene_hash(canonical: str, texture_files: list[Path] | None = None) -> str:
     for path in texture_files or []:
         h.update(b"\0texture\0" + str(path).encode() + b"\0")
         try:
-            h.update(hashlib.sha256(path.read_bytes()).digest())
+            fh = hashlib.sha256()
+            with open(path, "rb") as f:  # in pieces: a large texture file is never held whole
+                for block in iter(lambda: f.read(1 << 20), b""):
+                    fh.update(block)
+            h.update(fh.digest())
         except OSError:
             h.update(b"missing")
     return h.hexdigest()
