@@ -117,8 +117,11 @@ _PRIMITIVE_KEYS = {
 }  # fmt: skip
 
 # Guard against exponential template expansion (a template used twice by the
-# next one, ten levels deep, is 1024 copies; thirty levels would be a billion).
-MAX_PRIMITIVES = 1_000_000
+# next one, ten levels deep, is 1024 copies; thirty levels would be a billion). Templates
+# without lights expand once and are shared, so the work is that of the distinct
+# templates; this bounds the size of the result (groups, lights and primitives counted),
+# which the renderer's memory budget bounds again when it compiles.
+MAX_PRIMITIVES = 64_000_000
 
 
 def is_cs1230(data: Any) -> bool:
@@ -339,6 +342,11 @@ class _Context:
     resolve_texture: Callable[[str, str], dict | None]
     # (meshFile, its JSON path) -> the Tessera mesh keys (file or inline data), None when invalid
     resolve_mesh: Callable[[str, str], dict | None] | None = None
+    # Expanded subtrees without lights, by node: (objects, nodes counted). A template used
+    # many times expands once and its instances share the same group objects (a DAG), so
+    # the converted scene's size is that of the distinct templates, not of the expansion.
+    expanded: dict[int, tuple[list[dict], int]] = field(default_factory=dict)
+    lit: dict[int, bool] = field(default_factory=dict)  # node -> its subtree has lights
     templates: dict[str, _Node] = field(default_factory=dict)
 
 
@@ -586,6 +594,40 @@ def _expand(
     ``count[0]`` counts every node visited, light and primitive as it expands (so a
     template that holds nothing, used twice per level, is bounded too); past
     ``limit`` the expansion stops."""
+    if not _has_lights(node, ctx):
+        hit = ctx.expanded.get(id(node))
+        if hit is not None:
+            count[0] += hit[1]
+            return hit[0] if count[0] <= limit else []
+    start = count[0]
+    out = _expand_node(node, parent, ctx, out_lights, active, count, limit)
+    if not _has_lights(node, ctx) and count[0] <= limit:
+        ctx.expanded[id(node)] = (out, count[0] - start)
+    return out
+
+
+def _has_lights(node: _Node, ctx: _Context, depth: int = 0) -> bool:
+    """Whether ``node``'s subtree holds a light (lights are placed in world space, so such a
+    subtree expands per instance). Cycles count as lit (never cached; reported elsewhere)."""
+    got = ctx.lit.get(id(node))
+    if got is None:
+        ctx.lit[id(node)] = True  # while being decided: a cycle is "lit"
+        got = bool(node.lights) or depth > 512 or any(
+            _has_lights(c, ctx, depth + 1) for c in node.children
+        )
+        ctx.lit[id(node)] = got
+    return got
+
+
+def _expand_node(
+    node: _Node,
+    parent: np.ndarray,
+    ctx: _Context,
+    out_lights: list[dict],
+    active: set[int],
+    count: list[int],
+    limit: int,
+) -> list[dict]:
     count[0] += 1
     if count[0] > limit:
         return []

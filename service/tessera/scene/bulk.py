@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Iterable
+from dataclasses import dataclass
 from itertools import chain
 from typing import Any
 
@@ -66,121 +67,144 @@ def _strict_model(cls, data: Any):
         raise _GiveUp from None
 
 
+_transform_cache: dict[str, np.ndarray | None] = {}
+
+
 def _transform(ops: Any) -> np.ndarray | None:
-    """The matrix of a transform list, or None for no transform."""
+    """The matrix of a transform list, or None for no transform (the same list text is
+    validated once: nested scenes repeat a few transforms many times)."""
     if ops is None:
         raise _GiveUp  # null is not a list: the model words it
     if not isinstance(ops, list):
         raise _GiveUp
     if not ops:
         return None
+    try:
+        key = json.dumps(ops, allow_nan=False)
+    except (ValueError, TypeError):
+        raise _GiveUp from None
+    if key in _transform_cache:
+        return _transform_cache[key]
     m = M.compose([_strict_model(M.TransformOp, op) for op in ops])
     try:
         M.check_invertible(m)
     except ValueError:
         raise _GiveUp from None
+    if len(_transform_cache) > 4096:
+        _transform_cache.clear()
+    _transform_cache[key] = m
     return m
 
 
-class _Walk:
-    """Gathers primitives per kind in document (depth-first) order."""
+@dataclass
+class _List:
+    """One distinct JSON list of objects (a group's children may be shared by several
+    groups when a scene was built in memory, e.g. by the CS1230 importer's templates)."""
+
+    objs: list
+    prefix: str  # JSON path of its first occurrence
+    plain: dict[str, np.ndarray]  # kind -> item indices of plain primitives of that kind
+    groups: list[tuple[int, np.ndarray | None, int]]  # (item index, matrix or None, child list)
+    singles: list[tuple[int, Any]]  # (item index, validated model)
+    before: np.ndarray  # (len(objs) + 1,) primitives (expanded) before each item
+    count: int = 0  # primitives in the expanded list
+
+
+class _Tree:
+    """The object tree as its distinct lists, analysed once each."""
 
     def __init__(self) -> None:
-        self.seq = 0
-        self.group_mats: list[np.ndarray] = [np.eye(4)]
-        self.prefixes: list[str] = []
-        # Per kind: the dicts, their sequence numbers, group matrix ids, list ids, indices.
-        self.buckets: dict[str, tuple[list, list, list, list, list]] = {
-            k: ([], [], [], [], []) for k in _FIELDS
-        }
-        # Objects validated one by one: (seq, model, world matrix, list id, index).
-        self.singles: list[tuple[int, Any, np.ndarray, int, int]] = []
-        # Whole lists of plain primitives: (dicts, their types, first seq, group, list id).
-        self.runs: list[tuple[list, list, int, int, int]] = []
+        self.lists: list[_List] = []
+        self.by_id: dict[int, int] = {}
 
-    def walk(self, objs: Any, gid: int, prefix: str, depth: int) -> None:
+    def analyse(self, objs: Any, prefix: str, depth: int) -> int:
+        key = id(objs)
+        if key in self.by_id:
+            return self.by_id[key]
         if not isinstance(objs, list) or depth > MAX_DEPTH:
             raise _GiveUp
-        lid = len(self.prefixes)
-        self.prefixes.append(prefix)
         try:
             kinds = [o.get("type") for o in objs]
         except AttributeError:  # an item that is not a JSON object
             raise _GiveUp from None
-        plain = _PLAIN
+        plain_kinds = _PLAIN
         special = [i for i, (o, t) in enumerate(zip(objs, kinds, strict=True))
-                   if t not in plain or ("transform" in o and o["transform"] != [])]  # fmt: skip
-        if not special:
-            # The common case: a list of plain primitives, one contiguous run of sequence
-            # numbers, split per kind later as arrays.
-            self.runs.append((objs, kinds, self.seq, gid, lid))
-            self.seq += len(objs)
-            return
-        buckets = self.buckets
-        special_set = set(special)
-        for i, o in enumerate(objs):
-            t = kinds[i]
-            if i not in special_set:
-                b = buckets[t]
-                b[0].append(o)
-                b[1].append(self.seq)
-                b[2].append(gid)
-                b[3].append(lid)
-                b[4].append(i)
-                self.seq += 1
-            elif t == "group":
+                   if t not in plain_kinds or ("transform" in o and o["transform"] != [])]  # fmt: skip
+        lid = len(self.lists)
+        self.by_id[key] = lid
+        entry = _List(objs, prefix, {}, [], [], np.zeros(len(objs) + 1, dtype=np.int64))
+        self.lists.append(entry)
+        sizes = np.ones(len(objs), dtype=np.int64)
+        is_plain = np.ones(len(objs), dtype=bool)
+        for i in special:
+            o, t = objs[i], kinds[i]
+            is_plain[i] = False
+            if t == "group":
                 if not {"type", "transform", "children"}.issuperset(o):
                     raise _GiveUp
                 m = _transform(o.get("transform", []))
-                sub = gid
-                if m is not None:
-                    world = self.group_mats[gid] @ m
-                    try:
-                        M.check_invertible(world)
-                    except ValueError:
-                        raise _GiveUp from None
-                    sub = len(self.group_mats)
-                    self.group_mats.append(world)
-                self.walk(o.get("children", []), sub, f"{prefix}[{i}].children", depth + 1)
+                child = self.analyse(o.get("children", []), f"{prefix}[{i}].children", depth + 1)
+                entry.groups.append((i, m, child))
+                sizes[i] = self.lists[child].count
             else:
-                model = _strict_model_object(o)
-                world = self.group_mats[gid]
-                if model.transform:
-                    world = world @ M.compose(model.transform)
-                    try:
-                        M.check_invertible(world)
-                    except ValueError:
-                        raise _GiveUp from None
-                self.singles.append((self.seq, model, world, lid, i))
-                self.seq += 1
+                entry.singles.append((i, _strict_model_object(o)))
+        if len(special) < len(objs):
+            plain_idx = np.flatnonzero(is_plain)
+            if not special and kinds.count(kinds[0]) == len(kinds):
+                entry.plain[kinds[0]] = plain_idx
+            else:
+                codes = np.fromiter((KIND.get(t, -1) for t in kinds), dtype=np.int16, count=len(kinds))
+                for k in _FIELDS:
+                    idx = plain_idx[codes[plain_idx] == KIND[k]]
+                    if len(idx):
+                        entry.plain[k] = idx
+        entry.before[1:] = np.cumsum(sizes)
+        entry.count = int(entry.before[-1])
+        return lid
 
-    def per_kind(self):
-        """(kind, dicts, seqs, gids, list ids, indices) per kind, runs and buckets together."""
-        for k in _FIELDS:
-            objs, seqs, gids, lids, idx = (list(x) for x in self.buckets[k])
-            parts = [(objs, np.asarray(seqs, dtype=np.int64), np.asarray(gids, dtype=np.int32),
-                      np.asarray(lids, dtype=np.int32), np.asarray(idx, dtype=np.int32))]  # fmt: skip
-            for run_objs, kinds, start, gid, lid in self.runs:
-                if k not in kinds:
-                    continue
-                if kinds.count(k) == len(kinds):
-                    sel = np.arange(len(kinds), dtype=np.int32)
-                    chosen = run_objs
-                else:
-                    sel = np.flatnonzero(np.fromiter((t == k for t in kinds), dtype=bool,
-                                                     count=len(kinds))).astype(np.int32)  # fmt: skip
-                    chosen = [run_objs[i] for i in sel]
-                n = len(sel)
-                parts.append((chosen, start + sel.astype(np.int64), np.full(n, gid, np.int32),
-                              np.full(n, lid, np.int32), sel))  # fmt: skip
-            parts = [p for p in parts if len(p[0])]
-            if not parts:
-                continue
-            if len(parts) == 1:
-                yield (k, *parts[0])
-            else:
-                yield (k, [o for p in parts for o in p[0]], *(np.concatenate([p[j] for p in parts])
-                                                                for j in range(1, 5)))
+
+def _instances_matmul(worlds: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """worlds[i] @ m for every instance (one 4x4 product each, as the model path does)."""
+    return np.matmul(worlds, m[None])
+
+
+def _parents_first(tree: _Tree) -> list[int]:
+    """List ids in an order where every list comes after all lists that contain it."""
+    children: list[list[int]] = [[c for _, _, c in lst.groups] for lst in tree.lists]
+    indeg = np.zeros(len(tree.lists), dtype=np.int64)
+    for cs in children:
+        for c in cs:
+            indeg[c] += 1
+    ready = [0]
+    out = []
+    while ready:
+        lid = ready.pop()
+        out.append(lid)
+        for c in children[lid]:
+            indeg[c] -= 1
+            if indeg[c] == 0:
+                ready.append(c)
+    if len(out) != len(tree.lists):
+        raise _GiveUp  # a list that contains itself (only possible in memory)
+    return out
+
+
+def _check_pending(pending: list[np.ndarray], rows: list[int]) -> None:
+    """Check the compositions of groups that hold only groups (then forget them)."""
+    if pending and len(check_invertible_rows(np.concatenate(pending))):
+        raise _GiveUp
+    pending.clear()
+    rows[0] = 0
+
+
+def check_invertible_rows(m: np.ndarray) -> np.ndarray:
+    """Indices of singular or near-singular maps among m (n, 4, 4): the model's rule."""
+    a = m[:, :3, :3]
+    det = np.linalg.det(a)
+    cols = np.sqrt((a * a).sum(axis=1))
+    scale = np.prod(cols, axis=1)
+    bad = ~np.isfinite(det) | (scale == 0.0) | (np.abs(det) < M.SINGULAR_TOLERANCE * scale)
+    return np.flatnonzero(bad)
 
 
 def _strict_model_object(o: dict):
@@ -312,40 +336,92 @@ def try_bulk(data: dict) -> M.Scene | None:
 
 
 def _flatten(scene: M.Scene, objects: list) -> FlatScene:
-    w = _Walk()
-    w.walk(objects, 0, "objects", 0)
-    if w.seq < BULK_MIN:
+    tree = _Tree()
+    tree.analyse(objects, "objects", 0)
+    top = tree.lists[0]
+    n = top.count
+    if n < BULK_MIN:
         raise _GiveUp  # a small scene: the model path is as fast and keeps its models
     mats = _Materials(scene)
-    n = w.seq
     kind = np.zeros(n, dtype=np.int8)
     params = np.zeros((n, 6))
     flags = np.zeros(n, dtype=np.uint8)
-    gid = np.zeros(n, dtype=np.int32)
+    mid = np.zeros(n, dtype=np.int64)
     material = np.zeros(n, dtype=np.int32)
     mesh = np.full(n, -1, dtype=np.int32)
     list_id = np.zeros(n, dtype=np.int32)
     index = np.zeros(n, dtype=np.int32)
-    own: dict[int, np.ndarray] = {}
-    for k, objs, s, gids, lids, idx in w.per_kind():
-        p, f = _check_kind(k, objs)
-        kind[s], params[s], flags[s] = KIND[k], p, f
-        gid[s], list_id[s], index[s] = gids, lids, idx
-        material[s] = mats.column([o.get("material") for o in objs])
     meshes: list[M.Mesh] = []
     mesh_index: dict[tuple, int] = {}
-    for seq, model, world, lid, i in w.singles:
-        k, p, f = _row(model)
-        kind[seq], params[seq], flags[seq] = k, p, f
-        list_id[seq], index[seq] = lid, i
-        own[seq] = world
-        material[seq] = mats.index(model.material)
-        if isinstance(model, M.Mesh):
-            mk = mesh_key(model)
-            if mk not in mesh_index:
-                mesh_index[mk] = len(meshes)
-                meshes.append(model)
-            mesh[seq] = mesh_index[mk]
+
+    # Top-down over the distinct lists, parents before children (the lists were numbered
+    # in discovery order, and a list is only ever reached from lists discovered before it,
+    # except when shared: then all its parents must be done first, so order by depth of
+    # last discovery). Each list carries its instances: world matrices and the document
+    # position (sequence number) where each instance's primitives start.
+    order = _parents_first(tree)
+    inst_world: dict[int, list[np.ndarray]] = {0: [np.eye(4)[None]]}
+    inst_start: dict[int, list[np.ndarray]] = {0: [np.zeros(1, dtype=np.int64)]}
+    matrices: list[np.ndarray] = []  # blocks of world matrices; primitives index into them
+    n_mats = 0
+    pending: list[np.ndarray] = []  # worlds of lists without primitives, not yet checked
+    pending_rows = [0]
+    for lid in order:
+        lst = tree.lists[lid]
+        worlds = np.concatenate(inst_world.pop(lid))
+        starts = np.concatenate(inst_start.pop(lid))
+        k = len(worlds)
+        base = n_mats  # the instances' world matrices, as a block (lists that hold only
+        if lst.plain:  # groups keep none: their compositions are checked below)
+            matrices.append(worlds)
+            n_mats += k
+        else:
+            pending.append(worlds)
+            pending_rows[0] += len(worlds)
+            if pending_rows[0] > 1 << 20:
+                _check_pending(pending, pending_rows)
+        for kname, idx in lst.plain.items():
+            objs = [lst.objs[i] for i in idx] if len(idx) != len(lst.objs) else lst.objs
+            p, f = _check_kind(kname, objs)
+            mcol = mats.column([o.get("material") for o in objs])
+            seq = (starts[:, None] + lst.before[idx][None, :]).ravel()
+            kind[seq] = KIND[kname]
+            params[seq] = np.tile(p, (k, 1))
+            flags[seq] = np.tile(f, k)
+            material[seq] = np.tile(mcol, k)
+            mid[seq] = np.repeat(np.arange(base, base + k), len(idx))
+            list_id[seq] = lid
+            index[seq] = np.tile(idx.astype(np.int32), k)
+        for i, model in lst.singles:
+            kk, p, f = _row(model)
+            seq = starts + lst.before[i]
+            kind[seq], params[seq], flags[seq] = kk, p, f
+            list_id[seq], index[seq] = lid, i
+            material[seq] = mats.index(model.material)
+            own = worlds
+            if model.transform:
+                own = _instances_matmul(worlds, M.compose(model.transform))
+                if len(check_invertible_rows(own)):
+                    raise _GiveUp
+            mid[seq] = n_mats + np.arange(k)
+            matrices.append(own)
+            n_mats += k
+            if isinstance(model, M.Mesh):
+                key = mesh_key(model)
+                if key not in mesh_index:
+                    mesh_index[key] = len(meshes)
+                    meshes.append(model)
+                mesh[seq] = mesh_index[key]
+        for i, m, child in lst.groups:
+            w = worlds if m is None else _instances_matmul(worlds, m)
+            inst_world.setdefault(child, []).append(w)
+            inst_start.setdefault(child, []).append(starts + lst.before[i])
+    _check_pending(pending, pending_rows)
+    matrices_all = np.concatenate(matrices) if matrices else np.zeros((0, 4, 4))
+    del matrices
+    if len(check_invertible_rows(matrices_all)):
+        raise _GiveUp  # a composition of groups is singular: the model words it
+    gid = mid.astype(np.int32)  # every stored block is used by the primitives it was stored for
 
     # Table order = first use in document order, as the model path numbers them.
     first = np.full(len(mats.materials), n, dtype=np.int64)
@@ -357,17 +433,13 @@ def _flatten(scene: M.Scene, objects: list) -> FlatScene:
     materials = [mats.materials[j] for j in order]
     refs = [mats.refs[j] for j in order]
 
-    matrices = list(w.group_mats)
-    for seq, m in own.items():
-        gid[seq] = len(matrices)
-        matrices.append(m)
-    prefixes = w.prefixes
+    prefixes = [lst.prefix for lst in tree.lists]
 
     def path(i: int) -> str:
         return f"{prefixes[int(list_id[i])]}[{int(index[i])}]"
 
     flat = FlatScene(kind=kind, params=params, flags=flags, matrix_id=gid,
-                     matrices=np.asarray(matrices).reshape(len(matrices), 4, 4), material=material,
+                     matrices=matrices_all, material=material,
                      materials=materials, mesh=mesh, meshes=meshes, _path_fn=path, bulk=True,
                      material_refs=refs)  # fmt: skip
     return flat

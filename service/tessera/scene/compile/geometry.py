@@ -67,73 +67,92 @@ _CORNER_BITS = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 
 
 def is_axis_aligned(m: np.ndarray) -> np.ndarray:
     """(n,) True where the linear part of m (n, 4, 4) is diagonal (a scale per axis)."""
-    a = m[:, :3, :3]
-    return ~((a[:, 0, 1] != 0) | (a[:, 0, 2] != 0) | (a[:, 1, 0] != 0) | (a[:, 1, 2] != 0)
-             | (a[:, 2, 0] != 0) | (a[:, 2, 1] != 0))  # fmt: skip
+    off = m.reshape(len(m), 16)[:, [1, 2, 4, 6, 8, 9]]
+    return ~np.any(off != 0.0, axis=1)
 
 
-def transform_boxes(m: np.ndarray, ids: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """World boxes of object boxes under affine maps ``m[ids]`` (m: the distinct maps): the
-    box of the 8 corners. Under an axis-aligned map each world coordinate depends on one
-    object coordinate, so the corners' extremes are those of x * s + t at lo and hi: the
-    same numbers as the matrix product gives (zero terms add exactly), without 8 corners."""
+def transform_boxes(m: np.ndarray, ids: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                    *, exact: bool = False, aligned: np.ndarray | None = None
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """World boxes of object boxes under affine maps ``m[ids]`` (m: the distinct maps).
+
+    Under an axis-aligned map each world coordinate depends on one object coordinate, so
+    the box is x * s + t at lo and hi: the numbers the 8-corner matrix product gives (zero
+    terms add exactly). Under other maps the box is centre A c + t, half-extent |A| h,
+    element-wise (equal to the corners' box up to rounding; the BVH rounds its float32
+    boxes outward, which covers it), or with ``exact`` the 8 corners through the matrix
+    product, as the per-object compiler computed them."""
     out_lo = np.empty_like(lo)
     out_hi = np.empty_like(hi)
-    ax_u = is_axis_aligned(m)
+    ax_u = is_axis_aligned(m) if aligned is None else aligned
     ax = ax_u[ids]
-    if ax.all():
-        d_u = np.stack([m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]], axis=1)
-        d, t = d_u[ids], m[ids, :3, 3]
-        a, b = lo * d + t, hi * d + t
-        return np.minimum(a, b), np.maximum(a, b)
     if ax.any():
         d_u = np.stack([m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]], axis=1)
-        i_a = ids[ax]
+        i_a = ids[ax] if not ax.all() else ids
         d, t = d_u[i_a], m[i_a, :3, 3]
-        a, b = lo[ax] * d + t, hi[ax] * d + t
+        a, b = (lo[ax], hi[ax]) if not ax.all() else (lo, hi)
+        a, b = a * d + t, b * d + t
+        if ax.all():
+            return np.minimum(a, b), np.maximum(a, b)
         out_lo[ax], out_hi[ax] = np.minimum(a, b), np.maximum(a, b)
-    rest = ~ax
-    lo_r, hi_r = lo[rest], hi[rest]
-    corners = np.where(_CORNER_BITS[None], hi_r[:, None, :], lo_r[:, None, :])  # (n, 8, 3)
-    c4 = np.concatenate([corners, np.ones((len(lo_r), 8, 1))], axis=2)
-    w = np.matmul(c4, np.swapaxes(m[ids[rest]], 1, 2))[..., :3]
-    out_lo[rest], out_hi[rest] = w.min(axis=1), w.max(axis=1)
+    rest = np.flatnonzero(~ax)
+    for part in np.array_split(rest, max(1, len(rest) // 262144)):  # bounded temporaries
+        mi = ids[part]
+        lo_r, hi_r = lo[part], hi[part]
+        if exact:
+            corners = np.where(_CORNER_BITS[None], hi_r[:, None, :], lo_r[:, None, :])
+            c4 = np.concatenate([corners, np.ones((len(lo_r), 8, 1))], axis=2)
+            w = np.matmul(c4, np.swapaxes(m[mi], 1, 2))[..., :3]
+            out_lo[part], out_hi[part] = w.min(axis=1), w.max(axis=1)
+            continue
+        a = m[mi, :3, :3]
+        c = 0.5 * (lo_r + hi_r)
+        h = 0.5 * (hi_r - lo_r)
+        cw = (a[:, :, 0] * c[:, 0:1] + a[:, :, 1] * c[:, 1:2]) + a[:, :, 2] * c[:, 2:3] + m[mi, :3, 3]
+        hw = (np.abs(a[:, :, 0]) * h[:, 0:1] + np.abs(a[:, :, 1]) * h[:, 1:2]) + np.abs(a[:, :, 2]) * h[:, 2:3]
+        out_lo[part], out_hi[part] = cw - hw, cw + hw
     return out_lo, out_hi
 
 
 def to_normalized(to_local: np.ndarray, m: np.ndarray) -> np.ndarray:
-    """to_local @ m for every m (k, 4, 4); axis-aligned ones element-wise (to_local is a
-    uniform scale and a translation: the same numbers as the product)."""
-    out = np.empty_like(m)
-    ax = is_axis_aligned(m)
-    if ax.any():
-        s, t = to_local[0, 0], to_local[:3, 3]
-        ma = m[ax]
-        na = np.zeros_like(ma)
-        for i in range(3):
-            na[:, i, i] = s * ma[:, i, i]
-            na[:, i, 3] = s * ma[:, i, 3] + t[i]
-        na[:, 3, 3] = 1.0
-        out[ax] = na
-    rest = ~ax
-    if rest.any():
-        out[rest] = np.matmul(to_local[None], m[rest])
-    return out
+    """to_local @ m for every m (k, 4, 4): one 4x4 product each (a broadcast matmul, as
+    fast as element-wise code and the same numbers as the per-object product)."""
+    return np.matmul(to_local[None], m)
+
+
+def _reach(matrices, ids, lo, hi, eye, exact: bool, aligned=None) -> np.ndarray:
+    wlo, whi = transform_boxes(matrices, ids, lo, hi, exact=exact, aligned=aligned)
+    return _norm(0.5 * (wlo + whi) - eye) + 0.5 * _norm(whi - wlo)
 
 
 def scene_scale(camera: M.Camera, kind: np.ndarray, matrices: np.ndarray, ids: np.ndarray,
-                lo: np.ndarray, hi: np.ndarray) -> float:
+                lo: np.ndarray, hi: np.ndarray, aligned: np.ndarray | None = None) -> float:
     """S: the median distance from the eye to the far side of each bounded object (the
-    size of what the camera sees); |look_at - eye| when there are none."""
+    size of what the camera sees); |look_at - eye| when there are none.
+
+    The reach of every object comes from the element-wise boxes; the few objects whose
+    reach is within 1e-9 of the median are recomputed from their exact 8-corner boxes, so
+    S is the median of the exact values (the same S whatever the scene's size)."""
     eye = np.asarray(camera.eye, dtype=np.float64)
-    bounded = kind != _PLANE
-    if bounded.any():
-        wlo, whi = transform_boxes(matrices, ids[bounded], lo[bounded], hi[bounded])
-        centre, radius = 0.5 * (wlo + whi), 0.5 * _norm(whi - wlo)
-        s = float(np.median(_norm(centre - eye) + radius))
+    b = np.flatnonzero(kind != _PLANE)
+    if len(b):
+        aligned = is_axis_aligned(matrices) if aligned is None else aligned
+        fast = _reach(matrices, ids[b], lo[b], hi[b], eye, exact=False, aligned=aligned)
+        med = float(np.median(fast))
+        tol = 1e-9 * max(abs(med), 1e-300)
+        near = np.abs(fast - med) <= tol
+        below = int(np.count_nonzero(fast < med - tol))
+        cand = b[near]
+        exact = np.sort(_reach(matrices, ids[cand], lo[cand], hi[cand], eye, exact=True, aligned=aligned))
+        n = len(b)
+        want = [(n - 1) // 2, n // 2]  # the middle order statistics np.median averages
+        if all(below <= k < below + len(exact) for k in want):
+            s = float(np.mean([exact[k - below] for k in want]))
+        else:  # cannot happen with finite data; fall back to all exact values
+            s = float(np.median(_reach(matrices, ids[b], lo[b], hi[b], eye, exact=True)))
         if s > 0 and math.isfinite(s):
             return s
-    return float(math.sqrt(sum((a - b) ** 2 for a, b in zip(camera.look_at, eye, strict=True))))
+    return float(math.sqrt(sum((a - c) ** 2 for a, c in zip(camera.look_at, eye, strict=True))))
 
 
 def _similarity_scale(a: np.ndarray) -> np.ndarray:  # (k, 3, 3) -> (k,)
@@ -278,7 +297,8 @@ def build_geometry(flat: FlatScene, camera: M.Camera, textured: np.ndarray, repe
         ids = ids.copy()
         ids[mi] = len(matrices) + np.arange(len(mi))
         matrices = np.concatenate([matrices, np.matmul(matrices[flat.matrix_id[mi]], shift)])
-    S = scene_scale(camera, flat.kind, matrices, ids, lo_obj, hi_obj)
+    aligned = is_axis_aligned(matrices)  # the normalized maps are aligned where these are
+    S = scene_scale(camera, flat.kind, matrices, ids, lo_obj, hi_obj, aligned)
     eye = np.asarray(camera.eye, dtype=np.float64)
     to_local = np.diag([1.0 / S, 1.0 / S, 1.0 / S, 1.0]) @ np.block(
         [[np.eye(3), -eye[:, None]], [np.zeros((1, 3)), np.ones((1, 1))]]
@@ -299,10 +319,9 @@ def build_geometry(flat: FlatScene, camera: M.Camera, textured: np.ndarray, repe
     # its similarity scale; per object only gathers.
     N_u = to_normalized(to_local, matrices)  # object -> normalized world
     a_u = N_u[:, :3, :3]
-    diag_u = is_axis_aligned(N_u) & np.all(np.diagonal(a_u, axis1=1, axis2=2) > 0, axis=1)
+    diag_u = aligned & np.all(np.diagonal(a_u, axis1=1, axis2=2) > 0, axis=1)
     sim_u = _similarity_scale(a_u)
     idb = ids[bounded]
-    blo, bhi = transform_boxes(N_u, idb, lo_obj[bounded], hi_obj[bounded])
     kb = kind[bounded]
     p = flat.params[bounded]
     is_diag = diag_u[idb]
@@ -314,10 +333,18 @@ def build_geometry(flat: FlatScene, camera: M.Camera, textured: np.ndarray, repe
     bake_b = (kb == _BOX) & is_diag
     keep = ~(bake_s | bake_b)
     ob = obj[:nb]
+    # Normalized boxes for the BVH: a baked sphere's own (tight under any rotation), the
+    # transformed object box for the rest.
+    blo = np.empty((nb, 3))
+    bhi = np.empty((nb, 3))
+    rest = ~bake_s
+    if rest.any():
+        blo[rest], bhi[rest] = transform_boxes(N_u, idb[rest], lo_obj[bounded][rest],
+                                               hi_obj[bounded][rest], aligned=aligned)
     if bake_s.any():
         i_s = idb[bake_s]
         c = p[bake_s, :3]
-        ax = is_axis_aligned(N_u)[i_s]
+        ax = aligned[i_s]
         centre = np.empty_like(c)
         if ax.any():  # x * s + t per axis: the product's numbers
             d_u = np.stack([N_u[:, 0, 0], N_u[:, 1, 1], N_u[:, 2, 2]], axis=1)
@@ -325,7 +352,9 @@ def build_geometry(flat: FlatScene, camera: M.Camera, textured: np.ndarray, repe
         if (~ax).any():
             c4 = np.concatenate([c[~ax], np.ones((int((~ax).sum()), 1))], axis=1)
             centre[~ax] = np.matmul(N_u[i_s[~ax]], c4[..., None])[..., 0][:, :3]
-        ob["p0"][bake_s] = np.concatenate([centre, (p[bake_s, 3] * sim[bake_s])[:, None]], axis=1)
+        radius = p[bake_s, 3] * sim[bake_s]
+        ob["p0"][bake_s] = np.concatenate([centre, radius[:, None]], axis=1)
+        blo[bake_s], bhi[bake_s] = centre - radius[:, None], centre + radius[:, None]
     if bake_b.any():
         ob["p0"][bake_b, :3] = blo[bake_b]
         ob["p1"][bake_b, :3] = bhi[bake_b]
