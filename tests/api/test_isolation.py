@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import base64
 import threading
+import time
 from collections.abc import Iterator
 
 import pytest
@@ -73,3 +74,35 @@ def test_job_past_the_time_limit_fails_with_its_cause(isolated: Server) -> None:
         failed = wait_job(c, slow["id"], ("failed",), timeout=120)
         assert "time limit" in failed["error"] and "jobs.time_limit_s" in failed["error"]
         assert wait_job(c, after["id"])["status"] == "done"
+
+
+def test_a_job_running_at_a_crash_runs_alone_after_the_others(tmp_path) -> None:
+    # A job found running after an unclean stop may be what killed the server (a
+    # render in the API process): it is re-queued (a kill -9 loses nothing) but runs
+    # only when nothing else runs, after every other queued job; so if it kills the
+    # server again, no other job dies with it.
+    data = tmp_path / "data"
+    first = start_server(data)
+    try:
+        with first.client() as c:
+            suspect = submit(c, {"scene": long_scene(11)})
+            others = [submit(c, {"scene": spec_scene(16, 8 + k)}) for k in range(3)]
+            wait_job(c, suspect["id"], ("running",), min_tiles=1)
+    finally:
+        first.kill()
+    second = start_server(data, env={"TESSERA_JOBS__MAX_RUNNING": "2"})
+    try:
+        with second.client() as c:
+            done = [wait_job(c, j["id"]) for j in others]
+            job = wait_job(c, suspect["id"], ("running",), min_tiles=1, timeout=120)
+            assert job["attempts"] == 2
+            assert job["started_at"] >= max(d["finished_at"] for d in done)
+            # alone: a new job waits while the suspect renders (2 may run at once)
+            late = submit(c, {"scene": spec_scene(8, 8)})
+            time.sleep(1.0)
+            assert c.get(f"/v1/jobs/{late['id']}").json()["status"] == "queued"
+            c.delete(f"/v1/jobs/{suspect['id']}")
+            wait_job(c, late["id"])
+    finally:
+        second.stop()
+    assert "runs alone" in second.log()

@@ -130,6 +130,8 @@ class JobRunner:
         self._threads: list[threading.Thread] = []
         self._running: dict[str, RunningJob] = {}
         self._running_lock = threading.Lock()
+        self._active = 0  # jobs claimed and not finished (under _wake)
+        self._exclusive = False  # a job suspected of a crash runs: nothing else starts
 
     # ------------------------------------------------------------ control
 
@@ -201,8 +203,13 @@ class JobRunner:
             with self._wake:
                 if self._stopping:
                     return
+                if self._exclusive:
+                    self._wake.wait(1.0)
+                    continue
                 try:
-                    job = self.store.claim_next()
+                    # a job that was running when the server died runs alone, so that
+                    # if it kills the process again it takes no other job with it
+                    job = self.store.claim_next(allow_suspect=self._active == 0)
                 except Exception as e:  # noqa: BLE001 - a full disk: wait, do not die
                     log.warning("cannot claim a job: %s", e)
                     self._wake.wait(self.storage_retry_s)
@@ -210,6 +217,14 @@ class JobRunner:
                 if job is None:
                     self._wake.wait(1.0)
                     continue
+                self._active += 1
+                if job.crashes:
+                    self._exclusive = True
+                    log.warning(
+                        "job %s was running at %d unclean stop(s): it runs alone",
+                        job.id,
+                        job.crashes,
+                    )
             try:
                 self._run(engine, job)
             except Exception as e:  # never let a worker die; the job is marked failed
@@ -223,6 +238,12 @@ class JobRunner:
                     self._publish_final(job.id)
                 except Exception:  # noqa: BLE001 - the store is failing: recover() at start
                     log.exception("job %s: could not record the failure", job.id)
+            finally:
+                with self._wake:
+                    self._active -= 1
+                    if job.crashes:
+                        self._exclusive = False
+                    self._wake.notify_all()
 
     def _publish_final(self, job_id: str) -> None:
         rec = self.store.get(job_id)

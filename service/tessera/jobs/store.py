@@ -152,6 +152,7 @@ class JobRecord:
     owner: str | None
     client_token: str | None
     result_sha256: str | None = None
+    crashes: int = 0  # unclean stops of the server while this job ran
 
     @property
     def final(self) -> bool:
@@ -187,14 +188,14 @@ class JobRecord:
 _COLUMNS = (
     "seq, id, batch, idx, name, status, priority, format, scene, scene_hash, width, height, "
     "created_at, started_at, finished_at, tiles_done, tiles_total, attempts, error, stats, "
-    "result_path, cache_hit, owner, client_token, result_sha256"
+    "result_path, cache_hit, owner, client_token, result_sha256, crashes"
 )
 
 
 def _record(row: tuple) -> JobRecord:
     (seq, id_, batch, idx, name, status, priority, fmt, scene, scene_hash, width, height,
      created, started, finished, done, total, attempts, error, stats, result, hit, owner,
-     token, result_sha) = row  # fmt: skip
+     token, result_sha, crashes) = row  # fmt: skip
     return JobRecord(
         seq=seq,
         id=id_,
@@ -221,6 +222,7 @@ def _record(row: tuple) -> JobRecord:
         owner=owner,
         client_token=token,
         result_sha256=result_sha,
+        crashes=crashes or 0,
     )
 
 
@@ -243,6 +245,8 @@ class JobStore:
         cols = {row[1] for row in self._db.execute("PRAGMA table_info(jobs)")}
         if "result_sha256" not in cols:  # stores from before result checksums
             self._db.execute("ALTER TABLE jobs ADD COLUMN result_sha256 TEXT")
+        if "crashes" not in cols:  # unclean stops while the job ran (see recover)
+            self._db.execute("ALTER TABLE jobs ADD COLUMN crashes INTEGER NOT NULL DEFAULT 0")
 
     def close(self) -> None:
         """Close the connection (checkpointing the WAL)."""
@@ -337,17 +341,20 @@ class JobStore:
                 raise
         return [r for r in (self.get(i) for i in ids) if r is not None], True
 
-    def claim_next(self) -> JobRecord | None:
-        """Mark the next queued job (highest priority, then oldest) running and return it."""
+    def claim_next(self, *, allow_suspect: bool = True) -> JobRecord | None:
+        """Mark the next queued job running and return it: jobs that were running when
+        the server stopped uncleanly (``crashes`` > 0: perhaps their cause) after every
+        other queued job, then highest priority, then oldest. ``allow_suspect`` False
+        skips those (the runner starts one only when nothing else runs)."""
         now = time.time()
         with self._lock:
             row = self._db.execute(
                 "UPDATE jobs SET status = 'running', started_at = ?, attempts = attempts + 1, "
                 "tiles_done = 0, error = NULL "
-                "WHERE seq = (SELECT seq FROM jobs WHERE status = 'queued' "
-                "             ORDER BY priority DESC, seq LIMIT 1) "
+                "WHERE seq = (SELECT seq FROM jobs WHERE status = 'queued' AND (? OR crashes = 0) "
+                "             ORDER BY crashes > 0, priority DESC, seq LIMIT 1) "
                 f"RETURNING {_COLUMNS}",
-                (now,),
+                (now, 1 if allow_suspect else 0),
             ).fetchone()
         return _record(row) if row else None
 
@@ -473,9 +480,10 @@ class JobStore:
                     )
                     failed.append(jid)
                 else:
+                    # it may have caused the crash: it runs again alone, after the others
                     self._db.execute(
-                        "UPDATE jobs SET status = 'queued', started_at = NULL, tiles_done = 0 "
-                        "WHERE id = ?",
+                        "UPDATE jobs SET status = 'queued', started_at = NULL, tiles_done = 0, "
+                        "crashes = crashes + 1 WHERE id = ?",
                         (jid,),
                     )
                     requeued.append(jid)
