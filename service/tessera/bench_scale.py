@@ -11,6 +11,11 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import re
+import shutil
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -127,3 +132,146 @@ def write_scene(path: str | Path, data: dict) -> Path:
     p = Path(path)
     p.write_text(json.dumps(data), encoding="utf-8")
     return p
+
+
+# --------------------------------------------------------------------------- running
+
+
+_RENDER_RE = re.compile(r"render\s+([0-9.]+) s")
+_RAYS_RE = re.compile(r"rays\s+([0-9.]+) M\s+\(([0-9.]+) Mrays/s")
+
+
+def _timed_child(cmd: list[str], cwd: str | Path | None = None) -> dict[str, Any]:
+    """Run ``cmd`` under a fresh Python helper that reports the child's wall time and peak
+    RSS (ru_maxrss of its only child), so one measurement never sees another's peak."""
+    probe = (
+        "import resource, subprocess, sys, time, json\n"
+        "t = time.perf_counter()\n"
+        "p = subprocess.run(sys.argv[1:], capture_output=True)\n"
+        "w = time.perf_counter() - t\n"
+        "r = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024\n"
+        "sys.stdout.write(json.dumps({'wall': w, 'rss_mb': r, 'rc': p.returncode,"
+        " 'out': p.stdout.decode(errors='replace'), 'err': p.stderr.decode(errors='replace')}))\n"
+    )
+    res = subprocess.run([sys.executable, "-c", probe, *cmd], cwd=cwd, capture_output=True, check=True)
+    return json.loads(res.stdout)
+
+
+def _tessera(scene: Path, out_png: Path, extra: list[str]) -> dict[str, Any]:
+    cmd = [sys.executable, "-m", "tessera", "render", str(scene), "-o", str(out_png), *extra]
+    r = _timed_child(cmd)
+    if r["rc"] != 0:
+        raise RuntimeError(f"tessera render {scene.name} failed: {r['err'][-600:]}")
+    m, k = _RENDER_RE.search(r["out"]), _RAYS_RE.search(r["out"])
+    return {"wall_s": r["wall"], "rss_mb": r["rss_mb"], "render_s": float(m.group(1)) if m else None,
+            "mrays": float(k.group(1)) if k else None, "mrays_per_s": float(k.group(2)) if k else None}  # fmt: skip
+
+
+def _povray(scene: Path, workdir: Path, w: int, h: int, extra: list[str]) -> dict[str, Any] | None:
+    from .bench import parse_trace_time
+    from .export_pov import povray_command
+
+    exe = shutil.which("povray")
+    if exe is None:
+        return None
+    pov = workdir / (scene.stem + ".pov")
+    r = _timed_child([sys.executable, "-m", "tessera", "export", "--pov", str(scene), "-o", str(pov), *extra])
+    if r["rc"] != 0:
+        return {"error": r["err"][-300:]}
+    r = _timed_child(povray_command(pov, workdir / (scene.stem + "_pov.png"), w, h, executable=exe), cwd=workdir)
+    if r["rc"] != 0:
+        return {"error": r["err"][-300:]}
+    return {"wall_s": r["wall"], "rss_mb": r["rss_mb"], "trace_s": parse_trace_time(r["err"])}
+
+
+def run_scale(out: str | Path, *, sizes: tuple[int, ...] = (7, 400, 10_000, 100_000, 1_000_000),
+              recursive_depth: int = 10, mesh_triangles: int = 1_000_000, povray: bool = True,
+              log=print) -> dict[str, Any]:
+    """Render each scale scene twice in a new process (the first run fills the kernel
+    cache: the second, reported, renders with the specialised kernel loaded from disk),
+    then POV-Ray on its export; plus the host pipeline in process (parse, compile, BVH)."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    cases: list[tuple[str, Path, list[str], int]] = []
+    for n in sizes:
+        if n == 7:
+            from .examples import example_path
+
+            p = write_scene(out / "bench_scene.json", json.loads(example_path("bench").read_text()))
+            data = json.loads(p.read_text())
+            data["image"].update(width=1280, height=720)
+            write_scene(p, data)
+        else:
+            p = write_scene(out / f"spheres_{n}.json", sphere_grid(n))
+        cases.append((f"sphere grid {n:,}" if n != 7 else "bench_scene (7)", p, [], n))
+    if mesh_triangles:
+        tri = torus_ply(out / "torus.ply", mesh_triangles)
+        cases.append((f"torus mesh {tri:,} triangles", write_scene(out / "torus.json", torus_scene("torus.ply")), [], tri))
+    if recursive_depth:
+        p = write_scene(out / f"recursive_sphere_{recursive_depth}.json", recursive_spheres(recursive_depth))
+        cases.append((f"CS1230 recursive_sphere_{recursive_depth}", p, ["--stage", "intersect"],
+                      1 + 6 * (5 ** (recursive_depth - 1) - 1) // 4))
+    for label, path, extra, n in cases:
+        log(f"scale: {label}")
+        _tessera(path, out / (path.stem + ".png"), extra)  # fills the kernel cache
+        t = _tessera(path, out / (path.stem + ".png"), extra)
+        host = _host_pipeline(path, extra)
+        pov = None
+        if povray and not extra:
+            w, h = (1280, 720)
+            pov = _povray(path, out, w, h, [])
+        rows.append({"scene": label, "primitives": n, "tessera": t, "host": host, "povray": pov})
+        log(f"  tessera {t['wall_s']:.2f} s ({t['rss_mb']:.0f} MB), kernel {t['render_s']} s, "
+            f"{t['mrays_per_s']} Mrays/s; povray {pov and pov.get('wall_s')}")
+    report = {"rows": rows, "machine": _machine()}
+    (out / "scale.json").write_text(json.dumps(report, indent=2))
+    (out / "scale.md").write_text(markdown(report))
+    return report
+
+
+def _host_pipeline(path: Path, extra: list[str]) -> dict[str, Any]:
+    """Parse, compile and BVH build times in a fresh process (no kernel)."""
+    probe = (
+        "import json, sys, time\n"
+        "from pathlib import Path\n"
+        "from tessera.cs1230 import load_any_scene\n"
+        "from tessera.engine import compile_with_assets\n"
+        "from tessera.scene import bvh\n"
+        "p = Path(sys.argv[1]); stage = sys.argv[2] if len(sys.argv) > 2 else None\n"
+        "t = time.perf_counter(); s = load_any_scene(p.read_bytes(), base_dir=p.parent, stage=stage)\n"
+        "t1 = time.perf_counter()\n"
+        "cs = compile_with_assets(s, scene_dir=str(p.parent)); t2 = time.perf_counter()\n"
+        "n = int(cs.params['n_nodes'][0])\n"
+        "sah = bvh.sah_cost(cs.nodes[:n]) if n else 0.0\n"
+        "print(json.dumps({'parse_s': t1 - t, 'compile_s': t2 - t1, 'sah': sah, 'nodes': n,"
+        " 'device_mb': cs.nbytes() / 2**20}))\n"
+    )
+    stage = ["intersect"] if extra else []
+    res = subprocess.run([sys.executable, "-c", probe, str(path), *stage], capture_output=True, text=True)
+    if res.returncode != 0:
+        return {"error": res.stderr[-300:]}
+    return json.loads(res.stdout)
+
+
+def _machine() -> dict[str, Any]:
+    return {"cpus": os.cpu_count(), "load_1min": os.getloadavg()[0]}
+
+
+def markdown(report: dict[str, Any]) -> str:
+    head = ("| scene | primitives | tessera whole process | peak RSS | kernel render | Mrays/s "
+            "| parse | compile (incl. BVH) | SAH cost | POV-Ray whole process (trace) | tessera / POV-Ray |\n"
+            "|---|---|---|---|---|---|---|---|---|---|---|\n")  # fmt: skip
+    lines = []
+    for r in report["rows"]:
+        t, h, p = r["tessera"], r["host"], r["povray"] or {}
+        pw = p.get("wall_s")
+        ratio = f"{t['wall_s'] / pw:.2f}x" if pw else "-"
+        pov = f"{pw:.2f} s ({p.get('trace_s')} s)" if pw else "-"
+        lines.append(
+            f"| {r['scene']} | {r['primitives']:,} | {t['wall_s']:.2f} s | {t['rss_mb']:.0f} MB | "
+            f"{t['render_s']} s | {t['mrays_per_s']} | {h.get('parse_s', 0):.2f} s | "
+            f"{h.get('compile_s', 0):.2f} s | {h.get('sah', 0):.1f} | {pov} | {ratio} |"
+        )
+    m = report["machine"]
+    return head + "\n".join(lines) + f"\n\n{m['cpus']} CPUs, load {m['load_1min']:.2f} at the end of the run.\n"

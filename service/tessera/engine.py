@@ -43,6 +43,25 @@ def refine_mask(base: np.ndarray, threshold: float) -> np.ndarray:
     return m
 
 
+def compile_with_assets(scene: Scene, *, scene_dir: str | None = None, options=None,
+                        texture_dir: str | None = None) -> CompiledScene:
+    """Load the textures and meshes the scene uses (files from ``scene_dir``, else the
+    server's ``texture_dir``) and compile it."""
+    opts = options if isinstance(options, RenderOptions) else RenderOptions(**(options or {}))
+    textures = None
+    if any(True for _ in scene.textures):
+        from .scene.textures import load_textures
+
+        textures = load_textures(scene, scene_dir=scene_dir, texture_dir=texture_dir)
+    meshes = None
+    flat = flatten(scene)
+    if flat.meshes:
+        from .scene.meshes import load_meshes
+
+        meshes = load_meshes(flat, scene_dir=scene_dir, asset_dir=texture_dir)
+    return compile_scene(scene, options=opts, textures=textures, meshes=meshes)
+
+
 class Engine:
     """Local OpenCL devices behind a tile scheduler.
 
@@ -78,20 +97,8 @@ class Engine:
 
     def compile(self, scene: Scene, *, scene_dir: str | None = None, options=None,
                 texture_dir: str | None = None) -> CompiledScene:
-        """The host side of a render: scene -> flat arrays (textures loaded)."""
-        opts = options if isinstance(options, RenderOptions) else RenderOptions(**(options or {}))
-        textures = None
-        if any(True for _ in scene.textures):
-            from .scene.textures import load_textures
-
-            textures = load_textures(scene, scene_dir=scene_dir, texture_dir=texture_dir)
-        meshes = None
-        flat = flatten(scene)
-        if flat.meshes:
-            from .scene.meshes import load_meshes
-
-            meshes = load_meshes(flat, scene_dir=scene_dir, asset_dir=texture_dir)
-        return compile_scene(scene, options=opts, textures=textures, meshes=meshes)
+        """The host side of a render: scene -> flat arrays (textures and meshes loaded)."""
+        return compile_with_assets(scene, scene_dir=scene_dir, options=options, texture_dir=texture_dir)
 
     def render(self, scene: Scene, *, tile_size: int | None = None, on_tile=None,
                cancel: threading.Event | None = None, scene_dir: str | None = None,

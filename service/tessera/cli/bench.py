@@ -52,12 +52,39 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--no-process", action="store_true", help="skip the whole-process comparison")
     p.add_argument("--no-plots", action="store_true", help="tables only")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    p.add_argument("--scale", action="store_true",
+                   help="cost against scene size instead: sphere grids (--scale-sizes), a mesh, "
+                        "the course's recursive spheres; whole process and peak RSS beside POV-Ray")
+    p.add_argument("--scale-sizes", default="7,400,10000,100000,1000000", metavar="N,N,...",
+                   help="sphere counts of the grids (7 = the bench scene)")
+    p.add_argument("--scale-mesh", type=int, default=1_000_000, metavar="T",
+                   help="triangles of the generated torus (0: none)")
+    p.add_argument("--scale-recursive", type=int, default=10, metavar="D",
+                   help="depth of the CS1230 recursive-sphere scene (0: none; 10 = 2.9 M spheres)")
     p.set_defaults(func=run)
+
+
+def run_scale(args: argparse.Namespace) -> int:
+    from ..bench_scale import markdown, run_scale
+
+    try:
+        sizes = tuple(int(v) for v in args.scale_sizes.split(",") if v.strip())
+    except ValueError:
+        print(f"tessera bench: --scale-sizes must be integers, got {args.scale_sizes!r}", file=sys.stderr)
+        return EXIT_USAGE
+    log = (lambda line: None) if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
+    report = run_scale(args.out, sizes=sizes, recursive_depth=args.scale_recursive,
+                       mesh_triangles=args.scale_mesh, povray=not args.no_povray, log=log)
+    print(markdown(report))
+    return EXIT_OK
 
 
 def run(args: argparse.Namespace) -> int:
     """Run the bench and print the Markdown report; exit 2 on bad arguments."""
     import math
+
+    if args.scale:
+        return run_scale(args)
 
     from ..bench import SCENES, BenchConfig, markdown_report, run_bench
 

@@ -51,13 +51,15 @@ def run(args: argparse.Namespace) -> int:
             return EXIT_USAGE
     try:
         if args.example is not None:
-            from ..examples import load_example
+            from ..examples import example_path, load_example
 
             scene = load_example(args.example)
             source = f"example {args.example}"
+            scene_dir = str(example_path(args.example).parent)
         else:
             scene = load_scene(args.scene)
             source = str(args.scene)
+            scene_dir = str(Path(args.scene).resolve().parent)  # mesh files are relative to it
     except KeyError as e:
         print(f"tessera export: {e.args[0]}", file=sys.stderr)
         return EXIT_USAGE
@@ -69,7 +71,14 @@ def run(args: argparse.Namespace) -> int:
     except OSError as e:
         print(f"tessera export: cannot read {args.scene}: {e}", file=sys.stderr)
         return EXIT_FAILURE
-    exp = export_pov(scene, width=args.width, height=args.height, source=source)
+    try:
+        exp = export_pov(scene, width=args.width, height=args.height, source=source,
+                         scene_dir=scene_dir)
+    except SceneError as e:  # a mesh file that cannot be read
+        print(f"tessera export: invalid scene {args.scene or args.example}:", file=sys.stderr)
+        for err in e.errors:
+            print(str(err), file=sys.stderr)
+        return EXIT_USAGE
     if args.output in (None, "-"):
         sys.stdout.write(exp.text)
     else:
