@@ -108,3 +108,36 @@ def test_healthz_p99_while_unused_materials_are_refused(server: Server) -> None:
     assert b" 422 " in out["response"].split(b"\r\n", 1)[0]
     if len(lat) >= 10:  # a fast refusal may leave too few samples to judge
         assert _p99(lat) <= P99_BOUND_S, f"/healthz p99 {_p99(lat) * 1e3:.1f} ms"
+
+
+def test_healthz_p99_while_a_large_valid_scene_renders(server: Server) -> None:
+    # 10000 spheres (0.9 MB): validated in a worker process, the model rebuilt here
+    # from its canonical JSON, compiled and rendered; /healthz keeps answering
+    scene = spec_scene(64, 48)
+    scene["objects"] = [
+        {
+            "type": "sphere",
+            "transform": [
+                {"translate": [i % 100 * 0.1 - 5, i // 100 * 0.1 - 5, -8]},
+                {"scale": 0.04},
+            ],
+        }
+        for i in range(10_000)
+    ]
+    body = json.dumps(scene).encode()
+    assert len(body) > 64 * 1024  # past limits.offload_bytes: the worker path
+    out: dict = {}
+    sender = threading.Thread(target=_send_raw, args=(server, body, out))
+    with Bounded(server) as mem:
+        sender.start()
+        lat = _poll_while(server, sender)
+        sender.join(120)
+    assert mem.raised <= RSS_BOUND
+    head = out["response"].split(b"\r\n", 1)[0]
+    assert b" 200 " in head, out["response"][:500]
+    if len(lat) >= 10:
+        p99 = _p99(lat)
+        print(
+            f"\n/healthz during a 10000-object render: {len(lat)} answers, p99 {p99 * 1e3:.1f} ms"
+        )
+        assert p99 <= P99_BOUND_S, f"/healthz p99 {p99 * 1e3:.1f} ms"

@@ -32,6 +32,13 @@ def prepare_render(body: bytes, limits: Limits, texture_dir: Path | None) -> Acc
     return accept_scene(data, limits, texture_dir)
 
 
+def prepare_render_remote(body: bytes, limits: Limits, texture_dir: Path | None) -> AcceptedScene:
+    """:func:`prepare_render` in a worker process: the model stays there (it need not
+    pickle: it may cache closures), its canonical JSON comes back."""
+    data = guard.load_json(body, limits.max_json_depth)
+    return accept_scene(data, limits, texture_dir, keep_model=False)
+
+
 @dataclass(frozen=True)
 class PreparedJobs:
     """``POST /v1/jobs``: the envelope's options and the accepted scenes (no models)."""
@@ -97,3 +104,7 @@ def prepare_jobs(body: bytes, limits: Limits, texture_dir: Path | None) -> Prepa
         ).encode()
     ).hexdigest()
     return PreparedJobs(req.priority, req.name, req.client_token, fmt, scenes, request_hash)
+
+
+REMOTE = {prepare_render: prepare_render_remote}
+"""What runs in a worker process in place of a function (its result must pickle)."""

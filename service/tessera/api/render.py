@@ -8,6 +8,7 @@ from fastapi import APIRouter, BackgroundTasks, Depends, Query, Request, Respons
 from starlette.concurrency import run_in_threadpool
 
 from ..imageio import FORMATS, MEDIA_TYPES
+from ..scene import parse_scene
 from .deps import Owner, Results, State, owner
 from .prepare import prepare_render
 from .scenes import negotiate_format
@@ -94,7 +95,10 @@ async def render(
                 headers=stats_headers(hit.stats, "hit", accepted.digest),
             )
         state.metrics.result_cache.labels("miss").inc()
-    image, stats = await state.render_sync(accepted.scene, fmt)
+    scene = accepted.scene
+    if scene is None:  # validated in a worker: the model is rebuilt from canonical JSON
+        scene = await run_in_threadpool(parse_scene, accepted.canonical)
+    image, stats = await state.render_sync(scene, fmt)
     if write_cache:
         background.add_task(results.write_cache, accepted.digest, fmt, image, stats, who)
     return Response(

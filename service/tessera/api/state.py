@@ -30,6 +30,7 @@ from ..scene.textures import decode_jobs, set_decoder
 from ..settings import Settings
 from .errors import InternalError, Unavailable, scrub_roots
 from .metrics import Metrics
+from .prepare import REMOTE
 from .scenes import texture_budget
 from .workers import Workers
 
@@ -212,7 +213,7 @@ class AppState:
         worker process for bodies of ``limits.offload_bytes`` and more, else a thread."""
         lim, tdir = self.settings.limits, self.settings.texture_dir
         if len(body) >= lim.offload_bytes:
-            return await run_in_threadpool(self.workers.call, fn, body, lim, tdir)
+            return await run_in_threadpool(self.workers.call, REMOTE.get(fn, fn), body, lim, tdir)
         return await run_in_threadpool(fn, body, lim, tdir)
 
     def partial_black(self, width: int, height: int, fmt: str, encoding: str) -> bytes:
