@@ -20,6 +20,7 @@ import numpy as np
 from .errors import RenderCanceled, RenderTimeout
 from .render import RenderResult, RenderStats
 from .scene.compile import CompiledScene, KernelFeatures, RenderOptions, compile_scene
+from .scene.compile.budget import DEFAULT_MAX_SCENE_BYTES, check_budget, estimate_bytes
 from .scene.flat import flatten
 from .scene.model import Scene
 from .schedule.scheduler import Frame, FrameHandle, LocalScheduler, Scheduler
@@ -44,21 +45,28 @@ def refine_mask(base: np.ndarray, threshold: float) -> np.ndarray:
 
 
 def compile_with_assets(scene: Scene, *, scene_dir: str | None = None, options=None,
-                        texture_dir: str | None = None) -> CompiledScene:
+                        texture_dir: str | None = None,
+                        max_scene_bytes: int | None = DEFAULT_MAX_SCENE_BYTES) -> CompiledScene:
     """Load the textures and meshes the scene uses (files from ``scene_dir``, else the
-    server's ``texture_dir``) and compile it."""
+    server's ``texture_dir``) and compile it; :class:`SceneTooLarge` (naming the estimate)
+    when the compiled scene would exceed ``max_scene_bytes``."""
     opts = options if isinstance(options, RenderOptions) else RenderOptions(**(options or {}))
+    flat = flatten(scene)
+    # Bound the work before spending it: objects first, then meshes once loaded.
+    check_budget(estimate_bytes(len(flat)), max_scene_bytes)
     textures = None
     if any(True for _ in scene.textures):
         from .scene.textures import load_textures
 
         textures = load_textures(scene, scene_dir=scene_dir, texture_dir=texture_dir)
     meshes = None
-    flat = flatten(scene)
     if flat.meshes:
         from .scene.meshes import load_meshes
 
         meshes = load_meshes(flat, scene_dir=scene_dir, asset_dir=texture_dir)
+        tris = sum(len(m.faces) for m in meshes)
+        attrs = sum(len(m.faces) for m in meshes if m.normals is not None or m.uvs is not None)
+        check_budget(estimate_bytes(len(flat), tris, attrs), max_scene_bytes)
     return compile_scene(scene, options=opts, textures=textures, meshes=meshes)
 
 
@@ -72,7 +80,7 @@ class Engine:
 
     def __init__(self, devices: str | None = None, *, tile_size: int = DEFAULT_TILE, runners=None,
                  gpu_tile_min: int = GPU_TILE_MIN, scheduler: Scheduler | None = None,
-                 stand_in: bool = True) -> None:
+                 stand_in: bool = True, max_scene_bytes: int | None = DEFAULT_MAX_SCENE_BYTES) -> None:
         from .device.runner import DeviceRunner, select_devices
 
         if runners is None and scheduler is None:
@@ -83,6 +91,7 @@ class Engine:
         # False: always wait for the specialised build (benchmarks: no background compile
         # competes with the timed renders).
         self.stand_in = stand_in
+        self.max_scene_bytes = max_scene_bytes  # compiled-size budget (None: no limit)
         self.policy = TilePolicy(base=tile_size, gpu_min=gpu_tile_min)
         self.scheduler: Scheduler = scheduler or LocalScheduler(self.runners, policy=self.policy)
 
@@ -98,7 +107,8 @@ class Engine:
     def compile(self, scene: Scene, *, scene_dir: str | None = None, options=None,
                 texture_dir: str | None = None) -> CompiledScene:
         """The host side of a render: scene -> flat arrays (textures and meshes loaded)."""
-        return compile_with_assets(scene, scene_dir=scene_dir, options=options, texture_dir=texture_dir)
+        return compile_with_assets(scene, scene_dir=scene_dir, options=options, texture_dir=texture_dir,
+                                   max_scene_bytes=self.max_scene_bytes)
 
     def render(self, scene: Scene, *, tile_size: int | None = None, on_tile=None,
                cancel: threading.Event | None = None, scene_dir: str | None = None,

@@ -433,13 +433,9 @@ def _flatten(scene: M.Scene, objects: list) -> FlatScene:
     materials = [mats.materials[j] for j in order]
     refs = [mats.refs[j] for j in order]
 
-    prefixes = [lst.prefix for lst in tree.lists]
-
-    def path(i: int) -> str:
-        return f"{prefixes[int(list_id[i])]}[{int(index[i])}]"
-
     flat = FlatScene(kind=kind, params=params, flags=flags, matrix_id=gid,
                      matrices=matrices_all, material=material,
-                     materials=materials, mesh=mesh, meshes=meshes, _path_fn=path, bulk=True,
+                     materials=materials, mesh=mesh, meshes=meshes, bulk=True,
+                     path_prefixes=[lst.prefix for lst in tree.lists], path_list=list_id, path_index=index,
                      material_refs=refs)  # fmt: skip
     return flat

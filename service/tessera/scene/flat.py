@@ -21,6 +21,8 @@ mesh      (none: ``mesh[i]`` indexes ``meshes``)
 
 from __future__ import annotations
 
+import hashlib
+import json
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 
@@ -48,8 +50,10 @@ class FlatScene:
     materials: list[M.Material]  # resolved, one per distinct reference
     mesh: np.ndarray  # int32 (n,): index into meshes, -1 for analytic shapes
     meshes: list[M.Mesh] = field(default_factory=list)  # one per distinct mesh source
-    paths: list[str] | None = None  # JSON path per primitive (None: computed on demand)
-    _path_fn: object = None
+    paths: list[str] | None = None  # JSON path per primitive (None: from the three below)
+    path_prefixes: list[str] | None = None  # bulk: the JSON path of each distinct object list
+    path_list: np.ndarray | None = None  # bulk: per primitive, its list
+    path_index: np.ndarray | None = None  # bulk: per primitive, its index in that list
     bulk: bool = False  # from the bulk fast path: the scene's ``objects`` list is empty
     material_refs: list | None = None  # bulk: per material, its name, None or the inline model
 
@@ -69,8 +73,8 @@ class FlatScene:
         """The JSON path of primitive ``i`` (for error messages)."""
         if self.paths is not None:
             return self.paths[i]
-        if callable(self._path_fn):
-            return self._path_fn(i)
+        if self.path_prefixes is not None:
+            return f"{self.path_prefixes[int(self.path_list[i])]}[{int(self.path_index[i])}]"
         return f"objects[{i}]"
 
     def count(self, kind: str) -> int:
@@ -156,8 +160,12 @@ def _row(o) -> tuple[int, list[float], int]:
 
 
 def mesh_key(o: M.Mesh) -> tuple:
-    """Meshes are shared by source: the same ``file`` is loaded once and instanced."""
-    return ("file", o.file) if o.file is not None else ("inline", id(o))
+    """Meshes are shared by source: the same ``file`` is loaded once and instanced, and so
+    is the same inline data (by content)."""
+    if o.file is not None:
+        return ("file", o.file)
+    data = json.dumps([o.vertices, o.faces, o.normals, o.uvs], separators=(",", ":"))
+    return ("inline", hashlib.sha256(data.encode()).hexdigest())
 
 
 def flatten_models(scene: M.Scene) -> FlatScene:
