@@ -106,3 +106,43 @@ def test_a_job_running_at_a_crash_runs_alone_after_the_others(tmp_path) -> None:
     finally:
         second.stop()
     assert "runs alone" in second.log()
+
+
+def _descendants(pid: int) -> set[int]:
+    from pathlib import Path
+
+    parent: dict[int, int] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+            parent[int(stat.parent.name)] = int(fields[1])
+        except (OSError, ValueError, IndexError):
+            continue
+    out: set[int] = set()
+    frontier = {pid}
+    while frontier:
+        kids = {p for p, pp in parent.items() if pp in frontier} - out
+        out |= kids
+        frontier = kids
+    return out
+
+
+def _alive(pid: int) -> bool:
+    from pathlib import Path
+
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return False
+    return state != "Z"
+
+
+def test_worker_processes_go_with_a_killed_server(tmp_path) -> None:
+    srv = start_server(tmp_path / "data")
+    kids = _descendants(srv.proc.pid)
+    assert len(kids) >= 3, kids  # the forkserver and limits.workers (2) workers at least
+    srv.kill()
+    deadline = time.monotonic() + 10
+    while any(_alive(p) for p in kids) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not [p for p in kids if _alive(p)], "worker processes outlived the server"

@@ -37,6 +37,10 @@ class WorkerCrashed(TesseraError):
 def _init_worker(memory_bytes: int | None, budget: Any) -> None:
     import resource
 
+    from ._orphan_guard import watch_parent
+
+    watch_parent()  # the forkserver is our parent: it goes when the API process goes
+
     if memory_bytes:
         resource.setrlimit(resource.RLIMIT_AS, (memory_bytes, memory_bytes))
     from ..scene import textures
@@ -104,7 +108,10 @@ class Workers:
 
     def _new_pool(self) -> ProcessPoolExecutor:
         ctx = multiprocessing.get_context("forkserver")
-        ctx.set_forkserver_preload(["tessera.api.workers", "tessera.api.scenes"])
+        # the guard first: the forkserver exits when the API process is gone
+        ctx.set_forkserver_preload(
+            ["tessera.api._orphan_guard", "tessera.api.workers", "tessera.api.scenes"]
+        )
         return ProcessPoolExecutor(
             max_workers=self.n,
             mp_context=ctx,
