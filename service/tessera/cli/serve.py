@@ -75,6 +75,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="SECONDS",
         help="time limit of POST /v1/render [TESSERA_LIMITS__SYNC_TIMEOUT_S] (default 120)",
     )
+    p.add_argument(
+        "--job-time-limit",
+        type=float,
+        metavar="SECONDS",
+        help="longest a job may render; it fails past it [TESSERA_JOBS__TIME_LIMIT_S] "
+        "(default 3600)",
+    )
     p.add_argument("--log-level", choices=LOG_LEVELS, help="[TESSERA_LOG_LEVEL] (default info)")
     p.set_defaults(func=run)
 
@@ -90,7 +97,11 @@ def overrides(args: argparse.Namespace) -> dict[str, Any]:
         out["auth"] = {"api_keys": [k for k in args.api_keys if k]}
     jobs = {
         k: v
-        for k, v in (("max_running", args.max_running), ("max_queued", args.max_queued))
+        for k, v in (
+            ("max_running", args.max_running),
+            ("max_queued", args.max_queued),
+            ("time_limit_s", getattr(args, "job_time_limit", None)),
+        )
         if v is not None
     }
     if jobs:
