@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import dataclass
+import pickle
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from pydantic import ValidationError
@@ -33,10 +34,17 @@ def prepare_render(body: bytes, limits: Limits, texture_dir: Path | None) -> Acc
 
 
 def prepare_render_remote(body: bytes, limits: Limits, texture_dir: Path | None) -> AcceptedScene:
-    """:func:`prepare_render` in a worker process: the model stays there (it need not
-    pickle: it may cache closures), its canonical JSON comes back."""
+    """:func:`prepare_render` in a worker process. The model comes back when it pickles
+    (unpickling runs Python code, which lets the event loop in; validating again here
+    would hold the interpreter lock in pydantic-core for the whole scene); a model that
+    does not pickle (it may cache closures) stays there and its canonical JSON comes."""
     data = guard.load_json(body, limits.max_json_depth)
-    return accept_scene(data, limits, texture_dir, keep_model=False)
+    accepted = accept_scene(data, limits, texture_dir)
+    try:
+        pickle.dumps(accepted.scene, protocol=pickle.HIGHEST_PROTOCOL)
+    except Exception:  # noqa: BLE001 - any reason it cannot travel
+        return replace(accepted, scene=None)
+    return accepted
 
 
 @dataclass(frozen=True)

@@ -210,9 +210,11 @@ class AppState:
 
     async def prepare(self, fn: Callable[..., Any], body: bytes) -> Any:
         """``fn(body, limits, texture_dir)`` (see prepare.py) off the event loop: in a
-        worker process for bodies of ``limits.offload_bytes`` and more, else a thread."""
+        worker process for bodies of ``limits.offload_bytes`` and more and for CS1230
+        scenefiles, else a thread."""
         lim, tdir = self.settings.limits, self.settings.texture_dir
-        if len(body) >= lim.offload_bytes:
+        # CS1230 scenefiles too: a 1 KB template can expand to thousands of objects
+        if len(body) >= lim.offload_bytes or b'"globalData"' in body or b'"cameraData"' in body:
             return await run_in_threadpool(self.workers.call, REMOTE.get(fn, fn), body, lim, tdir)
         return await run_in_threadpool(fn, body, lim, tdir)
 
