@@ -141,3 +141,44 @@ def test_healthz_p99_while_a_large_valid_scene_renders(server: Server) -> None:
             f"\n/healthz during a 10000-object render: {len(lat)} answers, p99 {p99 * 1e3:.1f} ms"
         )
         assert p99 <= P99_BOUND_S, f"/healthz p99 {p99 * 1e3:.1f} ms"
+
+
+def _cs1230_doubling(depth: int, per_leaf: int) -> dict:
+    templates = [
+        {"name": "t0", "primitives": [{"type": "sphere", "diffuse": [1, 0, 0]}] * per_leaf}
+    ]
+    for i in range(1, depth + 1):
+        templates.append(
+            {"name": f"t{i}", "translate": [0.01, 0, 0], "groups": [{"name": f"t{i - 1}"}] * 2}
+        )
+    return {
+        "name": "root",
+        "globalData": {"ambientCoeff": 0.5, "diffuseCoeff": 0.5, "specularCoeff": 0.5},
+        "cameraData": {
+            "position": [0, 0, 5],
+            "up": [0, 1, 0],
+            "look": [0, 0, -1],
+            "heightAngle": 30,
+        },
+        "templateGroups": templates,
+        "groups": [{"name": f"t{depth}"}],
+    }
+
+
+def test_healthz_p99_while_a_small_cs1230_file_expands(server: Server) -> None:
+    # 1.4 KB that expands to 4096 spheres in 1023 groups (within the limits): the
+    # expansion and validation run in a worker, not in a thread of the API process
+    body = json.dumps(_cs1230_doubling(9, 8)).encode()
+    assert len(body) < 2048
+    out: dict = {}
+    sender = threading.Thread(target=_send_raw, args=(server, body, out))
+    sender.start()
+    lat = _poll_while(server, sender)
+    sender.join(120)
+    assert b" 200 " in out["response"].split(b"\r\n", 1)[0], out["response"][:400]
+    if len(lat) >= 10:
+        p99 = _p99(lat)
+        print(
+            f"\n/healthz during a CS1230 expansion to 4096 spheres: {len(lat)} answers, p99 {p99 * 1e3:.1f} ms"
+        )
+        assert p99 <= P99_BOUND_S, f"/healthz p99 {p99 * 1e3:.1f} ms"
