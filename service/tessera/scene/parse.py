@@ -94,6 +94,8 @@ def loads_json(text: str | bytes) -> Any:
     try:
         with gc_paused():
             return json.loads(text, parse_constant=NonFinite)
+    except RecursionError:  # nesting deeper than the parser's recursion limit
+        raise SceneError([FieldError("", "JSON nesting is too deep")]) from None
     except ValueError as e:  # JSONDecodeError is a ValueError
         raise SceneError([FieldError("", f"malformed JSON: {e}")]) from None
 
@@ -112,7 +114,10 @@ def parse_scene(data: Any) -> Scene:
         bulk = try_bulk(data)
     if bulk is not None:
         return bulk
-    _check_finite(data, "")
+    try:
+        _check_finite(data, "")
+    except RecursionError:  # a dict nested past Python's recursion limit
+        raise SceneError([FieldError("", "the scene is nested too deeply")]) from None
     try:
         # Strict JSON-mode validation: "640" or true is not a number, 1.5 not an integer.
         return Scene.model_validate_json(json.dumps(data), strict=True)
