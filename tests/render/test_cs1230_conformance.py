@@ -47,7 +47,12 @@ IDS = [c.id for c in CASES]
 
 
 def test_conformance_data_is_there():
-    """The suite must not pass by finding nothing."""
+    """The suite must not pass by finding nothing: under CI (which lays ../shared beside
+    its clone) a missing folder fails; a clone without it skips, saying so."""
+    import os
+
+    if not DATA_DIR.is_dir() and os.environ.get("CI", "").lower() not in ("1", "true", "yes"):
+        pytest.skip(f"the course's scenes are not at {DATA_DIR} (no ../shared beside this clone)")
     assert DATA_DIR.is_dir(), (
         f"conformance data not found at {DATA_DIR} (the course's scenes live next to the "
         f"repository in ../shared/conformance/cs1230; {ENV_DATA_DIR} points the report script elsewhere)"

@@ -26,10 +26,12 @@ from tessera.scene import load_scene
 # ../shared beside the checkout (CI lays a copy of shared/ next to its clone).
 PEERS = Path(__file__).resolve().parents[2].parent / "shared" / "peers"
 
-pytestmark = pytest.mark.skipif(
-    shutil.which("povray") is None or not (PEERS / "bench_scene.pov").exists(),
-    reason="POV-Ray or the shared peer scene is not installed",
-)
+pytestmark = [
+    pytest.mark.skipif(not (PEERS / "bench_scene.pov").exists(),
+                       reason=f"the peer scene is not at {PEERS} (no ../shared beside this clone)"),
+    pytest.mark.skipif(shutil.which("povray") is None,
+                       reason="POV-Ray is not installed (make system-deps installs it)"),
+]
 
 
 def test_bench_scene_matches_povray(tmp_path):
