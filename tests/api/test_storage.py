@@ -242,3 +242,46 @@ def test_space_returning_finishes_the_stuck_job(small_disk: Path) -> None:
             _wait_ready(c, 200)
     finally:
         srv.stop()
+
+
+def test_sqlite_refusing_the_insert_is_507(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # the disk had room at the probe but SQLite still cannot write (full between the
+    # two, or I/O errors): 507 with Retry-After, nothing queued, never a 500
+    import asyncio
+    import sqlite3
+
+    from tessera.api import create_app
+    from tessera.settings import Settings
+
+    class Full:
+        """The store's connection, refusing to insert jobs as a full disk does."""
+
+        def __init__(self, db):
+            self.db = db
+
+        def execute(self, sql, *args):
+            if sql.startswith("INSERT INTO jobs"):
+                raise sqlite3.OperationalError("database or disk is full")
+            return self.db.execute(sql, *args)
+
+        def __getattr__(self, name):
+            return getattr(self.db, name)
+
+    async def main() -> None:
+        app = create_app(
+            Settings(data_dir=tmp_path / "data"), engine_factory=lambda s: FakeEngine()
+        )
+        async with app.router.lifespan_context(app):
+            state = app.state.tessera
+            monkeypatch.setattr(state.store, "_db", Full(state.store._db))
+            transport = httpx.ASGITransport(app=app)
+            async with httpx.AsyncClient(transport=transport, base_url="http://app") as c:
+                r = await c.post("/v1/jobs", json={"scene": spec_scene(8, 8)})
+                assert r.status_code == 507, r.text
+                assert r.json()["error"]["code"] == "insufficient_storage"
+                assert int(r.headers["retry-after"]) > 0
+                assert "cannot write" in r.json()["error"]["message"]
+            monkeypatch.undo()
+            assert state.store.counts()["queued"] == 0
+
+    asyncio.run(main())
