@@ -39,6 +39,10 @@ class LimitError(TesseraError):
         super().__init__("scene exceeds server limits: " + "; ".join(str(e) for e in self.errors))
 
 
+class SceneTooLarge(LimitError):
+    """The compiled scene would exceed the memory budget (HTTP 413)."""
+
+
 class DeviceError(TesseraError):
     """An OpenCL device failed to build or run a kernel."""
 

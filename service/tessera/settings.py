@@ -40,6 +40,12 @@ class Limits(_Plain):
 
     max_pixels: int = Field(16_777_216, ge=1, description="width x height (default 4096 x 4096)")
     max_objects: int = Field(10_000, ge=1, description="objects, groups and their children counted")
+    max_scene_bytes: int = Field(
+        4 * 2**30,
+        ge=1,
+        description="memory budget of one compiled scene (kernel arrays, estimated before "
+        "compiling: 132 bytes per object, 80 per mesh triangle); larger scenes are 413",
+    )
     max_depth_x_samples: int = Field(
         1024,
         ge=1,

@@ -45,7 +45,7 @@ def test_a_scene_over_the_budget_is_refused_naming_the_estimate() -> None:
     with pytest.raises(SceneTooLarge) as e:
         compile_with_assets(scene, max_scene_bytes=100_000)
     (err,) = e.value.errors
-    assert err.path == "objects" and "MiB" in err.message and "budget" in err.message
+    assert err.path == "objects" and "KiB" in err.message and "budget" in err.message
     compile_with_assets(scene, max_scene_bytes=None)  # no budget: compiles
 
 

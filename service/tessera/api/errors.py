@@ -30,6 +30,7 @@ from ..errors import (
     RenderCanceled,
     RenderTimeout,
     SceneError,
+    SceneTooLarge,
     TesseraError,
 )
 from ..jobs.store import ClientTokenConflict, QueueFull, StorageError
@@ -235,7 +236,7 @@ def install(app: FastAPI, *, retry_after_s: int) -> None:
 
     @app.exception_handler(LimitError)
     async def _limit(request: Request, exc: LimitError) -> JSONResponse:
-        status = 413 if isinstance(exc, BodyTooLarge) else 422
+        status = 413 if isinstance(exc, BodyTooLarge | SceneTooLarge) else 422
         return error_response(status, "limit_exceeded", str(exc), exc.errors)
 
     @app.exception_handler(QueueFull)

@@ -13,10 +13,13 @@ from pathlib import Path
 from typing import Any
 
 from ..cs1230 import convert_cs1230, is_cs1230
-from ..errors import FieldError, LimitError, SceneError
+from ..errors import FieldError, LimitError, SceneError, SceneTooLarge
 from ..imageio import parse_format
 from ..jobs.results import canonical_json, scene_hash
 from ..scene import parse_scene
+from ..scene.compile.budget import check_budget, estimate_bytes
+from ..scene.flat import flatten
+from ..scene.meshes import mesh_files as scene_mesh_files
 from ..scene.model import Group, Scene
 from ..scene.textures import TextureBudget, check_textures, resolve_inside
 from ..settings import Limits
@@ -82,7 +85,7 @@ def check_limits(scene: Scene, limits: Limits, prefix: str = "") -> None:
                 f"of {limits.max_pixels}",
             )
         )
-    n = count_objects(scene.objects)
+    n = scene.object_count()  # a bulk scene's objects live in its flat columns
     if n > limits.max_objects:
         errors.append(
             FieldError(
@@ -108,6 +111,26 @@ def check_limits(scene: Scene, limits: Limits, prefix: str = "") -> None:
         )
     if errors:
         raise LimitError(_prefixed(errors, prefix))
+    # The compiled size, before anything is decoded or compiled: objects and inline mesh
+    # triangles now (mesh files are counted when the engine loads them).
+    flat = flatten(scene)
+    inline_tris = sum(len(m.faces) for m in flat.meshes if m.file is None)
+    try:
+        check_budget(estimate_bytes(len(flat), inline_tris), limits.max_scene_bytes)
+    except SceneTooLarge as e:
+        raise SceneTooLarge(_prefixed(e.errors, prefix)) from None
+
+
+def mesh_files(scene: Scene, asset_dir: Path | None, prefix: str = "") -> list[Path]:
+    """The files of the scene's ``file`` meshes, each inside the server's asset folder (the
+    texture folder): their bytes belong in the result cache key like texture files'."""
+    flat = flatten(scene)
+    if not any(m.file is not None for m in flat.meshes):
+        return []
+    try:
+        return list(scene_mesh_files(flat, asset_dir))
+    except SceneError as e:
+        raise SceneError(_prefixed(e.errors, prefix)) from None
 
 
 def texture_budget(limits: Limits) -> TextureBudget:
@@ -163,14 +186,14 @@ def accept_scene(
         guard.check_counts(data, limits)
         scene = parse_scene(data if isinstance(data, dict | Scene) else _not_object(data))
     except LimitError as e:
-        raise LimitError(_prefixed(e.errors, prefix)) from None
+        raise type(e)(_prefixed(e.errors, prefix)) from None
     except SceneError as e:
         raise SceneError(_prefixed(e.errors, prefix)) from None
     except RecursionError:
         message = f"nesting too deep (this server's limit is {limits.max_json_depth})"
         raise LimitError([FieldError(prefix, message)]) from None
     check_limits(scene, limits, prefix)
-    files = texture_files(scene, texture_dir, prefix, limits)
+    files = texture_files(scene, texture_dir, prefix, limits) + mesh_files(scene, texture_dir, prefix)
     canonical = canonical_json(scene)
     return AcceptedScene(
         scene if keep_model else None,

@@ -46,7 +46,8 @@ def default_engine_factory(settings: Settings) -> Any:
     """Open the OpenCL engine the settings describe (``tessera.engine.Engine``)."""
     from ..engine import DEFAULT_TILE, Engine
 
-    return Engine(settings.devices, tile_size=settings.tile_size or DEFAULT_TILE)
+    return Engine(settings.devices, tile_size=settings.tile_size or DEFAULT_TILE,
+                  max_scene_bytes=settings.limits.max_scene_bytes)
 
 
 def encode(image: np.ndarray, fmt: str, encoding: str, stats: dict | None = None) -> bytes:

@@ -25,7 +25,7 @@ from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
-from ..errors import FieldError, LimitError, SceneError, TesseraError
+from ..errors import FieldError, LimitError, SceneError, SceneTooLarge, TesseraError
 
 log = logging.getLogger("tessera.api")
 
@@ -54,6 +54,8 @@ def pack_error(e: BaseException) -> tuple:
 
     if isinstance(e, HTTPError):
         return ("http", e.status, e.code, e.message, [(x.path, x.message) for x in e.errors])
+    if isinstance(e, SceneTooLarge):
+        return ("too_large", [(x.path, x.message) for x in e.errors])
     if isinstance(e, LimitError):
         return ("limit", [(x.path, x.message) for x in e.errors])
     if isinstance(e, SceneError):
@@ -70,6 +72,8 @@ def unpack_error(packed: tuple) -> BaseException:
     if kind == "http":
         _, status, code, message, errors = packed
         return HTTPError(status, code, message, errors=[FieldError(p, m) for p, m in errors])
+    if kind == "too_large":
+        return SceneTooLarge([FieldError(p, m) for p, m in packed[1]])
     if kind == "limit":
         return LimitError([FieldError(p, m) for p, m in packed[1]])
     if kind == "scene":

@@ -44,7 +44,11 @@ def resolve_mesh_file(rel: str, base: str | os.PathLike | None, where: str) -> P
         raise SceneError([FieldError(where, "mesh file path cannot be resolved")]) from None
     if root != path and root not in path.parents:
         raise SceneError([FieldError(where, "mesh file resolves outside the allowed folder")])
-    if not path.is_file():
+    try:
+        found = path.is_file()
+    except OSError:
+        found = False
+    if not found:
         raise SceneError([FieldError(where, f"mesh file {rel!r} not found")])
     return path
 

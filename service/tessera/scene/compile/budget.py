@@ -12,7 +12,9 @@ at a few times this (temporaries of the columnar pipeline); see docs/robustness.
 from __future__ import annotations
 
 from ...device import layout as L
-from ...errors import FieldError, LimitError
+from ...errors import FieldError, SceneTooLarge
+
+__all__ = ["DEFAULT_MAX_SCENE_BYTES", "SceneTooLarge", "check_budget", "estimate_bytes"]
 
 DEFAULT_MAX_SCENE_BYTES = 4 * 2**30  # 4 GiB: 10 M spheres compile to ~1.3 GiB
 
@@ -21,18 +23,21 @@ BYTES_PER_TRIANGLE = 3 * 16 + L.BVH_NODE.itemsize
 BYTES_PER_TRIANGLE_ATTRS = 4 * 16
 
 
-class SceneTooLarge(LimitError):
-    """The compiled scene would exceed the memory budget (HTTP 413)."""
-
-
 def estimate_bytes(n_objects: int, triangles: int = 0, attr_triangles: int = 0, texels: int = 0) -> int:
     return (n_objects * BYTES_PER_OBJECT + triangles * BYTES_PER_TRIANGLE
             + attr_triangles * BYTES_PER_TRIANGLE_ATTRS + texels * 16)  # fmt: skip
+
+
+def _size(n: int) -> str:
+    for unit, scale in (("GiB", 2**30), ("MiB", 2**20), ("KiB", 2**10)):
+        if n >= scale:
+            return f"{n / scale:,.1f} {unit}"
+    return f"{n} bytes"
 
 
 def check_budget(estimate: int, budget: int | None, what: str = "objects") -> None:
     """Raise :class:`SceneTooLarge` naming the estimate when it exceeds ``budget``."""
     if budget is not None and estimate > budget:
         raise SceneTooLarge([FieldError(what, (
-            f"the compiled scene would take about {estimate / 2**20:,.0f} MiB, above the memory "
-            f"budget of {budget / 2**20:,.0f} MiB"))])  # fmt: skip
+            f"the compiled scene would take about {_size(estimate)} ({estimate} bytes), above "
+            f"the memory budget of {_size(budget)}"))])  # fmt: skip
