@@ -415,8 +415,13 @@ def test_slow_body_gets_408(hostile: Server) -> None:
 
 
 def test_huge_headers_are_refused(hostile: Server) -> None:
-    r = httpx.get(hostile.url + "/healthz", headers={"X-Big": "a" * 64 * 1024}, timeout=10)
-    assert r.status_code in (400, 431), r.status_code
+    try:
+        r = httpx.get(hostile.url + "/healthz", headers={"X-Big": "a" * 64 * 1024}, timeout=10)
+        assert r.status_code in (400, 431), r.status_code
+    except (httpx.ReadError, httpx.WriteError, httpx.RemoteProtocolError):
+        # The server answered and closed while the client was still sending the 64 KiB
+        # header (a loaded machine): refused too, by closing the connection.
+        pass
     assert httpx.get(hostile.url + "/healthz", timeout=5).status_code == 200
 
 

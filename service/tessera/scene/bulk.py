@@ -221,11 +221,16 @@ def _types(values: Iterable) -> set:
 def _column(objs: list, name: str, kind: str, default: Any) -> np.ndarray:
     values = [o.get(name, default) for o in objs]
     if kind == "vec3":
-        if _types(values) - {list, tuple} or any(len(v) != 3 for v in values):
+        if _types(values) - {list, tuple}:
             raise _GiveUp
         if _types(chain.from_iterable(values)) - _NUM:
             raise _GiveUp  # a string, a bool, null, a NaN literal: the model words it
-        a = np.array(values, dtype=np.float64).reshape(len(objs), 3)
+        try:
+            a = np.array(values, dtype=np.float64)
+        except ValueError:  # ragged: some vector is not of length 3
+            raise _GiveUp from None
+        if a.shape != (len(objs), 3):
+            raise _GiveUp
     elif kind == "num":
         if _types(values) - _NUM:
             raise _GiveUp

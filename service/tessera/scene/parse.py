@@ -78,13 +78,17 @@ class NonFinite(float):
 def gc_paused() -> Iterator[None]:
     """No cyclic garbage collection while a document's objects are built: a million small
     containers trigger hundreds of full collections that find nothing (json.loads of a
-    1M-object scene: 2.0 s with the collector, 0.9 s without)."""
+    1M-object scene: 2.0 s with the collector, 0.9 s without). On the way out the objects
+    alive are frozen (``gc.freeze``: never scanned again; they are JSON values, which hold
+    no cycles, and are still freed when released), else the collector's first pass after
+    re-enabling would scan them all once more (0.4 s per million)."""
     was = gc.isenabled()
     gc.disable()
     try:
         yield
     finally:
         if was:
+            gc.freeze()
             gc.enable()
 
 
