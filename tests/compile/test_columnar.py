@@ -161,6 +161,7 @@ def _broken(mutate) -> dict:
     [
         (lambda o: o[0].update(radius=-1.0), "objects[0].radius", "greater than 0"),
         (lambda o: o[0].update(radius="1"), "objects[0].radius", "number"),
+        (lambda o: o[0].update(radius=10**400), "objects[0].radius", ""),
         (lambda o: o[0].update(center=[0, 0]), "objects[0].center", ""),
         (lambda o: o[0].update(center=[0, True, 0]), "objects[0].center", ""),
         (lambda o: o[0].update(colour=[1, 0, 0]), "objects[0].colour", "unknown key"),
@@ -222,3 +223,80 @@ def test_images_bit_identical_to_the_old_compiler(cl_engine, name: str) -> None:
     opts = LC.RenderOptions(use_bvh=False)
     old = cl_engine.render_compiled(_as_new(LC.compile_scene(scene, textures=tex, options=opts))).image
     assert np.array_equal(new, old), f"{np.count_nonzero(np.any(new != old, axis=2))} pixels differ"
+
+
+# --------------------------------------------------------------------------- typed decoding
+
+
+@pytest.fixture
+def typed_always(monkeypatch):
+    """Send every JSON text through scene/fastjson.py, whatever its size."""
+    from tessera.scene import fastjson
+
+    monkeypatch.setattr(fastjson, "FAST_MIN_BYTES", 0)
+    return fastjson
+
+
+def test_typed_decoding_flattens_like_the_dict_path(typed_always) -> None:
+    data = _kind_mix(2 * BULK_MIN)
+    a = flatten(parse_scene(json.dumps(data)))
+    assert parse_scene(json.dumps(data)).is_bulk
+    b = flatten(parse_scene(data))
+    for name in ("kind", "params", "flags", "matrix", "mesh", "material"):
+        assert getattr(a, name).tobytes() == getattr(b, name).tobytes(), name
+    assert [m.model_dump_json() for m in a.materials] == [m.model_dump_json() for m in b.materials]
+    assert [a.path(i) for i in range(len(a))] == [b.path(i) for i in range(len(b))]
+
+
+def test_typed_decoding_is_taken(typed_always) -> None:
+    calls = []
+    real = typed_always.attach_flat if hasattr(typed_always, "attach_flat") else None
+    from tessera.scene import bulk
+
+    orig = bulk.attach_flat
+
+    def spy(rest, objects):
+        calls.append(type(objects[0]).__name__)
+        return orig(rest, objects)
+
+    bulk.attach_flat = spy
+    try:
+        parse_scene(json.dumps(_kind_mix(2 * BULK_MIN)))
+    finally:
+        bulk.attach_flat = orig
+    assert calls and calls[0] != "dict", (calls, real)
+
+
+@pytest.mark.parametrize(
+    ("mutate", "path", "needle"),
+    [
+        (lambda o: o[0].update(radius=-1.0), "objects[0].radius", "greater than 0"),
+        (lambda o: o[0].update(radius="1"), "objects[0].radius", "number"),
+        (lambda o: o[0].update(radius=10**400), "objects[0].radius", ""),
+        (lambda o: o[0].update(center=[0, 0]), "objects[0].center", ""),
+        (lambda o: o[0].update(center=[0, True, 0]), "objects[0].center", ""),
+        (lambda o: o[0].update(colour=[1, 0, 0]), "objects[0].colour", "unknown key"),
+        (lambda o: o[1].update(min=[1, 1, 1], max=[0, 2, 2]), "objects[1]", "min must be < max"),
+        (lambda o: o[0].update(material="nope"), "objects[0].material", "unknown material"),
+        (lambda o: o[0].update(material=3), "objects[0].material", ""),
+        (lambda o: o[2].update(transform=None), "objects[2].transform", ""),
+        (lambda o: o[2].update(capped=1), "objects[2].capped", ""),
+        (lambda o: o.insert(0, {"radius": 1}), "objects[0]", ""),
+        (lambda o: o.insert(0, {"type": "group", "children": [{"type": "sphere", "radius": 0}]}),
+         "objects[0].children[0].radius", "greater than 0"),
+    ],
+)
+def test_typed_decoding_refuses_what_the_model_refuses(typed_always, mutate, path: str, needle: str) -> None:
+    data = _broken(mutate)
+    with pytest.raises(SceneError) as e:
+        parse_scene(json.dumps(data))
+    msgs = [(f.path, f.message) for f in e.value.errors]
+    assert any(p.startswith(path) and needle in m for p, m in msgs), msgs
+
+
+def test_typed_decoding_leaves_unknown_top_level_keys_to_the_model(typed_always) -> None:
+    data = _kind_mix(2 * BULK_MIN)
+    data["lightz"] = []
+    with pytest.raises(SceneError) as e:
+        parse_scene(json.dumps(data))
+    assert [f.path for f in e.value.errors] == ["lightz"]

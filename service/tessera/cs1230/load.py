@@ -53,6 +53,12 @@ def load_any_scene(
             raise SceneError([FieldError("stage", "a stage applies only to CS1230 scenefiles")])
         return data
     if isinstance(data, str | bytes):
+        if kind in ("auto", "tessera") and stage is None:
+            from ..scene.fastjson import try_fast
+
+            fast = try_fast(data)  # a big Tessera scene, decoded typed (None: not that)
+            if fast is not None:
+                return fast
         data = loads_json(data)
     if kind not in ("auto", "tessera", "cs1230"):
         raise SceneError(

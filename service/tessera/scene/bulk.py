@@ -22,6 +22,7 @@ import json
 from collections.abc import Iterable
 from dataclasses import dataclass
 from itertools import chain
+from operator import attrgetter
 from typing import Any
 
 import numpy as np
@@ -46,6 +47,12 @@ _FIELDS: dict[str, dict[str, tuple[str, Any]]] = {
 _ALLOWED = {k: frozenset(_COMMON | set(f)) for k, f in _FIELDS.items()}
 _PLAIN = frozenset(_FIELDS)
 _object_adapter: TypeAdapter | None = None
+
+
+def _encode_typed(o: Any) -> bytes:
+    from .fastjson import encode
+
+    return encode(o)
 
 
 class _GiveUp(Exception):
@@ -123,13 +130,23 @@ class _Tree:
             return self.by_id[key]
         if not isinstance(objs, list) or depth > MAX_DEPTH:
             raise _GiveUp
-        try:
-            kinds = [o.get("type") for o in objs]
-        except AttributeError:  # an item that is not a JSON object
-            raise _GiveUp from None
+        typed = bool(objs) and type(objs[0]) is not dict  # decoded by scene/fastjson.py
         plain_kinds = _PLAIN
-        special = [i for i, (o, t) in enumerate(zip(objs, kinds, strict=True))
-                   if t not in plain_kinds or ("transform" in o and o["transform"] != [])]  # fmt: skip
+        if typed:
+            from .fastjson import _Obj
+
+            if not all(isinstance(o, _Obj) for o in objs):
+                raise _GiveUp
+            kinds = [o.KIND for o in objs]
+            special = [i for i, (o, t) in enumerate(zip(objs, kinds, strict=True))
+                       if t not in plain_kinds or o.transform]  # fmt: skip
+        else:
+            try:
+                kinds = [o.get("type") for o in objs]
+            except AttributeError:  # an item that is not a JSON object
+                raise _GiveUp from None
+            special = [i for i, (o, t) in enumerate(zip(objs, kinds, strict=True))
+                       if t not in plain_kinds or ("transform" in o and o["transform"] != [])]  # fmt: skip
         lid = len(self.lists)
         self.by_id[key] = lid
         entry = _List(objs, prefix, {}, [], [], np.zeros(len(objs) + 1, dtype=np.int64))
@@ -140,10 +157,14 @@ class _Tree:
             o, t = objs[i], kinds[i]
             is_plain[i] = False
             if t == "group":
-                if not {"type", "transform", "children"}.issuperset(o):
-                    raise _GiveUp
-                m = _transform(o.get("transform", []))
-                child = self.analyse(o.get("children", []), f"{prefix}[{i}].children", depth + 1)
+                if typed:
+                    ops, children = o.transform, o.children
+                else:
+                    if not {"type", "transform", "children"}.issuperset(o):
+                        raise _GiveUp
+                    ops, children = o.get("transform", []), o.get("children", [])
+                m = _transform(ops)
+                child = self.analyse(children, f"{prefix}[{i}].children", depth + 1)
                 entry.groups.append((i, m, child))
                 sizes[i] = self.lists[child].count
             else:
@@ -207,9 +228,10 @@ def check_invertible_rows(m: np.ndarray) -> np.ndarray:
     return np.flatnonzero(bad)
 
 
-def _strict_model_object(o: dict):
+def _strict_model_object(o: Any):
     try:
-        return _adapter().validate_json(json.dumps(o, allow_nan=False), strict=True)
+        text = json.dumps(o, allow_nan=False) if type(o) is dict else _encode_typed(o)
+        return _adapter().validate_json(text, strict=True)
     except (ValidationError, ValueError, TypeError):
         raise _GiveUp from None
 
@@ -219,6 +241,15 @@ def _types(values: Iterable) -> set:
 
 
 def _column(objs: list, name: str, kind: str, default: Any) -> np.ndarray:
+    if type(objs[0]) is not dict:  # typed: msgspec checked the JSON types and lengths
+        values = list(map(attrgetter(name), objs))
+        try:
+            a = np.array(values, dtype=bool if kind == "bool" else np.float64)
+        except OverflowError:
+            raise _GiveUp from None
+        if kind != "bool" and not np.all(np.isfinite(a)):
+            raise _GiveUp  # 1e999 decodes to inf
+        return a
     values = [o.get(name, default) for o in objs]
     if kind == "vec3":
         if _types(values) - {list, tuple}:
@@ -227,14 +258,17 @@ def _column(objs: list, name: str, kind: str, default: Any) -> np.ndarray:
             raise _GiveUp  # a string, a bool, null, a NaN literal: the model words it
         try:
             a = np.array(values, dtype=np.float64)
-        except ValueError:  # ragged: some vector is not of length 3
+        except (ValueError, OverflowError):  # ragged (not of length 3), or an int past float
             raise _GiveUp from None
         if a.shape != (len(objs), 3):
             raise _GiveUp
     elif kind == "num":
         if _types(values) - _NUM:
             raise _GiveUp
-        a = np.array(values, dtype=np.float64)
+        try:
+            a = np.array(values, dtype=np.float64)
+        except OverflowError:  # an integer past the float range: the model words it
+            raise _GiveUp from None
     else:
         if _types(values) - {bool}:
             raise _GiveUp
@@ -247,7 +281,7 @@ def _column(objs: list, name: str, kind: str, default: Any) -> np.ndarray:
 def _check_kind(kind: str, objs: list) -> tuple[np.ndarray, np.ndarray]:
     """(params (n, 6), flags (n,)) of one kind's objects, every model rule checked."""
     allowed = _ALLOWED[kind]
-    if not all(allowed.issuperset(o) for o in objs):
+    if type(objs[0]) is dict and not all(map(allowed.issuperset, objs)):
         raise _GiveUp
     spec = _FIELDS[kind]
     cols = {name: _column(objs, name, k, d) for name, (k, d) in spec.items()}
@@ -328,13 +362,22 @@ def try_bulk(data: dict) -> M.Scene | None:
             isinstance(o, dict) and o.get("type") == "group" for o in objects)):
         return None
     try:
-        rest = {k: v for k, v in data.items() if k != "objects"}
-        scene = M.Scene.model_validate_json(json.dumps(rest, allow_nan=False), strict=True)
+        rest = json.dumps({k: v for k, v in data.items() if k != "objects"}, allow_nan=False)
+    except (ValueError, TypeError):
+        return None
+    return attach_flat(rest, objects)
+
+
+def attach_flat(rest: str | bytes, objects: list) -> M.Scene | None:
+    """The scene of ``rest`` (the document without its objects, as JSON text) with
+    ``objects`` flattened as columns, or None when the model path must decide."""
+    try:
+        scene = M.Scene.model_validate_json(rest, strict=True)
     except (ValidationError, ValueError, TypeError):
         return None
     try:
         flat = _flatten(scene, objects)
-    except (_GiveUp, RecursionError):
+    except (_GiveUp, RecursionError, OverflowError):
         return None
     scene._flat = flat
     return scene
@@ -388,7 +431,9 @@ def _flatten(scene: M.Scene, objects: list) -> FlatScene:
         for kname, idx in lst.plain.items():
             objs = [lst.objs[i] for i in idx] if len(idx) != len(lst.objs) else lst.objs
             p, f = _check_kind(kname, objs)
-            mcol = mats.column([o.get("material") for o in objs])
+            refs = (list(map(attrgetter("material"), objs)) if type(objs[0]) is not dict
+                    else [o.get("material") for o in objs])  # fmt: skip
+            mcol = mats.column(refs)
             seq = (starts[:, None] + lst.before[idx][None, :]).ravel()
             kind[seq] = KIND[kname]
             params[seq] = np.tile(p, (k, 1))

@@ -107,6 +107,11 @@ def loads_json(text: str | bytes) -> Any:
 def parse_scene(data: Any) -> Scene:
     """Validate a scene given as a dict (or JSON text/bytes)."""
     if isinstance(data, str | bytes):
+        from .fastjson import try_fast
+
+        fast = try_fast(data)  # a big scene, decoded typed (None: the path below decides)
+        if fast is not None:
+            return fast
         data = loads_json(data)
     if isinstance(data, Scene):
         return data
