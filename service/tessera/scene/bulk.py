@@ -219,13 +219,16 @@ def _check_pending(pending: list[np.ndarray], rows: list[int]) -> None:
 
 
 def check_invertible_rows(m: np.ndarray) -> np.ndarray:
-    """Indices of singular or near-singular maps among m (n, 4, 4): the model's rule."""
-    a = m[:, :3, :3]
-    det = np.linalg.det(a)
-    cols = np.sqrt((a * a).sum(axis=1))
-    scale = np.prod(cols, axis=1)
-    bad = ~np.isfinite(det) | (scale == 0.0) | (np.abs(det) < M.SINGULAR_TOLERANCE * scale)
-    return np.flatnonzero(bad)
+    """Indices of singular or near-singular maps among m (n, 4, 4): the model's rule (in
+    blocks: small temporaries, reused memory)."""
+    bad = []
+    for lo in range(0, len(m), 131072):
+        a = m[lo : lo + 131072, :3, :3]
+        det = np.linalg.det(a)
+        scale = np.prod(np.sqrt((a * a).sum(axis=1)), axis=1)
+        b = ~np.isfinite(det) | (scale == 0.0) | (np.abs(det) < M.SINGULAR_TOLERANCE * scale)
+        bad.append(np.flatnonzero(b) + lo)
+    return np.concatenate(bad) if bad else np.zeros(0, dtype=np.int64)
 
 
 def _strict_model_object(o: Any):

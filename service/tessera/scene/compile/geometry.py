@@ -155,13 +155,21 @@ def scene_scale(camera: M.Camera, kind: np.ndarray, matrices: np.ndarray, ids: n
     return float(math.sqrt(sum((a - c) ** 2 for a, c in zip(camera.look_at, eye, strict=True))))
 
 
+CHUNK = 131072  # rows per block of temporaries: fresh pages cost ~3 ms/MB on small VMs
+
+
 def _similarity_scale(a: np.ndarray) -> np.ndarray:  # (k, 3, 3) -> (k,)
-    """s (n,) where a linear map is a rotation times a uniform scale s > 0, else NaN."""
-    g = np.matmul(np.swapaxes(a, 1, 2), a)
-    s2 = np.trace(g, axis1=1, axis2=2) / 3.0
-    dev = np.abs(g - s2[:, None, None] * np.eye(3)).max(axis=(1, 2))
-    ok = (s2 > 0) & (dev <= 1e-12 * s2)
-    return np.where(ok, np.sqrt(np.where(ok, s2, 1.0)), np.nan)
+    """s (k,) where a linear map is a rotation times a uniform scale s > 0, else NaN (in
+    blocks, so the temporaries stay small and their memory is reused)."""
+    out = np.empty(len(a))
+    for lo in range(0, len(a), CHUNK):
+        b = a[lo : lo + CHUNK]
+        g = np.matmul(np.swapaxes(b, 1, 2), b)
+        s2 = np.trace(g, axis1=1, axis2=2) / 3.0
+        dev = np.abs(g - s2[:, None, None] * np.eye(3)).max(axis=(1, 2))
+        ok = (s2 > 0) & (dev <= 1e-12 * s2)
+        out[lo : lo + CHUNK] = np.where(ok, np.sqrt(np.where(ok, s2, 1.0)), np.nan)
+    return out
 
 
 def _plane_uv_maps(rec, point, normal, matrix: np.ndarray, eye: np.ndarray, S: float, repeat) -> None:
