@@ -190,7 +190,7 @@ def run_scale(out: str | Path, *, sizes: tuple[int, ...] = (7, 400, 10_000, 100_
     """Render each scale scene twice in a new process (the first run fills the kernel
     cache: the second, reported, renders with the specialised kernel loaded from disk),
     then POV-Ray on its export; plus the host pipeline in process (parse, compile, BVH)."""
-    out = Path(out)
+    out = Path(out).resolve()  # POV-Ray runs in it and is given absolute paths
     out.mkdir(parents=True, exist_ok=True)
     rows = []
     cases: list[tuple[str, Path, list[str], int]] = []
@@ -243,7 +243,7 @@ def _host_pipeline(path: Path, extra: list[str]) -> dict[str, Any]:
         "t1 = time.perf_counter()\n"
         "cs = compile_with_assets(s, scene_dir=str(p.parent)); t2 = time.perf_counter()\n"
         "n = int(cs.params['n_nodes'][0])\n"
-        "sah = bvh.sah_cost(cs.nodes[:n]) if n else 0.0\n"
+        "sah = bvh.sah_cost(cs.nodes[:n]) if n else None\n"
         "print(json.dumps({'parse_s': t1 - t, 'compile_s': t2 - t1, 'sah': sah, 'nodes': n,"
         " 'device_mb': cs.nbytes() / 2**20}))\n"
     )
@@ -256,6 +256,10 @@ def _host_pipeline(path: Path, extra: list[str]) -> dict[str, Any]:
 
 def _machine() -> dict[str, Any]:
     return {"cpus": os.cpu_count(), "load_1min": os.getloadavg()[0]}
+
+
+def _num(x: float | None) -> str:
+    return "-" if x is None else f"{x:.1f}"
 
 
 def markdown(report: dict[str, Any]) -> str:
@@ -271,7 +275,7 @@ def markdown(report: dict[str, Any]) -> str:
         lines.append(
             f"| {r['scene']} | {r['primitives']:,} | {t['wall_s']:.2f} s | {t['rss_mb']:.0f} MB | "
             f"{t['render_s']} s | {t['mrays_per_s']} | {h.get('parse_s', 0):.2f} s | "
-            f"{h.get('compile_s', 0):.2f} s | {h.get('sah', 0):.1f} | {pov} | {ratio} |"
+            f"{h.get('compile_s', 0):.2f} s | {_num(h.get('sah'))} | {pov} | {ratio} |"
         )
     m = report["machine"]
     return head + "\n".join(lines) + f"\n\n{m['cpus']} CPUs, load {m['load_1min']:.2f} at the end of the run.\n"
