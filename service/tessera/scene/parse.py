@@ -83,13 +83,31 @@ def gc_paused() -> Iterator[None]:
     no cycles, and are still freed when released), else the collector's first pass after
     re-enabling would scan them all once more (0.4 s per million)."""
     was = gc.isenabled()
+    before = gc.get_count()[0]
     gc.disable()
     try:
         yield
     finally:
         if was:
-            gc.freeze()
+            if gc.get_count()[0] - before > FREEZE_AFTER:
+                _freeze()
             gc.enable()
+
+
+FREEZE_AFTER = 100_000  # container objects built while paused: freeze only for big documents
+_unfreeze_registered = False
+
+
+def _freeze() -> None:
+    """gc.freeze, undone at exit (frozen objects would be skipped by the final collection,
+    which extension modules report as leaks)."""
+    global _unfreeze_registered
+    gc.freeze()
+    if not _unfreeze_registered:
+        import atexit
+
+        atexit.register(gc.unfreeze)
+        _unfreeze_registered = True
 
 
 def loads_json(text: str | bytes) -> Any:
