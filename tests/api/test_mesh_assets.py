@@ -80,8 +80,13 @@ def test_the_cache_key_covers_the_mesh_bytes(mesh_server) -> None:
     scene = _scene({"type": "mesh", "file": "sub/tetra.obj"})
     with srv.client() as c:
         first = c.post("/v1/render", json=scene)
-        again = c.post("/v1/render", json=scene)
-        assert first.status_code == again.status_code == 200
+        assert first.status_code == 200
+        for _ in range(100):  # the result is cached after the response went out
+            again = c.post("/v1/render", json=scene)
+            if again.headers["X-Cache"] == "hit":
+                break
+            time.sleep(0.05)
+        assert again.status_code == 200
         assert again.headers["X-Cache"] == "hit"
         assert again.headers["X-Scene-Hash"] == first.headers["X-Scene-Hash"]
         (assets / "sub" / "tetra.obj").write_text(TETRA_OBJ.replace("v 0 0 1", "v 0 0 1.5"))
