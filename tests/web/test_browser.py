@@ -59,7 +59,10 @@ def test_render_example_and_watch_tiles(page: Any, live_server: Any) -> None:
     width = 600 + live_servers.RUN % 64
     page.fill("#opt-width", str(width))
     page.fill("#opt-height", "480")
-    page.select_option("#opt-samples", "9")
+    # 64 samples: long enough that the page's event stream is open before the last tile
+    # (a stream opened late starts at the next tile; at 9 samples the render sometimes finished
+    # first under a full test run's load).
+    page.select_option("#opt-samples", "64")
     page.click("#render-btn")
     page.wait_for_selector("#result-image:not([hidden])", timeout=RENDER_TIMEOUT_MS)
     status = page.text_content("#render-status")
