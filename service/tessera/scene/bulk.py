@@ -3,10 +3,15 @@ pydantic model per object.
 
 Validating 100k spheres through the pydantic model costs ~4.5 us and ~1 KB each (the
 model objects, their tuples, the reference walk); a million of them is seconds and
-gigabytes. Here the JSON object tree is walked once: groups are composed as they are met
-(one matrix per group), plain primitives are gathered per kind and checked with the same
-rules as ``scene/model.py`` as array operations, and the result is a :class:`FlatScene`
-attached to a ``Scene`` whose ``objects`` list is empty.
+gigabytes. Here each distinct object list is analysed once (a list shared by several
+groups, as the CS1230 importer's templates are, is instanced, not copied): its plain
+primitives are gathered per kind and checked with the same rules as ``scene/model.py`` as
+array operations, and its groups' matrices composed. Then the lists are visited parents
+first, each carrying its instances as arrays (world matrices, and where in the document
+each instance's primitives start), with the model path's own 4x4 products, so the columns
+are bit-identical to the model path's. The result is a :class:`FlatScene` attached to a
+``Scene`` whose ``objects`` list is empty. The objects may be JSON dicts or the typed
+structs of ``scene/fastjson.py``.
 
 The fast path only ever *accepts*: anything it does not recognise exactly (an unknown
 key, a value of another JSON type, a rule broken, a NaN literal) makes it give up, and the
@@ -405,11 +410,10 @@ def _flatten(scene: M.Scene, objects: list) -> FlatScene:
     meshes: list[M.Mesh] = []
     mesh_index: dict[tuple, int] = {}
 
-    # Top-down over the distinct lists, parents before children (the lists were numbered
-    # in discovery order, and a list is only ever reached from lists discovered before it,
-    # except when shared: then all its parents must be done first, so order by depth of
-    # last discovery). Each list carries its instances: world matrices and the document
-    # position (sequence number) where each instance's primitives start.
+    # Top-down over the distinct lists, every list after all the lists that contain it (a
+    # topological order: a shared list waits for all its parents). Each list carries its
+    # instances: world matrices and the document position (sequence number) where each
+    # instance's primitives start.
     order = _parents_first(tree)
     inst_world: dict[int, list[np.ndarray]] = {0: [np.eye(4)[None]]}
     inst_start: dict[int, list[np.ndarray]] = {0: [np.zeros(1, dtype=np.int64)]}
