@@ -263,10 +263,6 @@ def pack_meshes(meshes: list) -> MeshPack:
     )  # fmt: skip
 
 
-def _u32(x) -> np.ndarray:
-    return np.asarray(x, dtype=np.uint32).view(np.float32)
-
-
 @dataclass
 class Geometry:
     objects: np.ndarray
