@@ -278,6 +278,80 @@ class Geometry:
     triangles: int
 
 
+OBJECT_CHUNK = 262144  # objects packed per block
+
+
+def _pack_bounded(ob, blo, bhi, idb, kb, p, fl, mesh_id, tex, lo, hi, matrices, aligned,
+                  to_local, pack) -> bool:
+    """Pack one block of bounded objects into ``ob`` and their normalized boxes into
+    ``blo``/``bhi``; True when some keep their matrix. Per distinct matrix of the block:
+    the normalized map, whether it is diagonal with a positive scale, its similarity
+    scale; per object only gathers."""
+    u, local = np.unique(idb, return_inverse=True)
+    local = local.reshape(-1)
+    N_u = to_normalized(to_local, matrices[u])  # object -> normalized world
+    al_u = aligned[u]
+    a_u = N_u[:, :3, :3]
+    diag_u = al_u & np.all(np.diagonal(a_u, axis1=1, axis2=2) > 0, axis=1)
+    sim_u = _similarity_scale(a_u)
+    is_diag = diag_u[local]
+    sph = kb == _SPHERE
+    sim = sim_u[local]
+    cand = sph & (is_diag | ~tex)
+    bake_s = cand & np.isfinite(sim)
+    bake_b = (kb == _BOX) & is_diag
+    keep = ~(bake_s | bake_b)
+    # Normalized boxes for the BVH: a baked sphere's own (tight under any rotation), the
+    # transformed object box for the rest.
+    rest = ~bake_s
+    if rest.any():
+        blo[rest], bhi[rest] = transform_boxes(N_u, local[rest], lo[rest], hi[rest], aligned=al_u)
+    if bake_s.any():
+        i_s = local[bake_s]
+        c = p[bake_s, :3]
+        ax = al_u[i_s]
+        centre = np.empty_like(c)
+        if ax.any():  # x * s + t per axis: the product's numbers
+            d_u = np.stack([N_u[:, 0, 0], N_u[:, 1, 1], N_u[:, 2, 2]], axis=1)
+            centre[ax] = c[ax] * d_u[i_s[ax]] + N_u[i_s[ax], :3, 3]
+        if (~ax).any():
+            c4 = np.concatenate([c[~ax], np.ones((int((~ax).sum()), 1))], axis=1)
+            centre[~ax] = np.matmul(N_u[i_s[~ax]], c4[..., None])[..., 0][:, :3]
+        radius = p[bake_s, 3] * sim[bake_s]
+        ob["p0"][bake_s] = np.concatenate([centre, radius[:, None]], axis=1)
+        blo[bake_s], bhi[bake_s] = centre - radius[:, None], centre + radius[:, None]
+    if bake_b.any():
+        ob["p0"][bake_b, :3] = blo[bake_b]
+        ob["p1"][bake_b, :3] = bhi[bake_b]
+    flags = np.where(bake_s | bake_b, L.OBJ_IDENTITY, 0).astype(np.uint32)
+    if keep.any():
+        used = np.unique(local[keep])
+        inv_u = np.zeros_like(N_u)
+        inv_u[used] = np.linalg.inv(N_u[used])
+        inv = inv_u[local[keep]]
+        ob["m0"][keep], ob["m1"][keep], ob["m2"][keep] = inv[:, 0], inv[:, 1], inv[:, 2]
+        pk, kk = p[keep], kb[keep]
+        p0 = np.zeros((len(pk), 4))
+        p1 = np.zeros((len(pk), 4))
+        s_ = kk == _SPHERE
+        p0[s_] = pk[s_, :4]
+        b_ = kk == _BOX
+        p0[b_, :3], p1[b_, :3] = pk[b_, :3], pk[b_, 3:6]
+        c_ = (kk == _CYL) | (kk == _CONE)
+        p0[c_, :3] = pk[c_, :3]
+        ob["p0"][keep], ob["p1"][keep] = p0, p1
+    capped = ((kb == _CYL) | (kb == _CONE) | (kb == _MESH)) & ((fl & FLAG_CAPPED) != 0)
+    flags |= np.where(capped, L.OBJ_CAPPED, 0).astype(np.uint32)
+    mb = kb == _MESH
+    if mb.any():
+        mi = mesh_id[mb]
+        smooth = ((fl[mb] & FLAG_SMOOTH) != 0) & pack.has_normals[mi]
+        flags[mb] |= np.where(smooth, L.OBJ_SMOOTH, 0).astype(np.uint32)
+        flags[mb] |= np.where(pack.has_uvs[mi], L.OBJ_UV, 0).astype(np.uint32)
+    ob["flags"] = flags
+    return bool(keep.any())
+
+
 def build_geometry(flat: FlatScene, camera: M.Camera, textured: np.ndarray, repeats: list,
                    meshes: list, use_bvh: bool | None) -> Geometry:
     """Pack the object table (bounded objects first, then planes), the BVHs and the mesh
@@ -319,77 +393,21 @@ def build_geometry(flat: FlatScene, camera: M.Camera, textured: np.ndarray, repe
     obj["material"] = flat.material[slots].astype(np.uint32)
 
     nb = len(bounded)
-    # Per distinct matrix: the normalized map, whether it is diagonal with a positive scale,
-    # its similarity scale; per object only gathers.
-    N_u = to_normalized(to_local, matrices)  # object -> normalized world
-    a_u = N_u[:, :3, :3]
-    diag_u = aligned & np.all(np.diagonal(a_u, axis1=1, axis2=2) > 0, axis=1)
-    sim_u = _similarity_scale(a_u)
-    idb = ids[bounded]
-    kb = kind[bounded]
-    p = flat.params[bounded]
-    is_diag = diag_u[idb]
-    tex = textured[flat.material[bounded]] if len(textured) else np.zeros(nb, dtype=bool)
-    sph = kb == _SPHERE
-    sim = sim_u[idb]
-    cand = sph & (is_diag | ~tex)
-    bake_s = cand & np.isfinite(sim)
-    bake_b = (kb == _BOX) & is_diag
-    keep = ~(bake_s | bake_b)
     ob = obj[:nb]
-    # Normalized boxes for the BVH: a baked sphere's own (tight under any rotation), the
-    # transformed object box for the rest.
     blo = np.empty((nb, 3))
     bhi = np.empty((nb, 3))
-    rest = ~bake_s
-    if rest.any():
-        blo[rest], bhi[rest] = transform_boxes(N_u, idb[rest], lo_obj[bounded][rest],
-                                               hi_obj[bounded][rest], aligned=aligned)
-    if bake_s.any():
-        i_s = idb[bake_s]
-        c = p[bake_s, :3]
-        ax = aligned[i_s]
-        centre = np.empty_like(c)
-        if ax.any():  # x * s + t per axis: the product's numbers
-            d_u = np.stack([N_u[:, 0, 0], N_u[:, 1, 1], N_u[:, 2, 2]], axis=1)
-            centre[ax] = c[ax] * d_u[i_s[ax]] + N_u[i_s[ax], :3, 3]
-        if (~ax).any():
-            c4 = np.concatenate([c[~ax], np.ones((int((~ax).sum()), 1))], axis=1)
-            centre[~ax] = np.matmul(N_u[i_s[~ax]], c4[..., None])[..., 0][:, :3]
-        radius = p[bake_s, 3] * sim[bake_s]
-        ob["p0"][bake_s] = np.concatenate([centre, radius[:, None]], axis=1)
-        blo[bake_s], bhi[bake_s] = centre - radius[:, None], centre + radius[:, None]
-    if bake_b.any():
-        ob["p0"][bake_b, :3] = blo[bake_b]
-        ob["p1"][bake_b, :3] = bhi[bake_b]
-    flags = np.where(bake_s | bake_b, L.OBJ_IDENTITY, 0).astype(np.uint32)
-    if keep.any():
-        used_u = np.unique(idb[keep])
-        inv_u = np.zeros_like(N_u)
-        inv_u[used_u] = np.linalg.inv(N_u[used_u])
-        inv = inv_u[idb[keep]]
-        ob["m0"][keep], ob["m1"][keep], ob["m2"][keep] = inv[:, 0], inv[:, 1], inv[:, 2]
-        pk, kk = p[keep], kb[keep]
-        p0 = np.zeros((len(pk), 4))
-        p1 = np.zeros((len(pk), 4))
-        s_ = kk == _SPHERE
-        p0[s_] = pk[s_, :4]
-        b_ = kk == _BOX
-        p0[b_, :3], p1[b_, :3] = pk[b_, :3], pk[b_, 3:6]
-        c_ = (kk == _CYL) | (kk == _CONE)
-        p0[c_, :3] = pk[c_, :3]
-        ob["p0"][keep], ob["p1"][keep] = p0, p1
-    fl = flat.flags[bounded]
-    capped = ((kb == _CYL) | (kb == _CONE) | (kb == _MESH)) & ((fl & FLAG_CAPPED) != 0)
-    flags |= np.where(capped, L.OBJ_CAPPED, 0).astype(np.uint32)
-    if is_mesh.any():
-        mb = kb == _MESH
-        mi = flat.mesh[bounded][mb]
-        smooth = ((fl[mb] & FLAG_SMOOTH) != 0) & pack.has_normals[mi]
-        flags[mb] |= np.where(smooth, L.OBJ_SMOOTH, 0).astype(np.uint32)
-        flags[mb] |= np.where(pack.has_uvs[mi], L.OBJ_UV, 0).astype(np.uint32)
-    ob["flags"] = flags
-    any_transform = bool(keep.any())
+    tex_all = textured[flat.material[bounded]] if len(textured) else np.zeros(nb, dtype=bool)
+    lo_b, hi_b = lo_obj[bounded], hi_obj[bounded]
+    any_transform = False
+    # In blocks of objects, so the temporaries stay small and their memory is reused (a
+    # fresh page costs ~3 ms/MB on a small VM; 2.9 M rotated spheres made ~1 GB of them).
+    for s0 in range(0, nb, OBJECT_CHUNK):
+        sl = slice(s0, min(nb, s0 + OBJECT_CHUNK))
+        b = bounded[sl]
+        any_transform |= _pack_bounded(
+            ob[sl], blo[sl], bhi[sl], ids[b], kind[b], flat.params[b], flat.flags[b],
+            flat.mesh[b], tex_all[sl], lo_b[sl], hi_b[sl], matrices, aligned, to_local, pack,
+        )  # fmt: skip
 
     # Planes: few; packed one by one.
     co_eye = eye
@@ -429,13 +447,13 @@ def build_geometry(flat: FlatScene, camera: M.Camera, textured: np.ndarray, repe
         parts.append(t)
     nodes = np.concatenate(parts) if base else np.zeros(1, dtype=L.BVH_NODE)
     if is_mesh.any():
-        mb = kb == _MESH
+        mb = kind[bounded] == _MESH
         mi = flat.mesh[bounded][mb]
         recs = np.zeros((len(mi), 4), dtype=np.uint32)
         recs[:, 0] = roots[mi]
         recs[:, 1] = pack.tri_base[mi]
         recs[:, 2] = np.where(pack.attr_base[mi] >= 0, pack.attr_base[mi] * 4 + 3 * len(pack.triangles), 0xFFFFFFFF)
-        ob["p0"][mb] = recs.view(np.float32)
+        obj[:nb]["p0"][mb] = recs.view(np.float32)
     geometry = np.concatenate([pack.triangles.reshape(-1, 4), pack.attrs.reshape(-1, 4)])
     if not len(geometry):
         geometry = np.zeros((1, 4), dtype=np.float32)
