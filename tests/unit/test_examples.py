@@ -100,12 +100,21 @@ def test_showcase_has_everything() -> None:
     assert any(max(m.specular) == 0 and max(m.reflective) == 0 for m in mats), "plain diffuse"
 
 
+REPO_FORMAT = Path(__file__).resolve().parents[2] / "docs" / "scene-format.md"
+
+
 def test_spec_is_the_format_documents_example() -> None:
+    block = re.search(r"```json\n(.*?)```", REPO_FORMAT.read_text(), re.S).group(1)
+    assert json.loads(example_text("spec")) == json.loads(block)
+
+
+def test_the_repositorys_format_text_is_the_shared_one() -> None:
+    """docs/scene-format.md is the normative text kept in the repository; it must stay
+    equal to ../shared/SCENE_FORMAT.md, where that folder exists."""
     doc = SHARED / "SCENE_FORMAT.md"
     if not doc.exists():
-        pytest.skip(f"{doc} is not on this machine")
-    block = re.search(r"```json\n(.*?)```", doc.read_text(), re.S).group(1)
-    assert json.loads(example_text("spec")) == json.loads(block)
+        pytest.skip(f"{doc} is not on this machine (no ../shared beside this clone)")
+    assert REPO_FORMAT.read_text() == doc.read_text(), "docs/scene-format.md differs from ../shared/SCENE_FORMAT.md"
 
 
 def test_bench_is_the_peer_scene() -> None:
