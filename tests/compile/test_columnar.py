@@ -300,3 +300,14 @@ def test_typed_decoding_leaves_unknown_top_level_keys_to_the_model(typed_always)
     with pytest.raises(SceneError) as e:
         parse_scene(json.dumps(data))
     assert [f.path for f in e.value.errors] == ["lightz"]
+
+
+def test_bulk_dump_keeps_each_mesh_objects_own_settings(tmp_path) -> None:
+    data = _kind_mix(2 * BULK_MIN)
+    v = [[0, 0, 0], [1, 0, 0], [0, 1, 0]]
+    data["objects"] += [{"type": "mesh", "vertices": v, "faces": [[0, 1, 2]], "smooth": False},
+                        {"type": "mesh", "vertices": v, "faces": [[0, 1, 2]], "closed": True}]  # fmt: skip
+    scene = parse_scene(data)
+    assert scene.is_bulk and len(flatten(scene).meshes) == 1  # shared by content
+    meshes = [o for o in scene.model_dump(mode="json")["objects"] if o["type"] == "mesh"]
+    assert [(m["smooth"], m["closed"]) for m in meshes] == [(False, False), (False, True)]

@@ -113,6 +113,9 @@ class FlatScene:
         eye = np.eye(4)
         for i in range(len(self)):
             d = self.primitive(i).model_dump(mode=mode)
+            if self.kind[i] == KIND["mesh"]:  # the shared mesh, this object's own settings
+                d["smooth"] = bool(self.flags[i] & FLAG_SMOOTH)
+                d["closed"] = bool(self.flags[i] & FLAG_CAPPED)
             m = self.matrix[i]
             d["transform"] = [] if np.array_equal(m, eye) else [{"matrix": m.tolist()}]
             d["material"] = ref_out[int(self.material[i])]
