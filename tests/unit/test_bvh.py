@@ -4,6 +4,9 @@ previous recursive binned-SAH builder kept here as the oracle (no timings assert
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -14,66 +17,15 @@ from tessera.scene import bvh
 
 # ---------------------------------------------------------------------------------------
 # The oracle: the previous builder (recursive binned SAH over centroids, 12 bins on the
-# widest axis, leaves of at most 2), unchanged except that it emits BVH_NODE records.
+# widest axis, leaves of at most 2), kept verbatim in tests/compile/legacy_bvh.py (the old
+# compiler's oracle uses it too); here its nodes are written as BVH_NODE records.
 
-_BINS = 12
-
-
-def _area(lo: np.ndarray, hi: np.ndarray) -> float:
-    e = np.maximum(hi - lo, 0.0)
-    return float(e[0] * e[1] + e[1] * e[2] + e[2] * e[0])
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "compile"))
+import legacy_bvh  # noqa: E402
 
 
-def reference_build(lo: np.ndarray, hi: np.ndarray, leaf_size: int = 2):
-    centroids = 0.5 * (lo + hi)
-
-    def split(idx):
-        if len(idx) <= leaf_size:
-            return None
-        c = centroids[idx]
-        cmin, cmax = c.min(axis=0), c.max(axis=0)
-        extent = cmax - cmin
-        axis = int(np.argmax(extent))
-        if extent[axis] <= 0.0:
-            half = len(idx) // 2
-            return idx[:half], idx[half:]
-        b = np.minimum(((c[:, axis] - cmin[axis]) / extent[axis] * _BINS).astype(int), _BINS - 1)
-        best_cost, best_k = np.inf, -1
-        for k in range(1, _BINS):
-            lm = b < k
-            if not lm.any() or lm.all():
-                continue
-            li, ri = idx[lm], idx[~lm]
-            cost = _area(lo[li].min(0), hi[li].max(0)) * len(li) + _area(
-                lo[ri].min(0), hi[ri].max(0)
-            ) * len(ri)
-            if cost < best_cost:
-                best_cost, best_k = cost, k
-        if best_k < 0:
-            half = len(idx) // 2
-            s = idx[np.argsort(c[:, axis], kind="stable")]
-            return s[:half], s[half:]
-        return idx[b < best_k], idx[b >= best_k]
-
-    nodes: list = []
-    order: list[int] = []
-
-    def emit(slot, idx):
-        nodes[slot] = [lo[idx].min(axis=0), hi[idx].max(axis=0), 0, 0]
-        parts = split(idx)
-        if parts is None:
-            nodes[slot][2], nodes[slot][3] = len(order), len(idx)
-            order.extend(int(i) for i in idx)
-            return
-        first = len(nodes)
-        nodes.extend([None, None])
-        nodes[slot][2] = first
-        emit(first, parts[0])
-        emit(first + 1, parts[1])
-
-    if len(lo):
-        nodes.append(None)
-        emit(0, np.arange(len(lo)))
+def reference_build(lo: np.ndarray, hi: np.ndarray):
+    nodes, order = legacy_bvh.build_bvh(lo, hi)
     out = np.zeros(len(nodes), dtype=BVH_NODE)
     fv = out.view(np.float32).reshape(-1, 8)
     uv = out.view(np.uint32).reshape(-1, 8)

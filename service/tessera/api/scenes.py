@@ -20,7 +20,7 @@ from ..scene import parse_scene
 from ..scene.compile.budget import check_budget, estimate_bytes
 from ..scene.flat import flatten
 from ..scene.meshes import mesh_files as scene_mesh_files
-from ..scene.model import Group, Scene
+from ..scene.model import Scene
 from ..scene.textures import TextureBudget, check_textures, resolve_inside
 from ..settings import Limits
 from . import guard
@@ -58,18 +58,6 @@ def _prefixed(errors: list[FieldError], prefix: str) -> list[FieldError]:
             path = f"{prefix}.{path}"
         out.append(FieldError(path, e.message))
     return out
-
-
-def count_objects(objects: list[Any]) -> int:
-    """Every object of the tree: primitives, groups and their children."""
-    n = 0
-    stack = list(objects)
-    while stack:
-        o = stack.pop()
-        n += 1
-        if isinstance(o, Group):
-            stack.extend(o.children)
-    return n
 
 
 def check_limits(scene: Scene, limits: Limits, prefix: str = "") -> None:

@@ -217,23 +217,10 @@ def _parents_first(tree: _Tree) -> list[int]:
 
 def _check_pending(pending: list[np.ndarray], rows: list[int]) -> None:
     """Check the compositions of groups that hold only groups (then forget them)."""
-    if pending and len(check_invertible_rows(np.concatenate(pending))):
+    if pending and len(M.singular_rows(np.concatenate(pending))):
         raise _GiveUp
     pending.clear()
     rows[0] = 0
-
-
-def check_invertible_rows(m: np.ndarray) -> np.ndarray:
-    """Indices of singular or near-singular maps among m (n, 4, 4): the model's rule (in
-    blocks: small temporaries, reused memory)."""
-    bad = []
-    for lo in range(0, len(m), 131072):
-        a = m[lo : lo + 131072, :3, :3]
-        det = np.linalg.det(a)
-        scale = np.prod(np.sqrt((a * a).sum(axis=1)), axis=1)
-        b = ~np.isfinite(det) | (scale == 0.0) | (np.abs(det) < M.SINGULAR_TOLERANCE * scale)
-        bad.append(np.flatnonzero(b) + lo)
-    return np.concatenate(bad) if bad else np.zeros(0, dtype=np.int64)
 
 
 def _strict_model_object(o: Any):
@@ -458,7 +445,7 @@ def _flatten(scene: M.Scene, objects: list) -> FlatScene:
             own = worlds
             if model.transform:
                 own = _instances_matmul(worlds, M.compose(model.transform))
-                if len(check_invertible_rows(own)):
+                if len(M.singular_rows(own)):
                     raise _GiveUp
             mid[seq] = n_mats + np.arange(k)
             matrices.append(own)
@@ -476,7 +463,7 @@ def _flatten(scene: M.Scene, objects: list) -> FlatScene:
     _check_pending(pending, pending_rows)
     matrices_all = np.concatenate(matrices) if matrices else np.zeros((0, 4, 4))
     del matrices
-    if len(check_invertible_rows(matrices_all)):
+    if len(M.singular_rows(matrices_all)):
         raise _GiveUp  # a composition of groups is singular: the model words it
     gid = mid.astype(np.int32)  # every stored block is used by the primitives it was stored for
 

@@ -289,6 +289,19 @@ def compose(ops: tuple[TransformOp, ...] | list[TransformOp]) -> np.ndarray:
     return m
 
 
+def singular_rows(m: np.ndarray, chunk: int = 131072) -> np.ndarray:
+    """Indices of the maps among m (n, 4, 4) that :func:`check_invertible` refuses (the
+    same rule, vectorised; in blocks so the temporaries stay small)."""
+    bad = [np.zeros(0, dtype=np.int64)]
+    for lo in range(0, len(m), chunk):
+        a = m[lo : lo + chunk, :3, :3]
+        det = np.linalg.det(a)
+        scale = np.prod(np.sqrt((a * a).sum(axis=1)), axis=1)  # column lengths
+        b = ~np.isfinite(det) | (scale == 0.0) | (np.abs(det) < SINGULAR_TOLERANCE * scale)
+        bad.append(np.flatnonzero(b) + lo)
+    return np.concatenate(bad)
+
+
 def check_invertible(m: np.ndarray) -> None:
     """Raise ValueError when the linear part of ``m`` is singular or near-singular."""
     a = m[:3, :3]

@@ -31,16 +31,6 @@ def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return (a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1]) + a[..., 2] * b[..., 2]
 
 
-def check_invertible_many(m: np.ndarray) -> np.ndarray:
-    """Indices of the matrices whose linear part is singular or near-singular (the rule
-    of ``model.check_invertible``, vectorised)."""
-    a = m[:, :3, :3]
-    det = np.linalg.det(a) if len(a) else np.zeros(0)
-    scale = np.prod(_norm(np.swapaxes(a, 1, 2)), axis=1)
-    bad = ~np.isfinite(det) | (scale == 0.0) | (np.abs(det) < M.SINGULAR_TOLERANCE * scale)
-    return np.flatnonzero(bad)
-
-
 def object_bounds(flat: FlatScene, mesh_bounds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Object-space boxes (n, 3) of every primitive (planes: zeros, never used)."""
     k, p = flat.kind, flat.params
@@ -357,7 +347,7 @@ def build_geometry(flat: FlatScene, camera: M.Camera, textured: np.ndarray, repe
     """Pack the object table (bounded objects first, then planes), the BVHs and the mesh
     triangles. ``textured[j]`` says whether material j has a texture (a textured sphere
     keeps its matrix so the texture turns with it); ``repeats[j]`` its repeat."""
-    bad = check_invertible_many(flat.matrices)
+    bad = M.singular_rows(flat.matrices)
     if len(bad):
         i = int(np.flatnonzero(np.isin(flat.matrix_id, bad))[0])
         raise ValueError(f"{flat.path(i)}.transform: composed with its groups' transforms, "
