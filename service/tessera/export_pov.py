@@ -86,6 +86,7 @@ import numpy as np
 
 from .scene import model as M
 from .scene.flat import FLAG_CAPPED, FLAG_SMOOTH, FlatScene, flatten
+from .scene.meshes import meshes_for
 from .scene.model import Scene
 
 __all__ = ["PovExport", "export_pov", "povray_command", "write_pov"]
@@ -146,18 +147,6 @@ def _primitives(flat: FlatScene, meshes: list) -> list[_Flat]:
             f.smooth = bool(flags & FLAG_SMOOTH) and getattr(meshes[k], "normals", None) is not None
         out.append(f)
     return out
-
-
-def _load_meshes(scene: Scene, flat: FlatScene, meshes, scene_dir) -> list:
-    if not flat.meshes:
-        return []
-    if meshes is None:
-        from .scene.meshes import load_meshes
-
-        meshes = load_meshes(flat, scene_dir=scene_dir)
-    if len(meshes) != len(flat.meshes):
-        raise ValueError(f"the scene has {len(flat.meshes)} distinct meshes, {len(meshes)} given")
-    return list(meshes)
 
 
 def _mesh_numbers(a: np.ndarray) -> list[str]:
@@ -357,7 +346,7 @@ def export_pov(scene: Scene, *, width: int | None = None, height: int | None = N
     aspect = w / h
     cam = scene.camera
     fs = flatten(scene)
-    flat = _primitives(fs, _load_meshes(scene, fs, meshes, scene_dir))
+    flat = _primitives(fs, meshes_for(fs, meshes, scene_dir=scene_dir))
     out: list[str] = []
     out.append(f"// Exported by tessera export --pov{(' from ' + source) if source else ''}.\n")
     out.append(

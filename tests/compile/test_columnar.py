@@ -156,26 +156,31 @@ def _broken(mutate) -> dict:
     return d
 
 
-@pytest.mark.parametrize(
-    ("mutate", "path", "needle"),
-    [
-        (lambda o: o[0].update(radius=-1.0), "objects[0].radius", "greater than 0"),
-        (lambda o: o[0].update(radius="1"), "objects[0].radius", "number"),
-        (lambda o: o[0].update(radius=10**400), "objects[0].radius", ""),
-        (lambda o: o[0].update(center=[0, 0]), "objects[0].center", ""),
-        (lambda o: o[0].update(center=[0, True, 0]), "objects[0].center", ""),
-        (lambda o: o[0].update(colour=[1, 0, 0]), "objects[0].colour", "unknown key"),
-        (lambda o: o[1].update(min=[1, 1, 1], max=[0, 2, 2]), "objects[1]", "min must be < max"),
-        (lambda o: o[0].update(material="nope"), "objects[0].material", "unknown material"),
-        (lambda o: o[0].update(material={"diffuse": [1, 1]}), "objects[0].material", ""),
-        (lambda o: o[2].update(transform=[{"scale": 0}]), "objects[2].transform", "zero"),
-        (lambda o: o[2].update(capped="yes"), "objects[2].capped", ""),
-        (lambda o: o[-1].update(normal=[0, 0, 0]), "objects[", "non-zero"),
-        (lambda o: o.insert(0, {"type": "torus"}), "objects[0]", ""),
-        (lambda o: o.insert(0, {"type": "group", "children": [{"type": "sphere", "radius": 0}]}),
-         "objects[0].children[0].radius", "greater than 0"),
-    ],
-)
+# Documents each breaking one rule: (edit of the object list, error path, words of the message).
+REFUSALS = [
+    (lambda o: o[0].update(radius=-1.0), "objects[0].radius", "greater than 0"),
+    (lambda o: o[0].update(radius="1"), "objects[0].radius", "number"),
+    (lambda o: o[0].update(radius=10**400), "objects[0].radius", ""),
+    (lambda o: o[0].update(center=[0, 0]), "objects[0].center", ""),
+    (lambda o: o[0].update(center=[0, True, 0]), "objects[0].center", ""),
+    (lambda o: o[0].update(colour=[1, 0, 0]), "objects[0].colour", "unknown key"),
+    (lambda o: o[1].update(min=[1, 1, 1], max=[0, 2, 2]), "objects[1]", "min must be < max"),
+    (lambda o: o[0].update(material="nope"), "objects[0].material", "unknown material"),
+    (lambda o: o[0].update(material={"diffuse": [1, 1]}), "objects[0].material", ""),
+    (lambda o: o[0].update(material=3), "objects[0].material", ""),
+    (lambda o: o[2].update(transform=[{"scale": 0}]), "objects[2].transform", "zero"),
+    (lambda o: o[2].update(transform=None), "objects[2].transform", ""),
+    (lambda o: o[2].update(capped="yes"), "objects[2].capped", ""),
+    (lambda o: o[2].update(capped=1), "objects[2].capped", ""),
+    (lambda o: o[-1].update(normal=[0, 0, 0]), "objects[", "non-zero"),
+    (lambda o: o.insert(0, {"type": "torus"}), "objects[0]", ""),
+    (lambda o: o.insert(0, {"radius": 1}), "objects[0]", ""),
+    (lambda o: o.insert(0, {"type": "group", "children": [{"type": "sphere", "radius": 0}]}),
+     "objects[0].children[0].radius", "greater than 0"),
+]
+
+
+@pytest.mark.parametrize(("mutate", "path", "needle"), REFUSALS)
 def test_bulk_refuses_what_the_model_refuses(mutate, path: str, needle: str) -> None:
     data = _broken(mutate)
     with pytest.raises(SceneError) as e:
@@ -248,44 +253,22 @@ def test_typed_decoding_flattens_like_the_dict_path(typed_always) -> None:
     assert [a.path(i) for i in range(len(a))] == [b.path(i) for i in range(len(b))]
 
 
-def test_typed_decoding_is_taken(typed_always) -> None:
-    calls = []
-    real = typed_always.attach_flat if hasattr(typed_always, "attach_flat") else None
+def test_typed_decoding_is_taken(typed_always, monkeypatch) -> None:
     from tessera.scene import bulk
 
-    orig = bulk.attach_flat
+    seen = []
+    real = bulk.attach_flat
 
     def spy(rest, objects):
-        calls.append(type(objects[0]).__name__)
-        return orig(rest, objects)
+        seen.append(type(objects[0]).__name__)
+        return real(rest, objects)
 
-    bulk.attach_flat = spy
-    try:
-        parse_scene(json.dumps(_kind_mix(2 * BULK_MIN)))
-    finally:
-        bulk.attach_flat = orig
-    assert calls and calls[0] != "dict", (calls, real)
+    monkeypatch.setattr(bulk, "attach_flat", spy)
+    assert parse_scene(json.dumps(_kind_mix(2 * BULK_MIN))).is_bulk
+    assert seen and seen[0] != "dict", seen
 
 
-@pytest.mark.parametrize(
-    ("mutate", "path", "needle"),
-    [
-        (lambda o: o[0].update(radius=-1.0), "objects[0].radius", "greater than 0"),
-        (lambda o: o[0].update(radius="1"), "objects[0].radius", "number"),
-        (lambda o: o[0].update(radius=10**400), "objects[0].radius", ""),
-        (lambda o: o[0].update(center=[0, 0]), "objects[0].center", ""),
-        (lambda o: o[0].update(center=[0, True, 0]), "objects[0].center", ""),
-        (lambda o: o[0].update(colour=[1, 0, 0]), "objects[0].colour", "unknown key"),
-        (lambda o: o[1].update(min=[1, 1, 1], max=[0, 2, 2]), "objects[1]", "min must be < max"),
-        (lambda o: o[0].update(material="nope"), "objects[0].material", "unknown material"),
-        (lambda o: o[0].update(material=3), "objects[0].material", ""),
-        (lambda o: o[2].update(transform=None), "objects[2].transform", ""),
-        (lambda o: o[2].update(capped=1), "objects[2].capped", ""),
-        (lambda o: o.insert(0, {"radius": 1}), "objects[0]", ""),
-        (lambda o: o.insert(0, {"type": "group", "children": [{"type": "sphere", "radius": 0}]}),
-         "objects[0].children[0].radius", "greater than 0"),
-    ],
-)
+@pytest.mark.parametrize(("mutate", "path", "needle"), REFUSALS)
 def test_typed_decoding_refuses_what_the_model_refuses(typed_always, mutate, path: str, needle: str) -> None:
     data = _broken(mutate)
     with pytest.raises(SceneError) as e:

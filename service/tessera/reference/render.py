@@ -232,16 +232,10 @@ def _params(kind: str, p: np.ndarray, capped: bool) -> dict:
 def scene_meshes(scene: Scene, meshes=None, scene_dir: str | None = None) -> list[MeshGeometry]:
     """MeshGeometry per ``flatten(scene).meshes`` entry: from the given MeshData list, else
     loaded by ``tessera.scene.meshes.load_meshes`` (files relative to ``scene_dir``)."""
-    flat = flatten(scene)
-    if not flat.meshes:
-        return []
-    if meshes is None:
-        from ..scene.meshes import load_meshes
+    from ..scene.meshes import meshes_for
 
-        meshes = load_meshes(flat, scene_dir=scene_dir)
-    if len(meshes) != len(flat.meshes):
-        raise ValueError(f"the scene has {len(flat.meshes)} distinct meshes, {len(meshes)} given")
-    return [m if isinstance(m, MeshGeometry) else MeshGeometry(m) for m in meshes]
+    loaded = meshes_for(flatten(scene), meshes, scene_dir=scene_dir)
+    return [m if isinstance(m, MeshGeometry) else MeshGeometry(m) for m in loaded]
 
 
 def flatten_scene(scene: Scene, meshes=None, scene_dir: str | None = None) -> list[Primitive]:

@@ -57,14 +57,8 @@ class Cylinder(_Obj, tag="cylinder"):
     transform: list[dict] = []
 
 
-class Cone(_Obj, tag="cone"):
+class Cone(Cylinder, tag="cone"):  # the same fields
     KIND: ClassVar[str] = "cone"
-    radius: float = 1.0
-    y0: float = -1.0
-    y1: float = 1.0
-    capped: bool = True
-    material: MaterialRef = None
-    transform: list[dict] = []
 
 
 class Plane(_Obj, tag="plane"):

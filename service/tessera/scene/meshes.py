@@ -83,6 +83,19 @@ def load_meshes(flat: FlatScene, *, scene_dir: str | os.PathLike | None = None,
     return [load_mesh(m, _where(flat, k), base) for k, m in enumerate(flat.meshes)]
 
 
+def meshes_for(flat: FlatScene, meshes: list | None = None, *,
+               scene_dir: str | os.PathLike | None = None) -> list:
+    """The MeshData of ``flat.meshes``: ``meshes`` when given (checked to match), else
+    loaded (files relative to ``scene_dir``). What the exporter and the reference take."""
+    if not flat.meshes:
+        return []
+    if meshes is None:
+        return load_meshes(flat, scene_dir=scene_dir)
+    if len(meshes) != len(flat.meshes):
+        raise ValueError(f"the scene has {len(flat.meshes)} distinct meshes, {len(meshes)} given")
+    return list(meshes)
+
+
 def mesh_files(flat: FlatScene, base: str | os.PathLike | None) -> list[Path]:
     """The resolved files of the scene's file meshes (their bytes belong in a cache key)."""
     return [resolve_mesh_file(m.file, base, f"{_where(flat, k)}.file")
