@@ -64,6 +64,8 @@ def test_a_mesh_file_from_the_asset_folder_renders(mesh_server) -> None:
     ("nope.obj", "not found"),
     ("../outside.obj", "'..'"),
     ("/etc/passwd", "relative"),
+    ("a\u0000b.obj", "NUL"),
+    ("d/" * 2500 + "m.obj", ""),
 ])  # fmt: skip
 def test_mesh_files_outside_or_missing_are_422_by_path(mesh_server, file: str, needle: str) -> None:
     srv, _ = mesh_server

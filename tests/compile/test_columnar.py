@@ -294,3 +294,25 @@ def test_bulk_dump_keeps_each_mesh_objects_own_settings(tmp_path) -> None:
     assert scene.is_bulk and len(flatten(scene).meshes) == 1  # shared by content
     meshes = [o for o in scene.model_dump(mode="json")["objects"] if o["type"] == "mesh"]
     assert [(m["smooth"], m["closed"]) for m in meshes] == [(False, False), (False, True)]
+
+
+@pytest.mark.parametrize("depth", [300, 3000])
+def test_deep_nesting_in_a_big_file_is_a_scene_error(typed_always, depth: int) -> None:
+    """Nesting past a parser's limit is the model path's clear error, not a crash (msgspec
+    raised RecursionError past its own limit)."""
+    import sys
+
+    o: dict = {"type": "sphere"}
+    for _ in range(depth):
+        o = {"type": "group", "children": [o]}
+    data = _kind_mix(2 * BULK_MIN)
+    data["objects"].insert(0, o)
+    old = sys.getrecursionlimit()
+    sys.setrecursionlimit(max(old, 4 * depth + 1000))
+    try:
+        text = json.dumps(data)
+    finally:
+        sys.setrecursionlimit(old)
+    with pytest.raises(SceneError) as e:
+        parse_scene(text)
+    assert "deep" in str(e.value) or "recursion" in str(e.value), e.value

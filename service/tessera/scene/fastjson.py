@@ -125,8 +125,8 @@ def try_fast(text: str | bytes) -> M.Scene | None:
     with gc_paused():
         try:
             doc = _decoder.decode(text)
-        except (msgspec.DecodeError, msgspec.ValidationError):
-            return None
+        except (msgspec.DecodeError, msgspec.ValidationError, RecursionError):
+            return None  # RecursionError: nesting past msgspec's limit; the text path words it
         if len(doc.objects) < BULK_MIN and not any(type(o) is Group for o in doc.objects):
             return None
         rest = b"{" + b",".join(b'"' + k.encode() + b'":' + bytes(getattr(doc, k))
