@@ -489,7 +489,11 @@ def test_sync_cache_hit_is_verified(hostile: Server) -> None:
             if hit.headers["x-cache"] == "hit" or time.monotonic() > deadline:
                 break
             time.sleep(0.1)
-        assert hit.headers["x-cache"] == "hit" and hit.content == first.content
+        assert hit.headers["x-cache"] == "hit"
+        # The same image; the bytes may be a later miss's (each render's PNG carries its own
+        # timings as metadata, and under load a second request can miss before the first
+        # write lands).
+        np.testing.assert_array_equal(decode(hit.content, "png"), decode(first.content, "png"))
         for p in (hostile.data_dir / "cache").glob("*/*.png"):
             p.write_bytes(b"\0" * p.stat().st_size)
         r = c.post("/v1/render", json=scene)
