@@ -86,8 +86,6 @@ class _NullRunner:
     own cost (pick, cut, land, count)."""
 
     def __init__(self) -> None:
-        from types import SimpleNamespace
-
         import numpy as np
 
         from .device.runner import DeviceCounters, DeviceInfo
@@ -95,18 +93,26 @@ class _NullRunner:
         self.info = DeviceInfo(0, "null", "none", "cpu", 1, False)
         self.healthy, self.error = True, None
         self.counters = DeviceCounters()
-        self.programs = SimpleNamespace(hits=0, misses=0)
         self._zeros = np.zeros((1024, 1024, 3), dtype=np.float32)
 
-    def program(self, features: Any) -> Any:
-        return None
+    def ready(self, features: Any) -> bool:
+        return True
 
-    def render_tile(self, cs: Any, x: int, y: int, w: int, h: int, tile_size: int,
-                    samples: int, bp: Any = None) -> tuple[Any, int]:  # fmt: skip
-        return self._zeros[:h, :w], w * h
+    def prepare(self, cs: Any, tile_size: int | None) -> str:
+        return "memory"
 
-    def collect_launches(self) -> tuple[int, float]:
-        return 0, 0.0
+    def prepare_in_background(self, cs: Any, tile_size: int) -> None:
+        pass
+
+    def render(self, cs: Any, item: Any, tile_size: int, samples: int) -> tuple[Any, int, None]:
+        t = item.tile
+        return self._zeros[: t.h, : t.w], t.w * t.h, None
+
+    def recover(self, error: BaseException) -> bool:
+        return False
+
+    def describe(self) -> dict:
+        return {}
 
 
 def scheduler_cost(cs: Any, tile: int, repeats: int = 5) -> dict[str, float]:
@@ -169,7 +175,7 @@ def measure(specs: dict[str, str], scene: str = "bench", *, width: int | None = 
         sched: list[tuple[float, float, float]] = []
         probe = engines.get(overhead) if overhead else None
         if probe is not None:
-            runner = probe.runners[0]
+            runner = probe.scheduler.runners[0]  # the local device itself
             bp = runner.program(cs.features)
             default_tiles = split_tiles(cs.width, cs.height, DEFAULT_TILE)
         for _ in range(repeats):

@@ -10,8 +10,6 @@ the tiling).
 
 from __future__ import annotations
 
-import dataclasses
-import os
 import threading
 import time
 
@@ -19,7 +17,7 @@ import numpy as np
 
 from .errors import RenderCanceled, RenderTimeout
 from .render import RenderResult, RenderStats
-from .scene.compile import CompiledScene, KernelFeatures, RenderOptions, compile_scene
+from .scene.compile import CompiledScene, RenderOptions, compile_scene
 from .scene.compile.budget import DEFAULT_MAX_SCENE_BYTES, check_budget, estimate_bytes
 from .scene.flat import flatten
 from .scene.model import Scene
@@ -71,29 +69,25 @@ def compile_with_assets(scene: Scene, *, scene_dir: str | None = None, options=N
 
 
 class Engine:
-    """Local OpenCL devices behind a tile scheduler.
+    """Compile a scene and hand its frames to a :class:`Scheduler` (the local OpenCL
+    devices by default, ``schedule.cluster.RayScheduler`` for a Ray cluster).
 
-    ``tile_size`` is the CPU tile edge and the base of the per-device policy (a GPU takes
-    ``tile_size * 2**k >= gpu_tile_min``); ``render(tile_size=N)`` makes every device use N.
-    The image does not depend on either: a pixel is a pure function of scene and pixel.
+    Tile size has one meaning: the scheduler's per-device :class:`TilePolicy` (a CPU takes
+    ``tile_size``, a GPU ``tile_size * 2**k >= gpu_tile_min``); ``render(tile_size=N)`` is
+    an explicit override that makes every device use N. The image depends on neither: a
+    pixel is a pure function of scene and pixel.
     """
 
-    def __init__(self, devices: str | None = None, *, tile_size: int = DEFAULT_TILE, runners=None,
+    def __init__(self, devices: str | None = None, *, tile_size: int = DEFAULT_TILE,
                  gpu_tile_min: int = GPU_TILE_MIN, scheduler: Scheduler | None = None,
                  stand_in: bool = True, max_scene_bytes: int | None = DEFAULT_MAX_SCENE_BYTES) -> None:
-        from .device.runner import DeviceRunner, select_devices
-
-        if runners is None and scheduler is None:
-            runners = [DeviceRunner(info, dev) for info, dev in select_devices(devices)]
-        self.runners = list(runners or [])
-        self.tile_size = tile_size
         # Let the generic variant render while a new specialised one builds (a service);
         # False: always wait for the specialised build (benchmarks: no background compile
         # competes with the timed renders).
         self.stand_in = stand_in
         self.max_scene_bytes = max_scene_bytes  # compiled-size budget (None: no limit)
-        self.policy = TilePolicy(base=tile_size, gpu_min=gpu_tile_min)
-        self.scheduler: Scheduler = scheduler or LocalScheduler(self.runners, policy=self.policy)
+        self.scheduler: Scheduler = scheduler or LocalScheduler.open(
+            devices, policy=TilePolicy(base=tile_size, gpu_min=gpu_tile_min))
 
     # ------------------------------------------------------------------ API
     def devices(self) -> list[dict]:
@@ -128,14 +122,13 @@ class Engine:
         t_start = t_start or time.perf_counter()
         cancel = cancel or threading.Event()
         deadline = None if timeout is None else t_start + timeout
-        cs, stand_in = self._choose_variant(cs)
-        frame = Frame(cs, cs.samples, tile_size=tile_size, order=order, priority=priority,
-                      on_tile=on_tile, cancel_event=cancel)
+        cs, stand_in = self.scheduler.variant(cs, stand_in=self.stand_in)
+        frame = Frame(cs, cs.samples, tile_size=tile_size, order=order, priority=priority)
 
         # Build the variant on every healthy device now: compile time is not render time.
         compile_s, cache = self.scheduler.prepare(frame)
         cache = stand_in or cache
-        handle = self._run(frame, deadline)
+        handle = self._run(frame, deadline, cancel, on_tile)
         image = np.zeros((cs.height, cs.width, 3), dtype=np.float32)
         for r in handle.results:
             t = r.tile
@@ -149,8 +142,8 @@ class Engine:
             refined = len(ids)
             if refined:
                 f2 = Frame(cs, cs.adaptive_samples, pixel_ids=ids, chunk=REFINE_CHUNK,
-                           priority=priority, cancel_event=cancel)
-                h2 = self._run(f2, deadline)
+                           priority=priority)
+                h2 = self._run(f2, deadline, cancel, None)
                 flat = image.reshape(-1, 3)
                 for r in h2.results:
                     flat[r.pixel_ids] = r.pixels
@@ -182,37 +175,14 @@ class Engine:
         """Build the generic (all-features) float variants and their launch shapes in the
         background, so a scene of a new kind renders at once with them while its specialised
         variant compiles (a service calls this at start-up)."""
-        from .scene.model import Scene
-
         probe = Scene.model_validate({"camera": {"eye": [0, 0, 1], "look_at": [0, 0, 0]},
                                       "image": {"width": 8, "height": 8}})
-        base = self.compile(probe)
-        for r in self.runners:
-            tile = self.policy.size_for(r.info.type)
-            for clamp in (False, True):
-                cs = dataclasses.replace(base, features=KernelFeatures.everything(clamp_bounces=clamp))
-                r.prepare_in_background(cs, tile)
+        self.scheduler.prewarm(self.compile(probe))
 
     # ------------------------------------------------------------------ internals
-    def _choose_variant(self, cs: CompiledScene) -> tuple[CompiledScene, str | None]:
-        """The specialised variant when every device has it (built or on disk); else the
-        generic variant when every device has that, while the specialised one builds in the
-        background (the image is the same: see KernelFeatures.everything); else the
-        specialised one, built now."""
-        runners = [r for r in self.runners if r.healthy]
-        spec = cs.features
-        if not self.stand_in or not runners or all(r.programs.ready(spec) for r in runners):
-            return cs, None
-        generic = spec.generic()
-        if generic != spec and all(r.programs.ready(generic) for r in runners):
-            for r in runners:
-                tile = self.policy.size_for(r.info.type)
-                r.prepare_in_background(cs, tile)
-            return dataclasses.replace(cs, features=generic), "generic"
-        return cs, None
-
-    def _run(self, frame: Frame, deadline: float | None) -> FrameHandle:
-        handle = self.scheduler.submit(frame)
+    def _run(self, frame: Frame, deadline: float | None, cancel: threading.Event,
+             on_tile) -> FrameHandle:
+        handle = self.scheduler.submit(frame, on_tile=on_tile, cancel=cancel)
         try:
             handle.wait(None if deadline is None else max(0.0, deadline - time.perf_counter()))
         except TimeoutError:
@@ -229,10 +199,13 @@ _default_lock = threading.Lock()
 
 
 def default_engine() -> Engine:
-    """The process's engine on the devices of ``TESSERA_DEVICES`` (default: PoCL CPU)."""
+    """The process's engine on the devices and tile size of the settings
+    (``TESSERA_DEVICES``, ``TESSERA_TILE_SIZE``; default the PoCL CPU device)."""
     global _default
     with _default_lock:
         if _default is None:
-            _default = Engine(os.environ.get("TESSERA_DEVICES"),
-                              tile_size=int(os.environ.get("TESSERA_TILE_SIZE", DEFAULT_TILE)))
+            from .settings import Settings
+
+            settings = Settings()
+            _default = Engine(settings.devices, tile_size=settings.tile_size or DEFAULT_TILE)
         return _default

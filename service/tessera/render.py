@@ -68,10 +68,18 @@ def render(
     cancel: threading.Event | None = None,
     scene_dir: str | None = None,
     options: dict | None = None,
+    devices: str | None = None,
 ) -> RenderResult:
-    """Render ``scene`` on the process's default local engine (see ``engine.py``)."""
-    from .engine import default_engine
+    """Render ``scene`` on the process's default local engine (see ``engine.py``), or, with
+    ``devices``, on an engine opened for that device selection and closed afterwards."""
+    from .engine import Engine, default_engine
 
-    return default_engine().render(
-        scene, tile_size=tile_size, on_tile=on_tile, cancel=cancel, scene_dir=scene_dir, options=options
-    )
+    kw = dict(tile_size=tile_size, on_tile=on_tile, cancel=cancel, scene_dir=scene_dir,
+              options=options)  # fmt: skip
+    if devices is None:
+        return default_engine().render(scene, **kw)
+    engine = Engine(devices)
+    try:
+        return engine.render(scene, **kw)
+    finally:
+        engine.close()

@@ -72,10 +72,12 @@ def runner_for(index: int):
 
 
 def engine_for(index: int):
-    from tessera.engine import Engine
+    from tessera.engine import DEFAULT_TILE, Engine
+    from tessera.schedule.scheduler import LocalScheduler
+    from tessera.schedule.tiles import TilePolicy
 
     if index not in _engines:
-        _engines[index] = Engine(runners=[runner_for(index)])
+        _engines[index] = Engine(scheduler=LocalScheduler([runner_for(index)], policy=TilePolicy(base=DEFAULT_TILE)))
     return _engines[index]
 
 

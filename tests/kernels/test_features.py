@@ -177,7 +177,7 @@ def build(engine, features: KernelFeatures) -> None:
     """Build ``features`` on every device now: the engine renders a variant that is not
     built yet with the generic one as a stand-in, which would make these tests compare
     the generic variant with itself."""
-    for r in engine.runners:
+    for r in engine.scheduler.runners:
         r.program(features)
 
 

@@ -116,8 +116,8 @@ def child_fault(out: Path) -> dict:
 
     facts: dict = {}
     engine = Engine("all")
-    assert len(engine.runners) >= 2, "needs two devices"
-    engine.runners[0].fault_after = 5  # its sixth tile raises, mid-render
+    assert len(engine.scheduler.runners) >= 2, "needs two devices"
+    engine.scheduler.runners[0].fault_after = 5  # its sixth tile raises, mid-render
     r = engine.render(_scene("mid"), tile_size=32)
     facts["mid"] = r.stats.as_dict()
     facts["after_fault"] = _devices_facts(engine)
@@ -125,7 +125,7 @@ def child_fault(out: Path) -> dict:
     r = engine.render(_scene("small"))  # the next render on what is left
     images["small"] = r.image
     facts["small"] = r.stats.as_dict()
-    engine.runners[1].fault_after = 0
+    engine.scheduler.runners[1].fault_after = 0
     try:
         engine.render(_scene("small"), tile_size=16)
         facts["last"] = None
@@ -136,17 +136,17 @@ def child_fault(out: Path) -> dict:
 
     # A device whose build fails is taken out before it renders anything.
     engine = Engine("all")
-    real = engine.runners[1].program
+    real = engine.scheduler.runners[1].program
 
     def broken(features):
         raise DeviceError("kernel build failed on the test's device")
 
-    engine.runners[1].program = broken
+    engine.scheduler.runners[1].program = broken
     r = engine.render(_scene("small"))
     images["build"] = r.image
     facts["build"] = r.stats.as_dict()
     facts["after_build"] = _devices_facts(engine)
-    engine.runners[1].program = real
+    engine.scheduler.runners[1].program = real
     engine.close()
     np.savez(out / "images.npz", **images)
     return facts
@@ -183,7 +183,7 @@ def child_cancel(out: Path) -> dict:
     facts["rendered_at_cancel"] = marks["rendered_at_cancel"]
     facts["rendered_after"] = sum(d["tiles"] for d in engine.devices()) - before
     facts["landed"] = len(landed)
-    facts["devices_count"] = len(engine.runners)
+    facts["devices_count"] = len(engine.scheduler.runners)
     facts["total"] = -(-cs.width // 16) * -(-cs.height // 16)
     r = engine.render(_scene("small"))
     np.savez(out / "images.npz", small=r.image)

@@ -198,7 +198,7 @@ def test_no_leaks_at_shared_edges_and_vertices(cl_engine) -> None:
     for w in (0.5, 0.25, 1 / 3, 0.9):
         targets.append((1 - w) * v[edges[:, 0]] + w * v[edges[:, 1]])
     targets = np.concatenate(targets)
-    runner = cl_engine.runners[0]
+    runner = cl_engine.scheduler.runners[0]
     for origin in ([0.0, 0.0, 0.0], [0.13, -0.21, 0.07], [-0.3, 0.25, -0.1]):
         o = np.broadcast_to(np.asarray(origin), targets.shape)
         t, _n = runner.probe_rays(cs, o, targets - o)

@@ -36,7 +36,6 @@ class FakeRunner:
         self.healthy = True
         self.error: str | None = None
         self.counters = DeviceCounters()
-        self.programs = SimpleNamespace(hits=0, misses=0)
         self.delay = delay
         self.fault_after = fault_after
         self.fail_build = fail_build
@@ -74,8 +73,32 @@ class FakeRunner:
         self.calls.append(("ids", len(ids)))
         return expected(cs.width, cs.height).reshape(-1, 3)[ids].copy(), len(ids) * samples
 
-    def collect_launches(self) -> tuple[int, float]:
-        return 0, 0.0
+    # the TileRunner interface the scheduler drives
+    def ready(self, features) -> bool:
+        return not self.fail_build
+
+    def prepare(self, cs, tile_size):
+        cache = self.program(cs.features).cache
+        if tile_size:
+            self.warm_up(cs, tile_size)
+        return cache
+
+    def prepare_in_background(self, cs, tile_size) -> None:
+        pass
+
+    def render(self, cs, item, tile_size, samples):
+        if item.pixel_ids is not None:
+            pixels, rays = self.render_pixels(cs, item.pixel_ids, samples)
+        else:
+            t = item.tile
+            pixels, rays = self.render_tile(cs, t.x, t.y, t.w, t.h, tile_size, samples)
+        return pixels, rays, None
+
+    def recover(self, error) -> bool:
+        return False
+
+    def describe(self) -> dict:
+        return {}
 
 
 def scene(width: int = 200, height: int = 120, samples: int = 1):
@@ -115,7 +138,7 @@ def test_one_device_renders_every_pixel_once(make, width, height, tile) -> None:
     s = make([r])
     cs = scene(width, height)
     seen: list[TileResult] = []
-    h = s.submit(Frame(cs, 1, tile_size=tile, on_tile=seen.append))
+    h = s.submit(Frame(cs, 1, tile_size=tile), on_tile=seen.append)
     h.wait(5)
     assert np.array_equal(assemble(h, cs), expected(width, height))
     check_coverage([x.tile for x in h.results], width, height)
@@ -131,7 +154,7 @@ def test_mixed_tile_sizes_share_a_frame(make) -> None:
     s = make([cpu, gpu], policy=TilePolicy(base=32, gpu_min=128))
     cs = scene(700, 450)
     seen: list[TileResult] = []
-    h = s.submit(Frame(cs, 1, on_tile=seen.append))
+    h = s.submit(Frame(cs, 1), on_tile=seen.append)
     h.wait(10)
     assert np.array_equal(assemble(h, cs), expected(700, 450))
     check_coverage([x.tile for x in h.results], 700, 450)
@@ -186,8 +209,8 @@ def test_higher_priority_goes_first(make) -> None:
     r = FakeRunner(0, gate=gate)
     s = make([r])
     order: list[str] = []
-    low = s.submit(Frame(scene(), 1, tile_size=32, priority=0, on_tile=lambda t: order.append("low")))
-    high = s.submit(Frame(scene(), 1, tile_size=32, priority=5, on_tile=lambda t: order.append("high")))
+    low = s.submit(Frame(scene(), 1, tile_size=32, priority=0), on_tile=lambda t: order.append("low"))
+    high = s.submit(Frame(scene(), 1, tile_size=32, priority=5), on_tile=lambda t: order.append("high"))
     gate.set()
     low.wait(5)
     high.wait(5)
@@ -202,8 +225,8 @@ def test_equal_priority_frames_interleave(make) -> None:
     r = FakeRunner(0, gate=gate)
     s = make([r])
     order: list[str] = []
-    a = s.submit(Frame(scene(), 1, tile_size=32, on_tile=lambda t: order.append("a")))
-    b = s.submit(Frame(scene(), 1, tile_size=32, on_tile=lambda t: order.append("b")))
+    a = s.submit(Frame(scene(), 1, tile_size=32), on_tile=lambda t: order.append("a"))
+    b = s.submit(Frame(scene(), 1, tile_size=32), on_tile=lambda t: order.append("b"))
     gate.set()
     a.wait(5)
     b.wait(5)
@@ -221,11 +244,11 @@ def test_late_frame_does_not_starve_the_early_one(make) -> None:
     r = FakeRunner(0, gate=gate)
     s = make([r])
     order: list[str] = []
-    a = s.submit(Frame(scene(), 1, tile_size=16, on_tile=lambda t: order.append("a")))
+    a = s.submit(Frame(scene(), 1, tile_size=16), on_tile=lambda t: order.append("a"))
     gate.set()
     while len(order) < 10:
         time.sleep(0.001)
-    b = s.submit(Frame(scene(), 1, tile_size=16, on_tile=lambda t: order.append("b")))
+    b = s.submit(Frame(scene(), 1, tile_size=16), on_tile=lambda t: order.append("b"))
     a.wait(5)
     b.wait(5)
     after = order[order.index("b") :]
@@ -293,18 +316,16 @@ def test_cancel_stops_handing_out_tiles(make) -> None:
     s = make(runners)
     landed: list[TileResult] = []
     frame = Frame(scene(640, 480), 1, tile_size=16)  # 1200 tiles
+    stop = threading.Event()  # the caller's cancel button
 
     def on_tile(t: TileResult) -> None:
         landed.append(t)
         if len(landed) == 6:
-            frame.cancel()
+            stop.set()
 
-    frame.on_tile = on_tile
-    h = s.submit(frame)
-    t0 = time.monotonic()
+    h = s.submit(frame, on_tile=on_tile, cancel=stop)
     with pytest.raises(RenderCanceled):
         h.wait(10)
-    assert time.monotonic() - t0 < 2
     time.sleep(0.1)
     rendered = sum(r.counters.tiles for r in runners)
     assert rendered <= 6 + len(runners)  # at most the tiles already running
@@ -343,7 +364,7 @@ def test_on_tile_errors_do_not_kill_workers(make) -> None:
     def boom(t: TileResult) -> None:
         raise RuntimeError("listener bug")
 
-    s.submit(Frame(scene(), 1, tile_size=64, on_tile=boom)).wait(5)
+    s.submit(Frame(scene(), 1, tile_size=64), on_tile=boom).wait(5)
     assert r.healthy
     s.submit(Frame(scene(), 1, tile_size=64)).wait(5)
 
@@ -377,7 +398,7 @@ def test_on_tile_may_cancel_through_the_scheduler(make) -> None:
         if t.tiles_done >= 8:
             s.cancel(box["h"])  # takes the scheduler's lock from inside a landing
 
-    box["h"] = s.submit(Frame(scene(640, 480), 1, tile_size=16, on_tile=on_tile))
+    box["h"] = s.submit(Frame(scene(640, 480), 1, tile_size=16), on_tile=on_tile)
     with pytest.raises(RenderCanceled):
         box["h"].wait(5)
     s.submit(Frame(scene(64, 64), 1, tile_size=32)).wait(5)

@@ -16,7 +16,6 @@ the image itself goes to stdout with ``-o -``).
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from pathlib import Path
@@ -86,7 +85,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--devices",
         metavar="SPEC",
-        help="OpenCL devices for the engine (sets TESSERA_DEVICES, e.g. 'cpu', 'all', '0,1')",
+        help="OpenCL devices for the engine (e.g. 'cpu', 'all', '0,1'; default TESSERA_DEVICES or cpu)",
     )
     p.add_argument(
         "--reference",
@@ -177,8 +176,6 @@ def run(args: argparse.Namespace) -> int:
         return EXIT_USAGE
 
     report = sys.stderr if args.output == "-" else sys.stdout
-    if args.devices is not None:
-        os.environ["TESSERA_DEVICES"] = args.devices
     try:
         image, stats = _render(scene, args, scene_dir)
     except SceneError as e:  # rules only the compiler can check (textures, ...)
@@ -232,7 +229,7 @@ def _render(
         return image, stats
     from ..render import render
 
-    result = render(scene, tile_size=args.tile, scene_dir=scene_dir)
+    result = render(scene, tile_size=args.tile, scene_dir=scene_dir, devices=args.devices)
     stats = result.stats.as_dict()
     stats["renderer"] = "opencl"
     return result.image, stats

@@ -11,96 +11,18 @@ import math
 import threading
 import time
 from collections import OrderedDict
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..scene.compile import CompiledScene
 from . import layout as L
+from .info import DeviceCounters, DeviceInfo
 from .program import BuiltProgram, ProgramCache, configure_environment
 
 LOCAL = 8  # work-group edge: global sizes are padded to multiples of it
 SCENE_SLOTS = 4  # scenes whose buffers stay resident per device
 SCENE_ARGS = 9  # leading kernel arguments that are scene buffers (_SceneBuffers.args)
-
-
-@dataclass
-class DeviceInfo:
-    """One OpenCL device as Tessera lists it (``GET /v1/devices`` shows these fields).
-
-    ``index`` is unique in a process: the global index of a root device in
-    :func:`list_devices`, or a number after all of them for a sub-device made by
-    fission (``parent`` then names the root's index). ``label`` is unique among the
-    devices an engine uses (the name, with ``#index`` added where names repeat) and keys
-    per-device statistics. Devices of one ``kind`` (platform, model, driver) compute
-    bit-identical pixels.
-    """
-
-    index: int
-    name: str
-    platform: str
-    type: str
-    compute_units: int
-    fp64: bool
-    vendor: str = ""
-    driver: str = ""
-    model: str = ""  # the device's own name (``name`` adds the sub-device suffix)
-    parent: int | None = None  # sub-device: the root device's index
-    label: str = ""
-
-    def __post_init__(self) -> None:
-        self.model = self.model or self.name
-        self.label = self.label or self.name
-
-    @property
-    def kind(self) -> str:
-        """Platform, model and driver: devices of one kind give bit-identical images."""
-        return f"{self.platform}|{self.model}|{self.driver}"
-
-
-@dataclass
-class DeviceCounters:
-    """What one device has done since the engine opened (``GET /v1/devices``)."""
-
-    tiles: int = 0  # work items finished: image tiles and pixel-list chunks
-    pixels: int = 0
-    rays: int = 0
-    busy_seconds: float = 0.0  # host wall time inside tile launches (upload, kernel, read-back)
-    kernel_seconds: float = 0.0  # device time of kernel launches (OpenCL profiling events)
-    launches: int = 0  # kernel launches recorded by ``DeviceRunner.launch``
-    failures: int = 0
-    last_error: str | None = None
-    lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
-
-    def record_tile(self, pixels: int, rays: int, seconds: float) -> None:
-        """One finished work item."""
-        with self.lock:
-            self.tiles += 1
-            self.pixels += pixels
-            self.rays += rays
-            self.busy_seconds += seconds
-
-    def record_launches(self, count: int, seconds: float) -> None:
-        """Kernel launches and their device time."""
-        with self.lock:
-            self.launches += count
-            self.kernel_seconds += seconds
-
-    def record_failure(self, error: str) -> None:
-        """A build or launch that failed."""
-        with self.lock:
-            self.failures += 1
-            self.last_error = error
-
-    def snapshot(self) -> dict:
-        """The counters as a plain dict (a consistent copy)."""
-        with self.lock:
-            return {
-                "tiles": self.tiles, "pixels": self.pixels, "rays": self.rays,
-                "busy_seconds": round(self.busy_seconds, 6),
-                "kernel_seconds": round(self.kernel_seconds, 6), "launches": self.launches,
-                "failures": self.failures, "last_error": self.last_error,
-            }  # fmt: skip
 
 
 def _device_type(dev) -> str:
@@ -354,6 +276,55 @@ class DeviceRunner:
         self._warm_lock = threading.Lock()
         self._preparing: set[tuple] = set()
         self.fault_after: int | None = None  # tests: fail after this many tiles
+
+    # ------------------------------------------------------------------ TileRunner
+    def ready(self, features) -> bool:
+        """The variant is built in this process or saved on disk."""
+        return self.programs.ready(features)
+
+    def prepare(self, cs: CompiledScene, tile_size: int | None) -> str:
+        """Build (or fetch) the variant and, with a tile size, its launch shape; returns
+        the cache level."""
+        cache = self.program(cs.features).cache
+        if tile_size:
+            self.warm_up(cs, tile_size)
+        return cache
+
+    def render(self, cs: CompiledScene, item, tile_size: int, samples: int
+               ) -> tuple[np.ndarray, int, float | None]:  # fmt: skip
+        """Render a scheduler's work item (a tile, or a chunk of a pixel list): (pixels,
+        rays, kernel seconds from profiling events, None where profiling is off)."""
+        programs = getattr(self._local, "programs", None)
+        if programs is None:
+            programs = self._local.programs = {}
+        try:
+            bp = programs.get(cs.features)
+            if bp is None:  # one lookup per variant and thread, not per tile
+                bp = programs[cs.features] = self.program(cs.features)
+                if len(programs) > 16:
+                    programs.pop(next(iter(programs)))
+            if item.pixel_ids is not None:
+                pixels, rays = self.render_pixels(cs, item.pixel_ids, samples, bp=bp)
+            else:
+                t = item.tile
+                pixels, rays = self.render_tile(cs, t.x, t.y, t.w, t.h, tile_size, samples, bp=bp)
+            _, kernel_s = self.collect_launches()
+        except Exception:
+            try:  # drop the failed launch's events
+                self.collect_launches()
+            except Exception:  # noqa: BLE001 - the device is going out anyway
+                pass
+            raise
+        return pixels, rays, (kernel_s if self.profiling else None)
+
+    def recover(self, error: BaseException) -> bool:
+        """A local device that failed a launch stays out of service."""
+        return False
+
+    def describe(self) -> dict:
+        """Program cache counters for ``devices()``."""
+        return {"program_cache_hits": self.programs.hits,
+                "program_cache_misses": self.programs.misses}  # fmt: skip
 
     # ------------------------------------------------------------------ resources
     def program(self, features) -> BuiltProgram:

@@ -1,12 +1,18 @@
-"""The tile scheduler behind a small interface: submit a frame, receive each tile as it
-lands, cancel.
+"""The scheduler boundary: the engine hands a frame to a :class:`Scheduler`, which owns
+the devices, the kernel variants, pre-warming, tile dispatch, retries and per-device
+statistics. No caller touches a device.
 
-``Scheduler`` is the protocol the engine uses (``prepare``, ``submit``, ``cancel``, plus
-``devices`` and ``close``); a frame's results come back through its ``FrameHandle``
-(``on_tile`` per tile as it lands, ``wait()`` for all of them). A cluster backend (Ray)
-implements the same protocol with the same ``Frame`` and ``FrameHandle``.
+* :class:`Frame` is plain data (compiled scene, samples, tile plan, priority): what a
+  backend needs to render it, picklable, no events or callbacks.
+* ``Scheduler.submit(frame, on_tile=..., cancel=...)`` returns a :class:`FrameHandle`:
+  ``on_tile`` per tile as it lands, ``wait()`` for all of them, ``cancel()``.
+* :class:`TileRunner` is what a scheduler drives per device: a local OpenCL device
+  (``device.runner.DeviceRunner``) or a device on another node behind a Ray actor
+  (``schedule.cluster.RemoteRunner``).
 
-``LocalScheduler`` runs one worker thread per local OpenCL device. All of them pull from
+:class:`TileScheduler` is the one tile repository both backends share;
+:class:`LocalScheduler` opens the local OpenCL devices and ``schedule.cluster.
+RayScheduler`` the devices of a Ray cluster. Worker threads, one per device, pull from
 one lock-guarded repository (dynamic load balancing: a fast device simply takes more
 tiles; no static split):
 
@@ -20,8 +26,9 @@ tiles; no static split):
   (pixels x samples, a virtual clock started at the current minimum when a frame
   arrives), so concurrent jobs progress together instead of first-come-first-served.
 * **Faults.** A device whose build or launch raises is taken out of service (logged, its
-  error shown by ``devices()``); its tile goes back to the front of its frame and runs on
-  another device. A frame fails only when no device is left (``NoDeviceError``), or when
+  error shown by ``devices()``), unless it recovers at once (``TileRunner.recover``: a
+  Ray actor that was restarted); its tile goes back to the front of its frame and runs
+  on another device. A frame fails only when no device is left (``NoDeviceError``), or when
   one tile has failed on ``max_attempts`` devices (a tile that kills every device it
   touches should not take the whole machine down).
 * **Cancellation.** A canceled frame hands out no further tiles on any device; tiles
@@ -31,6 +38,7 @@ tiles; no static split):
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import logging
 import math
@@ -39,13 +47,14 @@ import time
 from collections import deque
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
 
+from ..device.info import DeviceCounters, DeviceInfo
 from ..errors import DeviceError, NoDeviceError, RenderCanceled
-from ..scene.compile import CompiledScene
+from ..scene.compile import CompiledScene, KernelFeatures
 from .tiles import Tile, TilePolicy, TileResult, cells, nested_sizes, split_tiles, subdivide
 
 log = logging.getLogger("tessera.schedule")
@@ -72,23 +81,24 @@ class WorkItem:
 
 @dataclass
 class Frame:
-    """What to render, backend-neutral: an image of ``scene`` (cut into tiles by the
-    scheduler) or, with ``pixel_ids``, a list of its pixels (cut into ``chunk``-sized
-    items)."""
+    """What to render, backend-neutral plain data: an image of ``scene`` (cut into tiles
+    by the scheduler) or, with ``pixel_ids``, a list of its pixels (cut into
+    ``chunk``-sized items).
+
+    ``tile_size`` is an explicit override: every device uses that edge. ``None`` (the
+    normal case) lets each device take its own size from the scheduler's
+    :class:`TilePolicy`. The image does not depend on either."""
 
     scene: CompiledScene
     samples: int
-    tile_size: int | None = None  # every device uses this size; None: each device its own
+    tile_size: int | None = None
     order: str = "centre"
     pixel_ids: np.ndarray | None = None
     chunk: int = 4096
     priority: int = 0
-    on_tile: Callable[[TileResult], None] | None = None
-    cancel_event: threading.Event = field(default_factory=threading.Event)
 
-    def cancel(self) -> None:
-        """Stop handing out this frame's tiles."""
-        self.cancel_event.set()
+
+TileCallback = Callable[[TileResult], None]
 
 
 class FrameHandle:
@@ -96,11 +106,16 @@ class FrameHandle:
 
     Backends call :meth:`land` once per finished item and :meth:`fail` on a fatal
     error; ``land`` serialises the frame's ``on_tile`` calls, so ``tiles_done`` grows
-    in callback order and ``wait`` returns only after the last callback.
+    in callback order and ``wait`` returns only after the last callback. ``cancel`` is
+    the caller's event (a job's cancel button): setting it stops the frame.
     """
 
-    def __init__(self, frame: Frame, tiles_total: int, tile_size: int = 0) -> None:
+    def __init__(self, frame: Frame, tiles_total: int, tile_size: int = 0, *,
+                 on_tile: TileCallback | None = None,
+                 cancel: threading.Event | None = None) -> None:  # fmt: skip
         self.frame = frame
+        self.on_tile = on_tile
+        self.cancel_event = cancel if cancel is not None else threading.Event()
         self.tiles_total = tiles_total
         self.tile_size = tile_size  # the grid tile that progress counts
         self.tiles_done = 0
@@ -122,11 +137,11 @@ class FrameHandle:
     @property
     def canceled(self) -> bool:
         """The frame was canceled (its remaining tiles are not rendered)."""
-        return self.frame.cancel_event.is_set()
+        return self.cancel_event.is_set()
 
     def cancel(self) -> None:
         """Cancel: no further tiles start; ``wait`` raises ``RenderCanceled``."""
-        self.frame.cancel_event.set()
+        self.cancel_event.set()
 
     def land(self, item: WorkItem, pixels: np.ndarray, device: str, t0: float, t1: float,
              rays: int, grid_tiles: int, kernel_seconds: float | None = None) -> None:
@@ -146,9 +161,9 @@ class FrameHandle:
             result = TileResult(item.tile, pixels, device, t1 - t0, rays, self.tiles_done,
                                 self.tiles_total, item.pixel_ids, kernel_seconds)  # fmt: skip
             self.results.append(result)
-            if self.frame.on_tile is not None:
+            if self.on_tile is not None:
                 try:
-                    self.frame.on_tile(result)
+                    self.on_tile(result)
                 except Exception:  # a listener's bug must not kill a device worker
                     log.exception("on_tile callback failed")
             if self.tiles_done >= self.tiles_total:
@@ -185,19 +200,70 @@ class FrameHandle:
         return self.results
 
 
-class Scheduler(Protocol):
-    """What the engine needs from a tile backend (local workers now, Ray later)."""
+class TileRunner(Protocol):
+    """One device as a scheduler drives it: a local OpenCL device (``DeviceRunner``) or a
+    device behind a Ray actor on another node (``cluster.RemoteRunner``).
 
-    def prepare(self, frame: Frame) -> tuple[float, str]:
-        """Build what ``frame`` needs on every device; (seconds, worst cache level)."""
+    Each worker thread of the scheduler calls ``render`` for its device; ``healthy`` and
+    ``error`` are set by the scheduler when the device is taken out of service."""
+
+    info: DeviceInfo
+    healthy: bool
+    error: str | None
+    counters: DeviceCounters
+
+    def ready(self, features: KernelFeatures) -> bool:
+        """The variant is built (or saved on disk): using it would not compile."""
         ...
 
-    def submit(self, frame: Frame) -> FrameHandle:
+    def prepare(self, cs: CompiledScene, tile_size: int | None) -> str:
+        """Build (or fetch) ``cs.features`` and, with a tile size, compile that launch
+        shape; returns the cache level ("memory", "disk" or "miss")."""
+        ...
+
+    def prepare_in_background(self, cs: CompiledScene, tile_size: int) -> None:
+        """``prepare`` without waiting (no-op while one is under way)."""
+        ...
+
+    def render(self, cs: CompiledScene, item: WorkItem, tile_size: int,
+               samples: int) -> tuple[np.ndarray, int, float | None]:  # fmt: skip
+        """Render one item: (pixels, rays, kernel seconds or None when not measured)."""
+        ...
+
+    def recover(self, error: BaseException) -> bool:
+        """After ``render`` raised: True when the device is usable again (its item is
+        re-run elsewhere either way)."""
+        ...
+
+    def describe(self) -> dict:
+        """Extra fields for ``devices()`` (node, program cache counters, ...)."""
+        ...
+
+
+class Scheduler(Protocol):
+    """What the engine needs from a tile backend (``LocalScheduler``, ``RayScheduler``)."""
+
+    def variant(self, cs: CompiledScene, *, stand_in: bool) -> tuple[CompiledScene, str | None]:
+        """The kernel variant to render ``cs`` with now: ``cs`` itself, or with
+        ``stand_in`` the generic variant while the specialised one builds in the background
+        (then ``"generic"``; the image is the same)."""
+        ...
+
+    def prepare(self, frame: Frame) -> tuple[float, str]:
+        """Build what ``frame`` needs on every device; (seconds, coldest cache level)."""
+        ...
+
+    def submit(self, frame: Frame, *, on_tile: TileCallback | None = None,
+               cancel: threading.Event | None = None) -> FrameHandle:  # fmt: skip
         """Queue the frame's tiles (cut for the devices healthy now); returns its handle."""
         ...
 
     def cancel(self, handle: FrameHandle) -> None:
         """Stop the frame's remaining tiles on every device."""
+        ...
+
+    def prewarm(self, cs: CompiledScene) -> None:
+        """Build the generic variants (``KernelFeatures.everything``) in the background."""
         ...
 
     def devices(self) -> list[dict]:
@@ -275,19 +341,21 @@ class _FrameState:
             self.pieces.setdefault(item.nominal, deque()).appendleft(item)
 
 
-class LocalScheduler:
-    """Workers over local ``DeviceRunner``s pulling from one shared tile repository.
+class TileScheduler:
+    r"""Worker threads over :class:`TileRunner`\ s pulling from one shared tile repository:
+    the dispatch, fairness, retries and statistics every backend shares.
 
     ``workers_per_device`` threads pull for each device (``DeviceRunner`` keeps kernels and
     output buffers per thread): with two, a device's next tile is enqueued while the host
-    reads back and lands the last one. One is the default: on a shared 2-core PoCL host the
-    gain did not stand out of the noise.
+    reads back and lands the last one (a remote device uses that to hide the round trip).
+    One is the local default: on a shared 2-core PoCL host the gain did not stand out of
+    the noise.
     """
 
-    def __init__(self, runners: list, *, policy: TilePolicy | None = None,
+    def __init__(self, runners: list[TileRunner], *, policy: TilePolicy | None = None,
                  max_attempts: int = MAX_ATTEMPTS,
                  workers_per_device: int = WORKERS_PER_DEVICE) -> None:  # fmt: skip
-        self.runners = list(runners)
+        self.runners: list[TileRunner] = []
         self.policy = policy or TilePolicy()
         self.max_attempts = max_attempts
         self._active: list[_FrameState] = []
@@ -295,22 +363,56 @@ class LocalScheduler:
         self._seq = itertools.count()
         self._closed = False
         self.workers_per_device = max(1, workers_per_device)
-        self._threads = [
-            threading.Thread(target=self._worker, args=(k, r), daemon=True,
-                             name=f"tessera-dev{r.info.index}.{j}")  # fmt: skip
-            for k, r in enumerate(self.runners)
-            for j in range(self.workers_per_device)
-        ]
-        for t in self._threads:
+        self._threads: list[threading.Thread] = []
+        for r in runners:
+            self.add_runner(r)
+
+    def add_runner(self, runner: TileRunner) -> None:
+        """Put one more device to work (a node that joined a cluster): it takes tiles of
+        frames queued from now on, and of the frames under way (at their grid size)."""
+        with self._cv:
+            k = len(self.runners)
+            self.runners.append(runner)
+            threads = [threading.Thread(target=self._worker, args=(k, runner), daemon=True,
+                                        name=f"tessera-dev{runner.info.index}.{j}")
+                       for j in range(self.workers_per_device)]  # fmt: skip
+            self._threads += threads
+            self._cv.notify_all()
+        for t in threads:
             t.start()
 
     # ------------------------------------------------------------------ interface
-    def tile_size_for(self, runner, frame: Frame | None = None) -> int:
+    def tile_size_for(self, runner: TileRunner, frame: Frame | None = None) -> int:
         """The tile edge ``runner`` renders ``frame`` with (the frame's override, else the
         policy's size for the device's type)."""
         if frame is not None and frame.tile_size:
             return frame.tile_size
         return self.policy.size_for(runner.info.type)
+
+    def variant(self, cs: CompiledScene, *, stand_in: bool = True) -> tuple[CompiledScene, str | None]:
+        """The specialised variant when every device has it (built or on disk); else the
+        generic variant when every device has that, while the specialised one builds in the
+        background (the image is the same: see KernelFeatures.everything); else the
+        specialised one (built by ``prepare``)."""
+        runners = [r for r in self.runners if r.healthy]
+        spec = cs.features
+        if not stand_in or not runners or all(r.ready(spec) for r in runners):
+            return cs, None
+        generic = spec.generic()
+        if generic != spec and all(r.ready(generic) for r in runners):
+            for r in runners:
+                r.prepare_in_background(cs, self.tile_size_for(r))
+            return dataclasses.replace(cs, features=generic), "generic"
+        return cs, None
+
+    def prewarm(self, cs: CompiledScene) -> None:
+        """Build the generic (all-features) variants of ``cs`` and their launch shapes in the
+        background on every device, so a scene of a new kind renders at once with them while
+        its specialised variant compiles."""
+        for r in list(self.runners):
+            for clamp in (False, True):
+                generic = dataclasses.replace(cs, features=KernelFeatures.everything(clamp_bounces=clamp))
+                r.prepare_in_background(generic, self.tile_size_for(r))
 
     def prepare(self, frame: Frame) -> tuple[float, str]:
         """Build the frame's program variant on every healthy device, in parallel, and
@@ -325,11 +427,10 @@ class LocalScheduler:
         caches: list[str] = []
         cs = frame.scene
 
-        def one(r) -> None:
+        def one(r: TileRunner) -> None:
             try:
-                caches.append(r.program(cs.features).cache)
-                if frame.pixel_ids is None:
-                    r.warm_up(cs, self.tile_size_for(r, frame))
+                tile = self.tile_size_for(r, frame) if frame.pixel_ids is None else None
+                caches.append(r.prepare(cs, tile))
             except Exception as e:  # a build or first-launch failure: the device is out
                 self.device_failed(r, e, "build")
 
@@ -345,19 +446,21 @@ class LocalScheduler:
         cache = min(caches, key=lambda c: order.get(c, 0)) if caches else "memory"
         return time.perf_counter() - t0, cache
 
-    def submit(self, frame: Frame) -> FrameHandle:
+    def submit(self, frame: Frame, *, on_tile: TileCallback | None = None,
+               cancel: threading.Event | None = None) -> FrameHandle:  # fmt: skip
         """Queue the frame's tiles (cut for the devices healthy now); returns its handle."""
         with self._cv:
             closed = self._closed
             healthy = [(k, r) for k, r in enumerate(self.runners) if r.healthy]
             if not closed and healthy:
-                return self._enqueue(frame, healthy)
-        refused = FrameHandle(frame, 1)
+                return self._enqueue(frame, healthy, on_tile, cancel)
+        refused = FrameHandle(frame, 1, on_tile=on_tile, cancel=cancel)
         refused.fail(RenderCanceled("the scheduler is closed") if closed
                      else NoDeviceError(self._none_left_message()))  # fmt: skip
         return refused
 
-    def _enqueue(self, frame: Frame, healthy: list[tuple[int, Any]]) -> FrameHandle:
+    def _enqueue(self, frame: Frame, healthy: list[tuple[int, TileRunner]],
+                 on_tile: TileCallback | None, cancel: threading.Event | None) -> FrameHandle:
         """Cut ``frame`` into blocks for the ``healthy`` devices and queue it (under the lock)."""
         cs = frame.scene
         sizes = {k: self.tile_size_for(r, frame) for k, r in healthy}
@@ -374,7 +477,7 @@ class LocalScheduler:
             items = [WorkItem(t, nominal=block)
                      for t in split_tiles(cs.width, cs.height, block, frame.order)]  # fmt: skip
             total = math.ceil(cs.width / cell) * math.ceil(cs.height / cell)
-        handle = FrameHandle(frame, total, cell)
+        handle = FrameHandle(frame, total, cell, on_tile=on_tile, cancel=cancel)
         handle.tile_sizes = {self.runners[k].info.label: s for k, s in sizes.items()}
         if total == 0:
             return handle
@@ -393,10 +496,11 @@ class LocalScheduler:
             self._drop_canceled()
 
     def devices(self) -> list[dict]:
-        """Each device: id, label, name, type, platform, health and error, tile size and
-        counters (tiles, pixels, rays, busy/kernel seconds, launches, failures)."""
+        """Each device: id, label, name, type, platform, health and error, tile size,
+        counters (tiles, pixels, rays, busy/kernel seconds, launches, failures) and what
+        the runner adds (program cache counters; a remote device's node)."""
         out = []
-        for r in self.runners:
+        for r in list(self.runners):
             i = r.info
             out.append({
                 "id": i.index, "label": i.label, "name": i.name, "type": i.type,
@@ -405,8 +509,7 @@ class LocalScheduler:
                 "healthy": r.healthy, "error": r.error,
                 "tile_size": self.tile_size_for(r),
                 **r.counters.snapshot(),
-                "program_cache_hits": r.programs.hits,
-                "program_cache_misses": r.programs.misses,
+                **r.describe(),
             })  # fmt: skip
         return out
 
@@ -422,7 +525,7 @@ class LocalScheduler:
         for t in self._threads:
             t.join(timeout=10)
 
-    def device_failed(self, runner, exc: BaseException, what: str = "launch") -> None:
+    def device_failed(self, runner: TileRunner, exc: BaseException, what: str = "launch") -> None:
         """Take ``runner`` out of service (logged; ``devices()`` shows the error). When no
         device is left, every queued frame fails with ``NoDeviceError``."""
         message = f"{what} failed: {type(exc).__name__}: {exc}"
@@ -478,7 +581,7 @@ class LocalScheduler:
                 best = fs
         return best
 
-    def _next(self, k: int, runner) -> tuple[_FrameState, WorkItem] | None:
+    def _next(self, k: int, runner: TileRunner) -> tuple[_FrameState, WorkItem] | None:
         with self._cv:
             while True:
                 if self._closed or not runner.healthy:
@@ -495,47 +598,33 @@ class LocalScheduler:
         if fs.in_flight == 0 and not fs.pending() and fs in self._active:
             self._active.remove(fs)
 
-    def _worker(self, k: int, runner) -> None:
-        programs: dict[Any, Any] = {}  # features -> built program (no re-hash per tile)
+    def _worker(self, k: int, runner: TileRunner) -> None:
         while True:
             job = self._next(k, runner)
             if job is None:
                 return
             fs, item = job
             frame = fs.frame
-            cs = frame.scene
             size = fs.sizes.get(k) or min(fs.sizes.values())
             t0 = time.perf_counter()
             try:
-                bp = programs.get(cs.features)
-                if bp is None:
-                    bp = programs[cs.features] = runner.program(cs.features)
-                    if len(programs) > 16:
-                        programs.pop(next(iter(programs)))
-                if item.pixel_ids is not None:
-                    pixels, rays = runner.render_pixels(cs, item.pixel_ids, frame.samples, bp=bp)
-                else:
-                    t = item.tile
-                    pixels, rays = runner.render_tile(cs, t.x, t.y, t.w, t.h, size, frame.samples,
-                                                      bp=bp)  # fmt: skip
-                _, kernel_s = runner.collect_launches()
-            except Exception as e:  # a device fault: take it out, re-run the tile elsewhere
-                self._item_failed(runner, e, fs, item)
-                return
+                pixels, rays, kernel_s = runner.render(frame.scene, item, size, frame.samples)
+            except Exception as e:  # a device fault: re-run the tile elsewhere
+                if not self._item_failed(runner, e, fs, item):
+                    return
+                continue
             t1 = time.perf_counter()
             runner.counters.record_tile(item.pixels, rays, t1 - t0)
             with self._cv:
                 fs.in_flight -= 1
                 self._retire(fs)
             grid = 1 if item.pixel_ids is not None else cells(item.tile, fs.cell)
-            fs.handle.land(item, pixels, runner.info.label, t0, t1, rays, grid,
-                           kernel_s if runner.counters.launches else None)  # fmt: skip
+            fs.handle.land(item, pixels, runner.info.label, t0, t1, rays, grid, kernel_s)
 
-    def _item_failed(self, runner, exc: BaseException, fs: _FrameState, item: WorkItem) -> None:
-        try:
-            runner.collect_launches()
-        except Exception:  # the device is going out anyway
-            pass
+    def _item_failed(self, runner: TileRunner, exc: BaseException, fs: _FrameState,
+                     item: WorkItem) -> bool:
+        """Put the item back (or fail its frame once it has failed on ``max_attempts``
+        devices); then the device recovers or is taken out. True: it goes on working."""
         poisoned = False
         with self._cv:
             fs.in_flight -= 1
@@ -548,8 +637,33 @@ class LocalScheduler:
             elif not fs.handle.canceled:
                 fs.put_back(item)
                 fs.handle.requeued += 1
+                self._cv.notify_all()
         if poisoned:
             fs.handle.fail(DeviceError(
                 f"tile at ({item.tile.x}, {item.tile.y}) failed on {item.attempts} devices; "
                 f"last: {runner.info.label}: {type(exc).__name__}: {exc}"))  # fmt: skip
+        try:
+            recovered = runner.recover(exc)
+        except Exception:  # noqa: BLE001 - a device that cannot even say is out
+            recovered = False
+        if recovered:
+            log.warning("device %s recovered after %s: %s", runner.info.label,
+                        type(exc).__name__, exc)  # fmt: skip
+            runner.counters.record_failure(f"launch failed: {type(exc).__name__}: {exc}")
+            return True
         self.device_failed(runner, exc, "launch")
+        return False
+
+
+class LocalScheduler(TileScheduler):
+    """The OpenCL devices of this machine (``open``), one worker thread each."""
+
+    @classmethod
+    def open(cls, devices: str | None = None, *, policy: TilePolicy | None = None,
+             **kw: Any) -> LocalScheduler:  # fmt: skip
+        """The devices ``devices`` selects (``device.runner.select_devices``: "cpu", "all",
+        "0,1", ...; default the PoCL CPU device)."""
+        from ..device.runner import DeviceRunner, select_devices
+
+        return cls([DeviceRunner(info, dev) for info, dev in select_devices(devices)],
+                   policy=policy, **kw)  # fmt: skip
