@@ -1,8 +1,10 @@
 """Image output (and input, for tests and textures) through OpenImageIO.
 
-Every file is written by OpenImageIO's own plugins; nothing here encodes a
-format by hand.  The output rules are the "Output" section of
-``SCENE_FORMAT.md``:
+Every file but PNG is written by OpenImageIO's own plugins.  PNG, the format
+every HTTP response uses by default, is assembled here (:func:`encode_png`):
+the same chunks OpenImageIO's writer produces (a test compares them byte for
+byte) around image data deflated in row bands on several threads.  The output
+rules are the "Output" section of ``SCENE_FORMAT.md``:
 
 * float formats (``exr``, ``exr32``, ``tiff``, ``hdr``) store linear radiance
   as is (``exr`` rounds to half, ``hdr`` to RGBE's shared 8-bit mantissa);
@@ -25,7 +27,7 @@ costs two gathers per value instead of a ``pow``.  NaN encodes as 0,
 +Inf as 255.
 
 OpenImageIO's Python binding cannot write to memory (no IOProxy), so
-:func:`encode_image` writes a temporary file in :func:`tempfile.gettempdir`
+:func:`encode_image` writes the other formats to a temporary file in :func:`tempfile.gettempdir`
 (``TMPDIR``) and reads the bytes back; for a 1280x720 PNG that costs well
 under a millisecond next to the encoding itself (a tmpfs and the page cache
 measured the same here).
@@ -46,8 +48,12 @@ from __future__ import annotations
 import json
 import os
 import re
+import struct
 import tempfile
+import threading
+import zlib
 from collections.abc import Mapping
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -65,6 +71,7 @@ __all__ = [
     "MEDIA_TYPES",
     "ImageFormat",
     "encode_image",
+    "encode_png",
     "format_for_path",
     "linear_to_u8",
     "parse_format",
@@ -439,6 +446,8 @@ def encode_image(
     float, bool or JSON-serialisable values (see the module doc for where they go).
     """
     f = FORMATS[parse_format(fmt)]
+    if f.name == "png" and _png_here(image):
+        return encode_png(image, encoding=encoding, metadata=metadata)
     fd, tmp = tempfile.mkstemp(prefix="tessera-", suffix=f.extension)
     os.close(fd)
     try:
@@ -462,8 +471,181 @@ def write_image(
 ) -> str:
     """Write ``image`` to ``path``; the format is ``fmt`` or the file extension's. Returns it."""
     name = parse_format(fmt) if fmt is not None else format_for_path(path)
+    if name == "png" and _png_here(image):
+        data = encode_png(image, encoding=encoding, metadata=metadata)
+        try:
+            with open(path, "wb") as fh:
+                fh.write(data)
+        except OSError as e:
+            raise OSError(f"cannot write {os.fspath(path)}: {e.strerror or e}") from None
+        return name
     _write_file(os.fspath(path), image, FORMATS[name], encoding, metadata)
     return name
+
+
+# --------------------------------------------------------------------------- PNG
+
+try:  # ISA-L's deflate: ~5x zlib's level 1 speed at the same size on renders
+    from isal import isal_zlib as _deflate
+
+    PNG_DEFLATE = "isal"
+    _PNG_LEVEL = 1  # isal levels 0-3; 1 ~ zlib level 1 in size (bench 1280x720: 139 KB)
+except ImportError:  # pragma: no cover - isal is a dependency; zlib keeps PNG working
+    _deflate = zlib  # type: ignore[assignment]
+    PNG_DEFLATE = "zlib"
+    _PNG_LEVEL = DEFAULT_PNG_COMPRESSION
+
+PNG_BAND_PIXELS = 1 << 16
+"""Pixels per band below which a PNG is encoded in the calling thread, in one band (a
+64x64 render: no thread hand-off); larger images are cut into bands of about this size."""
+
+PNG_THREADS = max(1, min(8, os.cpu_count() or 1))
+"""Threads that encode a PNG's bands (numpy's gathers and the deflate release the GIL)."""
+
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+_COLOR_TYPES = {1: 0, 3: 2}  # grey, RGB
+# The colour chunks OpenImageIO's PNG writer puts before the metadata: sRGB (intent 3,
+# absolute colorimetric) with its gAMA/cHRM fallbacks for sRGB codes, gAMA 1.0 for linear.
+_SRGB_CHUNKS = (
+    (b"sRGB", b"\x03"),
+    (b"gAMA", struct.pack(">I", 45455)),
+    (b"cHRM", struct.pack(">8I", 31270, 32900, 64000, 33000, 30000, 60000, 15000, 6000)),
+)
+_LINEAR_CHUNKS = ((b"gAMA", struct.pack(">I", 100000)),)
+_OFFS = (b"oFFs", bytes(9))  # image offset 0, 0 in pixels (OpenImageIO always writes it)
+_ADLER_BASE = 65521
+
+_pool: ThreadPoolExecutor | None = None
+_pool_lock = threading.Lock()
+
+
+def _executor() -> ThreadPoolExecutor:
+    global _pool
+    with _pool_lock:
+        if _pool is None:
+            _pool = ThreadPoolExecutor(max_workers=PNG_THREADS, thread_name_prefix="tessera-png")
+        return _pool
+
+
+def _chunk(kind: bytes, data: bytes) -> bytes:
+    return (
+        struct.pack(">I", len(data))
+        + kind
+        + data
+        + struct.pack(">I", zlib.crc32(data, zlib.crc32(kind)))
+    )
+
+
+def _exif(software: str, description: str) -> bytes:
+    """The eXIf chunk OpenImageIO writes: a big-endian TIFF header, the two strings, then
+    one IFD with Software (0x0131) and ImageDescription (0x010E), ASCII, NUL-terminated."""
+    sw = software.encode() + b"\0"
+    desc = description.encode() + b"\0"
+    ifd = 8 + len(sw) + len(desc)
+    entries = struct.pack(">HHII", 0x0131, 2, len(sw), 8) + struct.pack(
+        ">HHII", 0x010E, 2, len(desc), 8 + len(sw)
+    )
+    return b"MM\0*" + struct.pack(">I", ifd) + sw + desc + struct.pack(">H", 2) + entries + bytes(4)
+
+
+def _metadata_text(metadata: Mapping[str, Any] | None) -> tuple[str, list[tuple[str, str]]]:
+    """(ImageDescription JSON, [(attribute name, text)]) as every writer gets them."""
+    meta = dict(metadata or {})
+    for key in meta:
+        if not isinstance(key, str) or not _KEY_RE.match(key):
+            raise ValueError(f"metadata key {key!r} must be an identifier (letters, digits, _)")
+    description = json.dumps(
+        {"renderer": software_name(), **meta}, default=_json_default, sort_keys=False
+    )
+    return description, [(f"tessera:{k}", _attribute_value(v, False)) for k, v in meta.items()]
+
+
+def _png_head(height: int, width: int, channels: int, encoding: str, metadata) -> bytes:
+    description, attrs = _metadata_text(metadata)
+    software = software_name()
+    parts = [
+        _PNG_SIGNATURE,
+        _chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, 8, _COLOR_TYPES[channels], 0, 0, 0)),
+    ]
+    for kind, data in _LINEAR_CHUNKS if encoding == "linear" else _SRGB_CHUNKS:
+        parts.append(_chunk(kind, data))
+    parts.append(_chunk(b"eXIf", _exif(software, description)))
+    parts.append(_chunk(*_OFFS))
+    texts = [("Software", software), ("Description", description), *attrs]
+    parts.extend(_chunk(b"tEXt", k.encode("latin-1") + b"\0" + v.encode()) for k, v in texts)
+    return b"".join(parts)
+
+
+def _adler32_combine(a1: int, a2: int, len2: int) -> int:
+    """zlib's adler32_combine: the Adler-32 of A + B from those of A and B and len(B)."""
+    rem = len2 % _ADLER_BASE
+    s1 = a1 & 0xFFFF
+    s2 = (rem * s1) % _ADLER_BASE
+    s1 = (s1 + (a2 & 0xFFFF) + _ADLER_BASE - 1) % _ADLER_BASE
+    s2 = (s2 + (a1 >> 16) + (a2 >> 16) + _ADLER_BASE - rem) % _ADLER_BASE
+    return s1 | (s2 << 16)
+
+
+def _png_band(pixels: np.ndarray, encoding: str, last: bool) -> tuple[bytes, int, int]:
+    """One band of rows: 8-bit codes, a filter byte (NONE) per row, raw deflate ended by a
+    sync flush (a byte boundary, no final block) or, for the last band, the final block.
+    Returns (deflate bytes, Adler-32 of the raw rows, their length)."""
+    rows, width, channels = pixels.shape
+    raw = np.empty((rows, 1 + width * channels), dtype=np.uint8)
+    raw[:, 0] = 0
+    raw[:, 1:] = linear_to_u8(pixels, encoding).reshape(rows, -1)  # type: ignore[arg-type]
+    view = memoryview(raw).cast("B")
+    comp = _deflate.compressobj(_PNG_LEVEL, _deflate.DEFLATED, -15)
+    data = comp.compress(view) + comp.flush(_deflate.Z_FINISH if last else _deflate.Z_SYNC_FLUSH)
+    return data, zlib.adler32(view), raw.nbytes
+
+
+def _png_here(image: np.ndarray) -> bool:
+    """Whether :func:`encode_png` takes this image: grey or RGB. RGBA goes to OpenImageIO,
+    which treats alpha as associated (it divides colour by alpha before writing)."""
+    shape = np.shape(image)
+    return len(shape) == 2 or (len(shape) == 3 and shape[2] in (1, 3))
+
+
+def encode_png(
+    image: np.ndarray,
+    *,
+    encoding: Encoding = "srgb",
+    metadata: Mapping[str, Any] | None = None,
+    threads: int | None = None,
+) -> bytes:
+    """A PNG file of linear radiance ``image`` (h, w[, 1|3]): 8-bit codes as
+    :func:`linear_to_u8`, filter NONE, the chunks OpenImageIO's writer produces.
+
+    The rows are cut into bands deflated independently on ``threads`` threads (default
+    :data:`PNG_THREADS`) and joined into one zlib stream: each band but the last ends
+    with a sync flush, the Adler-32s are combined. Small images stay in this thread.
+    """
+    _check_encoding(encoding)
+    pixels = _as_pixels(image, FORMATS["png"])
+    height, width, channels = pixels.shape
+    if channels == 4:
+        raise ValueError("encode_png writes grey or RGB; RGBA goes through encode_image")
+    head = _png_head(height, width, channels, encoding, metadata)
+    n_threads = PNG_THREADS if threads is None else max(1, threads)
+    bands = 1
+    if height * width > PNG_BAND_PIXELS and n_threads > 1:
+        bands = min(height, max(n_threads, (height * width) // PNG_BAND_PIXELS))
+    edges = [height * i // bands for i in range(bands + 1)]
+    jobs = [(pixels[edges[i] : edges[i + 1]], encoding, i == bands - 1) for i in range(bands)]
+    if bands == 1:
+        parts = [_png_band(*jobs[0])]
+    else:
+        parts = list(_executor().map(lambda job: _png_band(*job), jobs))
+    adler = 1
+    for _, a, n in parts:
+        adler = _adler32_combine(adler, a, n)
+    datas = [data for data, _, _ in parts]
+    # zlib header: deflate, 32 KiB window, FLEVEL 0 ("fastest"), check bits; Adler-32 last
+    datas[0] = b"\x78\x01" + datas[0]
+    datas[-1] = datas[-1] + struct.pack(">I", adler)
+    idat = [_chunk(b"IDAT", data) for data in datas]
+    return b"".join([head, *idat, _chunk(b"IEND", b"")])
 
 
 # --------------------------------------------------------------------------- reading
