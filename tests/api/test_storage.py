@@ -58,7 +58,7 @@ def _runner(tmp_path: Path, fail: int) -> tuple[JobRunner, JobStore, FlakyResult
         results=results,
         engines=engines,
         hub=EventHub(),
-        encode=lambda img, fmt, enc: b"png:" + np.asarray(img).tobytes()[:16],
+        encode=lambda img, fmt, enc, stats: b"png:" + np.asarray(img).tobytes()[:16],
         max_running=1,
         max_attempts=3,
         progress_interval_s=0.0,

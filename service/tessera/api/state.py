@@ -21,10 +21,9 @@ from typing import Any
 import numpy as np
 from starlette.concurrency import run_in_threadpool
 
-from .. import __version__
 from ..errors import RenderTimeout, TesseraError
-from ..imageio import encode_image
 from ..jobs import EngineSlot, EventHub, JobRunner, JobStore, ResultStore
+from ..jobs.results import encode_result
 from ..scene.model import Scene
 from ..scene.textures import decode_jobs, set_decoder
 from ..settings import Settings
@@ -44,25 +43,23 @@ SYNC_PRIORITY = 1_000_000
 
 def default_engine_factory(settings: Settings) -> Any:
     """Open the OpenCL engine the settings describe (``tessera.engine.Engine``)."""
-    from ..engine import DEFAULT_TILE, Engine
+    from ..engine import DEFAULT_TILE, GPU_TILE_MIN, Engine
 
-    return Engine(settings.devices, tile_size=settings.tile_size or DEFAULT_TILE,
+    tile = settings.tile_size or DEFAULT_TILE
+    scheduler = None
+    if settings.backend == "ray":
+        from ..schedule.cluster import RayScheduler
+        from ..schedule.tiles import TilePolicy
+
+        scheduler = RayScheduler(settings.ray_address or "auto", devices=settings.devices,
+                                 policy=TilePolicy(base=tile, gpu_min=GPU_TILE_MIN))  # fmt: skip
+    return Engine(settings.devices, tile_size=tile, scheduler=scheduler,
                   max_scene_bytes=settings.limits.max_scene_bytes)
-
-
-def encode(image: np.ndarray, fmt: str, encoding: str, stats: dict | None = None) -> bytes:
-    """Encode a linear image, carrying a few render facts as file metadata."""
-    meta: dict[str, Any] = {"tessera_version": __version__}
-    if stats:
-        for key in ("render_seconds", "total_seconds", "rays", "samples", "compile_cache"):
-            if key in stats:
-                meta[key] = stats[key]
-    return encode_image(image, fmt, encoding=encoding, metadata=meta)  # type: ignore[arg-type]
 
 
 def encode_black(width: int, height: int, fmt: str, encoding: str) -> bytes:
     """A black image of this size, encoded (runs in a worker process)."""
-    return encode(np.zeros((height, width, 3), np.float32), fmt, encoding)
+    return encode_result(np.zeros((height, width, 3), np.float32), fmt, encoding)
 
 
 class AppState:
@@ -118,7 +115,7 @@ class AppState:
             results=self.results,
             engines=self.engines,
             hub=self.hub,
-            encode=lambda img, fmt, enc: encode(img, fmt, enc),
+            encode=encode_result,
             max_running=s.jobs.max_running,
             max_attempts=s.jobs.max_attempts,
             progress_interval_s=s.jobs.progress_interval_s,
@@ -264,7 +261,8 @@ class AppState:
                 texture_dir=str(s.texture_dir) if s.texture_dir else None,
             )
             stats = result.stats.as_dict()
-            return encode(result.image, fmt, scene.image.encoding, stats), stats
+            data = encode_result(result.image, fmt, scene.image.encoding, stats, scene=scene)
+            return data, stats
 
         timeout = s.limits.sync_timeout_s
         deadline = time.monotonic() + timeout

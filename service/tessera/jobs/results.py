@@ -41,6 +41,81 @@ from ..scene.model import Scene
 log = logging.getLogger("tessera.jobs")
 
 
+# --------------------------------------------------------------------------- encoding
+
+RESULT_META_KEYS = (
+    "renderer",
+    "width",
+    "height",
+    "samples",
+    "max_depth",
+    "render_seconds",
+    "compile_seconds",
+    "total_seconds",
+    "rays",
+    "rays_per_second",
+    "tiles",
+    "compile_cache",
+    "features",
+    "skipped",
+    "devices",
+    "refined_pixels",
+    # progressive renders (image.quality / image.budget_ms; see tessera.progressive)
+    "passes",
+    "samples_used",
+    "error_metric",
+    "error_estimate",
+    "error_target",
+    "budget_ms",
+    "stop_reason",
+)
+"""Render facts an image file carries as metadata (those present in the stats), the same
+for ``tessera render``, ``POST /v1/render`` and a job's result."""
+
+
+def result_metadata(
+    stats: dict | None,
+    encoding: str,
+    *,
+    scene: Scene | None = None,
+    source: str | None = None,
+) -> dict:
+    """The metadata of a result file: the tessera version, the stats of
+    :data:`RESULT_META_KEYS` that are present, the 8-bit encoding, ``max_depth`` from
+    ``scene`` when the stats lack it, and ``scene`` = ``source`` (the CLI's file name)."""
+    meta: dict = {"tessera_version": __version__}
+    stats = stats or {}
+    for key in RESULT_META_KEYS:
+        if key in stats and stats[key] is not None:
+            meta[key] = stats[key]
+    if scene is not None and "max_depth" not in meta:
+        meta["max_depth"] = scene.image.max_depth
+    meta["encoding"] = encoding
+    if source is not None:
+        meta["scene"] = source
+    return meta
+
+
+def encode_result(
+    image: np.ndarray,
+    fmt: str,
+    encoding: str,
+    stats: dict | None = None,
+    *,
+    scene: Scene | None = None,
+    source: str | None = None,
+) -> bytes:
+    """A rendered linear image encoded as ``fmt``, with :func:`result_metadata`: the one
+    encoder of results (CLI, synchronous API, jobs, a job's image in another format)."""
+    from ..imageio import encode_image
+
+    meta = result_metadata(stats, encoding, scene=scene, source=source)
+    return encode_image(image, fmt, encoding=encoding, metadata=meta)  # type: ignore[arg-type]
+
+
+# --------------------------------------------------------------------------- identity
+
+
 def canonical_json(scene: Scene) -> str:
     """The scene as canonical JSON: every default spelt out, keys sorted, compact."""
     return json.dumps(

@@ -42,7 +42,7 @@ class Engine(Protocol):
     def devices(self) -> list[dict]: ...
 
 
-Encoder = Callable[[np.ndarray, str, str], bytes]  # (linear image, format, encoding) -> bytes
+Encoder = Callable[[np.ndarray, str, str, dict], bytes]  # (linear image, format, encoding, stats)
 RenderObserver = Callable[[str, str, dict | None], None]  # (kind, status, stats)
 
 
@@ -354,7 +354,8 @@ class JobRunner:
             return
         stats = result.stats.as_dict()
         stats.setdefault("wall_seconds", time.monotonic() - t0)
-        data = self.encode(result.image, job.format, scene.image.encoding)
+        stats.setdefault("max_depth", scene.image.max_depth)  # for the file's metadata
+        data = self.encode(result.image, job.format, scene.image.encoding, stats)
         with rj.lock:
             rj.image = np.asarray(result.image, dtype=np.float32)
         total = result.stats.tiles or rj.tiles_total
