@@ -10,7 +10,7 @@
     !defined(TESSERA_REFLECTION) || !defined(TESSERA_REFRACTION) || !defined(TESSERA_MAX_DEPTH) ||   \
     !defined(TESSERA_SUPERSAMPLE) || !defined(TESSERA_USE_BVH) || !defined(TESSERA_CLAMP_BOUNCES) || \
     !defined(TESSERA_TEXTURES) || !defined(TESSERA_TRANSFORMS) || !defined(TESSERA_SPECULAR) ||      \
-    !defined(TESSERA_DOUBLE)
+    !defined(TESSERA_DOUBLE) || !defined(TESSERA_THIN_LENS) || !defined(TESSERA_COURSE_TRANSMISSION)
 #error "a TESSERA_* feature flag is missing: the host must define every flag to 0 or 1"
 #endif
 
@@ -123,7 +123,7 @@ typedef struct {
     float4 transparent; /* xyz: O_t */
     float4 tex;         /* x: repeat u, y: repeat v, z: blend, w: kd (to scale texels) */
     int texture;        /* index into the texture table, -1: none */
-    int tex_filter;     /* 0 nearest, 1 bilinear */
+    int tex_filter;     /* 0 nearest, 1 bilinear (texel centres), 2 bilinear (texel corners) */
     int pad0, pad1;
 } Material;
 
@@ -170,6 +170,12 @@ typedef struct {
     uint n_nodes;
     uint max_depth; /* the scene's depth; TESSERA_MAX_DEPTH only bounds it (stack size) */
     uint shadows;   /* image.shadows (the generic variant tests it at run time) */
+    float lens_radius;    /* thin lens (camera.aperture / S); 0: pinhole */
+    float focal_distance; /* distance to the plane in focus along w (/ S) */
+    uint samples;   /* image samples (any count with stratified sampling) */
+    uint grid_n;    /* isqrt(samples): the n the host passes for the base pass */
+    uint transmission; /* 1: the course's rule (O_t once per pass, no inside reflection) */
+    uint pad1, pad2, pad3;
 } Params;
 
 /* The nearest hit of each lane, with everything shading needs recorded at the moment the

@@ -50,16 +50,30 @@ inline v3 shade_packet(TRACE_ARGS, const RayPacket* r, RayPacket* kids, int* n_k
     if (r->depth < TESSERA_MAX_DEPTH && r->depth < (int)P->max_depth) {
         vreal cut = VR(P->weight_cutoff);
         v3 refl = v3_madd(r->d, N, VR(-2.0) * v3_dot(r->d, N));
+#if TESSERA_COURSE_TRANSMISSION
+        /* The course's rule (image.transmission "course"): at the inside surface of a closed
+         * object no reflected ray, and the ray leaving is weighted by 1 (O_t was applied
+         * once, where it entered). */
+        vmask inside = (P->transmission != 0u) ? (hit.closed & ~front) : VM(0);
+#endif
 #if TESSERA_REFLECTION
         v3 wr = v3_mul(r->w, m.reflective);
         vmask rm = hitm & (v3_max(wr) > cut);
+#if TESSERA_COURSE_TRANSMISSION
+        rm &= ~inside;
+#endif
         if (any(rm)) {
             RayPacket k = {offset_ray(p, N), refl, wr, m.reflective, rm, r->depth + 1, 0};
             kids[(*n_kids)++] = k;
         }
 #endif
 #if TESSERA_REFRACTION
-        v3 wt = v3_mul(r->w, m.transparent);
+        v3 ot = m.transparent;
+#if TESSERA_COURSE_TRANSMISSION
+        vmask pass = inside & (v3_max(ot) > VR(0.0));
+        ot = v3_select(ot, v3_make(VR(1.0), VR(1.0), VR(1.0)), pass);
+#endif
+        v3 wt = v3_mul(r->w, ot);
         vmask tm = hitm & (v3_max(wt) > cut);
         if (any(tm)) {
             /* Snell: eta = 1/ior entering, ior leaving; TIR takes the reflected ray. Thin
@@ -72,7 +86,7 @@ inline v3 shade_packet(TRACE_ARGS, const RayPacket* r, RayPacket* kids, int* n_k
             v3 tdir = v3_normalize(v3_add(v3_scale(r->d, eta), v3_scale(N, eta * cosi - sqrt(fmax(k2, VR(0.0))))));
             v3 dir = v3_select(v3_select(r->d, tdir, bend), refl, tir);
             v3 org = offset_ray(p, v3_select(v3_neg(N), N, tir));
-            RayPacket k = {org, dir, wt, m.transparent, tm, r->depth + 1, 0};
+            RayPacket k = {org, dir, wt, ot, tm, r->depth + 1, 0};
             kids[(*n_kids)++] = k;
         }
 #endif
@@ -155,23 +169,34 @@ inline v3 trace(TRACE_ARGS, v3 o, v3 d, vmask active, vmask* rays) {
 #endif
 
 /* The pixels of lanes (x, y); lanes not in valid are skipped. Returns the average over the
- * n x n sub-pixel grid and the number of rays traced per lane. */
+ * pixel's samples and the number of rays traced per lane. The host passes n, the edge of
+ * an n x n grid; the base pass of a scene with a non-square count (stratified sampling)
+ * passes n = isqrt(samples) = P->grid_n and takes P->samples in the stratified pattern
+ * (camera.cl: pattern_cell; n x n is the same grid, in the same order). */
 inline v3 render_packet(TRACE_ARGS, vreal x, vreal y, vmask valid, int n, vmask* rays) {
     v3 sum = v3_make(VR(0.0), VR(0.0), VR(0.0));
-    real inv_n = R(1.0) / (real)n;
-    for (int j = 0; j < n; ++j) {
-        for (int i = 0; i < n; ++i) {
+    int count = (n == (int)P->grid_n) ? (int)P->samples : n * n;
+    int rows = n, row_n = n, i = 0, j = 0;
+    if (count != n * n) pattern_cell(0, count, &i, &j, &row_n, &rows);
+    real inv_y = R(1.0) / (real)rows;
+    int k = 0;
+    for (j = 0; j < rows; ++j) {
+        int nj = row_n;
+        if (count != n * n) pattern_cell(k, count, &i, &j, &nj, &rows);
+        real inv_x = R(1.0) / (real)nj;
+        for (i = 0; i < nj; ++i, ++k) {
 #if TESSERA_SUPERSAMPLE
-            real sx = ((real)i + R(0.5)) * inv_n, sy = ((real)j + R(0.5)) * inv_n;
+            real sx = ((real)i + R(0.5)) * inv_x, sy = ((real)j + R(0.5)) * inv_y;
 #else
             real sx = R(0.5), sy = R(0.5);
 #endif
-            v3 d = primary_direction(P, x, y, sx, sy);
-            v3 c = trace(TRACE_PASS, v3_make(VR(0.0), VR(0.0), VR(0.0)), d, valid, rays);
+            v3 o, d;
+            primary_ray(P, x, y, sx, sy, k, count, &o, &d);
+            v3 c = trace(TRACE_PASS, o, d, valid, rays);
             sum = v3_add(sum, c);
         }
     }
-    return v3_scale(sum, VR(R(1.0) / (real)(n * n)));
+    return v3_scale(sum, VR(R(1.0) / (real)count));
 }
 
 inline void store_packet(__global float4* out, int base, int count, v3 c, vmask rays) {
@@ -245,6 +270,8 @@ __kernel void layout_probe(__global uint* out) {
     out[12] = offsetof(Params, width);
     out[13] = offsetof(Params, n_nodes);
     out[14] = offsetof(Params, shadows);
+    out[15] = offsetof(Params, lens_radius);
+    out[16] = offsetof(Params, transmission);
 }
 
 /* Closest hit of arbitrary rays (tests and tools): out = (t, nx, ny, nz) with the unit

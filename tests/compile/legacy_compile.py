@@ -48,6 +48,8 @@ class KernelFeatures:
     transforms: bool = True
     specular: bool = True
     double: bool = False
+    thin_lens: bool = True  # flags added after this compiler (its scenes never need them)
+    course_transmission: bool = True
 
     def defines(self) -> dict[str, int]:
         return {f"TESSERA_{f.name.upper()}": int(getattr(self, f.name)) for f in fields(self)}
@@ -400,6 +402,8 @@ def compile_scene(
         transforms=any_transform,
         specular=co.ks > 0 and bool(scene.lights) and any(max(m.specular) > 0 for m in used),
         double=opts.double,
+        thin_lens=False,
+        course_transmission=False,
     )
     if not opts.specialize:
         feats = feats.generic()
@@ -444,6 +448,7 @@ def compile_scene(
     p["n_nodes"] = len(nodes) if use_bvh else 0
     p["max_depth"] = max_depth
     p["shadows"] = int(img.shadows)
+    p["samples"], p["grid_n"] = samples, math.isqrt(samples)  # fields added after it
 
     adaptive = img.adaptive if opts.adaptive else None
     digest = hashlib.sha256()

@@ -157,6 +157,8 @@ FLAG_OFF = {
     "textures": (_no_texture, False),
     "transforms": (_no_transforms, False),
     "specular": (_zero_materials("specular"), False),
+    "thin_lens": (_nothing, False),  # the base camera is a pinhole (aperture 0)
+    "course_transmission": (_nothing, False),  # the base scene keeps the spec's rule
 }
 # Flags that change the result rather than skip code: tested on their own below.
 SEMANTIC = {"clamp_bounces", "double"}
@@ -234,8 +236,9 @@ def test_all_on_equals_specialised(cl_engine):
     cs = cl_engine.compile(scene, options=BVH)
     spec = cs.features
     used = [f for f in FLAG_OFF if isinstance(getattr(spec, f), bool) and getattr(spec, f)]
-    # The base scene needs every capability flag but supersampling.
-    assert set(used) == set(FLAG_OFF) - {"max_depth", "supersample"}, used
+    # The base scene needs every capability flag but supersampling, the thin lens and the
+    # course's transmission rule (its camera is a pinhole, its image the spec's rule).
+    assert set(used) == set(FLAG_OFF) - {"max_depth", "supersample", "thin_lens", "course_transmission"}, used
     assert_same(render(cl_engine, cs), render(cl_engine, cs, all_on()), "all on vs specialised")
 
 

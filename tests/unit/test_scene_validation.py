@@ -163,7 +163,7 @@ CASES = [
     ("texture blend < 0", _set("materials.wood.texture.blend", -0.5), "materials.wood.texture.blend",
      "greater than or equal to 0"),
     ("texture filter unknown", _set("materials.wood.texture.filter", "cubic"), "materials.wood.texture.filter",
-     "'nearest' or 'bilinear'"),
+     "'nearest', 'bilinear' or 'bilinear-corner'"),
     ("unknown material name", _set("objects[1].material", "gold"), "objects[1].material", "unknown material 'gold'"),
     ("unknown material in a group", _set("objects[5].children[0].material", "gold"),
      "objects[5].children[0].material", "unknown material 'gold'"),

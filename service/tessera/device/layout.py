@@ -62,8 +62,11 @@ PARAMS = _struct(
     [("u", _f4), ("v", _f4), ("w", _f4), ("background", _f4),
      ("h", np.float32), ("aspect", np.float32), ("weight_cutoff", np.float32), ("pad0", np.float32),
      ("width", np.uint32), ("height", np.uint32), ("n_objects", np.uint32), ("n_planes", np.uint32),
-     ("n_lights", np.uint32), ("n_nodes", np.uint32), ("max_depth", np.uint32), ("shadows", np.uint32)],
-    112,
+     ("n_lights", np.uint32), ("n_nodes", np.uint32), ("max_depth", np.uint32), ("shadows", np.uint32),
+     ("lens_radius", np.float32), ("focal_distance", np.float32), ("samples", np.uint32),
+     ("grid_n", np.uint32), ("transmission", np.uint32), ("pad1", np.uint32), ("pad2", np.uint32),
+     ("pad3", np.uint32)],
+    144,
 )  # fmt: skip
 
 # What layout_probe writes, in order: (label, expected value from the dtypes above).
@@ -83,6 +86,8 @@ PROBE = [
     ("offsetof(Params, width)", PARAMS.fields["width"][1]),
     ("offsetof(Params, n_nodes)", PARAMS.fields["n_nodes"][1]),
     ("offsetof(Params, shadows)", PARAMS.fields["shadows"][1]),
+    ("offsetof(Params, lens_radius)", PARAMS.fields["lens_radius"][1]),
+    ("offsetof(Params, transmission)", PARAMS.fields["transmission"][1]),
 ]
 
 

@@ -27,6 +27,9 @@ Numerical choices (where the spec leaves room):
 * When a material has no ``ambient``, O_a is its ``diffuse`` key, not the
   textured diffuse colour (the texture changes O_d only; see ``AMBIENT_TEXTURED``).
 * ``image.adaptive`` is ignored: the reference always takes the base samples.
+* ``image.transmission`` "course" (the CS1230 course's rule, a Tessera extension): at the
+  inside surface of a closed object no reflected ray is spawned and the refracted ray is
+  weighted by 1, so O_t applies once per pass through the object.
 
 Triangle meshes (SCENE_FORMAT.md "Meshes"; intersection and normals in :mod:`.mesh`):
 
@@ -260,12 +263,16 @@ def flatten_scene(scene: Scene, meshes=None, scene_dir: str | None = None) -> li
 # --------------------------------------------------------------------------- camera
 
 
-def camera_rays(scene: Scene, width: int, height: int, xs, ys) -> tuple[np.ndarray, np.ndarray]:
-    """Primary rays through film positions x + sx, y + sy (arrays; row 0 at the top)."""
+def camera_rays(scene: Scene, width: int, height: int, xs, ys, lens=None) -> tuple[np.ndarray, np.ndarray]:
+    """Primary rays through film positions x + sx, y + sy (arrays; row 0 at the top).
+
+    ``lens``: (lx, ly) points of the unit disk, one per ray, for a camera with an
+    ``aperture`` (thin lens; :func:`lens_samples`); ignored for a pinhole camera."""
     cam = scene.camera
     eye = np.asarray(cam.eye, dtype=np.float64)
     w = np.subtract(cam.look_at, cam.eye, dtype=np.float64)
-    w /= np.linalg.norm(w)
+    dist = float(np.linalg.norm(w))
+    w /= dist
     u = np.cross(w, np.asarray(cam.up, dtype=np.float64))
     u /= np.linalg.norm(u)
     v = np.cross(u, w)
@@ -275,18 +282,98 @@ def camera_rays(scene: Scene, width: int, height: int, xs, ys) -> tuple[np.ndarr
     ys = np.asarray(ys, dtype=np.float64).ravel()
     px = (2 * xs / width - 1) * h * a
     py = (1 - 2 * ys / height) * h
-    d = _normalize(w + px[:, None] * u + py[:, None] * v)
+    dp = w + px[:, None] * u + py[:, None] * v
+    if cam.aperture > 0 and lens is not None:
+        # Thin lens: from a point of the lens disk through the point the pinhole ray sees
+        # on the plane in focus (dp . w = 1, so that point is focal * dp).
+        focal = cam.focal_distance if cam.focal_distance is not None else dist
+        lx, ly = (np.asarray(c, dtype=np.float64).ravel() for c in lens)
+        off = cam.aperture * (lx[:, None] * u + ly[:, None] * v)
+        return eye + off, _normalize(focal * dp - off)
+    d = _normalize(dp)
     return np.broadcast_to(eye, d.shape).copy(), d
 
 
-def sample_offsets(samples: int) -> tuple[np.ndarray, np.ndarray]:
-    """Sub-pixel offsets ((i + 0.5) / n, (j + 0.5) / n) of an n x n grid."""
+def pattern(samples: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """The stratified pattern of ``samples`` (docs/scene-format-notes.md "Sampling"): per
+    sample its column i, row j and the row's count n_j; and the row count r = isqrt(n).
+    The first n % r rows have n // r + 1 samples, the others n // r; for n = m*m it is the
+    m x m grid, row by row."""
+    rows = math.isqrt(samples)
+    base, extra = divmod(samples, rows)
+    ii, jj, nn = [], [], []
+    for j in range(rows):
+        nj = base + (1 if j < extra else 0)
+        ii += range(nj)
+        jj += [j] * nj
+        nn += [nj] * nj
+    return np.array(ii), np.array(jj), np.array(nn), rows
+
+
+def sample_offsets(samples: int, *, stratified: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Sub-pixel offsets: ((i + 0.5) / n, (j + 0.5) / n) of an n x n grid for a perfect
+    square; with ``stratified`` any count, in rows (:func:`pattern`)."""
     n = math.isqrt(samples)
-    if n * n != samples or n < 1:
+    if samples < 1 or (n * n != samples and not stratified):
         raise ValueError(f"samples must be a perfect square, got {samples}")
-    g = (np.arange(n) + 0.5) / n
-    sx, sy = np.meshgrid(g, g, indexing="xy")
-    return sx.ravel(), sy.ravel()
+    i, j, nj, rows = pattern(samples)
+    return (i + 0.5) / nj, (j + 0.5) / rows
+
+
+def _hash32(x: np.ndarray) -> np.ndarray:
+    """Chris Wellons' lowbias32 (uint32 arithmetic, as kernels/camera/camera.cl)."""
+    x = np.asarray(x, dtype=np.uint32)
+    with np.errstate(over="ignore"):
+        x = x ^ (x >> np.uint32(16))
+        x = x * np.uint32(0x7FEB352D)
+        x = x ^ (x >> np.uint32(15))
+        x = x * np.uint32(0x846CA68B)
+        x = x ^ (x >> np.uint32(16))
+    return x
+
+
+def lens_samples(px, py, k, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """Lens points in the unit disk of sample ``k`` (of ``count``) at integer pixels
+    (px, py): stratum (k + hash(pixel)) mod count of :func:`pattern` on the unit square,
+    jittered in it by a hash of (pixel, k), by the concentric map to the disk. The same
+    integers as the kernels' lens_sample, so both see the same lens positions."""
+    px = np.asarray(px, dtype=np.int64).astype(np.uint32)
+    py = np.asarray(py, dtype=np.int64).astype(np.uint32)
+    k = np.asarray(k, dtype=np.int64).astype(np.uint32)
+    with np.errstate(over="ignore"):
+        hp = _hash32(px ^ _hash32(py ^ np.uint32(0x9E3779B9)))
+        s = (k + hp % np.uint32(count)) % np.uint32(count)
+        a = _hash32(hp ^ (k * np.uint32(0x85EBCA6B) + np.uint32(1)))
+    b = _hash32(a)
+    ci, cj, cn, rows = pattern(count)
+    s = s.astype(np.int64)
+    ux = (ci[s] + (a >> np.uint32(8)).astype(np.float64) / 16777216.0) / cn[s]
+    uy = (cj[s] + (b >> np.uint32(8)).astype(np.float64) / 16777216.0) / rows
+    ox, oy = 2 * ux - 1, 2 * uy - 1
+    xbig = np.abs(ox) > np.abs(oy)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = np.where(xbig, ox, oy)
+        phi = np.where(xbig, (np.pi / 4) * (oy / np.where(ox == 0, 1, ox)),
+                       np.pi / 2 - (np.pi / 4) * (ox / np.where(oy == 0, 1, oy)))
+    zero = (ox == 0) & (oy == 0)
+    return np.where(zero, 0.0, r * np.cos(phi)), np.where(zero, 0.0, r * np.sin(phi))
+
+
+def pixel_rays(scene: Scene, width: int, height: int, px, py, samples: int | None = None):
+    """Primary rays of every sample of integer pixels (px, py) (arrays of n): (o, d) of
+    shape (n * samples, 3), pixel-major, in the image's sampling pattern and, with an
+    aperture, its lens samples."""
+    s = int(samples if samples is not None else scene.image.samples)
+    sx, sy = sample_offsets(s, stratified=True)
+    px = np.asarray(px, dtype=np.int64).ravel()
+    py = np.asarray(py, dtype=np.int64).ravel()
+    x = px[:, None] + sx[None, :]
+    y = py[:, None] + sy[None, :]
+    lens = None
+    if scene.camera.aperture > 0:
+        kk = np.broadcast_to(np.arange(s)[None, :], x.shape)
+        lens = lens_samples(np.broadcast_to(px[:, None], x.shape), np.broadcast_to(py[:, None], x.shape), kk, s)
+    return camera_rays(scene, width, height, x, y, lens)
 
 
 # --------------------------------------------------------------------------- shading helpers
@@ -534,6 +621,12 @@ class ReferenceTracer:
         # Secondary rays, traced as one batch: reflected, then refracted.
         o_r = self.m_reflective[k]
         o_t = self.m_transparent[k]
+        if self.image.transmission == "course":
+            # The course's rule: at the inside surface of a closed object no reflected ray,
+            # and the ray leaving is weighted by 1 (O_t was applied where it entered).
+            inside = self.m_closed[k] & ~front
+            o_r = np.where(inside[:, None], 0.0, o_r)
+            o_t = np.where((inside & np.any(o_t > 0, axis=1))[:, None], 1.0, o_t)
         ri = np.nonzero(np.any(o_r > 0, axis=1))[0]
         ti = np.nonzero(np.any(o_t > 0, axis=1))[0]
         if len(ri) == 0 and len(ti) == 0:
@@ -591,7 +684,9 @@ def render_reference(
 
     ``width``/``height`` override the image size (same camera; the aspect ratio
     follows the new size); ``samples`` overrides ``image.samples`` (a perfect
-    square n*n, sub-pixel offsets ((i + 0.5)/n, (j + 0.5)/n), equal weights).
+    square n*n, sub-pixel offsets ((i + 0.5)/n, (j + 0.5)/n), equal weights; any
+    count with ``image.sampling`` "stratified": :func:`pattern`).  A camera with an
+    ``aperture`` is a thin lens (:func:`lens_samples`, one lens point per sample).
     ``textures`` maps texture names to float (h, w, 3) arrays in [0, 1]; when
     None the scene's textures are loaded (``path`` relative to ``scene_dir``).
     ``meshes``: loaded MeshData, one per ``tessera.scene.flat.flatten(scene).meshes``
@@ -601,15 +696,13 @@ def render_reference(
     w = int(width if width is not None else scene.image.width)
     h = int(height if height is not None else scene.image.height)
     s = int(samples if samples is not None else scene.image.samples)
-    sx, sy = sample_offsets(s)
+    sample_offsets(s, stratified=scene.image.sampling == "stratified")  # a grid must be square
     tracer = ReferenceTracer(scene, textures, scene_dir, meshes)
     out = np.zeros((h * w, 3))
     px_per_chunk = max(1, CHUNK_RAYS // s)
     for start in range(0, h * w, px_per_chunk):
         pix = np.arange(start, min(start + px_per_chunk, h * w))
-        x = (pix % w)[:, None] + sx[None, :]
-        y = (pix // w)[:, None] + sy[None, :]
-        o, d = camera_rays(scene, w, h, x, y)
+        o, d = pixel_rays(scene, w, h, pix % w, pix // w, s)
         rad = tracer.trace(o, d, 0)
         out[pix] = rad.reshape(len(pix), s, 3).sum(axis=1) / s
     return out.reshape(h, w, 3)

@@ -44,6 +44,10 @@ material's ``repeat`` (r_u, r_v): U = u r_u, V = v r_v, then
     bilinear: x = U w - 0.5, y = V h - 0.5 (texel centres at integer x, y counted
               from the bottom), the four neighbours wrap (repeat), weights by the
               fractional parts.
+    bilinear-corner (the CS1230 course's filter; texel corners on the lookup grid):
+              x = U w, y = (1 - V) h counted from the top row; texels
+              (floor(x), floor(x) + 1) x (floor(y), floor(y) + 1), wrapping, weights
+              by the fractional parts (half a texel from the centre-aligned lookup).
 Images are used as stored: 8-bit values / 255, 16-bit / 65535, float as is, no
 sRGB decoding; grey images are expanded to RGB and alpha is dropped.
 """
@@ -159,17 +163,30 @@ def sample_texture(image: np.ndarray, u, v, repeat=(1.0, 1.0), filter: str = "ne
         col = np.mod(np.floor(uu * w), w).astype(np.int64)
         row_b = np.mod(np.floor(vv * h), h).astype(np.int64)
         return img[h - 1 - row_b, col]
-    # Bilinear: texel centres at integer coordinates (x right, y up from the bottom).
-    x = uu * w - 0.5
-    y = vv * h - 0.5
-    x0 = np.floor(x)
-    y0 = np.floor(y)
+    if filter == "bilinear":
+        # Texel centres at integer coordinates (x right, y up from the bottom).
+        x = uu * w - 0.5
+        y = vv * h - 0.5
+        x0 = np.floor(x)
+        y0 = np.floor(y)
+        c0 = np.mod(x0, w).astype(np.int64)
+        c1 = np.mod(x0 + 1, w).astype(np.int64)
+        r0 = h - 1 - np.mod(y0, h).astype(np.int64)
+        r1 = h - 1 - np.mod(y0 + 1, h).astype(np.int64)
+    elif filter == "bilinear-corner":
+        # The course's: texel corners on the grid, x = U w, y = (1 - V) h from the top.
+        x = uu * w
+        y = (1.0 - vv) * h
+        x0 = np.floor(x)
+        y0 = np.floor(y)
+        c0 = np.mod(x0, w).astype(np.int64)
+        c1 = np.mod(x0 + 1, w).astype(np.int64)
+        r0 = np.mod(y0, h).astype(np.int64)
+        r1 = np.mod(y0 + 1, h).astype(np.int64)
+    else:
+        raise ValueError(f"unknown texture filter {filter!r}")
     fx = (x - x0)[:, None]
     fy = (y - y0)[:, None]
-    c0 = np.mod(x0, w).astype(np.int64)
-    c1 = np.mod(x0 + 1, w).astype(np.int64)
-    r0 = h - 1 - np.mod(y0, h).astype(np.int64)
-    r1 = h - 1 - np.mod(y0 + 1, h).astype(np.int64)
     return (
         (1 - fx) * (1 - fy) * img[r0, c0]
         + fx * (1 - fy) * img[r0, c1]

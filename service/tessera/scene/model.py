@@ -29,6 +29,7 @@ from pydantic import (
     SerializationInfo,
     SerializerFunctionWrapHandler,
     Tag,
+    ValidationInfo,
     field_validator,
     model_serializer,
     model_validator,
@@ -42,6 +43,16 @@ MAX_SAMPLES = 256
 
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+
+
+def _drop_extension_defaults(data: Any, defaults: dict[str, Any]) -> Any:
+    """A dump without Tessera's extension fields where they hold their default, so a scene
+    that does not use them dumps (and hashes: jobs/results.canonical_json) as before."""
+    if isinstance(data, dict):
+        for key, default in defaults.items():
+            if key in data and data[key] == default:
+                del data[key]
+    return data
 
 
 Vec3 = tuple[float, float, float]
@@ -74,6 +85,18 @@ class Camera(_Strict):
     look_at: Vec3 = Field(description="point the camera looks at; must differ from eye")
     up: Vec3 = Field((0.0, 1.0, 0.0), description="up vector, not parallel to the view direction")
     fov_y: float = Field(45.0, gt=0, lt=180, description="vertical field of view in degrees")
+    aperture: float = Field(
+        0.0,
+        ge=0,
+        description="Tessera extension: thin-lens radius in scene units; 0 (the default) is the "
+        "spec's pinhole camera (docs/scene-format-notes.md)",
+    )
+    focal_distance: float | None = Field(
+        None,
+        gt=0,
+        description="Tessera extension: distance along the view direction to the plane in focus "
+        "(with aperture > 0); default |look_at - eye|",
+    )
 
     @model_validator(mode="after")
     def _check_frame(self) -> Camera:
@@ -87,6 +110,10 @@ class Camera(_Strict):
         if cross <= PARALLEL_TOLERANCE * np.linalg.norm(w) * np.linalg.norm(up):
             raise ValueError("up must not be parallel to the view direction (look_at - eye)")
         return self
+
+    @model_serializer(mode="wrap")
+    def _serialize(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        return _drop_extension_defaults(handler(self), {"aperture": 0.0, "focal_distance": None})
 
 
 # --------------------------------------------------------------------------- image
@@ -106,7 +133,15 @@ class Image(_Strict):
 
     width: int = Field(640, ge=1, le=16384, description="pixels")
     height: int = Field(480, ge=1, le=16384, description="pixels")
-    samples: int = Field(1, ge=1, le=MAX_SAMPLES, description="samples per pixel, a perfect square n*n")
+    sampling: Literal["grid", "stratified"] = Field(
+        "grid",
+        description="Tessera extension: 'stratified' allows any samples count (rows of "
+        "evenly spaced samples; a perfect square is still the n x n grid)",
+    )
+    samples: int = Field(
+        1, ge=1, le=MAX_SAMPLES,
+        description="samples per pixel, a perfect square n*n (any count with sampling 'stratified')",
+    )
     adaptive: Adaptive | None = Field(None, description="optional adaptive supersampling")
     max_depth: int = Field(5, ge=0, le=16, description="recursion depth; primary rays have depth 0")
     background: Color = Field((0.0, 0.0, 0.0), description="colour of a ray that hits nothing")
@@ -115,14 +150,33 @@ class Image(_Strict):
         False, description="clamp each ray's radiance to [0,1] before it is weighted into its parent"
     )
     encoding: Literal["srgb", "linear"] = Field("srgb", description="8-bit output encoding")
+    transmission: Literal["spec", "course"] = Field(
+        "spec",
+        description="Tessera extension: 'course' weights the refracted ray by O_t once per pass "
+        "through a closed object and spawns no reflected ray at its inside surface (CS1230)",
+    )
 
-    _sq = field_validator("samples")(lambda cls, v: _perfect_square(v))
+    @field_validator("samples")
+    @classmethod
+    def _square_unless_stratified(cls, v: int, info: ValidationInfo) -> int:
+        if info.data.get("sampling") == "grid":  # absent: sampling itself was invalid
+            r = math.isqrt(v)
+            if r * r != v:
+                raise ValueError(
+                    f"must be a perfect square (1, 4, 9, 16, ...), got {v} (or set "
+                    "image.sampling to 'stratified' for any count)"
+                )
+        return v
 
     @model_validator(mode="after")
     def _check_adaptive(self) -> Image:
         if self.adaptive is not None and self.adaptive.max_samples <= self.samples:
             raise ValueError("adaptive.max_samples must be larger than samples")
         return self
+
+    @model_serializer(mode="wrap")
+    def _serialize(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        return _drop_extension_defaults(handler(self), {"sampling": "grid", "transmission": "spec"})
 
 
 # --------------------------------------------------------------------------- lights
@@ -180,7 +234,11 @@ class TextureRef(_Strict):
     image: str = Field(description="a key of the top-level textures")
     repeat: tuple[Annotated[float, Field(gt=0)], Annotated[float, Field(gt=0)]] = (1.0, 1.0)
     blend: float = Field(1.0, ge=0, le=1)
-    filter: Literal["nearest", "bilinear"] = "nearest"
+    filter: Literal["nearest", "bilinear", "bilinear-corner"] = Field(
+        "nearest",
+        description="texel lookup: nearest, bilinear (texel centres), bilinear-corner (Tessera "
+        "extension: texel corners on the lookup grid, the CS1230 course's filter)",
+    )
 
 
 class Material(_Strict):

@@ -126,12 +126,14 @@ def compile_scene(
         transforms=geo.any_transform,
         specular=co.ks > 0 and bool(scene.lights) and any(max(m.specular) > 0 for m in used),
         double=opts.double,
+        thin_lens=scene.camera.aperture > 0,
+        course_transmission=refraction and img.transmission == "course",
     )
     if not opts.specialize:
         feats = feats.generic()
 
     cutoff = weight_cutoff(scene, used, mats, max_depth, opts.weight_cutoff)
-    params = camera_params(scene, cutoff, max_depth)
+    params = camera_params(scene, cutoff, max_depth, scale=S, samples=samples)
     p = params[0]
     p["n_objects"], p["n_planes"] = geo.n_bounded, geo.n_planes
     p["n_lights"] = len(scene.lights)

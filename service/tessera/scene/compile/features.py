@@ -29,6 +29,8 @@ class KernelFeatures:
     transforms: bool = True
     specular: bool = True
     double: bool = False
+    thin_lens: bool = True  # camera.aperture > 0 (tested at run time: lens_radius > 0)
+    course_transmission: bool = True  # image.transmission "course" (tested at run time)
 
     def defines(self) -> dict[str, int]:
         return {f"TESSERA_{f.name.upper()}": int(getattr(self, f.name)) for f in fields(self)}

@@ -8,6 +8,8 @@ import numpy as np
 from ...device import layout as L
 from .. import model as M
 
+#: The kernel's codes of the texel filters (texture.cl: texture_lookup).
+TEXTURE_FILTERS = {"nearest": 0, "bilinear": 1, "bilinear-corner": 2}
 SRGB_MAX_SLOPE = 12.92  # steepest part of the sRGB curve (linear segment near black)
 
 
@@ -30,7 +32,7 @@ def material_table(scene: M.Scene, used: list[M.Material]) -> np.ndarray:
         if m.texture is not None:
             materials[i]["texture"] = tex_names.index(m.texture.image)
             materials[i]["tex"] = (m.texture.repeat[0], m.texture.repeat[1], m.texture.blend, co.kd)
-            materials[i]["tex_filter"] = 1 if m.texture.filter == "bilinear" else 0
+            materials[i]["tex_filter"] = TEXTURE_FILTERS[m.texture.filter]
     return materials
 
 
@@ -52,5 +54,7 @@ def weight_cutoff(scene: M.Scene, used: list[M.Material], materials: np.ndarray,
             ) for i, m in enumerate(used)] + [max(img.background)] + [0.0]
         )  # fmt: skip
         rmax = max([max(np.add(m.reflective, m.transparent)) for m in used] + [0.0])
+        if img.transmission == "course" and any(max(m.transparent) > 0 for m in used):
+            rmax = max(rmax, 1.0)  # the ray leaving a closed object is weighted by 1
         bound = local * sum(rmax**k for k in range(max_depth + 1))
     return step / bound if bound > 0 else 0.0
