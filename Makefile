@@ -11,7 +11,7 @@ DATA_DIR ?= data
 $(BIN)/tessera: pyproject.toml setup.py
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -e '.[test]'
+	$(BIN)/pip install -q -e '.[test,cluster]'
 	touch $@
 
 setup: $(BIN)/tessera

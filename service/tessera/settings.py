@@ -17,7 +17,7 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 from pydantic.fields import FieldInfo
@@ -203,7 +203,22 @@ class Settings(BaseSettings):
         None, description="OpenCL device selection passed to the engine (e.g. 'cpu', 'all', '0,1')"
     )
     tile_size: int | None = Field(
-        None, ge=1, le=4096, description="tile edge in pixels (engine default)"
+        None,
+        ge=1,
+        le=4096,
+        description="CPU tile edge in pixels, the base of the per-device tile policy (a GPU "
+        "takes a power-of-two multiple); engine default 128",
+    )
+    backend: Literal["local", "ray"] = Field(
+        "local",
+        description="where tiles render: 'local' (this machine's OpenCL devices) or 'ray' "
+        "(every node of a Ray cluster; needs the 'cluster' extra)",
+    )
+    ray_address: str | None = Field(
+        None,
+        description="the Ray cluster of backend 'ray': 'auto' (one running on this machine, "
+        "the default), host:port of a head started with 'ray start --head', or 'local' (a "
+        "one-node cluster inside the service)",
     )
     texture_dir: Path | None = Field(
         None,

@@ -112,6 +112,8 @@ class Device(BaseModel):
     tiles: int = 0
     busy_seconds: float = 0.0
     rays: int = 0
+    backend: str = Field("local", description="'local' or 'ray' (the scheduler that drives it)")
+    node: str | None = Field(None, description="the machine it is on (a Ray node's address)")
 
 
 class Devices(BaseModel):

@@ -43,9 +43,17 @@ SYNC_PRIORITY = 1_000_000
 
 def default_engine_factory(settings: Settings) -> Any:
     """Open the OpenCL engine the settings describe (``tessera.engine.Engine``)."""
-    from ..engine import DEFAULT_TILE, Engine
+    from ..engine import DEFAULT_TILE, GPU_TILE_MIN, Engine
 
-    return Engine(settings.devices, tile_size=settings.tile_size or DEFAULT_TILE,
+    tile = settings.tile_size or DEFAULT_TILE
+    scheduler = None
+    if settings.backend == "ray":
+        from ..schedule.cluster import RayScheduler
+        from ..schedule.tiles import TilePolicy
+
+        scheduler = RayScheduler(settings.ray_address or "auto", devices=settings.devices,
+                                 policy=TilePolicy(base=tile, gpu_min=GPU_TILE_MIN))  # fmt: skip
+    return Engine(settings.devices, tile_size=tile, scheduler=scheduler,
                   max_scene_bytes=settings.limits.max_scene_bytes)
 
 

@@ -42,6 +42,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "[TESSERA_DEVICES] (default cpu)",
     )
     p.add_argument(
+        "--backend",
+        choices=("local", "ray"),
+        help="where tiles render: this machine's devices (local) or every node of a Ray "
+        "cluster (ray; pip install 'tessera[cluster]') [TESSERA_BACKEND] (default local)",
+    )
+    p.add_argument(
+        "--ray-address",
+        metavar="ADDRESS",
+        help="the Ray cluster for --backend ray: auto (one running here), HOST:PORT of a "
+        "head started with 'ray start --head', or local (a one-node cluster in the service) "
+        "[TESSERA_RAY_ADDRESS] (default auto); the driver presents the cluster's token "
+        "(RAY_AUTH_TOKEN or ~/.ray/auth_token)",
+    )
+    p.add_argument(
         "--api-key",
         action="append",
         dest="api_keys",
@@ -89,7 +103,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def overrides(args: argparse.Namespace) -> dict[str, Any]:
     """The settings the flags give (only those given), in Settings' shape."""
     out: dict[str, Any] = {}
-    for flag in ("host", "port", "data_dir", "devices", "tile_size", "texture_dir", "log_level"):
+    for flag in ("host", "port", "data_dir", "devices", "tile_size", "texture_dir", "log_level",
+                 "backend", "ray_address"):
         value = getattr(args, flag, None)
         if value is not None:
             out[flag] = value

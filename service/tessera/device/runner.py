@@ -8,6 +8,7 @@ thread-safe), so kernels are fetched once per program and reused.
 from __future__ import annotations
 
 import math
+import socket
 import threading
 import time
 from collections import OrderedDict
@@ -322,8 +323,9 @@ class DeviceRunner:
         return False
 
     def describe(self) -> dict:
-        """Program cache counters for ``devices()``."""
-        return {"program_cache_hits": self.programs.hits,
+        """Where it is and its program cache counters, for ``devices()``."""
+        return {"backend": "local", "node": socket.gethostname(),
+                "program_cache_hits": self.programs.hits,
                 "program_cache_misses": self.programs.misses}  # fmt: skip
 
     # ------------------------------------------------------------------ resources
