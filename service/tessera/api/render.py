@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import time
 from typing import Annotated
 
 from fastapi import APIRouter, BackgroundTasks, Depends, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
+from ..errors import RenderTimeout, TesseraError
 from ..imageio import FORMATS, MEDIA_TYPES
+from ..jobs.results import encode_result
+from ..progressive import is_progressive, render_progressive
 from ..scene import parse_scene
 from .deps import Owner, Results, State, owner
 from .prepare import prepare_render
@@ -51,7 +55,65 @@ def stats_headers(stats: dict | None, cache: str, digest: str) -> dict[str, str]
         h["X-Features-Skipped"] = ",".join(stats.get("skipped") or [])
         h["X-Compile-Cache"] = str(stats.get("compile_cache", "miss"))
         h["X-Devices"] = ",".join(stats.get("devices") or [])
+        if stats.get("stop_reason") is not None:  # a progressive render (quality / budget)
+            h["X-Passes"] = str(int(stats.get("passes", 0)))
+            h["X-Samples-Used"] = f"{float(stats.get('samples_used', 0.0)):.4f}"
+            h["X-Stop-Reason"] = str(stats["stop_reason"])
+            h["X-Quality-Metric"] = str(stats.get("error_metric", ""))
+            est = stats.get("error_estimate")
+            h["X-Quality-Estimate"] = "none" if est is None else f"{float(est):.6g}"
+            if stats.get("error_target") is not None:
+                h["X-Quality-Target"] = f"{float(stats['error_target']):.6g}"
+            if stats.get("budget_ms") is not None:
+                h["X-Budget-Ms"] = f"{float(stats['budget_ms']):.6g}"
+                h["X-First-Pass-Over-Budget"] = "1" if stats.get("first_pass_over_budget") else "0"
     return h
+
+
+SMALL_BODY = 16 * 1024
+"""Bodies below this are parsed on the event loop (well under a millisecond for a small
+scene): no thread hand-off on the lean path of small renders. CS1230 bodies still go
+through ``state.prepare`` (they can expand to many objects)."""
+
+
+async def _accept(state, body: bytes):
+    if len(body) < SMALL_BODY and b'"globalData"' not in body and b'"cameraData"' not in body:
+        s = state.settings
+        return prepare_render(body, s.limits, s.texture_dir)
+    return await state.prepare(prepare_render, body)
+
+
+async def _render_progressive(state, scene, fmt: str, t_request: float) -> tuple[bytes, dict]:
+    """image.quality / image.budget_ms: progressive passes (tessera.progressive) on a
+    thread, the budget counted from the request's arrival, encoding included."""
+    engine = state.engine()
+    s = state.settings
+    timeout = s.limits.sync_timeout_s
+
+    def work() -> tuple[bytes, dict]:
+        result = render_progressive(
+            engine, scene, tile_size=s.tile_size, priority=1_000_000,
+            timeout=max(0.001, t_request + timeout - time.perf_counter()), t_start=t_request,
+            texture_dir=str(s.texture_dir) if s.texture_dir else None,
+        )  # fmt: skip
+        stats = result.stats
+        data = encode_result(result.image, fmt, scene.image.encoding, stats, scene=scene)
+        stats["total_seconds"] = time.perf_counter() - t_request
+        return data, stats
+
+    try:
+        data, stats = await run_in_threadpool(work)
+    except RenderTimeout:
+        state.metrics.observe_render("sync", "timeout", None)
+        raise RenderTimeout(
+            f"the render took longer than this server's limit of {timeout:g} s "
+            "(use POST /v1/jobs for long renders)"
+        ) from None
+    except TesseraError:
+        state.metrics.observe_render("sync", "failed", None)
+        raise
+    state.metrics.observe_render("sync", "done", stats)
+    return data, stats
 
 
 @router.post(
@@ -77,10 +139,11 @@ async def render(
     """Render synchronously. Identical requests of the same caller may come from the
     result cache (``X-Cache: hit``); send ``Cache-Control: no-cache`` to force a render
     and ``no-store`` to keep the result out of the cache."""
+    t_request = time.perf_counter()
     settings = state.settings
     fmt = negotiate_format(format_, request.headers.get("accept"))
-    # parsing, validation, texture checks and hashing: off the event loop
-    accepted = await state.prepare(prepare_render, await request.body())
+    # parsing, validation, texture checks and hashing: off the event loop unless small
+    accepted = await _accept(state, await request.body())
     read_cache, write_cache = cache_policy(
         request.headers.get("cache-control"), settings.cache.enabled
     )
@@ -98,7 +161,10 @@ async def render(
     scene = accepted.scene
     if scene is None:  # validated in a worker: the model is rebuilt from canonical JSON
         scene = await run_in_threadpool(parse_scene, accepted.canonical)
-    image, stats = await state.render_sync(scene, fmt)
+    if is_progressive(scene):
+        image, stats = await _render_progressive(state, scene, fmt, t_request)
+    else:
+        image, stats = await state.render_sync(scene, fmt)
     if write_cache:
         background.add_task(results.write_cache, accepted.digest, fmt, image, stats, who)
     return Response(

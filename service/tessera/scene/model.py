@@ -128,6 +128,32 @@ class Adaptive(_Strict):
     _sq = field_validator("max_samples")(lambda cls, v: _perfect_square(v))
 
 
+MAX_PROGRESSIVE_SAMPLES = 1024
+"""Most samples per pixel a quality or budget request takes (tessera.progressive)."""
+
+
+class Quality(_Strict):
+    """Tessera extension: the error the image must meet against the converged image,
+    reached by progressive refinement (tessera.progressive)."""
+
+    metric: Literal["flip", "psnr", "rmse"] = Field(
+        description="flip (mean FLIP), psnr (dB) or rmse, on the 8-bit output values"
+    )
+    target: float = Field(
+        gt=0,
+        description="flip, rmse: the largest error accepted, in (0, 1]; psnr: the smallest "
+        "dB accepted, up to 100",
+    )
+
+    @model_validator(mode="after")
+    def _check_target(self) -> Quality:
+        if self.metric in ("flip", "rmse") and self.target > 1:
+            raise ValueError(f"target of {self.metric} must be in (0, 1], got {self.target:g}")
+        if self.metric == "psnr" and self.target > 100:
+            raise ValueError(f"target of psnr must be at most 100 dB, got {self.target:g}")
+        return self
+
+
 class Image(_Strict):
     """Output size and sampling."""
 
@@ -155,6 +181,18 @@ class Image(_Strict):
         description="Tessera extension: 'course' weights the refracted ray by O_t once per pass "
         "through a closed object and spawns no reflected ray at its inside surface (CS1230)",
     )
+    quality: Quality | None = Field(
+        None,
+        description="Tessera extension: refine progressively until the estimated error meets "
+        "this target (samples is then the first pass's count)",
+    )
+    budget_ms: float | None = Field(
+        None,
+        gt=0,
+        le=3_600_000,
+        description="Tessera extension: the best image within this many milliseconds of server "
+        "wall time, encoding included (with quality: whichever bound comes first)",
+    )
 
     @field_validator("samples")
     @classmethod
@@ -172,11 +210,26 @@ class Image(_Strict):
     def _check_adaptive(self) -> Image:
         if self.adaptive is not None and self.adaptive.max_samples <= self.samples:
             raise ValueError("adaptive.max_samples must be larger than samples")
+        if self.adaptive is not None and (self.quality is not None or self.budget_ms is not None):
+            raise ValueError(
+                "adaptive cannot be combined with quality or budget_ms (progressive refinement "
+                "picks the samples itself)"
+            )
+        if (self.quality is not None or self.budget_ms is not None) and (
+            self.samples > MAX_PROGRESSIVE_SAMPLES
+        ):
+            raise ValueError(
+                f"samples (the first pass) must be at most {MAX_PROGRESSIVE_SAMPLES} with "
+                "quality or budget_ms"
+            )
         return self
 
     @model_serializer(mode="wrap")
     def _serialize(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
-        return _drop_extension_defaults(handler(self), {"sampling": "grid", "transmission": "spec"})
+        return _drop_extension_defaults(
+            handler(self),
+            {"sampling": "grid", "transmission": "spec", "quality": None, "budget_ms": None},
+        )
 
 
 # --------------------------------------------------------------------------- lights

@@ -1,0 +1,251 @@
+"""tessera.progressive: the nested sample sequence, the passes, the camera shift, the
+error estimate against the float64 reference, and the new scene fields' validation."""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from tessera import progressive as P
+from tessera.bench import error_metrics
+from tessera.cli.render import apply_overrides
+from tessera.engine import compile_with_assets
+from tessera.errors import SceneError
+from tessera.examples import load_example
+from tessera.render import RenderResult, RenderStats
+from tessera.scene import parse_scene
+from tessera.scene.model import Quality
+
+
+def with_image(scene, **update):
+    return scene.model_copy(update={"image": scene.image.model_copy(update=update)})
+
+
+# --------------------------------------------------------------------------- the sequence
+
+
+def test_sample_offsets_are_one_nested_sequence():
+    all_ = P.sample_offsets(0, 256)
+    assert np.array_equal(all_[0], [0.0, 0.0])  # sample 0: the pixel centre
+    for n in (1, 2, 5, 64):
+        assert np.array_equal(P.sample_offsets(0, n), all_[:n])
+        assert np.array_equal(P.sample_offsets(n, 256), all_[n:])
+    assert ((all_ >= -0.5) & (all_ < 0.5)).all()
+    assert len({tuple(p) for p in all_}) == 256
+    # low discrepancy: the first 64 fill every cell of a 4 x 4 grid of the pixel 2-6 times
+    cells = np.floor((all_[:64] + 0.5) * 4).astype(int)
+    counts = np.bincount(cells[:, 0] * 4 + cells[:, 1], minlength=16)
+    assert counts.min() >= 2 and counts.max() <= 6
+
+
+class FakeEngine:
+    """compile() is the real host compile; render_compiled() records which samples of
+    which rectangle it was asked for and returns a converging pattern: left half of the
+    image the sample's x position, right half a constant (nothing to refine)."""
+
+    def __init__(self):
+        self.calls: list[tuple[int, tuple]] = []
+
+    def compile(self, scene, **_):
+        return compile_with_assets(scene)
+
+    def render_compiled(self, cs, **_):
+        q = cs.params[0]
+        if "/r2/" in cs.key:
+            n, _, rect = cs.key.split("/r2/")[1].partition("/")
+            n, rect = int(n), ast.literal_eval(rect) if rect else (0, 0, cs.width, cs.height)
+        else:
+            n, rect = 0, (0, 0, cs.width, cs.height)
+        self.calls.append((n, rect))
+        x0, _, w, h = rect
+        assert (int(q["width"]), int(q["height"])) == (w, h)
+        full_w = 96
+        img = np.full((h, w, 3), 0.25, np.float32)
+        left = (np.arange(x0, x0 + w) < full_w // 2)[None, :, None]
+        img = np.where(left, np.float32(P.sample_offsets(n, n + 1)[0, 0] + 0.5) * 0.5, img)
+        return RenderResult(
+            img.astype(np.float32), RenderStats(width=w, height=h, samples=1, rays=w * h)
+        )
+
+
+def _scene():
+    return apply_overrides(load_example("bench"), {"width": 96, "height": 64})
+
+
+def _per_pixel_samples(calls, h, w):
+    seen = [[[] for _ in range(w)] for _ in range(h)]
+    for n, (x0, y0, cw, ch) in calls:
+        for y in range(y0, y0 + ch):
+            for x in range(x0, x0 + cw):
+                seen[y][x].append(n)
+    return seen
+
+
+def test_passes_refine_without_repeating_a_sample_and_are_deterministic():
+    scene = with_image(_scene(), quality=Quality(metric="rmse", target=0.002))
+    e1, e2 = FakeEngine(), FakeEngine()
+    passes: list[P.Progress] = []
+    r1 = P.render_progressive(e1, scene, on_pass=passes.append)
+    r2 = P.render_progressive(e2, scene)
+    assert e1.calls == e2.calls and np.array_equal(r1.image, r2.image)  # deterministic
+    assert r1.stats["stop_reason"] == "target" and r1.stats["error_estimate"] <= 0.002
+    seen = _per_pixel_samples(e1.calls, 64, 96)
+    for row in seen:
+        for idx in row:
+            assert len(idx) == len(set(idx))  # no sample position twice
+            assert idx[0] == 0  # the centre first
+    # the converged right half got only the first two passes (2 samples), the left more
+    assert all(len(seen[y][x]) == 2 for y in range(64) for x in range(64, 96))
+    assert min(len(seen[y][x]) for y in range(64) for x in range(48)) > 2
+    # each pass's per-pixel sample sets contain the previous pass's: counts only grow,
+    # and the estimate reported per pass falls
+    assert [p.passes for p in passes] == list(range(1, len(passes) + 1))
+    assert all(b.samples_mean > a.samples_mean for a, b in zip(passes, passes[1:], strict=False))
+    ests = [p.estimate for p in passes[1:]]
+    assert ests[-1] < ests[0]
+
+
+def test_budget_that_cannot_fit_one_pass_returns_the_first_pass_and_says_so():
+    scene = with_image(_scene(), budget_ms=1e-6)
+    eng = FakeEngine()
+    r = P.render_progressive(eng, scene)
+    assert eng.calls == [(0, (0, 0, 96, 64))]
+    assert r.stats["passes"] == 1 and r.stats["stop_reason"] == "budget"
+    assert r.stats["first_pass_over_budget"] is True and r.stats["error_estimate"] is None
+
+
+def test_max_samples_stops_it():
+    scene = with_image(_scene(), quality=Quality(metric="psnr", target=100))
+    eng = FakeEngine()
+    r = P.render_progressive(eng, scene)
+    assert r.stats["stop_reason"] in ("max_samples", "target")
+    assert r.stats["samples_max"] <= P.MAX_PROGRESSIVE_SAMPLES
+
+
+# --------------------------------------------------------------------------- the camera shift
+
+
+@pytest.fixture(scope="module")
+def engine():
+    from tessera.engine import default_engine
+
+    return default_engine()
+
+
+def test_first_pass_is_the_classic_one_sample_image(engine):
+    from tessera.render import render
+
+    scene = apply_overrides(load_example("showcase"), {"width": 64, "height": 36})
+    r = P.render_progressive(engine, with_image(scene, budget_ms=1e-6))
+    assert np.array_equal(r.image, render(scene).image)  # bit for bit
+
+
+def test_shifted_camera_traces_the_neighbouring_pixels(engine):
+    """Moving every ray by exactly one pixel (analytic: the image moves by one pixel), and
+    a rectangle of the image, give the full frame's pixels."""
+    scene = apply_overrides(load_example("showcase"), {"width": 64, "height": 36})
+    cs = engine.compile(scene)
+    full = engine.render_compiled(cs).image
+    one = dataclasses.replace(cs, params=P.shifted_params(cs.params, 1.0, 1.0), key=cs.key + "/t1")
+    moved = engine.render_compiled(one).image
+    assert np.abs(moved[:-1, :-1] - full[1:, 1:]).max() < 1e-3
+    rect = (16, 8, 40, 20)
+    sub = dataclasses.replace(cs, params=P.shifted_params(cs.params, 0.0, 0.0, rect), width=40,
+                              height=20, key=cs.key + "/t2")  # fmt: skip
+    crop = engine.render_compiled(sub).image
+    assert np.abs(crop - full[8:28, 16:56]).max() < 1e-3
+
+
+# --------------------------------------------------------------------------- the estimate
+
+
+def test_error_estimate_tracks_the_true_error_against_the_reference(engine):
+    """Estimated RMSE against the RMSE to the float64 reference at 64 samples, on three
+    shipped scenes and three targets each: correlated (log-log) and within a factor 2."""
+    from tessera.reference import render_reference
+
+    est, true = [], []
+    for name in ("showcase", "bench", "thin"):
+        scene = apply_overrides(load_example(name), {"width": 64, "height": 36})
+        ref = render_reference(apply_overrides(scene, {"samples": 64}))
+        for target in (0.03, 0.01, 0.004):
+            r = P.render_progressive(
+                engine, with_image(scene, quality=Quality(metric="rmse", target=target))
+            )
+            est.append(r.stats["error_estimate"])
+            true.append(error_metrics(r.image, ref, flip=False)["rmse"])
+    le, lt = np.log(est), np.log(true)
+    assert np.corrcoef(le, lt)[0, 1] > 0.8
+    ratio = np.asarray(true) / np.asarray(est)
+    assert ratio.max() < 2.0 and ratio.min() > 0.5, ratio
+
+
+def test_estimate_of_identical_halves_is_zero_and_of_known_halves_exact():
+    a = np.full((4, 4, 3), 0.5)
+    n = np.ones((4, 4), np.int64)
+    assert P.estimate_error(a, a, n, n, "rmse", "linear")[0] == 0.0
+    assert P.estimate_error(a, a, n, n, "psnr", "linear")[0] == math.inf
+    b = a + 0.1  # linear encoding: (A - B)^2 * 1 * 1 / 2^2 = 0.0025
+    rmse, per = P.estimate_error(a, b, n, n, "rmse", "linear")
+    assert rmse == pytest.approx(0.05) and np.allclose(per, 0.0025)
+    assert P.estimate_error(a, b, n, n, "psnr", "linear")[0] == pytest.approx(
+        10 * math.log10(1 / 0.0025)
+    )
+    # a pixel with only one half: unknown
+    assert P.estimate_error(a, b, n, n * 0, "rmse", "linear")[0] == math.inf
+
+
+# --------------------------------------------------------------------------- validation
+
+BASE = {"camera": {"eye": [0, 0, 1], "look_at": [0, 0, 0]}, "image": {"width": 8, "height": 8}}
+
+
+@pytest.mark.parametrize(
+    "image,path,rule",
+    [
+        (
+            {"quality": {"metric": "ssim", "target": 0.1}},
+            "image.quality.metric",
+            "'flip', 'psnr' or 'rmse'",
+        ),
+        ({"quality": {"metric": "flip", "target": 0}}, "image.quality.target", "greater than 0"),
+        ({"quality": {"metric": "rmse", "target": 1.5}}, "image.quality", "must be in (0, 1]"),
+        ({"quality": {"metric": "psnr", "target": 120}}, "image.quality", "at most 100 dB"),
+        ({"quality": {"metric": "psnr"}}, "image.quality.target", "required"),
+        ({"quality": {"metric": "psnr", "target": 30, "x": 1}}, "image.quality.x", "unknown key"),
+        ({"budget_ms": 0}, "image.budget_ms", "greater than 0"),
+        ({"budget_ms": "fast"}, "image.budget_ms", "number"),
+        (
+            {"budget_ms": 100, "adaptive": {"threshold": 0.1, "max_samples": 4}},
+            "image",
+            "adaptive cannot be combined with quality or budget_ms",
+        ),
+    ],
+)
+def test_new_fields_are_validated(image, path, rule):
+    data = {**BASE, "image": {**BASE["image"], **image}}
+    with pytest.raises(SceneError) as e:
+        parse_scene(data)
+    assert any(err.path == path and rule in err.message for err in e.value.errors), e.value.errors
+
+
+def test_new_fields_leave_old_scenes_hash_alone():
+    from tessera.jobs.results import canonical_json
+
+    plain = canonical_json(parse_scene(BASE))
+    assert "quality" not in plain and "budget_ms" not in plain
+    q = parse_scene(
+        {
+            **BASE,
+            "image": {
+                **BASE["image"],
+                "quality": {"metric": "flip", "target": 0.01},
+                "budget_ms": 50,
+            },
+        }
+    )
+    assert q.image.quality.metric == "flip" and q.image.budget_ms == 50
+    assert canonical_json(q) != plain
