@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from ..cs1230 import convert_cs1230, is_cs1230
+from ..cs1230.settings import settings_from_mapping
 from ..errors import FieldError, LimitError, SceneError, SceneTooLarge
 from ..imageio import parse_format
 from ..jobs.results import canonical_json, scene_hash
@@ -169,8 +170,17 @@ def accept_scene(
     try:
         if not tree_checked:
             guard.check_tree(data, limits)
+        if isinstance(data, dict) and "course_settings" in data and not is_cs1230(data):
+            raise SceneError([FieldError("course_settings", "course settings apply only to CS1230 scenefiles")])
         if is_cs1230(data):
-            data = convert_cs1230(data, max_expanded=limits.max_objects + limits.max_lights)
+            # The course's switches travel beside the scenefile's keys (course_settings);
+            # a stage named there (or in them) is stated, never inferred over HTTP.
+            data = dict(data)
+            raw = data.pop("course_settings", None)
+            course = settings_from_mapping(raw) if raw is not None else None
+            data = convert_cs1230(
+                data, max_expanded=limits.max_objects + limits.max_lights, settings=course
+            )
         guard.check_counts(data, limits)
         scene = parse_scene(data if isinstance(data, dict | Scene) else _not_object(data))
     except LimitError as e:

@@ -50,6 +50,7 @@ COMMANDS: list[str] = [
     "cancel",
     "devices",
     "convert",
+    "cs1230",
     "serve",
     "bench",
     "export",

@@ -1,7 +1,12 @@
 """``tessera convert``: write the Tessera scene equivalent to a Brown CSCI 1230 scenefile.
 
     tessera convert IN.json -o OUT.json [--stage intersect|illuminate] [--embed-textures]
-                    [--width W] [--height H]
+                    [--course-settings KEY=VALUE[,KEY=VALUE...]] [--width W] [--height H]
+
+Without ``--stage`` the stage is inferred where the file's location names one
+(a folder ``intersect/`` or ``illuminate/`` among its parents, not both), and the
+output says so; an explicit ``--stage`` always wins.  ``--course-settings``
+changes the course's switches on top of the stage (:mod:`tessera.cs1230.settings`).
 
 The course scenefile is converted by :func:`tessera.cs1230.convert_cs1230` and
 the result validated by the scene model before anything is written; each
@@ -23,6 +28,7 @@ from pathlib import Path
 
 from ..cs1230 import STAGES, convert_cs1230, is_cs1230
 from ..cs1230.importer import DEFAULT_HEIGHT, DEFAULT_STAGE, DEFAULT_WIDTH
+from ..cs1230.settings import infer_stage, parse_course_settings, valid_keys
 from ..errors import FieldError, SceneError
 from ..scene.parse import loads_json, parse_scene
 from . import EXIT_FAILURE, EXIT_OK, EXIT_USAGE
@@ -48,8 +54,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--stage",
         choices=tuple(STAGES),
-        help=f"render as this course stage did (default: {DEFAULT_STAGE} settings); stating it also "
-        "ignores the camera's aperture/focalLength, as the course's ray tracer does",
+        help=f"render as this course stage did (default: the stage the file's folder names, "
+        f"else {DEFAULT_STAGE}); a stage renders a lens as a pinhole unless depth-of-field=on",
+    )
+    p.add_argument(
+        "--course-settings",
+        metavar="KEY=VALUE[,KEY=VALUE...]",
+        help="the course's switches on top of the stage: " + valid_keys(),
     )
     p.add_argument(
         "--embed-textures",
@@ -98,10 +109,15 @@ def run(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     to_stdout = args.output == "-"
     out_dir = Path.cwd() if to_stdout else Path(args.output).resolve().parent
+    inferred, why = (None, None) if args.stage is not None else infer_stage(src)
+    stage = args.stage or inferred
     try:
+        settings = parse_course_settings(args.course_settings, stage)
+        implied = stage is not None or args.course_settings is not None
         scene = convert_cs1230(
             data,
-            stage=args.stage,
+            stage=stage,
+            settings=settings if implied else None,
             width=args.width,
             height=args.height,
             base_dir=src.resolve().parent,
@@ -125,6 +141,9 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"tessera convert: wrote {args.output} ({n_obj} shape{'s' if n_obj != 1 else ''}, "
         f"{len(scene['lights'])} light(s), {len(scene.get('textures', {}))} texture(s), "
-        f"stage {args.stage or DEFAULT_STAGE})"
+        f"{settings.describe()}"
+        + (f", inferred: {why}" if inferred is not None else "")
+        + ")",
+        file=sys.stderr if to_stdout else sys.stdout,
     )
     return EXIT_OK

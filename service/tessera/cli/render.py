@@ -25,6 +25,7 @@ import numpy as np
 from pydantic import ValidationError
 
 from ..cs1230 import load_any_scene
+from ..cs1230.settings import infer_stage, valid_keys
 from ..errors import FieldError, SceneError, TesseraError
 from ..imageio import FORMATS, format_for_path, parse_format
 from ..jobs.results import encode_result
@@ -96,7 +97,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--stage",
         choices=("intersect", "illuminate"),
-        help="CS1230 scenefiles: render as that course stage did (default: illuminate settings)",
+        help="CS1230 scenefiles: render as that course stage did (default: the stage its "
+        "folder names, intersect/ or illuminate/, else illuminate settings)",
+    )
+    p.add_argument(
+        "--course-settings",
+        metavar="KEY=VALUE[,KEY=VALUE...]",
+        help="CS1230 scenefiles: the course's switches on top of the stage: " + valid_keys(),
     )
     p.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(func=run)
@@ -136,11 +143,24 @@ def _load(args: argparse.Namespace) -> tuple[Scene, str, str | None]:
             raise _UsageError(str(e.args[0])) from None
         return scene, f"example {args.example!r}", str(example_path(args.example).parent)
     path = Path(args.scene)
+    inferred, why = (None, None) if args.stage is not None else infer_stage(path)
+    info: dict = {}
     try:
         # A Tessera scene or a CS1230 scenefile (detected by its globalData/cameraData keys).
-        scene = load_any_scene(path.read_bytes(), base_dir=path.resolve().parent, stage=args.stage)
+        scene = load_any_scene(
+            path.read_bytes(),
+            base_dir=path.resolve().parent,
+            stage=args.stage,
+            course_settings=args.course_settings,
+            default_stage=inferred,
+            report=info,
+        )
     except OSError as e:
         raise _UsageError(f"cannot read scene {path}: {e.strerror or e}") from None
+    if "course_settings" in info:
+        args.course = info["course_settings"]
+        args.course_note = {"stated": "stated", "inferred": f"inferred: {why}",
+                            "default": "the default"}[info["stage_source"]]  # fmt: skip
     return scene, str(path), str(path.resolve().parent)
 
 
@@ -189,6 +209,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"tessera render: the renderer is not available: {e}", file=sys.stderr)
         return EXIT_FAILURE
 
+    course = getattr(args, "course", None)
+    if course is not None:  # the course's switches, recorded in the image's metadata
+        stats["course_settings"] = ",".join(f"{k}={v}" for k, v in course.metadata().items())
     t0 = time.perf_counter()
     data = encode_result(image, fmt, scene.image.encoding, stats, scene=scene, source=source)
     try:
@@ -255,6 +278,7 @@ def _report(
     if stats["renderer"] == "reference":
         print(f"render   {stats['render_seconds']:.3f} s (float64 reference renderer)", file=out)
         print(f"samples  {samples}, max depth {img.max_depth}", file=out)
+        _report_course(out, args)
         return
     print(
         f"render   {stats['render_seconds']:.3f} s  (compile {stats['compile_seconds']:.3f} s, "
@@ -267,9 +291,16 @@ def _report(
         file=out,
     )
     print(f"samples  {samples}, max depth {img.max_depth}", file=out)
+    _report_course(out, args)
     print(f"features {', '.join(stats['features']) or '-'}", file=out)
     print(f"skipped  {', '.join(stats['skipped']) or '-'}", file=out)
     if stats.get("devices"):
         per = stats.get("tiles_per_device") or {}
         devices = ", ".join(f"{d} ({per[d]} tiles)" if d in per else d for d in stats["devices"])
         print(f"devices  {devices}", file=out)
+
+
+def _report_course(out: TextIO, args: argparse.Namespace) -> None:
+    course = getattr(args, "course", None)
+    if course is not None:
+        print(f"course   {course.describe()} (stage {args.course_note})", file=out)

@@ -65,20 +65,88 @@ def default_data_dir() -> Path:
 
 @dataclass(frozen=True)
 class Case:
-    """One course scene and the image the course rendered of it."""
+    """One course image, the scene it was rendered from and the settings it was made with.
+
+    ``settings`` is the ``--course-settings`` text on top of ``stage`` (empty: the
+    stage's preset); ``bound`` the largest fraction of pixels off allowed (1%, or a
+    measured bound where the course's own numerics or randomness decide, ``note`` says
+    which)."""
 
     stage: str
-    name: str  # e.g. "texture_tests/texture_cube" or "unit_cube"
+    name: str  # e.g. "texture_tests/texture_cube", "unit_cube", "optional/primitive_salad_1"
     scene_path: Path
     image_path: Path
+    settings: str = ""
+    bound: float = MAX_FRACTION_OFF
+    note: str = ""
 
     @property
     def id(self) -> str:
         return f"{self.stage}/{self.name}"
 
 
+#: The images beyond ``<stage>/required`` with the settings each was made with (README of
+#: the conformance data): (stage, name, scene relative to the stage, image relative to
+#: the stage, course settings, bound, note, reference renderer).
+REFERENCE_MAX_PRIMITIVES = 1000  # the reference renderer is brute force: bigger scenes skip it
+EXTRA: tuple[tuple[str, str, str, str, str, float, str], ...] = (
+    ("intersect", "optional/primitive_salad_1", "optional/primitive_salad_1.json",
+     "optional_outputs/primitive_salad_1.png", "", MAX_FRACTION_OFF, ""),
+    ("intersect", "optional/recursiveCones4", "optional/recursiveCones4.json",
+     "optional_outputs/recursiveCones4.png", "", MAX_FRACTION_OFF, ""),
+    ("intersect", "optional/recursiveCubes4", "optional/recursiveCubes4.json",
+     "optional_outputs/recursiveCubes4.png", "", MAX_FRACTION_OFF, ""),
+    *(
+        ("intersect", f"optional/recursive_sphere_{n}", f"optional/recursive_sphere_{n}.json",
+         f"optional_outputs/recursive_sphere_{n}.png", "", MAX_FRACTION_OFF, "")
+        for n in range(2, 8)
+    ),
+    ("intersect", "optional/recursive_sphere_8", "optional/recursive_sphere_8.json",
+     "optional_outputs/recursive_sphere_8.png", "", 0.035,
+     "spheres ~2 pixels wide: the course's single-precision hit/miss decisions (README: "
+     "2.6% measured; a 0.01-pixel camera shift moves 1.4%)"),
+    ("intersect", "extra_credit/bunny_mesh", "extra_credit/bunny_mesh.json",
+     "extra_credit_outputs/bunny_mesh.png", "", MAX_FRACTION_OFF, ""),
+    ("intersect", "extra_credit/recursive_sphere_2_supersample",
+     "extra_credit/recursive_sphere_2_supersample.json",
+     "extra_credit_outputs/recursive_sphere_2_supersample.png", "samples=20", MAX_FRACTION_OFF,
+     "20 samples per pixel (_output_explanations.txt), stratified 4 rows of 5"),
+    ("illuminate", "optional/recursive_spheres/recursive_sphere_2",
+     "optional/recursive_spheres/recursive_sphere_2.json",
+     "optional_outputs/recursive_spheres/recursive_sphere_2.png", "", MAX_FRACTION_OFF,
+     "file: texture path, found in optional/textures/"),
+    ("illuminate", "optional/texture_tests/directional_light_textured",
+     "optional/texture_tests/directional_light_textured.json",
+     "optional_outputs/texture_tests/directional_light_textured.png",
+     "shadows=off,texture-filter=bilinear-corner", MAX_FRACTION_OFF, ""),
+    *(
+        ("illuminate", f"optional/required_without_shadows/{name}_no-shadows",
+         f"required/{topic}/{name}.json",
+         f"optional_outputs/required_without_shadows/{name}_no-shadows.png", "shadows=off",
+         MAX_FRACTION_OFF, "")
+        for topic, name in (("point_light", "point_light_1"), ("point_light", "point_light_2"),
+                            ("reflection", "reflections_basic"), ("spot_light", "spot_light_1"),
+                            ("spot_light", "spot_light_2"))
+    ),
+    ("illuminate", "extra_credit/refract1", "extra_credit/refract1.json",
+     "extra_credit_outputs/refract1.png", "transmission=course,texture-filter=bilinear-corner",
+     MAX_FRACTION_OFF, ""),
+    ("illuminate", "extra_credit/depth_of_field", "extra_credit/depth_of_field.json",
+     "extra_credit_outputs/depth_of_field.png", "depth-of-field=on,samples=64", 0.10,
+     "random lens grain in the course's image: a deterministic 64-sample thin lens, "
+     "radius = aperture 0.008, focus 3, measured 8.8-9.3%"),
+)  # fmt: skip
+#: The recursive_sphere_2_postproc image ("post-processed with filter techniques") is the
+#: one image not in the table: its filter is not known (see docs/cs1230.md).
+LEFT_OUT = {
+    "intersect/extra_credit/recursive_sphere_2_postproc":
+        "post-processed with an unstated filter (_output_explanations.txt)",
+}
+
+
 def discover(data_dir: str | Path | None = None) -> list[Case]:
-    """Every scene under ``<stage>/required`` that has its reference image, in a stable order."""
+    """Every scene under ``<stage>/required`` that has its reference image, then the rows of
+    :data:`EXTRA` whose files are there, in a stable order."""
     root = Path(data_dir) if data_dir is not None else default_data_dir()
     cases: list[Case] = []
     for stage in STAGE_NAMES:
@@ -91,14 +159,23 @@ def discover(data_dir: str | Path | None = None) -> list[Case]:
                 image = outputs / (rel.name + ".png")
             if image.is_file():
                 cases.append(Case(stage, rel.as_posix(), path, image))
+    for stage, name, scene, image, settings, bound, note in EXTRA:
+        sp, ip = root / stage / scene, root / stage / image
+        if sp.is_file() and ip.is_file():
+            cases.append(Case(stage, name, sp, ip, settings, bound, note))
     return cases
 
 
 def load_case(case: Case, *, width: int = DEFAULT_WIDTH, height: int = DEFAULT_HEIGHT) -> Scene:
-    """The case's scene, imported with its stage's settings (textures embedded)."""
+    """The case's scene, imported with its stage and settings (textures embedded)."""
     data = json.loads(case.scene_path.read_text())
     return load_any_scene(
-        data, base_dir=case.scene_path.parent, stage=case.stage, width=width, height=height
+        data,
+        base_dir=case.scene_path.parent,
+        stage=case.stage,
+        width=width,
+        height=height,
+        course_settings=case.settings or None,
     )
 
 
@@ -197,18 +274,31 @@ def downsample(image: np.ndarray, k: int) -> np.ndarray:
 def render_reference_rows(scene: Scene, rows: np.ndarray, k: int = 1) -> np.ndarray:
     """Reference-renderer pixels of the given rows of a (width, height) = scene.image render.
 
-    Each pixel takes k x k samples on the grid ((i + 0.5)/k, (j + 0.5)/k); each
-    sample is clamped and quantised to 8 bits before the average, as if the
-    course's full-resolution image had been averaged.  Returns float (len(rows), W, 3)
-    in 8-bit levels.
+    k = 1: each pixel with the scene's own samples (its sampling pattern and, with an
+    aperture, its lens samples; ``tessera.reference.pixel_rays``), averaged, then 8-bit.
+    k > 1 (a reduced size): k x k samples on the grid ((i + 0.5)/k, (j + 0.5)/k), each
+    clamped and quantised to 8 bits before the average, as if the course's
+    full-resolution image had been averaged.  Returns float (len(rows), W, 3) in 8-bit
+    levels.
     """
-    from ..reference import ReferenceTracer, camera_rays
+    from ..reference import ReferenceTracer, camera_rays, pixel_rays
 
     w, h = scene.image.width, scene.image.height
     tracer = ReferenceTracer(scene)
+    out = np.zeros((len(rows), w, 3))
+    if k == 1:
+        s = scene.image.samples
+        chunk = max(1, (1 << 17) // (w * s))
+        for start in range(0, len(rows), chunk):
+            rr = np.asarray(rows[start : start + chunk])
+            px = np.broadcast_to(np.arange(w)[None, :], (len(rr), w))
+            py = np.broadcast_to(rr[:, None], (len(rr), w))
+            o, d = pixel_rays(scene, w, h, px, py)
+            rad = tracer.trace(o, d, 0).reshape(len(rr), w, s, 3).mean(axis=2)
+            out[start : start + len(rr)] = to_u8(rad).astype(np.float64)
+        return out
     g = (np.arange(k) + 0.5) / k
     sx, sy = (a.ravel() for a in np.meshgrid(g, g, indexing="xy"))
-    out = np.zeros((len(rows), w, 3))
     chunk = max(1, (1 << 17) // (w * k * k))
     for start in range(0, len(rows), chunk):
         rr = np.asarray(rows[start : start + chunk])
@@ -222,7 +312,8 @@ def render_reference_rows(scene: Scene, rows: np.ndarray, k: int = 1) -> np.ndar
 
 @dataclass
 class Result:
-    """One case rendered and compared."""
+    """One case rendered and compared (``comparison`` None: ``error`` says why, or
+    ``skipped`` says why it was not run)."""
 
     case: Case
     comparison: Comparison | None
@@ -230,6 +321,17 @@ class Result:
     error: str | None = None
     ours: np.ndarray | None = None  # 8-bit levels, the compared pixels
     reference: np.ndarray | None = None
+    skipped: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.comparison is not None and self.comparison.fraction_off <= self.case.bound
+
+
+def reference_row_step(scene: Scene, row_step: int) -> int:
+    """The reference renderer's row step for a scene: ``row_step``, times the samples per
+    pixel beyond 4 (so a 64-sample row costs what a 4-sample row does)."""
+    return max(1, row_step) * max(1, scene.image.samples // 4)
 
 
 def run_case(
@@ -249,7 +351,14 @@ def run_case(
     try:
         scene = load_case(case, width=width, height=height)
         if renderer == "reference":
-            rows = np.arange(0, height, max(1, row_step))
+            from ..scene.flat import flatten
+
+            n = len(flatten(scene))
+            if n > REFERENCE_MAX_PRIMITIVES:
+                return Result(case, None, 0.0, skipped=(
+                    f"{n} primitives: the reference renderer is brute force (limit "
+                    f"{REFERENCE_MAX_PRIMITIVES}); the kernels cover it"))  # fmt: skip
+            rows = np.arange(0, height, reference_row_step(scene, row_step))
             ours = render_reference_rows(scene, rows, k)
             ref = ref[rows]
         elif renderer == "kernels":
@@ -287,22 +396,45 @@ def run(
     return results
 
 
+def _switches(case: Case) -> str:
+    return f"`{case.settings}`" if case.settings else "-"
+
+
 def format_row(r: Result) -> str:
-    """One line of the table: scene, % pixels off, mean abs diff, max, seconds."""
-    if r.comparison is None:
-        return f"| {r.case.id} | error | | | {r.seconds:.1f} | {r.error} |"
-    c = r.comparison
-    verdict = "ok" if c.fraction_off <= MAX_FRACTION_OFF else "FAIL"
-    return (
-        f"| {r.case.id} | {100 * c.fraction_off:.3f} | {c.mean_abs:.3f} | {c.max_abs} "
+    """One line of the table: image, stage, switches, % pixels off, bound, mean abs
+    diff, max, seconds, verdict."""
+    c, case = r.comparison, r.case
+    head = f"| {case.id} | {case.stage} | {_switches(case)} "
+    bound = f"{100 * case.bound:g}"
+    if c is None:
+        what = f"skipped: {r.skipped}" if r.skipped else f"error: {r.error}"
+        return head + f"| | {bound} | | | {r.seconds:.1f} | {what} |"
+    verdict = "ok" if r.ok else "FAIL"
+    if case.note:
+        verdict += f" ({case.note})"
+    return head + (
+        f"| {100 * c.fraction_off:.3f} | {bound} | {c.mean_abs:.3f} | {c.max_abs} "
         f"| {r.seconds:.1f} | {verdict} |"
     )
 
 
 TABLE_HEADER = (
-    "| scene | % pixels > 2/255 | mean abs diff (1/255) | max diff | seconds | |\n"
-    "|---|---:|---:|---:|---:|---|"
+    "| image | stage | course settings | % pixels > 2/255 | bound % | mean abs diff (1/255) "
+    "| max diff | seconds | |\n"
+    "|---|---|---|---:|---:|---:|---:|---:|---|"
 )
+
+
+def markdown_table(results: list[Result], renderer: str) -> str:
+    """The results as the Markdown table of docs/cs1230.md (header, rows, a summary)."""
+    done = [r for r in results if r.comparison is not None]
+    ok = sum(r.ok for r in done)
+    lines = [TABLE_HEADER, *(format_row(r) for r in results)]
+    lines.append("")
+    lines.append(f"{renderer}: {ok} of {len(done)} compared images within their bound"
+                 + (f"; {len(results) - len(done)} not compared" if len(done) < len(results) else "")
+                 + "; left out: " + "; ".join(f"{k} ({v})" for k, v in LEFT_OUT.items()))  # fmt: skip
+    return "\n".join(lines)
 
 
 def save_images(r: Result, out_dir: str | Path) -> None:
@@ -326,11 +458,8 @@ def _size(text: str) -> tuple[int, int]:
     return w, h
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Print the per-scene conformance table; exit 1 when a scene is over the bound."""
-    ap = argparse.ArgumentParser(
-        prog="python -m tessera.cs1230.conformance", description=__doc__.split("\n\n")[0]
-    )
+def add_report_arguments(ap: argparse.ArgumentParser) -> None:
+    """The report's options (``python -m tessera.cs1230.conformance``, ``tessera cs1230 report``)."""
     ap.add_argument("--renderer", choices=("reference", "kernels"), default="reference")
     ap.add_argument("--size", type=_size, default=None, help="WxH: 1024x768 (default) / k")
     ap.add_argument(
@@ -339,8 +468,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scene", action="append", default=[], help="only scenes containing this")
     ap.add_argument("--out", type=Path, default=None, help="write ours/reference/diff PNGs here")
     ap.add_argument("--data", type=Path, default=None, help="the conformance folder")
-    args = ap.parse_args(argv)
 
+
+def main(argv: list[str] | None = None) -> int:
+    """Print the per-scene conformance table; exit 1 when a scene is over its bound."""
+    ap = argparse.ArgumentParser(
+        prog="python -m tessera.cs1230.conformance", description=__doc__.split("\n\n")[0]
+    )
+    add_report_arguments(ap)
+    return report(ap.parse_args(argv))
+
+
+def report(args: argparse.Namespace) -> int:
+    """The table for parsed :func:`add_report_arguments` options."""
     cases = [c for c in discover(args.data) if not args.scene or any(s in c.id for s in args.scene)]
     if not cases:
         print(f"no scenes found under {args.data or default_data_dir()}", file=sys.stderr)
@@ -362,12 +502,10 @@ def main(argv: list[str] | None = None) -> int:
             save_images(r, args.out)
 
     results = run(cases, args.renderer, size=args.size, row_step=args.row_step, on_result=show)
-    bad = [
-        r for r in results if r.comparison is None or r.comparison.fraction_off > MAX_FRACTION_OFF
-    ]
-    print(
-        f"{len(results) - len(bad)} of {len(results)} scenes within {100 * MAX_FRACTION_OFF:g}% of pixels off"
-    )
+    done = [r for r in results if r.skipped is None]
+    bad = [r for r in done if not r.ok]
+    print(f"\n{len(done) - len(bad)} of {len(done)} images within their bound"
+          + "; left out: " + "; ".join(f"{k} ({v})" for k, v in LEFT_OUT.items()))  # fmt: skip
     return 1 if bad else 0
 
 

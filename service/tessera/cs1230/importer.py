@@ -60,26 +60,22 @@ import numpy as np
 
 from ..errors import FieldError, SceneError
 from ..scene.model import PARALLEL_TOLERANCE, SINGULAR_TOLERANCE
+from .settings import PRESETS, CourseSettings
 
 Stage = Literal["intersect", "illuminate"]
 
-#: The render settings of each course stage (README of the conformance data):
-#: ``lights`` is the set of light types the stage's ray tracer rendered.
+#: The render settings of each course stage (README of the conformance data), from the
+#: presets of :mod:`.settings`: ``lights`` is the set of light types the stage's ray tracer
+#: rendered.
 STAGES: dict[str, dict[str, Any]] = {
-    "intersect": {
-        "lights": ("directional",),
-        "shadows": False,
-        "max_depth": 0,
-        "clamp_bounces": True,
-        "textures": False,
-    },
-    "illuminate": {
-        "lights": ("directional", "point", "spot"),
-        "shadows": True,
-        "max_depth": 4,
-        "clamp_bounces": True,
-        "textures": True,
-    },
+    name: {
+        "lights": p.lights,
+        "shadows": p.shadows,
+        "max_depth": p.max_depth,
+        "clamp_bounces": p.clamp_bounces,
+        "textures": p.textures,
+    }
+    for name, p in PRESETS.items()
 }
 DEFAULT_STAGE: Stage = "illuminate"
 DEFAULT_WIDTH = 1024
@@ -348,6 +344,7 @@ class _Context:
     expanded: dict[int, tuple[list[dict], int]] = field(default_factory=dict)
     lit: dict[int, bool] = field(default_factory=dict)  # node -> its subtree has lights
     templates: dict[str, _Node] = field(default_factory=dict)
+    settings: CourseSettings | None = None
 
 
 def _parse_group(g: dict, path: str, ctx: _Context, node: _Node | None = None) -> _Node:
@@ -555,9 +552,15 @@ def _parse_primitive(prim: dict, path: str, ctx: _Context) -> dict | None:
         else:
             name = _texture(prim["textureFile"], fp, ctx)
             ok = ok and name is not None
-            mat["texture"] = {"image": name, "repeat": repeat, "blend": blend, "filter": "nearest"}
+            filt = ctx.settings.texture_filter if ctx.settings is not None else "nearest"
+            mat["texture"] = {"image": name, "repeat": repeat, "blend": blend, "filter": filt}
     if not ok:
         return None
+    if ctx.settings is not None:  # the course's reflection / refraction switches
+        if not ctx.settings.reflection:
+            mat["reflective"] = [0.0, 0.0, 0.0]
+        if not ctx.settings.refraction:
+            mat["transparent"] = [0.0, 0.0, 0.0]
     shape = {"type": "mesh", **mesh_keys} if mesh_keys is not None else dict(UNIT_SHAPES[kind])
     shape["material"] = mat
     return shape
@@ -688,6 +691,7 @@ def convert_cs1230(
     embed_textures: bool = False,
     relative_to: str | Path | None = None,
     max_expanded: int | None = None,
+    settings: CourseSettings | None = None,
 ) -> dict:
     """Convert a CS1230 scenefile (a parsed JSON dict) to a Tessera scene dict.
 
@@ -707,6 +711,11 @@ def convert_cs1230(
     is the folder the written paths are relative to, i.e. the folder the
     Tessera scene will be rendered from; a texture outside it is an error.
 
+    ``settings`` (:class:`~tessera.cs1230.settings.CourseSettings`, which wins over
+    ``stage``) are the course's switches: a stage preset with changes (shadows,
+    reflection, refraction, textures and their filter, transmission rule, samples, depth
+    of field, depth).  Giving settings states the stage as giving ``stage`` does.
+
     Raises :class:`~tessera.errors.SceneError` listing every problem, each
     with the JSON path of the course field (``groups[0].primitives[2].type``).
     """
@@ -719,7 +728,10 @@ def convert_cs1230(
         )
     if embed_textures and base_dir is None:
         raise ValueError("embed_textures needs base_dir (the directory of the scene file)")
-    settings = STAGES[stage or DEFAULT_STAGE]
+    stage_given = stage is not None or settings is not None
+    if settings is None:
+        settings = PRESETS[stage or DEFAULT_STAGE]
+    stage_view = {"lights": settings.lights, "textures": settings.textures}
 
     _check_keys(data, _ROOT_KEYS, "", "scenefile", err)
     for key in ("globalData", "cameraData"):
@@ -743,14 +755,16 @@ def convert_cs1230(
         kt = vals.get("transparentCoeff") or 0.0
 
     # cameraData ----------------------------------------------------------
-    camera = _camera(data["cameraData"], err, stage_given=stage is not None)
+    camera = _camera(
+        data["cameraData"], err, stage_given=stage_given, lens=settings.depth_of_field
+    )
 
     # textures ------------------------------------------------------------
     textures: dict[str, dict] = {}
     resolve = _texture_resolver(base_dir, embed_textures, relative_to, err)
 
-    ctx = _Context(err, kd, ks, kt, settings, textures, {}, resolve,
-                   _mesh_resolver(base_dir, err))
+    ctx = _Context(err, kd, ks, kt, stage_view, textures, {}, resolve,
+                   _mesh_resolver(base_dir, err), settings=settings)
 
     # templateGroups: parsed in order; each sees the ones before it -------
     for i, t in enumerate(_array(data, "templateGroups", "", err)):
@@ -804,11 +818,11 @@ def convert_cs1230(
         "image": {
             "width": width,
             "height": height,
-            "samples": 1,
-            "max_depth": settings["max_depth"],
+            "samples": settings.samples,
+            "max_depth": settings.max_depth,
             "background": [0.0, 0.0, 0.0],
-            "shadows": settings["shadows"],
-            "clamp_bounces": settings["clamp_bounces"],
+            "shadows": settings.shadows,
+            "clamp_bounces": settings.clamp_bounces,
             "encoding": "linear",
         },
         "ambient": [1.0, 1.0, 1.0],
@@ -816,12 +830,16 @@ def convert_cs1230(
         "lights": lights,
         "objects": objects,
     }
+    if math.isqrt(settings.samples) ** 2 != settings.samples:
+        scene["image"]["sampling"] = "stratified"
+    if settings.transmission != "spec" and settings.refraction and kt > 0:
+        scene["image"]["transmission"] = settings.transmission
     if textures:
         scene["textures"] = textures
     return scene
 
 
-def _camera(cd: Any, err: _Errors, *, stage_given: bool) -> dict:
+def _camera(cd: Any, err: _Errors, *, stage_given: bool, lens: bool = False) -> dict:
     """The Tessera camera of a ``cameraData`` object."""
     cam: dict[str, Any] = {}
     obj = _object(cd, "cameraData", err, "cameraData")
@@ -879,12 +897,20 @@ def _camera(cd: Any, err: _Errors, *, stage_given: bool) -> dict:
         if key in obj:
             _number(obj, key, "cameraData", err, lambda v: None if v >= 0 else "must be >= 0")
     aperture = obj.get("aperture", 0)
-    if _is_number(aperture) and aperture > 0 and not stage_given:
+    if _is_number(aperture) and aperture > 0 and lens:
+        # depth of field on: the course's aperture is the thin lens's radius, its
+        # focalLength the distance to the plane in focus (default: to the look-at point).
+        cam["aperture"] = float(aperture)
+        focal = obj.get("focalLength")
+        if _is_number(focal) and focal > 0:
+            cam["focal_distance"] = float(focal)
+    elif _is_number(aperture) and aperture > 0 and not stage_given:
         err.add(
             "cameraData.aperture",
-            "depth of field is not supported (Tessera's camera is a pinhole); the course's ray "
-            "tracer ignores aperture and focalLength: state the course stage (e.g. --stage "
-            "illuminate) to render as it did",
+            "a lens (aperture > 0) without a stated course stage: the course's ray tracer "
+            "renders it as a pinhole unless its depth-of-field switch is on; state the stage "
+            "(e.g. --stage illuminate) for a pinhole, or --course-settings depth-of-field=on "
+            "for the thin lens",
         )
     return cam
 
@@ -927,16 +953,66 @@ def _mesh_resolver(base_dir: str | Path | None, err: _Errors) -> Callable[[str, 
     return resolve
 
 
+FILE_PREFIX = "file:"
+#: The fallback folder of a texture, under the texture root (the scene's grandparent).
+FALLBACK_FOLDER = "textures"
+
+
+def _strip_file_prefix(file: str) -> str:
+    """``file:x`` (and ``file://x``) is ``x``: the course writes some paths as file URLs."""
+    p = file.replace("\\", "/")
+    if p.lower().startswith(FILE_PREFIX):
+        p = p[len(FILE_PREFIX) :]
+        if p.startswith("//"):
+            p = p[2:]
+    return p
+
+
+def _escapes(p: str) -> bool:
+    return p.startswith("/") or (len(p) > 1 and p[1] == ":") or ".." in p.split("/")
+
+
 def _texture_resolver(
     base_dir: str | Path | None, embed: bool, relative_to: str | Path | None, err: _Errors
 ) -> Callable[[str, str], dict | None]:
-    """How a ``textureFile`` becomes a Tessera ``textures`` entry (see :func:`convert_cs1230`)."""
+    """How a ``textureFile`` becomes a Tessera ``textures`` entry (see :func:`convert_cs1230`).
+
+    A ``file:`` prefix is dropped. When the path does not name a file (or, passed on without
+    the scene's folder, is a ``file:`` path that is absolute or has '..'), the fallback is the
+    file of the same name in the stage's ``textures/`` folder: ``<texture root>/textures/``,
+    else ``textures/`` of a folder just below the texture root (sorted; without the scene's
+    folder: ``textures/<name>`` as written). Only the last component of the path is used
+    and symbolic links are not followed, so the fallback never leaves the texture root. The course's
+    ``file:src/../../../image_source/marsTexture.png`` names a folder its repository does
+    not have; the file is ``<stage>/optional/textures/marsTexture.png``."""
     root = Path(base_dir).resolve().parent if base_dir is not None else None
     rel_base = Path(relative_to).resolve() if relative_to is not None else root
 
+    def fallback_name(p: str) -> str | None:
+        name = posixpath.basename(p)
+        return name if name and name not in (".", "..") and "\x00" not in name else None
+
+    def fallback(name: str | None) -> Path | None:
+        """``<root>/textures/<name>``, else ``<root>/<folder>/textures/<name>`` for the
+        folders just below the root in sorted order (the extra-credit scenes' root is the
+        stage folder, whose textures are in ``optional/textures/``); never outside root."""
+        if name is None or root is None:
+            return None
+        folders = [root / FALLBACK_FOLDER] + sorted(
+            d / FALLBACK_FOLDER for d in root.iterdir() if d.is_dir() and not d.is_symlink()
+        )
+        for folder in folders:
+            cand = folder / name
+            if cand.is_file() and not cand.is_symlink():
+                return cand.resolve()
+        return None
+
     def as_written(file: str, path: str) -> dict | None:
-        p = file.replace("\\", "/")
-        if p.startswith("/") or (len(p) > 1 and p[1] == ":") or ".." in p.split("/"):
+        p = _strip_file_prefix(file)
+        if _escapes(p):
+            name = fallback_name(p)
+            if name is not None and p != file.replace("\\", "/"):  # file: paths fall back
+                return {"path": f"{FALLBACK_FOLDER}/{name}"}
             err.add(
                 path,
                 "an absolute path or one with '..' cannot be passed on; embed the texture instead (--embed-textures)",
@@ -947,13 +1023,19 @@ def _texture_resolver(
     def resolve(file: str, path: str) -> dict | None:
         if root is None:
             return as_written(file, path)
-        src = (root / file.replace("\\", "/")).resolve()
+        p = _strip_file_prefix(file)
+        src = (root / p).resolve()
         if not src.is_file():
-            err.add(
-                path,
-                f"texture file not found: {src} (textureFile is relative to the scene file's grandparent folder {root})",
-            )
-            return None
+            alt = fallback(fallback_name(p))
+            if alt is None:
+                err.add(
+                    path,
+                    f"texture file not found: {src} (textureFile is relative to the scene file's "
+                    f"grandparent folder {root}; nor is a file of that name in {root}/textures/ "
+                    f"or {root}/*/textures/)",
+                )
+                return None
+            src = alt
         if embed:
             return {"data": base64.b64encode(src.read_bytes()).decode("ascii")}
         assert rel_base is not None

@@ -14,6 +14,7 @@ from ..errors import FieldError, SceneError
 from ..scene.model import Scene
 from ..scene.parse import loads_json, parse_scene
 from .importer import DEFAULT_HEIGHT, DEFAULT_WIDTH, Stage, convert_cs1230, is_cs1230
+from .settings import CourseSettings, parse_course_settings, settings_from_mapping
 
 SceneKind = Literal["auto", "tessera", "cs1230"]
 
@@ -26,6 +27,9 @@ def load_any_scene(
     kind: SceneKind = "auto",
     width: int | None = None,
     height: int | None = None,
+    course_settings: CourseSettings | str | dict | None = None,
+    default_stage: Stage | None = None,
+    report: dict | None = None,
 ) -> Scene:
     """Validate a Tessera scene or convert and validate a CS1230 scenefile.
 
@@ -46,14 +50,26 @@ def load_any_scene(
     (default 1024 x 768) apply to CS1230 scenefiles only; a stage stated for a
     Tessera scene is an error (it has no meaning there).
 
+    ``course_settings`` (course scenefiles only): the course's switches on top of the
+    stage, as a :class:`CourseSettings`, the ``KEY=VALUE,...`` text of
+    ``--course-settings`` or the API's mapping.  ``default_stage`` is a stage inferred
+    from where the file lies (:func:`~tessera.cs1230.settings.infer_stage`): used for a
+    course scenefile when no ``stage`` is stated, ignored for a Tessera scene.  ``report``,
+    when given, receives ``course_settings`` (the settings the course scenefile was
+    converted with) and ``stage_source`` ("stated", "inferred" or "default").
+
     Raises :class:`~tessera.errors.SceneError` with path-named errors.
     """
     if isinstance(data, Scene):
+        if course_settings is not None:
+            raise SceneError(
+                [FieldError("course_settings", "course settings apply only to CS1230 scenefiles")]
+            )
         if kind == "cs1230" or stage is not None:
             raise SceneError([FieldError("stage", "a stage applies only to CS1230 scenefiles")])
         return data
     if isinstance(data, str | bytes):
-        if kind in ("auto", "tessera") and stage is None:
+        if kind in ("auto", "tessera") and stage is None and course_settings is None:
             from ..scene.fastjson import try_fast
 
             fast = try_fast(data)  # a big Tessera scene, decoded typed (None: not that)
@@ -68,10 +84,31 @@ def load_any_scene(
     if not course:
         if stage is not None:
             raise SceneError([FieldError("stage", "a stage applies only to CS1230 scenefiles")])
+        if course_settings is not None:
+            raise SceneError(
+                [FieldError("course_settings", "course settings apply only to CS1230 scenefiles")]
+            )
         return parse_scene(data)
+    chosen = stage if stage is not None else default_stage
+    if isinstance(course_settings, CourseSettings):
+        settings = course_settings
+    elif isinstance(course_settings, dict):
+        settings = settings_from_mapping(course_settings, chosen)
+    else:
+        settings = parse_course_settings(course_settings, chosen)
+    if report is not None:
+        report["course_settings"] = settings
+        report["stage_source"] = (
+            "stated" if stage is not None or (isinstance(course_settings, dict) and "stage" in course_settings)
+            else "inferred" if default_stage is not None else "default"
+        )
+    # No stage stated, inferred or implied by settings: the importer refuses a lens (the
+    # course renders it only with its depth-of-field switch).
+    implied = stage is not None or default_stage is not None or course_settings is not None
     converted = convert_cs1230(
         data,
         stage=stage,
+        settings=settings if implied else None,
         width=DEFAULT_WIDTH if width is None else width,
         height=DEFAULT_HEIGHT if height is None else height,
         base_dir=base_dir,
