@@ -64,7 +64,7 @@ TABLE: dict[str, tuple[str, str, float]] = {
        for n in ("point_light_1", "point_light_2", "reflections_basic", "spot_light_1", "spot_light_2")},
     "illuminate/extra_credit/refract1":
         ("illuminate", "transmission=course,texture-filter=bilinear-corner", 0.01),
-    # random lens grain in the course's image; a deterministic thin lens measured 8.8-9.3%
+    # random lens grain in the course's image; a deterministic thin lens: 9.2% kernels, 9.9% reference rows
     "illuminate/extra_credit/depth_of_field": ("illuminate", "depth-of-field=on,samples=64", 0.10),
 }  # fmt: skip
 N_REQUIRED = 31

@@ -134,7 +134,7 @@ EXTRA: tuple[tuple[str, str, str, str, str, float, str], ...] = (
     ("illuminate", "extra_credit/depth_of_field", "extra_credit/depth_of_field.json",
      "extra_credit_outputs/depth_of_field.png", "depth-of-field=on,samples=64", 0.10,
      "random lens grain in the course's image: a deterministic 64-sample thin lens, "
-     "radius = aperture 0.008, focus 3, measured 8.8-9.3%"),
+     "radius = aperture 0.008, focus 3: 9.2% (kernels), 9.9% (reference rows)"),
 )  # fmt: skip
 #: The recursive_sphere_2_postproc image ("post-processed with filter techniques") is the
 #: one image not in the table: its filter is not known (see docs/cs1230.md).
