@@ -24,8 +24,8 @@ from .scene.model import Scene
 from .schedule.scheduler import Frame, FrameHandle, LocalScheduler, Scheduler
 from .schedule.tiles import TilePolicy
 
-DEFAULT_TILE = 128  # CPU: ~16 work-groups per launch; smaller tiles pay PoCL launch overhead
-GPU_TILE_MIN = 256  # a GPU's tile: the smallest DEFAULT_TILE * 2**k at least this big
+DEFAULT_TILE = TilePolicy.base  # the per-device policy's defaults (schedule/tiles.py)
+GPU_TILE_MIN = TilePolicy.gpu_min
 REFINE_CHUNK = 4096  # pixels per adaptive-refinement work item
 
 

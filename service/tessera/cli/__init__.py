@@ -56,6 +56,7 @@ COMMANDS: list[str] = [
     "export",
     "bench_devices",
     "bench_http",
+    "bench_cluster",
 ]
 """Modules of this package that register subcommands, in ``--help`` order."""
 

@@ -61,6 +61,10 @@ class ClusterError(TesseraError):
     """The Ray cluster cannot be reached or has no device."""
 
 
+class SceneMissing(Exception):
+    """The actor does not hold this scene (it was restarted, or evicted it)."""
+
+
 class NodeWorker:
     """The actor on one node: its OpenCL devices, their programs and scene buffers.
 
@@ -94,9 +98,10 @@ class NodeWorker:
             "devices": [dataclasses.asdict(r.info) for r in self.runners],
         }
 
-    def _scene(self, key: str, box: list, features) -> CompiledScene:
+    def _scene(self, key: str, box: list | None, features) -> CompiledScene:
         """The scene ``key`` (fetched from the object store the first time), with the
-        kernel variant the scheduler chose."""
+        kernel variant the scheduler chose. Without ``box`` (the caller believes this
+        actor has it) and not here: :class:`SceneMissing`, and the caller sends it."""
         with self._lock:
             cs = self._scenes.get(key)
             if cs is not None:
@@ -104,6 +109,8 @@ class NodeWorker:
         if cs is None:
             import ray
 
+            if box is None:
+                raise SceneMissing(key)
             cs = ray.get(box[0])
             with self._lock:
                 self._scenes[key] = cs
@@ -114,10 +121,10 @@ class NodeWorker:
     def ready(self, k: int, features) -> bool:
         return self.runners[k].ready(features)
 
-    def prepare(self, k: int, key: str, box: list, features, tile_size: int | None) -> str:
+    def prepare(self, k: int, key: str, box: list | None, features, tile_size: int | None) -> str:
         return self.runners[k].prepare(self._scene(key, box, features), tile_size)
 
-    def render(self, k: int, key: str, box: list, features, item: WorkItem, tile_size: int,
+    def render(self, k: int, key: str, box: list | None, features, item: WorkItem, tile_size: int,
                samples: int) -> tuple[np.ndarray, int, float | None]:  # fmt: skip
         return self.runners[k].render(self._scene(key, box, features), item, tile_size, samples)
 
@@ -157,6 +164,7 @@ class RemoteRunner:
         self.counters = DeviceCounters()
         self._ready: set = set()  # variants known built on the actor (since it started)
         self._warm: set = set()  # (variant, tile size) prepared on the actor
+        self._held: set[str] = set()  # scene keys the actor has fetched
 
     def _get(self, ref, timeout: float = CALL_TIMEOUT_S):
         import ray
@@ -179,7 +187,7 @@ class RemoteRunner:
         frame would be 1-2 ms of every small render)."""
         if (cs.features, tile_size) in self._warm:
             return "memory"
-        box = self.scheduler.scene_box(cs)
+        box = self.scheduler.scene_box(cs)  # always sent: the actor may have lost it
         cache = self._get(self.actor.prepare.remote(self.k, cs.key, box, cs.features, tile_size))
         self._warm.add((cs.features, tile_size))
         self._ready.add(cs.features)
@@ -189,11 +197,30 @@ class RemoteRunner:
         box = self.scheduler.scene_box(cs)
         self.actor.prepare.remote(self.k, cs.key, box, cs.features, tile_size)
 
+    def _box(self, cs: CompiledScene) -> list | None:
+        """The scene's reference for a call, or None once the actor holds the scene: a
+        reference in a call's arguments makes the actor a borrower (messages to this
+        process per call), so it travels only until the actor has the scene."""
+        return None if cs.key in self._held else self.scheduler.scene_box(cs)
+
     def render(self, cs: CompiledScene, item: WorkItem, tile_size: int,
                samples: int) -> tuple[np.ndarray, int, float | None]:  # fmt: skip
-        box = self.scheduler.scene_box(cs)
-        ref = self.actor.render.remote(self.k, cs.key, box, cs.features, item, tile_size, samples)
-        return self._get(ref)
+        from ray.exceptions import RayTaskError
+
+        box = self._box(cs)
+        try:
+            out = self._get(self.actor.render.remote(self.k, cs.key, box, cs.features, item,
+                                                     tile_size, samples))  # fmt: skip
+        except RayTaskError as e:
+            if box is not None or not isinstance(e.cause, SceneMissing):
+                raise
+            self._held.discard(cs.key)  # restarted or evicted: send the scene again
+            return self.render(cs, item, tile_size, samples)
+        self._held.add(cs.key)
+        if len(self._held) > SCENES_PER_ACTOR:
+            self._held.clear()  # the actor keeps only the last few: re-send from now on
+            self._held.add(cs.key)
+        return out
 
     def recover(self, error: BaseException) -> bool:
         """True once the node's actor answers again (Ray restarted it), within
@@ -211,6 +238,7 @@ class RemoteRunner:
                 self._get(self.actor.describe.remote(), 5)
                 self._ready.clear()  # a restarted actor has built nothing yet
                 self._warm.clear()
+                self._held.clear()
                 return True
             except Exception:  # noqa: BLE001 - still restarting
                 time.sleep(0.5)

@@ -118,8 +118,8 @@ class TilePolicy:
     two nest exactly, so devices of different types share one frame.
     """
 
-    base: int = 64
-    gpu_min: int = 256
+    base: int = 128  # CPU: ~16 work-groups per launch; smaller tiles pay PoCL launch overhead
+    gpu_min: int = 256  # a GPU's tile: the smallest base * 2**k at least this big
 
     def __post_init__(self) -> None:
         if self.base < 1 or self.gpu_min < 1:
