@@ -213,29 +213,39 @@ def test_node_removed_and_node_added_mid_frame(cluster, local) -> None:
             time.sleep(0.2)
         assert not engine.scheduler.node_alive(extra.node_id)
 
-        # A node that joins while a long frame runs takes tiles of that frame.
-        joined: dict = {}
+        # A node that joins while a batch of frames runs takes tiles of the later frames.
+        frames = [small("showcase", 320, 192), small("bench", 320, 192)] * 10
+        wants = [local.render(f, tile_size=32).image for f in frames[:2]]
+        seen_by_frame: list[set[str]] = []
+        started = threading.Event()
+        out: dict = {}
 
-        def join() -> None:  # returns once the scheduler has put the new node's device to work
-            node = joined["node"] = cluster.add_node(num_cpus=1, env_vars=dict(NODE_ENV))
-            deadline = time.monotonic() + 60
-            while time.monotonic() < deadline and not any(
-                    r.node["node_id"] == node.node_id for r in engine.scheduler.runners):
-                time.sleep(0.1)
+        def batch() -> None:
+            try:
+                for i, f in enumerate(frames):
+                    devs: set[str] = set()
+                    r = engine.render(f, on_tile=lambda t, devs=devs: (devs.add(t.device), started.set()))
+                    seen_by_frame.append(devs)
+                    assert np.array_equal(r.image, wants[i % 2]), f"frame {i} differs"
+            except BaseException as e:  # noqa: BLE001 - re-raised below
+                out["error"] = e
+            finally:
+                started.set()
 
-        big = small("showcase", 640, 384)
-        big = big.model_copy(update={"image": big.image.model_copy(update={"samples": 36})})
-        big_want = local.render(big, tile_size=32).image
-        t0 = time.monotonic()
-        result, seen = _render_with_fault(engine, big, join, after=4)
-        took = time.monotonic() - t0
-        assert np.array_equal(result.image, big_want)
-        new_id = joined["node"].node_id
-        on_new = [t for t in seen if any(
-            r.info.label == t.device and r.node["node_id"] == new_id
-            for r in engine.scheduler.runners)]  # fmt: skip
-        assert on_new, f"the node that joined mid-frame took no tile (the frame took {took:.1f} s)"
-        assert gone.info.label not in {t.device for t in seen}
+        th = threading.Thread(target=batch, daemon=True)
+        th.start()
+        started.wait(60)
+        node = cluster.add_node(num_cpus=1, env_vars=dict(NODE_ENV))  # here: the main thread
+        joined_at = len(seen_by_frame)
+        th.join(300)
+        assert "error" not in out, out.get("error")
+        assert joined_at < len(frames), "the batch ended before the node joined"
+        new_labels = {r.info.label for r in engine.scheduler.runners
+                      if r.node["node_id"] == node.node_id}  # fmt: skip
+        assert new_labels, "the scheduler never found the node that joined"
+        later = set().union(*seen_by_frame[joined_at:])
+        assert later & new_labels, f"the node that joined at frame {joined_at} took no tile"
+        assert gone.info.label not in later
     finally:
         engine.close()
 
