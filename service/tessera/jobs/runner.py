@@ -349,7 +349,9 @@ class JobRunner:
             self.store.finish(job.id, "failed", error=f"internal error: {type(e).__name__}: {e}")
             self._observe("failed", None)
             return
-        if rj.cancel.is_set():  # canceled after the last tile: the request wins
+        if rj.cancel.is_set() or not self._still_running(job.id):
+            # canceled after the last tile (the API marks the store before it sets the
+            # switch): the request wins, and the canceled job's result is not stored
             self._stopped(rj)
             return
         stats = result.stats.as_dict()
@@ -374,7 +376,7 @@ class JobRunner:
                 rel, digest = self.results.write_job_result(
                     job.scene_hash, job.format, data, image, stats, owner=job.owner
                 )
-                self.store.finish(
+                finished = self.store.finish(
                     job.id,
                     "done",
                     stats=stats,
@@ -402,8 +404,16 @@ class JobRunner:
             if failing:
                 log.info("job %s: result stored after the disk recovered", job.id)
                 self._storage(None)
+            if not finished:  # canceled while the result was written: not done
+                log.info("job %s: canceled while its result was stored", job.id)
+                self._observe("canceled", None)
+                return
             self._observe("done", stats)
             return
+
+    def _still_running(self, job_id: str) -> bool:
+        rec = self.store.get(job_id)
+        return rec is not None and rec.status == "running"
 
     def _storage(self, problem: str | None) -> None:
         if self.on_storage is not None:
