@@ -179,6 +179,50 @@ def test_partial_image_while_running(client: httpx.Client, blocker: dict) -> Non
     assert exr.status_code == 200 and exr.headers["content-type"] == "image/x-exr"
 
 
+def _cells(h: int, w: int, size: int = 32) -> list[tuple[slice, slice]]:
+    """The 32-px tile grid of the test server (TESSERA_TILE_SIZE=32)."""
+    return [
+        (slice(y, min(y + size, h)), slice(x, min(x + size, w)))
+        for y in range(0, h, size)
+        for x in range(0, w, size)
+    ]
+
+
+def test_partial_image_shows_the_final_pixels_of_its_done_tiles(client: httpx.Client) -> None:
+    """What a partial image shows, tile by tile: the final image's pixels (a done tile) or
+    black (not yet rendered), as many done tiles as X-Tiles-Done says. The background is
+    not black, so every done tile differs from a black one; a tile pasted flipped, shifted
+    or at another brightness is neither."""
+    scene = long_scene()
+    scene["image"]["background"] = [0.02, 0.03, 0.05 + 1e-4 * (int(time.time()) % 997)]
+    job = submit(client, {"scene": scene})
+    url = f"/v1/jobs/{job['id']}/image"
+    try:
+        wait_job(client, job["id"], ("running",), min_tiles=20)
+        snaps = {}
+        for fmt in ("png", "exr"):
+            r = client.get(url, params={"partial": 1, "format": fmt})
+            assert r.status_code == 200, r.text
+            assert r.headers["x-job-status"] == "running"
+            snaps[fmt] = decode(r.content, fmt), int(r.headers["x-tiles-done"])
+        wait_job(client, job["id"], timeout=300)
+    finally:
+        client.delete(f"/v1/jobs/{job['id']}")
+    for fmt, (partial, done) in snaps.items():
+        final = decode(client.get(url, params={"format": fmt}).content, fmt)
+        assert partial.shape == final.shape == (1080, 1920, 3)
+        shown = 0
+        for cell in _cells(1080, 1920):
+            if np.array_equal(partial[cell], final[cell]):
+                shown += 1
+            else:
+                assert not partial[cell].any(), (
+                    f"{fmt}: tile at y={cell[0].start} x={cell[1].start} shows pixels that "
+                    "are not the final image's"
+                )
+        assert 20 <= shown == done < len(_cells(1080, 1920)), (fmt, shown, done)
+
+
 def test_partial_image_of_a_queued_job_is_black(client: httpx.Client, blocker: dict) -> None:
     queued = submit(client, {"scene": variant(spec_scene(24, 16), 51)})
     r = client.get(f"/v1/jobs/{queued['id']}/image", params={"partial": "true"})

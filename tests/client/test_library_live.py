@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 import tessera_client
 from live_servers import decode, example, invalid_scene, slow_scene, small_scene
@@ -155,6 +156,27 @@ def test_partial_image_then_cancel(tc: Client) -> None:
         job.raise_for_status()
     with pytest.raises(tessera_client.Conflict):
         job.cancel()  # already finished
+
+
+def test_partial_image_shows_final_pixels_or_black(tc: Client) -> None:
+    """Through the library, a partial image shows each pixel either as the final image has
+    it (its tile is done) or black (not rendered yet): a tile pasted flipped, shifted or at
+    another brightness fails. The background is not black, so no final pixel is."""
+    scene = small_scene(1280, 720, samples=144, background=[0.02, 0.03, 0.05])
+    job = tc.submit(scene)
+    first_tile(job)
+    partial = job.image_array(partial=True)  # EXR: the linear values, as half floats
+    final = job.wait(timeout=WAIT_S, raise_on_failure=True).image_array()
+    assert partial.shape == final.shape == (720, 1280, 3)
+    assert final.min(axis=2).min() > 0
+    shown = (partial == final).all(axis=2)
+    black = (partial == 0).all(axis=2)
+    bad = ~shown & ~black
+    assert not bad.any(), (
+        f"{int(bad.sum())} pixels of the partial image are neither the final image's nor "
+        f"black, first at (y, x) = {tuple(int(v) for v in np.argwhere(bad)[0])}"
+    )
+    assert 0 < shown.mean() < 1, shown.mean()  # some tiles done, not all
 
 
 def test_batch(tc: Client) -> None:
