@@ -6,6 +6,7 @@
 
     with tessera_client.Client("http://127.0.0.1:8000", token="...") as tc:
         png = tc.render("scene.json")                      # synchronous render -> bytes
+        png = tc.render("scene.json", quality="flip=0.01", budget_ms="200ms")  # progressive
         job = tc.submit({"camera": {...}}, priority=5)     # queued job -> Job
         for event in job.events():                         # SSE progress
             print(event)
@@ -48,12 +49,14 @@ from ._models import (
     JobEvent,
     JobInfo,
     JobPage,
+    PassEvent,
     Progress,
     RenderResult,
     RenderStats,
     StatusEvent,
     TileEvent,
 )
+from ._quality import parse_budget, parse_quality
 from ._retry import Retry
 from ._scenes import SceneLike
 from ._sse import ServerSentEvent, SSEDecoder
@@ -79,6 +82,7 @@ __all__ = [
     "JobPage",
     "LimitExceeded",
     "NotFound",
+    "PassEvent",
     "Progress",
     "QueueFull",
     "RenderResult",
@@ -97,6 +101,8 @@ __all__ = [
     "Unauthorized",
     "WaitTimeout",
     "__version__",
+    "parse_budget",
+    "parse_quality",
 ]
 
 # Present the public names as members of this package (as httpx does), not of the

@@ -37,10 +37,12 @@ from ._models import (
     JobEvent,
     JobInfo,
     JobPage,
+    PassEvent,
     RenderResult,
     StatusEvent,
     TileEvent,
 )
+from ._quality import BudgetLike, QualityLike, with_quality
 from ._retry import Retry
 from ._scenes import SceneLike, scene_json, scenes_json
 from ._sse import ServerSentEvent, SSEDecoder
@@ -125,8 +127,11 @@ class _BaseClient:
         name: str | None,
         format: str | None,
         client_token: str | None,
+        quality: QualityLike | None = None,
+        budget_ms: BudgetLike | None = None,
     ) -> tuple[dict[str, Any], bool]:
         docs, single = scenes_json(scenes)
+        docs = [with_quality(d, quality, budget_ms) for d in docs]
         body: dict[str, Any] = {"scene": docs[0]} if single else {"scenes": docs}
         body["priority"] = int(priority)
         if format:
@@ -192,8 +197,14 @@ class _BaseClient:
                 f"{response.request.method} {response.request.url.path}: the server did not answer JSON"
             ) from e
 
+    @staticmethod
+    def _render_body(
+        scene: SceneLike, quality: QualityLike | None, budget_ms: BudgetLike | None
+    ) -> dict[str, Any]:
+        return with_quality(scene_json(scene), quality, budget_ms)
+
     def _parse_event(self, sse: ServerSentEvent, bind: Any) -> JobEvent | None:
-        if sse.event not in ("status", "tile", "done"):
+        if sse.event not in ("status", "tile", "pass", "done"):
             return None  # a newer server's event (or a keep-alive "message"): not ours
         try:
             data = json.loads(sse.data)
@@ -203,6 +214,8 @@ class _BaseClient:
             ) from e
         if sse.event == "tile":
             return TileEvent.from_json(data)
+        if sse.event == "pass":
+            return PassEvent.from_json(data)
         job = bind(data)
         return StatusEvent(job) if sse.event == "status" else DoneEvent(job)
 
@@ -322,18 +335,41 @@ class Client(_BaseClient):
 
     # ---------------------------------------------------------------- render
 
-    def render(self, scene: SceneLike, *, format: str = "png", timeout: Any = _UNSET) -> bytes:
-        """Render synchronously; the encoded image (``POST /v1/render``)."""
-        return self.render_result(scene, format=format, timeout=timeout).data
+    def render(
+        self,
+        scene: SceneLike,
+        *,
+        format: str = "png",
+        quality: QualityLike | None = None,
+        budget_ms: BudgetLike | None = None,
+        timeout: Any = _UNSET,
+    ) -> bytes:
+        """Render synchronously; the encoded image (``POST /v1/render``).
+
+        ``quality`` (``"flip=0.01"``, ``("psnr", 40)``, ``{"metric": .., "target": ..}``)
+        and ``budget_ms`` (milliseconds, or ``"200ms"`` / ``"1.5s"``) set the scene's
+        ``image.quality`` / ``image.budget_ms``: the server refines progressively until
+        the estimated error meets the target or the budget is spent.
+        """
+        return self.render_result(
+            scene, format=format, quality=quality, budget_ms=budget_ms, timeout=timeout
+        ).data
 
     def render_result(
-        self, scene: SceneLike, *, format: str = "png", timeout: Any = _UNSET
+        self,
+        scene: SceneLike,
+        *,
+        format: str = "png",
+        quality: QualityLike | None = None,
+        budget_ms: BudgetLike | None = None,
+        timeout: Any = _UNSET,
     ) -> RenderResult:
-        """Render synchronously; the image with the statistics of the response headers."""
+        """Render synchronously; the image with the statistics of the response headers
+        (with ``quality``/``budget_ms``: passes, samples used, the estimate, why it stopped)."""
         response = self._send(
             "POST",
             "/v1/render",
-            json=scene_json(scene),
+            json=self._render_body(scene, quality, budget_ms),
             params=self._format_params(format),
             headers=_IMAGE_ACCEPT,
             timeout=self.render_timeout if timeout is _UNSET else timeout,
@@ -346,6 +382,8 @@ class Client(_BaseClient):
         *,
         format: str = "exr",
         dtype: str | None = None,
+        quality: QualityLike | None = None,
+        budget_ms: BudgetLike | None = None,
         timeout: Any = _UNSET,
     ) -> np.ndarray:
         """Render and decode with OpenImageIO: (height, width, channels).
@@ -354,7 +392,10 @@ class Client(_BaseClient):
         """
         from ._image import decode_image
 
-        return decode_image(self.render(scene, format=format, timeout=timeout), format, dtype=dtype)
+        data = self.render(
+            scene, format=format, quality=quality, budget_ms=budget_ms, timeout=timeout
+        )
+        return decode_image(data, format, dtype=dtype)
 
     # ---------------------------------------------------------------- jobs
 
@@ -367,6 +408,8 @@ class Client(_BaseClient):
         name: str | None = None,
         format: str | None = None,
         client_token: str | None = None,
+        quality: QualityLike | None = None,
+        budget_ms: BudgetLike | None = None,
     ) -> Job: ...
 
     @overload
@@ -378,6 +421,8 @@ class Client(_BaseClient):
         name: str | None = None,
         format: str | None = None,
         client_token: str | None = None,
+        quality: QualityLike | None = None,
+        budget_ms: BudgetLike | None = None,
     ) -> list[Job]: ...
 
     def submit(
@@ -388,14 +433,24 @@ class Client(_BaseClient):
         name: str | None = None,
         format: str | None = None,
         client_token: str | None = None,
+        quality: QualityLike | None = None,
+        budget_ms: BudgetLike | None = None,
     ) -> Job | list[Job]:
         """Queue one scene (-> :class:`Job`) or a list of scenes as a batch (-> ``list[Job]``).
 
         Higher ``priority`` runs first. ``client_token`` makes the submit idempotent (one is
         generated when not given, so the client's own retries never duplicate a job).
+        ``quality`` / ``budget_ms`` (as for :meth:`render`) apply to every scene: the job
+        renders progressively, one ``pass`` event per pass (:class:`PassEvent`).
         """
         body, single = self._submit_body(
-            scenes, priority=priority, name=name, format=format, client_token=client_token
+            scenes,
+            priority=priority,
+            name=name,
+            format=format,
+            client_token=client_token,
+            quality=quality,
+            budget_ms=budget_ms,
         )
         data = self._json(self._send("POST", "/v1/jobs", json=body))
         jobs = [Job._bind(j, self) for j in data.get("jobs", [])]
@@ -634,19 +689,34 @@ class AsyncClient(_BaseClient):
             raise self._error(response)
 
     async def render(
-        self, scene: SceneLike, *, format: str = "png", timeout: Any = _UNSET
+        self,
+        scene: SceneLike,
+        *,
+        format: str = "png",
+        quality: QualityLike | None = None,
+        budget_ms: BudgetLike | None = None,
+        timeout: Any = _UNSET,
     ) -> bytes:
-        """Render synchronously; the encoded image."""
-        return (await self.render_result(scene, format=format, timeout=timeout)).data
+        """Render synchronously; the encoded image (see :meth:`Client.render`)."""
+        result = await self.render_result(
+            scene, format=format, quality=quality, budget_ms=budget_ms, timeout=timeout
+        )
+        return result.data
 
     async def render_result(
-        self, scene: SceneLike, *, format: str = "png", timeout: Any = _UNSET
+        self,
+        scene: SceneLike,
+        *,
+        format: str = "png",
+        quality: QualityLike | None = None,
+        budget_ms: BudgetLike | None = None,
+        timeout: Any = _UNSET,
     ) -> RenderResult:
         """Render synchronously; the image with the statistics of the response headers."""
         response = await self._send(
             "POST",
             "/v1/render",
-            json=scene_json(scene),
+            json=self._render_body(scene, quality, budget_ms),
             params=self._format_params(format),
             headers=_IMAGE_ACCEPT,
             timeout=self.render_timeout if timeout is _UNSET else timeout,
@@ -659,12 +729,16 @@ class AsyncClient(_BaseClient):
         *,
         format: str = "exr",
         dtype: str | None = None,
+        quality: QualityLike | None = None,
+        budget_ms: BudgetLike | None = None,
         timeout: Any = _UNSET,
     ) -> np.ndarray:
         """Render and decode with OpenImageIO: (height, width, channels)."""
         from ._image import decode_image
 
-        data = await self.render(scene, format=format, timeout=timeout)
+        data = await self.render(
+            scene, format=format, quality=quality, budget_ms=budget_ms, timeout=timeout
+        )
         return decode_image(data, format, dtype=dtype)
 
     @overload
@@ -676,6 +750,8 @@ class AsyncClient(_BaseClient):
         name: str | None = None,
         format: str | None = None,
         client_token: str | None = None,
+        quality: QualityLike | None = None,
+        budget_ms: BudgetLike | None = None,
     ) -> AsyncJob: ...
 
     @overload
@@ -687,6 +763,8 @@ class AsyncClient(_BaseClient):
         name: str | None = None,
         format: str | None = None,
         client_token: str | None = None,
+        quality: QualityLike | None = None,
+        budget_ms: BudgetLike | None = None,
     ) -> list[AsyncJob]: ...
 
     async def submit(
@@ -697,10 +775,18 @@ class AsyncClient(_BaseClient):
         name: str | None = None,
         format: str | None = None,
         client_token: str | None = None,
+        quality: QualityLike | None = None,
+        budget_ms: BudgetLike | None = None,
     ) -> AsyncJob | list[AsyncJob]:
         """Queue one scene or a batch; see :meth:`Client.submit`."""
         body, single = self._submit_body(
-            scenes, priority=priority, name=name, format=format, client_token=client_token
+            scenes,
+            priority=priority,
+            name=name,
+            format=format,
+            client_token=client_token,
+            quality=quality,
+            budget_ms=budget_ms,
         )
         data = self._json(await self._send("POST", "/v1/jobs", json=body))
         jobs = [AsyncJob._bind(j, self) for j in data.get("jobs", [])]

@@ -339,6 +339,15 @@ class RenderResult:
     scene_hash: str | None = None
     total_seconds: float | None = None
     devices: list[str] = field(default_factory=list)
+    # a progressive render (quality / budget_ms): None otherwise
+    passes: int | None = None
+    samples_used: float | None = None  # mean samples per pixel
+    stop_reason: str | None = None  # target, budget, max_samples or converged
+    quality_metric: str | None = None
+    quality_estimate: float | None = None  # None: one pass, no estimate yet
+    quality_target: float | None = None
+    budget_ms: float | None = None
+    first_pass_over_budget: bool | None = None
     headers: dict[str, str] = field(default_factory=dict, repr=False)
 
     @classmethod
@@ -356,6 +365,7 @@ class RenderResult:
             return [p.strip() for p in h.get(name, "").split(",") if p.strip()]
 
         cache = h.get("x-cache")
+        over = h.get("x-first-pass-over-budget")
         return cls(
             data=data,
             format=fmt,
@@ -371,6 +381,14 @@ class RenderResult:
             scene_hash=h.get("x-scene-hash"),
             total_seconds=num("x-total-seconds", float),
             devices=csv("x-devices"),
+            passes=num("x-passes", int),
+            samples_used=num("x-samples-used", float),
+            stop_reason=h.get("x-stop-reason"),
+            quality_metric=h.get("x-quality-metric") or None,
+            quality_estimate=num("x-quality-estimate", float),
+            quality_target=num("x-quality-target", float),
+            budget_ms=num("x-budget-ms", float),
+            first_pass_over_budget=None if over is None else over == "1",
             headers=h,
         )
 
@@ -409,6 +427,30 @@ class TileEvent:
 
 
 @dataclass(frozen=True)
+class PassEvent:
+    """``event: pass``: a progressive job (quality / budget_ms) finished a pass; the
+    job's ``?partial=1`` image is now this pass's image."""
+
+    passes: int
+    samples: int  # samples of the pixels refined the most
+    samples_mean: float
+    estimate: float | None  # None after the first pass (no estimate yet)
+    seconds: float  # since the job's render started
+    metric: str = ""
+    target: float | None = None
+    raw: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
+    type: Literal["pass"] = "pass"
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> PassEvent:
+        """Build from the event's data object."""
+        known = _known(cls, data)
+        known.pop("type", None)
+        known.pop("raw", None)
+        return cls(**known, raw=dict(data))
+
+
+@dataclass(frozen=True)
 class DoneEvent:
     """``event: done``: the final state (done, failed or canceled); the stream ends."""
 
@@ -416,4 +458,4 @@ class DoneEvent:
     type: Literal["done"] = "done"
 
 
-JobEvent = StatusEvent | TileEvent | DoneEvent
+JobEvent = StatusEvent | TileEvent | PassEvent | DoneEvent

@@ -152,6 +152,8 @@ class ProgressBar:
         self.have_rays = False
         self.pixels = 0
         self.status = "queued"
+        self.passes = 0  # progressive jobs (quality / budget): the last pass event
+        self.estimate: str | None = None
         self._last_draw = 0.0
         self._drawn = False
 
@@ -177,6 +179,14 @@ class ProgressBar:
             self.have_rays = True
         self.draw()
 
+    def pass_(self, event: Any) -> None:
+        """A pass event (a progressive job)."""
+        self.status = "running"
+        self.passes = event.passes
+        if event.estimate is not None:
+            self.estimate = f"{event.metric or 'error'} ~{event.estimate:.4g}"
+        self.draw(force=True)
+
     def line(self, final_rays_per_second: float | None = None) -> str:
         """The text of the bar now."""
         frac = self.done / self.total if self.total else 0.0
@@ -186,6 +196,8 @@ class ProgressBar:
             f"{self.label} [{bar}] {frac * 100:5.1f}%",
             f"{self.done}/{self.total or '?'} tiles",
         ]
+        if self.passes:
+            parts.append(f"pass {self.passes}" + (f" {self.estimate}" if self.estimate else ""))
         now = time.monotonic()
         running = now - self.first_tile if self.first_tile is not None else 0.0
         if final_rays_per_second is not None:
@@ -253,6 +265,8 @@ def follow(
                 continue
             if isinstance(event, tc.TileEvent):
                 bar.tile(event)
+            elif isinstance(event, tc.PassEvent):
+                bar.pass_(event)
             elif isinstance(event, tc.StatusEvent):
                 bar.update_job(event.job)
     except tc.WaitTimeout:

@@ -4,13 +4,16 @@
                    [--width W] [--height H] [--encoding srgb|linear] [--format F]
                    [--reference] [--devices SPEC]
     tessera render --example showcase -o showcase.exr
+    tessera render SCENE.json -o out.png --quality flip=0.01 [--budget 200ms]
 
 The scene is validated first (each problem printed as ``path: message``,
 exit status 2); the overrides replace fields of ``image`` and are validated
 by the same model (``--samples 3`` is rejected like ``"samples": 3``).  The
 image is written with :mod:`tessera.imageio`, carrying the render's
 statistics as metadata, and a short report goes to stdout (to stderr when
-the image itself goes to stdout with ``-o -``).
+the image itself goes to stdout with ``-o -``). ``--quality`` / ``--budget`` set
+``image.quality`` / ``image.budget_ms``: progressive refinement (tessera.progressive), the
+budget counted from the start of the render.
 """
 
 from __future__ import annotations
@@ -33,7 +36,7 @@ from ..scene import Scene
 from ..scene.model import Image
 from ..scene.parse import errors_from_validation
 from . import EXIT_FAILURE, EXIT_OK, EXIT_USAGE
-from ._args import non_negative, positive
+from ._args import add_quality_args, non_negative, positive
 
 # (flag, image field) for the overrides, in the order they are reported.
 OVERRIDES: tuple[tuple[str, str], ...] = (
@@ -42,6 +45,8 @@ OVERRIDES: tuple[tuple[str, str], ...] = (
     ("samples", "samples"),
     ("max_depth", "max_depth"),
     ("encoding", "encoding"),
+    ("quality", "quality"),
+    ("budget", "budget_ms"),
 )
 
 
@@ -81,6 +86,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--encoding", choices=("srgb", "linear"), help="8-bit encoding (overrides image.encoding)"
     )
+    add_quality_args(p)
     p.add_argument(
         "--tile", type=positive, metavar="T", help="tile edge in pixels (engine default)"
     )
@@ -180,6 +186,10 @@ def run(args: argparse.Namespace) -> int:
     if (args.scene is None) == (args.example is None):
         print("tessera render: give a scene file or --example NAME (not both)", file=sys.stderr)
         return EXIT_USAGE
+    if args.reference and (args.quality is not None or args.budget is not None):
+        print("tessera render: --quality and --budget refine on the OpenCL engine; "
+              "not with --reference", file=sys.stderr)  # fmt: skip
+        return EXIT_USAGE
     try:
         fmt = _output_format(args)
         scene, source, scene_dir = _load(args)
@@ -249,10 +259,33 @@ def _render(
             "total_seconds": seconds,
         }
         return image, stats
+    from ..progressive import is_progressive
+
+    if is_progressive(scene):
+        return _render_progressive(scene, args, scene_dir)
     from ..render import render
 
     result = render(scene, tile_size=args.tile, scene_dir=scene_dir, devices=args.devices)
     stats = result.stats.as_dict()
+    stats["renderer"] = "opencl"
+    return result.image, stats
+
+
+def _render_progressive(
+    scene: Scene, args: argparse.Namespace, scene_dir: str | None
+) -> tuple[np.ndarray, dict[str, Any]]:
+    """image.quality / image.budget_ms: passes on the engine, the budget counted from here
+    (the engine open)."""
+    from ..engine import Engine, default_engine
+    from ..progressive import render_progressive
+
+    engine = default_engine() if args.devices is None else Engine(args.devices)
+    try:
+        result = render_progressive(engine, scene, tile_size=args.tile, scene_dir=scene_dir)
+    finally:
+        if args.devices is not None:
+            engine.close()
+    stats = result.stats
     stats["renderer"] = "opencl"
     return result.image, stats
 
@@ -290,7 +323,12 @@ def _report(
         f"{stats['tiles']} tiles)",
         file=out,
     )
+    if stats.get("stop_reason") is not None:
+        samples = (f"{stats['samples_used']:.2f} per pixel on average, up to "
+                   f"{stats['samples_max']} (first pass {img.samples})")  # fmt: skip
     print(f"samples  {samples}, max depth {img.max_depth}", file=out)
+    if stats.get("stop_reason") is not None:
+        _report_progressive(out, stats)
     _report_course(out, args)
     print(f"features {', '.join(stats['features']) or '-'}", file=out)
     print(f"skipped  {', '.join(stats['skipped']) or '-'}", file=out)
@@ -298,6 +336,19 @@ def _report(
         per = stats.get("tiles_per_device") or {}
         devices = ", ".join(f"{d} ({per[d]} tiles)" if d in per else d for d in stats["devices"])
         print(f"devices  {devices}", file=out)
+
+
+def _report_progressive(out: TextIO, stats: dict[str, Any]) -> None:
+    metric, est, target = stats["error_metric"], stats["error_estimate"], stats["error_target"]
+    unit = " dB" if metric == "psnr" else ""
+    what = "no estimate (one pass)" if est is None else f"{metric} estimate {est:.4g}{unit}"
+    if target is not None:
+        what += f" (target {target:g}{unit})"
+    if stats.get("budget_ms") is not None:
+        what += f", budget {stats['budget_ms']:g} ms"
+        if stats.get("first_pass_over_budget"):
+            what += " (the first pass alone took longer)"
+    print(f"passes   {stats['passes']}: {what}; stopped: {stats['stop_reason']}", file=out)
 
 
 def _report_course(out: TextIO, args: argparse.Namespace) -> None:

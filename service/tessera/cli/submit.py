@@ -1,5 +1,7 @@
 """``tessera submit SCENE.json...``: queue scenes on a server as jobs (one batch), print the
-job ids; ``--wait`` follows them with a progress bar and ``-o DIR`` saves the images."""
+job ids; ``--wait`` follows them with a progress bar and ``-o DIR`` saves the images.
+``--quality flip=0.01`` / ``--budget 200ms`` set ``image.quality`` / ``image.budget_ms`` of
+every scene (progressive jobs: one ``pass`` event per pass)."""
 
 from __future__ import annotations
 
@@ -8,7 +10,8 @@ import json
 import sys
 from pathlib import Path
 
-from . import EXIT_FAILURE, EXIT_OK
+from . import EXIT_FAILURE, EXIT_OK, EXIT_USAGE
+from ._args import add_quality_args
 from ._remote import add_connection_args, client, follow, report
 
 FORMATS = ("png", "jpeg", "tiff", "exr", "hdr")
@@ -27,6 +30,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--priority", type=int, default=0, help="higher runs first (default 0)")
     p.add_argument("--name", help="a name for the job(s)")
     p.add_argument("--format", choices=FORMATS, help="image format (server default: png)")
+    add_quality_args(p)
     p.add_argument("--wait", action="store_true", help="wait for the jobs to finish")
     p.add_argument(
         "-o",
@@ -60,8 +64,16 @@ def run(args: argparse.Namespace) -> int:
     with client(args) as tc:
         try:
             jobs = tc.submit(
-                list(args.scenes), priority=args.priority, name=args.name, format=args.format
+                list(args.scenes),
+                priority=args.priority,
+                name=args.name,
+                format=args.format,
+                quality=args.quality,
+                budget_ms=args.budget,
             )
+        except ValueError as e:  # quality/budget on a scene they cannot apply to
+            print(f"tessera submit: {e}", file=sys.stderr)
+            return EXIT_USAGE
         except Exception as e:  # report() prints the known kinds, re-raises the rest
             return report(args, e, sources=sources)
         if args.json:
