@@ -36,7 +36,7 @@ from tessera.schedule.tiles import TilePolicy, check_coverage  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLES = ("spec", "bench", "showcase", "tiny", "glass_tir")
-NODE_ENV = {"TESSERA_DEVICES": "cpu", "POCL_CPU_MAX_CU_NUM": "1"}
+NODE_ENV = {"TESSERA_DEVICES": "cpu", "POCL_MAX_PTHREAD_COUNT": "1"}  # one PoCL thread per node
 
 
 def _api_servers():
@@ -67,9 +67,11 @@ def cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator:
     c = Cluster(initialize_head=True, connect=False, enable_token_auth=True,
                 head_node_args={"num_cpus": 1, "env_vars": dict(NODE_ENV),
                                 "include_dashboard": False})  # fmt: skip
+    # The driver joins while the head is the only node: with several raylets on one
+    # address it may attach to any of them, and a node it is attached to cannot be removed.
+    ray.init(address=c.address, namespace="tessera", log_to_driver=False)
     c.add_node(num_cpus=1, env_vars=dict(NODE_ENV))
     c.wait_for_nodes()
-    ray.init(address=c.address, namespace="tessera", log_to_driver=False)
     try:
         yield c
     finally:
@@ -214,17 +216,19 @@ def test_node_removed_and_node_added_mid_frame(cluster, local) -> None:
         assert not engine.scheduler.node_alive(extra.node_id)
 
         # A node that joins while a batch of frames runs takes tiles of the later frames.
-        frames = [small("showcase", 320, 192), small("bench", 320, 192)] * 10
-        wants = [local.render(f, tile_size=32).image for f in frames[:2]]
+        frames = [small("showcase", 320, 192), small("bench", 320, 192)]
+        wants = [local.render(f, tile_size=32).image for f in frames]
         seen_by_frame: list[set[str]] = []
-        started = threading.Event()
+        started, stop = threading.Event(), threading.Event()
         out: dict = {}
 
-        def batch() -> None:
+        def batch() -> None:  # frames one after another until told to stop (at most 400)
             try:
-                for i, f in enumerate(frames):
+                for i in range(400):
+                    if stop.is_set():
+                        break
                     devs: set[str] = set()
-                    r = engine.render(f, on_tile=lambda t, devs=devs: (devs.add(t.device), started.set()))
+                    r = engine.render(frames[i % 2], on_tile=lambda t, devs=devs: (devs.add(t.device), started.set()))
                     seen_by_frame.append(devs)
                     assert np.array_equal(r.image, wants[i % 2]), f"frame {i} differs"
             except BaseException as e:  # noqa: BLE001 - re-raised below
@@ -237,14 +241,22 @@ def test_node_removed_and_node_added_mid_frame(cluster, local) -> None:
         started.wait(60)
         node = cluster.add_node(num_cpus=1, env_vars=dict(NODE_ENV))  # here: the main thread
         joined_at = len(seen_by_frame)
-        th.join(300)
+
+        def new_labels() -> set[str]:
+            return {r.info.label for r in engine.scheduler.runners
+                    if r.node["node_id"] == node.node_id}  # fmt: skip
+
+        deadline = time.monotonic() + 90
+        while th.is_alive() and time.monotonic() < deadline:
+            if new_labels() & set().union(*seen_by_frame[joined_at:]):
+                break
+            time.sleep(0.1)
+        stop.set()
+        th.join(120)
         assert "error" not in out, out.get("error")
-        assert joined_at < len(frames), "the batch ended before the node joined"
-        new_labels = {r.info.label for r in engine.scheduler.runners
-                      if r.node["node_id"] == node.node_id}  # fmt: skip
-        assert new_labels, "the scheduler never found the node that joined"
+        assert new_labels(), "the scheduler never found the node that joined"
         later = set().union(*seen_by_frame[joined_at:])
-        assert later & new_labels, f"the node that joined at frame {joined_at} took no tile"
+        assert later & new_labels(), f"the node that joined at frame {joined_at} took no tile"
         assert gone.info.label not in later
     finally:
         engine.close()
