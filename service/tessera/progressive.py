@@ -188,6 +188,14 @@ class Progress:
     samples_mean: float
     estimate: float
     seconds: float
+    image: np.ndarray | None = field(default=None, repr=False)  # the image after this pass
+
+    def as_event(self, metric: str, target: float | None) -> dict:
+        """The data of a job's ``pass`` event (JSON: no estimate is ``None``)."""
+        est = self.estimate if math.isfinite(self.estimate) else None
+        return {"passes": self.passes, "samples": self.samples,
+                "samples_mean": round(self.samples_mean, 4), "estimate": est,
+                "seconds": round(self.seconds, 6), "metric": metric, "target": target}  # fmt: skip
 
 
 @dataclass
@@ -223,11 +231,13 @@ def render_progressive(engine, scene: Scene, *, scene_dir: str | None = None,
                        texture_dir: str | None = None, tile_size: int | None = None,
                        cancel: threading.Event | None = None, priority: int = 0,
                        timeout: float | None = None, t_start: float | None = None,
-                       on_pass=None) -> _Result:
+                       on_pass=None, on_tile=None) -> _Result:
     """Render ``scene`` (with ``image.quality`` and/or ``image.budget_ms``) progressively
     on ``engine`` (its public ``compile`` and ``render_compiled``). ``t_start``: when the
     request arrived (``time.perf_counter``), from which the budget counts; ``on_pass``
-    gets a :class:`Progress` after each pass. The stats carry ``passes``,
+    gets a :class:`Progress` after each pass (with the image so far); ``on_tile`` gets the
+    tiles of the first pass's sample 0 (the classic image) as the engine's ``on_tile``
+    does. The stats carry ``passes``,
     ``samples_used`` (mean per pixel), ``error_metric``/``error_estimate``/``error_target``,
     ``budget_ms`` and ``stop_reason``."""
     t0 = t_start if t_start is not None else time.perf_counter()
@@ -270,8 +280,9 @@ def render_progressive(engine, scene: Scene, *, scene_dir: str | None = None,
                 height=rect[3], samples=1, adaptive_threshold=None,
                 key=f"{key}/r2/{n}/{rect}")
         left = None if deadline is None else max(0.001, deadline - time.perf_counter())
+        tiles = on_tile if n == 0 and rect == full else None
         res = engine.render_compiled(sub, tile_size=tile_size, cancel=cancel, priority=priority,
-                                     timeout=left)
+                                     timeout=left, on_tile=tiles)
         s = res.stats
         if first_stats is None:
             first_stats = s
@@ -303,7 +314,7 @@ def render_progressive(engine, scene: Scene, *, scene_dir: str | None = None,
         if on_pass is not None:
             n = st.counts[0] + st.counts[1]
             on_pass(Progress(passes, int(n.max()), float(n.mean()), estimate,
-                             time.perf_counter() - t0))
+                             time.perf_counter() - t0, st.mean()))
 
     emit()
     if over_first:
@@ -367,7 +378,8 @@ def render_progressive(engine, scene: Scene, *, scene_dir: str | None = None,
         samples_used=round(total_samples / (W * H), 4),
         samples_max=int((st.counts[0] + st.counts[1]).max()),
         error_metric=metric,
-        error_estimate=None if passes == 1 else estimate,
+        # None: no estimate (one pass), or none finite (psnr of halves that agree exactly)
+        error_estimate=None if passes == 1 or not math.isfinite(estimate) else estimate,
         error_target=target,
         budget_ms=img.budget_ms,
         stop_reason=stop,

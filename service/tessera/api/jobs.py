@@ -209,6 +209,7 @@ async def job_image(
         # a few snapshots at once (each copies the job's float image), never one per request
         async with state.partial_slots:
             snap = runner.partial(job_id)
+            passes = runner.passes(job_id)  # progressive jobs: the image is that pass's
             have = snap is not None
             if snap is not None:
                 image, done, total = snap
@@ -228,6 +229,7 @@ async def job_image(
                 "X-Job-Status": rec.status,
                 "X-Tiles-Done": str(done),
                 "X-Tiles-Total": str(total),
+                **({"X-Passes": str(passes)} if have and passes else {}),
                 "Cache-Control": "no-store",
                 "Content-Disposition": f'inline; filename="{filename}"',
             },
@@ -263,11 +265,13 @@ def _sse(name: str, data: dict) -> str:
     "/{job_id}/events",
     response_class=StreamingResponse,
     responses={200: {"content": {"text/event-stream": {}}}},
-    summary="Server-Sent Events: status, a tile event per finished tile, done",
+    summary="Server-Sent Events: status, a tile event per finished tile, pass events "
+    "(quality / budget_ms scenes), done",
 )
 async def job_events(job_id: str, state: State, store: Store, who: Owner) -> StreamingResponse:
-    """``status`` (Job) now and on each change, ``tile`` per finished tile, then ``done``
-    (Job, also for failed and canceled) and the stream closes."""
+    """``status`` (Job) now and on each change, ``tile`` per finished tile, ``pass`` after
+    each pass of a progressive job (image.quality / image.budget_ms: passes, samples, the
+    estimate), then ``done`` (Job, also for failed and canceled) and the stream closes."""
     await run_in_threadpool(_job_or_404, store, job_id, who)
     sub = state.hub.subscribe(job_id)  # before reading the state again: no change is lost
 

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import asyncio
+import logging
+import threading
 import time
 from typing import Annotated
 
@@ -14,8 +17,12 @@ from ..jobs.results import encode_result
 from ..progressive import is_progressive, render_progressive
 from ..scene import parse_scene
 from .deps import Owner, Results, State, owner
+from .errors import InternalError
 from .prepare import prepare_render
 from .scenes import negotiate_format
+from .state import SYNC_PRIORITY
+
+log = logging.getLogger("tessera.api")
 
 router = APIRouter(prefix="/v1", tags=["render"], dependencies=[Depends(owner)])
 
@@ -84,15 +91,19 @@ async def _accept(state, body: bytes):
 
 
 async def _render_progressive(state, scene, fmt: str, t_request: float) -> tuple[bytes, dict]:
-    """image.quality / image.budget_ms: progressive passes (tessera.progressive) on a
-    thread, the budget counted from the request's arrival, encoding included."""
+    """image.quality / image.budget_ms: progressive passes (tessera.progressive) on the sync
+    pool (``limits.max_sync_renders`` at once, like every synchronous render), the budget
+    counted from the request's arrival, encoding included; 504 past ``sync_timeout_s``."""
     engine = state.engine()
     s = state.settings
     timeout = s.limits.sync_timeout_s
+    cancel = threading.Event()
 
     def work() -> tuple[bytes, dict]:
+        if cancel.is_set():  # timed out while waiting for a free slot
+            raise RenderTimeout("the render waited past the time limit")
         result = render_progressive(
-            engine, scene, tile_size=s.tile_size, priority=1_000_000,
+            engine, scene, tile_size=s.tile_size, priority=SYNC_PRIORITY, cancel=cancel,
             timeout=max(0.001, t_request + timeout - time.perf_counter()), t_start=t_request,
             texture_dir=str(s.texture_dir) if s.texture_dir else None,
         )  # fmt: skip
@@ -101,9 +112,18 @@ async def _render_progressive(state, scene, fmt: str, t_request: float) -> tuple
         stats["total_seconds"] = time.perf_counter() - t_request
         return data, stats
 
+    # the pool AppState.render_sync uses (api/state.py owns it): a progressive render
+    # counts against the same limit of concurrent synchronous renders
+    pool = state._sync_pool
+    loop = asyncio.get_running_loop()
+    fut = loop.run_in_executor(pool, work)
+    left = max(0.001, t_request + timeout - time.perf_counter())
     try:
-        data, stats = await run_in_threadpool(work)
-    except RenderTimeout:
+        # the engine stops itself at the deadline; the margin covers encoding
+        data, stats = await asyncio.wait_for(asyncio.shield(fut), left + 5.0)
+    except (TimeoutError, RenderTimeout):
+        cancel.set()
+        fut.add_done_callback(_swallow)
         state.metrics.observe_render("sync", "timeout", None)
         raise RenderTimeout(
             f"the render took longer than this server's limit of {timeout:g} s "
@@ -112,8 +132,18 @@ async def _render_progressive(state, scene, fmt: str, t_request: float) -> tuple
     except TesseraError:
         state.metrics.observe_render("sync", "failed", None)
         raise
+    except Exception:
+        log.exception("progressive synchronous render failed")
+        state.metrics.observe_render("sync", "failed", None)
+        raise InternalError() from None
     state.metrics.observe_render("sync", "done", stats)
     return data, stats
+
+
+def _swallow(fut: asyncio.Future) -> None:
+    """Retrieve the exception of an abandoned render so asyncio does not log it."""
+    if not fut.cancelled():
+        fut.exception()
 
 
 @router.post(

@@ -7,6 +7,11 @@ order), renders it with ``engine.render`` in its own thread, and on every tile:
 * publishes a ``tile`` event (SSE),
 * writes progress to SQLite at most every ``jobs.progress_interval_s``.
 
+A scene with ``image.quality`` / ``image.budget_ms`` renders progressively
+(:mod:`tessera.progressive`): the first pass's tiles as above, then after every pass a
+``pass`` event (passes, samples, the estimate) and the partial image becomes that
+pass's image; the estimate, passes, samples and stop reason go into the job's stats.
+
 Cancellation sets the job's ``threading.Event``; the engine stops between tiles.
 At shutdown running jobs are stopped the same way and put back in the queue,
 so the next start finishes them (as it does after a crash, via ``store.recover``).
@@ -25,6 +30,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from ..errors import DeviceError, NoDeviceError, RenderCanceled, RenderTimeout, TesseraError
+from ..progressive import is_progressive, render_progressive
 from ..scene import parse_scene
 from ..scene.model import Scene
 from .events import EventHub
@@ -86,6 +92,7 @@ class RunningJob:
     image: np.ndarray | None = None
     tiles_done: int = 0
     tiles_total: int = 0
+    passes: int = 0  # progressive jobs: passes finished
     last_write: float = 0.0
     lock: threading.Lock = field(default_factory=threading.Lock)
 
@@ -186,6 +193,12 @@ class JobRunner:
             if rj.image is None:
                 return None
             return rj.image.copy(), rj.tiles_done, rj.tiles_total
+
+    def passes(self, job_id: str) -> int:
+        """Passes a running progressive job has finished (0: none, or not progressive)."""
+        with self._running_lock:
+            rj = self._running.get(job_id)
+        return 0 if rj is None else rj.passes
 
     # ------------------------------------------------------------ workers
 
@@ -294,6 +307,45 @@ class JobRunner:
             except Exception as e:  # noqa: BLE001 - a full disk must not stop the render
                 log.warning("job %s: progress not recorded: %s", rj.record.id, e)
 
+    def _on_pass(self, rj: RunningJob, progress: Any, metric: str, target: float | None) -> None:
+        """Progressive jobs, after each pass: the partial image is this pass's, a ``pass``
+        event."""
+        with rj.lock:
+            if progress.image is not None:
+                rj.image = progress.image
+            rj.passes = progress.passes
+        self.hub.publish(rj.record.id, "pass", progress.as_event(metric, target))
+
+    def _render_scene(self, engine: Engine, rj: RunningJob, scene: Scene) -> tuple[np.ndarray, dict]:
+        """(linear image, stats) of one render: the engine's, or progressive passes."""
+        texture_dir = str(self.texture_dir) if self.texture_dir else None
+        if is_progressive(scene):
+            q = scene.image.quality
+            metric, target = (q.metric, q.target) if q is not None else ("rmse", None)
+            result = render_progressive(
+                engine,
+                scene,
+                tile_size=self.tile_size,
+                cancel=rj.cancel,
+                priority=rj.record.priority,
+                timeout=self.time_limit_s,
+                texture_dir=texture_dir,
+                on_pass=lambda p: self._on_pass(rj, p, metric, target),
+                on_tile=lambda tr: self._on_tile(rj, tr),
+            )
+            return result.image, result.stats
+        result = engine.render(
+            scene,
+            tile_size=self.tile_size,
+            on_tile=lambda tr: self._on_tile(rj, tr),
+            cancel=rj.cancel,
+            options=None,
+            priority=rj.record.priority,
+            timeout=self.time_limit_s,
+            texture_dir=texture_dir,
+        )
+        return result.image, result.stats.as_dict()
+
     def _render(self, engine: Engine, rj: RunningJob) -> None:
         job = rj.record
         try:
@@ -304,16 +356,7 @@ class JobRunner:
         rj.image = np.zeros((job.height, job.width, 3), dtype=np.float32)
         t0 = time.monotonic()
         try:
-            result = engine.render(
-                scene,
-                tile_size=self.tile_size,
-                on_tile=lambda tr: self._on_tile(rj, tr),
-                cancel=rj.cancel,
-                options=None,
-                priority=job.priority,
-                timeout=self.time_limit_s,
-                texture_dir=str(self.texture_dir) if self.texture_dir else None,
-            )
+            image, stats = self._render_scene(engine, rj, scene)
         except RenderCanceled:
             self._stopped(rj)
             return
@@ -354,14 +397,13 @@ class JobRunner:
             # switch): the request wins, and the canceled job's result is not stored
             self._stopped(rj)
             return
-        stats = result.stats.as_dict()
         stats.setdefault("wall_seconds", time.monotonic() - t0)
         stats.setdefault("max_depth", scene.image.max_depth)  # for the file's metadata
-        data = self.encode(result.image, job.format, scene.image.encoding, stats)
+        data = self.encode(image, job.format, scene.image.encoding, stats)
         with rj.lock:
-            rj.image = np.asarray(result.image, dtype=np.float32)
-        total = result.stats.tiles or rj.tiles_total
-        self._store_result(rj, data, result.image, stats, total)
+            rj.image = np.asarray(image, dtype=np.float32)
+        total = stats.get("tiles") or rj.tiles_total
+        self._store_result(rj, data, image, stats, total)
 
     def _store_result(
         self, rj: RunningJob, data: bytes, image: np.ndarray, stats: dict, total: int
