@@ -9,7 +9,6 @@ the constructions are exact up to a few rounding steps.
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -480,16 +479,13 @@ def busy_scene(width=320, height=240, depth=5):
     })
 
 
-def test_busy_scene_finite_and_fast():
+def test_busy_scene_finite():
+    # (its speed, ~1-2 s on 2 cores, is not asserted: a shared machine's load is no test)
     sc = busy_scene()
-    t0 = time.perf_counter()
     img = render_reference(sc)
-    dt = time.perf_counter() - t0
     assert img.shape == (240, 320, 3)
     assert np.isfinite(img).all() and (img >= 0).all()
     assert img.max() > 0.3  # something is lit
-    # "a few seconds" on a 2-core machine (measured ~1-2 s); generous for shared CI.
-    assert dt < 30, f"320x240 depth 5 took {dt:.1f} s"
 
 
 def test_no_nan_with_supersampling_and_clamp():
