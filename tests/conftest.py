@@ -18,3 +18,24 @@ pytest_generate_tests = _devices.pytest_generate_tests
 cl_device_index = _devices.cl_device_index
 cl_device = _devices.cl_device
 cl_engine = _devices.cl_engine
+
+
+def pytest_configure(config) -> None:
+    config.addinivalue_line(
+        "markers",
+        "oracle(available, reason): the test needs an outside oracle (POV-Ray, ../shared data); "
+        "without it the test skips, except where CI is set (CI=true): there it fails",
+    )
+
+
+def pytest_runtest_setup(item) -> None:
+    """``@pytest.mark.oracle(available, reason)``: in CI a missing oracle is a failure, so a
+    CI run cannot pass while it skips the comparisons it exists for."""
+    import pytest
+
+    for mark in item.iter_markers("oracle"):
+        available, reason = mark.args
+        if not available:
+            if _devices.in_ci():
+                pytest.fail(f"{reason} (CI is set: a missing oracle is a failure)", pytrace=False)
+            pytest.skip(f"{reason} (a failure when CI=true)")

@@ -157,7 +157,7 @@ def _pov_image(scene, tmp_path, w: int, h: int) -> np.ndarray:
     return np.asarray(read_image(str(tmp_path / "s.png")), dtype=np.float64)[..., :3]
 
 
-@pytest.mark.skipif(POVRAY is None, reason="povray is not installed (apt-get install -y povray)")
+@pytest.mark.oracle(POVRAY is not None, "povray is not installed (apt-get install -y povray)")
 @pytest.mark.parametrize("name,tol,bound", [("spec", 1, 0.005), ("bench", 1, 0.005), ("thin", 1, 0.005),
                                             ("showcase", 5, 0.05)])
 def test_povray_renders_the_export_like_the_reference(tmp_path, name: str, tol: int, bound: float) -> None:
@@ -171,7 +171,7 @@ def test_povray_renders_the_export_like_the_reference(tmp_path, name: str, tol: 
     assert frac <= bound, f"{name}: {frac:.2%} of pixels differ by > {tol}/255 (bound {bound:.1%})"
 
 
-@pytest.mark.skipif(POVRAY is None, reason="povray is not installed (apt-get install -y povray)")
+@pytest.mark.oracle(POVRAY is not None, "povray is not installed (apt-get install -y povray)")
 def test_povray_camera_with_another_up_vector(tmp_path) -> None:
     """The bench scene with the whole world rotated +90 degrees about x (up = +z): the
     camera's ``sky`` keeps the image identical to the reference."""
@@ -368,7 +368,7 @@ def _pov_vs_reference(scene, meshes, tmp_path, w: int = 96, h: int = 72, tag: st
     return np.abs(np.round(pov * 255) - np.round(ref * 255)).max(axis=2)
 
 
-@pytest.mark.skipif(POVRAY is None, reason="povray is not installed (apt-get install -y povray)")
+@pytest.mark.oracle(POVRAY is not None, "povray is not installed (apt-get install -y povray)")
 def test_povray_renders_exported_meshes_like_the_reference(tmp_path) -> None:
     """Closed reflective cube mesh, smooth and flat instances of one sphere mesh (one
     scaled non-uniformly), shadows and reflections: POV-Ray's mesh2 render against the
@@ -383,7 +383,7 @@ def test_povray_renders_exported_meshes_like_the_reference(tmp_path) -> None:
     assert float(np.mean(d > 1)) <= 0.005
 
 
-@pytest.mark.skipif(POVRAY is None, reason="povray is not installed (apt-get install -y povray)")
+@pytest.mark.oracle(POVRAY is not None, "povray is not installed (apt-get install -y povray)")
 def test_povray_refracts_closed_meshes_and_not_open_ones(tmp_path) -> None:
     """A clear cube mesh, closed (refracts: interior) and open (thin sheet: no interior),
     shadows off: POV-Ray agrees with the reference on both within 1/255 in all but 0.5 %

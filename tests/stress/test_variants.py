@@ -40,44 +40,80 @@ VARIANTS: dict[str, tuple[dict, dict]] = {  # name: (RenderOptions fields, rende
 }
 
 
+# Pairs that fail today, run and reported (strict: one that passes must leave this list).
+KNOWN_FAILURES = {
+    ("glass_tir", "samples=16"): "24 of 2304 pixels (1.04%) off by > 1/255 against the bound "
+    "of 1%: mostly the contact rows 22-25 as at 1-9 spp (5-14 pixels), a few elsewhere (rows "
+    "12-15, 28-30); hidden until now by a skip that said the reference was too slow",
+}
+
+
 @functools.cache
-def _reference(name: str, samples: int, max_depth: int | None) -> np.ndarray:
+def _reference(
+    name: str, samples: int, max_depth: int | None, size: tuple[int, int] = (W, H)
+) -> np.ndarray:
     extra = {} if max_depth is None else {"max_depth": max_depth}
-    return render_reference(sized(load_example(name), W, H, samples=samples, **extra))
+    return render_reference(sized(load_example(name), *size, samples=samples, **extra))
 
 
 @pytest.mark.parametrize("variant", list(VARIANTS))
 @pytest.mark.parametrize("name", SCENES)
-def test_setting_matches_the_reference(cl_engine, name: str, variant: str) -> None:
+def test_setting_matches_the_reference(
+    cl_engine, request: pytest.FixtureRequest, name: str, variant: str
+) -> None:
     opts, kwargs = VARIANTS[variant]
-    if name == "glass_tir" and opts.get("samples", 1) > 4:
-        pytest.skip("glass_tir: the reference at 9+ spp costs > 10 s; 4 spp covers it")
-    scene = sized(load_example(name), W, H)
+    # every pair runs (glass_tir's reference at 16 spp is the slowest, ~5 s here; a smaller
+    # image would not do: its tie pixels lie on lines, a larger fraction of fewer pixels)
+    w, h = W, H
+    if (name, variant) in KNOWN_FAILURES:
+        request.applymarker(pytest.mark.xfail(reason=KNOWN_FAILURES[name, variant], strict=True))
+    scene = sized(load_example(name), w, h)
     r = cl_engine.render(scene, options=opts, **kwargs)
     img = r.image
     assert np.isfinite(img).all(), f"{name} {variant}: non-finite pixels"
     samples = opts.get("samples", scene.image.samples)
-    ref = _reference(name, samples, opts.get("max_depth"))
+    ref = _reference(name, samples, opts.get("max_depth"), (w, h))
     f = frac_off(img, ref)
-    per_px = r.stats.rays / (W * H)
+    per_px = r.stats.rays / (w * h)
     bound = BOUNDS.get(name, BOUND)
-    assert f <= bound, (f"{name} at {W}x{H}, {variant}: {f:.2%} of pixels off by > 1/255 from the "
+    assert f <= bound, (f"{name} at {w}x{h}, {variant}: {f:.2%} of pixels off by > 1/255 from the "
                         f"reference at {samples} spp (bound {bound:.1%}); {per_px:.1f} rays/pixel; "
                         f"worst: {worst_pixels(img, ref)}")
 
 
-def test_adaptive_refines_to_the_max_samples_reference(cl_engine) -> None:
-    """Threshold 0: every pixel with a differing neighbour is refined to max_samples; those
-    pixels must match the reference at max_samples, the others the base reference."""
-    scene = sized(load_example("showcase"), W, H, adaptive={"threshold": 0.0, "max_samples": 4})
-    r = cl_engine.render(scene)
-    from tessera.engine import refine_mask
+def _refined_pixels(base: np.ndarray, threshold: float) -> np.ndarray:
+    """"A pixel whose value differs from one of its 4 neighbours by more than threshold in
+    any channel" (docs/scene-format-notes.md), pixel by pixel."""
+    h, w, _ = base.shape
+    mask = np.zeros((h, w), dtype=bool)
+    for y in range(h):
+        for x in range(w):
+            for ny, nx in ((y - 1, x), (y + 1, x), (y, x - 1), (y, x + 1)):
+                if 0 <= ny < h and 0 <= nx < w:
+                    if any(abs(float(base[y, x, c]) - float(base[ny, nx, c])) > threshold
+                           for c in range(3)):  # fmt: skip
+                        mask[y, x] = True
+    return mask
 
-    base = cl_engine.render(sized(load_example("showcase"), W, H)).image
-    mask = refine_mask(base, 0.0)
-    want = np.where(mask[..., None], _reference("showcase", 4, None), _reference("showcase", 1, None))
+
+def test_adaptive_refines_to_the_max_samples_reference(cl_engine) -> None:
+    """Every pixel with a neighbour differing by more than the threshold is refined to
+    max_samples; those
+    pixels must match the reference at max_samples, the others the base reference. The mask
+    is the rule of docs/scene-format-notes.md written out here, on the float64 reference's
+    base image (not the engine's own refine_mask on its own image)."""
+    # (at threshold 0 every pixel of the float64 base differs from a neighbour somewhere)
+    threshold = 0.05
+    scene = sized(
+        load_example("showcase"), W, H, adaptive={"threshold": threshold, "max_samples": 4}
+    )
+    r = cl_engine.render(scene)
+    base = _reference("showcase", 1, None)
+    mask = _refined_pixels(base, threshold)
+    assert 0 < mask.mean() < 1  # the test compares both kinds of pixel
+    want = np.where(mask[..., None], _reference("showcase", 4, None), base)
     f = frac_off(r.image, want)
-    assert f <= BOUND, f"adaptive t=0: {f:.2%} of pixels off (bound {BOUND:.1%}): {worst_pixels(r.image, want)}"
+    assert f <= BOUND, f"adaptive t={threshold}: {f:.2%} of pixels off (bound {BOUND:.1%}): {worst_pixels(r.image, want)}"
 
 
 @pytest.mark.parametrize("name", ["thin", "far", "tiny", "huge", "showcase", "many"])

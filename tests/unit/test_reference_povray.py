@@ -27,10 +27,10 @@ from tessera.scene import load_scene
 PEERS = Path(__file__).resolve().parents[2].parent / "shared" / "peers"
 
 pytestmark = [
-    pytest.mark.skipif(not (PEERS / "bench_scene.pov").exists(),
-                       reason=f"the peer scene is not at {PEERS} (no ../shared beside this clone)"),
-    pytest.mark.skipif(shutil.which("povray") is None,
-                       reason="POV-Ray is not installed (make system-deps installs it)"),
+    pytest.mark.oracle((PEERS / "bench_scene.pov").exists(),
+                       f"the peer scene is not at {PEERS} (no ../shared beside this clone)"),
+    pytest.mark.oracle(shutil.which("povray") is not None,
+                       "POV-Ray is not installed (make system-deps installs it)"),
 ]
 
 
