@@ -2,12 +2,17 @@
 
     tessera bench [--quick] [--out DIR] [--scenes NAME ...] [--repeat N]
                   [--size WxH] [--truth-samples N] [--no-povray] [--no-process]
+    tessera bench --quality [--quick] [--out DIR] [--scenes NAME ...] [--size WxH]
 
 ``--quick`` runs a small subset (a few scenes and sweep points at 128x72, the
 speed section at 640x360) in under a minute on a 2-core machine; CI runs it
 without asserting times.  Writes ``bench.json``, ``bench.md``,
 ``time_vs_error.png`` and ``heatmaps/`` under ``--out`` (default
 ``bench-results``) and prints the Markdown table.
+
+``--quality`` measures quality targets and time budgets instead (:mod:`tessera.bench_quality`):
+writes ``quality.json`` and ``quality.md``; ``--quick`` there means 64x36 images, 16-spp
+truth and a sweep up to 256 samples (a check that it works, not a measurement).
 """
 
 from __future__ import annotations
@@ -52,6 +57,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--no-process", action="store_true", help="skip the whole-process comparison")
     p.add_argument("--no-plots", action="store_true", help="tables only")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    p.add_argument("--quality", action="store_true",
+                   help="quality targets and time budgets instead: per scene 3 targets per metric "
+                        "(error reached against the truth, samples against a uniform sweep, time) "
+                        "and budgets of 50/200/1000 ms")
     p.add_argument("--scale", action="store_true",
                    help="cost against scene size instead: sphere grids (--scale-sizes), a mesh, "
                         "the course's recursive spheres; whole process and peak RSS beside POV-Ray")
@@ -79,6 +88,31 @@ def run_scale(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def run_quality(args: argparse.Namespace) -> int:
+    from ..bench_quality import QualityConfig, markdown, run_quality_bench
+
+    overrides: dict = {
+        "truth_samples": args.truth_samples,
+        "jobs": args.jobs,
+        "scenes": tuple(s for v in args.scenes for s in v.split(",") if s) if args.scenes else None,
+    }
+    if args.size:
+        overrides["width"], overrides["height"] = args.size
+    if not args.quiet:
+        overrides["log"] = lambda line: print(line, file=sys.stderr, flush=True)
+    cfg = QualityConfig.preset(args.out, quick=args.quick, **overrides)
+    try:
+        report = run_quality_bench(cfg)
+    except ValueError as e:
+        print(f"tessera bench: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    except Exception as e:  # a device failure: report, exit 1
+        print(f"tessera bench: failed: {type(e).__name__}: {e}", file=sys.stderr)
+        return EXIT_FAILURE
+    print(markdown(report))
+    return EXIT_OK
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the bench and print the Markdown report; exit 2 on bad arguments."""
     import math
@@ -98,6 +132,8 @@ def run(args: argparse.Namespace) -> int:
     if args.truth_samples and math.isqrt(args.truth_samples) ** 2 != args.truth_samples:
         print("tessera bench: --truth-samples must be a perfect square", file=sys.stderr)
         return EXIT_USAGE
+    if args.quality:
+        return run_quality(args)
     overrides: dict = {
         "repeat": args.repeat,
         "speed_repeat": args.repeat,

@@ -1,0 +1,70 @@
+"""tessera.bench_quality: the targets, the sweep's counts and its "fewest samples", and a
+tiny end-to-end run (one scene, 16x9) whose report is checked against its own
+measurements' definitions (no times asserted)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from tessera import bench_quality as BQ
+from tessera.bench import error_metrics
+
+
+def test_targets_are_relative_to_the_first_pass():
+    t = BQ.targets_for({"rmse": 0.04, "flip": 0.09, "psnr": 28.0})
+    assert t["rmse"] == [0.02, pytest.approx(0.0133), 0.01]
+    assert t["flip"] == [0.045, 0.03, 0.0225]
+    assert t["psnr"] == [31.0, 34.0, 37.0]
+    # exact at one sample: nothing to ask of that metric
+    assert BQ.targets_for({"rmse": 0.0, "flip": 0.0, "psnr": None}) == {}
+
+
+def test_sweep_counts():
+    c = BQ.sweep_counts(256)
+    assert c[:16] == list(range(1, 17)) and c[-1] == 256
+    assert all(b > a for a, b in zip(c, c[1:], strict=False))
+    assert all(b / a <= 1.25 for a, b in zip(c[15:], c[16:], strict=False))
+    assert BQ.sweep_counts(5) == [1, 2, 3, 4, 5]
+
+
+def test_fewest_and_met():
+    rows = [{"samples": n, "rmse": 0.1 / n, "psnr": 20 + n, "flip": None} for n in (1, 2, 4, 8)]
+    assert BQ._fewest(rows, "rmse", 0.03) == 4
+    assert BQ._fewest(rows, "psnr", 23.5) == 4
+    assert BQ._fewest(rows, "rmse", 0.001) is None
+    assert BQ._met("psnr", None, 50) and not BQ._met("rmse", None, 0.1)
+
+
+def test_quick_run_on_one_scene(tmp_path):
+    from tessera.bench import ReferenceCache, _scene_of, _sized
+
+    cfg = BQ.QualityConfig.preset(tmp_path, quick=True, scenes=("bench",), width=16, height=9,
+                                  truth_samples=4, sweep_max=32, budgets_ms=(50.0,))  # fmt: skip
+    report = BQ.run_quality_bench(cfg)
+    (sc,) = report["scenes"]
+    assert (sc["width"], sc["height"], sc["truth_samples"]) == (16, 9, 4)
+    assert sc["deterministic"] is True
+    assert {r["metric"] for r in sc["runs"]} == set(sc["targets"])
+    # "achieved" is the error against the truth: recompute the 1-sample one independently
+    scene, scene_dir = _scene_of("bench")
+    scene = _sized(scene, 16, 9, samples=1)
+    truth = ReferenceCache(tmp_path / "reference-cache").load(
+        ReferenceCache(tmp_path / "reference-cache").path(scene, 4))
+    from tessera.engine import default_engine
+
+    one = default_engine().render(scene, scene_dir=scene_dir).image
+    expected = error_metrics(one, truth, scene.image.encoding)["rmse"]
+    assert sc["first_pass"]["rmse"] == pytest.approx(expected)
+    for r in sc["runs"]:
+        assert r["met"] == BQ._met(r["metric"], r["achieved"], r["target"])
+        if r["fewest_uniform"] is not None:
+            row = next(x for x in sc["sweep"] if x["samples"] == r["fewest_uniform"])
+            assert BQ._met(r["metric"], row[r["metric"]], r["target"])
+    s = report["summary"]
+    assert s["pairs"] == len(sc["runs"]) and s["met"] == sum(r["met"] for r in sc["runs"])
+    assert json.loads((tmp_path / "quality.json").read_text())["summary"]["pairs"] == s["pairs"]
+    md = (tmp_path / "quality.md").read_text()
+    assert md.count("| bench |") == len(sc["runs"]) + len(sc["budgets"])
+    assert np.isfinite(sc["budgets"][0]["wall_ms"])
