@@ -18,8 +18,10 @@ output values as the bench measures error (clamped, sRGB unless ``encoding`` is 
 
 * ``rmse``: the square root of the mean estimated squared error over pixels and channels;
 * ``psnr``: ``10 log10(1 / mse)`` of the same estimate;
-* ``flip``: half the mean FLIP between A and B (FLIP is not a variance; the factor is
-  the one a difference of two independent estimates implies for a small error).
+* ``flip``: the mean FLIP of the mean image M against M + D and M - D (averaged), where
+  D = (A - B) sqrt(nA nB) / n is an error image whose per-pixel variance is the one
+  estimated above for the mean's error: FLIP is not a variance and not linear in the
+  error, so it is evaluated on an error of the estimated size.
 
 Pass 1 renders ``image.samples`` samples (1 by default), pass 2 as many again over the
 whole frame (the first estimate); every later pass doubles the samples of the blocks
@@ -133,7 +135,16 @@ def estimate_error(a: np.ndarray, b: np.ndarray, na: np.ndarray, nb: np.ndarray,
         return (math.inf if mse == 0 else 10.0 * math.log10(1.0 / mse)), per_pixel
     from .bench import flip_error
 
-    return 0.5 * flip_error(a, b)[0], per_pixel
+    # FLIP of the mean M against M +- D, D = (A - B) sqrt(nA nB) / n: an error image with
+    # the variance the rmse estimate above gives the mean's error, pixel by pixel, so
+    # FLIP's non-linearity sees an error of the right size (half of FLIP(A, B), the
+    # earlier estimate, assumed FLIP linear in the error and fell 25-35% short)
+    w = (na / np.maximum(n, 1))[..., None]
+    m = w * a + (1.0 - w) * b
+    d = (a - b) * np.sqrt(na * nb)[..., None] / np.maximum(n, 1)[..., None]
+    up = flip_error((m + d).astype(np.float32), m.astype(np.float32))[0]
+    down = flip_error((m - d).astype(np.float32), m.astype(np.float32))[0]
+    return 0.5 * (up + down), per_pixel
 
 
 def _met(metric: str, value: float, target: float) -> bool:

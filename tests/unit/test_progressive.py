@@ -183,6 +183,41 @@ def test_error_estimate_tracks_the_true_error_against_the_reference(engine):
     assert ratio.max() < 2.0 and ratio.min() > 0.5, ratio
 
 
+def test_flip_estimate_tracks_the_true_flip_against_the_reference(engine):
+    """Estimated FLIP against the mean FLIP to the float64 reference at 64 samples, on
+    three shipped scenes and three targets each: correlated and within a factor 1.5 either
+    way. (Half of FLIP(A, B), the earlier estimate, fell to 0.59 of the true FLIP here.)"""
+    from tessera.reference import render_reference
+
+    est, true = [], []
+    for name in ("showcase", "bench", "thin"):
+        scene = apply_overrides(load_example(name), {"width": 64, "height": 36})
+        ref = render_reference(apply_overrides(scene, {"samples": 64}))
+        for target in (0.04, 0.02, 0.012):
+            r = P.render_progressive(
+                engine, with_image(scene, quality=Quality(metric="flip", target=target))
+            )
+            est.append(r.stats["error_estimate"])
+            true.append(error_metrics(r.image, ref, scene.image.encoding)["flip"])
+    assert np.corrcoef(np.log(est), np.log(true))[0, 1] > 0.9
+    ratio = np.asarray(true) / np.asarray(est)
+    assert ratio.max() < 1.5 and ratio.min() > 1 / 1.5, ratio
+
+
+def test_flip_estimate_of_known_halves_is_flip_of_the_mean_against_mean_plus_minus_d():
+    """Equal counts: M = (A + B) / 2 and D = (A - B) / 2, so M + D = A and M - D = B: the
+    estimate is the mean of FLIP(A, M) and FLIP(B, M) (FLIP itself from flip_evaluator)."""
+    from tessera.bench import flip_error
+
+    rng = np.random.default_rng(5)
+    a = rng.uniform(0.2, 0.8, (24, 32, 3))
+    b = np.clip(a + rng.normal(0, 0.05, a.shape), 0, 1)
+    n = np.full((24, 32), 3, np.int64)
+    m = ((a + b) / 2).astype(np.float32)
+    want = 0.5 * (flip_error(a.astype(np.float32), m)[0] + flip_error(b.astype(np.float32), m)[0])
+    assert P.estimate_error(a, b, n, n, "flip")[0] == pytest.approx(want, rel=1e-5)
+
+
 def test_estimate_of_identical_halves_is_zero_and_of_known_halves_exact():
     a = np.full((4, 4, 3), 0.5)
     n = np.ones((4, 4), np.int64)
