@@ -28,8 +28,24 @@ def is_single_scene(value: Any) -> bool:
     return isinstance(value, Mapping | str | bytes | os.PathLike) or hasattr(value, "model_dump")
 
 
+def _json_error(e: Exception) -> str:
+    """The parser's message, with a missing ',' or ':' placed after the value it should
+    follow (the parser stops at the next token, often on the next line)."""
+    if not isinstance(e, json.JSONDecodeError) or e.msg not in (
+        "Expecting ',' delimiter",
+        "Expecting ':' delimiter",
+    ):
+        return str(e)
+    p = e.pos
+    while p > 0 and e.doc[p - 1] in " \t\r\n":
+        p -= 1
+    line = e.doc.count("\n", 0, p) + 1
+    column = p - (e.doc.rfind("\n", 0, p) + 1) + 1
+    return f"{e.msg}: line {line} column {column} (char {p})"
+
+
 def _malformed(where: str, err: Exception) -> SceneRejected:
-    message = f"malformed JSON{where}: {err}"
+    message = f"malformed JSON{where}: {_json_error(err)}"
     return SceneRejected(message, code="malformed_json", errors=[FieldError("", message)])
 
 

@@ -142,6 +142,8 @@ def test_server_from_environment_and_unreachable(live_server: Any) -> None:
     down = tessera("devices", "--server", "http://127.0.0.1:9")
     assert down.returncode == 1
     assert "cannot reach the server at http://127.0.0.1:9" in down.stderr
+    # and how to point at one
+    assert "--server URL" in down.stderr and "TESSERA_SERVER=URL" in down.stderr
 
 
 def test_token(server_factory: Any) -> None:

@@ -13,6 +13,7 @@ import json
 from typing import Any
 
 from ..errors import FieldError, LimitError, SceneError
+from ..scene.parse import json_error
 from ..settings import Limits
 from .errors import MalformedJSON
 
@@ -55,7 +56,7 @@ def load_json(body: bytes, max_depth: int | None = None) -> Any:
     except UnicodeDecodeError as e:
         raise MalformedJSON(f"the request body is not UTF-8: {e}") from None
     except ValueError as e:
-        raise MalformedJSON(f"malformed JSON: {e}") from None
+        raise MalformedJSON(f"malformed JSON: {json_error(e)}") from None
 
 
 def _join(path: str, key: Any) -> str:

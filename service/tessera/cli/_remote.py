@@ -75,14 +75,22 @@ def report(args: argparse.Namespace, exc: BaseException, *, sources: Sequence[st
     if isinstance(exc, tc.APIError):
         where = " ".join(str(p) for p in (exc.status_code, exc.code) if p)
         headline = exc.message.split(": ", 1)[0] if exc.errors else exc.message
+        errors = list(exc.errors)
+        if len(errors) == 1 and not errors[0].path and errors[0].message.startswith(headline):
+            headline, errors = errors[0].message, []  # one error of the whole request: once
         print(f"{name}: {headline}" + (f" ({where})" if where else ""), file=out)
-        for err in exc.errors:
+        for err in errors:
             print(f"  {_source_path(err.path, sources)}: {err.message}", file=out)
         if isinstance(exc, tc.Unauthorized):
             print("  (pass --token or set TESSERA_TOKEN)", file=out)
         return EXIT_USAGE if isinstance(exc, tc.SceneRejected | tc.BadFormat) else EXIT_FAILURE
     if isinstance(exc, tc.TransportError):
         print(f"{name}: cannot reach the server at {args.server}: {exc}", file=out)
+        print(
+            "  (start one with `tessera serve`, or point at a running one with --server URL "
+            "or TESSERA_SERVER=URL)",
+            file=out,
+        )
         return EXIT_FAILURE
     if isinstance(exc, tc.WaitTimeout | tc.JobError):
         print(f"{name}: {exc}", file=out)

@@ -85,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
         try:
             Path(args.output).write_text(exp.text, encoding="utf-8")
         except OSError as e:
-            print(f"tessera export: cannot write {args.output}: {e}", file=sys.stderr)
+            print(f"tessera export: cannot write {args.output}: {e.strerror or e}", file=sys.stderr)
             return EXIT_FAILURE
     if not args.quiet:
         for note in exp.approximations:

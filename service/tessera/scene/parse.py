@@ -4,14 +4,16 @@ name the JSON path and the rule (``objects[3].radius: Input should be greater th
 from __future__ import annotations
 
 import contextlib
+import difflib
 import gc
 import json
 import math
+import typing
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from pydantic import ValidationError
+from pydantic import BaseModel, ValidationError
 
 from ..errors import FieldError, SceneError
 from .model import LIGHT_TYPES, SHAPE_TYPES, Scene, SceneReferenceError
@@ -40,12 +42,48 @@ def format_loc(loc: tuple[Any, ...]) -> str:
     return "".join(parts)
 
 
+def _models_of(tp: Any) -> list[type[BaseModel]]:
+    """The models an annotation holds (through Annotated, unions, lists, tuples, dicts)."""
+    if isinstance(tp, type) and issubclass(tp, BaseModel):
+        return [tp]
+    args = typing.get_args(tp)
+    if typing.get_origin(tp) is dict:
+        args = args[1:]  # the values
+    elif typing.get_origin(tp) is typing.Annotated:
+        args = args[:1]
+    return [m for a in args for m in _models_of(a)]
+
+
+def _keys_at(loc: tuple[Any, ...]) -> set[str]:
+    """The keys the format allows where ``loc`` (a pydantic error location) points."""
+    models: list[type[BaseModel]] = [Scene]
+    for item in loc[:-1]:
+        if not isinstance(item, str):
+            continue  # a list index
+        owners = [m for m in models if item in m.model_fields]
+        if owners:
+            models = [x for m in owners for x in _models_of(m.model_fields[item].annotation)]
+            continue
+        tagged = [  # a union's tag: the member whose ``type`` is it
+            m for m in models if "type" in m.model_fields and m.model_fields["type"].default == item
+        ]
+        if tagged:
+            models = tagged
+        # else a name (materials, textures) or the "inline" tag: the same models go on
+    return {k for m in models for k in m.model_fields}
+
+
 def _message(err: dict[str, Any]) -> str:
     msg = err["msg"]
     if msg.startswith("Value error, "):
         msg = msg[len("Value error, ") :]
     if err["type"] == "extra_forbidden":
         msg = "unknown key (not part of the scene format)"
+        key = err["loc"][-1] if err["loc"] else None
+        if isinstance(key, str):
+            close = difflib.get_close_matches(key, sorted(_keys_at(tuple(err["loc"]))), n=1)
+            if close:
+                msg += f"; did you mean {close[0]!r}?"
     return msg
 
 
@@ -110,6 +148,23 @@ def _freeze() -> None:
         _unfreeze_registered = True
 
 
+def json_error(e: ValueError) -> str:
+    """Python's JSON error, but a missing ',' (or ':') is placed where it is missing: the
+    parser stops at the next token, often on the next line; the position is moved back
+    over the whitespace to just after the value that should have been followed by it."""
+    if not isinstance(e, json.JSONDecodeError) or e.msg not in _DELIMITERS:
+        return str(e)
+    p = e.pos
+    while p > 0 and e.doc[p - 1] in " \t\r\n":
+        p -= 1
+    line = e.doc.count("\n", 0, p) + 1
+    column = p - (e.doc.rfind("\n", 0, p) + 1) + 1
+    return f"{e.msg}: line {line} column {column} (char {p})"
+
+
+_DELIMITERS = ("Expecting ',' delimiter", "Expecting ':' delimiter")
+
+
 def loads_json(text: str | bytes) -> Any:
     """Parse JSON with a clear error on bad syntax. NaN/Infinity literals (which Python's
     json accepts) come back as :class:`NonFinite` so validation names their path."""
@@ -119,7 +174,7 @@ def loads_json(text: str | bytes) -> Any:
     except RecursionError:  # nesting deeper than the parser's recursion limit
         raise SceneError([FieldError("", "JSON nesting is too deep")]) from None
     except ValueError as e:  # JSONDecodeError is a ValueError
-        raise SceneError([FieldError("", f"malformed JSON: {e}")]) from None
+        raise SceneError([FieldError("", f"malformed JSON: {json_error(e)}")]) from None
 
 
 def parse_scene(data: Any) -> Scene:
