@@ -110,6 +110,11 @@ def _rgb(v) -> str:
     return "rgb " + _vec(v)
 
 
+def _show(v) -> str:
+    """A colour or vector for a message: (0.72, 0.45, 0.27), not NumPy reprs."""
+    return "(" + ", ".join(f"{float(c):.6g}" for c in v) + ")"
+
+
 @dataclass
 class PovExport:
     """The exported SDL text and the approximations it had to make."""
@@ -229,7 +234,7 @@ def _texture(scene: Scene, mat: M.Material, notes: list[str], where: str, textur
     ot = np.asarray(mat.transparent, dtype=np.float64)
     transmit = float(ot.mean())
     if float(ot.max() - ot.min()) > 1e-12:
-        notes.append(f"{where}: colour-dependent transparent {tuple(ot)}: transmit {transmit:.6g}")
+        notes.append(f"{where}: colour-dependent transparent {_show(ot)}: transmit {transmit:.6g}")
     opacity = 1.0 - transmit
     if opacity > 1e-12:
         pigment = od / opacity
@@ -246,7 +251,7 @@ def _texture(scene: Scene, mat: M.Material, notes: list[str], where: str, textur
     os_ = co.ks * np.asarray(mat.specular, dtype=np.float64)
     phong = float(os_.mean())
     if float(os_.max() - os_.min()) > 1e-12:
-        notes.append(f"{where}: colour-dependent specular {tuple(os_)}: phong {phong:.6g}")
+        notes.append(f"{where}: colour-dependent specular {_show(os_)}: phong {phong:.6g}")
     if mat.texture is not None and textured:
         notes.append(f"{where}: texture {mat.texture.image!r} not exported (untextured diffuse)")
     pig = f"rgbt <{_num(pigment[0])}, {_num(pigment[1])}, {_num(pigment[2])}, {_num(transmit)}>"
@@ -273,7 +278,7 @@ def _fade(c: tuple[float, float, float], color: np.ndarray, d_ref: float,
     den = c1 + c2 * d_ref + c3 * d_ref * d_ref
     f_ref = 1.0 if den <= 0 else min(1.0, 1.0 / den)
     notes.append(
-        f"{where}: attenuation {c} has no exact POV fade: fitted fade_power 2 at d = {d_ref:.6g}"
+        f"{where}: attenuation {_show(c)} has no exact POV fade: fitted fade_power 2 at d = {d_ref:.6g}"
     )
     if den <= 0:
         return f"color {_rgb(color)}"

@@ -132,6 +132,22 @@ def test_directional_and_spot_lights() -> None:
     assert any("penumbra" in a for a in exp.approximations)
 
 
+def test_approximations_print_numbers_not_reprs() -> None:
+    """The notes a user reads print plain numbers, e.g. (0.81, 0.675, 0.315), not
+    ``np.float64(0.81)`` nor 0.7200000000000001."""
+    from tessera.examples import list_examples
+
+    notes = [n for name in list_examples() for n in export_pov(load_example(name)).approximations]
+    notes += export_pov(parse_scene(_scene(lights=[
+        {"type": "point", "position": [0, 5, 0], "color": [1, 1, 1], "attenuation": [1, 0.1, 0.01]}
+    ]))).approximations  # fmt: skip
+    assert notes
+    for note in notes:
+        assert "np." not in note and "array(" not in note and "0000000" not in note, note
+    assert any("colour-dependent specular (0.72, 0.45, 0.27): phong 0.48" in n for n in notes)
+    assert any("attenuation (1, 0.1, 0.01) has no exact POV fade" in n for n in notes), notes
+
+
 def test_cli_export_writes_a_file_and_lists_approximations(tmp_path) -> None:
     out = tmp_path / "showcase.pov"
     cmd = [sys.executable, "-c", "import sys, argparse; from tessera.cli import export; "
