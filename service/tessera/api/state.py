@@ -48,11 +48,12 @@ def default_engine_factory(settings: Settings) -> Any:
     tile = settings.tile_size or DEFAULT_TILE
     scheduler = None
     if settings.backend == "ray":
-        from ..schedule.cluster import RayScheduler
+        from ..schedule.cluster import REMOTE_TILE, RayScheduler
         from ..schedule.tiles import TilePolicy
 
+        base = settings.tile_size or REMOTE_TILE  # fewer, larger tiles: each is an actor call
         scheduler = RayScheduler(settings.ray_address or "auto", devices=settings.devices,
-                                 policy=TilePolicy(base=tile, gpu_min=GPU_TILE_MIN))  # fmt: skip
+                                 policy=TilePolicy(base=base, gpu_min=GPU_TILE_MIN))  # fmt: skip
     return Engine(settings.devices, tile_size=tile, scheduler=scheduler,
                   max_scene_bytes=settings.limits.max_scene_bytes)
 

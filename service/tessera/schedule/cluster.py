@@ -36,6 +36,7 @@ import socket
 import threading
 import time
 from collections import OrderedDict
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -50,7 +51,8 @@ log = logging.getLogger("tessera.cluster")
 
 NAMESPACE = "tessera"
 SCENES_PER_ACTOR = 4  # compiled scenes an actor keeps (by key) between frames
-REMOTE_WORKERS = 3  # tiles in flight per remote device: hides the actor round trip
+REMOTE_WORKERS = 2  # tiles in flight per remote device: hides the actor round trip
+REMOTE_TILE = 256  # a remote CPU device's tile edge: an actor call costs ~1.5-2 ms of CPU here
 POLL_S = 2.0  # how often the monitor looks for nodes that joined
 CALL_TIMEOUT_S = 600.0  # one tile (or one build) on a remote device
 RECOVER_S = 30.0  # how long a device waits for its restarted actor
@@ -82,6 +84,11 @@ class NodeWorker:
 
             devices = Settings().devices
         self.runners = [DeviceRunner(info, dev) for info, dev in select_devices(devices)]
+        # Each device's launches run on a few threads of its own: a DeviceRunner keeps
+        # kernels, bound arguments and output buffers per thread, and Ray's pool would
+        # spread calls over all of its threads (each cold the first time).
+        self._pools = [ThreadPoolExecutor(REMOTE_WORKERS, thread_name_prefix=f"tessera-dev{k}")
+                       for k in range(len(self.runners))]  # fmt: skip
         self._scenes: OrderedDict[str, CompiledScene] = OrderedDict()
         self._lock = threading.Lock()
 
@@ -126,7 +133,8 @@ class NodeWorker:
 
     def render(self, k: int, key: str, box: list | None, features, item: WorkItem, tile_size: int,
                samples: int) -> tuple[np.ndarray, int, float | None]:  # fmt: skip
-        return self.runners[k].render(self._scene(key, box, features), item, tile_size, samples)
+        cs = self._scene(key, box, features)
+        return self._pools[k].submit(self.runners[k].render, cs, item, tile_size, samples).result()
 
 
 _ACTOR: Any = None
@@ -255,7 +263,10 @@ class RayScheduler(TileScheduler):
     ``address``: ``"auto"`` (a cluster running on this machine), ``host:port`` of a head
     started with ``ray start --head``, or ``"local"`` (a one-node cluster started in this
     process, for tests and trials). ``devices`` is the device selection on each node
-    (``None``: each node's own ``TESSERA_DEVICES``, else its CPU)."""
+    (``None``: each node's own ``TESSERA_DEVICES``, else its CPU). The default tile
+    policy gives a remote CPU device 256-pixel tiles (``REMOTE_TILE``): every tile is one
+    actor call, which costs ~1.5-2 ms of CPU on the 2-core machine this was measured on
+    (``tessera bench-cluster``); the image does not depend on it."""
 
     def __init__(self, address: str | None = "auto", *, devices: str | None = None,
                  policy: TilePolicy | None = None, workers_per_device: int = REMOTE_WORKERS,
@@ -284,7 +295,8 @@ class RayScheduler(TileScheduler):
         self._nodes: dict[str, dict] = {}  # node id -> node (with its actor)
         self._alive: set[str] = set()
         self._next_index = 0
-        super().__init__([], policy=policy, workers_per_device=workers_per_device, **kw)
+        super().__init__([], policy=policy or TilePolicy(base=REMOTE_TILE),
+                         workers_per_device=workers_per_device, **kw)  # fmt: skip
         deadline = time.monotonic() + connect_timeout_s
         while not self.runners:
             self.discover()
