@@ -104,7 +104,7 @@ TARGETS = {
     "cold_compile_seconds": 1.0,
     "cached_compile_seconds": 0.05,
 }
-"""The renderer issue's speed targets for the peer scene at 1280x720 (never asserted)."""
+"""The speed goals for the peer scene at 1280x720 (reported, never asserted)."""
 
 
 @dataclass(frozen=True)
@@ -912,7 +912,7 @@ def _speed_section(engine, cfg: BenchConfig, out: Path, pov: str | None,
 
 
 def _targets(rec: dict[str, Any]) -> list[dict[str, Any]]:
-    """The renderer issue's speed targets: measured value, target, met or not (at 1280x720)."""
+    """The speed goals: measured value, goal, met or not (judged only at 1280x720)."""
     rows = rec["runs"]
     full = rec["width"] == 1280 and rec["height"] == 720
     out = []
@@ -1005,13 +1005,18 @@ def markdown_report(report: dict[str, Any]) -> str:
             lines.append(f"| `tessera render` whole process ms | {_ms(proc['tessera_wall'])} |")
             if "povray_wall" in proc:
                 lines.append(f"| `povray` whole process ms | {_ms(proc['povray_wall'])} |")
-        lines += ["", "| target (renderer issue, 1280x720) | measured | goal | met |", "|---|---|---|---|"]
+        lines += ["", "| speed goal (for 1280x720) | measured | goal | met |", "|---|---|---|---|"]
+        judged = True
         for t in sp.get("targets", []):
-            met = "–" if t["met"] is None else ("yes" if t["met"] else "**no**")
-            if not t["at_target_size"] and t["met"] is not None:
-                met += " (not at 1280x720)"
+            judged = judged and t["at_target_size"]
+            # a goal is judged only where it was measured, at the size it is set for
+            met = "–" if t["met"] is None or not t["at_target_size"] else (
+                "yes" if t["met"] else "**no**")
             lines.append(f"| {t['target']} | {_f(t['value'])} {t['unit']} | "
                          f"{'≤' if t['lower_is_better'] else '≥'} {t['goal']} {t['unit']} | {met} |")
+        if not judged:
+            lines += ["", f"Measured at {sp['width']}x{sp['height']}: the goals are set for "
+                      "1280x720, so none is judged here (–)."]
         lines.append("")
     if report["scenes"]:
         lines += ["## Summary: base settings per scene", "",
@@ -1105,8 +1110,9 @@ def plot_time_vs_error(report: dict[str, Any], path: Path) -> None:
                 axis.set_major_formatter(matplotlib.ticker.FuncFormatter(_tick))
                 axis.set_minor_formatter(matplotlib.ticker.FuncFormatter(_tick))
             ax.set_title(f"{name} ({s['width']}x{s['height']})", fontsize=9)
-            ax.set_xlabel("wall time (ms, median)", fontsize=8)
-            ax.set_ylabel(f"truth {metric.upper()}", fontsize=8)
+            ax.set_xlabel("wall time per render (ms, median; log scale)", fontsize=8)
+            ax.set_ylabel(f"{'mean FLIP' if metric == 'flip' else 'RMSE of 8-bit values'} vs the "
+                          "converged reference\n(lower is better; log scale)", fontsize=8)
             ax.tick_params(labelsize=7)
             ax.grid(True, which="both", alpha=0.3)
             if k == 0 and metric_row == 0:
@@ -1121,15 +1127,6 @@ def plot_time_vs_error(report: dict[str, Any], path: Path) -> None:
     plt.close(fig)
 
 
-def _colormap(values: np.ndarray, name: str) -> np.ndarray:
-    """Values in [0, 1] through a matplotlib colour map (LUT only, no pyplot): (h, w, 3)."""
-    import matplotlib
-
-    lut = np.asarray(matplotlib.colormaps[name](np.linspace(0.0, 1.0, 256)))[:, :3]
-    idx = np.clip(np.round(np.nan_to_num(values) * 255.0), 0, 255).astype(np.int64)
-    return lut[idx]
-
-
 def _tick(v: float, _pos: int) -> str:
     """Log-axis tick labels at 1, 2 and 5 times a power of ten only."""
     if v <= 0:
@@ -1138,25 +1135,60 @@ def _tick(v: float, _pos: int) -> str:
     return f"{v:g}" if any(abs(m - k) < 1e-6 for k in (1, 2, 5)) else ""
 
 
-def heat_map(name: str, image: np.ndarray, truth: np.ndarray, encoding: str, path: Path) -> dict:
-    """One PNG per scene, four panels side by side: the base render, the truth reference,
-    the FLIP map (magma, 0..1) and the abs-error map of the encoded output values (inferno,
-    log scale from 1e-4 to 1, so 1/255 sits at 0.40). Returns a summary of the maps."""
-    from .imageio import write_image
+HEAT_MAP_TITLES = (
+    "Tessera render (base settings)",
+    "truth: float64 reference, converged",
+    "FLIP error per pixel",
+    "|error| of the 8-bit values",
+)
+
+
+def heat_map_figure(name: str, image: np.ndarray, truth: np.ndarray, encoding: str) -> Any:
+    """The heat-map figure of a scene: four labelled panels side by side (the base render,
+    the truth reference, the FLIP map with its 0..1 scale, the abs-error map of the encoded
+    output values on a log scale from 1e-4 to 1 with 1/255 marked), and the mean FLIP and
+    fraction off in the title. Returns (figure, mean FLIP, |error| map)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.colors
+    import matplotlib.pyplot as plt
 
     mean_flip, fmap = flip_error(image, truth)
     d = np.abs(encode_output(image, encoding) - encode_output(truth, encoding)).max(axis=2)
-    logd = (np.log10(np.maximum(d, 1e-4)) + 4.0) / 4.0
     h, w = d.shape
-    gap = np.ones((h, max(2, w // 64), 3))
-    panels = [encode_output(image, "srgb"), encode_output(truth, "srgb"),
-              _colormap(fmap, "magma"), _colormap(logd, "inferno")]
-    row = np.concatenate([x for p in panels for x in (p, gap)][:-1], axis=1)
-    k = max(1, 320 // w)  # small bench images: enlarge (nearest) so the maps can be read
-    if k > 1:
-        row = np.repeat(np.repeat(row, k, axis=0), k, axis=1)
+    width = 4 * max(2.4, min(4.0, w / 80))
+    fig, axes = plt.subplots(1, 4, figsize=(width, width / 4 * h / w + 1.1), squeeze=False)
+    axes = axes[0]
+    for ax, title in zip(axes, HEAT_MAP_TITLES, strict=True):
+        ax.set_title(title, fontsize=8)
+        ax.set_xticks([])
+        ax.set_yticks([])
+    axes[0].imshow(np.clip(encode_output(image, "srgb"), 0, 1), interpolation="nearest")
+    axes[1].imshow(np.clip(encode_output(truth, "srgb"), 0, 1), interpolation="nearest")
+    flip_im = axes[2].imshow(fmap, cmap="magma", vmin=0.0, vmax=1.0, interpolation="nearest")
+    bar = fig.colorbar(flip_im, ax=axes[2], fraction=0.046, pad=0.02)
+    bar.set_label("FLIP (0 = no visible difference)", fontsize=7)
+    bar.ax.tick_params(labelsize=6)
+    err_im = axes[3].imshow(np.maximum(d, 1e-4), cmap="inferno", interpolation="nearest",
+                            norm=matplotlib.colors.LogNorm(vmin=1e-4, vmax=1.0))
+    bar = fig.colorbar(err_im, ax=axes[3], fraction=0.046, pad=0.02)
+    bar.set_label("max over channels (log); line: 1/255", fontsize=7)
+    bar.ax.axhline(1 / 255, color="w", lw=1)
+    bar.ax.tick_params(labelsize=6)
+    fig.suptitle(f"{name} ({w}x{h}): mean FLIP {mean_flip:.4f}, "
+                 f"{float(np.mean(d > 1 / 255)):.2%} of pixels off by > 1/255", fontsize=9)
+    fig.tight_layout()
+    return fig, mean_flip, d
+
+
+def heat_map(name: str, image: np.ndarray, truth: np.ndarray, encoding: str, path: Path) -> dict:
+    """One PNG per scene: :func:`heat_map_figure`. Returns a summary of the maps."""
+    import matplotlib.pyplot as plt
+
+    fig, mean_flip, d = heat_map_figure(name, image, truth, encoding)
     path.parent.mkdir(parents=True, exist_ok=True)
-    # The panels are display values already: store them as they are.
-    write_image(str(path), row.astype(np.float32), encoding="linear")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
     return {"flip": mean_flip, "frac_off": float(np.mean(d > 1 / 255)), "file": str(path),
-            "panels": "render | truth | FLIP (magma 0-1) | |error| (inferno, log10 1e-4..1)"}
+            "panels": " | ".join(HEAT_MAP_TITLES)}

@@ -95,6 +95,60 @@ def test_markdown_of_a_minimal_report() -> None:
     assert "## spec (16x9" in md and "| base | 10.00 [9.00–20.00] |" in md
 
 
+def _speed_md(width: int, height: int) -> str:
+    goal = {"target": "render time (kernel, all tiles)", "value": 0.05, "goal": 0.1, "unit": "s",
+            "lower_is_better": True, "met": True, "at_target_size": (width, height) == (1280, 720)}
+    report = {"command": "tessera bench", "machine": {"processor": "cpu", "cpus": 2}, "devices": [],
+              "scenes": {}, "speed": {"width": width, "height": height, "runs": {}, "targets": [goal]}}
+    return B.markdown_report(report)
+
+
+def test_speed_goals_are_judged_only_at_their_size() -> None:
+    """The "met" column says yes/no only at 1280x720, where the goals are set; elsewhere it
+    is empty, with one sentence why (it said "yes (not at 1280x720)"), and no internal
+    words ("renderer issue")."""
+    full = _speed_md(1280, 720)
+    assert "| render time (kernel, all tiles) | 0.05 s | ≤ 0.1 s | yes |" in full
+    small = _speed_md(640, 360)
+    assert "| render time (kernel, all tiles) | 0.05 s | ≤ 0.1 s | – |" in small
+    assert "Measured at 640x360: the goals are set for 1280x720, so none is judged" in small
+    for md in (full, small):
+        assert "renderer issue" not in md and "not at 1280x720" not in md
+        assert "| speed goal (for 1280x720) | measured | goal | met |" in md
+
+
+def test_plots_and_heat_maps_are_labelled(tmp_path, monkeypatch) -> None:
+    """Every panel of the time-vs-error plot names its axes; every heat map panel has a
+    title, and both error maps have a labelled colour scale."""
+    import matplotlib.pyplot as plt
+
+    truth = np.linspace(0, 1, 24 * 16 * 3).reshape(16, 24, 3)
+    fig, _, _ = B.heat_map_figure("spec", (truth * 0.9).astype(np.float32), truth, "srgb")
+    images = [ax for ax in fig.axes if ax.get_images() and ax.get_title()]
+    assert [ax.get_title() for ax in images] == list(B.HEAT_MAP_TITLES)
+    bars = [ax for ax in fig.axes if not ax.get_title()]  # the colour bars
+    assert len(bars) == 2 and all(ax.get_ylabel() for ax in bars), [a.get_ylabel() for a in bars]
+    assert "spec (24x16)" in fig._suptitle.get_text()
+    plt.close(fig)
+
+    pt = {"label": "base", "group": "base", "wall": {"median": 0.01},
+          "truth": {"flip": 0.01, "rmse": 0.02}}
+    report = {"command": "tessera bench", "scenes": {"spec": {"width": 16, "height": 9,
+                                                             "points": [pt]}}}
+    seen = []
+    real_savefig = plt.Figure.savefig
+
+    def keep(self, *a, **kw):
+        seen.append([(ax.get_xlabel(), ax.get_ylabel()) for ax in self.axes if ax.axison])
+        return real_savefig(self, *a, **kw)
+
+    monkeypatch.setattr(plt.Figure, "savefig", keep)
+    B.plot_time_vs_error(report, tmp_path / "plot.png")
+    (labels,) = seen
+    assert len(labels) == 2 and all(x and y for x, y in labels), labels
+    assert "ms" in labels[0][0] and "FLIP" in labels[0][1] and "RMSE" in labels[1][1]
+
+
 def _bench_command() -> list[str]:
     from tessera.cli import COMMANDS
 
