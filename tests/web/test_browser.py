@@ -88,6 +88,60 @@ def test_render_example_and_watch_tiles(page: Any, live_server: Any) -> None:
     assert page.page_errors == []
 
 
+# Copies the live canvas each time the page has drawn a partial image (the page counts them
+# in #viewport's data-partials right after drawing), so the test sees what the user saw.
+SNAPSHOT_PARTIALS = """() => {
+  window.__partials = [];
+  const vp = document.querySelector('#viewport');
+  new MutationObserver(() => {
+    if (window.__partials.length >= 3 || vp.dataset.partials === '0') return;
+    const c = document.querySelector('#live-canvas');
+    window.__partials.push(c.getContext('2d').getImageData(0, 0, c.width, c.height).data.slice());
+  }).observe(vp, { attributes: true, attributeFilter: ['data-partials'] });
+}"""
+
+# Each snapshot against the final image on the same canvas: per pixel, the final's RGB or
+# black (a tile not rendered yet).
+COMPARE_PARTIALS = """() => {
+  const c = document.querySelector('#live-canvas');
+  const fin = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+  return window.__partials.map((snap) => {
+    let shown = 0, black = 0, bad = 0, first = -1;
+    for (let i = 0; i < fin.length; i += 4) {
+      const same = snap[i] === fin[i] && snap[i + 1] === fin[i + 1] && snap[i + 2] === fin[i + 2];
+      if (same) shown++;
+      else if (snap[i] === 0 && snap[i + 1] === 0 && snap[i + 2] === 0) black++;
+      else { bad++; if (first < 0) first = i / 4; }
+    }
+    return { shown, black, bad, first, width: c.width };
+  });
+}"""
+
+
+def test_partial_tiles_show_the_final_pixels(page: Any, live_server: Any) -> None:
+    """What the page shows while rendering, from its partial images: each pixel as the final
+    image has it (its tile is done) or black (not yet), never other pixels (a tile pasted
+    flipped or at another brightness)."""
+    open_page(page, live_server)
+    scene = live_servers.example("spec")
+    scene["image"]["background"] = [0.02, 0.03, 0.05 + 1e-6 * (live_servers.RUN % 997)]
+    set_editor(page, scene)
+    page.fill("#opt-width", "640")
+    page.fill("#opt-height", "480")
+    page.select_option("#opt-samples", "64")
+    page.evaluate(SNAPSHOT_PARTIALS)
+    page.click("#render-btn")
+    page.wait_for_selector("#result-image:not([hidden])", timeout=RENDER_TIMEOUT_MS)
+    assert page.text_content("#render-status").startswith("done")
+    results = page.evaluate(COMPARE_PARTIALS)
+    assert results, "no partial image was drawn"
+    for r in results:
+        where = divmod(r["first"], r["width"])[::-1] if r["first"] >= 0 else None
+        assert r["bad"] == 0, f"{r['bad']} pixels neither final nor black, first at (x, y) {where}"
+    assert any(0 < r["shown"] and r["black"] > 0 for r in results), results  # mid-render
+    assert page.page_errors == []
+
+
 def test_invalid_scene_shows_the_error_at_the_field(page: Any, live_server: Any) -> None:
     open_page(page, live_server)
     scene, path = live_servers.invalid_scene()
