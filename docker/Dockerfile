@@ -1,15 +1,37 @@
-# Tessera service image: PoCL and OpenImageIO come from PyPI wheels, so the base needs only
-# Python. Build from the repository root:  docker build -f docker/Dockerfile -t tessera .
-# (Not built in CI: the CI machines have no Docker engine.)
+# Tessera service image: PoCL from its wheel, a non-root user, data and kernel-cache
+# volumes, a health check on /readyz. Build from the repository root:
+#   docker build -f docker/Dockerfile -t tessera .
+# Run alone (local backend):  docker run -p 8000:8000 -v tessera-data:/data tessera serve --host 0.0.0.0 --data-dir /data
+# On a Ray cluster:           docker compose -f docker/compose.yaml up --scale worker=N
 FROM python:3.11-slim
-ENV PYTHONDONTWRITEBYTECODE=1 PIP_NO_CACHE_DIR=1 TESSERA_DATA_DIR=/data TESSERA_CACHE_DIR=/cache
-WORKDIR /src
-COPY pyproject.toml setup.py README.md ./
-COPY service ./service
-COPY kernels ./kernels
-COPY clients ./clients
-RUN pip install . && useradd --create-home tessera && mkdir -p /data /cache && chown tessera /data /cache
+
+ENV PYTHONUNBUFFERED=1 \
+    PYTHONDONTWRITEBYTECODE=1 \
+    PIP_NO_CACHE_DIR=1 \
+    TESSERA_PREFIX=/opt/tessera \
+    TESSERA_DATA_DIR=/data \
+    TESSERA_CACHE_DIR=/cache \
+    PATH=/opt/tessera/bin:$PATH
+
+# Only what the package is built from (no .venv, data or artifacts of a checkout).
+COPY pyproject.toml setup.py README.md /src/
+COPY service /src/service
+COPY kernels /src/kernels
+COPY clients /src/clients
+COPY docker /src/docker
+RUN sh /src/docker/install.sh /opt/tessera /src \
+    && install -m 0755 /src/docker/entrypoint.sh /usr/local/bin/tessera-entrypoint \
+    && useradd --create-home --uid 10001 tessera \
+    && mkdir -p /data /cache && chown tessera:tessera /data /cache \
+    && rm -rf /src
+
 USER tessera
-EXPOSE 8000
+WORKDIR /home/tessera
 VOLUME ["/data", "/cache"]
-CMD ["tessera", "serve", "--host", "0.0.0.0", "--port", "8000", "--data-dir", "/data"]
+EXPOSE 8000 6379
+
+HEALTHCHECK --interval=15s --timeout=5s --start-period=60s --retries=3 \
+    CMD ["python3", "-c", "import sys, urllib.request; sys.exit(0 if urllib.request.urlopen('http://127.0.0.1:8000/readyz', timeout=4).status == 200 else 1)"]
+
+ENTRYPOINT ["tessera-entrypoint"]
+CMD ["api"]
