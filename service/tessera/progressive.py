@@ -24,14 +24,32 @@ output values as the bench measures error (clamped, sRGB unless ``encoding`` is 
   error, so it is evaluated on an error of the estimated size.
 
 Pass 1 renders ``image.samples`` samples (1 by default), pass 2 as many again over the
-whole frame (the first estimate); every later pass doubles the samples of the blocks
-(:data:`BLOCK` pixels square) that hold most of the estimated error
-(:data:`REFINE_SHARE`), grouped into at most :data:`MAX_RECTS` rectangles. It stops
-when the estimate meets the target (``target``), when the next pass's predicted time
-(measured seconds per pixel-sample so far, plus the estimate and the encoding) does not
-fit the budget (``budget``), at :data:`~tessera.scene.model.MAX_PROGRESSIVE_SAMPLES` per
-pixel (``max_samples``), or when the halves agree exactly (``converged``). The first
-pass is always rendered, even past the budget (``first_pass_over_budget``).
+whole frame (the first estimate). Every later pass is sized from the estimate and the
+target (:func:`allocate`): per :data:`BLOCK`-pixel block, the per-sample variance
+``s_b^2`` (the estimated squared error of its pixels' means times their counts) gives the
+mean squared error at counts ``n_b`` as ``sum(p_b s_b^2 / n_b) / P`` (error ~ 1/sqrt(n));
+the pass brings each block to the fewest samples whose predicted error meets the target
+divided by :data:`SAMPLE_MARGIN` (``n_b = clip(lambda s_b, current, cap)``, the allocation
+that minimises the samples for a given mean squared error, with ``cap`` at most
+:data:`GROWTH` times the block's count, so a noisy early estimate cannot overshoot far).
+For ``rmse`` and ``psnr`` that target is exact; for ``flip`` the rmse target is the
+current rmse times ``(target / estimate)^(1/k)``, ``k`` the slope of log FLIP against log
+rmse between the last two passes (1 before there are two). A pass that falls short by
+noise is followed by a small top-up pass, never by a doubling. The blocks a sample index
+is due for are grouped into at most :data:`MAX_RECTS` rectangles (:func:`cover`); each
+rectangle takes the next index past all of its pixels' samples, so pass k+1's samples of
+a pixel contain pass k's, and identical requests make identical launches.
+
+Budgets (``budget``): the next pass's time is predicted by :class:`CostModel`, a least
+squares fit ``t = a + b * pixels`` over this render's launches (measured seconds per
+launch and per pixel-sample), plus the last estimate's time and the encoding. A pass that
+would not fit the time left (:data:`BUDGET_SAFETY` of it) is shrunk to the most samples
+that fit; it stops when even a pass that lowers the error by 10% cannot fit. Without a
+target a budget's passes aim at :data:`GROWTH` times the samples, shrunk the same way.
+It also stops at :data:`~tessera.scene.model.MAX_PROGRESSIVE_SAMPLES` per pixel
+(``max_samples``) or when the halves agree exactly (``converged``). The first pass is
+always rendered, even past the budget (``first_pass_over_budget``). Each pass's
+predicted and measured launch time are kept (``_Result.pass_log``) for the bench.
 """
 
 from __future__ import annotations
@@ -62,8 +80,11 @@ _G = 1.32471795724474602596  # plastic number: x^3 = x + 1
 _ALPHA = np.array([1.0 / _G, 1.0 / (_G * _G)])
 
 BLOCK = 32  # pixels per side of a refinement block
-REFINE_SHARE = 0.9  # later passes refine the blocks holding this share of the error
-MAX_RECTS = 4  # rectangles (launches per sample) a refinement pass uses at most
+MAX_RECTS = 4  # rectangles (launches per sample index) a refinement pass uses at most
+SAMPLE_MARGIN = 1.1  # a pass aims at target mse / this: ~5% below an rmse target
+GROWTH = 4  # a pass multiplies a block's samples by at most this
+BUDGET_SAFETY = 0.9  # a pass must be predicted to fit this share of the time left
+LAUNCH_S_PRIOR = 3e-4  # seconds per launch assumed until launches of two sizes are measured
 ENCODE_S_PER_PIXEL = 12e-9  # PNG encoding cost the budget keeps back (imageio.encode_png)
 
 
@@ -151,25 +172,12 @@ def _met(metric: str, value: float, target: float) -> bool:
     return value >= target if metric == "psnr" else value <= target
 
 
-def refine_rects(per_pixel: np.ndarray, share: float = REFINE_SHARE, block: int = BLOCK,
-                 max_rects: int = MAX_RECTS) -> list[tuple[int, int, int, int]]:
-    """Rectangles (x0, y0, w, h) covering the blocks that hold ``share`` of the estimated
-    error (largest first), grouped by runs of block rows into at most ``max_rects``."""
-    H, W = per_pixel.shape
-    by, bx = -(-H // block), -(-W // block)
-    pad = np.zeros((by * block, bx * block))
-    pad[:H, :W] = np.where(np.isfinite(per_pixel), per_pixel, 1e30)
-    score = pad.reshape(by, block, bx, block).sum(axis=(1, 3))
-    total = score.sum()
-    if total <= 0:
-        return []
-    order = np.argsort(score, axis=None)[::-1]
-    cum = np.cumsum(score.flat[order])
-    k = int(np.searchsorted(cum, share * total)) + 1
-    chosen = np.zeros(score.size, dtype=bool)
-    chosen[order[:k]] = True
-    chosen = chosen.reshape(by, bx)
-    rows = [r for r in range(by) if chosen[r].any()]
+def cover(mask: np.ndarray, W: int, H: int, block: int = BLOCK,
+          max_rects: int = MAX_RECTS) -> list[tuple[int, int, int, int]]:
+    """Rectangles (x0, y0, w, h) on the block grid covering the blocks of ``mask``
+    (by, bx): runs of block rows, each spanning its chosen columns, the runs with the
+    smallest gaps merged until at most ``max_rects`` remain."""
+    rows = [r for r in range(mask.shape[0]) if mask[r].any()]
     runs: list[list[int]] = []
     for r in rows:
         if runs and r == runs[-1][-1] + 1:
@@ -183,11 +191,112 @@ def refine_rects(per_pixel: np.ndarray, share: float = REFINE_SHARE, block: int 
         del runs[i + 1]
     rects = []
     for run in runs:
-        cols = np.flatnonzero(chosen[run].any(axis=0))
+        cols = np.flatnonzero(mask[run].any(axis=0))
         x0, x1 = int(cols[0]) * block, min(W, (int(cols[-1]) + 1) * block)
         y0, y1 = run[0] * block, min(H, (run[-1] + 1) * block)
         rects.append((x0, y0, x1 - x0, y1 - y0))
     return rects
+
+
+def _block_sum(a: np.ndarray, block: int = BLOCK) -> np.ndarray:
+    H, W = a.shape
+    by, bx = -(-H // block), -(-W // block)
+    pad = np.zeros((by * block, bx * block))
+    pad[:H, :W] = a
+    return pad.reshape(by, block, bx, block).sum(axis=(1, 3))
+
+
+def allocate(var: np.ndarray, count: np.ndarray, area: np.ndarray, mse_goal: float,
+             cap: np.ndarray) -> np.ndarray:
+    """Per-block sample counts (integers, ``count <= n <= cap``) with the fewest samples
+    ``sum(area * n)`` whose predicted mean squared error ``sum(area * var / n) / sum(area)``
+    is at most ``mse_goal`` (``var``: per-sample variance of each block): ``n = clip(lambda
+    * sqrt(var), count, cap)``, lambda by bisection (the Lagrange solution). Where even
+    ``cap`` cannot meet it, ``cap``."""
+    count = count.astype(np.float64)
+    cap = np.maximum(cap.astype(np.float64), count)
+    sig = np.sqrt(np.maximum(var, 0.0))
+    P = float(area.sum())
+
+    def mse(n: np.ndarray) -> float:
+        return float((area * var / n).sum()) / P
+
+    if mse(count) <= mse_goal:
+        return count.astype(np.int64)
+    if mse(cap) > mse_goal or not (sig > 0).any():  # only blocks with a variance gain
+        return np.where(sig > 0, cap, count).astype(np.int64)
+    pos = sig > 0
+    lo = float((count[pos] / sig[pos]).min())
+    hi = float((cap[pos] / sig[pos]).max())
+    for _ in range(60):  # geometric bisection: mse(lambda) falls as lambda grows
+        mid = math.sqrt(lo * hi)
+        if mse(np.clip(mid * sig, count, cap)) > mse_goal:
+            lo = mid
+        else:
+            hi = mid
+        if hi <= lo * (1 + 1e-9):
+            break
+    return np.ceil(np.clip(hi * sig, count, cap) - 1e-9).astype(np.int64)
+
+
+class CostModel:
+    """Seconds per launch ``a`` and per pixel-sample ``b`` of this render, least squares
+    over its launches (the first left out once there are others: it may hold the kernel's
+    build or the tile callbacks). Until launches of different sizes are measured ``a`` is
+    :data:`LAUNCH_S_PRIOR` (at most half a launch's mean time)."""
+
+    def __init__(self) -> None:
+        self.samples: list[tuple[int, float]] = []  # (pixels, seconds) per launch
+
+    def add(self, pixels: int, seconds: float) -> None:
+        self.samples.append((pixels, seconds))
+
+    def coef(self) -> tuple[float, float]:
+        xs = self.samples[1:] if len(self.samples) > 1 else self.samples
+        if not xs:
+            return 0.0, 0.0
+        x = np.array([p for p, _ in xs], np.float64)
+        y = np.array([t for _, t in xs], np.float64)
+        mx, my = float(x.mean()), float(y.mean())
+        var = float(((x - mx) ** 2).mean())
+        if var > (0.05 * mx) ** 2:
+            b = float(((x - mx) * (y - my)).mean()) / var
+            a = my - b * mx
+            if b > 0 and a >= 0:
+                return a, b
+        a = min(LAUNCH_S_PRIOR, 0.5 * my)
+        return a, (my - a) / max(mx, 1.0)
+
+    def predict(self, launches: int, pixel_samples: int) -> float:
+        a, b = self.coef()
+        return launches * a + pixel_samples * b
+
+
+@dataclass
+class _Plan:
+    steps: list[list[tuple[int, int, int, int]]]  # per added sample index: its rectangles
+
+    @property
+    def launches(self) -> int:
+        return sum(len(s) for s in self.steps)
+
+    @property
+    def pixel_samples(self) -> int:
+        return sum(w * h for s in self.steps for (_, _, w, h) in s)
+
+
+def plan_pass(target_counts: np.ndarray, counts: np.ndarray, W: int, H: int,
+              block: int = BLOCK, max_rects: int = MAX_RECTS) -> _Plan:
+    """The launches that bring each block from ``counts`` to ``target_counts`` (per block):
+    step j covers the blocks that still need a (j+1)-th sample of this pass."""
+    add = np.maximum(target_counts - counts, 0)
+    steps: list[list[tuple[int, int, int, int]]] = []
+    rects: list[tuple[int, int, int, int]] = []
+    for j in range(int(add.max()) if add.size else 0):
+        if j == 0 or (add == j).any():  # the set of blocks changes only where some stop
+            rects = cover(add > j, W, H, block, max_rects)
+        steps.append(rects)
+    return _Plan(steps)
 
 
 @dataclass
@@ -269,12 +378,15 @@ def render_progressive(engine, scene: Scene, *, scene_dir: str | None = None,
     key = cs.key or f"progressive-{id(cs)}"
     stats_acc = {"rays": 0, "render_seconds": 0.0, "compile_seconds": 0.0, "kernel_seconds": 0.0}
     first_stats: RenderStats | None = None
-    per_px_s: float | None = None  # measured wall seconds per pixel-sample
+    cost = CostModel()
     est_s = 0.0  # measured cost of one estimate
     max_n = MAX_PROGRESSIVE_SAMPLES
+    by, bx = -(-H // BLOCK), -(-W // BLOCK)
+    area = _block_sum(np.ones((H, W)))
+    pass_log: list[dict] = []
 
     def run(n: int, rect: tuple[int, int, int, int]) -> None:
-        nonlocal first_stats, per_px_s
+        nonlocal first_stats
         t = time.perf_counter()
         if n == 0 and rect == full:  # the classic 1-sample image, same camera constants
             params = cs.params.copy()
@@ -302,30 +414,61 @@ def render_progressive(engine, scene: Scene, *, scene_dir: str | None = None,
         stats_acc["compile_seconds"] += s.compile_seconds
         stats_acc["kernel_seconds"] += s.kernel_seconds
         st.add(n, rect, res.image.astype(np.float64))
-        dt = time.perf_counter() - t
-        rate = dt / (rect[2] * rect[3])
-        per_px_s = rate if per_px_s is None else 0.5 * (per_px_s + rate)
+        cost.add(rect[2] * rect[3], time.perf_counter() - t)
+
+    def run_plan(plan: _Plan) -> None:
+        for rects in plan.steps:
+            for r in rects:
+                x0, y0, w, h = r
+                n = int(st.done[y0 : y0 + h, x0 : x0 + w].max())  # past all of theirs
+                if n < max_n:
+                    run(n, r)
+                    st.done[y0 : y0 + h, x0 : x0 + w] = n + 1
 
     # Pass 1: samples 0..s-1 over the whole frame (sample 0 is the classic image).
     first = max(1, img.samples)
+    t_pass = time.perf_counter()
     for n in range(first):
         run(n, full)
+    pass_log.append({"pass": 1, "launches": first, "pixel_samples": first * W * H,
+                     "predicted_s": None, "measured_s": time.perf_counter() - t_pass})
     passes, estimate, stop = 1, math.inf, None  # inf: no estimate yet (one half image)
     per_pixel = np.full((H, W), np.inf)
     st.done[:] = first
     over_first = budget_s is not None and time.perf_counter() - t0 > budget_s
+    history: list[tuple[float, float]] = []  # (estimated mse, estimate) per pass, for flip
 
-    def fits(pixel_samples: int) -> bool:
+    def predicted(plan: _Plan) -> float:
+        return cost.predict(plan.launches, plan.pixel_samples)
+
+    def fits(plan: _Plan) -> bool:
         if budget_s is None:
             return True
-        predicted = pixel_samples * (per_px_s or 0.0) + est_s + W * H * ENCODE_S_PER_PIXEL
-        return time.perf_counter() - t0 + predicted <= budget_s
+        left = budget_s - (time.perf_counter() - t0) - est_s - W * H * ENCODE_S_PER_PIXEL
+        return predicted(plan) <= BUDGET_SAFETY * left
 
     def emit() -> None:
         if on_pass is not None:
             n = st.counts[0] + st.counts[1]
             on_pass(Progress(passes, int(n.max()), float(n.mean()), estimate,
                              time.perf_counter() - t0, st.mean()))
+
+    def mse_goal(mse_now: float) -> float:
+        """The mean squared error (8-bit values) the next pass aims at."""
+        if target is None:  # a budget alone: as far as a pass may grow
+            return mse_now / GROWTH
+        if metric == "rmse":
+            goal = target * target
+        elif metric == "psnr":
+            goal = 10.0 ** (-target / 10.0)
+        else:  # flip ~ rmse^k, k measured between the last two passes (1 before)
+            k = 1.0
+            if len(history) >= 2:
+                (m0, e0), (m1, e1) = history[-2], history[-1]
+                if m0 > 0 and m1 > 0 and e0 > 0 and e1 > 0 and abs(math.log(m1 / m0)) > 0.1:
+                    k = min(1.5, max(0.5, math.log(e1 / e0) / (0.5 * math.log(m1 / m0))))
+            goal = mse_now * (target / estimate) ** (2.0 / k) if estimate > 0 else mse_now
+        return min(goal / SAMPLE_MARGIN, mse_now)
 
     emit()
     if over_first:
@@ -339,40 +482,55 @@ def render_progressive(engine, scene: Scene, *, scene_dir: str | None = None,
                                                            and estimate == math.inf)):
             stop = "converged"
             break
-        if passes == 1:
-            rects = [full]
-        else:
-            rects = refine_rects(per_pixel)
-            if not rects:
-                stop = "converged"
-                break
-        # a rectangle's pixels get the next indices past any of theirs (never one twice),
-        # as many as the least sampled of them has: its count doubles
-        plan = []
         count = st.counts[0] + st.counts[1]
-        for r in rects:
-            x0, y0, w, h = r
-            start = int(st.done[y0 : y0 + h, x0 : x0 + w].max())
-            add = min(int(count[y0 : y0 + h, x0 : x0 + w].min()), max_n - start)
-            if add > 0:
-                plan.append((r, start, add))
-        if not plan:
-            stop = "max_samples"
+        counts_b = count[::BLOCK, ::BLOCK][:by, :bx].astype(np.int64)  # uniform per block
+        if passes == 1:  # as many again over the whole frame: the first estimate
+            plan = plan_pass(np.minimum(2 * counts_b, max_n), counts_b, W, H)
+        else:
+            var = _block_sum(per_pixel * count) / area  # per-sample variance per block
+            mse_now = float((area * var / counts_b).sum() / area.sum())
+            cap = np.minimum(counts_b * GROWTH, max_n)
+            goal = mse_goal(mse_now)
+            plan = plan_pass(allocate(var, counts_b, area, goal, cap), counts_b, W, H)
+            if plan.launches and not fits(plan):
+                # the most samples that fit: bisect the goal between it and a 10% gain
+                lo, hi = goal, 0.9 * mse_now  # lo: more samples
+                small = plan_pass(allocate(var, counts_b, area, hi, cap), counts_b, W, H)
+                if not small.launches or not fits(small):
+                    stop = "budget"
+                    break
+                plan = small
+                for _ in range(12):
+                    mid = math.sqrt(lo * hi)
+                    trial = plan_pass(allocate(var, counts_b, area, mid, cap), counts_b, W, H)
+                    if fits(trial):
+                        plan, hi = trial, mid
+                    else:
+                        lo = mid
+        if not plan.launches:
+            stop = "max_samples" if (count >= max_n).any() or passes == 1 else "converged"
             break
-        if not fits(sum(w * h * add for (_, _, w, h), _, add in plan)):
+        if passes == 1 and not fits(plan):
             stop = "budget"
             break
-        for r, start, add in plan:
-            x0, y0, w, h = r
-            for n in range(start, start + add):
-                run(n, r)
-            st.done[y0 : y0 + h, x0 : x0 + w] = start + add
+        guess = predicted(plan)
+        t_pass = time.perf_counter()
+        before = int(count.sum())
+        run_plan(plan)
+        count = st.counts[0] + st.counts[1]
+        if int(count.sum()) == before:  # every index of the sequence used
+            stop = "max_samples"
+            break
+        pass_log.append({"pass": passes + 1, "launches": plan.launches,
+                         "pixel_samples": plan.pixel_samples, "predicted_s": guess,
+                         "measured_s": time.perf_counter() - t_pass})
         passes += 1
         t = time.perf_counter()
         a, b = st.halves()
         estimate, per_pixel = estimate_error(a, b, st.counts[0], st.counts[1], metric,
                                              img.encoding)
         est_s = time.perf_counter() - t
+        history.append((float(per_pixel.mean()), estimate))
         emit()
 
     image = st.mean()
@@ -397,7 +555,7 @@ def render_progressive(engine, scene: Scene, *, scene_dir: str | None = None,
         first_pass_over_budget=over_first,
         sequence="r2",
     )
-    return _Result(image, stats)
+    return _Result(image, stats, pass_log)
 
 
 @dataclass
@@ -407,3 +565,6 @@ class _Result:
 
     image: np.ndarray
     stats: dict
+    # per pass: launches, pixel_samples, predicted_s (the cost model's launch time, None
+    # for the first pass) and measured_s (its launches' wall time)
+    pass_log: list[dict] = field(default_factory=list)

@@ -284,3 +284,110 @@ def test_new_fields_leave_old_scenes_hash_alone():
     )
     assert q.image.quality.metric == "flip" and q.image.budget_ms == 50
     assert canonical_json(q) != plain
+
+
+# --------------------------------------------------------------------------- pass sizing
+
+
+class NoiseEngine(FakeEngine):
+    """Independent noise of known variance: sample n of pixel (x, y) is 0.3 + 0.4 u, u the
+    (x, y) entry of a uniform field drawn from seed n (deterministic), on the two left
+    blocks (x < 64); the right block is a constant 0.25. The per-sample variance on the
+    left is 0.16 / 12, the converged image 0.5 / 0.25."""
+
+    W, H, SPLIT = 96, 64, 64
+
+    def render_compiled(self, cs, **kw):
+        super().render_compiled(cs, **kw)  # records (n, rect)
+        n, (x0, y0, w, h) = self.calls[-1]
+        u = np.random.default_rng(n).random((self.H, self.W))[y0 : y0 + h, x0 : x0 + w]
+        left = (np.arange(x0, x0 + w) < self.SPLIT)[None, :]
+        img = np.where(left, 0.3 + 0.4 * u, 0.25).astype(np.float32)
+        return RenderResult(np.repeat(img[..., None], 3, axis=2),
+                            RenderStats(width=w, height=h, samples=1, rays=w * h))  # fmt: skip
+
+
+def test_samples_are_sized_from_the_estimate_not_doubled():
+    """rmse target 0.0162 on linear values: the fewest samples are n on the left two thirds
+    of the frame with (2/3) var / n <= target^2, n = 34 (2 on the right: the first two
+    passes), 23.3 per pixel on average. Doubling the refined blocks gives 64 there (43.3
+    per pixel, 1.86x); the sized passes stay within 1.5x, meet the estimate and the true
+    error is near the target (the converged image is known)."""
+    target = 0.0162
+    scene = with_image(_scene(), quality=Quality(metric="rmse", target=target), encoding="linear")
+    var = 0.16 / 12
+    n_left = math.ceil((2 / 3) * var / target**2)
+    fewest = (2 * n_left + 2) / 3
+    eng = NoiseEngine()
+    r = P.render_progressive(eng, scene)
+    assert r.stats["stop_reason"] == "target" and r.stats["error_estimate"] <= target
+    assert r.stats["samples_used"] <= 1.5 * fewest, (r.stats["samples_used"], fewest)
+    assert r.stats["samples_used"] >= 0.8 * fewest  # not met by luck with too few
+    truth = np.where(np.arange(96) < 64, 0.5, 0.25)[None, :, None]
+    true_rmse = float(np.sqrt(((r.image - truth) ** 2).mean()))
+    assert true_rmse <= 1.15 * target, true_rmse
+    # the right block (no variance) kept its first two samples
+    seen = _per_pixel_samples(eng.calls, 64, 96)
+    assert all(len(seen[y][x]) == 2 for y in range(64) for x in range(64, 96))
+    # identical requests: identical launches and bits
+    eng2 = NoiseEngine()
+    r2 = P.render_progressive(eng2, scene)
+    assert eng.calls == eng2.calls and np.array_equal(r.image, r2.image)
+
+
+def test_allocate_is_the_fewest_samples_for_the_goal():
+    var = np.array([[4.0, 1.0, 0.0]])
+    area = np.array([[10.0, 10.0, 10.0]])
+    count = np.array([[2, 2, 2]])
+    cap = np.array([[1024, 1024, 1024]])
+    n = P.allocate(var, count, area, 0.05, cap)
+    mse = float((area * var / n).sum() / area.sum())
+    assert mse <= 0.05 and n[0, 2] == 2  # no variance: nothing added
+    assert n[0, 0] / n[0, 1] == pytest.approx(2.0, rel=0.1)  # n ~ sigma (Lagrange)
+    # one sample fewer anywhere misses the goal: it is the fewest of this form
+    for i in (0, 1):
+        m = n.copy()
+        m[0, i] -= 1
+        assert float((area * var / m).sum() / area.sum()) > 0.05 * 0.97
+    # met already: unchanged; unreachable: the cap
+    assert np.array_equal(P.allocate(var, count, area, 10.0, cap), count)
+    capped = P.allocate(var, count, area, 1e-9, np.array([[8, 8, 8]]))
+    assert capped.tolist() == [[8, 8, 2]]
+
+
+def test_plan_launches_cover_each_block_as_often_as_it_needs():
+    counts = np.array([[2, 2, 2], [2, 2, 2]])
+    want = np.array([[5, 2, 3], [2, 2, 9]])
+    plan = P.plan_pass(want, counts, 96, 40)
+    got = np.zeros((40, 96), int)
+    for rects in plan.steps:
+        assert len(rects) <= P.MAX_RECTS
+        for x0, y0, w, h in rects:
+            got[y0 : y0 + h, x0 : x0 + w] += 1
+    blocks = got[::32, ::32]
+    assert (blocks >= want - counts).all()  # every block gets what it needs
+    assert len(plan.steps) == 7 and plan.pixel_samples == got.sum()
+
+
+def test_cost_model_separates_launch_and_pixel_cost():
+    m = P.CostModel()
+    m.add(5000, 1.0)  # the first launch (a build, tile callbacks) is left out
+    for px in (1000, 4000, 1000, 8000):
+        m.add(px, 2e-4 + px * 1e-7)
+    a, b = m.coef()
+    assert a == pytest.approx(2e-4) and b == pytest.approx(1e-7)
+    assert m.predict(3, 2000) == pytest.approx(3 * 2e-4 + 2000 * 1e-7)
+    one = P.CostModel()
+    one.add(1000, 1e-3)  # one size only: the prior launch cost, the rest per pixel
+    assert one.coef() == pytest.approx((P.LAUNCH_S_PRIOR, (1e-3 - P.LAUNCH_S_PRIOR) / 1000))
+
+
+def test_pass_log_records_prediction_and_measurement():
+    scene = with_image(_scene(), quality=Quality(metric="rmse", target=0.0162), encoding="linear")
+    r = P.render_progressive(NoiseEngine(), scene)
+    log = r.pass_log
+    assert [p["pass"] for p in log] == list(range(1, r.stats["passes"] + 1))
+    assert log[0]["predicted_s"] is None
+    assert all(p["predicted_s"] > 0 and p["measured_s"] > 0 for p in log[1:])
+    total = sum(p["pixel_samples"] for p in log)
+    assert total == round(r.stats["samples_used"] * 96 * 64)
