@@ -16,7 +16,12 @@ For each shipped bench scene (:data:`tessera.bench.SCENES`):
   progressive render used;
 * **budgets** of 50, 200 and 1000 ms (``image.budget_ms``, no target): the error reached
   in each metric and the wall time used (from the call to the encoded PNG);
-* **determinism**: the first target's request rendered twice, compared bit for bit.
+* **determinism**: the first target's request rendered twice, compared bit for bit;
+* **the cost model**: every pass after the first of every run above, the launch time
+  :class:`tessera.progressive.CostModel` predicted for it (what the budget's stop rule
+  and the pass sizing act on) against the measured time of its launches: measured /
+  predicted (min, median, 90th percentile, max) and how many ran over 1.25x the
+  prediction (the direction that overruns a budget).
 
 The goals are the issue's: achieved error within the target in at least 90% of (scene,
 target) pairs, samples within 1.5x of the sweep's fewest, wall time within budget + 10%
@@ -42,6 +47,7 @@ RELATIVE_TARGETS = {"rmse": (1 / 2, 1 / 3, 1 / 4), "flip": (1 / 2, 1 / 3, 1 / 4)
 PSNR_GAINS_DB = (3.0, 6.0, 9.0)
 SWEEP_MAX = 1024
 GOALS = {"met_fraction": 0.90, "samples_ratio": 1.5, "budget_slack": 0.10, "budget_fraction": 0.95}
+COST_OVER = 1.25  # a pass measured above this times its prediction counts as under-predicted
 
 
 @dataclass(frozen=True)
@@ -201,7 +207,7 @@ def run_quality_bench(cfg: QualityConfig) -> dict[str, Any]:
                     "fewest_uniform": fewest,
                     "samples_ratio": None if fewest is None else used / fewest,
                     "passes": r.stats["passes"], "stop_reason": r.stats["stop_reason"],
-                    "wall_ms": wall * 1000.0,
+                    "wall_ms": wall * 1000.0, "pass_times": pass_times(r),
                 })  # fmt: skip
                 log(f"  {metric}={target:g}: achieved {e[metric]:.4g} "
                     f"({'met' if runs[-1]['met'] else 'MISSED'}), estimate "
@@ -223,6 +229,7 @@ def run_quality_bench(cfg: QualityConfig) -> dict[str, Any]:
                 "samples_used": r.stats["samples_used"], "passes": r.stats["passes"],
                 "stop_reason": r.stats["stop_reason"],
                 "first_pass_over_budget": r.stats["first_pass_over_budget"],
+                "pass_times": pass_times(r),
             })  # fmt: skip
             log(f"  budget {ms:g} ms: {wall * 1000:.0f} ms, rmse {e['rmse']:.4g}, "
                 f"{r.stats['samples_used']:.2f} spp, {r.stats['stop_reason']}")
@@ -245,6 +252,7 @@ def run_quality_bench(cfg: QualityConfig) -> dict[str, Any]:
         "budget_fraction": sum(b["within"] for b in budgets) / len(budgets) if budgets else None,
         "deterministic": all(s["deterministic"] for s in scenes_out),
         "estimate_over_true": _ratios(runs),
+        "cost_model": cost_check(runs + budgets),
     }
     report = {"config": {"quick": cfg.quick, "width": cfg.width, "height": cfg.height,
                          "truth_samples": cfg.truth_samples, "sweep_max": cfg.sweep_max,
@@ -253,6 +261,27 @@ def run_quality_bench(cfg: QualityConfig) -> dict[str, Any]:
     (out / "quality.json").write_text(json.dumps(report, indent=2, default=float))
     (out / "quality.md").write_text(markdown(report))
     return report
+
+
+def pass_times(result: Any) -> list[dict[str, Any]]:
+    """Each pass after the first of a progressive result: launches, pixel-samples, the
+    predicted and the measured launch time (ms)."""
+    return [{"pass": p["pass"], "launches": p["launches"], "pixel_samples": p["pixel_samples"],
+             "predicted_ms": 1000.0 * p["predicted_s"], "measured_ms": 1000.0 * p["measured_s"]}
+            for p in getattr(result, "pass_log", []) if p["predicted_s"] is not None]  # fmt: skip
+
+
+def cost_check(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Measured / predicted pass time over every pass of ``rows`` (target and budget runs):
+    count, min, median, 90th percentile, max, and the passes over :data:`COST_OVER`."""
+    ratios = [p["measured_ms"] / p["predicted_ms"] for r in rows for p in r.get("pass_times", [])
+              if p["predicted_ms"] > 0]  # fmt: skip
+    if not ratios:
+        return {"passes": 0}
+    q = np.quantile(ratios, [0.0, 0.5, 0.9, 1.0])
+    return {"passes": len(ratios), "min": float(q[0]), "median": float(q[1]),
+            "p90": float(q[2]), "max": float(q[3]),
+            "over": sum(x > COST_OVER for x in ratios), "over_limit": COST_OVER}  # fmt: skip
 
 
 def _ratios(runs: list[dict[str, Any]]) -> dict[str, Any]:
@@ -281,6 +310,23 @@ def _g(x: Any, fmt: str = ".3g") -> str:
     return format(x, fmt)
 
 
+def _pm(row: dict[str, Any]) -> str:
+    """A run's passes after the first: predicted / measured launch ms, summed."""
+    pt = row.get("pass_times") or []
+    if not pt:
+        return "–"
+    return (f"{sum(p['predicted_ms'] for p in pt):.1f} / "
+            f"{sum(p['measured_ms'] for p in pt):.1f}")
+
+
+def _cost_line(c: dict[str, Any]) -> str:
+    if not c["passes"]:
+        return "Cost model: no pass after the first to compare."
+    return (f"Cost model, measured / predicted launch time of {c['passes']} passes after the "
+            f"first: {c['min']:.2f} / {c['median']:.2f} / {c['p90']:.2f} / {c['max']:.2f} "
+            f"(min/median/p90/max); {c['over']} over {c['over_limit']}x the prediction.")
+
+
 def markdown(report: dict[str, Any]) -> str:
     """The report as Markdown: the goals against the measurements, then one table of the
     target runs and one of the budget runs."""
@@ -307,9 +353,11 @@ def markdown(report: dict[str, Any]) -> str:
             f"{m} {v['min']:.2f} / {v['median']:.2f} / {v['max']:.2f} (min/median/max)"
             for m, v in s["estimate_over_true"].items()),
         "",
+        _cost_line(s.get("cost_model") or {"passes": 0}),
+        "",
         "| scene | metric | target | achieved | met | estimate | spp used (max) | sweep fewest "
-        "| used / fewest | passes | stop | wall ms |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| used / fewest | passes | stop | wall ms | passes 2+ ms predicted / measured |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for sc in report["scenes"]:
         for r in sc["runs"]:
@@ -317,12 +365,12 @@ def markdown(report: dict[str, Any]) -> str:
                 f"| {sc['scene']} | {r['metric']} | {r['target']:g} | {_g(r['achieved'], '.4g')} | "
                 f"{_g(r['met'])} | {_g(r['estimate'], '.4g')} | {r['samples_used']:.2f} "
                 f"({r['samples_max']}) | {_g(r['fewest_uniform'])} | {_g(r['samples_ratio'], '.2f')} "
-                f"| {r['passes']} | {r['stop_reason']} | {r['wall_ms']:.1f} |")
+                f"| {r['passes']} | {r['stop_reason']} | {r['wall_ms']:.1f} | {_pm(r)} |")
     lines += [
         "",
         "| scene | budget ms | wall ms | within +10% | rmse | psnr | flip | spp used | passes "
-        "| stop |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| stop | passes 2+ ms predicted / measured |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for sc in report["scenes"]:
         for b in sc["budgets"]:
@@ -330,5 +378,5 @@ def markdown(report: dict[str, Any]) -> str:
             lines.append(
                 f"| {sc['scene']} | {b['budget_ms']:g} | {b['wall_ms']:.1f} | {_g(b['within'])} | "
                 f"{_g(b['rmse'], '.4g')} | {_g(b['psnr'], '.1f')} | {_g(b['flip'], '.4g')} | "
-                f"{b['samples_used']:.2f} | {b['passes']} | {b['stop_reason']}{over} |")
+                f"{b['samples_used']:.2f} | {b['passes']} | {b['stop_reason']}{over} | {_pm(b)} |")
     return "\n".join(lines) + "\n"

@@ -83,7 +83,7 @@ BLOCK = 32  # pixels per side of a refinement block
 MAX_RECTS = 4  # rectangles (launches per sample index) a refinement pass uses at most
 SAMPLE_MARGIN = 1.1  # a pass aims at target mse / this: ~5% below an rmse target
 GROWTH = 4  # a pass multiplies a block's samples by at most this
-BUDGET_SAFETY = 0.9  # a pass must be predicted to fit this share of the time left
+BUDGET_SAFETY = 0.8  # a pass must be predicted to fit this share of the time left
 LAUNCH_S_PRIOR = 3e-4  # seconds per launch assumed until launches of two sizes are measured
 ENCODE_S_PER_PIXEL = 12e-9  # PNG encoding cost the budget keeps back (imageio.encode_png)
 

@@ -68,3 +68,26 @@ def test_quick_run_on_one_scene(tmp_path):
     md = (tmp_path / "quality.md").read_text()
     assert md.count("| bench |") == len(sc["runs"]) + len(sc["budgets"])
     assert np.isfinite(sc["budgets"][0]["wall_ms"])
+    # the cost model check: every pass after the first of every run, in the summary
+    n = sum(len(r["pass_times"]) for r in sc["runs"] + sc["budgets"])
+    assert all(r["passes"] - 1 == len(r["pass_times"]) for r in sc["runs"])
+    assert s["cost_model"]["passes"] == n and ("Cost model" in md)
+
+
+def test_cost_check_compares_prediction_with_measurement():
+    rows = [{"pass_times": [{"predicted_ms": 2.0, "measured_ms": 2.0},
+                            {"predicted_ms": 1.0, "measured_ms": 1.5}]},
+            {"pass_times": []}, {"pass_times": [{"predicted_ms": 4.0, "measured_ms": 2.0}]}]  # fmt: skip
+    c = BQ.cost_check(rows)
+    assert c["passes"] == 3 and c["min"] == 0.5 and c["median"] == 1.0 and c["max"] == 1.5
+    assert c["over"] == 1  # 1.5 > 1.25
+    assert BQ.cost_check([{"pass_times": []}]) == {"passes": 0}
+
+    class R:
+        pass_log = [{"pass": 1, "launches": 1, "pixel_samples": 10, "predicted_s": None,
+                     "measured_s": 0.1},
+                    {"pass": 2, "launches": 3, "pixel_samples": 30, "predicted_s": 0.002,
+                     "measured_s": 0.003}]  # fmt: skip
+
+    assert BQ.pass_times(R()) == [{"pass": 2, "launches": 3, "pixel_samples": 30,
+                                  "predicted_ms": 2.0, "measured_ms": 3.0}]  # fmt: skip
