@@ -4,7 +4,10 @@
 // * Render view: load a shipped example or edit a scene (JSON in a textarea, line gutter);
 //   Render submits it as a job, follows the job's SSE stream, draws each finished tile as
 //   it lands (the partial image, fetched at most one at a time) and shows the final image
-//   with a download link. The server's field errors are placed at their JSON path in the
+//   with a download link. A quality target (image.quality: a metric and a slider) and/or a
+//   time budget (image.budget_ms: a slider) make the render progressive: its pass events
+//   update the status, and the result's X-Passes, X-Samples-Used and X-Stop-Reason (with
+//   the estimate) are shown under the image. The server's field errors are placed at their JSON path in the
 //   editor (gutter marker + message list; clicking selects the field).
 // * Jobs view: submit a batch, a table of jobs polled once a second with state, progress,
 //   cancel and open.
@@ -54,11 +57,14 @@ async function api(path, { method = "GET", body, raw = false, signal } = {}) {
   return raw ? response : response.json();
 }
 
-async function imageBlob(jobId, { format = "png", partial = false } = {}) {
+async function imageResponse(jobId, { format = "png", partial = false } = {}) {
   const q = new URLSearchParams({ format });
   if (partial) q.set("partial", "1");
-  const response = await api(`v1/jobs/${encodeURIComponent(jobId)}/image?${q}`, { raw: true });
-  return response.blob();
+  return api(`v1/jobs/${encodeURIComponent(jobId)}/image?${q}`, { raw: true });
+}
+
+async function imageBlob(jobId, options = {}) {
+  return (await imageResponse(jobId, options)).blob();
 }
 
 /** JSON with 2-space indents, but arrays of plain values (vectors, colours) on one line. */
@@ -360,7 +366,37 @@ function updatePlaceholders(scene) {
   $("#opt-samples").options[0].textContent = `scene (${img.samples ?? 1})`;
 }
 
+// The sliders run 0..100. Quality: flip and rmse log-spaced from 0.001 to 0.1 (the largest
+// error accepted), psnr 20..60 dB (the smallest accepted). Budget: log-spaced 10 ms..5 s.
+export function qualityTarget(metric, v) {
+  if (metric === "psnr") return Math.round((20 + 0.4 * v) * 10) / 10;
+  return Number((10 ** (-3 + (2 * v) / 100)).toPrecision(2));
+}
+
+export function budgetMs(v) {
+  return Number((10 * 500 ** (v / 100)).toPrecision(2));
+}
+
+function updateProgressiveControls() {
+  const metric = $("#opt-quality-metric").value;
+  const q = $("#opt-quality");
+  q.disabled = !metric;
+  $("#opt-quality-value").textContent = metric
+    ? `${metric === "psnr" ? "≥" : "≤"} ${qualityTarget(metric, Number(q.value))}${metric === "psnr" ? " dB" : ""}`
+    : "–";
+  const on = $("#opt-budget-on").checked;
+  const b = $("#opt-budget");
+  b.disabled = !on;
+  const ms = budgetMs(Number(b.value));
+  $("#opt-budget-value").textContent = on ? (ms >= 1000 ? `${ms / 1000} s` : `${ms} ms`) : "–";
+}
+
 function setupSettings() {
+  for (const id of ["#opt-quality-metric", "#opt-quality", "#opt-budget-on", "#opt-budget"]) {
+    $(id).addEventListener("input", updateProgressiveControls);
+    $(id).addEventListener("change", updateProgressiveControls);
+  }
+  updateProgressiveControls();
   const samples = $("#opt-samples");
   for (let n = 1; n <= 16; n++) {
     const opt = document.createElement("option");
@@ -392,6 +428,9 @@ function sceneFromEditor() {
   if (w !== "") image.width = Number(w);
   if (h !== "") image.height = Number(h);
   if (s !== "") image.samples = Number(s);
+  const metric = $("#opt-quality-metric").value;
+  if (metric) image.quality = { metric, target: qualityTarget(metric, Number($("#opt-quality").value)) };
+  if ($("#opt-budget-on").checked) image.budget_ms = budgetMs(Number($("#opt-budget").value));
   return Object.keys(image).length || scene.image !== undefined ? { ...scene, image } : scene;
 }
 
@@ -448,11 +487,13 @@ const render = {
     $("#download").hidden = true;
     $("#result-image").hidden = true;
     $("#render-stats").replaceChildren();
+    $("#progressive-result").hidden = true;
     $("#render-job").textContent = `job ${job.id}`;
     const vp = $("#viewport");
     vp.dataset.job = job.id;
     vp.dataset.tiles = "0";
     vp.dataset.partials = "0";
+    vp.dataset.passes = "0";
     this.resetCanvas(job.width || 640, job.height || 480);
     this.progress(job);
     let final = null;
@@ -466,6 +507,7 @@ const render = {
           try { data = JSON.parse(ev.data); } catch { return; }
           if (ev.event === "status") this.progress(data);
           else if (ev.event === "tile") this.tile(data);
+          else if (ev.event === "pass") this.pass(data);
           else if (ev.event === "done") final = data;
         },
       });
@@ -518,6 +560,34 @@ const render = {
     this.pullPartial();
   },
 
+  /** A progressive job finished a pass: say so, and show that pass's image. */
+  pass(p) {
+    $("#viewport").dataset.passes = String(p.passes);
+    const secs = ((performance.now() - this.started) / 1000).toFixed(1);
+    const est = p.estimate === null ? "no estimate yet" : `${p.metric} ≈ ${Number(p.estimate).toPrecision(3)}`;
+    const goal = p.target === null || p.target === undefined ? "" : ` (target ${p.target})`;
+    this.status(`running · pass ${p.passes} · ${Number(p.samples_mean).toFixed(2)} samples/pixel · ${est}${goal} · ${secs} s`);
+    this.partialWanted = true;
+    this.pullPartial();
+  },
+
+  /** The progressive headers of the final image (none for a plain render). */
+  showProgressive(headers) {
+    const box = $("#progressive-result");
+    const stop = headers.get("X-Stop-Reason");
+    if (!stop) { box.hidden = true; return; }
+    $("#res-passes").textContent = headers.get("X-Passes") ?? "?";
+    $("#res-samples").textContent = `${Number(headers.get("X-Samples-Used") ?? 0).toFixed(2)} per pixel`;
+    let why = stop;
+    if (headers.get("X-First-Pass-Over-Budget") === "1") why += " (the first pass alone was over the budget)";
+    $("#res-stop").textContent = why;
+    const metric = headers.get("X-Quality-Metric") || "";
+    const est = headers.get("X-Quality-Estimate");
+    const target = headers.get("X-Quality-Target");
+    $("#res-estimate").textContent = `${metric} ${est ?? "none"}${target ? ` (target ${target})` : ""}`;
+    box.hidden = false;
+  },
+
   /** Fetch the partial image, one request at a time; tiles landing meanwhile coalesce. */
   async pullPartial() {
     if (this.partialBusy || !this.partialWanted || !this.job) return;
@@ -548,7 +618,9 @@ const render = {
       return;
     }
     try {
-      const png = await imageBlob(job.id, { format: "png" });
+      const response = await imageResponse(job.id, { format: "png" });
+      this.showProgressive(response.headers);
+      const png = await response.blob();
       const img = $("#result-image");
       if (img.src) URL.revokeObjectURL(img.src);
       img.src = URL.createObjectURL(png);
@@ -565,6 +637,7 @@ const render = {
     this.showStats(job);
     const secs = ((performance.now() - this.started) / 1000).toFixed(1);
     this.status(`done · ${job.width}×${job.height} · ${secs} s`);
+    $("#viewport").dataset.finished = job.id; // for tests: this job's result is shown
   },
 
   async prepareDownload(job) {

@@ -142,6 +142,63 @@ def test_partial_tiles_show_the_final_pixels(page: Any, live_server: Any) -> Non
     assert page.page_errors == []
 
 
+def _render_and_capture(page: Any) -> dict[str, Any]:
+    """Click Render; the scene the page sent (POST v1/jobs) once its result is shown."""
+    before = page.get_attribute("#viewport", "data-job") or ""
+    with page.expect_request(lambda r: r.method == "POST" and r.url.endswith("/v1/jobs")) as req:
+        page.click("#render-btn")
+    page.wait_for_function(  # this job's, not the previous render's, result
+        """(prev) => { const vp = document.querySelector('#viewport');
+             return vp.dataset.job && vp.dataset.job !== prev && vp.dataset.finished === vp.dataset.job; }""",
+        arg=before, timeout=RENDER_TIMEOUT_MS)  # fmt: skip
+    assert page.is_visible("#result-image")
+    assert page.text_content("#render-status").startswith("done")
+    return json.loads(req.value.post_data)["scene"]
+
+
+def test_quality_and_budget_controls_change_the_request(page: Any, live_server: Any) -> None:
+    """The quality slider sends image.quality, the budget slider image.budget_ms; the
+    result's X-Passes / X-Samples-Used / X-Stop-Reason are shown and follow the request:
+    a loose rmse target stops at the target, the smallest budget (10 ms) at the budget."""
+    open_page(page, live_server)
+    scene = live_servers.example("spec")
+    scene["image"]["background"] = [0.02, 0.03, 0.05 + 1e-6 * (live_servers.RUN % 997)]
+    set_editor(page, scene)
+    page.fill("#opt-width", "96")
+    page.fill("#opt-height", "64")
+    assert page.is_disabled("#opt-quality") and page.is_disabled("#opt-budget")
+    page.select_option("#opt-quality-metric", "rmse")
+    page.focus("#opt-quality")
+    page.keyboard.press("End")  # the loosest target: rmse 0.1
+    assert page.text_content("#opt-quality-value") == "≤ 0.1"
+    sent = _render_and_capture(page)
+    assert sent["image"]["quality"] == {"metric": "rmse", "target": 0.1}
+    assert "budget_ms" not in sent["image"]
+    page.wait_for_selector("#progressive-result:not([hidden])")
+    assert page.text_content("#res-stop") == "target"
+    assert int(page.text_content("#res-passes")) >= 2  # the first estimate needs two passes
+    assert float(page.text_content("#res-samples").split()[0]) >= 2
+    assert page.text_content("#res-estimate").startswith("rmse ")
+    screenshot(page, "quality-target")
+
+    page.select_option("#opt-quality-metric", "")  # off: no quality sent
+    page.check("#opt-budget-on")
+    page.focus("#opt-budget")
+    page.keyboard.press("Home")  # the smallest budget: 10 ms
+    assert page.text_content("#opt-budget-value") == "10 ms"
+    sent = _render_and_capture(page)
+    assert "quality" not in sent["image"] and sent["image"]["budget_ms"] == 10
+    page.wait_for_selector("#progressive-result:not([hidden])")
+    assert page.text_content("#res-stop").startswith("budget")
+    screenshot(page, "time-budget")
+
+    page.uncheck("#opt-budget-on")  # neither: a plain render, no progressive result shown
+    sent = _render_and_capture(page)
+    assert "quality" not in sent["image"] and "budget_ms" not in sent["image"]
+    assert page.is_hidden("#progressive-result")
+    assert page.page_errors == []
+
+
 def test_invalid_scene_shows_the_error_at_the_field(page: Any, live_server: Any) -> None:
     open_page(page, live_server)
     scene, path = live_servers.invalid_scene()
