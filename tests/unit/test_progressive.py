@@ -391,3 +391,30 @@ def test_pass_log_records_prediction_and_measurement():
     assert all(p["predicted_s"] > 0 and p["measured_s"] > 0 for p in log[1:])
     total = sum(p["pixel_samples"] for p in log)
     assert total == round(r.stats["samples_used"] * 96 * 64)
+
+
+def test_budget_passes_fit_the_budget_on_a_known_clock(monkeypatch):
+    """A clock that advances only in launches (1 ms + 1 us per pixel): the cost model then
+    predicts exactly, so the passes fill the budget without passing it, the last one
+    shrunk to what fits (no wall-clock assertion: the clock is the test's)."""
+    now = [0.0]
+    monkeypatch.setattr(P.time, "perf_counter", lambda: now[0])
+
+    class Clocked(NoiseEngine):
+        def render_compiled(self, cs, **kw):
+            r = super().render_compiled(cs, **kw)
+            now[0] += 1e-3 + r.image.shape[0] * r.image.shape[1] * 1e-6
+            return r
+
+    budget_ms = 200.0
+    scene = with_image(_scene(), budget_ms=budget_ms, encoding="linear")
+    r = P.render_progressive(Clocked(), scene, t_start=0.0)
+    assert r.stats["stop_reason"] == "budget" and r.stats["passes"] >= 3
+    assert now[0] <= budget_ms / 1000  # never past the budget
+    # most of it used, the last passes shrunk to fit (doubling stopped at 0.84 of it here)
+    assert now[0] >= 0.9 * budget_ms / 1000
+    # passes 2 and 3 are predicted from full-frame launches only (the prior launch cost);
+    # from pass 4 on launches of two sizes are measured and the prediction is exact
+    assert len(r.pass_log) >= 4
+    for p in r.pass_log[3:]:
+        assert p["predicted_s"] == pytest.approx(p["measured_s"], rel=1e-6)
