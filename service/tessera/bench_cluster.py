@@ -4,7 +4,9 @@ Three configurations render the same compiled scene (the shipped ``bench`` examp
 each size, warm (programs built, launch shapes compiled, scene uploaded), ``repeats``
 times each, interleaved round by round so drift in the machine's load hits all alike:
 
-* ``local``: the local backend, one PoCL device over every core;
+* ``local``: the local backend in this process, one PoCL device over every core;
+* ``worker``: the same device in a render worker process (the service's default,
+  ``schedule/isolated.py``): what isolation costs;
 * ``ray-1``: a one-node Ray cluster (``ray start --head`` over every core), the same
   device behind the node's actor: what the Ray backend costs per tile;
 * ``ray-2``: a two-node cluster, each node pinned to one core (``taskset`` and PoCL's
@@ -146,6 +148,18 @@ def measure(sizes=SIZES, repeats: int = 5, scene: str = "bench") -> dict[str, An
     try:
         configs = {"ray-1": [None], "ray-2": ["0", "1"]}
         engines: dict[str, Any] = {"local": local}
+        # The service's default: the same device in a render worker process.
+        from .schedule.isolated import IsolatedScheduler
+
+        worker = engines["worker"] = Engine(scheduler=IsolatedScheduler("cpu"), stand_in=False)
+        for key, cs in scenes.items():
+            images.setdefault(key, {})["worker"] = worker.render_compiled(cs).image
+            worker.render_compiled(cs)
+        for _ in range(repeats):
+            for key, cs in scenes.items():
+                for cfg in ("local", "worker"):
+                    runs.setdefault(cfg, {}).setdefault(key, []).append(_frame(engines[cfg], cs))
+        worker.close()
         clusters: dict[str, RayNodes] = {}
         for name, cores in configs.items():  # one cluster at a time (one Ray driver)
             (work / name).mkdir(parents=True)
@@ -185,7 +199,7 @@ def measure(sizes=SIZES, repeats: int = 5, scene: str = "bench") -> dict[str, An
             tiles = per[key][0]["tiles"]
             nodes_tiles: dict[str, int] = {}
             for dev, n in per[key][-1]["per_device"].items():
-                node = dev.split("/")[0] if cfg != "local" else "local"
+                node = dev.split("/")[0] if cfg.startswith("ray") else cfg
                 nodes_tiles[node] = nodes_tiles.get(node, 0) + n
             row[cfg] = {
                 "wall_median_s": round(med, 5), "wall_min_s": round(min(walls), 5),

@@ -51,6 +51,15 @@ class NoDeviceError(DeviceError):
     """No usable OpenCL device is left."""
 
 
+class RenderWorkerCrashed(DeviceError):
+    """The render worker process died while a tile of this frame was in flight (memory, a
+    driver crash, a kill). ``fatal_to_frame`` (set when this frame's scene was the only one
+    in flight): the frame fails at once, a scene that kills its worker is not retried into
+    the next one; otherwise the tile is retried like any device fault."""
+
+    fatal_to_frame = True
+
+
 class RenderCanceled(TesseraError):
     """The render was canceled before it finished."""
 

@@ -88,6 +88,11 @@ class Limits(_Plain):
     worker_memory_bytes: int = Field(
         1024**3, ge=256 * 1024**2, description="address-space limit of each worker process"
     )
+    render_worker_memory_bytes: int = Field(
+        12 * 1024**3,
+        ge=1024**3,
+        description="address-space limit of the render worker process (isolate_renders)",
+    )
     offload_bytes: int = Field(
         64 * 1024,
         ge=0,
@@ -208,6 +213,12 @@ class Settings(BaseSettings):
         le=4096,
         description="CPU tile edge in pixels, the base of the per-device tile policy (a GPU "
         "takes a power-of-two multiple); engine default 128",
+    )
+    isolate_renders: bool = Field(
+        True,
+        description="backend 'local': the devices run in a render worker process, so a render "
+        "that crashes or runs out of memory fails its job (with the cause) instead of the "
+        "service; false: in the API process",
     )
     backend: Literal["local", "ray"] = Field(
         "local",

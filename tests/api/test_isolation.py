@@ -146,3 +146,34 @@ def test_worker_processes_go_with_a_killed_server(tmp_path) -> None:
     while any(_alive(p) for p in kids) and time.monotonic() < deadline:
         time.sleep(0.1)
     assert not [p for p in kids if _alive(p)], "worker processes outlived the server"
+
+
+def test_a_job_that_kills_its_render_worker_fails_and_the_others_go_on(tmp_path) -> None:
+    """Rendering runs in a worker process (isolate_renders, the default): when it dies
+    while a job renders (here: SIGKILL, as the kernel's OOM killer sends), that job fails
+    at once with the cause, the API process lives on, a new worker renders the next jobs."""
+    import os
+    import signal
+
+    srv = start_server(tmp_path / "data")
+    try:
+        with srv.client() as c:
+            devices = c.get("/v1/devices").json()["devices"]
+            assert devices[0]["isolated"] is True
+            pid = devices[0]["worker_pid"]
+            assert pid in _descendants(srv.proc.pid) and pid != srv.proc.pid
+            victim = submit(c, {"scene": long_scene(21)})
+            queued = [submit(c, {"scene": spec_scene(16, 8 + k)}) for k in range(3)]
+            wait_job(c, victim["id"], ("running",), min_tiles=1)
+            os.kill(pid, signal.SIGKILL)
+            failed = wait_job(c, victim["id"], ("failed",), timeout=60)
+            assert "render crashed" in failed["error"] and "SIGKILL" in failed["error"], failed
+            assert failed["attempts"] == 1, "a job that killed its worker is not retried"
+            for j in queued:
+                wait_job(c, j["id"])
+            assert c.get("/healthz").status_code == 200
+            new_pid = c.get("/v1/devices").json()["devices"][0]["worker_pid"]
+            assert new_pid != pid and _alive(new_pid)
+    finally:
+        code = srv.stop()
+    assert code in (0, -signal.SIGTERM), srv.log()[-3000:]

@@ -29,6 +29,7 @@ from ..errors import (
     NoDeviceError,
     RenderCanceled,
     RenderTimeout,
+    RenderWorkerCrashed,
     SceneError,
     SceneTooLarge,
     TesseraError,
@@ -274,6 +275,13 @@ def install(app: FastAPI, *, retry_after_s: int) -> None:
     @app.exception_handler(WorkerCrashed)
     async def _worker_crashed(request: Request, exc: WorkerCrashed) -> JSONResponse:
         return error_response(422, "limit_exceeded", str(exc), [FieldError("", str(exc))])
+
+    @app.exception_handler(RenderWorkerCrashed)
+    async def _render_crashed(request: Request, exc: RenderWorkerCrashed) -> JSONResponse:
+        # The request's render took its worker process down (memory, a driver crash): the
+        # service lives on (a new worker is started); this request is not retried.
+        log.error("render worker crashed: %s", exc)
+        return error_response(422, "render_crashed", str(exc), [FieldError("", str(exc))])
 
     @app.exception_handler(ClientDisconnect)
     async def _disconnect(request: Request, exc: ClientDisconnect) -> JSONResponse:

@@ -42,7 +42,8 @@ SYNC_PRIORITY = 1_000_000
 
 
 def default_engine_factory(settings: Settings) -> Any:
-    """Open the OpenCL engine the settings describe (``tessera.engine.Engine``)."""
+    """Open the OpenCL engine the settings describe (``tessera.engine.Engine``): the local
+    devices in a render worker process (default), in this process, or a Ray cluster's."""
     from ..engine import DEFAULT_TILE, GPU_TILE_MIN, Engine
 
     tile = settings.tile_size or DEFAULT_TILE
@@ -54,6 +55,13 @@ def default_engine_factory(settings: Settings) -> Any:
         base = settings.tile_size or REMOTE_TILE  # fewer, larger tiles: each is an actor call
         scheduler = RayScheduler(settings.ray_address or "auto", devices=settings.devices,
                                  policy=TilePolicy(base=base, gpu_min=GPU_TILE_MIN))  # fmt: skip
+    elif settings.isolate_renders:
+        from ..schedule.isolated import ISOLATED_TILE, IsolatedScheduler
+        from ..schedule.tiles import TilePolicy
+
+        base = settings.tile_size or ISOLATED_TILE  # each tile is a call to the worker
+        scheduler = IsolatedScheduler(settings.devices, policy=TilePolicy(base=base, gpu_min=GPU_TILE_MIN),
+                                      memory_bytes=settings.limits.render_worker_memory_bytes)  # fmt: skip
     return Engine(settings.devices, tile_size=tile, scheduler=scheduler,
                   max_scene_bytes=settings.limits.max_scene_bytes)
 

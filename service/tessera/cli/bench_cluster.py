@@ -12,7 +12,7 @@ import argparse
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "bench-cluster",
-        help="benchmark the Ray backend: per-tile overhead, 1-node and 2-node clusters",
+        help="benchmark the backends: render worker process, Ray on 1 and 2 nodes, against in-process",
         description="Start real Ray clusters on this machine (one node over every core; two "
         "nodes pinned to one core each) and render the bench scene at 1280x720 and "
         "3840x2160 on them and on the local backend, interleaved; print medians, the "

@@ -29,7 +29,14 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from ..errors import DeviceError, NoDeviceError, RenderCanceled, RenderTimeout, TesseraError
+from ..errors import (
+    DeviceError,
+    NoDeviceError,
+    RenderCanceled,
+    RenderTimeout,
+    RenderWorkerCrashed,
+    TesseraError,
+)
 from ..progressive import is_progressive, render_progressive
 from ..scene import parse_scene
 from ..scene.model import Scene
@@ -359,6 +366,11 @@ class JobRunner:
             image, stats = self._render_scene(engine, rj, scene)
         except RenderCanceled:
             self._stopped(rj)
+            return
+        except RenderWorkerCrashed as e:  # the scene took its worker down: no second try
+            log.error("job %s: %s", job.id, e)
+            self.store.finish(job.id, "failed", error=f"render crashed: {e}")
+            self._observe("failed", None)
             return
         except (DeviceError, NoDeviceError) as e:
             if rj.cancel.is_set():

@@ -428,11 +428,19 @@ class TileScheduler:
         cs = frame.scene
 
         def one(r: TileRunner) -> None:
+            tile = self.tile_size_for(r, frame) if frame.pixel_ids is None else None
             try:
-                tile = self.tile_size_for(r, frame) if frame.pixel_ids is None else None
                 caches.append(r.prepare(cs, tile))
-            except Exception as e:  # a build or first-launch failure: the device is out
-                self.device_failed(r, e, "build")
+                return
+            except Exception as e:  # noqa: BLE001 - the device may come back (a new worker)
+                error: BaseException = e
+            try:
+                if r.recover(error):
+                    caches.append(r.prepare(cs, tile))
+                    return
+            except Exception as e:  # noqa: BLE001
+                error = e
+            self.device_failed(r, error, "build")  # a build or first-launch failure: out
 
         if len(healthy) == 1:
             one(healthy[0])
@@ -626,10 +634,11 @@ class TileScheduler:
         """Put the item back (or fail its frame once it has failed on ``max_attempts``
         devices); then the device recovers or is taken out. True: it goes on working."""
         poisoned = False
+        fatal = getattr(exc, "fatal_to_frame", False)  # e.g. its render worker died
         with self._cv:
             fs.in_flight -= 1
             item.attempts += 1
-            if item.attempts >= self.max_attempts:
+            if fatal or item.attempts >= self.max_attempts:
                 poisoned = True
                 fs.blocks.clear()
                 fs.pieces.clear()
@@ -638,7 +647,10 @@ class TileScheduler:
                 fs.put_back(item)
                 fs.handle.requeued += 1
                 self._cv.notify_all()
-        if poisoned:
+        if poisoned and fatal:
+            fs.handle.fail(type(exc)(f"{exc} while rendering the tile at ({item.tile.x}, "
+                                     f"{item.tile.y}) on {runner.info.label}"))  # fmt: skip
+        elif poisoned:
             fs.handle.fail(DeviceError(
                 f"tile at ({item.tile.x}, {item.tile.y}) failed on {item.attempts} devices; "
                 f"last: {runner.info.label}: {type(exc).__name__}: {exc}"))  # fmt: skip

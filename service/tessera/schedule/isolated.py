@@ -1,0 +1,470 @@
+"""Local devices in a render worker process: a crash or an out-of-memory while rendering
+cannot take down the API process or the jobs it holds.
+
+``IsolatedScheduler`` is the shared ``TileScheduler`` whose devices live in one child
+process (``_worker_main``, started with ``spawn``: no OpenCL state or threads are forked),
+under an address-space limit (``RLIMIT_AS``). The child opens the devices, keeps their
+built programs and the last few scenes (sent once per scene key, pickled over a pipe), and
+renders each tile it is asked for on a thread of that device, into a shared-memory buffer
+of the calling thread (the pixels do not travel through the pipe).
+
+When the child dies (a segfault in a driver, the kernel's OOM killer, the memory limit,
+``kill -9``), every call in flight fails with ``RenderWorkerCrashed`` and a new worker is
+started at once. When the tiles in flight were all of one scene, its frames fail at once
+with the cause (a poisoned scene is failed after its first crash, not retried into the
+next worker); when they were of several, each tile is retried (an attempt counted): a
+scene that crashes workers again runs out of attempts while the others finish. A device error raised inside a live worker takes that
+device out of service as with in-process devices.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import errno
+import itertools
+import logging
+import multiprocessing as mp
+import os
+import signal
+import threading
+from collections import OrderedDict
+from concurrent.futures import Future, ThreadPoolExecutor
+from typing import Any
+
+import numpy as np
+
+from ..device.info import DeviceCounters, DeviceInfo
+from ..errors import DeviceError, NoDeviceError, RenderWorkerCrashed
+from ..scene.compile import CompiledScene
+from .scheduler import TileScheduler, WorkItem
+from .tiles import TilePolicy
+
+log = logging.getLogger("tessera.isolated")
+
+SCENES_KEPT = 4  # compiled scenes the worker keeps (by key) between frames
+START_TIMEOUT_S = 120.0  # opening the devices in a new worker
+DEFAULT_MEMORY_BYTES = 12 * 2**30  # the worker's address-space limit
+ISOLATED_TILE = 256  # CPU tile edge: a call to the worker costs ~0.25 ms of CPU (1280x720
+# bench: 128-pixel tiles lost 26% against in-process, 256-pixel tiles 4%)
+
+
+class SceneMissing(Exception):
+    """The worker does not hold this scene (it was restarted, or evicted it)."""
+
+
+def _cause(exitcode: int | None) -> str:
+    if exitcode is None:
+        return "the render worker process stopped answering"
+    if exitcode < 0:
+        try:
+            name = signal.Signals(-exitcode).name
+        except ValueError:
+            name = f"signal {-exitcode}"
+        hint = " (killed: out of memory, or by an operator)" if -exitcode == signal.SIGKILL else ""
+        return f"the render worker process died of {name}{hint}"
+    return f"the render worker process exited with status {exitcode}"
+
+
+def _open_shared(name: str):
+    """Attach to the API process's buffer. A ``spawn`` child shares its parent's resource
+    tracker, so attaching adds nothing it would unlink when this process ends."""
+    from multiprocessing import shared_memory
+
+    return shared_memory.SharedMemory(name=name)
+
+
+# ---------------------------------------------------------------------- the child side
+class _Host:
+    """What the worker process holds: its devices, their threads and the last scenes."""
+
+    def __init__(self, devices: str | None) -> None:
+        from ..device.program import configure_environment
+        from ..device.runner import DeviceRunner, select_devices
+
+        configure_environment()
+        self.runners = [DeviceRunner(info, dev) for info, dev in select_devices(devices)]
+        self.pools = [ThreadPoolExecutor(2, thread_name_prefix=f"tessera-dev{k}")
+                      for k in range(len(self.runners))]  # fmt: skip
+        self.scenes: OrderedDict[str, CompiledScene] = OrderedDict()
+        self.buffers: OrderedDict[str, Any] = OrderedDict()
+        self.lock = threading.Lock()
+
+    def scene(self, key: str, cs: CompiledScene | None, features) -> CompiledScene:
+        with self.lock:
+            if cs is not None:
+                self.scenes[key] = cs
+                while len(self.scenes) > SCENES_KEPT:
+                    self.scenes.popitem(last=False)
+            held = self.scenes.get(key)
+            if held is None:
+                raise SceneMissing(key)
+            self.scenes.move_to_end(key)
+        return held if held.features == features else dataclasses.replace(held, features=features)
+
+    def describe(self) -> dict:
+        return {"pid": os.getpid(), "devices": [dataclasses.asdict(r.info) for r in self.runners]}
+
+    def ready(self, k: int, features) -> bool:
+        return self.runners[k].ready(features)
+
+    def prepare(self, k: int, key: str, cs, features, tile_size: int | None) -> str:
+        return self.runners[k].prepare(self.scene(key, cs, features), tile_size)
+
+    def render(self, k: int, key: str, cs, features, item: WorkItem, tile_size: int, samples: int,
+               out: str):
+        """Render into the caller's shared-memory buffer ``out`` (pixels do not travel
+        through the pipe); returns (shape, rays, kernel seconds)."""
+        pixels, rays, kernel_s = self.runners[k].render(self.scene(key, cs, features), item,
+                                                        tile_size, samples)  # fmt: skip
+        dst = np.ndarray(pixels.shape, dtype=np.float32, buffer=self._attach(out).buf)
+        dst[...] = pixels
+        return pixels.shape, rays, kernel_s
+
+    def _attach(self, name: str):
+        with self.lock:
+            shm = self.buffers.get(name)
+            if shm is None:
+                shm = self.buffers[name] = _open_shared(name)
+                while len(self.buffers) > 16:  # the parent's buffers come and go
+                    self.buffers.popitem(last=False)[1].close()
+            return shm
+
+
+def _die_with_parent() -> None:
+    """End this process when the API process is gone, whatever killed it (a kernel launch
+    may hold the main thread for seconds, so the closed pipe alone is not enough)."""
+    parent = os.getppid()  # (not PR_SET_PDEATHSIG: it fires when the *thread* that
+    # started the worker ends, and the service opens its engine on a passing thread)
+
+    def watch() -> None:
+        while True:
+            threading.Event().wait(0.5)
+            if os.getppid() != parent:
+                os._exit(0)
+
+    threading.Thread(target=watch, name="tessera-orphan-guard", daemon=True).start()
+
+
+def _worker_main(conn, devices: str | None, memory_bytes: int | None) -> None:
+    """The worker process: answer (id, method, args) requests until the pipe closes."""
+    _die_with_parent()
+    if memory_bytes:
+        import resource
+
+        resource.setrlimit(resource.RLIMIT_AS, (memory_bytes, memory_bytes))
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the API process decides when to stop
+    send_lock = threading.Lock()
+
+    def reply(rid: int, ok: bool, value: Any) -> None:
+        with send_lock:
+            try:
+                conn.send((rid, ok, value))
+            except (OSError, ValueError):
+                pass
+            except Exception as e:  # noqa: BLE001 - an exception that does not pickle
+                conn.send((rid, False, DeviceError(f"{type(value).__name__}: {value}; ({e})")))
+
+    try:
+        host = _Host(devices)
+    except BaseException as e:  # noqa: BLE001 - reported to the parent, then exit
+        reply(0, False, NoDeviceError(f"the render worker could not open its devices: "
+                                      f"{type(e).__name__}: {e}"))  # fmt: skip
+        return
+    general = ThreadPoolExecutor(4, thread_name_prefix="tessera-worker")
+    import pyopencl as cl
+
+    out_of_memory = (MemoryError, cl.MemoryError)  # host allocations, device buffers
+    reply(0, True, host.describe())
+
+    def run(rid: int, method: str, args: tuple) -> None:
+        try:
+            try:
+                reply(rid, True, getattr(host, method)(*args))
+            except OSError as e:
+                if e.errno != errno.ENOMEM:  # mapping a result buffer past the limit
+                    raise
+                raise MemoryError(str(e)) from e
+        except out_of_memory:
+            # Past the address-space limit: this render fails like a crash (not a device
+            # fault), and the worker ends so that a fresh one serves the next frames.
+            limit = f" of {memory_bytes / 2**30:.1f} GiB" if memory_bytes else ""
+            reply(rid, False, RenderWorkerCrashed(
+                f"the render worker ran out of memory (its limit{limit}: "
+                "limits.render_worker_memory_bytes)"))  # fmt: skip
+            os._exit(70)
+        except BaseException as e:  # noqa: BLE001 - every error goes back to the caller
+            reply(rid, False, e)
+
+    while True:
+        try:
+            rid, method, args = conn.recv()
+        except (EOFError, OSError):  # the API process died: stop now, without waiting on
+            os._exit(0)  # idle pool threads or the OpenCL driver's exit hooks
+        if method == "stop":
+            os._exit(0)
+        pool = host.pools[args[0]] if method == "render" else general
+        pool.submit(run, rid, method, args)
+
+
+# ---------------------------------------------------------------------- the parent side
+class _Worker:
+    """The API process's handle of the worker process: calls, their replies, restarts.
+
+    When the worker dies, the calls in flight fail with :class:`RenderWorkerCrashed` and a
+    new worker is started at once; calls made meanwhile wait for it."""
+
+    def __init__(self, devices: str | None, memory_bytes: int | None) -> None:
+        self.devices = devices
+        self.memory_bytes = memory_bytes
+        self._ids = itertools.count(1)
+        self._lock = threading.Lock()
+        self._up = threading.Event()  # a worker is running and answering
+        self.generation = 0
+        self.closed = False
+        self.error: str | None = None  # why no worker runs (a restart that failed)
+        self.description: dict = {}
+        self.pending: dict[int, tuple[str | None, Future]] = {}
+        self._start()
+
+    def _start(self) -> None:
+        ctx = mp.get_context("spawn")
+        parent, child = ctx.Pipe()
+        proc = ctx.Process(target=_worker_main, args=(child, self.devices, self.memory_bytes),
+                           daemon=True, name="tessera-render-worker")  # fmt: skip
+        proc.start()
+        child.close()
+        if not parent.poll(START_TIMEOUT_S):
+            proc.kill()
+            raise NoDeviceError("the render worker did not open its devices in time")
+        try:
+            _, ok, value = parent.recv()
+        except EOFError:
+            proc.join(5)
+            raise NoDeviceError(_cause(proc.exitcode) + " while opening its devices") from None
+        if not ok:
+            proc.join(5)
+            raise value
+        with self._lock:
+            self.conn, self.proc = parent, proc
+            self.pending = {}
+            self.description = value
+            self.generation += 1
+            gen = self.generation
+            self.error = None
+            self._up.set()
+        threading.Thread(target=self._read, args=(parent, proc, gen), daemon=True,
+                         name="tessera-worker-reader").start()  # fmt: skip
+        log.info("render worker %d (pid %d): %d device(s)", gen, proc.pid, len(value["devices"]))
+
+    def _read(self, conn, proc, gen: int) -> None:
+        while True:
+            try:
+                rid, ok, value = conn.recv()
+            except (EOFError, OSError):
+                break
+            with self._lock:
+                _, fut = self.pending.pop(rid, (None, None))
+            if fut is not None:
+                if ok:
+                    fut.set_result(value)
+                else:
+                    fut.set_exception(value)
+        proc.join(5)
+        cause = _cause(proc.exitcode)
+        with self._lock:
+            self._up.clear()
+            stranded, self.pending = self.pending, {}
+        # Whose render took the worker down? When every tile in flight belongs to one scene,
+        # that scene's frames fail now; with several, each of them is retried (a scene that
+        # crashes workers again runs out of attempts, the others finish).
+        scenes = {key for key, _ in stranded.values() if key is not None}
+        for key, fut in stranded.values():
+            e = RenderWorkerCrashed(cause)
+            e.fatal_to_frame = key is not None and len(scenes) == 1
+            fut.set_exception(e)
+        if self.closed:
+            return
+        log.error("%s (pid %d); starting a new one", cause, proc.pid)
+        try:
+            self._start()
+        except Exception as e:  # noqa: BLE001 - calls fail with this until one starts
+            self.error = f"the render worker could not be restarted: {type(e).__name__}: {e}"
+            log.error("%s", self.error)
+
+    def call(self, method: str, *args: Any) -> Any:
+        """Send one request and wait for its reply (waiting for a restart in progress)."""
+        if not self._up.wait(START_TIMEOUT_S) or self.closed:
+            raise NoDeviceError(self.error or "the render worker is not running")
+        fut: Future = Future()
+        key = args[1] if method == "render" else None  # the scene of a tile in flight
+        with self._lock:
+            rid = next(self._ids)
+            self.pending[rid] = (key, fut)
+            try:
+                self.conn.send((rid, method, args))
+            except (OSError, ValueError):
+                self.pending.pop(rid, None)
+                raise RenderWorkerCrashed(_cause(self.proc.exitcode)) from None
+        return fut.result()
+
+    def wait_up(self, timeout: float = START_TIMEOUT_S) -> bool:
+        """True once a worker runs (after a crash: the new one)."""
+        return self._up.wait(timeout) and not self.closed
+
+    def stop(self) -> None:
+        self.closed = True
+        try:  # the reader thread blocks in recv on this socket: closing it sends no EOF
+            with self._lock:
+                self.conn.send((0, "stop", ()))
+        except (OSError, ValueError):
+            pass
+        self.proc.join(10)
+        try:
+            self.conn.close()
+        except OSError:
+            pass
+        if self.proc.is_alive():
+            self.proc.kill()
+            self.proc.join(5)
+
+
+class ProcessRunner:
+    """One device of the render worker, as the scheduler drives it (a ``TileRunner``)."""
+
+    def __init__(self, worker: _Worker, k: int, info: DeviceInfo) -> None:
+        self.worker = worker
+        self.k = k
+        self.info = info
+        self.healthy = True
+        self.error: str | None = None
+        self.counters = DeviceCounters()
+        self._held: set[str] = set()
+        self._ready: set = set()
+        self._warm: set = set()
+        self._generation = worker.generation
+        self._local = threading.local()  # each calling thread's shared-memory result buffer
+        self._buffers: list = []
+        self._buffers_lock = threading.Lock()
+
+    def _buffer(self, nbytes: int):
+        """This thread's shared-memory buffer, at least ``nbytes`` (grown as needed)."""
+        from multiprocessing import shared_memory
+
+        shm = getattr(self._local, "shm", None)
+        if shm is None or shm.size < nbytes:
+            new = shared_memory.SharedMemory(create=True, size=max(nbytes, 1 << 16))
+            with self._buffers_lock:
+                if shm is not None:
+                    self._buffers.remove(shm)
+                    shm.close()
+                    shm.unlink()
+                self._buffers.append(new)
+            shm = self._local.shm = new
+        return shm
+
+    def release(self) -> None:
+        """Free the result buffers (the scheduler is closing)."""
+        with self._buffers_lock:
+            for shm in self._buffers:
+                shm.close()
+                try:
+                    shm.unlink()
+                except FileNotFoundError:
+                    pass
+            self._buffers.clear()
+
+    def _sync(self) -> None:
+        if self._generation != self.worker.generation:  # a new worker has nothing yet
+            self._held.clear()
+            self._ready.clear()
+            self._warm.clear()
+            self._generation = self.worker.generation
+
+    def ready(self, features) -> bool:
+        self._sync()
+        if features in self._ready:
+            return True
+        try:
+            ready = bool(self.worker.call("ready", self.k, features))
+        except Exception:  # noqa: BLE001 - a worker being restarted is not ready
+            return False
+        if ready:
+            self._ready.add(features)
+        return ready
+
+    def prepare(self, cs: CompiledScene, tile_size: int | None) -> str:
+        self._sync()
+        if (cs.features, tile_size) in self._warm:
+            return "memory"
+        cache = self.worker.call("prepare", self.k, cs.key, self._scene(cs), cs.features, tile_size)
+        self._held.add(cs.key)
+        self._warm.add((cs.features, tile_size))
+        self._ready.add(cs.features)
+        return cache
+
+    def prepare_in_background(self, cs: CompiledScene, tile_size: int) -> None:
+        threading.Thread(target=self._quiet_prepare, args=(cs, tile_size), daemon=True,
+                         name="tessera-prepare").start()  # fmt: skip
+
+    def _quiet_prepare(self, cs: CompiledScene, tile_size: int) -> None:
+        try:
+            self.prepare(cs, tile_size)
+        except Exception:  # noqa: BLE001 - a failed build surfaces on the next render
+            pass
+
+    def _scene(self, cs: CompiledScene) -> CompiledScene | None:
+        """The scene for a call, or None once the worker holds it (sent once per key)."""
+        return None if cs.key in self._held else cs
+
+    def render(self, cs: CompiledScene, item: WorkItem, tile_size: int,
+               samples: int) -> tuple[np.ndarray, int, float | None]:  # fmt: skip
+        self._sync()
+        sent = self._scene(cs)
+        buf = self._buffer(item.pixels * 12)  # float32 RGB
+        try:
+            shape, rays, kernel_s = self.worker.call("render", self.k, cs.key, sent, cs.features,
+                                                     item, tile_size, samples, buf.name)  # fmt: skip
+        except SceneMissing:
+            if sent is not None:
+                raise
+            self._held.discard(cs.key)
+            return self.render(cs, item, tile_size, samples)
+        self._held.add(cs.key)
+        if len(self._held) > SCENES_KEPT:
+            self._held = {cs.key}
+        pixels = np.ndarray(shape, dtype=np.float32, buffer=buf.buf).copy()
+        return pixels, rays, kernel_s
+
+    def recover(self, error: BaseException) -> bool:
+        """After the worker died: True once the new one runs (the reader thread starts it,
+        once for all its devices). A device error inside a live worker: False (the device
+        is out, as an in-process device would be)."""
+        if not isinstance(error, RenderWorkerCrashed):
+            return False
+        up = self.worker.wait_up()  # the reader thread starts the new worker
+        self._sync()
+        return up
+
+    def describe(self) -> dict:
+        return {"backend": "local", "node": os.uname().nodename, "isolated": True,
+                "worker_pid": self.worker.proc.pid}  # fmt: skip
+
+
+class IsolatedScheduler(TileScheduler):
+    """This machine's OpenCL devices (``devices``: as ``LocalScheduler.open``) in a render
+    worker process limited to ``memory_bytes`` of address space."""
+
+    def __init__(self, devices: str | None = None, *, policy: TilePolicy | None = None,
+                 memory_bytes: int | None = DEFAULT_MEMORY_BYTES, workers_per_device: int = 2,
+                 **kw: Any) -> None:  # fmt: skip
+        self.worker = _Worker(devices, memory_bytes)
+        runners = [ProcessRunner(self.worker, k, DeviceInfo(**d))
+                   for k, d in enumerate(self.worker.description["devices"])]  # fmt: skip
+        super().__init__(runners, policy=policy or TilePolicy(base=ISOLATED_TILE),
+                         workers_per_device=workers_per_device, **kw)  # fmt: skip
+
+    def close(self) -> None:
+        super().close()
+        self.worker.stop()
+        for r in self.runners:
+            r.release()

@@ -1,0 +1,129 @@
+"""The render worker process (``schedule.isolated``: the service's default local backend) on
+the real PoCL device: images bit-identical to in-process rendering; a worker that dies with
+a tile in flight fails that frame at once with the cause, a new worker takes the next
+frames; when tiles of several scenes were in flight, each is retried and all finish; a
+render past the worker's memory limit fails like a crash, never the API process."""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+from tessera.engine import Engine
+from tessera.errors import RenderWorkerCrashed
+from tessera.examples import load_example
+from tessera.schedule.isolated import IsolatedScheduler
+from tessera.schedule.tiles import TilePolicy
+
+
+def sized(name: str, width: int, height: int, samples: int | None = None):
+    scene = load_example(name)
+    image = {"width": width, "height": height}
+    if samples is not None:
+        image["samples"] = samples
+    return scene.model_copy(update={"image": scene.image.model_copy(update=image)})
+
+
+@pytest.fixture(scope="module")
+def local() -> Iterator[Engine]:
+    engine = Engine("cpu")
+    yield engine
+    engine.close()
+
+
+@pytest.fixture
+def isolated() -> Iterator[Engine]:
+    engine = Engine(scheduler=IsolatedScheduler("cpu", policy=TilePolicy(base=32)))
+    yield engine
+    engine.close()
+
+
+def worker_pid(engine: Engine) -> int:
+    return engine.devices()[0]["worker_pid"]
+
+
+@pytest.mark.parametrize("name", ["spec", "showcase", "bench", "glass_tir"])
+def test_images_identical_to_in_process(isolated: Engine, local: Engine, name: str) -> None:
+    scene = sized(name, 200, 120)
+    assert np.array_equal(isolated.render(scene).image, local.render(scene, tile_size=32).image)
+    d = isolated.devices()[0]
+    assert d["isolated"] and d["worker_pid"] != os.getpid()
+
+
+def test_a_worker_killed_mid_frame_fails_that_frame_and_the_next_renders(isolated: Engine, local: Engine) -> None:
+    pid = worker_pid(isolated)
+    killed = threading.Event()
+
+    def on_tile(t) -> None:  # a tile has landed: the next ones are in flight
+        if not killed.is_set():
+            killed.set()
+            os.kill(pid, signal.SIGKILL)
+
+    with pytest.raises(RenderWorkerCrashed, match="SIGKILL"):
+        isolated.render(sized("showcase", 320, 192, samples=16), on_tile=on_tile)
+    after = sized("spec", 160, 96)
+    assert np.array_equal(isolated.render(after).image, local.render(after, tile_size=32).image)
+    assert worker_pid(isolated) != pid
+    assert isolated.devices()[0]["healthy"]
+
+
+def test_frames_of_several_scenes_in_flight_are_retried(local: Engine) -> None:
+    """Two frames share the worker (two tiles in flight); it is killed: neither scene is
+    known to be the cause, so both are retried on the new worker and both finish."""
+    engine = Engine(scheduler=IsolatedScheduler("cpu", policy=TilePolicy(base=32),
+                                                workers_per_device=2))  # fmt: skip
+    try:
+        a, b = sized("showcase", 320, 192, samples=4), sized("bench", 320, 192, samples=4)
+        pid = worker_pid(engine)
+        landed = {"a": 0, "b": 0}
+        killed = threading.Event()
+
+        def counter(name):
+            def on_tile(t) -> None:
+                landed[name] += 1
+                if landed["a"] and landed["b"] and not killed.is_set():
+                    killed.set()
+                    os.kill(pid, signal.SIGKILL)
+            return on_tile
+
+        out: dict = {}
+        tb = threading.Thread(target=lambda: out.setdefault("b", engine.render(b, on_tile=counter("b"))))
+        tb.start()
+        ra = engine.render(a, on_tile=counter("a"))
+        tb.join(120)
+        assert killed.is_set(), "the frames did not overlap"
+        assert np.array_equal(ra.image, local.render(a, tile_size=32).image)
+        assert np.array_equal(out["b"].image, local.render(b, tile_size=32).image)
+        assert ra.stats.requeued_tiles + out["b"].stats.requeued_tiles >= 1
+    finally:
+        engine.close()
+
+
+def test_a_render_past_the_memory_limit_fails_like_a_crash(local: Engine) -> None:
+    """A worker whose address space is just above what a small render needs: a scene that
+    needs more (one 2048 x 2048 tile: a 64 MiB output buffer and as much again to read it
+    back) fails like a crash, and the worker that replaces it renders the next frame."""
+    base = Engine(scheduler=IsolatedScheduler("cpu", memory_bytes=None))
+    try:
+        small = sized("spec", 64, 64)
+        base.render(small)
+        import re
+
+        status = open(f"/proc/{worker_pid(base)}/status").read()
+        peak = int(re.search(r"VmPeak:\s+(\d+) kB", status).group(1)) * 1024
+    finally:
+        base.close()
+    limit = peak + 64 * 2**20
+    engine = Engine(scheduler=IsolatedScheduler("cpu", memory_bytes=limit, policy=TilePolicy(base=2048)))
+    try:
+        engine.render(small)  # fits
+        big = sized("spec", 2048, 2048)
+        with pytest.raises(RenderWorkerCrashed):
+            engine.render(big)
+        assert np.array_equal(engine.render(small).image, local.render(small).image)
+    finally:
+        engine.close()
