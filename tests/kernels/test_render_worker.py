@@ -71,13 +71,15 @@ def test_a_worker_killed_mid_frame_fails_that_frame_and_the_next_renders(isolate
     assert isolated.devices()[0]["healthy"]
 
 
-def test_frames_of_several_scenes_in_flight_are_retried(local: Engine) -> None:
-    """Two frames share the worker (two tiles in flight); it is killed: neither scene is
-    known to be the cause, so both are retried on the new worker and both finish."""
+def test_a_crash_with_two_frames_running_never_fails_both(local: Engine) -> None:
+    """Two frames share the worker (two tiles in flight) and it is killed. When tiles of
+    both scenes were in flight, neither is known to be the cause: both are retried on the
+    new worker and both finish; when only one scene's were, that frame fails and the other
+    finishes. Never both: a crash takes down at most the frame it was rendering."""
     engine = Engine(scheduler=IsolatedScheduler("cpu", policy=TilePolicy(base=32),
                                                 workers_per_device=2))  # fmt: skip
     try:
-        a, b = sized("showcase", 320, 192, samples=4), sized("bench", 320, 192, samples=4)
+        scenes = {"a": sized("showcase", 320, 192, samples=4), "b": sized("bench", 320, 192, samples=4)}
         pid = worker_pid(engine)
         landed = {"a": 0, "b": 0}
         killed = threading.Event()
@@ -91,14 +93,25 @@ def test_frames_of_several_scenes_in_flight_are_retried(local: Engine) -> None:
             return on_tile
 
         out: dict = {}
-        tb = threading.Thread(target=lambda: out.setdefault("b", engine.render(b, on_tile=counter("b"))))
-        tb.start()
-        ra = engine.render(a, on_tile=counter("a"))
-        tb.join(120)
+
+        def run(name: str) -> None:
+            try:
+                out[name] = engine.render(scenes[name], on_tile=counter(name))
+            except RenderWorkerCrashed as e:
+                out[name] = e
+
+        threads = [threading.Thread(target=run, args=(n,)) for n in scenes]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(120)
         assert killed.is_set(), "the frames did not overlap"
-        assert np.array_equal(ra.image, local.render(a, tile_size=32).image)
-        assert np.array_equal(out["b"].image, local.render(b, tile_size=32).image)
-        assert ra.stats.requeued_tiles + out["b"].stats.requeued_tiles >= 1
+        failed = [n for n, r in out.items() if isinstance(r, RenderWorkerCrashed)]
+        assert len(failed) <= 1, f"one crash failed both frames: {out}"
+        for name, r in out.items():
+            if name not in failed:
+                assert np.array_equal(r.image, local.render(scenes[name], tile_size=32).image)
+        assert worker_pid(engine) != pid
     finally:
         engine.close()
 

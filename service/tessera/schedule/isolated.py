@@ -246,7 +246,6 @@ class _Worker:
             raise value
         with self._lock:
             self.conn, self.proc = parent, proc
-            self.pending = {}
             self.description = value
             self.generation += 1
             gen = self.generation
@@ -264,6 +263,8 @@ class _Worker:
                 break
             with self._lock:
                 _, fut = self.pending.pop(rid, (None, None))
+                if not ok and isinstance(value, RenderWorkerCrashed):
+                    self._up.clear()  # it ran out of memory and is exiting: new calls wait
             if fut is not None:
                 if ok:
                     fut.set_result(value)
@@ -292,19 +293,25 @@ class _Worker:
             log.error("%s", self.error)
 
     def call(self, method: str, *args: Any) -> Any:
-        """Send one request and wait for its reply (waiting for a restart in progress)."""
-        if not self._up.wait(START_TIMEOUT_S) or self.closed:
-            raise NoDeviceError(self.error or "the render worker is not running")
+        """Send one request and wait for its reply. While the worker is down (a crash
+        being replaced) the request waits for the new one; a request that could not be
+        sent is sent again there (it never reached the dead worker)."""
         fut: Future = Future()
         key = args[1] if method == "render" else None  # the scene of a tile in flight
-        with self._lock:
-            rid = next(self._ids)
-            self.pending[rid] = (key, fut)
-            try:
-                self.conn.send((rid, method, args))
-            except (OSError, ValueError):
-                self.pending.pop(rid, None)
-                raise RenderWorkerCrashed(_cause(self.proc.exitcode)) from None
+        while True:
+            if not self._up.wait(START_TIMEOUT_S) or self.closed:
+                raise NoDeviceError(self.error or "the render worker is not running")
+            with self._lock:
+                if not self._up.is_set():
+                    continue
+                rid = next(self._ids)
+                self.pending[rid] = (key, fut)
+                try:
+                    self.conn.send((rid, method, args))
+                    break
+                except (OSError, ValueError):  # it just died: the reader starts a new one
+                    self.pending.pop(rid, None)
+                    self._up.clear()
         return fut.result()
 
     def wait_up(self, timeout: float = START_TIMEOUT_S) -> bool:
