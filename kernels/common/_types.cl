@@ -3,9 +3,8 @@
 #pragma OPENCL FP_CONTRACT OFF
 
 /* Every feature flag must be defined to 0 or 1 by the host (device/program.py). */
-#if !defined(TESSERA_HAS_SPHERE) || !defined(TESSERA_HAS_BOX) || !defined(TESSERA_HAS_CYLINDER) || \
-    !defined(TESSERA_HAS_CONE) || !defined(TESSERA_HAS_PLANE) || !defined(TESSERA_HAS_MESH) ||       \
-    !defined(TESSERA_HAS_POINT) ||                                                                   \
+/* (The shapes' TESSERA_HAS_* flags are checked by the block generated after this file.) */
+#if !defined(TESSERA_HAS_POINT) ||                                                                   \
     !defined(TESSERA_HAS_DIRECTIONAL) || !defined(TESSERA_HAS_SPOT) || !defined(TESSERA_SHADOWS) ||  \
     !defined(TESSERA_REFLECTION) || !defined(TESSERA_REFRACTION) || !defined(TESSERA_MAX_DEPTH) ||   \
     !defined(TESSERA_SUPERSAMPLE) || !defined(TESSERA_USE_BVH) || !defined(TESSERA_CLAMP_BOUNCES) || \
@@ -81,13 +80,9 @@ typedef struct {
     vreal x, y, z;
 } v3;
 
-/* Shape and light type codes (layout.py: SHAPE_CODES, LIGHT_CODES). */
-#define SHAPE_SPHERE 0u
-#define SHAPE_BOX 1u
-#define SHAPE_CYLINDER 2u
-#define SHAPE_CONE 3u
-#define SHAPE_PLANE 4u
-#define SHAPE_MESH 5u
+/* Shape type codes: SHAPE_<NAME>, generated from the registry (tessera/shapes/, the
+ * order of shapes.SHAPES; layout.py: SHAPE_CODES) right after this file.
+ * Light type codes (layout.py: LIGHT_CODES). */
 
 #define LIGHT_POINT 0u
 #define LIGHT_DIRECTIONAL 1u

@@ -1,4 +1,6 @@
-/* dispatch.cl: the one switch over shape types, and the scene walk (BVH or brute force
+/* dispatch.cl: the one switch over shape types (its cases are generated from the registry,
+ * tessera/shapes/: each shape's cl_intersect / cl_occluded, spliced in at the markers by
+ * device/program.py), and the scene walk (BVH or brute force
  * over the bounded objects; planes apart) for closest hit and any hit, per packet. The
  * object is the same for every lane, so the switch is a uniform branch. */
 
@@ -39,52 +41,14 @@ inline void object_intersect(const __global Object* ob, int prio, const __global
     vreal mu = VR(0.0), mv = VR(0.0);
 #endif
     switch (ob->type) {
-#if TESSERA_HAS_SPHERE
-        case SHAPE_SPHERE: ok = sphere_intersect(ob->p0, o, d, tmax, &t); break;
-#endif
-#if TESSERA_HAS_BOX
-        case SHAPE_BOX: ok = box_intersect(ob->p0, ob->p1, o, d, tmax, &t, &n); break;
-#endif
-#if TESSERA_HAS_CYLINDER
-        case SHAPE_CYLINDER:
-            closed = (ob->flags & OBJ_CAPPED) != 0u;
-            ok = cylinder_intersect(ob->p0, closed, o, d, tmax, &t, &n);
-            break;
-#endif
-#if TESSERA_HAS_CONE
-        case SHAPE_CONE:
-            closed = (ob->flags & OBJ_CAPPED) != 0u;
-            ok = cone_intersect(ob->p0, closed, o, d, tmax, &t, &n);
-            break;
-#endif
-#if TESSERA_HAS_PLANE
-        case SHAPE_PLANE:
-            closed = false;
-            ok = plane_intersect(ob->p0, o, d, tmax, &t);
-            n = v3_splat(ob->p0);
-            break;
-#endif
-#if TESSERA_HAS_MESH
-        case SHAPE_MESH: {
-            closed = (ob->flags & OBJ_CAPPED) != 0u;
-            vreal u_, v_;
-            ok = mesh_intersect(ob, nodes, geom, o, d, active, tmax, &t, &n, &u_, &v_);
-#if TESSERA_TEXTURES
-            mu = u_;
-            mv = v_;
-#endif
-            break;
-        }
-#endif
+/* @shape-cases intersect */
         default: break;
     }
     ok &= active & ((t < hit->t) | (VM(prio) < hit->prio));
     if (!any(ok)) return;
     /* Build the hit record once the object is known to be nearer for some lanes. */
     v3 p_obj = v3_madd(o, d, t);
-#if TESSERA_HAS_SPHERE
-    if (ob->type == SHAPE_SPHERE) n = sphere_normal(ob->p0, p_obj);
-#endif
+/* @shape-normals */
 #if TESSERA_TEXTURES
     vreal u, v;
 #if TESSERA_HAS_MESH
@@ -121,24 +85,7 @@ inline vmask object_occluded(const __global Object* ob, const __global BVHNode* 
     v3 n;
     vmask ok = VM(0);
     switch (ob->type) {
-#if TESSERA_HAS_SPHERE
-        case SHAPE_SPHERE: ok = sphere_intersect(ob->p0, o, d, tmax, &t); break;
-#endif
-#if TESSERA_HAS_BOX
-        case SHAPE_BOX: ok = box_intersect(ob->p0, ob->p1, o, d, tmax, &t, &n); break;
-#endif
-#if TESSERA_HAS_CYLINDER
-        case SHAPE_CYLINDER: ok = cylinder_intersect(ob->p0, (ob->flags & OBJ_CAPPED) != 0u, o, d, tmax, &t, &n); break;
-#endif
-#if TESSERA_HAS_CONE
-        case SHAPE_CONE: ok = cone_intersect(ob->p0, (ob->flags & OBJ_CAPPED) != 0u, o, d, tmax, &t, &n); break;
-#endif
-#if TESSERA_HAS_PLANE
-        case SHAPE_PLANE: ok = plane_intersect(ob->p0, o, d, tmax, &t); break;
-#endif
-#if TESSERA_HAS_MESH
-        case SHAPE_MESH: ok = mesh_occluded(ob, nodes, geom, o, d, tmax, active); break;
-#endif
+/* @shape-cases occluded */
         default: break;
     }
     return ok & active;

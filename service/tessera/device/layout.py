@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..scene.flat import KINDS
+from .. import shapes
 
-SHAPE_CODES = {k: i for i, k in enumerate(KINDS)}  # the flat scene's kinds are the kernel's codes
+SHAPE_CODES = dict(shapes.CODES)  # the registry's order; the kernels' SHAPE_* are generated from it
 LIGHT_CODES = {"point": 0, "directional": 1, "spot": 2}
 
 OBJ_IDENTITY = 1

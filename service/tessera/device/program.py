@@ -24,19 +24,17 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
+from .. import shapes
 from ..scene.compile import KernelFeatures
 
-# The declared order of the sources: types, helpers, shapes, dispatch, shading, camera, entry.
+# The declared order of the sources: types, the generated shape constants, helpers,
+# shapes (the registry's .cl files, tessera/shapes/), dispatch, shading, camera, entry.
+GENERATED = "<generated from tessera/shapes>"
 SOURCES = [
     "common/_types.cl",
+    GENERATED,
     "common/_funcs.cl",
-    "shapes/sphere.cl",
-    "shapes/box.cl",
-    "shapes/cylinder.cl",
-    "shapes/cone.cl",
-    "shapes/plane.cl",
-    "shapes/bvh.cl",
-    "shapes/mesh.cl",
+    *shapes.kernel_sources(),
     "shading/texture.cl",
     "shapes/dispatch.cl",
     "shading/lights.cl",
@@ -44,6 +42,36 @@ SOURCES = [
     "camera/camera.cl",
     "entry/render.cl",
 ]
+# Where dispatch.cl takes each shape's ``case`` (shapes.cl_cases).
+CASE_MARKERS = {
+    "/* @shape-cases intersect */\n": "intersect",
+    "/* @shape-cases occluded */\n": "occluded",
+    "/* @shape-normals */\n": "normals",
+}
+
+
+def _generated() -> str:
+    """The shape codes and the check that every shape flag is defined."""
+    return (
+        f"#if !({shapes.cl_flags_check()})\n"
+        '#error "a TESSERA_HAS_<shape> flag is missing: the host must define every flag to 0 or 1"\n'
+        "#endif\n" + shapes.cl_codes()
+    )
+
+
+def _read(root, rel: str) -> str:
+    if rel == GENERATED:
+        return _generated()
+    text = root.joinpath(rel).read_text(encoding="utf-8")
+    out = []
+    for k, line in enumerate(text.splitlines(keepends=True), start=1):
+        which = CASE_MARKERS.get(line)
+        if which is None:
+            out.append(line)
+        else:  # the shapes' code, then the file's own line numbers again
+            out.append(shapes.cl_cases(which) + f'#line {k + 1} "{rel}"\n')
+    return "".join(out)
+
 
 BUILD_OPTIONS = [opt for opt in os.environ.get("TESSERA_CL_OPTIONS", "-cl-fp32-correctly-rounded-divide-sqrt -cl-std=CL1.2").split()]
 
@@ -77,7 +105,7 @@ def kernel_source() -> str:
             root = resources.files("tessera.kernels")
             parts = []
             for rel in SOURCES:
-                text = root.joinpath(rel).read_text(encoding="utf-8")
+                text = _read(root, rel)
                 parts.append(f'#line 1 "{rel}"\n{text}\n')
             _source_text = "".join(parts)
         return _source_text

@@ -28,9 +28,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .. import shapes as _shapes
 from . import model as M
 
-KINDS = ("sphere", "box", "cylinder", "cone", "plane", "mesh")
+KINDS = _shapes.NAMES  # the registry's order: the kernel's shape codes
 KIND = {k: i for i, k in enumerate(KINDS)}
 
 FLAG_CAPPED = 1  # cylinder/cone caps present; mesh: closed
@@ -83,24 +84,14 @@ class FlatScene:
     def kinds(self) -> set[str]:
         return {KINDS[k] for k in np.unique(self.kind)}
 
-    def primitive(self, i: int) -> M.Sphere | M.Box | M.Cylinder | M.Cone | M.Plane | M.Mesh:
+    def primitive(self, i: int) -> M.Primitive:
         """Primitive ``i`` as a model in its object space (no transform, no material: those
         are ``matrix[i]`` and ``materials[material[i]]``); for the exporter and the
         reference renderer, which work per object."""
-        k = KINDS[int(self.kind[i])]
-        p = [float(x) for x in self.params[i]]
-        capped = bool(self.flags[i] & FLAG_CAPPED)
-        if k == "sphere":
-            return M.Sphere.model_construct(center=tuple(p[:3]), radius=p[3])
-        if k == "box":
-            return M.Box.model_construct(min=tuple(p[:3]), max=tuple(p[3:6]))
-        if k == "cylinder":
-            return M.Cylinder.model_construct(radius=p[0], y0=p[1], y1=p[2], capped=capped)
-        if k == "cone":
-            return M.Cone.model_construct(radius=p[0], y0=p[1], y1=p[2], capped=capped)
-        if k == "plane":
-            return M.Plane.model_construct(point=tuple(p[:3]), normal=tuple(p[3:6]))
-        return self.meshes[int(self.mesh[i])]
+        shape = _shapes.SHAPES[int(self.kind[i])]
+        if shape.from_row is None:  # mesh: the shared model
+            return self.meshes[int(self.mesh[i])]
+        return shape.from_row([float(x) for x in self.params[i]], bool(self.flags[i] & FLAG_CAPPED))
 
     def to_objects(self, *, json: bool = True) -> list[dict]:
         """The primitives as scene objects, each with its composed matrix as its transform
@@ -147,19 +138,12 @@ def resolve_material(scene: M.Scene, ref: M.MaterialRef | None) -> M.Material:
 
 
 def _row(o) -> tuple[int, list[float], int]:
-    """(kind, params, flags) of one primitive model."""
-    if isinstance(o, M.Sphere):
-        return KIND["sphere"], [*o.center, o.radius, 0.0, 0.0], 0
-    if isinstance(o, M.Box):
-        return KIND["box"], [*o.min, *o.max], 0
-    if isinstance(o, M.Cylinder):  # and Cone
-        return KIND[o.type], [o.radius, o.y0, o.y1, 0.0, 0.0, 0.0], FLAG_CAPPED if o.capped else 0
-    if isinstance(o, M.Plane):
-        return KIND["plane"], [*o.point, *o.normal], 0
-    if isinstance(o, M.Mesh):
-        flags = (FLAG_CAPPED if o.closed else 0) | (FLAG_SMOOTH if o.smooth else 0)
-        return KIND["mesh"], [0.0] * 6, flags
-    raise TypeError(f"not a primitive: {type(o).__name__}")
+    """(kind, params, flags) of one primitive model (its shape's ``to_row``)."""
+    shape = _shapes.BY_NAME.get(getattr(o, "type", None))
+    if shape is None or not isinstance(o, getattr(M, shape.model)):
+        raise TypeError(f"not a primitive: {type(o).__name__}")
+    params, flags = shape.to_row(o)
+    return KIND[shape.name], params, flags
 
 
 def mesh_key(o: M.Mesh) -> tuple:

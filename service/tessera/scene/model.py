@@ -35,6 +35,8 @@ from pydantic import (
     model_validator,
 )
 
+from .. import shapes as _shapes
+
 SINGULAR_TOLERANCE = 1e-12
 _IDENTITY = np.eye(4)
 PARALLEL_TOLERANCE = 1e-9
@@ -567,7 +569,7 @@ Object = Annotated[
 ]
 Group.model_rebuild()
 
-SHAPE_TYPES = ("sphere", "box", "cylinder", "cone", "plane", "mesh")
+SHAPE_TYPES = _shapes.NAMES  # the registry (tessera/shapes/)
 LIGHT_TYPES = ("point", "directional", "spot")
 
 

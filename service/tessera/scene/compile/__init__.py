@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ...shapes import SHAPES
 from .. import model as M
 from ..flat import flatten
 from .camera import camera_params
@@ -106,12 +107,7 @@ def compile_scene(
     secondary = reflection or refraction
     co = scene.coefficients
     feats = KernelFeatures(
-        has_sphere="sphere" in kinds,
-        has_box="box" in kinds,
-        has_cylinder="cylinder" in kinds,
-        has_cone="cone" in kinds,
-        has_plane="plane" in kinds,
-        has_mesh="mesh" in kinds,
+        **{s.flag: s.name in kinds for s in SHAPES},
         has_point="point" in lkinds,
         has_directional="directional" in lkinds,
         has_spot="spot" in lkinds,

@@ -2,35 +2,15 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields, make_dataclass
+
+from ...shapes import SHAPES
 
 
-@dataclass(frozen=True)
-class KernelFeatures:
-    """The coarse feature set a kernel variant is specialised for (one -D flag each)."""
-
-    has_sphere: bool = True
-    has_box: bool = True
-    has_cylinder: bool = True
-    has_cone: bool = True
-    has_plane: bool = True
-    has_mesh: bool = True
-    has_point: bool = True
-    has_directional: bool = True
-    has_spot: bool = True
-    shadows: bool = True
-    reflection: bool = True
-    refraction: bool = True
-    max_depth: int = 16
-    supersample: bool = True
-    use_bvh: bool = True
-    clamp_bounces: bool = False
-    textures: bool = True
-    transforms: bool = True
-    specular: bool = True
-    double: bool = False
-    thin_lens: bool = True  # camera.aperture > 0 (tested at run time: lens_radius > 0)
-    course_transmission: bool = True  # image.transmission "course" (tested at run time)
+class _FeatureMethods:
+    """The coarse feature set a kernel variant is specialised for (one -D flag each): a
+    ``has_<shape>`` per shape of the registry (tessera/shapes/, in its order), then the
+    lights and effects below."""
 
     def defines(self) -> dict[str, int]:
         return {f"TESSERA_{f.name.upper()}": int(getattr(self, f.name)) for f in fields(self)}
@@ -53,6 +33,30 @@ class KernelFeatures:
     def generic(self) -> KernelFeatures:
         """The all-features variant that can stand in for this one."""
         return KernelFeatures.everything(clamp_bounces=self.clamp_bounces, double=self.double)
+
+
+# Shapes from the registry, then the rest; all default to on (the all-features variant).
+_FIELDS = [(s.flag, bool, field(default=True)) for s in SHAPES] + [
+    ("has_point", bool, field(default=True)),
+    ("has_directional", bool, field(default=True)),
+    ("has_spot", bool, field(default=True)),
+    ("shadows", bool, field(default=True)),
+    ("reflection", bool, field(default=True)),
+    ("refraction", bool, field(default=True)),
+    ("max_depth", int, field(default=16)),
+    ("supersample", bool, field(default=True)),
+    ("use_bvh", bool, field(default=True)),
+    ("clamp_bounces", bool, field(default=False)),
+    ("textures", bool, field(default=True)),
+    ("transforms", bool, field(default=True)),
+    ("specular", bool, field(default=True)),
+    ("double", bool, field(default=False)),
+    ("thin_lens", bool, field(default=True)),  # camera.aperture > 0 (tested at run time: lens_radius > 0)
+    ("course_transmission", bool, field(default=True)),  # image.transmission "course" (tested at run time)
+]
+KernelFeatures = make_dataclass("KernelFeatures", _FIELDS, bases=(_FeatureMethods,), frozen=True)
+KernelFeatures.__module__ = __name__  # picklable (Ray ships it to workers)
+KernelFeatures.__doc__ = _FeatureMethods.__doc__
 
 
 @dataclass(frozen=True)

@@ -15,12 +15,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...device import layout as L
+from ...shapes import SHAPES
 from .. import model as M
 from ..bvh import build_bvh
 from ..flat import FLAG_CAPPED, FLAG_SMOOTH, KIND, FlatScene
 
 BVH_MIN_OBJECTS = 4  # below this a brute-force loop is as fast as the BVH walk (bench_scene, 5 bounded objects: the BVH is 1.2x faster)
-_SPHERE, _BOX, _CYL, _CONE, _PLANE, _MESH = (KIND[k] for k in ("sphere", "box", "cylinder", "cone", "plane", "mesh"))
+# The shapes this module treats apart: spheres and boxes it may bake into world space,
+# planes (unbounded, outside the BVH) and meshes (their own arrays); the rest is generic.
+_SPHERE, _BOX, _PLANE, _MESH = (KIND[k] for k in ("sphere", "box", "plane", "mesh"))
+_CAPPED_CODES = [KIND[s.name] for s in SHAPES if s.capped_flag]  # FLAG_CAPPED -> OBJ_CAPPED
 
 
 def _norm(v: np.ndarray) -> np.ndarray:
@@ -36,15 +40,10 @@ def object_bounds(flat: FlatScene, mesh_bounds: np.ndarray) -> tuple[np.ndarray,
     k, p = flat.kind, flat.params
     lo = np.zeros((len(k), 3))
     hi = np.zeros((len(k), 3))
-    s = k == _SPHERE
-    lo[s] = p[s, :3] - p[s, 3:4]
-    hi[s] = p[s, :3] + p[s, 3:4]
-    b = k == _BOX
-    lo[b], hi[b] = p[b, :3], p[b, 3:6]
-    c = (k == _CYL) | (k == _CONE)
-    r = p[c, 0]
-    lo[c] = np.stack([-r, p[c, 1], -r], axis=1)
-    hi[c] = np.stack([r, p[c, 2], r], axis=1)
+    for code, shape in enumerate(SHAPES):  # each analytic shape's own box (shapes/<name>.py)
+        if shape.bounds is not None:
+            s = k == code
+            lo[s], hi[s] = shape.bounds(p[s])
     m = k == _MESH
     if m.any():
         lo[m] = mesh_bounds[flat.mesh[m], 0]
@@ -323,14 +322,12 @@ def _pack_bounded(ob, blo, bhi, idb, kb, p, fl, mesh_id, tex, lo, hi, matrices, 
         pk, kk = p[keep], kb[keep]
         p0 = np.zeros((len(pk), 4))
         p1 = np.zeros((len(pk), 4))
-        s_ = kk == _SPHERE
-        p0[s_] = pk[s_, :4]
-        b_ = kk == _BOX
-        p0[b_, :3], p1[b_, :3] = pk[b_, :3], pk[b_, 3:6]
-        c_ = (kk == _CYL) | (kk == _CONE)
-        p0[c_, :3] = pk[c_, :3]
+        for code, shape in enumerate(SHAPES):  # each shape's (p0, p1) (shapes/<name>.py)
+            if shape.pack is not None:
+                s_ = kk == code
+                p0[s_], p1[s_] = shape.pack(pk[s_])
         ob["p0"][keep], ob["p1"][keep] = p0, p1
-    capped = ((kb == _CYL) | (kb == _CONE) | (kb == _MESH)) & ((fl & FLAG_CAPPED) != 0)
+    capped = np.isin(kb, _CAPPED_CODES) & ((fl & FLAG_CAPPED) != 0)
     flags |= np.where(capped, L.OBJ_CAPPED, 0).astype(np.uint32)
     mb = kb == _MESH
     if mb.any():

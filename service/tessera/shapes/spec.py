@@ -1,0 +1,62 @@
+"""What a primitive is, in one record: :class:`Shape` (see ``shapes/__init__.py``)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Shape:
+    """One primitive of the scene format, everything the rest of Tessera asks of it.
+
+    The kernel code of a shape is its index in ``shapes.SHAPES``; the ``-D`` feature flag
+    is ``TESSERA_HAS_<NAME>`` and the kernel constant ``SHAPE_<NAME>`` (both generated).
+    Flat rows (``scene/flat.py``): ``params[i, :6]`` and ``flags[i]`` (``FLAG_*``).
+    """
+
+    name: str  # the scene JSON "type"
+    model: str  # its pydantic class in scene/model.py
+    kernel: str  # its .cl file under kernels/, e.g. "shapes/sphere.cl"
+    # object_intersect's ``case`` body in kernels/shapes/dispatch.cl (sets ok, t, n, closed)
+    # and object_occluded's (sets ok); spliced in by device/program.py.
+    cl_intersect: str
+    cl_occluded: str
+    # Host side: the model -> (params row, flags) and back (``FlatScene.primitive``).
+    to_row: Callable[[Any], tuple[list[float], int]]
+    from_row: Callable[[list[float], bool], Any] | None
+    # Vectorised over the rows ``p`` (m, 6) of this kind: object-space boxes (lo, hi) and
+    # the kernel record's (p0, p1) (m, 4) each; None: the compiler does it (mesh, plane).
+    bounds: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None
+    pack: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None
+    capped_flag: bool = False  # FLAG_CAPPED becomes the kernel's OBJ_CAPPED
+    # The float64 reference (reference/): parameter defaults, the row as parameters,
+    # closed-ness, intersection (o, d, params, t_min) -> (t, n, part), (u, v) of a hit
+    # (p_obj, params, part) and a bounding sphere (centre, radius) or None (unbounded).
+    defaults: dict[str, Any] = field(default_factory=dict)
+    ref_params: Callable[[list[float], bool], dict] | None = None
+    closed: Callable[[dict], bool] = lambda p: False
+    intersect: Callable | None = None
+    uv: Callable | None = None
+    bounding_sphere: Callable[[dict], tuple[np.ndarray, float] | None] | None = None
+    # POV-Ray export: (model, number formatter, vector formatter) -> (keyword, body).
+    pov: Callable[[Any, Callable, Callable], tuple[str, str]] | None = None
+    # The Brown CS1230 scenefile primitive it stands for (its unit shape), if any.
+    course_name: str | None = None
+    course_unit: dict[str, Any] | None = None
+    kernel_deps: tuple[str, ...] = ()  # .cl files its kernel code needs before it (once each)
+    # The object-space normal of an accepted hit at p_obj, where the intersection leaves
+    # it unset (the sphere's); "" for shapes whose cl_intersect sets n.
+    cl_normal: str = ""
+
+    @property
+    def flag(self) -> str:
+        """The KernelFeatures field (``has_<name>``)."""
+        return f"has_{self.name}"
+
+    @property
+    def cl_name(self) -> str:
+        return self.name.upper()

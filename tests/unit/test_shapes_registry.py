@@ -1,0 +1,54 @@
+"""The registry of primitives (tessera/shapes/) is the one list of shapes: everything that
+names shapes is derived from it, and the kernel's codes are generated from it, not kept
+equal by hand."""
+
+import re
+import typing
+from dataclasses import fields
+from importlib import resources
+
+from tessera import shapes
+from tessera.device import layout as L
+from tessera.device import program
+from tessera.scene import flat
+from tessera.scene import model as M
+from tessera.scene.compile import KernelFeatures
+
+
+def test_names_codes_and_kinds_come_from_the_registry():
+    assert shapes.NAMES == ("sphere", "box", "cylinder", "cone", "plane", "mesh")  # codes are indices
+    assert M.SHAPE_TYPES == shapes.NAMES
+    assert flat.KINDS == shapes.NAMES
+    assert L.SHAPE_CODES == {n: i for i, n in enumerate(shapes.NAMES)}
+    union = {a.model_fields["type"].default for a in typing.get_args(M.Primitive)}
+    assert union == set(shapes.NAMES)
+    for s in shapes.SHAPES:  # the model class it names has its type tag
+        assert getattr(M, s.model).model_fields["type"].default == s.name
+
+
+def test_kernel_codes_are_generated_equal_to_the_host():
+    src = program.kernel_source()
+    got = {m[0].lower(): int(m[1]) for m in re.findall(r"#define SHAPE_([A-Z0-9_]+) (\d+)u", src)}
+    assert got == L.SHAPE_CODES
+    text = resources.files("tessera.kernels").joinpath("common/_types.cl").read_text()
+    assert "#define SHAPE_" not in text  # only the generated block defines them
+
+
+def test_every_shape_has_its_kernel_file_flag_and_cases():
+    src = program.kernel_source()
+    names = {f.name for f in fields(KernelFeatures)}
+    root = resources.files("tessera.kernels")
+    for s in shapes.SHAPES:
+        assert s.kernel in program.SOURCES and root.joinpath(s.kernel).is_file()
+        assert s.flag in names
+        assert src.count(f"case SHAPE_{s.cl_name}:") >= 2  # object_intersect and object_occluded
+        assert f"defined(TESSERA_HAS_{s.cl_name})" in src
+    assert "@shape-" not in src  # every marker of dispatch.cl was replaced
+    assert [f.name for f in fields(KernelFeatures)][: len(shapes.SHAPES)] == [s.flag for s in shapes.SHAPES]
+
+
+def test_dispatch_line_markers_point_back_at_the_file():
+    src = program.kernel_source()
+    disp = resources.files("tessera.kernels").joinpath("shapes/dispatch.cl").read_text().splitlines()
+    for m in re.finditer(r'#line (\d+) "shapes/dispatch.cl"\n(.*)\n', src):
+        assert disp[int(m[1]) - 1] == m[2]
