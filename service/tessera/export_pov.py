@@ -88,6 +88,7 @@ from .scene import model as M
 from .scene.flat import FLAG_CAPPED, FLAG_SMOOTH, FlatScene, flatten
 from .scene.meshes import meshes_for
 from .scene.model import Scene
+from .shapes import get as get_shape
 
 __all__ = ["PovExport", "export_pov", "povray_command", "write_pov"]
 
@@ -130,7 +131,7 @@ class _Flat:
     """One primitive of ``flatten(scene)``: object-space shape, object->world matrix,
     resolved material, JSON path, and for a mesh its loaded data and flags."""
 
-    shape: M.Sphere | M.Box | M.Cylinder | M.Cone | M.Plane | M.Mesh
+    shape: M.Primitive
     matrix: np.ndarray
     material: M.Material
     path: str
@@ -194,34 +195,14 @@ def _matrix(m: np.ndarray) -> str:
     return "matrix <" + ", ".join(_num(c) for col in cols for c in col) + ">"
 
 
-def _closed(shape: M.Sphere | M.Box | M.Cylinder | M.Cone | M.Plane | M.Mesh) -> bool:
-    if isinstance(shape, M.Mesh):
-        return bool(shape.closed)
-    if isinstance(shape, M.Sphere | M.Box):
-        return True
-    if isinstance(shape, M.Cylinder):  # Cone subclasses Cylinder
-        return bool(shape.capped)
-    return False
+def _closed(shape: M.Primitive) -> bool:
+    """The shape encloses a volume (its registry entry, tessera/shapes/<type>.py)."""
+    return bool(get_shape(shape.type).closed(shape.__dict__))
 
 
-def _geometry(shape: M.Sphere | M.Box | M.Cylinder | M.Cone | M.Plane) -> tuple[str, str]:
-    """(POV keyword, its body) of a shape in object space."""
-    if isinstance(shape, M.Sphere):
-        return "sphere", f"{_vec(shape.center)}, {_num(shape.radius)}"
-    if isinstance(shape, M.Box):
-        return "box", f"{_vec(shape.min)}, {_vec(shape.max)}"
-    if isinstance(shape, M.Cone):
-        body = (
-            f"<0, {_num(shape.y0)}, 0>, {_num(shape.radius)}, <0, {_num(shape.y1)}, 0>, 0"
-        )
-        return "cone", body + ("" if shape.capped else " open")
-    if isinstance(shape, M.Cylinder):
-        body = f"<0, {_num(shape.y0)}, 0>, <0, {_num(shape.y1)}, 0>, {_num(shape.radius)}"
-        return "cylinder", body + ("" if shape.capped else " open")
-    n = np.asarray(shape.normal, dtype=np.float64)
-    n = n / np.linalg.norm(n)
-    d = float(n @ np.asarray(shape.point, dtype=np.float64))
-    return "plane", f"{_vec(n)}, {_num(d)}"
+def _geometry(shape: M.Primitive) -> tuple[str, str]:
+    """(POV keyword, its body) of an analytic shape in object space (its ``pov``)."""
+    return get_shape(shape.type).pov(shape, _num, _vec)
 
 
 def _texture(scene: Scene, mat: M.Material, notes: list[str], where: str, textured: bool = True) -> str:

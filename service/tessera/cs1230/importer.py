@@ -60,6 +60,7 @@ import numpy as np
 
 from ..errors import FieldError, SceneError
 from ..scene.model import PARALLEL_TOLERANCE, SINGULAR_TOLERANCE
+from ..shapes import SHAPES
 from .settings import PRESETS, CourseSettings
 
 Stage = Literal["intersect", "illuminate"]
@@ -92,11 +93,10 @@ UNSUPPORTED_PRIMITIVES = {
 }
 
 #: The course's unit primitives as Tessera shapes (object space, before the transform).
+#: Each shape of the registry declares the course primitive it stands for (``course_name``,
+#: ``course_unit`` in tessera/shapes/<shape>.py).
 UNIT_SHAPES: dict[str, dict[str, Any]] = {
-    "cube": {"type": "box", "min": [-0.5, -0.5, -0.5], "max": [0.5, 0.5, 0.5]},
-    "sphere": {"type": "sphere", "center": [0.0, 0.0, 0.0], "radius": 0.5},
-    "cylinder": {"type": "cylinder", "radius": 0.5, "y0": -0.5, "y1": 0.5, "capped": True},
-    "cone": {"type": "cone", "radius": 0.5, "y0": -0.5, "y1": 0.5, "capped": True},
+    s.course_name: s.course_unit for s in SHAPES if s.course_name is not None and s.course_unit is not None
 }
 
 # Keys each object of the format may carry (from the course's parser).

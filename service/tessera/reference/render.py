@@ -64,6 +64,7 @@ from ..scene.model import (
     Scene,
     SpotLight,
 )
+from ..shapes import get as get_shape
 from .mesh import MeshGeometry, intersect_mesh, mesh_normals, mesh_uv
 from .shapes import intersect_shape_parts, is_closed
 from .textures import as_rgb, load_textures, sample_texture, surface_uv
@@ -128,18 +129,13 @@ class Primitive:
         """A world sphere containing the shape (None for the infinite plane): the
         object-space sphere mapped by the matrix, radius times its largest stretch."""
         p = self.params
-        if self.kind == "sphere":
-            c, r = np.asarray(p["center"], dtype=np.float64), float(p["radius"])
-        elif self.kind == "box":
-            lo, hi = np.asarray(p["min"], dtype=np.float64), np.asarray(p["max"], dtype=np.float64)
-            c, r = (lo + hi) / 2, float(np.linalg.norm(hi - lo)) / 2
-        elif self.kind in ("cylinder", "cone"):
-            half = (p["y1"] - p["y0"]) / 2
-            c, r = np.array([0.0, p["y0"] + half, 0.0]), math.hypot(p["radius"], half)
-        elif self.kind == "mesh":
+        if self.kind == "mesh":
             c, r = p["mesh"].bound_centre, p["mesh"].bound_radius
         else:
-            return None
+            b = get_shape(self.kind).bounding_sphere(p)  # tessera/shapes/<kind>.py
+            if b is None:
+                return None
+            c, r = b
         centre = self.matrix[:3, :3] @ c + self.matrix[:3, 3]
         return centre, r * float(np.linalg.norm(self.matrix[:3, :3], 2))
 
@@ -222,14 +218,7 @@ class Primitive:
 
 def _params(kind: str, p: np.ndarray, capped: bool) -> dict:
     """The shape parameters of one ``FlatScene.params`` row (see ``scene/flat.py``)."""
-    v = [float(x) for x in p]
-    if kind == "sphere":
-        return {"center": tuple(v[:3]), "radius": v[3]}
-    if kind == "box":
-        return {"min": tuple(v[:3]), "max": tuple(v[3:6])}
-    if kind in ("cylinder", "cone"):
-        return {"radius": v[0], "y0": v[1], "y1": v[2], "capped": capped}
-    return {"point": tuple(v[:3]), "normal": tuple(v[3:6])}
+    return get_shape(kind).ref_params([float(x) for x in p], capped)
 
 
 def scene_meshes(scene: Scene, meshes=None, scene_dir: str | None = None) -> list[MeshGeometry]:

@@ -1,8 +1,8 @@
 """Texture coordinates per shape, texel lookup and texture loading (reference renderer).
 
 SCENE_FORMAT.md leaves the per-shape (u, v) formulas to the project ("Brown
-CSCI 1230 course convention").  They live in this one file so that they can be
-checked against the course's reference images and adjusted in one place.
+CSCI 1230 course convention").  They are written out below; each shape's code is its
+``uv`` in the registry (``tessera/shapes/<name>.py``, next to its intersection).
 
 All formulas work on the hit point ``p = (x, y, z)`` in the shape's *object*
 space (before its transform) and the ``part`` reported by :mod:`.shapes`.  They
@@ -61,93 +61,23 @@ from typing import Any
 
 import numpy as np
 
-from .shapes import (
-    BOX_XNEG,
-    BOX_XPOS,
-    BOX_YNEG,
-    BOX_YPOS,
-    BOX_ZNEG,
-    BOX_ZPOS,
-    PART_CAP_BOTTOM,
-    PART_CAP_TOP,
-    params_of,
-)
-
-TWO_PI = 2.0 * np.pi
-
-
-def _longitude_u(x: np.ndarray, z: np.ndarray) -> np.ndarray:
-    """u = -theta / 2pi for theta < 0, else 1 - theta / 2pi, theta = atan2(z, x)."""
-    theta = np.arctan2(z, x)
-    return np.where(theta < 0, -theta / TWO_PI, 1.0 - theta / TWO_PI)
-
-
-def sphere_uv(p: np.ndarray, center, radius) -> tuple[np.ndarray, np.ndarray]:
-    q = (p - np.asarray(center, dtype=np.float64)) / float(radius)
-    u = _longitude_u(q[:, 0], q[:, 2])
-    v = 0.5 + np.arcsin(np.clip(q[:, 1], -1.0, 1.0)) / np.pi
-    return u, v
-
-
-def box_uv(p: np.ndarray, bmin, bmax, part: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    lo = np.asarray(bmin, dtype=np.float64)
-    hi = np.asarray(bmax, dtype=np.float64)
-    s = np.clip((p - lo) / (hi - lo), 0.0, 1.0)
-    sx, sy, sz = s[:, 0], s[:, 1], s[:, 2]
-    u = np.select(
-        [part == BOX_XPOS, part == BOX_XNEG, part == BOX_YPOS, part == BOX_YNEG, part == BOX_ZPOS, part == BOX_ZNEG],
-        [1.0 - sz, sz, sx, sx, sx, 1.0 - sx],
-    )
-    v = np.select(
-        [part == BOX_XPOS, part == BOX_XNEG, part == BOX_YPOS, part == BOX_YNEG, part == BOX_ZPOS, part == BOX_ZNEG],
-        [sy, sy, 1.0 - sz, sz, sy, sy],
-    )
-    return u, v
-
-
-def revolved_uv(p: np.ndarray, radius, y0, y1, part: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Cylinder and cone: side by angle and height, discs by planar projection."""
-    r = float(radius)
-    x, y, z = p[:, 0], p[:, 1], p[:, 2]
-    u_side = _longitude_u(x, z)
-    v_side = np.clip((y - y0) / (y1 - y0), 0.0, 1.0)
-    u_disc = np.clip(0.5 + x / (2 * r), 0.0, 1.0)
-    v_top = np.clip(0.5 - z / (2 * r), 0.0, 1.0)
-    v_bot = np.clip(0.5 + z / (2 * r), 0.0, 1.0)
-    u = np.where((part == PART_CAP_TOP) | (part == PART_CAP_BOTTOM), u_disc, u_side)
-    v = np.select([part == PART_CAP_TOP, part == PART_CAP_BOTTOM], [v_top, v_bot], v_side)
-    return u, v
-
-
-def plane_frame(normal) -> tuple[np.ndarray, np.ndarray]:
-    """Tangent vectors (t_u, t_v) of a plane, as in the module docstring."""
-    n = np.asarray(normal, dtype=np.float64)
-    n = n / np.linalg.norm(n)
-    h = np.array([0.0, 0.0, -1.0]) if abs(n[1]) > max(abs(n[0]), abs(n[2])) else np.array([0.0, 1.0, 0.0])
-    tu = np.cross(h, n)
-    tu /= np.linalg.norm(tu)
-    tv = np.cross(n, tu)
-    return tu, tv
-
-
-def plane_uv(p: np.ndarray, point, normal) -> tuple[np.ndarray, np.ndarray]:
-    tu, tv = plane_frame(normal)
-    q = p - np.asarray(point, dtype=np.float64)
-    return q @ tu, q @ tv
+from ..shapes import get
+from ..shapes._num import TWO_PI  # noqa: F401 - re-exported
+from ..shapes._num import longitude_u as _longitude_u  # noqa: F401 - re-exported
+from ..shapes.box import box_uv  # noqa: F401 - re-exported
+from ..shapes.cylinder import revolved_uv  # noqa: F401 - re-exported
+from ..shapes.plane import plane_frame, plane_uv  # noqa: F401 - re-exported
+from ..shapes.sphere import sphere_uv  # noqa: F401 - re-exported
+from .shapes import params_of
 
 
 def surface_uv(kind: str, params: Any, p_obj: np.ndarray, part: np.ndarray):
-    """(u, v) of object-space hit points ``p_obj`` (n, 3) on a shape; see the module docstring."""
+    """(u, v) of object-space hit points ``p_obj`` (n, 3) on a shape; see the module docstring
+    (each shape's ``uv`` in its module, ``tessera/shapes/<name>.py``)."""
     prm = params_of(kind, params)
     p_obj = np.atleast_2d(np.asarray(p_obj, dtype=np.float64))
     part = np.broadcast_to(np.asarray(part), (len(p_obj),))
-    if kind == "sphere":
-        return sphere_uv(p_obj, prm["center"], prm["radius"])
-    if kind == "box":
-        return box_uv(p_obj, prm["min"], prm["max"], part)
-    if kind in ("cylinder", "cone"):
-        return revolved_uv(p_obj, prm["radius"], prm["y0"], prm["y1"], part)
-    return plane_uv(p_obj, prm["point"], prm["normal"])
+    return get(kind).uv(p_obj, prm, part)
 
 
 # --------------------------------------------------------------------------- lookup
