@@ -70,3 +70,12 @@ inline vmask solve_quadratic(vreal a, vreal hb, vreal c, vreal disc, vreal* t0, 
     *t1 = fmax(r0, r1);
     return ok;
 }
+
+/* Texture coordinates (the shapes' <shape>_uv): u from the angle around the y axis,
+ * shared by sphere, cylinder and cone sides. */
+#define TEX_PI R(3.14159265358979323846)
+
+inline vreal angle_u(vreal x, vreal z) {
+    vreal theta = atan2(z, x);
+    return select(VR(1.0) - theta / VR(2.0 * TEX_PI), -theta / VR(2.0 * TEX_PI), theta < VR(0.0));
+}

@@ -1,62 +1,14 @@
 /* texture.cl: per-shape texture coordinates (u, v) in [0, 1)^2 following the Brown CS1230
  * convention (docs/textures.md gives the formulas), computed in object space when a hit is
- * accepted, and the per-lane texel lookup. */
-
-#define TEX_PI R(3.14159265358979323846)
-
-/* u from the angle around the y axis, shared by sphere, cylinder and cone sides. */
-inline vreal angle_u(vreal x, vreal z) {
-    vreal theta = atan2(z, x);
-    return select(VR(1.0) - theta / VR(2.0 * TEX_PI), -theta / VR(2.0 * TEX_PI), theta < VR(0.0));
-}
+ * accepted (each shape's <shape>_uv in its own .cl file, called from the cases generated
+ * from the registry, tessera/shapes/), and the per-lane texel lookup. */
 
 /* (u, v) at object-space point p with object-space normal n (which face or cap). */
 inline void texture_uv(const __global Object* ob, v3 p, v3 n, vreal* u_out, vreal* v_out) {
     vreal u = VR(0.0), v = VR(0.0);
     switch (ob->type) {
-        case SHAPE_SPHERE: {
-            vreal r = VR(ob->p0.w);
-            vreal qx = (p.x - VR(ob->p0.x)) / r, qy = (p.y - VR(ob->p0.y)) / r, qz = (p.z - VR(ob->p0.z)) / r;
-            u = angle_u(qx, qz);
-            v = asin(clamp(qy, VR(-1.0), VR(1.0))) / VR(TEX_PI) + VR(0.5);
-            break;
-        }
-        case SHAPE_BOX: {
-            /* 0..1 across the box on each axis; the face from the normal. */
-            vreal qx = clamp((p.x - VR(ob->p0.x)) / VR(ob->p1.x - ob->p0.x), VR(0.0), VR(1.0));
-            vreal qy = clamp((p.y - VR(ob->p0.y)) / VR(ob->p1.y - ob->p0.y), VR(0.0), VR(1.0));
-            vreal qz = clamp((p.z - VR(ob->p0.z)) / VR(ob->p1.z - ob->p0.z), VR(0.0), VR(1.0));
-            vmask fx = n.x != VR(0.0), fy = n.y != VR(0.0);
-            vmask pos = (n.x > VR(0.0)) | (n.y > VR(0.0)) | (n.z > VR(0.0));
-            /* x faces: u along -z (+x) or +z (-x); y faces: u along x, v along -z (+y) or +z
-             * (-y); z faces: u along x (+z) or -x (-z); v up the face. */
-            vreal ux = select(qz, VR(1.0) - qz, pos), vx = qy;
-            vreal uy = qx, vy = select(qz, VR(1.0) - qz, pos);
-            vreal uz = select(VR(1.0) - qx, qx, pos), vz = qy;
-            u = select(select(uz, uy, fy), ux, fx);
-            v = select(select(vz, vy, fy), vx, fx);
-            break;
-        }
-        case SHAPE_CYLINDER:
-        case SHAPE_CONE: {
-            real r = ob->p0.x, y0 = ob->p0.y, y1 = ob->p0.z;
-            vmask cap = (n.x == VR(0.0)) & (n.z == VR(0.0)) & (fabs(n.y) == VR(1.0)) &
-                        ((p.y == VR(y0)) | (p.y == VR(y1)) | (n.y < VR(0.0)));
-            vreal us = angle_u(p.x, p.z);
-            vreal vs = clamp((p.y - VR(y0)) / VR(y1 - y0), VR(0.0), VR(1.0));
-            vreal uc = clamp(VR(0.5) + p.x / VR(2.0 * r), VR(0.0), VR(1.0));
-            vreal vc = clamp(select(VR(0.5) + p.z / VR(2.0 * r), VR(0.5) - p.z / VR(2.0 * r), n.y > VR(0.0)),
-                             VR(0.0), VR(1.0));
-            u = select(us, uc, cap);
-            v = select(vs, vc, cap);
-            break;
-        }
-        default: { /* plane: its tangent frame; the host stores u, v as affine maps of the
-                    * normalized world point in m0, m1 (offsets reduced by the period) */
-            u = VR(ob->m0.x) * p.x + VR(ob->m0.y) * p.y + VR(ob->m0.z) * p.z + VR(ob->m0.w);
-            v = VR(ob->m1.x) * p.x + VR(ob->m1.y) * p.y + VR(ob->m1.z) * p.z + VR(ob->m1.w);
-            break;
-        }
+/* @shape-uv */
+        default: break; /* the mesh: its (u, v) come from its triangles (dispatch.cl) */
     }
     *u_out = u;
     *v_out = v;

@@ -27,3 +27,23 @@ inline vmask box_intersect(float4 lo4, float4 hi4, v3 o, v3 d, vreal tmax, vreal
     *t_out = t;
     return ok;
 }
+
+/* (u, v) at object-space point p with normal n (which face; docs/textures.md). */
+inline void box_uv(const __global Object* ob, v3 p, v3 n, vreal* u_out, vreal* v_out) {
+    vreal u, v;
+    /* 0..1 across the box on each axis; the face from the normal. */
+    vreal qx = clamp((p.x - VR(ob->p0.x)) / VR(ob->p1.x - ob->p0.x), VR(0.0), VR(1.0));
+    vreal qy = clamp((p.y - VR(ob->p0.y)) / VR(ob->p1.y - ob->p0.y), VR(0.0), VR(1.0));
+    vreal qz = clamp((p.z - VR(ob->p0.z)) / VR(ob->p1.z - ob->p0.z), VR(0.0), VR(1.0));
+    vmask fx = n.x != VR(0.0), fy = n.y != VR(0.0);
+    vmask pos = (n.x > VR(0.0)) | (n.y > VR(0.0)) | (n.z > VR(0.0));
+    /* x faces: u along -z (+x) or +z (-x); y faces: u along x, v along -z (+y) or +z
+     * (-y); z faces: u along x (+z) or -x (-z); v up the face. */
+    vreal ux = select(qz, VR(1.0) - qz, pos), vx = qy;
+    vreal uy = qx, vy = select(qz, VR(1.0) - qz, pos);
+    vreal uz = select(VR(1.0) - qx, qx, pos), vz = qy;
+    u = select(select(uz, uy, fy), ux, fx);
+    v = select(select(vz, vy, fy), vx, fx);
+    *u_out = u;
+    *v_out = v;
+}

@@ -42,3 +42,21 @@ inline vmask cylinder_intersect(float4 p0, bool capped, v3 o, v3 d, vreal tmax, 
     *n_out = n;
     return hit;
 }
+
+/* (u, v) of the cylinder and the cone (docs/textures.md): side by angle and height, caps
+ * and base by planar projection; n says which. */
+inline void revolved_uv(const __global Object* ob, v3 p, v3 n, vreal* u_out, vreal* v_out) {
+    vreal u, v;
+    real r = ob->p0.x, y0 = ob->p0.y, y1 = ob->p0.z;
+    vmask cap = (n.x == VR(0.0)) & (n.z == VR(0.0)) & (fabs(n.y) == VR(1.0)) &
+                ((p.y == VR(y0)) | (p.y == VR(y1)) | (n.y < VR(0.0)));
+    vreal us = angle_u(p.x, p.z);
+    vreal vs = clamp((p.y - VR(y0)) / VR(y1 - y0), VR(0.0), VR(1.0));
+    vreal uc = clamp(VR(0.5) + p.x / VR(2.0 * r), VR(0.0), VR(1.0));
+    vreal vc = clamp(select(VR(0.5) + p.z / VR(2.0 * r), VR(0.5) - p.z / VR(2.0 * r), n.y > VR(0.0)),
+                     VR(0.0), VR(1.0));
+    u = select(us, uc, cap);
+    v = select(vs, vc, cap);
+    *u_out = u;
+    *v_out = v;
+}

@@ -8,3 +8,10 @@ inline vmask plane_intersect(float4 nd, v3 o, v3 d, vreal tmax, vreal* t_out) {
     /* dn == 0: parallel, never hit (grazing along the plane). */
     return (dn != VR(0.0)) & (t > VR(0.0)) & (t < tmax);
 }
+
+/* (u, v) of a plane: its tangent frame; the host stores u, v as affine maps of the
+ * normalized world point in m0, m1 (offsets reduced by the period). */
+inline void plane_uv(const __global Object* ob, v3 p, v3 n, vreal* u_out, vreal* v_out) {
+    *u_out = VR(ob->m0.x) * p.x + VR(ob->m0.y) * p.y + VR(ob->m0.z) * p.z + VR(ob->m0.w);
+    *v_out = VR(ob->m1.x) * p.x + VR(ob->m1.y) * p.y + VR(ob->m1.z) * p.z + VR(ob->m1.w);
+}

@@ -20,3 +20,14 @@ inline vmask sphere_intersect(float4 cr, v3 o, v3 d, vreal tmax, vreal* t_out) {
 }
 
 inline v3 sphere_normal(float4 cr, v3 p) { return v3_sub(p, v3_splat(cr)); }
+
+/* (u, v) at object-space point p (docs/textures.md): longitude and latitude. */
+inline void sphere_uv(const __global Object* ob, v3 p, v3 n, vreal* u_out, vreal* v_out) {
+    vreal u, v;
+    vreal r = VR(ob->p0.w);
+    vreal qx = (p.x - VR(ob->p0.x)) / r, qy = (p.y - VR(ob->p0.y)) / r, qz = (p.z - VR(ob->p0.z)) / r;
+    u = angle_u(qx, qz);
+    v = asin(clamp(qy, VR(-1.0), VR(1.0))) / VR(TEX_PI) + VR(0.5);
+    *u_out = u;
+    *v_out = v;
+}

@@ -22,8 +22,9 @@ def test_names_codes_and_kinds_come_from_the_registry():
     assert L.SHAPE_CODES == {n: i for i, n in enumerate(shapes.NAMES)}
     union = {a.model_fields["type"].default for a in typing.get_args(M.Primitive)}
     assert union == set(shapes.NAMES)
-    for s in shapes.SHAPES:  # the model class it names has its type tag
-        assert getattr(M, s.model).model_fields["type"].default == s.name
+    for s in shapes.SHAPES:  # its model has its type tag and is the scene format's
+        assert s.model_class.model_fields["type"].default == s.name
+        assert getattr(M, s.model_class.__name__) is s.model_class
 
 
 def test_kernel_codes_are_generated_equal_to_the_host():
@@ -52,3 +53,13 @@ def test_dispatch_line_markers_point_back_at_the_file():
     disp = resources.files("tessera.kernels").joinpath("shapes/dispatch.cl").read_text().splitlines()
     for m in re.finditer(r'#line (\d+) "shapes/dispatch.cl"\n(.*)\n', src):
         assert disp[int(m[1]) - 1] == m[2]
+
+
+def test_texture_uv_cases_come_from_the_shapes():
+    src = program.kernel_source()
+    body = src[src.index("inline void texture_uv(") :]
+    body = body[: body.index("\n}\n")]
+    for s in shapes.SHAPES:
+        if s.cl_uv:
+            assert f"case SHAPE_{s.cl_name}:" in body and s.cl_uv in body
+            assert src.index(s.cl_uv.split("(")[0] + "(const") < src.index("inline void texture_uv(")

@@ -42,11 +42,12 @@ SOURCES = [
     "camera/camera.cl",
     "entry/render.cl",
 ]
-# Where dispatch.cl takes each shape's ``case`` (shapes.cl_cases).
+# Where dispatch.cl and texture.cl take each shape's code (shapes.cl_cases).
 CASE_MARKERS = {
     "/* @shape-cases intersect */\n": "intersect",
     "/* @shape-cases occluded */\n": "occluded",
     "/* @shape-normals */\n": "normals",
+    "/* @shape-uv */\n": "uv",
 }
 
 

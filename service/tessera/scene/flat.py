@@ -140,7 +140,7 @@ def resolve_material(scene: M.Scene, ref: M.MaterialRef | None) -> M.Material:
 def _row(o) -> tuple[int, list[float], int]:
     """(kind, params, flags) of one primitive model (its shape's ``to_row``)."""
     shape = _shapes.BY_NAME.get(getattr(o, "type", None))
-    if shape is None or not isinstance(o, getattr(M, shape.model)):
+    if shape is None or not isinstance(o, shape.model_class):
         raise TypeError(f"not a primitive: {type(o).__name__}")
     params, flags = shape.to_row(o)
     return KIND[shape.name], params, flags

@@ -21,61 +21,51 @@ from typing import Annotated, Any, Literal, Union
 
 import numpy as np
 from pydantic import (
-    BaseModel,
-    ConfigDict,
-    Discriminator,
     Field,
     PrivateAttr,
     SerializationInfo,
     SerializerFunctionWrapHandler,
-    Tag,
     ValidationInfo,
     field_validator,
     model_serializer,
     model_validator,
 )
 
-from .. import shapes as _shapes
-
-SINGULAR_TOLERANCE = 1e-12
-_IDENTITY = np.eye(4)
-PARALLEL_TOLERANCE = 1e-9
-MAX_SAMPLES = 256
-
-
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
-
-
-def _drop_extension_defaults(data: Any, defaults: dict[str, Any]) -> Any:
-    """A dump without Tessera's extension fields where they hold their default, so a scene
-    that does not use them dumps (and hashes: jobs/results.canonical_json) as before."""
-    if isinstance(data, dict):
-        for key, default in defaults.items():
-            if key in data and data[key] == default:
-                del data[key]
-    return data
-
-
-Vec3 = tuple[float, float, float]
-Color = Annotated[
-    tuple[Annotated[float, Field(ge=0)], Annotated[float, Field(ge=0)], Annotated[float, Field(ge=0)]],
-    Field(description="linear RGB, each channel a finite number >= 0"),
-]
-
-
-def _nonzero(v: Vec3, what: str) -> Vec3:
-    if not any(c != 0.0 for c in v):
-        raise ValueError(f"{what} must be a non-zero vector")
-    return v
-
-
-def _perfect_square(n: int) -> int:
-    r = math.isqrt(n)
-    if r * r != n:
-        raise ValueError(f"must be a perfect square (1, 4, 9, 16, ...), got {n}")
-    return n
-
+# The shapes' models, from the registry (tessera/shapes/, which imports this module first
+# so that the registry is complete whichever of the two is imported first).
+from ..shapes._registry import SHAPES as _SHAPES  # noqa: E402
+from ..shapes.box import Box  # noqa: E402, F401
+from ..shapes.cone import Cone  # noqa: E402, F401
+from ..shapes.cylinder import Cylinder  # noqa: E402, F401
+from ..shapes.mesh import Mesh  # noqa: E402, F401
+from ..shapes.plane import Plane  # noqa: E402, F401
+from ..shapes.sphere import Sphere  # noqa: E402, F401
+from .model_base import (  # noqa: F401 - the names of the format, re-exported
+    _IDENTITY,
+    MAX_SAMPLES,
+    PARALLEL_TOLERANCE,
+    SINGULAR_TOLERANCE,
+    Color,
+    Material,
+    MaterialRef,
+    MeshFace,
+    Rotate,
+    Texture,
+    TextureRef,
+    Transform,
+    TransformOp,
+    Vec3,
+    _drop_extension_defaults,
+    _material_tag,
+    _nonzero,
+    _Object,
+    _perfect_square,
+    _Strict,
+    check_invertible,
+    check_relative_path,
+    compose,
+    singular_rows,
+)
 
 # --------------------------------------------------------------------------- camera
 
@@ -282,271 +272,7 @@ Light = Annotated[
 ]
 
 
-# --------------------------------------------------------------------------- materials
-
-
-class TextureRef(_Strict):
-    image: str = Field(description="a key of the top-level textures")
-    repeat: tuple[Annotated[float, Field(gt=0)], Annotated[float, Field(gt=0)]] = (1.0, 1.0)
-    blend: float = Field(1.0, ge=0, le=1)
-    filter: Literal["nearest", "bilinear", "bilinear-corner"] = Field(
-        "nearest",
-        description="texel lookup: nearest, bilinear (texel centres), bilinear-corner (Tessera "
-        "extension: texel corners on the lookup grid, the CS1230 course's filter)",
-    )
-
-
-class Material(_Strict):
-    diffuse: Color = (0.8, 0.8, 0.8)
-    ambient: Color | None = Field(None, description="O_a; defaults to diffuse")
-    specular: Color = (0.0, 0.0, 0.0)
-    shininess: float = Field(32.0, ge=0, description="Phong exponent n")
-    reflective: Color = (0.0, 0.0, 0.0)
-    transparent: Color = (0.0, 0.0, 0.0)
-    ior: float = Field(1.0, gt=0, description="index of refraction of the inside; outside is 1")
-    texture: TextureRef | None = None
-
-
-def _material_tag(v: Any) -> str:
-    return "name" if isinstance(v, str) else "inline"
-
-
-MaterialRef = Annotated[
-    Union[Annotated[str, Tag("name")], Annotated[Material, Tag("inline")]],  # noqa: UP007
-    Discriminator(_material_tag),
-    Field(description="a name from materials, or an inline material"),
-]
-
-
-class Texture(_Strict):
-    data: str | None = Field(None, description="base64 of a PNG, JPEG, TIFF or EXR file")
-    path: str | None = Field(None, description="relative path (no '..', not absolute)")
-
-    @model_validator(mode="after")
-    def _one_source(self) -> Texture:
-        if (self.data is None) == (self.path is None):
-            raise ValueError("exactly one of data or path is required")
-        if self.path is not None:
-            check_relative_path(self.path)
-        return self
-
-
-# --------------------------------------------------------------------------- transforms
-
-
-class Rotate(_Strict):
-    axis: Vec3
-    angle: float = Field(description="degrees, right-handed")
-
-    _nz = field_validator("axis")(lambda cls, v: _nonzero(v, "axis"))
-
-
-class TransformOp(_Strict):
-    """One operation: exactly one of translate, scale, rotate, matrix."""
-
-    translate: Vec3 | None = None
-    scale: float | Vec3 | None = None
-    rotate: Rotate | None = None
-    matrix: (
-        tuple[
-            tuple[float, float, float, float],
-            tuple[float, float, float, float],
-            tuple[float, float, float, float],
-            tuple[float, float, float, float],
-        ]
-        | None
-    ) = Field(None, description="row-major 4x4 acting on column vectors; last row [0,0,0,1]")
-
-    @model_validator(mode="after")
-    def _exactly_one(self) -> TransformOp:
-        given = [k for k in ("translate", "scale", "rotate", "matrix") if getattr(self, k) is not None]
-        if len(given) != 1:
-            raise ValueError("a transform operation has exactly one of translate, scale, rotate, matrix")
-        if self.scale is not None:
-            s = (self.scale,) * 3 if isinstance(self.scale, float | int) else self.scale
-            if any(c == 0 for c in s):
-                raise ValueError("scale must have no zero factor")
-        if self.matrix is not None and tuple(self.matrix[3]) != (0.0, 0.0, 0.0, 1.0):
-            raise ValueError("matrix must be affine: last row [0, 0, 0, 1]")
-        return self
-
-    def to_matrix(self) -> np.ndarray:
-        """4x4 float64 matrix of this operation (acts on column vectors)."""
-        m = np.eye(4)
-        if self.translate is not None:
-            m[:3, 3] = self.translate
-        elif self.scale is not None:
-            s = (self.scale,) * 3 if isinstance(self.scale, float | int) else self.scale
-            m[0, 0], m[1, 1], m[2, 2] = s
-        elif self.rotate is not None:
-            a = np.asarray(self.rotate.axis, dtype=np.float64)
-            a = a / np.linalg.norm(a)
-            th = math.radians(self.rotate.angle)
-            c, s = math.cos(th), math.sin(th)
-            x, y, z = a
-            m[:3, :3] = [
-                [c + x * x * (1 - c), x * y * (1 - c) - z * s, x * z * (1 - c) + y * s],
-                [y * x * (1 - c) + z * s, c + y * y * (1 - c), y * z * (1 - c) - x * s],
-                [z * x * (1 - c) - y * s, z * y * (1 - c) + x * s, c + z * z * (1 - c)],
-            ]
-        else:
-            m[:, :] = self.matrix
-        return m
-
-
-def compose(ops: tuple[TransformOp, ...] | list[TransformOp]) -> np.ndarray:
-    """The matrix of a transform list: the first listed is applied first."""
-    m = np.eye(4)
-    for op in ops:
-        m = op.to_matrix() @ m
-    return m
-
-
-def singular_rows(m: np.ndarray, chunk: int = 131072) -> np.ndarray:
-    """Indices of the maps among m (n, 4, 4) that :func:`check_invertible` refuses (the
-    same rule, vectorised; in blocks so the temporaries stay small)."""
-    bad = [np.zeros(0, dtype=np.int64)]
-    for lo in range(0, len(m), chunk):
-        a = m[lo : lo + chunk, :3, :3]
-        det = np.linalg.det(a)
-        scale = np.prod(np.sqrt((a * a).sum(axis=1)), axis=1)  # column lengths
-        b = ~np.isfinite(det) | (scale == 0.0) | (np.abs(det) < SINGULAR_TOLERANCE * scale)
-        bad.append(np.flatnonzero(b) + lo)
-    return np.concatenate(bad)
-
-
-def check_invertible(m: np.ndarray) -> None:
-    """Raise ValueError when the linear part of ``m`` is singular or near-singular."""
-    a = m[:3, :3]
-    det = float(np.linalg.det(a))
-    scale = float(np.prod(np.linalg.norm(a, axis=0)))
-    if not math.isfinite(det) or scale == 0.0 or abs(det) < SINGULAR_TOLERANCE * scale:
-        raise ValueError(
-            f"transform is singular or near-singular (|det| = {abs(det):.3g}, "
-            f"must be >= {SINGULAR_TOLERANCE:g} x the product of its column lengths)"
-        )
-
-
-Transform = Annotated[
-    tuple[TransformOp, ...],
-    Field(description="operations applied in list order (first listed first)"),
-]
-
-
 # --------------------------------------------------------------------------- objects
-
-
-class _Object(_Strict):
-    transform: Transform = ()
-    material: MaterialRef | None = None
-
-    @field_validator("transform")
-    @classmethod
-    def _invertible(cls, v: tuple[TransformOp, ...]) -> tuple[TransformOp, ...]:
-        if v:
-            check_invertible(compose(v))
-        return v
-
-
-class Sphere(_Object):
-    type: Literal["sphere"] = "sphere"
-    center: Vec3 = (0.0, 0.0, 0.0)
-    radius: float = Field(1.0, gt=0)
-
-
-class Box(_Object):
-    type: Literal["box"] = "box"
-    min: Vec3 = (-1.0, -1.0, -1.0)
-    max: Vec3 = (1.0, 1.0, 1.0)
-
-    @model_validator(mode="after")
-    def _ordered(self) -> Box:
-        if not all(a < b for a, b in zip(self.min, self.max, strict=True)):
-            raise ValueError("box min must be < max on every axis")
-        return self
-
-
-class Cylinder(_Object):
-    type: Literal["cylinder"] = "cylinder"
-    radius: float = Field(1.0, gt=0)
-    y0: float = -1.0
-    y1: float = 1.0
-    capped: bool = True
-
-    @model_validator(mode="after")
-    def _ordered(self) -> Cylinder:
-        if not self.y0 < self.y1:
-            raise ValueError("y0 must be < y1")
-        return self
-
-
-class Cone(Cylinder):
-    type: Literal["cone"] = "cone"  # type: ignore[assignment]
-
-
-class Plane(_Object):
-    type: Literal["plane"] = "plane"
-    point: Vec3 = (0.0, 0.0, 0.0)
-    normal: Vec3 = (0.0, 1.0, 0.0)
-
-    _nz = field_validator("normal")(lambda cls, v: _nonzero(v, "normal"))
-
-
-def check_relative_path(p: str) -> str:
-    """A path inside the allowed folder: relative, no '..' component, no NUL byte."""
-    q = p.replace("\\", "/")
-    if "\x00" in q:
-        raise ValueError("path must not contain a NUL byte")
-    if q.startswith("/") or (len(q) > 1 and q[1] == ":") or ".." in q.split("/"):
-        raise ValueError("path must be relative and must not contain '..'")
-    return p
-
-
-MeshFace = Annotated[list[Annotated[int, Field(ge=0)]], Field(min_length=3)]
-
-
-class Mesh(_Object):
-    """A triangle mesh in object space: from an OBJ/PLY ``file`` or inline ``vertices`` and
-    ``faces`` (zero-based; polygons with more than 3 vertices are split into a fan).
-    ``normals`` and ``uvs`` (one per vertex) are an inline extension of the spec."""
-
-    type: Literal["mesh"] = "mesh"
-    file: str | None = Field(None, description="OBJ or PLY file, resolved like a texture path")
-    vertices: list[Vec3] | None = Field(None, description="object-space vertex positions")
-    faces: list[MeshFace] | None = Field(None, description="vertex indices per face (zero-based)")
-    normals: list[Vec3] | None = Field(None, description="per-vertex normals (inline meshes)")
-    uvs: list[tuple[float, float]] | None = Field(None, description="per-vertex (u, v) (inline meshes)")
-    smooth: bool = Field(False, description="interpolate vertex normals where the mesh has them")
-    closed: bool = Field(False, description="the mesh encloses a volume (refraction bends)")
-
-    @field_validator("file")
-    @classmethod
-    def _relative(cls, v: str | None) -> str | None:
-        return None if v is None else check_relative_path(v)
-
-    @model_validator(mode="after")
-    def _one_source(self) -> Mesh:
-        inline = self.vertices is not None or self.faces is not None
-        if (self.file is None) == (not inline):
-            raise ValueError("a mesh has exactly one of file or vertices + faces")
-        if self.file is not None:
-            if self.normals is not None or self.uvs is not None:
-                raise ValueError("normals and uvs come from the file for a file mesh")
-            return self
-        if not self.vertices or not self.faces:
-            raise ValueError("an inline mesh needs non-empty vertices and faces")
-        n = len(self.vertices)
-        for i, f in enumerate(self.faces):
-            bad = [k for k in f if k >= n]
-            if bad:
-                raise ValueError(
-                    f"faces[{i}]: vertex index {bad[0]} is out of range (the mesh has {n} vertices)"
-                )
-        for key in ("normals", "uvs"):
-            got = getattr(self, key)
-            if got is not None and len(got) != n:
-                raise ValueError(f"{key} must have one entry per vertex ({n}), got {len(got)}")
-        return self
 
 
 class Group(_Strict):
@@ -562,14 +288,15 @@ class Group(_Strict):
         return v
 
 
-Primitive = Union[Sphere, Box, Cylinder, Cone, Plane, Mesh]  # noqa: UP007
+_SHAPE_MODELS = tuple(s.model_class for s in _SHAPES)  # in registry (kernel-code) order
+Primitive = Union[_SHAPE_MODELS]  # noqa: UP007
 Object = Annotated[
-    Union[Sphere, Box, Cylinder, Cone, Plane, Mesh, Group],  # noqa: UP007
+    Union[(*_SHAPE_MODELS, Group)],  # noqa: UP007
     Field(discriminator="type"),
 ]
 Group.model_rebuild()
 
-SHAPE_TYPES = _shapes.NAMES  # the registry (tessera/shapes/)
+SHAPE_TYPES = tuple(s.name for s in _SHAPES)  # the registry (tessera/shapes/)
 LIGHT_TYPES = ("point", "directional", "spot")
 
 

@@ -9,16 +9,19 @@ kinds of ``scene/flat.py`` (the kernel codes are indices into it), ``SHAPE_TYPES
 ``device/layout.SHAPE_CODES`` and the ``SHAPE_*`` constants generated for the kernels,
 the ``has_<shape>`` feature flags, the kernel source list and the dispatch switch.
 
-Adding a shape: a module here, appended to the list below, and its ``.cl`` file (see
-docs/architecture.md, "Adding a shape"). Appending keeps the existing codes.
+Adding a shape: a module here and its ``.cl`` file (see
+docs/architecture.md, "Adding a shape"), appended to ``_registry.SHAPES``;
+appending keeps the existing codes.
 """
 
 from __future__ import annotations
 
-from . import box, cone, cylinder, mesh, plane, sphere
+# scene/model.py first: it imports the shape modules (whose models subclass its base) and
+# the list in _registry.py, so that both are complete whichever is imported first.
+from ..scene import model as _model  # noqa: F401, I001
+from ._registry import SHAPES
 from .spec import Shape
 
-SHAPES: tuple[Shape, ...] = (sphere.SHAPE, box.SHAPE, cylinder.SHAPE, cone.SHAPE, plane.SHAPE, mesh.SHAPE)
 NAMES: tuple[str, ...] = tuple(s.name for s in SHAPES)
 BY_NAME: dict[str, Shape] = {s.name: s for s in SHAPES}
 CODES: dict[str, int] = {s.name: i for i, s in enumerate(SHAPES)}
@@ -55,9 +58,19 @@ def _indent(code: str, pad: str) -> str:
 
 
 def cl_cases(which: str) -> str:
-    """The ``case`` lines of object_intersect (``which="intersect"``) or object_occluded, or
-    (``"normals"``) the normals set once a hit is accepted."""
+    """The ``case`` lines of object_intersect (``which="intersect"``), object_occluded
+    (``"occluded"``) or texture_uv (``"uv"``), or (``"normals"``) the normals set once a hit
+    is accepted."""
     out = []
+    if which == "uv":  # shapes with the same call share one case
+        calls: dict[str, list[str]] = {}
+        for s in SHAPES:
+            if s.cl_uv:
+                calls.setdefault(s.cl_uv, []).append(s.cl_name)
+        for call, names in calls.items():
+            out += [f"        case SHAPE_{n}:\n" for n in names]
+            out.append(f"            {call}\n            break;\n")
+        return "".join(out)
     if which == "normals":
         for s in SHAPES:
             if s.cl_normal:

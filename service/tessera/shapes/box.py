@@ -2,10 +2,26 @@
 
 from __future__ import annotations
 
-import numpy as np
+from typing import Literal
 
+import numpy as np
+from pydantic import model_validator
+
+from ..scene.model_base import Vec3, _Object
 from ._num import BOX_XNEG, BOX_XPOS, BOX_YNEG, BOX_YPOS, BOX_ZNEG, BOX_ZPOS
 from .spec import Shape
+
+
+class Box(_Object):
+    type: Literal["box"] = "box"
+    min: Vec3 = (-1.0, -1.0, -1.0)
+    max: Vec3 = (1.0, 1.0, 1.0)
+
+    @model_validator(mode="after")
+    def _ordered(self) -> Box:
+        if not all(a < b for a, b in zip(self.min, self.max, strict=True)):
+            raise ValueError("box min must be < max on every axis")
+        return self
 
 
 def box(o, d, bmin, bmax, t_min=0.0):
@@ -60,9 +76,7 @@ def box_uv(p: np.ndarray, bmin, bmax, part: np.ndarray) -> tuple[np.ndarray, np.
 
 
 def _model(p, capped):
-    from ..scene import model as M
-
-    return M.Box.model_construct(min=tuple(p[:3]), max=tuple(p[3:6]))
+    return Box.model_construct(min=tuple(p[:3]), max=tuple(p[3:6]))
 
 
 def _pack(p):
@@ -79,8 +93,9 @@ def _bounding_sphere(p):
 
 SHAPE = Shape(
     name="box",
-    model="Box",
+    model_class=Box,
     kernel="shapes/box.cl",
+    cl_uv="box_uv(ob, p, n, &u, &v);",
     cl_intersect="ok = box_intersect(ob->p0, ob->p1, o, d, tmax, &t, &n);",
     cl_occluded="ok = box_intersect(ob->p0, ob->p1, o, d, tmax, &t, &n);",
     to_row=lambda o: ([*o.min, *o.max], 0),

@@ -4,11 +4,17 @@ cylinder's."""
 
 from __future__ import annotations
 
+from typing import Literal
+
 import numpy as np
 
 from . import cylinder as _cyl
 from ._num import PART_CAP_BOTTOM, PART_SIDE, caps, pick, stable_roots
 from .spec import Shape
+
+
+class Cone(_cyl.Cylinder):
+    type: Literal["cone"] = "cone"  # type: ignore[assignment]
 
 
 def _cone_residual(o, d, k2, y1, t):
@@ -82,9 +88,7 @@ def cone(o, d, radius, y0, y1, capped=True, t_min=0.0):
 
 
 def _model(p, capped):
-    from ..scene import model as M
-
-    return M.Cone.model_construct(radius=p[0], y0=p[1], y1=p[2], capped=capped)
+    return Cone.model_construct(radius=p[0], y0=p[1], y1=p[2], capped=capped)
 
 
 def _pov(s, num, vec):
@@ -94,8 +98,10 @@ def _pov(s, num, vec):
 
 SHAPE = Shape(
     name="cone",
-    model="Cone",
+    model_class=Cone,
     kernel="shapes/cone.cl",
+    kernel_deps=("shapes/cylinder.cl",),  # its caps and (u, v)
+    cl_uv="revolved_uv(ob, p, n, &u, &v);",
     cl_intersect="closed = (ob->flags & OBJ_CAPPED) != 0u;\n"
     "ok = cone_intersect(ob->p0, closed, o, d, tmax, &t, &n);",
     cl_occluded="ok = cone_intersect(ob->p0, (ob->flags & OBJ_CAPPED) != 0u, o, d, tmax, &t, &n);",

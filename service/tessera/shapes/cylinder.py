@@ -4,11 +4,28 @@ kernels/shapes/cylinder.cl. The cone shares its row layout, packing, bounds and 
 from __future__ import annotations
 
 import math
+from typing import Literal
 
 import numpy as np
+from pydantic import Field, model_validator
 
+from ..scene.model_base import _Object
 from ._num import PART_CAP_BOTTOM, PART_CAP_TOP, PART_SIDE, caps, longitude_u, pick, stable_roots
 from .spec import Shape
+
+
+class Cylinder(_Object):
+    type: Literal["cylinder"] = "cylinder"
+    radius: float = Field(1.0, gt=0)
+    y0: float = -1.0
+    y1: float = 1.0
+    capped: bool = True
+
+    @model_validator(mode="after")
+    def _ordered(self) -> Cylinder:
+        if not self.y0 < self.y1:
+            raise ValueError("y0 must be < y1")
+        return self
 
 
 def cylinder(o, d, radius, y0, y1, capped=True, t_min=0.0):
@@ -72,9 +89,7 @@ def row(o) -> tuple[list[float], int]:
 
 
 def _model(p, capped):
-    from ..scene import model as M
-
-    return M.Cylinder.model_construct(radius=p[0], y0=p[1], y1=p[2], capped=capped)
+    return Cylinder.model_construct(radius=p[0], y0=p[1], y1=p[2], capped=capped)
 
 
 def bounds(p):
@@ -110,8 +125,9 @@ DEFAULTS = {"radius": 1.0, "y0": -1.0, "y1": 1.0, "capped": True}
 
 SHAPE = Shape(
     name="cylinder",
-    model="Cylinder",
+    model_class=Cylinder,
     kernel="shapes/cylinder.cl",
+    cl_uv="revolved_uv(ob, p, n, &u, &v);",
     cl_intersect="closed = (ob->flags & OBJ_CAPPED) != 0u;\n"
     "ok = cylinder_intersect(ob->p0, closed, o, d, tmax, &t, &n);",
     cl_occluded="ok = cylinder_intersect(ob->p0, (ob->flags & OBJ_CAPPED) != 0u, o, d, tmax, &t, &n);",

@@ -5,7 +5,56 @@ reference is reference/mesh.py and the POV export a ``mesh2`` (export_pov.py).""
 
 from __future__ import annotations
 
+from typing import Literal
+
+from pydantic import Field, field_validator, model_validator
+
+from ..scene.model_base import MeshFace, Vec3, _Object, check_relative_path
 from .spec import Shape
+
+
+class Mesh(_Object):
+    """A triangle mesh in object space: from an OBJ/PLY ``file`` or inline ``vertices`` and
+    ``faces`` (zero-based; polygons with more than 3 vertices are split into a fan).
+    ``normals`` and ``uvs`` (one per vertex) are an inline extension of the spec."""
+
+    type: Literal["mesh"] = "mesh"
+    file: str | None = Field(None, description="OBJ or PLY file, resolved like a texture path")
+    vertices: list[Vec3] | None = Field(None, description="object-space vertex positions")
+    faces: list[MeshFace] | None = Field(None, description="vertex indices per face (zero-based)")
+    normals: list[Vec3] | None = Field(None, description="per-vertex normals (inline meshes)")
+    uvs: list[tuple[float, float]] | None = Field(None, description="per-vertex (u, v) (inline meshes)")
+    smooth: bool = Field(False, description="interpolate vertex normals where the mesh has them")
+    closed: bool = Field(False, description="the mesh encloses a volume (refraction bends)")
+
+    @field_validator("file")
+    @classmethod
+    def _relative(cls, v: str | None) -> str | None:
+        return None if v is None else check_relative_path(v)
+
+    @model_validator(mode="after")
+    def _one_source(self) -> Mesh:
+        inline = self.vertices is not None or self.faces is not None
+        if (self.file is None) == (not inline):
+            raise ValueError("a mesh has exactly one of file or vertices + faces")
+        if self.file is not None:
+            if self.normals is not None or self.uvs is not None:
+                raise ValueError("normals and uvs come from the file for a file mesh")
+            return self
+        if not self.vertices or not self.faces:
+            raise ValueError("an inline mesh needs non-empty vertices and faces")
+        n = len(self.vertices)
+        for i, f in enumerate(self.faces):
+            bad = [k for k in f if k >= n]
+            if bad:
+                raise ValueError(
+                    f"faces[{i}]: vertex index {bad[0]} is out of range (the mesh has {n} vertices)"
+                )
+        for key in ("normals", "uvs"):
+            got = getattr(self, key)
+            if got is not None and len(got) != n:
+                raise ValueError(f"{key} must have one entry per vertex ({n}), got {len(got)}")
+        return self
 
 
 def _row(o) -> tuple[list[float], int]:
@@ -14,7 +63,7 @@ def _row(o) -> tuple[list[float], int]:
 
 SHAPE = Shape(
     name="mesh",
-    model="Mesh",
+    model_class=Mesh,
     kernel="shapes/mesh.cl",
     kernel_deps=("shapes/bvh.cl",),  # its own BVH walk
     cl_intersect="""{

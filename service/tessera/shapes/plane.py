@@ -4,9 +4,21 @@ BVH and stores their (u, v) maps in the record (scene/compile/geometry.py)."""
 
 from __future__ import annotations
 
-import numpy as np
+from typing import Literal
 
+import numpy as np
+from pydantic import field_validator
+
+from ..scene.model_base import Vec3, _nonzero, _Object
 from .spec import Shape
+
+
+class Plane(_Object):
+    type: Literal["plane"] = "plane"
+    point: Vec3 = (0.0, 0.0, 0.0)
+    normal: Vec3 = (0.0, 1.0, 0.0)
+
+    _nz = field_validator("normal")(lambda cls, v: _nonzero(v, "normal"))
 
 
 def plane(o, d, point, normal, t_min=0.0):
@@ -42,9 +54,7 @@ def plane_uv(p: np.ndarray, point, normal) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _model(p, capped):
-    from ..scene import model as M
-
-    return M.Plane.model_construct(point=tuple(p[:3]), normal=tuple(p[3:6]))
+    return Plane.model_construct(point=tuple(p[:3]), normal=tuple(p[3:6]))
 
 
 def _pov(s, num, vec):
@@ -56,8 +66,9 @@ def _pov(s, num, vec):
 
 SHAPE = Shape(
     name="plane",
-    model="Plane",
+    model_class=Plane,
     kernel="shapes/plane.cl",
+    cl_uv="plane_uv(ob, p, n, &u, &v);",
     cl_intersect="closed = false;\nok = plane_intersect(ob->p0, o, d, tmax, &t);\nn = v3_splat(ob->p0);",
     cl_occluded="ok = plane_intersect(ob->p0, o, d, tmax, &t);",
     to_row=lambda o: ([*o.point, *o.normal], 0),

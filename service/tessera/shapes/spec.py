@@ -19,7 +19,7 @@ class Shape:
     """
 
     name: str  # the scene JSON "type"
-    model: str  # its pydantic class in scene/model.py
+    model_class: type  # its pydantic model (in its module; scene/model.py re-exports it)
     kernel: str  # its .cl file under kernels/, e.g. "shapes/sphere.cl"
     # object_intersect's ``case`` body in kernels/shapes/dispatch.cl (sets ok, t, n, closed)
     # and object_occluded's (sets ok); spliced in by device/program.py.
@@ -51,6 +51,10 @@ class Shape:
     # The object-space normal of an accepted hit at p_obj, where the intersection leaves
     # it unset (the sphere's); "" for shapes whose cl_intersect sets n.
     cl_normal: str = ""
+    # Its (u, v) at the accepted hit (texture_uv's case in kernels/shading/texture.cl;
+    # ob, p, n in object space), e.g. "sphere_uv(ob, p, n, &u, &v);"; "" when it has none
+    # there (the mesh interpolates its own).
+    cl_uv: str = ""
 
     @property
     def flag(self) -> str:

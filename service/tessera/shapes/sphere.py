@@ -2,10 +2,20 @@
 
 from __future__ import annotations
 
-import numpy as np
+from typing import Literal
 
+import numpy as np
+from pydantic import Field
+
+from ..scene.model_base import Vec3, _Object
 from ._num import dot, longitude_u, nearest_of_pair, stable_roots
 from .spec import Shape
+
+
+class Sphere(_Object):
+    type: Literal["sphere"] = "sphere"
+    center: Vec3 = (0.0, 0.0, 0.0)
+    radius: float = Field(1.0, gt=0)
 
 
 def sphere(o, d, center, radius, t_min=0.0):
@@ -38,9 +48,7 @@ def sphere_uv(p: np.ndarray, center, radius) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _model(p, capped):
-    from ..scene import model as M
-
-    return M.Sphere.model_construct(center=tuple(p[:3]), radius=p[3])
+    return Sphere.model_construct(center=tuple(p[:3]), radius=p[3])
 
 
 def _bounds(p):
@@ -59,8 +67,9 @@ def _bounding_sphere(p):
 
 SHAPE = Shape(
     name="sphere",
-    model="Sphere",
+    model_class=Sphere,
     kernel="shapes/sphere.cl",
+    cl_uv="sphere_uv(ob, p, n, &u, &v);",
     cl_intersect="ok = sphere_intersect(ob->p0, o, d, tmax, &t);",
     cl_occluded="ok = sphere_intersect(ob->p0, o, d, tmax, &t);",
     cl_normal="n = sphere_normal(ob->p0, p_obj);",

@@ -1,0 +1,241 @@
+"""The pieces every scene object is built from (pydantic v2): the strict base model,
+vectors and colours, materials and their references, transforms and ``_Object`` (what a
+primitive has whatever its shape). The shapes' own models live in the registry
+(``tessera/shapes/<name>.py``) and subclass ``_Object``; ``scene/model.py`` assembles the
+scene from both and re-exports every name here, so ``model.X`` works as before.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Any, Literal, Union
+
+import numpy as np
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Discriminator,
+    Field,
+    Tag,
+    field_validator,
+    model_validator,
+)
+
+SINGULAR_TOLERANCE = 1e-12
+_IDENTITY = np.eye(4)
+PARALLEL_TOLERANCE = 1e-9
+MAX_SAMPLES = 256
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+
+
+def _drop_extension_defaults(data: Any, defaults: dict[str, Any]) -> Any:
+    """A dump without Tessera's extension fields where they hold their default, so a scene
+    that does not use them dumps (and hashes: jobs/results.canonical_json) as before."""
+    if isinstance(data, dict):
+        for key, default in defaults.items():
+            if key in data and data[key] == default:
+                del data[key]
+    return data
+
+
+Vec3 = tuple[float, float, float]
+Color = Annotated[
+    tuple[Annotated[float, Field(ge=0)], Annotated[float, Field(ge=0)], Annotated[float, Field(ge=0)]],
+    Field(description="linear RGB, each channel a finite number >= 0"),
+]
+
+
+def _nonzero(v: Vec3, what: str) -> Vec3:
+    if not any(c != 0.0 for c in v):
+        raise ValueError(f"{what} must be a non-zero vector")
+    return v
+
+
+def _perfect_square(n: int) -> int:
+    r = math.isqrt(n)
+    if r * r != n:
+        raise ValueError(f"must be a perfect square (1, 4, 9, 16, ...), got {n}")
+    return n
+
+
+# --------------------------------------------------------------------------- materials
+
+
+class TextureRef(_Strict):
+    image: str = Field(description="a key of the top-level textures")
+    repeat: tuple[Annotated[float, Field(gt=0)], Annotated[float, Field(gt=0)]] = (1.0, 1.0)
+    blend: float = Field(1.0, ge=0, le=1)
+    filter: Literal["nearest", "bilinear", "bilinear-corner"] = Field(
+        "nearest",
+        description="texel lookup: nearest, bilinear (texel centres), bilinear-corner (Tessera "
+        "extension: texel corners on the lookup grid, the CS1230 course's filter)",
+    )
+
+
+class Material(_Strict):
+    diffuse: Color = (0.8, 0.8, 0.8)
+    ambient: Color | None = Field(None, description="O_a; defaults to diffuse")
+    specular: Color = (0.0, 0.0, 0.0)
+    shininess: float = Field(32.0, ge=0, description="Phong exponent n")
+    reflective: Color = (0.0, 0.0, 0.0)
+    transparent: Color = (0.0, 0.0, 0.0)
+    ior: float = Field(1.0, gt=0, description="index of refraction of the inside; outside is 1")
+    texture: TextureRef | None = None
+
+
+def _material_tag(v: Any) -> str:
+    return "name" if isinstance(v, str) else "inline"
+
+
+MaterialRef = Annotated[
+    Union[Annotated[str, Tag("name")], Annotated[Material, Tag("inline")]],  # noqa: UP007
+    Discriminator(_material_tag),
+    Field(description="a name from materials, or an inline material"),
+]
+
+
+class Texture(_Strict):
+    data: str | None = Field(None, description="base64 of a PNG, JPEG, TIFF or EXR file")
+    path: str | None = Field(None, description="relative path (no '..', not absolute)")
+
+    @model_validator(mode="after")
+    def _one_source(self) -> Texture:
+        if (self.data is None) == (self.path is None):
+            raise ValueError("exactly one of data or path is required")
+        if self.path is not None:
+            check_relative_path(self.path)
+        return self
+
+
+# --------------------------------------------------------------------------- transforms
+
+
+class Rotate(_Strict):
+    axis: Vec3
+    angle: float = Field(description="degrees, right-handed")
+
+    _nz = field_validator("axis")(lambda cls, v: _nonzero(v, "axis"))
+
+
+class TransformOp(_Strict):
+    """One operation: exactly one of translate, scale, rotate, matrix."""
+
+    translate: Vec3 | None = None
+    scale: float | Vec3 | None = None
+    rotate: Rotate | None = None
+    matrix: (
+        tuple[
+            tuple[float, float, float, float],
+            tuple[float, float, float, float],
+            tuple[float, float, float, float],
+            tuple[float, float, float, float],
+        ]
+        | None
+    ) = Field(None, description="row-major 4x4 acting on column vectors; last row [0,0,0,1]")
+
+    @model_validator(mode="after")
+    def _exactly_one(self) -> TransformOp:
+        given = [k for k in ("translate", "scale", "rotate", "matrix") if getattr(self, k) is not None]
+        if len(given) != 1:
+            raise ValueError("a transform operation has exactly one of translate, scale, rotate, matrix")
+        if self.scale is not None:
+            s = (self.scale,) * 3 if isinstance(self.scale, float | int) else self.scale
+            if any(c == 0 for c in s):
+                raise ValueError("scale must have no zero factor")
+        if self.matrix is not None and tuple(self.matrix[3]) != (0.0, 0.0, 0.0, 1.0):
+            raise ValueError("matrix must be affine: last row [0, 0, 0, 1]")
+        return self
+
+    def to_matrix(self) -> np.ndarray:
+        """4x4 float64 matrix of this operation (acts on column vectors)."""
+        m = np.eye(4)
+        if self.translate is not None:
+            m[:3, 3] = self.translate
+        elif self.scale is not None:
+            s = (self.scale,) * 3 if isinstance(self.scale, float | int) else self.scale
+            m[0, 0], m[1, 1], m[2, 2] = s
+        elif self.rotate is not None:
+            a = np.asarray(self.rotate.axis, dtype=np.float64)
+            a = a / np.linalg.norm(a)
+            th = math.radians(self.rotate.angle)
+            c, s = math.cos(th), math.sin(th)
+            x, y, z = a
+            m[:3, :3] = [
+                [c + x * x * (1 - c), x * y * (1 - c) - z * s, x * z * (1 - c) + y * s],
+                [y * x * (1 - c) + z * s, c + y * y * (1 - c), y * z * (1 - c) - x * s],
+                [z * x * (1 - c) - y * s, z * y * (1 - c) + x * s, c + z * z * (1 - c)],
+            ]
+        else:
+            m[:, :] = self.matrix
+        return m
+
+
+def compose(ops: tuple[TransformOp, ...] | list[TransformOp]) -> np.ndarray:
+    """The matrix of a transform list: the first listed is applied first."""
+    m = np.eye(4)
+    for op in ops:
+        m = op.to_matrix() @ m
+    return m
+
+
+def singular_rows(m: np.ndarray, chunk: int = 131072) -> np.ndarray:
+    """Indices of the maps among m (n, 4, 4) that :func:`check_invertible` refuses (the
+    same rule, vectorised; in blocks so the temporaries stay small)."""
+    bad = [np.zeros(0, dtype=np.int64)]
+    for lo in range(0, len(m), chunk):
+        a = m[lo : lo + chunk, :3, :3]
+        det = np.linalg.det(a)
+        scale = np.prod(np.sqrt((a * a).sum(axis=1)), axis=1)  # column lengths
+        b = ~np.isfinite(det) | (scale == 0.0) | (np.abs(det) < SINGULAR_TOLERANCE * scale)
+        bad.append(np.flatnonzero(b) + lo)
+    return np.concatenate(bad)
+
+
+def check_invertible(m: np.ndarray) -> None:
+    """Raise ValueError when the linear part of ``m`` is singular or near-singular."""
+    a = m[:3, :3]
+    det = float(np.linalg.det(a))
+    scale = float(np.prod(np.linalg.norm(a, axis=0)))
+    if not math.isfinite(det) or scale == 0.0 or abs(det) < SINGULAR_TOLERANCE * scale:
+        raise ValueError(
+            f"transform is singular or near-singular (|det| = {abs(det):.3g}, "
+            f"must be >= {SINGULAR_TOLERANCE:g} x the product of its column lengths)"
+        )
+
+
+Transform = Annotated[
+    tuple[TransformOp, ...],
+    Field(description="operations applied in list order (first listed first)"),
+]
+
+
+# --------------------------------------------------------------------------- objects
+
+
+class _Object(_Strict):
+    transform: Transform = ()
+    material: MaterialRef | None = None
+
+    @field_validator("transform")
+    @classmethod
+    def _invertible(cls, v: tuple[TransformOp, ...]) -> tuple[TransformOp, ...]:
+        if v:
+            check_invertible(compose(v))
+        return v
+
+def check_relative_path(p: str) -> str:
+    """A path inside the allowed folder: relative, no '..' component, no NUL byte."""
+    q = p.replace("\\", "/")
+    if "\x00" in q:
+        raise ValueError("path must not contain a NUL byte")
+    if q.startswith("/") or (len(q) > 1 and q[1] == ":") or ".." in q.split("/"):
+        raise ValueError("path must be relative and must not contain '..'")
+    return p
+
+
+MeshFace = Annotated[list[Annotated[int, Field(ge=0)]], Field(min_length=3)]
+
+
