@@ -276,17 +276,18 @@ def _scene_radius(scene: Scene, flat: list[_Flat]) -> tuple[np.ndarray, float]:
     for lt in scene.lights:
         if not isinstance(lt, M.DirectionalLight):
             pts.append(np.asarray(lt.position, dtype=np.float64))
-    for f in flat:
+    bounds = [_bound(f) for f in flat]
+    for f, b in zip(flat, bounds, strict=True):
         pts.append(f.matrix[:3, 3].copy())
-        if not isinstance(f.shape, M.Plane):
-            pts.append(f.matrix[:3, :3] @ _centre(f.shape, f.data) + f.matrix[:3, 3])
+        if b is not None:
+            pts.append(f.matrix[:3, :3] @ b[0] + f.matrix[:3, 3])
     p = np.array(pts)
     lo, hi = p.min(axis=0), p.max(axis=0)
     centre = 0.5 * (lo + hi)
     radius = float(np.linalg.norm(hi - lo)) + 1.0
-    for f in flat:
-        if not isinstance(f.shape, M.Plane):
-            radius += 2.0 * _extent(f)
+    for f, b in zip(flat, bounds, strict=True):
+        if b is not None:
+            radius += 2.0 * _extent(f, b)
     return centre, radius
 
 
@@ -296,27 +297,16 @@ def _mesh_bound(data) -> tuple[np.ndarray, float]:
     return c, float(np.sqrt(((v - c) ** 2).sum(axis=1).max()))
 
 
-def _centre(shape, data=None) -> np.ndarray:
-    if isinstance(shape, M.Mesh):
-        return _mesh_bound(data)[0]
-    if isinstance(shape, M.Sphere):
-        return np.asarray(shape.center, dtype=np.float64)
-    if isinstance(shape, M.Box):
-        return 0.5 * (np.asarray(shape.min, dtype=np.float64) + np.asarray(shape.max, dtype=np.float64))
-    return np.array([0.0, 0.5 * (shape.y0 + shape.y1), 0.0])
+def _bound(f: _Flat) -> tuple[np.ndarray, float] | None:
+    """Object-space bounding sphere of a primitive (None: unbounded), its shape's own
+    (``bounding_sphere`` in tessera/shapes/<type>.py; a mesh's from its vertices)."""
+    if f.mesh >= 0:
+        return _mesh_bound(f.data)
+    return get_shape(f.shape.type).bounding_sphere(f.shape.__dict__)
 
 
-def _extent(f: _Flat) -> float:
-    s = f.shape
-    if isinstance(s, M.Mesh):
-        r = _mesh_bound(f.data)[1]
-    elif isinstance(s, M.Sphere):
-        r = s.radius
-    elif isinstance(s, M.Box):
-        r = 0.5 * float(np.linalg.norm(np.subtract(s.max, s.min)))
-    else:
-        r = math.hypot(s.radius, 0.5 * (s.y1 - s.y0))
-    return r * float(np.linalg.norm(f.matrix[:3, :3], 2))
+def _extent(f: _Flat, bound: tuple[np.ndarray, float]) -> float:
+    return bound[1] * float(np.linalg.norm(f.matrix[:3, :3], 2))
 
 
 def export_pov(scene: Scene, *, width: int | None = None, height: int | None = None,
