@@ -33,6 +33,7 @@ import numpy as np
 import pytest
 from tessera.scene.compile import KernelFeatures, RenderOptions
 from tessera.scene.parse import parse_scene
+from tessera.shapes import SHAPES
 
 SAME_TOL = 1e-6
 W, H = 48, 36
@@ -138,13 +139,9 @@ def _nothing(s: dict) -> None:
 
 
 # flag -> (edit making a scene that does not need the flag, the flag's "off" value)
+# (A shape's flag: the scene without it; BASE should hold every shape for this to bite.)
 FLAG_OFF = {
-    "has_sphere": (_without_objects({"sphere"}), False),
-    "has_box": (_without_objects({"box"}), False),
-    "has_cylinder": (_without_objects({"cylinder"}), False),
-    "has_cone": (_without_objects({"cone"}), False),
-    "has_plane": (_without_objects({"plane"}), False),
-    "has_mesh": (_without_objects({"mesh"}), False),
+    **{s.flag: (_without_objects({s.name}), False) for s in SHAPES},
     "has_point": (_without_lights("point"), False),
     "has_directional": (_without_lights("directional"), False),
     "has_spot": (_without_lights("spot"), False),
@@ -208,6 +205,8 @@ def assert_same(a: np.ndarray, b: np.ndarray, what: str) -> float:
 def test_every_flag_is_covered():
     names = {f.name for f in dataclasses.fields(KernelFeatures)}
     assert names == set(FLAG_OFF) | SEMANTIC, "a KernelFeatures flag has no corner test here"
+    kinds = {o["type"] for o in BASE["objects"]}
+    assert kinds >= {s.name for s in SHAPES}, "a registered shape is missing from BASE (its has_ flag is untested)"
 
 
 # BVH nodes are built for every scene of this module (use_bvh=True), so the

@@ -16,7 +16,8 @@ from tessera.scene.compile import KernelFeatures
 
 
 def test_names_codes_and_kinds_come_from_the_registry():
-    assert shapes.NAMES == ("sphere", "box", "cylinder", "cone", "plane", "mesh")  # codes are indices
+    # Codes are indices: the shipped shapes keep theirs, new ones are appended.
+    assert shapes.NAMES[:6] == ("sphere", "box", "cylinder", "cone", "plane", "mesh")
     assert M.SHAPE_TYPES == shapes.NAMES
     assert flat.KINDS == shapes.NAMES
     assert L.SHAPE_CODES == {n: i for i, n in enumerate(shapes.NAMES)}

@@ -33,13 +33,13 @@ from pydantic import (
 
 # The shapes' models, from the registry (tessera/shapes/, which imports this module first
 # so that the registry is complete whichever of the two is imported first).
-from ..shapes._registry import SHAPES as _SHAPES  # noqa: E402
-from ..shapes.box import Box  # noqa: E402, F401
-from ..shapes.cone import Cone  # noqa: E402, F401
-from ..shapes.cylinder import Cylinder  # noqa: E402, F401
-from ..shapes.mesh import Mesh  # noqa: E402, F401
-from ..shapes.plane import Plane  # noqa: E402, F401
-from ..shapes.sphere import Sphere  # noqa: E402, F401
+from ..shapes._registry import SHAPES as _SHAPES
+from ..shapes.box import Box  # noqa: F401
+from ..shapes.cone import Cone  # noqa: F401
+from ..shapes.cylinder import Cylinder  # noqa: F401
+from ..shapes.mesh import Mesh  # noqa: F401
+from ..shapes.plane import Plane  # noqa: F401
+from ..shapes.sphere import Sphere  # noqa: F401
 from .model_base import (  # noqa: F401 - the names of the format, re-exported
     _IDENTITY,
     MAX_SAMPLES,
@@ -66,6 +66,10 @@ from .model_base import (  # noqa: F401 - the names of the format, re-exported
     compose,
     singular_rows,
 )
+
+# Every registered shape's model is a name of this module (model.Disc for a new "disc").
+for _s in _SHAPES:
+    globals().setdefault(_s.model_class.__name__, _s.model_class)
 
 # --------------------------------------------------------------------------- camera
 
