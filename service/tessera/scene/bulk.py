@@ -33,22 +33,17 @@ from typing import Any
 import numpy as np
 from pydantic import TypeAdapter, ValidationError
 
+from ..shapes import BY_NAME, SHAPES
 from . import model as M
-from .flat import FLAG_CAPPED, KIND, FlatScene, _row, mesh_key
+from .flat import KIND, FlatScene, _row, mesh_key
 
 BULK_MIN = 512  # primitives: below this the model path costs under ~3 ms
 MAX_DEPTH = 256  # group nesting the walk follows (deeper: the model path decides)
 
 _NUM = {int, float}
 _COMMON = {"type", "material", "transform"}
-# kind -> {field: (json kind, default)}
-_FIELDS: dict[str, dict[str, tuple[str, Any]]] = {
-    "sphere": {"center": ("vec3", (0.0, 0.0, 0.0)), "radius": ("num", 1.0)},
-    "box": {"min": ("vec3", (-1.0, -1.0, -1.0)), "max": ("vec3", (1.0, 1.0, 1.0))},
-    "cylinder": {"radius": ("num", 1.0), "y0": ("num", -1.0), "y1": ("num", 1.0), "capped": ("bool", True)},
-    "cone": {"radius": ("num", 1.0), "y0": ("num", -1.0), "y1": ("num", 1.0), "capped": ("bool", True)},
-    "plane": {"point": ("vec3", (0.0, 0.0, 0.0)), "normal": ("vec3", (0.0, 1.0, 0.0))},
-}
+# kind -> {field: (json kind, default)}: the shapes that declare a bulk form (tessera/shapes/)
+_FIELDS: dict[str, dict[str, tuple[str, Any]]] = {s.name: s.bulk_fields for s in SHAPES if s.bulk_fields}
 _ALLOWED = {k: frozenset(_COMMON | set(f)) for k, f in _FIELDS.items()}
 _PLAIN = frozenset(_FIELDS)
 _object_adapter: TypeAdapter | None = None
@@ -280,27 +275,10 @@ def _check_kind(kind: str, objs: list) -> tuple[np.ndarray, np.ndarray]:
         raise _GiveUp
     spec = _FIELDS[kind]
     cols = {name: _column(objs, name, k, d) for name, (k, d) in spec.items()}
-    n = len(objs)
-    params = np.zeros((n, 6))
-    flags = np.zeros(n, dtype=np.uint8)
-    if kind == "sphere":
-        if not np.all(cols["radius"] > 0):
-            raise _GiveUp
-        params[:, :3], params[:, 3] = cols["center"], cols["radius"]
-    elif kind == "box":
-        if not np.all(cols["min"] < cols["max"]):
-            raise _GiveUp
-        params[:, :3], params[:, 3:6] = cols["min"], cols["max"]
-    elif kind in ("cylinder", "cone"):
-        if not (np.all(cols["radius"] > 0) and np.all(cols["y0"] < cols["y1"])):
-            raise _GiveUp
-        params[:, 0], params[:, 1], params[:, 2] = cols["radius"], cols["y0"], cols["y1"]
-        flags[cols["capped"]] = FLAG_CAPPED
-    else:  # plane
-        if not np.all(np.any(cols["normal"] != 0.0, axis=1)):
-            raise _GiveUp
-        params[:, :3], params[:, 3:6] = cols["point"], cols["normal"]
-    return params, flags
+    rows = BY_NAME[kind].bulk_rows(cols, len(objs))  # its value rules, as arrays
+    if rows is None:
+        raise _GiveUp
+    return rows
 
 
 class _Materials:

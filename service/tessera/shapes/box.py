@@ -91,6 +91,14 @@ def _bounding_sphere(p):
     return (lo + hi) / 2, float(np.linalg.norm(hi - lo)) / 2
 
 
+def _bulk_rows(cols, n):
+    if not np.all(cols["min"] < cols["max"]):
+        return None
+    params = np.zeros((n, 6))
+    params[:, :3], params[:, 3:6] = cols["min"], cols["max"]
+    return params, np.zeros(n, dtype=np.uint8)
+
+
 SHAPE = Shape(
     name="box",
     model_class=Box,
@@ -111,4 +119,6 @@ SHAPE = Shape(
     pov=lambda s, num, vec: ("box", f"{vec(s.min)}, {vec(s.max)}"),
     course_name="cube",
     course_unit={"type": "box", "min": [-0.5, -0.5, -0.5], "max": [0.5, 0.5, 0.5]},
+    bulk_fields={"min": ("vec3", (-1.0, -1.0, -1.0)), "max": ("vec3", (1.0, 1.0, 1.0))},
+    bulk_rows=_bulk_rows,
 )

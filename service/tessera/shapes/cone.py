@@ -119,4 +119,6 @@ SHAPE = Shape(
     pov=_pov,
     course_name="cone",
     course_unit={"type": "cone", "radius": 0.5, "y0": -0.5, "y1": 0.5, "capped": True},
+    bulk_fields=_cyl.BULK_FIELDS,
+    bulk_rows=_cyl.bulk_rows,
 )

@@ -121,6 +121,20 @@ def _pov(s, num, vec):
     return "cylinder", body + ("" if s.capped else " open")
 
 
+BULK_FIELDS = {"radius": ("num", 1.0), "y0": ("num", -1.0), "y1": ("num", 1.0), "capped": ("bool", True)}
+
+
+def bulk_rows(cols, n):
+    """Cylinder and cone columns: radius > 0, y0 < y1; capped -> FLAG_CAPPED (1)."""
+    if not (np.all(cols["radius"] > 0) and np.all(cols["y0"] < cols["y1"])):
+        return None
+    params = np.zeros((n, 6))
+    flags = np.zeros(n, dtype=np.uint8)
+    params[:, 0], params[:, 1], params[:, 2] = cols["radius"], cols["y0"], cols["y1"]
+    flags[cols["capped"]] = 1
+    return params, flags
+
+
 DEFAULTS = {"radius": 1.0, "y0": -1.0, "y1": 1.0, "capped": True}
 
 SHAPE = Shape(
@@ -145,4 +159,6 @@ SHAPE = Shape(
     pov=_pov,
     course_name="cylinder",
     course_unit={"type": "cylinder", "radius": 0.5, "y0": -0.5, "y1": 0.5, "capped": True},
+    bulk_fields=BULK_FIELDS,
+    bulk_rows=bulk_rows,
 )

@@ -64,6 +64,14 @@ def _pov(s, num, vec):
     return "plane", f"{vec(n)}, {num(d)}"
 
 
+def _bulk_rows(cols, n):
+    if not np.all(np.any(cols["normal"] != 0.0, axis=1)):
+        return None
+    params = np.zeros((n, 6))
+    params[:, :3], params[:, 3:6] = cols["point"], cols["normal"]
+    return params, np.zeros(n, dtype=np.uint8)
+
+
 SHAPE = Shape(
     name="plane",
     model_class=Plane,
@@ -80,4 +88,6 @@ SHAPE = Shape(
     uv=lambda q, p, part: plane_uv(q, p["point"], p["normal"]),
     bounding_sphere=lambda p: None,
     pov=_pov,
+    bulk_fields={"point": ("vec3", (0.0, 0.0, 0.0)), "normal": ("vec3", (0.0, 1.0, 0.0))},
+    bulk_rows=_bulk_rows,
 )

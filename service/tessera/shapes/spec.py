@@ -55,6 +55,12 @@ class Shape:
     # ob, p, n in object space), e.g. "sphere_uv(ob, p, n, &u, &v);"; "" when it has none
     # there (the mesh interpolates its own).
     cl_uv: str = ""
+    # The bulk fast path (scene/bulk.py), optional: {field: (json kind "num"/"vec3"/"bool",
+    # default)} and the columns -> (params (n, 6), flags (n,)) with the model's value rules
+    # checked, or None where a rule is broken (the model then words the error). A shape
+    # without them is validated object by object through its model.
+    bulk_fields: dict[str, tuple[str, Any]] | None = None
+    bulk_rows: Callable[[dict[str, np.ndarray], int], tuple[np.ndarray, np.ndarray] | None] | None = None
 
     @property
     def flag(self) -> str:

@@ -65,6 +65,14 @@ def _bounding_sphere(p):
     return np.asarray(p["center"], dtype=np.float64), float(p["radius"])
 
 
+def _bulk_rows(cols, n):
+    if not np.all(cols["radius"] > 0):
+        return None
+    params = np.zeros((n, 6))
+    params[:, :3], params[:, 3] = cols["center"], cols["radius"]
+    return params, np.zeros(n, dtype=np.uint8)
+
+
 SHAPE = Shape(
     name="sphere",
     model_class=Sphere,
@@ -86,4 +94,6 @@ SHAPE = Shape(
     pov=lambda s, num, vec: ("sphere", f"{vec(s.center)}, {num(s.radius)}"),
     course_name="sphere",
     course_unit={"type": "sphere", "center": [0.0, 0.0, 0.0], "radius": 0.5},
+    bulk_fields={"center": ("vec3", (0.0, 0.0, 0.0)), "radius": ("num", 1.0)},
+    bulk_rows=_bulk_rows,
 )
