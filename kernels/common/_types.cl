@@ -3,9 +3,9 @@
 #pragma OPENCL FP_CONTRACT OFF
 
 /* Every feature flag must be defined to 0 or 1 by the host (device/program.py). */
-/* (The shapes' TESSERA_HAS_* flags are checked by the block generated after this file.) */
-#if !defined(TESSERA_HAS_POINT) ||                                                                   \
-    !defined(TESSERA_HAS_DIRECTIONAL) || !defined(TESSERA_HAS_SPOT) || !defined(TESSERA_SHADOWS) ||  \
+/* (The shapes' and lights' TESSERA_HAS_* flags are checked by the block generated after this
+ * file from the registries, tessera/shapes/ and tessera/lights/.) */
+#if !defined(TESSERA_SHADOWS) ||                                                                     \
     !defined(TESSERA_REFLECTION) || !defined(TESSERA_REFRACTION) || !defined(TESSERA_MAX_DEPTH) ||   \
     !defined(TESSERA_SUPERSAMPLE) || !defined(TESSERA_USE_BVH) || !defined(TESSERA_CLAMP_BOUNCES) || \
     !defined(TESSERA_TEXTURES) || !defined(TESSERA_TRANSFORMS) || !defined(TESSERA_SPECULAR) ||      \
@@ -80,13 +80,9 @@ typedef struct {
     vreal x, y, z;
 } v3;
 
-/* Shape type codes: SHAPE_<NAME>, generated from the registry (tessera/shapes/, the
- * order of shapes.SHAPES; layout.py: SHAPE_CODES) right after this file.
- * Light type codes (layout.py: LIGHT_CODES). */
-
-#define LIGHT_POINT 0u
-#define LIGHT_DIRECTIONAL 1u
-#define LIGHT_SPOT 2u
+/* Shape and light type codes, SHAPE_<NAME> and LIGHT_<KIND>, are generated from the
+ * registries (tessera/shapes/, tessera/lights/; layout.py: SHAPE_CODES, LIGHT_CODES) right
+ * after this file. */
 
 /* Object flags. */
 #define OBJ_IDENTITY 1u /* params are already in world (camera-relative) space */

@@ -31,6 +31,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from tessera.lights import LIGHTS
 from tessera.scene.compile import KernelFeatures, RenderOptions
 from tessera.scene.parse import parse_scene
 from tessera.shapes import SHAPES
@@ -142,9 +143,7 @@ def _nothing(s: dict) -> None:
 # (A shape's flag: the scene without it; BASE should hold every shape for this to bite.)
 FLAG_OFF = {
     **{s.flag: (_without_objects({s.name}), False) for s in SHAPES},
-    "has_point": (_without_lights("point"), False),
-    "has_directional": (_without_lights("directional"), False),
-    "has_spot": (_without_lights("spot"), False),
+    **{k.flag: (_without_lights(k.name), False) for k in LIGHTS},
     "shadows": (_no_shadows, False),
     "reflection": (_zero_materials("reflective"), False),
     "refraction": (_zero_materials("transparent"), False),
@@ -207,6 +206,7 @@ def test_every_flag_is_covered():
     assert names == set(FLAG_OFF) | SEMANTIC, "a KernelFeatures flag has no corner test here"
     kinds = {o["type"] for o in BASE["objects"]}
     assert kinds >= {s.name for s in SHAPES}, "a registered shape is missing from BASE (its has_ flag is untested)"
+    assert {lt["type"] for lt in BASE["lights"]} >= {k.name for k in LIGHTS}, "a light kind is missing from BASE"
 
 
 # BVH nodes are built for every scene of this module (use_bvh=True), so the

@@ -7,7 +7,7 @@ import typing
 from dataclasses import fields
 from importlib import resources
 
-from tessera import shapes
+from tessera import lights, shapes
 from tessera.device import layout as L
 from tessera.device import program
 from tessera.scene import flat
@@ -64,3 +64,17 @@ def test_texture_uv_cases_come_from_the_shapes():
         if s.cl_uv:
             assert f"case SHAPE_{s.cl_name}:" in body and s.cl_uv in body
             assert src.index(s.cl_uv.split("(")[0] + "(const") < src.index("inline void texture_uv(")
+
+
+def test_light_codes_and_types_come_from_the_light_registry():
+    assert lights.NAMES[:3] == ("point", "directional", "spot")  # the shipped codes
+    assert M.LIGHT_TYPES == lights.NAMES
+    assert L.LIGHT_CODES == {n: i for i, n in enumerate(lights.NAMES)}
+    src = program.kernel_source()
+    got = {m[0].lower(): int(m[1]) for m in re.findall(r"#define LIGHT_([A-Z0-9_]+) (\d+)u", src)}
+    assert got == L.LIGHT_CODES
+    assert "#define LIGHT_" not in resources.files("tessera.kernels").joinpath("common/_types.cl").read_text()
+    names = {f.name for f in fields(KernelFeatures)}
+    for k in lights.LIGHTS:
+        assert getattr(M, k.model).model_fields["type"].default == k.name
+        assert k.flag in names and f"defined(TESSERA_HAS_{k.cl_name})" in src

@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import shapes
+from .. import lights, shapes
 
 SHAPE_CODES = dict(shapes.CODES)  # the registry's order; the kernels' SHAPE_* are generated from it
-LIGHT_CODES = {"point": 0, "directional": 1, "spot": 2}
+LIGHT_CODES = dict(lights.CODES)  # the light registry's order; the kernels' LIGHT_* are generated
 
 OBJ_IDENTITY = 1
 OBJ_CAPPED = 2  # cylinder/cone caps; mesh: closed

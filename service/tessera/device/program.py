@@ -24,12 +24,12 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-from .. import shapes
+from .. import lights, shapes
 from ..scene.compile import KernelFeatures
 
-# The declared order of the sources: types, the generated shape constants, helpers,
+# The declared order of the sources: types, the generated shape and light constants, helpers,
 # shapes (the registry's .cl files, tessera/shapes/), dispatch, shading, camera, entry.
-GENERATED = "<generated from tessera/shapes>"
+GENERATED = "<generated from tessera/shapes and tessera/lights>"
 SOURCES = [
     "common/_types.cl",
     GENERATED,
@@ -52,11 +52,11 @@ CASE_MARKERS = {
 
 
 def _generated() -> str:
-    """The shape codes and the check that every shape flag is defined."""
+    """The shape and light codes and the check that every shape and light flag is defined."""
     return (
-        f"#if !({shapes.cl_flags_check()})\n"
-        '#error "a TESSERA_HAS_<shape> flag is missing: the host must define every flag to 0 or 1"\n'
-        "#endif\n" + shapes.cl_codes()
+        f"#if !({shapes.cl_flags_check()} && {lights.cl_flags_check()})\n"
+        '#error "a TESSERA_HAS_<shape or light> flag is missing: the host must define every flag to 0 or 1"\n'
+        "#endif\n" + shapes.cl_codes() + lights.cl_codes()
     )
 
 

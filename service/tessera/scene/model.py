@@ -33,6 +33,7 @@ from pydantic import (
 
 # The shapes' models, from the registry (tessera/shapes/, which imports this module first
 # so that the registry is complete whichever of the two is imported first).
+from .. import lights as _lights
 from ..shapes._registry import SHAPES as _SHAPES
 from ..shapes.box import Box  # noqa: F401
 from ..shapes.cone import Cone  # noqa: F401
@@ -301,7 +302,7 @@ Object = Annotated[
 Group.model_rebuild()
 
 SHAPE_TYPES = tuple(s.name for s in _SHAPES)  # the registry (tessera/shapes/)
-LIGHT_TYPES = ("point", "directional", "spot")
+LIGHT_TYPES = _lights.NAMES  # the registry (tessera/lights/)
 
 
 class Coefficients(_Strict):

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ...lights import LIGHTS
 from ...shapes import SHAPES
 from .. import model as M
 from ..flat import flatten
@@ -108,9 +109,7 @@ def compile_scene(
     co = scene.coefficients
     feats = KernelFeatures(
         **{s.flag: s.name in kinds for s in SHAPES},
-        has_point="point" in lkinds,
-        has_directional="directional" in lkinds,
-        has_spot="spot" in lkinds,
+        **{k.flag: k.name in lkinds for k in LIGHTS},
         shadows=img.shadows and bool(scene.lights) and len(flat) > 0,
         reflection=reflection,
         refraction=refraction,

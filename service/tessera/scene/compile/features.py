@@ -4,13 +4,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, fields, make_dataclass
 
+from ...lights import LIGHTS
 from ...shapes import SHAPES
 
 
 class _FeatureMethods:
     """The coarse feature set a kernel variant is specialised for (one -D flag each): a
-    ``has_<shape>`` per shape of the registry (tessera/shapes/, in its order), then the
-    lights and effects below."""
+    ``has_<shape>`` per shape of the registry (tessera/shapes/, in its order), a
+    ``has_<kind>`` per light kind (tessera/lights/), then the effects below."""
 
     def defines(self) -> dict[str, int]:
         return {f"TESSERA_{f.name.upper()}": int(getattr(self, f.name)) for f in fields(self)}
@@ -35,11 +36,8 @@ class _FeatureMethods:
         return KernelFeatures.everything(clamp_bounces=self.clamp_bounces, double=self.double)
 
 
-# Shapes from the registry, then the rest; all default to on (the all-features variant).
-_FIELDS = [(s.flag, bool, field(default=True)) for s in SHAPES] + [
-    ("has_point", bool, field(default=True)),
-    ("has_directional", bool, field(default=True)),
-    ("has_spot", bool, field(default=True)),
+# Shapes and light kinds from their registries, then the rest; all default to on (the all-features variant).
+_FIELDS = [(s.flag, bool, field(default=True)) for s in SHAPES] + [(k.flag, bool, field(default=True)) for k in LIGHTS] + [
     ("shadows", bool, field(default=True)),
     ("reflection", bool, field(default=True)),
     ("refraction", bool, field(default=True)),
