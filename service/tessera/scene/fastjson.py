@@ -19,6 +19,7 @@ from typing import Any, ClassVar, Union
 
 import msgspec
 
+from ..shapes import SHAPES
 from . import model as M
 
 FAST_MIN_BYTES = 256 * 1024  # smaller documents: json + the model are as fast
@@ -31,42 +32,21 @@ class _Obj(msgspec.Struct, forbid_unknown_fields=True, tag_field="type", omit_de
     KIND: ClassVar[str] = ""
 
 
-class Sphere(_Obj, tag="sphere"):
-    KIND: ClassVar[str] = "sphere"
-    center: Vec3 = (0.0, 0.0, 0.0)
-    radius: float = 1.0
-    material: MaterialRef = None
-    transform: list[dict] = []
+# The analytic shapes' structs, from their bulk form in the registry (tessera/shapes/:
+# ``bulk_fields``, in that order, then material and transform). A shape without one is not
+# in the union, so a document holding it takes the json + model path.
+_JSON_TYPES: dict[str, Any] = {"num": float, "vec3": Vec3, "bool": bool}
 
 
-class Box(_Obj, tag="box"):
-    KIND: ClassVar[str] = "box"
-    min: Vec3 = (-1.0, -1.0, -1.0)
-    max: Vec3 = (1.0, 1.0, 1.0)
-    material: MaterialRef = None
-    transform: list[dict] = []
+def _struct(shape) -> type:
+    fields = [(name, _JSON_TYPES[kind], default) for name, (kind, default) in shape.bulk_fields.items()]
+    fields += [("material", MaterialRef, None), ("transform", list[dict], [])]
+    return msgspec.defstruct(shape.model_class.__name__, fields, bases=(_Obj,), tag=shape.name,
+                             namespace={"KIND": shape.name}, module=__name__)
 
 
-class Cylinder(_Obj, tag="cylinder"):
-    KIND: ClassVar[str] = "cylinder"
-    radius: float = 1.0
-    y0: float = -1.0
-    y1: float = 1.0
-    capped: bool = True
-    material: MaterialRef = None
-    transform: list[dict] = []
-
-
-class Cone(Cylinder, tag="cone"):  # the same fields
-    KIND: ClassVar[str] = "cone"
-
-
-class Plane(_Obj, tag="plane"):
-    KIND: ClassVar[str] = "plane"
-    point: Vec3 = (0.0, 0.0, 0.0)
-    normal: Vec3 = (0.0, 1.0, 0.0)
-    material: MaterialRef = None
-    transform: list[dict] = []
+_SHAPE_STRUCTS: tuple[type, ...] = tuple(_struct(s) for s in SHAPES if s.bulk_fields)
+globals().update({t.__name__: t for t in _SHAPE_STRUCTS})  # fastjson.Sphere, ... as before
 
 
 class Mesh(_Obj, tag="mesh"):  # validated object by object by the model (meshes are few)
@@ -88,7 +68,7 @@ class Group(_Obj, tag="group"):
     children: list[Object] = []
 
 
-Object = Union[Sphere, Box, Cylinder, Cone, Plane, Mesh, Group]  # noqa: UP007
+Object = Union[(*_SHAPE_STRUCTS, Mesh, Group)]  # noqa: UP007
 
 
 class _Doc(msgspec.Struct, forbid_unknown_fields=True):
