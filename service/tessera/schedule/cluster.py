@@ -90,6 +90,7 @@ class NodeWorker:
         self._pools = [ThreadPoolExecutor(REMOTE_WORKERS, thread_name_prefix=f"tessera-dev{k}")
                        for k in range(len(self.runners))]  # fmt: skip
         self._scenes: OrderedDict[str, CompiledScene] = OrderedDict()
+        self._buffers: OrderedDict[str, Any] = OrderedDict()
         self._lock = threading.Lock()
 
     def describe(self) -> dict:
@@ -132,9 +133,32 @@ class NodeWorker:
         return self.runners[k].prepare(self._scene(key, box, features), tile_size)
 
     def render(self, k: int, key: str, box: list | None, features, item: WorkItem, tile_size: int,
-               samples: int) -> tuple[np.ndarray, int, float | None]:  # fmt: skip
+               samples: int, out: str | None = None):  # fmt: skip
+        """(pixels, rays, kernel seconds); with ``out`` (a shared-memory buffer of a driver
+        on this node) the pixels go there and their shape comes back instead."""
         cs = self._scene(key, box, features)
-        return self._pools[k].submit(self.runners[k].render, cs, item, tile_size, samples).result()
+        pixels, rays, kernel_s = self._pools[k].submit(self.runners[k].render, cs, item,
+                                                       tile_size, samples).result()  # fmt: skip
+        if out is None:
+            return pixels, rays, kernel_s
+        dst = np.ndarray(pixels.shape, dtype=np.float32, buffer=self._attach(out).buf)
+        dst[...] = pixels
+        return pixels.shape, rays, kernel_s
+
+    def _attach(self, name: str):
+        from multiprocessing import resource_tracker, shared_memory
+
+        with self._lock:
+            shm = self._buffers.get(name)
+            if shm is None:
+                shm = self._buffers[name] = shared_memory.SharedMemory(name=name)
+                try:  # the driver owns it: this process's tracker must not unlink it
+                    resource_tracker.unregister(shm._name, "shared_memory")  # type: ignore[attr-defined]
+                except Exception:  # noqa: BLE001
+                    pass
+                while len(self._buffers) > 16:
+                    self._buffers.popitem(last=False)[1].close()
+            return shm
 
 
 _ACTOR: Any = None
@@ -173,6 +197,12 @@ class RemoteRunner:
         self._ready: set = set()  # variants known built on the actor (since it started)
         self._warm: set = set()  # (variant, tile size) prepared on the actor
         self._held: set[str] = set()  # scene keys the actor has fetched
+        # An actor on the driver's own node writes pixels into shared memory instead of
+        # sending them back through Ray (a copy instead of serialise, send, receive).
+        self.local = node["node_id"] == scheduler.driver_node
+        self._local = threading.local()
+        self._buffers: list = []
+        self._buffers_lock = threading.Lock()
 
     def _get(self, ref, timeout: float = CALL_TIMEOUT_S):
         import ray
@@ -216,9 +246,11 @@ class RemoteRunner:
         from ray.exceptions import RayTaskError
 
         box = self._box(cs)
+        buf = self._buffer(item.pixels * 12) if self.local else None
         try:
             out = self._get(self.actor.render.remote(self.k, cs.key, box, cs.features, item,
-                                                     tile_size, samples))  # fmt: skip
+                                                     tile_size, samples,
+                                                     None if buf is None else buf.name))  # fmt: skip
         except RayTaskError as e:
             if box is not None or not isinstance(e.cause, SceneMissing):
                 raise
@@ -228,7 +260,37 @@ class RemoteRunner:
         if len(self._held) > SCENES_PER_ACTOR:
             self._held.clear()  # the actor keeps only the last few: re-send from now on
             self._held.add(cs.key)
-        return out
+        if buf is None:
+            return out
+        shape, rays, kernel_s = out
+        return np.ndarray(shape, dtype=np.float32, buffer=buf.buf).copy(), rays, kernel_s
+
+    def _buffer(self, nbytes: int):
+        """This thread's shared-memory buffer for results of an actor on this node."""
+        from multiprocessing import shared_memory
+
+        shm = getattr(self._local, "shm", None)
+        if shm is None or shm.size < nbytes:
+            new = shared_memory.SharedMemory(create=True, size=max(nbytes, 1 << 16))
+            with self._buffers_lock:
+                if shm is not None:
+                    self._buffers.remove(shm)
+                    shm.close()
+                    shm.unlink()
+                self._buffers.append(new)
+            shm = self._local.shm = new
+        return shm
+
+    def release(self) -> None:
+        """Free the result buffers (the scheduler is closing)."""
+        with self._buffers_lock:
+            for shm in self._buffers:
+                shm.close()
+                try:
+                    shm.unlink()
+                except FileNotFoundError:
+                    pass
+            self._buffers.clear()
 
     def recover(self, error: BaseException) -> bool:
         """True once the node's actor answers again (Ray restarted it), within
@@ -254,7 +316,7 @@ class RemoteRunner:
 
     def describe(self) -> dict:
         return {"backend": "ray", "node": self.node["ip"], "node_id": self.node["node_id"],
-                "host": self.node["host"]}  # fmt: skip
+                "host": self.node["host"], "shared_memory": self.local}  # fmt: skip
 
 
 class RayScheduler(TileScheduler):
@@ -290,6 +352,7 @@ class RayScheduler(TileScheduler):
                                    f"{type(e).__name__}: {e}") from e  # fmt: skip
             self._owns_ray = True
         self.devices_spec = devices
+        self.driver_node = ray.get_runtime_context().get_node_id()
         self._refs: OrderedDict[str, list] = OrderedDict()
         self._refs_lock = threading.Lock()
         self._nodes: dict[str, dict] = {}  # node id -> node (with its actor)
@@ -382,6 +445,8 @@ class RayScheduler(TileScheduler):
         if stop is not None:
             stop.set()
         super().close()
+        for r in self.runners:
+            r.release()
         try:
             import ray
 
