@@ -3,7 +3,7 @@
 Each dtype lists its fields with explicit offsets and the struct's size, exactly as the
 OpenCL C compiler lays them out (float4 aligned to 16 bytes, uint to 4).  A device test
 (tests/kernels/test_layout.py) runs the ``layout_probe`` kernel and compares
-``sizeof``/``offsetof`` with these dtypes; ``check_layout`` does the same at start-up.
+``sizeof``/``offsetof`` with these dtypes on every device found.
 """
 
 from __future__ import annotations

@@ -173,7 +173,6 @@ class ProgramCache:
         self.packet = packet_width(device)
         self._programs: dict[str, BuiltProgram] = {}
         self._locks: dict[str, threading.Lock] = {}
-        self._background: set[str] = set()
         self._lock = threading.Lock()
         self.hits = 0  # found in this process
         self.disk_hits = 0  # loaded from the saved binary
@@ -215,25 +214,6 @@ class ProgramCache:
             if key in self._programs:
                 return True
         return _binary_path(key).exists()
-
-    def build_in_background(self, features: KernelFeatures) -> None:
-        """Start building a variant on a daemon thread (no-op when ready or under way)."""
-        key = variant_key(features, self.device_id, self.packet)
-        with self._lock:
-            if key in self._programs or key in self._background:
-                return
-            self._background.add(key)
-
-        def build() -> None:
-            try:
-                self.get(features)
-            except Exception:  # noqa: BLE001 - a failed build surfaces on the next get()
-                pass
-            finally:
-                with self._lock:
-                    self._background.discard(key)
-
-        threading.Thread(target=build, name="tessera-build", daemon=True).start()
 
     def get(self, features: KernelFeatures) -> BuiltProgram:
         import pyopencl as cl

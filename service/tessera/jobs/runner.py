@@ -185,11 +185,6 @@ class JobRunner:
         rj.cancel.set()
         return True
 
-    def running_ids(self) -> list[str]:
-        """Ids of the jobs rendering now."""
-        with self._running_lock:
-            return list(self._running)
-
     def partial(self, job_id: str) -> tuple[np.ndarray, int, int] | None:
         """A copy of a running job's image so far, with tiles done and total."""
         with self._running_lock:
