@@ -197,6 +197,7 @@ class RemoteRunner:
         self._ready: set = set()  # variants known built on the actor (since it started)
         self._warm: set = set()  # (variant, tile size) prepared on the actor
         self._held: set[str] = set()  # scene keys the actor has fetched
+        self._background: dict = {}  # (variant, tile size) -> its prepare call in flight
         # An actor on the driver's own node writes pixels into shared memory instead of
         # sending them back through Ray (a copy instead of serialise, send, receive).
         self.local = node["node_id"] == scheduler.driver_node
@@ -232,8 +233,18 @@ class RemoteRunner:
         return cache
 
     def prepare_in_background(self, cs: CompiledScene, tile_size: int) -> None:
+        """Start ``prepare`` on the actor without waiting; no-op while one is under way
+        for that variant and tile size."""
+        import ray
+
+        key = (cs.features, tile_size)
+        if key in self._warm:
+            return
+        ref = self._background.get(key)
+        if ref is not None and not ray.wait([ref], timeout=0)[0]:
+            return
         box = self.scheduler.scene_box(cs)
-        self.actor.prepare.remote(self.k, cs.key, box, cs.features, tile_size)
+        self._background[key] = self.actor.prepare.remote(self.k, cs.key, box, cs.features, tile_size)
 
     def _box(self, cs: CompiledScene) -> list | None:
         """The scene's reference for a call, or None once the actor holds the scene: a

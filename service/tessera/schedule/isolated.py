@@ -352,6 +352,7 @@ class ProcessRunner:
         self._local = threading.local()  # each calling thread's shared-memory result buffer
         self._buffers: list = []
         self._buffers_lock = threading.Lock()
+        self._preparing: set = set()  # (variant, tile size) being prepared in the background
 
     def _buffer(self, nbytes: int):
         """This thread's shared-memory buffer, at least ``nbytes`` (grown as needed)."""
@@ -410,14 +411,24 @@ class ProcessRunner:
         return cache
 
     def prepare_in_background(self, cs: CompiledScene, tile_size: int) -> None:
-        threading.Thread(target=self._quiet_prepare, args=(cs, tile_size), daemon=True,
+        """``prepare`` on a daemon thread; no-op while one is under way for that variant and
+        tile size (every frame of a new kind asks while its variant builds)."""
+        key = (cs.features, tile_size)
+        with self._buffers_lock:
+            if key in self._preparing or key in self._warm:
+                return
+            self._preparing.add(key)
+        threading.Thread(target=self._quiet_prepare, args=(cs, tile_size, key), daemon=True,
                          name="tessera-prepare").start()  # fmt: skip
 
-    def _quiet_prepare(self, cs: CompiledScene, tile_size: int) -> None:
+    def _quiet_prepare(self, cs: CompiledScene, tile_size: int, key: tuple) -> None:
         try:
             self.prepare(cs, tile_size)
         except Exception:  # noqa: BLE001 - a failed build surfaces on the next render
             pass
+        finally:
+            with self._buffers_lock:
+                self._preparing.discard(key)
 
     def _scene(self, cs: CompiledScene) -> CompiledScene | None:
         """The scene for a call, or None once the worker holds it (sent once per key)."""
