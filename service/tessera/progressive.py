@@ -83,7 +83,10 @@ BLOCK = 32  # pixels per side of a refinement block
 MAX_RECTS = 4  # rectangles (launches per sample index) a refinement pass uses at most
 SAMPLE_MARGIN = 1.1  # a pass aims at target mse / this: ~5% below an rmse target
 GROWTH = 4  # a pass multiplies a block's samples by at most this
-BUDGET_SAFETY = 0.8  # a pass must be predicted to fit this share of the time left
+# A pass must be predicted to fit this share of the time left: 1 / the p90 of measured /
+# predicted pass time (1.43 in `tessera bench --quality`, 256x144, quiet 2-core machine;
+# at 0.8, 12 of 24 budget runs ended past budget + 10%).
+BUDGET_SAFETY = 0.7
 LAUNCH_S_PRIOR = 3e-4  # seconds per launch assumed until launches of two sizes are measured
 ENCODE_S_PER_PIXEL = 12e-9  # PNG encoding cost the budget keeps back (imageio.encode_png)
 
@@ -438,8 +441,13 @@ def render_progressive(engine, scene: Scene, *, scene_dir: str | None = None,
     over_first = budget_s is not None and time.perf_counter() - t0 > budget_s
     history: list[tuple[float, float]] = []  # (estimated mse, estimate) per pass, for flip
 
+    # Later passes refine the costly blocks (edges, mirrors, glass): their pixel-samples
+    # cost more than the first pass's average. After each pass, how much the model (now
+    # including that pass) still under-predicts it scales the next prediction.
+    bias = [1.0]
+
     def predicted(plan: _Plan) -> float:
-        return cost.predict(plan.launches, plan.pixel_samples)
+        return cost.predict(plan.launches, plan.pixel_samples) * bias[0]
 
     def fits(plan: _Plan) -> bool:
         if budget_s is None:
@@ -521,9 +529,13 @@ def render_progressive(engine, scene: Scene, *, scene_dir: str | None = None,
         if int(count.sum()) == before:  # every index of the sequence used
             stop = "max_samples"
             break
+        measured = time.perf_counter() - t_pass
         pass_log.append({"pass": passes + 1, "launches": plan.launches,
                          "pixel_samples": plan.pixel_samples, "predicted_s": guess,
-                         "measured_s": time.perf_counter() - t_pass})
+                         "measured_s": measured})
+        model = cost.predict(plan.launches, plan.pixel_samples)
+        if model > 0:
+            bias[0] = min(3.0, max(1.0, measured / model))
         passes += 1
         t = time.perf_counter()
         a, b = st.halves()
