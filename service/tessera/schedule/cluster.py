@@ -45,6 +45,7 @@ from ..device.info import DeviceCounters, DeviceInfo
 from ..errors import NoDeviceError, TesseraError
 from ..scene.compile import CompiledScene
 from .scheduler import TileScheduler, WorkItem
+from .shm import AttachedBuffers, ResultBuffers
 from .tiles import TilePolicy
 
 log = logging.getLogger("tessera.cluster")
@@ -90,7 +91,7 @@ class NodeWorker:
         self._pools = [ThreadPoolExecutor(REMOTE_WORKERS, thread_name_prefix=f"tessera-dev{k}")
                        for k in range(len(self.runners))]  # fmt: skip
         self._scenes: OrderedDict[str, CompiledScene] = OrderedDict()
-        self._buffers: OrderedDict[str, Any] = OrderedDict()
+        self._buffers = AttachedBuffers(untrack=True)  # a Ray worker: its own tracker
         self._lock = threading.Lock()
 
     def describe(self) -> dict:
@@ -141,24 +142,8 @@ class NodeWorker:
                                                        tile_size, samples).result()  # fmt: skip
         if out is None:
             return pixels, rays, kernel_s
-        dst = np.ndarray(pixels.shape, dtype=np.float32, buffer=self._attach(out).buf)
-        dst[...] = pixels
-        return pixels.shape, rays, kernel_s
+        return self._buffers.write(out, pixels), rays, kernel_s
 
-    def _attach(self, name: str):
-        from multiprocessing import resource_tracker, shared_memory
-
-        with self._lock:
-            shm = self._buffers.get(name)
-            if shm is None:
-                shm = self._buffers[name] = shared_memory.SharedMemory(name=name)
-                try:  # the driver owns it: this process's tracker must not unlink it
-                    resource_tracker.unregister(shm._name, "shared_memory")  # type: ignore[attr-defined]
-                except Exception:  # noqa: BLE001
-                    pass
-                while len(self._buffers) > 16:
-                    self._buffers.popitem(last=False)[1].close()
-            return shm
 
 
 _ACTOR: Any = None
@@ -201,9 +186,7 @@ class RemoteRunner:
         # An actor on the driver's own node writes pixels into shared memory instead of
         # sending them back through Ray (a copy instead of serialise, send, receive).
         self.local = node["node_id"] == scheduler.driver_node
-        self._local = threading.local()
-        self._buffers: list = []
-        self._buffers_lock = threading.Lock()
+        self.buffers = ResultBuffers()
 
     def _get(self, ref, timeout: float = CALL_TIMEOUT_S):
         import ray
@@ -257,7 +240,7 @@ class RemoteRunner:
         from ray.exceptions import RayTaskError
 
         box = self._box(cs)
-        buf = self._buffer(item.pixels * 12) if self.local else None
+        buf = self.buffers.get(item.pixels * 12) if self.local else None
         try:
             out = self._get(self.actor.render.remote(self.k, cs.key, box, cs.features, item,
                                                      tile_size, samples,
@@ -274,34 +257,7 @@ class RemoteRunner:
         if buf is None:
             return out
         shape, rays, kernel_s = out
-        return np.ndarray(shape, dtype=np.float32, buffer=buf.buf).copy(), rays, kernel_s
-
-    def _buffer(self, nbytes: int):
-        """This thread's shared-memory buffer for results of an actor on this node."""
-        from multiprocessing import shared_memory
-
-        shm = getattr(self._local, "shm", None)
-        if shm is None or shm.size < nbytes:
-            new = shared_memory.SharedMemory(create=True, size=max(nbytes, 1 << 16))
-            with self._buffers_lock:
-                if shm is not None:
-                    self._buffers.remove(shm)
-                    shm.close()
-                    shm.unlink()
-                self._buffers.append(new)
-            shm = self._local.shm = new
-        return shm
-
-    def release(self) -> None:
-        """Free the result buffers (the scheduler is closing)."""
-        with self._buffers_lock:
-            for shm in self._buffers:
-                shm.close()
-                try:
-                    shm.unlink()
-                except FileNotFoundError:
-                    pass
-            self._buffers.clear()
+        return self.buffers.read(buf, shape), rays, kernel_s
 
     def recover(self, error: BaseException) -> bool:
         """True once the node's actor answers again (Ray restarted it), within
@@ -457,7 +413,7 @@ class RayScheduler(TileScheduler):
             stop.set()
         super().close()
         for r in self.runners:
-            r.release()
+            r.buffers.release()
         try:
             import ray
 

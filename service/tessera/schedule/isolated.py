@@ -37,6 +37,7 @@ from ..device.info import DeviceCounters, DeviceInfo
 from ..errors import DeviceError, NoDeviceError, RenderWorkerCrashed
 from ..scene.compile import CompiledScene
 from .scheduler import TileScheduler, WorkItem
+from .shm import AttachedBuffers, ResultBuffers
 from .tiles import TilePolicy
 
 log = logging.getLogger("tessera.isolated")
@@ -65,14 +66,6 @@ def _cause(exitcode: int | None) -> str:
     return f"the render worker process exited with status {exitcode}"
 
 
-def _open_shared(name: str):
-    """Attach to the API process's buffer. A ``spawn`` child shares its parent's resource
-    tracker, so attaching adds nothing it would unlink when this process ends."""
-    from multiprocessing import shared_memory
-
-    return shared_memory.SharedMemory(name=name)
-
-
 # ---------------------------------------------------------------------- the child side
 class _Host:
     """What the worker process holds: its devices, their threads and the last scenes."""
@@ -86,7 +79,7 @@ class _Host:
         self.pools = [ThreadPoolExecutor(2, thread_name_prefix=f"tessera-dev{k}")
                       for k in range(len(self.runners))]  # fmt: skip
         self.scenes: OrderedDict[str, CompiledScene] = OrderedDict()
-        self.buffers: OrderedDict[str, Any] = OrderedDict()
+        self.buffers = AttachedBuffers(untrack=False)  # a spawn child: the parent's tracker
         self.lock = threading.Lock()
 
     def scene(self, key: str, cs: CompiledScene | None, features) -> CompiledScene:
@@ -116,18 +109,8 @@ class _Host:
         through the pipe); returns (shape, rays, kernel seconds)."""
         pixels, rays, kernel_s = self.runners[k].render(self.scene(key, cs, features), item,
                                                         tile_size, samples)  # fmt: skip
-        dst = np.ndarray(pixels.shape, dtype=np.float32, buffer=self._attach(out).buf)
-        dst[...] = pixels
-        return pixels.shape, rays, kernel_s
+        return self.buffers.write(out, pixels), rays, kernel_s
 
-    def _attach(self, name: str):
-        with self.lock:
-            shm = self.buffers.get(name)
-            if shm is None:
-                shm = self.buffers[name] = _open_shared(name)
-                while len(self.buffers) > 16:  # the parent's buffers come and go
-                    self.buffers.popitem(last=False)[1].close()
-            return shm
 
 
 def _die_with_parent() -> None:
@@ -349,37 +332,9 @@ class ProcessRunner:
         self._ready: set = set()
         self._warm: set = set()
         self._generation = worker.generation
-        self._local = threading.local()  # each calling thread's shared-memory result buffer
-        self._buffers: list = []
-        self._buffers_lock = threading.Lock()
+        self.buffers = ResultBuffers()  # each calling thread's result buffer
+        self._prep_lock = threading.Lock()
         self._preparing: set = set()  # (variant, tile size) being prepared in the background
-
-    def _buffer(self, nbytes: int):
-        """This thread's shared-memory buffer, at least ``nbytes`` (grown as needed)."""
-        from multiprocessing import shared_memory
-
-        shm = getattr(self._local, "shm", None)
-        if shm is None or shm.size < nbytes:
-            new = shared_memory.SharedMemory(create=True, size=max(nbytes, 1 << 16))
-            with self._buffers_lock:
-                if shm is not None:
-                    self._buffers.remove(shm)
-                    shm.close()
-                    shm.unlink()
-                self._buffers.append(new)
-            shm = self._local.shm = new
-        return shm
-
-    def release(self) -> None:
-        """Free the result buffers (the scheduler is closing)."""
-        with self._buffers_lock:
-            for shm in self._buffers:
-                shm.close()
-                try:
-                    shm.unlink()
-                except FileNotFoundError:
-                    pass
-            self._buffers.clear()
 
     def _sync(self) -> None:
         if self._generation != self.worker.generation:  # a new worker has nothing yet
@@ -414,7 +369,7 @@ class ProcessRunner:
         """``prepare`` on a daemon thread; no-op while one is under way for that variant and
         tile size (every frame of a new kind asks while its variant builds)."""
         key = (cs.features, tile_size)
-        with self._buffers_lock:
+        with self._prep_lock:
             if key in self._preparing or key in self._warm:
                 return
             self._preparing.add(key)
@@ -427,7 +382,7 @@ class ProcessRunner:
         except Exception:  # noqa: BLE001 - a failed build surfaces on the next render
             pass
         finally:
-            with self._buffers_lock:
+            with self._prep_lock:
                 self._preparing.discard(key)
 
     def _scene(self, cs: CompiledScene) -> CompiledScene | None:
@@ -438,7 +393,7 @@ class ProcessRunner:
                samples: int) -> tuple[np.ndarray, int, float | None]:  # fmt: skip
         self._sync()
         sent = self._scene(cs)
-        buf = self._buffer(item.pixels * 12)  # float32 RGB
+        buf = self.buffers.get(item.pixels * 12)  # float32 RGB
         try:
             shape, rays, kernel_s = self.worker.call("render", self.k, cs.key, sent, cs.features,
                                                      item, tile_size, samples, buf.name)  # fmt: skip
@@ -450,8 +405,7 @@ class ProcessRunner:
         self._held.add(cs.key)
         if len(self._held) > SCENES_KEPT:
             self._held = {cs.key}
-        pixels = np.ndarray(shape, dtype=np.float32, buffer=buf.buf).copy()
-        return pixels, rays, kernel_s
+        return self.buffers.read(buf, shape), rays, kernel_s
 
     def recover(self, error: BaseException) -> bool:
         """After the worker died: True once the new one runs (the reader thread starts it,
@@ -485,4 +439,4 @@ class IsolatedScheduler(TileScheduler):
         super().close()
         self.worker.stop()
         for r in self.runners:
-            r.release()
+            r.buffers.release()
