@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import asyncio
 import logging
 import threading
 import time
@@ -11,13 +10,12 @@ from typing import Annotated
 from fastapi import APIRouter, BackgroundTasks, Depends, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
-from ..errors import RenderTimeout, TesseraError
+from ..errors import RenderTimeout
 from ..imageio import FORMATS, MEDIA_TYPES
 from ..jobs.results import encode_result
 from ..progressive import is_progressive, render_progressive
 from ..scene import parse_scene
 from .deps import Owner, Results, State, owner
-from .errors import InternalError
 from .prepare import prepare_render
 from .scenes import negotiate_format
 from .state import SYNC_PRIORITY
@@ -112,38 +110,8 @@ async def _render_progressive(state, scene, fmt: str, t_request: float) -> tuple
         stats["total_seconds"] = time.perf_counter() - t_request
         return data, stats
 
-    # the pool AppState.render_sync uses (api/state.py owns it): a progressive render
-    # counts against the same limit of concurrent synchronous renders
-    pool = state._sync_pool
-    loop = asyncio.get_running_loop()
-    fut = loop.run_in_executor(pool, work)
     left = max(0.001, t_request + timeout - time.perf_counter())
-    try:
-        # the engine stops itself at the deadline; the margin covers encoding
-        data, stats = await asyncio.wait_for(asyncio.shield(fut), left + 5.0)
-    except (TimeoutError, RenderTimeout):
-        cancel.set()
-        fut.add_done_callback(_swallow)
-        state.metrics.observe_render("sync", "timeout", None)
-        raise RenderTimeout(
-            f"the render took longer than this server's limit of {timeout:g} s "
-            "(use POST /v1/jobs for long renders)"
-        ) from None
-    except TesseraError:
-        state.metrics.observe_render("sync", "failed", None)
-        raise
-    except Exception:
-        log.exception("progressive synchronous render failed")
-        state.metrics.observe_render("sync", "failed", None)
-        raise InternalError() from None
-    state.metrics.observe_render("sync", "done", stats)
-    return data, stats
-
-
-def _swallow(fut: asyncio.Future) -> None:
-    """Retrieve the exception of an abandoned render so asyncio does not log it."""
-    if not fut.cancelled():
-        fut.exception()
+    return await state.run_sync(work, cancel, left, timeout)  # the same sync pool and limit
 
 
 @router.post(

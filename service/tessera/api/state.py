@@ -252,7 +252,6 @@ class AppState:
     async def render_sync(self, scene: Scene, fmt: str) -> tuple[bytes, dict]:
         """Render and encode on the sync pool within ``limits.sync_timeout_s`` (504 past it)."""
         engine = self.engine()
-        assert self._sync_pool is not None
         cancel = threading.Event()
         s = self.settings
 
@@ -275,11 +274,21 @@ class AppState:
 
         timeout = s.limits.sync_timeout_s
         deadline = time.monotonic() + timeout
+        return await self.run_sync(work, cancel, timeout)
+
+    async def run_sync(self, work, cancel: threading.Event, left: float,
+                       timeout: float | None = None) -> tuple[bytes, dict]:
+        """Run ``work`` (render and encode) on the sync pool: at most
+        ``limits.max_sync_renders`` at once, whatever the kind of render. Past ``left``
+        seconds (+5 for encoding) ``cancel`` is set and the request is a 504 naming
+        ``timeout`` (the server's limit)."""
+        assert self._sync_pool is not None
+        timeout = left if timeout is None else timeout
         loop = asyncio.get_running_loop()
         fut = loop.run_in_executor(self._sync_pool, work)
         try:
             # the engine stops itself at the deadline; the margin covers encoding
-            data, stats = await asyncio.wait_for(asyncio.shield(fut), timeout + 5.0)
+            data, stats = await asyncio.wait_for(asyncio.shield(fut), left + 5.0)
         except (TimeoutError, RenderTimeout):
             cancel.set()
             fut.add_done_callback(_swallow)
