@@ -6,7 +6,7 @@ HOST ?= 127.0.0.1
 PORT ?= 8000
 DATA_DIR ?= data
 
-.PHONY: setup system-deps serve test lint bench bench-quick clean
+.PHONY: setup system-deps runtime-deps serve test lint bench bench-quick clean
 
 $(BIN)/tessera: pyproject.toml setup.py
 	$(PYTHON) -m venv $(VENV)
@@ -16,11 +16,15 @@ $(BIN)/tessera: pyproject.toml setup.py
 
 setup: $(BIN)/tessera
 
-# Debian packages the tests drive for real: Chromium (browser tests), POV-Ray (the peer).
+# Debian packages: Debian's PoCL (CPUs newer than the PoCL wheel's LLVM), and for the
+# tests Chromium (browser tests) and POV-Ray (the peer).
 system-deps:
 	scripts/install-system-deps.sh
 
-serve: setup
+runtime-deps:
+	scripts/install-system-deps.sh --runtime
+
+serve: setup runtime-deps
 	$(BIN)/tessera serve --host $(HOST) --port $(PORT) --data-dir $(DATA_DIR)
 
 lint: setup

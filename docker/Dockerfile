@@ -1,4 +1,5 @@
-# Tessera service image: PoCL from its wheel, a non-root user, data and kernel-cache
+# Tessera service image: PoCL from its wheel and Debian's (for CPUs newer than the wheel's
+# LLVM: device/select.py renders through whichever builds), a non-root user, data and kernel-cache
 # volumes, a health check on /readyz. Build from the repository root:
 #   docker build -f docker/Dockerfile -t tessera .
 # Run alone (local backend):  docker run -p 8000:8000 -v tessera-data:/data tessera serve --host 0.0.0.0 --data-dir /data
@@ -19,6 +20,9 @@ COPY service /src/service
 COPY kernels /src/kernels
 COPY clients /src/clients
 COPY docker /src/docker
+RUN apt-get update -qq \
+    && apt-get install -y -qq --no-install-recommends pocl-opencl-icd \
+    && rm -rf /var/lib/apt/lists/*
 RUN sh /src/docker/install.sh /opt/tessera /src \
     && install -m 0755 /src/docker/entrypoint.sh /usr/local/bin/tessera-entrypoint \
     && useradd --create-home --uid 10001 tessera \

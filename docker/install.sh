@@ -7,6 +7,7 @@ prefix="$1"
 src="$2"
 python3 -m venv "$prefix"
 "$prefix/bin/pip" install --quiet --no-cache-dir --upgrade pip
-# PoCL comes from its wheel (pocl-binary-distribution, a main dependency): no system OpenCL.
+# PoCL comes from its wheel (pocl-binary-distribution, a main dependency); the Dockerfile
+# adds Debian's PoCL beside it for CPUs that the wheel's LLVM 14 does not know.
 "$prefix/bin/pip" install --quiet --no-cache-dir "$src[cluster]"
 "$prefix/bin/tessera" --version

@@ -4,8 +4,9 @@ DeviceRunner, and each kernel variant is built once per device per run).
 
 ``cl_device`` is a :class:`~tessera.device.runner.DeviceRunner`; a test that asks for it
 (or for ``cl_engine``, an :class:`~tessera.engine.Engine` on that one device) runs once
-per OpenCL device that ``list_devices()`` finds: every platform, every device (PoCL's
-CPU device here, a GPU as well where a driver is installed).
+per OpenCL device that Tessera renders on with ``--devices all``: every platform, every
+device (PoCL's CPU device here, a GPU as well where a driver is installed), the host CPU
+once even where several platforms expose it (``device/select.duplicate_cpus``).
 
 When no device is found the test is skipped with the reason on a developer's machine,
 and fails where ``CI`` is set (``CI=true``, as CI services set it): in CI a missing
@@ -28,9 +29,15 @@ def in_ci() -> bool:
 
 @functools.cache
 def devices() -> tuple:
-    from tessera.device.runner import list_devices
+    from tessera.device.select import list_devices, select_devices
+    from tessera.errors import NoDeviceError
 
-    return tuple(list_devices())
+    if not list_devices():
+        return ()
+    try:
+        return tuple(select_devices("all"))
+    except NoDeviceError:
+        return ()
 
 
 def device_id(info) -> str:
@@ -51,7 +58,7 @@ def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
 def cl_device_index(request) -> int:
     """Global index of the device under test (parametrized by pytest_generate_tests)."""
     if request.param is None:
-        msg = "no OpenCL device found by tessera.device.runner.list_devices()"
+        msg = "no OpenCL device found by tessera.device.select.select_devices('all')"
         if in_ci():
             pytest.fail(msg + " (CI is set: a missing device is a failure)", pytrace=False)
         pytest.skip(msg + " (this is a failure when CI=true)")

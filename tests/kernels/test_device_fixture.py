@@ -30,7 +30,7 @@ cl_engine = mod.cl_engine
 
 
 def run_without_devices(tmp_path: Path, ci: str | None) -> subprocess.CompletedProcess:
-    (tmp_path / "nodevices.py").write_text("import tessera.device.runner as r\nr.list_devices = lambda: []\n")
+    (tmp_path / "nodevices.py").write_text("import tessera.device.select as r\nr.list_devices = lambda: []\n")
     (tmp_path / "conftest.py").write_text(CONFTEST)
     (tmp_path / "test_one.py").write_text("def test_needs_a_device(cl_device):\n    pass\n")
     env = {k: v for k, v in os.environ.items() if k != "CI"}
@@ -55,3 +55,17 @@ def test_missing_device_skips_with_reason_elsewhere(tmp_path):
     out = res.stdout + res.stderr
     assert res.returncode == 0, out
     assert "1 skipped" in out and "no OpenCL device" in out and "failure when CI=true" in out, out
+
+
+def test_the_host_cpu_renders_through_one_platform_that_builds() -> None:
+    """On this machine: ``--devices cpu`` takes CPU devices of one platform only, and
+    each of them builds the probe kernel (a PoCL that cannot build for this CPU, as the
+    PyPI wheel's LLVM 14 cannot for a Zen 5, is left out where another can)."""
+    from tessera.device import select as sel
+
+    chosen = sel.select_devices("cpu")
+    assert chosen, "no CPU device"
+    platforms = {f"{i.platform}|{d.platform.version}" for i, d in chosen}
+    assert len(platforms) == 1, platforms
+    for info, dev in chosen:
+        assert sel._probe(f"{info.platform}|{dev.platform.version}", info.name, dev) is None

@@ -193,7 +193,7 @@ def child_cancel(out: Path) -> dict:
 
 def child_spec(out: Path) -> dict:
     """The spec grammar against real devices, and a render on two sub-devices."""
-    from tessera.device.runner import select_devices
+    from tessera.device.select import select_devices
     from tessera.engine import Engine
     from tessera.errors import TesseraError
 

@@ -15,7 +15,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from tessera.device.runner import DeviceCounters, DeviceInfo
+from tessera.device.info import DeviceCounters, DeviceInfo
 from tessera.errors import DeviceError, NoDeviceError, RenderCanceled
 from tessera.schedule.scheduler import Frame, FrameHandle, LocalScheduler, Scheduler
 from tessera.schedule.tiles import TilePolicy, TileResult, check_coverage

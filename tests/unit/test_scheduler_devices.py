@@ -6,8 +6,8 @@ optionally split ``/N`` into sub-devices; every term must match something.
 from __future__ import annotations
 
 import pytest
-from tessera.device.runner import (
-    DeviceInfo,
+from tessera.device.info import DeviceInfo
+from tessera.device.select import (
     DeviceTerm,
     _unique_labels,
     match_devices,

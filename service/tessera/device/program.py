@@ -238,8 +238,11 @@ class ProgramCache:
                     prg.build(options=build_options(features, self.packet), devices=[self.device])
                 except cl.RuntimeError as e:
                     from ..errors import DeviceError
+                    from .select import build_hint
 
-                    raise DeviceError(f"kernel build failed on {self.device.name}: {e}") from e
+                    hint = build_hint(str(e))
+                    raise DeviceError(f"kernel build failed on {self.device.name}: {e}"
+                                      + (f"\n({hint})" if hint else "")) from e  # fmt: skip
                 self._save_binary(key, prg)
                 cache = "miss"
             seconds = time.perf_counter() - t0

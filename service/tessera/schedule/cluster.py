@@ -77,7 +77,8 @@ class NodeWorker:
 
     def __init__(self, devices: str | None) -> None:
         from ..device.program import configure_environment
-        from ..device.runner import DeviceRunner, select_devices
+        from ..device.runner import DeviceRunner
+        from ..device.select import select_devices
 
         configure_environment()
         if devices is None:  # the node's own setting (TESSERA_DEVICES), else the CPU

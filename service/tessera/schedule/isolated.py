@@ -72,7 +72,8 @@ class _Host:
 
     def __init__(self, devices: str | None) -> None:
         from ..device.program import configure_environment
-        from ..device.runner import DeviceRunner, select_devices
+        from ..device.runner import DeviceRunner
+        from ..device.select import select_devices
 
         configure_environment()
         self.runners = [DeviceRunner(info, dev) for info, dev in select_devices(devices)]

@@ -673,9 +673,10 @@ class LocalScheduler(TileScheduler):
     @classmethod
     def open(cls, devices: str | None = None, *, policy: TilePolicy | None = None,
              **kw: Any) -> LocalScheduler:  # fmt: skip
-        """The devices ``devices`` selects (``device.runner.select_devices``: "cpu", "all",
+        """The devices ``devices`` selects (``device.select.select_devices``: "cpu", "all",
         "0,1", ...; default the PoCL CPU device)."""
-        from ..device.runner import DeviceRunner, select_devices
+        from ..device.runner import DeviceRunner
+        from ..device.select import select_devices
 
         return cls([DeviceRunner(info, dev) for info, dev in select_devices(devices)],
                    policy=policy, **kw)  # fmt: skip
