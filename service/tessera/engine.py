@@ -18,9 +18,9 @@ import numpy as np
 from .errors import RenderCanceled, RenderTimeout
 from .render import RenderResult, RenderStats
 from .scene.compile import CompiledScene, RenderOptions, compile_scene
-from .scene.compile.budget import DEFAULT_MAX_SCENE_BYTES, check_budget, estimate_bytes
-from .scene.flat import flatten
+from .scene.compile.budget import DEFAULT_MAX_SCENE_BYTES
 from .scene.model import Scene
+from .scene.prepared import PreparedScene, load_assets
 from .schedule.scheduler import Frame, FrameHandle, LocalScheduler, Scheduler
 from .schedule.tiles import TilePolicy
 
@@ -42,30 +42,22 @@ def refine_mask(base: np.ndarray, threshold: float) -> np.ndarray:
     return m
 
 
-def compile_with_assets(scene: Scene, *, scene_dir: str | None = None, options=None,
-                        texture_dir: str | None = None,
+def compile_with_assets(scene: Scene | PreparedScene, *, scene_dir: str | None = None,
+                        options=None, texture_dir: str | None = None,
                         max_scene_bytes: int | None = DEFAULT_MAX_SCENE_BYTES) -> CompiledScene:
-    """Load the textures and meshes the scene uses (files from ``scene_dir``, else the
-    server's ``texture_dir``) and compile it; :class:`SceneTooLarge` (naming the estimate)
-    when the compiled scene would exceed ``max_scene_bytes``."""
+    """Compile a scene with its textures and meshes: a :class:`PreparedScene`'s own, loaded
+    when it was prepared, else loaded now (files from ``scene_dir``, else the server's
+    ``texture_dir``); :class:`SceneTooLarge` (naming the estimate) when the compiled scene
+    would exceed ``max_scene_bytes``."""
     opts = options if isinstance(options, RenderOptions) else RenderOptions(**(options or {}))
-    flat = flatten(scene)
-    # Bound the work before spending it: objects first, then meshes once loaded.
-    check_budget(estimate_bytes(len(flat)), max_scene_bytes)
-    textures = None
-    if any(True for _ in scene.textures):
-        from .scene.textures import load_textures
-
-        textures = load_textures(scene, scene_dir=scene_dir, texture_dir=texture_dir)
-    meshes = None
-    if flat.meshes:
-        from .scene.meshes import load_meshes
-
-        meshes = load_meshes(flat, scene_dir=scene_dir, asset_dir=texture_dir)
-        tris = sum(len(m.faces) for m in meshes)
-        attrs = sum(len(m.faces) for m in meshes if m.normals is not None or m.uvs is not None)
-        check_budget(estimate_bytes(len(flat), tris, attrs), max_scene_bytes)
-    return compile_scene(scene, options=opts, textures=textures, meshes=meshes)
+    if isinstance(scene, PreparedScene) and scene.assets_loaded:
+        textures, meshes = scene.textures, scene.meshes
+        model = scene.model()
+    else:
+        model = scene.model() if isinstance(scene, PreparedScene) else scene
+        textures, meshes = load_assets(model, scene_dir=scene_dir, asset_dir=texture_dir,
+                                       max_scene_bytes=max_scene_bytes)
+    return compile_scene(model, options=opts, textures=textures or None, meshes=meshes or None)
 
 
 class Engine:
@@ -98,13 +90,13 @@ class Engine:
         """Stop the device workers."""
         self.scheduler.close()
 
-    def compile(self, scene: Scene, *, scene_dir: str | None = None, options=None,
+    def compile(self, scene: Scene | PreparedScene, *, scene_dir: str | None = None, options=None,
                 texture_dir: str | None = None) -> CompiledScene:
         """The host side of a render: scene -> flat arrays (textures and meshes loaded)."""
         return compile_with_assets(scene, scene_dir=scene_dir, options=options, texture_dir=texture_dir,
                                    max_scene_bytes=self.max_scene_bytes)
 
-    def render(self, scene: Scene, *, tile_size: int | None = None, on_tile=None,
+    def render(self, scene: Scene | PreparedScene, *, tile_size: int | None = None, on_tile=None,
                cancel: threading.Event | None = None, scene_dir: str | None = None,
                options=None, priority: int = 0, timeout: float | None = None,
                texture_dir: str | None = None) -> RenderResult:

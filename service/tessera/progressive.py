@@ -65,6 +65,7 @@ import numpy as np
 from .errors import FieldError, SceneError
 from .render import RenderStats
 from .scene.model import MAX_PROGRESSIVE_SAMPLES, Scene
+from .scene.prepared import PreparedScene
 
 __all__ = [
     "BLOCK",
@@ -350,7 +351,7 @@ class _State:
         return ((self.sums[0] + self.sums[1]) / n).astype(np.float32)
 
 
-def render_progressive(engine, scene: Scene, *, scene_dir: str | None = None,
+def render_progressive(engine, scene: Scene | PreparedScene, *, scene_dir: str | None = None,
                        texture_dir: str | None = None, tile_size: int | None = None,
                        cancel: threading.Event | None = None, priority: int = 0,
                        timeout: float | None = None, t_start: float | None = None,
@@ -362,8 +363,12 @@ def render_progressive(engine, scene: Scene, *, scene_dir: str | None = None,
     tiles of the first pass's sample 0 (the classic image) as the engine's ``on_tile``
     does. The stats carry ``passes``,
     ``samples_used`` (mean per pixel), ``error_metric``/``error_estimate``/``error_target``,
-    ``budget_ms`` and ``stop_reason``."""
+    ``budget_ms`` and ``stop_reason``. A :class:`PreparedScene` renders with its own
+    decoded assets."""
     t0 = t_start if t_start is not None else time.perf_counter()
+    source = scene
+    if isinstance(scene, PreparedScene):
+        scene = scene.model()
     img = scene.image
     lens = getattr(scene.camera, "aperture", 0.0) or 0.0
     if lens > 0:
@@ -374,7 +379,7 @@ def render_progressive(engine, scene: Scene, *, scene_dir: str | None = None,
     target = quality.target if quality is not None else None
     budget_s = img.budget_ms / 1000.0 if img.budget_ms is not None else None
     deadline = None if timeout is None else t0 + timeout
-    cs = engine.compile(scene, scene_dir=scene_dir, texture_dir=texture_dir)
+    cs = engine.compile(source, scene_dir=scene_dir, texture_dir=texture_dir)
     W, H = cs.width, cs.height
     st = _State(W, H)
     full = (0, 0, W, H)

@@ -268,7 +268,7 @@ def test_new_fields_are_validated(image, path, rule):
 
 
 def test_new_fields_leave_old_scenes_hash_alone():
-    from tessera.jobs.results import canonical_json
+    from tessera.scene.prepared import canonical_json
 
     plain = canonical_json(parse_scene(BASE))
     assert "quality" not in plain and "budget_ms" not in plain

@@ -44,6 +44,7 @@ def _build_jobs(state: Any, results: Any, prepared: PreparedJobs, who: str | Non
             scene_hash=sc.digest,
             width=sc.width,
             height=sc.height,
+            encoding=sc.encoding,
             format=prepared.format,
             priority=prepared.priority,
             name=prepared.name,
@@ -99,6 +100,9 @@ async def submit(
         request_hash=prepared.request_hash,
     )
     if created:
+        for rec in records:
+            if not rec.cache_hit:  # what the runner renders: the scene as accepted
+                runner.pending.put(rec.id, prepared.scenes[rec.index])
         hits = sum(1 for j in new if j.cached_result is not None)
         if cache_on:
             state.metrics.result_cache.labels("hit").inc(hits)
@@ -165,17 +169,11 @@ def cancel_job(job_id: str, state: State, store: Store, runner: Runner, who: Own
     if before == "running":
         runner.cancel(job_id)
     if before == "queued":  # a running job is counted by the runner when it stops
+        runner.pending.discard(job_id)
         state.metrics.renders.labels("job", "canceled").inc()
     body = rec.as_api()
     state.hub.publish(job_id, "done", body)
     return body
-
-
-def _encoding(rec: JobRecord) -> str:
-    try:
-        return json.loads(rec.scene_json)["image"]["encoding"]
-    except (ValueError, KeyError, TypeError):
-        return "srgb"
 
 
 @router.get(
@@ -205,7 +203,7 @@ async def job_image(
             raise Conflict(
                 f"job {job_id} is {rec.status}; add ?partial=1 for the tiles done so far"
             )
-        encoding = _encoding(rec)
+        encoding = rec.image_encoding()
         # a few snapshots at once (each copies the job's float image), never one per request
         async with state.partial_slots:
             snap = runner.partial(job_id)
@@ -250,7 +248,7 @@ async def job_image(
                     "the job was queued to render again"
                 )
             raise NotFound(f"the result of job {job_id} is no longer stored")
-        data = await run_in_threadpool(encode, linear, fmt, _encoding(rec), rec.stats)
+        data = await run_in_threadpool(encode, linear, fmt, rec.image_encoding(), rec.stats)
     headers = stats_headers(rec.stats, "hit" if rec.cache_hit else "miss", rec.scene_hash)
     headers["Content-Disposition"] = f'inline; filename="{filename}"'
     headers["X-Job-Status"] = rec.status

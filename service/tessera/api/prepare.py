@@ -2,9 +2,9 @@
 folder): they run in a thread for small bodies and in a worker process
 (:mod:`tessera.api.workers`) for large ones, never on the event loop.
 
-What comes back is picklable: an :class:`~tessera.api.scenes.AcceptedScene` (with its
-model for a synchronous render, without for jobs, whose scenes travel as canonical
-JSON) and the job envelope.
+What comes back is picklable: :class:`~tessera.scene.prepared.PreparedScene` objects
+(their models, decoded textures and loaded meshes, which the render then uses) and the
+job envelope. From a worker process a model comes back only when it pickles.
 """
 
 from __future__ import annotations
@@ -20,42 +20,46 @@ from pydantic import ValidationError
 from ..errors import FieldError, LimitError, SceneError
 from ..imageio import parse_format
 from ..scene.parse import errors_from_validation
+from ..scene.prepared import PreparedScene
 from ..settings import Limits
 from . import guard
 from .errors import BadFormat
-from .scenes import AcceptedScene, accept_scene
+from .scenes import accept_scene
 from .schemas import JobRequest
 
 
-def prepare_render(body: bytes, limits: Limits, texture_dir: Path | None) -> AcceptedScene:
+def prepare_render(body: bytes, limits: Limits, texture_dir: Path | None) -> PreparedScene:
     """``POST /v1/render``: the body as an accepted scene (model kept)."""
     data = guard.load_json(body, limits.max_json_depth)
     return accept_scene(data, limits, texture_dir)
 
 
-def prepare_render_remote(body: bytes, limits: Limits, texture_dir: Path | None) -> AcceptedScene:
-    """:func:`prepare_render` in a worker process. The model comes back when it pickles
+def _travelling(prepared: PreparedScene) -> PreparedScene:
+    """``prepared`` as it can leave a worker process: its model comes back when it pickles
     (unpickling runs Python code, which lets the event loop in; validating again here
     would hold the interpreter lock in pydantic-core for the whole scene); a model that
     does not pickle (it may cache closures) stays there and its canonical JSON comes."""
-    data = guard.load_json(body, limits.max_json_depth)
-    accepted = accept_scene(data, limits, texture_dir)
     try:
-        pickle.dumps(accepted.scene, protocol=pickle.HIGHEST_PROTOCOL)
+        pickle.dumps(prepared.scene, protocol=pickle.HIGHEST_PROTOCOL)
     except Exception:  # noqa: BLE001 - any reason it cannot travel
-        return replace(accepted, scene=None)
-    return accepted
+        return replace(prepared, scene=None)
+    return prepared
+
+
+def prepare_render_remote(body: bytes, limits: Limits, texture_dir: Path | None) -> PreparedScene:
+    """:func:`prepare_render` in a worker process."""
+    return _travelling(prepare_render(body, limits, texture_dir))
 
 
 @dataclass(frozen=True)
 class PreparedJobs:
-    """``POST /v1/jobs``: the envelope's options and the accepted scenes (no models)."""
+    """``POST /v1/jobs``: the envelope's options and the accepted scenes."""
 
     priority: int
     name: str | None
     client_token: str | None
     format: str
-    scenes: list[AcceptedScene]
+    scenes: list[PreparedScene]
     request_hash: str
 
 
@@ -89,7 +93,7 @@ def prepare_jobs(body: bytes, limits: Limits, texture_dir: Path | None) -> Prepa
     if req.scene is not None:
         scenes = [
             accept_scene(
-                req.scene, limits, texture_dir, "scene", keep_model=False, tree_checked=True
+                req.scene, limits, texture_dir, "scene", tree_checked=True
             )
         ]
     else:
@@ -99,7 +103,7 @@ def prepare_jobs(body: bytes, limits: Limits, texture_dir: Path | None) -> Prepa
             try:
                 scenes.append(
                     accept_scene(
-                        sc, limits, texture_dir, f"scenes[{i}]", keep_model=False, tree_checked=True
+                        sc, limits, texture_dir, f"scenes[{i}]", tree_checked=True
                     )
                 )
             except SceneError as e:
@@ -114,5 +118,11 @@ def prepare_jobs(body: bytes, limits: Limits, texture_dir: Path | None) -> Prepa
     return PreparedJobs(req.priority, req.name, req.client_token, fmt, scenes, request_hash)
 
 
-REMOTE = {prepare_render: prepare_render_remote}
+def prepare_jobs_remote(body: bytes, limits: Limits, texture_dir: Path | None) -> PreparedJobs:
+    """:func:`prepare_jobs` in a worker process."""
+    prepared = prepare_jobs(body, limits, texture_dir)
+    return replace(prepared, scenes=[_travelling(s) for s in prepared.scenes])
+
+
+REMOTE = {prepare_render: prepare_render_remote, prepare_jobs: prepare_jobs_remote}
 """What runs in a worker process in place of a function (its result must pickle)."""

@@ -14,7 +14,6 @@ from ..errors import RenderTimeout
 from ..imageio import FORMATS, MEDIA_TYPES
 from ..jobs.results import encode_result
 from ..progressive import is_progressive, render_progressive
-from ..scene import parse_scene
 from .deps import Owner, Results, State, owner
 from .prepare import prepare_render
 from .scenes import negotiate_format
@@ -78,17 +77,20 @@ def stats_headers(stats: dict | None, cache: str, digest: str) -> dict[str, str]
 SMALL_BODY = 16 * 1024
 """Bodies below this are parsed on the event loop (well under a millisecond for a small
 scene): no thread hand-off on the lean path of small renders. CS1230 bodies still go
-through ``state.prepare`` (they can expand to many objects)."""
+through ``state.prepare`` (they can expand to many objects), and so do scenes with
+textures or meshes (a short path can name a large file to decode)."""
+
+OFF_LOOP_MARKERS = (b'"globalData"', b'"cameraData"', b'"textures"', b'"mesh"')
 
 
 async def _accept(state, body: bytes):
-    if len(body) < SMALL_BODY and b'"globalData"' not in body and b'"cameraData"' not in body:
+    if len(body) < SMALL_BODY and not any(m in body for m in OFF_LOOP_MARKERS):
         s = state.settings
         return prepare_render(body, s.limits, s.texture_dir)
     return await state.prepare(prepare_render, body)
 
 
-async def _render_progressive(state, scene, fmt: str, t_request: float) -> tuple[bytes, dict]:
+async def _render_progressive(state, prepared, fmt: str, t_request: float) -> tuple[bytes, dict]:
     """image.quality / image.budget_ms: progressive passes (tessera.progressive) on the sync
     pool (``limits.max_sync_renders`` at once, like every synchronous render), the budget
     counted from the request's arrival, encoding included; 504 past ``sync_timeout_s``."""
@@ -96,12 +98,13 @@ async def _render_progressive(state, scene, fmt: str, t_request: float) -> tuple
     s = state.settings
     timeout = s.limits.sync_timeout_s
     cancel = threading.Event()
+    scene = prepared.model()
 
     def work() -> tuple[bytes, dict]:
         if cancel.is_set():  # timed out while waiting for a free slot
             raise RenderTimeout("the render waited past the time limit")
         result = render_progressive(
-            engine, scene, tile_size=s.tile_size, priority=SYNC_PRIORITY, cancel=cancel,
+            engine, prepared, tile_size=s.tile_size, priority=SYNC_PRIORITY, cancel=cancel,
             timeout=max(0.001, t_request + timeout - time.perf_counter()), t_start=t_request,
             texture_dir=str(s.texture_dir) if s.texture_dir else None,
         )  # fmt: skip
@@ -156,13 +159,12 @@ async def render(
                 headers=stats_headers(hit.stats, "hit", accepted.digest),
             )
         state.metrics.result_cache.labels("miss").inc()
-    scene = accepted.scene
-    if scene is None:  # validated in a worker: the model is rebuilt from canonical JSON
-        scene = await run_in_threadpool(parse_scene, accepted.canonical)
-    if is_progressive(scene):
-        image, stats = await _render_progressive(state, scene, fmt, t_request)
+    if accepted.scene is None:  # validated in a worker: rebuilt from canonical JSON
+        await run_in_threadpool(accepted.model)
+    if is_progressive(accepted.model()):
+        image, stats = await _render_progressive(state, accepted, fmt, t_request)
     else:
-        image, stats = await state.render_sync(scene, fmt)
+        image, stats = await state.render_sync(accepted, fmt)
     if write_cache:
         background.add_task(results.write_cache, accepted.digest, fmt, image, stats, who)
     return Response(

@@ -1,14 +1,15 @@
-"""From request bytes to an accepted scene: JSON, validation, server limits, textures, format.
+"""From request bytes to an accepted scene: JSON, validation, server limits, assets, format.
 
 A scene is *accepted* only when it parses, validates, fits every limit of
-``Settings.limits`` and its texture files (if any) are inside the texture
-folder; nothing is rendered or queued before that. Errors carry JSON paths
+``Settings.limits``, its texture files (if any) are inside the texture folder and decode
+within the budget, and its mesh files load; nothing is rendered or queued before that.
+What is accepted is a :class:`~tessera.scene.prepared.PreparedScene`: the render uses
+its decoded assets instead of reading them again. Errors carry JSON paths
 (``scenes[2].objects[0].radius``) prefixed by where the scene sat in the body.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -16,28 +17,15 @@ from ..cs1230 import convert_cs1230, is_cs1230
 from ..cs1230.settings import settings_from_mapping
 from ..errors import FieldError, LimitError, SceneError, SceneTooLarge
 from ..imageio import parse_format
-from ..jobs.results import canonical_json, scene_hash
 from ..scene import parse_scene
 from ..scene.compile.budget import check_budget, estimate_bytes
 from ..scene.flat import flatten
-from ..scene.meshes import mesh_files as scene_mesh_files
 from ..scene.model import Scene
-from ..scene.textures import TextureBudget, check_textures, resolve_inside
+from ..scene.prepared import PreparedScene, prepare_scene
+from ..scene.textures import TextureBudget
 from ..settings import Limits
 from . import guard
 from .errors import BadFormat
-
-
-@dataclass(frozen=True)
-class AcceptedScene:
-    """A validated scene within limits, with its canonical JSON and content hash
-    (``scene`` is None where only the canonical form travels, e.g. for jobs)."""
-
-    scene: Scene | None
-    canonical: str
-    digest: str
-    width: int
-    height: int
 
 
 def load_json(body: bytes, max_depth: int | None = None) -> Any:
@@ -110,49 +98,9 @@ def check_limits(scene: Scene, limits: Limits, prefix: str = "") -> None:
         raise SceneTooLarge(_prefixed(e.errors, prefix)) from None
 
 
-def mesh_files(scene: Scene, asset_dir: Path | None, prefix: str = "") -> list[Path]:
-    """The files of the scene's ``file`` meshes, each inside the server's asset folder (the
-    texture folder): their bytes belong in the result cache key like texture files'."""
-    flat = flatten(scene)
-    if not any(m.file is not None for m in flat.meshes):
-        return []
-    try:
-        return list(scene_mesh_files(flat, asset_dir))
-    except SceneError as e:
-        raise SceneError(_prefixed(e.errors, prefix)) from None
-
-
 def texture_budget(limits: Limits) -> TextureBudget:
     """The texture decode budget the limits give."""
     return TextureBudget(limits.max_texture_bytes, limits.max_scene_texture_bytes)
-
-
-def texture_files(
-    scene: Scene, texture_dir: Path | None, prefix: str = "", limits: Limits | None = None
-) -> list[Path]:
-    """Check the used textures (header within budget, then a full decode, in a worker
-    process when the service installed one) and return the files of the ``path``
-    textures, each checked to lie inside ``texture_dir``."""
-    if not scene.textures:
-        return []
-    base = str(texture_dir) if texture_dir is not None else None
-    try:
-        check_textures(scene, texture_dir=base, budget=texture_budget(limits) if limits else None)
-        files = []
-        for name, tex in scene.textures.items():
-            if tex.path is None:
-                continue
-            where = f"textures.{name}.path"
-            if base is None:
-                raise SceneError(
-                    [FieldError(where, "texture paths need a texture folder (none configured)")]
-                )
-            files.append(resolve_inside(base, tex.path, where))
-        return files
-    except LimitError as e:
-        raise LimitError(_prefixed(e.errors, prefix)) from None
-    except SceneError as e:
-        raise SceneError(_prefixed(e.errors, prefix)) from None
 
 
 def accept_scene(
@@ -163,10 +111,12 @@ def accept_scene(
     *,
     keep_model: bool = True,
     tree_checked: bool = False,
-) -> AcceptedScene:
+) -> PreparedScene:
     """Validate ``data`` (a parsed JSON value; a CS1230 scenefile is converted first),
-    check limits and textures, hash it. Counts are checked on the raw document first,
-    so a scene far past a limit costs one walk, not a validation."""
+    check limits, decode its textures and load its meshes within the budgets, hash it:
+    the :class:`PreparedScene` the render consumes (``keep_model=False``: its identity
+    alone, for a scene that travels as canonical JSON). Counts are checked on the raw
+    document first, so a scene far past a limit costs one walk, not a validation."""
     try:
         if not tree_checked:
             guard.check_tree(data, limits)
@@ -191,15 +141,18 @@ def accept_scene(
         message = f"nesting too deep (this server's limit is {limits.max_json_depth})"
         raise LimitError([FieldError(prefix, message)]) from None
     check_limits(scene, limits, prefix)
-    files = texture_files(scene, texture_dir, prefix, limits) + mesh_files(scene, texture_dir, prefix)
-    canonical = canonical_json(scene)
-    return AcceptedScene(
-        scene if keep_model else None,
-        canonical,
-        scene_hash(canonical, files),
-        scene.image.width,
-        scene.image.height,
-    )
+    try:
+        prepared = prepare_scene(
+            scene,
+            asset_dir=texture_dir,
+            texture_budget=texture_budget(limits),
+            max_scene_bytes=limits.max_scene_bytes,
+        )
+    except LimitError as e:
+        raise type(e)(_prefixed(e.errors, prefix)) from None
+    except SceneError as e:
+        raise SceneError(_prefixed(e.errors, prefix)) from None
+    return prepared if keep_model else prepared.bare()
 
 
 def _not_object(data: Any) -> Any:

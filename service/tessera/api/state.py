@@ -24,7 +24,7 @@ from starlette.concurrency import run_in_threadpool
 from ..errors import RenderTimeout, TesseraError
 from ..jobs import EngineSlot, EventHub, JobRunner, JobStore, ResultStore
 from ..jobs.results import encode_result
-from ..scene.model import Scene
+from ..scene.prepared import PreparedScene
 from ..scene.textures import decode_jobs, set_decoder
 from ..settings import Settings
 from .errors import InternalError, Unavailable, scrub_roots
@@ -249,9 +249,10 @@ class AppState:
             raise Unavailable("the render engine is starting", retry_after=2)
         return engine
 
-    async def render_sync(self, scene: Scene, fmt: str) -> tuple[bytes, dict]:
+    async def render_sync(self, prepared: PreparedScene, fmt: str) -> tuple[bytes, dict]:
         """Render and encode on the sync pool within ``limits.sync_timeout_s`` (504 past it)."""
         engine = self.engine()
+        scene = prepared.model()
         cancel = threading.Event()
         s = self.settings
 
@@ -259,7 +260,7 @@ class AppState:
             if cancel.is_set():  # timed out while waiting for a free slot
                 raise RenderTimeout("the render waited past the time limit")
             result = engine.render(
-                scene,
+                prepared,
                 tile_size=s.tile_size,
                 on_tile=None,
                 cancel=cancel,

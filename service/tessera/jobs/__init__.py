@@ -1,7 +1,7 @@
 """Durable batch jobs: the SQLite store, result files and cache, SSE events, the runner."""
 
 from .events import Event, EventHub
-from .results import ResultStore, canonical_json, scene_hash
+from .results import ResultStore
 from .runner import EngineSlot, JobRunner
 from .store import FINAL_STATUSES, STATUSES, JobRecord, JobStore, NewJob, QueueFull
 
@@ -17,6 +17,4 @@ __all__ = [
     "NewJob",
     "QueueFull",
     "ResultStore",
-    "canonical_json",
-    "scene_hash",
 ]

@@ -1,10 +1,9 @@
 """Result files and the content-addressed result cache.
 
-A scene's identity is the sha256 of its canonical JSON (the validated model
-dumped with every default, keys sorted, no whitespace) plus the contents of any
-texture files it names, so two requests that mean the same scene share a hash
-however they were written. A result is keyed by ``sha256(scene hash, format,
-tessera version)``.
+A scene's identity is its digest (``scene/prepared.py``: the sha256 of its canonical
+JSON and of the texture and mesh files it reads), so two requests that mean the same
+scene share it however they were written. A result is keyed by ``sha256(scene digest,
+format, tessera version)``.
 
 Layout under the data directory::
 
@@ -115,29 +114,6 @@ def encode_result(
 
 
 # --------------------------------------------------------------------------- identity
-
-
-def canonical_json(scene: Scene) -> str:
-    """The scene as canonical JSON: every default spelt out, keys sorted, compact."""
-    return json.dumps(
-        scene.model_dump(mode="json"), sort_keys=True, separators=(",", ":"), allow_nan=False
-    )
-
-
-def scene_hash(canonical: str, texture_files: list[Path] | None = None) -> str:
-    """sha256 of the canonical JSON and of the bytes of the texture files it reads."""
-    h = hashlib.sha256(canonical.encode())
-    for path in texture_files or []:
-        h.update(b"\0texture\0" + str(path).encode() + b"\0")
-        try:
-            fh = hashlib.sha256()
-            with open(path, "rb") as f:  # in pieces: a large texture file is never held whole
-                for block in iter(lambda: f.read(1 << 20), b""):
-                    fh.update(block)
-            h.update(fh.digest())
-        except OSError:
-            h.update(b"missing")
-    return h.hexdigest()
 
 
 def result_key(scene_digest: str, fmt: str) -> str:

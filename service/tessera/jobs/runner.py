@@ -40,7 +40,9 @@ from ..errors import (
 from ..progressive import is_progressive, render_progressive
 from ..scene import parse_scene
 from ..scene.model import Scene
+from ..scene.prepared import PreparedScene
 from .events import EventHub
+from .pending import PendingScenes
 from .results import ResultStore
 from .store import JobRecord, JobStore, is_storage_fault
 
@@ -50,7 +52,7 @@ log = logging.getLogger("tessera.jobs")
 class Engine(Protocol):
     """What the service needs of ``tessera.engine.Engine``."""
 
-    def render(self, scene: Scene, **kwargs: Any) -> Any: ...  # -> RenderResult
+    def render(self, scene: Scene | PreparedScene, **kwargs: Any) -> Any: ...  # -> RenderResult
 
     def devices(self) -> list[dict]: ...
 
@@ -124,6 +126,7 @@ class JobRunner:
         time_limit_s: float | None = None,
         storage_retry_s: float = 2.0,
         on_storage: Callable[[str | None], None] | None = None,
+        pending: PendingScenes | None = None,
     ):
         self.store = store
         self.results = results
@@ -139,6 +142,8 @@ class JobRunner:
         self.time_limit_s = time_limit_s
         self.storage_retry_s = storage_retry_s
         self.on_storage = on_storage
+        # scenes prepared at submit (model, decoded assets), taken when their job runs
+        self.pending = pending if pending is not None else PendingScenes()
         self._wake = threading.Condition()
         self._stopping = False
         self._threads: list[threading.Thread] = []
@@ -318,15 +323,28 @@ class JobRunner:
             rj.passes = progress.passes
         self.hub.publish(rj.record.id, "pass", progress.as_event(metric, target))
 
-    def _render_scene(self, engine: Engine, rj: RunningJob, scene: Scene) -> tuple[np.ndarray, dict]:
+    def _prepared(self, job: JobRecord) -> PreparedScene:
+        """The job's scene as accepted at submit when it is still held (the same canonical
+        JSON), else prepared again from the stored JSON (assets loaded by the render)."""
+        held = self.pending.take(job.id)
+        if held is not None and held.canonical == job.scene_json:
+            return held
+        scene = parse_scene(job.scene_json)
+        return PreparedScene(job.scene_json, job.scene_hash, job.width, job.height,
+                             scene.image.encoding, scene=scene)  # fmt: skip
+
+    def _render_scene(
+        self, engine: Engine, rj: RunningJob, prepared: PreparedScene
+    ) -> tuple[np.ndarray, dict]:
         """(linear image, stats) of one render: the engine's, or progressive passes."""
         texture_dir = str(self.texture_dir) if self.texture_dir else None
+        scene = prepared.model()
         if is_progressive(scene):
             q = scene.image.quality
             metric, target = (q.metric, q.target) if q is not None else ("rmse", None)
             result = render_progressive(
                 engine,
-                scene,
+                prepared,
                 tile_size=self.tile_size,
                 cancel=rj.cancel,
                 priority=rj.record.priority,
@@ -337,7 +355,7 @@ class JobRunner:
             )
             return result.image, result.stats
         result = engine.render(
-            scene,
+            prepared,
             tile_size=self.tile_size,
             on_tile=lambda tr: self._on_tile(rj, tr),
             cancel=rj.cancel,
@@ -351,14 +369,15 @@ class JobRunner:
     def _render(self, engine: Engine, rj: RunningJob) -> None:
         job = rj.record
         try:
-            scene = parse_scene(job.scene_json)
+            prepared = self._prepared(job)
         except TesseraError as e:
             self.store.finish(job.id, "failed", error=str(e))
             return
+        scene = prepared.model()
         rj.image = np.zeros((job.height, job.width, 3), dtype=np.float32)
         t0 = time.monotonic()
         try:
-            image, stats = self._render_scene(engine, rj, scene)
+            image, stats = self._render_scene(engine, rj, prepared)
         except RenderCanceled:
             self._stopped(rj)
             return

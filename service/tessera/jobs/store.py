@@ -121,6 +121,7 @@ class NewJob:
     cached_result: str | None = None
     cached_stats: dict | None = None
     cached_sha256: str | None = None
+    encoding: str | None = None  # the scene's image.encoding (its 8-bit results' curve)
 
 
 @dataclass
@@ -153,6 +154,17 @@ class JobRecord:
     client_token: str | None
     result_sha256: str | None = None
     crashes: int = 0  # unclean stops of the server while this job ran
+    encoding: str | None = None  # image.encoding; None in stores from before the column
+
+    def image_encoding(self) -> str:
+        """The scene's ``image.encoding`` (read from its JSON for jobs stored before the
+        column existed)."""
+        if self.encoding is not None:
+            return self.encoding
+        try:
+            return json.loads(self.scene_json)["image"]["encoding"]
+        except (ValueError, KeyError, TypeError):
+            return "srgb"
 
     @property
     def final(self) -> bool:
@@ -188,14 +200,14 @@ class JobRecord:
 _COLUMNS = (
     "seq, id, batch, idx, name, status, priority, format, scene, scene_hash, width, height, "
     "created_at, started_at, finished_at, tiles_done, tiles_total, attempts, error, stats, "
-    "result_path, cache_hit, owner, client_token, result_sha256, crashes"
+    "result_path, cache_hit, owner, client_token, result_sha256, crashes, encoding"
 )
 
 
 def _record(row: tuple) -> JobRecord:
     (seq, id_, batch, idx, name, status, priority, fmt, scene, scene_hash, width, height,
      created, started, finished, done, total, attempts, error, stats, result, hit, owner,
-     token, result_sha, crashes) = row  # fmt: skip
+     token, result_sha, crashes, encoding) = row  # fmt: skip
     return JobRecord(
         seq=seq,
         id=id_,
@@ -223,6 +235,7 @@ def _record(row: tuple) -> JobRecord:
         client_token=token,
         result_sha256=result_sha,
         crashes=crashes or 0,
+        encoding=encoding,
     )
 
 
@@ -247,6 +260,8 @@ class JobStore:
             self._db.execute("ALTER TABLE jobs ADD COLUMN result_sha256 TEXT")
         if "crashes" not in cols:  # unclean stops while the job ran (see recover)
             self._db.execute("ALTER TABLE jobs ADD COLUMN crashes INTEGER NOT NULL DEFAULT 0")
+        if "encoding" not in cols:  # image.encoding, so a result is encoded without the scene
+            self._db.execute("ALTER TABLE jobs ADD COLUMN encoding TEXT")
 
     def close(self) -> None:
         """Close the connection (checkpointing the WAL)."""
@@ -304,8 +319,8 @@ class JobStore:
                     self._db.execute(
                         "INSERT INTO jobs (id, batch, idx, name, status, priority, format, scene, "
                         "scene_hash, width, height, created_at, started_at, finished_at, stats, "
-                        "result_path, cache_hit, owner, client_token, request_hash, result_sha256) "
-                        "VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
+                        "result_path, cache_hit, owner, client_token, request_hash, result_sha256, "
+                        "encoding) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
                         (
                             jid,
                             batch,
@@ -328,6 +343,7 @@ class JobStore:
                             client_token,
                             request_hash,
                             j.cached_sha256 if done else None,
+                            j.encoding,
                         ),
                     )
                 self._db.execute("COMMIT")

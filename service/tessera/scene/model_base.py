@@ -33,7 +33,7 @@ class _Strict(BaseModel):
 
 def _drop_extension_defaults(data: Any, defaults: dict[str, Any]) -> Any:
     """A dump without Tessera's extension fields where they hold their default, so a scene
-    that does not use them dumps (and hashes: jobs/results.canonical_json) as before."""
+    that does not use them dumps (and hashes: scene/prepared.canonical_json) as before."""
     if isinstance(data, dict):
         for key, default in defaults.items():
             if key in data and data[key] == default:

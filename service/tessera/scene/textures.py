@@ -288,13 +288,18 @@ def _run(jobs: list[TextureJob], budget: TextureBudget, want: bool) -> list[Any]
 
 
 def load_textures(
-    scene: Scene, *, scene_dir: str | None = None, texture_dir: str | None = None
+    scene: Scene,
+    *,
+    scene_dir: str | None = None,
+    texture_dir: str | None = None,
+    budget: TextureBudget | None = None,
 ) -> dict[str, np.ndarray]:
-    """The scene's textures as float32 (h, w, 3): the used ones decoded (within the
-    budget), every other one a 1 x 1 black stand-in. Paths resolve against
-    ``texture_dir`` when given (server), else ``scene_dir`` (command line)."""
+    """The scene's textures as float32 (h, w, 3): the used ones decoded (within ``budget``,
+    else the installed one), every other one (its header checked) a 1 x 1 black stand-in.
+    Paths resolve against ``texture_dir`` when given (server), else ``scene_dir`` (command
+    line)."""
     jobs = texture_jobs(scene, scene_dir=scene_dir, texture_dir=texture_dir)
-    pixels = _run([job for _, job in jobs], _budget, want=True) if jobs else []
+    pixels = _run([job for _, job in jobs], budget or _budget, want=True) if jobs else []
     out = {name: np.zeros((1, 1, 3), np.float32) for name in scene.textures}
     for (name, _), px in zip(jobs, pixels, strict=True):
         if px is not None:
