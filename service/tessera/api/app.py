@@ -24,9 +24,9 @@ from starlette.types import Scope
 from .. import __version__
 from ..scene.model import Scene
 from ..settings import Settings
-from . import devices, examples, health, jobs, render
 from .errors import install as install_errors
 from .middleware import BodyLimit, RequestMetrics
+from .routes import ROUTERS
 from .schemas import ErrorBody, JobRequestDoc
 from .state import AppState, EngineFactory
 
@@ -187,7 +187,7 @@ def create_app(
     )
     app.state.tessera = state
     install_errors(app, retry_after_s=settings.jobs.retry_after_s)
-    for module in (render, jobs, devices, examples, health):
+    for module in ROUTERS:
         app.include_router(module.router)
     app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]
 

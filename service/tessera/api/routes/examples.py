@@ -9,8 +9,8 @@ from typing import Any
 
 from fastapi import APIRouter, Depends
 
-from .deps import owner
-from .errors import NotFound
+from ..deps import owner
+from ..errors import NotFound
 
 router = APIRouter(prefix="/v1", tags=["examples"], dependencies=[Depends(owner)])
 

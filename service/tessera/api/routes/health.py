@@ -9,9 +9,9 @@ from fastapi.responses import JSONResponse
 from prometheus_client import CONTENT_TYPE_LATEST
 from starlette.concurrency import run_in_threadpool
 
-from .. import __version__
-from .deps import State, owner
-from .errors import error_body
+from ... import __version__
+from ..deps import State, owner
+from ..errors import error_body
 
 router = APIRouter(tags=["health"])
 

@@ -11,15 +11,15 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, StreamingResponse
 from starlette.concurrency import run_in_threadpool
 
-from ..imageio import FORMATS, MEDIA_TYPES
-from ..jobs import STATUSES, JobRecord, NewJob
-from ..jobs.results import encode_result as encode
-from .deps import Owner, Results, Runner, State, Store, owner
-from .errors import Conflict, InsufficientStorage, NotFound
-from .prepare import PreparedJobs, prepare_jobs
-from .render import FORMAT_DOC, IMAGE_RESPONSES, stats_headers
-from .scenes import negotiate_format
-from .schemas import Job, JobPage, Submitted
+from ...imageio import FORMATS, MEDIA_TYPES
+from ...jobs import STATUSES, JobRecord, NewJob
+from ...jobs.results import encode_result as encode
+from ..deps import Owner, Results, Runner, State, Store, owner
+from ..errors import Conflict, InsufficientStorage, NotFound
+from ..prepare import PreparedJobs, prepare_jobs
+from ..responses import FORMAT_DOC, IMAGE_RESPONSES, stats_headers
+from ..scenes import negotiate_format
+from ..schemas import Job, JobPage, Submitted
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"], dependencies=[Depends(owner)])
 

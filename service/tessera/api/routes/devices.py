@@ -5,8 +5,8 @@ from __future__ import annotations
 from fastapi import APIRouter, Depends
 from starlette.concurrency import run_in_threadpool
 
-from .deps import State, owner
-from .schemas import Devices
+from ..deps import State, owner
+from ..schemas import Devices
 
 router = APIRouter(prefix="/v1", tags=["devices"], dependencies=[Depends(owner)])
 
