@@ -16,7 +16,7 @@ import time
 import numpy as np
 
 from .errors import RenderCanceled, RenderTimeout
-from .render import RenderResult, RenderStats
+from .render_result import RenderResult, RenderStats
 from .scene.compile import CompiledScene, RenderOptions, compile_scene
 from .scene.compile.budget import DEFAULT_MAX_SCENE_BYTES
 from .scene.model import Scene

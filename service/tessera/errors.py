@@ -51,6 +51,11 @@ class NoDeviceError(DeviceError):
     """No usable OpenCL device is left."""
 
 
+class WorkerCrashed(TesseraError):
+    """A request's worker process (``api/workers.py``: parsing, decoding) died, out of
+    memory or in native code, on this task."""
+
+
 class RenderWorkerCrashed(DeviceError):
     """The render worker process died while a tile of this frame was in flight (memory, a
     driver crash, a kill). ``fatal_to_frame`` (set when this frame's scene was the only one

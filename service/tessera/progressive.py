@@ -63,7 +63,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import FieldError, SceneError
-from .render import RenderStats
+from .render_result import RenderStats
 from .scene.model import MAX_PROGRESSIVE_SAMPLES, Scene
 from .scene.prepared import PreparedScene
 

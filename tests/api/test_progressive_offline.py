@@ -23,7 +23,7 @@ from helpers import decode, spec_scene, variant
 from tessera.api import create_app
 from tessera.engine import compile_with_assets
 from tessera.errors import RenderCanceled
-from tessera.render import RenderResult, RenderStats
+from tessera.render_result import RenderResult, RenderStats
 from tessera.settings import Settings
 
 W, H = 64, 32

@@ -9,6 +9,7 @@ from types import SimpleNamespace
 import pytest
 import tessera.device.select as sel
 from tessera.device.info import DeviceInfo
+from tessera.device.program import build_hint
 
 POCL = "Portable Computing Language"
 
@@ -67,8 +68,8 @@ def test_when_none_builds_the_first_is_kept_and_its_error_tells_what_to_do(machi
     machine(("PoCL 3.0", "error: unknown target CPU 'generic'", ["cpu"]),
             ("Other 1.0", "error: something else", ["cpu"]))  # fmt: skip
     assert _chosen("cpu") == [0]
-    assert "apt install pocl-opencl-icd" in sel.build_hint("error: unknown target CPU 'generic'")
-    assert sel.build_hint("error: use of undeclared identifier") == ""
+    assert "apt install pocl-opencl-icd" in build_hint("error: unknown target CPU 'generic'")
+    assert build_hint("error: use of undeclared identifier") == ""
 
 
 def test_gpus_are_not_left_out(machine) -> None:

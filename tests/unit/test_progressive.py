@@ -15,7 +15,7 @@ from tessera.cli.render import apply_overrides
 from tessera.engine import compile_with_assets
 from tessera.errors import SceneError
 from tessera.examples import load_example
-from tessera.render import RenderResult, RenderStats
+from tessera.render_result import RenderResult, RenderStats
 from tessera.scene import parse_scene
 from tessera.scene.model import Quality
 

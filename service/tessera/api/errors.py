@@ -33,10 +33,10 @@ from ..errors import (
     SceneError,
     SceneTooLarge,
     TesseraError,
+    WorkerCrashed,
 )
 from ..jobs.store import ClientTokenConflict, QueueFull, StorageError
 from ..scene.parse import format_loc
-from .workers import WorkerCrashed
 
 log = logging.getLogger("tessera.api")
 

@@ -25,13 +25,9 @@ from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
-from ..errors import FieldError, LimitError, SceneError, SceneTooLarge, TesseraError
+from ..errors import FieldError, LimitError, SceneError, SceneTooLarge, TesseraError, WorkerCrashed
 
 log = logging.getLogger("tessera.api")
-
-
-class WorkerCrashed(TesseraError):
-    """A worker process died (out of memory or a crash in native code) on this task."""
 
 
 def _init_worker(memory_bytes: int | None, budget: Any) -> None:

@@ -77,6 +77,20 @@ def _read(root, rel: str) -> str:
 BUILD_OPTIONS = [opt for opt in os.environ.get("TESSERA_CL_OPTIONS", "-cl-fp32-correctly-rounded-divide-sqrt -cl-std=CL1.2").split()]
 
 
+UNKNOWN_CPU_HINT = (
+    "this OpenCL compiler does not know this CPU (its LLVM is older than the processor); "
+    "install a newer PoCL (Debian/Ubuntu: apt install pocl-opencl-icd) or choose another "
+    "device with --devices / TESSERA_DEVICES"
+)
+
+
+def build_hint(log_text: str) -> str:
+    """What to do about a failed build, where the log says something a user can act on."""
+    if "unknown target CPU" in log_text:
+        return UNKNOWN_CPU_HINT
+    return ""
+
+
 def cache_dir() -> Path:
     base = os.environ.get("TESSERA_CACHE_DIR") or os.path.join(
         os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "tessera"
@@ -238,7 +252,6 @@ class ProgramCache:
                     prg.build(options=build_options(features, self.packet), devices=[self.device])
                 except cl.RuntimeError as e:
                     from ..errors import DeviceError
-                    from .select import build_hint
 
                     hint = build_hint(str(e))
                     raise DeviceError(f"kernel build failed on {self.device.name}: {e}"

@@ -22,20 +22,6 @@ from .program import configure_environment
 
 log = logging.getLogger("tessera.device")
 
-UNKNOWN_CPU_HINT = (
-    "this OpenCL compiler does not know this CPU (its LLVM is older than the processor); "
-    "install a newer PoCL (Debian/Ubuntu: apt install pocl-opencl-icd) or choose another "
-    "device with --devices / TESSERA_DEVICES"
-)
-
-
-def build_hint(log_text: str) -> str:
-    """What to do about a failed build, where the log says something a user can act on."""
-    if "unknown target CPU" in log_text:
-        return UNKNOWN_CPU_HINT
-    return ""
-
-
 def _device_type(dev) -> str:
     import pyopencl as cl
 

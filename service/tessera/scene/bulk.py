@@ -30,6 +30,7 @@ from itertools import chain
 from operator import attrgetter
 from typing import Any
 
+import msgspec
 import numpy as np
 from pydantic import TypeAdapter, ValidationError
 
@@ -47,12 +48,6 @@ _FIELDS: dict[str, dict[str, tuple[str, Any]]] = {s.name: s.bulk_fields for s in
 _ALLOWED = {k: frozenset(_COMMON | set(f)) for k, f in _FIELDS.items()}
 _PLAIN = frozenset(_FIELDS)
 _object_adapter: TypeAdapter | None = None
-
-
-def _encode_typed(o: Any) -> bytes:
-    from .fastjson import encode
-
-    return encode(o)
 
 
 class _GiveUp(Exception):
@@ -132,10 +127,8 @@ class _Tree:
             raise _GiveUp
         typed = bool(objs) and type(objs[0]) is not dict  # decoded by scene/fastjson.py
         plain_kinds = _PLAIN
-        if typed:
-            from .fastjson import _Obj
-
-            if not all(isinstance(o, _Obj) for o in objs):
+        if typed:  # scene/fastjson.py's structs (each has KIND and transform)
+            if not all(isinstance(o, msgspec.Struct) for o in objs):
                 raise _GiveUp
             kinds = [o.KIND for o in objs]
             special = [i for i, (o, t) in enumerate(zip(objs, kinds, strict=True))
@@ -220,7 +213,8 @@ def _check_pending(pending: list[np.ndarray], rows: list[int]) -> None:
 
 def _strict_model_object(o: Any):
     try:
-        text = json.dumps(o, allow_nan=False) if type(o) is dict else _encode_typed(o)
+        # a dict, or a typed struct of scene/fastjson.py
+        text = json.dumps(o, allow_nan=False) if type(o) is dict else msgspec.json.encode(o)
         return _adapter().validate_json(text, strict=True)
     except (ValidationError, ValueError, TypeError):
         raise _GiveUp from None

@@ -21,6 +21,7 @@ import msgspec
 
 from ..shapes import SHAPES
 from . import model as M
+from .gcpause import gc_paused
 
 FAST_MIN_BYTES = 256 * 1024  # smaller documents: json + the model are as fast
 
@@ -87,11 +88,6 @@ _decoder: msgspec.json.Decoder | None = None
 _REST = ("version", "camera", "image", "ambient", "coefficients", "lights", "materials", "textures")
 
 
-def encode(o: _Obj) -> bytes:
-    """One object back to JSON (for the objects the model validates one by one)."""
-    return msgspec.json.encode(o)
-
-
 def try_fast(text: str | bytes) -> M.Scene | None:
     """The scene decoded typed and flattened by the bulk path, or None (see the module)."""
     global _decoder
@@ -100,7 +96,6 @@ def try_fast(text: str | bytes) -> M.Scene | None:
     if _decoder is None:
         _decoder = msgspec.json.Decoder(_Doc)
     from .bulk import BULK_MIN, attach_flat
-    from .parse import gc_paused
 
     with gc_paused():
         try:
