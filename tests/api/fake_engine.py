@@ -1,6 +1,6 @@
 """A stand-in engine for API tests that need no OpenCL (the app factory injects it).
 
-It follows ``tessera.engine.Engine``'s interface: ``render(scene, *, tile_size,
+It follows ``tessera.engine.Engine``'s interface: ``render(scene or prepared scene, *, tile_size,
 on_tile, cancel, scene_dir, options, priority)`` -> ``RenderResult`` and
 ``devices()``. Pixels are a function of the pixel only (a gradient), tiles come
 out through ``on_tile``, ``cancel`` is checked between tiles, and ``delay_s``
@@ -14,7 +14,8 @@ import time
 
 import numpy as np
 from tessera.errors import RenderCanceled
-from tessera.render import RenderResult, RenderStats
+from tessera.render_result import RenderResult, RenderStats
+from tessera.scene.prepared import PreparedScene
 from tessera.schedule.tiles import TileResult, split_tiles
 
 
@@ -25,6 +26,7 @@ class FakeEngine:
         self.delay_s = delay_s
         self.tile_size = tile_size
         self.calls = 0
+        self.prepared: PreparedScene | None = None
         self.lock = threading.Lock()
 
     def render(
@@ -42,6 +44,9 @@ class FakeEngine:
     ) -> RenderResult:
         with self.lock:
             self.calls += 1
+        if isinstance(scene, PreparedScene):
+            self.prepared = scene  # what the service handed over (tests check it)
+            scene = scene.model()
         w, h = scene.image.width, scene.image.height
         ys, xs = np.mgrid[0:h, 0:w].astype(np.float32)
         image = np.stack([xs / max(w - 1, 1), ys / max(h - 1, 1), np.full_like(xs, 0.25)], -1)
