@@ -1,6 +1,6 @@
 /* dispatch.cl: the one switch over shape types (its cases are generated from the registry,
- * tessera/shapes/: each shape's cl_intersect / cl_occluded, spliced in at the markers by
- * device/program.py), and the scene walk (BVH or brute force
+ * tessera/shapes/, at the markers by device/program.py: one case per shape calling the
+ * entry points its .cl file defines, <name>_hit and <name>_occluded), and the scene walk (BVH or brute force
  * over the bounded objects; planes apart) for closest hit and any hit, per packet. The
  * object is the same for every lane, so the switch is a uniform branch. */
 
@@ -37,9 +37,7 @@ inline void object_intersect(const __global Object* ob, int prio, const __global
     v3 n = v3_make(VR(0.0), VR(0.0), VR(0.0));
     vmask ok = VM(0);
     bool closed = true;
-#if TESSERA_HAS_MESH && TESSERA_TEXTURES
-    vreal mu = VR(0.0), mv = VR(0.0);
-#endif
+    vreal mu = VR(0.0), mv = VR(0.0); /* (u, v) a shape's hit gives itself (the mesh's) */
     switch (ob->type) {
 /* @shape-cases intersect */
         default: break;
@@ -81,8 +79,6 @@ inline vmask object_occluded(const __global Object* ob, const __global BVHNode* 
         d = xform_vector(ob, rd);
     }
 #endif
-    vreal t;
-    v3 n;
     vmask ok = VM(0);
     switch (ob->type) {
 /* @shape-cases occluded */

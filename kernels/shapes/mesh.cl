@@ -128,8 +128,8 @@ inline vmask mesh_intersect(const __global Object* ob, const __global BVHNode* n
 }
 
 /* Lanes for which some triangle of the instance lies in (0, tmax); stops when all do. */
-inline vmask mesh_occluded(const __global Object* ob, const __global BVHNode* nodes,
-                           const __global float4* geom, v3 o, v3 d, vreal tmax, vmask active) {
+inline vmask mesh_any_hit(const __global Object* ob, const __global BVHNode* nodes,
+                          const __global float4* geom, v3 o, v3 d, vreal tmax, vmask active) {
     TriRay tr = tri_ray(o, d);
     v3 inv = safe_inverse(d);
     vmask occ = VM(0);
@@ -158,6 +158,20 @@ inline vmask mesh_occluded(const __global Object* ob, const __global BVHNode* no
         node = stack[--sp];
     }
     return occ;
+}
+
+/* The entry points dispatch.cl calls for this shape (kernels/shapes/dispatch.cl: every
+ * shape has <name>_hit and <name>_occluded with these parameters): */
+inline vmask mesh_hit(const __global Object* ob, const __global BVHNode* nodes,
+                     const __global float4* geom, v3 o, v3 d, vmask active, vreal tmax,
+                     vreal* t, v3* n, bool* closed, vreal* u, vreal* v) {
+    *closed = (ob->flags & OBJ_CAPPED) != 0u;
+    return mesh_intersect(ob, nodes, geom, o, d, active, tmax, t, n, u, v); /* (u, v) its own */
+}
+
+inline vmask mesh_occluded(const __global Object* ob, const __global BVHNode* nodes,
+                          const __global float4* geom, v3 o, v3 d, vmask active, vreal tmax) {
+    return mesh_any_hit(ob, nodes, geom, o, d, tmax, active);
 }
 
 #endif

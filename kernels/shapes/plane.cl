@@ -15,3 +15,19 @@ inline void plane_uv(const __global Object* ob, v3 p, v3 n, vreal* u_out, vreal*
     *u_out = VR(ob->m0.x) * p.x + VR(ob->m0.y) * p.y + VR(ob->m0.z) * p.z + VR(ob->m0.w);
     *v_out = VR(ob->m1.x) * p.x + VR(ob->m1.y) * p.y + VR(ob->m1.z) * p.z + VR(ob->m1.w);
 }
+
+/* The entry points dispatch.cl calls for this shape (kernels/shapes/dispatch.cl: every
+ * shape has <name>_hit and <name>_occluded with these parameters): */
+inline vmask plane_hit(const __global Object* ob, const __global BVHNode* nodes,
+                     const __global float4* geom, v3 o, v3 d, vmask active, vreal tmax,
+                     vreal* t, v3* n, bool* closed, vreal* u, vreal* v) {
+    *closed = false;
+    *n = v3_splat(ob->p0);
+    return plane_intersect(ob->p0, o, d, tmax, t);
+}
+
+inline vmask plane_occluded(const __global Object* ob, const __global BVHNode* nodes,
+                          const __global float4* geom, v3 o, v3 d, vmask active, vreal tmax) {
+    vreal t;
+    return plane_intersect(ob->p0, o, d, tmax, &t);
+}

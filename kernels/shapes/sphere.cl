@@ -31,3 +31,20 @@ inline void sphere_uv(const __global Object* ob, v3 p, v3 n, vreal* u_out, vreal
     *u_out = u;
     *v_out = v;
 }
+
+/* The entry points dispatch.cl calls for this shape (kernels/shapes/dispatch.cl: every
+ * shape has <name>_hit and <name>_occluded with these parameters): */
+inline vmask sphere_hit(const __global Object* ob, const __global BVHNode* nodes,
+                     const __global float4* geom, v3 o, v3 d, vmask active, vreal tmax,
+                     vreal* t, v3* n, bool* closed, vreal* u, vreal* v) {
+    return sphere_intersect(ob->p0, o, d, tmax, t); /* n: sphere_hit_normal, once accepted */
+}
+
+inline vmask sphere_occluded(const __global Object* ob, const __global BVHNode* nodes,
+                          const __global float4* geom, v3 o, v3 d, vmask active, vreal tmax) {
+    vreal t;
+    return sphere_intersect(ob->p0, o, d, tmax, &t);
+}
+
+/* The object-space normal of an accepted hit at p (computed once the hit is the nearest). */
+inline v3 sphere_hit_normal(const __global Object* ob, v3 p) { return sphere_normal(ob->p0, p); }

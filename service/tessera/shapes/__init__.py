@@ -53,33 +53,32 @@ def cl_flags_check() -> str:
     return " && ".join(f"defined(TESSERA_HAS_{s.cl_name})" for s in SHAPES)
 
 
-def _indent(code: str, pad: str) -> str:
-    return "".join(pad + line + "\n" if line else "\n" for line in code.splitlines())
+HIT_CALL = "ok = {name}_hit(ob, nodes, geom, o, d, active, tmax, &t, &n, &closed, &mu, &mv);"
+OCCLUDED_CALL = "ok = {name}_occluded(ob, nodes, geom, o, d, active, tmax);"
+"""The calls dispatch.cl's switches make: every shape's ``.cl`` file defines ``<name>_hit``
+and ``<name>_occluded`` with these parameters (object_intersect's and object_occluded's
+locals), ``<name>_hit_normal`` where its normal waits for the hit to be accepted
+(``Shape.cl_hit_normal``) and ``<name>_uv`` where it has texture coordinates
+(``Shape.cl_uv``)."""
 
 
 def cl_cases(which: str) -> str:
-    """The ``case`` lines of object_intersect (``which="intersect"``), object_occluded
-    (``"occluded"``) or texture_uv (``"uv"``), or (``"normals"``) the normals set once a hit
-    is accepted."""
+    """The registry's part of the kernels' dispatch, one entry per shape: the ``case``
+    lines of object_intersect (``which="intersect"``), object_occluded (``"occluded"``)
+    or texture_uv (``"uv"``), or (``"normals"``) the normals set once a hit is accepted.
+    The shapes' own code is in their ``.cl`` files; this names their entry points."""
     out = []
-    if which == "uv":  # shapes with the same call share one case
-        calls: dict[str, list[str]] = {}
-        for s in SHAPES:
-            if s.cl_uv:
-                calls.setdefault(s.cl_uv, []).append(s.cl_name)
-        for call, names in calls.items():
-            out += [f"        case SHAPE_{n}:\n" for n in names]
-            out.append(f"            {call}\n            break;\n")
-        return "".join(out)
-    if which == "normals":
-        for s in SHAPES:
-            if s.cl_normal:
-                out.append(f"#if TESSERA_HAS_{s.cl_name}\n    if (ob->type == SHAPE_{s.cl_name}) {s.cl_normal}\n#endif\n")
-        return "".join(out)
     for s in SHAPES:
-        body = s.cl_intersect if which == "intersect" else s.cl_occluded
-        out.append(f"#if TESSERA_HAS_{s.cl_name}\n        case SHAPE_{s.cl_name}:\n")
-        out.append(_indent(body, " " * 12) + " " * 12 + "break;\n#endif\n")
+        n, name = s.cl_name, s.name
+        if which == "uv":
+            if s.cl_uv:
+                out.append(f"        case SHAPE_{n}:\n            {name}_uv(ob, p, n, &u, &v);\n            break;\n")
+        elif which == "normals":
+            if s.cl_hit_normal:
+                out.append(f"#if TESSERA_HAS_{n}\n    if (ob->type == SHAPE_{n}) n = {name}_hit_normal(ob, p_obj);\n#endif\n")
+        else:
+            call = (HIT_CALL if which == "intersect" else OCCLUDED_CALL).format(name=name)
+            out.append(f"#if TESSERA_HAS_{n}\n        case SHAPE_{n}:\n            {call}\n            break;\n#endif\n")
     return "".join(out)
 
 

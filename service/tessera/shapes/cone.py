@@ -101,10 +101,7 @@ SHAPE = Shape(
     model_class=Cone,
     kernel="shapes/cone.cl",
     kernel_deps=("shapes/cylinder.cl",),  # its caps and (u, v)
-    cl_uv="revolved_uv(ob, p, n, &u, &v);",
-    cl_intersect="closed = (ob->flags & OBJ_CAPPED) != 0u;\n"
-    "ok = cone_intersect(ob->p0, closed, o, d, tmax, &t, &n);",
-    cl_occluded="ok = cone_intersect(ob->p0, (ob->flags & OBJ_CAPPED) != 0u, o, d, tmax, &t, &n);",
+    cl_uv=True,
     to_row=_cyl.row,
     from_row=_model,
     bounds=_cyl.bounds,

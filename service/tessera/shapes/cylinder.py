@@ -141,10 +141,7 @@ SHAPE = Shape(
     name="cylinder",
     model_class=Cylinder,
     kernel="shapes/cylinder.cl",
-    cl_uv="revolved_uv(ob, p, n, &u, &v);",
-    cl_intersect="closed = (ob->flags & OBJ_CAPPED) != 0u;\n"
-    "ok = cylinder_intersect(ob->p0, closed, o, d, tmax, &t, &n);",
-    cl_occluded="ok = cylinder_intersect(ob->p0, (ob->flags & OBJ_CAPPED) != 0u, o, d, tmax, &t, &n);",
+    cl_uv=True,
     to_row=row,
     from_row=_model,
     bounds=bounds,

@@ -66,16 +66,6 @@ SHAPE = Shape(
     model_class=Mesh,
     kernel="shapes/mesh.cl",
     kernel_deps=("shapes/bvh.cl",),  # its own BVH walk
-    cl_intersect="""{
-    closed = (ob->flags & OBJ_CAPPED) != 0u;
-    vreal u_, v_;
-    ok = mesh_intersect(ob, nodes, geom, o, d, active, tmax, &t, &n, &u_, &v_);
-#if TESSERA_TEXTURES
-    mu = u_;
-    mv = v_;
-#endif
-}""",
-    cl_occluded="ok = mesh_occluded(ob, nodes, geom, o, d, tmax, active);",
     to_row=_row,
     from_row=None,  # the shared mesh model: FlatScene.meshes[flat.mesh[i]]
     capped_flag=True,  # FLAG_CAPPED: closed

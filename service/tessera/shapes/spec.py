@@ -20,11 +20,9 @@ class Shape:
 
     name: str  # the scene JSON "type"
     model_class: type  # its pydantic model (in its module; scene/model.py re-exports it)
-    kernel: str  # its .cl file under kernels/, e.g. "shapes/sphere.cl"
-    # object_intersect's ``case`` body in kernels/shapes/dispatch.cl (sets ok, t, n, closed)
-    # and object_occluded's (sets ok); spliced in by device/program.py.
-    cl_intersect: str
-    cl_occluded: str
+    # Its .cl file under kernels/, e.g. "shapes/sphere.cl", which defines the entry points
+    # the kernels' dispatch calls: <name>_hit and <name>_occluded (shapes.HIT_CALL).
+    kernel: str
     # Host side: the model -> (params row, flags) and back (``FlatScene.primitive``).
     to_row: Callable[[Any], tuple[list[float], int]]
     from_row: Callable[[list[float], bool], Any] | None
@@ -48,13 +46,13 @@ class Shape:
     course_name: str | None = None
     course_unit: dict[str, Any] | None = None
     kernel_deps: tuple[str, ...] = ()  # .cl files its kernel code needs before it (once each)
-    # The object-space normal of an accepted hit at p_obj, where the intersection leaves
-    # it unset (the sphere's); "" for shapes whose cl_intersect sets n.
-    cl_normal: str = ""
-    # Its (u, v) at the accepted hit (texture_uv's case in kernels/shading/texture.cl;
-    # ob, p, n in object space), e.g. "sphere_uv(ob, p, n, &u, &v);"; "" when it has none
-    # there (the mesh interpolates its own).
-    cl_uv: str = ""
+    # Its .cl file defines <name>_hit_normal(ob, p_obj): the object-space normal, computed
+    # once a hit is accepted (the sphere's; the others' <name>_hit sets n).
+    cl_hit_normal: bool = False
+    # Its .cl file defines <name>_uv(ob, p, n, &u, &v): (u, v) at an accepted hit, in
+    # object space (texture_uv in kernels/shading/texture.cl); False for the mesh, whose
+    # <name>_hit interpolates its own.
+    cl_uv: bool = False
     # The bulk fast path (scene/bulk.py), optional: {field: (json kind "num"/"vec3"/"bool",
     # default)} and the columns -> (params (n, 6), flags (n,)) with the model's value rules
     # checked, or None where a rule is broken (the model then words the error). A shape
