@@ -56,19 +56,46 @@ def test_dispatch_line_markers_point_back_at_the_file():
         assert disp[int(m[1]) - 1] == m[2]
 
 
+def _own_cl(s) -> str:
+    root = resources.files("tessera.kernels")
+    return root.joinpath(s.kernel).read_text()
+
+
 def test_texture_uv_cases_come_from_the_shapes():
     src = program.kernel_source()
     body = src[src.index("inline void texture_uv(") :]
     body = body[: body.index("\n}\n")]
     for s in shapes.SHAPES:
-        if s.cl_uv:
-            assert f"case SHAPE_{s.cl_name}:" in body and s.cl_uv in body
-            assert src.index(s.cl_uv.split("(")[0] + "(const") < src.index("inline void texture_uv(")
+        call = f"{s.name}_uv(ob, p, n, &u, &v);"
+        assert (f"case SHAPE_{s.cl_name}:" in body) == s.cl_uv
+        assert (call in body) == s.cl_uv
+        if s.cl_uv:  # defined in the shape's own file, before texture_uv
+            assert f"inline void {s.name}_uv(const __global Object* ob" in _own_cl(s)
+            assert src.index(f"inline void {s.name}_uv(") < src.index("inline void texture_uv(")
+
+
+def test_each_shape_s_kernel_code_is_in_its_own_file():
+    """The registry names entry points; the code is in kernels/shapes/<name>.cl, never in
+    a Python string: every string a Shape record holds is a name or a path."""
+    src = program.kernel_source()
+    for s in shapes.SHAPES:
+        own = _own_cl(s)
+        assert f"inline vmask {s.name}_hit(const __global Object* ob" in own
+        assert f"inline vmask {s.name}_occluded(const __global Object* ob" in own
+        assert (f"inline v3 {s.name}_hit_normal(" in own) == s.cl_hit_normal
+        assert shapes.HIT_CALL.format(name=s.name) in src
+        assert shapes.OCCLUDED_CALL.format(name=s.name) in src
+        strings = [getattr(s, f.name) for f in fields(s) if isinstance(getattr(s, f.name), str)]
+        strings += list(s.kernel_deps)
+        for text in strings:
+            assert not any(c in text for c in ";(){}="), (s.name, text)
 
 
 def test_light_codes_and_types_come_from_the_light_registry():
     assert lights.NAMES[:3] == ("point", "directional", "spot")  # the shipped codes
     assert M.LIGHT_TYPES == lights.NAMES
+    union = {a.model_fields["type"].default for a in typing.get_args(typing.get_args(M.Light)[0])}
+    assert union == set(lights.NAMES)
     assert L.LIGHT_CODES == {n: i for i, n in enumerate(lights.NAMES)}
     src = program.kernel_source()
     got = {m[0].lower(): int(m[1]) for m in re.findall(r"#define LIGHT_([A-Z0-9_]+) (\d+)u", src)}
@@ -76,5 +103,6 @@ def test_light_codes_and_types_come_from_the_light_registry():
     assert "#define LIGHT_" not in resources.files("tessera.kernels").joinpath("common/_types.cl").read_text()
     names = {f.name for f in fields(KernelFeatures)}
     for k in lights.LIGHTS:
-        assert getattr(M, k.model).model_fields["type"].default == k.name
+        assert k.model_class.model_fields["type"].default == k.name
+        assert getattr(M, k.model_class.__name__) is k.model_class  # the format's name
         assert k.flag in names and f"defined(TESSERA_HAS_{k.cl_name})" in src

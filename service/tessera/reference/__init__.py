@@ -15,12 +15,13 @@ space), ``intersect_mesh`` and ``MeshGeometry`` (triangle meshes, :mod:`.mesh`),
 ``camera_rays``, ``trace_rays`` and the shading helpers.
 """
 
+from ..lights._num import attenuation  # the light kinds' own float64 falloff
+from ..lights.spot import spot_factor
 from .mesh import MeshGeometry, intersect_mesh
 from .render import (
     SPAWN_EPS,
     Primitive,
     ReferenceTracer,
-    attenuation,
     camera_rays,
     flatten_scene,
     lens_samples,
@@ -31,7 +32,6 @@ from .render import (
     render_reference,
     sample_offsets,
     spawn_origin,
-    spot_factor,
     trace_rays,
 )
 from .shapes import intersect_shape, intersect_shape_parts, is_closed

@@ -57,13 +57,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..lights import BY_NAME as LIGHT_KINDS
 from ..scene.flat import FLAG_CAPPED, FLAG_SMOOTH, KINDS, flatten
-from ..scene.model import (
-    DirectionalLight,
-    Material,
-    Scene,
-    SpotLight,
-)
+from ..scene.model import Material, Scene
 from ..shapes import get as get_shape
 from .mesh import MeshGeometry, intersect_mesh, mesh_normals, mesh_uv
 from .shapes import intersect_shape_parts, is_closed
@@ -396,27 +392,6 @@ def refract(d: np.ndarray, n: np.ndarray, eta: np.ndarray) -> tuple[np.ndarray, 
     return _normalize(t), tir
 
 
-def attenuation(coeffs, dist: np.ndarray) -> np.ndarray:
-    """f_att = min(1, 1 / (c1 + c2 d + c3 d^2)); 1 where the denominator is 0."""
-    c1, c2, c3 = (float(c) for c in coeffs)
-    den = c1 + c2 * dist + c3 * dist * dist
-    with np.errstate(divide="ignore"):
-        return np.where(den > 0, np.minimum(1.0, 1.0 / np.where(den > 0, den, 1.0)), 1.0)
-
-
-def spot_factor(axis, to_point: np.ndarray, angle: float, penumbra: float) -> np.ndarray:
-    """Spot cone factor for unit vectors ``to_point`` from the light (angles in degrees)."""
-    a = np.asarray(axis, dtype=np.float64)
-    a = a / np.linalg.norm(a)
-    cr = np.cross(to_point, a)
-    x = np.degrees(np.arctan2(np.sqrt(_dot(cr, cr)), to_point @ a))
-    inner = angle - penumbra
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = (x - inner) / (penumbra if penumbra > 0 else 1.0)
-    soft = 1 - (3 * u * u - 2 * u * u * u)
-    return np.where(x <= inner, 1.0, np.where(x > angle, 0.0, soft))
-
-
 # --------------------------------------------------------------------------- the tracer
 
 
@@ -538,18 +513,9 @@ class ReferenceTracer:
         the geometric normal facing V (shadow rays start on its side)."""
         out = np.zeros_like(p)
         for light in self.scene.lights:
+            kind = LIGHT_KINDS[light.type]
             color = np.asarray(light.color, dtype=np.float64)
-            if isinstance(light, DirectionalLight):
-                ldir = -np.asarray(light.direction, dtype=np.float64)
-                ldir = np.broadcast_to(ldir / np.linalg.norm(ldir), p.shape)
-                scale = np.ones(len(p))
-            else:
-                to_light = np.asarray(light.position, dtype=np.float64) - p
-                dist = np.sqrt(_dot(to_light, to_light))
-                ldir = to_light / np.where(dist > 0, dist, 1.0)[:, None]
-                scale = attenuation(light.attenuation, dist)
-                if isinstance(light, SpotLight):
-                    scale = scale * spot_factor(light.direction, -ldir, light.angle, light.penumbra)
+            ldir, scale = kind.illuminate(light, p)
             nl = _dot(nf, ldir)
             lit = np.nonzero((nl > 0) & (scale > 0))[0]
             if len(lit) == 0 or not np.any(color > 0):
@@ -557,12 +523,8 @@ class ReferenceTracer:
             # Shadow rays from the offset point towards the light.
             if self.image.shadows:
                 origin = spawn_origin(p[lit], gf[lit])
-                if isinstance(light, DirectionalLight):
-                    sdir = np.ascontiguousarray(ldir[lit])
-                    tmax = np.full(len(lit), np.inf)
-                else:
-                    sdir = np.asarray(light.position, dtype=np.float64) - origin
-                    tmax = np.full(len(lit), 1.0 - SHADOW_SHORTEN)
+                sdir, bounded = kind.shadow_ray(light, origin, ldir[lit])
+                tmax = np.full(len(lit), 1.0 - SHADOW_SHORTEN if bounded else np.inf)
                 lit = lit[~self.occluded(origin, sdir, tmax)]
                 if len(lit) == 0:
                     continue

@@ -33,7 +33,10 @@ from pydantic import (
 
 # The shapes' models, from the registry (tessera/shapes/, which imports this module first
 # so that the registry is complete whichever of the two is imported first).
-from .. import lights as _lights
+from ..lights._registry import LIGHTS as _LIGHTS
+from ..lights.directional import DirectionalLight  # noqa: F401
+from ..lights.point import PointLight  # noqa: F401
+from ..lights.spot import SpotLight  # noqa: F401
 from ..shapes._registry import SHAPES as _SHAPES
 from ..shapes.box import Box  # noqa: F401
 from ..shapes.cone import Cone  # noqa: F401
@@ -232,47 +235,10 @@ class Image(_Strict):
 # --------------------------------------------------------------------------- lights
 
 
-Attenuation = Annotated[
-    tuple[Annotated[float, Field(ge=0)], Annotated[float, Field(ge=0)], Annotated[float, Field(ge=0)]],
-    Field(description="[c1, c2, c3]: f_att = min(1, 1/(c1 + c2 d + c3 d^2)), each >= 0"),
-]
-
-
-class PointLight(_Strict):
-    type: Literal["point"] = "point"
-    position: Vec3
-    color: Color
-    attenuation: Attenuation = (1.0, 0.0, 0.0)
-
-
-class DirectionalLight(_Strict):
-    type: Literal["directional"] = "directional"
-    direction: Vec3 = Field(description="the way the light travels; non-zero")
-    color: Color
-
-    _nz = field_validator("direction")(lambda cls, v: _nonzero(v, "direction"))
-
-
-class SpotLight(_Strict):
-    type: Literal["spot"] = "spot"
-    position: Vec3
-    direction: Vec3 = Field(description="axis of the cone of light; non-zero")
-    color: Color
-    attenuation: Attenuation = (1.0, 0.0, 0.0)
-    angle: float = Field(gt=0, le=90, description="outer half-angle in degrees")
-    penumbra: float = Field(0.0, ge=0, description="degrees, 0 <= penumbra <= angle")
-
-    _nz = field_validator("direction")(lambda cls, v: _nonzero(v, "direction"))
-
-    @model_validator(mode="after")
-    def _check_penumbra(self) -> SpotLight:
-        if self.penumbra > self.angle:
-            raise ValueError("penumbra must be <= angle")
-        return self
-
-
+# The light kinds' models, from the registry (tessera/lights/, which imports this module
+# first, as tessera/shapes/ does).
 Light = Annotated[
-    Union[PointLight, DirectionalLight, SpotLight],  # noqa: UP007
+    Union[tuple(k.model_class for k in _LIGHTS)],  # noqa: UP007
     Field(discriminator="type"),
 ]
 
@@ -302,7 +268,7 @@ Object = Annotated[
 Group.model_rebuild()
 
 SHAPE_TYPES = tuple(s.name for s in _SHAPES)  # the registry (tessera/shapes/)
-LIGHT_TYPES = _lights.NAMES  # the registry (tessera/lights/)
+LIGHT_TYPES = tuple(k.name for k in _LIGHTS)  # the registry (tessera/lights/)
 
 
 class Coefficients(_Strict):

@@ -48,6 +48,12 @@ Color = Annotated[
 ]
 
 
+Attenuation = Annotated[
+    tuple[Annotated[float, Field(ge=0)], Annotated[float, Field(ge=0)], Annotated[float, Field(ge=0)]],
+    Field(description="[c1, c2, c3]: f_att = min(1, 1/(c1 + c2 d + c3 d^2)), each >= 0"),
+]
+
+
 def _nonzero(v: Vec3, what: str) -> Vec3:
     if not any(c != 0.0 for c in v):
         raise ValueError(f"{what} must be a non-zero vector")
