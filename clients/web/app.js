@@ -8,7 +8,8 @@
 //   time budget (image.budget_ms: a slider) make the render progressive: its pass events
 //   update the status, and the result's X-Passes, X-Samples-Used and X-Stop-Reason (with
 //   the estimate) are shown under the image. The server's field errors are placed at their JSON path in the
-//   editor (gutter marker + message list; clicking selects the field).
+//   editor (gutter marker + message list; clicking selects the field, or puts the caret in
+//   its parent when the field is missing).
 // * Jobs view: submit a batch, a table of jobs polled once a second with state, progress,
 //   cancel and open.
 
@@ -263,7 +264,8 @@ const editor = {
       const { line } = lineColumn(text, hit.span.keyStart);
       if (!this.errorLines.has(line)) this.errorLines.set(line, []);
       this.errorLines.get(line).push(`${err.path || "scene"}: ${err.message}`);
-      return { ...err, line, offset: hit.span.keyStart, end: hit.span.end, exact: hit.exact, at: hit.path };
+      const [offset, end] = errorRange(text, hit);
+      return { ...err, line, offset, end, exact: hit.exact, at: hit.path };
     });
     this.renderGutter();
     showErrorList($("#scene-errors"), placed);
@@ -292,6 +294,20 @@ const editor = {
     this.select(start, start + (lines[line - 1] || "").length);
   },
 };
+
+/**
+ * What the editor selects for a field error placed at ``hit`` (from locate()): the member in
+ * error, key to value. A field missing from the text (a required key) or an error about the
+ * whole scene has no text of its own: the caret goes just inside its nearest present parent
+ * (after its "{" or "["), where the key would be typed; the whole text is never selected.
+ */
+export function errorRange(text, hit) {
+  const { span, exact, path } = hit;
+  if (exact && path) return [span.keyStart, span.end];
+  const opens = text[span.start] === "{" || text[span.start] === "[";
+  const at = opens ? span.start + 1 : span.start;
+  return [at, at];
+}
 
 /** Fill an error list: each item names the field path, the rule and the editor line. */
 function showErrorList(ul, errors) {

@@ -322,3 +322,52 @@ def test_token_field(page: Any, server_factory: Any) -> None:
         "#example-select option", "os => os.map(o => o.value)"
     )
     screenshot(page, "token")
+
+
+SELECTION = """() => { const t = document.querySelector('#scene-editor');
+  return [t.selectionStart, t.selectionEnd, t.value.length]; }"""
+
+
+def test_error_at_a_missing_field_places_the_caret(page: Any, live_server: Any) -> None:
+    """An error at a field the text lacks (or at the whole scene) is placed in its nearest
+    present parent: the caret goes just inside it; the whole text is never selected."""
+    open_page(page, live_server)
+    scene = live_servers.small_scene()
+    del scene["camera"]
+    text = set_editor(page, scene)
+    page.click("#render-btn")
+    item = page.locator(".field-error[data-path='camera']")
+    item.wait_for()
+    assert "Field required" in item.inner_text()
+    assert page.eval_on_selector_all(".gutter .error", "els => els.map(e => e.dataset.line)") == [
+        "1"
+    ]
+    inside_root = text.index("{") + 1
+    assert page.evaluate(SELECTION) == [inside_root, inside_root, len(text)]
+    page.evaluate("() => document.querySelector('#scene-editor').setSelectionRange(0, 0)")
+    item.click()  # the list item places it the same way
+    assert page.evaluate(SELECTION) == [inside_root, inside_root, len(text)]
+
+    scene = live_servers.small_scene()
+    del scene["camera"]["eye"]
+    text = set_editor(page, scene)
+    page.click("#render-btn")
+    page.locator(".field-error[data-path='camera.eye']").wait_for()
+    inside_camera = text.index('"camera": {') + len('"camera": {')
+    assert page.evaluate(SELECTION) == [inside_camera, inside_camera, len(text)]
+
+    # An error at the whole scene (not an object): the caret, not the text, at its start.
+    page.fill("#scene-editor", "[1, 2]")
+    page.click("#render-btn")
+    page.locator(".field-error[data-path='']").wait_for()
+    start, end, length = page.evaluate(SELECTION)
+    assert start == end and length == 6, (start, end, length)
+    # An error at a field that is there still selects that field (key to value).
+    scene, path = live_servers.invalid_scene()
+    text = set_editor(page, scene)
+    page.click("#render-btn")
+    page.locator(f".field-error[data-path='{path}']").wait_for()
+    start, end, _ = page.evaluate(SELECTION)
+    assert text[start:end] == '"radius": -1.0'
+    screenshot(page, "missing-field-caret")
+    assert page.page_errors == []
