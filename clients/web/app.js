@@ -9,7 +9,8 @@
 //   update the status, and the result's X-Passes, X-Samples-Used and X-Stop-Reason (with
 //   the estimate) are shown under the image. The server's field errors are placed at their JSON path in the
 //   editor (gutter marker + message list; clicking selects the field, or puts the caret in
-//   its parent when the field is missing).
+//   its parent when the field is missing). A Render the server rejects, or that cannot be
+//   sent, clears the previous result (image, canvas, progress, stats, job line).
 // * Jobs view: submit a batch, a table of jobs polled once a second with state, progress,
 //   cancel and open.
 
@@ -480,9 +481,11 @@ const render = {
       ({ jobs: [job] } = await api("v1/jobs", { method: "POST", body: { scene, format } }));
     } catch (e) {
       $("#render-btn").disabled = false;
+      this.clearResult(); // no earlier render's image or progress beside the error
       if (e instanceof ApiError && e.errors.length) {
         editor.showErrors(sceneRelative(e.errors));
-        this.status(`The server rejected the scene (${e.code || e.status}).`);
+        const n = e.errors.length;
+        this.status(`The server rejected the scene (${e.code || e.status}): ${n} error${n === 1 ? "" : "s"}, marked in the editor.`);
       } else {
         showErrorList($("#scene-errors"), [{ path: "", message: e.message }]);
         this.status(`Submit failed: ${e.message}`);
@@ -490,6 +493,42 @@ const render = {
       return;
     }
     this.follow(job);
+  },
+
+  /** Forget the shown render: no job followed, no image, canvas, progress, stats or job
+   * line (the page as it loads), for a Render that was rejected or could not be sent. */
+  clearResult() {
+    this.job = null;
+    this.partialWanted = false;
+    $("#cancel-btn").disabled = true;
+    $("#render-progress").value = 0;
+    this.hideResult();
+    $("#render-job").textContent = "";
+    for (const c of [$("#live-canvas"), $("#tile-overlay")]) { // a new size clears it
+      c.width = 640;
+      c.height = 480;
+    }
+    const vp = $("#viewport");
+    for (const key of ["job", "finished", "tiles", "partials", "passes"]) delete vp.dataset[key];
+  },
+
+  /** Hide the last result's image, download link, progressive result and stats. */
+  hideResult() {
+    const img = $("#result-image");
+    img.hidden = true;
+    if (img.src) {
+      URL.revokeObjectURL(img.src);
+      img.removeAttribute("src");
+    }
+    const a = $("#download");
+    a.hidden = true;
+    if (this.downloadURL) {
+      URL.revokeObjectURL(this.downloadURL);
+      this.downloadURL = null;
+      a.removeAttribute("href");
+    }
+    $("#render-stats").replaceChildren();
+    $("#progressive-result").hidden = true;
   },
 
   /** Show a job's progress live, then its image. */
@@ -500,12 +539,10 @@ const render = {
     const { signal } = this.abort;
     $("#render-btn").disabled = false;
     $("#cancel-btn").disabled = false;
-    $("#download").hidden = true;
-    $("#result-image").hidden = true;
-    $("#render-stats").replaceChildren();
-    $("#progressive-result").hidden = true;
+    this.hideResult();
     $("#render-job").textContent = `job ${job.id}`;
     const vp = $("#viewport");
+    delete vp.dataset.finished;
     vp.dataset.job = job.id;
     vp.dataset.tiles = "0";
     vp.dataset.partials = "0";
@@ -633,23 +670,27 @@ const render = {
       this.status(`Job ${job.status}${why}`);
       return;
     }
+    const current = () => this.job?.id === job.id; // not replaced by a later Render meanwhile
     try {
       const response = await imageResponse(job.id, { format: "png" });
-      this.showProgressive(response.headers);
       const png = await response.blob();
+      if (!current()) return;
+      this.showProgressive(response.headers);
       const img = $("#result-image");
       if (img.src) URL.revokeObjectURL(img.src);
       img.src = URL.createObjectURL(png);
       await img.decode();
+      if (!current()) return;
       img.hidden = false;
       $("#live-canvas").getContext("2d").drawImage(img, 0, 0);
       const overlay = $("#tile-overlay");
       overlay.getContext("2d").clearRect(0, 0, overlay.width, overlay.height);
       await this.prepareDownload(job);
     } catch (e) {
-      this.status(`Could not fetch the image: ${e.message}`);
+      if (current()) this.status(`Could not fetch the image: ${e.message}`);
       return;
     }
+    if (!current()) return;
     this.showStats(job);
     const secs = ((performance.now() - this.started) / 1000).toFixed(1);
     this.status(`done · ${job.width}×${job.height} · ${secs} s`);
@@ -659,6 +700,7 @@ const render = {
   async prepareDownload(job) {
     const fmt = job.format || "png";
     const blob = await imageBlob(job.id, { format: fmt });
+    if (this.job?.id !== job.id) return;
     if (this.downloadURL) URL.revokeObjectURL(this.downloadURL);
     this.downloadURL = URL.createObjectURL(blob);
     const a = $("#download");

@@ -324,6 +324,93 @@ def test_token_field(page: Any, server_factory: Any) -> None:
     screenshot(page, "token")
 
 
+# What the image pane shows of a render: the result image, its download link, stats, the
+# progressive result, the job line, the progress bar and the pixels painted on each canvas
+# (alpha > 0: the live canvas and the tile overlay).
+SHOWN_RESULT = """() => {
+  const painted = [...document.querySelectorAll('#viewport canvas')].map((c) => {
+    const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+    let n = 0;
+    for (let i = 3; i < d.length; i += 4) if (d[i] !== 0) n++;
+    return n;
+  });
+  const vp = document.querySelector('#viewport');
+  return {
+    image: !document.querySelector('#result-image').hidden,
+    download: !document.querySelector('#download').hidden,
+    stats: document.querySelector('#render-stats').children.length,
+    progressive: !document.querySelector('#progressive-result').hidden,
+    job_line: document.querySelector('#render-job').textContent,
+    progress: document.querySelector('#render-progress').value,
+    painted,
+    finished: vp.dataset.finished ?? null,
+  };
+}"""
+
+NOTHING_SHOWN = {
+    "image": False,
+    "download": False,
+    "stats": 0,
+    "progressive": False,
+    "job_line": "",
+    "progress": 0,
+    "painted": [0, 0],
+    "finished": None,
+}
+
+
+def _render_small(page: Any) -> None:
+    """Render a small scene of its own (no cache hit) and check its result is on screen."""
+    set_editor(page, live_servers.small_scene())
+    _render_and_capture(page)
+    shown = page.evaluate(SHOWN_RESULT)
+    assert shown["image"] and shown["download"] and shown["stats"] > 0, shown
+    assert shown["job_line"].startswith("job ") and shown["progress"] == 1, shown
+    assert shown["painted"][0] > 0, shown
+
+
+def test_rejected_or_failed_render_clears_the_previous_result(page: Any, live_server: Any) -> None:
+    """A Render the server rejects (422, errors at their fields) or that cannot be sent
+    leaves no earlier image, progress, canvas, stats or job line beside its error."""
+    open_page(page, live_server)
+    _render_small(page)
+    scene, path = live_servers.invalid_scene()
+    text = set_editor(page, scene)
+    page.click("#render-btn")
+    item = page.locator(f".field-error[data-path='{path}']")
+    item.wait_for()
+    page.wait_for_function(
+        "document.querySelector('#render-status').textContent.includes('rejected')"
+    )
+    assert page.evaluate(SHOWN_RESULT) == NOTHING_SHOWN
+    # The errors stay at their field in the editor.
+    line = line_of(text, '"radius": -1')
+    assert item.get_attribute("data-line") == str(line)
+    assert page.eval_on_selector_all(".gutter .error", "els => els.map(e => e.dataset.line)") == [
+        str(line)
+    ]
+    screenshot(page, "rejected-clears-result")
+
+    # A submit that fails for another reason (the network refuses it) clears it as well.
+    _render_small(page)
+
+    def refuse_submit(route: Any) -> None:
+        if route.request.method == "POST":
+            route.abort("connectionrefused")
+        else:
+            route.continue_()
+
+    page.route("**/v1/jobs", refuse_submit)
+    page.click("#render-btn")
+    page.wait_for_function(
+        "document.querySelector('#render-status').textContent.startsWith('Submit failed')"
+    )
+    assert page.evaluate(SHOWN_RESULT) == NOTHING_SHOWN
+    assert page.locator("#scene-errors .field-error").count() == 1
+    page.unroute("**/v1/jobs", refuse_submit)
+    assert page.page_errors == []
+
+
 SELECTION = """() => { const t = document.querySelector('#scene-editor');
   return [t.selectionStart, t.selectionEnd, t.value.length]; }"""
 
