@@ -10,7 +10,8 @@
 //   the estimate) are shown under the image. The server's field errors are placed at their JSON path in the
 //   editor (gutter marker + message list; clicking selects the field, or puts the caret in
 //   its parent when the field is missing). A Render the server rejects, or that cannot be
-//   sent, clears the previous result (image, canvas, progress, stats, job line).
+//   sent, clears the previous result (image, canvas, progress, stats, job line). Without
+//   the event stream the page polls the job and still draws its partial images.
 // * Jobs view: submit a batch, a table of jobs polled once a second with state, progress,
 //   cancel and open.
 
@@ -573,7 +574,12 @@ const render = {
       await new Promise((r) => setTimeout(r, 500));
       if (this.job?.id !== job.id) return;
       try { final = await api(`v1/jobs/${encodeURIComponent(job.id)}`); } catch { /* retry */ }
-      if (final) this.progress(final);
+      if (!final) continue;
+      this.progress(final);
+      if (final.status === "running") { // no tile events to say so: the tiles done so far
+        this.partialWanted = true;
+        this.pullPartial();
+      }
     }
     await this.finish(final);
   },

@@ -458,3 +458,28 @@ def test_error_at_a_missing_field_places_the_caret(page: Any, live_server: Any) 
     assert text[start:end] == '"radius": -1.0'
     screenshot(page, "missing-field-caret")
     assert page.page_errors == []
+
+
+def test_partials_are_drawn_while_polling_without_the_event_stream(
+    page: Any, live_server: Any
+) -> None:
+    """When the event stream cannot be read (a proxy that breaks it), the page polls the job
+    and still draws the finished tiles' pixels from partial images while it renders."""
+    page.route("**/v1/jobs/*/events", lambda route: route.abort())
+    open_page(page, live_server)
+    scene = live_servers.small_scene(1280, 720, samples=144)  # a few seconds on two cores
+    set_editor(page, scene)
+    page.evaluate(SNAPSHOT_PARTIALS)
+    page.click("#render-btn")
+    page.wait_for_function(
+        "document.querySelector('#render-status').textContent.includes('polling')"
+    )
+    page.wait_for_selector("#result-image:not([hidden])", timeout=RENDER_TIMEOUT_MS)
+    assert page.text_content("#render-status").startswith("done")
+    results = page.evaluate(COMPARE_PARTIALS)
+    assert results, "no partial image was drawn while polling"
+    for r in results:
+        where = divmod(r["first"], r["width"])[::-1] if r["first"] >= 0 else None
+        assert r["bad"] == 0, f"{r['bad']} pixels neither final nor black, first at (x, y) {where}"
+    assert any(0 < r["shown"] and r["black"] > 0 for r in results), results  # mid-render
+    assert page.page_errors == []
