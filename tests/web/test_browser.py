@@ -322,3 +322,164 @@ def test_token_field(page: Any, server_factory: Any) -> None:
         "#example-select option", "os => os.map(o => o.value)"
     )
     screenshot(page, "token")
+
+
+# What the image pane shows of a render: the result image, its download link, stats, the
+# progressive result, the job line, the progress bar and the pixels painted on each canvas
+# (alpha > 0: the live canvas and the tile overlay).
+SHOWN_RESULT = """() => {
+  const painted = [...document.querySelectorAll('#viewport canvas')].map((c) => {
+    const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+    let n = 0;
+    for (let i = 3; i < d.length; i += 4) if (d[i] !== 0) n++;
+    return n;
+  });
+  const vp = document.querySelector('#viewport');
+  return {
+    image: !document.querySelector('#result-image').hidden,
+    download: !document.querySelector('#download').hidden,
+    stats: document.querySelector('#render-stats').children.length,
+    progressive: !document.querySelector('#progressive-result').hidden,
+    job_line: document.querySelector('#render-job').textContent,
+    progress: document.querySelector('#render-progress').value,
+    painted,
+    finished: vp.dataset.finished ?? null,
+  };
+}"""
+
+NOTHING_SHOWN = {
+    "image": False,
+    "download": False,
+    "stats": 0,
+    "progressive": False,
+    "job_line": "",
+    "progress": 0,
+    "painted": [0, 0],
+    "finished": None,
+}
+
+
+def _render_small(page: Any) -> None:
+    """Render a small scene of its own (no cache hit) and check its result is on screen."""
+    set_editor(page, live_servers.small_scene())
+    _render_and_capture(page)
+    shown = page.evaluate(SHOWN_RESULT)
+    assert shown["image"] and shown["download"] and shown["stats"] > 0, shown
+    assert shown["job_line"].startswith("job ") and shown["progress"] == 1, shown
+    assert shown["painted"][0] > 0, shown
+
+
+def test_rejected_or_failed_render_clears_the_previous_result(page: Any, live_server: Any) -> None:
+    """A Render the server rejects (422, errors at their fields) or that cannot be sent
+    leaves no earlier image, progress, canvas, stats or job line beside its error."""
+    open_page(page, live_server)
+    _render_small(page)
+    scene, path = live_servers.invalid_scene()
+    text = set_editor(page, scene)
+    page.click("#render-btn")
+    item = page.locator(f".field-error[data-path='{path}']")
+    item.wait_for()
+    page.wait_for_function(
+        "document.querySelector('#render-status').textContent.includes('rejected')"
+    )
+    assert page.evaluate(SHOWN_RESULT) == NOTHING_SHOWN
+    # The errors stay at their field in the editor.
+    line = line_of(text, '"radius": -1')
+    assert item.get_attribute("data-line") == str(line)
+    assert page.eval_on_selector_all(".gutter .error", "els => els.map(e => e.dataset.line)") == [
+        str(line)
+    ]
+    screenshot(page, "rejected-clears-result")
+
+    # A submit that fails for another reason (the network refuses it) clears it as well.
+    _render_small(page)
+
+    def refuse_submit(route: Any) -> None:
+        if route.request.method == "POST":
+            route.abort("connectionrefused")
+        else:
+            route.continue_()
+
+    page.route("**/v1/jobs", refuse_submit)
+    page.click("#render-btn")
+    page.wait_for_function(
+        "document.querySelector('#render-status').textContent.startsWith('Submit failed')"
+    )
+    assert page.evaluate(SHOWN_RESULT) == NOTHING_SHOWN
+    assert page.locator("#scene-errors .field-error").count() == 1
+    page.unroute("**/v1/jobs", refuse_submit)
+    assert page.page_errors == []
+
+
+SELECTION = """() => { const t = document.querySelector('#scene-editor');
+  return [t.selectionStart, t.selectionEnd, t.value.length]; }"""
+
+
+def test_error_at_a_missing_field_places_the_caret(page: Any, live_server: Any) -> None:
+    """An error at a field the text lacks (or at the whole scene) is placed in its nearest
+    present parent: the caret goes just inside it; the whole text is never selected."""
+    open_page(page, live_server)
+    scene = live_servers.small_scene()
+    del scene["camera"]
+    text = set_editor(page, scene)
+    page.click("#render-btn")
+    item = page.locator(".field-error[data-path='camera']")
+    item.wait_for()
+    assert "Field required" in item.inner_text()
+    assert page.eval_on_selector_all(".gutter .error", "els => els.map(e => e.dataset.line)") == [
+        "1"
+    ]
+    inside_root = text.index("{") + 1
+    assert page.evaluate(SELECTION) == [inside_root, inside_root, len(text)]
+    page.evaluate("() => document.querySelector('#scene-editor').setSelectionRange(0, 0)")
+    item.click()  # the list item places it the same way
+    assert page.evaluate(SELECTION) == [inside_root, inside_root, len(text)]
+
+    scene = live_servers.small_scene()
+    del scene["camera"]["eye"]
+    text = set_editor(page, scene)
+    page.click("#render-btn")
+    page.locator(".field-error[data-path='camera.eye']").wait_for()
+    inside_camera = text.index('"camera": {') + len('"camera": {')
+    assert page.evaluate(SELECTION) == [inside_camera, inside_camera, len(text)]
+
+    # An error at the whole scene (not an object): the caret, not the text, at its start.
+    page.fill("#scene-editor", "[1, 2]")
+    page.click("#render-btn")
+    page.locator(".field-error[data-path='']").wait_for()
+    start, end, length = page.evaluate(SELECTION)
+    assert start == end and length == 6, (start, end, length)
+    # An error at a field that is there still selects that field (key to value).
+    scene, path = live_servers.invalid_scene()
+    text = set_editor(page, scene)
+    page.click("#render-btn")
+    page.locator(f".field-error[data-path='{path}']").wait_for()
+    start, end, _ = page.evaluate(SELECTION)
+    assert text[start:end] == '"radius": -1.0'
+    screenshot(page, "missing-field-caret")
+    assert page.page_errors == []
+
+
+def test_partials_are_drawn_while_polling_without_the_event_stream(
+    page: Any, live_server: Any
+) -> None:
+    """When the event stream cannot be read (a proxy that breaks it), the page polls the job
+    and still draws the finished tiles' pixels from partial images while it renders."""
+    page.route("**/v1/jobs/*/events", lambda route: route.abort())
+    open_page(page, live_server)
+    scene = live_servers.small_scene(1280, 720, samples=144)  # a few seconds on two cores
+    set_editor(page, scene)
+    page.evaluate(SNAPSHOT_PARTIALS)
+    page.click("#render-btn")
+    page.wait_for_function(
+        "document.querySelector('#render-status').textContent.includes('polling')"
+    )
+    page.wait_for_selector("#result-image:not([hidden])", timeout=RENDER_TIMEOUT_MS)
+    assert page.text_content("#render-status").startswith("done")
+    results = page.evaluate(COMPARE_PARTIALS)
+    assert results, "no partial image was drawn while polling"
+    for r in results:
+        where = divmod(r["first"], r["width"])[::-1] if r["first"] >= 0 else None
+        assert r["bad"] == 0, f"{r['bad']} pixels neither final nor black, first at (x, y) {where}"
+    assert any(0 < r["shown"] and r["black"] > 0 for r in results), results  # mid-render
+    assert page.page_errors == []
