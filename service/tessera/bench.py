@@ -66,6 +66,7 @@ from typing import Any
 
 import numpy as np
 
+from .imageio import srgb_curve
 from .scene import Scene, parse_scene
 from .scene.compile import RenderOptions
 
@@ -239,14 +240,10 @@ def sweep_points(scene: Scene, groups: Iterable[str], *, n_bounded: int = 0,
 # --------------------------------------------------------------------------- metrics
 
 
-def _srgb(x: np.ndarray) -> np.ndarray:
-    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(np.maximum(x, 0.0031308), 1 / 2.4) - 0.055)
-
-
 def encode_output(image: np.ndarray, encoding: str = "srgb") -> np.ndarray:
     """Linear radiance as the 8-bit formats store it, as float64 in [0, 1] (unquantised)."""
     x = np.clip(np.asarray(image, dtype=np.float64), 0.0, 1.0)
-    return _srgb(x) if encoding == "srgb" else x
+    return srgb_curve(x) if encoding == "srgb" else x
 
 
 def error_metrics(test: np.ndarray, reference: np.ndarray, encoding: str = "srgb",

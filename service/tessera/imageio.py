@@ -218,8 +218,9 @@ _BUCKET_SHIFT = 15  # 2**15 float32 bit patterns per bucket: < 1/255 relative wi
 _ONE_BITS = 0x3F800000  # bit pattern of 1.0f
 
 
-def _srgb_curve(x: np.ndarray) -> np.ndarray:
-    """The sRGB transfer curve of the spec, in float64."""
+def srgb_curve(x: np.ndarray) -> np.ndarray:
+    """The sRGB transfer curve of the spec, in float64, on values already clamped to [0, 1]
+    (the 8-bit encoder's own, and the bench's error metrics')."""
     return np.where(x < 0.0031308, 12.92 * x, 1.055 * np.power(x, 1.0 / 2.4) - 0.055)
 
 
@@ -227,7 +228,7 @@ def _linear_curve(x: np.ndarray) -> np.ndarray:
     return x
 
 
-_CURVES = {"srgb": _srgb_curve, "linear": _linear_curve}
+_CURVES = {"srgb": srgb_curve, "linear": _linear_curve}
 
 
 def _codes_f64(bits: np.ndarray, encoding: str) -> np.ndarray:
