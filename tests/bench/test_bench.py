@@ -11,7 +11,7 @@ import sys
 
 import numpy as np
 import pytest
-from tessera import bench as B
+from tessera.bench import run as B
 from tessera.examples import load_example
 
 POV_STDERR = """

@@ -1,4 +1,4 @@
-"""tessera.bench_quality: the targets, the sweep's counts and its "fewest samples", and a
+"""tessera.bench.quality: the targets, the sweep's counts and its "fewest samples", and a
 tiny end-to-end run (one scene, 16x9) whose report is checked against its own
 measurements' definitions (no times asserted)."""
 
@@ -8,8 +8,8 @@ import json
 
 import numpy as np
 import pytest
-from tessera import bench_quality as BQ
 from tessera.bench import error_metrics
+from tessera.bench import quality as BQ
 
 
 def test_targets_are_relative_to_the_first_pass():
@@ -38,7 +38,7 @@ def test_fewest_and_met():
 
 
 def test_quick_run_on_one_scene(tmp_path):
-    from tessera.bench import ReferenceCache, _scene_of, _sized
+    from tessera.bench.run import ReferenceCache, _scene_of, _sized
 
     cfg = BQ.QualityConfig.preset(tmp_path, quick=True, scenes=("bench",), width=16, height=9,
                                   truth_samples=4, sweep_max=32, budgets_ms=(50.0,))  # fmt: skip

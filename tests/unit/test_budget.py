@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from tessera.bench_scale import sphere_grid
+from tessera.bench.scale import sphere_grid
 from tessera.engine import compile_with_assets
 from tessera.scene.compile.budget import SceneTooLarge, estimate_bytes
 from tessera.scene.parse import parse_scene

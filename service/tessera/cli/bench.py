@@ -10,7 +10,7 @@ without asserting times.  Writes ``bench.json``, ``bench.md``,
 ``time_vs_error.png`` and ``heatmaps/`` under ``--out`` (default
 ``bench-results``) and prints the Markdown table.
 
-``--quality`` measures quality targets and time budgets instead (:mod:`tessera.bench_quality`):
+``--quality`` measures quality targets and time budgets instead (:mod:`tessera.bench.quality`):
 writes ``quality.json`` and ``quality.md``; ``--quick`` there means 64x36 images, 16-spp
 truth and a sweep up to 256 samples (a check that it works, not a measurement).
 """
@@ -74,7 +74,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run_scale(args: argparse.Namespace) -> int:
-    from ..bench_scale import markdown, run_scale
+    from ..bench.scale import markdown, run_scale
 
     try:
         sizes = tuple(int(v) for v in args.scale_sizes.split(",") if v.strip())
@@ -89,7 +89,7 @@ def run_scale(args: argparse.Namespace) -> int:
 
 
 def run_quality(args: argparse.Namespace) -> int:
-    from ..bench_quality import QualityConfig, markdown, run_quality_bench
+    from ..bench.quality import QualityConfig, markdown, run_quality_bench
 
     overrides: dict = {
         "truth_samples": args.truth_samples,

@@ -1,5 +1,5 @@
 """``tessera bench-cluster``: the Ray backend against the local one on this machine (see
-:mod:`tessera.bench_cluster`).
+:mod:`tessera.bench.cluster`).
 
     tessera bench-cluster [--quick] [--repeats N] [--out DIR]
 """
@@ -25,6 +25,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..bench_cluster import main
+    from ..bench.cluster import main
 
     return main(args.out, quick=args.quick, repeats=args.repeats)

@@ -1,5 +1,5 @@
 """``tessera bench-devices``: throughput on 1 vs 2 OpenCL devices, tile sizes 16-256, and
-the scheduler's overhead at the default tile size (see :mod:`tessera.bench_devices`).
+the scheduler's overhead at the default tile size (see :mod:`tessera.bench.devices`).
 
     tessera bench-devices [--scene bench] [--repeats 5] [--tiles 16,32,64,128,256]
                           [--configs one,two,fission] [--quick] [--json results.json]
@@ -20,14 +20,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "sub-devices of the CPU, at each tile size; print medians of wall and CPU time, "
         "throughput, tiles per device and the scheduler's overhead.",
     )
-    from ..bench_devices import add_arguments
+    from ..bench.devices import add_arguments
 
     add_arguments(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..bench_devices import main_args
+    from ..bench.devices import main_args
 
     try:
         return main_args(args)

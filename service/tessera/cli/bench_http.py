@@ -1,5 +1,5 @@
 """``tessera bench-http``: POST /v1/render wall time against an in-process render of the
-same scene (see :mod:`tessera.bench_http`).
+same scene (see :mod:`tessera.bench.http`).
 
     tessera bench-http [--scene bench] [--sizes 64x64,1280x720] [--n 15] [--server URL]
 """
@@ -20,7 +20,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "result cache is bypassed) against tessera.render.render of the same scene in this "
         "process, per image size; prints the overhead in ms and %%.",
     )
-    from ..bench_http import add_arguments
+    from ..bench.http import add_arguments
 
     add_arguments(p)
     p.set_defaults(func=run)
@@ -28,7 +28,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the benchmark."""
-    from ..bench_http import main_args
+    from ..bench.http import main_args
 
     try:
         return main_args(args)

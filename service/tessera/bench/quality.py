@@ -107,8 +107,8 @@ def uniform_errors(engine, cs, truth: np.ndarray, encoding: str, counts: list[in
     at each N of ``counts``; stops early once ``stop(errors)`` says every target is met."""
     import dataclasses
 
-    from .bench import error_metrics
-    from .progressive import sample_offsets, shifted_params
+    from ..progressive import sample_offsets, shifted_params
+    from .run import error_metrics
 
     acc = np.zeros((cs.height, cs.width, 3))
     rows: list[dict[str, Any]] = []
@@ -135,8 +135,8 @@ def _fewest(rows: list[dict[str, Any]], metric: str, target: float) -> int | Non
 
 def _timed(engine, scene, scene_dir: str | None, encoding: str) -> tuple[Any, float]:
     """A progressive render and its PNG; (result, wall seconds from the call to the bytes)."""
-    from .jobs.results import encode_result
-    from .progressive import render_progressive
+    from ..jobs.results import encode_result
+    from ..progressive import render_progressive
 
     t0 = time.perf_counter()
     r = render_progressive(engine, scene, scene_dir=scene_dir, t_start=t0)
@@ -146,9 +146,9 @@ def _timed(engine, scene, scene_dir: str | None, encoding: str) -> tuple[Any, fl
 
 def run_quality_bench(cfg: QualityConfig) -> dict[str, Any]:
     """Run it; write ``quality.json`` and ``quality.md`` under ``cfg.out``; the report."""
-    from .bench import SCENES, ReferenceCache, _scene_of, _sized, error_metrics
-    from .engine import default_engine
-    from .scene.model import Quality
+    from ..engine import default_engine
+    from ..scene.model import Quality
+    from .run import SCENES, ReferenceCache, _scene_of, _sized, error_metrics
 
     log = cfg.log or (lambda s: None)
     out = Path(cfg.out)

@@ -1,6 +1,6 @@
 """Multi-device benchmark: throughput on 1 vs 2 devices, tile sizes, scheduler overhead.
 
-``tessera bench-devices`` (or ``python -m tessera.bench_devices``) renders one scene (the
+``tessera bench-devices`` (or ``python -m tessera.bench.devices``) renders one scene (the
 shipped ``bench`` example by default, 1280x720) through the engine's scheduler on each
 *device configuration*, at each tile size, ``--repeats`` times, and prints a table of
 medians:
@@ -68,7 +68,7 @@ def _median(xs: list[float]) -> float:
 def _load_scene(scene: str, width: int | None, height: int | None):
     from importlib import resources
 
-    from .scene.parse import load_scene, parse_scene
+    from ..scene.parse import load_scene, parse_scene
 
     path = Path(scene)
     if not path.exists():
@@ -88,7 +88,7 @@ class _NullRunner:
     def __init__(self) -> None:
         import numpy as np
 
-        from .device.runner import DeviceCounters, DeviceInfo
+        from ..device.runner import DeviceCounters, DeviceInfo
 
         self.info = DeviceInfo(0, "null", "none", "cpu", 1, False)
         self.healthy, self.error = True, None
@@ -118,7 +118,7 @@ class _NullRunner:
 def scheduler_cost(cs: Any, tile: int, repeats: int = 5) -> dict[str, float]:
     """Seconds of CPU and wall per tile that the scheduler itself spends on a frame of
     ``cs`` at ``tile`` (a null device; medians of ``repeats`` frames)."""
-    from .schedule.scheduler import Frame, LocalScheduler
+    from ..schedule.scheduler import Frame, LocalScheduler
 
     sched = LocalScheduler([_NullRunner()])
     try:
@@ -135,7 +135,7 @@ def scheduler_cost(cs: Any, tile: int, repeats: int = 5) -> dict[str, float]:
 
 def _timed(engine, cs, tile: int) -> dict[str, float]:
     """One scheduled render of ``cs`` at ``tile``: wall, CPU, busy and kernel seconds."""
-    from .schedule.scheduler import Frame
+    from ..schedule.scheduler import Frame
 
     w0, c0 = time.perf_counter(), time.process_time()
     h = engine.scheduler.submit(Frame(cs, cs.samples, tile_size=tile))
@@ -155,9 +155,9 @@ def measure(specs: dict[str, str], scene: str = "bench", *, width: int | None = 
     spec), every tile size, ``repeats`` times, interleaved; per configuration and tile size
     the medians. With ``overhead`` (a configuration name) also the scheduler's overhead on
     that configuration's first device at the default tile size."""
-    from .engine import DEFAULT_TILE, Engine
-    from .schedule.scheduler import Frame
-    from .schedule.tiles import split_tiles
+    from ..engine import DEFAULT_TILE, Engine
+    from ..schedule.scheduler import Frame
+    from ..schedule.tiles import split_tiles
 
     engines = {name: Engine(spec) for name, spec in specs.items()}
     try:
@@ -240,7 +240,7 @@ def bench(configs: list[str] | None = None, *, pocl_devices: str = POCL_DEVICES,
     request = json.dumps({"specs": {n: CONFIGS[n].spec for n in names}, **kw,
                           "tiles": list(kw.get("tiles", TILES)),
                           "overhead": "one" if "one" in names else None})  # fmt: skip
-    p = subprocess.run([sys.executable, "-m", "tessera.bench_devices", "--child", request],
+    p = subprocess.run([sys.executable, "-m", "tessera.bench.devices", "--child", request],
                        env=env, capture_output=True, text=True)  # fmt: skip
     if p.returncode != 0:
         raise RuntimeError(f"benchmark child failed ({p.returncode}):\n{p.stderr[-4000:]}")
@@ -346,11 +346,11 @@ def _child(request: str) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m tessera.bench_devices``."""
+    """``python -m tessera.bench.devices``."""
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["--child"]:
         return _child(argv[1])
-    p = argparse.ArgumentParser(prog="python -m tessera.bench_devices", description=__doc__)
+    p = argparse.ArgumentParser(prog="python -m tessera.bench.devices", description=__doc__)
     add_arguments(p)
     return main_args(p.parse_args(argv))
 

@@ -134,9 +134,9 @@ def measure(sizes=SIZES, repeats: int = 5, scene: str = "bench") -> dict[str, An
     """Run the three configurations; returns the report (see the module doc)."""
     import numpy as np
 
-    from .bench_devices import _load_scene
-    from .engine import Engine
-    from .schedule.cluster import RayScheduler
+    from ..engine import Engine
+    from ..schedule.cluster import RayScheduler
+    from .devices import _load_scene
 
     token = secrets.token_hex(32)
     os.environ["RAY_AUTH_TOKEN"] = token  # this process is the clusters' driver
@@ -149,7 +149,7 @@ def measure(sizes=SIZES, repeats: int = 5, scene: str = "bench") -> dict[str, An
         configs = {"ray-1": [None], "ray-2": ["0", "1"]}
         engines: dict[str, Any] = {"local": local}
         # The service's default: the same device in a render worker process.
-        from .schedule.isolated import IsolatedScheduler
+        from ..schedule.isolated import IsolatedScheduler
 
         worker = engines["worker"] = Engine(scheduler=IsolatedScheduler("cpu"), stand_in=False)
         for key, cs in scenes.items():

@@ -66,9 +66,9 @@ from typing import Any
 
 import numpy as np
 
-from .imageio import srgb_curve
-from .scene import Scene, parse_scene
-from .scene.compile import RenderOptions
+from ..imageio import srgb_curve
+from ..scene import Scene, parse_scene
+from ..scene.compile import RenderOptions
 
 __all__ = [
     "BenchConfig",
@@ -94,7 +94,7 @@ DEFAULT_TILE = 64
 GROUPS = ("base", "samples", "adaptive", "depth", "cutoff", "precision", "tile", "specialize", "bvh")
 """Sweep groups, in table order; ``base`` is the scene's own settings."""
 
-PEER_SCENE = Path(__file__).resolve().parents[2].parent / "shared" / "peers" / "bench_scene.json"
+PEER_SCENE = Path(__file__).resolve().parents[3].parent / "shared" / "peers" / "bench_scene.json"
 """The shared POV-Ray peer scene when this is a source checkout beside ``shared/``."""
 
 TARGETS = {
@@ -230,7 +230,7 @@ def sweep_points(scene: Scene, groups: Iterable[str], *, n_bounded: int = 0,
         elif g == "specialize":
             pts.append(Point(g, "all-features", specialize=False))
         elif g == "bvh":
-            from .scene.compile import BVH_MIN_OBJECTS
+            from ..scene.compile import BVH_MIN_OBJECTS
 
             on_by_default = n_bounded >= BVH_MIN_OBJECTS
             pts.append(Point(g, "bvh=off" if on_by_default else "bvh=on", use_bvh=not on_by_default))
@@ -322,7 +322,7 @@ def _stats(values: Sequence[float]) -> dict[str, float | None]:
 
 def _reference_version() -> str:
     """A hash of the reference renderer's source: its cached images expire with it."""
-    from . import reference
+    from .. import reference
 
     h = hashlib.sha256()
     for p in sorted(Path(reference.__file__).parent.glob("*.py")):
@@ -359,7 +359,7 @@ def _ref_key(scene: Scene, samples: int, version: str) -> str:
 
 def _render_ref_job(job: RefJob) -> tuple[str, float]:
     """Worker: render one reference image into its cache file; returns (path, seconds)."""
-    from .reference import render_reference
+    from ..reference import render_reference
 
     scene = parse_scene(job.scene_json)
     t0 = time.perf_counter()
@@ -373,7 +373,7 @@ def _render_ref_job(job: RefJob) -> tuple[str, float]:
 
 _REF_WORKER = r"""
 import json, sys
-from tessera.bench import RefJob, _render_ref_job
+from tessera.bench.run import RefJob, _render_ref_job
 for job in json.loads(sys.stdin.read()):
     print(json.dumps(_render_ref_job(RefJob(**job))), flush=True)
 """
@@ -510,7 +510,7 @@ def povray_executable() -> str | None:
 
 
 def _read_png(path: Path) -> np.ndarray:
-    from .imageio import read_image
+    from ..imageio import read_image
 
     img = np.asarray(read_image(str(path)), dtype=np.float64)
     if img.ndim == 2:
@@ -527,7 +527,7 @@ def run_povray(scene: Scene, width: int, height: int, workdir: Path, name: str,
     Returns trace times (s), process wall times (s), the image (linear, 8-bit) and
     the export's approximations.
     """
-    from .export_pov import povray_command, write_pov
+    from ..export_pov import povray_command, write_pov
 
     workdir.mkdir(parents=True, exist_ok=True)
     pov = workdir / f"{name}.pov"
@@ -603,8 +603,8 @@ def process_times(scene_path: Path, workdir: Path, repeat: int, pov: str | None)
     """``tessera render SCENE -o out.png`` vs ``povray`` on the exported scene, each as a
     whole process (wall), after one unmeasured run of each when ``repeat`` > 1 (the bench
     has already built the variant, so Tessera's disk cache is warm either way)."""
-    from .export_pov import povray_command, write_pov
-    from .scene import load_scene
+    from ..export_pov import povray_command, write_pov
+    from ..scene import load_scene
 
     workdir.mkdir(parents=True, exist_ok=True)
     scene = load_scene(scene_path)
@@ -668,13 +668,13 @@ def _machine() -> dict[str, Any]:
 
 
 def _scene_of(name: str) -> tuple[Scene, str | None]:
-    from .examples import example_path, load_example
+    from ..examples import example_path, load_example
 
     return load_example(name), str(example_path(name).parent)
 
 
 def _n_bounded(scene: Scene) -> int:
-    from .scene.flat import KIND, flatten
+    from ..scene.flat import KIND, flatten
 
     return int(np.count_nonzero(flatten(scene).kind != KIND["plane"]))
 
@@ -724,7 +724,7 @@ def run_bench(cfg: BenchConfig) -> dict[str, Any]:
     ref_wall = refs.render_missing(cfg.jobs, log)
 
     # 2. Kernels, scene by scene.
-    from .engine import Engine
+    from ..engine import Engine
 
     engine = Engine(tile_size=DEFAULT_TILE, stand_in=False)  # no background builds while timing
     report: dict[str, Any] = {
@@ -826,10 +826,10 @@ def _json_default(o: Any) -> Any:
 def _speed_section(engine, cfg: BenchConfig, out: Path, pov: str | None,
                    log: Callable[[str], None]) -> dict[str, Any]:
     """Kernel time, Mrays/s and the speedups on the peer scene; compile and process times."""
-    from .examples import example_path
+    from ..examples import example_path
 
     peer_path = PEER_SCENE if PEER_SCENE.is_file() else example_path("bench")
-    from .scene import load_scene
+    from ..scene import load_scene
 
     peer = load_scene(peer_path)
     many, _ = _scene_of("many")

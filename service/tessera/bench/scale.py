@@ -168,8 +168,8 @@ def _tessera(scene: Path, out_png: Path, extra: list[str]) -> dict[str, Any]:
 
 
 def _povray(scene: Path, workdir: Path, w: int, h: int, extra: list[str]) -> dict[str, Any] | None:
-    from .bench import parse_trace_time
-    from .export_pov import povray_command
+    from ..export_pov import povray_command
+    from .run import parse_trace_time
 
     exe = shutil.which("povray")
     if exe is None:
@@ -196,7 +196,7 @@ def run_scale(out: str | Path, *, sizes: tuple[int, ...] = (7, 400, 10_000, 100_
     cases: list[tuple[str, Path, list[str], int]] = []
     for n in sizes:
         if n == 7:
-            from .examples import example_path
+            from ..examples import example_path
 
             p = write_scene(out / "bench_scene.json", json.loads(example_path("bench").read_text()))
             data = json.loads(p.read_text())

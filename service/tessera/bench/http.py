@@ -1,7 +1,7 @@
 """HTTP overhead of the render service: ``POST /v1/render`` wall time against an in-process
 ``tessera.render.render`` of the same scene (median of N, both warm).
 
-    python -m tessera.bench_http [--n 15] [--scene bench] [--sizes 64x64,1280x720]
+    python -m tessera.bench.http [--n 15] [--scene bench] [--sizes 64x64,1280x720]
                                  [--server URL] [--json out.json]
     tessera bench-http ...
 
@@ -110,9 +110,9 @@ def measure(url: str, scene: dict, n: int, token: str | None = None) -> Row:
     """Median timings of ``n`` alternating in-process and HTTP renders of ``scene``."""
     import httpx
 
-    from .imageio import encode_image
-    from .render import render
-    from .scene import parse_scene
+    from ..imageio import encode_image
+    from ..render import render
+    from ..scene import parse_scene
 
     parsed = parse_scene(scene)
     body = json.dumps(scene).encode()
@@ -212,9 +212,9 @@ def main_args(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m tessera.bench_http``."""
+    """``python -m tessera.bench.http``."""
     p = argparse.ArgumentParser(
-        prog="python -m tessera.bench_http", description=__doc__.split("\n")[0]
+        prog="python -m tessera.bench.http", description=__doc__.split("\n")[0]
     )
     add_arguments(p)
     return main_args(p.parse_args(argv))
