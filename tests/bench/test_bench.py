@@ -11,7 +11,12 @@ import sys
 
 import numpy as np
 import pytest
-from tessera.bench import run as B
+from tessera.bench.config import GROUPS, sized_scene, sweep_points
+from tessera.bench.metrics import encode_output, error_metrics, pareto_front
+from tessera.bench.plot import HEAT_MAP_TITLES, heat_map_figure, plot_time_vs_error
+from tessera.bench.povray import parse_trace_time, povray_executable
+from tessera.bench.refcache import ReferenceCache
+from tessera.bench.report import markdown_report
 from tessera.examples import load_example
 
 POV_STDERR = """
@@ -25,59 +30,59 @@ POV-Ray finished
 
 
 def test_parse_trace_time() -> None:
-    assert B.parse_trace_time(POV_STDERR) == pytest.approx(1.651)
-    assert B.parse_trace_time("no statistics") is None
+    assert parse_trace_time(POV_STDERR) == pytest.approx(1.651)
+    assert parse_trace_time("no statistics") is None
 
 
 def test_error_metrics_known_values() -> None:
     ref = np.full((4, 4, 3), 0.5)
-    same = B.error_metrics(ref, ref, "linear")
+    same = error_metrics(ref, ref, "linear")
     assert same["rmse"] == 0 and same["psnr"] is None and same["frac_off"] == 0 and same["flip"] == 0
     test = ref.copy()
     test[0, 0, 0] += 0.1  # one pixel off by 0.1 in one channel (linear encoding)
-    m = B.error_metrics(test, ref, "linear")
+    m = error_metrics(test, ref, "linear")
     assert m["max_abs"] == pytest.approx(0.1)
     assert m["frac_off"] == pytest.approx(1 / 16)
     assert m["rmse"] == pytest.approx(math.sqrt(0.01 / 48))
     assert m["psnr"] == pytest.approx(10 * math.log10(48 / 0.01))
     assert m["flip"] > 0
     # Values beyond [0, 1] are clamped first (the 8-bit output), and sRGB encodes.
-    assert B.error_metrics(ref * 4, ref * 3, "srgb")["max_abs"] == 0
-    assert B.encode_output(np.array([0.0031308, 1.0]), "srgb") == pytest.approx([0.04045, 1.0], abs=1e-5)
+    assert error_metrics(ref * 4, ref * 3, "srgb")["max_abs"] == 0
+    assert encode_output(np.array([0.0031308, 1.0]), "srgb") == pytest.approx([0.04045, 1.0], abs=1e-5)
 
 
 def test_pareto_front() -> None:
     pts = [(1.0, 0.5), (2.0, 0.4), (1.5, 0.6), (3.0, 0.1), (4.0, 0.1), (0.5, math.nan)]
-    assert B.pareto_front(pts) == [0, 1, 3]
+    assert pareto_front(pts) == [0, 1, 3]
 
 
 def test_sweep_points_cover_every_setting() -> None:
     from tessera.scene.compile import BVH_MIN_OBJECTS
 
     scene = load_example("bench")
-    pts = B.sweep_points(scene, B.GROUPS, n_bounded=5)
+    pts = sweep_points(scene, GROUPS, n_bounded=5)
     labels = [p.label for p in pts]
     assert labels[0] == "base"
     flip = "bvh=off" if 5 >= BVH_MIN_OBJECTS else "bvh=on"  # the opposite of the default
     for want in ("samples=4", "samples=9", "samples=16", "adaptive t=0.01", "max_depth=0", "cutoff=0",
                  "double", "tile=16", "tile=256", "all-features", flip):
         assert want in labels, labels
-    many = B.sweep_points(load_example("many"), ["bvh"], n_bounded=400)
+    many = sweep_points(load_example("many"), ["bvh"], n_bounded=400)
     assert many[-1].label == "bvh=off" and many[-1].use_bvh is False
     ad = next(p for p in pts if p.group == "adaptive")
     assert ad.scene(scene).image.adaptive.max_samples == 16 and ad.exact_samples(scene) == 16
 
 
 def test_reference_cache_keys_and_reuse(tmp_path) -> None:
-    cache = B.ReferenceCache(tmp_path)
-    s = B._sized(load_example("spec"), 16, 9)
+    cache = ReferenceCache(tmp_path)
+    s = sized_scene(load_example("spec"), 16, 9)
     p1 = cache.want(s, 1)
     assert cache.want(s, 1) == p1 and len(cache.pending) == 1
-    assert cache.path(s, 4) != p1 and cache.path(B._sized(load_example("spec"), 16, 10), 1) != p1
+    assert cache.path(s, 4) != p1 and cache.path(sized_scene(load_example("spec"), 16, 10), 1) != p1
     cache.render_missing(jobs=1)
     img = cache.load(p1)
     assert img.shape == (9, 16, 3) and np.isfinite(img).all()
-    again = B.ReferenceCache(tmp_path)
+    again = ReferenceCache(tmp_path)
     again.want(s, 1)
     assert not again.pending  # on disk: not rendered again
 
@@ -91,7 +96,7 @@ def test_markdown_of_a_minimal_report() -> None:
     report = {"command": "tessera bench", "machine": {"processor": "cpu", "cpus": 2}, "devices": [],
               "scenes": {"spec": {"width": 16, "height": 9, "truth_samples": 16, "encoding": "srgb",
                                   "points": [pt]}}}
-    md = B.markdown_report(report)
+    md = markdown_report(report)
     assert "## spec (16x9" in md and "| base | 10.00 [9.00–20.00] |" in md
 
 
@@ -100,7 +105,7 @@ def _speed_md(width: int, height: int) -> str:
             "lower_is_better": True, "met": True, "at_target_size": (width, height) == (1280, 720)}
     report = {"command": "tessera bench", "machine": {"processor": "cpu", "cpus": 2}, "devices": [],
               "scenes": {}, "speed": {"width": width, "height": height, "runs": {}, "targets": [goal]}}
-    return B.markdown_report(report)
+    return markdown_report(report)
 
 
 def test_speed_goals_are_judged_only_at_their_size() -> None:
@@ -123,9 +128,9 @@ def test_plots_and_heat_maps_are_labelled(tmp_path, monkeypatch) -> None:
     import matplotlib.pyplot as plt
 
     truth = np.linspace(0, 1, 24 * 16 * 3).reshape(16, 24, 3)
-    fig, _, _ = B.heat_map_figure("spec", (truth * 0.9).astype(np.float32), truth, "srgb")
+    fig, _, _ = heat_map_figure("spec", (truth * 0.9).astype(np.float32), truth, "srgb")
     images = [ax for ax in fig.axes if ax.get_images() and ax.get_title()]
-    assert [ax.get_title() for ax in images] == list(B.HEAT_MAP_TITLES)
+    assert [ax.get_title() for ax in images] == list(HEAT_MAP_TITLES)
     bars = [ax for ax in fig.axes if not ax.get_title()]  # the colour bars
     assert len(bars) == 2 and all(ax.get_ylabel() for ax in bars), [a.get_ylabel() for a in bars]
     assert "spec (24x16)" in fig._suptitle.get_text()
@@ -143,7 +148,7 @@ def test_plots_and_heat_maps_are_labelled(tmp_path, monkeypatch) -> None:
         return real_savefig(self, *a, **kw)
 
     monkeypatch.setattr(plt.Figure, "savefig", keep)
-    B.plot_time_vs_error(report, tmp_path / "plot.png")
+    plot_time_vs_error(report, tmp_path / "plot.png")
     (labels,) = seen
     assert len(labels) == 2 and all(x and y for x, y in labels), labels
     assert "ms" in labels[0][0] and "FLIP" in labels[0][1] and "RMSE" in labels[1][1]
@@ -185,6 +190,6 @@ def test_bench_quick_end_to_end(tmp_path) -> None:
     assert sp["compile"]["cold"]["compile_cache"] == "miss"
     assert sp["compile"]["disk"]["compile_cache"] == "disk"
     assert {t["target"] for t in sp["targets"]} >= {"Mrays/s", "render time (kernel, all tiles)"}
-    if B.povray_executable():
+    if povray_executable():
         assert "povray_trace" in sp and "povray_wall" in sp["process"]
         assert report["scenes"]["bench"]["povray"]["vs_reference"]["frac_off"] <= 0.005

@@ -38,7 +38,8 @@ def test_fewest_and_met():
 
 
 def test_quick_run_on_one_scene(tmp_path):
-    from tessera.bench.run import ReferenceCache, _scene_of, _sized
+    from tessera.bench.config import example_scene, sized_scene
+    from tessera.bench.refcache import ReferenceCache
 
     cfg = BQ.QualityConfig.preset(tmp_path, quick=True, scenes=("bench",), width=16, height=9,
                                   truth_samples=4, sweep_max=32, budgets_ms=(50.0,))  # fmt: skip
@@ -48,8 +49,8 @@ def test_quick_run_on_one_scene(tmp_path):
     assert sc["deterministic"] is True
     assert {r["metric"] for r in sc["runs"]} == set(sc["targets"])
     # "achieved" is the error against the truth: recompute the 1-sample one independently
-    scene, scene_dir = _scene_of("bench")
-    scene = _sized(scene, 16, 9, samples=1)
+    scene, scene_dir = example_scene("bench")
+    scene = sized_scene(scene, 16, 9, samples=1)
     truth = ReferenceCache(tmp_path / "reference-cache").load(
         ReferenceCache(tmp_path / "reference-cache").path(scene, 4))
     from tessera.engine import default_engine

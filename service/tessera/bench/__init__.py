@@ -11,11 +11,11 @@ bench already loaded.
 from importlib import import_module
 
 _EXPORTS = {
-    "SCENES": "run",
-    "BenchConfig": "run",
-    "error_metrics": "run",
-    "flip_error": "run",
-    "markdown_report": "run",
+    "SCENES": "config",
+    "BenchConfig": "config",
+    "error_metrics": "metrics",
+    "flip_error": "metrics",
+    "markdown_report": "report",
     "run_bench": "run",
 }
 __all__ = sorted(_EXPORTS)

@@ -108,7 +108,7 @@ def uniform_errors(engine, cs, truth: np.ndarray, encoding: str, counts: list[in
     import dataclasses
 
     from ..progressive import sample_offsets, shifted_params
-    from .run import error_metrics
+    from .metrics import error_metrics
 
     acc = np.zeros((cs.height, cs.width, 3))
     rows: list[dict[str, Any]] = []
@@ -148,7 +148,9 @@ def run_quality_bench(cfg: QualityConfig) -> dict[str, Any]:
     """Run it; write ``quality.json`` and ``quality.md`` under ``cfg.out``; the report."""
     from ..engine import default_engine
     from ..scene.model import Quality
-    from .run import SCENES, ReferenceCache, _scene_of, _sized, error_metrics
+    from .config import SCENES, example_scene, sized_scene
+    from .metrics import error_metrics
+    from .refcache import ReferenceCache
 
     log = cfg.log or (lambda s: None)
     out = Path(cfg.out)
@@ -163,10 +165,10 @@ def run_quality_bench(cfg: QualityConfig) -> dict[str, Any]:
     refs = ReferenceCache(out / "reference-cache")
     prepared = []
     for spec in specs:
-        scene, scene_dir = _scene_of(spec.name)
+        scene, scene_dir = example_scene(spec.name)
         w = max(8, int(round(cfg.width * spec.size_scale)))
         h = max(8, int(round(cfg.height * spec.size_scale)))
-        scene = _sized(scene, w, h, samples=1)
+        scene = sized_scene(scene, w, h, samples=1)
         ts = spec.truth_samples if spec.truth_samples is not None else cfg.truth_samples
         if cfg.quick:
             ts = min(ts, cfg.truth_samples)
