@@ -87,6 +87,21 @@ def test_reference_cache_keys_and_reuse(tmp_path) -> None:
     assert not again.pending  # on disk: not rendered again
 
 
+def test_reference_workers_render_what_the_caller_would(tmp_path) -> None:
+    """With jobs > 1 the references render in ``python -m tessera.bench.ref_worker``
+    processes: the files they write are the in-process render's, bit for bit."""
+    scenes = [sized_scene(load_example(name), 16, 9) for name in ("spec", "bench")]
+    workers = ReferenceCache(tmp_path / "workers")
+    paths = [workers.want(s, 1) for s in scenes]
+    workers.render_missing(jobs=2)
+    assert set(workers.seconds) == {str(p) for p in paths}
+    here = ReferenceCache(tmp_path / "here")
+    for s, p in zip(scenes, paths, strict=True):
+        q = here.want(s, 1)
+        here.render_missing(jobs=1)
+        assert np.array_equal(workers.load(p), here.load(q))
+
+
 def test_markdown_of_a_minimal_report() -> None:
     pt = {"label": "base", "group": "base", "wall": {"median": 0.01, "min": 0.009, "max": 0.02},
           "kernel": {"median": 0.005, "min": 0.004, "max": 0.006}, "mrays_per_second": 12.0,

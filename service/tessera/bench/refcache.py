@@ -60,14 +60,6 @@ def render_ref_job(job: RefJob) -> tuple[str, float]:
     return job.path, seconds
 
 
-_REF_WORKER = r"""
-import json, sys
-from tessera.bench.refcache import RefJob, render_ref_job
-for job in json.loads(sys.stdin.read()):
-    print(json.dumps(render_ref_job(RefJob(**job))), flush=True)
-"""
-
-
 class ReferenceCache:
     """Reference images on disk under ``root``, keyed by scene, size, samples and the
     reference renderer's source hash."""
@@ -105,16 +97,17 @@ class ReferenceCache:
                 p, sec = render_ref_job(j)
                 self.seconds[p] = sec
         else:
-            # Worker processes started fresh (not forked: the caller may hold OpenCL threads),
-            # each given a share of the jobs balanced by cost.
+            # Worker processes (tessera.bench.ref_worker) started fresh (not forked: the
+            # caller may hold OpenCL threads), each given a share of the jobs balanced by cost.
             buckets: list[list[RefJob]] = [[] for _ in range(min(n, len(todo)))]
             load = [0.0] * len(buckets)
             for j in todo:
                 k = load.index(min(load))
                 buckets[k].append(j)
                 load[k] += j.samples * len(j.scene_json)
-            procs = [subprocess.Popen([sys.executable, "-c", _REF_WORKER], stdin=subprocess.PIPE,
-                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            procs = [subprocess.Popen([sys.executable, "-m", "tessera.bench.ref_worker"],
+                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                      stderr=subprocess.PIPE, text=True)
                      for _ in buckets]
             for proc, b in zip(procs, buckets, strict=True):
                 assert proc.stdin is not None
