@@ -75,28 +75,10 @@ def time_render(engine, scene: Scene, point: Point, repeat: int) -> tuple[dict[s
     return rec, img
 
 
-_COMPILE_CHILD = r"""
-import json, sys, time
-t0 = time.perf_counter()
-from tessera.engine import Engine
-from tessera.scene import load_scene
-from tessera.scene.compile import RenderOptions
-engine = Engine(stand_in=False)
-t1 = time.perf_counter()
-scene = load_scene(sys.argv[1])
-opts = RenderOptions(**json.loads(sys.argv[2]))
-r = engine.render(scene, options=opts)
-r2 = engine.render(scene, options=opts)
-print(json.dumps({"startup": t1 - t0, "compile_seconds": r.stats.compile_seconds,
-                  "compile_cache": r.stats.compile_cache,
-                  "memory_seconds": r2.stats.compile_seconds,
-                  "memory_cache": r2.stats.compile_cache}))
-"""
-
-
 def compile_times(scene: Scene, options: dict[str, Any], workdir: Path) -> dict[str, Any]:
     """Compile time of ``scene``'s variant in a fresh process with an empty cache (cold),
-    in a second fresh process on that cache (disk) and again in that process (memory)."""
+    in a second fresh process on that cache (disk) and again in that process (memory): two
+    runs of :mod:`tessera.bench.compile_child`."""
     workdir.mkdir(parents=True, exist_ok=True)
     path = workdir / "compile_scene.json"
     small = sized_scene(scene, 16, 16)
@@ -107,7 +89,8 @@ def compile_times(scene: Scene, options: dict[str, Any], workdir: Path) -> dict[
     out: dict[str, Any] = {}
     try:
         for label in ("cold", "disk"):
-            res = subprocess.run([sys.executable, "-c", _COMPILE_CHILD, str(path), json.dumps(options)],
+            res = subprocess.run([sys.executable, "-m", "tessera.bench.compile_child", str(path),
+                                  json.dumps(options)],
                                  env=env, capture_output=True, text=True, timeout=600)
             if res.returncode != 0:
                 raise RuntimeError(f"compile subprocess failed: {res.stderr[-800:]}")
