@@ -142,18 +142,9 @@ _RAYS_RE = re.compile(r"rays\s+([0-9.]+) M\s+\(([0-9.]+) Mrays/s")
 
 
 def _timed_child(cmd: list[str], cwd: str | Path | None = None) -> dict[str, Any]:
-    """Run ``cmd`` under a fresh Python helper that reports the child's wall time and peak
-    RSS (ru_maxrss of its only child), so one measurement never sees another's peak."""
-    probe = (
-        "import resource, subprocess, sys, time, json\n"
-        "t = time.perf_counter()\n"
-        "p = subprocess.run(sys.argv[1:], capture_output=True)\n"
-        "w = time.perf_counter() - t\n"
-        "r = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024\n"
-        "sys.stdout.write(json.dumps({'wall': w, 'rss_mb': r, 'rc': p.returncode,"
-        " 'out': p.stdout.decode(errors='replace'), 'err': p.stderr.decode(errors='replace')}))\n"
-    )
-    res = subprocess.run([sys.executable, "-c", probe, *cmd], cwd=cwd, capture_output=True, check=True)
+    """Run ``cmd`` under :mod:`tessera.bench.timed_command`: its wall time and peak RSS."""
+    res = subprocess.run([sys.executable, "-m", "tessera.bench.timed_command", *cmd], cwd=cwd,
+                         capture_output=True, check=True)
     return json.loads(res.stdout)
 
 
@@ -231,24 +222,11 @@ def run_scale(out: str | Path, *, sizes: tuple[int, ...] = (7, 400, 10_000, 100_
 
 
 def _host_pipeline(path: Path, extra: list[str]) -> dict[str, Any]:
-    """Parse, compile and BVH build times in a fresh process (no kernel)."""
-    probe = (
-        "import json, sys, time\n"
-        "from pathlib import Path\n"
-        "from tessera.cs1230 import load_any_scene\n"
-        "from tessera.engine import compile_with_assets\n"
-        "from tessera.scene import bvh\n"
-        "p = Path(sys.argv[1]); stage = sys.argv[2] if len(sys.argv) > 2 else None\n"
-        "t = time.perf_counter(); s = load_any_scene(p.read_bytes(), base_dir=p.parent, stage=stage)\n"
-        "t1 = time.perf_counter()\n"
-        "cs = compile_with_assets(s, scene_dir=str(p.parent)); t2 = time.perf_counter()\n"
-        "n = int(cs.params['n_nodes'][0])\n"
-        "sah = bvh.sah_cost(cs.nodes[:n]) if n else None\n"
-        "print(json.dumps({'parse_s': t1 - t, 'compile_s': t2 - t1, 'sah': sah, 'nodes': n,"
-        " 'device_mb': cs.nbytes() / 2**20}))\n"
-    )
+    """Parse, compile and BVH build times in a fresh process (no kernel):
+    :mod:`tessera.bench.host_pipeline`."""
     stage = ["intersect"] if extra else []
-    res = subprocess.run([sys.executable, "-c", probe, str(path), *stage], capture_output=True, text=True)
+    res = subprocess.run([sys.executable, "-m", "tessera.bench.host_pipeline", str(path), *stage],
+                         capture_output=True, text=True)
     if res.returncode != 0:
         return {"error": res.stderr[-300:]}
     return json.loads(res.stdout)
