@@ -136,12 +136,12 @@ def measure(sizes=SIZES, repeats: int = 5, scene: str = "bench") -> dict[str, An
 
     from ..engine import Engine
     from ..schedule.cluster import RayScheduler
-    from .devices import _load_scene
+    from .devices import load_scene_at
 
     token = secrets.token_hex(32)
     os.environ["RAY_AUTH_TOKEN"] = token  # this process is the clusters' driver
     local = Engine("cpu", stand_in=False)
-    scenes = {f"{w}x{h}": local.compile(_load_scene(scene, w, h)) for w, h in sizes}
+    scenes = {f"{w}x{h}": local.compile(load_scene_at(scene, w, h)) for w, h in sizes}
     runs: dict[str, dict[str, list[dict]]] = {}
     images: dict[str, dict[str, Any]] = {}
     work = Path(tempfile.mkdtemp(prefix="tbc", dir="/tmp"))  # Ray's socket paths must stay < 108 bytes

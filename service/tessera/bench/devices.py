@@ -65,7 +65,8 @@ def _median(xs: list[float]) -> float:
     return statistics.median(xs) if xs else float("nan")
 
 
-def _load_scene(scene: str, width: int | None, height: int | None):
+def load_scene_at(scene: str, width: int | None, height: int | None):
+    """An example name (``bench``) or a scene file, at ``width`` x ``height`` where given."""
     from importlib import resources
 
     from ..scene.parse import load_scene, parse_scene
@@ -162,7 +163,7 @@ def measure(specs: dict[str, str], scene: str = "bench", *, width: int | None = 
     engines = {name: Engine(spec) for name, spec in specs.items()}
     try:
         first = next(iter(engines.values()))
-        cs = first.compile(_load_scene(scene, width, height))
+        cs = first.compile(load_scene_at(scene, width, height))
         for engine in engines.values():  # build and compile every launch shape before timing
             for tile in (*tiles, DEFAULT_TILE):
                 f = Frame(cs, cs.samples, tile_size=tile)
