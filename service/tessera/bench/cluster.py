@@ -134,14 +134,14 @@ def measure(sizes=SIZES, repeats: int = 5, scene: str = "bench") -> dict[str, An
     """Run the three configurations; returns the report (see the module doc)."""
     import numpy as np
 
-    from .bench_devices import _load_scene
-    from .engine import Engine
-    from .schedule.cluster import RayScheduler
+    from ..engine import Engine
+    from ..schedule.cluster import RayScheduler
+    from .devices import load_scene_at
 
     token = secrets.token_hex(32)
     os.environ["RAY_AUTH_TOKEN"] = token  # this process is the clusters' driver
     local = Engine("cpu", stand_in=False)
-    scenes = {f"{w}x{h}": local.compile(_load_scene(scene, w, h)) for w, h in sizes}
+    scenes = {f"{w}x{h}": local.compile(load_scene_at(scene, w, h)) for w, h in sizes}
     runs: dict[str, dict[str, list[dict]]] = {}
     images: dict[str, dict[str, Any]] = {}
     work = Path(tempfile.mkdtemp(prefix="tbc", dir="/tmp"))  # Ray's socket paths must stay < 108 bytes
@@ -149,7 +149,7 @@ def measure(sizes=SIZES, repeats: int = 5, scene: str = "bench") -> dict[str, An
         configs = {"ray-1": [None], "ray-2": ["0", "1"]}
         engines: dict[str, Any] = {"local": local}
         # The service's default: the same device in a render worker process.
-        from .schedule.isolated import IsolatedScheduler
+        from ..schedule.isolated import IsolatedScheduler
 
         worker = engines["worker"] = Engine(scheduler=IsolatedScheduler("cpu"), stand_in=False)
         for key, cs in scenes.items():
