@@ -89,7 +89,7 @@ class _NullRunner:
     def __init__(self) -> None:
         import numpy as np
 
-        from ..device.runner import DeviceCounters, DeviceInfo
+        from ..device.info import DeviceCounters, DeviceInfo
 
         self.info = DeviceInfo(0, "null", "none", "cpu", 1, False)
         self.healthy, self.error = True, None
