@@ -140,13 +140,12 @@ def bomb16k() -> str:
 def test_texture_bomb_refused_from_its_header(hostile: Server, bomb16k: str) -> None:
     # 16384^2: 0.3 MB of PNG, 3 GB as float texels; refused before any decoding
     with hostile.client() as c, Bounded(hostile):
-        t0 = time.monotonic()
         r = c.post("/v1/render", json=textured({"t": {"data": bomb16k}}, "t"))
-        took = time.monotonic() - t0
     body = _error(r, 422, "textures.t.data")
     assert body["code"] == "limit_exceeded"
+    # the size the header gives (a decode of 3 GB would have been a worker crash instead)
+    assert f"decodes to {16384 * 16384 * 3 * 4} bytes" in body["errors"][0]["message"]
     assert "per-texture limit" in body["errors"][0]["message"]
-    assert took < 30  # sanity only: it must not have decoded 3 GB
 
 
 def test_unused_texture_bomb_is_not_decoded(hostile: Server, bomb16k: str) -> None:
@@ -260,12 +259,11 @@ def _cs1230_bomb(depth: int, lights: bool) -> dict:
 @pytest.mark.parametrize("lights", [False, True], ids=["empty templates", "lights only"])
 def test_cs1230_template_bomb_is_bounded(hostile: Server, lights: bool) -> None:
     with hostile.client() as c, Bounded(hostile):
-        t0 = time.monotonic()
         r = c.post("/v1/render", json=_cs1230_bomb(24, lights))
-        took = time.monotonic() - t0
     body = _error(r, 422)
+    # counted, not expanded: 2^24 instances are refused by the count alone (Bounded checks
+    # the memory that an expansion would have taken)
     assert "expands to more than" in json.dumps(body)
-    assert took < 20  # sanity only (41 s before the bound): counted, not expanded 2^24
 
 
 def _with(**top: object) -> dict:
