@@ -19,7 +19,7 @@ import os
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import AliasChoices, BaseModel, ConfigDict, Field, field_validator
 from pydantic.fields import FieldInfo
 from pydantic_settings import (
     BaseSettings,
@@ -236,6 +236,26 @@ class Settings(BaseSettings):
         description="folder that scene textures with a 'path' are read from; none: such scenes are rejected",
     )
     log_level: str = Field("info", description="uvicorn log level")
+    kernel_cache_dir: Path | None = Field(
+        None,
+        validation_alias=AliasChoices("kernel_cache_dir", "TESSERA_CACHE_DIR"),
+        description="built kernel programs and PoCL's kernel cache (TESSERA_CACHE_DIR; "
+        "default $XDG_CACHE_HOME/tessera or ~/.cache/tessera)",
+    )
+    cl_options: str = Field(
+        "-cl-fp32-correctly-rounded-divide-sqrt -cl-std=CL1.2",
+        description="OpenCL build options every kernel variant is built with",
+    )
+    packet: int | None = Field(
+        None, description="rays per work-item (8 or 16); default from the device's preferred float vector width"
+    )
+
+    @field_validator("packet")
+    @classmethod
+    def _packet(cls, v: int | None) -> int | None:
+        if v is not None and v not in (8, 16):
+            raise ValueError("packet must be 8 or 16")
+        return v
     limits: Limits = Field(default_factory=Limits)
     jobs: Jobs = Field(default_factory=Jobs)
     auth: Auth = Field(default_factory=Auth)

@@ -74,7 +74,12 @@ def _read(root, rel: str) -> str:
     return "".join(out)
 
 
-BUILD_OPTIONS = [opt for opt in os.environ.get("TESSERA_CL_OPTIONS", "-cl-fp32-correctly-rounded-divide-sqrt -cl-std=CL1.2").split()]
+def _settings():
+    """The kernel settings (``cl_options``, ``packet``, ``kernel_cache_dir``), read from the
+    environment each time: a render worker or a Ray node reads its own."""
+    from ..settings import Settings
+
+    return Settings()
 
 
 UNKNOWN_CPU_HINT = (
@@ -92,10 +97,11 @@ def build_hint(log_text: str) -> str:
 
 
 def cache_dir() -> Path:
-    base = os.environ.get("TESSERA_CACHE_DIR") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "tessera"
-    )
-    return Path(base)
+    """Built programs and PoCL's kernel cache: ``TESSERA_CACHE_DIR``, else the user's cache."""
+    base = _settings().kernel_cache_dir
+    if base is not None:
+        return Path(base)
+    return Path(os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache")) / "tessera"
 
 
 def configure_environment() -> None:
@@ -128,7 +134,7 @@ def kernel_source() -> str:
 
 def build_options(features: KernelFeatures, packet: int = 8) -> list[str]:
     defines = [f"-D{k}={v}" for k, v in sorted(features.defines().items())]
-    return [*defines, f"-DTESSERA_PACKET={packet}", *BUILD_OPTIONS]
+    return [*defines, f"-DTESSERA_PACKET={packet}", *_settings().cl_options.split()]
 
 
 def packet_width(device) -> int:
@@ -138,9 +144,9 @@ def packet_width(device) -> int:
         w = int(device.preferred_vector_width_float)
     except Exception:  # noqa: BLE001 - any driver quirk: fall back to 8
         w = 8
-    forced = os.environ.get("TESSERA_PACKET")
+    forced = _settings().packet
     if forced:
-        return int(forced)
+        return forced
     return 16 if w >= 16 else 8
 
 
