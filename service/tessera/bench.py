@@ -33,7 +33,7 @@ disk (a second subprocess) and in memory, and ``tessera render`` as a whole proc
 against ``povray`` as a whole process.
 
 When ``povray`` is on the PATH each bench scene is also exported with
-:mod:`tessera.export_pov` and rendered by POV-Ray (one ray per pixel centre,
+:mod:`tessera.formats.pov` and rendered by POV-Ray (one ray per pixel centre,
 ``-A``), with its trace time parsed from the statistics on stderr; the report gives
 the time ratio and the image difference (against the reference and against
 Tessera's base render).
@@ -530,7 +530,7 @@ def run_povray(scene: Scene, width: int, height: int, workdir: Path, name: str,
     Returns trace times (s), process wall times (s), the image (linear, 8-bit) and
     the export's approximations.
     """
-    from .export_pov import povray_command, write_pov
+    from .formats.pov import povray_command, write_pov
 
     workdir.mkdir(parents=True, exist_ok=True)
     pov = workdir / f"{name}.pov"
@@ -606,7 +606,7 @@ def process_times(scene_path: Path, workdir: Path, repeat: int, pov: str | None)
     """``tessera render SCENE -o out.png`` vs ``povray`` on the exported scene, each as a
     whole process (wall), after one unmeasured run of each when ``repeat`` > 1 (the bench
     has already built the variant, so Tessera's disk cache is warm either way)."""
-    from .export_pov import povray_command, write_pov
+    from .formats.pov import povray_command, write_pov
     from .scene import load_scene
 
     workdir.mkdir(parents=True, exist_ok=True)

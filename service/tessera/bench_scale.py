@@ -169,7 +169,7 @@ def _tessera(scene: Path, out_png: Path, extra: list[str]) -> dict[str, Any]:
 
 def _povray(scene: Path, workdir: Path, w: int, h: int, extra: list[str]) -> dict[str, Any] | None:
     from .bench import parse_trace_time
-    from .export_pov import povray_command
+    from .formats.pov import povray_command
 
     exe = shutil.which("povray")
     if exe is None:

@@ -18,7 +18,7 @@ import sys
 import numpy as np
 import pytest
 from tessera.examples import load_example
-from tessera.export_pov import export_pov, povray_command, write_pov
+from tessera.formats.pov import export_pov, povray_command, write_pov
 from tessera.reference import render_reference
 from tessera.scene import parse_scene
 
@@ -146,6 +146,40 @@ def test_approximations_print_numbers_not_reprs() -> None:
         assert "np." not in note and "array(" not in note and "0000000" not in note, note
     assert any("colour-dependent specular (0.72, 0.45, 0.27): phong 0.48" in n for n in notes)
     assert any("attenuation (1, 0.1, 0.01) has no exact POV fade" in n for n in notes), notes
+
+
+@pytest.mark.parametrize("path", ["model", "bulk"])
+def test_sdl_prints_numbers_not_reprs(path: str) -> None:
+    """Every number of the SDL (camera, every light kind, every analytic shape, composed
+    matrices, finishes) and of the notes is a plain number, on the model path and on the
+    bulk path, whose primitives and matrices are NumPy columns (``scene/flat.py``)."""
+    import json
+
+    from tessera.scene.model import Scene
+
+    glass = {"diffuse": [0.1, 0.2, 0.3], "specular": [0.1, 0.2, 0.3], "shininess": 12.5,
+             "reflective": [0.25, 0, 0], "transparent": [0.85, 0.8, 0.85], "ior": 1.5}
+    shapes = [{"type": "sphere", "center": [0.5, 0, 0], "radius": 0.25, "material": "glass"},
+              {"type": "box", "min": [-1, -1, -1], "max": [1, 1, 1.5], "material": "glass"},
+              {"type": "cylinder", "radius": 0.5, "y0": -0.5, "y1": 0.5, "capped": False},
+              {"type": "cone", "radius": 0.5, "y0": -0.5, "y1": 0.5},
+              {"type": "plane", "point": [0, -1, 0], "normal": [0, 1, 1]}]
+    group = {"type": "group", "transform": [{"scale": [2, 1, 1]}, {"rotate": {"axis": [0, 1, 0], "angle": 30}},
+                                            {"translate": [1 / 3, 0, 0]}], "children": shapes}
+    data = _scene(materials={"glass": glass},
+                  lights=[{"type": "point", "position": [0.1, 5, 0], "color": [1, 1, 1],
+                           "attenuation": [1, 0.1, 0.01]},
+                          {"type": "spot", "position": [0, 3, 0], "direction": [0, -1, 0.2], "angle": 30,
+                           "penumbra": 10, "color": [0.5, 0.5, 0.5]},
+                          {"type": "directional", "direction": [-1, -2, -0.5], "color": [0.3, 0.3, 0.3]}],
+                  objects=[group] + [dict(shapes[0], center=[i * 0.1, 2, 0]) for i in range(600)])
+    text = json.dumps(data)
+    scene = parse_scene(text) if path == "bulk" else Scene.model_validate_json(text, strict=True)
+    assert scene.is_bulk == (path == "bulk")
+    exp = export_pov(scene)
+    for line in exp.text.splitlines() + exp.approximations:
+        assert not re.search(r"np\.|float64|int64|array\(|nan|inf\b", line), line
+    assert "matrix <" in exp.text and "spotlight" in exp.text and "parallel" in exp.text
 
 
 def test_cli_export_writes_a_file_and_lists_approximations(tmp_path) -> None:

@@ -3,7 +3,7 @@
     tessera export --pov SCENE.json [-o OUT.pov] [--width W --height H]
     tessera export --pov --example bench -o bench.pov
 
-POV-Ray 3.7 SDL (see :mod:`tessera.export_pov` for the mapping and its
+POV-Ray 3.7 SDL (see :mod:`tessera.formats.pov` for the mapping and its
 approximations, which are also written as comments at the end of the file and
 listed on stderr).  Without ``-o`` (or with ``-o -``) the SDL goes to stdout.
 """
@@ -24,7 +24,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "export",
         help="export a scene to another renderer's format (POV-Ray 3.7)",
         description="Export a Tessera scene as POV-Ray 3.7 SDL, for rendering the same scene "
-        "with POV-Ray (see tessera.export_pov for the mapping and its approximations).",
+        "with POV-Ray (see tessera.formats.pov for the mapping and its approximations).",
     )
     p.add_argument("scene", nargs="?", help="scene file (JSON); or use --example")
     p.add_argument("--example", metavar="NAME", help="export a shipped example")
@@ -38,7 +38,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Export the scene; exit status 2 on an invalid scene or usage, 1 on I/O errors."""
-    from ..export_pov import export_pov
+    from ..formats.pov import export_pov
     from ..scene import load_scene
 
     if (args.scene is None) == (args.example is None):

@@ -1,7 +1,7 @@
 """The triangle mesh (OBJ/PLY or inline): its rows carry no parameters (``flat.mesh[i]``
 indexes the scene's distinct meshes) and its geometry lives in the compiled mesh arrays
 (scene/compile/mesh*.py, a BVH of its own walked by kernels/shapes/mesh.cl); the float64
-reference is reference/mesh.py and the POV export a ``mesh2`` (export_pov.py)."""
+reference is reference/mesh.py and the POV export a ``mesh2`` (formats/pov.py)."""
 
 from __future__ import annotations
 

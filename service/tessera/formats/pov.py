@@ -84,11 +84,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .scene import model as M
-from .scene.flat import FLAG_CAPPED, FLAG_SMOOTH, FlatScene, flatten
-from .scene.meshes import meshes_for
-from .scene.model import Scene
-from .shapes import get as get_shape
+from ..scene import model as M
+from ..scene.flat import FLAG_CAPPED, FLAG_SMOOTH, FlatScene, flatten
+from ..scene.meshes import meshes_for
+from ..scene.model import Scene
+from ..shapes import get as get_shape
 
 __all__ = ["PovExport", "export_pov", "povray_command", "write_pov"]
 
@@ -403,7 +403,7 @@ def export_pov(scene: Scene, *, width: int | None = None, height: int | None = N
         transparent = max(mat.transparent) > 0
         interior = f"  interior {{ ior {_num(mat.ior)} }}\n" if transparent and closed else ""
         if transparent and closed and mat.ior != 1.0 and min(mat.transparent) < 1.0:
-            notes.append(f"{f.path}: transparent {tuple(mat.transparent)} < 1 with ior {mat.ior:g}: POV "
+            notes.append(f"{f.path}: transparent {_show(mat.transparent)} < 1 with ior {mat.ior:g}: POV "
                          "weights a totally internally reflected ray by 1, the spec by O_t")
         if transparent and not closed:
             notes.append(f"{f.path}: transparent thin sheet: a ray passing through it does not count "
