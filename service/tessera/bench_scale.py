@@ -235,7 +235,7 @@ def _host_pipeline(path: Path, extra: list[str]) -> dict[str, Any]:
     probe = (
         "import json, sys, time\n"
         "from pathlib import Path\n"
-        "from tessera.cs1230 import load_any_scene\n"
+        "from tessera.formats.cs1230 import load_any_scene\n"
         "from tessera.engine import compile_with_assets\n"
         "from tessera.scene import bvh\n"
         "p = Path(sys.argv[1]); stage = sys.argv[2] if len(sys.argv) > 2 else None\n"

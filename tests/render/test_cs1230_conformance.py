@@ -27,7 +27,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from tessera.cs1230.conformance import (
+from tessera.formats.cs1230.conformance import (
     ENV_DATA_DIR,
     MAX_FRACTION_OFF,
     TABLE_HEADER,
@@ -103,7 +103,7 @@ def test_every_image_has_its_row():
     image in the data folder is covered or named as left out."""
     if not DATA_DIR.is_dir():
         pytest.skip(_MISSING)
-    from tessera.cs1230.conformance import LEFT_OUT
+    from tessera.formats.cs1230.conformance import LEFT_OUT
 
     extra = {c.id: (c.stage, c.settings, c.bound) for c in CASES if c.id in TABLE}
     assert extra == TABLE

@@ -1,4 +1,4 @@
-"""The course's settings object (tessera.cs1230.settings): presets, the KEY=VALUE contract
+"""The course's settings object (tessera.formats.cs1230.settings): presets, the KEY=VALUE contract
 of --course-settings, the API mapping, stage inference, and how the importer applies each
 switch (no renderer here; tests/render/test_course_features.py renders them)."""
 
@@ -8,8 +8,9 @@ import json
 from pathlib import Path
 
 import pytest
-from tessera.cs1230 import convert_cs1230, load_any_scene
-from tessera.cs1230.settings import (
+from tessera.errors import SceneError
+from tessera.formats.cs1230 import convert_cs1230, load_any_scene
+from tessera.formats.cs1230.settings import (
     KEYS,
     PRESETS,
     CourseSettingsError,
@@ -17,7 +18,6 @@ from tessera.cs1230.settings import (
     parse_course_settings,
     settings_from_mapping,
 )
-from tessera.errors import SceneError
 
 PNG_2x2 = bytes.fromhex(
     "89504e470d0a1a0a0000000d4948445200000002000000020802000000fdd49a73"

@@ -12,8 +12,8 @@ import math
 
 import numpy as np
 import pytest
-from tessera.cs1230 import STAGES, convert_cs1230, is_cs1230, load_any_scene, texture_root
 from tessera.errors import SceneError
+from tessera.formats.cs1230 import STAGES, convert_cs1230, is_cs1230, load_any_scene, texture_root
 from tessera.scene import Scene, parse_scene
 from tessera.scene.model import Group, TransformOp, compose
 
@@ -468,7 +468,7 @@ def test_template_errors():
 
 
 def test_exponential_templates_are_bounded(monkeypatch):
-    import tessera.cs1230.importer as importer
+    import tessera.formats.cs1230.importer as importer
 
     monkeypatch.setattr(importer, "MAX_PRIMITIVES", 100)
     templates = [{"name": "t0", "primitives": [{"type": "sphere"}]}]

@@ -522,8 +522,8 @@ def test_reference_bunny_matches_the_course_image() -> None:
     """An independent renderer's image: the course solution's bunny (4,968 triangles under
     nested transforms), every 4th row at 1024 x 768. Measured over the full image: 57
     pixels of 786,432 (0.007 %, on the silhouette) off by more than 2/255; bound 0.1 %."""
-    from tessera.cs1230 import load_any_scene
-    from tessera.cs1230.conformance import read_image_u8, render_reference_rows
+    from tessera.formats.cs1230 import load_any_scene
+    from tessera.formats.cs1230.conformance import read_image_u8, render_reference_rows
 
     scene = load_any_scene(BUNNY.read_bytes(), base_dir=BUNNY.parent, stage="intersect")
     want = read_image_u8(_COURSE / "extra_credit_outputs" / "bunny_mesh.png").astype(np.float64)

@@ -12,9 +12,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..cs1230 import convert_cs1230, is_cs1230
-from ..cs1230.settings import settings_from_mapping
 from ..errors import FieldError, LimitError, SceneError, SceneTooLarge
+from ..formats.cs1230 import convert_cs1230, is_cs1230
+from ..formats.cs1230.settings import settings_from_mapping
 from ..imageio import parse_format
 from ..jobs.results import canonical_json, scene_hash
 from ..scene import parse_scene

@@ -6,9 +6,9 @@
 Without ``--stage`` the stage is inferred where the file's location names one
 (a folder ``intersect/`` or ``illuminate/`` among its parents, not both), and the
 output says so; an explicit ``--stage`` always wins.  ``--course-settings``
-changes the course's switches on top of the stage (:mod:`tessera.cs1230.settings`).
+changes the course's switches on top of the stage (:mod:`tessera.formats.cs1230.settings`).
 
-The course scenefile is converted by :func:`tessera.cs1230.convert_cs1230` and
+The course scenefile is converted by :func:`tessera.formats.cs1230.convert_cs1230` and
 the result validated by the scene model before anything is written; each
 problem is printed as ``path: message`` (course paths such as
 ``groups[0].primitives[2].type``), exit status 2.  Textures (``textureFile``,
@@ -26,10 +26,10 @@ import json
 import sys
 from pathlib import Path
 
-from ..cs1230 import STAGES, convert_cs1230, is_cs1230
-from ..cs1230.importer import DEFAULT_HEIGHT, DEFAULT_STAGE, DEFAULT_WIDTH
-from ..cs1230.settings import infer_stage, parse_course_settings, valid_keys
 from ..errors import FieldError, SceneError
+from ..formats.cs1230 import STAGES, convert_cs1230, is_cs1230
+from ..formats.cs1230.importer import DEFAULT_HEIGHT, DEFAULT_STAGE, DEFAULT_WIDTH
+from ..formats.cs1230.settings import infer_stage, parse_course_settings, valid_keys
 from ..scene.parse import loads_json, parse_scene
 from . import EXIT_FAILURE, EXIT_OK, EXIT_USAGE
 from ._args import positive

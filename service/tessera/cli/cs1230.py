@@ -4,7 +4,7 @@
                           [--scene SUBSTRING] [--out DIR] [--data DIR]
 
 Renders every image of ``../shared/conformance/cs1230`` with the stage and course
-settings it was made with (:data:`tessera.cs1230.conformance.EXTRA` and the required
+settings it was made with (:data:`tessera.formats.cs1230.conformance.EXTRA` and the required
 scenes), compares it with the course's image and prints the Markdown table of
 docs/cs1230.md (exit status 1 when an image is over its bound).
 """
@@ -26,13 +26,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="print the conformance table (Markdown)",
         description=__doc__.split("\n\n")[2] if __doc__ else None,
     )
-    from ..cs1230.conformance import add_report_arguments
+    from ..formats.cs1230.conformance import add_report_arguments
 
     add_report_arguments(r)
     r.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..cs1230.conformance import report
+    from ..formats.cs1230.conformance import report
 
     return report(args)

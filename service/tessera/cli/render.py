@@ -27,9 +27,9 @@ from typing import Any, TextIO
 import numpy as np
 from pydantic import ValidationError
 
-from ..cs1230 import load_any_scene
-from ..cs1230.settings import infer_stage, valid_keys
 from ..errors import FieldError, SceneError, TesseraError
+from ..formats.cs1230 import load_any_scene
+from ..formats.cs1230.settings import infer_stage, valid_keys
 from ..imageio import FORMATS, format_for_path, parse_format
 from ..jobs.results import encode_result
 from ..scene import Scene

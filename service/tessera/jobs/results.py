@@ -60,7 +60,7 @@ RESULT_META_KEYS = (
     "skipped",
     "devices",
     "refined_pixels",
-    "course_settings",  # CS1230 scenefiles: the course's switches (tessera.cs1230.settings)
+    "course_settings",  # CS1230 scenefiles: the course's switches (tessera.formats.cs1230.settings)
     # progressive renders (image.quality / image.budget_ms; see tessera.progressive)
     "passes",
     "samples_used",

@@ -10,9 +10,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Literal
 
-from ..errors import FieldError, SceneError
-from ..scene.model import Scene
-from ..scene.parse import loads_json, parse_scene
+from ...errors import FieldError, SceneError
+from ...scene.model import Scene
+from ...scene.parse import loads_json, parse_scene
 from .importer import DEFAULT_HEIGHT, DEFAULT_WIDTH, Stage, convert_cs1230, is_cs1230
 from .settings import CourseSettings, parse_course_settings, settings_from_mapping
 
@@ -53,7 +53,7 @@ def load_any_scene(
     ``course_settings`` (course scenefiles only): the course's switches on top of the
     stage, as a :class:`CourseSettings`, the ``KEY=VALUE,...`` text of
     ``--course-settings`` or the API's mapping.  ``default_stage`` is a stage inferred
-    from where the file lies (:func:`~tessera.cs1230.settings.infer_stage`): used for a
+    from where the file lies (:func:`~tessera.formats.cs1230.settings.infer_stage`): used for a
     course scenefile when no ``stage`` is stated, ignored for a Tessera scene.  ``report``,
     when given, receives ``course_settings`` (the settings the course scenefile was
     converted with) and ``stage_source`` ("stated", "inferred" or "default").
@@ -70,7 +70,7 @@ def load_any_scene(
         return data
     if isinstance(data, str | bytes):
         if kind in ("auto", "tessera") and stage is None and course_settings is None:
-            from ..scene.fastjson import try_fast
+            from ...scene.fastjson import try_fast
 
             fast = try_fast(data)  # a big Tessera scene, decoded typed (None: not that)
             if fast is not None:

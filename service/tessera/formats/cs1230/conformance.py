@@ -4,7 +4,7 @@ The course's scenefiles and the images its solution rendered live in
 ``../shared/conformance/cs1230/`` next to the repository (never copied into
 it): ``<stage>/required/[<topic>/]<scene>.json`` with the image at
 ``<stage>/required_outputs/[<topic>/]<scene>.png``.  Each scene is imported
-with the settings of its stage (:mod:`tessera.cs1230.importer`), rendered and
+with the settings of its stage (:mod:`tessera.formats.cs1230.importer`), rendered and
 compared with its image in 8-bit: a pixel is *off* when one of its channels
 differs by more than :data:`TOLERANCE` (2/255); the report gives the fraction
 of pixels off and the mean absolute difference (in 1/255) per scene.
@@ -24,7 +24,7 @@ the reference image averaged over those pixels: the same rays, so the
 comparison stays fair at edges (the reference renderer clamps and quantises
 each sample as the course did before averaging; the kernels can only average).
 
-    python -m tessera.cs1230.conformance [--renderer reference|kernels] [--size WxH]
+    python -m tessera.formats.cs1230.conformance [--renderer reference|kernels] [--size WxH]
         [--row-step N] [--scene SUBSTRING] [--out DIR] [--data DIR]
 
 prints the per-scene table (and writes ours / reference / diff images to
@@ -44,7 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..scene.model import Scene
+from ...scene.model import Scene
 from .importer import DEFAULT_HEIGHT, DEFAULT_WIDTH
 from .load import load_any_scene
 
@@ -59,7 +59,7 @@ def default_data_dir() -> Path:
     env = os.environ.get(ENV_DATA_DIR)
     if env:
         return Path(env)
-    repo_root = Path(__file__).resolve().parents[3]  # service/tessera/cs1230/conformance.py
+    repo_root = Path(__file__).resolve().parents[4]  # service/tessera/formats/cs1230/conformance.py
     return repo_root.parent / "shared" / "conformance" / "cs1230"
 
 
@@ -281,7 +281,7 @@ def render_reference_rows(scene: Scene, rows: np.ndarray, k: int = 1) -> np.ndar
     full-resolution image had been averaged.  Returns float (len(rows), W, 3) in 8-bit
     levels.
     """
-    from ..reference import ReferenceTracer, camera_rays, pixel_rays
+    from ...reference import ReferenceTracer, camera_rays, pixel_rays
 
     w, h = scene.image.width, scene.image.height
     tracer = ReferenceTracer(scene)
@@ -351,7 +351,7 @@ def run_case(
     try:
         scene = load_case(case, width=width, height=height)
         if renderer == "reference":
-            from ..scene.flat import flatten
+            from ...scene.flat import flatten
 
             n = len(flatten(scene))
             if n > REFERENCE_MAX_PRIMITIVES:
@@ -362,7 +362,7 @@ def run_case(
             ours = render_reference_rows(scene, rows, k)
             ref = ref[rows]
         elif renderer == "kernels":
-            from ..render import render
+            from ...render import render
 
             if k > 1:
                 scene = scene.model_copy(
@@ -459,7 +459,7 @@ def _size(text: str) -> tuple[int, int]:
 
 
 def add_report_arguments(ap: argparse.ArgumentParser) -> None:
-    """The report's options (``python -m tessera.cs1230.conformance``, ``tessera cs1230 report``)."""
+    """The report's options (``python -m tessera.formats.cs1230.conformance``, ``tessera cs1230 report``)."""
     ap.add_argument("--renderer", choices=("reference", "kernels"), default="reference")
     ap.add_argument("--size", type=_size, default=None, help="WxH: 1024x768 (default) / k")
     ap.add_argument(
@@ -473,7 +473,7 @@ def add_report_arguments(ap: argparse.ArgumentParser) -> None:
 def main(argv: list[str] | None = None) -> int:
     """Print the per-scene conformance table; exit 1 when a scene is over its bound."""
     ap = argparse.ArgumentParser(
-        prog="python -m tessera.cs1230.conformance", description=__doc__.split("\n\n")[0]
+        prog="python -m tessera.formats.cs1230.conformance", description=__doc__.split("\n\n")[0]
     )
     add_report_arguments(ap)
     return report(ap.parse_args(argv))

@@ -36,7 +36,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from ..errors import FieldError, SceneError
+from ...errors import FieldError, SceneError
 
 StageName = Literal["intersect", "illuminate"]
 Filter = Literal["nearest", "bilinear", "bilinear-corner"]

@@ -58,9 +58,9 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ..errors import FieldError, SceneError
-from ..scene.model import PARALLEL_TOLERANCE, SINGULAR_TOLERANCE
-from ..shapes import SHAPES
+from ...errors import FieldError, SceneError
+from ...scene.model import PARALLEL_TOLERANCE, SINGULAR_TOLERANCE
+from ...shapes import SHAPES
 from .settings import PRESETS, CourseSettings
 
 Stage = Literal["intersect", "illuminate"]
@@ -711,7 +711,7 @@ def convert_cs1230(
     is the folder the written paths are relative to, i.e. the folder the
     Tessera scene will be rendered from; a texture outside it is an error.
 
-    ``settings`` (:class:`~tessera.cs1230.settings.CourseSettings`, which wins over
+    ``settings`` (:class:`~tessera.formats.cs1230.settings.CourseSettings`, which wins over
     ``stage``) are the course's switches: a stage preset with changes (shadows,
     reflection, refraction, textures and their filter, transmission rule, samples, depth
     of field, depth).  Giving settings states the stage as giving ``stage`` does.
@@ -930,8 +930,8 @@ def _mesh_resolver(base_dir: str | Path | None, err: _Errors) -> Callable[[str, 
                 err.add(path, "an absolute path or one with '..' cannot be passed on")
                 return None
             return {"file": posixpath.normpath(p)}
-        from ..errors import SceneError
-        from ..scene.meshio import load_mesh_file
+        from ...errors import SceneError
+        from ...scene.meshio import load_mesh_file
 
         src = (root / p).resolve()
         if not src.is_file():

@@ -1,6 +1,6 @@
 """Brown CSCI 1230 scenefiles: import (:func:`convert_cs1230`), one loader for both
 formats (:func:`load_any_scene`) and the conformance report (``python -m
-tessera.cs1230.conformance``)."""
+tessera.formats.cs1230.conformance``)."""
 
 from .importer import STAGES, Stage, convert_cs1230, is_cs1230, texture_root
 from .load import load_any_scene
