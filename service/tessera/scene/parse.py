@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from pydantic import BaseModel, ValidationError
+from pydantic.fields import FieldInfo
 
 from ..errors import FieldError, SceneError
 from .model import LIGHT_TYPES, SHAPE_TYPES, Scene, SceneReferenceError
@@ -54,15 +55,20 @@ def _models_of(tp: Any) -> list[type[BaseModel]]:
     return [m for a in args for m in _models_of(a)]
 
 
-def _keys_at(loc: tuple[Any, ...]) -> set[str]:
+def _keys(model: type[BaseModel]) -> dict[str, FieldInfo]:
+    """A model's fields by the key a document writes (its alias where it has one)."""
+    return {f.alias or name: f for name, f in model.model_fields.items()}
+
+
+def _keys_at(loc: tuple[Any, ...], root: type[BaseModel]) -> set[str]:
     """The keys the format allows where ``loc`` (a pydantic error location) points."""
-    models: list[type[BaseModel]] = [Scene]
+    models: list[type[BaseModel]] = [root]
     for item in loc[:-1]:
         if not isinstance(item, str):
             continue  # a list index
-        owners = [m for m in models if item in m.model_fields]
+        owners = [m for m in models if item in _keys(m)]
         if owners:
-            models = [x for m in owners for x in _models_of(m.model_fields[item].annotation)]
+            models = [x for m in owners for x in _models_of(_keys(m)[item].annotation)]
             continue
         tagged = [  # a union's tag: the member whose ``type`` is it
             m for m in models if "type" in m.model_fields and m.model_fields["type"].default == item
@@ -70,24 +76,34 @@ def _keys_at(loc: tuple[Any, ...]) -> set[str]:
         if tagged:
             models = tagged
         # else a name (materials, textures) or the "inline" tag: the same models go on
-    return {k for m in models for k in m.model_fields}
+    return {k for m in models for k in _keys(m)}
 
 
-def _message(err: dict[str, Any]) -> str:
+def _message(err: dict[str, Any], root: type[BaseModel], format_name: str) -> str:
     msg = err["msg"]
     if msg.startswith("Value error, "):
         msg = msg[len("Value error, ") :]
     if err["type"] == "extra_forbidden":
-        msg = "unknown key (not part of the scene format)"
+        msg = f"unknown key (not part of {format_name})"
         key = err["loc"][-1] if err["loc"] else None
         if isinstance(key, str):
-            close = difflib.get_close_matches(key, sorted(_keys_at(tuple(err["loc"]))), n=1)
+            close = difflib.get_close_matches(key, sorted(_keys_at(tuple(err["loc"]), root)), n=1)
             if close:
                 msg += f"; did you mean {close[0]!r}?"
     return msg
 
 
-def errors_from_validation(exc: ValidationError, prefix: str = "") -> list[FieldError]:
+def errors_from_validation(
+    exc: ValidationError,
+    prefix: str = "",
+    *,
+    root: type[BaseModel] = Scene,
+    format_name: str = "the scene format",
+) -> list[FieldError]:
+    """Pydantic's errors as path-named FieldErrors. ``root`` is the model that was validated
+    (the keys an unknown key is matched against) and ``format_name`` the document format an
+    unknown key is not part of: a Tessera scene by default, the CS1230 scenefile's model
+    for the course's importer (``formats/cs1230/model.py``)."""
     out: list[FieldError] = []
     for err in exc.errors(include_url=False):
         ctx_err = (err.get("ctx") or {}).get("error")
@@ -99,7 +115,7 @@ def errors_from_validation(exc: ValidationError, prefix: str = "") -> list[Field
         path = format_loc(tuple(err["loc"]))
         if prefix:
             path = prefix + ("." + path if path and not path.startswith("[") else path)
-        out.append(FieldError(path, _message(err)))
+        out.append(FieldError(path, _message(err, root, format_name)))
     return out
 
 
