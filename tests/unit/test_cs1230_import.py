@@ -454,6 +454,20 @@ def test_a_group_named_like_no_template_is_a_plain_group():
     np.testing.assert_allclose(m[:3, 3], [1, 0, 0])
 
 
+def test_a_reference_reads_nothing_but_the_name_and_sees_earlier_templates_only():
+    """A group naming a template is not validated beyond its name (the course's parser reads
+    nothing else of it); inside a template, a later template's name is a plain group's."""
+    templates = [
+        {"name": "a", "groups": [{"name": "b", "translate": [0, 2, 0], "primitives": [{"type": "cube"}]}]},
+        {"name": "b", "primitives": [{"type": "sphere"}]},
+    ]
+    groups = [{"name": "a", "bogus": 1, "translate": "not read"}, {"name": "b"}]
+    shapes = world_shapes(convert_cs1230(course(groups, templateGroups=templates)))
+    assert [(s.type, tuple(m[:3, 3])) for s, m in shapes] == [("box", (0, 2, 0)), ("sphere", (0, 0, 0))]
+    templates[0]["groups"][0]["bogus"] = 1  # a plain group: validated
+    assert refused(course(groups, templateGroups=templates)) == ["templateGroups[0].groups[0].bogus"]
+
+
 def test_template_errors():
     selfish = [{"name": "loop", "primitives": [{"type": "cube"}], "groups": [{"name": "loop"}]}]
     assert "templateGroups[0]" in refused(
@@ -585,6 +599,25 @@ def test_every_problem_is_reported_at_once():
         "groups[0].primitives[0].meshFile",
         "groups[0].primitives[1].type",
     ]
+
+
+def test_errors_name_the_rule_and_the_key_meant():
+    d = course([{"translate": None, "primitives": [{"type": "cube", "difuse": [1, 0, 0]}]}])
+    with pytest.raises(SceneError) as exc:
+        convert_cs1230(d)
+    assert [str(e) for e in exc.value.errors] == [
+        "groups[0].translate: must not be null (give a value or leave the key out)",
+        "groups[0].primitives[0].difuse: unknown key (not part of the CS1230 format); "
+        "did you mean 'diffuse'?",
+    ]
+
+
+def test_the_document_is_checked_whatever_the_stage():
+    """A malformed textureFile is refused in every stage; a texture file that is not there
+    matters only where the stage renders textures."""
+    assert refused(_textured(""), stage="intersect") == ["groups[0].primitives[0].textureFile"]
+    assert "textures" not in convert_cs1230(_textured("../t.png"), stage="intersect")
+    assert refused(_textured("../t.png"), stage="illuminate") == ["groups[0].primitives[0].textureFile"]
 
 
 def test_unknown_stage():
