@@ -136,9 +136,9 @@ class _Context:
     settings: CourseSettings
     textures: dict[str, dict]  # Tessera top-level textures, by name
     texture_names: dict[str, str]  # resolved source -> name
-    # (textureFile, its JSON path) -> the Tessera texture entry, None when not found
+    # (textureFile, its JSON path) -> the Tessera texture entry, None when refused
     resolve_texture: Resolver
-    # (meshFile, its JSON path) -> the Tessera mesh keys (file or inline data), None when not found
+    # (meshFile, its JSON path) -> the Tessera mesh keys (file or inline data), None when refused
     resolve_mesh: Resolver
     # Expanded subtrees without lights, by node: (objects, nodes counted). A template used
     # many times expands once and its instances share the same group objects (a DAG), so
@@ -395,8 +395,6 @@ def convert_cs1230(
     Raises :class:`~tessera.errors.SceneError` listing every problem, each
     with the JSON path of the course field (``groups[0].primitives[2].type``).
     """
-    if not isinstance(data, dict):
-        raise SceneError([FieldError("", "a CS1230 scenefile must be a JSON object")])
     if stage is not None and stage not in STAGES:
         raise SceneError(
             [FieldError("stage", f"unknown stage {stage!r} (intersect or illuminate)")]

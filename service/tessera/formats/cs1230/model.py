@@ -81,7 +81,9 @@ def _rule(message: str) -> PydanticCustomError:
 
 def _refuse(*problems: tuple[tuple[str | int, ...], str, Any]) -> ValidationError:
     """Problems a validator found below the value it validates, each (location relative to
-    that value, message, input); pydantic prefixes the value's own location."""
+    that value, message, input). Raised from a validator, pydantic-core merges its errors
+    into the document's, each location prefixed with the value's own (pydantic-core #510),
+    so a rule that reads several keys still names the one that breaks it."""
     details = [InitErrorDetails(type=_rule(msg), loc=loc, input=value) for loc, msg, value in problems]
     return ValidationError.from_exception_data("CS1230 scenefile", details)
 
