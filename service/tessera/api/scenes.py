@@ -13,9 +13,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from ..cs1230 import convert_cs1230, is_cs1230
-from ..cs1230.settings import settings_from_mapping
 from ..errors import FieldError, LimitError, SceneError, SceneTooLarge
+from ..formats.cs1230 import convert_cs1230, is_cs1230
+from ..formats.cs1230.settings import settings_from_mapping
 from ..imageio import parse_format
 from ..scene import parse_scene
 from ..scene.compile.budget import check_budget, estimate_bytes

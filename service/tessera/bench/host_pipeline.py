@@ -12,8 +12,8 @@ import sys
 import time
 from pathlib import Path
 
-from ..cs1230 import load_any_scene
 from ..engine import compile_with_assets
+from ..formats.cs1230 import load_any_scene
 from ..scene import bvh
 
 

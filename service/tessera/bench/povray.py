@@ -1,4 +1,4 @@
-"""POV-Ray as the bench's peer: a scene exported (:mod:`tessera.export_pov`), rendered by
+"""POV-Ray as the bench's peer: a scene exported (:mod:`tessera.formats.pov`), rendered by
 ``povray`` with its trace time parsed from the statistics on stderr, the image read back."""
 
 from __future__ import annotations
@@ -47,7 +47,7 @@ def run_povray(scene: Scene, width: int, height: int, workdir: Path, name: str,
     Returns trace times (s), process wall times (s), the image (linear, 8-bit) and
     the export's approximations.
     """
-    from ..export_pov import povray_command, write_pov
+    from ..formats.pov import povray_command, write_pov
 
     workdir.mkdir(parents=True, exist_ok=True)
     pov = workdir / f"{name}.pov"

@@ -33,7 +33,7 @@ disk (a second subprocess) and in memory, and ``tessera render`` as a whole proc
 against ``povray`` as a whole process.
 
 When ``povray`` is on the PATH each bench scene is also exported with
-:mod:`tessera.export_pov` and rendered by POV-Ray (one ray per pixel centre,
+:mod:`tessera.formats.pov` and rendered by POV-Ray (one ray per pixel centre,
 ``-A``), with its trace time parsed from the statistics on stderr; the report gives
 the time ratio and the image difference (against the reference and against
 Tessera's base render).

@@ -104,7 +104,7 @@ def process_times(scene_path: Path, workdir: Path, repeat: int, pov: str | None)
     """``tessera render SCENE -o out.png`` vs ``povray`` on the exported scene, each as a
     whole process (wall), after one unmeasured run of each when ``repeat`` > 1 (the bench
     has already built the variant, so Tessera's disk cache is warm either way)."""
-    from ..export_pov import povray_command, write_pov
+    from ..formats.pov import povray_command, write_pov
     from ..scene import load_scene
 
     workdir.mkdir(parents=True, exist_ok=True)
