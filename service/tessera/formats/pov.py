@@ -84,6 +84,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..lights import BY_NAME as LIGHT_KINDS
 from ..scene import model as M
 from ..scene.flat import FLAG_CAPPED, FLAG_SMOOTH, FlatScene, flatten
 from ..scene.meshes import meshes_for
@@ -269,12 +270,37 @@ def _fade(c: tuple[float, float, float], color: np.ndarray, d_ref: float,
     return f"color {_rgb(color / 2)} fade_distance {_num(D)} fade_power 2"
 
 
+@dataclass
+class _LightContext:
+    """What a light kind's ``pov`` hook is given: the number, vector and colour formatters,
+    the scene's bounding sphere, and the light's notes and POV fade."""
+
+    centre: np.ndarray
+    radius: float
+    look_at: np.ndarray
+    notes: list[str]
+    where: str
+    num = staticmethod(_num)
+    vec = staticmethod(_vec)
+    rgb = staticmethod(_rgb)
+
+    def note(self, text: str) -> None:
+        self.notes.append(f"{self.where}: {text}")
+
+    def fade(self, light) -> str:
+        """Colour and fade of a light at a place, its attenuation fitted at the distance
+        from it to the camera's look_at point."""
+        d_ref = float(np.linalg.norm(self.look_at - np.asarray(light.position, dtype=np.float64)))
+        return _fade(light.attenuation, np.asarray(light.color, dtype=np.float64), d_ref,
+                     self.notes, self.where)  # fmt: skip
+
+
 def _scene_radius(scene: Scene, flat: list[_Flat]) -> tuple[np.ndarray, float]:
     """Centre and radius of a sphere holding the camera, the lights and bounded objects."""
     pts = [np.asarray(scene.camera.eye, dtype=np.float64),
            np.asarray(scene.camera.look_at, dtype=np.float64)]
     for lt in scene.lights:
-        if not isinstance(lt, M.DirectionalLight):
+        if getattr(lt, "position", None) is not None:  # a light at a place (not directional)
             pts.append(np.asarray(lt.position, dtype=np.float64))
     bounds = [_bound(f) for f in flat]
     for f, b in zip(flat, bounds, strict=True):
@@ -351,31 +377,8 @@ def export_pov(scene: Scene, *, width: int | None = None, height: int | None = N
 
     look_at = np.asarray(cam.look_at, dtype=np.float64)
     centre, radius = _scene_radius(scene, flat)
-    for i, lt in enumerate(scene.lights):
-        where = f"lights[{i}]"
-        color = np.asarray(lt.color, dtype=np.float64)
-        if isinstance(lt, M.DirectionalLight):
-            d = np.asarray(lt.direction, dtype=np.float64)
-            d = d / np.linalg.norm(d)
-            loc = centre - d * radius * 100.0
-            out.append(
-                f"light_source {{ {_vec(loc)} color {_rgb(color)} parallel "
-                f"point_at {_vec(loc + d)} }}\n"
-            )
-            continue
-        pos = np.asarray(lt.position, dtype=np.float64)
-        d_ref = float(np.linalg.norm(look_at - pos))
-        fade = _fade(lt.attenuation, color, d_ref, notes, where)
-        if isinstance(lt, M.SpotLight):
-            axis = np.asarray(lt.direction, dtype=np.float64)
-            if lt.penumbra > 0:
-                notes.append(f"{where}: spot penumbra blends in cos(angle) in POV, in angle in the spec")
-            out.append(
-                f"light_source {{ {_vec(pos)} {fade}\n  spotlight point_at {_vec(pos + axis)} "
-                f"radius {_num(lt.angle - lt.penumbra)} falloff {_num(lt.angle)} tightness 0 }}\n"
-            )
-        else:
-            out.append(f"light_source {{ {_vec(pos)} {fade} }}\n")
+    for i, lt in enumerate(scene.lights):  # each kind writes its own (tessera/lights/)
+        out.append(LIGHT_KINDS[lt.type].pov(lt, _LightContext(centre, radius, look_at, notes, f"lights[{i}]")))
     out.append("\n")
 
     # Meshes: one declaration per distinct mesh (and smooth/closed variant).

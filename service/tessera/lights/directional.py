@@ -42,7 +42,8 @@ def _shadow(light, origin, ldir):
 def _pov(light, pov) -> str:
     d = -_towards_light(light)
     loc = pov.centre - d * pov.radius * 100.0  # far outside the scene, as POV-Ray needs
-    return f"light_source {{ {pov.vec(loc)} color {pov.rgb(light.color)} parallel point_at {pov.vec(loc + d)} }}\n"
+    color = np.asarray(light.color, dtype=np.float64)
+    return f"light_source {{ {pov.vec(loc)} color {pov.rgb(color)} parallel point_at {pov.vec(loc + d)} }}\n"
 
 
 KIND = LightKind(

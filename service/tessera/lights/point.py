@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from typing import Literal
 
+import numpy as np
+
 from ..scene.model_base import Attenuation, Color, Vec3, _Strict
 from ._num import attenuation, pack_positional, shadow_to, towards
 from .spec import LightKind
@@ -23,7 +25,8 @@ def _illuminate(light, p):
 
 
 def _pov(light, pov) -> str:
-    return f"light_source {{ {pov.vec(light.position)} {pov.fade(light)} }}\n"
+    pos = np.asarray(light.position, dtype=np.float64)
+    return f"light_source {{ {pov.vec(pos)} {pov.fade(light)} }}\n"
 
 
 KIND = LightKind(

@@ -62,10 +62,11 @@ def _illuminate(light, p):
 def _pov(light, pov) -> str:
     pos = np.asarray(light.position, dtype=np.float64)
     axis = np.asarray(light.direction, dtype=np.float64)
+    fade = pov.fade(light)
     if light.penumbra > 0:
         pov.note("spot penumbra blends in cos(angle) in POV, in angle in the spec")
     return (
-        f"light_source {{ {pov.vec(pos)} {pov.fade(light)}\n  spotlight point_at {pov.vec(pos + axis)} "
+        f"light_source {{ {pov.vec(pos)} {fade}\n  spotlight point_at {pov.vec(pos + axis)} "
         f"radius {pov.num(light.angle - light.penumbra)} falloff {pov.num(light.angle)} tightness 0 }}\n"
     )
 
