@@ -198,12 +198,20 @@ def child_spec(out: Path) -> dict:
     from tessera.errors import TesseraError
 
     facts: dict = {}
-    for spec in ("all", "cpu", "0", "1", "pthread", "0,1", "1,0", "cpu/2", "0/2", "gpu", "9"):
+    # The two pthread devices' global indices: 0 and 1 with one PoCL platform; where a
+    # second platform shows the same CPU (device/select.duplicate_cpus), those of the one
+    # kept, which need not be first.
+    a, b = (i.index for i, _ in select_devices("cpu"))
+    facts["indices"] = [a, b]
+    specs = {"all": "all", "cpu": "cpu", "first": f"{a}", "second": f"{b}", "pthread": "pthread",
+             "both": f"{a},{b}", "reversed": f"{b},{a}", "cpu/2": "cpu/2", "first/2": f"{a}/2",
+             "gpu": "gpu", "99": "99"}  # fmt: skip
+    for key, spec in specs.items():
         try:
-            facts[spec] = [[i.index, i.label, i.compute_units, i.parent] for i, _ in select_devices(spec)]
+            facts[key] = [[i.index, i.label, i.compute_units, i.parent] for i, _ in select_devices(spec)]
         except TesseraError as e:
-            facts[spec] = f"{type(e).__name__}: {e}"
-    engine = Engine("0/2")
+            facts[key] = f"{type(e).__name__}: {e}"
+    engine = Engine(f"{a}/2")
     images = {}
     for tile in (32, None):
         r = engine.render(_scene("mid"), tile_size=tile)
@@ -337,16 +345,18 @@ def test_cancel_mid_render_stops_every_device(work, reference) -> None:
 
 def test_spec_grammar_and_sub_devices(work, reference) -> None:
     facts, images = run_child(work, "spec", "pthread pthread")
-    assert [d[0] for d in facts["all"]] == [0, 1] == [d[0] for d in facts["cpu"]]
-    assert [d[0] for d in facts["pthread"]] == [0, 1] == [d[0] for d in facts["0,1"]]
-    assert [d[0] for d in facts["1,0"]] == [1, 0]
-    assert [d[0] for d in facts["0"]] == [0] and [d[0] for d in facts["1"]] == [1]
-    assert facts["0"][0][1] == "pthread-Intel(R) Xeon(R) Processor" or "pthread" in facts["0"][0][1]
+    a, b = facts["indices"]
+    assert b == a + 1  # one platform's two devices, in order
+    assert [d[0] for d in facts["all"]] == [a, b] == [d[0] for d in facts["cpu"]]
+    assert [d[0] for d in facts["pthread"]] == [a, b] == [d[0] for d in facts["both"]]
+    assert [d[0] for d in facts["reversed"]] == [b, a]
+    assert [d[0] for d in facts["first"]] == [a] and [d[0] for d in facts["second"]] == [b]
+    assert "pthread" in facts["first"][0][1]
     assert len({d[1] for d in facts["all"]}) == 2  # same name, distinct labels
     assert facts["gpu"].startswith("NoDeviceError: no OpenCL device matches 'gpu'")
-    assert facts["9"].startswith("NoDeviceError: no OpenCL device matches '9'")
-    subs = facts["0/2"]
-    assert len(subs) == 2 and all(d[3] == 0 for d in subs) and len({d[1] for d in subs}) == 2
+    assert facts["99"].startswith("NoDeviceError: no OpenCL device matches '99'")
+    subs = facts["first/2"]
+    assert len(subs) == 2 and all(d[3] == a for d in subs) and len({d[1] for d in subs}) == 2
     assert len(facts["cpu/2"]) == 4
     for key, img in images.items():
         _same(img, reference["mid"], f"fission-{key}", work)

@@ -50,7 +50,8 @@ def test_the_first_platform_that_builds_renders_the_host_cpu(machine) -> None:
     assert _chosen("cpu") == [1]
     assert _chosen("all") == [1]
     assert _chosen("0") == [0]  # asked for by index: used as asked
-    assert _chosen("3.0") == [0]  # or by name
+    assert _chosen("3.0") == [0]  # or by a name only it has
+    assert _chosen("pthread") == [1]  # a name both platforms' devices have: the kept one
 
 
 def test_platform_order_decides_when_both_build(machine) -> None:

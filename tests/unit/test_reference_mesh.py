@@ -202,8 +202,10 @@ def test_transformed_instances_of_one_mesh_render_like_transformed_boxes() -> No
 
 
 def test_icosphere_vertex_hits_are_on_the_sphere_to_float64_precision() -> None:
-    """Rays through the vertices (which lie on the unit sphere) hit the mesh where they hit
-    the analytic sphere, to 4 ulp (measured 1.5)."""
+    """Rays through the vertices (which lie on the unit sphere) hit the mesh at t = 2, the
+    exact answer, to 4 ulp, as they hit the analytic sphere; so the two agree to 8 ulp.
+    Measured: 1.5 ulp apart on AVX2 machines; on an AVX-512 one (NumPy's AVX512_ICL
+    paths) the mesh is 3 and the sphere 2.5 ulp from 2, 5 ulp apart for one ray."""
     v, f = icosphere(3)
     geom = MeshGeometry(mesh_data(v, f))
     rng = np.random.default_rng(5)
@@ -216,8 +218,9 @@ def test_icosphere_vertex_hits_are_on_the_sphere_to_float64_precision() -> None:
     t, tri = intersect_mesh(geom, o, d)
     ts, _ = intersect_shape("sphere", {"center": (0, 0, 0), "radius": 1.0}, o, d)
     assert np.all(tri >= 0)
-    assert np.all(np.abs(t - ts) <= 4 * np.spacing(ts))
     assert np.all(np.abs(t - 2.0) <= 4 * np.spacing(2.0))
+    assert np.all(np.abs(ts - 2.0) <= 4 * np.spacing(2.0))
+    assert np.all(np.abs(t - ts) <= 8 * np.spacing(ts))
 
 
 def test_icosphere_hits_match_a_lapack_solve_and_lie_between_the_spheres() -> None:

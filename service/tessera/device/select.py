@@ -6,8 +6,9 @@ beside the distribution's PoCL, or PoCL beside a vendor's CPU runtime. Rendering
 would run two workers on the same cores, and a PoCL whose LLVM predates the CPU cannot
 build at all (PoCL 3.0's LLVM 14 calls an AMD Zen 5 "generic", which its clang refuses).
 So the type selectors ("cpu", "all") take the host CPU from one platform: the first, in
-platform order, whose CPU device builds ``kernels/entry/probe.cl``. A device chosen by
-index or by name is used as asked.
+platform order, whose CPU device builds ``kernels/entry/probe.cl``; a name fragment
+does the same where it names devices of both. A device chosen by index, or by a name
+only it has, is used as asked.
 """
 
 from __future__ import annotations
@@ -82,11 +83,6 @@ class DeviceTerm:
     selector: str  # "all", a device type, a global index (digits) or a name fragment
     split: int = 1  # "/N": N sub-devices per chosen device (device fission)
 
-    @property
-    def by_type(self) -> bool:
-        """Whether the selector is "all" or a device type (not an index or a name)."""
-        return self.selector == "all" or self.selector in DEVICE_TYPES
-
     def matches(self, info: DeviceInfo) -> bool:
         """Whether ``info`` is chosen by this term's selector."""
         s = self.selector
@@ -142,8 +138,9 @@ def match_devices(infos: list[DeviceInfo], spec: str | None, *,
                   left_out: dict[int, str] | None = None) -> list[tuple[DeviceInfo, int]]:
     """The devices ``spec`` chooses from ``infos``, each with its sub-device count, in
     the order of the spec's terms (a device chosen twice keeps its first place).
-    ``left_out`` (:func:`duplicate_cpus`): devices the type selectors ("cpu", "all")
-    skip; an index or a name still chooses them.
+    ``left_out`` (:func:`duplicate_cpus`): devices a type or a name fragment skips
+    where it also names a kept device; an index, or a fragment that names only left-out
+    devices, still chooses them.
 
     Every term must choose at least one device: a typo is an error naming what exists.
     """
@@ -156,8 +153,9 @@ def match_devices(infos: list[DeviceInfo], spec: str | None, *,
     chosen: list[tuple[DeviceInfo, int]] = []
     seen: set[int] = set()
     for term in parse_device_spec(spec):
-        hits = [i for i in infos if term.matches(i)
-                and not (term.by_type and i.index in skip)]  # fmt: skip
+        hits = [i for i in infos if term.matches(i)]
+        if not term.selector.isdigit():  # a duplicate only where it is all the term names
+            hits = [i for i in hits if i.index not in skip] or hits
         if not hits:
             raise NoDeviceError(f"no OpenCL device matches {term.selector!r} (devices: {available()})")
         for i in hits:
