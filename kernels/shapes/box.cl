@@ -49,16 +49,18 @@ inline void box_uv(const __global Object* ob, v3 p, v3 n, vreal* u_out, vreal* v
 }
 
 /* The entry points dispatch.cl calls for this shape (kernels/shapes/dispatch.cl: every
- * shape has <name>_hit and <name>_occluded with these parameters): */
-inline vmask box_hit(const __global Object* ob, const __global BVHNode* nodes,
+ * shape has shape_<name>_hit and shape_<name>_occluded with these parameters): */
+inline vmask shape_box_hit(const __global Object* ob, const __global BVHNode* nodes,
                      const __global float4* geom, v3 o, v3 d, vmask active, vreal tmax,
                      vreal* t, v3* n, bool* closed, vreal* u, vreal* v) {
     return box_intersect(ob->p0, ob->p1, o, d, tmax, t, n);
 }
 
-inline vmask box_occluded(const __global Object* ob, const __global BVHNode* nodes,
+inline vmask shape_box_occluded(const __global Object* ob, const __global BVHNode* nodes,
                           const __global float4* geom, v3 o, v3 d, vmask active, vreal tmax) {
     vreal t;
     v3 n;
     return box_intersect(ob->p0, ob->p1, o, d, tmax, &t, &n);
 }
+
+inline void shape_box_uv(const __global Object* ob, v3 p, v3 n, vreal* u, vreal* v) { box_uv(ob, p, n, u, v); }

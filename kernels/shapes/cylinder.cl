@@ -62,19 +62,19 @@ inline void revolved_uv(const __global Object* ob, v3 p, v3 n, vreal* u_out, vre
 }
 
 /* The entry points dispatch.cl calls for this shape (kernels/shapes/dispatch.cl: every
- * shape has <name>_hit and <name>_occluded with these parameters): */
-inline vmask cylinder_hit(const __global Object* ob, const __global BVHNode* nodes,
+ * shape has shape_<name>_hit and shape_<name>_occluded with these parameters): */
+inline vmask shape_cylinder_hit(const __global Object* ob, const __global BVHNode* nodes,
                      const __global float4* geom, v3 o, v3 d, vmask active, vreal tmax,
                      vreal* t, v3* n, bool* closed, vreal* u, vreal* v) {
     *closed = (ob->flags & OBJ_CAPPED) != 0u;
     return cylinder_intersect(ob->p0, *closed, o, d, tmax, t, n);
 }
 
-inline vmask cylinder_occluded(const __global Object* ob, const __global BVHNode* nodes,
+inline vmask shape_cylinder_occluded(const __global Object* ob, const __global BVHNode* nodes,
                           const __global float4* geom, v3 o, v3 d, vmask active, vreal tmax) {
     vreal t;
     v3 n;
     return cylinder_intersect(ob->p0, (ob->flags & OBJ_CAPPED) != 0u, o, d, tmax, &t, &n);
 }
 
-inline void cylinder_uv(const __global Object* ob, v3 p, v3 n, vreal* u, vreal* v) { revolved_uv(ob, p, n, u, v); }
+inline void shape_cylinder_uv(const __global Object* ob, v3 p, v3 n, vreal* u, vreal* v) { revolved_uv(ob, p, n, u, v); }

@@ -1,6 +1,6 @@
 /* dispatch.cl: the one switch over shape types (its cases are generated from the registry,
  * tessera/shapes/, at the markers by device/program.py: one case per shape calling the
- * entry points its .cl file defines, <name>_hit and <name>_occluded), and the scene walk (BVH or brute force
+ * entry points its .cl file defines, shape_<name>_hit and shape_<name>_occluded), and the scene walk (BVH or brute force
  * over the bounded objects; planes apart) for closest hit and any hit, per packet. The
  * object is the same for every lane, so the switch is a uniform branch. */
 

@@ -161,15 +161,15 @@ inline vmask mesh_any_hit(const __global Object* ob, const __global BVHNode* nod
 }
 
 /* The entry points dispatch.cl calls for this shape (kernels/shapes/dispatch.cl: every
- * shape has <name>_hit and <name>_occluded with these parameters): */
-inline vmask mesh_hit(const __global Object* ob, const __global BVHNode* nodes,
+ * shape has shape_<name>_hit and shape_<name>_occluded with these parameters): */
+inline vmask shape_mesh_hit(const __global Object* ob, const __global BVHNode* nodes,
                      const __global float4* geom, v3 o, v3 d, vmask active, vreal tmax,
                      vreal* t, v3* n, bool* closed, vreal* u, vreal* v) {
     *closed = (ob->flags & OBJ_CAPPED) != 0u;
     return mesh_intersect(ob, nodes, geom, o, d, active, tmax, t, n, u, v); /* (u, v) its own */
 }
 
-inline vmask mesh_occluded(const __global Object* ob, const __global BVHNode* nodes,
+inline vmask shape_mesh_occluded(const __global Object* ob, const __global BVHNode* nodes,
                           const __global float4* geom, v3 o, v3 d, vmask active, vreal tmax) {
     return mesh_any_hit(ob, nodes, geom, o, d, tmax, active);
 }

@@ -17,8 +17,8 @@ inline void plane_uv(const __global Object* ob, v3 p, v3 n, vreal* u_out, vreal*
 }
 
 /* The entry points dispatch.cl calls for this shape (kernels/shapes/dispatch.cl: every
- * shape has <name>_hit and <name>_occluded with these parameters): */
-inline vmask plane_hit(const __global Object* ob, const __global BVHNode* nodes,
+ * shape has shape_<name>_hit and shape_<name>_occluded with these parameters): */
+inline vmask shape_plane_hit(const __global Object* ob, const __global BVHNode* nodes,
                      const __global float4* geom, v3 o, v3 d, vmask active, vreal tmax,
                      vreal* t, v3* n, bool* closed, vreal* u, vreal* v) {
     *closed = false;
@@ -26,8 +26,10 @@ inline vmask plane_hit(const __global Object* ob, const __global BVHNode* nodes,
     return plane_intersect(ob->p0, o, d, tmax, t);
 }
 
-inline vmask plane_occluded(const __global Object* ob, const __global BVHNode* nodes,
+inline vmask shape_plane_occluded(const __global Object* ob, const __global BVHNode* nodes,
                           const __global float4* geom, v3 o, v3 d, vmask active, vreal tmax) {
     vreal t;
     return plane_intersect(ob->p0, o, d, tmax, &t);
 }
+
+inline void shape_plane_uv(const __global Object* ob, v3 p, v3 n, vreal* u, vreal* v) { plane_uv(ob, p, n, u, v); }

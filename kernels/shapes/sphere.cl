@@ -33,18 +33,20 @@ inline void sphere_uv(const __global Object* ob, v3 p, v3 n, vreal* u_out, vreal
 }
 
 /* The entry points dispatch.cl calls for this shape (kernels/shapes/dispatch.cl: every
- * shape has <name>_hit and <name>_occluded with these parameters): */
-inline vmask sphere_hit(const __global Object* ob, const __global BVHNode* nodes,
+ * shape has shape_<name>_hit and shape_<name>_occluded with these parameters): */
+inline vmask shape_sphere_hit(const __global Object* ob, const __global BVHNode* nodes,
                      const __global float4* geom, v3 o, v3 d, vmask active, vreal tmax,
                      vreal* t, v3* n, bool* closed, vreal* u, vreal* v) {
-    return sphere_intersect(ob->p0, o, d, tmax, t); /* n: sphere_hit_normal, once accepted */
+    return sphere_intersect(ob->p0, o, d, tmax, t); /* n: shape_sphere_hit_normal, once accepted */
 }
 
-inline vmask sphere_occluded(const __global Object* ob, const __global BVHNode* nodes,
+inline vmask shape_sphere_occluded(const __global Object* ob, const __global BVHNode* nodes,
                           const __global float4* geom, v3 o, v3 d, vmask active, vreal tmax) {
     vreal t;
     return sphere_intersect(ob->p0, o, d, tmax, &t);
 }
 
 /* The object-space normal of an accepted hit at p (computed once the hit is the nearest). */
-inline v3 sphere_hit_normal(const __global Object* ob, v3 p) { return sphere_normal(ob->p0, p); }
+inline v3 shape_sphere_hit_normal(const __global Object* ob, v3 p) { return sphere_normal(ob->p0, p); }
+
+inline void shape_sphere_uv(const __global Object* ob, v3 p, v3 n, vreal* u, vreal* v) { sphere_uv(ob, p, n, u, v); }

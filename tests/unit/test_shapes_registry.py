@@ -66,12 +66,12 @@ def test_texture_uv_cases_come_from_the_shapes():
     body = src[src.index("inline void texture_uv(") :]
     body = body[: body.index("\n}\n")]
     for s in shapes.SHAPES:
-        call = f"{s.name}_uv(ob, p, n, &u, &v);"
+        call = f"shape_{s.name}_uv(ob, p, n, &u, &v);"
         assert (f"case SHAPE_{s.cl_name}:" in body) == s.cl_uv
         assert (call in body) == s.cl_uv
         if s.cl_uv:  # defined in the shape's own file, before texture_uv
-            assert f"inline void {s.name}_uv(const __global Object* ob" in _own_cl(s)
-            assert src.index(f"inline void {s.name}_uv(") < src.index("inline void texture_uv(")
+            assert f"inline void shape_{s.name}_uv(const __global Object* ob" in _own_cl(s)
+            assert src.index(f"inline void shape_{s.name}_uv(") < src.index("inline void texture_uv(")
 
 
 def test_each_shape_s_kernel_code_is_in_its_own_file():
@@ -80,9 +80,9 @@ def test_each_shape_s_kernel_code_is_in_its_own_file():
     src = program.kernel_source()
     for s in shapes.SHAPES:
         own = _own_cl(s)
-        assert f"inline vmask {s.name}_hit(const __global Object* ob" in own
-        assert f"inline vmask {s.name}_occluded(const __global Object* ob" in own
-        assert (f"inline v3 {s.name}_hit_normal(" in own) == s.cl_hit_normal
+        assert f"inline vmask shape_{s.name}_hit(const __global Object* ob" in own
+        assert f"inline vmask shape_{s.name}_occluded(const __global Object* ob" in own
+        assert (f"inline v3 shape_{s.name}_hit_normal(" in own) == s.cl_hit_normal
         assert shapes.HIT_CALL.format(name=s.name) in src
         assert shapes.OCCLUDED_CALL.format(name=s.name) in src
         strings = [getattr(s, f.name) for f in fields(s) if isinstance(getattr(s, f.name), str)]

@@ -53,13 +53,15 @@ def cl_flags_check() -> str:
     return " && ".join(f"defined(TESSERA_HAS_{s.cl_name})" for s in SHAPES)
 
 
-HIT_CALL = "ok = {name}_hit(ob, nodes, geom, o, d, active, tmax, &t, &n, &closed, &mu, &mv);"
-OCCLUDED_CALL = "ok = {name}_occluded(ob, nodes, geom, o, d, active, tmax);"
-"""The calls dispatch.cl's switches make: every shape's ``.cl`` file defines ``<name>_hit``
-and ``<name>_occluded`` with these parameters (object_intersect's and object_occluded's
-locals), ``<name>_hit_normal`` where its normal waits for the hit to be accepted
-(``Shape.cl_hit_normal``) and ``<name>_uv`` where it has texture coordinates
-(``Shape.cl_uv``)."""
+HIT_CALL = "ok = shape_{name}_hit(ob, nodes, geom, o, d, active, tmax, &t, &n, &closed, &mu, &mv);"
+OCCLUDED_CALL = "ok = shape_{name}_occluded(ob, nodes, geom, o, d, active, tmax);"
+"""The calls dispatch.cl's switches make: every shape's ``.cl`` file defines
+``shape_<name>_hit`` and ``shape_<name>_occluded`` with these parameters (object_intersect's
+and object_occluded's locals), ``shape_<name>_hit_normal`` where its normal waits for the
+hit to be accepted (``Shape.cl_hit_normal``) and ``shape_<name>_uv`` where it has texture
+coordinates (``Shape.cl_uv``). The ``shape_`` prefix keeps the entry points apart from the
+helpers of every file (the cylinder's caps are ``disc_hit``: a disc shape is still free to
+be called "disc")."""
 
 
 def cl_cases(which: str) -> str:
@@ -72,10 +74,10 @@ def cl_cases(which: str) -> str:
         n, name = s.cl_name, s.name
         if which == "uv":
             if s.cl_uv:
-                out.append(f"        case SHAPE_{n}:\n            {name}_uv(ob, p, n, &u, &v);\n            break;\n")
+                out.append(f"        case SHAPE_{n}:\n            shape_{name}_uv(ob, p, n, &u, &v);\n            break;\n")
         elif which == "normals":
             if s.cl_hit_normal:
-                out.append(f"#if TESSERA_HAS_{n}\n    if (ob->type == SHAPE_{n}) n = {name}_hit_normal(ob, p_obj);\n#endif\n")
+                out.append(f"#if TESSERA_HAS_{n}\n    if (ob->type == SHAPE_{n}) n = shape_{name}_hit_normal(ob, p_obj);\n#endif\n")
         else:
             call = (HIT_CALL if which == "intersect" else OCCLUDED_CALL).format(name=name)
             out.append(f"#if TESSERA_HAS_{n}\n        case SHAPE_{n}:\n            {call}\n            break;\n#endif\n")

@@ -21,7 +21,7 @@ class Shape:
     name: str  # the scene JSON "type"
     model_class: type  # its pydantic model (in its module; scene/model.py re-exports it)
     # Its .cl file under kernels/, e.g. "shapes/sphere.cl", which defines the entry points
-    # the kernels' dispatch calls: <name>_hit and <name>_occluded (shapes.HIT_CALL).
+    # the kernels' dispatch calls: shape_<name>_hit and shape_<name>_occluded (shapes.HIT_CALL).
     kernel: str
     # Host side: the model -> (params row, flags) and back (``FlatScene.primitive``).
     to_row: Callable[[Any], tuple[list[float], int]]
@@ -46,12 +46,12 @@ class Shape:
     course_name: str | None = None
     course_unit: dict[str, Any] | None = None
     kernel_deps: tuple[str, ...] = ()  # .cl files its kernel code needs before it (once each)
-    # Its .cl file defines <name>_hit_normal(ob, p_obj): the object-space normal, computed
+    # Its .cl file defines shape_<name>_hit_normal(ob, p_obj): the object-space normal, computed
     # once a hit is accepted (the sphere's; the others' <name>_hit sets n).
     cl_hit_normal: bool = False
-    # Its .cl file defines <name>_uv(ob, p, n, &u, &v): (u, v) at an accepted hit, in
+    # Its .cl file defines shape_<name>_uv(ob, p, n, &u, &v): (u, v) at an accepted hit, in
     # object space (texture_uv in kernels/shading/texture.cl); False for the mesh, whose
-    # <name>_hit interpolates its own.
+    # shape_<name>_hit interpolates its own.
     cl_uv: bool = False
     # The bulk fast path (scene/bulk.py), optional: {field: (json kind "num"/"vec3"/"bool",
     # default)} and the columns -> (params (n, 6), flags (n,)) with the model's value rules
