@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import FieldError, LimitError, SceneError
+from .flat import flatten
 from .model import Scene
 
 MAX_PATH_CHARS = 1024
@@ -227,19 +228,10 @@ def resolve_inside(base: str | os.PathLike, rel: str, where: str) -> Path:
 
 
 def used_textures(scene: Scene) -> set[str]:
-    """Names of the textures a material of some object uses (named or inline)."""
-    used: set[str] = set()
-    stack: list[Any] = list(scene.objects)
-    while stack:
-        obj = stack.pop()
-        stack.extend(getattr(obj, "children", None) or ())
-        mat = getattr(obj, "material", None)
-        if isinstance(mat, str):
-            mat = scene.materials.get(mat)
-        tex = getattr(mat, "texture", None)
-        if tex is not None:
-            used.add(tex.image)
-    return used
+    """Names of the textures a material of some primitive uses (named or inline): from the
+    flat scene's materials, so a scene of the bulk fast path (whose primitives live only
+    in its columns, ``scene.objects`` empty) counts its own."""
+    return {m.texture.image for m in flatten(scene).materials if m.texture is not None}
 
 
 def texture_jobs(
