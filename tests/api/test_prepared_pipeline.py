@@ -145,3 +145,24 @@ def test_the_image_route_does_not_parse_the_scene(tmp_path: Path, monkeypatch) -
         assert parsed == []
 
     run_app(Settings(data_dir=tmp_path / "data"), lambda s: engine, script)
+
+
+def test_a_batch_keeps_at_most_the_pending_bound_of_prepared_scenes(monkeypatch) -> None:
+    """One POST /v1/jobs of many textured scenes holds at most BATCH_PREPARED_BYTES of
+    models and decoded textures; past it a scene keeps its identity alone (prepared again
+    when its job runs), so a batch cannot hold a decoded scene per entry."""
+    import json
+
+    import tessera.api.prepare as prep
+    from tessera.jobs.pending import weight
+    from tessera.settings import Limits
+
+    one = prep.prepare_jobs(json.dumps({"scene": _textured_scene()}).encode(), Limits(), None)
+    w = weight(one.scenes[0])
+    monkeypatch.setattr(prep, "BATCH_PREPARED_BYTES", int(2.5 * w))
+    body = json.dumps({"scenes": [_textured_scene() for _ in range(5)]}).encode()
+    got = prep.prepare_jobs(body, Limits(), None)
+    loaded = [s.assets_loaded and s.scene is not None for s in got.scenes]
+    assert loaded == [True, True, False, False, False]
+    assert all(s.textures is None and s.scene is None for s in got.scenes[2:])
+    assert len({s.digest for s in got.scenes}) == 1  # the same identity either way

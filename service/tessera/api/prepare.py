@@ -19,6 +19,7 @@ from pydantic import ValidationError
 
 from ..errors import FieldError, LimitError, SceneError
 from ..imageio import parse_format
+from ..jobs.pending import DEFAULT_MAX_BYTES, weight
 from ..scene.parse import errors_from_validation
 from ..scene.prepared import PreparedScene
 from ..settings import Limits
@@ -26,6 +27,11 @@ from . import guard
 from .errors import BadFormat
 from .scenes import accept_scene
 from .schemas import JobRequest
+
+BATCH_PREPARED_BYTES = DEFAULT_MAX_BYTES
+"""Most bytes of validated models and decoded assets one ``POST /v1/jobs`` keeps (the
+runner's ``PendingScenes`` bound): a batch of a thousand textured scenes does not hold a
+thousand decoded scenes at once."""
 
 
 def prepare_render(body: bytes, limits: Limits, texture_dir: Path | None) -> PreparedScene:
@@ -91,23 +97,26 @@ def prepare_jobs(body: bytes, limits: Limits, texture_dir: Path | None) -> Prepa
     except ValueError as e:
         raise BadFormat(str(e)) from None
     if req.scene is not None:
-        scenes = [
-            accept_scene(
-                req.scene, limits, texture_dir, "scene", tree_checked=True
-            )
-        ]
+        scenes = [accept_scene(req.scene, limits, texture_dir, "scene", tree_checked=True)]
     else:
         assert req.scenes is not None
         scenes, errors = [], []
+        kept = 0  # bytes of the models and decoded assets held for the batch
         for i, sc in enumerate(req.scenes):
             try:
-                scenes.append(
-                    accept_scene(
-                        sc, limits, texture_dir, f"scenes[{i}]", tree_checked=True
-                    )
-                )
+                prepared = accept_scene(sc, limits, texture_dir, f"scenes[{i}]", tree_checked=True)
             except SceneError as e:
                 errors.extend(e.errors)
+                continue
+            # A batch holds what the runner can keep waiting (PendingScenes' bound), not
+            # one decoded scene per entry: past it a scene keeps its identity alone and is
+            # prepared again when its job runs.
+            w = weight(prepared)
+            if kept + w > BATCH_PREPARED_BYTES:
+                prepared = prepared.bare()
+            else:
+                kept += w
+            scenes.append(prepared)
         if errors:
             raise SceneError(errors)
     request_hash = hashlib.sha256(
