@@ -16,6 +16,8 @@ the codes) and its branch in lights.cl.
 
 from __future__ import annotations
 
+from .. import registry
+
 # scene/model.py first: it imports the kind modules (whose models use its base) and the
 # list in _registry.py, so that both are complete whichever is imported first.
 from ..scene import model as _model  # noqa: F401, I001
@@ -29,11 +31,12 @@ BY_NAME: dict[str, LightKind] = {k.name: k for k in LIGHTS}
 
 def cl_codes() -> str:
     """The kernels' ``LIGHT_*`` constants."""
-    return "".join(f"#define LIGHT_{k.cl_name} {i}u\n" for i, k in enumerate(LIGHTS))
+    return registry.cl_codes("LIGHT", LIGHTS)
 
 
 def cl_flags_check() -> str:
-    return " && ".join(f"defined(TESSERA_HAS_{k.cl_name})" for k in LIGHTS)
+    """``defined(TESSERA_HAS_<KIND>) && ...``: every light flag must be set by the host."""
+    return registry.cl_flags_check(LIGHTS)
 
 
 __all__ = ["BY_NAME", "CODES", "LIGHTS", "NAMES", "LightKind", "cl_codes", "cl_flags_check"]

@@ -8,9 +8,11 @@ from typing import Any
 
 import numpy as np
 
+from ..registry import KernelNamed
+
 
 @dataclass(frozen=True)
-class LightKind:
+class LightKind(KernelNamed):
     """One light kind of the scene format, everything the rest of Tessera asks of it.
 
     Its kernel code is its index in ``lights.LIGHTS`` (``LIGHT_<NAME>``, generated); its
@@ -31,12 +33,3 @@ class LightKind:
     shadow_ray: Callable[[Any, np.ndarray, np.ndarray], tuple[np.ndarray, bool]]
     # POV-Ray export: (light, exporter context: scene centre/radius, formatters) -> text.
     pov: Callable[[Any, Any], str] | None = None
-
-    @property
-    def flag(self) -> str:
-        """The KernelFeatures field (``has_<name>``)."""
-        return f"has_{self.name}"
-
-    @property
-    def cl_name(self) -> str:
-        return self.name.upper()

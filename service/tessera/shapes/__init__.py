@@ -16,6 +16,8 @@ appending keeps the existing codes.
 
 from __future__ import annotations
 
+from .. import registry
+
 # scene/model.py first: it imports the shape modules (whose models subclass its base) and
 # the list in _registry.py, so that both are complete whichever is imported first.
 from ..scene import model as _model  # noqa: F401, I001
@@ -45,12 +47,12 @@ def get(name: str) -> Shape:
 
 def cl_codes() -> str:
     """The kernels' ``SHAPE_*`` constants (prepended to kernels/common/_types.cl's users)."""
-    return "".join(f"#define SHAPE_{s.cl_name} {i}u\n" for i, s in enumerate(SHAPES))
+    return registry.cl_codes("SHAPE", SHAPES)
 
 
 def cl_flags_check() -> str:
     """``defined(TESSERA_HAS_<SHAPE>) && ...``: every shape flag must be set by the host."""
-    return " && ".join(f"defined(TESSERA_HAS_{s.cl_name})" for s in SHAPES)
+    return registry.cl_flags_check(SHAPES)
 
 
 HIT_CALL = "ok = shape_{name}_hit(ob, nodes, geom, o, d, active, tmax, &t, &n, &closed, &mu, &mv);"

@@ -8,9 +8,11 @@ from typing import Any
 
 import numpy as np
 
+from ..registry import KernelNamed
+
 
 @dataclass(frozen=True)
-class Shape:
+class Shape(KernelNamed):
     """One primitive of the scene format, everything the rest of Tessera asks of it.
 
     The kernel code of a shape is its index in ``shapes.SHAPES``; the ``-D`` feature flag
@@ -59,12 +61,3 @@ class Shape:
     # without them is validated object by object through its model.
     bulk_fields: dict[str, tuple[str, Any]] | None = None
     bulk_rows: Callable[[dict[str, np.ndarray], int], tuple[np.ndarray, np.ndarray] | None] | None = None
-
-    @property
-    def flag(self) -> str:
-        """The KernelFeatures field (``has_<name>``)."""
-        return f"has_{self.name}"
-
-    @property
-    def cl_name(self) -> str:
-        return self.name.upper()
