@@ -149,6 +149,18 @@ def sweep_points(scene: Scene, groups: Iterable[str], *, n_bounded: int = 0,
     return pts
 
 
+def chosen_specs(names: Sequence[str] | None) -> list[SceneSpec]:
+    """The bench scenes named (all when None), in table order; ValueError naming the
+    unknown ones."""
+    if names is None:
+        return list(SCENES)
+    unknown = set(names) - {s.name for s in SCENES}
+    if unknown:
+        raise ValueError(f"unknown bench scene(s) {sorted(unknown)}: choose from "
+                         f"{', '.join(s.name for s in SCENES)}")
+    return [s for s in SCENES if s.name in names]
+
+
 def sized_scene(scene: Scene, width: int, height: int, *, samples: int | None = None,
                 max_depth: int | None = None) -> Scene:
     """``scene`` at ``width`` x ``height`` (and ``samples``, ``max_depth`` where given)."""

@@ -148,19 +148,14 @@ def run_quality_bench(cfg: QualityConfig) -> dict[str, Any]:
     """Run it; write ``quality.json`` and ``quality.md`` under ``cfg.out``; the report."""
     from ..engine import default_engine
     from ..scene.model import Quality
-    from .config import SCENES, example_scene, sized_scene
+    from .config import chosen_specs, example_scene, sized_scene
     from .metrics import error_metrics
     from .refcache import ReferenceCache
 
     log = cfg.log or (lambda s: None)
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    specs = [s for s in SCENES if cfg.scenes is None or s.name in cfg.scenes]
-    if cfg.scenes is not None:
-        unknown = set(cfg.scenes) - {s.name for s in SCENES}
-        if unknown:
-            raise ValueError(f"unknown bench scene(s) {sorted(unknown)}: choose from "
-                             f"{', '.join(s.name for s in SCENES)}")
+    specs = chosen_specs(cfg.scenes)
     engine = default_engine()
     refs = ReferenceCache(out / "reference-cache")
     prepared = []

@@ -65,9 +65,9 @@ from .config import (
     DEFAULT_TILE,
     QUICK_SAMPLES,
     SAMPLES,
-    SCENES,
     BenchConfig,
     Point,
+    chosen_specs,
     example_scene,
     sized_scene,
     sweep_points,
@@ -118,12 +118,7 @@ def run_bench(cfg: BenchConfig) -> dict[str, Any]:
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
-    specs = [s for s in SCENES if cfg.scenes is None or s.name in cfg.scenes]
-    if cfg.scenes is not None:
-        unknown = set(cfg.scenes) - {s.name for s in SCENES}
-        if unknown:
-            raise ValueError(f"unknown bench scene(s) {sorted(unknown)}: choose from "
-                             f"{', '.join(s.name for s in SCENES)}")
+    specs = chosen_specs(cfg.scenes)
     if cfg.quick and cfg.scenes is None:
         specs = [s for s in specs if s.quick_groups]
     pov = povray_executable() if cfg.povray else None

@@ -100,6 +100,22 @@ def compile_times(scene: Scene, options: dict[str, Any], workdir: Path) -> dict[
     return out
 
 
+def _process_walls(cmd: list[str], repeat: int, what: str, cwd: Path | None = None) -> list[float]:
+    """Wall seconds of ``repeat`` runs of ``cmd``, after one unmeasured run when ``repeat``
+    > 1; RuntimeError (the end of its stderr) when a run fails."""
+    walls = []
+    warm = 1 if repeat > 1 else 0
+    for i in range(repeat + warm):
+        t0 = time.perf_counter()
+        res = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=600)
+        dt = time.perf_counter() - t0
+        if res.returncode != 0:
+            raise RuntimeError(f"{what} failed: {res.stderr[-800:]}")
+        if i >= warm:
+            walls.append(dt)
+    return walls
+
+
 def process_times(scene_path: Path, workdir: Path, repeat: int, pov: str | None) -> dict[str, Any]:
     """``tessera render SCENE -o out.png`` vs ``povray`` on the exported scene, each as a
     whole process (wall), after one unmeasured run of each when ``repeat`` > 1 (the bench
@@ -113,31 +129,12 @@ def process_times(scene_path: Path, workdir: Path, repeat: int, pov: str | None)
     cmd = [sys.executable, "-m", "tessera", "render", str(scene_path), "-o", str(out_png), "-q"]
     rec: dict[str, Any] = {"scene": str(scene_path), "tessera_command": " ".join(
         ["tessera", "render", str(scene_path), "-o", str(out_png)])}
-    walls = []
-    warm = 1 if repeat > 1 else 0  # one unmeasured run first, unless a single run is asked
-    for i in range(repeat + warm):
-        t0 = time.perf_counter()
-        res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
-        dt = time.perf_counter() - t0
-        if res.returncode != 0:
-            raise RuntimeError(f"tessera render failed: {res.stderr[-800:]}")
-        if i >= warm:
-            walls.append(dt)
-    rec["tessera_wall"] = median_min_max(walls)
+    rec["tessera_wall"] = median_min_max(_process_walls(cmd, repeat, "tessera render"))
     if pov:
         w, h = scene.image.width, scene.image.height
         exp_path = workdir / "process_scene.pov"
         write_pov(scene, exp_path)
-        pwalls = []
-        for i in range(repeat + warm):
-            t0 = time.perf_counter()
-            res = subprocess.run(povray_command(exp_path.name, "povray_process.png", w, h),
-                                 cwd=workdir, capture_output=True, text=True, timeout=600)
-            dt = time.perf_counter() - t0
-            if res.returncode != 0:
-                raise RuntimeError(f"povray failed: {res.stderr[-800:]}")
-            if i >= warm:
-                pwalls.append(dt)
-        rec["povray_wall"] = median_min_max(pwalls)
+        pov_cmd = povray_command(exp_path.name, "povray_process.png", w, h)
+        rec["povray_wall"] = median_min_max(_process_walls(pov_cmd, repeat, "povray", cwd=workdir))
         rec["povray_command"] = " ".join(povray_command(exp_path.name, "out.png", w, h))
     return rec
