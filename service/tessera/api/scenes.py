@@ -13,13 +13,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from ..errors import FieldError, LimitError, SceneError, SceneTooLarge
+from ..errors import FieldError, LimitError, SceneError
 from ..formats.cs1230 import convert_cs1230, is_cs1230
 from ..formats.cs1230.settings import settings_from_mapping
 from ..imageio import parse_format
 from ..scene import parse_scene
-from ..scene.compile.budget import check_budget, estimate_bytes
-from ..scene.flat import flatten
 from ..scene.model import Scene
 from ..scene.prepared import PreparedScene, prepare_scene
 from ..scene.textures import TextureBudget
@@ -88,14 +86,6 @@ def check_limits(scene: Scene, limits: Limits, prefix: str = "") -> None:
         )
     if errors:
         raise LimitError(_prefixed(errors, prefix))
-    # The compiled size, before anything is decoded or compiled: objects and inline mesh
-    # triangles now (mesh files are counted when the engine loads them).
-    flat = flatten(scene)
-    inline_tris = sum(len(m.faces) for m in flat.meshes if m.file is None)
-    try:
-        check_budget(estimate_bytes(len(flat), inline_tris), limits.max_scene_bytes)
-    except SceneTooLarge as e:
-        raise SceneTooLarge(_prefixed(e.errors, prefix)) from None
 
 
 def texture_budget(limits: Limits) -> TextureBudget:
@@ -109,13 +99,11 @@ def accept_scene(
     texture_dir: Path | None,
     prefix: str = "",
     *,
-    keep_model: bool = True,
     tree_checked: bool = False,
 ) -> PreparedScene:
     """Validate ``data`` (a parsed JSON value; a CS1230 scenefile is converted first),
     check limits, decode its textures and load its meshes within the budgets, hash it:
-    the :class:`PreparedScene` the render consumes (``keep_model=False``: its identity
-    alone, for a scene that travels as canonical JSON). Counts are checked on the raw
+    the :class:`PreparedScene` the render consumes. Counts are checked on the raw
     document first, so a scene far past a limit costs one walk, not a validation."""
     try:
         if not tree_checked:
@@ -152,7 +140,7 @@ def accept_scene(
         raise type(e)(_prefixed(e.errors, prefix)) from None
     except SceneError as e:
         raise SceneError(_prefixed(e.errors, prefix)) from None
-    return prepared if keep_model else prepared.bare()
+    return prepared
 
 
 def _not_object(data: Any) -> Any:

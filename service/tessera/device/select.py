@@ -135,7 +135,7 @@ def parse_device_spec(spec: str | None) -> list[DeviceTerm]:
 
 
 def match_devices(infos: list[DeviceInfo], spec: str | None, *,
-                  left_out: dict[int, str] | None = None) -> list[tuple[DeviceInfo, int]]:
+                  left_out: set[int] | None = None) -> list[tuple[DeviceInfo, int]]:
     """The devices ``spec`` chooses from ``infos``, each with its sub-device count, in
     the order of the spec's terms (a device chosen twice keeps its first place).
     ``left_out`` (:func:`duplicate_cpus`): devices a type or a name fragment skips
@@ -144,7 +144,7 @@ def match_devices(infos: list[DeviceInfo], spec: str | None, *,
 
     Every term must choose at least one device: a typo is an error naming what exists.
     """
-    skip = left_out or {}
+    skip = left_out or set()
     from ..errors import NoDeviceError
 
     def available() -> str:
@@ -241,43 +241,29 @@ def _probe(platform_version: str, device_name: str, device) -> str | None:
     return None
 
 
-def duplicate_cpus(devices: list[tuple[DeviceInfo, object]]) -> dict[int, str]:
-    """Global indices of the CPU devices the type selectors leave out, each with why: when
-    several platforms expose CPU devices, all but those of the first platform whose CPU
-    device builds the probe kernel (if none builds, the first platform is kept, and its
-    build error names the cause when it renders)."""
+def duplicate_cpus(devices: list[tuple[DeviceInfo, object]]) -> set[int]:
+    """Global indices of the CPU devices left out: when several platforms expose CPU
+    devices, all but those of the first platform whose CPU device builds the probe kernel
+    (if none builds, the first platform is kept, and its build error names the cause
+    when it renders). Logged, with why, when a platform was passed over."""
     by_platform: dict[str, list[tuple[DeviceInfo, object]]] = {}
     for info, dev in devices:
         if info.type == "cpu":
-            by_platform.setdefault(_platform_key(dev, info), []).append((info, dev))
+            key = f"{info.platform}|{dev.platform.version}"  # two PoCL installs share the name
+            by_platform.setdefault(key, []).append((info, dev))
     if len(by_platform) < 2:
-        return {}
-    groups = list(by_platform.values())
+        return set()
+    groups = list(by_platform.items())
     keep, failures = 0, []
-    for k, group in enumerate(groups):
+    for k, (key, group) in enumerate(groups):
         info, dev = group[0]
-        why = _probe(_platform_key(dev, info), info.name, dev)
+        why = _probe(key, info.name, dev)
         if why is None:
             keep = k
             break
         failures.append(f"{info.name} ({info.driver}): {why}")
-    else:
-        keep = 0
-    kept = groups[keep][0][0]
-    out: dict[int, str] = {}
-    for k, group in enumerate(groups):
-        if k != keep:
-            for info, _ in group:
-                out[info.index] = f"the host CPU is rendered through {kept.name} ({kept.driver})"
+    kept = groups[keep][1][0][0]
     if failures and keep:
         log.warning("OpenCL: the host CPU renders through %s (%s); left out: %s",
                     kept.name, kept.driver, "; ".join(failures))  # fmt: skip
-    return out
-
-
-def _platform_key(dev, info: DeviceInfo) -> str:
-    """One key per platform (its name and version: two PoCL installs share the name)."""
-    try:
-        return f"{info.platform}|{dev.platform.version}"
-    except Exception:  # noqa: BLE001 - a stand-in device object (tests) has no platform
-        return info.platform
+    return {i.index for k, (_, group) in enumerate(groups) if k != keep for i, _ in group}

@@ -104,11 +104,13 @@ def load_assets(
     max_scene_bytes: int | None = DEFAULT_MAX_SCENE_BYTES,
 ) -> tuple[dict[str, np.ndarray], list]:
     """(textures, meshes) of ``scene``: the used textures decoded within ``texture_budget``
-    (files from ``scene_dir``, else the server's ``asset_dir``), the meshes loaded; the
-    compiled-size budget is checked on the objects first, then with the triangles.
-    :class:`SceneTooLarge` names the estimate."""
+    (files from ``scene_dir``, else the server's ``asset_dir``), the meshes loaded. The
+    compiled-size budget is checked before anything is decoded (objects and inline mesh
+    triangles), then with the mesh files' triangles; :class:`SceneTooLarge` names the
+    estimate."""
     flat = flatten(scene)
-    check_budget(estimate_bytes(len(flat)), max_scene_bytes)  # bound the work before it
+    inline_tris = sum(len(m.faces) for m in flat.meshes if m.file is None)
+    check_budget(estimate_bytes(len(flat), inline_tris), max_scene_bytes)  # before the work
     textures: dict[str, np.ndarray] = {}
     if scene.textures:
         from .textures import load_textures
@@ -149,28 +151,20 @@ def asset_files(scene: Scene, asset_dir: str | os.PathLike | None) -> list[Path]
 def prepare_scene(
     scene: Scene,
     *,
-    scene_dir: str | os.PathLike | None = None,
     asset_dir: str | os.PathLike | None = None,
     texture_budget: Any = None,
     max_scene_bytes: int | None = DEFAULT_MAX_SCENE_BYTES,
-    with_assets: bool = True,
 ) -> PreparedScene:
-    """``scene`` prepared: canonical JSON, digest (with the asset files' bytes) and, with
-    ``with_assets``, its textures decoded and meshes loaded (see :func:`load_assets`)."""
-    textures = meshes = None
-    if with_assets:
-        textures, meshes = load_assets(
-            scene,
-            scene_dir=scene_dir,
-            asset_dir=asset_dir,
-            texture_budget=texture_budget,
-            max_scene_bytes=max_scene_bytes,
-        )
+    """``scene`` as the server accepts it: its textures decoded and meshes loaded from
+    ``asset_dir`` (:func:`load_assets`), its canonical JSON and its digest (with the bytes
+    of the asset files it reads)."""
+    textures, meshes = load_assets(
+        scene, asset_dir=asset_dir, texture_budget=texture_budget, max_scene_bytes=max_scene_bytes
+    )
     canonical = canonical_json(scene)
-    files = asset_files(scene, asset_dir) if scene_dir is None else []
     return PreparedScene(
         canonical=canonical,
-        digest=scene_digest(canonical, files),
+        digest=scene_digest(canonical, asset_files(scene, asset_dir)),
         width=scene.image.width,
         height=scene.image.height,
         encoding=scene.image.encoding,
