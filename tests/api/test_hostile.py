@@ -180,6 +180,25 @@ def test_used_textures_past_the_scene_budget(hostile: Server) -> None:
     assert "per-scene limit" in body["errors"][0]["message"]
 
 
+def test_a_batch_of_textured_scenes_holds_one_request_s_worth(hostile: Server) -> None:
+    # 60 scenes, each with its own used 1900^2 texture (43 MB of texels; 2.6 GB together):
+    # accepted, and the server keeps at most REQUEST_PREPARED_BYTES of them decoded (the
+    # rest are decoded again when their jobs run). It was a 500 when the worker process
+    # tried to send all of them back.
+    scenes = []
+    for k in range(60):
+        scene = textured({"t": {"data": base64.b64encode(png(1900, 1900, k)).decode()}}, "t")
+        scene["image"].update(width=8, height=8)
+        scenes.append(scene)
+    with hostile.client() as c, Bounded(hostile):
+        r = c.post("/v1/jobs", json={"scenes": scenes, "priority": -5})
+    assert r.status_code == 202, r.text[:300]
+    assert len(r.json()["jobs"]) == 60
+    with hostile.client() as c:  # not rendered beside the tests that follow
+        for job in r.json()["jobs"]:
+            c.delete(f"/v1/jobs/{job['id']}")
+
+
 def test_texture_that_is_not_an_image_names_no_path(hostile: Server) -> None:
     data = base64.b64encode(b"\x89PNG\r\n\x1a\n" + b"garbage" * 100).decode()
     with hostile.client() as c, Bounded(hostile):

@@ -148,7 +148,7 @@ def test_the_image_route_does_not_parse_the_scene(tmp_path: Path, monkeypatch) -
 
 
 def test_a_batch_keeps_at_most_the_pending_bound_of_prepared_scenes(monkeypatch) -> None:
-    """One POST /v1/jobs of many textured scenes holds at most BATCH_PREPARED_BYTES of
+    """One POST /v1/jobs of many textured scenes holds at most REQUEST_PREPARED_BYTES of
     models and decoded textures; past it a scene keeps its identity alone (prepared again
     when its job runs), so a batch cannot hold a decoded scene per entry."""
     import json
@@ -159,7 +159,7 @@ def test_a_batch_keeps_at_most_the_pending_bound_of_prepared_scenes(monkeypatch)
 
     one = prep.prepare_jobs(json.dumps({"scene": _textured_scene()}).encode(), Limits(), None)
     w = weight(one.scenes[0])
-    monkeypatch.setattr(prep, "BATCH_PREPARED_BYTES", int(2.5 * w))
+    monkeypatch.setattr(prep, "REQUEST_PREPARED_BYTES", int(2.5 * w))
     body = json.dumps({"scenes": [_textured_scene() for _ in range(5)]}).encode()
     got = prep.prepare_jobs(body, Limits(), None)
     loaded = [s.assets_loaded and s.scene is not None for s in got.scenes]

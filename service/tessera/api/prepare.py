@@ -19,7 +19,7 @@ from pydantic import ValidationError
 
 from ..errors import FieldError, LimitError, SceneError
 from ..imageio import parse_format
-from ..jobs.pending import DEFAULT_MAX_BYTES, weight
+from ..jobs.pending import weight
 from ..scene.parse import errors_from_validation
 from ..scene.prepared import PreparedScene
 from ..settings import Limits
@@ -28,10 +28,13 @@ from .errors import BadFormat
 from .scenes import accept_scene
 from .schemas import JobRequest
 
-BATCH_PREPARED_BYTES = DEFAULT_MAX_BYTES
-"""Most bytes of validated models and decoded assets one ``POST /v1/jobs`` keeps (the
-runner's ``PendingScenes`` bound): a batch of a thousand textured scenes does not hold a
-thousand decoded scenes at once."""
+REQUEST_PREPARED_BYTES = 64 << 20
+"""Most bytes of validated models and decoded assets one request keeps for its render
+(above one scene's texture budget, ``limits.max_scene_texture_bytes``, 48 MiB by
+default): a batch of a thousand textured scenes does not hold a thousand decoded scenes,
+and what a worker process sends back stays small beside its memory limit. A scene past
+it keeps its identity alone (its job prepares it again) or, for a synchronous render,
+its model without its assets (the engine loads them)."""
 
 
 def prepare_render(body: bytes, limits: Limits, texture_dir: Path | None) -> PreparedScene:
@@ -44,7 +47,10 @@ def _travelling(prepared: PreparedScene) -> PreparedScene:
     """``prepared`` as it can leave a worker process: its model comes back when it pickles
     (unpickling runs Python code, which lets the event loop in; validating again here
     would hold the interpreter lock in pydantic-core for the whole scene); a model that
-    does not pickle (it may cache closures) stays there and its canonical JSON comes."""
+    does not pickle (it may cache closures) stays there and its canonical JSON comes. Its
+    decoded assets come when they fit :data:`REQUEST_PREPARED_BYTES`."""
+    if prepared.asset_bytes() > REQUEST_PREPARED_BYTES:
+        prepared = replace(prepared, textures=None, meshes=None)
     try:
         pickle.dumps(prepared.scene, protocol=pickle.HIGHEST_PROTOCOL)
     except Exception:  # noqa: BLE001 - any reason it cannot travel
@@ -108,11 +114,10 @@ def prepare_jobs(body: bytes, limits: Limits, texture_dir: Path | None) -> Prepa
             except SceneError as e:
                 errors.extend(e.errors)
                 continue
-            # A batch holds what the runner can keep waiting (PendingScenes' bound), not
-            # one decoded scene per entry: past it a scene keeps its identity alone and is
-            # prepared again when its job runs.
+            # A batch holds REQUEST_PREPARED_BYTES, not one decoded scene per entry: past
+            # it a scene keeps its identity alone and is prepared again when its job runs.
             w = weight(prepared)
-            if kept + w > BATCH_PREPARED_BYTES:
+            if kept + w > REQUEST_PREPARED_BYTES:
                 prepared = prepared.bare()
             else:
                 kept += w

@@ -157,6 +157,10 @@ class Workers:
             pool = self._pool_now()
             try:
                 status, value = pool.submit(_call, fn, args).result()
+            except MemoryError:  # raised past _call: sending the result back
+                raise WorkerCrashed(
+                    "the request needed more memory than a worker process may use"
+                ) from None
             except BrokenProcessPool:
                 self._replace(pool)
                 if attempt == 0:
