@@ -117,9 +117,11 @@ def test_a_crash_with_two_frames_running_never_fails_both(local: Engine) -> None
 
 
 def test_a_render_past_the_memory_limit_fails_like_a_crash(local: Engine) -> None:
-    """A worker whose address space is just above what a small render needs: a scene that
-    needs more (one 2048 x 2048 tile: a 64 MiB output buffer and as much again to read it
-    back) fails like a crash, and the worker that replaces it renders the next frame."""
+    """A worker whose address space is 64 MiB above what a small render needs: a scene that
+    needs far more (one 4096 x 4096 tile: a 256 MiB output buffer and as much again to read
+    it back) fails like a crash, and the worker that replaces it renders the next frame.
+    (At 2048 x 2048, 64 MiB, the need was the margin itself: it passed or not with how
+    much address space the worker's threads happened to reserve.)"""
     base = Engine(scheduler=IsolatedScheduler("cpu", memory_bytes=None))
     try:
         small = sized("spec", 64, 64)
@@ -131,10 +133,10 @@ def test_a_render_past_the_memory_limit_fails_like_a_crash(local: Engine) -> Non
     finally:
         base.close()
     limit = peak + 64 * 2**20
-    engine = Engine(scheduler=IsolatedScheduler("cpu", memory_bytes=limit, policy=TilePolicy(base=2048)))
+    engine = Engine(scheduler=IsolatedScheduler("cpu", memory_bytes=limit, policy=TilePolicy(base=4096)))
     try:
         engine.render(small)  # fits
-        big = sized("spec", 2048, 2048)
+        big = sized("spec", 4096, 4096)
         with pytest.raises(RenderWorkerCrashed):
             engine.render(big)
         assert np.array_equal(engine.render(small).image, local.render(small).image)
