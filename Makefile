@@ -29,6 +29,7 @@ serve: setup runtime-deps
 
 lint: setup
 	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
 
 test: setup system-deps lint
 	$(BIN)/pytest -q -ra

@@ -58,8 +58,7 @@ def parse_quality(value: QualityLike) -> dict[str, Any]:
         extra = set(value) - {"metric", "target"}
         if extra or "metric" not in value or "target" not in value:
             raise ValueError(
-                "a quality mapping has exactly the keys 'metric' and 'target', got "
-                f"{sorted(value)}"
+                f"a quality mapping has exactly the keys 'metric' and 'target', got {sorted(value)}"
             )
         metric = _metric(value["metric"])
         return {"metric": metric, "target": _target(metric, value["target"])}

@@ -42,9 +42,14 @@ def refine_mask(base: np.ndarray, threshold: float) -> np.ndarray:
     return m
 
 
-def compile_with_assets(scene: Scene | PreparedScene, *, scene_dir: str | None = None,
-                        options=None, texture_dir: str | None = None,
-                        max_scene_bytes: int | None = DEFAULT_MAX_SCENE_BYTES) -> CompiledScene:
+def compile_with_assets(
+    scene: Scene | PreparedScene,
+    *,
+    scene_dir: str | None = None,
+    options=None,
+    texture_dir: str | None = None,
+    max_scene_bytes: int | None = DEFAULT_MAX_SCENE_BYTES,
+) -> CompiledScene:
     """Compile a scene with its textures and meshes: a :class:`PreparedScene`'s own, loaded
     when it was prepared, else loaded now (files from ``scene_dir``, else the server's
     ``texture_dir``); :class:`SceneTooLarge` (naming the estimate) when the compiled scene
@@ -55,8 +60,9 @@ def compile_with_assets(scene: Scene | PreparedScene, *, scene_dir: str | None =
         model = scene.model()
     else:
         model = scene.model() if isinstance(scene, PreparedScene) else scene
-        textures, meshes = load_assets(model, scene_dir=scene_dir, asset_dir=texture_dir,
-                                       max_scene_bytes=max_scene_bytes)
+        textures, meshes = load_assets(
+            model, scene_dir=scene_dir, asset_dir=texture_dir, max_scene_bytes=max_scene_bytes
+        )
     return compile_scene(model, options=opts, textures=textures or None, meshes=meshes or None)
 
 
@@ -70,16 +76,24 @@ class Engine:
     pixel is a pure function of scene and pixel.
     """
 
-    def __init__(self, devices: str | None = None, *, tile_size: int = DEFAULT_TILE,
-                 gpu_tile_min: int = GPU_TILE_MIN, scheduler: Scheduler | None = None,
-                 stand_in: bool = True, max_scene_bytes: int | None = DEFAULT_MAX_SCENE_BYTES) -> None:
+    def __init__(
+        self,
+        devices: str | None = None,
+        *,
+        tile_size: int = DEFAULT_TILE,
+        gpu_tile_min: int = GPU_TILE_MIN,
+        scheduler: Scheduler | None = None,
+        stand_in: bool = True,
+        max_scene_bytes: int | None = DEFAULT_MAX_SCENE_BYTES,
+    ) -> None:
         # Let the generic variant render while a new specialised one builds (a service);
         # False: always wait for the specialised build (benchmarks: no background compile
         # competes with the timed renders).
         self.stand_in = stand_in
         self.max_scene_bytes = max_scene_bytes  # compiled-size budget (None: no limit)
         self.scheduler: Scheduler = scheduler or LocalScheduler.open(
-            devices, policy=TilePolicy(base=tile_size, gpu_min=gpu_tile_min))
+            devices, policy=TilePolicy(base=tile_size, gpu_min=gpu_tile_min)
+        )
 
     # ------------------------------------------------------------------ API
     def devices(self) -> list[dict]:
@@ -90,26 +104,61 @@ class Engine:
         """Stop the device workers."""
         self.scheduler.close()
 
-    def compile(self, scene: Scene | PreparedScene, *, scene_dir: str | None = None, options=None,
-                texture_dir: str | None = None) -> CompiledScene:
+    def compile(
+        self,
+        scene: Scene | PreparedScene,
+        *,
+        scene_dir: str | None = None,
+        options=None,
+        texture_dir: str | None = None,
+    ) -> CompiledScene:
         """The host side of a render: scene -> flat arrays (textures and meshes loaded)."""
-        return compile_with_assets(scene, scene_dir=scene_dir, options=options, texture_dir=texture_dir,
-                                   max_scene_bytes=self.max_scene_bytes)
+        return compile_with_assets(
+            scene,
+            scene_dir=scene_dir,
+            options=options,
+            texture_dir=texture_dir,
+            max_scene_bytes=self.max_scene_bytes,
+        )
 
-    def render(self, scene: Scene | PreparedScene, *, tile_size: int | None = None, on_tile=None,
-               cancel: threading.Event | None = None, scene_dir: str | None = None,
-               options=None, priority: int = 0, timeout: float | None = None,
-               texture_dir: str | None = None) -> RenderResult:
+    def render(
+        self,
+        scene: Scene | PreparedScene,
+        *,
+        tile_size: int | None = None,
+        on_tile=None,
+        cancel: threading.Event | None = None,
+        scene_dir: str | None = None,
+        options=None,
+        priority: int = 0,
+        timeout: float | None = None,
+        texture_dir: str | None = None,
+    ) -> RenderResult:
         """Render ``scene``; ``on_tile`` gets each tile as it lands (from device threads)."""
         t_start = time.perf_counter()
         cs = self.compile(scene, scene_dir=scene_dir, options=options, texture_dir=texture_dir)
-        return self.render_compiled(cs, tile_size=tile_size, on_tile=on_tile, cancel=cancel,
-                                    priority=priority, timeout=timeout, t_start=t_start)
+        return self.render_compiled(
+            cs,
+            tile_size=tile_size,
+            on_tile=on_tile,
+            cancel=cancel,
+            priority=priority,
+            timeout=timeout,
+            t_start=t_start,
+        )
 
-    def render_compiled(self, cs: CompiledScene, *, tile_size: int | None = None, on_tile=None,
-                        cancel: threading.Event | None = None, priority: int = 0,
-                        timeout: float | None = None, t_start: float | None = None,
-                        order: str = "centre") -> RenderResult:
+    def render_compiled(
+        self,
+        cs: CompiledScene,
+        *,
+        tile_size: int | None = None,
+        on_tile=None,
+        cancel: threading.Event | None = None,
+        priority: int = 0,
+        timeout: float | None = None,
+        t_start: float | None = None,
+        order: str = "centre",
+    ) -> RenderResult:
         """Render an already compiled scene (see ``render``)."""
         t_start = t_start or time.perf_counter()
         cancel = cancel or threading.Event()
@@ -133,8 +182,9 @@ class Engine:
             ids = np.flatnonzero(mask).astype(np.uint32)
             refined = len(ids)
             if refined:
-                f2 = Frame(cs, cs.adaptive_samples, pixel_ids=ids, chunk=REFINE_CHUNK,
-                           priority=priority)
+                f2 = Frame(
+                    cs, cs.adaptive_samples, pixel_ids=ids, chunk=REFINE_CHUNK, priority=priority
+                )
                 h2 = self._run(f2, deadline, cancel, None)
                 flat = image.reshape(-1, 3)
                 for r in h2.results:
@@ -149,31 +199,42 @@ class Engine:
             for d, sec in h.seconds_per_device.items():
                 seconds[d] = seconds.get(d, 0.0) + sec
         stats = RenderStats(
-            width=cs.width, height=cs.height, samples=cs.samples,
+            width=cs.width,
+            height=cs.height,
+            samples=cs.samples,
             render_seconds=sum((h.last_end or 0) - (h.first_start or 0) for h in handles),
-            compile_seconds=compile_s, total_seconds=time.perf_counter() - t_start,
-            rays=sum(h.rays for h in handles), tiles=handle.tiles_total, compile_cache=cache,
-            features=cs.features.compiled(), skipped=cs.features.skipped(),
+            compile_seconds=compile_s,
+            total_seconds=time.perf_counter() - t_start,
+            rays=sum(h.rays for h in handles),
+            tiles=handle.tiles_total,
+            compile_cache=cache,
+            features=cs.features.compiled(),
+            skipped=cs.features.skipped(),
             devices=[d["label"] for d in self.scheduler.devices() if d["healthy"]],
-            tiles_per_device=per_device, refined_pixels=refined, tile_size=handle.tile_size,
-            tile_sizes=dict(handle.tile_sizes), tiles_rendered=sum(per_device.values()),
+            tiles_per_device=per_device,
+            refined_pixels=refined,
+            tile_size=handle.tile_size,
+            tile_sizes=dict(handle.tile_sizes),
+            tiles_rendered=sum(per_device.values()),
             requeued_tiles=sum(h.requeued for h in handles),
             device_seconds={d: round(v, 6) for d, v in seconds.items()},
             kernel_seconds=sum(h.kernel_seconds for h in handles),
-        )  # fmt: skip
+        )
         return RenderResult(image, stats)
 
     def prewarm(self) -> None:
         """Build the generic (all-features) float variants and their launch shapes in the
         background, so a scene of a new kind renders at once with them while its specialised
         variant compiles (a service calls this at start-up)."""
-        probe = Scene.model_validate({"camera": {"eye": [0, 0, 1], "look_at": [0, 0, 0]},
-                                      "image": {"width": 8, "height": 8}})
+        probe = Scene.model_validate(
+            {"camera": {"eye": [0, 0, 1], "look_at": [0, 0, 0]}, "image": {"width": 8, "height": 8}}
+        )
         self.scheduler.prewarm(self.compile(probe))
 
     # ------------------------------------------------------------------ internals
-    def _run(self, frame: Frame, deadline: float | None, cancel: threading.Event,
-             on_tile) -> FrameHandle:
+    def _run(
+        self, frame: Frame, deadline: float | None, cancel: threading.Event, on_tile
+    ) -> FrameHandle:
         handle = self.scheduler.submit(frame, on_tile=on_tile, cancel=cancel)
         try:
             handle.wait(None if deadline is None else max(0.0, deadline - time.perf_counter()))

@@ -105,8 +105,9 @@ def sample_offsets(s0: int, s1: int) -> np.ndarray:
     return np.mod(0.5 + n * _ALPHA, 1.0) - 0.5
 
 
-def shifted_params(params: np.ndarray, dx: float, dy: float,
-                   rect: tuple[int, int, int, int] | None = None) -> np.ndarray:
+def shifted_params(
+    params: np.ndarray, dx: float, dy: float, rect: tuple[int, int, int, int] | None = None
+) -> np.ndarray:
     """Camera constants that render the rectangle ``rect`` = (x0, y0, w, h) of the image
     (all of it when None) with every primary ray moved by (dx, dy) pixels: the same rays
     the kernel's ``(x + 0.5 + dx, y + 0.5 + dy)`` would trace, the image plane's centre
@@ -136,12 +137,21 @@ def _encode(x: np.ndarray, encoding: str) -> np.ndarray:
     x = np.clip(x, 0.0, 1.0, dtype=np.float32)
     if encoding == "linear":
         return x
-    return np.where(x <= 0.0031308, 12.92 * x,
-                    1.055 * np.power(np.maximum(x, np.float32(0.0031308)), 1 / 2.4) - 0.055)
+    return np.where(
+        x <= 0.0031308,
+        12.92 * x,
+        1.055 * np.power(np.maximum(x, np.float32(0.0031308)), 1 / 2.4) - 0.055,
+    )
 
 
-def estimate_error(a: np.ndarray, b: np.ndarray, na: np.ndarray, nb: np.ndarray, metric: str,
-                   encoding: str = "srgb") -> tuple[float, np.ndarray]:
+def estimate_error(
+    a: np.ndarray,
+    b: np.ndarray,
+    na: np.ndarray,
+    nb: np.ndarray,
+    metric: str,
+    encoding: str = "srgb",
+) -> tuple[float, np.ndarray]:
     """(image estimate in ``metric``, per-pixel estimated squared error (h, w)) from the
     half images ``a`` (mean of the even samples) and ``b`` (the odd ones) with their
     per-pixel counts. Pixels without both halves count as unknown: infinite."""
@@ -176,8 +186,9 @@ def _met(metric: str, value: float, target: float) -> bool:
     return value >= target if metric == "psnr" else value <= target
 
 
-def cover(mask: np.ndarray, W: int, H: int, block: int = BLOCK,
-          max_rects: int = MAX_RECTS) -> list[tuple[int, int, int, int]]:
+def cover(
+    mask: np.ndarray, W: int, H: int, block: int = BLOCK, max_rects: int = MAX_RECTS
+) -> list[tuple[int, int, int, int]]:
     """Rectangles (x0, y0, w, h) on the block grid covering the blocks of ``mask``
     (by, bx): runs of block rows, each spanning its chosen columns, the runs with the
     smallest gaps merged until at most ``max_rects`` remain."""
@@ -210,8 +221,9 @@ def _block_sum(a: np.ndarray, block: int = BLOCK) -> np.ndarray:
     return pad.reshape(by, block, bx, block).sum(axis=(1, 3))
 
 
-def allocate(var: np.ndarray, count: np.ndarray, area: np.ndarray, mse_goal: float,
-             cap: np.ndarray) -> np.ndarray:
+def allocate(
+    var: np.ndarray, count: np.ndarray, area: np.ndarray, mse_goal: float, cap: np.ndarray
+) -> np.ndarray:
     """Per-block sample counts (integers, ``count <= n <= cap``) with the fewest samples
     ``sum(area * n)`` whose predicted mean squared error ``sum(area * var / n) / sum(area)``
     is at most ``mse_goal`` (``var``: per-sample variance of each block): ``n = clip(lambda
@@ -289,8 +301,14 @@ class _Plan:
         return sum(w * h for s in self.steps for (_, _, w, h) in s)
 
 
-def plan_pass(target_counts: np.ndarray, counts: np.ndarray, W: int, H: int,
-              block: int = BLOCK, max_rects: int = MAX_RECTS) -> _Plan:
+def plan_pass(
+    target_counts: np.ndarray,
+    counts: np.ndarray,
+    W: int,
+    H: int,
+    block: int = BLOCK,
+    max_rects: int = MAX_RECTS,
+) -> _Plan:
     """The launches that bring each block from ``counts`` to ``target_counts`` (per block):
     step j covers the blocks that still need a (j+1)-th sample of this pass."""
     add = np.maximum(target_counts - counts, 0)
@@ -317,9 +335,15 @@ class Progress:
     def as_event(self, metric: str, target: float | None) -> dict:
         """The data of a job's ``pass`` event (JSON: no estimate is ``None``)."""
         est = self.estimate if math.isfinite(self.estimate) else None
-        return {"passes": self.passes, "samples": self.samples,
-                "samples_mean": round(self.samples_mean, 4), "estimate": est,
-                "seconds": round(self.seconds, 6), "metric": metric, "target": target}  # fmt: skip
+        return {
+            "passes": self.passes,
+            "samples": self.samples,
+            "samples_mean": round(self.samples_mean, 4),
+            "estimate": est,
+            "seconds": round(self.seconds, 6),
+            "metric": metric,
+            "target": target,
+        }
 
 
 @dataclass
@@ -351,11 +375,20 @@ class _State:
         return ((self.sums[0] + self.sums[1]) / n).astype(np.float32)
 
 
-def render_progressive(engine, scene: Scene | PreparedScene, *, scene_dir: str | None = None,
-                       texture_dir: str | None = None, tile_size: int | None = None,
-                       cancel: threading.Event | None = None, priority: int = 0,
-                       timeout: float | None = None, t_start: float | None = None,
-                       on_pass=None, on_tile=None) -> _Result:
+def render_progressive(
+    engine,
+    scene: Scene | PreparedScene,
+    *,
+    scene_dir: str | None = None,
+    texture_dir: str | None = None,
+    tile_size: int | None = None,
+    cancel: threading.Event | None = None,
+    priority: int = 0,
+    timeout: float | None = None,
+    t_start: float | None = None,
+    on_pass=None,
+    on_tile=None,
+) -> _Result:
     """Render ``scene`` (with ``image.quality`` and/or ``image.budget_ms``) progressively
     on ``engine`` (its public ``compile`` and ``render_compiled``). ``t_start``: when the
     request arrived (``time.perf_counter``), from which the budget counts; ``on_pass``
@@ -372,8 +405,14 @@ def render_progressive(engine, scene: Scene | PreparedScene, *, scene_dir: str |
     img = scene.image
     lens = getattr(scene.camera, "aperture", 0.0) or 0.0
     if lens > 0:
-        raise SceneError([FieldError("image.quality", "progressive refinement does not yet "
-                                     "take camera.aperture > 0 (depth of field)")])
+        raise SceneError(
+            [
+                FieldError(
+                    "image.quality",
+                    "progressive refinement does not yet take camera.aperture > 0 (depth of field)",
+                )
+            ]
+        )
     quality = img.quality
     metric = quality.metric if quality is not None else "rmse"
     target = quality.target if quality is not None else None
@@ -402,18 +441,29 @@ def render_progressive(engine, scene: Scene | PreparedScene, *, scene_dir: str |
                 if name in params.dtype.names:
                     params[0][name] = 1
             same = cs.samples == 1 and cs.adaptive_threshold is None
-            sub = cs if same else dataclasses.replace(
-                cs, params=params, samples=1, adaptive_threshold=None, key=f"{key}/r2/0")
+            sub = (
+                cs
+                if same
+                else dataclasses.replace(
+                    cs, params=params, samples=1, adaptive_threshold=None, key=f"{key}/r2/0"
+                )
+            )
         else:
             dx, dy = sample_offsets(n, n + 1)[0]
             sub = dataclasses.replace(
-                cs, params=shifted_params(cs.params, dx, dy, rect), width=rect[2],
-                height=rect[3], samples=1, adaptive_threshold=None,
-                key=f"{key}/r2/{n}/{rect}")
+                cs,
+                params=shifted_params(cs.params, dx, dy, rect),
+                width=rect[2],
+                height=rect[3],
+                samples=1,
+                adaptive_threshold=None,
+                key=f"{key}/r2/{n}/{rect}",
+            )
         left = None if deadline is None else max(0.001, deadline - time.perf_counter())
         tiles = on_tile if n == 0 and rect == full else None
-        res = engine.render_compiled(sub, tile_size=tile_size, cancel=cancel, priority=priority,
-                                     timeout=left, on_tile=tiles)
+        res = engine.render_compiled(
+            sub, tile_size=tile_size, cancel=cancel, priority=priority, timeout=left, on_tile=tiles
+        )
         s = res.stats
         if first_stats is None:
             first_stats = s
@@ -438,8 +488,15 @@ def render_progressive(engine, scene: Scene | PreparedScene, *, scene_dir: str |
     t_pass = time.perf_counter()
     for n in range(first):
         run(n, full)
-    pass_log.append({"pass": 1, "launches": first, "pixel_samples": first * W * H,
-                     "predicted_s": None, "measured_s": time.perf_counter() - t_pass})
+    pass_log.append(
+        {
+            "pass": 1,
+            "launches": first,
+            "pixel_samples": first * W * H,
+            "predicted_s": None,
+            "measured_s": time.perf_counter() - t_pass,
+        }
+    )
     passes, estimate, stop = 1, math.inf, None  # inf: no estimate yet (one half image)
     per_pixel = np.full((H, W), np.inf)
     st.done[:] = first
@@ -463,8 +520,16 @@ def render_progressive(engine, scene: Scene | PreparedScene, *, scene_dir: str |
     def emit() -> None:
         if on_pass is not None:
             n = st.counts[0] + st.counts[1]
-            on_pass(Progress(passes, int(n.max()), float(n.mean()), estimate,
-                             time.perf_counter() - t0, st.mean()))
+            on_pass(
+                Progress(
+                    passes,
+                    int(n.max()),
+                    float(n.mean()),
+                    estimate,
+                    time.perf_counter() - t0,
+                    st.mean(),
+                )
+            )
 
     def mse_goal(mse_now: float) -> float:
         """The mean squared error (8-bit values) the next pass aims at."""
@@ -491,8 +556,11 @@ def render_progressive(engine, scene: Scene | PreparedScene, *, scene_dir: str |
         if known and target is not None and _met(metric, estimate, target):
             stop = "target"
             break
-        if known and target is None and (estimate == 0 or (metric == "psnr"
-                                                           and estimate == math.inf)):
+        if (
+            known
+            and target is None
+            and (estimate == 0 or (metric == "psnr" and estimate == math.inf))
+        ):
             stop = "converged"
             break
         count = st.counts[0] + st.counts[1]
@@ -535,17 +603,22 @@ def render_progressive(engine, scene: Scene | PreparedScene, *, scene_dir: str |
             stop = "max_samples"
             break
         measured = time.perf_counter() - t_pass
-        pass_log.append({"pass": passes + 1, "launches": plan.launches,
-                         "pixel_samples": plan.pixel_samples, "predicted_s": guess,
-                         "measured_s": measured})
+        pass_log.append(
+            {
+                "pass": passes + 1,
+                "launches": plan.launches,
+                "pixel_samples": plan.pixel_samples,
+                "predicted_s": guess,
+                "measured_s": measured,
+            }
+        )
         model = cost.predict(plan.launches, plan.pixel_samples)
         if model > 0:
             bias[0] = min(3.0, max(1.0, measured / model))
         passes += 1
         t = time.perf_counter()
         a, b = st.halves()
-        estimate, per_pixel = estimate_error(a, b, st.counts[0], st.counts[1], metric,
-                                             img.encoding)
+        estimate, per_pixel = estimate_error(a, b, st.counts[0], st.counts[1], metric, img.encoding)
         est_s = time.perf_counter() - t
         history.append((float(per_pixel.mean()), estimate))
         emit()
@@ -553,9 +626,15 @@ def render_progressive(engine, scene: Scene | PreparedScene, *, scene_dir: str |
     image = st.mean()
     assert first_stats is not None
     stats = dataclasses.replace(
-        first_stats, width=W, height=H, samples=first, rays=stats_acc["rays"],
-        render_seconds=stats_acc["render_seconds"], compile_seconds=stats_acc["compile_seconds"],
-        kernel_seconds=stats_acc["kernel_seconds"], total_seconds=time.perf_counter() - t0,
+        first_stats,
+        width=W,
+        height=H,
+        samples=first,
+        rays=stats_acc["rays"],
+        render_seconds=stats_acc["render_seconds"],
+        compile_seconds=stats_acc["compile_seconds"],
+        kernel_seconds=stats_acc["kernel_seconds"],
+        total_seconds=time.perf_counter() - t0,
         tiles=first_stats.tiles,
     ).as_dict()
     total_samples = int((st.counts[0] + st.counts[1]).sum())

@@ -29,8 +29,9 @@ def render(
 ) -> RenderResult:
     """Render ``scene`` on the process's default local engine (see ``engine.py``), or, with
     ``devices``, on an engine opened for that device selection and closed afterwards."""
-    kw = dict(tile_size=tile_size, on_tile=on_tile, cancel=cancel, scene_dir=scene_dir,
-              options=options)  # fmt: skip
+    kw = dict(
+        tile_size=tile_size, on_tile=on_tile, cancel=cancel, scene_dir=scene_dir, options=options
+    )
     if devices is None:
         return default_engine().render(scene, **kw)
     engine = Engine(devices)

@@ -247,7 +247,8 @@ class Settings(BaseSettings):
         description="OpenCL build options every kernel variant is built with",
     )
     packet: int | None = Field(
-        None, description="rays per work-item (8 or 16); default from the device's preferred float vector width"
+        None,
+        description="rays per work-item (8 or 16); default from the device's preferred float vector width",
     )
 
     @field_validator("packet")
@@ -256,6 +257,7 @@ class Settings(BaseSettings):
         if v is not None and v not in (8, 16):
             raise ValueError("packet must be 8 or 16")
         return v
+
     limits: Limits = Field(default_factory=Limits)
     jobs: Jobs = Field(default_factory=Jobs)
     auth: Auth = Field(default_factory=Auth)

@@ -108,8 +108,17 @@ def test_examples(client: httpx.Client) -> None:
 def test_openapi_documents_the_scene(client: httpx.Client) -> None:
     assert client.get("/docs").status_code == 200
     spec = client.get("/openapi.json").json()
-    for path in ("/v1/render", "/v1/jobs", "/v1/jobs/{job_id}", "/v1/jobs/{job_id}/image",
-                 "/v1/jobs/{job_id}/events", "/v1/devices", "/healthz", "/readyz", "/metrics"):  # fmt: skip
+    for path in (
+        "/v1/render",
+        "/v1/jobs",
+        "/v1/jobs/{job_id}",
+        "/v1/jobs/{job_id}/image",
+        "/v1/jobs/{job_id}/events",
+        "/v1/devices",
+        "/healthz",
+        "/readyz",
+        "/metrics",
+    ):
         assert path in spec["paths"], path
     schemas = spec["components"]["schemas"]
     assert "Scene" in schemas and "Camera" in schemas and "JobRequestDoc" in schemas

@@ -24,9 +24,23 @@ from helpers import (
 )
 
 JOB_KEYS = {
-    "id", "name", "batch", "index", "status", "priority", "format", "created_at", "started_at",
-    "finished_at", "progress", "error", "stats", "width", "height", "links",
-}  # fmt: skip
+    "id",
+    "name",
+    "batch",
+    "index",
+    "status",
+    "priority",
+    "format",
+    "created_at",
+    "started_at",
+    "finished_at",
+    "progress",
+    "error",
+    "stats",
+    "width",
+    "height",
+    "links",
+}
 
 
 @pytest.fixture

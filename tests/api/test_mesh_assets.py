@@ -23,9 +23,10 @@ def mesh_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Serv
     (assets / "tetra.obj").write_text(TETRA_OBJ)
     (assets / "sub").mkdir()
     (assets / "sub" / "tetra.obj").write_text(TETRA_OBJ)
-    srv = start_server(tmp_path_factory.mktemp("meshes") / "data",
-                       env={"TESSERA_TEXTURE_DIR": str(assets),
-                            "TESSERA_LIMITS__MAX_SCENE_BYTES": "200000"})  # fmt: skip
+    srv = start_server(
+        tmp_path_factory.mktemp("meshes") / "data",
+        env={"TESSERA_TEXTURE_DIR": str(assets), "TESSERA_LIMITS__MAX_SCENE_BYTES": "200000"},
+    )
     try:
         yield srv, assets
     finally:
@@ -34,8 +35,13 @@ def mesh_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Serv
 
 def _scene(mesh: dict) -> dict:
     s = spec_scene(48, 32)
-    s["objects"].append({"material": {"diffuse": [0.9, 0.3, 0.1]},
-                         "transform": [{"translate": [-0.5, 0.2, 0.5]}], **mesh})  # fmt: skip
+    s["objects"].append(
+        {
+            "material": {"diffuse": [0.9, 0.3, 0.1]},
+            "transform": [{"translate": [-0.5, 0.2, 0.5]}],
+            **mesh,
+        }
+    )
     return s
 
 
@@ -52,7 +58,11 @@ def test_a_mesh_file_from_the_asset_folder_renders(mesh_server) -> None:
         a = c.post("/v1/render", json=_scene({"type": "mesh", "file": "tetra.obj"}))
         assert a.status_code == 200, a.text
         v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], dtype=float).tolist()
-        inline = {"type": "mesh", "vertices": v, "faces": [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]]}
+        inline = {
+            "type": "mesh",
+            "vertices": v,
+            "faces": [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]],
+        }
         b = c.post("/v1/render", json=_scene(inline))
         assert b.status_code == 200, b.text
         plain = c.post("/v1/render", json=spec_scene(48, 32))
@@ -60,13 +70,16 @@ def test_a_mesh_file_from_the_asset_folder_renders(mesh_server) -> None:
         assert not np.array_equal(_pixels(a.content), _pixels(plain.content))
 
 
-@pytest.mark.parametrize(("file", "needle"), [
-    ("nope.obj", "not found"),
-    ("../outside.obj", "'..'"),
-    ("/etc/passwd", "relative"),
-    ("a\u0000b.obj", "NUL"),
-    ("d/" * 2500 + "m.obj", ""),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    ("file", "needle"),
+    [
+        ("nope.obj", "not found"),
+        ("../outside.obj", "'..'"),
+        ("/etc/passwd", "relative"),
+        ("a\u0000b.obj", "NUL"),
+        ("d/" * 2500 + "m.obj", ""),
+    ],
+)
 def test_mesh_files_outside_or_missing_are_422_by_path(mesh_server, file: str, needle: str) -> None:
     srv, _ = mesh_server
     with srv.client() as c:
@@ -101,8 +114,9 @@ def test_the_cache_key_covers_the_mesh_bytes(mesh_server) -> None:
 def test_a_scene_over_the_memory_budget_is_413_naming_the_estimate(mesh_server) -> None:
     srv, _ = mesh_server
     scene = spec_scene(32, 32)
-    scene["objects"] += [{"type": "sphere", "center": [i * 0.01, 0, -5], "radius": 0.005}
-                         for i in range(2000)]  # 2000 x 132 bytes > the 200000-byte budget
+    scene["objects"] += [
+        {"type": "sphere", "center": [i * 0.01, 0, -5], "radius": 0.005} for i in range(2000)
+    ]  # 2000 x 132 bytes > the 200000-byte budget
     with srv.client() as c:
         r = c.post("/v1/render", json=scene)
         j = c.post("/v1/jobs", json={"scene": scene})

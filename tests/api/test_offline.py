@@ -287,9 +287,26 @@ def test_serve_flags_map_onto_settings(monkeypatch: pytest.MonkeyPatch) -> None:
 
     monkeypatch.setenv("TESSERA_JOBS__MAX_QUEUED", "7")
     args = build_parser().parse_args(
-        ["serve", "--port", "9", "--data-dir", "d", "--devices", "cpu", "--api-key", "k1",
-         "--api-key", "k2", "--max-running", "2", "--sync-timeout", "3", "--tile-size", "16"]
-    )  # fmt: skip
+        [
+            "serve",
+            "--port",
+            "9",
+            "--data-dir",
+            "d",
+            "--devices",
+            "cpu",
+            "--api-key",
+            "k1",
+            "--api-key",
+            "k2",
+            "--max-running",
+            "2",
+            "--sync-timeout",
+            "3",
+            "--tile-size",
+            "16",
+        ]
+    )
     s = Settings(**overrides(args))
     assert (s.port, s.data_dir, s.devices, s.tile_size) == (9, Path("d"), "cpu", 16)
     assert s.auth.api_keys == ["k1", "k2"]

@@ -63,7 +63,10 @@ def test_a_job_renders_the_scene_it_was_accepted_as(tmp_path: Path, decodes, mon
     prepared = engine.prepared
     assert isinstance(prepared, PreparedScene) and prepared.assets_loaded
     assert prepared.textures["checker"].shape == (4, 4, 3)
-    assert prepared.textures["checker"][0, 0, 0] == 1.0 and prepared.textures["checker"][1, 1, 0] == 0.0
+    assert (
+        prepared.textures["checker"][0, 0, 0] == 1.0
+        and prepared.textures["checker"][1, 1, 0] == 0.0
+    )
 
 
 def test_a_sync_render_decodes_its_textures_once(tmp_path: Path, decodes) -> None:

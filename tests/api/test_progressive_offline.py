@@ -76,8 +76,7 @@ class SampleEngine:
         left = (np.arange(x0, x0 + w) < W // 2)[None, :, None]
         img = np.where(left, np.float32(left_value), np.float32(0.25))
         img = np.broadcast_to(img, (h, w, 3)).astype(np.float32)
-        stats = RenderStats(width=w, height=h, samples=1, rays=w * h, tiles=1,
-                            devices=["fake"])  # fmt: skip
+        stats = RenderStats(width=w, height=h, samples=1, rays=w * h, tiles=1, devices=["fake"])
         return RenderResult(img, stats)
 
     def render(self, scene, **_: Any):  # not progressive: nothing here should call it
@@ -131,8 +130,14 @@ def test_job_passes_are_events_partial_shows_the_last_pass_and_stats_say_how(
     target = 0.01
 
     async def script(c: httpx.AsyncClient, state: Any) -> None:
-        r = await c.post("/v1/jobs", json={"scene": _scene(701, encoding="linear", quality={
-            "metric": "rmse", "target": target})})  # fmt: skip
+        r = await c.post(
+            "/v1/jobs",
+            json={
+                "scene": _scene(
+                    701, encoding="linear", quality={"metric": "rmse", "target": target}
+                )
+            },
+        )
         assert r.status_code == 202, r.text
         job_id = r.json()["jobs"][0]["id"]
         events = asyncio.create_task(c.get(f"/v1/jobs/{job_id}/events"))
@@ -181,8 +186,12 @@ def test_progressive_sync_renders_keep_the_sync_pool_limit(tmp_path: Path) -> No
 
     async def script(c: httpx.AsyncClient, state: Any) -> None:
         scenes = [_scene(720 + i, quality={"metric": "rmse", "target": 0.02}) for i in range(3)]
-        rs = await asyncio.gather(*(c.post("/v1/render", json=s, headers={
-            "Cache-Control": "no-cache, no-store"}) for s in scenes))  # fmt: skip
+        rs = await asyncio.gather(
+            *(
+                c.post("/v1/render", json=s, headers={"Cache-Control": "no-cache, no-store"})
+                for s in scenes
+            )
+        )
         for r in rs:
             assert r.status_code == 200, r.text
             assert int(r.headers["x-passes"]) >= 3

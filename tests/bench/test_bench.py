@@ -37,7 +37,9 @@ def test_parse_trace_time() -> None:
 def test_error_metrics_known_values() -> None:
     ref = np.full((4, 4, 3), 0.5)
     same = error_metrics(ref, ref, "linear")
-    assert same["rmse"] == 0 and same["psnr"] is None and same["frac_off"] == 0 and same["flip"] == 0
+    assert (
+        same["rmse"] == 0 and same["psnr"] is None and same["frac_off"] == 0 and same["flip"] == 0
+    )
     test = ref.copy()
     test[0, 0, 0] += 0.1  # one pixel off by 0.1 in one channel (linear encoding)
     m = error_metrics(test, ref, "linear")
@@ -48,7 +50,9 @@ def test_error_metrics_known_values() -> None:
     assert m["flip"] > 0
     # Values beyond [0, 1] are clamped first (the 8-bit output), and sRGB encodes.
     assert error_metrics(ref * 4, ref * 3, "srgb")["max_abs"] == 0
-    assert encode_output(np.array([0.0031308, 1.0]), "srgb") == pytest.approx([0.04045, 1.0], abs=1e-5)
+    assert encode_output(np.array([0.0031308, 1.0]), "srgb") == pytest.approx(
+        [0.04045, 1.0], abs=1e-5
+    )
 
 
 def test_pareto_front() -> None:
@@ -64,8 +68,19 @@ def test_sweep_points_cover_every_setting() -> None:
     labels = [p.label for p in pts]
     assert labels[0] == "base"
     flip = "bvh=off" if 5 >= BVH_MIN_OBJECTS else "bvh=on"  # the opposite of the default
-    for want in ("samples=4", "samples=9", "samples=16", "adaptive t=0.01", "max_depth=0", "cutoff=0",
-                 "double", "tile=16", "tile=256", "all-features", flip):
+    for want in (
+        "samples=4",
+        "samples=9",
+        "samples=16",
+        "adaptive t=0.01",
+        "max_depth=0",
+        "cutoff=0",
+        "double",
+        "tile=16",
+        "tile=256",
+        "all-features",
+        flip,
+    ):
         assert want in labels, labels
     many = sweep_points(load_example("many"), ["bvh"], n_bounded=400)
     assert many[-1].label == "bvh=off" and many[-1].use_bvh is False
@@ -103,23 +118,52 @@ def test_reference_workers_render_what_the_caller_would(tmp_path) -> None:
 
 
 def test_markdown_of_a_minimal_report() -> None:
-    pt = {"label": "base", "group": "base", "wall": {"median": 0.01, "min": 0.009, "max": 0.02},
-          "kernel": {"median": 0.005, "min": 0.004, "max": 0.006}, "mrays_per_second": 12.0,
-          "compile_seconds": 0.5, "compile_cache": "miss",
-          "exact": {"rmse": 0.0, "max_abs": 0.0, "frac_off": 0.0, "flip": 0.0, "psnr": None},
-          "truth": {"rmse": 0.01, "max_abs": 0.1, "frac_off": 0.02, "flip": 0.01, "psnr": 40.0}}
-    report = {"command": "tessera bench", "machine": {"processor": "cpu", "cpus": 2}, "devices": [],
-              "scenes": {"spec": {"width": 16, "height": 9, "truth_samples": 16, "encoding": "srgb",
-                                  "points": [pt]}}}
+    pt = {
+        "label": "base",
+        "group": "base",
+        "wall": {"median": 0.01, "min": 0.009, "max": 0.02},
+        "kernel": {"median": 0.005, "min": 0.004, "max": 0.006},
+        "mrays_per_second": 12.0,
+        "compile_seconds": 0.5,
+        "compile_cache": "miss",
+        "exact": {"rmse": 0.0, "max_abs": 0.0, "frac_off": 0.0, "flip": 0.0, "psnr": None},
+        "truth": {"rmse": 0.01, "max_abs": 0.1, "frac_off": 0.02, "flip": 0.01, "psnr": 40.0},
+    }
+    report = {
+        "command": "tessera bench",
+        "machine": {"processor": "cpu", "cpus": 2},
+        "devices": [],
+        "scenes": {
+            "spec": {
+                "width": 16,
+                "height": 9,
+                "truth_samples": 16,
+                "encoding": "srgb",
+                "points": [pt],
+            }
+        },
+    }
     md = markdown_report(report)
     assert "## spec (16x9" in md and "| base | 10.00 [9.00–20.00] |" in md
 
 
 def _speed_md(width: int, height: int) -> str:
-    goal = {"target": "render time (kernel, all tiles)", "value": 0.05, "goal": 0.1, "unit": "s",
-            "lower_is_better": True, "met": True, "at_target_size": (width, height) == (1280, 720)}
-    report = {"command": "tessera bench", "machine": {"processor": "cpu", "cpus": 2}, "devices": [],
-              "scenes": {}, "speed": {"width": width, "height": height, "runs": {}, "targets": [goal]}}
+    goal = {
+        "target": "render time (kernel, all tiles)",
+        "value": 0.05,
+        "goal": 0.1,
+        "unit": "s",
+        "lower_is_better": True,
+        "met": True,
+        "at_target_size": (width, height) == (1280, 720),
+    }
+    report = {
+        "command": "tessera bench",
+        "machine": {"processor": "cpu", "cpus": 2},
+        "devices": [],
+        "scenes": {},
+        "speed": {"width": width, "height": height, "runs": {}, "targets": [goal]},
+    }
     return markdown_report(report)
 
 
@@ -151,10 +195,16 @@ def test_plots_and_heat_maps_are_labelled(tmp_path, monkeypatch) -> None:
     assert "spec (24x16)" in fig._suptitle.get_text()
     plt.close(fig)
 
-    pt = {"label": "base", "group": "base", "wall": {"median": 0.01},
-          "truth": {"flip": 0.01, "rmse": 0.02}}
-    report = {"command": "tessera bench", "scenes": {"spec": {"width": 16, "height": 9,
-                                                             "points": [pt]}}}
+    pt = {
+        "label": "base",
+        "group": "base",
+        "wall": {"median": 0.01},
+        "truth": {"flip": 0.01, "rmse": 0.02},
+    }
+    report = {
+        "command": "tessera bench",
+        "scenes": {"spec": {"width": 16, "height": 9, "points": [pt]}},
+    }
     seen = []
     real_savefig = plt.Figure.savefig
 
@@ -175,9 +225,14 @@ def _bench_command() -> list[str]:
     if "bench" in COMMANDS:
         return [sys.executable, "-m", "tessera", "bench"]
     # Not yet listed in tessera.cli.COMMANDS: drive the module's own parser.
-    return [sys.executable, "-c", "import sys, argparse; from tessera.cli import bench; "
-            "p = argparse.ArgumentParser(prog='tessera'); bench.register(p.add_subparsers()); "
-            "a = p.parse_args(sys.argv[1:]); sys.exit(a.func(a))", "bench"]
+    return [
+        sys.executable,
+        "-c",
+        "import sys, argparse; from tessera.cli import bench; "
+        "p = argparse.ArgumentParser(prog='tessera'); bench.register(p.add_subparsers()); "
+        "a = p.parse_args(sys.argv[1:]); sys.exit(a.func(a))",
+        "bench",
+    ]
 
 
 @pytest.mark.slow
@@ -185,8 +240,12 @@ def test_bench_quick_end_to_end(tmp_path) -> None:
     """``tessera bench --quick``: every output is written and well formed (CI runs this;
     the run's times are printed in the table, not asserted)."""
     out = tmp_path / "bench"
-    res = subprocess.run(_bench_command() + ["--quick", "--out", str(out)], capture_output=True,
-                         text=True, timeout=600)
+    res = subprocess.run(
+        _bench_command() + ["--quick", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert res.returncode == 0, res.stderr[-3000:]
     assert "# Tessera bench" in res.stdout
     report = json.loads((out / "bench.json").read_text())

@@ -40,8 +40,11 @@ def _nums(text: str) -> list[float]:
 
 
 def test_camera_uses_horizontal_fov_right_handed_and_sky() -> None:
-    sdl = export_pov(parse_scene(_scene(camera={"eye": [0, 5, 0], "look_at": [0, 0, 0], "up": [0, 0, 1],
-                                                "fov_y": 30}))).text
+    sdl = export_pov(
+        parse_scene(
+            _scene(camera={"eye": [0, 5, 0], "look_at": [0, 0, 0], "up": [0, 0, 1], "fov_y": 30})
+        )
+    ).text
     hfov = math.degrees(2 * math.atan(math.tan(math.radians(15)) * 160 / 90))
     angle = float(re.search(r"angle (\S+)", sdl).group(1))
     assert angle == pytest.approx(hfov, rel=1e-12)
@@ -51,8 +54,10 @@ def test_camera_uses_horizontal_fov_right_handed_and_sky() -> None:
 
 
 def test_transform_is_written_transposed_for_row_vectors() -> None:
-    obj = {"type": "box", "transform": [{"rotate": {"axis": [0, 1, 0], "angle": 30}},
-                                         {"translate": [2.5, 0.5, -2]}]}
+    obj = {
+        "type": "box",
+        "transform": [{"rotate": {"axis": [0, 1, 0], "angle": 30}}, {"translate": [2.5, 0.5, -2]}],
+    }
     sdl = export_pov(parse_scene(_scene(objects=[obj]))).text
     m = _nums(re.search(r"matrix <([^>]*)>", sdl).group(1))
     c, s = math.cos(math.radians(30)), math.sin(math.radians(30))
@@ -81,15 +86,34 @@ def test_shapes_open_caps_and_planes() -> None:
 
 
 def test_finish_mapping_and_glass_twin() -> None:
-    mats = {"glass": {"diffuse": [0.1, 0.1, 0.1], "specular": [0.5, 0.5, 0.5], "shininess": 50,
-                      "transparent": [0.9, 0.9, 0.9], "ior": 1.5},
-            "red": {"diffuse": [0.8, 0.1, 0.1], "ambient": [0.4, 0.05, 0.05], "reflective": [0.2, 0.2, 0.2]}}
-    data = _scene(ambient=[0.1, 0.1, 0.1], materials=mats, objects=[
-        {"type": "sphere", "material": "glass"}, {"type": "sphere", "material": "red"},
-        {"type": "plane", "material": "glass"}])
+    mats = {
+        "glass": {
+            "diffuse": [0.1, 0.1, 0.1],
+            "specular": [0.5, 0.5, 0.5],
+            "shininess": 50,
+            "transparent": [0.9, 0.9, 0.9],
+            "ior": 1.5,
+        },
+        "red": {
+            "diffuse": [0.8, 0.1, 0.1],
+            "ambient": [0.4, 0.05, 0.05],
+            "reflective": [0.2, 0.2, 0.2],
+        },
+    }
+    data = _scene(
+        ambient=[0.1, 0.1, 0.1],
+        materials=mats,
+        objects=[
+            {"type": "sphere", "material": "glass"},
+            {"type": "sphere", "material": "red"},
+            {"type": "plane", "material": "glass"},
+        ],
+    )
     sdl = export_pov(parse_scene(data)).text
     # glass: pigment O_d / (1 - O_t), transmit O_t, ior, no_shadow, and an opaque twin.
-    assert re.search(r"rgbt <1\.0000000000000002, 1\.0000000000000002, 1\.0000000000000002, 0\.9>", sdl)
+    assert re.search(
+        r"rgbt <1\.0000000000000002, 1\.0000000000000002, 1\.0000000000000002, 0\.9>", sdl
+    )
     assert sdl.count("interior { ior 1.5 }") == 1  # the plane is a thin sheet: no interior
     assert sdl.count("no_image no_reflection") == 2 and sdl.count("no_shadow") == 2
     assert "phong 0.5 phong_size 50" in sdl
@@ -100,21 +124,39 @@ def test_finish_mapping_and_glass_twin() -> None:
 
 
 def test_shadows_off_writes_no_shadow_everywhere() -> None:
-    data = _scene(image={"width": 16, "height": 9, "shadows": False},
-                  objects=[{"type": "sphere"}, {"type": "box"}])
+    data = _scene(
+        image={"width": 16, "height": 9, "shadows": False},
+        objects=[{"type": "sphere"}, {"type": "box"}],
+    )
     sdl = export_pov(parse_scene(data)).text
     assert sdl.count("no_shadow") == 2 and "no_image" not in sdl
 
 
-@pytest.mark.parametrize("att,exact,expect", [
-    ((1, 0, 0.005), True, ["color rgb <0.4, 0.4, 0.4>", "fade_distance 14.142135623730951", "fade_power 2"]),
-    ((1, 0.2, 0), True, ["color rgb <0.4, 0.4, 0.4>", "fade_distance 5", "fade_power 1"]),
-    ((2, 0, 0), True, ["color rgb <0.4, 0.4, 0.4> }"]),
-    ((1, 0.1, 0.01), False, ["fade_power 2"]),
-    ((0, 0, 1), False, ["fade_power 2"]),
-])
+@pytest.mark.parametrize(
+    "att,exact,expect",
+    [
+        (
+            (1, 0, 0.005),
+            True,
+            ["color rgb <0.4, 0.4, 0.4>", "fade_distance 14.142135623730951", "fade_power 2"],
+        ),
+        ((1, 0.2, 0), True, ["color rgb <0.4, 0.4, 0.4>", "fade_distance 5", "fade_power 1"]),
+        ((2, 0, 0), True, ["color rgb <0.4, 0.4, 0.4> }"]),
+        ((1, 0.1, 0.01), False, ["fade_power 2"]),
+        ((0, 0, 1), False, ["fade_power 2"]),
+    ],
+)
 def test_light_attenuation_mapping(att, exact: bool, expect: list[str]) -> None:
-    data = _scene(lights=[{"type": "point", "position": [0, 5, 0], "color": [0.8, 0.8, 0.8], "attenuation": list(att)}])
+    data = _scene(
+        lights=[
+            {
+                "type": "point",
+                "position": [0, 5, 0],
+                "color": [0.8, 0.8, 0.8],
+                "attenuation": list(att),
+            }
+        ]
+    )
     exp = export_pov(parse_scene(data))
     for e in expect:
         assert e in exp.text, exp.text
@@ -122,10 +164,20 @@ def test_light_attenuation_mapping(att, exact: bool, expect: list[str]) -> None:
 
 
 def test_directional_and_spot_lights() -> None:
-    data = _scene(lights=[{"type": "directional", "direction": [0, -1, 0], "color": [1, 1, 1]},
-                          {"type": "spot", "position": [0, 4, 0], "direction": [0, -1, 0], "color": [1, 1, 1],
-                           "angle": 30, "penumbra": 10}],
-                  objects=[{"type": "sphere"}])
+    data = _scene(
+        lights=[
+            {"type": "directional", "direction": [0, -1, 0], "color": [1, 1, 1]},
+            {
+                "type": "spot",
+                "position": [0, 4, 0],
+                "direction": [0, -1, 0],
+                "color": [1, 1, 1],
+                "angle": 30,
+                "penumbra": 10,
+            },
+        ],
+        objects=[{"type": "sphere"}],
+    )
     exp = export_pov(parse_scene(data))
     assert "parallel point_at" in exp.text
     assert "spotlight point_at <0, 3, 0> radius 20 falloff 30 tightness 0" in exp.text
@@ -138,9 +190,20 @@ def test_approximations_print_numbers_not_reprs() -> None:
     from tessera.examples import list_examples
 
     notes = [n for name in list_examples() for n in export_pov(load_example(name)).approximations]
-    notes += export_pov(parse_scene(_scene(lights=[
-        {"type": "point", "position": [0, 5, 0], "color": [1, 1, 1], "attenuation": [1, 0.1, 0.01]}
-    ]))).approximations  # fmt: skip
+    notes += export_pov(
+        parse_scene(
+            _scene(
+                lights=[
+                    {
+                        "type": "point",
+                        "position": [0, 5, 0],
+                        "color": [1, 1, 1],
+                        "attenuation": [1, 0.1, 0.01],
+                    }
+                ]
+            )
+        )
+    ).approximations
     assert notes
     for note in notes:
         assert "np." not in note and "array(" not in note and "0000000" not in note, note
@@ -157,22 +220,51 @@ def test_sdl_prints_numbers_not_reprs(path: str) -> None:
 
     from tessera.scene.model import Scene
 
-    glass = {"diffuse": [0.1, 0.2, 0.3], "specular": [0.1, 0.2, 0.3], "shininess": 12.5,
-             "reflective": [0.25, 0, 0], "transparent": [0.85, 0.8, 0.85], "ior": 1.5}
-    shapes = [{"type": "sphere", "center": [0.5, 0, 0], "radius": 0.25, "material": "glass"},
-              {"type": "box", "min": [-1, -1, -1], "max": [1, 1, 1.5], "material": "glass"},
-              {"type": "cylinder", "radius": 0.5, "y0": -0.5, "y1": 0.5, "capped": False},
-              {"type": "cone", "radius": 0.5, "y0": -0.5, "y1": 0.5},
-              {"type": "plane", "point": [0, -1, 0], "normal": [0, 1, 1]}]
-    group = {"type": "group", "transform": [{"scale": [2, 1, 1]}, {"rotate": {"axis": [0, 1, 0], "angle": 30}},
-                                            {"translate": [1 / 3, 0, 0]}], "children": shapes}
-    data = _scene(materials={"glass": glass},
-                  lights=[{"type": "point", "position": [0.1, 5, 0], "color": [1, 1, 1],
-                           "attenuation": [1, 0.1, 0.01]},
-                          {"type": "spot", "position": [0, 3, 0], "direction": [0, -1, 0.2], "angle": 30,
-                           "penumbra": 10, "color": [0.5, 0.5, 0.5]},
-                          {"type": "directional", "direction": [-1, -2, -0.5], "color": [0.3, 0.3, 0.3]}],
-                  objects=[group] + [dict(shapes[0], center=[i * 0.1, 2, 0]) for i in range(600)])
+    glass = {
+        "diffuse": [0.1, 0.2, 0.3],
+        "specular": [0.1, 0.2, 0.3],
+        "shininess": 12.5,
+        "reflective": [0.25, 0, 0],
+        "transparent": [0.85, 0.8, 0.85],
+        "ior": 1.5,
+    }
+    shapes = [
+        {"type": "sphere", "center": [0.5, 0, 0], "radius": 0.25, "material": "glass"},
+        {"type": "box", "min": [-1, -1, -1], "max": [1, 1, 1.5], "material": "glass"},
+        {"type": "cylinder", "radius": 0.5, "y0": -0.5, "y1": 0.5, "capped": False},
+        {"type": "cone", "radius": 0.5, "y0": -0.5, "y1": 0.5},
+        {"type": "plane", "point": [0, -1, 0], "normal": [0, 1, 1]},
+    ]
+    group = {
+        "type": "group",
+        "transform": [
+            {"scale": [2, 1, 1]},
+            {"rotate": {"axis": [0, 1, 0], "angle": 30}},
+            {"translate": [1 / 3, 0, 0]},
+        ],
+        "children": shapes,
+    }
+    data = _scene(
+        materials={"glass": glass},
+        lights=[
+            {
+                "type": "point",
+                "position": [0.1, 5, 0],
+                "color": [1, 1, 1],
+                "attenuation": [1, 0.1, 0.01],
+            },
+            {
+                "type": "spot",
+                "position": [0, 3, 0],
+                "direction": [0, -1, 0.2],
+                "angle": 30,
+                "penumbra": 10,
+                "color": [0.5, 0.5, 0.5],
+            },
+            {"type": "directional", "direction": [-1, -2, -0.5], "color": [0.3, 0.3, 0.3]},
+        ],
+        objects=[group] + [dict(shapes[0], center=[i * 0.1, 2, 0]) for i in range(600)],
+    )
     text = json.dumps(data)
     scene = parse_scene(text) if path == "bulk" else Scene.model_validate_json(text, strict=True)
     assert scene.is_bulk == (path == "bulk")
@@ -184,16 +276,29 @@ def test_sdl_prints_numbers_not_reprs(path: str) -> None:
 
 def test_cli_export_writes_a_file_and_lists_approximations(tmp_path) -> None:
     out = tmp_path / "showcase.pov"
-    cmd = [sys.executable, "-c", "import sys, argparse; from tessera.cli import export; "
-           "p = argparse.ArgumentParser(); export.register(p.add_subparsers()); "
-           "a = p.parse_args(sys.argv[1:]); sys.exit(a.func(a))",
-           "export", "--pov", "--example", "showcase", "-o", str(out)]
+    cmd = [
+        sys.executable,
+        "-c",
+        "import sys, argparse; from tessera.cli import export; "
+        "p = argparse.ArgumentParser(); export.register(p.add_subparsers()); "
+        "a = p.parse_args(sys.argv[1:]); sys.exit(a.func(a))",
+        "export",
+        "--pov",
+        "--example",
+        "showcase",
+        "-o",
+        str(out),
+    ]
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
     assert out.read_text().startswith("// Exported by tessera export --pov")
     assert "approximation" in res.stderr
-    bad = subprocess.run(cmd[:3] + ["export", "--pov", str(tmp_path / "missing.json")],
-                         capture_output=True, text=True, timeout=120)
+    bad = subprocess.run(
+        cmd[:3] + ["export", "--pov", str(tmp_path / "missing.json")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert bad.returncode == 1 and "cannot read" in bad.stderr
 
 
@@ -201,16 +306,25 @@ def _pov_image(scene, tmp_path, w: int, h: int) -> np.ndarray:
     from tessera.imageio import read_image
 
     write_pov(scene, tmp_path / "s.pov", width=w, height=h)
-    res = subprocess.run(povray_command("s.pov", "s.png", w, h), cwd=tmp_path, capture_output=True,
-                         text=True, timeout=300)
+    res = subprocess.run(
+        povray_command("s.pov", "s.png", w, h),
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert res.returncode == 0, res.stderr[-2000:]
     return np.asarray(read_image(str(tmp_path / "s.png")), dtype=np.float64)[..., :3]
 
 
 @pytest.mark.oracle(POVRAY is not None, "povray is not installed (apt-get install -y povray)")
-@pytest.mark.parametrize("name,tol,bound", [("spec", 1, 0.005), ("bench", 1, 0.005), ("thin", 1, 0.005),
-                                            ("showcase", 5, 0.05)])
-def test_povray_renders_the_export_like_the_reference(tmp_path, name: str, tol: int, bound: float) -> None:
+@pytest.mark.parametrize(
+    "name,tol,bound",
+    [("spec", 1, 0.005), ("bench", 1, 0.005), ("thin", 1, 0.005), ("showcase", 5, 0.05)],
+)
+def test_povray_renders_the_export_like_the_reference(
+    tmp_path, name: str, tol: int, bound: float
+) -> None:
     w, h = 96, 54
     scene = load_example(name)
     pov = _pov_image(scene, tmp_path, w, h)
@@ -239,8 +353,13 @@ def test_povray_camera_with_another_up_vector(tmp_path) -> None:
     d["camera"]["up"] = rot([0, 1, 0])
     for light in d["lights"]:
         light["position"] = rot(light["position"])
-    d["objects"] = [{"type": "group", "transform": [{"rotate": {"axis": [1, 0, 0], "angle": 90}}],
-                     "children": d["objects"]}]
+    d["objects"] = [
+        {
+            "type": "group",
+            "transform": [{"rotate": {"axis": [1, 0, 0], "angle": 90}}],
+            "children": d["objects"],
+        }
+    ]
     scene = parse_scene(d)
     pov = _pov_image(scene, tmp_path, 96, 54)
     ref = np.clip(render_reference(scene, width=96, height=54), 0, 1)
@@ -251,24 +370,42 @@ def test_povray_camera_with_another_up_vector(tmp_path) -> None:
 # --------------------------------------------------------------------------- meshes (mesh2)
 
 _CUBE_V = np.array([[x, y, z] for x in (-1.0, 1.0) for y in (-1.0, 1.0) for z in (-1.0, 1.0)])
-_CUBE_F = np.array([t for a, b, c, d in [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4),
-                                         (1, 5, 7, 3)] for t in ((a, b, c), (a, c, d))])
+_CUBE_F = np.array(
+    [
+        t
+        for a, b, c, d in [
+            (0, 1, 3, 2),
+            (4, 6, 7, 5),
+            (0, 4, 5, 1),
+            (2, 3, 7, 6),
+            (0, 2, 6, 4),
+            (1, 5, 7, 3),
+        ]
+        for t in ((a, b, c), (a, c, d))
+    ]
+)
 
 
 def _mesh(vertices, faces, normals=None, uvs=None, name="m"):
     """A MeshData-like object (``scene/meshio.py``'s attributes)."""
     from types import SimpleNamespace
 
-    return SimpleNamespace(vertices=np.asarray(vertices, dtype=np.float64), faces=np.asarray(faces, dtype=np.int64),
-                           normals=None if normals is None else np.asarray(normals, dtype=np.float64),
-                           uvs=None if uvs is None else np.asarray(uvs, dtype=np.float64), name=name)
+    return SimpleNamespace(
+        vertices=np.asarray(vertices, dtype=np.float64),
+        faces=np.asarray(faces, dtype=np.int64),
+        normals=None if normals is None else np.asarray(normals, dtype=np.float64),
+        uvs=None if uvs is None else np.asarray(uvs, dtype=np.float64),
+        name=name,
+    )
 
 
 def _octa_sphere(levels: int = 3) -> tuple[np.ndarray, np.ndarray]:
     """A unit sphere from the octahedron, each triangle split in four ``levels`` times;
     counter-clockwise seen from outside."""
-    verts = [np.array(p, dtype=np.float64) for p in
-             [(1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1)]]
+    verts = [
+        np.array(p, dtype=np.float64)
+        for p in [(1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1)]
+    ]
     faces = [(0, 2, 4), (2, 1, 4), (1, 3, 4), (3, 0, 4), (2, 0, 5), (1, 2, 5), (3, 1, 5), (0, 3, 5)]
     mids: dict[tuple[int, int], int] = {}
 
@@ -281,14 +418,18 @@ def _octa_sphere(levels: int = 3) -> tuple[np.ndarray, np.ndarray]:
         return mids[key]
 
     for _ in range(levels):
-        faces = [t for a, b, c in faces for ab, bc, ca in [(mid(a, b), mid(b, c), mid(c, a))]
-                 for t in ((a, ab, ca), (b, bc, ab), (c, ca, bc), (ab, bc, ca))]
+        faces = [
+            t
+            for a, b, c in faces
+            for ab, bc, ca in [(mid(a, b), mid(b, c), mid(c, a))]
+            for t in ((a, ab, ca), (b, bc, ab), (c, ca, bc), (ab, bc, ca))
+        ]
     return np.array(verts), np.array(faces, dtype=np.int64)
 
 
 def _block(sdl: str, name: str, key: str) -> tuple[int, list[list[float]]]:
     """(declared count, rows) of ``key { n, <...>, ... }`` inside ``#declare name``."""
-    decl = sdl[sdl.index(f"#declare {name} = mesh2 {{"):]
+    decl = sdl[sdl.index(f"#declare {name} = mesh2 {{") :]
     decl = decl[: decl.index("\n}\n")]
     body = re.search(key + r" \{ (\d+),\n(.*?)\n  \}", decl, re.S)
     assert body, f"{key} missing in {name}"
@@ -297,19 +438,30 @@ def _block(sdl: str, name: str, key: str) -> tuple[int, list[list[float]]]:
 
 
 def _mesh_scene(objects: list, **over) -> dict:
-    mats = {"red": {"diffuse": [0.8, 0.2, 0.1], "specular": [0.5, 0.5, 0.5], "shininess": 20,
-                    "reflective": [0.3, 0.3, 0.3]},
-            "matte": {"diffuse": [0.7, 0.7, 0.7], "specular": [0.4, 0.4, 0.4], "shininess": 30},
-            "floor": {"diffuse": [0.3, 0.6, 0.3], "reflective": [0.2, 0.2, 0.2]},
-            "clear": {"diffuse": [0, 0, 0], "transparent": [1, 1, 1], "ior": 1.5},
-            "checker": {"diffuse": [0.5, 0.5, 0.5], "texture": {"image": "t"}}}
-    data = _scene(camera={"eye": [2.5, 3.2, 6], "look_at": [0, 0.8, 0], "fov_y": 40},
-                  image={"width": 96, "height": 72, "max_depth": 4, "background": [0.1, 0.1, 0.2]},
-                  ambient=[0.1, 0.1, 0.1],
-                  lights=[{"type": "point", "position": [4, 6, 3], "color": [0.8, 0.8, 0.8]},
-                          {"type": "directional", "direction": [-1, -2, -0.5], "color": [0.3, 0.3, 0.3]}],
-                  materials=mats, textures={"t": {"path": "t.png"}},
-                  objects=[{"type": "plane", "material": "floor"}, *objects])
+    mats = {
+        "red": {
+            "diffuse": [0.8, 0.2, 0.1],
+            "specular": [0.5, 0.5, 0.5],
+            "shininess": 20,
+            "reflective": [0.3, 0.3, 0.3],
+        },
+        "matte": {"diffuse": [0.7, 0.7, 0.7], "specular": [0.4, 0.4, 0.4], "shininess": 30},
+        "floor": {"diffuse": [0.3, 0.6, 0.3], "reflective": [0.2, 0.2, 0.2]},
+        "clear": {"diffuse": [0, 0, 0], "transparent": [1, 1, 1], "ior": 1.5},
+        "checker": {"diffuse": [0.5, 0.5, 0.5], "texture": {"image": "t"}},
+    }
+    data = _scene(
+        camera={"eye": [2.5, 3.2, 6], "look_at": [0, 0.8, 0], "fov_y": 40},
+        image={"width": 96, "height": 72, "max_depth": 4, "background": [0.1, 0.1, 0.2]},
+        ambient=[0.1, 0.1, 0.1],
+        lights=[
+            {"type": "point", "position": [4, 6, 3], "color": [0.8, 0.8, 0.8]},
+            {"type": "directional", "direction": [-1, -2, -0.5], "color": [0.3, 0.3, 0.3]},
+        ],
+        materials=mats,
+        textures={"t": {"path": "t.png"}},
+        objects=[{"type": "plane", "material": "floor"}, *objects],
+    )
     data.update(over)
     return data
 
@@ -321,8 +473,15 @@ def test_mesh2_declared_once_and_instanced_with_matrices() -> None:
     """Two objects with one mesh file: one ``mesh2`` with the vertices (exact round trip)
     and faces, two ``object { NAME ... matrix }`` instances; plain numbers only."""
     v = _CUBE_V * np.array([0.1, 1.0 / 3.0, 2.0])  # numbers that need all 17 digits
-    objs = [{"type": "mesh", "file": "c.obj", "material": "red", "transform": _XF},
-            {"type": "mesh", "file": "c.obj", "material": "matte", "transform": [{"translate": [2, 0, 0]}]}]
+    objs = [
+        {"type": "mesh", "file": "c.obj", "material": "red", "transform": _XF},
+        {
+            "type": "mesh",
+            "file": "c.obj",
+            "material": "matte",
+            "transform": [{"translate": [2, 0, 0]}],
+        },
+    ]
     sdl = export_pov(parse_scene(_mesh_scene(objs)), meshes=[_mesh(v, _CUBE_F)]).text
     assert sdl.count("= mesh2 {") == 1 and "#declare Tessera_mesh_0 = mesh2 {" in sdl
     n, rows = _block(sdl, "Tessera_mesh_0", "vertex_vectors")
@@ -342,12 +501,31 @@ def test_mesh2_normals_uvs_and_closed_follow_the_object() -> None:
     a textured material, inside_vector and interior only for closed glass; the same mesh
     used smooth and flat is declared once per variant."""
     v, f = _octa_sphere(1)
-    uvs = np.stack([0.5 + np.arctan2(v[:, 2], v[:, 0]) / (2 * np.pi), 0.5 + np.arcsin(v[:, 1]) / np.pi], 1)
-    objs = [{"type": "mesh", "file": "s.obj", "smooth": True, "material": "checker"},
-            {"type": "mesh", "file": "s.obj", "material": "matte", "transform": [{"translate": [2, 0, 0]}]},
-            {"type": "mesh", "file": "n.obj", "smooth": True, "closed": True, "material": "clear"},
-            {"type": "mesh", "file": "o.obj", "material": "clear", "transform": [{"translate": [-2, 0, 0]}]},
-            {"type": "mesh", "file": "o.obj", "material": "checker", "transform": [{"translate": [-4, 0, 0]}]}]
+    uvs = np.stack(
+        [0.5 + np.arctan2(v[:, 2], v[:, 0]) / (2 * np.pi), 0.5 + np.arcsin(v[:, 1]) / np.pi], 1
+    )
+    objs = [
+        {"type": "mesh", "file": "s.obj", "smooth": True, "material": "checker"},
+        {
+            "type": "mesh",
+            "file": "s.obj",
+            "material": "matte",
+            "transform": [{"translate": [2, 0, 0]}],
+        },
+        {"type": "mesh", "file": "n.obj", "smooth": True, "closed": True, "material": "clear"},
+        {
+            "type": "mesh",
+            "file": "o.obj",
+            "material": "clear",
+            "transform": [{"translate": [-2, 0, 0]}],
+        },
+        {
+            "type": "mesh",
+            "file": "o.obj",
+            "material": "checker",
+            "transform": [{"translate": [-4, 0, 0]}],
+        },
+    ]
     meshes = [_mesh(v, f, normals=v, uvs=uvs), _mesh(v, f), _mesh(v, f)]
     exp = export_pov(parse_scene(_mesh_scene(objs)), meshes=meshes)
     sdl = exp.text
@@ -356,21 +534,30 @@ def test_mesh2_normals_uvs_and_closed_follow_the_object() -> None:
     assert n == len(v) and np.array_equal(np.array(rows), v)
     n, rows = _block(sdl, "Tessera_mesh_0_smooth", "uv_vectors")
     assert n == len(v) and np.array_equal(np.array(rows), uvs)
-    flat0 = sdl[sdl.index("#declare Tessera_mesh_0 = mesh2"):].split("\n}\n")[0]
-    assert "normal_vectors" not in flat0 and "uv_vectors" in flat0  # flat instance, same textured mesh
+    flat0 = sdl[sdl.index("#declare Tessera_mesh_0 = mesh2") :].split("\n}\n")[0]
+    assert (
+        "normal_vectors" not in flat0 and "uv_vectors" in flat0
+    )  # flat instance, same textured mesh
     # Smooth asked, but the mesh has no normals: a flat mesh2; closed: inside_vector.
-    closed = sdl[sdl.index("#declare Tessera_mesh_1_closed = mesh2"):].split("\n}\n")[0]
-    assert "normal_vectors" not in closed and "uv_vectors" not in closed and "inside_vector <" in closed
-    assert re.search(r"object \{ Tessera_mesh_1_closed\n[^}]*\}\n[^}]*\}\n  interior \{ ior 1.5 \}", sdl)
-    open_inst = sdl[sdl.index("object { Tessera_mesh_2\n"):].split("\n}\n")[0]
+    closed = sdl[sdl.index("#declare Tessera_mesh_1_closed = mesh2") :].split("\n}\n")[0]
+    assert (
+        "normal_vectors" not in closed
+        and "uv_vectors" not in closed
+        and "inside_vector <" in closed
+    )
+    assert re.search(
+        r"object \{ Tessera_mesh_1_closed\n[^}]*\}\n[^}]*\}\n  interior \{ ior 1.5 \}", sdl
+    )
+    open_inst = sdl[sdl.index("object { Tessera_mesh_2\n") :].split("\n}\n")[0]
     assert "interior" not in open_inst and "no_shadow" in open_inst
     # Transparent meshes get the opaque shadow twin, as shapes do.
     assert sdl.count("object { Tessera_mesh_1_closed  // opaque twin") == 1
     assert sdl.count("object { Tessera_mesh_2  // opaque twin") == 1
     # A texture on a mesh with uvs is an approximation (not exported); without uvs it is not.
-    assert [a for a in exp.approximations if "texture" in a] == ["objects[1]: texture 't' not exported "
-                                                                 "(untextured diffuse)"]
-    assert "uv_vectors" not in sdl[sdl.index("#declare Tessera_mesh_2 = mesh2"):].split("\n}\n")[0]
+    assert [a for a in exp.approximations if "texture" in a] == [
+        "objects[1]: texture 't' not exported (untextured diffuse)"
+    ]
+    assert "uv_vectors" not in sdl[sdl.index("#declare Tessera_mesh_2 = mesh2") :].split("\n}\n")[0]
 
 
 def test_export_reads_bulk_scenes_through_the_flattening() -> None:
@@ -380,11 +567,26 @@ def test_export_reads_bulk_scenes_through_the_flattening() -> None:
 
     from tessera.scene.model import Scene
 
-    kids = [{"type": "sphere", "center": [i % 25 * 0.4 - 5, 0.3, -(i // 25) * 0.4], "radius": 0.15,
-             **({"material": "red"} if i % 3 == 0 else {})} for i in range(600)]
-    data = _mesh_scene([{"type": "group", "transform": [{"rotate": {"axis": [0, 1, 0], "angle": 10}}],
-                         "children": kids[:300]}, *kids[300:],
-                        {"type": "mesh", "file": "c.obj", "closed": True, "material": "clear"}])
+    kids = [
+        {
+            "type": "sphere",
+            "center": [i % 25 * 0.4 - 5, 0.3, -(i // 25) * 0.4],
+            "radius": 0.15,
+            **({"material": "red"} if i % 3 == 0 else {}),
+        }
+        for i in range(600)
+    ]
+    data = _mesh_scene(
+        [
+            {
+                "type": "group",
+                "transform": [{"rotate": {"axis": [0, 1, 0], "angle": 10}}],
+                "children": kids[:300],
+            },
+            *kids[300:],
+            {"type": "mesh", "file": "c.obj", "closed": True, "material": "clear"},
+        ]
+    )
     text = json.dumps(data)
     bulk = parse_scene(text)
     model = Scene.model_validate_json(text, strict=True)
@@ -399,19 +601,28 @@ def test_export_reads_bulk_scenes_through_the_flattening() -> None:
 
 
 def test_export_mesh_count_must_match() -> None:
-    sc = parse_scene(_mesh_scene([{"type": "mesh", "file": "a.obj"}, {"type": "mesh", "file": "b.obj"}]))
+    sc = parse_scene(
+        _mesh_scene([{"type": "mesh", "file": "a.obj"}, {"type": "mesh", "file": "b.obj"}])
+    )
     with pytest.raises(ValueError, match="2 distinct meshes, 1 given"):
         export_pov(sc, meshes=[_mesh(_CUBE_V, _CUBE_F)])
 
 
-def _pov_vs_reference(scene, meshes, tmp_path, w: int = 96, h: int = 72, tag: str = "s") -> np.ndarray:
+def _pov_vs_reference(
+    scene, meshes, tmp_path, w: int = 96, h: int = 72, tag: str = "s"
+) -> np.ndarray:
     """8-bit code difference per pixel between POV-Ray's render of the export and the
     reference's."""
     from tessera.imageio import read_image
 
     write_pov(scene, tmp_path / f"{tag}.pov", width=w, height=h, meshes=meshes)
-    res = subprocess.run(povray_command(f"{tag}.pov", f"{tag}.png", w, h), cwd=tmp_path, capture_output=True,
-                         text=True, timeout=300)
+    res = subprocess.run(
+        povray_command(f"{tag}.pov", f"{tag}.png", w, h),
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert res.returncode == 0, res.stderr[-2000:]
     pov = np.asarray(read_image(str(tmp_path / f"{tag}.png")), dtype=np.float64)[..., :3]
     ref = np.clip(render_reference(scene, width=w, height=h, meshes=meshes), 0, 1)
@@ -424,12 +635,25 @@ def test_povray_renders_exported_meshes_like_the_reference(tmp_path) -> None:
     scaled non-uniformly), shadows and reflections: POV-Ray's mesh2 render against the
     reference, within 1/255 in all but 0.5 % of the pixels (measured: 0 pixels off)."""
     v, f = _octa_sphere(3)
-    objs = [{"type": "mesh", "file": "c.obj", "closed": True, "material": "red", "transform": _XF},
-            {"type": "mesh", "file": "s.obj", "smooth": True, "material": "matte",
-             "transform": [{"scale": [0.7, 0.5, 0.7]}, {"translate": [1.9, 0.5, 0.6]}]},
-            {"type": "mesh", "file": "s.obj", "material": "matte",
-             "transform": [{"scale": 0.6}, {"translate": [-1.9, 0.6, 0.2]}]}]
-    d = _pov_vs_reference(parse_scene(_mesh_scene(objs)), [_mesh(_CUBE_V, _CUBE_F), _mesh(v, f, normals=v)], tmp_path)
+    objs = [
+        {"type": "mesh", "file": "c.obj", "closed": True, "material": "red", "transform": _XF},
+        {
+            "type": "mesh",
+            "file": "s.obj",
+            "smooth": True,
+            "material": "matte",
+            "transform": [{"scale": [0.7, 0.5, 0.7]}, {"translate": [1.9, 0.5, 0.6]}],
+        },
+        {
+            "type": "mesh",
+            "file": "s.obj",
+            "material": "matte",
+            "transform": [{"scale": 0.6}, {"translate": [-1.9, 0.6, 0.2]}],
+        },
+    ]
+    d = _pov_vs_reference(
+        parse_scene(_mesh_scene(objs)), [_mesh(_CUBE_V, _CUBE_F), _mesh(v, f, normals=v)], tmp_path
+    )
     assert float(np.mean(d > 1)) <= 0.005
 
 
@@ -438,7 +662,13 @@ def test_povray_refracts_closed_meshes_and_not_open_ones(tmp_path) -> None:
     """A clear cube mesh, closed (refracts: interior) and open (thin sheet: no interior),
     shadows off: POV-Ray agrees with the reference on both within 1/255 in all but 0.5 %
     (measured: 0 pixels off), and the two images differ."""
-    image = {"width": 96, "height": 72, "max_depth": 6, "background": [0.1, 0.1, 0.2], "shadows": False}
+    image = {
+        "width": 96,
+        "height": 72,
+        "max_depth": 6,
+        "background": [0.1, 0.1, 0.2],
+        "shadows": False,
+    }
     obj = {"type": "mesh", "file": "c.obj", "material": "clear", "transform": _XF}
     cube = [_mesh(_CUBE_V, _CUBE_F)]
     closed = parse_scene(_mesh_scene([dict(obj, closed=True)], image=image))
@@ -454,24 +684,36 @@ def test_transparent_thin_sheets_are_listed_as_approximations() -> None:
     """POV spends no trace level on a ray passing through a surface without interior (the
     spec spends one depth per crossing: three clear planes at max_depth 2 differ from the
     reference in every pixel, measured), so each transparent open object is listed."""
-    objs = [{"type": "mesh", "file": "c.obj", "material": "clear"},
-            {"type": "mesh", "file": "c.obj", "closed": True, "material": "clear"},
-            {"type": "mesh", "file": "c.obj", "material": "matte"}]
+    objs = [
+        {"type": "mesh", "file": "c.obj", "material": "clear"},
+        {"type": "mesh", "file": "c.obj", "closed": True, "material": "clear"},
+        {"type": "mesh", "file": "c.obj", "material": "matte"},
+    ]
     exp = export_pov(parse_scene(_mesh_scene(objs)), meshes=[_mesh(_CUBE_V, _CUBE_F)])
     sheets = [a for a in exp.approximations if "thin sheet" in a]
-    assert [a.split(":")[0] for a in sheets] == ["objects[1]"]  # not the closed one, not the opaque ones
+    assert [a.split(":")[0] for a in sheets] == [
+        "objects[1]"
+    ]  # not the closed one, not the opaque ones
 
 
 def test_partial_transparency_with_total_internal_reflection_is_listed() -> None:
     """POV gives a totally internally reflected ray the weight 1, the spec O_t (measured: a
     glass box of O_t = 0.85, ior 1.5 is 8.5 % off POV's image, and none off with weight 1 in
     the reference): listed for closed objects with O_t < 1 and ior != 1 only."""
-    mats = {"g": {"diffuse": [0, 0, 0], "transparent": [0.85, 0.85, 0.85], "ior": 1.5},
-            "one": {"diffuse": [0, 0, 0], "transparent": [1, 1, 1], "ior": 1.5},
-            "air": {"diffuse": [0, 0, 0], "transparent": [0.85, 0.85, 0.85], "ior": 1.0}}
-    objs = [{"type": "box", "material": "g"}, {"type": "mesh", "file": "c.obj", "closed": True, "material": "g"},
-            {"type": "box", "material": "one"}, {"type": "box", "material": "air"},
-            {"type": "mesh", "file": "c.obj", "material": "g"}]
-    exp = export_pov(parse_scene(_scene(materials=mats, objects=objs)), meshes=[_mesh(_CUBE_V, _CUBE_F)])
+    mats = {
+        "g": {"diffuse": [0, 0, 0], "transparent": [0.85, 0.85, 0.85], "ior": 1.5},
+        "one": {"diffuse": [0, 0, 0], "transparent": [1, 1, 1], "ior": 1.5},
+        "air": {"diffuse": [0, 0, 0], "transparent": [0.85, 0.85, 0.85], "ior": 1.0},
+    }
+    objs = [
+        {"type": "box", "material": "g"},
+        {"type": "mesh", "file": "c.obj", "closed": True, "material": "g"},
+        {"type": "box", "material": "one"},
+        {"type": "box", "material": "air"},
+        {"type": "mesh", "file": "c.obj", "material": "g"},
+    ]
+    exp = export_pov(
+        parse_scene(_scene(materials=mats, objects=objs)), meshes=[_mesh(_CUBE_V, _CUBE_F)]
+    )
     tir = [a.split(":")[0] for a in exp.approximations if "totally internally reflected" in a]
     assert tir == ["objects[0]", "objects[1]"]

@@ -59,9 +59,16 @@ def test_submit_wait_writes_every_image(live_server: Any, tmp_path: Path) -> Non
     b = write(tmp_path, "b.json", small_scene(30, 20))
     out_dir = tmp_path / "out"
     out = tessera(
-        "submit", str(a), str(b), "--format", "jpeg", "--wait", "-o", str(out_dir),
+        "submit",
+        str(a),
+        str(b),
+        "--format",
+        "jpeg",
+        "--wait",
+        "-o",
+        str(out_dir),
         server=live_server,
-    )  # fmt: skip
+    )
     assert out.returncode == 0, out.stderr
     assert len(out.stdout.split()) == 2
     assert sorted(p.name for p in out_dir.iterdir()) == ["a.jpg", "b.jpg"]
@@ -86,9 +93,10 @@ def test_submit_invalid_scene_names_the_file_and_field(live_server: Any, tmp_pat
 
 def test_wait_shows_progress_then_saves(live_server: Any, tmp_path: Path) -> None:
     job_id = tessera(
-        "submit", str(write(tmp_path, "w.json", small_scene(640, 480, samples=4))),
+        "submit",
+        str(write(tmp_path, "w.json", small_scene(640, 480, samples=4))),
         server=live_server,
-    ).stdout.strip()  # fmt: skip
+    ).stdout.strip()
     target = tmp_path / "w.exr"
     out = tessera("wait", job_id, "-o", str(target), server=live_server)
     assert out.returncode == 0, out.stderr

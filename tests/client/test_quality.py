@@ -66,18 +66,33 @@ def test_bad_quality_says_why(value: Any, message: str) -> None:
 
 @pytest.mark.parametrize(
     "value,ms",
-    [(200, 200.0), (0.5, 0.5), ("200ms", 200.0), ("200", 200.0), ("1.5s", 1500.0),
-     (" 2 s", 2000.0), ("1e3ms", 1000.0), ("3600s", 3_600_000.0)],
-)  # fmt: skip
+    [
+        (200, 200.0),
+        (0.5, 0.5),
+        ("200ms", 200.0),
+        ("200", 200.0),
+        ("1.5s", 1500.0),
+        (" 2 s", 2000.0),
+        ("1e3ms", 1000.0),
+        ("3600s", 3_600_000.0),
+    ],
+)
 def test_budget_forms(value: Any, ms: float) -> None:
     assert tc.parse_budget(value) == ms
 
 
 @pytest.mark.parametrize(
     "value,message",
-    [("fast", "like 200ms"), ("2h", "like 200ms"), ("-5ms", "like 200ms"), (0, "greater than 0"),
-     ("0s", "greater than 0"), ("3601s", "at most one hour"), (float("inf"), "greater than 0")],
-)  # fmt: skip
+    [
+        ("fast", "like 200ms"),
+        ("2h", "like 200ms"),
+        ("-5ms", "like 200ms"),
+        (0, "greater than 0"),
+        ("0s", "greater than 0"),
+        ("3601s", "at most one hour"),
+        (float("inf"), "greater than 0"),
+    ],
+)
 def test_bad_budget_says_why(value: Any, message: str) -> None:
     with pytest.raises(ValueError) as e:
         tc.parse_budget(value)
@@ -106,20 +121,33 @@ def _recorder(response: httpx.Response) -> tuple[list[httpx.Request], tc.Client]
 
 def test_render_puts_quality_and_budget_in_the_scene_and_reads_the_headers() -> None:
     headers = {
-        "content-type": "image/png", "x-passes": "4", "x-samples-used": "6.5000",
-        "x-stop-reason": "target", "x-quality-metric": "flip", "x-quality-estimate": "0.00931",
-        "x-quality-target": "0.01", "x-budget-ms": "200", "x-first-pass-over-budget": "0",
-    }  # fmt: skip
+        "content-type": "image/png",
+        "x-passes": "4",
+        "x-samples-used": "6.5000",
+        "x-stop-reason": "target",
+        "x-quality-metric": "flip",
+        "x-quality-estimate": "0.00931",
+        "x-quality-target": "0.01",
+        "x-budget-ms": "200",
+        "x-first-pass-over-budget": "0",
+    }
     seen, client = _recorder(httpx.Response(200, content=b"png", headers=headers))
     original = copy.deepcopy(SCENE)
     result = client.render_result(SCENE, quality="flip=0.01", budget_ms="200ms")
     assert SCENE == original  # the caller's dict is left alone
     body = json.loads(seen[0].content)
-    assert body["image"] == {"width": 8, "height": 6, "quality": {"metric": "flip",
-                             "target": 0.01}, "budget_ms": 200.0}  # fmt: skip
+    assert body["image"] == {
+        "width": 8,
+        "height": 6,
+        "quality": {"metric": "flip", "target": 0.01},
+        "budget_ms": 200.0,
+    }
     assert (result.passes, result.samples_used, result.stop_reason) == (4, 6.5, "target")
     assert (result.quality_metric, result.quality_estimate, result.quality_target) == (
-        "flip", 0.00931, 0.01)  # fmt: skip
+        "flip",
+        0.00931,
+        0.01,
+    )
     assert result.budget_ms == 200.0 and result.first_pass_over_budget is False
     # without them: the scene goes as it is, and the progressive fields stay None
     seen2, client2 = _recorder(httpx.Response(200, content=b"png"))
@@ -174,7 +202,9 @@ def test_submit_applies_them_to_every_scene_and_parses_pass_events() -> None:
     events = list(jobs[0].events())
     passes = [e for e in events if isinstance(e, tc.PassEvent)]
     assert [(p.passes, p.estimate, p.metric, p.target) for p in passes] == [
-        (1, None, "psnr", 40), (2, 38.5, "psnr", 40)]  # fmt: skip
+        (1, None, "psnr", 40),
+        (2, 38.5, "psnr", 40),
+    ]
     assert passes[1].raw["new_field"] == 1 and passes[1].type == "pass"
     assert jobs[0].status == "done" and jobs[0].stats is not None
     assert jobs[0].stats.raw["passes"] == 3
@@ -215,8 +245,19 @@ def test_live_job_with_quality_records_how_it_stopped(tc_live: tc.Client) -> Non
 def test_cli_submit_quality_and_budget(live_server: Any, tmp_path: Path) -> None:
     scene = write(tmp_path, "q.json", small_scene(40, 30))
     out_dir = tmp_path / "out"
-    out = tessera("submit", str(scene), "--quality", "flip=0.2", "--budget", "30s", "--wait",
-                  "-o", str(out_dir), "--json", server=live_server)  # fmt: skip
+    out = tessera(
+        "submit",
+        str(scene),
+        "--quality",
+        "flip=0.2",
+        "--budget",
+        "30s",
+        "--wait",
+        "-o",
+        str(out_dir),
+        "--json",
+        server=live_server,
+    )
     assert out.returncode == 0, out.stderr
     (job,) = json.loads(out.stdout)
     assert (out_dir / "q.png").read_bytes().startswith(b"\x89PNG")

@@ -26,8 +26,10 @@ import numpy as np
 import pytest
 
 if importlib.util.find_spec("ray") is None:
-    pytest.skip("Ray is not installed (pip install '.[cluster]'); make test installs it",
-                allow_module_level=True)  # fmt: skip
+    pytest.skip(
+        "Ray is not installed (pip install '.[cluster]'); make test installs it",
+        allow_module_level=True,
+    )
 
 from tessera.engine import DEFAULT_TILE, Engine  # noqa: E402
 from tessera.examples import load_example  # noqa: E402
@@ -53,7 +55,9 @@ def _api_servers():
 
 def small(name: str, width: int = 160, height: int = 96):
     scene = load_example(name)
-    return scene.model_copy(update={"image": scene.image.model_copy(update={"width": width, "height": height})})
+    return scene.model_copy(
+        update={"image": scene.image.model_copy(update={"width": width, "height": height})}
+    )
 
 
 @pytest.fixture(scope="module")
@@ -64,9 +68,12 @@ def cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator:
 
     saved = {k: os.environ.get(k) for k in ("RAY_AUTH_TOKEN",)}
     os.environ["RAY_AUTH_TOKEN"] = secrets.token_hex(32)  # this cluster's token, no file
-    c = Cluster(initialize_head=True, connect=False, enable_token_auth=True,
-                head_node_args={"num_cpus": 1, "env_vars": dict(NODE_ENV),
-                                "include_dashboard": False})  # fmt: skip
+    c = Cluster(
+        initialize_head=True,
+        connect=False,
+        enable_token_auth=True,
+        head_node_args={"num_cpus": 1, "env_vars": dict(NODE_ENV), "include_dashboard": False},
+    )
     # The driver joins while the head is the only node: with several raylets on one
     # address it may attach to any of them, and a node it is attached to cannot be removed.
     ray.init(address=c.address, namespace="tessera", log_to_driver=False)
@@ -204,10 +211,11 @@ def test_node_removed_and_node_added_mid_frame(cluster, local) -> None:
     engine = ray_engine(poll_s=0.5)
     try:
         assert len(engine.devices()) == 3
-        gone = next(r for r in engine.scheduler.runners
-                    if r.node["node_id"] == extra.node_id)  # fmt: skip
+        gone = next(r for r in engine.scheduler.runners if r.node["node_id"] == extra.node_id)
 
-        result, seen = _render_with_fault(engine, scene, lambda: cluster.remove_node(extra), after=6)
+        result, seen = _render_with_fault(
+            engine, scene, lambda: cluster.remove_node(extra), after=6
+        )
         assert np.array_equal(result.image, want), "a node's death changed the image"
         check_coverage([t.tile for t in seen], scene.image.width, scene.image.height)
         deadline = time.monotonic() + 60
@@ -228,7 +236,10 @@ def test_node_removed_and_node_added_mid_frame(cluster, local) -> None:
                     if stop.is_set():
                         break
                     devs: set[str] = set()
-                    r = engine.render(frames[i % 2], on_tile=lambda t, devs=devs: (devs.add(t.device), started.set()))
+                    r = engine.render(
+                        frames[i % 2],
+                        on_tile=lambda t, devs=devs: (devs.add(t.device), started.set()),
+                    )
                     seen_by_frame.append(devs)
                     assert np.array_equal(r.image, wants[i % 2]), f"frame {i} differs"
             except BaseException as e:  # noqa: BLE001 - re-raised below
@@ -243,8 +254,9 @@ def test_node_removed_and_node_added_mid_frame(cluster, local) -> None:
         joined_at = len(seen_by_frame)
 
         def new_labels() -> set[str]:
-            return {r.info.label for r in engine.scheduler.runners
-                    if r.node["node_id"] == node.node_id}  # fmt: skip
+            return {
+                r.info.label for r in engine.scheduler.runners if r.node["node_id"] == node.node_id
+            }
 
         deadline = time.monotonic() + 90
         while th.is_alive() and time.monotonic() < deadline:
@@ -269,8 +281,11 @@ def test_http_api_batch_on_the_ray_backend(cluster, local, tmp_path: Path) -> No
 
     start_server = _api_servers().start_server
 
-    server = start_server(tmp_path / "data", args=["--backend", "ray", "--ray-address", cluster.address],
-                          env={"RAY_AUTH_TOKEN": os.environ["RAY_AUTH_TOKEN"]})  # fmt: skip
+    server = start_server(
+        tmp_path / "data",
+        args=["--backend", "ray", "--ray-address", cluster.address],
+        env={"RAY_AUTH_TOKEN": os.environ["RAY_AUTH_TOKEN"]},
+    )
     try:
         with server.client() as c:
             devices = c.get("/v1/devices").json()["devices"]

@@ -55,7 +55,11 @@ class KernelFeatures:
         return {f"TESSERA_{f.name.upper()}": int(getattr(self, f.name)) for f in fields(self)}
 
     def compiled(self) -> list[str]:
-        out = [f.name for f in fields(self) if isinstance(getattr(self, f.name), bool) and getattr(self, f.name)]
+        out = [
+            f.name
+            for f in fields(self)
+            if isinstance(getattr(self, f.name), bool) and getattr(self, f.name)
+        ]
         return out + [f"max_depth={self.max_depth}"]
 
     def skipped(self) -> list[str]:
@@ -158,7 +162,9 @@ def _bounds_object_space(s: M.Primitive) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _transform_box(m: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    corners = np.array([[x, y, z, 1.0] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    corners = np.array(
+        [[x, y, z, 1.0] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
+    )
     w = corners @ m.T
     return w[:, :3].min(axis=0), w[:, :3].max(axis=0)
 
@@ -179,7 +185,11 @@ def _plane_uv_maps(rec, s: M.Plane, matrix: np.ndarray, eye: np.ndarray, S: floa
     in float64, so a plane far from the origin keeps full float32 resolution."""
     n = np.asarray(s.normal, dtype=np.float64)
     n = n / np.linalg.norm(n)
-    h = np.array([0.0, 0.0, -1.0]) if abs(n[1]) > max(abs(n[0]), abs(n[2])) else np.array([0.0, 1.0, 0.0])
+    h = (
+        np.array([0.0, 0.0, -1.0])
+        if abs(n[1]) > max(abs(n[0]), abs(n[2]))
+        else np.array([0.0, 1.0, 0.0])
+    )
     tu = np.cross(h, n)
     tu /= np.linalg.norm(tu)
     tv = np.cross(n, tu)
@@ -247,7 +257,13 @@ def compile_scene(
         mat = _resolve_material(scene, f.shape.material)
         ref = f.shape.material
         # One entry per named material, one for the default, one per inline material.
-        key = ("name", ref) if isinstance(ref, str) else ("default",) if ref is None else ("inline", id(ref))
+        key = (
+            ("name", ref)
+            if isinstance(ref, str)
+            else ("default",)
+            if ref is None
+            else ("inline", id(ref))
+        )
         if key not in mat_index:
             mat_index[key] = len(mat_list)
             mat_list.append(mat)
@@ -301,7 +317,9 @@ def compile_scene(
         # matrix unless it is not rotated (the texture turns with the object).
         is_diag = np.count_nonzero(a - np.diag(np.diag(a))) == 0 and bool(np.all(np.diag(a) > 0))
         textured = mat_list[obj_mats[fi]].texture is not None
-        sim = _similarity_scale(a) if isinstance(s, M.Sphere) and (is_diag or not textured) else None
+        sim = (
+            _similarity_scale(a) if isinstance(s, M.Sphere) and (is_diag or not textured) else None
+        )
         diag = isinstance(s, M.Box) and is_diag
         if sim is not None:  # sphere under a similarity: bake into a world-space sphere
             c = n @ np.append(np.asarray(s.center, dtype=np.float64), 1.0)
@@ -418,9 +436,17 @@ def compile_scene(
         else:
             light_sum = sum(max(lt.color) for lt in scene.lights)
             local = max(
-                [max(materials[i]["ambient"][:3]) + light_sum * (
-                    max(co.kd * max(max(m.diffuse), 1.0 if m.texture else 0.0), 0.0) + co.ks * max(m.specular)
-                ) for i, m in enumerate(used)] + [max(img.background)] + [0.0]
+                [
+                    max(materials[i]["ambient"][:3])
+                    + light_sum
+                    * (
+                        max(co.kd * max(max(m.diffuse), 1.0 if m.texture else 0.0), 0.0)
+                        + co.ks * max(m.specular)
+                    )
+                    for i, m in enumerate(used)
+                ]
+                + [max(img.background)]
+                + [0.0]
             )
             rmax = max([max(np.add(m.reflective, m.transparent)) for m in used] + [0.0])
             bound = local * sum(rmax**k for k in range(max_depth + 1))
@@ -473,5 +499,10 @@ def compile_scene(
         scale=S,
         eye=eye,
         key=digest.hexdigest(),
-        stats={"objects": len(flat), "planes": len(planes), "bvh_nodes": int(p["n_nodes"]), "cutoff": cutoff},
+        stats={
+            "objects": len(flat),
+            "planes": len(planes),
+            "bvh_nodes": int(p["n_nodes"]),
+            "cutoff": cutoff,
+        },
     )

@@ -51,7 +51,10 @@ def _same_inputs(new: CompiledScene, old) -> None:
     got = new.materials[new.objects["material"]].tobytes()
     want = old.materials[old.objects["material"]].tobytes()
     assert got == want, "materials per object"
-    assert new.features.defines() | {"TESSERA_HAS_MESH": 0} == {**old.features.defines(), "TESSERA_HAS_MESH": 0}
+    assert new.features.defines() | {"TESSERA_HAS_MESH": 0} == {
+        **old.features.defines(),
+        "TESSERA_HAS_MESH": 0,
+    }
 
 
 @pytest.mark.parametrize("name", list_examples())
@@ -77,11 +80,25 @@ def _kind_mix(n: int, seed: int = 3) -> dict:
         elif k == 1:
             o = {"type": "box", "min": [x, y, z], "max": [x + 0.2, y + 0.3, z + 0.1]}
         elif k == 2:
-            o = {"type": "cylinder", "radius": 0.1, "y0": -0.2, "y1": 0.2, "capped": bool(i % 2),
-                 "transform": [{"translate": [x, y, z]}]}
+            o = {
+                "type": "cylinder",
+                "radius": 0.1,
+                "y0": -0.2,
+                "y1": 0.2,
+                "capped": bool(i % 2),
+                "transform": [{"translate": [x, y, z]}],
+            }
         elif k == 3:
-            o = {"type": "cone", "radius": 0.15, "y0": 0.0, "y1": 0.3,
-                 "transform": [{"rotate": {"axis": [1, 0, 0], "angle": 30}}, {"translate": [x, y, z]}]}
+            o = {
+                "type": "cone",
+                "radius": 0.15,
+                "y0": 0.0,
+                "y1": 0.3,
+                "transform": [
+                    {"rotate": {"axis": [1, 0, 0], "angle": 30}},
+                    {"translate": [x, y, z]},
+                ],
+            }
         else:
             o = {"type": "sphere", "center": [0, 0, 0], "radius": 0.1}
             group.append(o | ({"material": mat} if mat is not None else {}))
@@ -89,10 +106,20 @@ def _kind_mix(n: int, seed: int = 3) -> dict:
         if mat is not None:
             o["material"] = mat
         objs.append(o)
-    objs.insert(len(objs) // 2, {"type": "group", "transform": [{"scale": [1.5, 0.5, 1.0]},
-                                 {"translate": [0, 1, -5]}],
-                                 "children": [{"type": "group", "transform": [{"rotate": {"axis": [0, 1, 0], "angle": 45}}],
-                                               "children": group}]})  # fmt: skip
+    objs.insert(
+        len(objs) // 2,
+        {
+            "type": "group",
+            "transform": [{"scale": [1.5, 0.5, 1.0]}, {"translate": [0, 1, -5]}],
+            "children": [
+                {
+                    "type": "group",
+                    "transform": [{"rotate": {"axis": [0, 1, 0], "angle": 45}}],
+                    "children": group,
+                }
+            ],
+        },
+    )
     objs.append({"type": "plane", "point": [0, -2.5, 0], "material": "red"})
     return {
         "camera": {"eye": [0, 1, 6], "look_at": [0, 0, -6]},
@@ -175,8 +202,11 @@ REFUSALS = [
     (lambda o: o[-1].update(normal=[0, 0, 0]), "objects[", "non-zero"),
     (lambda o: o.insert(0, {"type": "torus"}), "objects[0]", ""),
     (lambda o: o.insert(0, {"radius": 1}), "objects[0]", ""),
-    (lambda o: o.insert(0, {"type": "group", "children": [{"type": "sphere", "radius": 0}]}),
-     "objects[0].children[0].radius", "greater than 0"),
+    (
+        lambda o: o.insert(0, {"type": "group", "children": [{"type": "sphere", "radius": 0}]}),
+        "objects[0].children[0].radius",
+        "greater than 0",
+    ),
 ]
 
 
@@ -204,9 +234,29 @@ def test_bulk_refuses_non_finite_numbers_by_path() -> None:
 
 def _as_new(old) -> CompiledScene:
     """A legacy compiled scene in the current container (no meshes: an empty geometry)."""
-    fields = {k: getattr(old, k) for k in ("width", "height", "samples", "adaptive_threshold",
-              "adaptive_samples", "features", "params", "objects", "materials", "lights", "nodes",
-              "order", "texels", "texture_info", "scale", "eye", "key", "stats")}  # fmt: skip
+    fields = {
+        k: getattr(old, k)
+        for k in (
+            "width",
+            "height",
+            "samples",
+            "adaptive_threshold",
+            "adaptive_samples",
+            "features",
+            "params",
+            "objects",
+            "materials",
+            "lights",
+            "nodes",
+            "order",
+            "texels",
+            "texture_info",
+            "scale",
+            "eye",
+            "key",
+            "stats",
+        )
+    }
     from tessera.scene.compile import KernelFeatures
 
     feats = KernelFeatures(**{k: v for k, v in vars(old.features).items()}, has_mesh=False)
@@ -222,11 +272,15 @@ def test_images_bit_identical_to_the_old_compiler(cl_engine, name: str) -> None:
     image (new BVH) equals the old compiler's without its BVH, bit for bit."""
     path = example_path(name)
     scene = load_scene(path)
-    scene = scene.model_copy(update={"image": scene.image.model_copy(update={"width": 96, "height": 64})})
+    scene = scene.model_copy(
+        update={"image": scene.image.model_copy(update={"width": 96, "height": 64})}
+    )
     tex = _textures(scene, path.parent)
     new = cl_engine.render_compiled(compile_scene(scene, textures=tex)).image
     opts = LC.RenderOptions(use_bvh=False)
-    old = cl_engine.render_compiled(_as_new(LC.compile_scene(scene, textures=tex, options=opts))).image
+    old = cl_engine.render_compiled(
+        _as_new(LC.compile_scene(scene, textures=tex, options=opts))
+    ).image
     assert np.array_equal(new, old), f"{np.count_nonzero(np.any(new != old, axis=2))} pixels differ"
 
 
@@ -269,7 +323,9 @@ def test_typed_decoding_is_taken(typed_always, monkeypatch) -> None:
 
 
 @pytest.mark.parametrize(("mutate", "path", "needle"), REFUSALS)
-def test_typed_decoding_refuses_what_the_model_refuses(typed_always, mutate, path: str, needle: str) -> None:
+def test_typed_decoding_refuses_what_the_model_refuses(
+    typed_always, mutate, path: str, needle: str
+) -> None:
     data = _broken(mutate)
     with pytest.raises(SceneError) as e:
         parse_scene(json.dumps(data))
@@ -288,8 +344,10 @@ def test_typed_decoding_leaves_unknown_top_level_keys_to_the_model(typed_always)
 def test_bulk_dump_keeps_each_mesh_objects_own_settings(tmp_path) -> None:
     data = _kind_mix(2 * BULK_MIN)
     v = [[0, 0, 0], [1, 0, 0], [0, 1, 0]]
-    data["objects"] += [{"type": "mesh", "vertices": v, "faces": [[0, 1, 2]], "smooth": False},
-                        {"type": "mesh", "vertices": v, "faces": [[0, 1, 2]], "closed": True}]  # fmt: skip
+    data["objects"] += [
+        {"type": "mesh", "vertices": v, "faces": [[0, 1, 2]], "smooth": False},
+        {"type": "mesh", "vertices": v, "faces": [[0, 1, 2]], "closed": True},
+    ]
     scene = parse_scene(data)
     assert scene.is_bulk and len(flatten(scene).meshes) == 1  # shared by content
     meshes = [o for o in scene.model_dump(mode="json")["objects"] if o["type"] == "mesh"]

@@ -84,7 +84,9 @@ def engine_for(index: int):
     from tessera.schedule.tiles import TilePolicy
 
     if index not in _engines:
-        _engines[index] = Engine(scheduler=LocalScheduler([runner_for(index)], policy=TilePolicy(base=DEFAULT_TILE)))
+        _engines[index] = Engine(
+            scheduler=LocalScheduler([runner_for(index)], policy=TilePolicy(base=DEFAULT_TILE))
+        )
     return _engines[index]
 
 

@@ -30,7 +30,9 @@ cl_engine = mod.cl_engine
 
 
 def run_without_devices(tmp_path: Path, ci: str | None) -> subprocess.CompletedProcess:
-    (tmp_path / "nodevices.py").write_text("import tessera.device.select as r\nr.list_devices = lambda: []\n")
+    (tmp_path / "nodevices.py").write_text(
+        "import tessera.device.select as r\nr.list_devices = lambda: []\n"
+    )
     (tmp_path / "conftest.py").write_text(CONFTEST)
     (tmp_path / "test_one.py").write_text("def test_needs_a_device(cl_device):\n    pass\n")
     env = {k: v for k, v in os.environ.items() if k != "CI"}
@@ -38,8 +40,23 @@ def run_without_devices(tmp_path: Path, ci: str | None) -> subprocess.CompletedP
         env["CI"] = ci
     env["PYTHONPATH"] = os.pathsep.join([str(tmp_path), env.get("PYTHONPATH", "")])
     return subprocess.run(
-        [sys.executable, "-m", "pytest", "-q", "-rs", "-p", "nodevices", "-p", "no:cacheprovider", "test_one.py"],
-        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120,
+        [
+            sys.executable,
+            "-m",
+            "pytest",
+            "-q",
+            "-rs",
+            "-p",
+            "nodevices",
+            "-p",
+            "no:cacheprovider",
+            "test_one.py",
+        ],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
 
 

@@ -54,18 +54,43 @@ BASE = {
     "image": {"width": W, "height": H, "max_depth": 4, "background": [0.05, 0.06, 0.1]},
     "ambient": [0.1, 0.1, 0.1],
     "lights": [
-        {"type": "point", "position": [4, 6, 5], "color": [0.7, 0.7, 0.7], "attenuation": [1, 0.01, 0.002]},
+        {
+            "type": "point",
+            "position": [4, 6, 5],
+            "color": [0.7, 0.7, 0.7],
+            "attenuation": [1, 0.01, 0.002],
+        },
         {"type": "directional", "direction": [-0.5, -1, -0.3], "color": [0.25, 0.25, 0.3]},
-        {"type": "spot", "position": [-3, 6, 3], "direction": [1.2, -6, -3], "color": [0.8, 0.7, 0.5],
-         "angle": 30, "penumbra": 8},
+        {
+            "type": "spot",
+            "position": [-3, 6, 3],
+            "direction": [1.2, -6, -3],
+            "color": [0.8, 0.7, 0.5],
+            "angle": 30,
+            "penumbra": 8,
+        },
     ],
     "textures": {"checker": {"data": CHECKER_PNG}},
     "materials": {
-        "floor": {"diffuse": [0.6, 0.6, 0.6], "specular": [0.2, 0.2, 0.2], "shininess": 20,
-                  "reflective": [0.2, 0.2, 0.2], "texture": {"image": "checker", "repeat": [4, 4], "blend": 0.5}},
-        "glass": {"diffuse": [0.02, 0.02, 0.02], "specular": [0.8, 0.8, 0.8], "shininess": 200,
-                  "transparent": [0.85, 0.85, 0.85], "ior": 1.5},
-        "mirror": {"diffuse": [0.05, 0.05, 0.05], "specular": [0.5, 0.5, 0.5], "reflective": [0.8, 0.8, 0.8]},
+        "floor": {
+            "diffuse": [0.6, 0.6, 0.6],
+            "specular": [0.2, 0.2, 0.2],
+            "shininess": 20,
+            "reflective": [0.2, 0.2, 0.2],
+            "texture": {"image": "checker", "repeat": [4, 4], "blend": 0.5},
+        },
+        "glass": {
+            "diffuse": [0.02, 0.02, 0.02],
+            "specular": [0.8, 0.8, 0.8],
+            "shininess": 200,
+            "transparent": [0.85, 0.85, 0.85],
+            "ior": 1.5,
+        },
+        "mirror": {
+            "diffuse": [0.05, 0.05, 0.05],
+            "specular": [0.5, 0.5, 0.5],
+            "reflective": [0.8, 0.8, 0.8],
+        },
         "red": {"diffuse": [0.8, 0.1, 0.1], "specular": [0.5, 0.5, 0.5], "shininess": 40},
         "blue": {"diffuse": [0.1, 0.2, 0.8]},
         "green": {"diffuse": [0.1, 0.7, 0.2], "specular": [0.3, 0.3, 0.3]},
@@ -75,22 +100,61 @@ BASE = {
         {"type": "plane", "material": "floor"},
         {"type": "sphere", "center": [1.2, 0.8, 1], "radius": 0.8, "material": "glass"},
         {"type": "sphere", "center": [-1.3, 1, -1], "radius": 1, "material": "mirror"},
-        {"type": "sphere", "material": "red", "transform": [{"scale": [0.6, 0.3, 0.4]}, {"translate": [-0.2, 0.4, 2]}]},
-        {"type": "box", "min": [-0.5, 0, -0.5], "max": [0.5, 1, 0.5], "material": "blue",
-         "transform": [{"rotate": {"axis": [0, 1, 0], "angle": 30}}, {"translate": [2.6, 0, -1.5]}]},
-        {"type": "cylinder", "radius": 0.5, "y0": 0, "y1": 1.4, "material": "green",
-         "transform": [{"translate": [-2.8, 0, 0.8]}]},
-        {"type": "cone", "radius": 0.6, "y0": 0, "y1": 1.5, "material": "yellow", "capped": False,
-         "transform": [{"translate": [0.2, 0, -2.5]}]},
+        {
+            "type": "sphere",
+            "material": "red",
+            "transform": [{"scale": [0.6, 0.3, 0.4]}, {"translate": [-0.2, 0.4, 2]}],
+        },
+        {
+            "type": "box",
+            "min": [-0.5, 0, -0.5],
+            "max": [0.5, 1, 0.5],
+            "material": "blue",
+            "transform": [
+                {"rotate": {"axis": [0, 1, 0], "angle": 30}},
+                {"translate": [2.6, 0, -1.5]},
+            ],
+        },
+        {
+            "type": "cylinder",
+            "radius": 0.5,
+            "y0": 0,
+            "y1": 1.4,
+            "material": "green",
+            "transform": [{"translate": [-2.8, 0, 0.8]}],
+        },
+        {
+            "type": "cone",
+            "radius": 0.6,
+            "y0": 0,
+            "y1": 1.5,
+            "material": "yellow",
+            "capped": False,
+            "transform": [{"translate": [0.2, 0, -2.5]}],
+        },
         # An octahedron: smooth normals, its own (u, v) under the checker, closed.
-        {"type": "mesh", "material": "floor", "smooth": True, "closed": True,
-         "vertices": [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]],
-         "faces": [[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]],
-         "normals": [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]],
-         "uvs": [[0, 0.5], [0.5, 0.5], [0.25, 1], [0.25, 0], [0.75, 0.5], [1, 0.5]],
-         "transform": [{"scale": 0.45}, {"translate": [-0.6, 2.2, 0.8]}]},
+        {
+            "type": "mesh",
+            "material": "floor",
+            "smooth": True,
+            "closed": True,
+            "vertices": [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]],
+            "faces": [
+                [0, 2, 4],
+                [2, 1, 4],
+                [1, 3, 4],
+                [3, 0, 4],
+                [2, 0, 5],
+                [1, 2, 5],
+                [3, 1, 5],
+                [0, 3, 5],
+            ],
+            "normals": [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]],
+            "uvs": [[0, 0.5], [0.5, 0.5], [0.25, 1], [0.25, 0], [0.75, 0.5], [1, 0.5]],
+            "transform": [{"scale": 0.45}, {"translate": [-0.6, 2.2, 0.8]}],
+        },
     ],
-}  # fmt: skip
+}
 
 
 def _without_objects(kinds: set[str]):
@@ -132,7 +196,9 @@ def _no_transforms(s: dict) -> None:
     # Cylinders and cones always go through the object-space path, as do boxes under a
     # rotation and spheres under a non-uniform scale; what is left is baked (translated
     # spheres, the plane).
-    s["objects"] = [o for o in s["objects"] if o["type"] in ("plane", "sphere") and "transform" not in o]
+    s["objects"] = [
+        o for o in s["objects"] if o["type"] in ("plane", "sphere") and "transform" not in o
+    ]
 
 
 def _nothing(s: dict) -> None:
@@ -184,13 +250,16 @@ def render(engine, cs, features: KernelFeatures | None = None, finite: bool = Tr
         cs = dataclasses.replace(cs, features=features)
     build(engine, cs.features)
     res = engine.render_compiled(cs)
-    assert res.stats.compile_cache != "generic" and res.stats.features == cs.features.compiled(), \
+    assert res.stats.compile_cache != "generic" and res.stats.features == cs.features.compiled(), (
         "the engine rendered another variant than the one under test"
+    )
     img = res.image
     assert img.shape == (cs.height, cs.width, 3)
     if finite:
         bad = ~np.isfinite(img).all(axis=2)
-        assert not bad.any(), f"{bad.sum()} pixels are NaN or inf, the first at (y, x) = {np.argwhere(bad)[0].tolist()}"
+        assert not bad.any(), (
+            f"{bad.sum()} pixels are NaN or inf, the first at (y, x) = {np.argwhere(bad)[0].tolist()}"
+        )
     return img
 
 
@@ -205,8 +274,12 @@ def test_every_flag_is_covered():
     names = {f.name for f in dataclasses.fields(KernelFeatures)}
     assert names == set(FLAG_OFF) | SEMANTIC, "a KernelFeatures flag has no corner test here"
     kinds = {o["type"] for o in BASE["objects"]}
-    assert kinds >= {s.name for s in SHAPES}, "a registered shape is missing from BASE (its has_ flag is untested)"
-    assert {lt["type"] for lt in BASE["lights"]} >= {k.name for k in LIGHTS}, "a light kind is missing from BASE"
+    assert kinds >= {s.name for s in SHAPES}, (
+        "a registered shape is missing from BASE (its has_ flag is untested)"
+    )
+    assert {lt["type"] for lt in BASE["lights"]} >= {k.name for k in LIGHTS}, (
+        "a light kind is missing from BASE"
+    )
 
 
 # BVH nodes are built for every scene of this module (use_bvh=True), so the
@@ -226,7 +299,9 @@ def test_flag_off_one_at_a_time(cl_engine, flag):
     # The scene really does not need the flag: its own specialised variant has it off
     # too (supersampling and the BVH aside, which the scene could use).
     if flag not in ("supersample", "use_bvh"):
-        assert getattr(cs.features, flag) == off, f"the specialised variant of this scene has {flag} on"
+        assert getattr(cs.features, flag) == off, (
+            f"the specialised variant of this scene has {flag} on"
+        )
     assert np.ptp(base) > 0.05, "the image is (nearly) flat: the comparison proves little"
 
 
@@ -237,15 +312,30 @@ def test_all_on_equals_specialised(cl_engine):
     used = [f for f in FLAG_OFF if isinstance(getattr(spec, f), bool) and getattr(spec, f)]
     # The base scene needs every capability flag but supersampling, the thin lens and the
     # course's transmission rule (its camera is a pinhole, its image the spec's rule).
-    assert set(used) == set(FLAG_OFF) - {"max_depth", "supersample", "thin_lens", "course_transmission"}, used
+    assert set(used) == set(FLAG_OFF) - {
+        "max_depth",
+        "supersample",
+        "thin_lens",
+        "course_transmission",
+    }, used
     assert_same(render(cl_engine, cs), render(cl_engine, cs, all_on()), "all on vs specialised")
 
 
 def test_all_off(cl_engine):
     """Every flag off (max_depth 0): an empty scene renders as its background."""
-    scene = parse_scene({"camera": BASE["camera"], "image": {"width": W, "height": H, "background": [0.25, 0.5, 0.75]}})
+    scene = parse_scene(
+        {
+            "camera": BASE["camera"],
+            "image": {"width": W, "height": H, "background": [0.25, 0.5, 0.75]},
+        }
+    )
     cs = cl_engine.compile(scene)
-    off = KernelFeatures(**{f.name: (0 if f.name == "max_depth" else False) for f in dataclasses.fields(KernelFeatures)})
+    off = KernelFeatures(
+        **{
+            f.name: (0 if f.name == "max_depth" else False)
+            for f in dataclasses.fields(KernelFeatures)
+        }
+    )
     assert cs.features == off, "an empty scene should compile to the all-off variant"
     img = render(cl_engine, cs, off)
     np.testing.assert_array_equal(img, np.broadcast_to(np.float32([0.25, 0.5, 0.75]), img.shape))
@@ -253,16 +343,32 @@ def test_all_off(cl_engine):
 
 def test_features_are_reported(cl_engine):
     """RenderStats names what a render compiled in and what it skipped."""
-    scene = parse_scene({"camera": BASE["camera"], "image": {"width": 16, "height": 12},
-                         "lights": [{"type": "point", "position": [0, 5, 5], "color": [1, 1, 1]}],
-                         "objects": [{"type": "sphere", "center": [0, 1, 0]}]})  # fmt: skip
+    scene = parse_scene(
+        {
+            "camera": BASE["camera"],
+            "image": {"width": 16, "height": 12},
+            "lights": [{"type": "point", "position": [0, 5, 5], "color": [1, 1, 1]}],
+            "objects": [{"type": "sphere", "center": [0, 1, 0]}],
+        }
+    )
     cs = cl_engine.compile(scene)
     build(cl_engine, cs.features)
     stats = cl_engine.render_compiled(cs).stats
     assert {"has_sphere", "has_point", "shadows"} <= set(stats.features)
     skipped = set(stats.skipped)
-    assert {"has_box", "has_cylinder", "has_cone", "has_plane", "has_spot", "has_directional",
-            "reflection", "refraction", "textures", "transforms", "supersample"} <= skipped  # fmt: skip
+    assert {
+        "has_box",
+        "has_cylinder",
+        "has_cone",
+        "has_plane",
+        "has_spot",
+        "has_directional",
+        "reflection",
+        "refraction",
+        "textures",
+        "transforms",
+        "supersample",
+    } <= skipped
     assert not skipped & set(stats.features)
 
 
@@ -273,7 +379,9 @@ def small(name: str, w: int = 64, h: int = 36, **image):
     from tessera.examples import load_example
 
     scene = load_example(name)
-    return scene.model_copy(update={"image": scene.image.model_copy(update={"width": w, "height": h, **image})})
+    return scene.model_copy(
+        update={"image": scene.image.model_copy(update={"width": w, "height": h, **image})}
+    )
 
 
 @pytest.mark.parametrize("name", ["spec", "showcase", "glass_tir", "thin", "showcase-no-shadows"])
@@ -289,7 +397,9 @@ def test_specialised_equals_all_features(cl_engine, name):
     spec = cl_engine.compile(scene)
     allf = cl_engine.compile(scene, options=RenderOptions(specialize=False))
     assert allf.features == KernelFeatures.everything() != spec.features
-    assert_same(render(cl_engine, allf), render(cl_engine, spec), f"{name}: all-features vs specialised")
+    assert_same(
+        render(cl_engine, allf), render(cl_engine, spec), f"{name}: all-features vs specialised"
+    )
 
 
 @pytest.mark.parametrize("name", ["many", "showcase"])
@@ -318,7 +428,9 @@ def test_clamp_bounces_variant(cl_engine):
     """clamp_bounces changes the result (bright reflections are clipped before weighting);
     the specialised clamp variant equals the all-features one with clamping on."""
     scene = scene_of(clamp_bounces=True)
-    bright = scene.model_copy(update={"lights": [lt.model_copy(update={"color": (3.0, 3.0, 3.0)}) for lt in scene.lights]})
+    bright = scene.model_copy(
+        update={"lights": [lt.model_copy(update={"color": (3.0, 3.0, 3.0)}) for lt in scene.lights]}
+    )
     cs = cl_engine.compile(bright, options=BVH)
     assert cs.features.clamp_bounces
     clamped = render(cl_engine, cs, KernelFeatures.everything(clamp_bounces=True))
@@ -340,9 +452,13 @@ def test_float_equals_double(cl_engine, cl_device):
     assert cs.features.double
     d = render(cl_engine, cs, finite=False)
     bad = ~np.isfinite(d).all(axis=2)
-    assert not bad.any(), (f"double kernel: {bad.sum()} of {bad.size} pixels NaN or inf (float: "
-                           f"{int((~np.isfinite(f)).any(axis=2).sum())}), e.g. (y, x) = {np.argwhere(bad)[:3].tolist()}")
+    assert not bad.any(), (
+        f"double kernel: {bad.sum()} of {bad.size} pixels NaN or inf (float: "
+        f"{int((~np.isfinite(f)).any(axis=2).sum())}), e.g. (y, x) = {np.argwhere(bad)[:3].tolist()}"
+    )
     diff = np.abs(f - d).max(axis=2)
     frac, mean = float((diff > 1e-3).mean()), float(np.abs(f - d).mean())
-    print(f"float vs double: {frac:.3%} of pixels > 1e-3, mean |diff| {mean:.2e}, max {diff.max():.2e}")
+    print(
+        f"float vs double: {frac:.3%} of pixels > 1e-3, mean |diff| {mean:.2e}, max {diff.max():.2e}"
+    )
     assert frac <= 0.005 and mean <= 1e-5

@@ -116,7 +116,9 @@ def check_cases(runner, cs, cases: list[Case]) -> None:
             if not c.signed:
                 err = min(err, np.abs(ni + want).max())
             if err > ntol:
-                bad.append(f"{c.name}: expected n={np.round(want, 6).tolist()} (+-{ntol:.2g}), {got}")
+                bad.append(
+                    f"{c.name}: expected n={np.round(want, 6).tolist()} (+-{ntol:.2g}), {got}"
+                )
     assert not bad, "\n".join(bad)
 
 
@@ -139,17 +141,28 @@ SPHERE_CASES = [
     Case("off-centre", _c(0.9, 0, -10), (0, 0, 1), 8.8, (0.6, 0, -0.8)),
     # Rays parallel to each axis from 6 away, both senses: t = 6 - 1.5, n = -d.
     *[
-        Case(f"axis {s}{ax}", _c(*(-6 * s * e for e in np.eye(3)[i])), tuple(s * np.eye(3)[i]), 4.5,
-             tuple(-s * np.eye(3)[i]))
-        for i, ax in enumerate("xyz") for s in (1, -1)
-    ],  # fmt: skip
+        Case(
+            f"axis {s}{ax}",
+            _c(*(-6 * s * e for e in np.eye(3)[i])),
+            tuple(s * np.eye(3)[i]),
+            4.5,
+            tuple(-s * np.eye(3)[i]),
+        )
+        for i, ax in enumerate("xyz")
+        for s in (1, -1)
+    ],
     # Inside: from the centre the exit is at R along the ray, n = d.
     Case("inside from centre", C, (1, 0, 0), 1.5, (1, 0, 0)),
     # Inside, offset 0.9 in y, along +z: exit at z = +1.2, n = (0, 0.6, 0.8).
     Case("inside off-centre", _c(0, 0.9, 0), (0, 0, 1), 1.2, (0, 0.6, 0.8)),
     # Near-tangent: x offset R - 0.01, z = -sqrt(2.25 - 1.49^2) = -sqrt(0.0299).
-    Case("near tangent, inside", _c(R - 0.01, 0, -10), (0, 0, 1), 10 - math.sqrt(0.0299),
-         (1.49 / 1.5, 0, -math.sqrt(0.0299) / 1.5)),  # fmt: skip
+    Case(
+        "near tangent, inside",
+        _c(R - 0.01, 0, -10),
+        (0, 0, 1),
+        10 - math.sqrt(0.0299),
+        (1.49 / 1.5, 0, -math.sqrt(0.0299) / 1.5),
+    ),
     Case("near tangent, outside", _c(R + 1e-3, 0, -10), (0, 0, 1), None),
     # Exactly tangent at x = R (double root, t = 10): either answer is right; a hit must
     # be near the tangent point (float32 moves the root by ~sqrt(2 R 1e-6 L) ~ 5e-3).
@@ -222,8 +235,13 @@ CYL_BOTH = [
     # x = 0.48: z = -sqrt(0.64 - 0.2304) = -0.64, t = 5.36, n = (0.48, 0, -0.64) / 0.8.
     Case("side off-axis", (0.48, 0, -6), (0, 0, 1), 5.36, (0.6, 0, -0.8)),
     # Tangent region: x = 0.79 hits at z = -sqrt(0.64 - 0.6241) = -sqrt(0.0159).
-    Case("near tangent", (0.79, 0.3, -6), (0, 0, 1), 6 - math.sqrt(0.0159),
-         (0.79 / 0.8, 0, -math.sqrt(0.0159) / 0.8)),  # fmt: skip
+    Case(
+        "near tangent",
+        (0.79, 0.3, -6),
+        (0, 0, 1),
+        6 - math.sqrt(0.0159),
+        (0.79 / 0.8, 0, -math.sqrt(0.0159) / 0.8),
+    ),
     Case("tangent outside", (0.801, 0.3, -6), (0, 0, 1), None),
     # Horizontal just under / over the top rim y1 = 1.5: side at t = 5.2, or nothing.
     Case("under the top rim", (6, 1.5 - 1e-3, 0), (-1, 0, 0), 5.2, (1, 0, 0)),
@@ -313,8 +331,13 @@ CONE_CAPPED = [
 CONE_OPEN = [
     # Through the open base, up inside to the wall: sqrt(0.2^2 + 0.3^2) = 0.5 (1.9 - y)
     # -> y = 1.9 - 2 sqrt(0.13); t = y + 6; n ~ (0.2, (1.9 - y)/4, 0.3).
-    Case("through the open base", (0.2, -6, 0.3), (0, 1, 0), 7.9 - 2 * math.sqrt(0.13),
-         unit(0.2, math.sqrt(0.13) / 2, 0.3)),  # fmt: skip
+    Case(
+        "through the open base",
+        (0.2, -6, 0.3),
+        (0, 1, 0),
+        7.9 - 2 * math.sqrt(0.13),
+        unit(0.2, math.sqrt(0.13) / 2, 0.3),
+    ),
     # The linear case again: past the open base, the side where -0.9 + t = 0.5 (1.9 -
     # (-1.5 + 2 t)) = 1.7 - t -> t = 1.3 (x = 0.4, y = 1.1), n ~ (0.4, 0.2, 0).
     Case("generator-parallel, side", (-0.9, -1.5, 0), (1, 2, 0), 1.3, N_SIDE_X),
@@ -355,12 +378,16 @@ def test_oblique_plane(cl_device):
     # Through (1, 2, 3) with normal (1, 2, 2) / 3: distance from the origin n.p = 11/3.
     cs = one_shape_scene({"type": "plane", "point": [1, 2, 3], "normal": [1, 2, 2]})
     n = (1 / 3, 2 / 3, 2 / 3)
-    check_cases(cl_device, cs, [
-        Case("along the normal", (0, 0, 0), n, 11 / 3, n, signed=False),
-        # Along +x from the origin: x = n.p / n.x = 11.
-        Case("along x", (0, 0, 0), (1, 0, 0), 11.0, n, signed=False),
-        Case("away", (0, 0, 0), (-1, 0, 0), None),
-    ])  # fmt: skip
+    check_cases(
+        cl_device,
+        cs,
+        [
+            Case("along the normal", (0, 0, 0), n, 11 / 3, n, signed=False),
+            # Along +x from the origin: x = n.p / n.x = 11.
+            Case("along x", (0, 0, 0), (1, 0, 0), 11.0, n, signed=False),
+            Case("away", (0, 0, 0), (-1, 0, 0), None),
+        ],
+    )
 
 
 # --------------------------------------------------------------------------- transforms
@@ -369,11 +396,22 @@ def test_oblique_plane(cl_device):
 def test_similarity_sphere(cl_device):
     # Unit sphere, scaled by 2, rotated (any axis: a sphere), moved to (1, 2, -1):
     # the sphere of radius 2 at (1, 2, -1).
-    cs = one_shape_scene({"type": "sphere", "transform": [
-        {"scale": 2}, {"rotate": {"axis": [1, 1, 0], "angle": 30}}, {"translate": [1, 2, -1]}]})  # fmt: skip
+    cs = one_shape_scene(
+        {
+            "type": "sphere",
+            "transform": [
+                {"scale": 2},
+                {"rotate": {"axis": [1, 1, 0], "angle": 30}},
+                {"translate": [1, 2, -1]},
+            ],
+        }
+    )
     c = np.array([1.0, 2.0, -1.0])
-    cases = [Case(f"axis {i}{s}", tuple(c - 6 * s * e), tuple(s * e), 4.0, tuple(-s * e))
-             for i, e in enumerate(np.eye(3)) for s in (1, -1)]  # fmt: skip
+    cases = [
+        Case(f"axis {i}{s}", tuple(c - 6 * s * e), tuple(s * e), 4.0, tuple(-s * e))
+        for i, e in enumerate(np.eye(3))
+        for s in (1, -1)
+    ]
     cases.append(Case("inside", tuple(c), (0, 0, 1), 2.0, (0, 0, 1)))
     check_cases(cl_device, cs, cases)
 
@@ -387,14 +425,18 @@ def test_nonuniform_scale_normal(cl_device):
     assert features_of(obj).transforms  # not baked: the kernel's object-space path
     cs = one_shape_scene(obj)
     h = math.sqrt(3) / 2
-    check_cases(cl_device, cs, [
-        Case("down at x = 1.5", (1.5, 5, 0), (0, -1, 0), 5 - h, unit(1 / 6, h, 0)),
-        # Along -x at the centre: x = 3 at t = 3.
-        Case("long axis", (6, 0, 0), (-1, 0, 0), 3.0, (1, 0, 0)),
-        Case("inside along x", (0, 0, 0), (-1, 0, 0), 3.0, (-1, 0, 0)),
-        # x = 2.99 is inside the long axis, z = 1 + 1e-3 outside the short one.
-        Case("beside the short axis", (0, 5, 1 + 1e-3), (0, -1, 0), None),
-    ])  # fmt: skip
+    check_cases(
+        cl_device,
+        cs,
+        [
+            Case("down at x = 1.5", (1.5, 5, 0), (0, -1, 0), 5 - h, unit(1 / 6, h, 0)),
+            # Along -x at the centre: x = 3 at t = 3.
+            Case("long axis", (6, 0, 0), (-1, 0, 0), 3.0, (1, 0, 0)),
+            Case("inside along x", (0, 0, 0), (-1, 0, 0), 3.0, (-1, 0, 0)),
+            # x = 2.99 is inside the long axis, z = 1 + 1e-3 outside the short one.
+            Case("beside the short axis", (0, 5, 1 + 1e-3), (0, -1, 0), None),
+        ],
+    )
 
 
 def test_group_order_and_rotated_box(cl_device):
@@ -403,23 +445,42 @@ def test_group_order_and_rotated_box(cl_device):
     # (The other order would leave it along x.)  Beside it a box (-2, -0.5, -0.5) ..
     # (2, 0.5, 0.5) rotated 90 degrees about z by its own transform, then moved by the
     # group's translate (0, 0, -4): long along y, centred at (0, 0, -4).
-    scene = {"camera": {"eye": list(EYE), "look_at": [0, 0, 0]}, "objects": [
-        {"type": "group", "transform": [{"rotate": {"axis": [0, 0, 1], "angle": 90}}],
-         "children": [{"type": "sphere", "transform": [{"scale": [3, 1, 1]}]}]},
-        {"type": "group", "transform": [{"translate": [0, 0, -4]}], "children": [
-            {"type": "box", "min": [-2, -0.5, -0.5], "max": [2, 0.5, 0.5],
-             "transform": [{"rotate": {"axis": [0, 0, 1], "angle": 90}}]}]},
-    ]}  # fmt: skip
+    scene = {
+        "camera": {"eye": list(EYE), "look_at": [0, 0, 0]},
+        "objects": [
+            {
+                "type": "group",
+                "transform": [{"rotate": {"axis": [0, 0, 1], "angle": 90}}],
+                "children": [{"type": "sphere", "transform": [{"scale": [3, 1, 1]}]}],
+            },
+            {
+                "type": "group",
+                "transform": [{"translate": [0, 0, -4]}],
+                "children": [
+                    {
+                        "type": "box",
+                        "min": [-2, -0.5, -0.5],
+                        "max": [2, 0.5, 0.5],
+                        "transform": [{"rotate": {"axis": [0, 0, 1], "angle": 90}}],
+                    }
+                ],
+            },
+        ],
+    }
     cs = compile_scene(parse_scene(scene), options=GENERIC)
-    check_cases(cl_device, cs, [
-        Case("ellipsoid top", (0, 6, 0), (0, -1, 0), 3.0, (0, 1, 0)),
-        Case("ellipsoid side", (6, 0, 0), (-1, 0, 0), 5.0, (1, 0, 0)),
-        Case("ellipsoid, x = 1.5 is outside", (1.5, 6, 0), (0, -1, 0), None),
-        Case("box end", (0, 6, -4), (0, -1, 0), 4.0, (0, 1, 0)),
-        Case("box side", (6, 1.5, -4), (-1, 0, 0), 5.5, (1, 0, 0)),
-        Case("box front", (0, 1.5, -2), (0, 0, -1), 1.5, (0, 0, 1)),
-        Case("box, x = 1 is outside", (1, 6, -4), (0, -1, 0), None),
-    ])  # fmt: skip
+    check_cases(
+        cl_device,
+        cs,
+        [
+            Case("ellipsoid top", (0, 6, 0), (0, -1, 0), 3.0, (0, 1, 0)),
+            Case("ellipsoid side", (6, 0, 0), (-1, 0, 0), 5.0, (1, 0, 0)),
+            Case("ellipsoid, x = 1.5 is outside", (1.5, 6, 0), (0, -1, 0), None),
+            Case("box end", (0, 6, -4), (0, -1, 0), 4.0, (0, 1, 0)),
+            Case("box side", (6, 1.5, -4), (-1, 0, 0), 5.5, (1, 0, 0)),
+            Case("box front", (0, 1.5, -2), (0, 0, -1), 1.5, (0, 0, 1)),
+            Case("box, x = 1 is outside", (1, 6, -4), (0, -1, 0), None),
+        ],
+    )
 
 
 def test_elliptic_cylinder_normal(cl_device):
@@ -427,12 +488,18 @@ def test_elliptic_cylinder_normal(cl_device):
     # z = -0.5 sqrt(3/4) = -sqrt(3)/4, t = 6 - sqrt(3)/4; gradient (x/2, 0, 8z) ~
     # (0.5, 0, -2 sqrt(3)).  Top cap y = 1 unchanged by the scale: normal +y.
     cs = one_shape_scene({"type": "cylinder", "transform": [{"scale": [2, 1, 0.5]}]})
-    check_cases(cl_device, cs, [
-        Case("side", (1, 0, -6), (0, 0, 1), 6 - math.sqrt(3) / 4, unit(0.5, 0, -2 * math.sqrt(3))),
-        Case("long axis", (6, 0, 0), (-1, 0, 0), 4.0, (1, 0, 0)),
-        Case("cap", (1.5, 5, 0), (0, -1, 0), 4.0, (0, 1, 0)),
-        Case("beyond the short axis", (0, 5, 0.5 + 1e-3), (0, -1, 0), None),
-    ])  # fmt: skip
+    check_cases(
+        cl_device,
+        cs,
+        [
+            Case(
+                "side", (1, 0, -6), (0, 0, 1), 6 - math.sqrt(3) / 4, unit(0.5, 0, -2 * math.sqrt(3))
+            ),
+            Case("long axis", (6, 0, 0), (-1, 0, 0), 4.0, (1, 0, 0)),
+            Case("cap", (1.5, 5, 0), (0, -1, 0), 4.0, (0, 1, 0)),
+            Case("beyond the short axis", (0, 5, 0.5 + 1e-3), (0, -1, 0), None),
+        ],
+    )
 
 
 # --------------------------------------------------------------------------- random rays
@@ -546,16 +613,30 @@ def _spread(fn, o: np.ndarray, d: np.ndarray, t_ref: np.ndarray, n_ref: np.ndarr
 
 RANDOM_SHAPES = {
     "sphere": ("sphere", {"center": [0.2, -0.1, 0.3], "radius": 1.3}, []),
-    "ellipsoid": ("sphere", {}, [("s", (2, 0.5, 1)), ("r", (0, 0, 1), 30), ("r", (1, 1, 0), 20), ("t", (0.5, 0.2, -0.3))]),
+    "ellipsoid": (
+        "sphere",
+        {},
+        [("s", (2, 0.5, 1)), ("r", (0, 0, 1), 30), ("r", (1, 1, 0), 20), ("t", (0.5, 0.2, -0.3))],
+    ),
     "box": ("box", {"min": [-1, -0.5, -2], "max": [2, 1.5, 1]}, []),
-    "box-rotated": ("box", {"min": [-1, -0.5, -0.7], "max": [0.8, 1.2, 1]}, [("r", (1, 2, 3), 40), ("t", (0.2, 0, 0))]),
+    "box-rotated": (
+        "box",
+        {"min": [-1, -0.5, -0.7], "max": [0.8, 1.2, 1]},
+        [("r", (1, 2, 3), 40), ("t", (0.2, 0, 0))],
+    ),
     "box-scaled": ("box", {}, [("s", (1.5, 0.3, 0.8)), ("t", (0.1, -0.2, 0.3))]),
     "cylinder": ("cylinder", {"radius": 0.8, "y0": -1, "y1": 1.5}, []),
-    "cylinder-open-sheared": ("cylinder", {"radius": 0.6, "y0": -1.2, "y1": 1, "capped": False},
-                              [("m", [[1, 0.4, 0, 0.1], [0, 1, 0, -0.2], [0.2, 0, 1, 0]]), ("r", (1, 0, 0), 60)]),
+    "cylinder-open-sheared": (
+        "cylinder",
+        {"radius": 0.6, "y0": -1.2, "y1": 1, "capped": False},
+        [("m", [[1, 0.4, 0, 0.1], [0, 1, 0, -0.2], [0.2, 0, 1, 0]]), ("r", (1, 0, 0), 60)],
+    ),
     "cone": ("cone", {"radius": 1.2, "y0": -0.5, "y1": 1.9}, []),
-    "cone-open-flipped": ("cone", {"radius": 0.9, "y0": -0.8, "y1": 1.0, "capped": False},
-                          [("r", (0, 0, 1), 180), ("s", (1, 1.5, 0.7)), ("t", (0, 0.3, 0))]),
+    "cone-open-flipped": (
+        "cone",
+        {"radius": 0.9, "y0": -0.8, "y1": 1.0, "capped": False},
+        [("r", (0, 0, 1), 180), ("s", (1, 1.5, 0.7)), ("t", (0, 0.3, 0))],
+    ),
     "plane": ("plane", {"point": [0, -0.5, 0], "normal": [0.3, 1, -0.2]}, []),
 }
 
@@ -571,14 +652,18 @@ def test_random_rays_against_float64(cl_device, name):
     t, n = cl_device.probe_rays(cs, o, d)
 
     if name == "ellipsoid":
+
         def fn(oo, dd):
             return ellipsoid_closed_form(ops, oo, dd)
     elif name == "sphere":
+
         def fn(oo, dd):
             return ellipsoid_closed_form([("s", params["radius"]), ("t", params["center"])], oo, dd)
     else:
+
         def fn(oo, dd):
             return oracle(kind, params, ops, oo, dd)
+
     t_ref, n_ref = fn(o, d)
     # The kernel must give float64's answer for some ray within EPS_IN of the given one
     # (backward error 1e-5 L), up to T_RTOL / N_TOL more.
@@ -598,12 +683,18 @@ def test_random_rays_against_float64(cl_device, name):
     msgs = []
     for label, mask in (("hit/miss", wrong_class), ("t", wrong_t), ("normal", wrong_n)):
         for i in np.flatnonzero(mask)[:5]:
-            msgs.append(f"{label}: o={o[i].tolist()} d={d[i].tolist()} t={t[i]:.9g} (float64 {t_ref[i]:.9g}, "
-                        f"moves {dt[i]:.2g}) n={np.round(n[i], 6).tolist()} (float64 "
-                        f"{np.round(n_ref[i], 6).tolist()}, moves {dn[i]:.2g})")
-    assert not msgs, (f"{name}: {wrong_class.sum()} hit/miss, {wrong_t.sum()} t, {wrong_n.sum()} normal "
-                      "errors beyond the float32 tolerance\n" + "\n".join(msgs))
+            msgs.append(
+                f"{label}: o={o[i].tolist()} d={d[i].tolist()} t={t[i]:.9g} (float64 {t_ref[i]:.9g}, "
+                f"moves {dt[i]:.2g}) n={np.round(n[i], 6).tolist()} (float64 "
+                f"{np.round(n_ref[i], 6).tolist()}, moves {dn[i]:.2g})"
+            )
+    assert not msgs, (
+        f"{name}: {wrong_class.sum()} hit/miss, {wrong_t.sum()} t, {wrong_n.sum()} normal "
+        "errors beyond the float32 tolerance\n" + "\n".join(msgs)
+    )
     # The measured accuracy (shown with -s): the worst error relative to its tolerance.
     ok = both & ~amb
-    print(f"{name}: max |dt| {terr[ok].max():.2e}, max |dn| {nerr[ok].max():.2e}, "
-          f"{amb.mean():.2%} near an edge")
+    print(
+        f"{name}: max |dt| {terr[ok].max():.2e}, max |dn| {nerr[ok].max():.2e}, "
+        f"{amb.mean():.2%} near an edge"
+    )

@@ -58,8 +58,23 @@ def _scene(size: str, adaptive: bool = False):
 
 
 def _devices_facts(engine) -> list[dict]:
-    return [{k: d[k] for k in ("label", "healthy", "error", "tiles", "failures", "parent",
-                                "tile_size", "rays", "busy_seconds")} for d in engine.devices()]  # fmt: skip
+    return [
+        {
+            k: d[k]
+            for k in (
+                "label",
+                "healthy",
+                "error",
+                "tiles",
+                "failures",
+                "parent",
+                "tile_size",
+                "rays",
+                "busy_seconds",
+            )
+        }
+        for d in engine.devices()
+    ]
 
 
 def child_reference(out: Path) -> dict:
@@ -203,12 +218,24 @@ def child_spec(out: Path) -> dict:
     # kept, which need not be first.
     a, b = (i.index for i, _ in select_devices("cpu"))
     facts["indices"] = [a, b]
-    specs = {"all": "all", "cpu": "cpu", "first": f"{a}", "second": f"{b}", "pthread": "pthread",
-             "both": f"{a},{b}", "reversed": f"{b},{a}", "cpu/2": "cpu/2", "first/2": f"{a}/2",
-             "gpu": "gpu", "99": "99"}  # fmt: skip
+    specs = {
+        "all": "all",
+        "cpu": "cpu",
+        "first": f"{a}",
+        "second": f"{b}",
+        "pthread": "pthread",
+        "both": f"{a},{b}",
+        "reversed": f"{b},{a}",
+        "cpu/2": "cpu/2",
+        "first/2": f"{a}/2",
+        "gpu": "gpu",
+        "99": "99",
+    }
     for key, spec in specs.items():
         try:
-            facts[key] = [[i.index, i.label, i.compute_units, i.parent] for i, _ in select_devices(spec)]
+            facts[key] = [
+                [i.index, i.label, i.compute_units, i.parent] for i, _ in select_devices(spec)
+            ]
         except TesseraError as e:
             facts[key] = f"{type(e).__name__}: {e}"
     engine = Engine(f"{a}/2")
@@ -228,8 +255,13 @@ def _child_main(argv: list[str]) -> int:
     faulthandler.dump_traceback_later(CHILD_TIMEOUT - 20, exit=True)
     scenario, out = argv[0], Path(argv[1])
     sys.path.insert(0, str(ROOT / "service"))
-    funcs = {"reference": child_reference, "multi": child_multi, "fault": child_fault,
-             "cancel": child_cancel, "spec": child_spec}  # fmt: skip
+    funcs = {
+        "reference": child_reference,
+        "multi": child_multi,
+        "fault": child_fault,
+        "cancel": child_cancel,
+        "spec": child_spec,
+    }
     facts = funcs[scenario](out, *argv[2:])
     (out / "facts.json").write_text(json.dumps(facts, indent=1, default=str))
     return 0
@@ -247,8 +279,13 @@ def run_child(tmp: Path, scenario: str, pocl_devices: str | None, *args: str) ->
     env.pop("TESSERA_DEVICES", None)
     if pocl_devices is not None:
         env["POCL_DEVICES"] = pocl_devices
-    p = subprocess.run([sys.executable, str(HERE), scenario, str(out), *args], env=env,
-                       capture_output=True, text=True, timeout=CHILD_TIMEOUT + 30)  # fmt: skip
+    p = subprocess.run(
+        [sys.executable, str(HERE), scenario, str(out), *args],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=CHILD_TIMEOUT + 30,
+    )
     assert p.returncode == 0, f"child {scenario} failed:\n{p.stdout}\n{p.stderr}"
     facts = json.loads((out / "facts.json").read_text())
     with np.load(out / "images.npz") as z:
@@ -272,8 +309,10 @@ def _same(a: np.ndarray, b: np.ndarray, what: str, out: Path) -> None:
     if not np.array_equal(a, b):
         np.save(out / f"{what}.npy", a)
         diff = np.abs(a.astype(np.float64) - b).max(axis=2)
-        pytest.fail(f"{what}: {np.count_nonzero(diff)} pixels differ (max {diff.max():.3g}); "
-                    f"image written to {out}")  # fmt: skip
+        pytest.fail(
+            f"{what}: {np.count_nonzero(diff)} pixels differ (max {diff.max():.3g}); "
+            f"image written to {out}"
+        )
 
 
 @pytest.mark.parametrize(
@@ -288,8 +327,9 @@ def _same(a: np.ndarray, b: np.ndarray, what: str, out: Path) -> None:
 )
 def test_same_image_on_several_devices_any_tiling(work, reference, pocl_devices, sizes) -> None:
     n = len(pocl_devices.split())
-    facts, images = run_child(work / pocl_devices.replace(" ", "-"), "multi", pocl_devices,
-                              "all", sizes)  # fmt: skip
+    facts, images = run_child(
+        work / pocl_devices.replace(" ", "-"), "multi", pocl_devices, "all", sizes
+    )
     devices = facts["devices"]
     assert len(devices) == n and all(d["healthy"] for d in devices)
     for key, img in images.items():

@@ -11,11 +11,28 @@ from pathlib import Path
 def test_bench_devices_cli(tmp_path: Path) -> None:
     out = tmp_path / "bench.json"
     p = subprocess.run(
-        [sys.executable, "-m", "tessera.cli", "bench-devices", "--configs", "one,two,fission",
-         "--tiles", "32,128", "--repeats", "1", "--width", "200", "--height", "120",
-         "--json", str(out)],
-        capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "tessera.cli",
+            "bench-devices",
+            "--configs",
+            "one,two,fission",
+            "--tiles",
+            "32,128",
+            "--repeats",
+            "1",
+            "--width",
+            "200",
+            "--height",
+            "120",
+            "--json",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert p.returncode == 0, p.stdout + p.stderr
     assert "2 PoCL devices (pthread x2, one pool)" in p.stdout
     assert "2 sub-devices of the CPU (fission)" in p.stdout

@@ -54,7 +54,9 @@ def test_images_identical_to_in_process(isolated: Engine, local: Engine, name: s
     assert d["isolated"] and d["worker_pid"] != os.getpid()
 
 
-def test_a_worker_killed_mid_frame_fails_that_frame_and_the_next_renders(isolated: Engine, local: Engine) -> None:
+def test_a_worker_killed_mid_frame_fails_that_frame_and_the_next_renders(
+    isolated: Engine, local: Engine
+) -> None:
     pid = worker_pid(isolated)
     killed = threading.Event()
 
@@ -76,10 +78,14 @@ def test_a_crash_with_two_frames_running_never_fails_both(local: Engine) -> None
     both scenes were in flight, neither is known to be the cause: both are retried on the
     new worker and both finish; when only one scene's were, that frame fails and the other
     finishes. Never both: a crash takes down at most the frame it was rendering."""
-    engine = Engine(scheduler=IsolatedScheduler("cpu", policy=TilePolicy(base=32),
-                                                workers_per_device=2))  # fmt: skip
+    engine = Engine(
+        scheduler=IsolatedScheduler("cpu", policy=TilePolicy(base=32), workers_per_device=2)
+    )
     try:
-        scenes = {"a": sized("showcase", 320, 192, samples=4), "b": sized("bench", 320, 192, samples=4)}
+        scenes = {
+            "a": sized("showcase", 320, 192, samples=4),
+            "b": sized("bench", 320, 192, samples=4),
+        }
         pid = worker_pid(engine)
         landed = {"a": 0, "b": 0}
         killed = threading.Event()
@@ -90,6 +96,7 @@ def test_a_crash_with_two_frames_running_never_fails_both(local: Engine) -> None
                 if landed["a"] and landed["b"] and not killed.is_set():
                     killed.set()
                     os.kill(pid, signal.SIGKILL)
+
             return on_tile
 
         out: dict = {}
@@ -133,7 +140,9 @@ def test_a_render_past_the_memory_limit_fails_like_a_crash(local: Engine) -> Non
     finally:
         base.close()
     limit = peak + 64 * 2**20
-    engine = Engine(scheduler=IsolatedScheduler("cpu", memory_bytes=limit, policy=TilePolicy(base=4096)))
+    engine = Engine(
+        scheduler=IsolatedScheduler("cpu", memory_bytes=limit, policy=TilePolicy(base=4096))
+    )
     try:
         engine.render(small)  # fits
         big = sized("spec", 4096, 4096)

@@ -58,7 +58,8 @@ def test_bit_identical_across_tile_sizes(cl_engine, cl_device, name):
         where = np.argwhere(diff.any(axis=2))
         assert not diff.any(), (
             f"tile {tile}: {len(where)} pixels differ from the one-tile image, first at (y, x) = "
-            f"{where[0].tolist()}, max |diff| {np.abs(img - ref).max():.3g}")
+            f"{where[0].tolist()}, max |diff| {np.abs(img - ref).max():.3g}"
+        )
 
 
 def test_adaptive_refines_something(cl_engine, cl_device):

@@ -22,9 +22,15 @@ CHECKER_PNG = (
 def _scene(n: int = 600) -> dict:
     rng = np.random.default_rng(3)
     tex = {"diffuse": [1, 1, 1], "texture": {"image": "checker", "repeat": [4, 2]}}
-    objs = [{"type": "sphere", "center": [float(x), float(y), float(z)], "radius": 0.35,
-             "material": "checkered" if k % 2 else tex}
-            for k, (x, y, z) in enumerate(rng.uniform(-6, 6, size=(n, 3)))]  # fmt: skip
+    objs = [
+        {
+            "type": "sphere",
+            "center": [float(x), float(y), float(z)],
+            "radius": 0.35,
+            "material": "checkered" if k % 2 else tex,
+        }
+        for k, (x, y, z) in enumerate(rng.uniform(-6, 6, size=(n, 3)))
+    ]
     return {
         "camera": {"eye": [0, 0, 16], "look_at": [0, 0, 0]},
         "image": {"width": 64, "height": 48},

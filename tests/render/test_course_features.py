@@ -40,8 +40,12 @@ BASE = {
     "ambient": [0.1, 0.1, 0.1],
     "lights": [{"type": "point", "position": [2, 4, 3], "color": [1, 1, 1]}],
     "materials": {
-        "glass": {"diffuse": [0.1, 0.1, 0.1], "transparent": [0.6, 0.6, 0.6], "reflective": [0.3, 0.3, 0.3],
-                  "ior": 1.3},
+        "glass": {
+            "diffuse": [0.1, 0.1, 0.1],
+            "transparent": [0.6, 0.6, 0.6],
+            "reflective": [0.3, 0.3, 0.3],
+            "ior": 1.3,
+        },
         "floor": {"diffuse": [0.8, 0.8, 0.8], "texture": {"image": "t", "repeat": [3, 3]}},
     },
     "objects": [
@@ -49,7 +53,7 @@ BASE = {
         {"type": "plane", "point": [0, -0.2, 0], "normal": [0, 1, 0], "material": "floor"},
         {"type": "box", "min": [-2, 0, -3], "max": [-1, 1, -2], "material": "floor"},
     ],
-}  # fmt: skip
+}
 
 
 def scene(**edits):
@@ -73,7 +77,11 @@ CASES = {
     "thin lens": {"camera.aperture": 0.2, "camera.focal_distance": 4.0, "image.samples": 9},
     "thin lens, 1 sample": {"camera.aperture": 0.2},
     "stratified 7": {"image.sampling": "stratified", "image.samples": 7},
-    "stratified 20 + lens": {"image.sampling": "stratified", "image.samples": 20, "camera.aperture": 0.1},
+    "stratified 20 + lens": {
+        "image.sampling": "stratified",
+        "image.samples": 20,
+        "camera.aperture": 0.1,
+    },
     "course transmission": {"image.transmission": "course"},
     "bilinear-corner": {"materials.floor.texture.filter": "bilinear-corner"},
     "bilinear": {"materials.floor.texture.filter": "bilinear"},
@@ -90,7 +98,9 @@ def test_kernels_match_the_reference(name):
     assert off <= 0.005
 
 
-@pytest.mark.parametrize("name", ["thin lens", "course transmission", "bilinear-corner", "stratified 7"])
+@pytest.mark.parametrize(
+    "name", ["thin lens", "course transmission", "bilinear-corner", "stratified 7"]
+)
 def test_each_feature_changes_the_image(name):
     """Each setting makes a difference the reference also sees (so the match above is not
     two renderers ignoring it)."""
@@ -125,15 +135,45 @@ def test_render_records_course_settings(tmp_path: Path):
     folder = tmp_path / "intersect" / "required"
     folder.mkdir(parents=True)
     src = folder / "s.json"
-    src.write_text(json.dumps({
-        "globalData": {"ambientCoeff": 0.5, "diffuseCoeff": 0.5, "specularCoeff": 0.5},
-        "cameraData": {"position": [0, 0, 5], "up": [0, 1, 0], "heightAngle": 45, "look": [0, 0, -1]},
-        "groups": [{"lights": [{"type": "directional", "color": [1, 1, 1], "direction": [0, 0, -1]}],
-                    "primitives": [{"type": "sphere", "diffuse": [1, 0, 0]}]}],
-    }))  # fmt: skip
+    src.write_text(
+        json.dumps(
+            {
+                "globalData": {"ambientCoeff": 0.5, "diffuseCoeff": 0.5, "specularCoeff": 0.5},
+                "cameraData": {
+                    "position": [0, 0, 5],
+                    "up": [0, 1, 0],
+                    "heightAngle": 45,
+                    "look": [0, 0, -1],
+                },
+                "groups": [
+                    {
+                        "lights": [
+                            {"type": "directional", "color": [1, 1, 1], "direction": [0, 0, -1]}
+                        ],
+                        "primitives": [{"type": "sphere", "diffuse": [1, 0, 0]}],
+                    }
+                ],
+            }
+        )
+    )
     out = tmp_path / "o.png"
-    assert main(["render", str(src), "-o", str(out), "--width", "32", "--height", "24",
-                 "--course-settings", "samples=5"]) == 0
+    assert (
+        main(
+            [
+                "render",
+                str(src),
+                "-o",
+                str(out),
+                "--width",
+                "32",
+                "--height",
+                "24",
+                "--course-settings",
+                "samples=5",
+            ]
+        )
+        == 0
+    )
     spec = oiio.ImageInput.open(str(out)).spec()
     meta = {a.name: a.value for a in spec.extra_attribs}
     text = " ".join(str(v) for v in meta.values())

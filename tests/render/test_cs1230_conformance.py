@@ -58,15 +58,33 @@ TABLE: dict[str, tuple[str, str, float]] = {
     "intersect/extra_credit/bunny_mesh": ("intersect", "", 0.01),
     "intersect/extra_credit/recursive_sphere_2_supersample": ("intersect", "samples=20", 0.01),
     "illuminate/optional/recursive_spheres/recursive_sphere_2": ("illuminate", "", 0.01),
-    "illuminate/optional/texture_tests/directional_light_textured":
-        ("illuminate", "shadows=off,texture-filter=bilinear-corner", 0.01),
-    **{f"illuminate/optional/required_without_shadows/{n}_no-shadows": ("illuminate", "shadows=off", 0.01)
-       for n in ("point_light_1", "point_light_2", "reflections_basic", "spot_light_1", "spot_light_2")},
-    "illuminate/extra_credit/refract1":
-        ("illuminate", "transmission=course,texture-filter=bilinear-corner", 0.01),
+    "illuminate/optional/texture_tests/directional_light_textured": (
+        "illuminate",
+        "shadows=off,texture-filter=bilinear-corner",
+        0.01,
+    ),
+    **{
+        f"illuminate/optional/required_without_shadows/{n}_no-shadows": (
+            "illuminate",
+            "shadows=off",
+            0.01,
+        )
+        for n in (
+            "point_light_1",
+            "point_light_2",
+            "reflections_basic",
+            "spot_light_1",
+            "spot_light_2",
+        )
+    },
+    "illuminate/extra_credit/refract1": (
+        "illuminate",
+        "transmission=course,texture-filter=bilinear-corner",
+        0.01,
+    ),
     # random lens grain in the course's image; a deterministic thin lens: 9.2% kernels, 9.9% reference rows
     "illuminate/extra_credit/depth_of_field": ("illuminate", "depth-of-field=on,samples=64", 0.10),
-}  # fmt: skip
+}
 N_REQUIRED = 31
 
 _MISSING = f"the course's scenes are not at {DATA_DIR} (no ../shared beside this clone)"
@@ -110,11 +128,18 @@ def test_every_image_has_its_row():
     for c in CASES:
         if c.id not in TABLE:
             assert "/" in c.id and (c.settings, c.bound) == ("", MAX_FRACTION_OFF), c.id
-    images = {p.resolve() for p in DATA_DIR.rglob("*.png")
-              if any(part.endswith("_outputs") for part in p.relative_to(DATA_DIR).parts)}
+    images = {
+        p.resolve()
+        for p in DATA_DIR.rglob("*.png")
+        if any(part.endswith("_outputs") for part in p.relative_to(DATA_DIR).parts)
+    }
     covered = {c.image_path.resolve() for c in CASES}
-    left = {(DATA_DIR / k.split("/")[0] / "extra_credit_outputs" / (k.rsplit("/", 1)[1] + ".png")).resolve()
-            for k in LEFT_OUT}
+    left = {
+        (
+            DATA_DIR / k.split("/")[0] / "extra_credit_outputs" / (k.rsplit("/", 1)[1] + ".png")
+        ).resolve()
+        for k in LEFT_OUT
+    }
     assert images - covered - left == set(), "images with no row"
 
 

@@ -87,32 +87,74 @@ def _spots() -> dict:
         "image": {"width": 160, "height": 120, "max_depth": 3, "background": [0.02, 0.02, 0.05]},
         "ambient": [0.05, 0.05, 0.05],
         "lights": [
-            {"type": "spot", "position": [-2, 5, 2], "direction": [0.4, -1, -0.4], "color": [0.9, 0.8, 0.6],
-             "angle": 20, "penumbra": 0},
-            {"type": "spot", "position": [3, 6, 1], "direction": [-0.5, -1, -0.2], "color": [0.5, 0.7, 1.0],
-             "attenuation": [1, 0, 0.01], "angle": 35, "penumbra": 15},
-            {"type": "point", "position": [0, 3, 4], "color": [0.4, 0.4, 0.4], "attenuation": [0.5, 0.1, 0]},
+            {
+                "type": "spot",
+                "position": [-2, 5, 2],
+                "direction": [0.4, -1, -0.4],
+                "color": [0.9, 0.8, 0.6],
+                "angle": 20,
+                "penumbra": 0,
+            },
+            {
+                "type": "spot",
+                "position": [3, 6, 1],
+                "direction": [-0.5, -1, -0.2],
+                "color": [0.5, 0.7, 1.0],
+                "attenuation": [1, 0, 0.01],
+                "angle": 35,
+                "penumbra": 15,
+            },
+            {
+                "type": "point",
+                "position": [0, 3, 4],
+                "color": [0.4, 0.4, 0.4],
+                "attenuation": [0.5, 0.1, 0],
+            },
             {"type": "directional", "direction": [1, -2, -1], "color": [0.15, 0.15, 0.15]},
         ],
         "textures": {"checker": {"data": CHECKER_PNG}},
         "materials": {
-            "floor": {"diffuse": [0.7, 0.7, 0.7], "specular": [0.3, 0.3, 0.3], "shininess": 30,
-                      "texture": {"image": "checker", "repeat": [3, 3], "blend": 0.6}},
-            "tile": {"diffuse": [0.6, 0.6, 0.6], "texture": {"image": "checker", "filter": "bilinear"}},
+            "floor": {
+                "diffuse": [0.7, 0.7, 0.7],
+                "specular": [0.3, 0.3, 0.3],
+                "shininess": 30,
+                "texture": {"image": "checker", "repeat": [3, 3], "blend": 0.6},
+            },
+            "tile": {
+                "diffuse": [0.6, 0.6, 0.6],
+                "texture": {"image": "checker", "filter": "bilinear"},
+            },
             "white": {"diffuse": [0.8, 0.8, 0.8], "specular": [0.5, 0.5, 0.5], "shininess": 60},
         },
         "objects": [
             {"type": "plane", "material": "floor"},
             {"type": "sphere", "center": [-0.8, 0.7, 0], "radius": 0.7, "material": "white"},
             {"type": "box", "min": [0.4, 0, -0.6], "max": [1.6, 1.0, 0.6], "material": "tile"},
-            {"type": "group", "transform": [{"rotate": {"axis": [0, 1, 0], "angle": 40}}, {"translate": [-2.5, 0, -1.5]}],
-             "children": [
-                 {"type": "cone", "radius": 0.5, "y0": 0, "y1": 1.2, "material": "white"},
-                 {"type": "group", "transform": [{"scale": [1.5, 0.4, 0.8]}, {"translate": [1.2, 0.4, 0]}],
-                  "children": [{"type": "cylinder", "radius": 0.5, "y0": -1, "y1": 1, "material": {"diffuse": [0.2, 0.7, 0.3]}}]},
-             ]},
+            {
+                "type": "group",
+                "transform": [
+                    {"rotate": {"axis": [0, 1, 0], "angle": 40}},
+                    {"translate": [-2.5, 0, -1.5]},
+                ],
+                "children": [
+                    {"type": "cone", "radius": 0.5, "y0": 0, "y1": 1.2, "material": "white"},
+                    {
+                        "type": "group",
+                        "transform": [{"scale": [1.5, 0.4, 0.8]}, {"translate": [1.2, 0.4, 0]}],
+                        "children": [
+                            {
+                                "type": "cylinder",
+                                "radius": 0.5,
+                                "y0": -1,
+                                "y1": 1,
+                                "material": {"diffuse": [0.2, 0.7, 0.3]},
+                            }
+                        ],
+                    },
+                ],
+            },
         ],
-    }  # fmt: skip
+    }
 
 
 @dataclass(frozen=True)
@@ -174,8 +216,10 @@ class Result:
 
     def row(self) -> str:
         ok = self.frac <= self.frac_bound and self.mae <= self.mae_bound
-        return (f"| {self.name} | {self.frac:.4%} | {self.frac_bound:.2%} | {self.mae:.2e} | "
-                f"{self.mae_bound:.0e} | {self.max * 255:.1f}/255 | {'ok' if ok else 'FAIL'} |")
+        return (
+            f"| {self.name} | {self.frac:.4%} | {self.frac_bound:.2%} | {self.mae:.2e} | "
+            f"{self.mae_bound:.0e} | {self.max * 255:.1f}/255 | {'ok' if ok else 'FAIL'} |"
+        )
 
 
 _table: dict[str, str] = {}
@@ -207,29 +251,46 @@ def save_failure(name: str, img_enc: np.ndarray, ref_enc: np.ndarray) -> Path:
     return folder
 
 
-def compare(name: str, image: np.ndarray, reference: np.ndarray, encoding: str, frac_bound: float,
-            mae_bound: float) -> Result:
+def compare(
+    name: str,
+    image: np.ndarray,
+    reference: np.ndarray,
+    encoding: str,
+    frac_bound: float,
+    mae_bound: float,
+) -> Result:
     assert image.shape == reference.shape, (image.shape, reference.shape)
     bad = ~np.isfinite(image).all(axis=2)
     a, b = encode(np.where(np.isfinite(image), image, 0.0), encoding), encode(reference, encoding)
     diff = np.abs(a - b)
     diff[bad] = 1.0  # NaN/inf pixels count as wrong
-    res = Result(name, float((diff.max(axis=2) > STEP).mean()), float(diff.mean()), float(diff.max()),
-                 frac_bound, mae_bound)
-    print(f"{name}: {res.frac:.4%} of pixels > 1/255 (bound {frac_bound:.2%}), mean abs {res.mae:.2e} "
-          f"(bound {mae_bound:.0e}), max {res.max * 255:.1f}/255")
+    res = Result(
+        name,
+        float((diff.max(axis=2) > STEP).mean()),
+        float(diff.mean()),
+        float(diff.max()),
+        frac_bound,
+        mae_bound,
+    )
+    print(
+        f"{name}: {res.frac:.4%} of pixels > 1/255 (bound {frac_bound:.2%}), mean abs {res.mae:.2e} "
+        f"(bound {mae_bound:.0e}), max {res.max * 255:.1f}/255"
+    )
     _table[name] = res.row()
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
     (ARTIFACTS / "table.md").write_text(
         "| case | > 1/255 | bound | mean abs | bound | max | |\n|---|---|---|---|---|---|---|\n"
-        + "\n".join(_table[k] for k in sorted(_table)) + "\n")
+        + "\n".join(_table[k] for k in sorted(_table))
+        + "\n"
+    )
     shutil.rmtree(ARTIFACTS / name, ignore_errors=True)  # a stale failure of an earlier run
     if res.frac > frac_bound or res.mae > mae_bound or bad.any():
         folder = save_failure(name, a, b)
         pytest.fail(
             f"{name}: {res.frac:.4%} of pixels differ by more than 1/255 (bound {frac_bound:.2%}), mean "
             f"abs {res.mae:.2e} (bound {mae_bound:.0e}), {int(bad.sum())} NaN/inf pixels; images in {folder}",
-            pytrace=False)
+            pytrace=False,
+        )
     return res
 
 
@@ -294,8 +355,15 @@ def test_adaptive_matches_reference(cl_engine, cl_device, base_samples, max_samp
     3.8e-6.  Bounds 0.15% and 3e-5."""
     threshold = 0.05
     name = f"adaptive-{base_samples}-{max_samples}"
-    scene = parse_scene(example("showcase", 128, 96, samples=base_samples,
-                                adaptive={"threshold": threshold, "max_samples": max_samples}))
+    scene = parse_scene(
+        example(
+            "showcase",
+            128,
+            96,
+            samples=base_samples,
+            adaptive={"threshold": threshold, "max_samples": max_samples},
+        )
+    )
     image, res = kernel_image(cl_engine, cl_device, scene)
     base_ref = render_reference(scene)  # image.samples = base
     mask = neighbour_mask(base_ref, threshold)

@@ -34,7 +34,9 @@ def frac_off(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.mean(np.abs(encode(a) - encode(b)).max(axis=2) > 1.0 / 255.0))
 
 
-def uv_sphere(n_lat: int = 12, n_lon: int = 24) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def uv_sphere(
+    n_lat: int = 12, n_lon: int = 24
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """A closed unit sphere: vertices, faces (outward winding), normals, (u, v)."""
     verts, uvs = [], []
     for i in range(n_lat + 1):
@@ -71,31 +73,60 @@ def scene_with(objects: list, **image) -> dict:
         "camera": {"eye": [0.5, 1.2, 4.0], "look_at": [0, 0.2, 0], "fov_y": 40},
         "image": {"width": 96, "height": 72, "max_depth": 3, **image},
         "ambient": [0.1, 0.1, 0.1],
-        "lights": [{"type": "point", "position": [3, 5, 4], "color": [0.9, 0.9, 0.9]},
-                   {"type": "directional", "direction": [-1, -1, -0.4], "color": [0.3, 0.3, 0.3]}],
+        "lights": [
+            {"type": "point", "position": [3, 5, 4], "color": [0.9, 0.9, 0.9]},
+            {"type": "directional", "direction": [-1, -1, -0.4], "color": [0.3, 0.3, 0.3]},
+        ],
         "textures": {"checker": {"data": CHECKER_PNG}},
         "materials": {
             "red": {"diffuse": [0.8, 0.2, 0.2], "specular": [0.6, 0.6, 0.6], "shininess": 40},
             "tex": {"diffuse": [0.9, 0.9, 0.9], "texture": {"image": "checker", "repeat": [2, 2]}},
-            "glass": {"diffuse": [0.02, 0.02, 0.02], "specular": [0.7, 0.7, 0.7], "transparent": [0.8, 0.8, 0.8], "ior": 1.4},
+            "glass": {
+                "diffuse": [0.02, 0.02, 0.02],
+                "specular": [0.7, 0.7, 0.7],
+                "transparent": [0.8, 0.8, 0.8],
+                "ior": 1.4,
+            },
             "floor": {"diffuse": [0.5, 0.6, 0.5], "reflective": [0.2, 0.2, 0.2]},
         },
         "objects": [{"type": "plane", "point": [0, -1, 0], "material": "floor"}, *objects],
-    }  # fmt: skip
+    }
 
 
 CASES = {
     # name: (objects, bound)
     "flat": ([mesh_obj(material="red")], 0.0005),  # measured 0.000%
     "smooth": ([mesh_obj(smooth=True, material="red")], 0.002),  # 0.058%
-    "instance": ([mesh_obj(smooth=True, material="red", transform=[
-        {"scale": [0.8, 0.5, 1.1]}, {"rotate": {"axis": [1, 1, 0], "angle": 35}}, {"translate": [0.3, 0.1, -0.5]}])], 0.001),  # 0.029%
+    "instance": (
+        [
+            mesh_obj(
+                smooth=True,
+                material="red",
+                transform=[
+                    {"scale": [0.8, 0.5, 1.1]},
+                    {"rotate": {"axis": [1, 1, 0], "angle": 35}},
+                    {"translate": [0.3, 0.1, -0.5]},
+                ],
+            )
+        ],
+        0.001,
+    ),  # 0.029%
     "textured": ([mesh_obj(with_uv=True, material="tex")], 0.0005),  # 0.000%
-    "closed_glass": ([mesh_obj(smooth=True, closed=True, material="glass"),
-                      {"type": "sphere", "center": [0.6, 0.0, -2.0], "radius": 0.5, "material": "red"}], 0.003),  # 0.101%
-    "open_glass": ([mesh_obj(material="glass"),
-                    {"type": "sphere", "center": [0.6, 0.0, -2.0], "radius": 0.5, "material": "red"}], 0.0005),  # 0.000%
-}  # fmt: skip
+    "closed_glass": (
+        [
+            mesh_obj(smooth=True, closed=True, material="glass"),
+            {"type": "sphere", "center": [0.6, 0.0, -2.0], "radius": 0.5, "material": "red"},
+        ],
+        0.003,
+    ),  # 0.101%
+    "open_glass": (
+        [
+            mesh_obj(material="glass"),
+            {"type": "sphere", "center": [0.6, 0.0, -2.0], "radius": 0.5, "material": "red"},
+        ],
+        0.0005,
+    ),  # 0.000%
+}
 
 
 @pytest.mark.parametrize("name", list(CASES))
@@ -127,9 +158,11 @@ def _write_obj(path, v, f, uv=None) -> None:
 
 
 def _write_ply(path, v, f) -> None:
-    head = (f"ply\nformat binary_little_endian 1.0\nelement vertex {len(v)}\nproperty float x\n"
-            f"property float y\nproperty float z\nelement face {len(f)}\n"
-            "property list uchar int vertex_indices\nend_header\n").encode()  # fmt: skip
+    head = (
+        f"ply\nformat binary_little_endian 1.0\nelement vertex {len(v)}\nproperty float x\n"
+        f"property float y\nproperty float z\nelement face {len(f)}\n"
+        "property list uchar int vertex_indices\nend_header\n"
+    ).encode()
     body = v.astype("<f4").tobytes()
     rec = np.zeros(len(f), dtype=[("n", "u1"), ("i", "<i4", (3,))])
     rec["n"], rec["i"] = 3, f
@@ -154,9 +187,18 @@ def test_mesh_files_render_like_inline(cl_engine, tmp_path, fmt: str) -> None:
 def test_a_mesh_used_many_times_is_stored_once(cl_engine, tmp_path) -> None:
     v, f, _n, _uv = uv_sphere()
     _write_ply(tmp_path / "m.ply", v, f)
-    objs = [{"type": "mesh", "file": "m.ply", "material": "red",
-             "transform": [{"scale": 0.1}, {"translate": [0.3 * (i % 10) - 1.4, 0.3 * (i // 10) - 1.4, -1]}]}
-            for i in range(100)]  # fmt: skip
+    objs = [
+        {
+            "type": "mesh",
+            "file": "m.ply",
+            "material": "red",
+            "transform": [
+                {"scale": 0.1},
+                {"translate": [0.3 * (i % 10) - 1.4, 0.3 * (i // 10) - 1.4, -1]},
+            ],
+        }
+        for i in range(100)
+    ]
     scene = parse_scene(scene_with(objs))
     flat = flatten(scene)
     assert len(flat.meshes) == 1
@@ -189,11 +231,19 @@ def test_no_leaks_at_shared_edges_and_vertices(cl_engine) -> None:
     """Rays from inside a closed mesh aimed exactly at its vertices and at points of its
     edges (as float32 rounds them) must all hit it: a crack would let some through."""
     v, f = _closed_mesh()
-    scene = parse_scene({"camera": {"eye": [0, 0, 5], "look_at": [0, 0, 0]},
-                         "image": {"width": 8, "height": 8},
-                         "objects": [{"type": "mesh", "vertices": v.tolist(), "faces": f.tolist(), "closed": True}]})  # fmt: skip
+    scene = parse_scene(
+        {
+            "camera": {"eye": [0, 0, 5], "look_at": [0, 0, 0]},
+            "image": {"width": 8, "height": 8},
+            "objects": [
+                {"type": "mesh", "vertices": v.tolist(), "faces": f.tolist(), "closed": True}
+            ],
+        }
+    )
     cs = cl_engine.compile(scene)
-    edges = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1), axis=0)
+    edges = np.unique(
+        np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1), axis=0
+    )
     targets = [v]
     for w in (0.5, 0.25, 1 / 3, 0.9):
         targets.append((1 - w) * v[edges[:, 0]] + w * v[edges[:, 1]])

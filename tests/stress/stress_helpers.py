@@ -33,10 +33,15 @@ def stress_settings(max_examples: int):
         max_examples=max_examples * (10 if explore else 1),
         derandomize=not explore,
         deadline=None,
-        suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture,
-                               HealthCheck.data_too_large],
+        suppress_health_check=[
+            HealthCheck.too_slow,
+            HealthCheck.function_scoped_fixture,
+            HealthCheck.data_too_large,
+        ],
         print_blob=True,
     )
+
+
 KINDS = ("sphere", "box", "cylinder", "cone", "plane")
 CLOSED = {"sphere", "box"}
 
@@ -81,8 +86,11 @@ def oracle(kind: str, p: dict[str, Any], o, d, t_min: float = 0.0) -> OracleHit:
             cx, cy, cz = (_D(v) for v in p["center"])
             r = _D(p["radius"])
             fx, fy, fz = ox - cx, oy - cy, oz - cz
-            for t in _roots(dx * dx + dy * dy + dz * dz, 2 * (fx * dx + fy * dy + fz * dz),
-                            fx * fx + fy * fy + fz * fz - r * r):
+            for t in _roots(
+                dx * dx + dy * dy + dz * dz,
+                2 * (fx * dx + fy * dy + fz * dz),
+                fx * fx + fy * fy + fz * fz - r * r,
+            ):
                 n = (fx + t * dx, fy + t * dy, fz + t * dz)
                 cands.append((t, "side", n))
         elif kind == "box":
@@ -139,7 +147,9 @@ def oracle(kind: str, p: dict[str, Any], o, d, t_min: float = 0.0) -> OracleHit:
                 t = (yc - oy) / dy
                 x, z = ox + t * dx, oz + t * dz
                 if x * x + z * z <= r * r:
-                    cands.append((t, "cap0" if s < 0 else "cap1", (Decimal(0), Decimal(s), Decimal(0))))
+                    cands.append(
+                        (t, "cap0" if s < 0 else "cap1", (Decimal(0), Decimal(s), Decimal(0)))
+                    )
         elif kind == "plane":
             nx, ny, nz = (_D(v) for v in p["normal"])
             px, py, pz = (_D(v) for v in p["point"])
@@ -225,9 +235,16 @@ def shape_params(kind: str, rng: np.random.Generator) -> dict[str, Any]:
         return {"min": [float(-v) for v in h], "max": [float(v) for v in h]}
     if kind in ("cylinder", "cone"):
         y0 = float(rng.uniform(-1.5, -0.3))
-        return {"radius": float(rng.uniform(0.3, 1.5)), "y0": y0, "y1": float(rng.uniform(0.3, 1.5)),
-                "capped": bool(rng.integers(0, 2))}
-    return {"point": [0.0, 0.0, 0.0], "normal": [float(v) for v in rng.normal(size=3) + [0, 0.1, 0]]}
+        return {
+            "radius": float(rng.uniform(0.3, 1.5)),
+            "y0": y0,
+            "y1": float(rng.uniform(0.3, 1.5)),
+            "capped": bool(rng.integers(0, 2)),
+        }
+    return {
+        "point": [0.0, 0.0, 0.0],
+        "normal": [float(v) for v in rng.normal(size=3) + [0, 0.1, 0]],
+    }
 
 
 def shape_object(kind: str, p: dict[str, Any], m: np.ndarray, material: Any = "m") -> dict:
@@ -253,7 +270,9 @@ def random_linear(rng: np.random.Generator, max_stretch: float = 5.0) -> tuple[n
 def srgb8(img: np.ndarray) -> np.ndarray:
     """8-bit sRGB-encoded output values as floats in [0, 1] (unquantised)."""
     x = np.clip(np.asarray(img, dtype=np.float64), 0, 1)
-    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(np.maximum(x, 0.0031308), 1 / 2.4) - 0.055)
+    return np.where(
+        x <= 0.0031308, 12.92 * x, 1.055 * np.power(np.maximum(x, 0.0031308), 1 / 2.4) - 0.055
+    )
 
 
 def frac_off(a: np.ndarray, b: np.ndarray, tol: float = 1 / 255) -> float:
@@ -268,8 +287,10 @@ def worst_pixels(a: np.ndarray, b: np.ndarray, n: int = 3) -> str:
     out = []
     for i in idx:
         y, x = divmod(int(i), d.shape[1])
-        out.append(f"(x={x}, y={y}) got {np.round(a[y, x], 5).tolist()} expected "
-                   f"{np.round(b[y, x], 5).tolist()} (sRGB diff {d[y, x]:.4f})")
+        out.append(
+            f"(x={x}, y={y}) got {np.round(a[y, x], 5).tolist()} expected "
+            f"{np.round(b[y, x], 5).tolist()} (sRGB diff {d[y, x]:.4f})"
+        )
     return "; ".join(out)
 
 

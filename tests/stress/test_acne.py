@@ -60,7 +60,9 @@ def _placement(kind: str, seed: int) -> tuple[dict, np.ndarray, dict, np.random.
     off = rng.normal(size=3) * 10.0 ** rng.uniform(0, 5)
     m = affine(gs * a, off)
     lo, hi = _bounds(kind, p)
-    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    corners = np.array(
+        [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
+    )
     world = corners @ m[:3, :3].T + m[:3, 3]
     centre = world.mean(axis=0)
     radius = float(np.linalg.norm(world - centre, axis=1).max())
@@ -75,7 +77,9 @@ def _placement(kind: str, seed: int) -> tuple[dict, np.ndarray, dict, np.random.
 def _coverage_band(scene_data: dict) -> np.ndarray:
     """Pixels within one pixel of the reference's silhouette of the first object."""
     data = dict(scene_data)
-    data["objects"] = [dict(scene_data["objects"][0], material={"diffuse": [0, 0, 0], "ambient": [1, 1, 1]})]
+    data["objects"] = [
+        dict(scene_data["objects"][0], material={"diffuse": [0, 0, 0], "ambient": [1, 1, 1]})
+    ]
     data["lights"] = []
     data["ambient"] = [1, 1, 1]
     data["image"] = dict(scene_data["image"], max_depth=0, background=[0, 0, 0])
@@ -95,7 +99,10 @@ def _coverage_band(scene_data: dict) -> np.ndarray:
 
 def _where(mask: np.ndarray, img: np.ndarray, n: int = 3) -> str:
     ys, xs = np.nonzero(mask)
-    return "; ".join(f"(x={x}, y={y}) = {np.round(img[y, x], 5).tolist()}" for y, x in zip(ys[:n], xs[:n], strict=True))
+    return "; ".join(
+        f"(x={x}, y={y}) = {np.round(img[y, x], 5).tolist()}"
+        for y, x in zip(ys[:n], xs[:n], strict=True)
+    )
 
 
 @stress_settings(40)
@@ -111,8 +118,10 @@ def test_mirror_never_reflects_itself(cl_engine, kind: str, seed: int) -> None:
     img = cl_engine.render(parse_scene(data)).image
     band = _coverage_band(data)
     bad = (np.abs(img - np.asarray(BACKGROUND, dtype=np.float32)).max(axis=2) > 1e-4) & ~band
-    assert not bad.any(), (f"{int(bad.sum())} self-reflection speckle(s) on a mirror {kind} {p} "
-                           f"(seed {seed}), expected {BACKGROUND} everywhere: {_where(bad, img)}")
+    assert not bad.any(), (
+        f"{int(bad.sum())} self-reflection speckle(s) on a mirror {kind} {p} "
+        f"(seed {seed}), expected {BACKGROUND} everywhere: {_where(bad, img)}"
+    )
 
 
 @stress_settings(40)
@@ -123,8 +132,10 @@ def test_convex_shapes_cast_no_shadow_on_themselves(cl_engine, kind: str, seed: 
     data = {
         "camera": camera,
         "image": {"width": SIZE, "height": SIZE, "max_depth": 0, "encoding": "linear"},
-        "lights": [{"type": "directional", "direction": d.tolist(), "color": [0.15, 0.15, 0.15]}
-                   for d in dirs],
+        "lights": [
+            {"type": "directional", "direction": d.tolist(), "color": [0.15, 0.15, 0.15]}
+            for d in dirs
+        ],
         "materials": {"m": {"diffuse": [1, 1, 1]}},
         "objects": [shape_object(kind, p, m, "m")],
     }
@@ -134,8 +145,10 @@ def test_convex_shapes_cast_no_shadow_on_themselves(cl_engine, kind: str, seed: 
     band = _coverage_band(data)
     diff = np.abs(img - ref).max(axis=2)
     bad = (diff > SHADOW_TOL) & ~band
-    assert not bad.any(), (f"{int(bad.sum())} acne pixel(s) on a {kind} {p} (seed {seed}): "
-                           f"{_where(bad, img)} vs reference {_where(bad, ref)}")
+    assert not bad.any(), (
+        f"{int(bad.sum())} acne pixel(s) on a {kind} {p} (seed {seed}): "
+        f"{_where(bad, img)} vs reference {_where(bad, ref)}"
+    )
 
 
 @stress_settings(20)
@@ -149,18 +162,29 @@ def test_glass_refracts_through_its_far_side(cl_engine, kind: str, seed: int) ->
     side = np.cross(w, rng.normal(size=3))
     side /= np.linalg.norm(side)
     up = np.cross(side, w)
-    behind = [look + w * size * 1.2 + (side * a + up * b) * size * 0.5
-              for a, b in ((-1, -1), (1, -1), (-1, 1), (1, 1), (0, 0))]
+    behind = [
+        look + w * size * 1.2 + (side * a + up * b) * size * 0.5
+        for a, b in ((-1, -1), (1, -1), (-1, 1), (1, 1), (0, 0))
+    ]
     colours = [[0.9, 0.1, 0.1], [0.1, 0.9, 0.1], [0.1, 0.1, 0.9], [0.9, 0.9, 0.1], [0.9, 0.9, 0.9]]
     data = {
         "camera": camera,
         "image": {"width": SIZE, "height": SIZE, "max_depth": 4, "background": [0.05, 0.05, 0.05]},
         "ambient": [0.2, 0.2, 0.2],
-        "lights": [{"type": "directional", "direction": (w + up).tolist(), "color": [0.8, 0.8, 0.8]}],
+        "lights": [
+            {"type": "directional", "direction": (w + up).tolist(), "color": [0.8, 0.8, 0.8]}
+        ],
         "materials": {"glass": {"diffuse": [0, 0, 0], "transparent": [1, 1, 1], "ior": 1.5}},
-        "objects": [shape_object(kind, p, m, "glass")] + [
-            {"type": "sphere", "center": c.tolist(), "radius": size * 0.35, "material": {"diffuse": col}}
-            for c, col in zip(behind, colours, strict=True)],
+        "objects": [shape_object(kind, p, m, "glass")]
+        + [
+            {
+                "type": "sphere",
+                "center": c.tolist(),
+                "radius": size * 0.35,
+                "material": {"diffuse": col},
+            }
+            for c, col in zip(behind, colours, strict=True)
+        ],
     }
     scene = parse_scene(data)
     img = cl_engine.render(scene).image
@@ -170,5 +194,7 @@ def test_glass_refracts_through_its_far_side(cl_engine, kind: str, seed: int) ->
 
     off = (np.abs(srgb8(img) - srgb8(ref)).max(axis=2) > 1 / 255) & ~band
     frac = float(off.sum()) / max(1, int((~band).sum()))
-    assert frac <= GLASS_FRAC, (f"glass {kind} {p} (seed {seed}): {frac:.2%} of pixels off by > 1/255 "
-                                f"(bound {GLASS_FRAC:.0%}): {_where(off, img)} vs reference {_where(off, ref)}")
+    assert frac <= GLASS_FRAC, (
+        f"glass {kind} {p} (seed {seed}): {frac:.2%} of pixels off by > 1/255 "
+        f"(bound {GLASS_FRAC:.0%}): {_where(off, img)} vs reference {_where(off, ref)}"
+    )

@@ -61,16 +61,30 @@ def transforms(draw, depth_scale: float) -> list:
         elif k == "scale":
             ops.append({"scale": draw(st.sampled_from([0.2, 0.5, 2.0, 3.0, -1.0]))})
         elif k == "scale3":
-            ops.append({"scale": [draw(st.sampled_from([0.1, 0.3, 1.0, 2.5, -0.7])) for _ in range(3)]})
+            ops.append(
+                {"scale": [draw(st.sampled_from([0.1, 0.3, 1.0, 2.5, -0.7])) for _ in range(3)]}
+            )
         elif k == "rotate":
             ops.append({"rotate": {"axis": draw(nonzero_dir), "angle": draw(st.floats(-360, 360))}})
         else:
-            a = np.asarray(draw(st.tuples(*(st.floats(-2, 2) for _ in range(9)))), dtype=np.float64).reshape(3, 3)
-            if abs(np.linalg.det(a)) < 1e-3 * max(1e-300, float(np.prod(np.linalg.norm(a, axis=0)))):
+            a = np.asarray(
+                draw(st.tuples(*(st.floats(-2, 2) for _ in range(9)))), dtype=np.float64
+            ).reshape(3, 3)
+            if abs(np.linalg.det(a)) < 1e-3 * max(
+                1e-300, float(np.prod(np.linalg.norm(a, axis=0)))
+            ):
                 a = a + np.eye(3) * 2.5
             t = draw(_vec(-depth_scale, depth_scale))
-            ops.append({"matrix": [list(map(float, a[0])) + [t[0]], list(map(float, a[1])) + [t[1]],
-                                   list(map(float, a[2])) + [t[2]], [0, 0, 0, 1]]})
+            ops.append(
+                {
+                    "matrix": [
+                        list(map(float, a[0])) + [t[0]],
+                        list(map(float, a[1])) + [t[1]],
+                        list(map(float, a[2])) + [t[2]],
+                        [0, 0, 0, 1],
+                    ]
+                }
+            )
     return ops
 
 
@@ -101,8 +115,11 @@ def shapes(draw, s: float) -> dict:
 @st.composite
 def objects(draw, s: float, depth: int = 0) -> dict:
     if depth < 2 and draw(st.integers(0, 4)) == 0:
-        return {"type": "group", "transform": draw(transforms(s)),
-                "children": draw(st.lists(objects(s, depth + 1), min_size=0, max_size=3))}
+        return {
+            "type": "group",
+            "transform": draw(transforms(s)),
+            "children": draw(st.lists(objects(s, depth + 1), min_size=0, max_size=3)),
+        }
     return draw(shapes(s))
 
 
@@ -112,7 +129,11 @@ def lights(draw, s: float, centre: list[float]) -> dict:
     if kind == "directional":
         return {"type": "directional", "direction": draw(nonzero_dir), "color": draw(bright)}
     pos = [c + v for c, v in zip(centre, draw(_vec(-6 * s, 6 * s)), strict=True)]
-    att = draw(st.sampled_from([[1, 0, 0], [0, 0, 0], [1, 0.1 / s, 0.01 / s / s], [0, 0, 1 / s / s], [0.2, 0, 0]]))
+    att = draw(
+        st.sampled_from(
+            [[1, 0, 0], [0, 0, 0], [1, 0.1 / s, 0.01 / s / s], [0, 0, 1 / s / s], [0.2, 0, 0]]
+        )
+    )
     lt = {"type": kind, "position": pos, "color": draw(bright), "attenuation": att}
     if kind == "spot":
         angle = draw(st.floats(0.5, 90))
@@ -131,7 +152,8 @@ def scenes(draw) -> dict:
     up = draw(nonzero_dir)
     assume(np.linalg.norm(np.cross(w / np.linalg.norm(w), up / np.linalg.norm(up))) > 1e-3)
     image: dict = {
-        "width": draw(st.sampled_from([8, 13, 17, 20, 33])), "height": draw(st.integers(6, 12)),
+        "width": draw(st.sampled_from([8, 13, 17, 20, 33])),
+        "height": draw(st.integers(6, 12)),
         "samples": draw(st.sampled_from([1, 1, 4])),
         "max_depth": draw(st.sampled_from([0, 3, 6])),
         "background": draw(colour),
@@ -149,7 +171,11 @@ def scenes(draw) -> dict:
         "camera": {"eye": eye, "look_at": look, "up": up, "fov_y": draw(st.floats(5, 120))},
         "image": image,
         "ambient": draw(colour),
-        "coefficients": {"ka": draw(st.floats(0, 2)), "kd": draw(st.floats(0, 2)), "ks": draw(st.floats(0, 2))},
+        "coefficients": {
+            "ka": draw(st.floats(0, 2)),
+            "kd": draw(st.floats(0, 2)),
+            "ks": draw(st.floats(0, 2)),
+        },
         "lights": draw(st.lists(lights(s, look), max_size=4)),
         "objects": objs,
     }
@@ -167,8 +193,10 @@ def _assert_finite(img: np.ndarray, data: dict, what: str) -> None:
     bad = ~np.isfinite(img).all(axis=2)
     if bad.any():
         y, x = np.argwhere(bad)[0]
-        raise AssertionError(f"{what}: {int(bad.sum())} non-finite pixel(s), first at (x={x}, y={y}) = "
-                             f"{img[y, x].tolist()}; scene: {data}")
+        raise AssertionError(
+            f"{what}: {int(bad.sum())} non-finite pixel(s), first at (x={x}, y={y}) = "
+            f"{img[y, x].tolist()}; scene: {data}"
+        )
 
 
 @stress_settings(60)

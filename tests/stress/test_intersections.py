@@ -42,7 +42,9 @@ from tessera.reference import intersect_shape_parts
 from tessera.scene import parse_scene
 from tessera.scene.compile import RenderOptions, compile_scene
 
-RES_TOL = 2e-6  # kernels: float32 carries 6e-8; measured worst 1.6e-7 * kappa * R (sphere, box, cylinder)
+RES_TOL = (
+    2e-6  # kernels: float32 carries 6e-8; measured worst 1.6e-7 * kappa * R (sphere, box, cylinder)
+)
 REF_TOL = 1e-9  # reference (float64)
 GRAZING_COS = 0.05
 APEX_TOL = 2e-3  # a ray through the cone's apex meets a double root: t good to ~sqrt(eps32)
@@ -54,8 +56,15 @@ seeds = st.integers(min_value=0, max_value=2**32 - 1)
 class World:
     """One random shape in a random world placement, its camera, and random rays."""
 
-    def __init__(self, kind: str, seed: int, *, max_stretch: float = 5.0,
-                 scale_exp: float | None = None, offset_exp: float | None = None) -> None:
+    def __init__(
+        self,
+        kind: str,
+        seed: int,
+        *,
+        max_stretch: float = 5.0,
+        scale_exp: float | None = None,
+        offset_exp: float | None = None,
+    ) -> None:
         rng = np.random.default_rng(seed)
         self.rng = rng
         self.kind = kind
@@ -73,8 +82,10 @@ class World:
         self.eye = self.centre + v / np.linalg.norm(v) * self.size * rng.uniform(1.5, 6)
 
     def scene(self) -> dict:
-        return {"camera": {"eye": self.eye.tolist(), "look_at": self.centre.tolist()},
-                "objects": [shape_object(self.kind, self.p, self.m, None)]}
+        return {
+            "camera": {"eye": self.eye.tolist(), "look_at": self.centre.tolist()},
+            "objects": [shape_object(self.kind, self.p, self.m, None)],
+        }
 
     def to_object(self, o: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return self.inv[:3, :3] @ o + self.inv[:3, 3], self.inv[:3, :3] @ d
@@ -100,8 +111,10 @@ class World:
             else:
                 inside[:, 0] *= self.p["radius"] * 0.5
                 inside[:, 2] *= self.p["radius"] * 0.5
-                inside[:, 1] = (self.p["y0"] + self.p["y1"]) / 2 + inside[:, 1] * 0.3 * (self.p["y1"] - self.p["y0"])
-            o[n - k:] = inside @ self.m[:3, :3].T + self.m[:3, 3]
+                inside[:, 1] = (self.p["y0"] + self.p["y1"]) / 2 + inside[:, 1] * 0.3 * (
+                    self.p["y1"] - self.p["y0"]
+                )
+            o[n - k :] = inside @ self.m[:3, :3].T + self.m[:3, 3]
         d = tgt_w - o
         bad = np.linalg.norm(d, axis=1) == 0
         d[bad] = rng.normal(size=(int(bad.sum()), 3))
@@ -121,8 +134,16 @@ def _ambiguous(w: World, o: np.ndarray, d: np.ndarray, eps: float) -> bool:
     return False
 
 
-def check_hits(w: World, o: np.ndarray, d: np.ndarray, t: np.ndarray, tol: float,
-               scale: float, what: str, skip: frozenset[int] = frozenset()) -> list[str]:
+def check_hits(
+    w: World,
+    o: np.ndarray,
+    d: np.ndarray,
+    t: np.ndarray,
+    tol: float,
+    scale: float,
+    what: str,
+    skip: frozenset[int] = frozenset(),
+) -> list[str]:
     """Failures of the hit properties for rays (o, d) with reported t (inf: miss)."""
     bad = []
     for i in range(len(o)):
@@ -134,27 +155,35 @@ def check_hits(w: World, o: np.ndarray, d: np.ndarray, t: np.ndarray, tol: float
         if math.isnan(ti):
             bad.append(f"{what} ray {i}: t is NaN")
             continue
-        R = max(scale, float(np.linalg.norm(o[i] - w.eye)), h.t or 0.0, ti if math.isfinite(ti) else 0.0)
+        R = max(
+            scale, float(np.linalg.norm(o[i] - w.eye)), h.t or 0.0, ti if math.isfinite(ti) else 0.0
+        )
         eps = tol * R
         desc = f"{what} {w.kind} {w.p} ray {i} o={o[i].tolist()} d={d[i].tolist()}"
         if (h.t is None) != (not math.isfinite(ti)):
             if not _ambiguous(w, o[i], d[i], eps):
-                bad.append(f"{desc}: exact {'miss' if h.t is None else f't={h.t!r} ({h.part})'}, "
-                           f"got {'miss' if not math.isfinite(ti) else f't={ti!r}'}")
+                bad.append(
+                    f"{desc}: exact {'miss' if h.t is None else f't={h.t!r} ({h.part})'}, "
+                    f"got {'miss' if not math.isfinite(ti) else f't={ti!r}'}"
+                )
             continue
         if h.t is None:
             continue
         p_obj = w.inv[:3, :3] @ (o[i] + ti * d[i]) + w.inv[:3, 3]
         res = surface_distance(w.kind, w.p, p_obj) * w.stretch
         if res > eps:
-            bad.append(f"{desc}: hit t={ti!r} is {res:.3g} off the surface (> {eps:.3g}); exact t={h.t!r}")
+            bad.append(
+                f"{desc}: hit t={ti!r} is {res:.3g} off the surface (> {eps:.3g}); exact t={h.t!r}"
+            )
             continue
         n_w = w.inv[:3, :3].T @ np.asarray(h.normal)
         cos = abs(float(n_w @ d[i])) / float(np.linalg.norm(n_w))
         if cos >= GRAZING_COS and abs(ti - h.t) > eps / cos:
             if not _ambiguous(w, o[i], d[i], eps):
-                bad.append(f"{desc}: t={ti!r}, nearest exact t={h.t!r} ({h.part}), |dt| "
-                           f"{abs(ti - h.t):.3g} > {eps / cos:.3g}")
+                bad.append(
+                    f"{desc}: t={ti!r}, nearest exact t={h.t!r} ({h.part}), |dt| "
+                    f"{abs(ti - h.t):.3g} > {eps / cos:.3g}"
+                )
     return bad
 
 
@@ -179,8 +208,9 @@ def test_reference_helpers_match_the_exact_oracle(kind: str, seed: int) -> None:
 @pytest.mark.parametrize("double", [False, True], ids=["float", "double"])
 @stress_settings(40)
 @given(kind=st.sampled_from(KINDS), seed=seeds)
-def test_kernel_hits_lie_on_the_surface_and_are_nearest(cl_device, double: bool, kind: str,
-                                                         seed: int) -> None:
+def test_kernel_hits_lie_on_the_surface_and_are_nearest(
+    cl_device, double: bool, kind: str, seed: int
+) -> None:
     """Kernel hits (``probe_rays``, the render's own ``scene_intersect``) under random
     transforms, scales 1e-4..1e4 and offsets up to 1e5."""
     w = World(kind, seed)
@@ -190,8 +220,10 @@ def test_kernel_hits_lie_on_the_surface_and_are_nearest(cl_device, double: bool,
     hit = np.isfinite(t)
     assert np.isfinite(nrm[hit]).all(), f"NaN normal at a hit ({kind}, seed {seed})"
     bad = check_hits(w, o, d, t, RES_TOL * w.kappa, cs.scale, "kernel")
-    assert not bad, f"{len(bad)} of {len(o)} rays wrong (seed {seed}, kappa {w.kappa:.3g}, scale " \
-                    f"{w.gs:.3g}):\n" + "\n".join(bad[:5])
+    assert not bad, (
+        f"{len(bad)} of {len(o)} rays wrong (seed {seed}, kappa {w.kappa:.3g}, scale "
+        f"{w.gs:.3g}):\n" + "\n".join(bad[:5])
+    )
 
 
 def _tangent_rays(kind: str, p: dict, rng: np.random.Generator, inset: float, n: int):
@@ -211,8 +243,14 @@ def _tangent_rays(kind: str, p: dict, rng: np.random.Generator, inset: float, n:
             d.append(b)
         else:
             phi = rng.uniform(0, 2 * math.pi)
-            y = rng.uniform(p["y0"] + 0.2 * (p["y1"] - p["y0"]), p["y0"] + 0.7 * (p["y1"] - p["y0"]))
-            rad = p["radius"] if kind == "cylinder" else p["radius"] * (p["y1"] - y) / (p["y1"] - p["y0"])
+            y = rng.uniform(
+                p["y0"] + 0.2 * (p["y1"] - p["y0"]), p["y0"] + 0.7 * (p["y1"] - p["y0"])
+            )
+            rad = (
+                p["radius"]
+                if kind == "cylinder"
+                else p["radius"] * (p["y1"] - y) / (p["y1"] - p["y0"])
+            )
             radial = np.array([math.cos(phi), 0, math.sin(phi)])
             tang = np.array([-math.sin(phi), 0, math.cos(phi)])
             foot = radial * rad * (1 - inset) + np.array([0, y, 0])
@@ -222,10 +260,14 @@ def _tangent_rays(kind: str, p: dict, rng: np.random.Generator, inset: float, n:
 
 
 @stress_settings(25)
-@given(kind=st.sampled_from(("sphere", "cylinder", "cone")), seed=seeds,
-       inset=st.sampled_from([1e-2, 1e-3]))
-def test_kernel_rays_just_inside_a_tangent_always_hit(cl_device, kind: str, seed: int,
-                                                      inset: float) -> None:
+@given(
+    kind=st.sampled_from(("sphere", "cylinder", "cone")),
+    seed=seeds,
+    inset=st.sampled_from([1e-2, 1e-3]),
+)
+def test_kernel_rays_just_inside_a_tangent_always_hit(
+    cl_device, kind: str, seed: int, inset: float
+) -> None:
     """No missing hits: rays tangent to the side moved inside by 1e-2 or 1e-3 of the
     radius; and no NaN for exactly tangent rays (hit or miss both right)."""
     w = World(kind, seed, max_stretch=2.0)
@@ -237,8 +279,10 @@ def test_kernel_rays_just_inside_a_tangent_always_hit(cl_device, kind: str, seed
     d = dd @ w.m[:3, :3].T
     t, nrm = cl_device.probe_rays(cs, o, d)
     missing = [i for i in range(len(t)) if not np.isfinite(t[i])]
-    assert not missing, f"{len(missing)} of {len(t)} rays {inset:g} inside a tangent missed the " \
-                        f"{kind} {w.p} (seed {seed}): o={o[missing[0]].tolist()} d={d[missing[0]].tolist()}"
+    assert not missing, (
+        f"{len(missing)} of {len(t)} rays {inset:g} inside a tangent missed the "
+        f"{kind} {w.p} (seed {seed}): o={o[missing[0]].tolist()} d={d[missing[0]].tolist()}"
+    )
     bad = check_hits(w, o, d, t, RES_TOL * w.kappa, cs.scale, "kernel")
     assert not bad, "\n".join(bad[:5])
     oo, dd = _tangent_rays(kind, w.p, w.rng, 0.0, 16)
@@ -269,7 +313,7 @@ def _axis_rays(kind: str, p: dict) -> tuple[np.ndarray, np.ndarray]:
     o, d = [], []
     # Inside origins at a quarter of the height (the cone is 0.75 r wide there).
     yi = y0 + 0.25 * h
-    for rho in ((0.0, 0.5 * r, 0.999 * r) if kind == "cylinder" else (0.0, 0.3 * r, 0.6 * r)):
+    for rho in (0.0, 0.5 * r, 0.999 * r) if kind == "cylinder" else (0.0, 0.3 * r, 0.6 * r):
         for phi in (0.0, 2.0):
             x, z = rho * math.cos(phi), rho * math.sin(phi)
             for y, dy in ((y1 + 3 * h, -1.0), (y0 - 3 * h, 1.0), (yi, 1.0), (yi, -1.0)):
@@ -309,8 +353,10 @@ def test_kernel_rays_along_the_axis(cl_device, kind: str, capped: bool, seed: in
         # The apex is a double root: its t is good to ~sqrt(float eps) only.
         eps = APEX_TOL * max(cs.scale, h.t)
         if not (any(abs(t[i] - x) <= eps for x in ok) or (nxt is None and not np.isfinite(t[i]))):
-            bad.append(f"axis ray {i} o={o[i].tolist()} d={d[i].tolist()}: expected t in {ok} "
-                       f"(apex or beyond), got {t[i]!r}")
+            bad.append(
+                f"axis ray {i} o={o[i].tolist()} d={d[i].tolist()}: expected t in {ok} "
+                f"(apex or beyond), got {t[i]!r}"
+            )
     assert not bad, "\n".join(bad[:5])
 
 

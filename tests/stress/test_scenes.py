@@ -43,13 +43,17 @@ COMPOSED_BOUND = 0.001
 
 def _render(engine, scene, **opts) -> np.ndarray:
     img = engine.render(scene, options=opts or None).image
-    assert np.isfinite(img).all(), f"{int((~np.isfinite(img)).any(axis=2).sum())} non-finite pixel(s)"
+    assert np.isfinite(img).all(), (
+        f"{int((~np.isfinite(img)).any(axis=2).sum())} non-finite pixel(s)"
+    )
     return img
 
 
 def _check(img: np.ndarray, ref: np.ndarray, bound: float, what: str) -> float:
     f = frac_off(img, ref)
-    assert f <= bound, f"{what}: {f:.3%} of pixels off by > 1/255 (bound {bound:.2%}): {worst_pixels(img, ref)}"
+    assert f <= bound, (
+        f"{what}: {f:.3%} of pixels off by > 1/255 (bound {bound:.2%}): {worst_pixels(img, ref)}"
+    )
     return f
 
 
@@ -88,8 +92,12 @@ def test_showcase_anywhere_at_any_scale(cl_engine, showcase, label: str) -> None
 
 def _contact_scene() -> dict:
     mats = {
-        "floor": {"diffuse": [0.6, 0.6, 0.6], "specular": [0.3, 0.3, 0.3], "shininess": 30,
-                  "reflective": [0.2, 0.2, 0.2]},
+        "floor": {
+            "diffuse": [0.6, 0.6, 0.6],
+            "specular": [0.3, 0.3, 0.3],
+            "shininess": 30,
+            "reflective": [0.2, 0.2, 0.2],
+        },
         "red": {"diffuse": [0.8, 0.15, 0.1], "specular": [0.4, 0.4, 0.4], "shininess": 60},
         "blue": {"diffuse": [0.1, 0.2, 0.8], "specular": [0.4, 0.4, 0.4], "shininess": 40},
         "green": {"diffuse": [0.1, 0.7, 0.2]},
@@ -100,7 +108,12 @@ def _contact_scene() -> dict:
         "image": {"width": W, "height": H, "max_depth": 3},
         "ambient": [0.1, 0.1, 0.1],
         "lights": [
-            {"type": "point", "position": [4, 6, 5], "color": [0.8, 0.8, 0.8], "attenuation": [1, 0, 0.005]},
+            {
+                "type": "point",
+                "position": [4, 6, 5],
+                "color": [0.8, 0.8, 0.8],
+                "attenuation": [1, 0, 0.005],
+            },
             {"type": "directional", "direction": [-0.5, -1, -0.3], "color": [0.3, 0.3, 0.3]},
         ],
         "materials": mats,
@@ -115,10 +128,24 @@ def _contact_scene() -> dict:
             # a sphere against the box's +x face
             {"type": "sphere", "center": [0.9, 0.4, 0], "radius": 0.4, "material": "red"},
             # a cylinder standing on the plane, a rotated box leaning on nothing but the floor
-            {"type": "cylinder", "radius": 0.4, "y0": 0, "y1": 1.2, "material": "green",
-             "transform": [{"translate": [2, 0, -0.5]}]},
-            {"type": "box", "min": [-0.3, 0, -0.3], "max": [0.3, 0.6, 0.3], "material": "mirror",
-             "transform": [{"rotate": {"axis": [0, 1, 0], "angle": 30}}, {"translate": [1.3, 0, 1.2]}]},
+            {
+                "type": "cylinder",
+                "radius": 0.4,
+                "y0": 0,
+                "y1": 1.2,
+                "material": "green",
+                "transform": [{"translate": [2, 0, -0.5]}],
+            },
+            {
+                "type": "box",
+                "min": [-0.3, 0, -0.3],
+                "max": [0.3, 0.6, 0.3],
+                "material": "mirror",
+                "transform": [
+                    {"rotate": {"axis": [0, 1, 0], "angle": 30}},
+                    {"translate": [1.3, 0, 1.2]},
+                ],
+            },
             # two spheres touching each other (tangent at one point)
             {"type": "sphere", "center": [-0.6, 0.3, 1.6], "radius": 0.3, "material": "blue"},
             {"type": "sphere", "center": [0.0, 0.3, 1.6], "radius": 0.3, "material": "red"},
@@ -131,30 +158,46 @@ def test_objects_touching_each_other_and_the_ground(cl_engine) -> None:
     _check(_render(cl_engine, scene), render_reference(scene), CONTACT_BOUND, "touching objects")
 
 
-@pytest.mark.parametrize("label", ["eye 1e-3 above the ground", "plane at 89.9 degrees", "eye on a huge plane far out"])
+@pytest.mark.parametrize(
+    "label", ["eye 1e-3 above the ground", "plane at 89.9 degrees", "eye on a huge plane far out"]
+)
 def test_grazing_views_of_planes(cl_engine, label: str) -> None:
     if label == "eye 1e-3 above the ground":
         cam = {"eye": [0, 1e-3, 5], "look_at": [0, 1e-3, -100], "fov_y": 30}
-        objs = [{"type": "plane", "normal": [0, 1, 0], "material": "floor"},
-                {"type": "sphere", "center": [0.5, 0.5, -10], "radius": 0.5, "material": "ball"}]
+        objs = [
+            {"type": "plane", "normal": [0, 1, 0], "material": "floor"},
+            {"type": "sphere", "center": [0.5, 0.5, -10], "radius": 0.5, "material": "ball"},
+        ]
     elif label == "plane at 89.9 degrees":
         n = [0, math.sin(math.radians(0.1)), math.cos(math.radians(0.1))]
         cam = {"eye": [0, 0, 0], "look_at": [0, 1, 0], "up": [0, 0, 1], "fov_y": 40}
-        objs = [{"type": "plane", "point": [0, 0, -0.2], "normal": n, "material": "floor"},
-                {"type": "sphere", "center": [0.3, 6, 0.2], "radius": 0.5, "material": "ball"}]
+        objs = [
+            {"type": "plane", "point": [0, 0, -0.2], "normal": n, "material": "floor"},
+            {"type": "sphere", "center": [0.3, 6, 0.2], "radius": 0.5, "material": "ball"},
+        ]
     else:
         cam = {"eye": [1e5, 0.01, 1e5], "look_at": [1e5 - 1, 0.005, 1e5 - 100], "fov_y": 20}
         objs = [{"type": "plane", "point": [0, 0, 0], "normal": [0, 1, 0], "material": "floor"}]
-    scene = parse_scene({
-        "camera": cam,
-        "image": {"width": W, "height": H, "max_depth": 2, "background": [0.3, 0.4, 0.6]},
-        "ambient": [0.1, 0.1, 0.1],
-        "lights": [{"type": "directional", "direction": [0.3, -1, -0.2], "color": [0.8, 0.8, 0.8]}],
-        "materials": {"floor": {"diffuse": [0.5, 0.5, 0.4], "specular": [0.5, 0.5, 0.5], "shininess": 20,
-                                "reflective": [0.3, 0.3, 0.3]},
-                      "ball": {"diffuse": [0.9, 0.2, 0.1]}},
-        "objects": objs,
-    })
+    scene = parse_scene(
+        {
+            "camera": cam,
+            "image": {"width": W, "height": H, "max_depth": 2, "background": [0.3, 0.4, 0.6]},
+            "ambient": [0.1, 0.1, 0.1],
+            "lights": [
+                {"type": "directional", "direction": [0.3, -1, -0.2], "color": [0.8, 0.8, 0.8]}
+            ],
+            "materials": {
+                "floor": {
+                    "diffuse": [0.5, 0.5, 0.4],
+                    "specular": [0.5, 0.5, 0.5],
+                    "shininess": 20,
+                    "reflective": [0.3, 0.3, 0.3],
+                },
+                "ball": {"diffuse": [0.9, 0.2, 0.1]},
+            },
+            "objects": objs,
+        }
+    )
     _check(_render(cl_engine, scene), render_reference(scene), GRAZING_BOUND, label)
 
 
@@ -163,12 +206,19 @@ def _nested_scene(depth: int = 24) -> dict:
     placement in view; shapes at several levels."""
     rng = np.random.default_rng(5)
     shapes = [
-        {"type": "sphere", "radius": 0.6, "material": {"diffuse": [0.8, 0.2, 0.2], "specular": [0.5, 0.5, 0.5]}},
+        {
+            "type": "sphere",
+            "radius": 0.6,
+            "material": {"diffuse": [0.8, 0.2, 0.2], "specular": [0.5, 0.5, 0.5]},
+        },
         {"type": "box", "material": {"diffuse": [0.2, 0.3, 0.9]}},
         {"type": "cylinder", "radius": 0.5, "material": {"diffuse": [0.2, 0.8, 0.3]}},
         {"type": "cone", "radius": 0.7, "material": {"diffuse": [0.9, 0.8, 0.2]}},
     ]
-    node: dict = {"type": "group", "children": [dict(shapes[0], transform=[{"translate": [0, 0, 0]}])]}
+    node: dict = {
+        "type": "group",
+        "children": [dict(shapes[0], transform=[{"translate": [0, 0, 0]}])],
+    }
     for level in range(depth):
         ops = [
             {"rotate": {"axis": rng.normal(size=3).tolist(), "angle": float(rng.uniform(-60, 60))}},
@@ -178,16 +228,27 @@ def _nested_scene(depth: int = 24) -> dict:
         children = [node]
         if level % 6 == 5:
             shape = shapes[(level // 6) % 4]
-            children.append(dict(shape, transform=[{"translate": (rng.normal(size=3) * 1.5).tolist()}]))
+            children.append(
+                dict(shape, transform=[{"translate": (rng.normal(size=3) * 1.5).tolist()}])
+            )
         node = {"type": "group", "transform": ops, "children": children}
     return {
         "camera": {"eye": [0, 1.5, 9], "look_at": [0, 0, 0], "fov_y": 50},
         "image": {"width": W, "height": H, "max_depth": 2},
         "ambient": [0.1, 0.1, 0.1],
-        "lights": [{"type": "point", "position": [4, 6, 6], "color": [0.9, 0.9, 0.9]},
-                   {"type": "directional", "direction": [-1, -0.5, -1], "color": [0.3, 0.3, 0.3]}],
-        "objects": [{"type": "plane", "point": [0, -3, 0], "normal": [0, 1, 0],
-                     "material": {"diffuse": [0.5, 0.5, 0.5], "reflective": [0.3, 0.3, 0.3]}}, node],
+        "lights": [
+            {"type": "point", "position": [4, 6, 6], "color": [0.9, 0.9, 0.9]},
+            {"type": "directional", "direction": [-1, -0.5, -1], "color": [0.3, 0.3, 0.3]},
+        ],
+        "objects": [
+            {
+                "type": "plane",
+                "point": [0, -3, 0],
+                "normal": [0, 1, 0],
+                "material": {"diffuse": [0.5, 0.5, 0.5], "reflective": [0.3, 0.3, 0.3]},
+            },
+            node,
+        ],
     }
 
 
@@ -216,12 +277,29 @@ def _scene_with(objects: list) -> dict:
     return {"camera": {"eye": [0, 0, 5], "look_at": [0, 0, 0]}, "objects": objects}
 
 
-@pytest.mark.parametrize("transform,path", [
-    ([{"scale": [1, 0, 1]}], "objects[0].transform"),
-    ([{"matrix": [[1, 1, 0, 0], [1, 1 + 1e-14, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]}], "objects[0].transform"),
-    ([{"matrix": [[1e-8, 0, 0, 0], [0, 1e-8, 1e-8, 0], [0, 1e-8, 1e-8 * (1 + 1e-13), 0], [0, 0, 0, 1]]}],
-     "objects[0].transform"),
-])
+@pytest.mark.parametrize(
+    "transform,path",
+    [
+        ([{"scale": [1, 0, 1]}], "objects[0].transform"),
+        (
+            [{"matrix": [[1, 1, 0, 0], [1, 1 + 1e-14, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]}],
+            "objects[0].transform",
+        ),
+        (
+            [
+                {
+                    "matrix": [
+                        [1e-8, 0, 0, 0],
+                        [0, 1e-8, 1e-8, 0],
+                        [0, 1e-8, 1e-8 * (1 + 1e-13), 0],
+                        [0, 0, 0, 1],
+                    ]
+                }
+            ],
+            "objects[0].transform",
+        ),
+    ],
+)
 def test_near_singular_transforms_are_rejected_by_path(transform: list, path: str) -> None:
     with pytest.raises(SceneError) as e:
         parse_scene(_scene_with([{"type": "sphere", "transform": transform}]))
@@ -232,16 +310,23 @@ def test_near_singular_transforms_are_rejected_by_path(transform: list, path: st
 def test_near_singular_composition_of_groups_is_rejected(cl_engine) -> None:
     """Each group alone is fine; their product folds two axes onto one: a clear error
     before any kernel runs."""
+
     def squash(s: float) -> dict:
         return {"scale": [1, s, 1]}
 
     # squash y by 1e-13 then rotate 45 degrees about z: orthogonal columns, |det| equal to
     # the product of the column lengths (fine); twice: both x and y land on one line
     # (|det| / product ~ 1e-13 < 1e-12).
-    inner = {"type": "group", "transform": [squash(1e-13), {"rotate": {"axis": [0, 0, 1], "angle": 45}}],
-             "children": [{"type": "sphere"}]}
-    outer = {"type": "group", "transform": [squash(1e-13), {"rotate": {"axis": [0, 0, 1], "angle": 45}}],
-             "children": [inner]}
+    inner = {
+        "type": "group",
+        "transform": [squash(1e-13), {"rotate": {"axis": [0, 0, 1], "angle": 45}}],
+        "children": [{"type": "sphere"}],
+    }
+    outer = {
+        "type": "group",
+        "transform": [squash(1e-13), {"rotate": {"axis": [0, 0, 1], "angle": 45}}],
+        "children": [inner],
+    }
     scene_data = _scene_with([outer])
     try:
         scene = parse_scene(scene_data)

@@ -76,13 +76,15 @@ def test_setting_matches_the_reference(
     f = frac_off(img, ref)
     per_px = r.stats.rays / (w * h)
     bound = BOUNDS.get(name, BOUND)
-    assert f <= bound, (f"{name} at {w}x{h}, {variant}: {f:.2%} of pixels off by > 1/255 from the "
-                        f"reference at {samples} spp (bound {bound:.1%}); {per_px:.1f} rays/pixel; "
-                        f"worst: {worst_pixels(img, ref)}")
+    assert f <= bound, (
+        f"{name} at {w}x{h}, {variant}: {f:.2%} of pixels off by > 1/255 from the "
+        f"reference at {samples} spp (bound {bound:.1%}); {per_px:.1f} rays/pixel; "
+        f"worst: {worst_pixels(img, ref)}"
+    )
 
 
 def _refined_pixels(base: np.ndarray, threshold: float) -> np.ndarray:
-    """"A pixel whose value differs from one of its 4 neighbours by more than threshold in
+    """ "A pixel whose value differs from one of its 4 neighbours by more than threshold in
     any channel" (docs/scene-format-notes.md), pixel by pixel."""
     h, w, _ = base.shape
     mask = np.zeros((h, w), dtype=bool)
@@ -90,8 +92,10 @@ def _refined_pixels(base: np.ndarray, threshold: float) -> np.ndarray:
         for x in range(w):
             for ny, nx in ((y - 1, x), (y + 1, x), (y, x - 1), (y, x + 1)):
                 if 0 <= ny < h and 0 <= nx < w:
-                    if any(abs(float(base[y, x, c]) - float(base[ny, nx, c])) > threshold
-                           for c in range(3)):  # fmt: skip
+                    if any(
+                        abs(float(base[y, x, c]) - float(base[ny, nx, c])) > threshold
+                        for c in range(3)
+                    ):
                         mask[y, x] = True
     return mask
 
@@ -113,7 +117,9 @@ def test_adaptive_refines_to_the_max_samples_reference(cl_engine) -> None:
     assert 0 < mask.mean() < 1  # the test compares both kinds of pixel
     want = np.where(mask[..., None], _reference("showcase", 4, None), base)
     f = frac_off(r.image, want)
-    assert f <= BOUND, f"adaptive t={threshold}: {f:.2%} of pixels off (bound {BOUND:.1%}): {worst_pixels(r.image, want)}"
+    assert f <= BOUND, (
+        f"adaptive t={threshold}: {f:.2%} of pixels off (bound {BOUND:.1%}): {worst_pixels(r.image, want)}"
+    )
 
 
 @pytest.mark.parametrize("name", ["thin", "far", "tiny", "huge", "showcase", "many"])
@@ -135,6 +141,9 @@ def test_auto_weight_cutoff_is_invisible_in_8_bits(cl_engine, name: str) -> None
     scene = sized(load_example(name), W, H)
     a = cl_engine.render(scene).image
     b = cl_engine.render(scene, options={"weight_cutoff": 0.0}).image
-    d = np.abs(np.round(srgb8(a) * 255) - np.round(srgb8(b) * 255)).max() if scene.image.encoding == "srgb" \
+    d = (
+        np.abs(np.round(srgb8(a) * 255) - np.round(srgb8(b) * 255)).max()
+        if scene.image.encoding == "srgb"
         else np.abs(np.round(np.clip(a, 0, 1) * 255) - np.round(np.clip(b, 0, 1) * 255)).max()
+    )
     assert d <= 1, f"{name}: auto cutoff moved a pixel by {d:g} 8-bit codes: {worst_pixels(a, b)}"

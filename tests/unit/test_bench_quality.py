@@ -41,8 +41,16 @@ def test_quick_run_on_one_scene(tmp_path):
     from tessera.bench.config import example_scene, sized_scene
     from tessera.bench.refcache import ReferenceCache
 
-    cfg = BQ.QualityConfig.preset(tmp_path, quick=True, scenes=("bench",), width=16, height=9,
-                                  truth_samples=4, sweep_max=32, budgets_ms=(50.0,))  # fmt: skip
+    cfg = BQ.QualityConfig.preset(
+        tmp_path,
+        quick=True,
+        scenes=("bench",),
+        width=16,
+        height=9,
+        truth_samples=4,
+        sweep_max=32,
+        budgets_ms=(50.0,),
+    )
     report = BQ.run_quality_bench(cfg)
     (sc,) = report["scenes"]
     assert (sc["width"], sc["height"], sc["truth_samples"]) == (16, 9, 4)
@@ -52,7 +60,8 @@ def test_quick_run_on_one_scene(tmp_path):
     scene, scene_dir = example_scene("bench")
     scene = sized_scene(scene, 16, 9, samples=1)
     truth = ReferenceCache(tmp_path / "reference-cache").load(
-        ReferenceCache(tmp_path / "reference-cache").path(scene, 4))
+        ReferenceCache(tmp_path / "reference-cache").path(scene, 4)
+    )
     from tessera.engine import default_engine
 
     one = default_engine().render(scene, scene_dir=scene_dir).image
@@ -76,19 +85,33 @@ def test_quick_run_on_one_scene(tmp_path):
 
 
 def test_cost_check_compares_prediction_with_measurement():
-    rows = [{"pass_times": [{"predicted_ms": 2.0, "measured_ms": 2.0},
-                            {"predicted_ms": 1.0, "measured_ms": 1.5}]},
-            {"pass_times": []}, {"pass_times": [{"predicted_ms": 4.0, "measured_ms": 2.0}]}]  # fmt: skip
+    rows = [
+        {
+            "pass_times": [
+                {"predicted_ms": 2.0, "measured_ms": 2.0},
+                {"predicted_ms": 1.0, "measured_ms": 1.5},
+            ]
+        },
+        {"pass_times": []},
+        {"pass_times": [{"predicted_ms": 4.0, "measured_ms": 2.0}]},
+    ]
     c = BQ.cost_check(rows)
     assert c["passes"] == 3 and c["min"] == 0.5 and c["median"] == 1.0 and c["max"] == 1.5
     assert c["over"] == 1  # 1.5 > 1.25
     assert BQ.cost_check([{"pass_times": []}]) == {"passes": 0}
 
     class R:
-        pass_log = [{"pass": 1, "launches": 1, "pixel_samples": 10, "predicted_s": None,
-                     "measured_s": 0.1},
-                    {"pass": 2, "launches": 3, "pixel_samples": 30, "predicted_s": 0.002,
-                     "measured_s": 0.003}]  # fmt: skip
+        pass_log = [
+            {"pass": 1, "launches": 1, "pixel_samples": 10, "predicted_s": None, "measured_s": 0.1},
+            {
+                "pass": 2,
+                "launches": 3,
+                "pixel_samples": 30,
+                "predicted_s": 0.002,
+                "measured_s": 0.003,
+            },
+        ]
 
-    assert BQ.pass_times(R()) == [{"pass": 2, "launches": 3, "pixel_samples": 30,
-                                  "predicted_ms": 2.0, "measured_ms": 3.0}]  # fmt: skip
+    assert BQ.pass_times(R()) == [
+        {"pass": 2, "launches": 3, "pixel_samples": 30, "predicted_ms": 2.0, "measured_ms": 3.0}
+    ]

@@ -15,8 +15,12 @@ def _mesh_scene(n_tri_side: int, copies: int) -> dict:
     xs, ys = np.meshgrid(np.arange(k + 1), np.arange(k + 1), indexing="ij")
     v = np.stack([xs.ravel() / k, ys.ravel() / k, np.zeros(xs.size)], axis=1)
     i = np.arange(k)[:, None] * (k + 1) + np.arange(k)[None, :]
-    f = np.concatenate([np.stack([i, i + k + 1, i + 1], -1).reshape(-1, 3),
-                        np.stack([i + 1, i + k + 1, i + k + 2], -1).reshape(-1, 3)])  # fmt: skip
+    f = np.concatenate(
+        [
+            np.stack([i, i + k + 1, i + 1], -1).reshape(-1, 3),
+            np.stack([i + 1, i + k + 1, i + k + 2], -1).reshape(-1, 3),
+        ]
+    )
     mesh = {"type": "mesh", "vertices": v.tolist(), "faces": f.tolist()}
     objs = [dict(mesh, transform=[{"translate": [c, 0, 0]}]) for c in range(copies)]
     return {"camera": {"eye": [0, 0, 5], "look_at": [0, 0, 0]}, "objects": objs}

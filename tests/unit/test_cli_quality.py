@@ -41,8 +41,20 @@ def test_bad_values_are_usage_errors(capsys, tmp_path, args, message) -> None:
 
 def test_quality_render_reports_and_records_the_passes(capsys, tmp_path) -> None:
     out = tmp_path / "q.exr"
-    status, stdout, err = main(capsys, "render", "--example", "spec", "--width", "48",
-                               "--height", "32", "--quality", "rmse=0.02", "-o", str(out))  # fmt: skip
+    status, stdout, err = main(
+        capsys,
+        "render",
+        "--example",
+        "spec",
+        "--width",
+        "48",
+        "--height",
+        "32",
+        "--quality",
+        "rmse=0.02",
+        "-o",
+        str(out),
+    )
     assert status == 0, err
     assert "passes" in stdout and "stopped:" in stdout and "rmse estimate" in stdout
     meta = read_metadata(out)["tessera"]
@@ -57,8 +69,9 @@ def test_budget_below_one_pass_gives_the_classic_image(capsys, tmp_path) -> None
     plain, prog = tmp_path / "plain.exr", tmp_path / "budget.exr"
     size = ("--width", "40", "--height", "24", "--format", "exr32")
     assert main(capsys, "render", "--example", "showcase", *size, "-o", str(plain))[0] == 0
-    status, stdout, err = main(capsys, "render", "--example", "showcase", *size,
-                               "--budget", "0.001ms", "-o", str(prog))  # fmt: skip
+    status, stdout, err = main(
+        capsys, "render", "--example", "showcase", *size, "--budget", "0.001ms", "-o", str(prog)
+    )
     assert status == 0, err
     assert "no estimate (one pass)" in stdout and "the first pass alone took longer" in stdout
     assert "stopped: budget" in stdout

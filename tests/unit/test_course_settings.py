@@ -29,46 +29,100 @@ def course(prims=None, camera=None, kt=0.0) -> dict:
     cam = {"position": [0, 0, 5], "up": [0, 1, 0], "heightAngle": 45, "look": [0, 0, -1]}
     cam.update(camera or {})
     return {
-        "globalData": {"ambientCoeff": 0.5, "diffuseCoeff": 0.5, "specularCoeff": 0.5,
-                       "transparentCoeff": kt},
+        "globalData": {
+            "ambientCoeff": 0.5,
+            "diffuseCoeff": 0.5,
+            "specularCoeff": 0.5,
+            "transparentCoeff": kt,
+        },
         "cameraData": cam,
-        "groups": [{"lights": [{"type": "point", "color": [1, 1, 1], "attenuationCoeff": [1, 0, 0]},
-                               {"type": "directional", "color": [1, 1, 1], "direction": [0, -1, -1]}],
-                    "primitives": prims or [{"type": "sphere", "reflective": [1, 1, 1],
-                                             "transparent": [1, 1, 1], "ior": 1.5}]}],
-    }  # fmt: skip
+        "groups": [
+            {
+                "lights": [
+                    {"type": "point", "color": [1, 1, 1], "attenuationCoeff": [1, 0, 0]},
+                    {"type": "directional", "color": [1, 1, 1], "direction": [0, -1, -1]},
+                ],
+                "primitives": prims
+                or [
+                    {
+                        "type": "sphere",
+                        "reflective": [1, 1, 1],
+                        "transparent": [1, 1, 1],
+                        "ior": 1.5,
+                    }
+                ],
+            }
+        ],
+    }
 
 
 def test_presets_are_the_stages():
     i, il = PRESETS["intersect"], PRESETS["illuminate"]
-    assert (i.shadows, i.reflection, i.refraction, i.textures, i.max_depth) == (False, False, False, False, 0)
+    assert (i.shadows, i.reflection, i.refraction, i.textures, i.max_depth) == (
+        False,
+        False,
+        False,
+        False,
+        0,
+    )
     assert i.lights == ("directional",)
-    assert (il.shadows, il.reflection, il.refraction, il.textures, il.max_depth) == (True, True, True, True, 4)
+    assert (il.shadows, il.reflection, il.refraction, il.textures, il.max_depth) == (
+        True,
+        True,
+        True,
+        True,
+        4,
+    )
     assert il.lights == ("directional", "point", "spot")
     for p in (i, il):
-        assert (p.texture_filter, p.samples, p.depth_of_field, p.transmission) == ("nearest", 1, False, "course")
+        assert (p.texture_filter, p.samples, p.depth_of_field, p.transmission) == (
+            "nearest",
+            1,
+            False,
+            "course",
+        )
 
 
 def test_parse_every_key():
     s = parse_course_settings(
         "shadows=off,reflection=off,refraction=off,textures=off,texture-filter=bilinear-corner,"
-        "transmission=spec,samples=20,depth-of-field=on,max-depth=2", "illuminate")
+        "transmission=spec,samples=20,depth-of-field=on,max-depth=2",
+        "illuminate",
+    )
     assert (s.shadows, s.reflection, s.refraction, s.textures) == (False, False, False, False)
     assert (s.texture_filter, s.transmission, s.samples, s.depth_of_field, s.max_depth) == (
-        "bilinear-corner", "spec", 20, True, 2)
-    assert s.changed() == {k: v for k, v in s.public().items() if k != "max-depth"} | {"max-depth": "2"}
-    assert set(KEYS) >= {"shadows", "reflection", "refraction", "textures", "texture-filter",
-                         "transmission", "samples", "depth-of-field"}
+        "bilinear-corner",
+        "spec",
+        20,
+        True,
+        2,
+    )
+    assert s.changed() == {k: v for k, v in s.public().items() if k != "max-depth"} | {
+        "max-depth": "2"
+    }
+    assert set(KEYS) >= {
+        "shadows",
+        "reflection",
+        "refraction",
+        "textures",
+        "texture-filter",
+        "transmission",
+        "samples",
+        "depth-of-field",
+    }
 
 
-@pytest.mark.parametrize("text, fragment", [
-    ("shadow=off", "unknown course setting 'shadow'"),
-    ("shadows=maybe", "shadows must be one of on|off"),
-    ("texture-filter=cubic", "nearest|bilinear|bilinear-corner"),
-    ("samples=0", "from 1 to 256"),
-    ("samples=many", "from 1 to 256"),
-    ("shadows", "expected KEY=VALUE"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "text, fragment",
+    [
+        ("shadow=off", "unknown course setting 'shadow'"),
+        ("shadows=maybe", "shadows must be one of on|off"),
+        ("texture-filter=cubic", "nearest|bilinear|bilinear-corner"),
+        ("samples=0", "from 1 to 256"),
+        ("samples=many", "from 1 to 256"),
+        ("shadows", "expected KEY=VALUE"),
+    ],
+)
 def test_bad_settings_name_the_valid_ones(text, fragment):
     with pytest.raises(CourseSettingsError) as exc:
         parse_course_settings(text)
@@ -79,10 +133,22 @@ def test_bad_settings_name_the_valid_ones(text, fragment):
 
 
 def test_api_mapping_same_keys():
-    s = settings_from_mapping({"stage": "intersect", "shadows": True, "texture_filter": "bilinear",
-                               "samples": 4, "depth-of-field": "on"})
+    s = settings_from_mapping(
+        {
+            "stage": "intersect",
+            "shadows": True,
+            "texture_filter": "bilinear",
+            "samples": 4,
+            "depth-of-field": "on",
+        }
+    )
     assert (s.stage, s.shadows, s.texture_filter, s.samples, s.depth_of_field) == (
-        "intersect", True, "bilinear", 4, True)
+        "intersect",
+        True,
+        "bilinear",
+        4,
+        True,
+    )
     with pytest.raises(CourseSettingsError):
         settings_from_mapping({"samples": True})
     with pytest.raises(CourseSettingsError):
@@ -94,7 +160,10 @@ def test_infer_stage(tmp_path: Path):
     assert infer_stage(a)[0] == "intersect" and "intersect/" in infer_stage(a)[1]
     assert infer_stage(tmp_path / "illuminate" / "required" / "x.json")[0] == "illuminate"
     assert infer_stage(tmp_path / "other" / "x.json") == (None, None)
-    assert infer_stage(tmp_path / "intersect" / "illuminate" / "x.json") == (None, None)  # ambiguous
+    assert infer_stage(tmp_path / "intersect" / "illuminate" / "x.json") == (
+        None,
+        None,
+    )  # ambiguous
 
 
 def test_switches_reach_the_scene():
@@ -102,10 +171,14 @@ def test_switches_reach_the_scene():
     s = convert_cs1230(d, settings=parse_course_settings("shadows=off,samples=20"))
     assert s["image"]["shadows"] is False
     assert (s["image"]["samples"], s["image"]["sampling"]) == (20, "stratified")
-    assert s["image"]["transmission"] == "course"  # the preset's rule, where something is transparent
+    assert (
+        s["image"]["transmission"] == "course"
+    )  # the preset's rule, where something is transparent
     m = s["objects"][0]["material"]
     assert m["reflective"] == [0.5] * 3 and m["transparent"] == [0.5] * 3
-    s = convert_cs1230(d, settings=parse_course_settings("reflection=off,refraction=off,samples=16"))
+    s = convert_cs1230(
+        d, settings=parse_course_settings("reflection=off,refraction=off,samples=16")
+    )
     m = s["objects"][0]["material"]
     assert m["reflective"] == [0.0] * 3 and m["transparent"] == [0.0] * 3
     assert s["image"]["samples"] == 16 and "sampling" not in s["image"]
@@ -138,8 +211,10 @@ def _textured(tmp_path: Path, file: str, where: str) -> tuple[dict, Path]:
     return course(prims), scene_dir
 
 
-@pytest.mark.parametrize("file", ["file:src/../../../image_source/mars.png", "textures/mars.png",
-                                  "file:textures/mars.png"])
+@pytest.mark.parametrize(
+    "file",
+    ["file:src/../../../image_source/mars.png", "textures/mars.png", "file:textures/mars.png"],
+)
 def test_texture_fallback_to_the_stage_textures_folder(tmp_path: Path, file: str):
     """file: paths, and paths that name no file, fall back to the file of that name in the
     stage's textures/ folder (here illuminate/optional/textures/, as the course's repository
@@ -166,11 +241,16 @@ def test_texture_fallback_stays_inside(tmp_path: Path):
 
 def test_texture_filter_setting(tmp_path: Path):
     d, scene_dir = _textured(tmp_path, "textures/mars.png", "optional/textures")
-    s = convert_cs1230(d, base_dir=scene_dir, embed_textures=True,
-                       settings=parse_course_settings("texture-filter=bilinear-corner"))
+    s = convert_cs1230(
+        d,
+        base_dir=scene_dir,
+        embed_textures=True,
+        settings=parse_course_settings("texture-filter=bilinear-corner"),
+    )
     assert s["objects"][0]["material"]["texture"]["filter"] == "bilinear-corner"
-    s = convert_cs1230(d, base_dir=scene_dir, embed_textures=True,
-                       settings=parse_course_settings("textures=off"))
+    s = convert_cs1230(
+        d, base_dir=scene_dir, embed_textures=True, settings=parse_course_settings("textures=off")
+    )
     assert "textures" not in s and "texture" not in s["objects"][0]["material"]
 
 
@@ -187,8 +267,21 @@ def test_cli_course_settings(tmp_path: Path, capsys):
     assert "stage intersect" in said and "inferred" in said and "intersect/ folder" in said
     assert json.loads(out.read_text())["image"]["max_depth"] == 0
     # an explicit stage wins over the folder
-    assert main(["convert", str(src), "-o", str(out), "--stage", "illuminate",
-                 "--course-settings", "shadows=off"]) == 0
+    assert (
+        main(
+            [
+                "convert",
+                str(src),
+                "-o",
+                str(out),
+                "--stage",
+                "illuminate",
+                "--course-settings",
+                "shadows=off",
+            ]
+        )
+        == 0
+    )
     s = json.loads(out.read_text())
     assert s["image"]["max_depth"] == 4 and s["image"]["shadows"] is False
     assert "inferred" not in capsys.readouterr().out
@@ -204,8 +297,12 @@ def test_api_course_settings_beside_the_scene():
     from tessera.settings import Limits
 
     d = course(camera={"aperture": 0.008, "focalLength": 3.0})
-    d["course_settings"] = {"stage": "illuminate", "depth-of-field": "on", "samples": 20,
-                            "shadows": "off"}
+    d["course_settings"] = {
+        "stage": "illuminate",
+        "depth-of-field": "on",
+        "samples": 20,
+        "shadows": "off",
+    }
     acc = accept_scene(d, Limits(), None)
     assert acc.scene.camera.aperture == 0.008 and acc.scene.image.samples == 20
     assert acc.scene.image.shadows is False and acc.scene.image.sampling == "stratified"

@@ -458,14 +458,22 @@ def test_a_reference_reads_nothing_but_the_name_and_sees_earlier_templates_only(
     """A group naming a template is not validated beyond its name (the course's parser reads
     nothing else of it); inside a template, a later template's name is a plain group's."""
     templates = [
-        {"name": "a", "groups": [{"name": "b", "translate": [0, 2, 0], "primitives": [{"type": "cube"}]}]},
+        {
+            "name": "a",
+            "groups": [{"name": "b", "translate": [0, 2, 0], "primitives": [{"type": "cube"}]}],
+        },
         {"name": "b", "primitives": [{"type": "sphere"}]},
     ]
     groups = [{"name": "a", "bogus": 1, "translate": "not read"}, {"name": "b"}]
     shapes = world_shapes(convert_cs1230(course(groups, templateGroups=templates)))
-    assert [(s.type, tuple(m[:3, 3])) for s, m in shapes] == [("box", (0, 2, 0)), ("sphere", (0, 0, 0))]
+    assert [(s.type, tuple(m[:3, 3])) for s, m in shapes] == [
+        ("box", (0, 2, 0)),
+        ("sphere", (0, 0, 0)),
+    ]
     templates[0]["groups"][0]["bogus"] = 1  # a plain group: validated
-    assert refused(course(groups, templateGroups=templates)) == ["templateGroups[0].groups[0].bogus"]
+    assert refused(course(groups, templateGroups=templates)) == [
+        "templateGroups[0].groups[0].bogus"
+    ]
 
 
 def test_template_errors():
@@ -617,7 +625,9 @@ def test_the_document_is_checked_whatever_the_stage():
     matters only where the stage renders textures."""
     assert refused(_textured(""), stage="intersect") == ["groups[0].primitives[0].textureFile"]
     assert "textures" not in convert_cs1230(_textured("../t.png"), stage="intersect")
-    assert refused(_textured("../t.png"), stage="illuminate") == ["groups[0].primitives[0].textureFile"]
+    assert refused(_textured("../t.png"), stage="illuminate") == [
+        "groups[0].primitives[0].textureFile"
+    ]
 
 
 def test_unknown_stage():

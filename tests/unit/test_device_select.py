@@ -23,8 +23,9 @@ def _machine(*platforms: tuple[str, str, list[str]]):
     devices, probes = [], {}
     for version, probe, types in platforms:
         for t in types:
-            info = DeviceInfo(len(devices), f"pthread-{version}-{t}", POCL, t, 2, True,
-                              driver=version)  # fmt: skip
+            info = DeviceInfo(
+                len(devices), f"pthread-{version}-{t}", POCL, t, 2, True, driver=version
+            )
             devices.append((info, _dev(version)))
         probes[f"{POCL}|{version}"] = None if probe == "ok" else probe
     return devices, probes
@@ -46,7 +47,9 @@ def _chosen(spec: str) -> list[int]:
 
 
 def test_the_first_platform_that_builds_renders_the_host_cpu(machine) -> None:
-    machine(("PoCL 3.0", "error: unknown target CPU 'generic'", ["cpu"]), ("PoCL 3.1", "ok", ["cpu"]))
+    machine(
+        ("PoCL 3.0", "error: unknown target CPU 'generic'", ["cpu"]), ("PoCL 3.1", "ok", ["cpu"])
+    )
     assert _chosen("cpu") == [1]
     assert _chosen("all") == [1]
     assert _chosen("0") == [0]  # asked for by index: used as asked
@@ -66,15 +69,20 @@ def test_one_platform_is_never_probed(machine, monkeypatch) -> None:
 
 
 def test_when_none_builds_the_first_is_kept_and_its_error_tells_what_to_do(machine) -> None:
-    machine(("PoCL 3.0", "error: unknown target CPU 'generic'", ["cpu"]),
-            ("Other 1.0", "error: something else", ["cpu"]))  # fmt: skip
+    machine(
+        ("PoCL 3.0", "error: unknown target CPU 'generic'", ["cpu"]),
+        ("Other 1.0", "error: something else", ["cpu"]),
+    )
     assert _chosen("cpu") == [0]
     assert "apt install pocl-opencl-icd" in build_hint("error: unknown target CPU 'generic'")
     assert build_hint("error: use of undeclared identifier") == ""
 
 
 def test_gpus_are_not_left_out(machine) -> None:
-    machine(("PoCL 3.0", "error: unknown target CPU 'generic'", ["cpu"]),
-            ("PoCL 3.1", "ok", ["cpu"]), ("CUDA 12", "ok", ["gpu"]))  # fmt: skip
+    machine(
+        ("PoCL 3.0", "error: unknown target CPU 'generic'", ["cpu"]),
+        ("PoCL 3.1", "ok", ["cpu"]),
+        ("CUDA 12", "ok", ["gpu"]),
+    )
     assert _chosen("all") == [1, 2]
     assert _chosen("gpu") == [2]

@@ -96,13 +96,22 @@ def test_scripts_parse(script: str) -> None:
 
 def test_replay_the_image_without_docker(tmp_path_factory: pytest.TempPathFactory) -> None:
     if not (os.environ.get("CI") == "true" or os.environ.get("TESSERA_DOCKER_REPLAY") == "1"):
-        pytest.skip("installs the package into a fresh venv (~1 min): runs in CI (CI=true) "
-                    "or with TESSERA_DOCKER_REPLAY=1")  # fmt: skip
-    work = Path(subprocess.run(["mktemp", "-d", "/tmp/tdr.XXXXXX"], capture_output=True,
-                               text=True, check=True).stdout.strip())  # fmt: skip
+        pytest.skip(
+            "installs the package into a fresh venv (~1 min): runs in CI (CI=true) "
+            "or with TESSERA_DOCKER_REPLAY=1"
+        )
+    work = Path(
+        subprocess.run(
+            ["mktemp", "-d", "/tmp/tdr.XXXXXX"], capture_output=True, text=True, check=True
+        ).stdout.strip()
+    )
     try:
-        r = subprocess.run(["bash", str(DOCKER / "replay.sh"), str(work)], capture_output=True,
-                           text=True, timeout=900)  # fmt: skip
+        r = subprocess.run(
+            ["bash", str(DOCKER / "replay.sh"), str(work)],
+            capture_output=True,
+            text=True,
+            timeout=900,
+        )
         assert r.returncode == 0 and "replay ok" in r.stdout, r.stdout[-4000:] + r.stderr[-4000:]
     finally:
         subprocess.run(["rm", "-rf", str(work)])

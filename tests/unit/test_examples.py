@@ -114,7 +114,9 @@ def test_the_repositorys_format_text_is_the_shared_one() -> None:
     doc = SHARED / "SCENE_FORMAT.md"
     if not doc.exists():
         pytest.skip(f"{doc} is not on this machine (no ../shared beside this clone)")
-    assert REPO_FORMAT.read_text() == doc.read_text(), "docs/scene-format.md differs from ../shared/SCENE_FORMAT.md"
+    assert REPO_FORMAT.read_text() == doc.read_text(), (
+        "docs/scene-format.md differs from ../shared/SCENE_FORMAT.md"
+    )
 
 
 def test_bench_is_the_peer_scene() -> None:

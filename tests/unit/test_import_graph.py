@@ -35,8 +35,9 @@ def _imports(name: str, path: Path, mods: dict[str, Path]) -> set[str]:
                 module = ".".join(base + ([node.module] if node.module else []))
             else:
                 module = node.module or ""
-            targets = [f"{module}.{a.name}" if f"{module}.{a.name}" in mods else module
-                       for a in node.names]  # fmt: skip
+            targets = [
+                f"{module}.{a.name}" if f"{module}.{a.name}" in mods else module for a in node.names
+            ]
         for t in targets:
             while t not in mods and "." in t:
                 t = t.rsplit(".", 1)[0]

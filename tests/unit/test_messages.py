@@ -81,8 +81,10 @@ def test_an_unknown_key_suggests_the_one_it_resembles(where, typo, meant) -> Non
     node[typo] = node.pop(meant, 1) if meant in node else 1
     path = "".join(f"[{k}]" if isinstance(k, int) else f".{k}" for k in (*where, typo))
     (msg,) = _errors(scene)
-    assert msg == f"{path.lstrip('.')}: unknown key (not part of the scene format); " \
-        f"did you mean {meant!r}?", msg  # fmt: skip
+    assert (
+        msg == f"{path.lstrip('.')}: unknown key (not part of the scene format); "
+        f"did you mean {meant!r}?"
+    ), msg
 
 
 def test_an_unknown_key_like_no_other_gets_no_suggestion() -> None:

@@ -153,8 +153,13 @@ def test_shifted_camera_traces_the_neighbouring_pixels(engine):
     moved = engine.render_compiled(one).image
     assert np.abs(moved[:-1, :-1] - full[1:, 1:]).max() < 1e-3
     rect = (16, 8, 40, 20)
-    sub = dataclasses.replace(cs, params=P.shifted_params(cs.params, 0.0, 0.0, rect), width=40,
-                              height=20, key=cs.key + "/t2")  # fmt: skip
+    sub = dataclasses.replace(
+        cs,
+        params=P.shifted_params(cs.params, 0.0, 0.0, rect),
+        width=40,
+        height=20,
+        key=cs.key + "/t2",
+    )
     crop = engine.render_compiled(sub).image
     assert np.abs(crop - full[8:28, 16:56]).max() < 1e-3
 
@@ -303,8 +308,10 @@ class NoiseEngine(FakeEngine):
         u = np.random.default_rng(n).random((self.H, self.W))[y0 : y0 + h, x0 : x0 + w]
         left = (np.arange(x0, x0 + w) < self.SPLIT)[None, :]
         img = np.where(left, 0.3 + 0.4 * u, 0.25).astype(np.float32)
-        return RenderResult(np.repeat(img[..., None], 3, axis=2),
-                            RenderStats(width=w, height=h, samples=1, rays=w * h))  # fmt: skip
+        return RenderResult(
+            np.repeat(img[..., None], 3, axis=2),
+            RenderStats(width=w, height=h, samples=1, rays=w * h),
+        )
 
 
 def test_samples_are_sized_from_the_estimate_not_doubled():

@@ -27,7 +27,9 @@ from tessera.scene import parse_scene
 TOL = 1e-12
 
 
-def make(objects, *, lights=(), ambient=(0, 0, 0), image=None, camera=None, materials=None, **extra):
+def make(
+    objects, *, lights=(), ambient=(0, 0, 0), image=None, camera=None, materials=None, **extra
+):
     data = {
         "camera": camera or {"eye": [0, 0, 5], "look_at": [0, 0, 0]},
         "image": {"width": 8, "height": 6, **(image or {})},
@@ -88,7 +90,14 @@ def test_supersampling_averages_coverage():
     # A box covering x >= 0.1 at z in [-20, -1] (ambient colour 1) is hit by the samples
     # with px > 0.1: 2 of 4, 3 of 9, none of 1.
     sc = make(
-        [{"type": "box", "min": [0.1, -50, -20], "max": [50, 50, -1], "material": {"diffuse": [1, 1, 1]}}],
+        [
+            {
+                "type": "box",
+                "min": [0.1, -50, -20],
+                "max": [50, 50, -1],
+                "material": {"diffuse": [1, 1, 1]},
+            }
+        ],
         ambient=(1, 1, 1),
         camera={"eye": [0, 0, 0], "look_at": [0, 0, -1], "fov_y": 90},
         image={"width": 1, "height": 1},
@@ -111,13 +120,29 @@ def test_size_override_and_background():
 def test_diffuse_sphere_directional_light_whole_image():
     """Every pixel of a diffuse + specular sphere under a directional light, computed here."""
     ka, kd, ks = 0.5, 0.7, 0.3
-    od, oa, os_, n_exp = np.array([0.8, 0.4, 0.2]), np.array([0.1, 0.2, 0.3]), np.array([0.5, 0.6, 0.7]), 7.0
+    od, oa, os_, n_exp = (
+        np.array([0.8, 0.4, 0.2]),
+        np.array([0.1, 0.2, 0.3]),
+        np.array([0.5, 0.6, 0.7]),
+        7.0,
+    )
     ia, il = np.array([0.2, 0.3, 0.4]), np.array([0.9, 0.8, 1.1])
     ldir = np.array([-1.0, -2.0, -1.5])
     W, H = 13, 9
     sc = make(
-        [{"type": "sphere", "center": [0.2, -0.1, 0], "radius": 1.1,
-          "material": {"diffuse": od.tolist(), "ambient": oa.tolist(), "specular": os_.tolist(), "shininess": n_exp}}],
+        [
+            {
+                "type": "sphere",
+                "center": [0.2, -0.1, 0],
+                "radius": 1.1,
+                "material": {
+                    "diffuse": od.tolist(),
+                    "ambient": oa.tolist(),
+                    "specular": os_.tolist(),
+                    "shininess": n_exp,
+                },
+            }
+        ],
         lights=[{"type": "directional", "direction": ldir.tolist(), "color": il.tolist()}],
         ambient=ia,
         coefficients={"ka": ka, "kd": kd, "ks": ks},
@@ -163,8 +188,17 @@ def test_centre_pixel_by_hand_numbers():
     # travelling (0,0,-1): L = N, N.L = 1, R = N, R.V = 1:
     # I = 1*0.2*0.5 + 1.0*(0.6*1 + 0.4*1) = 0.1 + 1.0 = 1.1 (per channel, unclamped).
     sc = make(
-        [{"type": "sphere", "material": {"diffuse": [0.6, 0.6, 0.6], "ambient": [0.2, 0.2, 0.2],
-                                          "specular": [0.4, 0.4, 0.4], "shininess": 50}}],
+        [
+            {
+                "type": "sphere",
+                "material": {
+                    "diffuse": [0.6, 0.6, 0.6],
+                    "ambient": [0.2, 0.2, 0.2],
+                    "specular": [0.4, 0.4, 0.4],
+                    "shininess": 50,
+                },
+            }
+        ],
         lights=[{"type": "directional", "direction": [0, 0, -1], "color": [1, 1, 1]}],
         ambient=(0.5, 0.5, 0.5),
         image={"width": 3, "height": 3},
@@ -176,7 +210,10 @@ PLANE_EYE = (3.0, 1.0, 0.0)  # rays from here to the origin hit the floor y = 0 
 
 
 def floor(material=None):
-    return {"type": "plane", "material": material or {"diffuse": [0.5, 0.5, 0.5], "ambient": [0.1, 0.1, 0.1]}}
+    return {
+        "type": "plane",
+        "material": material or {"diffuse": [0.5, 0.5, 0.5], "ambient": [0.1, 0.1, 0.1]},
+    }
 
 
 def test_specular_closed_form_and_coefficients():
@@ -185,8 +222,19 @@ def test_specular_closed_form_and_coefficients():
     # I = ka*Oa*Ia + kd*Od*1*I + ks*Os*(1/32)*I with ka=.5, kd=.7, ks=.3, Ia = .4, I = 2:
     #   = .5*.1*.4 + 2*(.7*.5 + .3*.8/32) = 0.02 + 2*(0.35 + 0.0075) = 0.735
     sc = make(
-        [floor({"diffuse": [0.5, 0.5, 0.5], "ambient": [0.1, 0.1, 0.1], "specular": [0.8, 0.8, 0.8], "shininess": 10})],
-        lights=[{"type": "point", "position": [0, 4, 0], "color": [2, 2, 2], "attenuation": [1, 0, 0]}],
+        [
+            floor(
+                {
+                    "diffuse": [0.5, 0.5, 0.5],
+                    "ambient": [0.1, 0.1, 0.1],
+                    "specular": [0.8, 0.8, 0.8],
+                    "shininess": 10,
+                }
+            )
+        ],
+        lights=[
+            {"type": "point", "position": [0, 4, 0], "color": [2, 2, 2], "attenuation": [1, 0, 0]}
+        ],
         ambient=(0.4, 0.4, 0.4),
         coefficients={"ka": 0.5, "kd": 0.7, "ks": 0.3},
     )
@@ -197,7 +245,16 @@ def test_no_specular_where_light_is_behind():
     # Light below the floor at (10,-1,0): N.L = -1/sqrt(101) < 0 while R.V > 0 for
     # V = (-1,1,0)/sqrt2. The spec zeroes the whole light term: only the ambient 0.1 * 1.
     sc = make(
-        [floor({"diffuse": [0.5, 0.5, 0.5], "ambient": [0.1, 0.1, 0.1], "specular": [1, 1, 1], "shininess": 1})],
+        [
+            floor(
+                {
+                    "diffuse": [0.5, 0.5, 0.5],
+                    "ambient": [0.1, 0.1, 0.1],
+                    "specular": [1, 1, 1],
+                    "shininess": 1,
+                }
+            )
+        ],
         lights=[{"type": "point", "position": [10, -1, 0], "color": [1, 1, 1]}],
         ambient=(1, 1, 1),
         image={"shadows": False},
@@ -226,8 +283,17 @@ def test_normal_turned_to_face_viewer():
 )
 def test_point_light_attenuation(coeffs, f_exp):
     # Floor point (0,0,0), light 4 above: N.L = 1, I = kd*Od*f = 0.5 f.
-    sc = make([floor({"diffuse": [0.5, 0.5, 0.5], "ambient": [0, 0, 0]})],
-              lights=[{"type": "point", "position": [0, 4, 0], "color": [1, 1, 1], "attenuation": list(coeffs)}])
+    sc = make(
+        [floor({"diffuse": [0.5, 0.5, 0.5], "ambient": [0, 0, 0]})],
+        lights=[
+            {
+                "type": "point",
+                "position": [0, 4, 0],
+                "color": [1, 1, 1],
+                "attenuation": list(coeffs),
+            }
+        ],
+    )
     np.testing.assert_allclose(ray(sc, PLANE_EYE, (-3, -1, 0)), 0.5 * f_exp, atol=TOL)
     np.testing.assert_allclose(attenuation(coeffs, np.array([4.0])), [f_exp], atol=TOL)
 
@@ -235,8 +301,16 @@ def test_point_light_attenuation(coeffs, f_exp):
 def spot_scene(penumbra):
     return make(
         [floor({"diffuse": [1, 1, 1], "ambient": [0, 0, 0]})],
-        lights=[{"type": "spot", "position": [0, 5, 0], "direction": [0, -1, 0], "color": [1, 1, 1],
-                 "angle": 30, "penumbra": penumbra}],
+        lights=[
+            {
+                "type": "spot",
+                "position": [0, 5, 0],
+                "direction": [0, -1, 0],
+                "color": [1, 1, 1],
+                "angle": 30,
+                "penumbra": penumbra,
+            }
+        ],
     )
 
 
@@ -279,8 +353,12 @@ POINT_ABOVE = {"type": "point", "position": [0, 4, 0], "color": [1, 1, 1]}
 
 def test_shadow_present_and_absent():
     # Lit: 0.1 ambient + 0.5 * N.L(=1); shadowed: ambient only.
-    assert ray(shadow_scene(POINT_ABOVE), PLANE_EYE, (-3, -1, 0)) == pytest.approx([0.1] * 3, abs=TOL)
-    assert ray(shadow_scene(POINT_ABOVE, shadows=False), PLANE_EYE, (-3, -1, 0)) == pytest.approx([0.6] * 3, abs=TOL)
+    assert ray(shadow_scene(POINT_ABOVE), PLANE_EYE, (-3, -1, 0)) == pytest.approx(
+        [0.1] * 3, abs=TOL
+    )
+    assert ray(shadow_scene(POINT_ABOVE, shadows=False), PLANE_EYE, (-3, -1, 0)) == pytest.approx(
+        [0.6] * 3, abs=TOL
+    )
     # A light between the floor and the blocker: only objects closer than the light shadow.
     below = {"type": "point", "position": [0, 1, 0], "color": [1, 1, 1]}
     assert ray(shadow_scene(below), PLANE_EYE, (-3, -1, 0)) == pytest.approx([0.6] * 3, abs=TOL)
@@ -288,15 +366,23 @@ def test_shadow_present_and_absent():
     sun = {"type": "directional", "direction": [0, -1, 0], "color": [1, 1, 1]}
     assert ray(shadow_scene(sun), PLANE_EYE, (-3, -1, 0)) == pytest.approx([0.1] * 3, abs=TOL)
     # A glass blocker still casts an opaque shadow.
-    glass = {"type": "sphere", "center": [0, 2, 0], "radius": 0.5,
-             "material": {"diffuse": [0, 0, 0], "transparent": [1, 1, 1], "ior": 1.5}}
-    assert ray(shadow_scene(POINT_ABOVE, blocker=glass), PLANE_EYE, (-3, -1, 0)) == pytest.approx([0.1] * 3, abs=TOL)
+    glass = {
+        "type": "sphere",
+        "center": [0, 2, 0],
+        "radius": 0.5,
+        "material": {"diffuse": [0, 0, 0], "transparent": [1, 1, 1], "ior": 1.5},
+    }
+    assert ray(shadow_scene(POINT_ABOVE, blocker=glass), PLANE_EYE, (-3, -1, 0)) == pytest.approx(
+        [0.1] * 3, abs=TOL
+    )
 
 
 def test_no_self_shadow_on_curved_surface():
     # Top of a unit sphere under a light straight above: N.L = 1, nothing in between.
-    sc = make([{"type": "sphere", "material": {"diffuse": [1, 1, 1], "ambient": [0, 0, 0]}}],
-              lights=[{"type": "point", "position": [0, 10, 0], "color": [1, 1, 1]}])
+    sc = make(
+        [{"type": "sphere", "material": {"diffuse": [1, 1, 1], "ambient": [0, 0, 0]}}],
+        lights=[{"type": "point", "position": [0, 10, 0], "color": [1, 1, 1]}],
+    )
     np.testing.assert_allclose(ray(sc, (0, 5, 0.0), (0, -1, 0)), 1.0, atol=TOL)
 
 
@@ -308,9 +394,12 @@ def mirror_pair(r, a, depth, clamp=False):
     # reflective r; a ray between them along -z bounces until max_depth.
     mat = {"diffuse": [0, 0, 0], "ambient": [a, a, a], "reflective": [r, r, r]}
     return make(
-        [{"type": "plane", "normal": [0, 0, 1], "material": mat},
-         {"type": "plane", "point": [0, 0, 10], "normal": [0, 0, -1], "material": mat}],
-        ambient=(1, 1, 1), image={"max_depth": depth, "clamp_bounces": clamp},
+        [
+            {"type": "plane", "normal": [0, 0, 1], "material": mat},
+            {"type": "plane", "point": [0, 0, 10], "normal": [0, 0, -1], "material": mat},
+        ],
+        ambient=(1, 1, 1),
+        image={"max_depth": depth, "clamp_bounces": clamp},
     )
 
 
@@ -318,14 +407,18 @@ def mirror_pair(r, a, depth, clamp=False):
 def test_recursion_depth_geometric_series(depth):
     # I = a (1 + r + ... + r^depth): a ray of depth d reflects only while d < max_depth.
     expect = 0.1 * sum(0.5**k for k in range(depth + 1))
-    np.testing.assert_allclose(ray(mirror_pair(0.5, 0.1, depth), (0, 0, 5), (0, 0, -1)), expect, atol=TOL)
+    np.testing.assert_allclose(
+        ray(mirror_pair(0.5, 0.1, depth), (0, 0, 5), (0, 0, -1)), expect, atol=TOL
+    )
 
 
 def test_clamp_bounces():
     # a = 2, r = 0.5, max_depth 2. Unclamped: I2 = 2, I1 = 2 + 1 = 3, I0 = 2 + 1.5 = 3.5.
     # Clamped: I2 -> 1, I1 = 2.5 -> 1, I0 = 2 + 0.5 = 2.5 (the primary ray is not clamped).
     np.testing.assert_allclose(ray(mirror_pair(0.5, 2.0, 2), (0, 0, 5), (0, 0, -1)), 3.5, atol=TOL)
-    np.testing.assert_allclose(ray(mirror_pair(0.5, 2.0, 2, clamp=True), (0, 0, 5), (0, 0, -1)), 2.5, atol=TOL)
+    np.testing.assert_allclose(
+        ray(mirror_pair(0.5, 2.0, 2, clamp=True), (0, 0, 5), (0, 0, -1)), 2.5, atol=TOL
+    )
 
 
 def test_mirror_reflects_known_colour():
@@ -333,18 +426,33 @@ def test_mirror_reflects_known_colour():
     # (0.6,0,-0.8) meets it at (3.75,0,0) and leaves along (0.6,0,0.8), reaching z = 10 at
     # x = 11.25, where a small sphere of ambient colour (0.2,0.4,0.6) sits. Result: Or * C.
     sc = make(
-        [{"type": "plane", "normal": [0, 0, 1],
-          "material": {"diffuse": [0, 0, 0], "reflective": [0.5, 0.25, 1]}},
-         {"type": "sphere", "center": [11.25, 0, 10], "radius": 0.3,
-          "material": {"diffuse": [0, 0, 0], "ambient": [0.2, 0.4, 0.6]}}],
-        ambient=(1, 1, 1), image={"background": [0, 0, 0]},
+        [
+            {
+                "type": "plane",
+                "normal": [0, 0, 1],
+                "material": {"diffuse": [0, 0, 0], "reflective": [0.5, 0.25, 1]},
+            },
+            {
+                "type": "sphere",
+                "center": [11.25, 0, 10],
+                "radius": 0.3,
+                "material": {"diffuse": [0, 0, 0], "ambient": [0.2, 0.4, 0.6]},
+            },
+        ],
+        ambient=(1, 1, 1),
+        image={"background": [0, 0, 0]},
     )
     np.testing.assert_allclose(ray(sc, (0, 0, 5), (0.6, 0, -0.8)), [0.1, 0.1, 0.6], atol=TOL)
     # A wrong reflection direction would miss the small sphere; check it is really needed:
     np.testing.assert_allclose(ray(sc, (0, 0, 5), (0.7, 0, -0.8)), [0, 0, 0], atol=TOL)
 
 
-GLASS = {"diffuse": [0, 0, 0], "ambient": [0.3, 0.3, 0.3], "transparent": [0.5, 0.5, 0.5], "ior": 1.5}
+GLASS = {
+    "diffuse": [0, 0, 0],
+    "ambient": [0.3, 0.3, 0.3],
+    "transparent": [0.5, 0.5, 0.5],
+    "ior": 1.5,
+}
 
 
 def test_total_internal_reflection_in_glass_box():
@@ -352,19 +460,29 @@ def test_total_internal_reflection_in_glass_box():
     # (z = 0.832) at 60 deg incidence; 1.5 sin 60 = 1.30 > 1: TIR. The replacement ray
     # (reflected, weight O_t) meets the z = 1 face at depth 1 = max_depth: local A = 0.3.
     # I = A + 0.5 A = 0.45. Refraction instead would reach the background (0, 0, 1).
-    sc = make([{"type": "box", "material": GLASS}], ambient=(1, 1, 1),
-              image={"max_depth": 1, "background": [0, 0, 1]})
-    np.testing.assert_allclose(ray(sc, (0, 0, -0.9), (0.5, 0, math.sqrt(3) / 2)), [0.45] * 3, atol=TOL)
+    sc = make(
+        [{"type": "box", "material": GLASS}],
+        ambient=(1, 1, 1),
+        image={"max_depth": 1, "background": [0, 0, 1]},
+    )
+    np.testing.assert_allclose(
+        ray(sc, (0, 0, -0.9), (0.5, 0, math.sqrt(3) / 2)), [0.45] * 3, atol=TOL
+    )
     # 30 deg incidence on z = 1 from (0,0,0): refracts out (1.5 sin 30 = 0.75): A + 0.5 B.
-    np.testing.assert_allclose(ray(sc, (0, 0, 0), (0.5, 0, math.sqrt(3) / 2)), [0.3, 0.3, 0.8], atol=TOL)
+    np.testing.assert_allclose(
+        ray(sc, (0, 0, 0), (0.5, 0, math.sqrt(3) / 2)), [0.3, 0.3, 0.8], atol=TOL
+    )
 
 
 def test_total_internal_reflection_in_glass_sphere():
     # From (0,0.9,0) along +x inside a unit sphere: hit at x = sqrt(0.19), N = (0.436,0.9,0),
     # incidence acos(0.436) = 64 deg > asin(1/1.5) = 41.8 deg: TIR, the reflected ray stays
     # inside and meets the sphere again at depth 1: I = 0.3 + 0.5*0.3.
-    sc = make([{"type": "sphere", "material": GLASS}], ambient=(1, 1, 1),
-              image={"max_depth": 1, "background": [0, 0, 1]})
+    sc = make(
+        [{"type": "sphere", "material": GLASS}],
+        ambient=(1, 1, 1),
+        image={"max_depth": 1, "background": [0, 0, 1]},
+    )
     np.testing.assert_allclose(ray(sc, (0, 0.9, 0), (1, 0, 0)), [0.45] * 3, atol=TOL)
     # Entering from outside (eta = 1/1.5) never has TIR: the refracted ray meets the far side.
     np.testing.assert_allclose(ray(sc, (0, 0.9, -5), (0, 0, 1)), [0.45] * 3, atol=TOL)
@@ -379,24 +497,49 @@ def test_refraction_through_slab_displaces_ray():
     sin_t = math.sin(math.radians(45)) / 1.5
     tan_t = sin_t / math.sqrt(1 - sin_t**2)
     sc = make(
-        [{"type": "box", "min": [-10, -1, -10], "max": [10, 0, 10],
-          "material": {"diffuse": [0, 0, 0], "ambient": [0, 0, 0], "transparent": [1, 1, 1], "ior": 1.5}},
-         {"type": "sphere", "center": [3 + tan_t, -3, 0], "radius": 0.1,
-          "material": {"diffuse": [0, 0, 0], "ambient": [0.25, 0.5, 0.75]}}],
-        ambient=(1, 1, 1), image={"max_depth": 2},
+        [
+            {
+                "type": "box",
+                "min": [-10, -1, -10],
+                "max": [10, 0, 10],
+                "material": {
+                    "diffuse": [0, 0, 0],
+                    "ambient": [0, 0, 0],
+                    "transparent": [1, 1, 1],
+                    "ior": 1.5,
+                },
+            },
+            {
+                "type": "sphere",
+                "center": [3 + tan_t, -3, 0],
+                "radius": 0.1,
+                "material": {"diffuse": [0, 0, 0], "ambient": [0.25, 0.5, 0.75]},
+            },
+        ],
+        ambient=(1, 1, 1),
+        image={"max_depth": 2},
     )
     np.testing.assert_allclose(ray(sc, (0, 1, 0), (1, -1, 0)), [0.25, 0.5, 0.75], atol=TOL)
 
 
 def test_thin_sheets_do_not_bend():
     # An open glass cylinder and a glass plane (ior 2) let the ray go straight on.
-    target = {"type": "sphere", "center": [3, -3, 0], "radius": 0.05,
-              "material": {"diffuse": [0, 0, 0], "ambient": [0.25, 0.5, 0.75]}}
+    target = {
+        "type": "sphere",
+        "center": [3, -3, 0],
+        "radius": 0.05,
+        "material": {"diffuse": [0, 0, 0], "ambient": [0.25, 0.5, 0.75]},
+    }
     sheet = {"diffuse": [0, 0, 0], "ambient": [0, 0, 0], "transparent": [1, 1, 1], "ior": 2}
-    sc = make([{"type": "plane", "material": sheet}, target], ambient=(1, 1, 1), image={"max_depth": 1})
+    sc = make(
+        [{"type": "plane", "material": sheet}, target], ambient=(1, 1, 1), image={"max_depth": 1}
+    )
     np.testing.assert_allclose(ray(sc, (-1, 1, 0), (1, -1, 0)), [0.25, 0.5, 0.75], atol=TOL)
-    sc = make([{"type": "cylinder", "capped": False, "material": sheet}, target],
-              ambient=(1, 1, 1), image={"max_depth": 2})
+    sc = make(
+        [{"type": "cylinder", "capped": False, "material": sheet}, target],
+        ambient=(1, 1, 1),
+        image={"max_depth": 2},
+    )
     np.testing.assert_allclose(ray(sc, (-3, 3, 0), (1, -1, 0)), [0.25, 0.5, 0.75], atol=TOL)
 
 
@@ -427,8 +570,12 @@ def test_default_named_and_inline_materials():
 
     np.testing.assert_allclose(pixel(None), [0.8] * 3, atol=TOL)  # default: ambient = diffuse 0.8
     np.testing.assert_allclose(pixel({"diffuse": [0.2, 0.4, 0.6]}), [0.2, 0.4, 0.6], atol=TOL)
-    np.testing.assert_allclose(pixel({"diffuse": [0.2, 0.4, 0.6], "ambient": [0.1, 0, 0]}), [0.1, 0, 0], atol=TOL)
-    np.testing.assert_allclose(pixel("m", {"m": {"diffuse": [0.3, 0.2, 0.1]}}), [0.3, 0.2, 0.1], atol=TOL)
+    np.testing.assert_allclose(
+        pixel({"diffuse": [0.2, 0.4, 0.6], "ambient": [0.1, 0, 0]}), [0.1, 0, 0], atol=TOL
+    )
+    np.testing.assert_allclose(
+        pixel("m", {"m": {"diffuse": [0.3, 0.2, 0.1]}}), [0.3, 0.2, 0.1], atol=TOL
+    )
 
 
 def test_group_children_do_not_inherit_materials():
@@ -444,7 +591,12 @@ def busy_scene(width=320, height=240, depth=5):
     m = {
         "red": {"diffuse": [0.8, 0.1, 0.1], "specular": [0.5, 0.5, 0.5], "shininess": 40},
         "mirror": {"diffuse": [0.05, 0.05, 0.05], "reflective": [0.9, 0.9, 0.9]},
-        "glass": {"diffuse": [0, 0, 0], "transparent": [0.9, 0.9, 0.9], "reflective": [0.1, 0.1, 0.1], "ior": 1.5},
+        "glass": {
+            "diffuse": [0, 0, 0],
+            "transparent": [0.9, 0.9, 0.9],
+            "reflective": [0.1, 0.1, 0.1],
+            "ior": 1.5,
+        },
         "floor": {"diffuse": [0.6, 0.6, 0.6], "reflective": [0.3, 0.3, 0.3]},
     }
     objs = [
@@ -452,31 +604,94 @@ def busy_scene(width=320, height=240, depth=5):
         {"type": "sphere", "center": [-2, 1, 0], "material": "red"},
         {"type": "sphere", "center": [0, 1, -1], "material": "mirror"},
         {"type": "sphere", "center": [1.8, 0.7, 1], "radius": 0.7, "material": "glass"},
-        {"type": "box", "min": [-0.5, 0, -0.5], "max": [0.5, 1, 0.5], "material": "glass",
-         "transform": [{"rotate": {"axis": [0, 1, 0], "angle": 30}}, {"translate": [2.5, 0, -2]}]},
-        {"type": "cylinder", "radius": 0.5, "y0": 0, "y1": 1.5, "material": "red",
-         "transform": [{"translate": [-3, 0, -2.5]}]},
-        {"type": "cylinder", "radius": 0.4, "y0": 0, "y1": 1, "capped": False, "material": "glass",
-         "transform": [{"translate": [-1, 0, 2]}]},
-        {"type": "cone", "radius": 0.5, "y0": 0, "y1": 1.2, "material": "mirror", "transform": [{"translate": [1, 0, 2.5]}]},
-        {"type": "cone", "radius": 0.3, "y0": 0, "y1": 0.8, "capped": False, "material": "red",
-         "transform": [{"translate": [-0.5, 0, 3]}]},
-        {"type": "group", "transform": [{"translate": [0, 2.5, -3]}],
-         "children": [{"type": "sphere", "radius": 0.4, "transform": [{"scale": [2, 1, 1]}], "material": "glass"}]},
+        {
+            "type": "box",
+            "min": [-0.5, 0, -0.5],
+            "max": [0.5, 1, 0.5],
+            "material": "glass",
+            "transform": [
+                {"rotate": {"axis": [0, 1, 0], "angle": 30}},
+                {"translate": [2.5, 0, -2]},
+            ],
+        },
+        {
+            "type": "cylinder",
+            "radius": 0.5,
+            "y0": 0,
+            "y1": 1.5,
+            "material": "red",
+            "transform": [{"translate": [-3, 0, -2.5]}],
+        },
+        {
+            "type": "cylinder",
+            "radius": 0.4,
+            "y0": 0,
+            "y1": 1,
+            "capped": False,
+            "material": "glass",
+            "transform": [{"translate": [-1, 0, 2]}],
+        },
+        {
+            "type": "cone",
+            "radius": 0.5,
+            "y0": 0,
+            "y1": 1.2,
+            "material": "mirror",
+            "transform": [{"translate": [1, 0, 2.5]}],
+        },
+        {
+            "type": "cone",
+            "radius": 0.3,
+            "y0": 0,
+            "y1": 0.8,
+            "capped": False,
+            "material": "red",
+            "transform": [{"translate": [-0.5, 0, 3]}],
+        },
+        {
+            "type": "group",
+            "transform": [{"translate": [0, 2.5, -3]}],
+            "children": [
+                {
+                    "type": "sphere",
+                    "radius": 0.4,
+                    "transform": [{"scale": [2, 1, 1]}],
+                    "material": "glass",
+                }
+            ],
+        },
     ]
-    return parse_scene({
-        "camera": {"eye": [0, 2, 7], "look_at": [0, 1, 0]},
-        "image": {"width": width, "height": height, "max_depth": depth, "background": [0.05, 0.05, 0.1]},
-        "ambient": [0.1, 0.1, 0.1],
-        "lights": [
-            {"type": "point", "position": [5, 8, 5], "color": [0.8, 0.8, 0.8], "attenuation": [1, 0, 0.005]},
-            {"type": "directional", "direction": [-1, -1, -1], "color": [0.2, 0.2, 0.2]},
-            {"type": "spot", "position": [0, 6, 2], "direction": [0, -1, -0.3], "color": [0.5, 0.5, 0.5],
-             "angle": 40, "penumbra": 10},
-        ],
-        "materials": m,
-        "objects": objs,
-    })
+    return parse_scene(
+        {
+            "camera": {"eye": [0, 2, 7], "look_at": [0, 1, 0]},
+            "image": {
+                "width": width,
+                "height": height,
+                "max_depth": depth,
+                "background": [0.05, 0.05, 0.1],
+            },
+            "ambient": [0.1, 0.1, 0.1],
+            "lights": [
+                {
+                    "type": "point",
+                    "position": [5, 8, 5],
+                    "color": [0.8, 0.8, 0.8],
+                    "attenuation": [1, 0, 0.005],
+                },
+                {"type": "directional", "direction": [-1, -1, -1], "color": [0.2, 0.2, 0.2]},
+                {
+                    "type": "spot",
+                    "position": [0, 6, 2],
+                    "direction": [0, -1, -0.3],
+                    "color": [0.5, 0.5, 0.5],
+                    "angle": 40,
+                    "penumbra": 10,
+                },
+            ],
+            "materials": m,
+            "objects": objs,
+        }
+    )
 
 
 def test_busy_scene_finite():
@@ -490,6 +705,8 @@ def test_busy_scene_finite():
 
 def test_no_nan_with_supersampling_and_clamp():
     sc = busy_scene(40, 30, depth=8)
-    sc = sc.model_copy(update={"image": sc.image.model_copy(update={"clamp_bounces": True, "samples": 4})})
+    sc = sc.model_copy(
+        update={"image": sc.image.model_copy(update={"clamp_bounces": True, "samples": 4})}
+    )
     img = render_reference(sc)
     assert np.isfinite(img).all() and (img >= 0).all()

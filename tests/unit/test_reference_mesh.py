@@ -45,9 +45,13 @@ from tessera.scene.model import Scene
 
 def mesh_data(vertices, faces, normals=None, uvs=None, name="mesh"):
     """A MeshData-like object (``scene/meshio.py``'s attributes)."""
-    return SimpleNamespace(vertices=np.asarray(vertices, dtype=np.float64), faces=np.asarray(faces, dtype=np.int64),
-                           normals=None if normals is None else np.asarray(normals, dtype=np.float64),
-                           uvs=None if uvs is None else np.asarray(uvs, dtype=np.float64), name=name)
+    return SimpleNamespace(
+        vertices=np.asarray(vertices, dtype=np.float64),
+        faces=np.asarray(faces, dtype=np.int64),
+        normals=None if normals is None else np.asarray(normals, dtype=np.float64),
+        uvs=None if uvs is None else np.asarray(uvs, dtype=np.float64),
+        name=name,
+    )
 
 
 # The cube [-1, 1]^3: vertex index 4 (x > 0) + 2 (y > 0) + (z > 0); quads counter-clockwise
@@ -65,11 +69,42 @@ def icosphere(levels: int) -> tuple[np.ndarray, np.ndarray]:
     """Unit icosphere: the icosahedron's triangles split ``levels`` times, vertices on the
     unit sphere, faces counter-clockwise seen from outside."""
     t = (1 + 5**0.5) / 2
-    raw = [(-1, t, 0), (1, t, 0), (-1, -t, 0), (1, -t, 0), (0, -1, t), (0, 1, t), (0, -1, -t), (0, 1, -t),
-           (t, 0, -1), (t, 0, 1), (-t, 0, -1), (-t, 0, 1)]
-    faces = [(0, 11, 5), (0, 5, 1), (0, 1, 7), (0, 7, 10), (0, 10, 11), (1, 5, 9), (5, 11, 4), (11, 10, 2),
-             (10, 7, 6), (7, 1, 8), (3, 9, 4), (3, 4, 2), (3, 2, 6), (3, 6, 8), (3, 8, 9), (4, 9, 5), (2, 4, 11),
-             (6, 2, 10), (8, 6, 7), (9, 8, 1)]
+    raw = [
+        (-1, t, 0),
+        (1, t, 0),
+        (-1, -t, 0),
+        (1, -t, 0),
+        (0, -1, t),
+        (0, 1, t),
+        (0, -1, -t),
+        (0, 1, -t),
+        (t, 0, -1),
+        (t, 0, 1),
+        (-t, 0, -1),
+        (-t, 0, 1),
+    ]
+    faces = [
+        (0, 11, 5),
+        (0, 5, 1),
+        (0, 1, 7),
+        (0, 7, 10),
+        (0, 10, 11),
+        (1, 5, 9),
+        (5, 11, 4),
+        (11, 10, 2),
+        (10, 7, 6),
+        (7, 1, 8),
+        (3, 9, 4),
+        (3, 4, 2),
+        (3, 2, 6),
+        (3, 6, 8),
+        (3, 8, 9),
+        (4, 9, 5),
+        (2, 4, 11),
+        (6, 2, 10),
+        (8, 6, 7),
+        (9, 8, 1),
+    ]
     verts = [np.array(p, dtype=np.float64) / np.linalg.norm(p) for p in raw]
     mids: dict[tuple[int, int], int] = {}  # edges are never shared between levels
 
@@ -115,10 +150,18 @@ def lapack_nearest(v: np.ndarray, f: np.ndarray, o: np.ndarray, d: np.ndarray) -
 # --------------------------------------------------------------------------- scenes
 
 MATS = {
-    "red": {"diffuse": [0.8, 0.2, 0.1], "specular": [0.5, 0.5, 0.5], "shininess": 20,
-            "reflective": [0.3, 0.3, 0.3]},
-    "glass": {"diffuse": [0.05, 0.05, 0.05], "specular": [0.6, 0.6, 0.6], "transparent": [0.85, 0.85, 0.85],
-              "ior": 1.5},
+    "red": {
+        "diffuse": [0.8, 0.2, 0.1],
+        "specular": [0.5, 0.5, 0.5],
+        "shininess": 20,
+        "reflective": [0.3, 0.3, 0.3],
+    },
+    "glass": {
+        "diffuse": [0.05, 0.05, 0.05],
+        "specular": [0.6, 0.6, 0.6],
+        "transparent": [0.85, 0.85, 0.85],
+        "ior": 1.5,
+    },
     "floor": {"diffuse": [0.3, 0.6, 0.3], "reflective": [0.2, 0.2, 0.2]},
     "matte": {"diffuse": [0.7, 0.7, 0.7], "specular": [0.4, 0.4, 0.4], "shininess": 30},
 }
@@ -131,8 +174,10 @@ def scene(objects: list, **over) -> Scene:
         "camera": {"eye": [2.5, 3.2, 6], "look_at": [0, 0.8, 0], "fov_y": 40},
         "image": {"width": 96, "height": 72, "max_depth": 4, "background": [0.1, 0.1, 0.2]},
         "ambient": [0.1, 0.1, 0.1],
-        "lights": [{"type": "point", "position": [4, 6, 3], "color": [0.8, 0.8, 0.8]},
-                   {"type": "directional", "direction": [-1, -2, -0.5], "color": [0.3, 0.3, 0.3]}],
+        "lights": [
+            {"type": "point", "position": [4, 6, 3], "color": [0.8, 0.8, 0.8]},
+            {"type": "directional", "direction": [-1, -2, -0.5], "color": [0.3, 0.3, 0.3]},
+        ],
         "materials": MATS,
         "objects": objects,
     }
@@ -142,8 +187,11 @@ def scene(objects: list, **over) -> Scene:
 
 def with_floor(obj: dict) -> list[dict]:
     """The object beside a floor plane and a sphere (reflections and refraction see them)."""
-    return [{"type": "plane", "material": "floor"}, obj,
-            {"type": "sphere", "center": [-2.2, 0.6, -1.5], "radius": 0.6}]
+    return [
+        {"type": "plane", "material": "floor"},
+        obj,
+        {"type": "sphere", "center": [-2.2, 0.6, -1.5], "radius": 0.6},
+    ]
 
 
 # --------------------------------------------------------------------------- closed cube = box
@@ -155,8 +203,16 @@ def test_closed_cube_mesh_renders_like_the_box(material: str, winding: str) -> N
     """A closed 12-triangle cube mesh (either winding: the orientation comes from its
     volume) renders as the reference's box primitive, glass included (measured 2.2e-15)."""
     faces = CUBE_F if winding == "outward" else CUBE_F[:, ::-1]
-    box = render_reference(scene(with_floor({"type": "box", "material": material, "transform": CUBE_XF})))
-    obj = {"type": "mesh", "file": "cube.obj", "closed": True, "material": material, "transform": CUBE_XF}
+    box = render_reference(
+        scene(with_floor({"type": "box", "material": material, "transform": CUBE_XF}))
+    )
+    obj = {
+        "type": "mesh",
+        "file": "cube.obj",
+        "closed": True,
+        "material": material,
+        "transform": CUBE_XF,
+    }
     img = render_reference(scene(with_floor(obj)), meshes=[mesh_data(CUBE_V, faces)])
     assert np.abs(img - box).max() <= 1e-12
     assert np.ptp(box) > 0.3  # the scene is not blank
@@ -167,13 +223,25 @@ def test_open_glass_cube_is_a_thin_sheet_and_closed_one_refracts() -> None:
     black open cube with shadows off leaves the image as if it were not there; closed,
     the same cube bends the rays (it renders as the glass box instead)."""
     clear = {"diffuse": [0, 0, 0], "transparent": [1, 1, 1], "ior": 1.5}
-    image = {"width": 64, "height": 48, "max_depth": 6, "background": [0.1, 0.1, 0.2], "shadows": False}
-    empty = render_reference(scene(with_floor({"type": "sphere", "center": [0, -50, 0], "radius": 1}), image=image))
+    image = {
+        "width": 64,
+        "height": 48,
+        "max_depth": 6,
+        "background": [0.1, 0.1, 0.2],
+        "shadows": False,
+    }
+    empty = render_reference(
+        scene(with_floor({"type": "sphere", "center": [0, -50, 0], "radius": 1}), image=image)
+    )
     obj = {"type": "mesh", "file": "cube.obj", "material": clear, "transform": CUBE_XF}
     sheet = render_reference(scene(with_floor(obj), image=image), meshes=[cube()])
     assert np.abs(sheet - empty).max() <= 1e-7
-    closed = render_reference(scene(with_floor(dict(obj, closed=True)), image=image), meshes=[cube()])
-    box = render_reference(scene(with_floor({"type": "box", "material": clear, "transform": CUBE_XF}), image=image))
+    closed = render_reference(
+        scene(with_floor(dict(obj, closed=True)), image=image), meshes=[cube()]
+    )
+    box = render_reference(
+        scene(with_floor({"type": "box", "material": clear, "transform": CUBE_XF}), image=image)
+    )
     assert np.abs(closed - box).max() <= 1e-12
     assert np.abs(closed - empty).max() > 0.1
 
@@ -182,13 +250,24 @@ def test_transformed_instances_of_one_mesh_render_like_transformed_boxes() -> No
     """One mesh file used by two objects (one in a rotated group, non-uniform scales:
     the normals need the inverse transpose) is one mesh source, and renders as two boxes
     under the same transforms."""
-    xf_a = [{"scale": [0.5, 1.2, 0.8]}, {"rotate": {"axis": [1, 1, 0], "angle": 35}}, {"translate": [-1, 1.6, 0]}]
+    xf_a = [
+        {"scale": [0.5, 1.2, 0.8]},
+        {"rotate": {"axis": [1, 1, 0], "angle": 35}},
+        {"translate": [-1, 1.6, 0]},
+    ]
     xf_b = [{"scale": [1.0, 0.4, 0.6]}, {"translate": [1.4, 0.5, 0.5]}]
     group_xf = [{"rotate": {"axis": [0, 1, 0], "angle": -20}}]
 
     def objs(a: dict, b: dict) -> list[dict]:
-        return [{"type": "plane", "material": "floor"}, dict(a, transform=xf_a, material="red"),
-                {"type": "group", "transform": group_xf, "children": [dict(b, transform=xf_b, material="matte")]}]
+        return [
+            {"type": "plane", "material": "floor"},
+            dict(a, transform=xf_a, material="red"),
+            {
+                "type": "group",
+                "transform": group_xf,
+                "children": [dict(b, transform=xf_b, material="matte")],
+            },
+        ]
 
     boxes = render_reference(scene(objs({"type": "box"}, {"type": "box"})))
     m = {"type": "mesh", "file": "cube.obj", "closed": True}
@@ -241,7 +320,9 @@ def test_icosphere_hits_match_a_lapack_solve_and_lie_between_the_spheres() -> No
     assert np.all(np.abs(t[hit] - oracle[hit]) <= 1e-13 * oracle[hit])
     # Inner radius: the smallest distance from the centre to a face plane.
     nrm = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    r_in = np.min(np.abs(np.einsum("ij,ij->i", nrm / np.linalg.norm(nrm, axis=1)[:, None], v[f[:, 0]])))
+    r_in = np.min(
+        np.abs(np.einsum("ij,ij->i", nrm / np.linalg.norm(nrm, axis=1)[:, None], v[f[:, 0]]))
+    )
     r = np.linalg.norm(o[hit] + t[hit, None] * d[hit], axis=1)
     assert np.all((r >= r_in * (1 - 1e-15)) & (r <= 1 + 1e-15))
 
@@ -280,7 +361,9 @@ def test_rays_exactly_on_the_edges_of_a_grid_hit_it() -> None:
     geom = MeshGeometry(mesh_data(verts, faces))
     s = np.arange(1, 64) / 64.0
     inner = (s > 0) & (s < 1)
-    pts = [np.stack([np.full_like(s, x), s, np.zeros_like(s)], 1) for x in k[1:-1]]  # x = const lines
+    pts = [
+        np.stack([np.full_like(s, x), s, np.zeros_like(s)], 1) for x in k[1:-1]
+    ]  # x = const lines
     pts += [np.stack([s, np.full_like(s, y), np.zeros_like(s)], 1) for y in k[1:-1]]
     pts.append(np.stack([s[inner], s[inner], np.zeros(inner.sum())], 1))  # a diagonal
     p = np.concatenate(pts)
@@ -297,12 +380,16 @@ def test_one_triangle_is_two_sided_needs_t_positive_and_degenerate_ones_are_neve
     never hit, even by a ray through its points."""
     v = [[0, 0, 0], [1, 0, 0], [0, 1, 0], [2, 2, 0], [3, 3, 0], [4, 4, 0]]
     geom = MeshGeometry(mesh_data(v, [(0, 1, 2), (3, 4, 5)]))
-    o = np.array([[0.25, 0.25, 2.0], [0.25, 0.25, -3.0], [0.25, 0.25, 0.0], [0.8, 0.8, 1.0], [3.0, 3.0, 1.0]])
+    o = np.array(
+        [[0.25, 0.25, 2.0], [0.25, 0.25, -3.0], [0.25, 0.25, 0.0], [0.8, 0.8, 1.0], [3.0, 3.0, 1.0]]
+    )
     d = np.array([[0, 0, -1.0], [0, 0, 1.0], [0, 0, 1.0], [0, 0, -1.0], [0, 0, -1.0]])
     t, tri = intersect_mesh(geom, o, d)
     assert t[0] == 2.0 and t[1] == 3.0 and tri[0] == tri[1] == 0
     assert np.all(tri[2:] == -1) and np.all(np.isinf(t[2:]))
-    (prim,) = flatten_scene(scene([{"type": "mesh", "file": "t.obj"}]), meshes=[mesh_data(v, [(0, 1, 2), (3, 4, 5)])])
+    (prim,) = flatten_scene(
+        scene([{"type": "mesh", "file": "t.obj"}]), meshes=[mesh_data(v, [(0, 1, 2), (3, 4, 5)])]
+    )
     _, n, _ = prim.intersect(o[:2], d[:2])
     assert np.array_equal(n, [[0, 0, 1.0], [0, 0, 1.0]])
 
@@ -324,7 +411,9 @@ def test_flat_normal_is_the_geometric_one_and_smooth_interpolates() -> None:
     base = {"type": "mesh", "file": "m.obj", "closed": True}
 
     def prim(smooth: bool, normals):
-        (p,) = flatten_scene(scene([dict(base, smooth=smooth)]), meshes=[mesh_data(v, f, normals=normals)])
+        (p,) = flatten_scene(
+            scene([dict(base, smooth=smooth)]), meshes=[mesh_data(v, f, normals=normals)]
+        )
         return p
 
     t, n_flat, part = prim(False, vn).intersect(o, d)
@@ -345,9 +434,15 @@ def test_smooth_normals_of_a_transformed_mesh_use_the_inverse_transpose() -> Non
     at the vertices the smooth normal is the analytic ellipsoid's normal (the transformed
     sphere's), at float64 precision."""
     v, f = icosphere(2)
-    xf = [{"scale": [2.0, 0.5, 1.0]}, {"rotate": {"axis": [1, 2, 3], "angle": 40}}, {"translate": [0.3, -0.2, 0.1]}]
-    (mesh,) = flatten_scene(scene([{"type": "mesh", "file": "s.obj", "smooth": True, "transform": xf}]),
-                            meshes=[mesh_data(v, f, normals=v)])
+    xf = [
+        {"scale": [2.0, 0.5, 1.0]},
+        {"rotate": {"axis": [1, 2, 3], "angle": 40}},
+        {"translate": [0.3, -0.2, 0.1]},
+    ]
+    (mesh,) = flatten_scene(
+        scene([{"type": "mesh", "file": "s.obj", "smooth": True, "transform": xf}]),
+        meshes=[mesh_data(v, f, normals=v)],
+    )
     (ell,) = flatten_scene(scene([{"type": "sphere", "transform": xf}]))
     world_v = v @ mesh.matrix[:3, :3].T + mesh.matrix[:3, 3]
     centre = mesh.matrix[:3, 3]
@@ -372,10 +467,14 @@ def test_smooth_icosphere_shades_like_the_sphere_and_closer_than_flat() -> None:
     cam = {"eye": [0, 0.5, 4], "look_at": [0, 0, 0], "fov_y": 35}
     sph = scene(objs({"type": "sphere"}), image=image, camera=cam)
     ref = render_reference(sph)
-    smooth = render_reference(scene(objs({"type": "mesh", "file": "s.obj", "smooth": True}), image=image, camera=cam),
-                              meshes=[mesh_data(v, f, normals=v)])
-    flat = render_reference(scene(objs({"type": "mesh", "file": "s.obj"}), image=image, camera=cam),
-                            meshes=[mesh_data(v, f, normals=v)])
+    smooth = render_reference(
+        scene(objs({"type": "mesh", "file": "s.obj", "smooth": True}), image=image, camera=cam),
+        meshes=[mesh_data(v, f, normals=v)],
+    )
+    flat = render_reference(
+        scene(objs({"type": "mesh", "file": "s.obj"}), image=image, camera=cam),
+        meshes=[mesh_data(v, f, normals=v)],
+    )
     ys, xs = np.mgrid[0:64, 0:64]
     o, d = camera_rays(sph, 64, 64, xs.ravel() + 0.5, ys.ravel() + 0.5)
     # Closest approach of each primary ray to the centre: inside 0.9 it meets both.
@@ -403,15 +502,28 @@ def test_textured_mesh_uses_its_uvs_like_the_box_face() -> None:
     cam = {"eye": [0.1, -0.05, 5], "look_at": [0.1, -0.05, 0], "fov_y": 30}
     image = {"width": 61, "height": 47, "max_depth": 1}
     for filt in ("nearest", "bilinear"):
-        mat = {"diffuse": [0.2, 0.3, 0.4], "texture": {"image": "t", "repeat": [2, 1], "blend": 0.8, "filter": filt}}
+        mat = {
+            "diffuse": [0.2, 0.3, 0.4],
+            "texture": {"image": "t", "repeat": [2, 1], "blend": 0.8, "filter": filt},
+        }
         over = {"image": image, "camera": cam, "textures": {"t": {"path": "t.png"}}}
-        box = render_reference(scene([{"type": "box", "material": mat}], **over), textures={"t": tex})
-        quad = render_reference(scene([{"type": "mesh", "file": "q.obj", "material": mat}], **over),
-                                textures={"t": tex}, meshes=[mesh_data(quad_v, quad_f, uvs=uvs)])
+        box = render_reference(
+            scene([{"type": "box", "material": mat}], **over), textures={"t": tex}
+        )
+        quad = render_reference(
+            scene([{"type": "mesh", "file": "q.obj", "material": mat}], **over),
+            textures={"t": tex},
+            meshes=[mesh_data(quad_v, quad_f, uvs=uvs)],
+        )
         assert np.abs(quad - box).max() <= 1e-12, filt
-        plain_box = render_reference(scene([{"type": "box", "material": {"diffuse": [0.2, 0.3, 0.4]}}], **over))
-        no_uv = render_reference(scene([{"type": "mesh", "file": "q.obj", "material": mat}], **over),
-                                 textures={"t": tex}, meshes=[mesh_data(quad_v, quad_f)])
+        plain_box = render_reference(
+            scene([{"type": "box", "material": {"diffuse": [0.2, 0.3, 0.4]}}], **over)
+        )
+        no_uv = render_reference(
+            scene([{"type": "mesh", "file": "q.obj", "material": mat}], **over),
+            textures={"t": tex},
+            meshes=[mesh_data(quad_v, quad_f)],
+        )
         assert np.abs(no_uv - plain_box).max() <= 1e-12
         assert np.abs(quad - plain_box).max() > 0.1  # the texture shows
 
@@ -423,7 +535,11 @@ def _bulk_text(n: int) -> str:
     kids = []
     for i in range(n):
         x, z = i % 25, i // 25
-        o: dict = {"type": "sphere", "center": [x * 0.4 - 5, 0.3, -z * 0.4], "radius": 0.15 + 0.05 * (i % 3)}
+        o: dict = {
+            "type": "sphere",
+            "center": [x * 0.4 - 5, 0.3, -z * 0.4],
+            "radius": 0.15 + 0.05 * (i % 3),
+        }
         if i % 7 == 0:
             o["material"] = "red"
         elif i % 7 == 1:
@@ -431,15 +547,30 @@ def _bulk_text(n: int) -> str:
         if i % 50 == 3:
             o["transform"] = [{"scale": [1, 2, 1]}]
         kids.append(o)
-    objs = [{"type": "plane", "material": "floor"},
-            {"type": "group", "transform": [{"rotate": {"axis": [0, 1, 0], "angle": 10}}], "children": kids[: n // 2]},
-            *kids[n // 2 :],
-            {"type": "mesh", "file": "cube.obj", "closed": True, "material": "glass",
-             "transform": [{"translate": [0, 1, -3]}]}]
-    data = {"camera": {"eye": [0, 4, 6], "look_at": [0, 0, -4]}, "image": {"width": 40, "height": 30, "max_depth": 3},
-            "ambient": [0.1, 0.1, 0.1],
-            "lights": [{"type": "point", "position": [3, 8, 4], "color": [0.8, 0.8, 0.8]}],
-            "materials": MATS, "objects": objs}
+    objs = [
+        {"type": "plane", "material": "floor"},
+        {
+            "type": "group",
+            "transform": [{"rotate": {"axis": [0, 1, 0], "angle": 10}}],
+            "children": kids[: n // 2],
+        },
+        *kids[n // 2 :],
+        {
+            "type": "mesh",
+            "file": "cube.obj",
+            "closed": True,
+            "material": "glass",
+            "transform": [{"translate": [0, 1, -3]}],
+        },
+    ]
+    data = {
+        "camera": {"eye": [0, 4, 6], "look_at": [0, 0, -4]},
+        "image": {"width": 40, "height": 30, "max_depth": 3},
+        "ambient": [0.1, 0.1, 0.1],
+        "lights": [{"type": "point", "position": [3, 8, 4], "color": [0.8, 0.8, 0.8]}],
+        "materials": MATS,
+        "objects": objs,
+    }
     return json.dumps(data)
 
 
@@ -486,14 +617,30 @@ def test_mesh_shadows_are_opaque() -> None:
     lights = [{"type": "point", "position": [0, 6, 0], "color": [1, 1, 1]}]
     cam = {"eye": [0, 8, 0.01], "look_at": [0, 0, 0], "fov_y": 60}
     image = {"width": 32, "height": 32, "max_depth": 1}
-    mesh = render_reference(scene([{"type": "plane", "material": "floor"},
-                                   {"type": "mesh", "file": "q.obj", "material": "matte"}],
-                                  lights=lights, camera=cam, image=image),
-                            meshes=[mesh_data(quad_v, [(0, 1, 2), (0, 2, 3)])])
+    mesh = render_reference(
+        scene(
+            [
+                {"type": "plane", "material": "floor"},
+                {"type": "mesh", "file": "q.obj", "material": "matte"},
+            ],
+            lights=lights,
+            camera=cam,
+            image=image,
+        ),
+        meshes=[mesh_data(quad_v, [(0, 1, 2), (0, 2, 3)])],
+    )
     # The same square as a box slab seen from above: its top face is the quad.
-    slab = render_reference(scene([{"type": "plane", "material": "floor"},
-                                   {"type": "box", "min": [-1, 1.5, -1], "max": [1, 2, 1], "material": "matte"}],
-                                  lights=lights, camera=cam, image=image))
+    slab = render_reference(
+        scene(
+            [
+                {"type": "plane", "material": "floor"},
+                {"type": "box", "min": [-1, 1.5, -1], "max": [1, 2, 1], "material": "matte"},
+            ],
+            lights=lights,
+            camera=cam,
+            image=image,
+        )
+    )
     assert np.abs(mesh - slab).max() <= 1e-12
 
 
@@ -506,21 +653,38 @@ def test_mesh_count_must_match_the_scene() -> None:
 def test_meshes_load_from_the_scene_folder(tmp_path) -> None:
     """Without ``meshes=`` the reference loads them with ``scene.meshes.load_meshes``."""
     pytest.importorskip("tessera.scene.meshio")
-    lines = [f"v {x:g} {y:g} {z:g}" for x, y, z in CUBE_V] + [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in CUBE_F]
+    lines = [f"v {x:g} {y:g} {z:g}" for x, y, z in CUBE_V] + [
+        f"f {a + 1} {b + 1} {c + 1}" for a, b, c in CUBE_F
+    ]
     (tmp_path / "cube.obj").write_text("\n".join(lines) + "\n")
-    obj = {"type": "mesh", "file": "cube.obj", "closed": True, "material": "red", "transform": CUBE_XF}
+    obj = {
+        "type": "mesh",
+        "file": "cube.obj",
+        "closed": True,
+        "material": "red",
+        "transform": CUBE_XF,
+    }
     sc = scene(with_floor(obj), image={"width": 32, "height": 24, "max_depth": 2})
     loaded = render_reference(sc, scene_dir=str(tmp_path))
-    box = render_reference(scene(with_floor({"type": "box", "material": "red", "transform": CUBE_XF}),
-                                 image={"width": 32, "height": 24, "max_depth": 2}))
+    box = render_reference(
+        scene(
+            with_floor({"type": "box", "material": "red", "transform": CUBE_XF}),
+            image={"width": 32, "height": 24, "max_depth": 2},
+        )
+    )
     assert np.abs(loaded - box).max() <= 1e-12
 
 
-_COURSE = Path(__file__).resolve().parents[2].parent / "shared" / "conformance" / "cs1230" / "intersect"
+_COURSE = (
+    Path(__file__).resolve().parents[2].parent / "shared" / "conformance" / "cs1230" / "intersect"
+)
 BUNNY = _COURSE / "extra_credit" / "bunny_mesh.json"
 
 
-@pytest.mark.skipif(not BUNNY.is_file(), reason=f"the course's bunny_mesh scene is not at {BUNNY} (../shared absent)")
+@pytest.mark.skipif(
+    not BUNNY.is_file(),
+    reason=f"the course's bunny_mesh scene is not at {BUNNY} (../shared absent)",
+)
 def test_reference_bunny_matches_the_course_image() -> None:
     """An independent renderer's image: the course solution's bunny (4,968 triangles under
     nested transforms), every 4th row at 1024 x 768. Measured over the full image: 57

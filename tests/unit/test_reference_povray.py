@@ -27,10 +27,14 @@ from tessera.scene import load_scene
 PEERS = Path(__file__).resolve().parents[2].parent / "shared" / "peers"
 
 pytestmark = [
-    pytest.mark.oracle((PEERS / "bench_scene.pov").exists(),
-                       f"the peer scene is not at {PEERS} (no ../shared beside this clone)"),
-    pytest.mark.oracle(shutil.which("povray") is not None,
-                       "POV-Ray is not installed (make system-deps installs it)"),
+    pytest.mark.oracle(
+        (PEERS / "bench_scene.pov").exists(),
+        f"the peer scene is not at {PEERS} (no ../shared beside this clone)",
+    ),
+    pytest.mark.oracle(
+        shutil.which("povray") is not None,
+        "POV-Ray is not installed (make system-deps installs it)",
+    ),
 ]
 
 
@@ -38,9 +42,24 @@ def test_bench_scene_matches_povray(tmp_path):
     w, h = 320, 180  # the .pov camera fixes the 16:9 aspect; any 16:9 size works
     out = tmp_path / "pov.png"
     subprocess.run(
-        ["povray", f"+I{PEERS / 'bench_scene.pov'}", f"+O{out}", "+FN", f"+W{w}", f"+H{h}",
-         "-A", "+WT2", "-D", "-V", "-P", "File_Gamma=1.0"],
-        check=True, capture_output=True, timeout=120, cwd=tmp_path,
+        [
+            "povray",
+            f"+I{PEERS / 'bench_scene.pov'}",
+            f"+O{out}",
+            "+FN",
+            f"+W{w}",
+            f"+H{h}",
+            "-A",
+            "+WT2",
+            "-D",
+            "-V",
+            "-P",
+            "File_Gamma=1.0",
+        ],
+        check=True,
+        capture_output=True,
+        timeout=120,
+        cwd=tmp_path,
     )
     pov = oiio.ImageBuf(str(out)).get_pixels(oiio.UINT8)[:, :, :3].astype(np.float64)
     ref = render_reference(load_scene(PEERS / "bench_scene.json"), width=w, height=h)

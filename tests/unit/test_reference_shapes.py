@@ -93,7 +93,11 @@ def test_sphere_vectorised_matches_per_ray():
         # Independent root: |o + t d|^2 = 1, smallest positive.
         a, b, c = d[i] @ d[i], 2 * o[i] @ d[i], o[i] @ o[i] - 1
         disc = b * b - 4 * a * c
-        roots = sorted([(-b - math.sqrt(disc)) / (2 * a), (-b + math.sqrt(disc)) / (2 * a)]) if disc >= 0 else []
+        roots = (
+            sorted([(-b - math.sqrt(disc)) / (2 * a), (-b + math.sqrt(disc)) / (2 * a)])
+            if disc >= 0
+            else []
+        )
         pos = [r for r in roots if r > 0]
         if pos:
             assert t_all[i] == pytest.approx(pos[0], rel=1e-10)
@@ -143,7 +147,9 @@ def test_box_miss(o, d):
 
 def test_box_min_max():
     # Box [0,1] x [2,4] x [-1,0]; ray down from y = 10 at (0.5, ., -0.5): top y = 4, t = 6.
-    t, n = intersect_shape("box", {"min": (0, 2, -1), "max": (1, 4, 0)}, (0.5, 10, -0.5), (0, -1, 0))
+    t, n = intersect_shape(
+        "box", {"min": (0, 2, -1), "max": (1, 4, 0)}, (0.5, 10, -0.5), (0, -1, 0)
+    )
     assert t[0] == pytest.approx(6.0, abs=TOL)
     np.testing.assert_allclose(n[0], (0, 1, 0))
 
@@ -220,7 +226,14 @@ SQ5 = math.sqrt(5)
         # meets x = -0.5 (1 - y) at t = 0.25, (-0.75, -0.5, 0).
         ({}, (-1, 0, 0), (1, -2, 0), 0.25, (-2 / SQ5, 1 / SQ5, 0), PART_SIDE),
         # Bigger cone, r 2, y in [0, 4] (k = 0.5): at y = 2 the radius is 1, t = 4.
-        ({"radius": 2, "y0": 0, "y1": 4}, (-5, 2, 0), (1, 0, 0), 4.0, (-2 / SQ5, 1 / SQ5, 0), PART_SIDE),
+        (
+            {"radius": 2, "y0": 0, "y1": 4},
+            (-5, 2, 0),
+            (1, 0, 0),
+            4.0,
+            (-2 / SQ5, 1 / SQ5, 0),
+            PART_SIDE,
+        ),
     ],
 )
 def test_cone(params, o, d, t_exp, n_exp, part_exp):
@@ -263,7 +276,9 @@ def test_plane_two_sided_and_parallel():
     # The plane's own normal whatever the side (shading turns it to face V).
     np.testing.assert_allclose(n, [(0, 1, 0), (0, 1, 0)])
     # Parallel above, lying in the plane, and pointing away: all miss.
-    t, _ = intersect_shape("plane", {}, [(0, 1, 0), (0, 0, 0), (0, 5, 0)], [(1, 0, 0), (1, 0, 0), (0, 1, 0)])
+    t, _ = intersect_shape(
+        "plane", {}, [(0, 1, 0), (0, 0, 0), (0, 5, 0)], [(1, 0, 0), (1, 0, 0), (0, 1, 0)]
+    )
     assert np.isinf(t).all()
 
 

@@ -54,7 +54,9 @@ def test_sphere_uv(p, u_exp, v_exp):
 
 
 def test_sphere_uv_uses_centre_and_radius():
-    assert uv("sphere", {"center": (1, 2, 3), "radius": 2}, (1, 2, 5)) == pytest.approx((0.75, 0.5), abs=TOL)
+    assert uv("sphere", {"center": (1, 2, 3), "radius": 2}, (1, 2, 5)) == pytest.approx(
+        (0.75, 0.5), abs=TOL
+    )
 
 
 @pytest.mark.parametrize(
@@ -88,15 +90,16 @@ def test_plane_uv_frames():
     # n = +y: u = x, v = -z; n = +z: u = x, v = y; n = +x: u = -z, v = y.
     assert uv("plane", {}, (0.3, 0, -0.2)) == pytest.approx((0.3, 0.2), abs=TOL)
     assert uv("plane", {"normal": (0, 0, 1)}, (0.3, 0.4, 0)) == pytest.approx((0.3, 0.4), abs=TOL)
-    assert uv("plane", {"normal": (1, 0, 0), "point": (2, 0, 0)}, (2, 0.4, -0.3)) == pytest.approx((0.3, 0.4), abs=TOL)
+    assert uv("plane", {"normal": (1, 0, 0), "point": (2, 0, 0)}, (2, 0.4, -0.3)) == pytest.approx(
+        (0.3, 0.4), abs=TOL
+    )
 
 
 # --------------------------------------------------------------------------- lookup
 
 # 2 rows x 3 columns; row 0 is the top of the image.
 IMG = np.array(
-    [[[1, 0, 0], [0, 1, 0], [0, 0, 1]],
-     [[1, 1, 0], [0, 1, 1], [1, 0, 1]]],
+    [[[1, 0, 0], [0, 1, 0], [0, 0, 1]], [[1, 1, 0], [0, 1, 1], [1, 0, 1]]],
     dtype=float,
 )
 
@@ -128,7 +131,9 @@ def test_bilinear_lookup():
     got = sample_texture(IMG, np.array([cx(1)]), np.array([cy(1)]), (1, 1), "bilinear")
     np.testing.assert_allclose(got[0], IMG[0, 1], atol=TOL)
     # Halfway between columns 1 and 2 of the top row.
-    got = sample_texture(IMG, np.array([(cx(1) + cx(2)) / 2]), np.array([cy(1)]), (1, 1), "bilinear")
+    got = sample_texture(
+        IMG, np.array([(cx(1) + cx(2)) / 2]), np.array([cy(1)]), (1, 1), "bilinear"
+    )
     np.testing.assert_allclose(got[0], (IMG[0, 1] + IMG[0, 2]) / 2, atol=TOL)
     # At u = 0 (left edge) on the bottom row's centre: halfway between col 2 and col 0 (wrap).
     got = sample_texture(IMG, np.array([0.0]), np.array([cy(0)]), (1, 1), "bilinear")
@@ -140,22 +145,27 @@ def test_bilinear_lookup():
 
 # --------------------------------------------------------------------------- rendering
 
-CHECKER = np.array(
-    [[[0.9, 0.1, 0.1], [0.1, 0.9, 0.1]],
-     [[0.1, 0.1, 0.9], [0.9, 0.9, 0.1]]]
-)
+CHECKER = np.array([[[0.9, 0.1, 0.1], [0.1, 0.9, 0.1]], [[0.1, 0.1, 0.9], [0.9, 0.9, 0.1]]])
 
 
 def textured_floor(blend=0.5, repeat=(1, 1), **img):
-    return parse_scene({
-        "camera": {"eye": [0, 5, 0.01], "look_at": [0, 0, 0]},
-        "image": {"width": 4, "height": 4, **img},
-        "lights": [{"type": "directional", "direction": [0, -1, 0], "color": [1, 1, 1]}],
-        "textures": {"chk": {"path": "chk.png"}},
-        "objects": [{"type": "plane", "material": {
-            "diffuse": [0.2, 0.2, 0.2],
-            "texture": {"image": "chk", "blend": blend, "repeat": list(repeat)}}}],
-    })
+    return parse_scene(
+        {
+            "camera": {"eye": [0, 5, 0.01], "look_at": [0, 0, 0]},
+            "image": {"width": 4, "height": 4, **img},
+            "lights": [{"type": "directional", "direction": [0, -1, 0], "color": [1, 1, 1]}],
+            "textures": {"chk": {"path": "chk.png"}},
+            "objects": [
+                {
+                    "type": "plane",
+                    "material": {
+                        "diffuse": [0.2, 0.2, 0.2],
+                        "texture": {"image": "chk", "blend": blend, "repeat": list(repeat)},
+                    },
+                }
+            ],
+        }
+    )
 
 
 @pytest.mark.parametrize(
@@ -180,12 +190,19 @@ def test_texture_repeat_and_untextured_ambient():
     got = trace_rays(sc, [(0.3, 1, -0.3)], [(0, -1, 0)], textures={"chk": CHECKER})[0]
     np.testing.assert_allclose(got, CHECKER[0, 1], atol=TOL)
     # The ambient term uses O_a = the material's diffuse key (0.2), not the texture.
-    sc = parse_scene({
-        "camera": {"eye": [0, 5, 0.01], "look_at": [0, 0, 0]},
-        "ambient": [1, 1, 1],
-        "textures": {"chk": {"path": "chk.png"}},
-        "objects": [{"type": "plane", "material": {"diffuse": [0.2, 0.2, 0.2], "texture": {"image": "chk"}}}],
-    })
+    sc = parse_scene(
+        {
+            "camera": {"eye": [0, 5, 0.01], "look_at": [0, 0, 0]},
+            "ambient": [1, 1, 1],
+            "textures": {"chk": {"path": "chk.png"}},
+            "objects": [
+                {
+                    "type": "plane",
+                    "material": {"diffuse": [0.2, 0.2, 0.2], "texture": {"image": "chk"}},
+                }
+            ],
+        }
+    )
     got = trace_rays(sc, [(0.3, 1, -0.3)], [(0, -1, 0)], textures={"chk": CHECKER})[0]
     np.testing.assert_allclose(got, 0.2, atol=TOL)
 
@@ -194,13 +211,15 @@ def test_textured_sphere_front():
     # Camera on +z sees the point (0, 0, 1) of a unit sphere: u = 0.75, v = 0.5; a 4 x 2
     # image: col floor(3) = 3, row from the bottom floor(1) = 1 -> file row 0.
     img = np.arange(24, dtype=float).reshape(2, 4, 3) / 24
-    sc = parse_scene({
-        "camera": {"eye": [0, 0, 5], "look_at": [0, 0, 0]},
-        "image": {"width": 3, "height": 3},
-        "lights": [{"type": "directional", "direction": [0, 0, -1], "color": [1, 1, 1]}],
-        "textures": {"t": {"path": "t.png"}},
-        "objects": [{"type": "sphere", "material": {"texture": {"image": "t"}}}],
-    })
+    sc = parse_scene(
+        {
+            "camera": {"eye": [0, 0, 5], "look_at": [0, 0, 0]},
+            "image": {"width": 3, "height": 3},
+            "lights": [{"type": "directional", "direction": [0, 0, -1], "color": [1, 1, 1]}],
+            "textures": {"t": {"path": "t.png"}},
+            "objects": [{"type": "sphere", "material": {"texture": {"image": "t"}}}],
+        }
+    )
     out = render_reference(sc, textures={"t": img})
     np.testing.assert_allclose(out[1, 1], img[0, 3], atol=TOL)
 
@@ -221,10 +240,12 @@ def test_load_textures_path_and_base64(tmp_path):
     px = np.array([[[0, 51, 255], [255, 128, 1]], [[10, 20, 30], [200, 100, 50]]], dtype=np.uint8)
     write_png(tmp_path / "tex.png", px)
     data = base64.b64encode((tmp_path / "tex.png").read_bytes()).decode()
-    sc = parse_scene({
-        "camera": {"eye": [0, 0, 5], "look_at": [0, 0, 0]},
-        "textures": {"a": {"path": "tex.png"}, "b": {"data": data}},
-    })
+    sc = parse_scene(
+        {
+            "camera": {"eye": [0, 0, 5], "look_at": [0, 0, 0]},
+            "textures": {"a": {"path": "tex.png"}, "b": {"data": data}},
+        }
+    )
     tex = load_textures(sc, str(tmp_path))
     for name in ("a", "b"):
         assert tex[name].dtype == np.float64 and tex[name].shape == (2, 2, 3)

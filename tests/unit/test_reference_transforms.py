@@ -17,7 +17,9 @@ from tessera.scene import parse_scene
 
 
 def scene_with(objects, **extra):
-    return parse_scene({"camera": {"eye": [0, 0, 10], "look_at": [0, 0, 0]}, "objects": objects, **extra})
+    return parse_scene(
+        {"camera": {"eye": [0, 0, 10], "look_at": [0, 0, 0]}, "objects": objects, **extra}
+    )
 
 
 def ellipsoid_hits(o, d, center, semi):
@@ -30,7 +32,11 @@ def ellipsoid_hits(o, d, center, semi):
     disc = b * b - 4 * a * cc
     if disc < 0:
         return math.inf, None
-    roots = [r for r in sorted([(-b - math.sqrt(disc)) / (2 * a), (-b + math.sqrt(disc)) / (2 * a)]) if r > 0]
+    roots = [
+        r
+        for r in sorted([(-b - math.sqrt(disc)) / (2 * a), (-b + math.sqrt(disc)) / (2 * a)])
+        if r > 0
+    ]
     if not roots:
         return math.inf, None
     p = o + roots[0] * d
@@ -55,7 +61,9 @@ def test_scaled_rotated_sphere_is_ellipsoid():
     )
     (prim,) = flatten_scene(sc)
     # Axis-aligned probes first: along y the surface is at y = 0, along x at x = 0.
-    t, n, _ = prim.intersect([(1, -10, 3), (-10, 2, 3), (1, 2, 10)], [(0, 1, 0), (1, 0, 0), (0, 0, -2)])
+    t, n, _ = prim.intersect(
+        [(1, -10, 3), (-10, 2, 3), (1, 2, 10)], [(0, 1, 0), (1, 0, 0), (0, 0, -2)]
+    )
     np.testing.assert_allclose(t, [10, 10, (10 - 3.5) / 2], atol=1e-12)
     np.testing.assert_allclose(n, [(0, -1, 0), (-1, 0, 0), (0, 0, 1)], atol=1e-12)
     # Random rays against the closed-form ellipsoid.
@@ -148,7 +156,16 @@ def test_matrix_op_and_normals_by_inverse_transpose():
 
 def test_mirror_transform_keeps_outward_normals():
     # A reflection (scale -1 in x) of a box: outward normals stay outward.
-    sc = scene_with([{"type": "box", "min": [0, -1, -1], "max": [1, 1, 1], "transform": [{"scale": [-1, 1, 1]}]}])
+    sc = scene_with(
+        [
+            {
+                "type": "box",
+                "min": [0, -1, -1],
+                "max": [1, 1, 1],
+                "transform": [{"scale": [-1, 1, 1]}],
+            }
+        ]
+    )
     (prim,) = flatten_scene(sc)
     t, n, _ = prim.intersect((-5, 0, 0), (1, 0, 0))  # world box is x in [-1, 0]
     assert t[0] == pytest.approx(4.0, abs=1e-12)
@@ -169,7 +186,11 @@ def random_transform(rng):
     axis = rng.normal(size=3).tolist()
     scale = np.exp(rng.uniform(-3, 3, size=3)).tolist()
     shift = (rng.normal(size=3) * 10 ** rng.uniform(-2, 5)).tolist()
-    return [{"scale": scale}, {"rotate": {"axis": axis, "angle": float(rng.uniform(0, 360))}}, {"translate": shift}]
+    return [
+        {"scale": scale},
+        {"rotate": {"axis": axis, "angle": float(rng.uniform(0, 360))}},
+        {"translate": shift},
+    ]
 
 
 @pytest.mark.parametrize("seed", range(3))
@@ -208,7 +229,10 @@ def test_bounding_sphere_culling_is_conservative():
 
     rng = np.random.default_rng(3)
     objs = [{**s, "transform": random_transform(rng)} for s in CONVEX for _ in range(3)]
-    objs = [{**o, "transform": o["transform"][:2] + [{"translate": (rng.normal(size=3) * 3).tolist()}]} for o in objs]
+    objs = [
+        {**o, "transform": o["transform"][:2] + [{"translate": (rng.normal(size=3) * 3).tolist()}]}
+        for o in objs
+    ]
     sc = scene_with(objs + [{"type": "plane", "point": [0, -30, 0]}])
     tracer = ReferenceTracer(sc)
     o = rng.normal(size=(4000, 3)) * 8

@@ -29,9 +29,15 @@ def expected(width: int, height: int) -> np.ndarray:
 class FakeRunner:
     """A device: renders the pixel function, optionally slowly, optionally failing."""
 
-    def __init__(self, index: int, type_: str = "cpu", delay: float = 0.0,
-                 fault_after: int | None = None, fail_build: bool = False,
-                 gate: threading.Event | None = None) -> None:  # fmt: skip
+    def __init__(
+        self,
+        index: int,
+        type_: str = "cpu",
+        delay: float = 0.0,
+        fault_after: int | None = None,
+        fail_build: bool = False,
+        gate: threading.Event | None = None,
+    ) -> None:
         self.info = DeviceInfo(index, f"fake{index}", "Fake", type_, 1, True)
         self.healthy = True
         self.error: str | None = None
@@ -132,7 +138,9 @@ def test_local_scheduler_is_a_scheduler(make) -> None:
     assert callable(s.submit) and callable(s.cancel) and callable(s.prepare)
 
 
-@pytest.mark.parametrize("width,height,tile", [(200, 120, 64), (333, 201, 37), (64, 64, 64), (5, 3, 16)])
+@pytest.mark.parametrize(
+    "width,height,tile", [(200, 120, 64), (333, 201, 37), (64, 64, 64), (5, 3, 16)]
+)
 def test_one_device_renders_every_pixel_once(make, width, height, tile) -> None:
     r = FakeRunner(0)
     s = make([r])
@@ -209,8 +217,12 @@ def test_higher_priority_goes_first(make) -> None:
     r = FakeRunner(0, gate=gate)
     s = make([r])
     order: list[str] = []
-    low = s.submit(Frame(scene(), 1, tile_size=32, priority=0), on_tile=lambda t: order.append("low"))
-    high = s.submit(Frame(scene(), 1, tile_size=32, priority=5), on_tile=lambda t: order.append("high"))
+    low = s.submit(
+        Frame(scene(), 1, tile_size=32, priority=0), on_tile=lambda t: order.append("low")
+    )
+    high = s.submit(
+        Frame(scene(), 1, tile_size=32, priority=5), on_tile=lambda t: order.append("high")
+    )
     gate.set()
     low.wait(5)
     high.wait(5)

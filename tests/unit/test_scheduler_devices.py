@@ -18,8 +18,12 @@ from tessera.errors import DeviceError, NoDeviceError
 POCL = "Portable Computing Language"
 NV = "NVIDIA CUDA"
 INFOS = [
-    DeviceInfo(0, "pthread-Intel(R) Xeon(R) Processor", POCL, "cpu", 2, True, vendor="GenuineIntel"),
-    DeviceInfo(1, "pthread-Intel(R) Xeon(R) Processor", POCL, "cpu", 2, True, vendor="GenuineIntel"),
+    DeviceInfo(
+        0, "pthread-Intel(R) Xeon(R) Processor", POCL, "cpu", 2, True, vendor="GenuineIntel"
+    ),
+    DeviceInfo(
+        1, "pthread-Intel(R) Xeon(R) Processor", POCL, "cpu", 2, True, vendor="GenuineIntel"
+    ),
     DeviceInfo(2, "NVIDIA H100 80GB HBM3", NV, "gpu", 132, True, vendor="NVIDIA Corporation"),
 ]
 
@@ -32,7 +36,11 @@ def test_parse() -> None:
     assert parse_device_spec(None) == [DeviceTerm("cpu")]
     assert parse_device_spec("  ") == [DeviceTerm("cpu")]
     assert parse_device_spec("ALL") == [DeviceTerm("all")]
-    assert parse_device_spec("0, 2 ,nvidia") == [DeviceTerm("0"), DeviceTerm("2"), DeviceTerm("nvidia")]
+    assert parse_device_spec("0, 2 ,nvidia") == [
+        DeviceTerm("0"),
+        DeviceTerm("2"),
+        DeviceTerm("nvidia"),
+    ]
     assert parse_device_spec("cpu/2,gpu") == [DeviceTerm("cpu", 2), DeviceTerm("gpu")]
     assert parse_device_spec("0,,1") == [DeviceTerm("0"), DeviceTerm("1")]
 
@@ -74,7 +82,9 @@ def test_a_term_matching_nothing_is_an_error_listing_devices(spec: str) -> None:
     with pytest.raises(NoDeviceError) as e:
         match_devices(INFOS, spec)
     assert "no OpenCL device matches" in str(e.value)
-    assert "0: pthread-Intel(R) Xeon(R) Processor (cpu, Portable Computing Language)" in str(e.value)
+    assert "0: pthread-Intel(R) Xeon(R) Processor (cpu, Portable Computing Language)" in str(
+        e.value
+    )
 
 
 def test_no_devices_at_all() -> None:

@@ -46,12 +46,16 @@ def test_every_shape_has_its_kernel_file_flag_and_cases():
         assert src.count(f"case SHAPE_{s.cl_name}:") >= 2  # object_intersect and object_occluded
         assert f"defined(TESSERA_HAS_{s.cl_name})" in src
     assert "@shape-" not in src  # every marker of dispatch.cl was replaced
-    assert [f.name for f in fields(KernelFeatures)][: len(shapes.SHAPES)] == [s.flag for s in shapes.SHAPES]
+    assert [f.name for f in fields(KernelFeatures)][: len(shapes.SHAPES)] == [
+        s.flag for s in shapes.SHAPES
+    ]
 
 
 def test_dispatch_line_markers_point_back_at_the_file():
     src = program.kernel_source()
-    disp = resources.files("tessera.kernels").joinpath("shapes/dispatch.cl").read_text().splitlines()
+    disp = (
+        resources.files("tessera.kernels").joinpath("shapes/dispatch.cl").read_text().splitlines()
+    )
     for m in re.finditer(r'#line (\d+) "shapes/dispatch.cl"\n(.*)\n', src):
         assert disp[int(m[1]) - 1] == m[2]
 
@@ -71,7 +75,9 @@ def test_texture_uv_cases_come_from_the_shapes():
         assert (call in body) == s.cl_uv
         if s.cl_uv:  # defined in the shape's own file, before texture_uv
             assert f"inline void shape_{s.name}_uv(const __global Object* ob" in _own_cl(s)
-            assert src.index(f"inline void shape_{s.name}_uv(") < src.index("inline void texture_uv(")
+            assert src.index(f"inline void shape_{s.name}_uv(") < src.index(
+                "inline void texture_uv("
+            )
 
 
 def test_each_shape_s_kernel_code_is_in_its_own_file():
@@ -100,7 +106,10 @@ def test_light_codes_and_types_come_from_the_light_registry():
     src = program.kernel_source()
     got = {m[0].lower(): int(m[1]) for m in re.findall(r"#define LIGHT_([A-Z0-9_]+) (\d+)u", src)}
     assert got == L.LIGHT_CODES
-    assert "#define LIGHT_" not in resources.files("tessera.kernels").joinpath("common/_types.cl").read_text()
+    assert (
+        "#define LIGHT_"
+        not in resources.files("tessera.kernels").joinpath("common/_types.cl").read_text()
+    )
     names = {f.name for f in fields(KernelFeatures)}
     for k in lights.LIGHTS:
         assert k.model_class.model_fields["type"].default == k.name

@@ -116,8 +116,13 @@ def _table_entries() -> list[tuple[str, type[BaseModel], str, Any]]:
 def _shape_entries() -> list[tuple[str, type[BaseModel], str, Any]]:
     """(citation, model, field, default) from the ``type | keys (defaults)`` table."""
     (rows,) = _tables("| type | keys (defaults) | surface |").values()
-    models = {"sphere": M.Sphere, "box": M.Box, "cylinder": M.Cylinder, "cone": M.Cone,
-              "plane": M.Plane}  # fmt: skip
+    models = {
+        "sphere": M.Sphere,
+        "box": M.Box,
+        "cylinder": M.Cylinder,
+        "cone": M.Cone,
+        "plane": M.Plane,
+    }
     entries = []
     for n, (kind, keys, _surface) in rows:
         for name, value in re.findall(r"(\w+) (\[[^\]]*\]|-?[\d.]+|true|false)", keys):
@@ -184,9 +189,22 @@ EXTENSIONS = {
     M.SpotLight: {"penumbra"},  # the spec gives its range only; 0 is a hard edge
     M.Mesh: {"file", "vertices", "faces", "normals", "uvs", "smooth"},  # one of file/inline
 }
-SPEC_MODELS = [M.Scene, M.Camera, M.Image, M.Coefficients, M.PointLight, M.SpotLight,
-               M.Material, M.TextureRef, M.Sphere, M.Box, M.Cylinder, M.Cone, M.Plane,
-               M.Mesh]  # fmt: skip
+SPEC_MODELS = [
+    M.Scene,
+    M.Camera,
+    M.Image,
+    M.Coefficients,
+    M.PointLight,
+    M.SpotLight,
+    M.Material,
+    M.TextureRef,
+    M.Sphere,
+    M.Box,
+    M.Cylinder,
+    M.Cone,
+    M.Plane,
+    M.Mesh,
+]
 # Fields that exist on every object (checked once, on the sphere) or are the type tag, or
 # are required by their light's description.
 COMMON = {"type", "transform", "material"}

@@ -150,7 +150,9 @@ def _render_and_capture(page: Any) -> dict[str, Any]:
     page.wait_for_function(  # this job's, not the previous render's, result
         """(prev) => { const vp = document.querySelector('#viewport');
              return vp.dataset.job && vp.dataset.job !== prev && vp.dataset.finished === vp.dataset.job; }""",
-        arg=before, timeout=RENDER_TIMEOUT_MS)  # fmt: skip
+        arg=before,
+        timeout=RENDER_TIMEOUT_MS,
+    )
     assert page.is_visible("#result-image")
     assert page.text_content("#render-status").startswith("done")
     return json.loads(req.value.post_data)["scene"]

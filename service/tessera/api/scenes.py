@@ -109,7 +109,9 @@ def accept_scene(
         if not tree_checked:
             guard.check_tree(data, limits)
         if isinstance(data, dict) and "course_settings" in data and not is_cs1230(data):
-            raise SceneError([FieldError("course_settings", "course settings apply only to CS1230 scenefiles")])
+            raise SceneError(
+                [FieldError("course_settings", "course settings apply only to CS1230 scenefiles")]
+            )
         if is_cs1230(data):
             # The course's switches travel beside the scenefile's keys (course_settings);
             # a stage named there (or in them) is stated, never inferred over HTTP.

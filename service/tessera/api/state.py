@@ -53,17 +53,27 @@ def default_engine_factory(settings: Settings) -> Any:
         from ..schedule.tiles import TilePolicy
 
         base = settings.tile_size or REMOTE_TILE  # fewer, larger tiles: each is an actor call
-        scheduler = RayScheduler(settings.ray_address or "auto", devices=settings.devices,
-                                 policy=TilePolicy(base=base, gpu_min=GPU_TILE_MIN))  # fmt: skip
+        scheduler = RayScheduler(
+            settings.ray_address or "auto",
+            devices=settings.devices,
+            policy=TilePolicy(base=base, gpu_min=GPU_TILE_MIN),
+        )
     elif settings.isolate_renders:
         from ..schedule.isolated import ISOLATED_TILE, IsolatedScheduler
         from ..schedule.tiles import TilePolicy
 
         base = settings.tile_size or ISOLATED_TILE  # each tile is a call to the worker
-        scheduler = IsolatedScheduler(settings.devices, policy=TilePolicy(base=base, gpu_min=GPU_TILE_MIN),
-                                      memory_bytes=settings.limits.render_worker_memory_bytes)  # fmt: skip
-    return Engine(settings.devices, tile_size=tile, scheduler=scheduler,
-                  max_scene_bytes=settings.limits.max_scene_bytes)
+        scheduler = IsolatedScheduler(
+            settings.devices,
+            policy=TilePolicy(base=base, gpu_min=GPU_TILE_MIN),
+            memory_bytes=settings.limits.render_worker_memory_bytes,
+        )
+    return Engine(
+        settings.devices,
+        tile_size=tile,
+        scheduler=scheduler,
+        max_scene_bytes=settings.limits.max_scene_bytes,
+    )
 
 
 def encode_black(width: int, height: int, fmt: str, encoding: str) -> bytes:
@@ -277,8 +287,9 @@ class AppState:
         deadline = time.monotonic() + timeout
         return await self.run_sync(work, cancel, timeout)
 
-    async def run_sync(self, work, cancel: threading.Event, left: float,
-                       timeout: float | None = None) -> tuple[bytes, dict]:
+    async def run_sync(
+        self, work, cancel: threading.Event, left: float, timeout: float | None = None
+    ) -> tuple[bytes, dict]:
         """Run ``work`` (render and encode) on the sync pool: at most
         ``limits.max_sync_renders`` at once, whatever the kind of render. Past ``left``
         seconds (+5 for encoding) ``cancel`` is set and the request is a 504 naming

@@ -71,18 +71,32 @@ class RayNodes:
             cmd = ["taskset", "-c", cores, *cmd]
         self.logs.append(log)
         with open(log, "ab") as f:
-            self.procs.append(subprocess.Popen(cmd, env=env, stdout=f, stderr=subprocess.STDOUT,
-                                               start_new_session=True))  # fmt: skip
+            self.procs.append(
+                subprocess.Popen(
+                    cmd, env=env, stdout=f, stderr=subprocess.STDOUT, start_new_session=True
+                )
+            )
 
     def head(self, cores: str | None = None) -> None:
-        self._start(["--head", f"--port={self.port}", "--include-dashboard=false",
-                     f"--temp-dir={self.temp_dir}", "--num-cpus=1"],
-                    cores, self.temp_dir.parent / "head.log")  # fmt: skip
+        self._start(
+            [
+                "--head",
+                f"--port={self.port}",
+                "--include-dashboard=false",
+                f"--temp-dir={self.temp_dir}",
+                "--num-cpus=1",
+            ],
+            cores,
+            self.temp_dir.parent / "head.log",
+        )
 
     def worker(self, cores: str | None = None) -> None:
         n = len(self.procs)
-        self._start([f"--address={self.address}", "--num-cpus=1"], cores,
-                    self.temp_dir.parent / f"worker{n}.log")  # fmt: skip
+        self._start(
+            [f"--address={self.address}", "--num-cpus=1"],
+            cores,
+            self.temp_dir.parent / f"worker{n}.log",
+        )
 
     def wait_nodes(self, count: int) -> None:
         """Until ``count`` nodes are alive (asked through ``ray status``-free polling)."""
@@ -96,8 +110,12 @@ class RayNodes:
                     raise RuntimeError(f"a ray node exited ({p.returncode}):\n{tail}")
             try:
                 if not ray.is_initialized():
-                    ray.init(address=self.address, namespace="tessera", log_to_driver=False,
-                             logging_level="WARNING")  # fmt: skip
+                    ray.init(
+                        address=self.address,
+                        namespace="tessera",
+                        log_to_driver=False,
+                        logging_level="WARNING",
+                    )
                 if sum(1 for n in ray.nodes() if n.get("Alive")) >= count:
                     return
             except Exception:  # noqa: BLE001 - the head is still starting
@@ -126,8 +144,12 @@ def _frame(engine, cs) -> dict[str, Any]:
     t0 = time.perf_counter()
     r = engine.render_compiled(cs)
     wall = time.perf_counter() - t0
-    return {"wall": wall, "rays": r.stats.rays, "tiles": r.stats.tiles_rendered,
-            "per_device": dict(r.stats.tiles_per_device)}  # fmt: skip
+    return {
+        "wall": wall,
+        "rays": r.stats.rays,
+        "tiles": r.stats.tiles_rendered,
+        "per_device": dict(r.stats.tiles_per_device),
+    }
 
 
 def measure(sizes=SIZES, repeats: int = 5, scene: str = "bench") -> dict[str, Any]:
@@ -144,7 +166,9 @@ def measure(sizes=SIZES, repeats: int = 5, scene: str = "bench") -> dict[str, An
     scenes = {f"{w}x{h}": local.compile(load_scene_at(scene, w, h)) for w, h in sizes}
     runs: dict[str, dict[str, list[dict]]] = {}
     images: dict[str, dict[str, Any]] = {}
-    work = Path(tempfile.mkdtemp(prefix="tbc", dir="/tmp"))  # Ray's socket paths must stay < 108 bytes
+    work = Path(
+        tempfile.mkdtemp(prefix="tbc", dir="/tmp")
+    )  # Ray's socket paths must stay < 108 bytes
     try:
         configs = {"ray-1": [None], "ray-2": ["0", "1"]}
         engines: dict[str, Any] = {"local": local}
@@ -179,7 +203,9 @@ def measure(sizes=SIZES, repeats: int = 5, scene: str = "bench") -> dict[str, An
                 for _ in range(repeats):
                     for key, cs in scenes.items():
                         for cfg in ("local", name):
-                            runs.setdefault(cfg, {}).setdefault(key, []).append(_frame(engines[cfg], cs))
+                            runs.setdefault(cfg, {}).setdefault(key, []).append(
+                                _frame(engines[cfg], cs)
+                            )
                 eng.close()
             finally:
                 nodes.stop()
@@ -202,27 +228,36 @@ def measure(sizes=SIZES, repeats: int = 5, scene: str = "bench") -> dict[str, An
                 node = dev.split("/")[0] if cfg.startswith("ray") else cfg
                 nodes_tiles[node] = nodes_tiles.get(node, 0) + n
             row[cfg] = {
-                "wall_median_s": round(med, 5), "wall_min_s": round(min(walls), 5),
+                "wall_median_s": round(med, 5),
+                "wall_min_s": round(min(walls), 5),
                 "mrays_per_s": round(per[key][0]["rays"] / med / 1e6, 2),
-                "throughput_vs_local": round(base / med, 4), "tiles": tiles,
+                "throughput_vs_local": round(base / med, 4),
+                "tiles": tiles,
                 "overhead_per_tile_ms": round((med - base) / tiles * 1e3, 3),
                 "tiles_per_node": nodes_tiles,
-                "bit_identical_to_local": bool(np.array_equal(images[key][cfg], images[key]["local"])),
-            }  # fmt: skip
+                "bit_identical_to_local": bool(
+                    np.array_equal(images[key][cfg], images[key]["local"])
+                ),
+            }
         out["sizes"][key] = row
     return out
 
 
 def report_markdown(res: dict[str, Any]) -> str:
-    lines = [f"Scene `{res['scene']}`, medians of {res['repeats']} warm frames per configuration, interleaved.",
-             "", "| size | config | wall (s) | Mrays/s | throughput vs local | overhead/tile (ms) | tiles per node | identical |",
-             "|---|---|---:|---:|---:|---:|---|---|"]  # fmt: skip
+    lines = [
+        f"Scene `{res['scene']}`, medians of {res['repeats']} warm frames per configuration, interleaved.",
+        "",
+        "| size | config | wall (s) | Mrays/s | throughput vs local | overhead/tile (ms) | tiles per node | identical |",
+        "|---|---|---:|---:|---:|---:|---|---|",
+    ]
     for key, row in res["sizes"].items():
         for cfg, r in row.items():
             nodes = ", ".join(f"{n}: {c}" for n, c in r["tiles_per_node"].items())
-            lines.append(f"| {key} | {cfg} | {r['wall_median_s']:.4f} | {r['mrays_per_s']:.1f} | "
-                         f"{r['throughput_vs_local']:.3f} | {r['overhead_per_tile_ms']:+.3f} | {nodes} | "
-                         f"{'yes' if r['bit_identical_to_local'] else 'NO'} |")  # fmt: skip
+            lines.append(
+                f"| {key} | {cfg} | {r['wall_median_s']:.4f} | {r['mrays_per_s']:.1f} | "
+                f"{r['throughput_vs_local']:.3f} | {r['overhead_per_tile_ms']:+.3f} | {nodes} | "
+                f"{'yes' if r['bit_identical_to_local'] else 'NO'} |"
+            )
     return "\n".join(lines)
 
 
@@ -233,7 +268,10 @@ def main(out: str | None, quick: bool = False, repeats: int | None = None) -> in
         print("tessera bench-cluster: needs Ray: pip install 'tessera[cluster]'", file=sys.stderr)
         return 1
     if shutil.which("taskset") is None:
-        print("tessera bench-cluster: needs taskset (util-linux) to pin nodes to cores", file=sys.stderr)
+        print(
+            "tessera bench-cluster: needs taskset (util-linux) to pin nodes to cores",
+            file=sys.stderr,
+        )
         return 1
     load = os.getloadavg()
     res = measure(QUICK_SIZES if quick else SIZES, repeats or (2 if quick else 5))

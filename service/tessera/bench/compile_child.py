@@ -30,10 +30,17 @@ def main(argv: list[str] | None = None) -> int:
     opts = RenderOptions(**json.loads(options))
     first = engine.render(scene, options=opts)
     again = engine.render(scene, options=opts)
-    print(json.dumps({"startup": t1 - t0, "compile_seconds": first.stats.compile_seconds,
-                      "compile_cache": first.stats.compile_cache,
-                      "memory_seconds": again.stats.compile_seconds,
-                      "memory_cache": again.stats.compile_cache}))
+    print(
+        json.dumps(
+            {
+                "startup": t1 - t0,
+                "compile_seconds": first.stats.compile_seconds,
+                "compile_cache": first.stats.compile_cache,
+                "memory_seconds": again.stats.compile_seconds,
+                "memory_cache": again.stats.compile_cache,
+            }
+        )
+    )
     return 0
 
 

@@ -18,7 +18,17 @@ ADAPTIVE_THRESHOLDS = (0.1, 0.03, 0.01)
 ADAPTIVE_MAX_SAMPLES = 16
 TILE_SIZES = (16, 32, 64, 128, 256)
 DEFAULT_TILE = 64
-GROUPS = ("base", "samples", "adaptive", "depth", "cutoff", "precision", "tile", "specialize", "bvh")
+GROUPS = (
+    "base",
+    "samples",
+    "adaptive",
+    "depth",
+    "cutoff",
+    "precision",
+    "tile",
+    "specialize",
+    "bvh",
+)
 """Sweep groups, in table order; ``base`` is the scene's own settings."""
 
 
@@ -72,8 +82,18 @@ class BenchConfig:
     def preset(cls, out: str | Path, *, quick: bool, **overrides: Any) -> BenchConfig:
         """The quick (CI, < 1 minute) or full preset, with ``overrides``."""
         if quick:
-            base = cls(Path(out), quick=True, repeat=3, width=128, height=72, truth_samples=9,
-                       speed_width=320, speed_height=180, speed_repeat=2, peer_repeat=1)
+            base = cls(
+                Path(out),
+                quick=True,
+                repeat=3,
+                width=128,
+                height=72,
+                truth_samples=9,
+                speed_width=320,
+                speed_height=180,
+                speed_repeat=2,
+                peer_repeat=1,
+            )
         else:
             base = cls(Path(out))
         return replace(base, **{k: v for k, v in overrides.items() if v is not None})
@@ -96,9 +116,15 @@ class Point:
 
     def options(self) -> RenderOptions:
         """The engine options of this point."""
-        return RenderOptions(samples=self.samples, max_depth=self.max_depth,
-                             weight_cutoff=self.weight_cutoff, use_bvh=self.use_bvh,
-                             specialize=self.specialize, double=self.double, adaptive=True)
+        return RenderOptions(
+            samples=self.samples,
+            max_depth=self.max_depth,
+            weight_cutoff=self.weight_cutoff,
+            use_bvh=self.use_bvh,
+            specialize=self.specialize,
+            double=self.double,
+            adaptive=True,
+        )
 
     def scene(self, scene: Scene) -> Scene:
         """``scene`` with this point's adaptive setting (the only one the options lack)."""
@@ -120,8 +146,9 @@ class Point:
         return scene.image.max_depth if self.max_depth is None else self.max_depth
 
 
-def sweep_points(scene: Scene, groups: Iterable[str], *, n_bounded: int = 0,
-                 samples: Sequence[int] = SAMPLES) -> list[Point]:
+def sweep_points(
+    scene: Scene, groups: Iterable[str], *, n_bounded: int = 0, samples: Sequence[int] = SAMPLES
+) -> list[Point]:
     """The points of ``groups`` for ``scene`` (``base`` always first, no duplicates)."""
     pts: list[Point] = [Point("base", "base")]
     depth = scene.image.max_depth
@@ -130,11 +157,16 @@ def sweep_points(scene: Scene, groups: Iterable[str], *, n_bounded: int = 0,
         if g == "samples":
             pts += [Point(g, f"samples={s}", samples=s) for s in samples if s != base_samples]
         elif g == "adaptive":
-            pts += [Point(g, f"adaptive t={t:g}", adaptive=(t, ADAPTIVE_MAX_SAMPLES))
-                    for t in ADAPTIVE_THRESHOLDS]
+            pts += [
+                Point(g, f"adaptive t={t:g}", adaptive=(t, ADAPTIVE_MAX_SAMPLES))
+                for t in ADAPTIVE_THRESHOLDS
+            ]
         elif g == "depth":
-            pts += [Point(g, f"max_depth={d}", max_depth=d) for d in sorted({0, 1, 2, depth // 2})
-                    if d < depth]
+            pts += [
+                Point(g, f"max_depth={d}", max_depth=d)
+                for d in sorted({0, 1, 2, depth // 2})
+                if d < depth
+            ]
         elif g == "cutoff":
             pts.append(Point(g, "cutoff=0", weight_cutoff=0.0))
         elif g == "precision":
@@ -145,7 +177,9 @@ def sweep_points(scene: Scene, groups: Iterable[str], *, n_bounded: int = 0,
             pts.append(Point(g, "all-features", specialize=False))
         elif g == "bvh":
             on_by_default = n_bounded >= BVH_MIN_OBJECTS
-            pts.append(Point(g, "bvh=off" if on_by_default else "bvh=on", use_bvh=not on_by_default))
+            pts.append(
+                Point(g, "bvh=off" if on_by_default else "bvh=on", use_bvh=not on_by_default)
+            )
     return pts
 
 
@@ -156,13 +190,21 @@ def chosen_specs(names: Sequence[str] | None) -> list[SceneSpec]:
         return list(SCENES)
     unknown = set(names) - {s.name for s in SCENES}
     if unknown:
-        raise ValueError(f"unknown bench scene(s) {sorted(unknown)}: choose from "
-                         f"{', '.join(s.name for s in SCENES)}")
+        raise ValueError(
+            f"unknown bench scene(s) {sorted(unknown)}: choose from "
+            f"{', '.join(s.name for s in SCENES)}"
+        )
     return [s for s in SCENES if s.name in names]
 
 
-def sized_scene(scene: Scene, width: int, height: int, *, samples: int | None = None,
-                max_depth: int | None = None) -> Scene:
+def sized_scene(
+    scene: Scene,
+    width: int,
+    height: int,
+    *,
+    samples: int | None = None,
+    max_depth: int | None = None,
+) -> Scene:
     """``scene`` at ``width`` x ``height`` (and ``samples``, ``max_depth`` where given)."""
     upd: dict[str, Any] = {"width": width, "height": height}
     if samples is not None:

@@ -143,15 +143,26 @@ def _timed(engine, cs, tile: int) -> dict[str, float]:
     results = h.wait()
     w1, c1 = time.perf_counter(), time.process_time()
     return {
-        "wall": w1 - w0, "cpu": c1 - c0, "rays": h.rays,
-        "busy": sum(r.seconds for r in results), "kernel": h.kernel_seconds,
-        "tiles": len(results), **{f"dev:{d}": n for d, n in h.tiles_per_device.items()},
-    }  # fmt: skip
+        "wall": w1 - w0,
+        "cpu": c1 - c0,
+        "rays": h.rays,
+        "busy": sum(r.seconds for r in results),
+        "kernel": h.kernel_seconds,
+        "tiles": len(results),
+        **{f"dev:{d}": n for d, n in h.tiles_per_device.items()},
+    }
 
 
-def measure(specs: dict[str, str], scene: str = "bench", *, width: int | None = None,
-            height: int | None = None, tiles: tuple[int, ...] = TILES, repeats: int = 5,
-            overhead: str | None = "one") -> dict[str, Any]:  # fmt: skip
+def measure(
+    specs: dict[str, str],
+    scene: str = "bench",
+    *,
+    width: int | None = None,
+    height: int | None = None,
+    tiles: tuple[int, ...] = TILES,
+    repeats: int = 5,
+    overhead: str | None = "one",
+) -> dict[str, Any]:
     """Render ``scene`` in this process on each configuration of ``specs`` (name -> device
     spec), every tile size, ``repeats`` times, interleaved; per configuration and tile size
     the medians. With ``overhead`` (a configuration name) also the scheduler's overhead on
@@ -189,8 +200,7 @@ def measure(specs: dict[str, str], scene: str = "bench", *, width: int | None = 
                 # through the scheduler.
                 def loop() -> None:
                     for t in default_tiles:
-                        runner.render_tile(cs, t.x, t.y, t.w, t.h, DEFAULT_TILE, cs.samples,
-                                           bp=bp)  # fmt: skip
+                        runner.render_tile(cs, t.x, t.y, t.w, t.h, DEFAULT_TILE, cs.samples, bp=bp)
                     runner.collect_launches()
 
                 w0, c0 = time.perf_counter(), time.process_time()
@@ -201,12 +211,20 @@ def measure(specs: dict[str, str], scene: str = "bench", *, width: int | None = 
                 r = _timed(probe, cs, DEFAULT_TILE)
                 sched.append((r["wall"], r["cpu"], r["busy"]))
         out: dict[str, Any] = {
-            "scene": scene, "width": cs.width, "height": cs.height, "samples": cs.samples,
-            "repeats": repeats, "default_tile": DEFAULT_TILE, "configs": {},
-        }  # fmt: skip
+            "scene": scene,
+            "width": cs.width,
+            "height": cs.height,
+            "samples": cs.samples,
+            "repeats": repeats,
+            "default_tile": DEFAULT_TILE,
+            "configs": {},
+        }
         for name, engine in engines.items():
-            c: dict[str, Any] = {"spec": specs[name], "tiles": {},
-                                 "devices": [d["label"] for d in engine.devices()]}  # fmt: skip
+            c: dict[str, Any] = {
+                "spec": specs[name],
+                "tiles": {},
+                "devices": [d["label"] for d in engine.devices()],
+            }
             for tile in tiles:
                 rs = runs[(name, tile)]
                 keys = sorted({k for r in rs for k in r})
@@ -218,31 +236,45 @@ def measure(specs: dict[str, str], scene: str = "bench", *, width: int | None = 
             own = scheduler_cost(cs, DEFAULT_TILE, repeats)
             n = len(default_tiles)
             out["configs"][overhead]["overhead"] = {
-                "bare_wall": bw, "bare_cpu": bc, "sched_wall": sw, "sched_cpu": sc,
+                "bare_wall": bw,
+                "bare_cpu": bc,
+                "sched_wall": sw,
+                "sched_cpu": sc,
                 "gap_pct": 100 * _median([(s[0] - s[2]) / s[0] for s in sched]),
-                "wall_pct": 100 * (sw - bw) / bw, "cpu_pct": 100 * (sc - bc) / bc,
+                "wall_pct": 100 * (sw - bw) / bw,
+                "cpu_pct": 100 * (sc - bc) / bc,
                 "own_cpu_per_tile": own["cpu_per_tile"],
                 "own_pct": 100 * own["cpu_per_tile"] * n / sw,
-            }  # fmt: skip
+            }
         return out
     finally:
         for engine in engines.values():
             engine.close()
 
 
-def bench(configs: list[str] | None = None, *, pocl_devices: str = POCL_DEVICES,
-          **kw: Any) -> list[dict[str, Any]]:  # fmt: skip
+def bench(
+    configs: list[str] | None = None, *, pocl_devices: str = POCL_DEVICES, **kw: Any
+) -> list[dict[str, Any]]:
     """Measure the configurations (default: all of ``CONFIGS``) in one child process with
     ``POCL_DEVICES=pocl_devices``; one result dict per configuration, in order."""
     names = configs or list(CONFIGS)
     env = dict(os.environ)
     env["POCL_DEVICES"] = pocl_devices
     env.pop("TESSERA_DEVICES", None)
-    request = json.dumps({"specs": {n: CONFIGS[n].spec for n in names}, **kw,
-                          "tiles": list(kw.get("tiles", TILES)),
-                          "overhead": "one" if "one" in names else None})  # fmt: skip
-    p = subprocess.run([sys.executable, "-m", "tessera.bench.devices", "--child", request],
-                       env=env, capture_output=True, text=True)  # fmt: skip
+    request = json.dumps(
+        {
+            "specs": {n: CONFIGS[n].spec for n in names},
+            **kw,
+            "tiles": list(kw.get("tiles", TILES)),
+            "overhead": "one" if "one" in names else None,
+        }
+    )
+    p = subprocess.run(
+        [sys.executable, "-m", "tessera.bench.devices", "--child", request],
+        env=env,
+        capture_output=True,
+        text=True,
+    )
     if p.returncode != 0:
         raise RuntimeError(f"benchmark child failed ({p.returncode}):\n{p.stderr[-4000:]}")
     data = json.loads(p.stdout.strip().splitlines()[-1])
@@ -308,12 +340,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--width", type=int, help="override the image width")
     p.add_argument("--height", type=int, help="override the image height")
     p.add_argument("--repeats", type=int, default=5, help="timed runs per point (default 5)")
-    p.add_argument("--tiles", default=",".join(map(str, TILES)),
-                   help="comma list of tile sizes (default 16,32,64,128,256)")  # fmt: skip
-    p.add_argument("--configs", default=",".join(CONFIGS),
-                   help=f"comma list of configurations: {', '.join(CONFIGS)}")  # fmt: skip
-    p.add_argument("--pocl-devices", default=POCL_DEVICES,
-                   help=f"POCL_DEVICES of the measuring process (default {POCL_DEVICES!r})")  # fmt: skip
+    p.add_argument(
+        "--tiles",
+        default=",".join(map(str, TILES)),
+        help="comma list of tile sizes (default 16,32,64,128,256)",
+    )
+    p.add_argument(
+        "--configs",
+        default=",".join(CONFIGS),
+        help=f"comma list of configurations: {', '.join(CONFIGS)}",
+    )
+    p.add_argument(
+        "--pocl-devices",
+        default=POCL_DEVICES,
+        help=f"POCL_DEVICES of the measuring process (default {POCL_DEVICES!r})",
+    )
     p.add_argument("--quick", action="store_true", help="640x360, 3 repeats")
     p.add_argument("--json", metavar="PATH", help="also write the results as JSON")
 
@@ -324,14 +365,23 @@ def main_args(args: argparse.Namespace) -> int:
     configs = [c.strip() for c in args.configs.split(",") if c.strip()]
     unknown = [c for c in configs if c not in CONFIGS]
     if unknown:
-        print(f"unknown configuration(s): {', '.join(unknown)}; known: {', '.join(CONFIGS)}",
-              file=sys.stderr)  # fmt: skip
+        print(
+            f"unknown configuration(s): {', '.join(unknown)}; known: {', '.join(CONFIGS)}",
+            file=sys.stderr,
+        )
         return 2
     width, height, repeats = args.width, args.height, args.repeats
     if args.quick:
         width, height, repeats = width or 640, height or 360, min(repeats, 3)
-    results = bench(configs, pocl_devices=args.pocl_devices, scene=args.scene, width=width,
-                    height=height, tiles=tiles, repeats=repeats)  # fmt: skip
+    results = bench(
+        configs,
+        pocl_devices=args.pocl_devices,
+        scene=args.scene,
+        width=width,
+        height=height,
+        tiles=tiles,
+        repeats=repeats,
+    )
     print(format_table(results))
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=1))

@@ -28,8 +28,17 @@ def main(argv: list[str] | None = None) -> int:
     t2 = time.perf_counter()
     n = int(cs.params["n_nodes"][0])
     sah = bvh.sah_cost(cs.nodes[:n]) if n else None
-    print(json.dumps({"parse_s": t1 - t0, "compile_s": t2 - t1, "sah": sah, "nodes": n,
-                      "device_mb": cs.nbytes() / 2**20}))
+    print(
+        json.dumps(
+            {
+                "parse_s": t1 - t0,
+                "compile_s": t2 - t1,
+                "sah": sah,
+                "nodes": n,
+                "device_mb": cs.nbytes() / 2**20,
+            }
+        )
+    )
     return 0
 
 

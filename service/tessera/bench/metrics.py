@@ -19,8 +19,9 @@ def encode_output(image: np.ndarray, encoding: str = "srgb") -> np.ndarray:
     return srgb_curve(x) if encoding == "srgb" else x
 
 
-def error_metrics(test: np.ndarray, reference: np.ndarray, encoding: str = "srgb",
-                  *, flip: bool = True) -> dict[str, Any]:
+def error_metrics(
+    test: np.ndarray, reference: np.ndarray, encoding: str = "srgb", *, flip: bool = True
+) -> dict[str, Any]:
     """RMSE, PSNR (dB, None when identical), max abs error, mean abs error, the fraction
     of pixels off by more than 1/255 in any channel (on the encoded output values) and
     the mean FLIP (sRGB, 8-bit quantised)."""

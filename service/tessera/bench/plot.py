@@ -34,23 +34,51 @@ def plot_time_vs_error(report: dict[str, Any], path: Path) -> None:
     for k, (name, s) in enumerate(scenes):
         for metric_row, metric in enumerate(("flip", "rmse")):
             ax = axes[(k // cols) * 2 + metric_row][k % cols]
-            pts = [(r["wall"]["median"] * 1e3, r["truth"][metric] if r["truth"][metric] is not None
-                    else math.nan) for r in s["points"]]
+            pts = [
+                (
+                    r["wall"]["median"] * 1e3,
+                    r["truth"][metric] if r["truth"][metric] is not None else math.nan,
+                )
+                for r in s["points"]
+            ]
             for g in groups:
                 idx = [i for i, r in enumerate(s["points"]) if r["group"] == g]
                 if not idx:
                     continue
-                ax.scatter([pts[i][0] for i in idx], [max(pts[i][1], 1e-6) for i in idx],
-                           color=cmap(groups.index(g) % 10), label=g, s=22, zorder=3)
+                ax.scatter(
+                    [pts[i][0] for i in idx],
+                    [max(pts[i][1], 1e-6) for i in idx],
+                    color=cmap(groups.index(g) % 10),
+                    label=g,
+                    s=22,
+                    zorder=3,
+                )
             front = pareto_front(pts)
             if front:
-                ax.plot([pts[i][0] for i in front], [max(pts[i][1], 1e-6) for i in front], "k--",
-                        lw=1, zorder=2, label="Pareto front")
-                ax.scatter([pts[i][0] for i in front], [max(pts[i][1], 1e-6) for i in front],
-                           facecolors="none", edgecolors="k", s=70, zorder=4)
+                ax.plot(
+                    [pts[i][0] for i in front],
+                    [max(pts[i][1], 1e-6) for i in front],
+                    "k--",
+                    lw=1,
+                    zorder=2,
+                    label="Pareto front",
+                )
+                ax.scatter(
+                    [pts[i][0] for i in front],
+                    [max(pts[i][1], 1e-6) for i in front],
+                    facecolors="none",
+                    edgecolors="k",
+                    s=70,
+                    zorder=4,
+                )
                 for i in front:
-                    ax.annotate(s["points"][i]["label"], pts[i], fontsize=6, xytext=(3, 3),
-                                textcoords="offset points")
+                    ax.annotate(
+                        s["points"][i]["label"],
+                        pts[i],
+                        fontsize=6,
+                        xytext=(3, 3),
+                        textcoords="offset points",
+                    )
             ax.set_xscale("log")
             ax.set_yscale("log")
             for axis in (ax.xaxis, ax.yaxis):
@@ -58,8 +86,11 @@ def plot_time_vs_error(report: dict[str, Any], path: Path) -> None:
                 axis.set_minor_formatter(matplotlib.ticker.FuncFormatter(_tick))
             ax.set_title(f"{name} ({s['width']}x{s['height']})", fontsize=9)
             ax.set_xlabel("wall time per render (ms, median; log scale)", fontsize=8)
-            ax.set_ylabel(f"{'mean FLIP' if metric == 'flip' else 'RMSE of 8-bit values'} vs the "
-                          "converged reference\n(lower is better; log scale)", fontsize=8)
+            ax.set_ylabel(
+                f"{'mean FLIP' if metric == 'flip' else 'RMSE of 8-bit values'} vs the "
+                "converged reference\n(lower is better; log scale)",
+                fontsize=8,
+            )
             ax.tick_params(labelsize=7)
             ax.grid(True, which="both", alpha=0.3)
             if k == 0 and metric_row == 0:
@@ -117,14 +148,21 @@ def heat_map_figure(name: str, image: np.ndarray, truth: np.ndarray, encoding: s
     bar = fig.colorbar(flip_im, ax=axes[2], fraction=0.046, pad=0.02)
     bar.set_label("FLIP (0 = no visible difference)", fontsize=7)
     bar.ax.tick_params(labelsize=6)
-    err_im = axes[3].imshow(np.maximum(d, 1e-4), cmap="inferno", interpolation="nearest",
-                            norm=matplotlib.colors.LogNorm(vmin=1e-4, vmax=1.0))
+    err_im = axes[3].imshow(
+        np.maximum(d, 1e-4),
+        cmap="inferno",
+        interpolation="nearest",
+        norm=matplotlib.colors.LogNorm(vmin=1e-4, vmax=1.0),
+    )
     bar = fig.colorbar(err_im, ax=axes[3], fraction=0.046, pad=0.02)
     bar.set_label("max over channels (log); line: 1/255", fontsize=7)
     bar.ax.axhline(1 / 255, color="w", lw=1)
     bar.ax.tick_params(labelsize=6)
-    fig.suptitle(f"{name} ({w}x{h}): mean FLIP {mean_flip:.4f}, "
-                 f"{float(np.mean(d > 1 / 255)):.2%} of pixels off by > 1/255", fontsize=9)
+    fig.suptitle(
+        f"{name} ({w}x{h}): mean FLIP {mean_flip:.4f}, "
+        f"{float(np.mean(d > 1 / 255)):.2%} of pixels off by > 1/255",
+        fontsize=9,
+    )
     fig.tight_layout()
     return fig, mean_flip, d
 
@@ -137,5 +175,9 @@ def heat_map(name: str, image: np.ndarray, truth: np.ndarray, encoding: str, pat
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     plt.close(fig)
-    return {"flip": mean_flip, "frac_off": float(np.mean(d > 1 / 255)), "file": str(path),
-            "panels": " | ".join(HEAT_MAP_TITLES)}
+    return {
+        "flip": mean_flip,
+        "frac_off": float(np.mean(d > 1 / 255)),
+        "file": str(path),
+        "panels": " | ".join(HEAT_MAP_TITLES),
+    }

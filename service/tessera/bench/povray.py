@@ -40,8 +40,15 @@ def _read_png(path: Path) -> np.ndarray:
     return img[..., :3]
 
 
-def run_povray(scene: Scene, width: int, height: int, workdir: Path, name: str,
-               repeat: int = 1, threads: int = 2) -> dict[str, Any]:
+def run_povray(
+    scene: Scene,
+    width: int,
+    height: int,
+    workdir: Path,
+    name: str,
+    repeat: int = 1,
+    threads: int = 2,
+) -> dict[str, Any]:
     """Export ``scene`` and render it with POV-Ray ``repeat`` times (-A, File_Gamma 1).
 
     Returns trace times (s), process wall times (s), the image (linear, 8-bit) and
@@ -57,8 +64,13 @@ def run_povray(scene: Scene, width: int, height: int, workdir: Path, name: str,
     err = ""
     for _ in range(max(1, repeat)):
         t0 = time.perf_counter()
-        res = subprocess.run(povray_command(pov.name, png.name, width, height, threads),
-                             cwd=workdir, capture_output=True, text=True, timeout=600)
+        res = subprocess.run(
+            povray_command(pov.name, png.name, width, height, threads),
+            cwd=workdir,
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
         walls.append(time.perf_counter() - t0)
         err = res.stderr
         if res.returncode != 0:

@@ -68,8 +68,11 @@ class QualityConfig:
     @classmethod
     def preset(cls, out: str | Path, *, quick: bool, **overrides: Any) -> QualityConfig:
         """Full (the lead's quiet machine) or quick (small images, to see that it works)."""
-        base = cls(Path(out), quick=True, width=64, height=36, truth_samples=16, sweep_max=256) \
-            if quick else cls(Path(out))  # fmt: skip
+        base = (
+            cls(Path(out), quick=True, width=64, height=36, truth_samples=16, sweep_max=256)
+            if quick
+            else cls(Path(out))
+        )
         return replace(base, **{k: v for k, v in overrides.items() if v is not None})
 
 
@@ -101,8 +104,14 @@ def sweep_counts(limit: int) -> list[int]:
     return counts
 
 
-def uniform_errors(engine, cs, truth: np.ndarray, encoding: str, counts: list[int],
-                   stop: Callable[[dict[str, Any]], bool]) -> list[dict[str, Any]]:
+def uniform_errors(
+    engine,
+    cs,
+    truth: np.ndarray,
+    encoding: str,
+    counts: list[int],
+    stop: Callable[[dict[str, Any]], bool],
+) -> list[dict[str, Any]]:
     """True errors of the mean of samples 0..N-1 (the progressive sequence, every pixel)
     at each N of ``counts``; stops early once ``stop(errors)`` says every target is met."""
     import dataclasses
@@ -115,8 +124,13 @@ def uniform_errors(engine, cs, truth: np.ndarray, encoding: str, counts: list[in
     want = set(counts)
     for n in range(max(counts)):
         dx, dy = sample_offsets(n, n + 1)[0]
-        sub = dataclasses.replace(cs, params=shifted_params(cs.params, dx, dy), samples=1,
-                                  adaptive_threshold=None, key=f"{cs.key}/sweep/{n}")  # fmt: skip
+        sub = dataclasses.replace(
+            cs,
+            params=shifted_params(cs.params, dx, dy),
+            samples=1,
+            adaptive_threshold=None,
+            key=f"{cs.key}/sweep/{n}",
+        )
         acc += engine.render_compiled(sub).image
         if n + 1 in want:
             e = error_metrics((acc / (n + 1)).astype(np.float32), truth, encoding)
@@ -182,8 +196,10 @@ def run_quality_bench(cfg: QualityConfig) -> dict[str, Any]:
         engine.render_compiled(cs)  # builds (or loads) the kernel variant: not timed below
         first = error_metrics(engine.render_compiled(cs).image, truth, enc)
         tg = targets_for(first)
-        log(f"{spec.name} {scene.image.width}x{scene.image.height}, truth {ts} spp: 1-sample "
-            f"rmse {first['rmse']:.4g}, psnr {first['psnr']:.1f}, flip {first['flip']:.4g}")
+        log(
+            f"{spec.name} {scene.image.width}x{scene.image.height}, truth {ts} spp: 1-sample "
+            f"rmse {first['rmse']:.4g}, psnr {first['psnr']:.1f}, flip {first['flip']:.4g}"
+        )
 
         def all_met(row: dict[str, Any], tg=tg) -> bool:
             return all(_met(m, row[m], t) for m, ts_ in tg.items() for t in ts_)
@@ -197,19 +213,29 @@ def run_quality_bench(cfg: QualityConfig) -> dict[str, Any]:
                 e = error_metrics(r.image, truth, enc)
                 fewest = _fewest(sweep, metric, target)
                 used = r.stats["samples_used"]
-                runs.append({
-                    "metric": metric, "target": target, "achieved": e[metric],
-                    "met": _met(metric, e[metric], target), "estimate": r.stats["error_estimate"],
-                    "samples_used": used, "samples_max": r.stats["samples_max"],
-                    "fewest_uniform": fewest,
-                    "samples_ratio": None if fewest is None else used / fewest,
-                    "passes": r.stats["passes"], "stop_reason": r.stats["stop_reason"],
-                    "wall_ms": wall * 1000.0, "pass_times": pass_times(r),
-                })  # fmt: skip
-                log(f"  {metric}={target:g}: achieved {e[metric]:.4g} "
+                runs.append(
+                    {
+                        "metric": metric,
+                        "target": target,
+                        "achieved": e[metric],
+                        "met": _met(metric, e[metric], target),
+                        "estimate": r.stats["error_estimate"],
+                        "samples_used": used,
+                        "samples_max": r.stats["samples_max"],
+                        "fewest_uniform": fewest,
+                        "samples_ratio": None if fewest is None else used / fewest,
+                        "passes": r.stats["passes"],
+                        "stop_reason": r.stats["stop_reason"],
+                        "wall_ms": wall * 1000.0,
+                        "pass_times": pass_times(r),
+                    }
+                )
+                log(
+                    f"  {metric}={target:g}: achieved {e[metric]:.4g} "
                     f"({'met' if runs[-1]['met'] else 'MISSED'}), estimate "
                     f"{r.stats['error_estimate']}, {used:.2f} spp (sweep: {fewest}), "
-                    f"{wall * 1000:.0f} ms, {r.stats['stop_reason']}")
+                    f"{wall * 1000:.0f} ms, {r.stats['stop_reason']}"
+                )
         m0, t0_ = next(iter(tg.items()))
         sc = with_image(scene, quality=Quality(metric=m0, target=t0_[0]))
         a, _ = _timed(engine, sc, scene_dir, enc)
@@ -219,22 +245,39 @@ def run_quality_bench(cfg: QualityConfig) -> dict[str, Any]:
         for ms in cfg.budgets_ms:
             r, wall = _timed(engine, with_image(scene, budget_ms=ms), scene_dir, enc)
             e = error_metrics(r.image, truth, enc)
-            budgets.append({
-                "budget_ms": ms, "wall_ms": wall * 1000.0,
-                "within": wall * 1000.0 <= ms * (1 + GOALS["budget_slack"]),
-                "rmse": e["rmse"], "psnr": e["psnr"], "flip": e["flip"],
-                "samples_used": r.stats["samples_used"], "passes": r.stats["passes"],
-                "stop_reason": r.stats["stop_reason"],
-                "first_pass_over_budget": r.stats["first_pass_over_budget"],
-                "pass_times": pass_times(r),
-            })  # fmt: skip
-            log(f"  budget {ms:g} ms: {wall * 1000:.0f} ms, rmse {e['rmse']:.4g}, "
-                f"{r.stats['samples_used']:.2f} spp, {r.stats['stop_reason']}")
-        scenes_out.append({
-            "scene": spec.name, "width": scene.image.width, "height": scene.image.height,
-            "truth_samples": ts, "first_pass": first, "targets": tg, "runs": runs,
-            "sweep": sweep, "budgets": budgets, "deterministic": identical,
-        })  # fmt: skip
+            budgets.append(
+                {
+                    "budget_ms": ms,
+                    "wall_ms": wall * 1000.0,
+                    "within": wall * 1000.0 <= ms * (1 + GOALS["budget_slack"]),
+                    "rmse": e["rmse"],
+                    "psnr": e["psnr"],
+                    "flip": e["flip"],
+                    "samples_used": r.stats["samples_used"],
+                    "passes": r.stats["passes"],
+                    "stop_reason": r.stats["stop_reason"],
+                    "first_pass_over_budget": r.stats["first_pass_over_budget"],
+                    "pass_times": pass_times(r),
+                }
+            )
+            log(
+                f"  budget {ms:g} ms: {wall * 1000:.0f} ms, rmse {e['rmse']:.4g}, "
+                f"{r.stats['samples_used']:.2f} spp, {r.stats['stop_reason']}"
+            )
+        scenes_out.append(
+            {
+                "scene": spec.name,
+                "width": scene.image.width,
+                "height": scene.image.height,
+                "truth_samples": ts,
+                "first_pass": first,
+                "targets": tg,
+                "runs": runs,
+                "sweep": sweep,
+                "budgets": budgets,
+                "deterministic": identical,
+            }
+        )
     runs = [r for s in scenes_out for r in s["runs"]]
     budgets = [b for s in scenes_out for b in s["budgets"]]
     ratios = [r["samples_ratio"] for r in runs if r["samples_ratio"] is not None]
@@ -251,10 +294,19 @@ def run_quality_bench(cfg: QualityConfig) -> dict[str, Any]:
         "estimate_over_true": _ratios(runs),
         "cost_model": cost_check(runs + budgets),
     }
-    report = {"config": {"quick": cfg.quick, "width": cfg.width, "height": cfg.height,
-                         "truth_samples": cfg.truth_samples, "sweep_max": cfg.sweep_max,
-                         "budgets_ms": list(cfg.budgets_ms)},
-              "goals": GOALS, "summary": summary, "scenes": scenes_out}  # fmt: skip
+    report = {
+        "config": {
+            "quick": cfg.quick,
+            "width": cfg.width,
+            "height": cfg.height,
+            "truth_samples": cfg.truth_samples,
+            "sweep_max": cfg.sweep_max,
+            "budgets_ms": list(cfg.budgets_ms),
+        },
+        "goals": GOALS,
+        "summary": summary,
+        "scenes": scenes_out,
+    }
     (out / "quality.json").write_text(json.dumps(report, indent=2, default=float))
     (out / "quality.md").write_text(markdown(report))
     return report
@@ -263,22 +315,40 @@ def run_quality_bench(cfg: QualityConfig) -> dict[str, Any]:
 def pass_times(result: Any) -> list[dict[str, Any]]:
     """Each pass after the first of a progressive result: launches, pixel-samples, the
     predicted and the measured launch time (ms)."""
-    return [{"pass": p["pass"], "launches": p["launches"], "pixel_samples": p["pixel_samples"],
-             "predicted_ms": 1000.0 * p["predicted_s"], "measured_ms": 1000.0 * p["measured_s"]}
-            for p in getattr(result, "pass_log", []) if p["predicted_s"] is not None]  # fmt: skip
+    return [
+        {
+            "pass": p["pass"],
+            "launches": p["launches"],
+            "pixel_samples": p["pixel_samples"],
+            "predicted_ms": 1000.0 * p["predicted_s"],
+            "measured_ms": 1000.0 * p["measured_s"],
+        }
+        for p in getattr(result, "pass_log", [])
+        if p["predicted_s"] is not None
+    ]
 
 
 def cost_check(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """Measured / predicted pass time over every pass of ``rows`` (target and budget runs):
     count, min, median, 90th percentile, max, and the passes over :data:`COST_OVER`."""
-    ratios = [p["measured_ms"] / p["predicted_ms"] for r in rows for p in r.get("pass_times", [])
-              if p["predicted_ms"] > 0]  # fmt: skip
+    ratios = [
+        p["measured_ms"] / p["predicted_ms"]
+        for r in rows
+        for p in r.get("pass_times", [])
+        if p["predicted_ms"] > 0
+    ]
     if not ratios:
         return {"passes": 0}
     q = np.quantile(ratios, [0.0, 0.5, 0.9, 1.0])
-    return {"passes": len(ratios), "min": float(q[0]), "median": float(q[1]),
-            "p90": float(q[2]), "max": float(q[3]),
-            "over": sum(x > COST_OVER for x in ratios), "over_limit": COST_OVER}  # fmt: skip
+    return {
+        "passes": len(ratios),
+        "min": float(q[0]),
+        "median": float(q[1]),
+        "p90": float(q[2]),
+        "max": float(q[3]),
+        "over": sum(x > COST_OVER for x in ratios),
+        "over_limit": COST_OVER,
+    }
 
 
 def _ratios(runs: list[dict[str, Any]]) -> dict[str, Any]:
@@ -312,16 +382,17 @@ def _pm(row: dict[str, Any]) -> str:
     pt = row.get("pass_times") or []
     if not pt:
         return "–"
-    return (f"{sum(p['predicted_ms'] for p in pt):.1f} / "
-            f"{sum(p['measured_ms'] for p in pt):.1f}")
+    return f"{sum(p['predicted_ms'] for p in pt):.1f} / {sum(p['measured_ms'] for p in pt):.1f}"
 
 
 def _cost_line(c: dict[str, Any]) -> str:
     if not c["passes"]:
         return "Cost model: no pass after the first to compare."
-    return (f"Cost model, measured / predicted launch time of {c['passes']} passes after the "
-            f"first: {c['min']:.2f} / {c['median']:.2f} / {c['p90']:.2f} / {c['max']:.2f} "
-            f"(min/median/p90/max); {c['over']} over {c['over_limit']}x the prediction.")
+    return (
+        f"Cost model, measured / predicted launch time of {c['passes']} passes after the "
+        f"first: {c['min']:.2f} / {c['median']:.2f} / {c['p90']:.2f} / {c['max']:.2f} "
+        f"(min/median/p90/max); {c['over']} over {c['over_limit']}x the prediction."
+    )
 
 
 def markdown(report: dict[str, Any]) -> str:
@@ -346,9 +417,11 @@ def markdown(report: dict[str, Any]) -> str:
         f"{_g(s['deterministic'])} |",
         "",
         "Estimate against the true error where it stopped (estimate / true; psnr: true - "
-        "estimate in dB): " + ", ".join(
+        "estimate in dB): "
+        + ", ".join(
             f"{m} {v['min']:.2f} / {v['median']:.2f} / {v['max']:.2f} (min/median/max)"
-            for m, v in s["estimate_over_true"].items()),
+            for m, v in s["estimate_over_true"].items()
+        ),
         "",
         _cost_line(s.get("cost_model") or {"passes": 0}),
         "",
@@ -362,7 +435,8 @@ def markdown(report: dict[str, Any]) -> str:
                 f"| {sc['scene']} | {r['metric']} | {r['target']:g} | {_g(r['achieved'], '.4g')} | "
                 f"{_g(r['met'])} | {_g(r['estimate'], '.4g')} | {r['samples_used']:.2f} "
                 f"({r['samples_max']}) | {_g(r['fewest_uniform'])} | {_g(r['samples_ratio'], '.2f')} "
-                f"| {r['passes']} | {r['stop_reason']} | {r['wall_ms']:.1f} | {_pm(r)} |")
+                f"| {r['passes']} | {r['stop_reason']} | {r['wall_ms']:.1f} | {_pm(r)} |"
+            )
     lines += [
         "",
         "| scene | budget ms | wall ms | within +10% | rmse | psnr | flip | spp used | passes "
@@ -375,5 +449,6 @@ def markdown(report: dict[str, Any]) -> str:
             lines.append(
                 f"| {sc['scene']} | {b['budget_ms']:g} | {b['wall_ms']:.1f} | {_g(b['within'])} | "
                 f"{_g(b['rmse'], '.4g')} | {_g(b['psnr'], '.1f')} | {_g(b['flip'], '.4g')} | "
-                f"{b['samples_used']:.2f} | {b['passes']} | {b['stop_reason']}{over} | {_pm(b)} |")
+                f"{b['samples_used']:.2f} | {b['passes']} | {b['stop_reason']}{over} | {_pm(b)} |"
+            )
     return "\n".join(lines) + "\n"

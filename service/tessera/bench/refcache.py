@@ -105,10 +105,16 @@ class ReferenceCache:
                 k = load.index(min(load))
                 buckets[k].append(j)
                 load[k] += j.samples * len(j.scene_json)
-            procs = [subprocess.Popen([sys.executable, "-m", "tessera.bench.ref_worker"],
-                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                      stderr=subprocess.PIPE, text=True)
-                     for _ in buckets]
+            procs = [
+                subprocess.Popen(
+                    [sys.executable, "-m", "tessera.bench.ref_worker"],
+                    stdin=subprocess.PIPE,
+                    stdout=subprocess.PIPE,
+                    stderr=subprocess.PIPE,
+                    text=True,
+                )
+                for _ in buckets
+            ]
             for proc, b in zip(procs, buckets, strict=True):
                 assert proc.stdin is not None
                 proc.stdin.write(json.dumps([asdict(j) for j in b]))

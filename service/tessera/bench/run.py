@@ -134,8 +134,12 @@ def run_bench(cfg: BenchConfig) -> dict[str, Any]:
         groups = spec.quick_groups if cfg.quick else spec.groups
         if cfg.quick and not groups:
             groups = ("base",)
-        points = sweep_points(sized, groups, n_bounded=_n_bounded(scene),
-                              samples=QUICK_SAMPLES if cfg.quick else SAMPLES)
+        points = sweep_points(
+            sized,
+            groups,
+            n_bounded=_n_bounded(scene),
+            samples=QUICK_SAMPLES if cfg.quick else SAMPLES,
+        )
         truth_n = spec.truth_samples or cfg.truth_samples
         if cfg.quick:
             truth_n = min(truth_n, cfg.truth_samples)
@@ -143,11 +147,15 @@ def run_bench(cfg: BenchConfig) -> dict[str, Any]:
         truth_path = refs.want(truth_scene, truth_n, scene_dir)
         exact_paths = []
         for p in points:
-            ref_scene = sized_scene(scene, w, h, samples=p.exact_samples(sized), max_depth=p.depth(sized))
+            ref_scene = sized_scene(
+                scene, w, h, samples=p.exact_samples(sized), max_depth=p.depth(sized)
+            )
             exact_paths.append(refs.want(ref_scene, p.exact_samples(sized), scene_dir))
         plans.append((spec, sized, scene_dir, points, truth_path, truth_n, exact_paths))
-    log(f"bench: {len(plans)} scene(s), {sum(len(p[3]) for p in plans)} point(s); "
-        f"{len(refs.pending)} reference image(s) to render")
+    log(
+        f"bench: {len(plans)} scene(s), {sum(len(p[3]) for p in plans)} point(s); "
+        f"{len(refs.pending)} reference image(s) to render"
+    )
     ref_wall = refs.render_missing(cfg.jobs, log)
 
     # 2. Kernels, scene by scene.
@@ -159,8 +167,9 @@ def run_bench(cfg: BenchConfig) -> dict[str, Any]:
         "command": "tessera bench" + (" --quick" if cfg.quick else ""),
         "machine": _machine(),
         "devices": engine.devices(),
-        "config": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(cfg).items()
-                   if k != "log"},
+        "config": {
+            k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(cfg).items() if k != "log"
+        },
         "reference_seconds": ref_wall,
         "scenes": {},
         "notes": [
@@ -182,28 +191,46 @@ def run_bench(cfg: BenchConfig) -> dict[str, Any]:
             for p, ep in zip(points, exact_paths, strict=True):
                 rec, img = time_render(engine, sized, p, cfg.repeat)
                 exact = refs.load(ep)
-                rec.update({"group": p.group, "label": p.label, "tile": p.tile,
-                            "exact": error_metrics(img, exact, enc),
-                            "truth": error_metrics(img, truth, enc)})
+                rec.update(
+                    {
+                        "group": p.group,
+                        "label": p.label,
+                        "tile": p.tile,
+                        "exact": error_metrics(img, exact, enc),
+                        "truth": error_metrics(img, truth, enc),
+                    }
+                )
                 recs.append(rec)
                 if p.group == "base":
                     base_img = img
-                log(f"  {p.label:18s} wall {rec['wall']['median'] * 1e3:8.2f} ms  "
+                log(
+                    f"  {p.label:18s} wall {rec['wall']['median'] * 1e3:8.2f} ms  "
                     f"{(rec['mrays_per_second'] or 0):7.2f} Mrays/s  exact>1/255 "
-                    f"{rec['exact']['frac_off']:.4%}  truth FLIP {rec['truth']['flip']:.4f}")
+                    f"{rec['exact']['frac_off']:.4%}  truth FLIP {rec['truth']['flip']:.4f}"
+                )
             srec: dict[str, Any] = {
-                "width": sized.image.width, "height": sized.image.height,
-                "encoding": enc, "truth_samples": truth_n, "points": recs,
+                "width": sized.image.width,
+                "height": sized.image.height,
+                "encoding": enc,
+                "truth_samples": truth_n,
+                "points": recs,
             }
             if pov and base_img is not None:
                 try:
-                    pr = run_povray(sized, sized.image.width, sized.image.height,
-                                    out / "povray", spec.name, repeat=cfg.peer_repeat)
+                    pr = run_povray(
+                        sized,
+                        sized.image.width,
+                        sized.image.height,
+                        out / "povray",
+                        spec.name,
+                        repeat=cfg.peer_repeat,
+                    )
                     exact1 = refs.load(exact_paths[0])
                     base_kernel = recs[0]["kernel"]["median"]
                     trace = pr["trace"]["median"]
                     srec["povray"] = {
-                        "trace": pr["trace"], "process_wall": pr["process_wall"],
+                        "trace": pr["trace"],
+                        "process_wall": pr["process_wall"],
                         "tessera_over_povray": (base_kernel / trace) if trace else None,
                         "vs_reference": error_metrics(pr["image"], exact1, "linear", flip=False),
                         "vs_tessera": error_metrics(pr["image"], base_img, "linear", flip=False),
@@ -229,12 +256,15 @@ def run_bench(cfg: BenchConfig) -> dict[str, Any]:
             plot_time_vs_error(report, out / "time_vs_error.png")
             for name, (img, truth, enc) in heat_inputs.items():
                 report["scenes"][name]["heatmap"] = heat_map(
-                    name, img, truth, enc, out / "heatmaps" / f"{name}.png")
+                    name, img, truth, enc, out / "heatmaps" / f"{name}.png"
+                )
         except ImportError as e:  # matplotlib missing: tables only
             report["notes"].append(f"plots skipped: {e}")
     phases["plots"] = time.perf_counter() - t_phase
     report["total_seconds"] = time.perf_counter() - t_start
-    (out / "bench.json").write_text(json.dumps(report, indent=1, default=_json_default), encoding="utf-8")
+    (out / "bench.json").write_text(
+        json.dumps(report, indent=1, default=_json_default), encoding="utf-8"
+    )
     (out / "bench.md").write_text(markdown_report(report), encoding="utf-8")
     log(f"bench: done in {report['total_seconds']:.1f} s; wrote {out / 'bench.md'}")
     return report
@@ -250,8 +280,9 @@ def _json_default(o: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
-def _speed_section(engine, cfg: BenchConfig, out: Path, pov: str | None,
-                   log: Callable[[str], None]) -> dict[str, Any]:
+def _speed_section(
+    engine, cfg: BenchConfig, out: Path, pov: str | None, log: Callable[[str], None]
+) -> dict[str, Any]:
     """Kernel time, Mrays/s and the speedups on the peer scene; compile and process times."""
     from ..examples import example_path
 
@@ -288,9 +319,11 @@ def _speed_section(engine, cfg: BenchConfig, out: Path, pov: str | None,
         r = merge_timings([x[0] for x in rounds[key]])
         images[key] = rounds[key][-1][1]
         rows[key] = r
-        log(f"  {key:20s} kernel {r['kernel']['median'] * 1e3:8.2f} ms  "
+        log(
+            f"  {key:20s} kernel {r['kernel']['median'] * 1e3:8.2f} ms  "
             f"{(r['mrays_per_second'] or 0):7.2f} Mrays/s  compile {r['compile_seconds']:.3f} s "
-            f"({r['compile_cache']})")
+            f"({r['compile_cache']})"
+        )
     rec["runs"] = rows
     sub = rec["phases"] = {"runs": time.perf_counter() - t0}
 
@@ -310,8 +343,9 @@ def _speed_section(engine, cfg: BenchConfig, out: Path, pov: str | None,
             rec["povray_process_wall"] = pr["process_wall"]
             t = pr["trace"]["median"]
             rec["povray_speedup"] = (t / rows["bench"]["kernel"]["median"]) if t else None
-            rec["povray_vs_tessera"] = error_metrics(pr["image"], images["bench"], "linear",
-                                                     flip=False)
+            rec["povray_vs_tessera"] = error_metrics(
+                pr["image"], images["bench"], "linear", flip=False
+            )
         except (RuntimeError, OSError, subprocess.TimeoutExpired) as e:
             rec["povray_error"] = str(e)
         sub["povray"] = time.perf_counter() - t0

@@ -20,9 +20,17 @@ def main(argv: list[str] | None = None) -> int:
     p = subprocess.run(cmd, capture_output=True)
     wall = time.perf_counter() - t0
     rss_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
-    sys.stdout.write(json.dumps({"wall": wall, "rss_mb": rss_mb, "rc": p.returncode,
-                                 "out": p.stdout.decode(errors="replace"),
-                                 "err": p.stderr.decode(errors="replace")}))
+    sys.stdout.write(
+        json.dumps(
+            {
+                "wall": wall,
+                "rss_mb": rss_mb,
+                "rc": p.returncode,
+                "out": p.stdout.decode(errors="replace"),
+                "err": p.stderr.decode(errors="replace"),
+            }
+        )
+    )
     return 0
 
 

@@ -25,7 +25,11 @@ def median_min_max(values: Sequence[float]) -> dict[str, float | None]:
     """Median, min and max of ``values`` (each None when there are none)."""
     if not values:
         return {"median": None, "min": None, "max": None}
-    return {"median": float(np.median(values)), "min": float(min(values)), "max": float(max(values))}
+    return {
+        "median": float(np.median(values)),
+        "min": float(min(values)),
+        "max": float(max(values)),
+    }
 
 
 def merge_timings(recs: list[dict[str, Any]]) -> dict[str, Any]:
@@ -43,7 +47,9 @@ def merge_timings(recs: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
-def time_render(engine, scene: Scene, point: Point, repeat: int) -> tuple[dict[str, Any], np.ndarray]:
+def time_render(
+    engine, scene: Scene, point: Point, repeat: int
+) -> tuple[dict[str, Any], np.ndarray]:
     """Warm-up render (compile time and cache state), then ``repeat`` timed renders."""
     sc = point.scene(scene)
     opts = point.options()
@@ -89,9 +95,19 @@ def compile_times(scene: Scene, options: dict[str, Any], workdir: Path) -> dict[
     out: dict[str, Any] = {}
     try:
         for label in ("cold", "disk"):
-            res = subprocess.run([sys.executable, "-m", "tessera.bench.compile_child", str(path),
-                                  json.dumps(options)],
-                                 env=env, capture_output=True, text=True, timeout=600)
+            res = subprocess.run(
+                [
+                    sys.executable,
+                    "-m",
+                    "tessera.bench.compile_child",
+                    str(path),
+                    json.dumps(options),
+                ],
+                env=env,
+                capture_output=True,
+                text=True,
+                timeout=600,
+            )
             if res.returncode != 0:
                 raise RuntimeError(f"compile subprocess failed: {res.stderr[-800:]}")
             out[label] = json.loads(res.stdout.strip().splitlines()[-1])
@@ -127,8 +143,10 @@ def process_times(scene_path: Path, workdir: Path, repeat: int, pov: str | None)
     scene = load_scene(scene_path)
     out_png = workdir / "tessera_process.png"
     cmd = [sys.executable, "-m", "tessera", "render", str(scene_path), "-o", str(out_png), "-q"]
-    rec: dict[str, Any] = {"scene": str(scene_path), "tessera_command": " ".join(
-        ["tessera", "render", str(scene_path), "-o", str(out_png)])}
+    rec: dict[str, Any] = {
+        "scene": str(scene_path),
+        "tessera_command": " ".join(["tessera", "render", str(scene_path), "-o", str(out_png)]),
+    }
     rec["tessera_wall"] = median_min_max(_process_walls(cmd, repeat, "tessera render"))
     if pov:
         w, h = scene.image.width, scene.image.height

@@ -49,27 +49,51 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--scenes", nargs="+", metavar="NAME", help="bench scenes to run (default: all)")
     p.add_argument("--repeat", type=positive, metavar="N", help="timed runs per point (median)")
     p.add_argument("--size", type=_size, metavar="WxH", help="sweep image size")
-    p.add_argument("--truth-samples", type=positive, metavar="N",
-                   help="samples of the ground-truth reference (a perfect square)")
+    p.add_argument(
+        "--truth-samples",
+        type=positive,
+        metavar="N",
+        help="samples of the ground-truth reference (a perfect square)",
+    )
     p.add_argument("--speed-size", type=_size, metavar="WxH", help="size of the speed section")
     p.add_argument("--jobs", type=positive, metavar="N", help="reference worker processes")
     p.add_argument("--no-povray", action="store_true", help="do not run POV-Ray")
     p.add_argument("--no-process", action="store_true", help="skip the whole-process comparison")
     p.add_argument("--no-plots", action="store_true", help="tables only")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
-    p.add_argument("--quality", action="store_true",
-                   help="quality targets and time budgets instead: per scene 3 targets per metric "
-                        "(error reached against the truth, samples against a uniform sweep, time) "
-                        "and budgets of 50/200/1000 ms")
-    p.add_argument("--scale", action="store_true",
-                   help="cost against scene size instead: sphere grids (--scale-sizes), a mesh, "
-                        "the course's recursive spheres; whole process and peak RSS beside POV-Ray")
-    p.add_argument("--scale-sizes", default="7,400,10000,100000,1000000", metavar="N,N,...",
-                   help="sphere counts of the grids (7 = the bench scene)")
-    p.add_argument("--scale-mesh", type=int, default=1_000_000, metavar="T",
-                   help="triangles of the generated torus (0: none)")
-    p.add_argument("--scale-recursive", type=int, default=10, metavar="D",
-                   help="depth of the CS1230 recursive-sphere scene (0: none; 10 = 2.9 M spheres)")
+    p.add_argument(
+        "--quality",
+        action="store_true",
+        help="quality targets and time budgets instead: per scene 3 targets per metric "
+        "(error reached against the truth, samples against a uniform sweep, time) "
+        "and budgets of 50/200/1000 ms",
+    )
+    p.add_argument(
+        "--scale",
+        action="store_true",
+        help="cost against scene size instead: sphere grids (--scale-sizes), a mesh, "
+        "the course's recursive spheres; whole process and peak RSS beside POV-Ray",
+    )
+    p.add_argument(
+        "--scale-sizes",
+        default="7,400,10000,100000,1000000",
+        metavar="N,N,...",
+        help="sphere counts of the grids (7 = the bench scene)",
+    )
+    p.add_argument(
+        "--scale-mesh",
+        type=int,
+        default=1_000_000,
+        metavar="T",
+        help="triangles of the generated torus (0: none)",
+    )
+    p.add_argument(
+        "--scale-recursive",
+        type=int,
+        default=10,
+        metavar="D",
+        help="depth of the CS1230 recursive-sphere scene (0: none; 10 = 2.9 M spheres)",
+    )
     p.set_defaults(func=run)
 
 
@@ -79,11 +103,24 @@ def run_scale(args: argparse.Namespace) -> int:
     try:
         sizes = tuple(int(v) for v in args.scale_sizes.split(",") if v.strip())
     except ValueError:
-        print(f"tessera bench: --scale-sizes must be integers, got {args.scale_sizes!r}", file=sys.stderr)
+        print(
+            f"tessera bench: --scale-sizes must be integers, got {args.scale_sizes!r}",
+            file=sys.stderr,
+        )
         return EXIT_USAGE
-    log = (lambda line: None) if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
-    report = run_scale(args.out, sizes=sizes, recursive_depth=args.scale_recursive,
-                       mesh_triangles=args.scale_mesh, povray=not args.no_povray, log=log)
+    log = (
+        (lambda line: None)
+        if args.quiet
+        else (lambda line: print(line, file=sys.stderr, flush=True))
+    )
+    report = run_scale(
+        args.out,
+        sizes=sizes,
+        recursive_depth=args.scale_recursive,
+        mesh_triangles=args.scale_mesh,
+        povray=not args.no_povray,
+        log=log,
+    )
     print(markdown(report))
     return EXIT_OK
 
@@ -126,8 +163,11 @@ def run(args: argparse.Namespace) -> int:
     if args.scenes:
         bad = [s for s in args.scenes for s in s.split(",") if s and s not in names]
         if bad:
-            print(f"tessera bench: unknown scene(s) {', '.join(bad)}; choose from "
-                  f"{', '.join(sorted(names))}", file=sys.stderr)
+            print(
+                f"tessera bench: unknown scene(s) {', '.join(bad)}; choose from "
+                f"{', '.join(sorted(names))}",
+                file=sys.stderr,
+            )
             return EXIT_USAGE
     if args.truth_samples and math.isqrt(args.truth_samples) ** 2 != args.truth_samples:
         print("tessera bench: --truth-samples must be a perfect square", file=sys.stderr)

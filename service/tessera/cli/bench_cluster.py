@@ -19,7 +19,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "throughput against local and the overhead per tile. Needs the 'cluster' extra.",
     )
     p.add_argument("--quick", action="store_true", help="one small size, two repeats (a smoke run)")
-    p.add_argument("--repeats", type=int, metavar="N", help="frames per configuration and size (default 5)")
+    p.add_argument(
+        "--repeats", type=int, metavar="N", help="frames per configuration and size (default 5)"
+    )
     p.add_argument("--out", metavar="DIR", help="write cluster.json and cluster.md here")
     p.set_defaults(func=run)
 

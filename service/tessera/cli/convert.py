@@ -141,9 +141,7 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"tessera convert: wrote {args.output} ({n_obj} shape{'s' if n_obj != 1 else ''}, "
         f"{len(scene['lights'])} light(s), {len(scene.get('textures', {}))} texture(s), "
-        f"{settings.describe()}"
-        + (f", inferred: {why}" if inferred is not None else "")
-        + ")",
+        f"{settings.describe()}" + (f", inferred: {why}" if inferred is not None else "") + ")",
         file=sys.stderr if to_stdout else sys.stdout,
     )
     return EXIT_OK

@@ -28,7 +28,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("scene", nargs="?", help="scene file (JSON); or use --example")
     p.add_argument("--example", metavar="NAME", help="export a shipped example")
-    p.add_argument("--pov", action="store_true", required=True, help="POV-Ray 3.7 SDL (the only format)")
+    p.add_argument(
+        "--pov", action="store_true", required=True, help="POV-Ray 3.7 SDL (the only format)"
+    )
     p.add_argument("-o", "--output", metavar="FILE", help="output file (default: stdout)")
     p.add_argument("--width", type=int, metavar="W", help="image width (camera aspect ratio)")
     p.add_argument("--height", type=int, metavar="H", help="image height (camera aspect ratio)")
@@ -72,8 +74,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"tessera export: cannot read {args.scene}: {e}", file=sys.stderr)
         return EXIT_FAILURE
     try:
-        exp = export_pov(scene, width=args.width, height=args.height, source=source,
-                         scene_dir=scene_dir)
+        exp = export_pov(
+            scene, width=args.width, height=args.height, source=source, scene_dir=scene_dir
+        )
     except SceneError as e:  # a mesh file that cannot be read
         print(f"tessera export: invalid scene {args.scene or args.example}:", file=sys.stderr)
         for err in e.errors:

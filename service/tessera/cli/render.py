@@ -50,10 +50,6 @@ OVERRIDES: tuple[tuple[str, str], ...] = (
 )
 
 
-
-
-
-
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "render",
@@ -165,8 +161,11 @@ def _load(args: argparse.Namespace) -> tuple[Scene, str, str | None]:
         raise _UsageError(f"cannot read scene {path}: {e.strerror or e}") from None
     if "course_settings" in info:
         args.course = info["course_settings"]
-        args.course_note = {"stated": "stated", "inferred": f"inferred: {why}",
-                            "default": "the default"}[info["stage_source"]]  # fmt: skip
+        args.course_note = {
+            "stated": "stated",
+            "inferred": f"inferred: {why}",
+            "default": "the default",
+        }[info["stage_source"]]
     return scene, str(path), str(path.resolve().parent)
 
 
@@ -187,8 +186,11 @@ def run(args: argparse.Namespace) -> int:
         print("tessera render: give a scene file or --example NAME (not both)", file=sys.stderr)
         return EXIT_USAGE
     if args.reference and (args.quality is not None or args.budget is not None):
-        print("tessera render: --quality and --budget refine on the OpenCL engine; "
-              "not with --reference", file=sys.stderr)  # fmt: skip
+        print(
+            "tessera render: --quality and --budget refine on the OpenCL engine; "
+            "not with --reference",
+            file=sys.stderr,
+        )
         return EXIT_USAGE
     try:
         fmt = _output_format(args)
@@ -324,8 +326,10 @@ def _report(
         file=out,
     )
     if stats.get("stop_reason") is not None:
-        samples = (f"{stats['samples_used']:.2f} per pixel on average, up to "
-                   f"{stats['samples_max']} (first pass {img.samples})")  # fmt: skip
+        samples = (
+            f"{stats['samples_used']:.2f} per pixel on average, up to "
+            f"{stats['samples_max']} (first pass {img.samples})"
+        )
     print(f"samples  {samples}, max depth {img.max_depth}", file=out)
     if stats.get("stop_reason") is not None:
         _report_progressive(out, stats)

@@ -103,8 +103,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def overrides(args: argparse.Namespace) -> dict[str, Any]:
     """The settings the flags give (only those given), in Settings' shape."""
     out: dict[str, Any] = {}
-    for flag in ("host", "port", "data_dir", "devices", "tile_size", "texture_dir", "log_level",
-                 "backend", "ray_address"):
+    for flag in (
+        "host",
+        "port",
+        "data_dir",
+        "devices",
+        "tile_size",
+        "texture_dir",
+        "log_level",
+        "backend",
+        "ray_address",
+    ):
         value = getattr(args, flag, None)
         if value is not None:
             out[flag] = value

@@ -79,8 +79,12 @@ class DeviceCounters:
         """The counters as a plain dict (a consistent copy)."""
         with self.lock:
             return {
-                "tiles": self.tiles, "pixels": self.pixels, "rays": self.rays,
+                "tiles": self.tiles,
+                "pixels": self.pixels,
+                "rays": self.rays,
                 "busy_seconds": round(self.busy_seconds, 6),
-                "kernel_seconds": round(self.kernel_seconds, 6), "launches": self.launches,
-                "failures": self.failures, "last_error": self.last_error,
-            }  # fmt: skip
+                "kernel_seconds": round(self.kernel_seconds, 6),
+                "launches": self.launches,
+                "failures": self.failures,
+                "last_error": self.last_error,
+            }

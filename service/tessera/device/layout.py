@@ -39,35 +39,81 @@ def _struct(fields: list[tuple[str, object]], itemsize: int) -> np.dtype:
 
 
 OBJECT = _struct(
-    [("m0", _f4), ("m1", _f4), ("m2", _f4), ("p0", _f4), ("p1", _f4),
-     ("type", np.uint32), ("material", np.uint32), ("flags", np.uint32), ("pad", np.uint32)],
+    [
+        ("m0", _f4),
+        ("m1", _f4),
+        ("m2", _f4),
+        ("p0", _f4),
+        ("p1", _f4),
+        ("type", np.uint32),
+        ("material", np.uint32),
+        ("flags", np.uint32),
+        ("pad", np.uint32),
+    ],
     96,
-)  # fmt: skip
+)
 MATERIAL = _struct(
-    [("ambient", _f4), ("diffuse", _f4), ("specular", _f4), ("reflective", _f4),
-     ("transparent", _f4), ("tex", _f4), ("texture", np.int32), ("tex_filter", np.int32),
-     ("pad0", np.int32), ("pad1", np.int32)],
+    [
+        ("ambient", _f4),
+        ("diffuse", _f4),
+        ("specular", _f4),
+        ("reflective", _f4),
+        ("transparent", _f4),
+        ("tex", _f4),
+        ("texture", np.int32),
+        ("tex_filter", np.int32),
+        ("pad0", np.int32),
+        ("pad1", np.int32),
+    ],
     112,
-)  # fmt: skip
+)
 LIGHT = _struct(
-    [("pos", _f4), ("color", _f4), ("atten", _f4), ("spot", _f4), ("spot2", _f4),
-     ("type", np.uint32), ("pad0", np.uint32), ("pad1", np.uint32), ("pad2", np.uint32)],
+    [
+        ("pos", _f4),
+        ("color", _f4),
+        ("atten", _f4),
+        ("spot", _f4),
+        ("spot2", _f4),
+        ("type", np.uint32),
+        ("pad0", np.uint32),
+        ("pad1", np.uint32),
+        ("pad2", np.uint32),
+    ],
     96,
-)  # fmt: skip
+)
 BVH_NODE = _struct([("bmin", _f4), ("bmax", _f4)], 32)
 TEXTURE_INFO = _struct(
     [("offset", np.uint32), ("width", np.uint32), ("height", np.uint32), ("pad", np.uint32)], 16
 )
 PARAMS = _struct(
-    [("u", _f4), ("v", _f4), ("w", _f4), ("background", _f4),
-     ("h", np.float32), ("aspect", np.float32), ("weight_cutoff", np.float32), ("pad0", np.float32),
-     ("width", np.uint32), ("height", np.uint32), ("n_objects", np.uint32), ("n_planes", np.uint32),
-     ("n_lights", np.uint32), ("n_nodes", np.uint32), ("max_depth", np.uint32), ("shadows", np.uint32),
-     ("lens_radius", np.float32), ("focal_distance", np.float32), ("samples", np.uint32),
-     ("grid_n", np.uint32), ("transmission", np.uint32), ("pad1", np.uint32), ("pad2", np.uint32),
-     ("pad3", np.uint32)],
+    [
+        ("u", _f4),
+        ("v", _f4),
+        ("w", _f4),
+        ("background", _f4),
+        ("h", np.float32),
+        ("aspect", np.float32),
+        ("weight_cutoff", np.float32),
+        ("pad0", np.float32),
+        ("width", np.uint32),
+        ("height", np.uint32),
+        ("n_objects", np.uint32),
+        ("n_planes", np.uint32),
+        ("n_lights", np.uint32),
+        ("n_nodes", np.uint32),
+        ("max_depth", np.uint32),
+        ("shadows", np.uint32),
+        ("lens_radius", np.float32),
+        ("focal_distance", np.float32),
+        ("samples", np.uint32),
+        ("grid_n", np.uint32),
+        ("transmission", np.uint32),
+        ("pad1", np.uint32),
+        ("pad2", np.uint32),
+        ("pad3", np.uint32),
+    ],
     144,
-)  # fmt: skip
+)
 
 # What layout_probe writes, in order: (label, expected value from the dtypes above).
 PROBE = [

@@ -260,8 +260,10 @@ class ProgramCache:
                     from ..errors import DeviceError
 
                     hint = build_hint(str(e))
-                    raise DeviceError(f"kernel build failed on {self.device.name}: {e}"
-                                      + (f"\n({hint})" if hint else "")) from e  # fmt: skip
+                    raise DeviceError(
+                        f"kernel build failed on {self.device.name}: {e}"
+                        + (f"\n({hint})" if hint else "")
+                    ) from e
                 self._save_binary(key, prg)
                 cache = "miss"
             seconds = time.perf_counter() - t0

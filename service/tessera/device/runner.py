@@ -47,8 +47,17 @@ class _SceneBuffers:
 
     def args(self) -> tuple:
         """The scene's buffers in the order of the kernels' TRACE_ARGS (kernels/entry/render.cl)."""
-        return (self.params, self.objects, self.materials, self.lights, self.nodes, self.order,
-                self.texels, self.texinfo, self.geometry)  # fmt: skip
+        return (
+            self.params,
+            self.objects,
+            self.materials,
+            self.lights,
+            self.nodes,
+            self.order,
+            self.texels,
+            self.texinfo,
+            self.geometry,
+        )
 
 
 class DeviceRunner:
@@ -95,8 +104,9 @@ class DeviceRunner:
             self.warm_up(cs, tile_size)
         return cache
 
-    def render(self, cs: CompiledScene, item, tile_size: int, samples: int
-               ) -> tuple[np.ndarray, int, float | None]:  # fmt: skip
+    def render(
+        self, cs: CompiledScene, item, tile_size: int, samples: int
+    ) -> tuple[np.ndarray, int, float | None]:
         """Render a scheduler's work item (a tile, or a chunk of a pixel list): (pixels,
         rays, kernel seconds from profiling events, None where profiling is off)."""
         programs = getattr(self._local, "programs", None)
@@ -128,9 +138,12 @@ class DeviceRunner:
 
     def describe(self) -> dict:
         """Where it is and its program cache counters, for ``devices()``."""
-        return {"backend": "local", "node": socket.gethostname(),
-                "program_cache_hits": self.programs.hits,
-                "program_cache_misses": self.programs.misses}  # fmt: skip
+        return {
+            "backend": "local",
+            "node": socket.gethostname(),
+            "program_cache_hits": self.programs.hits,
+            "program_cache_misses": self.programs.misses,
+        }
 
     # ------------------------------------------------------------------ resources
     def program(self, features) -> BuiltProgram:
@@ -182,8 +195,13 @@ class DeviceRunner:
             bound[id(k)] = sb
 
     # ------------------------------------------------------------------ launch wrapper
-    def launch(self, kernel, global_size: tuple[int, ...], local_size: tuple[int, ...] | None,
-               wait_for=None):
+    def launch(
+        self,
+        kernel,
+        global_size: tuple[int, ...],
+        local_size: tuple[int, ...] | None,
+        wait_for=None,
+    ):
         """Enqueue ``kernel``: every kernel launch of this runner goes through here.
 
         The event is kept (per calling thread) until :meth:`collect_launches` reads its
@@ -191,8 +209,9 @@ class DeviceRunner:
         adds no synchronisation of its own. Returns the event."""
         import pyopencl as cl
 
-        ev = cl.enqueue_nd_range_kernel(self.queue, kernel, global_size, local_size,
-                                        wait_for=wait_for)  # fmt: skip
+        ev = cl.enqueue_nd_range_kernel(
+            self.queue, kernel, global_size, local_size, wait_for=wait_for
+        )
         events = getattr(self._local, "events", None)
         if events is None:
             events = self._local.events = []
@@ -263,9 +282,18 @@ class DeviceRunner:
         return time.perf_counter() - t0
 
     # ------------------------------------------------------------------ launches
-    def render_tile(self, cs: CompiledScene, x: int, y: int, w: int, h: int, tile_size: int,
-                    samples: int, bp: BuiltProgram | None = None, fault: bool = True
-                    ) -> tuple[np.ndarray, int]:
+    def render_tile(
+        self,
+        cs: CompiledScene,
+        x: int,
+        y: int,
+        w: int,
+        h: int,
+        tile_size: int,
+        samples: int,
+        bp: BuiltProgram | None = None,
+        fault: bool = True,
+    ) -> tuple[np.ndarray, int]:
         """Render the w x h tile at (x, y); the launch is padded to ``tile_size`` so every
         tile of a render uses the same work-group function. Returns (pixels, rays)."""
         import pyopencl as cl
@@ -295,8 +323,9 @@ class DeviceRunner:
         rays = int(res[:, 3].sum(dtype=np.float64))
         return res[:, :3].reshape(h, w, 3), rays
 
-    def render_pixels(self, cs: CompiledScene, ids: np.ndarray, samples: int,
-                      bp: BuiltProgram | None = None) -> tuple[np.ndarray, int]:
+    def render_pixels(
+        self, cs: CompiledScene, ids: np.ndarray, samples: int, bp: BuiltProgram | None = None
+    ) -> tuple[np.ndarray, int]:
         """Render a list of pixel ids (y * width + x) with ``samples`` per pixel."""
         import pyopencl as cl
 
@@ -305,8 +334,11 @@ class DeviceRunner:
         sb = self._scene(cs)
         k = self._kernel(bp, "render")
         n = len(ids)
-        ids_buf = cl.Buffer(self.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
-                            hostbuf=np.ascontiguousarray(ids, dtype=np.uint32))
+        ids_buf = cl.Buffer(
+            self.context,
+            cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
+            hostbuf=np.ascontiguousarray(ids, dtype=np.uint32),
+        )
         out = self._output(n)
         self._bind_scene(k, sb, SCENE_ARGS)
         for i, v in enumerate((0, 0, 0, 0, math.isqrt(samples)), start=SCENE_ARGS):
@@ -321,8 +353,13 @@ class DeviceRunner:
         res = res[:n]
         return res[:, :3], int(res[:, 3].astype(np.int64).sum())
 
-    def probe_rays(self, cs: CompiledScene, origins: np.ndarray, dirs: np.ndarray,
-                   bp: BuiltProgram | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def probe_rays(
+        self,
+        cs: CompiledScene,
+        origins: np.ndarray,
+        dirs: np.ndarray,
+        bp: BuiltProgram | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Closest hit of world-space rays (n, 3) against the compiled scene: (t, normal) in
         world units (t = inf on a miss). The rays are mapped into the kernel's normalized
         camera-relative space in float64 first, exactly as the scene was."""

@@ -23,6 +23,7 @@ from .program import configure_environment
 
 log = logging.getLogger("tessera.device")
 
+
 def _device_type(dev) -> str:
     import pyopencl as cl
 
@@ -124,7 +125,9 @@ def parse_device_spec(spec: str | None) -> list[DeviceTerm]:
             part, _, n = part.rpartition("/")
             part = part.strip()
             if not n.strip().isdigit() or int(n) < 1:
-                raise DeviceError(f"device spec {spec!r}: '/{n}' must be a positive sub-device count")
+                raise DeviceError(
+                    f"device spec {spec!r}: '/{n}' must be a positive sub-device count"
+                )
             split = int(n)
         if not part:
             raise DeviceError(f"device spec {spec!r}: a term has no device before '/'")
@@ -134,8 +137,9 @@ def parse_device_spec(spec: str | None) -> list[DeviceTerm]:
     return terms
 
 
-def match_devices(infos: list[DeviceInfo], spec: str | None, *,
-                  left_out: set[int] | None = None) -> list[tuple[DeviceInfo, int]]:
+def match_devices(
+    infos: list[DeviceInfo], spec: str | None, *, left_out: set[int] | None = None
+) -> list[tuple[DeviceInfo, int]]:
     """The devices ``spec`` chooses from ``infos``, each with its sub-device count, in
     the order of the spec's terms (a device chosen twice keeps its first place).
     ``left_out`` (:func:`duplicate_cpus`): devices a type or a name fragment skips
@@ -157,7 +161,9 @@ def match_devices(infos: list[DeviceInfo], spec: str | None, *,
         if not term.selector.isdigit():  # a duplicate only where it is all the term names
             hits = [i for i in hits if i.index not in skip] or hits
         if not hits:
-            raise NoDeviceError(f"no OpenCL device matches {term.selector!r} (devices: {available()})")
+            raise NoDeviceError(
+                f"no OpenCL device matches {term.selector!r} (devices: {available()})"
+            )
         for i in hits:
             if i.index not in seen:
                 seen.add(i.index)
@@ -174,7 +180,9 @@ def _unique_labels(infos: list[DeviceInfo]) -> None:
         i.label = i.name if counts[i.name] == 1 else f"{i.name} #{i.index}"
 
 
-def split_device(info: DeviceInfo, device, n: int, first_index: int) -> list[tuple[DeviceInfo, object]]:
+def split_device(
+    info: DeviceInfo, device, n: int, first_index: int
+) -> list[tuple[DeviceInfo, object]]:
     """``n`` sub-devices of ``device`` by fission (compute units shared out as evenly as
     possible: BY_COUNTS where supported, else EQUALLY)."""
     import pyopencl as cl
@@ -183,7 +191,9 @@ def split_device(info: DeviceInfo, device, n: int, first_index: int) -> list[tup
 
     cu = device.max_compute_units
     if n > cu:
-        raise DeviceError(f"cannot split {info.name} into {n} sub-devices: it has {cu} compute units")
+        raise DeviceError(
+            f"cannot split {info.name} into {n} sub-devices: it has {cu} compute units"
+        )
     props = device.partition_properties or []
     P = cl.device_partition_property
     try:
@@ -198,8 +208,9 @@ def split_device(info: DeviceInfo, device, n: int, first_index: int) -> list[tup
         raise DeviceError(f"device fission failed on {info.name}: {e}") from e
     out = []
     for k, d in enumerate(subs[:n]):
-        sub = _info(first_index + k, d, info.platform, name=f"{info.name} [{k + 1}/{n}]",
-                    parent=info.index)  # fmt: skip
+        sub = _info(
+            first_index + k, d, info.platform, name=f"{info.name} [{k + 1}/{n}]", parent=info.index
+        )
         out.append((sub, d))
     return out
 
@@ -264,6 +275,10 @@ def duplicate_cpus(devices: list[tuple[DeviceInfo, object]]) -> set[int]:
         failures.append(f"{info.name} ({info.driver}): {why}")
     kept = groups[keep][1][0][0]
     if failures and keep:
-        log.warning("OpenCL: the host CPU renders through %s (%s); left out: %s",
-                    kept.name, kept.driver, "; ".join(failures))  # fmt: skip
+        log.warning(
+            "OpenCL: the host CPU renders through %s (%s); left out: %s",
+            kept.name,
+            kept.driver,
+            "; ".join(failures),
+        )
     return {i.index for k, (_, group) in enumerate(groups) if k != keep for i, _ in group}

@@ -172,7 +172,10 @@ def _mesh2(name: str, data, smooth: bool, closed: bool, uv: bool, where: str) ->
     v = np.asarray(data.vertices, dtype=np.float64)
     f = np.asarray(data.faces, dtype=np.int64)
     label = getattr(data, "name", "") or where
-    out = [f"// mesh {label}: {len(v)} vertices, {len(f)} triangles\n", f"#declare {name} = mesh2 {{\n"]
+    out = [
+        f"// mesh {label}: {len(v)} vertices, {len(f)} triangles\n",
+        f"#declare {name} = mesh2 {{\n",
+    ]
 
     def block(key: str, items: list[str]) -> None:
         out.append(f"  {key} {{ {len(items)},\n    " + ",\n    ".join(items) + "\n  }\n")
@@ -206,7 +209,9 @@ def _geometry(shape: M.Primitive) -> tuple[str, str]:
     return get_shape(shape.type).pov(shape, _num, _vec)
 
 
-def _texture(scene: Scene, mat: M.Material, notes: list[str], where: str, textured: bool = True) -> str:
+def _texture(
+    scene: Scene, mat: M.Material, notes: list[str], where: str, textured: bool = True
+) -> str:
     """``pigment``/``finish`` (and ``interior`` handled by the caller) of a material;
     ``textured`` False where the spec itself ignores the texture (a mesh without uvs)."""
     co = scene.coefficients
@@ -245,8 +250,9 @@ def _texture(scene: Scene, mat: M.Material, notes: list[str], where: str, textur
     return f"  pigment {{ {pig} }}\n  finish {{ {' '.join(fin)} }}\n"
 
 
-def _fade(c: tuple[float, float, float], color: np.ndarray, d_ref: float,
-          notes: list[str], where: str) -> str:
+def _fade(
+    c: tuple[float, float, float], color: np.ndarray, d_ref: float, notes: list[str], where: str
+) -> str:
     """Colour and fade of a point/spot light with spec attenuation ``c``."""
     c1, c2, c3 = (float(x) for x in c)
     exact = c1 >= 1.0 and (c2 == 0.0 or c3 == 0.0)
@@ -255,7 +261,9 @@ def _fade(c: tuple[float, float, float], color: np.ndarray, d_ref: float,
     if exact and c3 == 0.0:
         return f"color {_rgb(color / (2 * c1))} fade_distance {_num(c1 / c2)} fade_power 1"
     if exact:
-        return f"color {_rgb(color / (2 * c1))} fade_distance {_num(math.sqrt(c1 / c3))} fade_power 2"
+        return (
+            f"color {_rgb(color / (2 * c1))} fade_distance {_num(math.sqrt(c1 / c3))} fade_power 2"
+        )
     # Fit POV's 2 (I / 2) / (1 + (d / D)^2) to f_att at d_ref: D = d_ref / sqrt(1/f - 1).
     den = c1 + c2 * d_ref + c3 * d_ref * d_ref
     f_ref = 1.0 if den <= 0 else min(1.0, 1.0 / den)
@@ -291,14 +299,21 @@ class _LightContext:
         """Colour and fade of a light at a place, its attenuation fitted at the distance
         from it to the camera's look_at point."""
         d_ref = float(np.linalg.norm(self.look_at - np.asarray(light.position, dtype=np.float64)))
-        return _fade(light.attenuation, np.asarray(light.color, dtype=np.float64), d_ref,
-                     self.notes, self.where)  # fmt: skip
+        return _fade(
+            light.attenuation,
+            np.asarray(light.color, dtype=np.float64),
+            d_ref,
+            self.notes,
+            self.where,
+        )
 
 
 def _scene_radius(scene: Scene, flat: list[_Flat]) -> tuple[np.ndarray, float]:
     """Centre and radius of a sphere holding the camera, the lights and bounded objects."""
-    pts = [np.asarray(scene.camera.eye, dtype=np.float64),
-           np.asarray(scene.camera.look_at, dtype=np.float64)]
+    pts = [
+        np.asarray(scene.camera.eye, dtype=np.float64),
+        np.asarray(scene.camera.look_at, dtype=np.float64),
+    ]
     for lt in scene.lights:
         if getattr(lt, "position", None) is not None:  # a light at a place (not directional)
             pts.append(np.asarray(lt.position, dtype=np.float64))
@@ -335,8 +350,15 @@ def _extent(f: _Flat, bound: tuple[np.ndarray, float]) -> float:
     return bound[1] * float(np.linalg.norm(f.matrix[:3, :3], 2))
 
 
-def export_pov(scene: Scene, *, width: int | None = None, height: int | None = None,
-               source: str = "", meshes: list | None = None, scene_dir: str | None = None) -> PovExport:
+def export_pov(
+    scene: Scene,
+    *,
+    width: int | None = None,
+    height: int | None = None,
+    source: str = "",
+    meshes: list | None = None,
+    scene_dir: str | None = None,
+) -> PovExport:
     """The POV-Ray 3.7 SDL of ``scene`` (``width``/``height`` override the image size used
     for the camera's aspect ratio). ``meshes``: loaded MeshData, one per
     ``flatten(scene).meshes`` entry; when None they are loaded by
@@ -357,7 +379,9 @@ def export_pov(scene: Scene, *, width: int | None = None, height: int | None = N
     )
     out.append("#version 3.7;\n\n")
     out.append("global_settings {\n  assumed_gamma 1.0\n")
-    out.append(f"  max_trace_level {img.max_depth + 1}\n  adc_bailout 0\n  ambient_light rgb 1\n}}\n\n")
+    out.append(
+        f"  max_trace_level {img.max_depth + 1}\n  adc_bailout 0\n  ambient_light rgb 1\n}}\n\n"
+    )
     out.append(f"background {{ {_rgb(img.background)} }}\n\n")
     if img.clamp_bounces:
         notes.append("image.clamp_bounces: POV does not clamp intermediate radiance")
@@ -378,7 +402,11 @@ def export_pov(scene: Scene, *, width: int | None = None, height: int | None = N
     look_at = np.asarray(cam.look_at, dtype=np.float64)
     centre, radius = _scene_radius(scene, flat)
     for i, lt in enumerate(scene.lights):  # each kind writes its own (tessera/lights/)
-        out.append(LIGHT_KINDS[lt.type].pov(lt, _LightContext(centre, radius, look_at, notes, f"lights[{i}]")))
+        out.append(
+            LIGHT_KINDS[lt.type].pov(
+                lt, _LightContext(centre, radius, look_at, notes, f"lights[{i}]")
+            )
+        )
     out.append("\n")
 
     # Meshes: one declaration per distinct mesh (and smooth/closed variant).
@@ -388,7 +416,8 @@ def export_pov(scene: Scene, *, width: int | None = None, height: int | None = N
             continue
         key = (f.mesh, f.smooth, f.closed)
         uv = getattr(f.data, "uvs", None) is not None and any(
-            g.mesh == f.mesh and g.material.texture is not None for g in flat)
+            g.mesh == f.mesh and g.material.texture is not None for g in flat
+        )
         declared[key] = _mesh_name(*key)
         out.append(_mesh2(declared[key], f.data, f.smooth, f.closed, uv, f.path))
 
@@ -406,16 +435,22 @@ def export_pov(scene: Scene, *, width: int | None = None, height: int | None = N
         transparent = max(mat.transparent) > 0
         interior = f"  interior {{ ior {_num(mat.ior)} }}\n" if transparent and closed else ""
         if transparent and closed and mat.ior != 1.0 and min(mat.transparent) < 1.0:
-            notes.append(f"{f.path}: transparent {_show(mat.transparent)} < 1 with ior {mat.ior:g}: POV "
-                         "weights a totally internally reflected ray by 1, the spec by O_t")
+            notes.append(
+                f"{f.path}: transparent {_show(mat.transparent)} < 1 with ior {mat.ior:g}: POV "
+                "weights a totally internally reflected ray by 1, the spec by O_t"
+            )
         if transparent and not closed:
-            notes.append(f"{f.path}: transparent thin sheet: a ray passing through it does not count "
-                         "against POV's max_trace_level (it does against max_depth)")
+            notes.append(
+                f"{f.path}: transparent thin sheet: a ray passing through it does not count "
+                "against POV's max_trace_level (it does against max_depth)"
+            )
         shadow = ""
         if not img.shadows or transparent:
             shadow = "  no_shadow\n"
         out.append(f"// {f.path} ({f.shape.type})\n")
-        out.append(f"{kw} {{ {body}\n{_texture(scene, mat, notes, f.path, textured)}{interior}{xf}{shadow}}}\n")
+        out.append(
+            f"{kw} {{ {body}\n{_texture(scene, mat, notes, f.path, textured)}{interior}{xf}{shadow}}}\n"
+        )
         if transparent and img.shadows:
             out.append(
                 f"{kw} {{ {body}  // opaque twin: casts the spec's opaque shadow\n"
@@ -433,10 +468,26 @@ def write_pov(scene: Scene, path: str | Path, **kwargs) -> PovExport:
     return exp
 
 
-def povray_command(pov: str | Path, out_png: str | Path, width: int, height: int,
-                   threads: int = 2, executable: str = "povray") -> list[str]:
+def povray_command(
+    pov: str | Path,
+    out_png: str | Path,
+    width: int,
+    height: int,
+    threads: int = 2,
+    executable: str = "povray",
+) -> list[str]:
     """The command line that renders an exported file like the peers benchmark."""
     return [
-        executable, f"+I{pov}", f"+O{out_png}", "+FN", f"+W{width}", f"+H{height}", "-A",
-        f"+WT{threads}", "-D", "-V", "-P", "File_Gamma=1.0",
+        executable,
+        f"+I{pov}",
+        f"+O{out_png}",
+        "+FN",
+        f"+W{width}",
+        f"+H{height}",
+        "-A",
+        f"+WT{threads}",
+        "-D",
+        "-V",
+        "-P",
+        "File_Gamma=1.0",
     ]

@@ -330,8 +330,9 @@ class JobRunner:
         if held is not None and held.canonical == job.scene_json:
             return held
         scene = parse_scene(job.scene_json)
-        return PreparedScene(job.scene_json, job.scene_hash, job.width, job.height,
-                             scene.image.encoding, scene=scene)  # fmt: skip
+        return PreparedScene(
+            job.scene_json, job.scene_hash, job.width, job.height, scene.image.encoding, scene=scene
+        )
 
     def _render_scene(
         self, engine: Engine, rj: RunningJob, prepared: PreparedScene

@@ -205,9 +205,35 @@ _COLUMNS = (
 
 
 def _record(row: tuple) -> JobRecord:
-    (seq, id_, batch, idx, name, status, priority, fmt, scene, scene_hash, width, height,
-     created, started, finished, done, total, attempts, error, stats, result, hit, owner,
-     token, result_sha, crashes, encoding) = row  # fmt: skip
+    (
+        seq,
+        id_,
+        batch,
+        idx,
+        name,
+        status,
+        priority,
+        fmt,
+        scene,
+        scene_hash,
+        width,
+        height,
+        created,
+        started,
+        finished,
+        done,
+        total,
+        attempts,
+        error,
+        stats,
+        result,
+        hit,
+        owner,
+        token,
+        result_sha,
+        crashes,
+        encoding,
+    ) = row
     return JobRecord(
         seq=seq,
         id=id_,

@@ -89,7 +89,9 @@ class MeshGeometry:
         self.name = getattr(data, "name", "")
         self.vertices = v
         self.faces = f
-        self.normals = None if normals is None else np.asarray(normals, dtype=np.float64).reshape(len(v), 3)
+        self.normals = (
+            None if normals is None else np.asarray(normals, dtype=np.float64).reshape(len(v), 3)
+        )
         self.uvs = None if uvs is None else np.asarray(uvs, dtype=np.float64).reshape(len(v), 2)
         self.a = v[f[:, 0]]
         self.b = v[f[:, 1]]
@@ -182,8 +184,13 @@ def _ray_setup(d: np.ndarray):
     return kz, d[rows, kx] / dz, d[rows, ky] / dz, 1.0 / dz
 
 
-def intersect_mesh(geom: MeshGeometry, o: np.ndarray, d: np.ndarray, t_min: float = 0.0,
-                   t_max: np.ndarray | None = None):
+def intersect_mesh(
+    geom: MeshGeometry,
+    o: np.ndarray,
+    d: np.ndarray,
+    t_min: float = 0.0,
+    t_max: np.ndarray | None = None,
+):
     """Nearest hit ``t > t_min`` of rays ``o + t d`` (object space, (n, 3)) with the mesh.
 
     Returns ``(t, tri)``: t (n,) with inf on a miss and the triangle index (n,) (-1 on a
@@ -214,11 +221,15 @@ def intersect_mesh(geom: MeshGeometry, o: np.ndarray, d: np.ndarray, t_min: floa
             step = max(1, PAIR_BLOCK // len(tri))
             for s in range(0, len(rays), step):
                 r = rays[s : s + step]
-                t = _block_hits(o[r], sx_all[r, None], sy_all[r, None], sz_all[r, None], axes, a, b, c, t_min)
+                t = _block_hits(
+                    o[r], sx_all[r, None], sy_all[r, None], sz_all[r, None], axes, a, b, c, t_min
+                )
                 j = np.argmin(t, axis=1)
                 tj = t[np.arange(len(r)), j]
                 cand = tri[j]
-                better = (tj < best_t[r]) | ((tj == best_t[r]) & np.isfinite(tj) & (cand < best_tri[r]))
+                better = (tj < best_t[r]) | (
+                    (tj == best_t[r]) & np.isfinite(tj) & (cand < best_tri[r])
+                )
                 rr = r[better]
                 best_t[rr] = tj[better]
                 best_tri[rr] = cand[better]
@@ -237,8 +248,9 @@ def barycentric_weights(geom: MeshGeometry, o: np.ndarray, d: np.ndarray, tri: n
         if len(s) == 0:
             continue
         t = tri[s]
-        u, v, w, _, _, _ = _edge_functions(o[s], sx[s], sy[s], sz[s], (k + 1) % 3, (k + 2) % 3, k,
-                                           geom.a[t], geom.b[t], geom.c[t])
+        u, v, w, _, _, _ = _edge_functions(
+            o[s], sx[s], sy[s], sz[s], (k + 1) % 3, (k + 2) % 3, k, geom.a[t], geom.b[t], geom.c[t]
+        )
         det = u + v + w
         wa[s], wb[s], wc[s] = u / det, v / det, w / det
     return wa, wb, wc

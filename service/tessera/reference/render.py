@@ -113,7 +113,11 @@ class Primitive:
     def __post_init__(self) -> None:
         self.matrix = np.asarray(self.matrix, dtype=np.float64)
         self.inverse = np.linalg.inv(self.matrix)
-        self.closed = bool(self.params["closed"]) if self.kind == "mesh" else is_closed(self.kind, self.params)
+        self.closed = (
+            bool(self.params["closed"])
+            if self.kind == "mesh"
+            else is_closed(self.kind, self.params)
+        )
         self.identity = bool(np.array_equal(self.matrix, np.eye(4)))
         self.bound = self._bounding_sphere()
 
@@ -237,8 +241,11 @@ def flatten_scene(scene: Scene, meshes=None, scene_dir: str | None = None) -> li
         kind = KINDS[int(flat.kind[i])]
         flags = int(flat.flags[i])
         if kind == "mesh":
-            params = {"mesh": geoms[int(flat.mesh[i])], "smooth": bool(flags & FLAG_SMOOTH),
-                      "closed": bool(flags & FLAG_CAPPED)}
+            params = {
+                "mesh": geoms[int(flat.mesh[i])],
+                "smooth": bool(flags & FLAG_SMOOTH),
+                "closed": bool(flags & FLAG_CAPPED),
+            }
         else:
             params = _params(kind, flat.params[i], bool(flags & FLAG_CAPPED))
         prims.append(Primitive(kind, params, flat.matrix[i], flat.materials[int(flat.material[i])]))
@@ -248,7 +255,9 @@ def flatten_scene(scene: Scene, meshes=None, scene_dir: str | None = None) -> li
 # --------------------------------------------------------------------------- camera
 
 
-def camera_rays(scene: Scene, width: int, height: int, xs, ys, lens=None) -> tuple[np.ndarray, np.ndarray]:
+def camera_rays(
+    scene: Scene, width: int, height: int, xs, ys, lens=None
+) -> tuple[np.ndarray, np.ndarray]:
     """Primary rays through film positions x + sx, y + sy (arrays; row 0 at the top).
 
     ``lens``: (lx, ly) points of the unit disk, one per ray, for a camera with an
@@ -338,8 +347,11 @@ def lens_samples(px, py, k, count: int) -> tuple[np.ndarray, np.ndarray]:
     xbig = np.abs(ox) > np.abs(oy)
     with np.errstate(divide="ignore", invalid="ignore"):
         r = np.where(xbig, ox, oy)
-        phi = np.where(xbig, (np.pi / 4) * (oy / np.where(ox == 0, 1, ox)),
-                       np.pi / 2 - (np.pi / 4) * (ox / np.where(oy == 0, 1, oy)))
+        phi = np.where(
+            xbig,
+            (np.pi / 4) * (oy / np.where(ox == 0, 1, ox)),
+            np.pi / 2 - (np.pi / 4) * (ox / np.where(oy == 0, 1, oy)),
+        )
     zero = (ox == 0) & (oy == 0)
     return np.where(zero, 0.0, r * np.cos(phi)), np.where(zero, 0.0, r * np.sin(phi))
 
@@ -357,7 +369,9 @@ def pixel_rays(scene: Scene, width: int, height: int, px, py, samples: int | Non
     lens = None
     if scene.camera.aperture > 0:
         kk = np.broadcast_to(np.arange(s)[None, :], x.shape)
-        lens = lens_samples(np.broadcast_to(px[:, None], x.shape), np.broadcast_to(py[:, None], x.shape), kk, s)
+        lens = lens_samples(
+            np.broadcast_to(px[:, None], x.shape), np.broadcast_to(py[:, None], x.shape), kk, s
+        )
     return camera_rays(scene, width, height, x, y, lens)
 
 
@@ -398,8 +412,13 @@ def refract(d: np.ndarray, n: np.ndarray, eta: np.ndarray) -> tuple[np.ndarray, 
 class ReferenceTracer:
     """Whitted ray tracing of one scene in float64; see the module docstring."""
 
-    def __init__(self, scene: Scene, textures: dict[str, np.ndarray] | None = None, scene_dir: str | None = None,
-                 meshes=None):
+    def __init__(
+        self,
+        scene: Scene,
+        textures: dict[str, np.ndarray] | None = None,
+        scene_dir: str | None = None,
+        meshes=None,
+    ):
         self.scene = scene
         self.prims = flatten_scene(scene, meshes, scene_dir)
         self.image = scene.image
@@ -418,12 +437,15 @@ class ReferenceTracer:
         self.m_specular = np.array([m.specular for m in mats], dtype=np.float64).reshape(-1, 3)
         self.m_shininess = np.array([m.shininess for m in mats], dtype=np.float64)
         self.m_reflective = np.array([m.reflective for m in mats], dtype=np.float64).reshape(-1, 3)
-        self.m_transparent = np.array([m.transparent for m in mats], dtype=np.float64).reshape(-1, 3)
+        self.m_transparent = np.array([m.transparent for m in mats], dtype=np.float64).reshape(
+            -1, 3
+        )
         self.m_ior = np.array([m.ior for m in mats], dtype=np.float64)
         self.m_closed = np.array([p.closed for p in self.prims], dtype=bool)
         # Textures, only when some material uses one (and, on a mesh, the mesh has uvs).
         self.textured = [
-            k for k, (m, p) in enumerate(zip(mats, self.prims, strict=True))
+            k
+            for k, (m, p) in enumerate(zip(mats, self.prims, strict=True))
             if m.texture is not None and (p.kind != "mesh" or p.mesh.uvs is not None)
         ]
         self.textures: dict[str, np.ndarray] = {}
@@ -566,7 +588,9 @@ class ReferenceTracer:
             oa = np.where(self.m_ambient_is_diffuse[k][:, None], od, oa)
         # Local Phong term.
         color = self.ka * oa * self.ambient
-        color = color + self._light_terms(p, nf, gf, view, od, self.m_specular[k], self.m_shininess[k])
+        color = color + self._light_terms(
+            p, nf, gf, view, od, self.m_specular[k], self.m_shininess[k]
+        )
         if depth >= self.max_depth:
             return color
         # Secondary rays, traced as one batch: reflected, then refracted.
@@ -593,7 +617,9 @@ class ReferenceTracer:
         t_dir = np.where(closed[:, None], t_dir, d[ti])
         side = np.where(closed & tir, 1.0, -1.0)
         t_org = spawn_origin(p[ti], gf[ti], side)
-        child = self.trace(np.concatenate([r_org, t_org]), np.concatenate([r_dir, t_dir]), depth + 1)
+        child = self.trace(
+            np.concatenate([r_org, t_org]), np.concatenate([r_dir, t_dir]), depth + 1
+        )
         if self.image.clamp_bounces:
             child = np.clip(child, 0.0, 1.0)
         color[ri] += o_r[ri] * child[: len(ri)]

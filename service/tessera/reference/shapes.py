@@ -62,7 +62,9 @@ from ..shapes.plane import plane  # noqa: F401 - re-exported
 from ..shapes.sphere import sphere  # noqa: F401 - re-exported
 
 # The analytic shapes' parameter defaults (the mesh has its own module, .mesh).
-DEFAULTS: dict[str, dict[str, Any]] = {s.name: s.defaults for s in BY_NAME.values() if s.intersect is not None}
+DEFAULTS: dict[str, dict[str, Any]] = {
+    s.name: s.defaults for s in BY_NAME.values() if s.intersect is not None
+}
 
 
 def params_of(kind: str, params: Any) -> dict[str, Any]:

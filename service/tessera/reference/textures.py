@@ -83,7 +83,9 @@ def surface_uv(kind: str, params: Any, p_obj: np.ndarray, part: np.ndarray):
 # --------------------------------------------------------------------------- lookup
 
 
-def sample_texture(image: np.ndarray, u, v, repeat=(1.0, 1.0), filter: str = "nearest") -> np.ndarray:
+def sample_texture(
+    image: np.ndarray, u, v, repeat=(1.0, 1.0), filter: str = "nearest"
+) -> np.ndarray:
     """Texel colours (n, 3) at (u, v) with tiling ``repeat``; see the module docstring."""
     img = np.asarray(image, dtype=np.float64)
     h, w = img.shape[:2]
@@ -144,7 +146,13 @@ def as_rgb(array: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(a[:, :, :3])
 
 
-_MAGIC = ((b"\x89PNG", ".png"), (b"\xff\xd8", ".jpg"), (b"II*\x00", ".tif"), (b"MM\x00*", ".tif"), (b"v/1\x01", ".exr"))
+_MAGIC = (
+    (b"\x89PNG", ".png"),
+    (b"\xff\xd8", ".jpg"),
+    (b"II*\x00", ".tif"),
+    (b"MM\x00*", ".tif"),
+    (b"v/1\x01", ".exr"),
+)
 
 
 def read_image_file(path: str) -> np.ndarray:

@@ -44,7 +44,9 @@ MAX_DEPTH = 256  # group nesting the walk follows (deeper: the model path decide
 _NUM = {int, float}
 _COMMON = {"type", "material", "transform"}
 # kind -> {field: (json kind, default)}: the shapes that declare a bulk form (tessera/shapes/)
-_FIELDS: dict[str, dict[str, tuple[str, Any]]] = {s.name: s.bulk_fields for s in SHAPES if s.bulk_fields}
+_FIELDS: dict[str, dict[str, tuple[str, Any]]] = {
+    s.name: s.bulk_fields for s in SHAPES if s.bulk_fields
+}
 _ALLOWED = {k: frozenset(_COMMON | set(f)) for k, f in _FIELDS.items()}
 _PLAIN = frozenset(_FIELDS)
 _object_adapter: TypeAdapter | None = None
@@ -131,15 +133,21 @@ class _Tree:
             if not all(isinstance(o, msgspec.Struct) for o in objs):
                 raise _GiveUp
             kinds = [o.KIND for o in objs]
-            special = [i for i, (o, t) in enumerate(zip(objs, kinds, strict=True))
-                       if t not in plain_kinds or o.transform]  # fmt: skip
+            special = [
+                i
+                for i, (o, t) in enumerate(zip(objs, kinds, strict=True))
+                if t not in plain_kinds or o.transform
+            ]
         else:
             try:
                 kinds = [o.get("type") for o in objs]
             except AttributeError:  # an item that is not a JSON object
                 raise _GiveUp from None
-            special = [i for i, (o, t) in enumerate(zip(objs, kinds, strict=True))
-                       if t not in plain_kinds or ("transform" in o and o["transform"] != [])]  # fmt: skip
+            special = [
+                i
+                for i, (o, t) in enumerate(zip(objs, kinds, strict=True))
+                if t not in plain_kinds or ("transform" in o and o["transform"] != [])
+            ]
         lid = len(self.lists)
         self.by_id[key] = lid
         entry = _List(objs, prefix, {}, [], [], np.zeros(len(objs) + 1, dtype=np.int64))
@@ -167,7 +175,9 @@ class _Tree:
             if not special and kinds.count(kinds[0]) == len(kinds):
                 entry.plain[kinds[0]] = plain_idx
             else:
-                codes = np.fromiter((KIND.get(t, -1) for t in kinds), dtype=np.int16, count=len(kinds))
+                codes = np.fromiter(
+                    (KIND.get(t, -1) for t in kinds), dtype=np.int16, count=len(kinds)
+                )
                 for k in _FIELDS:
                     idx = plain_idx[codes[plain_idx] == KIND[k]]
                     if len(idx):
@@ -325,8 +335,10 @@ def try_bulk(data: dict) -> M.Scene | None:
     """The scene through the fast path, or None when the model path must decide (a small
     scene, or anything the fast path does not accept exactly)."""
     objects = data.get("objects")
-    if not isinstance(objects, list) or (len(objects) < BULK_MIN and not any(
-            isinstance(o, dict) and o.get("type") == "group" for o in objects)):
+    if not isinstance(objects, list) or (
+        len(objects) < BULK_MIN
+        and not any(isinstance(o, dict) and o.get("type") == "group" for o in objects)
+    ):
         return None
     try:
         rest = json.dumps({k: v for k, v in data.items() if k != "objects"}, allow_nan=False)
@@ -397,8 +409,11 @@ def _flatten(scene: M.Scene, objects: list) -> FlatScene:
         for kname, idx in lst.plain.items():
             objs = [lst.objs[i] for i in idx] if len(idx) != len(lst.objs) else lst.objs
             p, f = _check_kind(kname, objs)
-            refs = (list(map(attrgetter("material"), objs)) if type(objs[0]) is not dict
-                    else [o.get("material") for o in objs])  # fmt: skip
+            refs = (
+                list(map(attrgetter("material"), objs))
+                if type(objs[0]) is not dict
+                else [o.get("material") for o in objs]
+            )
             mcol = mats.column(refs)
             seq = (starts[:, None] + lst.before[idx][None, :]).ravel()
             kind[seq] = KIND[kname]
@@ -449,9 +464,20 @@ def _flatten(scene: M.Scene, objects: list) -> FlatScene:
     materials = [mats.materials[j] for j in order]
     refs = [mats.refs[j] for j in order]
 
-    flat = FlatScene(kind=kind, params=params, flags=flags, matrix_id=gid,
-                     matrices=matrices_all, material=material,
-                     materials=materials, mesh=mesh, meshes=meshes, bulk=True,
-                     path_prefixes=[lst.prefix for lst in tree.lists], path_list=list_id, path_index=index,
-                     material_refs=refs)  # fmt: skip
+    flat = FlatScene(
+        kind=kind,
+        params=params,
+        flags=flags,
+        matrix_id=gid,
+        matrices=matrices_all,
+        material=material,
+        materials=materials,
+        mesh=mesh,
+        meshes=meshes,
+        bulk=True,
+        path_prefixes=[lst.prefix for lst in tree.lists],
+        path_list=list_id,
+        path_index=index,
+        material_refs=refs,
+    )
     return flat

@@ -40,10 +40,18 @@ _JSON_TYPES: dict[str, Any] = {"num": float, "vec3": Vec3, "bool": bool}
 
 
 def _struct(shape) -> type:
-    fields = [(name, _JSON_TYPES[kind], default) for name, (kind, default) in shape.bulk_fields.items()]
+    fields = [
+        (name, _JSON_TYPES[kind], default) for name, (kind, default) in shape.bulk_fields.items()
+    ]
     fields += [("material", MaterialRef, None), ("transform", list[dict], [])]
-    return msgspec.defstruct(shape.model_class.__name__, fields, bases=(_Obj,), tag=shape.name,
-                             namespace={"KIND": shape.name}, module=__name__)
+    return msgspec.defstruct(
+        shape.model_class.__name__,
+        fields,
+        bases=(_Obj,),
+        tag=shape.name,
+        namespace={"KIND": shape.name},
+        module=__name__,
+    )
 
 
 _SHAPE_STRUCTS: tuple[type, ...] = tuple(_struct(s) for s in SHAPES if s.bulk_fields)
@@ -104,6 +112,13 @@ def try_fast(text: str | bytes) -> M.Scene | None:
             return None  # RecursionError: nesting past msgspec's limit; the text path words it
         if len(doc.objects) < BULK_MIN and not any(type(o) is Group for o in doc.objects):
             return None
-        rest = b"{" + b",".join(b'"' + k.encode() + b'":' + bytes(getattr(doc, k))
-                               for k in _REST if bytes(getattr(doc, k))) + b"}"  # fmt: skip
+        rest = (
+            b"{"
+            + b",".join(
+                b'"' + k.encode() + b'":' + bytes(getattr(doc, k))
+                for k in _REST
+                if bytes(getattr(doc, k))
+            )
+            + b"}"
+        )
         return attach_flat(rest, doc.objects)

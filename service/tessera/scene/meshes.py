@@ -35,8 +35,15 @@ def _where(flat: FlatScene, k: int) -> str:
 def resolve_mesh_file(rel: str, base: str | os.PathLike | None, where: str) -> Path:
     """``base / rel``, refusing what is absent or resolves outside ``base``."""
     if base is None:
-        raise SceneError([FieldError(where, "mesh files need a folder to be read from: the scene "
-                                            "file's folder, or the server's asset folder")])  # fmt: skip
+        raise SceneError(
+            [
+                FieldError(
+                    where,
+                    "mesh files need a folder to be read from: the scene "
+                    "file's folder, or the server's asset folder",
+                )
+            ]
+        )
     root = Path(base).resolve()
     try:
         path = (root / rel).resolve()
@@ -58,7 +65,9 @@ def load_mesh(mesh: M.Mesh, where: str, base: str | os.PathLike | None):
     from . import meshio
 
     if mesh.file is None:
-        return meshio.mesh_from_arrays(mesh.vertices, mesh.faces, mesh.normals, mesh.uvs, where=where)
+        return meshio.mesh_from_arrays(
+            mesh.vertices, mesh.faces, mesh.normals, mesh.uvs, where=where
+        )
     path = resolve_mesh_file(mesh.file, base, f"{where}.file")
     st = path.stat()
     key = (str(path), st.st_size, st.st_mtime_ns)
@@ -75,16 +84,21 @@ def load_mesh(mesh: M.Mesh, where: str, base: str | os.PathLike | None):
     return data
 
 
-def load_meshes(flat: FlatScene, *, scene_dir: str | os.PathLike | None = None,
-                asset_dir: str | os.PathLike | None = None) -> list:
+def load_meshes(
+    flat: FlatScene,
+    *,
+    scene_dir: str | os.PathLike | None = None,
+    asset_dir: str | os.PathLike | None = None,
+) -> list:
     """MeshData for every ``flat.meshes`` entry (files from ``scene_dir``, else from
     ``asset_dir``)."""
     base = scene_dir if scene_dir is not None else asset_dir
     return [load_mesh(m, _where(flat, k), base) for k, m in enumerate(flat.meshes)]
 
 
-def meshes_for(flat: FlatScene, meshes: list | None = None, *,
-               scene_dir: str | os.PathLike | None = None) -> list:
+def meshes_for(
+    flat: FlatScene, meshes: list | None = None, *, scene_dir: str | os.PathLike | None = None
+) -> list:
     """The MeshData of ``flat.meshes``: ``meshes`` when given (checked to match), else
     loaded (files relative to ``scene_dir``). What the exporter and the reference take."""
     if not flat.meshes:
@@ -98,5 +112,8 @@ def meshes_for(flat: FlatScene, meshes: list | None = None, *,
 
 def mesh_files(flat: FlatScene, base: str | os.PathLike | None) -> list[Path]:
     """The resolved files of the scene's file meshes (their bytes belong in a cache key)."""
-    return [resolve_mesh_file(m.file, base, f"{_where(flat, k)}.file")
-            for k, m in enumerate(flat.meshes) if m.file is not None]  # fmt: skip
+    return [
+        resolve_mesh_file(m.file, base, f"{_where(flat, k)}.file")
+        for k, m in enumerate(flat.meshes)
+        if m.file is not None
+    ]

@@ -123,7 +123,9 @@ class Adaptive(_Strict):
     """Adaptive supersampling: more samples only where neighbouring samples differ."""
 
     threshold: float = Field(ge=0, description="largest per-channel difference left unrefined")
-    max_samples: int = Field(ge=4, le=MAX_SAMPLES, description="samples per refined pixel, a perfect square")
+    max_samples: int = Field(
+        ge=4, le=MAX_SAMPLES, description="samples per refined pixel, a perfect square"
+    )
 
     _sq = field_validator("max_samples")(lambda cls, v: _perfect_square(v))
 
@@ -165,7 +167,9 @@ class Image(_Strict):
         "evenly spaced samples; a perfect square is still the n x n grid)",
     )
     samples: int = Field(
-        1, ge=1, le=MAX_SAMPLES,
+        1,
+        ge=1,
+        le=MAX_SAMPLES,
         description="samples per pixel, a perfect square n*n (any count with sampling 'stratified')",
     )
     adaptive: Adaptive | None = Field(None, description="optional adaptive supersampling")
@@ -173,7 +177,8 @@ class Image(_Strict):
     background: Color = Field((0.0, 0.0, 0.0), description="colour of a ray that hits nothing")
     shadows: bool = Field(True, description="false turns off shadow rays (S_m = 1)")
     clamp_bounces: bool = Field(
-        False, description="clamp each ray's radiance to [0,1] before it is weighted into its parent"
+        False,
+        description="clamp each ray's radiance to [0,1] before it is weighted into its parent",
     )
     encoding: Literal["srgb", "linear"] = Field("srgb", description="8-bit output encoding")
     transmission: Literal["spec", "course"] = Field(
@@ -331,7 +336,9 @@ class Scene(_Strict):
         def check_material(mat: MaterialRef | None, path: str) -> None:
             if isinstance(mat, str):
                 if mat not in self.materials:
-                    errors.append(f"{path}.material: unknown material {mat!r} (not a key of materials)")
+                    errors.append(
+                        f"{path}.material: unknown material {mat!r} (not a key of materials)"
+                    )
                 return  # a named material's own fields are checked once, under materials
             if isinstance(mat, Material) and mat.texture is not None:
                 if mat.texture.image not in self.textures:
@@ -356,7 +363,9 @@ class Scene(_Strict):
 
         for name, m in self.materials.items():
             if m.texture is not None and m.texture.image not in self.textures:
-                errors.append(f"materials.{name}.texture.image: unknown texture {m.texture.image!r}")
+                errors.append(
+                    f"materials.{name}.texture.image: unknown texture {m.texture.image!r}"
+                )
         walk(self.objects, "objects", _IDENTITY)
         if errors:
             raise SceneReferenceError(errors)

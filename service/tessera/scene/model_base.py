@@ -43,13 +43,17 @@ def _drop_extension_defaults(data: Any, defaults: dict[str, Any]) -> Any:
 
 Vec3 = tuple[float, float, float]
 Color = Annotated[
-    tuple[Annotated[float, Field(ge=0)], Annotated[float, Field(ge=0)], Annotated[float, Field(ge=0)]],
+    tuple[
+        Annotated[float, Field(ge=0)], Annotated[float, Field(ge=0)], Annotated[float, Field(ge=0)]
+    ],
     Field(description="linear RGB, each channel a finite number >= 0"),
 ]
 
 
 Attenuation = Annotated[
-    tuple[Annotated[float, Field(ge=0)], Annotated[float, Field(ge=0)], Annotated[float, Field(ge=0)]],
+    tuple[
+        Annotated[float, Field(ge=0)], Annotated[float, Field(ge=0)], Annotated[float, Field(ge=0)]
+    ],
     Field(description="[c1, c2, c3]: f_att = min(1, 1/(c1 + c2 d + c3 d^2)), each >= 0"),
 ]
 
@@ -144,9 +148,13 @@ class TransformOp(_Strict):
 
     @model_validator(mode="after")
     def _exactly_one(self) -> TransformOp:
-        given = [k for k in ("translate", "scale", "rotate", "matrix") if getattr(self, k) is not None]
+        given = [
+            k for k in ("translate", "scale", "rotate", "matrix") if getattr(self, k) is not None
+        ]
         if len(given) != 1:
-            raise ValueError("a transform operation has exactly one of translate, scale, rotate, matrix")
+            raise ValueError(
+                "a transform operation has exactly one of translate, scale, rotate, matrix"
+            )
         if self.scale is not None:
             s = (self.scale,) * 3 if isinstance(self.scale, float | int) else self.scale
             if any(c == 0 for c in s):
@@ -232,6 +240,7 @@ class _Object(_Strict):
             check_invertible(compose(v))
         return v
 
+
 def check_relative_path(p: str) -> str:
     """A path inside the allowed folder: relative, no '..' component, no NUL byte."""
     q = p.replace("\\", "/")
@@ -243,5 +252,3 @@ def check_relative_path(p: str) -> str:
 
 
 MeshFace = Annotated[list[Annotated[int, Field(ge=0)]], Field(min_length=3)]
-
-

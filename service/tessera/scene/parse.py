@@ -126,8 +126,6 @@ class NonFinite(float):
         return obj
 
 
-
-
 def json_error(e: ValueError) -> str:
     """Python's JSON error, but a missing ',' (or ':') is placed where it is missing: the
     parser stops at the next token, often on the next line; the position is moved back

@@ -89,8 +89,10 @@ class NodeWorker:
         # Each device's launches run on a few threads of its own: a DeviceRunner keeps
         # kernels, bound arguments and output buffers per thread, and Ray's pool would
         # spread calls over all of its threads (each cold the first time).
-        self._pools = [ThreadPoolExecutor(REMOTE_WORKERS, thread_name_prefix=f"tessera-dev{k}")
-                       for k in range(len(self.runners))]  # fmt: skip
+        self._pools = [
+            ThreadPoolExecutor(REMOTE_WORKERS, thread_name_prefix=f"tessera-dev{k}")
+            for k in range(len(self.runners))
+        ]
         self._scenes: OrderedDict[str, CompiledScene] = OrderedDict()
         self._buffers = AttachedBuffers(untrack=True)  # a Ray worker: its own tracker
         self._lock = threading.Lock()
@@ -134,17 +136,26 @@ class NodeWorker:
     def prepare(self, k: int, key: str, box: list | None, features, tile_size: int | None) -> str:
         return self.runners[k].prepare(self._scene(key, box, features), tile_size)
 
-    def render(self, k: int, key: str, box: list | None, features, item: WorkItem, tile_size: int,
-               samples: int, out: str | None = None):  # fmt: skip
+    def render(
+        self,
+        k: int,
+        key: str,
+        box: list | None,
+        features,
+        item: WorkItem,
+        tile_size: int,
+        samples: int,
+        out: str | None = None,
+    ):
         """(pixels, rays, kernel seconds); with ``out`` (a shared-memory buffer of a driver
         on this node) the pixels go there and their shape comes back instead."""
         cs = self._scene(key, box, features)
-        pixels, rays, kernel_s = self._pools[k].submit(self.runners[k].render, cs, item,
-                                                       tile_size, samples).result()  # fmt: skip
+        pixels, rays, kernel_s = (
+            self._pools[k].submit(self.runners[k].render, cs, item, tile_size, samples).result()
+        )
         if out is None:
             return pixels, rays, kernel_s
         return self._buffers.write(out, pixels), rays, kernel_s
-
 
 
 _ACTOR: Any = None
@@ -156,8 +167,9 @@ def _actor_class():
     if _ACTOR is None:
         import ray
 
-        _ACTOR = ray.remote(num_cpus=0, max_restarts=-1, max_task_retries=0,
-                            max_concurrency=32)(NodeWorker)  # fmt: skip
+        _ACTOR = ray.remote(num_cpus=0, max_restarts=-1, max_task_retries=0, max_concurrency=32)(
+            NodeWorker
+        )
     return _ACTOR
 
 
@@ -171,7 +183,9 @@ def _actor_env() -> dict:
 class RemoteRunner:
     """One device of one node's actor, as the scheduler drives it (a ``TileRunner``)."""
 
-    def __init__(self, scheduler: RayScheduler, actor, node: dict, k: int, info: DeviceInfo) -> None:
+    def __init__(
+        self, scheduler: RayScheduler, actor, node: dict, k: int, info: DeviceInfo
+    ) -> None:
         self.scheduler = scheduler
         self.actor = actor
         self.node = node
@@ -228,7 +242,9 @@ class RemoteRunner:
         if ref is not None and not ray.wait([ref], timeout=0)[0]:
             return
         box = self.scheduler.scene_box(cs)
-        self._background[key] = self.actor.prepare.remote(self.k, cs.key, box, cs.features, tile_size)
+        self._background[key] = self.actor.prepare.remote(
+            self.k, cs.key, box, cs.features, tile_size
+        )
 
     def _box(self, cs: CompiledScene) -> list | None:
         """The scene's reference for a call, or None once the actor holds the scene: a
@@ -236,16 +252,26 @@ class RemoteRunner:
         process per call), so it travels only until the actor has the scene."""
         return None if cs.key in self._held else self.scheduler.scene_box(cs)
 
-    def render(self, cs: CompiledScene, item: WorkItem, tile_size: int,
-               samples: int) -> tuple[np.ndarray, int, float | None]:  # fmt: skip
+    def render(
+        self, cs: CompiledScene, item: WorkItem, tile_size: int, samples: int
+    ) -> tuple[np.ndarray, int, float | None]:
         from ray.exceptions import RayTaskError
 
         box = self._box(cs)
         buf = self.buffers.get(item.pixels * 12) if self.local else None
         try:
-            out = self._get(self.actor.render.remote(self.k, cs.key, box, cs.features, item,
-                                                     tile_size, samples,
-                                                     None if buf is None else buf.name))  # fmt: skip
+            out = self._get(
+                self.actor.render.remote(
+                    self.k,
+                    cs.key,
+                    box,
+                    cs.features,
+                    item,
+                    tile_size,
+                    samples,
+                    None if buf is None else buf.name,
+                )
+            )
         except RayTaskError as e:
             if box is not None or not isinstance(e.cause, SceneMissing):
                 raise
@@ -265,8 +291,9 @@ class RemoteRunner:
         ``RECOVER_S``; False when its node is gone or it does not come back."""
         import ray.exceptions as rex
 
-        if not isinstance(error, (rex.RayActorError, rex.ActorUnavailableError,
-                                  rex.GetTimeoutError)):  # fmt: skip
+        if not isinstance(
+            error, (rex.RayActorError, rex.ActorUnavailableError, rex.GetTimeoutError)
+        ):
             return False  # a device error inside a live actor: the device is out
         deadline = time.monotonic() + RECOVER_S
         while time.monotonic() < deadline and not self.scheduler.closed:
@@ -283,8 +310,13 @@ class RemoteRunner:
         return False
 
     def describe(self) -> dict:
-        return {"backend": "ray", "node": self.node["ip"], "node_id": self.node["node_id"],
-                "host": self.node["host"], "shared_memory": self.local}  # fmt: skip
+        return {
+            "backend": "ray",
+            "node": self.node["ip"],
+            "node_id": self.node["node_id"],
+            "host": self.node["host"],
+            "shared_memory": self.local,
+        }
 
 
 class RayScheduler(TileScheduler):
@@ -298,26 +330,39 @@ class RayScheduler(TileScheduler):
     actor call, which costs ~1.5-2 ms of CPU on the 2-core machine this was measured on
     (``tessera bench-cluster``); the image does not depend on it."""
 
-    def __init__(self, address: str | None = "auto", *, devices: str | None = None,
-                 policy: TilePolicy | None = None, workers_per_device: int = REMOTE_WORKERS,
-                 poll_s: float = POLL_S, connect_timeout_s: float = 60.0, **kw: Any) -> None:
+    def __init__(
+        self,
+        address: str | None = "auto",
+        *,
+        devices: str | None = None,
+        policy: TilePolicy | None = None,
+        workers_per_device: int = REMOTE_WORKERS,
+        poll_s: float = POLL_S,
+        connect_timeout_s: float = 60.0,
+        **kw: Any,
+    ) -> None:
         try:
             import ray
         except ImportError as e:  # pragma: no cover - the cluster extra is missing
-            raise ClusterError("the Ray backend needs the 'cluster' extra: pip install "
-                               "'tessera[cluster]'") from e  # fmt: skip
+            raise ClusterError(
+                "the Ray backend needs the 'cluster' extra: pip install 'tessera[cluster]'"
+            ) from e
         self.closed = False
         self._owns_ray = False
         if not ray.is_initialized():
-            init: dict[str, Any] = {"namespace": NAMESPACE, "log_to_driver": False,
-                                    "logging_level": logging.WARNING}  # fmt: skip
+            init: dict[str, Any] = {
+                "namespace": NAMESPACE,
+                "log_to_driver": False,
+                "logging_level": logging.WARNING,
+            }
             if address not in (None, "local"):
                 init["address"] = address
             try:
                 ray.init(**init)
             except Exception as e:  # noqa: BLE001 - unreachable, refused (token), ...
-                raise ClusterError(f"cannot connect to the Ray cluster at {address!r}: "
-                                   f"{type(e).__name__}: {e}") from e  # fmt: skip
+                raise ClusterError(
+                    f"cannot connect to the Ray cluster at {address!r}: {type(e).__name__}: {e}"
+                ) from e
             self._owns_ray = True
         self.devices_spec = devices
         self.driver_node = ray.get_runtime_context().get_node_id()
@@ -326,8 +371,12 @@ class RayScheduler(TileScheduler):
         self._nodes: dict[str, dict] = {}  # node id -> node (with its actor)
         self._alive: set[str] = set()
         self._next_index = 0
-        super().__init__([], policy=policy or TilePolicy(base=REMOTE_TILE),
-                         workers_per_device=workers_per_device, **kw)  # fmt: skip
+        super().__init__(
+            [],
+            policy=policy or TilePolicy(base=REMOTE_TILE),
+            workers_per_device=workers_per_device,
+            **kw,
+        )
         deadline = time.monotonic() + connect_timeout_s
         while not self.runners:
             self.discover()
@@ -338,8 +387,9 @@ class RayScheduler(TileScheduler):
             self.close()
             raise NoDeviceError(f"no OpenCL device on any node of the Ray cluster at {address!r}")
         self._stop = threading.Event()
-        self._monitor = threading.Thread(target=self._watch, args=(poll_s,), daemon=True,
-                                         name="tessera-ray-monitor")  # fmt: skip
+        self._monitor = threading.Thread(
+            target=self._watch, args=(poll_s,), daemon=True, name="tessera-ray-monitor"
+        )
         self._monitor.start()
 
     # ------------------------------------------------------------------ nodes
@@ -356,16 +406,21 @@ class RayScheduler(TileScheduler):
         self._alive = alive
         added = 0
         for node_id in sorted(alive - set(self._nodes)):
-            actor = _actor_class().options(
-                scheduling_strategy=NodeAffinitySchedulingStrategy(node_id, soft=False),
-                name=f"tessera-node-{node_id[:12]}-{os.getpid()}",
-                runtime_env=_actor_env(),
-            ).remote(self.devices_spec)
+            actor = (
+                _actor_class()
+                .options(
+                    scheduling_strategy=NodeAffinitySchedulingStrategy(node_id, soft=False),
+                    name=f"tessera-node-{node_id[:12]}-{os.getpid()}",
+                    runtime_env=_actor_env(),
+                )
+                .remote(self.devices_spec)
+            )
             try:
                 desc = ray.get(actor.describe.remote(), timeout=120)
             except Exception as e:  # noqa: BLE001 - a node without a usable device
-                log.warning("node %s has no usable device: %s: %s", node_id[:12],
-                            type(e).__name__, e)  # fmt: skip
+                log.warning(
+                    "node %s has no usable device: %s: %s", node_id[:12], type(e).__name__, e
+                )
                 ray.kill(actor)
                 self._nodes[node_id] = {"node_id": node_id, "actor": None, "error": str(e)}
                 continue

@@ -77,8 +77,10 @@ class _Host:
 
         configure_environment()
         self.runners = [DeviceRunner(info, dev) for info, dev in select_devices(devices)]
-        self.pools = [ThreadPoolExecutor(2, thread_name_prefix=f"tessera-dev{k}")
-                      for k in range(len(self.runners))]  # fmt: skip
+        self.pools = [
+            ThreadPoolExecutor(2, thread_name_prefix=f"tessera-dev{k}")
+            for k in range(len(self.runners))
+        ]
         self.scenes: OrderedDict[str, CompiledScene] = OrderedDict()
         self.buffers = AttachedBuffers(untrack=False)  # a spawn child: the parent's tracker
         self.lock = threading.Lock()
@@ -104,14 +106,15 @@ class _Host:
     def prepare(self, k: int, key: str, cs, features, tile_size: int | None) -> str:
         return self.runners[k].prepare(self.scene(key, cs, features), tile_size)
 
-    def render(self, k: int, key: str, cs, features, item: WorkItem, tile_size: int, samples: int,
-               out: str):
+    def render(
+        self, k: int, key: str, cs, features, item: WorkItem, tile_size: int, samples: int, out: str
+    ):
         """Render into the caller's shared-memory buffer ``out`` (pixels do not travel
         through the pipe); returns (shape, rays, kernel seconds)."""
-        pixels, rays, kernel_s = self.runners[k].render(self.scene(key, cs, features), item,
-                                                        tile_size, samples)  # fmt: skip
+        pixels, rays, kernel_s = self.runners[k].render(
+            self.scene(key, cs, features), item, tile_size, samples
+        )
         return self.buffers.write(out, pixels), rays, kernel_s
-
 
 
 def _die_with_parent() -> None:
@@ -151,8 +154,11 @@ def _worker_main(conn, devices: str | None, memory_bytes: int | None) -> None:
     try:
         host = _Host(devices)
     except BaseException as e:  # noqa: BLE001 - reported to the parent, then exit
-        reply(0, False, NoDeviceError(f"the render worker could not open its devices: "
-                                      f"{type(e).__name__}: {e}"))  # fmt: skip
+        reply(
+            0,
+            False,
+            NoDeviceError(f"the render worker could not open its devices: {type(e).__name__}: {e}"),
+        )
         return
     general = ThreadPoolExecutor(4, thread_name_prefix="tessera-worker")
     import pyopencl as cl
@@ -172,9 +178,14 @@ def _worker_main(conn, devices: str | None, memory_bytes: int | None) -> None:
             # Past the address-space limit: this render fails like a crash (not a device
             # fault), and the worker ends so that a fresh one serves the next frames.
             limit = f" of {memory_bytes / 2**30:.1f} GiB" if memory_bytes else ""
-            reply(rid, False, RenderWorkerCrashed(
-                f"the render worker ran out of memory (its limit{limit}: "
-                "limits.render_worker_memory_bytes)"))  # fmt: skip
+            reply(
+                rid,
+                False,
+                RenderWorkerCrashed(
+                    f"the render worker ran out of memory (its limit{limit}: "
+                    "limits.render_worker_memory_bytes)"
+                ),
+            )
             os._exit(70)
         except BaseException as e:  # noqa: BLE001 - every error goes back to the caller
             reply(rid, False, e)
@@ -213,8 +224,12 @@ class _Worker:
     def _start(self) -> None:
         ctx = mp.get_context("spawn")
         parent, child = ctx.Pipe()
-        proc = ctx.Process(target=_worker_main, args=(child, self.devices, self.memory_bytes),
-                           daemon=True, name="tessera-render-worker")  # fmt: skip
+        proc = ctx.Process(
+            target=_worker_main,
+            args=(child, self.devices, self.memory_bytes),
+            daemon=True,
+            name="tessera-render-worker",
+        )
         proc.start()
         child.close()
         if not parent.poll(START_TIMEOUT_S):
@@ -235,8 +250,9 @@ class _Worker:
             gen = self.generation
             self.error = None
             self._up.set()
-        threading.Thread(target=self._read, args=(parent, proc, gen), daemon=True,
-                         name="tessera-worker-reader").start()  # fmt: skip
+        threading.Thread(
+            target=self._read, args=(parent, proc, gen), daemon=True, name="tessera-worker-reader"
+        ).start()
         log.info("render worker %d (pid %d): %d device(s)", gen, proc.pid, len(value["devices"]))
 
     def _read(self, conn, proc, gen: int) -> None:
@@ -374,8 +390,12 @@ class ProcessRunner:
             if key in self._preparing or key in self._warm:
                 return
             self._preparing.add(key)
-        threading.Thread(target=self._quiet_prepare, args=(cs, tile_size, key), daemon=True,
-                         name="tessera-prepare").start()  # fmt: skip
+        threading.Thread(
+            target=self._quiet_prepare,
+            args=(cs, tile_size, key),
+            daemon=True,
+            name="tessera-prepare",
+        ).start()
 
     def _quiet_prepare(self, cs: CompiledScene, tile_size: int, key: tuple) -> None:
         try:
@@ -390,14 +410,16 @@ class ProcessRunner:
         """The scene for a call, or None once the worker holds it (sent once per key)."""
         return None if cs.key in self._held else cs
 
-    def render(self, cs: CompiledScene, item: WorkItem, tile_size: int,
-               samples: int) -> tuple[np.ndarray, int, float | None]:  # fmt: skip
+    def render(
+        self, cs: CompiledScene, item: WorkItem, tile_size: int, samples: int
+    ) -> tuple[np.ndarray, int, float | None]:
         self._sync()
         sent = self._scene(cs)
         buf = self.buffers.get(item.pixels * 12)  # float32 RGB
         try:
-            shape, rays, kernel_s = self.worker.call("render", self.k, cs.key, sent, cs.features,
-                                                     item, tile_size, samples, buf.name)  # fmt: skip
+            shape, rays, kernel_s = self.worker.call(
+                "render", self.k, cs.key, sent, cs.features, item, tile_size, samples, buf.name
+            )
         except SceneMissing:
             if sent is not None:
                 raise
@@ -419,22 +441,38 @@ class ProcessRunner:
         return up
 
     def describe(self) -> dict:
-        return {"backend": "local", "node": os.uname().nodename, "isolated": True,
-                "worker_pid": self.worker.proc.pid}  # fmt: skip
+        return {
+            "backend": "local",
+            "node": os.uname().nodename,
+            "isolated": True,
+            "worker_pid": self.worker.proc.pid,
+        }
 
 
 class IsolatedScheduler(TileScheduler):
     """This machine's OpenCL devices (``devices``: as ``LocalScheduler.open``) in a render
     worker process limited to ``memory_bytes`` of address space."""
 
-    def __init__(self, devices: str | None = None, *, policy: TilePolicy | None = None,
-                 memory_bytes: int | None = DEFAULT_MEMORY_BYTES, workers_per_device: int = 2,
-                 **kw: Any) -> None:  # fmt: skip
+    def __init__(
+        self,
+        devices: str | None = None,
+        *,
+        policy: TilePolicy | None = None,
+        memory_bytes: int | None = DEFAULT_MEMORY_BYTES,
+        workers_per_device: int = 2,
+        **kw: Any,
+    ) -> None:
         self.worker = _Worker(devices, memory_bytes)
-        runners = [ProcessRunner(self.worker, k, DeviceInfo(**d))
-                   for k, d in enumerate(self.worker.description["devices"])]  # fmt: skip
-        super().__init__(runners, policy=policy or TilePolicy(base=ISOLATED_TILE),
-                         workers_per_device=workers_per_device, **kw)  # fmt: skip
+        runners = [
+            ProcessRunner(self.worker, k, DeviceInfo(**d))
+            for k, d in enumerate(self.worker.description["devices"])
+        ]
+        super().__init__(
+            runners,
+            policy=policy or TilePolicy(base=ISOLATED_TILE),
+            workers_per_device=workers_per_device,
+            **kw,
+        )
 
     def close(self) -> None:
         super().close()

@@ -110,9 +110,15 @@ class FrameHandle:
     the caller's event (a job's cancel button): setting it stops the frame.
     """
 
-    def __init__(self, frame: Frame, tiles_total: int, tile_size: int = 0, *,
-                 on_tile: TileCallback | None = None,
-                 cancel: threading.Event | None = None) -> None:  # fmt: skip
+    def __init__(
+        self,
+        frame: Frame,
+        tiles_total: int,
+        tile_size: int = 0,
+        *,
+        on_tile: TileCallback | None = None,
+        cancel: threading.Event | None = None,
+    ) -> None:
         self.frame = frame
         self.on_tile = on_tile
         self.cancel_event = cancel if cancel is not None else threading.Event()
@@ -143,8 +149,17 @@ class FrameHandle:
         """Cancel: no further tiles start; ``wait`` raises ``RenderCanceled``."""
         self.cancel_event.set()
 
-    def land(self, item: WorkItem, pixels: np.ndarray, device: str, t0: float, t1: float,
-             rays: int, grid_tiles: int, kernel_seconds: float | None = None) -> None:
+    def land(
+        self,
+        item: WorkItem,
+        pixels: np.ndarray,
+        device: str,
+        t0: float,
+        t1: float,
+        rays: int,
+        grid_tiles: int,
+        kernel_seconds: float | None = None,
+    ) -> None:
         """Record a finished item and report it (``on_tile``). Ignored once canceled or
         failed."""
         with self._lock:
@@ -158,8 +173,17 @@ class FrameHandle:
             self.seconds_per_device[device] = self.seconds_per_device.get(device, 0.0) + (t1 - t0)
             self.first_start = t0 if self.first_start is None else min(self.first_start, t0)
             self.last_end = t1 if self.last_end is None else max(self.last_end, t1)
-            result = TileResult(item.tile, pixels, device, t1 - t0, rays, self.tiles_done,
-                                self.tiles_total, item.pixel_ids, kernel_seconds)  # fmt: skip
+            result = TileResult(
+                item.tile,
+                pixels,
+                device,
+                t1 - t0,
+                rays,
+                self.tiles_done,
+                self.tiles_total,
+                item.pixel_ids,
+                kernel_seconds,
+            )
             self.results.append(result)
             if self.on_tile is not None:
                 try:
@@ -225,8 +249,9 @@ class TileRunner(Protocol):
         """``prepare`` without waiting (no-op while one is under way)."""
         ...
 
-    def render(self, cs: CompiledScene, item: WorkItem, tile_size: int,
-               samples: int) -> tuple[np.ndarray, int, float | None]:  # fmt: skip
+    def render(
+        self, cs: CompiledScene, item: WorkItem, tile_size: int, samples: int
+    ) -> tuple[np.ndarray, int, float | None]:
         """Render one item: (pixels, rays, kernel seconds or None when not measured)."""
         ...
 
@@ -253,8 +278,13 @@ class Scheduler(Protocol):
         """Build what ``frame`` needs on every device; (seconds, coldest cache level)."""
         ...
 
-    def submit(self, frame: Frame, *, on_tile: TileCallback | None = None,
-               cancel: threading.Event | None = None) -> FrameHandle:  # fmt: skip
+    def submit(
+        self,
+        frame: Frame,
+        *,
+        on_tile: TileCallback | None = None,
+        cancel: threading.Event | None = None,
+    ) -> FrameHandle:
         """Queue the frame's tiles (cut for the devices healthy now); returns its handle."""
         ...
 
@@ -303,8 +333,10 @@ class _FrameState:
     def _cut(self, item: WorkItem, size: int) -> WorkItem:
         """Cut ``item`` into ``size`` tiles; keep all but the first for later."""
         cs = self.frame.scene
-        parts = [WorkItem(Tile(-1, t.x, t.y, t.w, t.h), nominal=size, attempts=item.attempts)
-                 for t in subdivide(item.tile, size, cs.width, cs.height, self.frame.order)]  # fmt: skip
+        parts = [
+            WorkItem(Tile(-1, t.x, t.y, t.w, t.h), nominal=size, attempts=item.attempts)
+            for t in subdivide(item.tile, size, cs.width, cs.height, self.frame.order)
+        ]
         q = self.pieces.setdefault(size, deque())
         q.extendleft(reversed(parts[1:]))  # before later ones: this block came first
         return parts[0]
@@ -352,9 +384,14 @@ class TileScheduler:
     the noise.
     """
 
-    def __init__(self, runners: list[TileRunner], *, policy: TilePolicy | None = None,
-                 max_attempts: int = MAX_ATTEMPTS,
-                 workers_per_device: int = WORKERS_PER_DEVICE) -> None:  # fmt: skip
+    def __init__(
+        self,
+        runners: list[TileRunner],
+        *,
+        policy: TilePolicy | None = None,
+        max_attempts: int = MAX_ATTEMPTS,
+        workers_per_device: int = WORKERS_PER_DEVICE,
+    ) -> None:
         self.runners: list[TileRunner] = []
         self.policy = policy or TilePolicy()
         self.max_attempts = max_attempts
@@ -373,9 +410,15 @@ class TileScheduler:
         with self._cv:
             k = len(self.runners)
             self.runners.append(runner)
-            threads = [threading.Thread(target=self._worker, args=(k, runner), daemon=True,
-                                        name=f"tessera-dev{runner.info.index}.{j}")
-                       for j in range(self.workers_per_device)]  # fmt: skip
+            threads = [
+                threading.Thread(
+                    target=self._worker,
+                    args=(k, runner),
+                    daemon=True,
+                    name=f"tessera-dev{runner.info.index}.{j}",
+                )
+                for j in range(self.workers_per_device)
+            ]
             self._threads += threads
             self._cv.notify_all()
         for t in threads:
@@ -389,7 +432,9 @@ class TileScheduler:
             return frame.tile_size
         return self.policy.size_for(runner.info.type)
 
-    def variant(self, cs: CompiledScene, *, stand_in: bool = True) -> tuple[CompiledScene, str | None]:
+    def variant(
+        self, cs: CompiledScene, *, stand_in: bool = True
+    ) -> tuple[CompiledScene, str | None]:
         """The specialised variant when every device has it (built or on disk); else the
         generic variant when every device has that, while the specialised one builds in the
         background (the image is the same: see KernelFeatures.everything); else the
@@ -411,7 +456,9 @@ class TileScheduler:
         its specialised variant compiles."""
         for r in list(self.runners):
             for clamp in (False, True):
-                generic = dataclasses.replace(cs, features=KernelFeatures.everything(clamp_bounces=clamp))
+                generic = dataclasses.replace(
+                    cs, features=KernelFeatures.everything(clamp_bounces=clamp)
+                )
                 r.prepare_in_background(generic, self.tile_size_for(r))
 
     def prepare(self, frame: Frame) -> tuple[float, str]:
@@ -448,14 +495,21 @@ class TileScheduler:
             with ThreadPoolExecutor(len(healthy), thread_name_prefix="tessera-build") as ex:
                 list(ex.map(one, healthy))
         if not any(r.healthy for r in self.runners):
-            raise NoDeviceError("kernel build failed on every device: " + "; ".join(
-                f"{r.info.label}: {r.error}" for r in self.runners))  # fmt: skip
+            raise NoDeviceError(
+                "kernel build failed on every device: "
+                + "; ".join(f"{r.info.label}: {r.error}" for r in self.runners)
+            )
         order = {"miss": 0, "disk": 1, "memory": 2}
         cache = min(caches, key=lambda c: order.get(c, 0)) if caches else "memory"
         return time.perf_counter() - t0, cache
 
-    def submit(self, frame: Frame, *, on_tile: TileCallback | None = None,
-               cancel: threading.Event | None = None) -> FrameHandle:  # fmt: skip
+    def submit(
+        self,
+        frame: Frame,
+        *,
+        on_tile: TileCallback | None = None,
+        cancel: threading.Event | None = None,
+    ) -> FrameHandle:
         """Queue the frame's tiles (cut for the devices healthy now); returns its handle."""
         with self._cv:
             closed = self._closed
@@ -463,12 +517,20 @@ class TileScheduler:
             if not closed and healthy:
                 return self._enqueue(frame, healthy, on_tile, cancel)
         refused = FrameHandle(frame, 1, on_tile=on_tile, cancel=cancel)
-        refused.fail(RenderCanceled("the scheduler is closed") if closed
-                     else NoDeviceError(self._none_left_message()))  # fmt: skip
+        refused.fail(
+            RenderCanceled("the scheduler is closed")
+            if closed
+            else NoDeviceError(self._none_left_message())
+        )
         return refused
 
-    def _enqueue(self, frame: Frame, healthy: list[tuple[int, TileRunner]],
-                 on_tile: TileCallback | None, cancel: threading.Event | None) -> FrameHandle:
+    def _enqueue(
+        self,
+        frame: Frame,
+        healthy: list[tuple[int, TileRunner]],
+        on_tile: TileCallback | None,
+        cancel: threading.Event | None,
+    ) -> FrameHandle:
         """Cut ``frame`` into blocks for the ``healthy`` devices and queue it (under the lock)."""
         cs = frame.scene
         sizes = {k: self.tile_size_for(r, frame) for k, r in healthy}
@@ -478,12 +540,16 @@ class TileScheduler:
         if frame.pixel_ids is not None:
             ids = frame.pixel_ids
             step = max(frame.chunk, 1)
-            items = [WorkItem(Tile(k, 0, 0, 0, 0), ids[s : s + step])
-                     for k, s in enumerate(range(0, len(ids), step))]  # fmt: skip
+            items = [
+                WorkItem(Tile(k, 0, 0, 0, 0), ids[s : s + step])
+                for k, s in enumerate(range(0, len(ids), step))
+            ]
             total = len(items)
         else:
-            items = [WorkItem(t, nominal=block)
-                     for t in split_tiles(cs.width, cs.height, block, frame.order)]  # fmt: skip
+            items = [
+                WorkItem(t, nominal=block)
+                for t in split_tiles(cs.width, cs.height, block, frame.order)
+            ]
             total = math.ceil(cs.width / cell) * math.ceil(cs.height / cell)
         handle = FrameHandle(frame, total, cell, on_tile=on_tile, cancel=cancel)
         handle.tile_sizes = {self.runners[k].info.label: s for k, s in sizes.items()}
@@ -510,15 +576,25 @@ class TileScheduler:
         out = []
         for r in list(self.runners):
             i = r.info
-            out.append({
-                "id": i.index, "label": i.label, "name": i.name, "type": i.type,
-                "platform": i.platform, "vendor": i.vendor, "driver": i.driver,
-                "compute_units": i.compute_units, "fp64": i.fp64, "parent": i.parent,
-                "healthy": r.healthy, "error": r.error,
-                "tile_size": self.tile_size_for(r),
-                **r.counters.snapshot(),
-                **r.describe(),
-            })  # fmt: skip
+            out.append(
+                {
+                    "id": i.index,
+                    "label": i.label,
+                    "name": i.name,
+                    "type": i.type,
+                    "platform": i.platform,
+                    "vendor": i.vendor,
+                    "driver": i.driver,
+                    "compute_units": i.compute_units,
+                    "fp64": i.fp64,
+                    "parent": i.parent,
+                    "healthy": r.healthy,
+                    "error": r.error,
+                    "tile_size": self.tile_size_for(r),
+                    **r.counters.snapshot(),
+                    **r.describe(),
+                }
+            )
         return out
 
     def close(self) -> None:
@@ -570,8 +646,12 @@ class TileScheduler:
         for fs in self._active:
             if fs.handle.canceled or fs.handle.finished.is_set():
                 if fs.handle.canceled:
-                    log.info("frame %d canceled after %d of %d tiles handed out", fs.seq,
-                             fs.dispatched, fs.dispatched + len(fs.blocks))  # fmt: skip
+                    log.info(
+                        "frame %d canceled after %d of %d tiles handed out",
+                        fs.seq,
+                        fs.dispatched,
+                        fs.dispatched + len(fs.blocks),
+                    )
                 fs.blocks.clear()
                 fs.pieces.clear()
             else:
@@ -585,7 +665,10 @@ class TileScheduler:
             if not fs.pending():
                 continue
             if best is None or (-fs.frame.priority, fs.vtime, fs.seq) < (
-                -best.frame.priority, best.vtime, best.seq):  # fmt: skip
+                -best.frame.priority,
+                best.vtime,
+                best.seq,
+            ):
                 best = fs
         return best
 
@@ -629,8 +712,9 @@ class TileScheduler:
             grid = 1 if item.pixel_ids is not None else cells(item.tile, fs.cell)
             fs.handle.land(item, pixels, runner.info.label, t0, t1, rays, grid, kernel_s)
 
-    def _item_failed(self, runner: TileRunner, exc: BaseException, fs: _FrameState,
-                     item: WorkItem) -> bool:
+    def _item_failed(
+        self, runner: TileRunner, exc: BaseException, fs: _FrameState, item: WorkItem
+    ) -> bool:
         """Put the item back (or fail its frame once it has failed on ``max_attempts``
         devices); then the device recovers or is taken out. True: it goes on working."""
         poisoned = False
@@ -648,19 +732,27 @@ class TileScheduler:
                 fs.handle.requeued += 1
                 self._cv.notify_all()
         if poisoned and fatal:
-            fs.handle.fail(type(exc)(f"{exc} while rendering the tile at ({item.tile.x}, "
-                                     f"{item.tile.y}) on {runner.info.label}"))  # fmt: skip
+            fs.handle.fail(
+                type(exc)(
+                    f"{exc} while rendering the tile at ({item.tile.x}, "
+                    f"{item.tile.y}) on {runner.info.label}"
+                )
+            )
         elif poisoned:
-            fs.handle.fail(DeviceError(
-                f"tile at ({item.tile.x}, {item.tile.y}) failed on {item.attempts} devices; "
-                f"last: {runner.info.label}: {type(exc).__name__}: {exc}"))  # fmt: skip
+            fs.handle.fail(
+                DeviceError(
+                    f"tile at ({item.tile.x}, {item.tile.y}) failed on {item.attempts} devices; "
+                    f"last: {runner.info.label}: {type(exc).__name__}: {exc}"
+                )
+            )
         try:
             recovered = runner.recover(exc)
         except Exception:  # noqa: BLE001 - a device that cannot even say is out
             recovered = False
         if recovered:
-            log.warning("device %s recovered after %s: %s", runner.info.label,
-                        type(exc).__name__, exc)  # fmt: skip
+            log.warning(
+                "device %s recovered after %s: %s", runner.info.label, type(exc).__name__, exc
+            )
             runner.counters.record_failure(f"launch failed: {type(exc).__name__}: {exc}")
             return True
         self.device_failed(runner, exc, "launch")
@@ -671,12 +763,14 @@ class LocalScheduler(TileScheduler):
     """The OpenCL devices of this machine (``open``), one worker thread each."""
 
     @classmethod
-    def open(cls, devices: str | None = None, *, policy: TilePolicy | None = None,
-             **kw: Any) -> LocalScheduler:  # fmt: skip
+    def open(
+        cls, devices: str | None = None, *, policy: TilePolicy | None = None, **kw: Any
+    ) -> LocalScheduler:
         """The devices ``devices`` selects (``device.select.select_devices``: "cpu", "all",
         "0,1", ...; default the PoCL CPU device)."""
         from ..device.runner import DeviceRunner
         from ..device.select import select_devices
 
-        return cls([DeviceRunner(info, dev) for info, dev in select_devices(devices)],
-                   policy=policy, **kw)  # fmt: skip
+        return cls(
+            [DeviceRunner(info, dev) for info, dev in select_devices(devices)], policy=policy, **kw
+        )

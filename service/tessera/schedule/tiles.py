@@ -43,7 +43,9 @@ def _order(rects: list[tuple[int, int, int, int]], order: str, width: int, heigh
     """Sort ``rects`` in place by ``order`` (relative to the centre of the whole image)."""
     if order == "centre":
         cx, cy = width / 2.0, height / 2.0
-        rects.sort(key=lambda r: ((r[0] + r[2] / 2 - cx) ** 2 + (r[1] + r[3] / 2 - cy) ** 2, r[1], r[0]))
+        rects.sort(
+            key=lambda r: ((r[0] + r[2] / 2 - cx) ** 2 + (r[1] + r[3] / 2 - cy) ** 2, r[1], r[0])
+        )
     elif order == "rows":
         rects.sort(key=lambda r: (r[1], r[0]))
     else:
@@ -69,7 +71,9 @@ def split_tiles(width: int, height: int, tile_size: int, order: str = "centre") 
     return [Tile(i, *r) for i, r in enumerate(rects)]
 
 
-def subdivide(tile: Tile, tile_size: int, width: int, height: int, order: str = "centre") -> list[Tile]:
+def subdivide(
+    tile: Tile, tile_size: int, width: int, height: int, order: str = "centre"
+) -> list[Tile]:
     """Cut ``tile`` into tiles of ``tile_size`` on the image's grid of that size.
 
     ``tile`` must itself lie on a grid whose size is a multiple of ``tile_size`` (as every

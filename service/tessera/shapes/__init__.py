@@ -76,14 +76,30 @@ def cl_cases(which: str) -> str:
         n, name = s.cl_name, s.name
         if which == "uv":
             if s.cl_uv:
-                out.append(f"        case SHAPE_{n}:\n            shape_{name}_uv(ob, p, n, &u, &v);\n            break;\n")
+                out.append(
+                    f"        case SHAPE_{n}:\n            shape_{name}_uv(ob, p, n, &u, &v);\n            break;\n"
+                )
         elif which == "normals":
             if s.cl_hit_normal:
-                out.append(f"#if TESSERA_HAS_{n}\n    if (ob->type == SHAPE_{n}) n = shape_{name}_hit_normal(ob, p_obj);\n#endif\n")
+                out.append(
+                    f"#if TESSERA_HAS_{n}\n    if (ob->type == SHAPE_{n}) n = shape_{name}_hit_normal(ob, p_obj);\n#endif\n"
+                )
         else:
             call = (HIT_CALL if which == "intersect" else OCCLUDED_CALL).format(name=name)
-            out.append(f"#if TESSERA_HAS_{n}\n        case SHAPE_{n}:\n            {call}\n            break;\n#endif\n")
+            out.append(
+                f"#if TESSERA_HAS_{n}\n        case SHAPE_{n}:\n            {call}\n            break;\n#endif\n"
+            )
     return "".join(out)
 
 
-__all__ = ["BY_NAME", "CODES", "NAMES", "SHAPES", "Shape", "cl_cases", "cl_codes", "get", "kernel_sources"]
+__all__ = [
+    "BY_NAME",
+    "CODES",
+    "NAMES",
+    "SHAPES",
+    "Shape",
+    "cl_cases",
+    "cl_codes",
+    "get",
+    "kernel_sources",
+]

@@ -45,7 +45,6 @@ def stable_roots(a, b, c, disc):
     return t0, t1
 
 
-
 def caps(o, d, radius, heights, parts, t_min):
     """Candidate hits on horizontal discs of ``radius`` at the given heights."""
     out = []
@@ -67,7 +66,6 @@ def pick(cands, n_rays):
     k = np.argmin(ts, axis=1)
     t = ts[np.arange(n_rays), k]
     return t, k
-
 
 
 def longitude_u(x: np.ndarray, z: np.ndarray) -> np.ndarray:

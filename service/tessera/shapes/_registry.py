@@ -7,4 +7,11 @@ from . import box, cone, cylinder, mesh, plane, sphere
 from .spec import Shape
 
 # The order is the kernel's shape codes: append new shapes at the end.
-SHAPES: tuple[Shape, ...] = (sphere.SHAPE, box.SHAPE, cylinder.SHAPE, cone.SHAPE, plane.SHAPE, mesh.SHAPE)
+SHAPES: tuple[Shape, ...] = (
+    sphere.SHAPE,
+    box.SHAPE,
+    cylinder.SHAPE,
+    cone.SHAPE,
+    plane.SHAPE,
+    mesh.SHAPE,
+)

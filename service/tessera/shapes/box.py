@@ -65,11 +65,25 @@ def box_uv(p: np.ndarray, bmin, bmax, part: np.ndarray) -> tuple[np.ndarray, np.
     s = np.clip((p - lo) / (hi - lo), 0.0, 1.0)
     sx, sy, sz = s[:, 0], s[:, 1], s[:, 2]
     u = np.select(
-        [part == BOX_XPOS, part == BOX_XNEG, part == BOX_YPOS, part == BOX_YNEG, part == BOX_ZPOS, part == BOX_ZNEG],
+        [
+            part == BOX_XPOS,
+            part == BOX_XNEG,
+            part == BOX_YPOS,
+            part == BOX_YNEG,
+            part == BOX_ZPOS,
+            part == BOX_ZNEG,
+        ],
         [1.0 - sz, sz, sx, sx, sx, 1.0 - sx],
     )
     v = np.select(
-        [part == BOX_XPOS, part == BOX_XNEG, part == BOX_YPOS, part == BOX_YNEG, part == BOX_ZPOS, part == BOX_ZNEG],
+        [
+            part == BOX_XPOS,
+            part == BOX_XNEG,
+            part == BOX_YPOS,
+            part == BOX_YNEG,
+            part == BOX_ZPOS,
+            part == BOX_ZNEG,
+        ],
         [sy, sy, 1.0 - sz, sz, sy, sy],
     )
     return u, v

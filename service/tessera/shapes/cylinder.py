@@ -121,7 +121,12 @@ def _pov(s, num, vec):
     return "cylinder", body + ("" if s.capped else " open")
 
 
-BULK_FIELDS = {"radius": ("num", 1.0), "y0": ("num", -1.0), "y1": ("num", 1.0), "capped": ("bool", True)}
+BULK_FIELDS = {
+    "radius": ("num", 1.0),
+    "y0": ("num", -1.0),
+    "y1": ("num", 1.0),
+    "capped": ("bool", True),
+}
 
 
 def bulk_rows(cols, n):
@@ -150,7 +155,9 @@ SHAPE = Shape(
     defaults=DEFAULTS,
     ref_params=ref_params,
     closed=lambda p: bool(p["capped"]),
-    intersect=lambda o, d, p, t_min: cylinder(o, d, p["radius"], p["y0"], p["y1"], p["capped"], t_min),
+    intersect=lambda o, d, p, t_min: cylinder(
+        o, d, p["radius"], p["y0"], p["y1"], p["capped"], t_min
+    ),
     uv=uv,
     bounding_sphere=bounding_sphere,
     pov=_pov,

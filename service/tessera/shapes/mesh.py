@@ -23,7 +23,9 @@ class Mesh(_Object):
     vertices: list[Vec3] | None = Field(None, description="object-space vertex positions")
     faces: list[MeshFace] | None = Field(None, description="vertex indices per face (zero-based)")
     normals: list[Vec3] | None = Field(None, description="per-vertex normals (inline meshes)")
-    uvs: list[tuple[float, float]] | None = Field(None, description="per-vertex (u, v) (inline meshes)")
+    uvs: list[tuple[float, float]] | None = Field(
+        None, description="per-vertex (u, v) (inline meshes)"
+    )
     smooth: bool = Field(False, description="interpolate vertex normals where the mesh has them")
     closed: bool = Field(False, description="the mesh encloses a volume (refraction bends)")
 

@@ -40,7 +40,11 @@ def plane_frame(normal) -> tuple[np.ndarray, np.ndarray]:
     """Tangent vectors (t_u, t_v) of a plane, as in the module docstring."""
     n = np.asarray(normal, dtype=np.float64)
     n = n / np.linalg.norm(n)
-    h = np.array([0.0, 0.0, -1.0]) if abs(n[1]) > max(abs(n[0]), abs(n[2])) else np.array([0.0, 1.0, 0.0])
+    h = (
+        np.array([0.0, 0.0, -1.0])
+        if abs(n[1]) > max(abs(n[0]), abs(n[2]))
+        else np.array([0.0, 1.0, 0.0])
+    )
     tu = np.cross(h, n)
     tu /= np.linalg.norm(tu)
     tv = np.cross(n, tu)

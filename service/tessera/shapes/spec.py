@@ -60,4 +60,6 @@ class Shape(KernelNamed):
     # checked, or None where a rule is broken (the model then words the error). A shape
     # without them is validated object by object through its model.
     bulk_fields: dict[str, tuple[str, Any]] | None = None
-    bulk_rows: Callable[[dict[str, np.ndarray], int], tuple[np.ndarray, np.ndarray] | None] | None = None
+    bulk_rows: (
+        Callable[[dict[str, np.ndarray], int], tuple[np.ndarray, np.ndarray] | None] | None
+    ) = None

@@ -54,10 +54,15 @@ async def _render_progressive(state, prepared, fmt: str, t_request: float) -> tu
         if cancel.is_set():  # timed out while waiting for a free slot
             raise RenderTimeout("the render waited past the time limit")
         result = render_progressive(
-            engine, prepared, tile_size=s.tile_size, priority=SYNC_PRIORITY, cancel=cancel,
-            timeout=max(0.001, t_request + timeout - time.perf_counter()), t_start=t_request,
+            engine,
+            prepared,
+            tile_size=s.tile_size,
+            priority=SYNC_PRIORITY,
+            cancel=cancel,
+            timeout=max(0.001, t_request + timeout - time.perf_counter()),
+            t_start=t_request,
             texture_dir=str(s.texture_dir) if s.texture_dir else None,
-        )  # fmt: skip
+        )
         stats = result.stats
         data = encode_result(result.image, fmt, scene.image.encoding, stats, scene=scene)
         stats["total_seconds"] = time.perf_counter() - t_request

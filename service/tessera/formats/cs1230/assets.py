@@ -56,14 +56,21 @@ def mesh_resolver(base_dir: str | Path | None, errors: list[FieldError]) -> Reso
         p = file.replace("\\", "/")
         if root is None:
             if _escapes(p):
-                errors.append(FieldError(path, "an absolute path or one with '..' cannot be passed on"))
+                errors.append(
+                    FieldError(path, "an absolute path or one with '..' cannot be passed on")
+                )
                 return None
             return {"file": posixpath.normpath(p)}
         from ...scene.meshio import load_mesh_file
 
         src = (root / p).resolve()
         if not src.is_file():
-            errors.append(FieldError(path, f"mesh file not found: {p} (meshFile is relative to the scene file's grandparent folder)"))
+            errors.append(
+                FieldError(
+                    path,
+                    f"mesh file not found: {p} (meshFile is relative to the scene file's grandparent folder)",
+                )
+            )
             return None
         try:
             md = load_mesh_file(src, path)
@@ -81,7 +88,10 @@ def mesh_resolver(base_dir: str | Path | None, errors: list[FieldError]) -> Reso
 
 
 def texture_resolver(
-    base_dir: str | Path | None, embed: bool, relative_to: str | Path | None, errors: list[FieldError]
+    base_dir: str | Path | None,
+    embed: bool,
+    relative_to: str | Path | None,
+    errors: list[FieldError],
 ) -> Resolver:
     """How a ``textureFile`` becomes a Tessera ``textures`` entry (see ``convert_cs1230``).
 
@@ -121,10 +131,12 @@ def texture_resolver(
             name = fallback_name(p)
             if name is not None and p != file.replace("\\", "/"):  # file: paths fall back
                 return {"path": f"{FALLBACK_FOLDER}/{name}"}
-            errors.append(FieldError(
-                path,
-                "an absolute path or one with '..' cannot be passed on; embed the texture instead (--embed-textures)",
-            ))
+            errors.append(
+                FieldError(
+                    path,
+                    "an absolute path or one with '..' cannot be passed on; embed the texture instead (--embed-textures)",
+                )
+            )
             return None
         return {"path": posixpath.normpath(p)}
 
@@ -136,12 +148,14 @@ def texture_resolver(
         if not src.is_file():
             alt = fallback(fallback_name(p))
             if alt is None:
-                errors.append(FieldError(
-                    path,
-                    f"texture file not found: {src} (textureFile is relative to the scene file's "
-                    f"grandparent folder {root}; nor is a file of that name in {root}/textures/ "
-                    f"or {root}/*/textures/)",
-                ))
+                errors.append(
+                    FieldError(
+                        path,
+                        f"texture file not found: {src} (textureFile is relative to the scene file's "
+                        f"grandparent folder {root}; nor is a file of that name in {root}/textures/ "
+                        f"or {root}/*/textures/)",
+                    )
+                )
                 return None
             src = alt
         if embed:
@@ -150,10 +164,12 @@ def texture_resolver(
         try:
             rel = src.relative_to(rel_base)
         except ValueError:
-            errors.append(FieldError(
-                path,
-                f"texture {src} is outside {rel_base}, the folder the Tessera scene's paths are relative to; embed the texture instead (--embed-textures)",
-            ))
+            errors.append(
+                FieldError(
+                    path,
+                    f"texture {src} is outside {rel_base}, the folder the Tessera scene's paths are relative to; embed the texture instead (--embed-textures)",
+                )
+            )
             return None
         return {"path": rel.as_posix()}
 

@@ -90,57 +90,133 @@ class Case:
 #: the stage, course settings, bound, note, reference renderer).
 REFERENCE_MAX_PRIMITIVES = 1000  # the reference renderer is brute force: bigger scenes skip it
 EXTRA: tuple[tuple[str, str, str, str, str, float, str], ...] = (
-    ("intersect", "optional/primitive_salad_1", "optional/primitive_salad_1.json",
-     "optional_outputs/primitive_salad_1.png", "", MAX_FRACTION_OFF, ""),
-    ("intersect", "optional/recursiveCones4", "optional/recursiveCones4.json",
-     "optional_outputs/recursiveCones4.png", "", MAX_FRACTION_OFF, ""),
-    ("intersect", "optional/recursiveCubes4", "optional/recursiveCubes4.json",
-     "optional_outputs/recursiveCubes4.png", "", MAX_FRACTION_OFF, ""),
+    (
+        "intersect",
+        "optional/primitive_salad_1",
+        "optional/primitive_salad_1.json",
+        "optional_outputs/primitive_salad_1.png",
+        "",
+        MAX_FRACTION_OFF,
+        "",
+    ),
+    (
+        "intersect",
+        "optional/recursiveCones4",
+        "optional/recursiveCones4.json",
+        "optional_outputs/recursiveCones4.png",
+        "",
+        MAX_FRACTION_OFF,
+        "",
+    ),
+    (
+        "intersect",
+        "optional/recursiveCubes4",
+        "optional/recursiveCubes4.json",
+        "optional_outputs/recursiveCubes4.png",
+        "",
+        MAX_FRACTION_OFF,
+        "",
+    ),
     *(
-        ("intersect", f"optional/recursive_sphere_{n}", f"optional/recursive_sphere_{n}.json",
-         f"optional_outputs/recursive_sphere_{n}.png", "", MAX_FRACTION_OFF, "")
+        (
+            "intersect",
+            f"optional/recursive_sphere_{n}",
+            f"optional/recursive_sphere_{n}.json",
+            f"optional_outputs/recursive_sphere_{n}.png",
+            "",
+            MAX_FRACTION_OFF,
+            "",
+        )
         for n in range(2, 8)
     ),
-    ("intersect", "optional/recursive_sphere_8", "optional/recursive_sphere_8.json",
-     "optional_outputs/recursive_sphere_8.png", "", 0.035,
-     "spheres ~2 pixels wide: the course's single-precision hit/miss decisions (README: "
-     "2.6% measured; a 0.01-pixel camera shift moves 1.4%)"),
-    ("intersect", "extra_credit/bunny_mesh", "extra_credit/bunny_mesh.json",
-     "extra_credit_outputs/bunny_mesh.png", "", MAX_FRACTION_OFF, ""),
-    ("intersect", "extra_credit/recursive_sphere_2_supersample",
-     "extra_credit/recursive_sphere_2_supersample.json",
-     "extra_credit_outputs/recursive_sphere_2_supersample.png", "samples=20", MAX_FRACTION_OFF,
-     "20 samples per pixel (_output_explanations.txt), stratified 4 rows of 5"),
-    ("illuminate", "optional/recursive_spheres/recursive_sphere_2",
-     "optional/recursive_spheres/recursive_sphere_2.json",
-     "optional_outputs/recursive_spheres/recursive_sphere_2.png", "", MAX_FRACTION_OFF,
-     "file: texture path, found in optional/textures/"),
-    ("illuminate", "optional/texture_tests/directional_light_textured",
-     "optional/texture_tests/directional_light_textured.json",
-     "optional_outputs/texture_tests/directional_light_textured.png",
-     "shadows=off,texture-filter=bilinear-corner", MAX_FRACTION_OFF, ""),
-    *(
-        ("illuminate", f"optional/required_without_shadows/{name}_no-shadows",
-         f"required/{topic}/{name}.json",
-         f"optional_outputs/required_without_shadows/{name}_no-shadows.png", "shadows=off",
-         MAX_FRACTION_OFF, "")
-        for topic, name in (("point_light", "point_light_1"), ("point_light", "point_light_2"),
-                            ("reflection", "reflections_basic"), ("spot_light", "spot_light_1"),
-                            ("spot_light", "spot_light_2"))
+    (
+        "intersect",
+        "optional/recursive_sphere_8",
+        "optional/recursive_sphere_8.json",
+        "optional_outputs/recursive_sphere_8.png",
+        "",
+        0.035,
+        "spheres ~2 pixels wide: the course's single-precision hit/miss decisions (README: "
+        "2.6% measured; a 0.01-pixel camera shift moves 1.4%)",
     ),
-    ("illuminate", "extra_credit/refract1", "extra_credit/refract1.json",
-     "extra_credit_outputs/refract1.png", "transmission=course,texture-filter=bilinear-corner",
-     MAX_FRACTION_OFF, ""),
-    ("illuminate", "extra_credit/depth_of_field", "extra_credit/depth_of_field.json",
-     "extra_credit_outputs/depth_of_field.png", "depth-of-field=on,samples=64", 0.10,
-     "random lens grain in the course's image: a deterministic 64-sample thin lens, "
-     "radius = aperture 0.008, focus 3: 9.2% (kernels), 9.9% (reference rows)"),
-)  # fmt: skip
+    (
+        "intersect",
+        "extra_credit/bunny_mesh",
+        "extra_credit/bunny_mesh.json",
+        "extra_credit_outputs/bunny_mesh.png",
+        "",
+        MAX_FRACTION_OFF,
+        "",
+    ),
+    (
+        "intersect",
+        "extra_credit/recursive_sphere_2_supersample",
+        "extra_credit/recursive_sphere_2_supersample.json",
+        "extra_credit_outputs/recursive_sphere_2_supersample.png",
+        "samples=20",
+        MAX_FRACTION_OFF,
+        "20 samples per pixel (_output_explanations.txt), stratified 4 rows of 5",
+    ),
+    (
+        "illuminate",
+        "optional/recursive_spheres/recursive_sphere_2",
+        "optional/recursive_spheres/recursive_sphere_2.json",
+        "optional_outputs/recursive_spheres/recursive_sphere_2.png",
+        "",
+        MAX_FRACTION_OFF,
+        "file: texture path, found in optional/textures/",
+    ),
+    (
+        "illuminate",
+        "optional/texture_tests/directional_light_textured",
+        "optional/texture_tests/directional_light_textured.json",
+        "optional_outputs/texture_tests/directional_light_textured.png",
+        "shadows=off,texture-filter=bilinear-corner",
+        MAX_FRACTION_OFF,
+        "",
+    ),
+    *(
+        (
+            "illuminate",
+            f"optional/required_without_shadows/{name}_no-shadows",
+            f"required/{topic}/{name}.json",
+            f"optional_outputs/required_without_shadows/{name}_no-shadows.png",
+            "shadows=off",
+            MAX_FRACTION_OFF,
+            "",
+        )
+        for topic, name in (
+            ("point_light", "point_light_1"),
+            ("point_light", "point_light_2"),
+            ("reflection", "reflections_basic"),
+            ("spot_light", "spot_light_1"),
+            ("spot_light", "spot_light_2"),
+        )
+    ),
+    (
+        "illuminate",
+        "extra_credit/refract1",
+        "extra_credit/refract1.json",
+        "extra_credit_outputs/refract1.png",
+        "transmission=course,texture-filter=bilinear-corner",
+        MAX_FRACTION_OFF,
+        "",
+    ),
+    (
+        "illuminate",
+        "extra_credit/depth_of_field",
+        "extra_credit/depth_of_field.json",
+        "extra_credit_outputs/depth_of_field.png",
+        "depth-of-field=on,samples=64",
+        0.10,
+        "random lens grain in the course's image: a deterministic 64-sample thin lens, "
+        "radius = aperture 0.008, focus 3: 9.2% (kernels), 9.9% (reference rows)",
+    ),
+)
 #: The recursive_sphere_2_postproc image ("post-processed with filter techniques") is the
 #: one image not in the table: its filter is not known (see docs/cs1230.md).
 LEFT_OUT = {
-    "intersect/extra_credit/recursive_sphere_2_postproc":
-        "post-processed with an unstated filter (_output_explanations.txt)",
+    "intersect/extra_credit/recursive_sphere_2_postproc": "post-processed with an unstated filter (_output_explanations.txt)",
 }
 
 
@@ -355,9 +431,15 @@ def run_case(
 
             n = len(flatten(scene))
             if n > REFERENCE_MAX_PRIMITIVES:
-                return Result(case, None, 0.0, skipped=(
-                    f"{n} primitives: the reference renderer is brute force (limit "
-                    f"{REFERENCE_MAX_PRIMITIVES}); the kernels cover it"))  # fmt: skip
+                return Result(
+                    case,
+                    None,
+                    0.0,
+                    skipped=(
+                        f"{n} primitives: the reference renderer is brute force (limit "
+                        f"{REFERENCE_MAX_PRIMITIVES}); the kernels cover it"
+                    ),
+                )
             rows = np.arange(0, height, reference_row_step(scene, row_step))
             ours = render_reference_rows(scene, rows, k)
             ref = ref[rows]
@@ -431,9 +513,12 @@ def markdown_table(results: list[Result], renderer: str) -> str:
     ok = sum(r.ok for r in done)
     lines = [TABLE_HEADER, *(format_row(r) for r in results)]
     lines.append("")
-    lines.append(f"{renderer}: {ok} of {len(done)} compared images within their bound"
-                 + (f"; {len(results) - len(done)} not compared" if len(done) < len(results) else "")
-                 + "; left out: " + "; ".join(f"{k} ({v})" for k, v in LEFT_OUT.items()))  # fmt: skip
+    lines.append(
+        f"{renderer}: {ok} of {len(done)} compared images within their bound"
+        + (f"; {len(results) - len(done)} not compared" if len(done) < len(results) else "")
+        + "; left out: "
+        + "; ".join(f"{k} ({v})" for k, v in LEFT_OUT.items())
+    )
     return "\n".join(lines)
 
 
@@ -504,8 +589,11 @@ def report(args: argparse.Namespace) -> int:
     results = run(cases, args.renderer, size=args.size, row_step=args.row_step, on_result=show)
     done = [r for r in results if r.skipped is None]
     bad = [r for r in done if not r.ok]
-    print(f"\n{len(done) - len(bad)} of {len(done)} images within their bound"
-          + "; left out: " + "; ".join(f"{k} ({v})" for k, v in LEFT_OUT.items()))  # fmt: skip
+    print(
+        f"\n{len(done) - len(bad)} of {len(done)} images within their bound"
+        + "; left out: "
+        + "; ".join(f"{k} ({v})" for k, v in LEFT_OUT.items())
+    )
     return 1 if bad else 0
 
 

@@ -89,7 +89,9 @@ DEFAULT_HEIGHT = 768
 #: Each shape of the registry declares the course primitive it stands for (``course_name``,
 #: ``course_unit`` in tessera/shapes/<shape>.py).
 UNIT_SHAPES: dict[str, dict[str, Any]] = {
-    s.course_name: s.course_unit for s in SHAPES if s.course_name is not None and s.course_unit is not None
+    s.course_name: s.course_unit
+    for s in SHAPES
+    if s.course_name is not None and s.course_unit is not None
 }
 
 # Guard against exponential template expansion (a template used twice by the
@@ -291,8 +293,10 @@ def _has_lights(node: _Node, ctx: _Context, depth: int = 0) -> bool:
     got = ctx.lit.get(id(node))
     if got is None:
         ctx.lit[id(node)] = True  # while being decided: a cycle is "lit"
-        got = bool(node.lights) or depth > 512 or any(
-            _has_lights(c, ctx, depth + 1) for c in node.children
+        got = (
+            bool(node.lights)
+            or depth > 512
+            or any(_has_lights(c, ctx, depth + 1) for c in node.children)
         )
         ctx.lit[id(node)] = got
     return got
@@ -311,10 +315,12 @@ def _expand_node(
     if count[0] > limit:
         return []
     if id(node) in active:
-        ctx.errors.append(FieldError(
-            node.path,
-            f"template group {node.template!r} uses itself (the course parser would never finish)",
-        ))
+        ctx.errors.append(
+            FieldError(
+                node.path,
+                f"template group {node.template!r} uses itself (the course parser would never finish)",
+            )
+        )
         return []
     active.add(id(node))
     world = parent @ node.matrix
@@ -329,7 +335,9 @@ def _expand_node(
             d = world[:3, :3] @ np.asarray(w["direction"], dtype=np.float64)
             if np.linalg.norm(d) <= PARALLEL_TOLERANCE * np.linalg.norm(w["direction"]):
                 ctx.errors.append(
-                    FieldError(f"{lp}.direction", "the group's transform maps the direction to zero")
+                    FieldError(
+                        f"{lp}.direction", "the group's transform maps the direction to zero"
+                    )
                 )
                 continue
             w["direction"] = d.tolist()
@@ -411,7 +419,13 @@ def convert_cs1230(
     camera = _camera(sf.camera_data, errors, stage_given=stage_given, lens=settings.depth_of_field)
     textures: dict[str, dict] = {}
     ctx = _Context(
-        errors, gd.diffuse_coeff, gd.specular_coeff, gd.transparent_coeff, settings, textures, {},
+        errors,
+        gd.diffuse_coeff,
+        gd.specular_coeff,
+        gd.transparent_coeff,
+        settings,
+        textures,
+        {},
         texture_resolver(base_dir, embed_textures, relative_to, errors),
         mesh_resolver(base_dir, errors),
     )
@@ -426,10 +440,12 @@ def convert_cs1230(
     limit = MAX_PRIMITIVES if max_expanded is None else min(MAX_PRIMITIVES, max_expanded)
     objects = _expand(root, np.eye(4), ctx, lights, set(), count, limit)
     if count[0] > limit:
-        errors.append(FieldError(
-            "templateGroups",
-            f"the scene expands to more than {limit} groups, lights and primitives",
-        ))
+        errors.append(
+            FieldError(
+                "templateGroups",
+                f"the scene expands to more than {limit} groups, lights and primitives",
+            )
+        )
     if errors:
         raise SceneError(errors)
 
@@ -466,7 +482,10 @@ def _camera(cd: CameraData, errors: list[FieldError], *, stage_given: bool, lens
     turn depth of field on; a lens is refused when no course stage was stated (the course's
     ray tracer renders it as a pinhole unless its depth-of-field switch is on)."""
     cam: dict[str, Any] = {
-        "fov_y": cd.height_angle, "eye": cd.position, "look_at": cd.look_at(), "up": cd.up,
+        "fov_y": cd.height_angle,
+        "eye": cd.position,
+        "look_at": cd.look_at(),
+        "up": cd.up,
     }
     if cd.aperture > 0 and lens:
         # depth of field on: the course's aperture is the thin lens's radius, its
@@ -475,11 +494,13 @@ def _camera(cd: CameraData, errors: list[FieldError], *, stage_given: bool, lens
         if cd.focal_length > 0:
             cam["focal_distance"] = cd.focal_length
     elif cd.aperture > 0 and not stage_given:
-        errors.append(FieldError(
-            "cameraData.aperture",
-            "a lens (aperture > 0) without a stated course stage: the course's ray tracer "
-            "renders it as a pinhole unless its depth-of-field switch is on; state the stage "
-            "(e.g. --stage illuminate) for a pinhole, or --course-settings depth-of-field=on "
-            "for the thin lens",
-        ))
+        errors.append(
+            FieldError(
+                "cameraData.aperture",
+                "a lens (aperture > 0) without a stated course stage: the course's ray tracer "
+                "renders it as a pinhole unless its depth-of-field switch is on; state the stage "
+                "(e.g. --stage illuminate) for a pinhole, or --course-settings depth-of-field=on "
+                "for the thin lens",
+            )
+        )
     return cam

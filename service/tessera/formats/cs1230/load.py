@@ -99,8 +99,12 @@ def load_any_scene(
     if report is not None:
         report["course_settings"] = settings
         report["stage_source"] = (
-            "stated" if stage is not None or (isinstance(course_settings, dict) and "stage" in course_settings)
-            else "inferred" if default_stage is not None else "default"
+            "stated"
+            if stage is not None
+            or (isinstance(course_settings, dict) and "stage" in course_settings)
+            else "inferred"
+            if default_stage is not None
+            else "default"
         )
     # No stage stated, inferred or implied by settings: the importer refuses a lens (the
     # course renders it only with its depth-of-field switch).

@@ -84,7 +84,9 @@ def _refuse(*problems: tuple[tuple[str | int, ...], str, Any]) -> ValidationErro
     that value, message, input). Raised from a validator, pydantic-core merges its errors
     into the document's, each location prefixed with the value's own (pydantic-core #510),
     so a rule that reads several keys still names the one that breaks it."""
-    details = [InitErrorDetails(type=_rule(msg), loc=loc, input=value) for loc, msg, value in problems]
+    details = [
+        InitErrorDetails(type=_rule(msg), loc=loc, input=value) for loc, msg, value in problems
+    ]
     return ValidationError.from_exception_data("CS1230 scenefile", details)
 
 
@@ -237,11 +239,15 @@ class CameraData(_CourseModel):
         target = self.look_at()
         if target == self.position:
             if self.look is not None:  # a look vector lost against a huge position
-                raise _refuse((("look",), "too small to give a view direction at this position", self.look))
+                raise _refuse(
+                    (("look",), "too small to give a view direction at this position", self.look)
+                )
             raise _refuse((("focus",), "must differ from position", self.focus))
         w = np.subtract(target, self.position)
         up = self.up
-        if np.linalg.norm(np.cross(w, up)) <= PARALLEL_TOLERANCE * np.linalg.norm(w) * np.linalg.norm(up):
+        if np.linalg.norm(np.cross(w, up)) <= PARALLEL_TOLERANCE * np.linalg.norm(
+            w
+        ) * np.linalg.norm(up):
             raise _refuse((("up",), "must not be parallel to the view direction", up))
         return self
 
@@ -289,7 +295,9 @@ class Light(_CourseModel):
     def _keys_of_its_type(self) -> Light:
         needed = LIGHT_KEYS[self.type]
         given = {k: getattr(self, f) for k, f in _LIGHT_FIELDS.items()}
-        problems = [((k,), f"required on a {self.type} light", None) for k in needed if given[k] is None]
+        problems = [
+            ((k,), f"required on a {self.type} light", None) for k in needed if given[k] is None
+        ]
         problems += [
             ((k,), f"does not apply to a {self.type} light", v)
             for k, v in given.items()
@@ -352,7 +360,9 @@ class Primitive(_CourseModel):
     @model_validator(mode="after")
     def _mesh_file(self) -> Primitive:
         if self.type == MESH and not self.mesh_file:
-            raise _refuse((("meshFile",), f"required for a mesh: a non-empty {_GRANDPARENT}", self.mesh_file))
+            raise _refuse(
+                (("meshFile",), f"required for a mesh: a non-empty {_GRANDPARENT}", self.mesh_file)
+            )
         return self
 
 
@@ -451,4 +461,6 @@ def validate_scenefile(data: Any) -> Scenefile:
     try:
         return Scenefile.model_validate(data, context={_TEMPLATES: set()})
     except ValidationError as e:
-        raise SceneError(errors_from_validation(e, root=Scenefile, format_name=FORMAT_NAME)) from None
+        raise SceneError(
+            errors_from_validation(e, root=Scenefile, format_name=FORMAT_NAME)
+        ) from None

@@ -204,14 +204,21 @@ def parse_course_settings(text: str | None, stage: str | None = None) -> CourseS
         k, eq, v = item.partition("=")
         if not eq:
             raise CourseSettingsError(
-                [FieldError("course-settings", f"expected KEY=VALUE, got {item.strip()!r}; valid: {valid_keys()}")]
+                [
+                    FieldError(
+                        "course-settings",
+                        f"expected KEY=VALUE, got {item.strip()!r}; valid: {valid_keys()}",
+                    )
+                ]
             )
         key = _key(k, "course-settings")
         changes[key] = _value(key, v, f"course-settings.{key}")
     return apply(base, changes)
 
 
-def settings_from_mapping(data: Any, stage: str | None = None, where: str = "course_settings") -> CourseSettings:
+def settings_from_mapping(
+    data: Any, stage: str | None = None, where: str = "course_settings"
+) -> CourseSettings:
     """The API's ``course_settings`` object: the same keys (``texture-filter`` or
     ``texture_filter``), values as on the command line (``"on"``/``"off"`` or booleans,
     integers for samples and max-depth); a ``stage`` key picks the preset."""
@@ -223,7 +230,9 @@ def settings_from_mapping(data: Any, stage: str | None = None, where: str = "cou
     if "stage" in data:
         stage = data.pop("stage")
         if not isinstance(stage, str):
-            raise CourseSettingsError([FieldError(f"{where}.stage", "must be intersect or illuminate")])
+            raise CourseSettingsError(
+                [FieldError(f"{where}.stage", "must be intersect or illuminate")]
+            )
     base = preset(stage)
     changes: dict[str, Any] = {}
     for k, v in data.items():

@@ -66,9 +66,20 @@ class CompiledScene:
 
     def nbytes(self) -> int:
         """Bytes the arrays take on a device."""
-        return sum(int(a.nbytes) for a in (self.params, self.objects, self.materials, self.lights,
-                                            self.nodes, self.order, self.texels, self.texture_info,
-                                            self.geometry))  # fmt: skip
+        return sum(
+            int(a.nbytes)
+            for a in (
+                self.params,
+                self.objects,
+                self.materials,
+                self.lights,
+                self.nodes,
+                self.order,
+                self.texels,
+                self.texture_info,
+                self.geometry,
+            )
+        )
 
 
 def compile_scene(
@@ -136,7 +147,16 @@ def compile_scene(
 
     adaptive = img.adaptive if opts.adaptive else None
     digest = hashlib.sha256()
-    for arr in (params, geo.objects, mats, lights, geo.nodes, geo.order, texture_info, geo.geometry):
+    for arr in (
+        params,
+        geo.objects,
+        mats,
+        lights,
+        geo.nodes,
+        geo.order,
+        texture_info,
+        geo.geometry,
+    ):
         digest.update(arr.tobytes())
     digest.update(texels.tobytes())
     return CompiledScene(
@@ -158,6 +178,11 @@ def compile_scene(
         eye=eye,
         geometry=geo.geometry,
         key=digest.hexdigest(),
-        stats={"objects": len(flat), "planes": geo.n_planes, "bvh_nodes": int(p["n_nodes"]),
-               "cutoff": cutoff, "triangles": geo.triangles},  # fmt: skip
+        stats={
+            "objects": len(flat),
+            "planes": geo.n_planes,
+            "bvh_nodes": int(p["n_nodes"]),
+            "cutoff": cutoff,
+            "triangles": geo.triangles,
+        },
     )

@@ -23,9 +23,15 @@ BYTES_PER_TRIANGLE = 3 * 16 + L.BVH_NODE.itemsize
 BYTES_PER_TRIANGLE_ATTRS = 4 * 16
 
 
-def estimate_bytes(n_objects: int, triangles: int = 0, attr_triangles: int = 0, texels: int = 0) -> int:
-    return (n_objects * BYTES_PER_OBJECT + triangles * BYTES_PER_TRIANGLE
-            + attr_triangles * BYTES_PER_TRIANGLE_ATTRS + texels * 16)  # fmt: skip
+def estimate_bytes(
+    n_objects: int, triangles: int = 0, attr_triangles: int = 0, texels: int = 0
+) -> int:
+    return (
+        n_objects * BYTES_PER_OBJECT
+        + triangles * BYTES_PER_TRIANGLE
+        + attr_triangles * BYTES_PER_TRIANGLE_ATTRS
+        + texels * 16
+    )
 
 
 def _size(n: int) -> str:
@@ -38,6 +44,14 @@ def _size(n: int) -> str:
 def check_budget(estimate: int, budget: int | None, what: str = "objects") -> None:
     """Raise :class:`SceneTooLarge` naming the estimate when it exceeds ``budget``."""
     if budget is not None and estimate > budget:
-        raise SceneTooLarge([FieldError(what, (
-            f"the compiled scene would take about {_size(estimate)} ({estimate} bytes), above "
-            f"the memory budget of {_size(budget)}"))])  # fmt: skip
+        raise SceneTooLarge(
+            [
+                FieldError(
+                    what,
+                    (
+                        f"the compiled scene would take about {_size(estimate)} ({estimate} bytes), above "
+                        f"the memory budget of {_size(budget)}"
+                    ),
+                )
+            ]
+        )

@@ -17,7 +17,11 @@ class _FeatureMethods:
         return {f"TESSERA_{f.name.upper()}": int(getattr(self, f.name)) for f in fields(self)}
 
     def compiled(self) -> list[str]:
-        out = [f.name for f in fields(self) if isinstance(getattr(self, f.name), bool) and getattr(self, f.name)]
+        out = [
+            f.name
+            for f in fields(self)
+            if isinstance(getattr(self, f.name), bool) and getattr(self, f.name)
+        ]
         return out + [f"max_depth={self.max_depth}"]
 
     def skipped(self) -> list[str]:
@@ -37,21 +41,33 @@ class _FeatureMethods:
 
 
 # Shapes and light kinds from their registries, then the rest; all default to on (the all-features variant).
-_FIELDS = [(s.flag, bool, field(default=True)) for s in SHAPES] + [(k.flag, bool, field(default=True)) for k in LIGHTS] + [
-    ("shadows", bool, field(default=True)),
-    ("reflection", bool, field(default=True)),
-    ("refraction", bool, field(default=True)),
-    ("max_depth", int, field(default=16)),
-    ("supersample", bool, field(default=True)),
-    ("use_bvh", bool, field(default=True)),
-    ("clamp_bounces", bool, field(default=False)),
-    ("textures", bool, field(default=True)),
-    ("transforms", bool, field(default=True)),
-    ("specular", bool, field(default=True)),
-    ("double", bool, field(default=False)),
-    ("thin_lens", bool, field(default=True)),  # camera.aperture > 0 (tested at run time: lens_radius > 0)
-    ("course_transmission", bool, field(default=True)),  # image.transmission "course" (tested at run time)
-]
+_FIELDS = (
+    [(s.flag, bool, field(default=True)) for s in SHAPES]
+    + [(k.flag, bool, field(default=True)) for k in LIGHTS]
+    + [
+        ("shadows", bool, field(default=True)),
+        ("reflection", bool, field(default=True)),
+        ("refraction", bool, field(default=True)),
+        ("max_depth", int, field(default=16)),
+        ("supersample", bool, field(default=True)),
+        ("use_bvh", bool, field(default=True)),
+        ("clamp_bounces", bool, field(default=False)),
+        ("textures", bool, field(default=True)),
+        ("transforms", bool, field(default=True)),
+        ("specular", bool, field(default=True)),
+        ("double", bool, field(default=False)),
+        (
+            "thin_lens",
+            bool,
+            field(default=True),
+        ),  # camera.aperture > 0 (tested at run time: lens_radius > 0)
+        (
+            "course_transmission",
+            bool,
+            field(default=True),
+        ),  # image.transmission "course" (tested at run time)
+    ]
+)
 KernelFeatures = make_dataclass("KernelFeatures", _FIELDS, bases=(_FeatureMethods,), frozen=True)
 KernelFeatures.__module__ = __name__  # picklable (Ray ships it to workers)
 KernelFeatures.__doc__ = _FeatureMethods.__doc__

@@ -60,9 +60,15 @@ def is_axis_aligned(m: np.ndarray) -> np.ndarray:
     return ~np.any(off != 0.0, axis=1)
 
 
-def transform_boxes(m: np.ndarray, ids: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-                    *, exact: bool = False, aligned: np.ndarray | None = None
-                    ) -> tuple[np.ndarray, np.ndarray]:
+def transform_boxes(
+    m: np.ndarray,
+    ids: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    *,
+    exact: bool = False,
+    aligned: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """World boxes of object boxes under affine maps ``m[ids]`` (m: the distinct maps).
 
     Under an axis-aligned map each world coordinate depends on one object coordinate, so
@@ -97,8 +103,14 @@ def transform_boxes(m: np.ndarray, ids: np.ndarray, lo: np.ndarray, hi: np.ndarr
         a = m[mi, :3, :3]
         c = 0.5 * (lo_r + hi_r)
         h = 0.5 * (hi_r - lo_r)
-        cw = (a[:, :, 0] * c[:, 0:1] + a[:, :, 1] * c[:, 1:2]) + a[:, :, 2] * c[:, 2:3] + m[mi, :3, 3]
-        hw = (np.abs(a[:, :, 0]) * h[:, 0:1] + np.abs(a[:, :, 1]) * h[:, 1:2]) + np.abs(a[:, :, 2]) * h[:, 2:3]
+        cw = (
+            (a[:, :, 0] * c[:, 0:1] + a[:, :, 1] * c[:, 1:2])
+            + a[:, :, 2] * c[:, 2:3]
+            + m[mi, :3, 3]
+        )
+        hw = (np.abs(a[:, :, 0]) * h[:, 0:1] + np.abs(a[:, :, 1]) * h[:, 1:2]) + np.abs(
+            a[:, :, 2]
+        ) * h[:, 2:3]
         out_lo[part], out_hi[part] = cw - hw, cw + hw
     return out_lo, out_hi
 
@@ -114,8 +126,15 @@ def _reach(matrices, ids, lo, hi, eye, exact: bool, aligned=None) -> np.ndarray:
     return _norm(0.5 * (wlo + whi) - eye) + 0.5 * _norm(whi - wlo)
 
 
-def scene_scale(camera: M.Camera, kind: np.ndarray, matrices: np.ndarray, ids: np.ndarray,
-                lo: np.ndarray, hi: np.ndarray, aligned: np.ndarray | None = None) -> float:
+def scene_scale(
+    camera: M.Camera,
+    kind: np.ndarray,
+    matrices: np.ndarray,
+    ids: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    aligned: np.ndarray | None = None,
+) -> float:
     """S: the median distance from the eye to the far side of each bounded object (the
     size of what the camera sees); |look_at - eye| when there are none.
 
@@ -132,7 +151,9 @@ def scene_scale(camera: M.Camera, kind: np.ndarray, matrices: np.ndarray, ids: n
         near = np.abs(fast - med) <= tol
         below = int(np.count_nonzero(fast < med - tol))
         cand = b[near]
-        exact = np.sort(_reach(matrices, ids[cand], lo[cand], hi[cand], eye, exact=True, aligned=aligned))
+        exact = np.sort(
+            _reach(matrices, ids[cand], lo[cand], hi[cand], eye, exact=True, aligned=aligned)
+        )
         n = len(b)
         want = [(n - 1) // 2, n // 2]  # the middle order statistics np.median averages
         if all(below <= k < below + len(exact) for k in want):
@@ -161,14 +182,20 @@ def _similarity_scale(a: np.ndarray) -> np.ndarray:  # (k, 3, 3) -> (k,)
     return out
 
 
-def _plane_uv_maps(rec, point, normal, matrix: np.ndarray, eye: np.ndarray, S: float, repeat) -> None:
+def _plane_uv_maps(
+    rec, point, normal, matrix: np.ndarray, eye: np.ndarray, S: float, repeat
+) -> None:
     """Texture coordinates of a plane as affine maps of the normalized world point x'
     (world = eye + S x'): u = (world - p0) . t_u with the tangent frame of docs/textures.md,
     in the plane's object space. The constant is reduced modulo the texture period 1/repeat
     in float64, so a plane far from the origin keeps full float32 resolution."""
     n = np.asarray(normal, dtype=np.float64)
     n = n / np.linalg.norm(n)
-    h = np.array([0.0, 0.0, -1.0]) if abs(n[1]) > max(abs(n[0]), abs(n[2])) else np.array([0.0, 1.0, 0.0])
+    h = (
+        np.array([0.0, 0.0, -1.0])
+        if abs(n[1]) > max(abs(n[0]), abs(n[2]))
+        else np.array([0.0, 1.0, 0.0])
+    )
     tu = np.cross(h, n)
     tu /= np.linalg.norm(tu)
     tv = np.cross(n, tu)
@@ -245,11 +272,16 @@ def pack_meshes(meshes: list) -> MeshPack:
             attr_base[i] = n_attr
             n_attr += len(f)
     return MeshPack(
-        centre=centre, bounds=bounds, nodes=nodes,
+        centre=centre,
+        bounds=bounds,
+        nodes=nodes,
         triangles=np.concatenate(tris) if tris else np.zeros((0, 3, 4), dtype=np.float32),
         attrs=np.concatenate(attrs) if attrs else np.zeros((0, 4, 4), dtype=np.float32),
-        tri_base=tri_base, attr_base=attr_base, has_normals=has_n, has_uvs=has_uv,
-    )  # fmt: skip
+        tri_base=tri_base,
+        attr_base=attr_base,
+        has_normals=has_n,
+        has_uvs=has_uv,
+    )
 
 
 @dataclass
@@ -270,8 +302,9 @@ class Geometry:
 OBJECT_CHUNK = 262144  # objects packed per block
 
 
-def _pack_bounded(ob, blo, bhi, idb, kb, p, fl, mesh_id, tex, lo, hi, matrices, aligned,
-                  to_local, pack) -> bool:
+def _pack_bounded(
+    ob, blo, bhi, idb, kb, p, fl, mesh_id, tex, lo, hi, matrices, aligned, to_local, pack
+) -> bool:
     """Pack one block of bounded objects into ``ob`` and their normalized boxes into
     ``blo``/``bhi``; True when some keep their matrix. Per distinct matrix of the block:
     the normalized map, whether it is diagonal with a positive scale, its similarity
@@ -339,16 +372,24 @@ def _pack_bounded(ob, blo, bhi, idb, kb, p, fl, mesh_id, tex, lo, hi, matrices, 
     return bool(keep.any())
 
 
-def build_geometry(flat: FlatScene, camera: M.Camera, textured: np.ndarray, repeats: list,
-                   meshes: list, use_bvh: bool | None) -> Geometry:
+def build_geometry(
+    flat: FlatScene,
+    camera: M.Camera,
+    textured: np.ndarray,
+    repeats: list,
+    meshes: list,
+    use_bvh: bool | None,
+) -> Geometry:
     """Pack the object table (bounded objects first, then planes), the BVHs and the mesh
     triangles. ``textured[j]`` says whether material j has a texture (a textured sphere
     keeps its matrix so the texture turns with it); ``repeats[j]`` its repeat."""
     bad = M.singular_rows(flat.matrices)
     if len(bad):
         i = int(np.flatnonzero(np.isin(flat.matrix_id, bad))[0])
-        raise ValueError(f"{flat.path(i)}.transform: composed with its groups' transforms, "
-                         "the transform is singular or near-singular")  # fmt: skip
+        raise ValueError(
+            f"{flat.path(i)}.transform: composed with its groups' transforms, "
+            "the transform is singular or near-singular"
+        )
     pack = pack_meshes(meshes)
     # Meshes are packed re-centred: their object space is shifted by their box centre, so
     # each mesh instance gets a matrix of its own (instances are few).
@@ -392,9 +433,22 @@ def build_geometry(flat: FlatScene, camera: M.Camera, textured: np.ndarray, repe
         sl = slice(s0, min(nb, s0 + OBJECT_CHUNK))
         b = bounded[sl]
         any_transform |= _pack_bounded(
-            ob[sl], blo[sl], bhi[sl], ids[b], kind[b], flat.params[b], flat.flags[b],
-            flat.mesh[b], tex_all[sl], lo_b[sl], hi_b[sl], matrices, aligned, to_local, pack,
-        )  # fmt: skip
+            ob[sl],
+            blo[sl],
+            bhi[sl],
+            ids[b],
+            kind[b],
+            flat.params[b],
+            flat.flags[b],
+            flat.mesh[b],
+            tex_all[sl],
+            lo_b[sl],
+            hi_b[sl],
+            matrices,
+            aligned,
+            to_local,
+            pack,
+        )
 
     # Planes: few; packed one by one.
     co_eye = eye
@@ -439,14 +493,23 @@ def build_geometry(flat: FlatScene, camera: M.Camera, textured: np.ndarray, repe
         recs = np.zeros((len(mi), 4), dtype=np.uint32)
         recs[:, 0] = roots[mi]
         recs[:, 1] = pack.tri_base[mi]
-        recs[:, 2] = np.where(pack.attr_base[mi] >= 0, pack.attr_base[mi] * 4 + 3 * len(pack.triangles), 0xFFFFFFFF)
+        recs[:, 2] = np.where(
+            pack.attr_base[mi] >= 0, pack.attr_base[mi] * 4 + 3 * len(pack.triangles), 0xFFFFFFFF
+        )
         obj[:nb]["p0"][mb] = recs.view(np.float32)
     geometry = np.concatenate([pack.triangles.reshape(-1, 4), pack.attrs.reshape(-1, 4)])
     if not len(geometry):
         geometry = np.zeros((1, 4), dtype=np.float32)
     return Geometry(
-        objects=objects, nodes=nodes, order=order if len(order) else np.zeros(1, dtype=np.uint32),
-        geometry=geometry, scale=S, n_bounded=nb, n_planes=len(planes), n_tlas_nodes=len(tlas),
-        use_bvh=want, any_transform=any_transform or bool(is_mesh.any()),
+        objects=objects,
+        nodes=nodes,
+        order=order if len(order) else np.zeros(1, dtype=np.uint32),
+        geometry=geometry,
+        scale=S,
+        n_bounded=nb,
+        n_planes=len(planes),
+        n_tlas_nodes=len(tlas),
+        use_bvh=want,
+        any_transform=any_transform or bool(is_mesh.any()),
         triangles=len(pack.triangles),
-    )  # fmt: skip
+    )

@@ -36,8 +36,13 @@ def material_table(scene: M.Scene, used: list[M.Material]) -> np.ndarray:
     return materials
 
 
-def weight_cutoff(scene: M.Scene, used: list[M.Material], materials: np.ndarray, max_depth: int,
-                  setting: float | str) -> float:
+def weight_cutoff(
+    scene: M.Scene,
+    used: list[M.Material],
+    materials: np.ndarray,
+    max_depth: int,
+    setting: float | str,
+) -> float:
     """Ray-weight cutoff: a subtree under weight w adds at most w * B to the pixel, with B
     the largest radiance any ray can return; below half an 8-bit step it cannot matter."""
     if setting != "auto":
@@ -49,10 +54,18 @@ def weight_cutoff(scene: M.Scene, used: list[M.Material], materials: np.ndarray,
     else:
         light_sum = sum(max(lt.color) for lt in scene.lights)
         local = max(
-            [max(materials[i]["ambient"][:3]) + light_sum * (
-                max(co.kd * max(max(m.diffuse), 1.0 if m.texture else 0.0), 0.0) + co.ks * max(m.specular)
-            ) for i, m in enumerate(used)] + [max(img.background)] + [0.0]
-        )  # fmt: skip
+            [
+                max(materials[i]["ambient"][:3])
+                + light_sum
+                * (
+                    max(co.kd * max(max(m.diffuse), 1.0 if m.texture else 0.0), 0.0)
+                    + co.ks * max(m.specular)
+                )
+                for i, m in enumerate(used)
+            ]
+            + [max(img.background)]
+            + [0.0]
+        )
         rmax = max([max(np.add(m.reflective, m.transparent)) for m in used] + [0.0])
         if img.transmission == "course" and any(max(m.transparent) > 0 for m in used):
             rmax = max(rmax, 1.0)  # the ray leaving a closed object is weighted by 1

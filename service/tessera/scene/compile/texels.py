@@ -9,7 +9,9 @@ from ...device import layout as L
 from .. import model as M
 
 
-def texel_table(scene: M.Scene, textures: dict[str, np.ndarray] | None, used: bool) -> tuple[np.ndarray, np.ndarray]:
+def texel_table(
+    scene: M.Scene, textures: dict[str, np.ndarray] | None, used: bool
+) -> tuple[np.ndarray, np.ndarray]:
     tex_names = sorted(scene.textures)
     info = np.zeros(max(1, len(tex_names)), dtype=L.TEXTURE_INFO)
     chunks = []
