@@ -108,14 +108,20 @@ def test_spec_is_the_format_documents_example() -> None:
     assert json.loads(example_text("spec")) == json.loads(block)
 
 
+EXTENSION_HEADING = "\n## Animation (a Tessera extension of version 1)\n"
+
+
 def test_the_repositorys_format_text_is_the_shared_one() -> None:
-    """docs/scene-format.md is the normative text kept in the repository; it must stay
-    equal to ../shared/SCENE_FORMAT.md, where that folder exists."""
+    """docs/scene-format.md is the normative text kept in the repository: the upstream
+    ../shared/SCENE_FORMAT.md unchanged (where that folder exists), then Tessera's own
+    extension sections after it."""
     doc = SHARED / "SCENE_FORMAT.md"
     if not doc.exists():
         pytest.skip(f"{doc} is not on this machine (no ../shared beside this clone)")
-    assert REPO_FORMAT.read_text() == doc.read_text(), (
-        "docs/scene-format.md differs from ../shared/SCENE_FORMAT.md"
+    upstream, sep, _ = REPO_FORMAT.read_text().partition(EXTENSION_HEADING)
+    assert sep, "docs/scene-format.md lost its extension heading"
+    assert upstream == doc.read_text(), (
+        "docs/scene-format.md differs from ../shared/SCENE_FORMAT.md before its extensions"
     )
 
 

@@ -84,7 +84,12 @@ def _same(got: Any, want: Any) -> bool:
 # -------------------------------------------------------------------- the spec's tables
 
 KEY_TABLES = _tables("| key | default | meaning |")
-SECTION_MODEL = {"Top level": M.Scene, "Image": M.Image, "Materials": M.Material}
+SECTION_MODEL = {
+    "Top level": M.Scene,
+    "Image": M.Image,
+    "Materials": M.Material,
+    "Animation (a Tessera extension of version 1)": M.Animation,
+}
 
 
 def _table_entries() -> list[tuple[str, type[BaseModel], str, Any]]:
@@ -184,7 +189,10 @@ def test_the_tables_were_read() -> None:
 
 # Fields of these models that the spec gives no default for, with the reason.
 EXTENSIONS = {
-    M.Camera: {"aperture", "focal_distance"},  # thin lens (docs/scene-format-notes.md)
+    M.Camera: {"aperture", "focal_distance", "name"},  # thin lens (docs/scene-format-notes.md)
+    M.Scene: {"animation"},  # docs/scene-format.md, Animation (a Tessera extension)
+    M.PointLight: {"name"},  # names: docs/scene-format.md, Animation
+    M.SpotLight: {"name"},
     M.Image: {"sampling", "transmission", "quality", "budget_ms"},
     M.SpotLight: {"penumbra"},  # the spec gives its range only; 0 is a hard edge
     M.Mesh: {"file", "vertices", "faces", "normals", "uvs", "smooth"},  # one of file/inline
@@ -204,10 +212,11 @@ SPEC_MODELS = [
     M.Cone,
     M.Plane,
     M.Mesh,
+    M.Animation,
 ]
 # Fields that exist on every object (checked once, on the sphere) or are the type tag, or
 # are required by their light's description.
-COMMON = {"type", "transform", "material"}
+COMMON = {"type", "transform", "material", "name"}
 REQUIRED_BY_TEXT = {
     M.PointLight: {"position", "color"},
     M.SpotLight: {"position", "direction", "color", "angle"},

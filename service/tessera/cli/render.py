@@ -5,6 +5,7 @@
                    [--reference] [--devices SPEC]
     tessera render --example showcase -o showcase.exr
     tessera render SCENE.json -o out.png --quality flip=0.01 [--budget 200ms]
+    tessera render SCENE.json --frames 1-48 -o out/frame_####.png
 
 The scene is validated first (each problem printed as ``path: message``,
 exit status 2); the overrides replace fields of ``image`` and are validated
@@ -106,6 +107,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--course-settings",
         metavar="KEY=VALUE[,KEY=VALUE...]",
         help="CS1230 scenefiles: the course's switches on top of the stage: " + valid_keys(),
+    )
+    p.add_argument(
+        "--frames",
+        metavar="LIST",
+        help="render these frames of the scene's animation: 1-48, 1-240x2 (every second), "
+        "1,5,10-20, or 'all' (its whole range); #### in -o becomes the frame number "
+        "(out/frame_####.png), else _#### is put before the suffix",
     )
     p.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(func=run)
@@ -209,6 +217,8 @@ def run(args: argparse.Namespace) -> int:
         return EXIT_USAGE
 
     report = sys.stderr if args.output == "-" else sys.stdout
+    if args.frames is not None:
+        return _run_sequence(args, scene, source, scene_dir, fmt)
     try:
         image, stats = _render(scene, args, scene_dir)
     except SceneError as e:  # rules only the compiler can check (textures, ...)
@@ -239,6 +249,96 @@ def run(args: argparse.Namespace) -> int:
     encode_seconds = time.perf_counter() - t0
     if not args.quiet:
         _report(report, args, scene, fmt, stats, encode_seconds)
+    return EXIT_OK
+
+
+def frame_path(pattern: str, frame: int) -> str:
+    """The file of ``frame``: the last run of '#' in ``pattern`` becomes the frame number
+    padded to its length (``frame_####.png`` -> ``frame_0007.png``); without one, ``_####``
+    goes before the suffix."""
+    import re
+
+    runs = list(re.finditer(r"#+", pattern))
+    if not runs:
+        p = Path(pattern)
+        return str(p.with_name(f"{p.stem}_{frame:04d}{p.suffix}"))
+    m = runs[-1]
+    return f"{pattern[: m.start()]}{frame:0{len(m.group())}d}{pattern[m.end() :]}"
+
+
+def _run_sequence(
+    args: argparse.Namespace, scene: Scene, source: str, scene_dir: str | None, fmt: str
+) -> int:
+    """--frames: every frame rendered on one engine and written to its own file."""
+    from ..scene.animation import parse_frames
+
+    if scene.animation is None:
+        print(
+            f"tessera render: --frames needs an animation block in {source} "
+            "(docs/scene-format.md, Animation)",
+            file=sys.stderr,
+        )
+        return EXIT_USAGE
+    if args.reference or args.output == "-":
+        print(
+            "tessera render: --frames renders on the OpenCL engine to files "
+            "(not with --reference or -o -)",
+            file=sys.stderr,
+        )
+        return EXIT_USAGE
+    try:
+        spec = args.frames.strip()
+        frames = scene.animation.frames() if spec == "all" else parse_frames(spec)
+    except ValueError as e:
+        print(f"tessera render: --frames: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    from ..engine import Engine
+    from ..sequence import render_sequence
+
+    # Variants are built before the first frame that needs them (no stand-in): nothing
+    # is left compiling in the background when the last frame is written.
+    engine = Engine(args.devices, stand_in=False)
+    t0 = time.perf_counter()
+    rays = 0
+    try:
+        for fr in render_sequence(engine, scene, frames, scene_dir=scene_dir, tile_size=args.tile):
+            stats = fr.result.stats
+            stats = dict(stats) if isinstance(stats, dict) else stats.as_dict()
+            stats["renderer"] = "opencl"
+            stats["frame"] = fr.frame
+            stats["fps"] = scene.animation.fps
+            rays += int(stats.get("rays", 0))
+            path = frame_path(args.output, fr.frame)
+            data = encode_result(
+                fr.result.image, fmt, fr.scene.image.encoding, stats, scene=fr.scene, source=source
+            )
+            Path(path).parent.mkdir(parents=True, exist_ok=True)
+            with open(path, "wb") as fh:
+                fh.write(data)
+            if not args.quiet:
+                print(
+                    f"frame {fr.frame}: wrote {path} (render {stats['render_seconds']:.3f} s, "
+                    f"host {fr.host_seconds:.3f} s)",
+                    file=sys.stdout,
+                )
+    except SceneError as e:
+        _print_errors(e.errors, source)
+        return EXIT_USAGE
+    except TesseraError as e:
+        print(f"tessera render: {type(e).__name__}: {e}", file=sys.stderr)
+        return EXIT_FAILURE
+    except OSError as e:
+        print(f"tessera render: cannot write a frame: {e.strerror or e}", file=sys.stderr)
+        return EXIT_FAILURE
+    finally:
+        engine.close()
+    if not args.quiet:
+        wall = time.perf_counter() - t0
+        print(
+            f"{len(frames)} frames in {wall:.2f} s ({len(frames) / wall:.1f} frames/s, "
+            f"{rays / wall / 1e6:.1f} Mrays/s)",
+            file=sys.stdout,
+        )
     return EXIT_OK
 
 

@@ -86,6 +86,7 @@ import numpy as np
 
 from ..lights import BY_NAME as LIGHT_KINDS
 from ..scene import model as M
+from ..scene.animation import still
 from ..scene.flat import FLAG_CAPPED, FLAG_SMOOTH, FlatScene, flatten
 from ..scene.meshes import meshes_for
 from ..scene.model import Scene
@@ -363,6 +364,7 @@ def export_pov(
     for the camera's aspect ratio). ``meshes``: loaded MeshData, one per
     ``flatten(scene).meshes`` entry; when None they are loaded by
     ``tessera.scene.meshes.load_meshes`` (files relative to ``scene_dir``)."""
+    scene = still(scene)  # an animated scene exports as its first frame
     notes: list[str] = []
     img = scene.image
     w = int(width or img.width)

@@ -9,11 +9,11 @@ from typing import Literal
 import numpy as np
 from pydantic import Field, field_validator
 
-from ..scene.model_base import Color, Vec3, _nonzero, _Strict
+from ..scene.model_base import Color, Vec3, _Named, _nonzero
 from .spec import LightKind
 
 
-class DirectionalLight(_Strict):
+class DirectionalLight(_Named):
     type: Literal["directional"] = "directional"
     direction: Vec3 = Field(description="the way the light travels; non-zero")
     color: Color

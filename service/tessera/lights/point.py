@@ -7,12 +7,12 @@ from typing import Literal
 
 import numpy as np
 
-from ..scene.model_base import Attenuation, Color, Vec3, _Strict
+from ..scene.model_base import Attenuation, Color, Vec3, _Named
 from ._num import attenuation, pack_positional, shadow_to, towards
 from .spec import LightKind
 
 
-class PointLight(_Strict):
+class PointLight(_Named):
     type: Literal["point"] = "point"
     position: Vec3
     color: Color

@@ -10,12 +10,12 @@ from typing import Literal
 import numpy as np
 from pydantic import Field, field_validator, model_validator
 
-from ..scene.model_base import Attenuation, Color, Vec3, _nonzero, _Strict
+from ..scene.model_base import Attenuation, Color, Vec3, _Named, _nonzero
 from ._num import attenuation, pack_positional, shadow_to, towards
 from .spec import LightKind
 
 
-class SpotLight(_Strict):
+class SpotLight(_Named):
     type: Literal["spot"] = "spot"
     position: Vec3
     direction: Vec3 = Field(description="axis of the cone of light; non-zero")

@@ -58,6 +58,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..lights import BY_NAME as LIGHT_KINDS
+from ..scene.animation import still
 from ..scene.flat import FLAG_CAPPED, FLAG_SMOOTH, KINDS, flatten
 from ..scene.model import Material, Scene
 from ..shapes import get as get_shape
@@ -670,6 +671,7 @@ def render_reference(
     entry; when None they are loaded by ``tessera.scene.meshes.load_meshes`` (files
     relative to ``scene_dir``).
     """
+    scene = still(scene)  # an animated scene renders as its first frame
     w = int(width if width is not None else scene.image.width)
     h = int(height if height is not None else scene.image.height)
     s = int(samples if samples is not None else scene.image.samples)

@@ -44,6 +44,7 @@ from ..shapes.cylinder import Cylinder  # noqa: F401
 from ..shapes.mesh import Mesh  # noqa: F401
 from ..shapes.plane import Plane  # noqa: F401
 from ..shapes.sphere import Sphere  # noqa: F401
+from .animation import Animation, check_names, check_tracks
 from .model_base import (  # noqa: F401 - the names of the format, re-exported
     _IDENTITY,
     MAX_SAMPLES,
@@ -53,6 +54,7 @@ from .model_base import (  # noqa: F401 - the names of the format, re-exported
     Material,
     MaterialRef,
     MeshFace,
+    Name,
     Rotate,
     Texture,
     TextureRef,
@@ -61,6 +63,7 @@ from .model_base import (  # noqa: F401 - the names of the format, re-exported
     Vec3,
     _drop_extension_defaults,
     _material_tag,
+    _Named,
     _nonzero,
     _Object,
     _perfect_square,
@@ -81,6 +84,7 @@ for _s in _SHAPES:
 class Camera(_Strict):
     """Pinhole camera; the primary ray construction is the spec's Camera section."""
 
+    name: Name | None = None
     eye: Vec3 = Field(description="camera position (point)")
     look_at: Vec3 = Field(description="point the camera looks at; must differ from eye")
     up: Vec3 = Field((0.0, 1.0, 0.0), description="up vector, not parallel to the view direction")
@@ -113,7 +117,9 @@ class Camera(_Strict):
 
     @model_serializer(mode="wrap")
     def _serialize(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
-        return _drop_extension_defaults(handler(self), {"aperture": 0.0, "focal_distance": None})
+        return _drop_extension_defaults(
+            handler(self), {"aperture": 0.0, "focal_distance": None, "name": None}
+        )
 
 
 # --------------------------------------------------------------------------- image
@@ -251,7 +257,7 @@ Light = Annotated[
 # --------------------------------------------------------------------------- objects
 
 
-class Group(_Strict):
+class Group(_Named):
     type: Literal["group"] = "group"
     transform: Transform = ()
     children: list[Object] = Field(default_factory=list)
@@ -297,6 +303,11 @@ class Scene(_Strict):
     materials: dict[str, Material] = Field(default_factory=dict)
     objects: list[Object] = Field(default_factory=list)
     textures: dict[str, Texture] = Field(default_factory=dict)
+    animation: Animation | None = Field(
+        None,
+        description="Tessera extension: keyframed tracks on the camera, named lights and "
+        "named objects (docs/scene-format.md, Animation)",
+    )
 
     # The flattened primitives (scene/flat.py), cached; a scene read by the bulk fast path
     # (scene/bulk.py) carries its primitives only here and ``objects`` is empty.
@@ -323,6 +334,8 @@ class Scene(_Strict):
     @model_serializer(mode="wrap")
     def _serialize(self, handler: SerializerFunctionWrapHandler, info: SerializationInfo) -> Any:
         data = handler(self)
+        if isinstance(data, dict) and data.get("animation", 0) is None:
+            del data["animation"]  # a scene without animation dumps (and hashes) as before
         if self.is_bulk and isinstance(data, dict):
             # The flat primitives, each with its composed matrix (a group's transform folded
             # in), every default spelt out: the same scene, deterministically.
@@ -367,6 +380,9 @@ class Scene(_Strict):
                     f"materials.{name}.texture.image: unknown texture {m.texture.image!r}"
                 )
         walk(self.objects, "objects", _IDENTITY)
+        errors += check_names(self)
+        if not errors:
+            errors += check_tracks(self)
         if errors:
             raise SceneReferenceError(errors)
         return self

@@ -16,8 +16,10 @@ from pydantic import (
     ConfigDict,
     Discriminator,
     Field,
+    SerializerFunctionWrapHandler,
     Tag,
     field_validator,
+    model_serializer,
     model_validator,
 )
 
@@ -229,7 +231,29 @@ Transform = Annotated[
 # --------------------------------------------------------------------------- objects
 
 
-class _Object(_Strict):
+Name = Annotated[
+    str,
+    Field(
+        min_length=1,
+        max_length=256,
+        pattern=r"^[^\x00-\x1f\x7f]+$",
+        description="Tessera extension: a name animation tracks refer to (unique among the "
+        "scene's objects, and among its lights)",
+    ),
+]
+
+
+class _Named(_Strict):
+    """A part of the scene that may carry a ``name`` (objects, groups, lights)."""
+
+    name: Name | None = None
+
+    @model_serializer(mode="wrap")
+    def _serialize_named(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        return _drop_extension_defaults(handler(self), {"name": None})
+
+
+class _Object(_Named):
     transform: Transform = ()
     material: MaterialRef | None = None
 

@@ -22,6 +22,7 @@ import numpy as np
 from ...lights import LIGHTS
 from ...shapes import SHAPES
 from .. import model as M
+from ..animation import still
 from ..flat import flatten
 from .camera import camera_params
 from .features import KernelFeatures, RenderOptions
@@ -93,6 +94,7 @@ def compile_scene(
     (see ``scene/textures.py``), required when a used material has a texture; ``meshes``
     holds the loaded mesh data (``scene/meshes.py``), one per ``flatten(scene).meshes``
     entry, required when the scene has meshes."""
+    scene = still(scene)  # an animated scene compiles as its first frame
     opts = options or RenderOptions()
     img = scene.image
     samples = opts.samples or img.samples

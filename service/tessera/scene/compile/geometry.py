@@ -10,6 +10,7 @@ element-wise (not BLAS calls), so the packed arrays do not depend on the BLAS nu
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -223,6 +224,51 @@ class MeshPack:
     has_uvs: np.ndarray  # (k,) bool
 
 
+# id(MeshData) -> its packed form, for as long as that MeshData lives: the frames of a
+# sequence and repeated renders of a cached mesh file build its BVH once.
+_PACKED: dict[int, tuple] = {}
+
+
+def _packed(md) -> tuple:
+    """(centre, (lo, hi), BVH nodes, triangles in leaf order, attributes or None) of one
+    loaded mesh, built once per MeshData object."""
+    key = id(md)
+    hit = _PACKED.get(key)
+    if hit is not None:
+        return hit
+    v = np.asarray(md.vertices, dtype=np.float64)
+    f = np.asarray(md.faces, dtype=np.int64)
+    vlo, vhi = v.min(axis=0), v.max(axis=0)
+    c = 0.5 * (vlo + vhi)
+    rel = v - c
+    corners = rel[f]  # (m, 3, 3)
+    tlo, thi = corners.min(axis=1), corners.max(axis=1)
+    tree, order = build_bvh(tlo, thi)
+    tri = np.zeros((len(f), 3, 4), dtype=np.float32)
+    tri[:, :, :3] = corners[order]
+    normals = getattr(md, "normals", None)
+    uvs = getattr(md, "uvs", None)
+    a = None
+    if normals is not None or uvs is not None:
+        a = np.zeros((len(f), 4, 4), dtype=np.float32)
+        fo = f[order]
+        if normals is not None:
+            nv = np.asarray(normals, dtype=np.float64)[fo]  # (m, 3, 3)
+            a[:, 0, :3], a[:, 1, :3], a[:, 2, :3] = nv[:, 0], nv[:, 1], nv[:, 2]
+        if uvs is not None:
+            uv = np.asarray(uvs, dtype=np.float64)[fo]  # (m, 3, 2)
+            a[:, 0, 3], a[:, 1, 3] = uv[:, 0, 0], uv[:, 0, 1]
+            a[:, 2, 3], a[:, 3, 0] = uv[:, 1, 0], uv[:, 1, 1]
+            a[:, 3, 1], a[:, 3, 2] = uv[:, 2, 0], uv[:, 2, 1]
+    out = (c, (vlo, vhi), tree, tri, a)
+    try:
+        weakref.finalize(md, _PACKED.pop, key, None)
+    except TypeError:  # not weakly referenceable: not cached
+        return out
+    _PACKED[key] = out
+    return out
+
+
 def pack_meshes(meshes: list) -> MeshPack:
     """Re-centre each mesh (its vertices relative to its box centre keep float32 precision
     wherever the file places them), build its BVH over triangle boxes and lay out its
@@ -237,40 +283,19 @@ def pack_meshes(meshes: list) -> MeshPack:
     has_uv = np.zeros(k, dtype=bool)
     n_tri = n_attr = 0
     for i, md in enumerate(meshes):
-        v = np.asarray(md.vertices, dtype=np.float64)
-        f = np.asarray(md.faces, dtype=np.int64)
-        vlo, vhi = v.min(axis=0), v.max(axis=0)
-        c = 0.5 * (vlo + vhi)
+        c, box, tree, tri, attr = _packed(md)
         centre[i] = c
-        bounds[i] = (vlo, vhi)
-        rel = v - c
-        corners = rel[f]  # (m, 3, 3)
-        tlo, thi = corners.min(axis=1), corners.max(axis=1)
-        tree, order = build_bvh(tlo, thi)
+        bounds[i] = box
         nodes.append(tree)
-        tri = np.zeros((len(f), 3, 4), dtype=np.float32)
-        tri[:, :, :3] = corners[order]
         tris.append(tri)
         tri_base[i] = n_tri
-        n_tri += len(f)
-        normals = getattr(md, "normals", None)
-        uvs = getattr(md, "uvs", None)
-        has_n[i] = normals is not None
-        has_uv[i] = uvs is not None
-        if normals is not None or uvs is not None:
-            a = np.zeros((len(f), 4, 4), dtype=np.float32)
-            fo = f[order]
-            if normals is not None:
-                nv = np.asarray(normals, dtype=np.float64)[fo]  # (m, 3, 3)
-                a[:, 0, :3], a[:, 1, :3], a[:, 2, :3] = nv[:, 0], nv[:, 1], nv[:, 2]
-            if uvs is not None:
-                uv = np.asarray(uvs, dtype=np.float64)[fo]  # (m, 3, 2)
-                a[:, 0, 3], a[:, 1, 3] = uv[:, 0, 0], uv[:, 0, 1]
-                a[:, 2, 3], a[:, 3, 0] = uv[:, 1, 0], uv[:, 1, 1]
-                a[:, 3, 1], a[:, 3, 2] = uv[:, 2, 0], uv[:, 2, 1]
-            attrs.append(a)
+        n_tri += len(tri)
+        has_n[i] = getattr(md, "normals", None) is not None
+        has_uv[i] = getattr(md, "uvs", None) is not None
+        if attr is not None:
+            attrs.append(attr)
             attr_base[i] = n_attr
-            n_attr += len(f)
+            n_attr += len(attr)
     return MeshPack(
         centre=centre,
         bounds=bounds,
