@@ -41,6 +41,7 @@ __all__ = [
 
 COMMANDS: list[str] = [
     "render",
+    "estimate",
     "examples",
     "schema",
     "submit",

@@ -3,8 +3,8 @@
 ``/metrics``). What they share (state, dependencies, errors, acceptance of scenes,
 middleware) is the API's infrastructure one level up, in ``tessera.api``."""
 
-from . import devices, examples, health, jobs, render
+from . import devices, estimate, examples, health, jobs, render
 
-ROUTERS = (render, jobs, devices, examples, health)  # the order of the OpenAPI document
+ROUTERS = (render, jobs, estimate, devices, examples, health)  # the order of the OpenAPI document
 
-__all__ = ["ROUTERS", "devices", "examples", "health", "jobs", "render"]
+__all__ = ["ROUTERS", "devices", "estimate", "examples", "health", "jobs", "render"]
