@@ -4,7 +4,7 @@ Every file but PNG is written by OpenImageIO's own plugins.  PNG, the format
 every HTTP response uses by default, is assembled here (:func:`encode_png`):
 the same chunks OpenImageIO's writer produces (a test compares them byte for
 byte) around image data deflated in row bands on several threads.  The output
-rules are the "Output" section of ``SCENE_FORMAT.md``:
+rules are the "Output" section of docs/scene-format.md:
 
 * float formats (``exr``, ``exr32``, ``tiff``, ``hdr``) store linear radiance
   as is (``exr`` rounds to half, ``hdr`` to RGBE's shared 8-bit mantissa);

@@ -1,8 +1,8 @@
 """Whole images from the OpenCL kernels against the float64 reference renderer.
 
 ``tessera.reference.render_reference`` is an independent NumPy implementation of
-SCENE_FORMAT.md (it shares no code with the kernels or the host compiler beyond the
-pydantic scene model): it is the ground truth.  Images are small (160 x 120, 128 x 96
+docs/scene-format.md (it shares no code with the kernels or the host compiler; it reads the scene
+model, its flattening and the shapes' and lights' float64 registry records): it is the ground truth.  Images are small (160 x 120, 128 x 96
 for supersampling) so the reference stays fast.
 
 Both images are encoded as the spec's Output section says for 8-bit files (clamp to

@@ -1,5 +1,5 @@
 """tessera.imageio: every format round-trips through OpenImageIO, 8-bit codes follow the
-sRGB formula of SCENE_FORMAT.md exactly, metadata reads back, bad input is rejected.
+sRGB formula of docs/scene-format.md exactly, metadata reads back, bad input is rejected.
 
 The oracle for 8-bit codes is the formula written out again here in float64 (not the
 module's table): v = 12.92 x below 0.0031308, else 1.055 x^(1/2.4) - 0.055, on x

@@ -1,6 +1,6 @@
 """Closed-form checks of the reference renderer's camera, shading and recursion.
 
-Each expected value is computed by hand from SCENE_FORMAT.md in the test (or
+Each expected value is computed by hand from docs/scene-format.md in the test (or
 in the comment beside it), never from an earlier output of the renderer.
 Tolerance 1e-12 on O(1) radiance unless stated: the reference is float64 and
 the constructions are exact up to a few rounding steps.

@@ -1,4 +1,4 @@
-"""Scene validation: each rule of SCENE_FORMAT.md broken once gives one clear error.
+"""Scene validation: each rule of docs/scene-format.md broken once gives one clear error.
 
 Every case starts from VALID (a scene that uses every section of the format: all light
 kinds, an adaptive image, named and inline materials with a texture, every shape, a

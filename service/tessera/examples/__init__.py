@@ -18,7 +18,7 @@ from ..scene import Scene, parse_scene
 __all__ = ["DESCRIPTIONS", "example_path", "example_text", "list_examples", "load_example"]
 
 DESCRIPTIONS: dict[str, str] = {
-    "spec": "the example of SCENE_FORMAT.md, verbatim",
+    "spec": "the example of docs/scene-format.md, verbatim",
     "showcase": "every shape (capped and open cylinder and cone), every light and material kind, "
     "a nested group with rotate and non-uniform scale; 1280x720",
     "bench": "the POV-Ray peer benchmark scene (shared/peers/bench_scene.json); 1280x720",

@@ -1,9 +1,10 @@
 """Independent float64 reference renderer for Tessera scenes (vectorised NumPy).
 
 The ground truth against which the OpenCL kernels are tested: it follows
-SCENE_FORMAT.md to the letter and shares no code with the kernels or the host
-scene compiler (it reads the scene through ``tessera.scene.flat.flatten``, the one
-flattening, so bulk-path scenes render like the model's).
+docs/scene-format.md to the letter and shares no code with the kernels or the host
+scene compiler; it shares the scene model, the one flattening
+(``tessera.scene.flat.flatten``, so bulk-path scenes render like the model's) and the
+shapes' and lights' registry records (their float64 ``intersect`` and ``illuminate``).
 
     from tessera.reference import render_reference
     img = render_reference(scene, width=320, height=240)  # float64 (H, W, 3)

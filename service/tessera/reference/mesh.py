@@ -2,7 +2,7 @@
 
 Ground truth, not speed: every ray is tested against every triangle of the mesh, except
 where a conservative cull proves it cannot hit (see *Cost*). A mesh is the union of its
-triangles (SCENE_FORMAT.md "Meshes"), two-sided; hits need ``t > t_min`` like every
+triangles (docs/scene-format.md "Meshes"), two-sided; hits need ``t > t_min`` like every
 other shape, and the nearest hit wins, ties going to the lowest triangle index.
 
 The triangle test is the watertight test of Woop, Benthin and Wald (JCGT 2013) in float64:

@@ -1,4 +1,4 @@
-"""The float64 reference renderer: SCENE_FORMAT.md written out in vectorised NumPy.
+"""The float64 reference renderer: docs/scene-format.md written out in vectorised NumPy.
 
 It is the ground truth for the OpenCL kernels and shares no code with them or
 with the host compiler: it reads the scene through ``tessera.scene.flat.flatten`` (the
@@ -31,7 +31,7 @@ Numerical choices (where the spec leaves room):
   inside surface of a closed object no reflected ray is spawned and the refracted ray is
   weighted by 1, so O_t applies once per pass through the object.
 
-Triangle meshes (SCENE_FORMAT.md "Meshes"; intersection and normals in :mod:`.mesh`):
+Triangle meshes (docs/scene-format.md "Meshes"; intersection and normals in :mod:`.mesh`):
 
 * The surface is two-sided; the lighting normal is the geometric triangle normal, or with
   ``smooth: true`` and vertex normals the interpolated one, turned to face V like every

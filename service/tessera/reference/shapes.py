@@ -13,7 +13,7 @@ them under their old names.
 Directions need not be unit length: ``t`` is the parameter of ``o + t d``, so a
 ray carried into object space by the inverse transform keeps the world ``t``.
 
-Conventions (SCENE_FORMAT.md, "Objects"):
+Conventions (docs/scene-format.md, "Objects"):
 
 * sphere: ``|p - center| = radius``; closed.
 * box: axis-aligned ``[min, max]``; closed.  At an edge or corner (ties between
@@ -28,7 +28,8 @@ Conventions (SCENE_FORMAT.md, "Objects"):
   the plane (also one lying in it) misses.  The reported normal is the plane's
   own normalised ``normal`` whatever side the ray comes from.
 
-Quadrics use the cancellation-free roots of Ray Tracing Gems ch. 7 (NOTES.md):
+Quadrics use the cancellation-free roots of Ray Tracing Gems ch. 7 (Haines and Günther, "Precision Improvements for Ray/Sphere
+Intersection"):
 the discriminant from the closest-approach vector ``l`` and
 ``q = -(b + sign(b) sqrt(disc))``, ``t0 = c / q``, ``t1 = q / a``.  A zero
 discriminant (tangent ray) counts as a hit.  The cone has no such geometric form

@@ -1,6 +1,6 @@
 """Texture coordinates per shape, texel lookup and texture loading (reference renderer).
 
-SCENE_FORMAT.md leaves the per-shape (u, v) formulas to the project ("Brown
+docs/scene-format.md leaves the per-shape (u, v) formulas to the project ("Brown
 CSCI 1230 course convention").  They are written out below; each shape's code is its
 ``uv`` in the registry (``tessera/shapes/<name>.py``, next to its intersection).
 
@@ -33,7 +33,7 @@ Plane (point p0, unit normal n): an orthonormal tangent frame (t_u, t_v) with
     u = (p - p0) . t_u,  v = (p - p0) . t_v      (one texture tile per unit length)
 (for n = +y this is u = x, v = -z like the box's top face; for n = +z, u = x, v = y).
 
-Mesh (SCENE_FORMAT.md "Meshes"): the per-vertex (u, v) of the file (or inline ``uvs``)
+Mesh (docs/scene-format.md "Meshes"): the per-vertex (u, v) of the file (or inline ``uvs``)
 interpolated with the barycentric weights of the hit point in its triangle (v = 0 at the
 bottom of the image, the OBJ ``vt`` convention); a mesh without (u, v) ignores its
 material's texture.  Computed in :func:`.mesh.mesh_uv`.

@@ -1,6 +1,6 @@
 """The Tessera scene format, version 1, as pydantic v2 models.
 
-This module is the executable form of ``SCENE_FORMAT.md``: every key, every
+This module is the executable form of docs/scene-format.md: every key, every
 default and every rule of the spec is declared here, with a description that
 becomes the OpenAPI manual.  Unknown keys, NaN and Infinity are rejected
 everywhere (``extra="forbid"``, ``allow_inf_nan=False``).

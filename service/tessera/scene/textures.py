@@ -264,15 +264,6 @@ def texture_jobs(
     return out
 
 
-def check_textures(
-    scene: Scene, *, texture_dir: str | None = None, budget: TextureBudget | None = None
-) -> None:
-    """Prove every used texture is within budget and decodes (pixels are not kept)."""
-    jobs = [job for _, job in texture_jobs(scene, texture_dir=texture_dir)]
-    if jobs:
-        _run(jobs, budget or _budget, want=False)
-
-
 def _run(jobs: list[TextureJob], budget: TextureBudget, want: bool) -> list[Any]:
     if _decoder is not None:
         return _decoder(jobs, budget, want)

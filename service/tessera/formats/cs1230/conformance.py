@@ -507,21 +507,6 @@ TABLE_HEADER = (
 )
 
 
-def markdown_table(results: list[Result], renderer: str) -> str:
-    """The results as the Markdown table of docs/cs1230.md (header, rows, a summary)."""
-    done = [r for r in results if r.comparison is not None]
-    ok = sum(r.ok for r in done)
-    lines = [TABLE_HEADER, *(format_row(r) for r in results)]
-    lines.append("")
-    lines.append(
-        f"{renderer}: {ok} of {len(done)} compared images within their bound"
-        + (f"; {len(results) - len(done)} not compared" if len(done) < len(results) else "")
-        + "; left out: "
-        + "; ".join(f"{k} ({v})" for k, v in LEFT_OUT.items())
-    )
-    return "\n".join(lines)
-
-
 def save_images(r: Result, out_dir: str | Path) -> None:
     """Write ours / reference / diff of one result (8-bit PNGs) under ``out_dir``."""
     if r.ours is None or r.reference is None:
