@@ -690,10 +690,22 @@ class _Source:
             os.unlink(self._tmp)
 
 
+def _error_text(source: Any) -> str:
+    """OpenImageIO's pending error (of ``source``: the library or an ImageInput); for a
+    corrupt file it can hold raw header bytes that the binding fails to decode."""
+    try:
+        return source.geterror()
+    except UnicodeDecodeError:
+        return "corrupt data (the reader's message is not text)"
+
+
 def _open(path: str) -> oiio.ImageInput:
-    inp = oiio.ImageInput.open(path)
+    try:
+        inp = oiio.ImageInput.open(path)
+    except UnicodeDecodeError:  # the binding decoding its error text: a corrupt header
+        inp = None
     if inp is None:
-        raise ValueError(f"cannot read image {path}: {oiio.geterror()}")
+        raise ValueError(f"cannot read image {path}: {_error_text(oiio)}")
     return inp
 
 
@@ -706,9 +718,12 @@ def read_image(source: str | os.PathLike[str] | bytes | bytearray | memoryview) 
     with _Source(source) as path:
         inp = _open(path)
         try:
-            pixels = inp.read_image(format="float")
+            try:
+                pixels = inp.read_image(format="float")
+            except UnicodeDecodeError:
+                pixels = None
             if pixels is None:
-                raise ValueError(f"cannot read image {path}: {inp.geterror()}")
+                raise ValueError(f"cannot read image {path}: {_error_text(inp)}")
         finally:
             inp.close()
     pixels = np.asarray(pixels, dtype=np.float32)

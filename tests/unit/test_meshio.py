@@ -273,7 +273,8 @@ def test_ply_binary_errors_name_the_element(tmp_path):
     bad = [TRI_V[0], TRI_V[1], (np.inf, 0.0, 0.0), TRI_V[3]]
     p = _write(tmp_path, "e.ply", _ply_binary("<", bad, [(0, 1, 2)], vp))
     _, msg = _error(lambda: load_mesh_file(p, W))
-    assert "e.ply vertex 2:" in msg and "not finite" in msg
+    header = len(_ply_header("binary_little_endian", 4, 1, vp))
+    assert f"e.ply vertex 2 (byte {header + 2 * 12}):" in msg and "not finite" in msg, msg
     p = _write(tmp_path, "e.ply", _ply_binary("<", good, [(0, 1, 2), (0, 2, 3)], vp)[:-6])
     _, msg = _error(lambda: load_mesh_file(p, W))
     assert "e.ply face 1" in msg and "early end-of-file" in msg, msg
@@ -400,3 +401,123 @@ def test_obj_corner_forms_mixed_within_a_file(tmp_path):
     assert m.uvs[m.faces[0, 0]].tolist() == [0.5, 0.5] and m.uvs[m.faces[0, 1]].tolist() == [0, 0]
     assert m.normals[m.faces[0, 0]].tolist() == [0, 0, 1]
     assert m.uvs[m.faces[1, 2]].tolist() == [0.5, 0.5]
+
+
+# Counts and values the file cannot back (issue 27) ----------------------------------------
+
+
+def _xyz_head(fmt: str, nv: int, nf: int, list_types=("uchar", "int"), x="float x") -> str:
+    return (
+        f"ply\nformat {fmt} 1.0\nelement vertex {nv}\nproperty {x}\nproperty float y\n"
+        f"property float z\nelement face {nf}\n"
+        f"property list {list_types[0]} {list_types[1]} vertex_indices\nend_header\n"
+    )
+
+
+@pytest.mark.parametrize("faces", [700_000_000, 900_000_000, 10**10])
+def test_ascii_ply_count_bomb_is_refused_before_reading(tmp_path, faces):
+    """A 200-byte ASCII PLY whose header claims hundreds of millions of faces: refused
+    from its line count, naming the element's header line, before plyfile allocates a
+    row for each (which took 71 s and 5.6 GB at 7e8)."""
+    text = _xyz_head("ascii", 3, faces) + "0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n"
+    assert len(text) < 250
+    path, msg = _error(lambda: load_mesh_file(_write(tmp_path, "bomb.ply", text), W))
+    assert path == W
+    assert f"'element face {faces}' (line 7)" in msg and "early end-of-file" in msg, msg
+    assert "bomb.ply line 14:" in msg, msg  # where the data ends
+
+
+@pytest.mark.parametrize("faces", [700_000_000, 10**10])
+def test_binary_ply_count_bomb_is_refused_before_reading(tmp_path, faces):
+    head = _xyz_head("binary_little_endian", 3, faces).encode()
+    body = struct.pack("<9f", 0, 0, 0, 1, 0, 0, 0, 1, 0) + struct.pack("<B3i", 3, 0, 1, 2)
+    path, msg = _error(lambda: load_mesh_file(_write(tmp_path, "bomb.ply", head + body), W))
+    # a face row is at least its uchar count: the 13 bytes there hold at most 13 rows
+    assert "bomb.ply face 13:" in msg and "early end-of-file" in msg, msg
+    assert f"needs at least {36 + faces} bytes" in msg and "the file has 49" in msg, msg
+
+
+def test_binary_vertex_count_past_the_bytes_names_the_byte(tmp_path):
+    head = _xyz_head("binary_big_endian", 10**9, 1).encode()
+    body = struct.pack(">9f", 0, 0, 0, 1, 0, 0, 0, 1, 0)
+    _, msg = _error(lambda: load_mesh_file(_write(tmp_path, "v.ply", head + body), W))
+    assert f"v.ply vertex 3 (byte {len(head) + 36}): early end-of-file" in msg, msg
+
+
+def test_ply_list_length_over_its_type_names_the_line(tmp_path):
+    text = _xyz_head("ascii", 3, 1) + "0 0 0\n1 0 0\n0 1 0\n300 0 1 2\n"
+    _, msg = _error(lambda: load_mesh_file(_write(tmp_path, "u.ply", text), W))
+    assert "u.ply line 13:" in msg and "face 0, property vertex_indices" in msg, msg
+    assert "300 is outside the range of uchar (0 to 255)" in msg, msg
+
+
+@pytest.mark.parametrize(
+    ("value", "rule"),
+    [
+        ("99999999999", "outside the range of int"),
+        ("-1", None),  # in range of int: refused as an index below
+        ("2.5", "'2.5' is not an integer (int)"),
+    ],
+)
+def test_ply_ascii_index_values_are_checked_by_type(tmp_path, value, rule):
+    text = _xyz_head("ascii", 3, 1) + f"0 0 0\n1 0 0\n0 1 0\n3 0 1 {value}\n"
+    _, msg = _error(lambda: load_mesh_file(_write(tmp_path, "i.ply", text), W))
+    assert "i.ply line 13:" in msg, msg
+    assert (rule or "is out of range (the file has 3 vertices)") in msg, msg
+
+
+def test_ply_list_typed_coordinate_is_refused_from_the_header(tmp_path):
+    text = _xyz_head("ascii", 3, 1, x="list uchar float x")
+    text += "1 0 0 0\n1 1 0 0\n1 0 1 0\n3 0 1 2\n"
+    _, msg = _error(lambda: load_mesh_file(_write(tmp_path, "l.ply", text), W))
+    assert "l.ply line 4: vertex property x is a list" in msg, msg
+
+
+@pytest.mark.parametrize(
+    ("lists", "words"), [(("uchar", "float"), "a list of float"), (None, "a single number")]
+)
+def test_ply_face_indices_must_be_an_integer_list(tmp_path, lists, words):
+    text = _xyz_head("ascii", 3, 1, list_types=lists or ("uchar", "int"))
+    if lists is None:
+        text = text.replace("property list uchar int vertex_indices", "property int vertex_indices")
+    text += "0 0 0\n1 0 0\n0 1 0\n" + ("3 0 1 2\n" if lists else "0\n")
+    _, msg = _error(lambda: load_mesh_file(_write(tmp_path, "f.ply", text), W))
+    assert "f.ply line 8: face vertex_indices is " + words in msg, msg
+
+
+@pytest.mark.parametrize(
+    ("head", "words"),
+    [
+        ("ply\nformat ascii 1.0\nelement vertex -3\n", "line 3:"),
+        ("ply\nformat ascii 1.0\nelement vertex 1e9\n", "line 3:"),
+        ("ply\nformat ascii 2.0\n", "line 2:"),
+        ("ply\nformat ascii 1.0\nelement vertex 3\nproperty list float int x\n", "line 4:"),
+        ("ply\nformat ascii 1.0\nelement vertex 3\nproperty quad x\n", "line 4:"),
+        ("ply\nformat ascii 1.0\nproperty float x\n", "line 3:"),
+    ],
+)
+def test_ply_header_rules_name_the_line(tmp_path, head, words):
+    p = _write(tmp_path, "h.ply", head + "end_header\n")
+    _, msg = _error(lambda: load_mesh_file(p, W))
+    assert f"h.ply {words} not a readable PLY header" in msg, msg
+
+
+def test_ply_header_without_end_is_refused_within_its_bound(tmp_path):
+    text = "ply\nformat ascii 1.0\n" + "comment padding\n" * 10_000
+    _, msg = _error(lambda: load_mesh_file(_write(tmp_path, "n.ply", text), W))
+    assert f"no 'end_header' line in its first {meshio.MAX_PLY_HEADER_BYTES} bytes" in msg
+
+
+@pytest.mark.parametrize(
+    ("face", "what"),
+    [
+        ("f 1 2 12345678901234567890", "vertex index 12345678901234567890"),
+        ("f 1/1 2/12345678901234567890 3/1", "texture index 12345678901234567890"),
+        ("f 1/1 2//1 -12345678901234567890/1", "vertex index -12345678901234567890"),
+        ("f 1//1 2//1 3//99999999999999999999999", "normal index 99999999999999999999999"),
+    ],
+)
+def test_obj_indices_past_int64_name_the_line_and_the_number(tmp_path, face, what):
+    text = "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvn 0 0 1\n" + face + "\n"
+    _, msg = _error(lambda: load_mesh_file(_write(tmp_path, "big.obj", text), W))
+    assert "big.obj line 6:" in msg and what in msg and "out of range" in msg, msg

@@ -42,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import FieldError, SceneError
+from ..errors import FieldError, LimitError, SceneError
 
 MAX_MESH_FILE_BYTES = 512 * 2**20  # 512 MiB: larger files are refused before reading
 
@@ -317,8 +317,10 @@ def _load_obj(p: Path, where: str) -> MeshData:
         fields, has_t, has_n = 2, True, False
         raw = raw.replace(b"/", b" ")
     vals = _parse_numbers(raw, np.int64) if fields else None
+    if vals is not None and len(vals) and max(vals.max(), -vals.min()) >= _MAX_INDEX:
+        vals = None  # NumPy saturates what int64 cannot hold: the slow path names it
     if vals is None or len(vals) != ncorner * fields:
-        cv, ct, cn = _obj_corners_slow(lines, fi, name, where)
+        cv, ct, cn = _obj_corners_slow(lines, fi, name, where, (len(v), len(vt), len(vn)))
         has_t, has_n = bool((ct != 0).any()), bool((cn != 0).any())
     else:
         vals = vals.reshape(ncorner, fields)
@@ -410,9 +412,15 @@ def _resolve(c, line_of_corner, def_lines, total, name, where, lines, what, requ
     return np.where(absent, -1, out) if not required else out
 
 
-def _obj_corners_slow(lines: _Lines, fi: np.ndarray, name: str, where: str):
+_MAX_INDEX = 2**62  # no file has this many lines: an index this large is out of range
+
+
+def _obj_corners_slow(
+    lines: _Lines, fi: np.ndarray, name: str, where: str, totals: tuple[int, int, int]
+):
     """Corner indices (v, vt, vn; 0 where absent) of face lines of mixed or odd forms,
-    line by line, naming the first malformed line."""
+    line by line, naming the first malformed line (``totals``: vertices, texture
+    coordinates and normals the file has, for an index past any of them)."""
     cv, ct, cn = [], [], []
     for li in fi:
         for tok in lines.text(li).split()[1:]:
@@ -429,6 +437,20 @@ def _obj_corners_slow(lines: _Lines, fi: np.ndarray, name: str, where: str):
                     f"{name} line {li + 1}: {tok!r} is not a face corner "
                     f"(v, v/vt, v//vn or v/vt/vn): {lines.text(li)!r}",
                 ) from None
+            for x, what, total, many in zip(
+                (a, b, c),
+                ("vertex", "texture", "normal"),
+                totals,
+                ("vertices", "texture coordinates", "normals"),
+                strict=True,
+            ):
+                if abs(x) >= _MAX_INDEX:
+                    raise _fail(
+                        where,
+                        f"{name} line {li + 1}: face refers to a missing {what}: {what} "
+                        f"index {x} is out of range (the file has {total} {many}): "
+                        f"{lines.text(li)!r}",
+                    )
             cv.append(a)
             ct.append(b)
             cn.append(c)
@@ -440,43 +462,371 @@ def _obj_corners_slow(lines: _Lines, fi: np.ndarray, name: str, where: str):
 
 
 # PLY -----------------------------------------------------------------------------------
+#
+# The header is read here first (plyfile turns its counts into allocations before it reads
+# a row: ``np.empty(count)`` of an ASCII element), and every count is bounded by the bytes
+# the file has: a binary row takes at least its fixed fields and its list lengths; an ASCII
+# row is a line of its own (plyfile reads one row per line) with at least one character and
+# one separator per property. Only then does plyfile read the data; any exception of its own or of NumPy's is
+# turned into an error naming the file, the element and the line (ASCII) or the row and
+# byte offset (binary).
+
+MAX_PLY_HEADER_BYTES = 64 * 1024
+"""A PLY header is a few short lines; one without ``end_header`` in this many bytes is refused."""
+
+# PLY type names (both spellings) -> (NumPy kind, bytes)
+_PLY_TYPES = {
+    "char": ("i", 1),
+    "int8": ("i", 1),
+    "uchar": ("u", 1),
+    "uint8": ("u", 1),
+    "short": ("i", 2),
+    "int16": ("i", 2),
+    "ushort": ("u", 2),
+    "uint16": ("u", 2),
+    "int": ("i", 4),
+    "int32": ("i", 4),
+    "uint": ("u", 4),
+    "uint32": ("u", 4),
+    "float": ("f", 4),
+    "float32": ("f", 4),
+    "double": ("f", 8),
+    "float64": ("f", 8),
+}
+_PLY_FORMATS = ("ascii", "binary_little_endian", "binary_big_endian")
 
 
-def _load_ply(p: Path, where: str) -> MeshData:
+@dataclass(frozen=True)
+class _PlyProperty:
+    name: str
+    type: str  # the value's PLY type name
+    count_type: str | None  # a list's length type; None for a scalar
+    line: int  # header line
+
+
+@dataclass(frozen=True)
+class _PlyElement:
+    name: str
+    count: int
+    props: tuple[_PlyProperty, ...]
+    line: int
+
+    def min_row_bytes(self) -> int:
+        """Fewest bytes of one binary row (its lists empty)."""
+        n = 0
+        for pr in self.props:
+            n += _PLY_TYPES[pr.type if pr.count_type is None else pr.count_type][1]
+        return n
+
+    def min_row_tokens(self) -> int:
+        """Fewest numbers on one ASCII row (its lists empty)."""
+        return len(self.props)
+
+    def row_bytes(self) -> int | None:
+        """Bytes of every binary row, when no list makes them vary."""
+        if any(pr.count_type is not None for pr in self.props):
+            return None
+        return self.min_row_bytes()
+
+
+@dataclass(frozen=True)
+class _PlyLayout:
+    ascii: bool
+    elements: tuple[_PlyElement, ...]
+    header_lines: int
+    header_bytes: int
+
+    def element(self, name: str) -> _PlyElement | None:
+        return next((el for el in self.elements if el.name == name), None)
+
+    def where(self, file: str, element: str, row: int) -> str:
+        """'FILE line L' (ASCII: one row per line after the header) or 'FILE ELEMENT ROW',
+        with its byte offset where the rows before it have a fixed size."""
+        before_rows = before_bytes = 0
+        fixed = True
+        for el in self.elements:
+            if el.name == element:
+                break
+            before_rows += el.count
+            size = el.row_bytes()
+            fixed = fixed and size is not None
+            before_bytes += el.count * (size or 0)
+        else:
+            fixed = False
+        if self.ascii:
+            return f"{file} line {self.header_lines + before_rows + row + 1}"
+        el = self.element(element)
+        size = el.row_bytes() if el is not None else None
+        if fixed and size is not None:
+            return f"{file} {element} {row} (byte {self.header_bytes + before_bytes + row * size})"
+        return f"{file} {element} {row}"
+
+
+def _ply_layout(p: Path, where: str) -> _PlyLayout:
+    """The header's elements and properties, by the grammar plyfile reads: 'ply', then
+    lines ending like the first one, up to 'end_header'."""
+    name = p.name
+    try:
+        with open(p, "rb") as f:
+            head = f.read(MAX_PLY_HEADER_BYTES)
+    except OSError as e:
+        raise _fail(where, f"cannot read mesh file {name}: {e.strerror or e}") from None
+    nl = next((x for x in (b"\r\n", b"\n", b"\r") if head.startswith(b"ply" + x)), None)
+    if nl is None:
+        raise _fail(where, f"{name} line 1: not a PLY file (it starts with 'ply' on a line)")
+    end = head.find(nl + b"end_header" + nl)
+    if end < 0:
+        raise _fail(
+            where,
+            f"{name}: not a readable PLY header: no 'end_header' line in its first "
+            f"{min(len(head), MAX_PLY_HEADER_BYTES)} bytes",
+        )
+    header_bytes = end + 2 * len(nl) + len(b"end_header")
+    try:
+        lines = head[:end].decode("ascii").split(nl.decode())
+    except UnicodeDecodeError as e:
+        n = head[: e.start].count(nl) + 1
+        raise _fail(where, f"{name} line {n}: the PLY header is not ASCII text") from None
+
+    def bad(n: int, rule: str) -> SceneError:
+        return _fail(where, f"{name} line {n}: not a readable PLY header: {rule}")
+
+    fmt, elements = None, []  # elements: [name, count, [props], line]
+    for n, line in enumerate(lines[1:], 2):
+        w = line.split()
+        if not w or w[0] in ("comment", "obj_info"):
+            continue
+        if w[0] == "format":
+            if fmt is not None or elements or len(w) != 3 or w[1] not in _PLY_FORMATS:
+                raise bad(n, f"expected one 'format {{{'|'.join(_PLY_FORMATS)}}} 1.0' first")
+            if w[2] != "1.0":
+                raise bad(n, f"version {w[2]!r} (expected 1.0)")
+            fmt = w[1]
+        elif fmt is None:
+            raise bad(n, "the 'format' line must come first")
+        elif w[0] == "element":
+            if len(w) != 3:
+                raise bad(n, "expected 'element NAME COUNT'")
+            if not w[2].isdigit() or not w[2].isascii():
+                raise bad(n, f"element count {w[2]!r} is not a whole number >= 0")
+            elements.append([w[1], int(w[2]), [], n])
+        elif w[0] == "property":
+            if not elements:
+                raise bad(n, "a property before any element")
+            if len(w) == 5 and w[1] == "list":
+                ct, vt, pname = w[2], w[3], w[4]
+                if ct not in _PLY_TYPES or _PLY_TYPES[ct][0] == "f":
+                    raise bad(n, f"list length type {ct!r} is not an integer type")
+            elif len(w) == 3 and w[1] != "list":
+                ct, vt, pname = None, w[1], w[2]
+            else:
+                raise bad(n, "expected 'property TYPE NAME' or 'property list TYPE TYPE NAME'")
+            if vt not in _PLY_TYPES:
+                raise bad(n, f"unknown type {vt!r} (one of {', '.join(_PLY_TYPES)})")
+            if any(pr.name == pname for pr in elements[-1][2]):
+                raise bad(n, f"property {pname!r} is declared twice")
+            elements[-1][2].append(_PlyProperty(pname, vt, ct, n))
+        else:
+            raise bad(n, f"unknown keyword {w[0]!r}")
+    if fmt is None:
+        raise bad(len(lines), "no 'format' line")
+    if len({e[0] for e in elements}) != len(elements):
+        raise bad(len(lines), "an element is declared twice")
+    return _PlyLayout(
+        fmt == "ascii",
+        tuple(_PlyElement(e[0], e[1], tuple(e[2]), e[3]) for e in elements),
+        len(lines) + 1,
+        header_bytes,
+    )
+
+
+def _count_lines(p: Path, start: int) -> int:
+    """An upper bound on the lines after byte ``start`` as a text reader with universal
+    newlines splits them ('\\n', '\\r' and '\\r\\n' each end one)."""
+    n, last = 0, b"\n"
+    with open(p, "rb") as f:
+        f.seek(start)
+        while chunk := f.read(1 << 22):
+            n += chunk.count(b"\n") + chunk.count(b"\r")
+            last = chunk[-1:]
+    return n + (last not in (b"\n", b"\r"))
+
+
+def _check_ply_counts(p: Path, layout: _PlyLayout, where: str) -> None:
+    """Refuse a header whose counts the file's bytes cannot hold, before anything is
+    allocated for them: ASCII rows against its lines and bytes, binary rows against their
+    fewest bytes."""
+    name = p.name
+    have = p.stat().st_size - layout.header_bytes
+    lines = _count_lines(p, layout.header_bytes) if layout.ascii else 0
+    rows = need = 0
+    for el in layout.elements:
+        decl = f"'element {el.name} {el.count}' (line {el.line})"
+        if layout.ascii:
+            if rows + el.count > lines:
+                raise _fail(
+                    where,
+                    f"{layout.where(name, el.name, lines - rows)}: early end-of-file: "
+                    f"{decl} needs {rows + el.count} lines of data in all, the file has "
+                    f"{lines} after its header",
+                )
+            need += el.count * max(1, 2 * el.min_row_tokens())
+        else:
+            need += el.count * el.min_row_bytes()
+        if need > have:
+            row = el.count
+            if not layout.ascii and el.min_row_bytes():
+                row = el.count - -(-(need - have) // el.min_row_bytes())
+            at = layout.where(name, el.name, max(0, row)) if not layout.ascii else name
+            raise _fail(
+                where,
+                f"{at}: early end-of-file: {decl} needs at least {need} bytes of data in "
+                f"all, the file has {have} after its header",
+            )
+        rows += el.count
+
+
+def _check_ply_properties(p: Path, layout: _PlyLayout, where: str) -> tuple[str, list[str]]:
+    """The face list's name and the vertex properties to read, checked to be of the
+    kinds the mesh takes (coordinates are numbers, not lists; vertex indices a list of
+    integers)."""
+    name = p.name
+    vert = layout.element("vertex")
+    if vert is None:
+        raise _fail(where, f"{name}: no 'vertex' element")
+    props = {pr.name: pr for pr in vert.props}
+    if not {"x", "y", "z"} <= set(props):
+        raise _fail(where, f"{name}: the vertex element lacks x, y or z")
+    used = ["x", "y", "z", "nx", "ny", "nz", *(c for uv in _UV_NAMES for c in uv)]
+    for c in used:
+        pr = props.get(c)
+        if pr is not None and pr.count_type is not None:
+            raise _fail(
+                where,
+                f"{name} line {pr.line}: vertex property {c} is a list; a coordinate is "
+                "one number (property TYPE NAME)",
+            )
+    face = layout.element("face")
+    if face is None or face.count == 0:
+        raise _fail(where, f"{name}: the mesh is empty (no faces)")
+    fprops = {pr.name: pr for pr in face.props}
+    fprop = next((n for n in _FACE_LIST_NAMES if n in fprops), None)
+    if fprop is None:
+        raise _fail(where, f"{name}: the face element has no vertex_indices list")
+    pr = fprops[fprop]
+    if pr.count_type is None or _PLY_TYPES[pr.type][0] == "f":
+        got = "a single number" if pr.count_type is None else f"a list of {pr.type}"
+        raise _fail(
+            where,
+            f"{name} line {pr.line}: face {fprop} is {got}; vertex indices are a list of "
+            "integers (property list uchar int vertex_indices)",
+        )
+    return fprop, [c for c in used if c in props]
+
+
+def _ply_token_rule(tok: str, type_: str) -> str | None:
+    """Why ``tok`` is not a value of PLY type ``type_`` (None when it is one)."""
+    kind, size = _PLY_TYPES[type_]
+    if kind == "f":
+        try:
+            float(tok)
+        except ValueError:
+            return f"{tok!r} is not a number"
+        return None
+    try:
+        v = int(tok)
+    except ValueError:
+        return f"{tok!r} is not an integer ({type_})"
+    lo, hi = (
+        (0, 2 ** (8 * size) - 1)
+        if kind == "u"
+        else (-(2 ** (8 * size - 1)), 2 ** (8 * size - 1) - 1)
+    )
+    if not lo <= v <= hi:
+        return f"{tok} is outside the range of {type_} ({lo} to {hi})"
+    return None
+
+
+def _ply_ascii_fault(p: Path, layout: _PlyLayout) -> str | None:
+    """The first malformed row of an ASCII PLY, read line by line as plyfile reads it:
+    'FILE line L: cannot read the PLY data (ELEMENT ROW, property P): RULE' (None if
+    every row reads)."""
+    import io
+
+    with open(p, "rb") as raw:
+        raw.seek(layout.header_bytes)
+        f = io.TextIOWrapper(raw, "ascii", errors="replace")
+        for el in layout.elements:
+            for k in range(el.count):
+                line = f.readline()
+                at = f"{layout.where(p.name, el.name, k)}: cannot read the PLY data ({el.name} {k}"
+                if not line:
+                    return f"{at}): early end-of-file ({el.count} rows declared)"
+                toks = iter(line.split())
+                for pr in el.props:
+                    what = f"{at}, property {pr.name})"
+                    t = next(toks, None)
+                    if t is None:
+                        return f"{what}: early end-of-line"
+                    if pr.count_type is not None:
+                        rule = _ply_token_rule(t, pr.count_type)
+                        if rule is not None:
+                            return f"{what}: list length {rule}"
+                        for _ in range(int(t)):
+                            v = next(toks, None)
+                            if v is None:
+                                return f"{what}: early end-of-line (the list has {t} values)"
+                            if (rule := _ply_token_rule(v, pr.type)) is not None:
+                                return f"{what}: {rule}"
+                    elif (rule := _ply_token_rule(t, pr.type)) is not None:
+                        return f"{what}: {rule}"
+                if next(toks, None) is not None:
+                    return f"{at}): more numbers than its properties"
+    return None
+
+
+def _read_ply(p: Path, layout: _PlyLayout, where: str):
+    """plyfile's PlyData of the file, every failure a SceneError naming where."""
     import plyfile  # lazily: only PLY scenes pay for it (it is cheap anyway)
 
-    name = p.name
-    data = None
-    err: Exception | None = None
-    # Fixed-length face lists first (3, then 4): plyfile memory-maps those and checks every
-    # row's length; any mismatch falls through to its general reader, whose error counts.
-    for k in (3, 4, None):
+    # Binary: fixed-length face lists first (3, then 4): plyfile memory-maps those and
+    # checks every row's length; any mismatch falls through to its general reader, whose
+    # error counts. ASCII has one reader.
+    err: BaseException | None = None
+    for k in (None,) if layout.ascii else (3, 4, None):
         try:
             kl = {"face": {n: k for n in _FACE_LIST_NAMES}} if k else {}
-            data = plyfile.PlyData.read(str(p), known_list_len=kl)
-            break
+            return plyfile.PlyData.read(str(p), known_list_len=kl)
         except plyfile.PlyElementParseError as e:
             err = e
             if k:
                 continue
-            break
-        except (plyfile.PlyParseError, ValueError, OSError, UnicodeDecodeError) as e:
+        except MemoryError:
+            raise LimitError(
+                [FieldError(where, f"{p.name}: reading the mesh needs more memory than allowed")]
+            ) from None
+        except Exception as e:  # noqa: BLE001 - plyfile's and NumPy's own (Overflow, Value...)
             err = e
-            break
-    if data is None:
-        raise _fail(where, _ply_error_message(p, err))
+        break
+    fault = _ply_ascii_fault(p, layout) if layout.ascii else None
+    if fault is not None:
+        raise _fail(where, fault)
+    raise _fail(where, _ply_error_message(p, layout, err))
+
+
+def _load_ply(p: Path, where: str) -> MeshData:
+    name = p.name
+    layout = _ply_layout(p, where)
+    _check_ply_counts(p, layout, where)
+    fprop, vprops = _check_ply_properties(p, layout, where)
+    data = _read_ply(p, layout, where)
 
     def locate(element: str, row: int) -> str:
-        return _ply_where(p, element, row)
+        return layout.where(name, element, row)
 
-    try:
-        vert = data["vertex"]
-    except KeyError:
-        raise _fail(where, f"{name}: no 'vertex' element") from None
-    props = {pr.name for pr in vert.properties}
-    if not {"x", "y", "z"} <= props:
-        raise _fail(where, f"{name}: the vertex element lacks x, y or z")
-    v = np.stack([np.asarray(vert[c], dtype=np.float64) for c in "xyz"], axis=1)
+    vert = data["vertex"]
+    col = {c: np.asarray(vert[c], dtype=np.float64) for c in vprops}
+    v = np.stack([col[c] for c in "xyz"], axis=1)
     bad = ~np.isfinite(v).all(axis=1)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
@@ -486,25 +836,14 @@ def _load_ply(p: Path, where: str) -> MeshData:
             f"(NaN or infinity): {v[i].tolist()}",
         )
     normals = None
-    if {"nx", "ny", "nz"} <= props:
-        normals = np.stack([np.asarray(vert[c], dtype=np.float64) for c in ("nx", "ny", "nz")], 1)
+    if {"nx", "ny", "nz"} <= col.keys():
+        normals = np.stack([col[c] for c in ("nx", "ny", "nz")], 1)
     uvs = None
     for a, b in _UV_NAMES:
-        if {a, b} <= props:
-            uvs = np.stack(
-                [np.asarray(vert[a], dtype=np.float64), np.asarray(vert[b], dtype=np.float64)],
-                axis=1,
-            )
+        if {a, b} <= col.keys():
+            uvs = np.stack([col[a], col[b]], axis=1)
             break
-    faces_el = next((el for el in data.elements if el.name == "face"), None)
-    if faces_el is None or faces_el.count == 0:
-        raise _fail(where, f"{name}: the mesh is empty (no faces)")
-    fprop = next(
-        (n for n in _FACE_LIST_NAMES if n in {pr.name for pr in faces_el.properties}), None
-    )
-    if fprop is None:
-        raise _fail(where, f"{name}: the face element has no vertex_indices list")
-    raw = faces_el[fprop]
+    raw = data["face"][fprop]
     if raw.dtype != object:  # fixed-length lists: (m, k)
         arr = np.asarray(raw, dtype=np.int64).reshape(len(raw), -1)
         counts = np.full(len(arr), arr.shape[1], dtype=np.int64)
@@ -512,7 +851,7 @@ def _load_ply(p: Path, where: str) -> MeshData:
     else:
         counts = np.fromiter((len(f) for f in raw), dtype=np.int64, count=len(raw))
         corners = (
-            np.concatenate([np.asarray(f, dtype=np.int64) for f in raw])
+            np.concatenate([np.asarray(f, dtype=np.int64).ravel() for f in raw])
             if len(raw)
             else np.zeros(0, np.int64)
         )
@@ -534,45 +873,13 @@ def _load_ply(p: Path, where: str) -> MeshData:
     return MeshData(v, _fan(corners, counts).astype(np.int64), normals, uvs, name)
 
 
-def _ply_header(p: Path) -> tuple[int, list[tuple[str, int]], bool]:
-    """(header lines, [(element, count)], ascii) read by hand, only to turn plyfile's
-    (element, row) into a line number of an ASCII file."""
-    elements, ascii_, n = [], False, 0
-    try:
-        with open(p, "rb") as f:
-            for n, raw in enumerate(f, 1):
-                w = raw.split()
-                if w[:2] == [b"format", b"ascii"]:
-                    ascii_ = True
-                elif len(w) == 3 and w[0] == b"element" and w[2].isdigit():
-                    elements.append((w[1].decode("ascii", "replace"), int(w[2])))
-                elif w == [b"end_header"] or n > 10_000:
-                    break
-    except OSError:
-        pass
-    return n, elements, ascii_
-
-
-def _ply_where(p: Path, element: str, row: int) -> str:
-    """'NAME line L' (ASCII: one element per line after the header) or 'NAME ELEMENT ROW'."""
-    n, elements, ascii_ = _ply_header(p)
-    if not ascii_:
-        return f"{p.name} {element} {row}"
-    before = 0
-    for name, count in elements:
-        if name == element:
-            break
-        before += count
-    return f"{p.name} line {n + before + row + 1}"
-
-
-def _ply_error_message(p: Path, err: Exception | None) -> str:
+def _ply_error_message(p: Path, layout: _PlyLayout, err: BaseException | None) -> str:
     import plyfile
 
     name = p.name
     if isinstance(err, plyfile.PlyElementParseError):
         el = err.element.name if err.element is not None else "?"
-        where_ = _ply_where(p, el, err.row if err.row is not None else 0)
+        where_ = layout.where(name, el, err.row if err.row is not None else 0)
         prop = f" (property {err.prop.name})" if err.prop is not None else ""
         return f"{where_}: cannot read the PLY data{prop}: {err.message}"
     if isinstance(err, plyfile.PlyHeaderParseError):
@@ -580,7 +887,9 @@ def _ply_error_message(p: Path, err: Exception | None) -> str:
         return f"{name}{line}: not a readable PLY header: {err.message}"
     if isinstance(err, OSError):
         return f"cannot read mesh file {name}: {err.strerror or err}"
-    return f"{name}: not a readable PLY file: {err}"
+    if isinstance(err, UnicodeDecodeError):
+        return f"{name}: the PLY data is not ASCII text"
+    return f"{name}: not a readable PLY file ({type(err).__name__})"
 
 
 # ---------------------------------------------------------------------------------------

@@ -72,7 +72,7 @@ def decode_image_bytes(data: bytes, where: str) -> np.ndarray:
     with tempfile.NamedTemporaryFile(suffix=_sniff(data)) as f:
         f.write(data)
         f.flush()
-        return read_texture_file(f.name, where)
+        return read_texture_file(f.name, where, label=_embedded(data))
 
 
 def _sniff(data: bytes) -> str:
@@ -89,14 +89,46 @@ def _sniff(data: bytes) -> str:
     return ".bin"
 
 
-def _open(path: str | os.PathLike, where: str) -> Any:
+def _embedded(data: bytes) -> str:
+    kind = _sniff(data)[1:].upper()
+    return "the embedded image" if kind == "BIN" else f"the embedded {kind} image"
+
+
+MAX_DECODE_RATIO = 1 << 17
+"""Most decoded bytes (float32 texels) an image may claim per byte of its file. Deflate
+(PNG, TIFF, the ZIP codecs of EXR) expands at most 1032:1; at one bit per texel decoded
+to three float32 channels that is about 99,000:1. A header claiming more than its bytes
+can hold is corrupt or hostile and refused before its decode is allocated."""
+
+
+def _clear_error() -> None:
+    """Drop OpenImageIO's pending error: its text names server paths, and for a corrupt
+    file it can hold raw header bytes that the binding fails to decode as UTF-8."""
     import OpenImageIO as oiio
 
-    inp = oiio.ImageInput.open(str(path))
+    try:
+        oiio.geterror()
+    except Exception:  # noqa: BLE001 - a message that is not UTF-8 is dropped all the same
+        pass
+
+
+def _open(path: str | os.PathLike, where: str, label: str | None = None) -> Any:
+    import OpenImageIO as oiio
+
+    try:
+        inp = oiio.ImageInput.open(str(path))
+    except Exception:  # noqa: BLE001 - the binding raises decoding its own error text
+        inp = None
     if inp is None:
-        oiio.geterror()  # clear it: its text names server paths
+        _clear_error()
+        what = label or f"texture image {Path(path).name}"
         raise SceneError(
-            [FieldError(where, "cannot read texture image (not a known image format)")]
+            [
+                FieldError(
+                    where,
+                    f"cannot read {what}: not a known image format, or its header is corrupt",
+                )
+            ]
         )
     return inp
 
@@ -110,6 +142,40 @@ def decoded_bytes(spec: Any) -> int:
         * max(3, int(spec.nchannels))
         * 4
     )
+
+
+def _checked_size(inp: Any, path: str | os.PathLike, where: str, label: str | None) -> int:
+    """The decoded size of an open image, refused when its header is not a picture
+    (no pixels, no channels) or claims more than the file's bytes can hold."""
+    spec = inp.spec()
+    what = label or f"texture image {Path(path).name}"
+    if min(int(spec.width), int(spec.height), int(spec.nchannels)) <= 0:
+        raise SceneError(
+            [
+                FieldError(
+                    where,
+                    f"cannot read {what}: its header gives "
+                    f"{spec.width} x {spec.height} texels of {spec.nchannels} channels",
+                )
+            ]
+        )
+    size = decoded_bytes(spec)
+    try:
+        have = os.path.getsize(path)
+    except OSError:
+        have = 0
+    if size > MAX_DECODE_RATIO * max(have, 1):
+        raise SceneError(
+            [
+                FieldError(
+                    where,
+                    f"cannot read {what}: its header claims {spec.width} x "
+                    f"{spec.height} texels ({size} bytes decoded), more than its {have} bytes "
+                    f"can hold",
+                )
+            ]
+        )
+    return size
 
 
 def check_budget(where: str, size: int, budget: TextureBudget) -> None:
@@ -126,19 +192,36 @@ def check_budget(where: str, size: int, budget: TextureBudget) -> None:
 
 
 def read_texture_file(
-    path: str | os.PathLike, where: str, budget: TextureBudget | None = None
+    path: str | os.PathLike,
+    where: str,
+    budget: TextureBudget | None = None,
+    *,
+    label: str | None = None,
 ) -> np.ndarray:
+    """The image's texels as float32 (h, w, 3). ``label`` names it in errors (default: the
+    file's name)."""
     import OpenImageIO as oiio
 
-    inp = _open(path, where)
+    inp = _open(path, where, label)
     try:
-        check_budget(where, decoded_bytes(inp.spec()), budget or _budget)
-        px = inp.read_image(oiio.FLOAT)  # every channel, as float (8-bit: v / 255)
+        check_budget(where, _checked_size(inp, path, where, label), budget or _budget)
+        try:
+            px = inp.read_image(oiio.FLOAT)  # every channel, as float (8-bit: v / 255)
+        except Exception:  # noqa: BLE001 - the binding's own failures, as for open
+            px = None
     finally:
         inp.close()
     if px is None:
-        oiio.geterror()
-        raise SceneError([FieldError(where, "cannot decode texture image")])
+        _clear_error()
+        what = label or f"texture image {Path(path).name}"
+        raise SceneError(
+            [
+                FieldError(
+                    where,
+                    f"cannot decode {what}: its pixel data is corrupt or cut short",
+                )
+            ]
+        )
     px = np.asarray(px, dtype=np.float32)
     if px.ndim == 2:
         px = px[:, :, None]
@@ -157,14 +240,15 @@ def header_size(job: TextureJob) -> int:
         with tempfile.NamedTemporaryFile(suffix=_sniff(job.data)) as f:
             f.write(job.data)
             f.flush()
-            inp = _open(f.name, job.where)
+            label = _embedded(job.data)
+            inp = _open(f.name, job.where, label)
             try:
-                return decoded_bytes(inp.spec())
+                return _checked_size(inp, f.name, job.where, label)
             finally:
                 inp.close()
     inp = _open(job.path, job.where)  # type: ignore[arg-type]
     try:
-        return decoded_bytes(inp.spec())
+        return _checked_size(inp, job.path, job.where, None)  # type: ignore[arg-type]
     finally:
         inp.close()
 
