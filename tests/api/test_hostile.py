@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import base64
 import json
+import os
 import socket
 import struct
 import threading
@@ -558,3 +559,188 @@ def test_server_survived_everything(hostile: Server) -> None:
         and 'route="/readyz"' not in line  # 503 until the engine is open: documented
     ]
     assert five == [], five
+
+
+# ---------------------------------------------------------------- files and bodies (issue 27)
+
+
+def _asset(srv: Server, name: str, data: bytes | str) -> str:
+    """Put a file in the server's asset folder (the texture folder); its name in a scene."""
+    folder = srv.data_dir.parent / "textures"
+    (folder / name).write_bytes(data.encode() if isinstance(data, str) else data)
+    return name
+
+
+def _mesh_scene(name: str) -> dict:
+    scene = spec_scene(16, 16)
+    scene["objects"].append({"type": "mesh", "file": name})
+    return scene
+
+
+def _ply_ascii(faces: int, x: str = "float x", face_rows: str = "3 0 1 2\n") -> str:
+    return (
+        f"ply\nformat ascii 1.0\nelement vertex 3\nproperty {x}\nproperty float y\n"
+        f"property float z\nelement face {faces}\nproperty list uchar int vertex_indices\n"
+        "end_header\n0 0 0\n1 0 0\n0 1 0\n" + face_rows
+    )
+
+
+@pytest.mark.parametrize("faces", [700_000_000, 900_000_000, 10**10])
+def test_ply_count_bomb_is_refused_from_its_header(hostile: Server, faces: int) -> None:
+    """A 200-byte PLY whose header claims 7e8..1e10 faces (the API took 71 s and 5.6 GB
+    for 7e8, was OOM-killed at 9e8, answered 500 at 1e10): a 422 naming the element,
+    bounded memory, /healthz answering."""
+    text = _ply_ascii(faces)
+    assert len(text) <= 210
+    name = _asset(hostile, f"bomb{faces}.ply", text)
+    with Bounded(hostile), hostile.client(timeout=60) as c:
+        r = c.post("/v1/render", json=_mesh_scene(name))
+    body = _error(r, 422, "objects[3].file")
+    msg = body["errors"][0]["message"]
+    assert f"'element face {faces}'" in msg and "early end-of-file" in msg, msg
+
+
+@pytest.mark.parametrize(
+    ("name", "data", "words"),
+    [
+        ("uchar.ply", _ply_ascii(1, face_rows="300 0 1 2\n"), "300 is outside the range of uchar"),
+        ("listx.ply", _ply_ascii(1, x="list uchar float x"), "vertex property x is a list"),
+        (
+            "big.obj",
+            "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1/1 2/12345678901234567890 3/1\n",
+            "big.obj line 5: face refers to a missing texture: texture index 12345678901234567890",
+        ),
+        (
+            "bigv.obj",
+            "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 -99999999999999999999\n",
+            "bigv.obj line 4: face refers to a missing vertex",
+        ),
+    ],
+    ids=["uchar-overflow", "list-coordinate", "obj-20-digit-vt", "obj-20-digit-v"],
+)
+def test_malformed_mesh_values_are_422_naming_file_and_line(
+    hostile: Server, name: str, data: str, words: str
+) -> None:
+    _asset(hostile, name, data)
+    with Bounded(hostile), hostile.client() as c:
+        r = c.post("/v1/render", json=_mesh_scene(name))
+    body = _error(r, 422, "objects[3].file")
+    assert words in body["errors"][0]["message"], body
+
+
+def _exr(width: int = 8, height: int = 8) -> bytes:
+    import tempfile
+
+    import OpenImageIO as oiio
+
+    with tempfile.NamedTemporaryFile(suffix=".exr") as f:
+        out = oiio.ImageOutput.create(f.name)
+        assert out.open(f.name, oiio.ImageSpec(width, height, 3, oiio.HALF))
+        assert out.write_image(np.full((height, width, 3), 0.5, np.float32))
+        out.close()
+        return Path(f.name).read_bytes()
+
+
+@pytest.mark.parametrize("source", ["data", "path"])
+def test_corrupt_exr_texture_is_422_naming_it(hostile: Server, source: str) -> None:
+    """One byte of the header changed so that an attribute name is not UTF-8 (OpenImageIO's
+    error text then failed to decode: a 500)."""
+    exr = bytearray(_exr())
+    exr[exr.index(b"chlist\x00") + 6] = 0xAA  # the NUL ending a type name
+    if source == "data":
+        tex = {"wood": {"data": base64.b64encode(bytes(exr)).decode()}}
+    else:
+        tex = {"wood": {"path": _asset(hostile, "corrupt.exr", bytes(exr))}}
+    with Bounded(hostile), hostile.client() as c:
+        r = c.post("/v1/render", json=textured(tex, "wood"))
+    body = _error(r, 422, f"textures.wood.{source}")
+    assert "corrupt" in body["errors"][0]["message"], body
+
+
+@pytest.mark.parametrize("encoding", ["utf-16", "utf-16-le", "utf-32", "utf-32-be"])
+def test_non_utf8_bodies_are_refused_with_json(hostile: Server, encoding: str) -> None:
+    """UTF-16 and UTF-32 bodies (json.loads would decode them, and a rule that read the raw
+    bytes would not see their keys): 400 naming the encoding."""
+    body = json.dumps(_mesh_scene("tetra.obj")).encode(encoding)
+    for route in ("/v1/render", "/v1/jobs"):
+        payload = body if route == "/v1/render" else json.dumps({"scene": 1}).encode(encoding)
+        with hostile.client() as c:
+            r = c.post(route, content=payload, headers={"Content-Type": "application/json"})
+        err = _error(r, 400)
+        assert err["code"] == "malformed_json" and "must be UTF-8" in err["message"], err
+
+
+def _loop_cpu_s(pid: int) -> float:
+    """CPU seconds the server's main thread (uvicorn's event loop) has used."""
+    fields = Path(f"/proc/{pid}/task/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _grid_obj(n: int) -> str:
+    """An n x n vertex grid as triangles (2 (n-1)^2 faces)."""
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    v = np.stack([i.ravel() / n, j.ravel() / n, np.zeros(n * n)], 1)
+    k = (i[:-1, :-1] * n + j[:-1, :-1]).ravel() + 1
+    f = np.concatenate([np.stack([k, k + n, k + 1], 1), np.stack([k + 1, k + n, k + n + 1], 1)])
+    lines = [f"v {a:.4f} {b:.4f} 0" for a, b, _ in v.tolist()]
+    lines += [f"f {a} {b} {c}" for a, b, c in f.tolist()]
+    return "\n".join(lines) + "\n"
+
+
+def test_escaped_mesh_key_is_still_read_off_the_event_loop(hostile: Server) -> None:
+    """A small body whose mesh object is written with JSON escapes ("m\\u0065sh", and the
+    "type" key too), naming a 500k-triangle OBJ whose last face is malformed: the reader
+    parses the whole file (then names its last line), and the event loop's thread spends
+    a fraction of that: the parse ran in a worker process. The /healthz latency during
+    the request is printed (a figure, not a bound: the machine is shared)."""
+    n = 501
+    text = _grid_obj(n) + "f 1 2 x\n"
+    lines = text.count("\n")
+    _asset(hostile, "grid.obj", text)
+    scene = json.dumps(_mesh_scene("grid.obj"))
+    scene = scene.replace('"type": "mesh"', '"typ\\u0065": "m\\u0065sh"')
+    assert '"mesh"' not in scene and len(scene) < 16 * 1024
+    pid = hostile.proc.pid
+    worst = [0.0]
+    done = threading.Event()
+
+    def poll() -> None:
+        with httpx.Client(timeout=30) as c:
+            while not done.is_set():
+                t0 = time.perf_counter()
+                assert c.get(hostile.url + "/healthz").status_code == 200
+                worst[0] = max(worst[0], time.perf_counter() - t0)
+                time.sleep(0.1)
+
+    before = _loop_cpu_s(pid)
+    poller = threading.Thread(target=poll)
+    poller.start()
+    try:
+        with Bounded(hostile), hostile.client(timeout=120) as c:
+            r = c.post("/v1/render", content=scene, headers={"Content-Type": "application/json"})
+    finally:
+        done.set()
+        poller.join()
+    loop_cpu = _loop_cpu_s(pid) - before
+    print(f"[loop] main-thread CPU {loop_cpu:.3f} s, worst /healthz {worst[0] * 1000:.0f} ms")
+    body = _error(r, 422, "objects[3].file")
+    assert f"grid.obj line {lines}:" in body["errors"][0]["message"], body  # read to the end
+    # Reading the file costs most of a second of CPU or more (the fast path over 750k
+    # lines, then the line-by-line scan of 500k faces that names the last one), all of it
+    # on the loop's thread when the parse ran there.
+    assert loop_cpu < 0.25, loop_cpu
+
+
+def test_escaped_cs1230_keys_are_bounded_like_plain_ones(hostile: Server) -> None:
+    """A CS1230 template bomb whose keys are written with JSON escapes."""
+    scene = json.dumps(_cs1230_bomb(24, lights=True))
+    scene = scene.replace('"globalData"', '"gl\\u006fbalData"')
+    scene = scene.replace('"cameraData"', '"c\\u0061meraData"')
+    assert '"globalData"' not in scene and '"cameraData"' not in scene
+    with Bounded(hostile), hostile.client(timeout=60) as c:
+        r = c.post("/v1/render", content=scene, headers={"Content-Type": "application/json"})
+    assert "expands to more than" in json.dumps(_error(r, 422))
+
+
+def test_server_survived_the_file_cases(hostile: Server) -> None:
+    test_server_survived_everything(hostile)

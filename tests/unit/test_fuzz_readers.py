@@ -143,6 +143,8 @@ def _fuzz(
             got = read(data)
         except (SceneError, LimitError) as e:
             assert e.errors and all(x.message for x in e.errors), e
+            # the readers' last resort (an exception their checks missed) is a bug too
+            assert not re.search(r"readable (OBJ|PLY) file \(\w+\)", str(e)), (i, str(e), data)
             refused += 1
             continue
         except Exception as e:  # noqa: BLE001 - what this test is for
@@ -225,7 +227,7 @@ def test_corrupt_exr_header_names_the_texture(tmp_path):
     """One byte of an EXR header changed so that an attribute name is not UTF-8: the
     decoder's error text cannot be decoded; the texture is refused by its JSON path."""
     base = bytearray(_image(tmp_path, ".exr"))
-    at = base.index(b"channels")
+    at = base.index(b"chlist\x00") + 6  # the NUL ending a type name
     base[at] = 0xAA
     with pytest.raises(SceneError) as ei:
         decode_image_bytes(bytes(base), "textures.wood.data")

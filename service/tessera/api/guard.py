@@ -48,6 +48,13 @@ def load_json(body: bytes, max_depth: int | None = None) -> Any:
     """
     if not body.strip():
         raise MalformedJSON("the request body is empty: send a JSON object")
+    # json.loads detects and decodes UTF-16 and UTF-32 by itself; JSON exchanged between
+    # systems is UTF-8 (RFC 8259, section 8.1), and every rule here reads that.
+    encoding = json.detect_encoding(body)
+    if encoding not in ("utf-8", "utf-8-sig"):
+        raise MalformedJSON(
+            f"the request body is {encoding.upper()}: JSON bodies must be UTF-8 (RFC 8259)"
+        )
     try:
         return json.loads(body, object_pairs_hook=_pairs)
     except RecursionError:

@@ -2,6 +2,19 @@
 folder): they run in a thread for small bodies and in a worker process
 (:mod:`tessera.api.workers`) for large ones, never on the event loop.
 
+Where a body is prepared is decided on its parsed document, never on its raw bytes (a
+key written with a JSON escape, ``"m\\u0065sh"``, is the key ``mesh``):
+
+* on the event loop only a small render body (:func:`prepare_render_on_loop`) whose
+  document names none of :data:`OFF_LOOP_WORDS`, the only parse the loop ever runs;
+* in a worker process every body of ``limits.offload_bytes`` or more, and every body whose
+  document names one of :data:`WORKER_WORDS` (:func:`prepare_here_or_in_worker`,
+  which runs in a thread and parses there);
+* in a thread the rest.
+
+Bodies that are not UTF-8 (UTF-16 and UTF-32, which ``json.loads`` would detect and
+decode) are refused before any of this (``guard.load_json``, 400 ``malformed_json``).
+
 What comes back is picklable: :class:`~tessera.scene.prepared.PreparedScene` objects
 (their models, decoded textures and loaded meshes, which the render then uses) and the
 job envelope. From a worker process a model comes back only when it pickles.
@@ -12,8 +25,10 @@ from __future__ import annotations
 import hashlib
 import json
 import pickle
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 from pydantic import ValidationError
 
@@ -35,6 +50,67 @@ default): a batch of a thousand textured scenes does not hold a thousand decoded
 and what a worker process sends back stays small beside its memory limit. A scene past
 it keeps its identity alone (its job prepares it again) or, for a synchronous render,
 its model without its assets (the engine loads them)."""
+
+
+WORKER_WORDS = frozenset({"globalData", "cameraData", "mesh"})
+"""Keys or string values that send a body of any size to a worker process: a CS1230
+scenefile (a 1 KB template can expand to thousands of objects) and meshes (a short file
+name can be a million-triangle file, whose reading would hold the interpreter lock)."""
+
+OFF_LOOP_WORDS = WORKER_WORDS | {"textures"}
+"""Keys or string values that keep a small render body off the event loop (a texture
+names a file to decode, or carries one)."""
+
+
+def mentions(data: Any, words: frozenset[str]) -> bool:
+    """Whether a key or a string value anywhere in the parsed document ``data`` is one of
+    ``words`` (an explicit stack: no recursion, whatever the nesting)."""
+    stack = [data]
+    while stack:
+        v = stack.pop()
+        if isinstance(v, dict):
+            for k, x in v.items():
+                if k in words:
+                    return True
+                if isinstance(x, dict | list):
+                    stack.append(x)
+                elif isinstance(x, str) and x in words:
+                    return True
+        elif isinstance(v, list):
+            for x in v:
+                if isinstance(x, dict | list):
+                    stack.append(x)
+                elif isinstance(x, str) and x in words:
+                    return True
+    return False
+
+
+def prepare_render_on_loop(
+    body: bytes, limits: Limits, texture_dir: Path | None
+) -> PreparedScene | None:
+    """A small ``POST /v1/render`` body accepted where it is called (the event loop), or
+    None when its document names one of :data:`OFF_LOOP_WORDS` (the caller prepares it
+    off the loop). Errors of the body itself are raised here."""
+    data = guard.load_json(body, limits.max_json_depth)
+    if mentions(data, OFF_LOOP_WORDS):
+        return None
+    return accept_scene(data, limits, texture_dir)
+
+
+def prepare_here_or_in_worker(
+    fn: Callable[[bytes, Limits, Path | None], Any],
+    body: bytes,
+    limits: Limits,
+    texture_dir: Path | None,
+    in_worker: Callable[..., Any],
+) -> Any:
+    """``fn(body, limits, texture_dir)`` in this thread, or through ``in_worker`` (a
+    worker process: ``Workers.call``) with its :data:`REMOTE` twin when the parsed body
+    names one of :data:`WORKER_WORDS`. A body that does not parse is refused here."""
+    data = guard.load_json(body, limits.max_json_depth)
+    if mentions(data, WORKER_WORDS):
+        return in_worker(REMOTE.get(fn, fn), body, limits, texture_dir)
+    return fn(body, limits, texture_dir)
 
 
 def prepare_render(body: bytes, limits: Limits, texture_dir: Path | None) -> PreparedScene:

@@ -29,7 +29,7 @@ from ..scene.textures import decode_jobs, set_decoder
 from ..settings import Settings
 from .errors import InternalError, Unavailable, scrub_roots
 from .metrics import Metrics
-from .prepare import REMOTE
+from .prepare import REMOTE, prepare_here_or_in_worker
 from .scenes import texture_budget
 from .workers import Workers
 
@@ -227,13 +227,15 @@ class AppState:
 
     async def prepare(self, fn: Callable[..., Any], body: bytes) -> Any:
         """``fn(body, limits, texture_dir)`` (see prepare.py) off the event loop: in a
-        worker process for bodies of ``limits.offload_bytes`` and more and for CS1230
-        scenefiles, else a thread."""
+        worker process for bodies of ``limits.offload_bytes`` and more, else a thread that
+        parses the body and hands it to a worker when its document asks for one (CS1230
+        scenefiles, meshes: ``prepare.WORKER_WORDS``)."""
         lim, tdir = self.settings.limits, self.settings.texture_dir
-        # CS1230 scenefiles too: a 1 KB template can expand to thousands of objects
-        if len(body) >= lim.offload_bytes or b'"globalData"' in body or b'"cameraData"' in body:
+        if len(body) >= lim.offload_bytes:
             return await run_in_threadpool(self.workers.call, REMOTE.get(fn, fn), body, lim, tdir)
-        return await run_in_threadpool(fn, body, lim, tdir)
+        return await run_in_threadpool(
+            prepare_here_or_in_worker, fn, body, lim, tdir, self.workers.call
+        )
 
     def partial_black(self, width: int, height: int, fmt: str, encoding: str) -> bytes:
         """The encoded black image of a queued job: made once per size and format (a

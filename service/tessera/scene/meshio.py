@@ -35,7 +35,10 @@ different ``vt``/``vn`` (only then), and fans polygons. Only an error takes the 
 
 from __future__ import annotations
 
+import functools
+import logging
 import os
+import re
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -43,6 +46,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FieldError, LimitError, SceneError
+
+log = logging.getLogger("tessera.scene")
 
 MAX_MESH_FILE_BYTES = 512 * 2**20  # 512 MiB: larger files are refused before reading
 
@@ -66,6 +71,37 @@ class MeshData:
 
 def _fail(where: str, message: str) -> SceneError:
     return SceneError([FieldError(where, message)])
+
+
+def _reader(fmt: str):
+    """A file reader ``(path, where) -> MeshData`` whose own failures (an exception that
+    is not the product's error: a case its checks missed) are still a SceneError naming
+    the file, and logged with their traceback as the bug they are."""
+
+    def wrap(read):
+        @functools.wraps(read)
+        def guarded(p: Path, where: str) -> MeshData:
+            try:
+                return read(p, where)
+            except (SceneError, LimitError):
+                raise
+            except MemoryError:
+                raise LimitError(
+                    [
+                        FieldError(
+                            where, f"{p.name}: reading the mesh needs more memory than allowed"
+                        )
+                    ]
+                ) from None
+            except Exception as e:  # noqa: BLE001 - never a 500 for a file's content
+                log.warning("the %s reader failed on %s", fmt, p.name, exc_info=True)
+                raise _fail(
+                    where, f"{p.name}: not a readable {fmt} file ({type(e).__name__})"
+                ) from None
+
+        return guarded
+
+    return wrap
 
 
 def _fan(corners: np.ndarray, counts: np.ndarray) -> np.ndarray:
@@ -124,6 +160,7 @@ def load_mesh_file(
 
 _WS = np.zeros(256, dtype=bool)
 _WS[[9, 10, 11, 12, 13, 32]] = True
+_WS_SPLIT = re.compile(rb"[\t\n\v\f\r ]+")
 
 
 def _parse_numbers(blob: bytes, dtype) -> np.ndarray | None:
@@ -191,6 +228,13 @@ class _Lines:
     def text(self, i: int) -> str:
         return self.data[self.start[i] : self.end[i]].decode("utf-8", "replace").strip()
 
+    def tokens(self, i: int) -> list[str]:
+        """The whitespace-separated tokens of line ``i``, split at the bytes the fast path
+        counts as whitespace (``str.split`` would also split at \\x1c-\\x1f and Unicode
+        spaces, and disagree with it about the number of corners)."""
+        raw = self.data[self.start[i] : self.end[i]]
+        return [t.decode("utf-8", "replace") for t in _WS_SPLIT.split(raw) if t]
+
 
 def _token_counts(blob: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     """Whitespace-separated tokens per line of ``blob`` (lines start at ``offsets``)."""
@@ -231,7 +275,7 @@ def _obj_numbers(
     bad_count = (counts < want[0]) | (counts > want[1])
     if vals is None or bad_count.any():
         for li in idx:  # slow path: find the first bad line
-            toks = lines.text(li).split()[1:]
+            toks = lines.tokens(li)[1:]
             if not want[0] <= len(toks) <= want[1]:
                 raise _fail(
                     where,
@@ -266,6 +310,7 @@ def _obj_numbers(
     return out
 
 
+@_reader("OBJ")
 def _load_obj(p: Path, where: str) -> MeshData:
     name = p.name
     try:
@@ -423,7 +468,7 @@ def _obj_corners_slow(
     coordinates and normals the file has, for an index past any of them)."""
     cv, ct, cn = [], [], []
     for li in fi:
-        for tok in lines.text(li).split()[1:]:
+        for tok in lines.tokens(li)[1:]:
             parts = tok.split("/")
             try:
                 if len(parts) > 3 or not parts[0]:
@@ -802,9 +847,7 @@ def _read_ply(p: Path, layout: _PlyLayout, where: str):
             if k:
                 continue
         except MemoryError:
-            raise LimitError(
-                [FieldError(where, f"{p.name}: reading the mesh needs more memory than allowed")]
-            ) from None
+            raise
         except Exception as e:  # noqa: BLE001 - plyfile's and NumPy's own (Overflow, Value...)
             err = e
         break
@@ -814,6 +857,7 @@ def _read_ply(p: Path, layout: _PlyLayout, where: str):
     raise _fail(where, _ply_error_message(p, layout, err))
 
 
+@_reader("PLY")
 def _load_ply(p: Path, where: str) -> MeshData:
     name = p.name
     layout = _ply_layout(p, where)

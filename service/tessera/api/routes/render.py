@@ -15,7 +15,7 @@ from ...imageio import MEDIA_TYPES
 from ...jobs.results import encode_result
 from ...progressive import is_progressive, render_progressive
 from ..deps import Owner, Results, State, owner
-from ..prepare import prepare_render
+from ..prepare import prepare_render, prepare_render_on_loop
 from ..responses import FORMAT_DOC, IMAGE_RESPONSES, cache_policy, stats_headers
 from ..scenes import negotiate_format
 from ..state import SYNC_PRIORITY
@@ -26,17 +26,17 @@ router = APIRouter(prefix="/v1", tags=["render"], dependencies=[Depends(owner)])
 
 SMALL_BODY = 16 * 1024
 """Bodies below this are parsed on the event loop (well under a millisecond for a small
-scene): no thread hand-off on the lean path of small renders. CS1230 bodies still go
-through ``state.prepare`` (they can expand to many objects), and so do scenes with
-textures or meshes (a short path can name a large file to decode)."""
-
-OFF_LOOP_MARKERS = (b'"globalData"', b'"cameraData"', b'"textures"', b'"mesh"')
+scene): no thread hand-off on the lean path of small renders. A body whose parsed document
+names a CS1230 key, a mesh or textures (``prepare.OFF_LOOP_WORDS``: it can expand to many
+objects, or name a large file to read) still goes through ``state.prepare``."""
 
 
 async def _accept(state, body: bytes):
-    if len(body) < SMALL_BODY and not any(m in body for m in OFF_LOOP_MARKERS):
+    if len(body) < SMALL_BODY:
         s = state.settings
-        return prepare_render(body, s.limits, s.texture_dir)
+        accepted = prepare_render_on_loop(body, s.limits, s.texture_dir)
+        if accepted is not None:
+            return accepted
     return await state.prepare(prepare_render, body)
 
 
