@@ -718,7 +718,7 @@ def _check_ply_counts(p: Path, layout: _PlyLayout, where: str) -> None:
             need += el.count * max(1, 2 * el.min_row_tokens())
         else:
             need += el.count * el.min_row_bytes()
-        if need > have:
+        if need - layout.ascii > have:  # ASCII: the last line may lack its newline
             row = el.count
             if not layout.ascii and el.min_row_bytes():
                 row = el.count - -(-(need - have) // el.min_row_bytes())

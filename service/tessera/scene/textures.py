@@ -101,6 +101,12 @@ to three float32 channels that is about 99,000:1. A header claiming more than it
 can hold is corrupt or hostile and refused before its decode is allocated."""
 
 
+def _named(path: str | os.PathLike, label: str | None) -> str:
+    """How errors name an image: ``label`` (an embedded one), else its file's name (never
+    the server's folders)."""
+    return label or f"texture image {Path(path).name}"
+
+
 def _clear_error() -> None:
     """Drop OpenImageIO's pending error: its text names server paths, and for a corrupt
     file it can hold raw header bytes that the binding fails to decode as UTF-8."""
@@ -117,11 +123,13 @@ def _open(path: str | os.PathLike, where: str, label: str | None = None) -> Any:
 
     try:
         inp = oiio.ImageInput.open(str(path))
+    except MemoryError:
+        raise
     except Exception:  # noqa: BLE001 - the binding raises decoding its own error text
         inp = None
     if inp is None:
         _clear_error()
-        what = label or f"texture image {Path(path).name}"
+        what = _named(path, label)
         raise SceneError(
             [
                 FieldError(
@@ -148,7 +156,7 @@ def _checked_size(inp: Any, path: str | os.PathLike, where: str, label: str | No
     """The decoded size of an open image, refused when its header is not a picture
     (no pixels, no channels) or claims more than the file's bytes can hold."""
     spec = inp.spec()
-    what = label or f"texture image {Path(path).name}"
+    what = _named(path, label)
     if min(int(spec.width), int(spec.height), int(spec.nchannels)) <= 0:
         raise SceneError(
             [
@@ -207,13 +215,15 @@ def read_texture_file(
         check_budget(where, _checked_size(inp, path, where, label), budget or _budget)
         try:
             px = inp.read_image(oiio.FLOAT)  # every channel, as float (8-bit: v / 255)
+        except MemoryError:
+            raise
         except Exception:  # noqa: BLE001 - the binding's own failures, as for open
             px = None
     finally:
         inp.close()
     if px is None:
         _clear_error()
-        what = label or f"texture image {Path(path).name}"
+        what = _named(path, label)
         raise SceneError(
             [
                 FieldError(
