@@ -3,7 +3,9 @@
 Opening order: result folders, the SQLite store (and crash recovery), the job
 runner's threads, then the engine in a background thread (OpenCL contexts and
 kernel builds can take seconds; ``/healthz`` answers meanwhile and ``/readyz``
-says 503 until the engine is open). Closing reverses it: the runner stops and
+says 503 until the engine is open). A render or device listing that arrives while
+the engine opens waits for it within its own deadline (``wait_engine``), so a
+script that starts the server and renders at once is answered, not refused. Closing reverses it: the runner stops and
 re-queues what was running, streams end, the store closes.
 """
 
@@ -36,6 +38,9 @@ from .workers import Workers
 log = logging.getLogger("tessera.api")
 
 EngineFactory = Callable[[Settings], Any]
+
+ENGINE_POLL_S = 0.02
+"""How often a request waiting for the engine to open looks again."""
 
 SYNC_PRIORITY = 1_000_000
 """Engine priority of a synchronous render: an interactive request goes before job tiles."""
@@ -259,12 +264,29 @@ class AppState:
             raise Unavailable("the render engine is starting", retry_after=2)
         return engine
 
+    async def wait_engine(self, timeout: float) -> Any:
+        """The open engine, waiting up to ``timeout`` seconds while it opens; 503
+        ``unavailable`` when opening failed or it is still opening at the deadline.
+        Polls without holding a thread: a burst of early requests costs no pool slots."""
+        deadline = time.monotonic() + timeout
+        while not self.engines.ready:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise Unavailable(
+                    f"the render engine is still starting after {timeout:g} s", retry_after=2
+                )
+            await asyncio.sleep(min(ENGINE_POLL_S, left))
+        return self.engine()
+
     async def render_sync(self, prepared: PreparedScene, fmt: str) -> tuple[bytes, dict]:
-        """Render and encode on the sync pool within ``limits.sync_timeout_s`` (504 past it)."""
-        engine = self.engine()
+        """Render and encode on the sync pool within ``limits.sync_timeout_s`` (504 past it;
+        waiting for the engine to open counts against it)."""
+        s = self.settings
+        timeout = s.limits.sync_timeout_s
+        deadline = time.monotonic() + timeout
+        engine = await self.wait_engine(timeout)
         scene = prepared.model()
         cancel = threading.Event()
-        s = self.settings
 
         def work() -> tuple[bytes, dict]:
             if cancel.is_set():  # timed out while waiting for a free slot
@@ -283,9 +305,8 @@ class AppState:
             data = encode_result(result.image, fmt, scene.image.encoding, stats, scene=scene)
             return data, stats
 
-        timeout = s.limits.sync_timeout_s
-        deadline = time.monotonic() + timeout
-        return await self.run_sync(work, cancel, timeout)
+        left = max(0.001, deadline - time.monotonic())
+        return await self.run_sync(work, cancel, left, timeout)
 
     async def run_sync(
         self, work, cancel: threading.Event, left: float, timeout: float | None = None

@@ -44,9 +44,9 @@ async def _render_progressive(state, prepared, fmt: str, t_request: float) -> tu
     """image.quality / image.budget_ms: progressive passes (tessera.progressive) on the sync
     pool (``limits.max_sync_renders`` at once, like every synchronous render), the budget
     counted from the request's arrival, encoding included; 504 past ``sync_timeout_s``."""
-    engine = state.engine()
     s = state.settings
     timeout = s.limits.sync_timeout_s
+    engine = await state.wait_engine(max(0.0, t_request + timeout - time.perf_counter()))
     cancel = threading.Event()
     scene = prepared.model()
 
