@@ -39,7 +39,12 @@ class Limits(_Plain):
     """What the server accepts; a scene beyond these is rejected before it is started."""
 
     max_pixels: int = Field(16_777_216, ge=1, description="width x height (default 4096 x 4096)")
-    max_objects: int = Field(10_000, ge=1, description="objects, groups and their children counted")
+    max_objects: int = Field(
+        1_000_000,
+        ge=1,
+        description="objects, groups and their children counted (a million primitives: the "
+        "scale the README promises; limits.max_scene_bytes bounds the compiled size)",
+    )
     max_scene_bytes: int = Field(
         4 * 2**30,
         ge=1,
@@ -52,7 +57,10 @@ class Limits(_Plain):
         description="max(1, image.max_depth) x samples per pixel (adaptive.max_samples when set)",
     )
     max_body_bytes: int = Field(
-        32 * 1024 * 1024, ge=1024, description="largest request body (textures travel as base64)"
+        128 * 1024 * 1024,
+        ge=1024,
+        description="largest request body (a million spheres with centres are 75 MB, with "
+        "their own transforms 113 MB; textures travel as base64)",
     )
     max_batch: int = Field(1000, ge=1, description="scenes in one POST /v1/jobs")
     sync_timeout_s: float = Field(
@@ -86,7 +94,10 @@ class Limits(_Plain):
         2, ge=1, le=64, description="worker processes for big bodies and texture decoding"
     )
     worker_memory_bytes: int = Field(
-        1024**3, ge=256 * 1024**2, description="address-space limit of each worker process"
+        4 * 1024**3,
+        ge=256 * 1024**2,
+        description="address-space limit of each worker process (parsing, validating and "
+        "hashing a million-primitive body takes about 2.2 GB)",
     )
     render_worker_memory_bytes: int = Field(
         12 * 1024**3,

@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 from conftest import Server, start_server
 from helpers import decode, long_scene, spec_scene, submit, wait_job
+from tessera.settings import Limits
 
 MB = 1024 * 1024
 RSS_BOUND = 256 * MB
@@ -310,12 +311,12 @@ LIGHT = {"type": "point", "position": [0, 1, 0], "color": [1, 1, 1]}
         ),
         (lambda: _with(materials={"m" * 5000: {}}), "materials", "limit_exceeded"),
         (
-            lambda: _with(objects=[{"type": "sphere"}] * 10_001),
+            lambda: _with(objects=[{"type": "sphere"}] * (Limits().max_objects + 1)),
             "objects",
             "limit_exceeded",
         ),
     ],
-    ids=["2^17 lights", "100000 materials", "65 textures", "5000-char name", "10001 objects"],
+    ids=["2^17 lights", "100000 materials", "65 textures", "5000-char name", "max_objects + 1"],
 )
 def test_counts_and_lengths_are_capped(hostile: Server, make, path: str, code: str) -> None:
     with hostile.client() as c, Bounded(hostile):

@@ -1,5 +1,6 @@
 """The event loop does only I/O (issue 11): /healthz stays answered within 50 ms (p99)
-while the server parses and validates a body of 10^6 objects (17 MB) and while it
+while the server parses and refuses a body of one object more than the default
+``limits.max_objects`` (10^6 + 1 objects, 17 MB) and while it
 refuses CS1230 and material bombs.
 
 This is a responsiveness bound under load, not a speed claim: it counts /healthz
@@ -20,16 +21,20 @@ import time
 import httpx
 from conftest import Server
 from helpers import spec_scene
+from tessera.settings import Limits
 from test_hostile import RSS_BOUND, Bounded
 
 P99_BOUND_S = 0.050
+
+
+OVER = Limits().max_objects + 1  # one past the default: counted, then refused
 
 
 def _million_objects() -> bytes:
     scene = spec_scene(64, 48)
     scene["objects"] = []
     text = json.dumps(scene).encode()
-    objects = b",".join([b'{"type":"sphere"}'] * 1_000_000)
+    objects = b",".join([b'{"type":"sphere"}'] * OVER)
     return text.replace(b'"objects": []', b'"objects": [' + objects + b"]")
 
 
@@ -85,7 +90,8 @@ def test_healthz_p99_while_a_million_objects_are_validated(server: Server) -> No
     took = out["done"] - t0
     head = out["response"].split(b"\r\n", 1)[0]
     assert b" 422 " in head, out["response"][:300]
-    assert b"limit_exceeded" in out["response"] and b"1000000 objects" in out["response"]
+    assert b"limit_exceeded" in out["response"] and b"%d objects" % OVER in out["response"]
+    assert b"TESSERA_LIMITS__MAX_OBJECTS" in out["response"]
     assert len(lat) >= 10, (len(lat), took)
     p99 = _p99(lat)
     print(

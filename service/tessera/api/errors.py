@@ -172,13 +172,71 @@ def scrub(text: str) -> str:
     return _PATH.sub(repl, text)
 
 
+# Which setting each limit message is about, so every limit error says what raises it.
+# The messages are worded where the limit is checked (guard, scenes, textures, the
+# middleware, ...); this table is the one place that maps them onto settings, and
+# tests/api/test_limit_messages.py trips every limit and checks that its setting is named.
+LIMIT_SETTINGS: tuple[tuple[re.Pattern[str], tuple[str, ...]], ...] = tuple(
+    (re.compile(pattern), settings)
+    for pattern, settings in (
+        (r"\bobjects is above this server's limit", ("limits.max_objects",)),
+        (r"\blights is above this server's limit", ("limits.max_lights",)),
+        (r"\bmaterials is above this server's limit", ("limits.max_materials",)),
+        (r"\btextures is above this server's limit", ("limits.max_textures",)),
+        (r"pixels is above this server's limit", ("limits.max_pixels",)),
+        (r"max\(1, max_depth\) x samples", ("limits.max_depth_x_samples",)),
+        (r"nesting (is )?too deep|nesting deeper than", ("limits.max_json_depth",)),
+        (r"longer than this server's limit of \d+ characters", ("limits.max_string_chars",)),
+        (r"request body larger than", ("limits.max_body_bytes",)),
+        (r"scenes is above this server's batch limit", ("limits.max_batch",)),
+        (r"per-texture limit", ("limits.max_texture_bytes",)),
+        (r"per-scene limit of \d+ bytes", ("limits.max_scene_texture_bytes",)),
+        (r"compiled scene would take about", ("limits.max_scene_bytes",)),
+        (r"more memory than a worker process may use", ("limits.worker_memory_bytes",)),
+        (r"expands to more than \d+ groups", ("limits.max_objects", "limits.max_lights")),
+        (r"render took longer than this server's limit", ("limits.sync_timeout_s",)),
+        (r"request headers of \d+ bytes", ("http.max_header_bytes",)),
+        (r"did not arrive within this server's limit", ("http.body_timeout_s",)),
+        (r"the job queue is full", ("jobs.max_queued",)),
+    )
+)
+
+
+def setting_env(name: str) -> str:
+    """The environment variable of a dotted setting name (``limits.max_objects`` ->
+    ``TESSERA_LIMITS__MAX_OBJECTS``), as tessera.settings reads it."""
+    from ..settings import ENV_PREFIX
+
+    return ENV_PREFIX + name.upper().replace(".", "__")
+
+
+def name_setting(message: str) -> str:
+    """``message`` with the setting (and its environment variable) that raises the limit
+    it reports, when it reports one: "... limit of 10000 (setting limits.max_objects;
+    environment TESSERA_LIMITS__MAX_OBJECTS)"."""
+    if "(setting" in message:
+        return message
+    names: list[str] = []
+    for pattern, these in LIMIT_SETTINGS:
+        if pattern.search(message):
+            names.extend(n for n in these if n not in names)
+    if not names:
+        return message
+    word = "setting" if len(names) == 1 else "settings"
+    envs = ", ".join(setting_env(n) for n in names)
+    return f"{message} ({word} {', '.join(names)}; environment {envs})"
+
+
 def error_body(code: str, message: str, errors: list[FieldError] | None = None) -> dict[str, Any]:
-    """The contract's error object (server paths scrubbed from every message)."""
+    """The contract's error object (server paths scrubbed from every message; a limit's
+    message names its setting)."""
     return {
         "error": {
             "code": code,
-            "message": scrub(message),
-            "errors": [{"path": e.path, "message": scrub(e.message)} for e in errors or []],
+            "message": name_setting(scrub(message)),
+            "errors": [
+                {"path": e.path, "message": name_setting(scrub(e.message))} for e in errors or []
+            ],
         }
     }
 
