@@ -24,6 +24,7 @@ from starlette.types import Scope
 from .. import __version__
 from ..scene.model import Scene
 from ..settings import Settings
+from .docs import install_docs
 from .errors import install as install_errors
 from .middleware import BodyLimit, RequestMetrics
 from .routes import ROUTERS
@@ -184,7 +185,10 @@ def create_app(
         version=__version__,
         description=DESCRIPTION,
         lifespan=lifespan,
+        docs_url=None,  # install_docs: the same pages from bundled assets (no CDN)
+        redoc_url=None,
     )
+    install_docs(app)
     app.state.tessera = state
     install_errors(app, retry_after_s=settings.jobs.retry_after_s)
     for module in ROUTERS:
