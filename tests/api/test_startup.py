@@ -17,7 +17,7 @@ from typing import Any
 
 import httpx
 import pytest
-from conftest import start_server
+from conftest import CLEAN_EXIT, start_server
 from fake_engine import FakeEngine
 from helpers import spec_scene
 from tessera.api import create_app
@@ -53,7 +53,10 @@ def test_a_render_sent_at_start_up_is_answered(tmp_path: Path) -> None:
             )
             assert c.get("/v1/devices").status_code == 200
     finally:
-        srv.stop()
+        code = srv.stop()
+    assert code in CLEAN_EXIT, srv.log()[-3000:]
+    # the worker pool is shut down, not left to the resource tracker at exit
+    assert "leaked semaphore" not in srv.log(), srv.log()[-2000:]
 
 
 def _run(settings: Settings, factory, script) -> Any:

@@ -118,9 +118,9 @@ def test_render_bad_scene_exits_2_and_names_the_path(tmp_path) -> None:
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["--samples", "3"], "image.samples: must be a perfect square"),
-        (["--max-depth", "17"], "image.max_depth: Input should be less than or equal to 16"),
-        (["--width", "20000"], "image.width: Input should be less than or equal to 16384"),
+        (["--samples", "3"], "--samples 3: must be a perfect square"),
+        (["--max-depth", "17"], "--max-depth 17: Input should be less than or equal to 16"),
+        (["--width", "20000"], "--width 20000: Input should be less than or equal to 16384"),
         (["--format", "bmp"], "unknown image format 'bmp'"),
     ],
 )
@@ -129,6 +129,7 @@ def test_render_bad_overrides_exit_2(capsys, tmp_path, args: list[str], message:
         capsys, "render", "--example", "spec", "-o", str(tmp_path / "x.png"), *args
     )
     assert status == 2 and message in err
+    assert "invalid scene" not in err  # the flag's value is wrong, not the scene file
 
 
 def test_render_input_errors(capsys, tmp_path) -> None:

@@ -129,10 +129,13 @@ class Workers:
             f.result(timeout=120)
 
     def close(self) -> None:
+        """Stop the pool and wait for its processes: an executor left running at exit
+        keeps its queues' semaphores, and the resource tracker warns of them as leaked.
+        Queued calls are dropped; the requests that made them are gone with the server."""
         with self._lock:
             pool, self._pool = self._pool, None
         if pool is not None:
-            pool.shutdown(wait=False, cancel_futures=True)
+            pool.shutdown(wait=True, cancel_futures=True)
 
     def _pool_now(self) -> ProcessPoolExecutor:
         with self._lock:

@@ -41,6 +41,7 @@ __all__ = [
 
 COMMANDS: list[str] = [
     "render",
+    "validate",
     "examples",
     "schema",
     "submit",

@@ -24,12 +24,23 @@ if TYPE_CHECKING:
 DEFAULT_SERVER = "http://127.0.0.1:8000"
 
 
+def server_url(text: str) -> str:
+    """argparse type of ``--server``: ``127.0.0.1:8000`` or ``host`` alone means
+    ``http://...`` (what ``tessera serve`` prints as ``--host``/``--port``); a URL with a
+    scheme is kept as given."""
+    text = text.strip()
+    if "://" not in text:
+        text = "http://" + text
+    return text.rstrip("/")
+
+
 def add_connection_args(p: argparse.ArgumentParser) -> None:
     """``--server`` (``$TESSERA_SERVER``) and ``--token`` (``$TESSERA_TOKEN``)."""
     g = p.add_argument_group("server")
     g.add_argument(
         "--server",
         metavar="URL",
+        type=server_url,
         default=os.environ.get("TESSERA_SERVER") or DEFAULT_SERVER,
         help="the Tessera server (env TESSERA_SERVER; default %(default)s)",
     )
@@ -118,6 +129,13 @@ def _source_path(path: str, sources: Sequence[str]) -> str:
 # --------------------------------------------------------------------------- progress
 
 
+def tiles_text(done: int, total: int, cached: bool) -> str:
+    """``12/30 tiles``; a job answered from the result cache rendered none: ``cached``."""
+    if cached and not total:
+        return "from the result cache (no tiles rendered)"
+    return f"{done}/{total or '?'} tiles"
+
+
 def _si(value: float) -> str:
     for unit, scale in (("G", 1e9), ("M", 1e6), ("k", 1e3)):
         if value >= scale:
@@ -162,12 +180,14 @@ class ProgressBar:
         self.status = "queued"
         self.passes = 0  # progressive jobs (quality / budget): the last pass event
         self.estimate: str | None = None
+        self.cached = False  # done from the result cache: no tiles were rendered
         self._last_draw = 0.0
         self._drawn = False
 
     def update_job(self, job: Any) -> None:
         """A status/done event (or a polled Job)."""
         self.status = job.status
+        self.cached = bool(job.raw.get("cache_hit"))
         if job.progress.tiles_total:
             self.done = max(self.done, job.progress.tiles_done)
             self.total = job.progress.tiles_total
@@ -197,12 +217,13 @@ class ProgressBar:
 
     def line(self, final_rays_per_second: float | None = None) -> str:
         """The text of the bar now."""
-        frac = self.done / self.total if self.total else 0.0
+        cached = self.cached and not self.total
+        frac = 1.0 if cached else self.done / self.total if self.total else 0.0
         filled = int(round(frac * self.WIDTH))
         bar = "#" * filled + "-" * (self.WIDTH - filled)
         parts = [
             f"{self.label} [{bar}] {frac * 100:5.1f}%",
-            f"{self.done}/{self.total or '?'} tiles",
+            tiles_text(self.done, self.total, self.cached),
         ]
         if self.passes:
             parts.append(f"pass {self.passes}" + (f" {self.estimate}" if self.estimate else ""))

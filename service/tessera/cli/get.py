@@ -51,6 +51,15 @@ def run(args: argparse.Namespace) -> int:
     if out is not None and out.is_dir():
         print(f"tessera get: {out} is a folder: name the file", file=sys.stderr)
         return EXIT_USAGE
+    if fmt is None and out is not None and out.suffix:
+        # the server writes none of these: refuse rather than put PNG bytes in x.gif
+        known = " ".join(sorted(SUFFIXES))
+        print(
+            f"tessera get: the server writes no {out.suffix} images; name a file ending "
+            f"{known}, or pass --format ({', '.join(FORMATS)})",
+            file=sys.stderr,
+        )
+        return EXIT_USAGE
     with client(args) as tc:
         try:
             data = tc.job_image(args.id, partial=args.partial, format=fmt)
@@ -61,5 +70,15 @@ def run(args: argparse.Namespace) -> int:
                 out.write_bytes(data)
                 print(f"wrote {out} ({len(data)} bytes)", file=sys.stderr)
         except Exception as e:  # report() prints the known kinds, re-raises the rest
-            return report(args, e)
+            return report(args, _with_flag(e))
     return EXIT_OK
+
+
+def _with_flag(exc: Exception) -> Exception:
+    """The server's 409 says "add ?partial=1" (its query parameter); here that is
+    ``--partial``."""
+    import tessera_client as tc
+
+    if isinstance(exc, tc.APIError) and "?partial=1" in exc.message:
+        exc.message = exc.message.replace("?partial=1", "--partial")
+    return exc

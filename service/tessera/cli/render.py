@@ -121,6 +121,23 @@ def _print_errors(errors: list[FieldError], source: str) -> None:
         print(str(e), file=sys.stderr)
 
 
+def _print_override_errors(
+    errors: list[FieldError], args: argparse.Namespace, overrides: dict[str, Any], source: str
+) -> None:
+    """Errors of the image with the flags applied: each one at an overridden field is the
+    flag's ("--max-depth 20: ..."); any other is the scene's, now broken by a flag."""
+    flags = {field: flag for flag, field in OVERRIDES}
+    for e in errors:
+        field = e.path.removeprefix("image.").split(".", 1)[0].split("[", 1)[0]
+        if e.path.startswith("image.") and field in overrides:
+            flag = "--" + flags[field].replace("_", "-")
+            value = getattr(args, flags[field])
+            print(f"tessera render: {flag} {value}: {e.message}", file=sys.stderr)
+        else:
+            given = ", ".join(f"--{flags[f].replace('_', '-')}" for f in overrides)
+            print(f"tessera render: {source} with {given}: {e}", file=sys.stderr)
+
+
 def apply_overrides(scene: Scene, overrides: dict[str, Any]) -> Scene:
     """``scene`` with fields of ``image`` replaced, validated by the model (SceneError on a bad value)."""
     if not overrides:
@@ -195,17 +212,19 @@ def run(args: argparse.Namespace) -> int:
     try:
         fmt = _output_format(args)
         scene, source, scene_dir = _load(args)
-        overrides = {
-            field: getattr(args, flag)
-            for flag, field in OVERRIDES
-            if getattr(args, flag) is not None
-        }
-        scene = apply_overrides(scene, overrides)
     except SceneError as e:
         _print_errors(e.errors, args.scene if args.example is None else f"example {args.example!r}")
         return EXIT_USAGE
     except (_UsageError, ValueError) as e:
         print(f"tessera render: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    overrides = {
+        field: getattr(args, flag) for flag, field in OVERRIDES if getattr(args, flag) is not None
+    }
+    try:
+        scene = apply_overrides(scene, overrides)
+    except SceneError as e:  # a flag's value, not the file: blame the flag
+        _print_override_errors(e.errors, args, overrides, source)
         return EXIT_USAGE
 
     report = sys.stderr if args.output == "-" else sys.stdout

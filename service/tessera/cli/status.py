@@ -8,7 +8,7 @@ from datetime import datetime
 from typing import TYPE_CHECKING
 
 from . import EXIT_OK
-from ._remote import add_connection_args, client, report
+from ._remote import add_connection_args, client, report, tiles_text
 
 if TYPE_CHECKING:
     import tessera_client
@@ -41,7 +41,7 @@ def describe(job: tessera_client.Job) -> list[str]:
     lines = [
         f"job       {job.id}" + (f"  ({job.name})" if job.name else ""),
         f"status    {job.status}",
-        f"progress  {p.tiles_done}/{p.tiles_total} tiles",
+        f"progress  {tiles_text(p.tiles_done, p.tiles_total, bool(job.raw.get('cache_hit')))}",
         f"image     {job.width}x{job.height} {job.format}",
         f"priority  {job.priority}",
         f"created   {_when(job.created_at)}",
@@ -79,7 +79,8 @@ def run(args: argparse.Namespace) -> int:
         return EXIT_OK
     print(f"{'ID':<20} {'STATUS':<9} {'TILES':>11} {'PRI':>4} {'SIZE':>11}  {'CREATED':<19}  NAME")
     for j in page.jobs:
-        tiles = f"{j.progress.tiles_done}/{j.progress.tiles_total}"
+        cached = bool(j.raw.get("cache_hit")) and not j.progress.tiles_total
+        tiles = "cached" if cached else f"{j.progress.tiles_done}/{j.progress.tiles_total}"
         size = f"{j.width}x{j.height}"
         print(
             f"{j.id:<20} {j.status:<9} {tiles:>11} {j.priority:>4} {size:>11}  "

@@ -338,12 +338,14 @@ class Scene(_Strict):
                 if mat not in self.materials:
                     errors.append(
                         f"{path}.material: unknown material {mat!r} (not a key of materials)"
+                        + _did_you_mean(mat, self.materials)
                     )
                 return  # a named material's own fields are checked once, under materials
             if isinstance(mat, Material) and mat.texture is not None:
                 if mat.texture.image not in self.textures:
                     errors.append(
                         f"{path}.material.texture.image: unknown texture {mat.texture.image!r}"
+                        + _did_you_mean(mat.texture.image, self.textures)
                     )
 
         def walk(objs: list, prefix: str, parent: np.ndarray) -> None:
@@ -365,11 +367,20 @@ class Scene(_Strict):
             if m.texture is not None and m.texture.image not in self.textures:
                 errors.append(
                     f"materials.{name}.texture.image: unknown texture {m.texture.image!r}"
+                    + _did_you_mean(m.texture.image, self.textures)
                 )
         walk(self.objects, "objects", _IDENTITY)
         if errors:
             raise SceneReferenceError(errors)
         return self
+
+
+def _did_you_mean(name: str, names: Any) -> str:
+    """ "; did you mean 'red'?" for the closest of ``names``, as unknown keys get (parse.py)."""
+    import difflib
+
+    close = difflib.get_close_matches(name, sorted(names), n=1)
+    return f"; did you mean {close[0]!r}?" if close else ""
 
 
 class SceneReferenceError(ValueError):

@@ -281,6 +281,8 @@ class RemoteRunner:
         if len(self._held) > SCENES_PER_ACTOR:
             self._held.clear()  # the actor keeps only the last few: re-send from now on
             self._held.add(cs.key)
+        if out[2] is not None:  # the node's device time, in this side's counters
+            self.counters.record_launches(1, out[2])
         if buf is None:
             return out
         shape, rays, kernel_s = out

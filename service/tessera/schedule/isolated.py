@@ -428,6 +428,8 @@ class ProcessRunner:
         self._held.add(cs.key)
         if len(self._held) > SCENES_KEPT:
             self._held = {cs.key}
+        if kernel_s is not None:  # the worker's device time, in this side's counters
+            self.counters.record_launches(1, kernel_s)
         return self.buffers.read(buf, shape), rays, kernel_s
 
     def recover(self, error: BaseException) -> bool:
