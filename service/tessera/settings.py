@@ -253,6 +253,12 @@ class Settings(BaseSettings):
         description="built kernel programs and PoCL's kernel cache (TESSERA_CACHE_DIR; "
         "default $XDG_CACHE_HOME/tessera or ~/.cache/tessera)",
     )
+    kernel_cache_max_bytes: int = Field(
+        1024**3,
+        ge=0,
+        description="size of the kernel cache folder (program binaries and PoCL's cache) past "
+        "which the entries used longest ago are removed; temporary files are removed too",
+    )
     cl_options: str = Field(
         "-cl-fp32-correctly-rounded-divide-sqrt -cl-std=CL1.2",
         description="OpenCL build options every kernel variant is built with",

@@ -10,7 +10,8 @@ each variant's program binary is saved under ``<cache>/programs/<key>.bin`` (the
 the full source, the options and the device/driver), and PoCL's own kernel cache
 (``POCL_CACHE_DIR``, pointed under Tessera's cache folder by ``configure_environment``)
 keeps the work-group functions, so a second process loads the variant instead of
-compiling it (about 20 ms instead of seconds).
+compiling it (about 20 ms instead of seconds). The folder is kept within
+``kernel_cache_max_bytes`` and free of temporary files (``device/kernel_cache.py``).
 """
 
 from __future__ import annotations
@@ -187,6 +188,10 @@ class ProgramCache:
     key (a second caller waits for the first build instead of compiling again)."""
 
     def __init__(self, context, device) -> None:  # pyopencl types
+        from .kernel_cache import maybe_prune
+
+        settings = _settings()
+        maybe_prune(cache_dir(), settings.kernel_cache_max_bytes)
         self.context = context
         self.device = device
         self.device_id = f"{device.platform.name}|{device.name}|{device.driver_version}"
@@ -210,6 +215,9 @@ class ProgramCache:
         try:
             prg = cl.Program(self.context, [self.device], [binary])
             prg.build(options=build_options(features, self.packet), devices=[self.device])
+            from .kernel_cache import touch
+
+            touch(path)  # used now: the last to go when the cache is over its size
             return prg, "disk"
         except cl.Error:  # stale or corrupt: rebuild from source and overwrite it
             return None, "miss"
