@@ -181,3 +181,34 @@ def test_unknown_material_and_texture_names_get_a_did_you_mean() -> None:
     with pytest.raises(SceneError) as e:
         parse_scene(scene)
     assert "unknown texture 'brick'" in str(e.value) and "did you mean 'bricks'?" in str(e.value)
+
+
+# --------------------------------------------------------------------------- bench
+
+
+@pytest.mark.parametrize(
+    ("flags", "folder"),
+    [
+        ([], "artifacts/bench"),
+        (["--quick"], "artifacts/bench-quick"),
+        (["--quality"], "artifacts/quality"),
+        (["--quality", "--quick"], "artifacts/quality-quick"),
+        (["--scale"], "artifacts/scale"),
+    ],
+)
+def test_bench_writes_under_artifacts_by_default(flags: list[str], folder: str) -> None:
+    from tessera.cli.bench import default_out
+
+    args = cli.build_parser(["bench"]).parse_args(["bench", *flags])
+    assert args.out is None  # not given: the mode's folder under artifacts/
+    assert default_out(args) == folder
+
+
+def test_the_bench_plot_needs_nothing_beyond_a_plain_install() -> None:
+    import tomllib
+
+    root = Path(__file__).resolve().parents[2]
+    project = tomllib.loads((root / "pyproject.toml").read_text())["project"]
+    assert any(d.replace(" ", "").startswith("matplotlib") for d in project["dependencies"])
+    ignored = (root / ".gitignore").read_text().split()
+    assert "/artifacts/" in ignored

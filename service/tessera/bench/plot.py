@@ -1,6 +1,5 @@
-"""The bench's figures (matplotlib, an optional dependency: :func:`tessera.bench.run.run_bench`
-skips them with a note when it is missing): wall time against error with the Pareto front,
-and a heat map per scene."""
+"""The bench's figures (matplotlib, a main dependency, so a plain install plots): wall time
+against error with the Pareto front, and a heat map per scene."""
 
 from __future__ import annotations
 

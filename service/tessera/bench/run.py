@@ -251,15 +251,12 @@ def run_bench(cfg: BenchConfig) -> dict[str, Any]:
         engine.close()
 
     t_phase = time.perf_counter()
-    if cfg.plots:
-        try:
-            plot_time_vs_error(report, out / "time_vs_error.png")
-            for name, (img, truth, enc) in heat_inputs.items():
-                report["scenes"][name]["heatmap"] = heat_map(
-                    name, img, truth, enc, out / "heatmaps" / f"{name}.png"
-                )
-        except ImportError as e:  # matplotlib missing: tables only
-            report["notes"].append(f"plots skipped: {e}")
+    if cfg.plots:  # matplotlib is a main dependency: a plot is never skipped quietly
+        plot_time_vs_error(report, out / "time_vs_error.png")
+        for name, (img, truth, enc) in heat_inputs.items():
+            report["scenes"][name]["heatmap"] = heat_map(
+                name, img, truth, enc, out / "heatmaps" / f"{name}.png"
+            )
     phases["plots"] = time.perf_counter() - t_phase
     report["total_seconds"] = time.perf_counter() - t_start
     (out / "bench.json").write_text(

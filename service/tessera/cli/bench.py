@@ -7,8 +7,9 @@
 ``--quick`` runs a small subset (a few scenes and sweep points at 128x72, the
 speed section at 640x360) in under a minute on a 2-core machine; CI runs it
 without asserting times.  Writes ``bench.json``, ``bench.md``,
-``time_vs_error.png`` and ``heatmaps/`` under ``--out`` (default
-``bench-results``) and prints the Markdown table.
+``time_vs_error.png`` and ``heatmaps/`` under ``--out`` (default ``artifacts/bench``,
+``artifacts/bench-quick`` with ``--quick``, ``artifacts/quality[-quick]`` and
+``artifacts/scale`` for those modes: the repository ignores ``artifacts/``) and prints the Markdown table.
 
 ``--quality`` measures quality targets and time budgets instead (:mod:`tessera.bench.quality`):
 writes ``quality.json`` and ``quality.md``; ``--quick`` there means 64x36 images, 16-spp
@@ -45,7 +46,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "renderer's speed targets; write JSON, Markdown, a time-vs-error plot and heat maps.",
     )
     p.add_argument("--quick", action="store_true", help="small subset, under a minute (CI)")
-    p.add_argument("--out", default="bench-results", metavar="DIR", help="output folder")
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        help="output folder (default artifacts/bench, artifacts/bench-quick with --quick, "
+        "artifacts/quality or artifacts/scale for those modes)",
+    )
     p.add_argument("--scenes", nargs="+", metavar="NAME", help="bench scenes to run (default: all)")
     p.add_argument("--repeat", type=positive, metavar="N", help="timed runs per point (median)")
     p.add_argument("--size", type=_size, metavar="WxH", help="sweep image size")
@@ -95,6 +101,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="depth of the CS1230 recursive-sphere scene (0: none; 10 = 2.9 M spheres)",
     )
     p.set_defaults(func=run)
+
+
+def default_out(args: argparse.Namespace) -> str:
+    """Where a mode writes without ``--out``: under ``artifacts/`` (git-ignored), one
+    folder per mode so a quick run does not overwrite a full one."""
+    if args.scale:
+        return "artifacts/scale"
+    if args.quality:
+        return "artifacts/quality-quick" if args.quick else "artifacts/quality"
+    return "artifacts/bench-quick" if args.quick else "artifacts/bench"
 
 
 def run_scale(args: argparse.Namespace) -> int:
@@ -153,6 +169,9 @@ def run_quality(args: argparse.Namespace) -> int:
 def run(args: argparse.Namespace) -> int:
     """Run the bench and print the Markdown report; exit 2 on bad arguments."""
     import math
+
+    if args.out is None:
+        args.out = default_out(args)
 
     if args.scale:
         return run_scale(args)
