@@ -33,15 +33,17 @@ from tessera.formats.cs1230.conformance import (
     TABLE_HEADER,
     Case,
     Result,
+    default_data_dir,
     discover,
     format_row,
     load_case,
+    missing_data_message,
     run_case,
     save_images,
 )
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
-DATA_DIR = REPO_ROOT.parent / "shared" / "conformance" / "cs1230"
+DATA_DIR = default_data_dir()  # $TESSERA_CS1230_DIR, else ../shared/conformance/cs1230
 ARTIFACTS = REPO_ROOT / "artifacts" / "cs1230"
 MAX_MEAN_ABS = 1.0  # 1/255, see the module docstring
 REFERENCE_ROW_STEP = 4  # a quarter of the pixels, each exact (a full render: ~80 s for all 31)
@@ -87,7 +89,7 @@ TABLE: dict[str, tuple[str, str, float]] = {
 }
 N_REQUIRED = 31
 
-_MISSING = f"the course's scenes are not at {DATA_DIR} (no ../shared beside this clone)"
+_MISSING = missing_data_message(DATA_DIR)
 if DATA_DIR.is_dir():
     CASES = discover(DATA_DIR)
     PARAMS = [pytest.param(c, id=c.id) for c in CASES]

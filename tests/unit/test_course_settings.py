@@ -314,3 +314,26 @@ def test_api_course_settings_beside_the_scene():
     with pytest.raises(SceneError) as exc:
         accept_scene(t, Limits(), None)
     assert "only to CS1230" in str(exc.value)
+
+
+def test_the_conformance_data_is_found_where_the_variable_says(tmp_path, monkeypatch) -> None:
+    from tessera.formats.cs1230 import conformance
+
+    monkeypatch.setenv(conformance.ENV_DATA_DIR, str(tmp_path / "course"))
+    assert conformance.default_data_dir() == tmp_path / "course"
+    monkeypatch.delenv(conformance.ENV_DATA_DIR)
+    default = conformance.default_data_dir()
+    assert default.parts[-3:] == ("shared", "conformance", "cs1230")
+    text = conformance.missing_data_message(tmp_path / "nowhere")
+    assert "Brown CSCI 1230" in text and "BrownCSCI1230/scenefiles" in text
+    assert str(tmp_path / "nowhere") in text and conformance.ENV_DATA_DIR in text
+
+
+def test_report_without_data_says_what_the_data_is(tmp_path, capsys, monkeypatch) -> None:
+    import tessera.cli as cli
+    from tessera.formats.cs1230 import conformance
+
+    monkeypatch.setenv(conformance.ENV_DATA_DIR, str(tmp_path / "absent"))
+    assert cli.main(["cs1230", "report"]) == 2
+    err = capsys.readouterr().err
+    assert "Brown CSCI 1230" in err and "TESSERA_CS1230_DIR" in err

@@ -675,16 +675,23 @@ def test_meshes_load_from_the_scene_folder(tmp_path) -> None:
     assert np.abs(loaded - box).max() <= 1e-12
 
 
-_COURSE = (
-    Path(__file__).resolve().parents[2].parent / "shared" / "conformance" / "cs1230" / "intersect"
-)
+def _course_dir() -> Path:
+    from tessera.formats.cs1230.conformance import default_data_dir
+
+    return default_data_dir()
+
+
+_COURSE = _course_dir() / "intersect"
 BUNNY = _COURSE / "extra_credit" / "bunny_mesh.json"
 
 
-@pytest.mark.skipif(
-    not BUNNY.is_file(),
-    reason=f"the course's bunny_mesh scene is not at {BUNNY} (../shared absent)",
-)
+def _no_bunny() -> str:
+    from tessera.formats.cs1230.conformance import missing_data_message
+
+    return missing_data_message(_COURSE.parent)
+
+
+@pytest.mark.skipif(not BUNNY.is_file(), reason=_no_bunny())
 def test_reference_bunny_matches_the_course_image() -> None:
     """An independent renderer's image: the course solution's bunny (4,968 triangles under
     nested transforms), every 4th row at 1024 x 768. Measured over the full image: 57

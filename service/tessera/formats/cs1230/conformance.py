@@ -1,8 +1,8 @@
 """Conformance with the CS1230 course's reference images: discovery, rendering, comparison.
 
-The course's scenefiles and the images its solution rendered live in
-``../shared/conformance/cs1230/`` next to the repository (never copied into
-it): ``<stage>/required/[<topic>/]<scene>.json`` with the image at
+The course's scenefiles and the images its solution rendered (the public
+BrownCSCI1230/scenefiles repository) live in ``../shared/conformance/cs1230/`` next to
+the repository, or wherever ``$TESSERA_CS1230_DIR`` points (never copied into it): ``<stage>/required/[<topic>/]<scene>.json`` with the image at
 ``<stage>/required_outputs/[<topic>/]<scene>.png``.  Each scene is imported
 with the settings of its stage (:mod:`tessera.formats.cs1230.importer`), rendered and
 compared with its image in 8-bit: a pixel is *off* when one of its channels
@@ -54,13 +54,39 @@ STAGE_NAMES = ("intersect", "illuminate")
 ENV_DATA_DIR = "TESSERA_CS1230_DIR"
 
 
+DEFAULT_DATA_DIR = Path("..") / "shared" / "conformance" / "cs1230"
+"""Where the data is looked for without ``$TESSERA_CS1230_DIR``: beside the repository."""
+
+DATA_WHAT = (
+    "the Brown CSCI 1230 course's public scenefiles (the BrownCSCI1230/scenefiles "
+    "repository: JSON scenes per stage with the images the course's solution rendered)"
+)
+DATA_ADDS = (
+    "they check the CS1230 importer and both renderers against images nobody here made "
+    "(tests/render/test_cs1230_conformance.py, tessera cs1230 report)"
+)
+
+
 def default_data_dir() -> Path:
-    """``$TESSERA_CS1230_DIR``, else ``<repository>/../shared/conformance/cs1230``."""
+    """``$TESSERA_CS1230_DIR``, else ``../shared/conformance/cs1230`` beside the repository
+    (a checkout: next to its root; an installed package: from the working folder)."""
     env = os.environ.get(ENV_DATA_DIR)
     if env:
         return Path(env)
     repo_root = Path(__file__).resolve().parents[4]  # service/tessera/formats/cs1230/conformance.py
-    return repo_root.parent / "shared" / "conformance" / "cs1230"
+    if (repo_root / "pyproject.toml").is_file():
+        return (repo_root / DEFAULT_DATA_DIR).resolve()
+    return DEFAULT_DATA_DIR.resolve()
+
+
+def missing_data_message(path: Path | None = None) -> str:
+    """Why there is nothing to compare with, what the data is, how to point at it."""
+    where = path if path is not None else default_data_dir()
+    return (
+        f"no CS1230 conformance data at {where}: it is {DATA_WHAT}; {DATA_ADDS}. Put a copy "
+        f"at {DEFAULT_DATA_DIR} beside the repository, or set {ENV_DATA_DIR}=DIR (the folder "
+        "holding intersect/ and illuminate/)"
+    )
 
 
 @dataclass(frozen=True)
@@ -552,7 +578,13 @@ def add_report_arguments(ap: argparse.ArgumentParser) -> None:
     )
     ap.add_argument("--scene", action="append", default=[], help="only scenes containing this")
     ap.add_argument("--out", type=Path, default=None, help="write ours/reference/diff PNGs here")
-    ap.add_argument("--data", type=Path, default=None, help="the conformance folder")
+    ap.add_argument(
+        "--data",
+        type=Path,
+        default=None,
+        help=f"the conformance folder (default ${ENV_DATA_DIR}, else {DEFAULT_DATA_DIR} "
+        "beside the repository)",
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -568,7 +600,11 @@ def report(args: argparse.Namespace) -> int:
     """The table for parsed :func:`add_report_arguments` options."""
     cases = [c for c in discover(args.data) if not args.scene or any(s in c.id for s in args.scene)]
     if not cases:
-        print(f"no scenes found under {args.data or default_data_dir()}", file=sys.stderr)
+        root = args.data or default_data_dir()
+        if not Path(root).is_dir():
+            print(missing_data_message(Path(root)), file=sys.stderr)
+        else:
+            print(f"no scenes found under {root}", file=sys.stderr)
         return 2
     size = args.size or (DEFAULT_WIDTH, DEFAULT_HEIGHT)
     print(
