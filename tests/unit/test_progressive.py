@@ -425,3 +425,34 @@ def test_budget_passes_fit_the_budget_on_a_known_clock(monkeypatch):
     assert len(r.pass_log) >= 4
     for p in r.pass_log[3:]:
         assert p["predicted_s"] == pytest.approx(p["measured_s"], rel=1e-6)
+
+
+def test_budget_keeps_the_safety_share_when_passes_cost_more_than_predicted(monkeypatch):
+    """The stop rule fits a pass into BUDGET_SAFETY of the time left, not all of it:
+    measured passes run up to 1/BUDGET_SAFETY times their prediction (another process
+    takes a core, refined blocks cost more). Here every launch after the first costs 1.3x
+    the first one, and the budget leaves the second pass 1/0.85 of its prediction: within
+    0.7 of the time left it does not fit, so the render stops inside its budget; a rule
+    that fitted it to the whole time left would start it and end past the budget."""
+    now = [0.0]
+    launches = [0]
+    monkeypatch.setattr(P.time, "perf_counter", lambda: now[0])
+    first_cost = 1e-3 + 96 * 64 * 1e-6  # the one launch of pass 1 (1 spp, full frame)
+
+    class Slowing(NoiseEngine):
+        def render_compiled(self, cs, **kw):
+            r = super().render_compiled(cs, **kw)
+            pixels = r.image.shape[0] * r.image.shape[1]
+            slow = 1.0 if launches[0] == 0 else 1.3
+            launches[0] += 1
+            now[0] += (1e-3 + pixels * 1e-6) * slow
+            return r
+
+    left = first_cost / 0.85  # the second pass is predicted at 0.85 of the time left
+    budget_s = first_cost + left + 96 * 64 * P.ENCODE_S_PER_PIXEL
+    scene = with_image(_scene(), budget_ms=budget_s * 1000, encoding="linear")
+    r = P.render_progressive(Slowing(), scene, t_start=0.0)
+    assert now[0] <= budget_s, f"ended {now[0] * 1e3:.2f} ms into a {budget_s * 1e3:.2f} ms budget"
+    assert r.stats["stop_reason"] == "budget"
+    assert r.stats["passes"] == 1 and launches[0] == 1
+    assert P.BUDGET_SAFETY < 0.85  # what the arrangement relies on

@@ -242,3 +242,26 @@ def test_an_object_without_material_gets_all_defaults() -> None:
     for cite, model, name, want in ENTRIES:
         if model is M.Material:
             assert _same(getattr(mat, name), want), (name, cite)
+
+
+NOTES = Path(__file__).resolve().parents[2] / "docs" / "scene-format-notes.md"
+
+
+def test_the_spot_penumbra_default_is_stated_and_is_a_hard_edge() -> None:
+    """The spec gives `penumbra` a range but no default; docs/scene-format-notes.md states
+    it, and the model, the kernel's record and the reference renderer follow the note: every
+    spot of the tests, examples and course data sets it, so only this test sees it."""
+    import numpy as np
+    from tessera.lights.spot import spot_factor
+
+    m = re.search(r"`penumbra` defaults to ([0-9.]+)", NOTES.read_text())
+    assert m, "docs/scene-format-notes.md no longer states the spot penumbra's default"
+    stated = float(m.group(1))
+    assert _default(M.SpotLight, "penumbra") == stated
+    spot = M.SpotLight(position=(0, 0, 0), direction=(0, 0, -1), color=(1, 1, 1), angle=20)
+    assert spot.penumbra == stated
+    # a hard edge: full light just inside the cone, none just outside
+    inside = np.array([[np.sin(np.radians(19.9)), 0.0, -np.cos(np.radians(19.9))]])
+    outside = np.array([[np.sin(np.radians(20.1)), 0.0, -np.cos(np.radians(20.1))]])
+    assert spot_factor((0, 0, -1), inside, spot.angle, spot.penumbra)[0] == 1.0
+    assert spot_factor((0, 0, -1), outside, spot.angle, spot.penumbra)[0] == 0.0
