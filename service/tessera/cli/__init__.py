@@ -42,6 +42,7 @@ __all__ = [
 COMMANDS: list[str] = [
     "render",
     "estimate",
+    "validate",
     "examples",
     "schema",
     "submit",
