@@ -30,9 +30,11 @@ from pydantic import ValidationError
 from ..errors import FieldError, SceneError, TesseraError
 from ..formats.cs1230 import load_any_scene
 from ..formats.cs1230.settings import infer_stage, valid_keys
+from ..formats.model_file import is_model_file, scene_for_model
 from ..imageio import FORMATS, format_for_path, parse_format
 from ..jobs.results import encode_result
 from ..scene import Scene
+from ..scene.meshes import expand_mesh_files
 from ..scene.model import Image
 from ..scene.parse import errors_from_validation
 from . import EXIT_FAILURE, EXIT_OK, EXIT_USAGE
@@ -57,7 +59,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Render a Tessera scene (JSON) to an image file. The image size, samples, "
         "depth and encoding come from the scene unless overridden here.",
     )
-    p.add_argument("scene", nargs="?", help="scene file (JSON); or use --example")
+    p.add_argument(
+        "scene",
+        nargs="?",
+        help="scene file (JSON), or a model file (.glb, .gltf, .obj, .ply) rendered with its "
+        "own camera and lights or a default framing; or use --example",
+    )
     p.add_argument(
         "--example", metavar="NAME", help="render a shipped example (see 'tessera examples')"
     )
@@ -145,6 +152,14 @@ def _load(args: argparse.Namespace) -> tuple[Scene, str, str | None]:
             raise _UsageError(str(e.args[0])) from None
         return scene, f"example {args.example!r}", str(example_path(args.example).parent)
     path = Path(args.scene)
+    if is_model_file(path):  # glTF/OBJ/PLY: the file as a whole scene (formats/model_file.py)
+        if not path.is_file():
+            raise _UsageError(f"cannot read model {path}: not a file")
+        notes: list[str] = []
+        scene = scene_for_model(path, width=args.width, height=args.height, notes=notes)
+        for n in notes:
+            print(f"tessera render: note: {n}", file=sys.stderr)
+        return scene, str(path), str(path.resolve().parent)
     inferred, why = (None, None) if args.stage is not None else infer_stage(path)
     info: dict = {}
     try:
@@ -166,6 +181,8 @@ def _load(args: argparse.Namespace) -> tuple[Scene, str, str | None]:
             "inferred": f"inferred: {why}",
             "default": "the default",
         }[info["stage_source"]]
+    # glTF and OBJ+MTL mesh objects become their parts (scene/meshes.py).
+    scene = expand_mesh_files(scene, path.resolve().parent)
     return scene, str(path), str(path.resolve().parent)
 
 

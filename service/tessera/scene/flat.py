@@ -150,7 +150,7 @@ def mesh_key(o: M.Mesh) -> tuple:
     """Meshes are shared by source: the same ``file`` is loaded once and instanced, and so
     is the same inline data (by content)."""
     if o.file is not None:
-        return ("file", o.file)
+        return ("file", o.file, o.part)
     data = json.dumps([o.vertices, o.faces, o.normals, o.uvs], separators=(",", ":"))
     return ("inline", hashlib.sha256(data.encode()).hexdigest())
 

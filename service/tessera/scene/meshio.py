@@ -62,6 +62,7 @@ class MeshData:
     normals: np.ndarray | None  # (n, 3) float64
     uvs: np.ndarray | None  # (n, 2) float64
     name: str
+    face_lines: np.ndarray | None = None  # OBJ: (m,) int32, the 0-based line of each face
 
 
 def _fail(where: str, message: str) -> SceneError:
@@ -377,7 +378,8 @@ def _load_obj(p: Path, where: str) -> MeshData:
     else:
         verts = v
     faces = _fan(cv, counts)
-    return MeshData(verts, faces.astype(np.int64), normals, uvs, name)
+    face_lines = np.repeat(fi, counts - 2).astype(np.int32)  # usemtl ranges (formats/mtl.py)
+    return MeshData(verts, faces.astype(np.int64), normals, uvs, name, face_lines)
 
 
 def _resolve(c, line_of_corner, def_lines, total, name, where, lines, what, required):

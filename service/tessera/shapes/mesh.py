@@ -5,21 +5,46 @@ reference is reference/mesh.py and the POV export a ``mesh2`` (formats/pov.py)."
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
-from pydantic import Field, field_validator, model_validator
+from pydantic import (
+    Field,
+    SerializerFunctionWrapHandler,
+    field_validator,
+    model_serializer,
+    model_validator,
+)
 
-from ..scene.model_base import MeshFace, Vec3, _Object, check_relative_path
+from ..scene.model_base import (
+    MeshFace,
+    Vec3,
+    _drop_extension_defaults,
+    _Object,
+    check_relative_path,
+)
 from .spec import Shape
 
 
 class Mesh(_Object):
-    """A triangle mesh in object space: from an OBJ/PLY ``file`` or inline ``vertices`` and
-    ``faces`` (zero-based; polygons with more than 3 vertices are split into a fan).
-    ``normals`` and ``uvs`` (one per vertex) are an inline extension of the spec."""
+    """A triangle mesh in object space: from an OBJ/PLY/glTF ``file`` or inline ``vertices``
+    and ``faces`` (zero-based; polygons with more than 3 vertices are split into a fan).
+    ``normals`` and ``uvs`` (one per vertex) are an inline extension of the spec. A file
+    that carries its own structure (a glTF scene, an OBJ with ``usemtl`` materials) is
+    expanded when the scene is prepared into a group of meshes, each naming its ``part``
+    (scene/meshes.py ``expand_mesh_files``; docs/scene-format-notes.md)."""
 
     type: Literal["mesh"] = "mesh"
-    file: str | None = Field(None, description="OBJ or PLY file, resolved like a texture path")
+    file: str | None = Field(
+        None,
+        description="OBJ, PLY, glTF 2.0 (.gltf, .glb) file, resolved like a texture path, or "
+        "an uploaded asset 'asset:sha256:<hex>'",
+    )
+    part: str | None = Field(
+        None,
+        description="Tessera extension: one part of a file mesh: 'mesh/M/primitive/P' of a "
+        "glTF, 'material/NAME' of an OBJ's usemtl faces (written by the expansion of such files)",
+        max_length=512,
+    )
     vertices: list[Vec3] | None = Field(None, description="object-space vertex positions")
     faces: list[MeshFace] | None = Field(None, description="vertex indices per face (zero-based)")
     normals: list[Vec3] | None = Field(None, description="per-vertex normals (inline meshes)")
@@ -39,6 +64,8 @@ class Mesh(_Object):
         inline = self.vertices is not None or self.faces is not None
         if (self.file is None) == (not inline):
             raise ValueError("a mesh has exactly one of file or vertices + faces")
+        if self.part is not None and self.file is None:
+            raise ValueError("part selects a piece of a file mesh; it needs file")
         if self.file is not None:
             if self.normals is not None or self.uvs is not None:
                 raise ValueError("normals and uvs come from the file for a file mesh")
@@ -57,6 +84,10 @@ class Mesh(_Object):
             if got is not None and len(got) != n:
                 raise ValueError(f"{key} must have one entry per vertex ({n}), got {len(got)}")
         return self
+
+    @model_serializer(mode="wrap")
+    def _serialize(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        return _drop_extension_defaults(handler(self), {"part": None})
 
 
 def _row(o) -> tuple[list[float], int]:
