@@ -19,6 +19,7 @@ from ..formats.cs1230.settings import settings_from_mapping
 from ..imageio import parse_format
 from ..scene import parse_scene
 from ..scene.model import Scene
+from ..scene.meshes import expand_mesh_files
 from ..scene.prepared import PreparedScene, prepare_scene
 from ..scene.textures import TextureBudget
 from ..settings import Limits
@@ -123,6 +124,7 @@ def accept_scene(
             )
         guard.check_counts(data, limits)
         scene = parse_scene(data if isinstance(data, dict | Scene) else _not_object(data))
+        scene = expand_mesh_files(scene, texture_dir)  # glTF, OBJ+MTL: their parts
     except LimitError as e:
         raise type(e)(_prefixed(e.errors, prefix)) from None
     except SceneError as e:

@@ -1,7 +1,14 @@
-"""``tessera convert``: write the Tessera scene equivalent to a Brown CSCI 1230 scenefile.
+"""``tessera convert``: write the Tessera scene equivalent to a Brown CSCI 1230 scenefile,
+or to a model file (glTF 2.0 .glb/.gltf, OBJ with its MTL materials, PLY).
 
     tessera convert IN.json -o OUT.json [--stage intersect|illuminate] [--embed-textures]
                     [--course-settings KEY=VALUE[,KEY=VALUE...]] [--width W] [--height H]
+    tessera convert model.glb -o OUT.json [--width W] [--height H]
+
+A model file becomes the scene ``tessera render model.glb`` renders
+(:mod:`tessera.formats.model_file`): its parts as mesh objects naming the file, its
+materials, its embedded images as base64 textures; the file's paths are written relative
+to OUT's folder, which must hold the model (no path leaves a scene's folder).
 
 Without ``--stage`` the stage is inferred where the file's location names one
 (a folder ``intersect/`` or ``illuminate/`` among its parents, not both), and the
@@ -38,12 +45,14 @@ from ._args import positive
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "convert",
-        help="convert a CS1230 course scenefile to a Tessera scene",
+        help="convert a CS1230 course scenefile or a glTF/OBJ/PLY model to a Tessera scene",
         description="Convert a Brown CSCI 1230 JSON scenefile (globalData, cameraData, groups, "
         "templateGroups) to the equivalent Tessera scene, with the render settings of a course "
         "stage.",
     )
-    p.add_argument("input", metavar="IN.json", help="the CS1230 scenefile")
+    p.add_argument(
+        "input", metavar="IN", help="the CS1230 scenefile, or a .glb/.gltf/.obj/.ply model"
+    )
     p.add_argument(
         "-o",
         "--output",
@@ -67,11 +76,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         action="store_true",
         help="embed the texture files as base64 (the scene then needs no files beside it)",
     )
+    p.add_argument("--width", type=positive, metavar="W", help="default 1024 (a model: 640)")
     p.add_argument(
-        "--width", type=positive, default=DEFAULT_WIDTH, metavar="W", help="default 1024"
-    )
-    p.add_argument(
-        "--height", type=positive, default=DEFAULT_HEIGHT, metavar="H", help="default 768"
+        "--height",
+        type=positive,
+        metavar="H",
+        help="default 768 (a model: 480, or its camera's aspect ratio)",
     )
     p.set_defaults(func=run)
 
@@ -90,8 +100,76 @@ def _count_shapes(objects: list[dict]) -> int:
     return sum(_count_shapes(o["children"]) if o["type"] == "group" else 1 for o in objects)
 
 
+def _relocated(scene: dict, src_dir: Path, out_dir: Path) -> dict:
+    """``scene``'s file paths (relative to ``src_dir``) made relative to ``out_dir``;
+    SceneError when one would leave it."""
+    if src_dir == out_dir:
+        return scene
+
+    def move(rel: str, where: str) -> str:
+        p = (src_dir / rel).resolve()
+        if out_dir not in p.parents:
+            raise SceneError(
+                [FieldError(where, f"{rel} lies outside the output's folder {out_dir}")]
+            )
+        return p.relative_to(out_dir).as_posix()
+
+    def walk(objs: list, prefix: str) -> None:
+        for i, o in enumerate(objs):
+            if o.get("type") == "group":
+                walk(o["children"], f"{prefix}[{i}].children")
+            elif o.get("file") is not None:
+                o["file"] = move(o["file"], f"{prefix}[{i}].file")
+
+    walk(scene["objects"], "objects")
+    for name, t in scene.get("textures", {}).items():
+        if t.get("path") is not None:
+            t["path"] = move(t["path"], f"textures.{name}.path")
+    return scene
+
+
+def _convert_model(args: argparse.Namespace, src: Path) -> int:
+    from ..formats.model_file import scene_for_model
+
+    to_stdout = args.output == "-"
+    out_dir = Path.cwd().resolve() if to_stdout else Path(args.output).resolve().parent
+    notes: list[str] = []
+    try:
+        scene = scene_for_model(src, width=args.width, height=args.height, notes=notes)
+        data = _relocated(scene.model_dump(mode="json"), src.resolve().parent, out_dir)
+        parse_scene(data)
+    except SceneError as e:
+        _print_errors(e.errors, str(src))
+        return EXIT_USAGE
+    for n in notes:
+        print(f"tessera convert: note: {n}", file=sys.stderr)
+    text = json.dumps(data, indent=2) + "\n"
+    if to_stdout:
+        sys.stdout.write(text)
+        return EXIT_OK
+    try:
+        Path(args.output).write_text(text)
+    except OSError as e:
+        print(f"tessera convert: cannot write {args.output}: {e.strerror or e}", file=sys.stderr)
+        return EXIT_FAILURE
+    n_obj = _count_shapes(data["objects"])
+    print(
+        f"tessera convert: wrote {args.output} ({n_obj} mesh part{'s' if n_obj != 1 else ''}, "
+        f"{len(data['materials'])} material(s), {len(data['lights'])} light(s), "
+        f"{len(data.get('textures', {}))} texture(s))"
+    )
+    return EXIT_OK
+
+
 def run(args: argparse.Namespace) -> int:
     src = Path(args.input)
+    from ..formats.model_file import is_model_file
+
+    if is_model_file(src):
+        if not src.is_file():
+            print(f"tessera convert: cannot read {src}: not a file", file=sys.stderr)
+            return EXIT_USAGE
+        return _convert_model(args, src)
     try:
         data = loads_json(src.read_bytes())
     except OSError as e:
@@ -118,8 +196,8 @@ def run(args: argparse.Namespace) -> int:
             data,
             stage=stage,
             settings=settings if implied else None,
-            width=args.width,
-            height=args.height,
+            width=args.width or DEFAULT_WIDTH,
+            height=args.height or DEFAULT_HEIGHT,
             base_dir=src.resolve().parent,
             embed_textures=args.embed_textures,
             relative_to=out_dir,

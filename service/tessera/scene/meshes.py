@@ -97,7 +97,27 @@ def _obj_materials(path: Path, where: str, base: Path):
     """The OBJ's mtllib/usemtl lines and materials (formats/mtl.py), None without."""
     from ..formats import mtl
 
-    return _cached(("mtl", *_file_key(path), str(base)), lambda: mtl.scan_obj(path, where, base))
+    def stamps(info) -> list:
+        out = []
+        for lib in [] if info is None else info.libraries:
+            try:
+                st = (path.parent / lib).stat()
+                out.append((lib, st.st_size, st.st_mtime_ns))
+            except OSError:
+                out.append((lib, None, None))
+        return out
+
+    def scan() -> tuple:
+        info = mtl.scan_obj(path, where, base)
+        return info, stamps(info)
+
+    key = ("mtl", *_file_key(path), str(base))
+    info, seen = _cached(key, scan)
+    if stamps(info) != seen:  # an .mtl file changed since: read again
+        with _cache_lock:
+            _cache.pop(key, None)
+        info, seen = _cached(key, scan)
+    return info
 
 
 def _whole_file(path: Path, where: str):
@@ -236,6 +256,7 @@ def expand_mesh_files(
     materials: dict = dict(data.get("materials") or {})
     textures: dict = dict(data.get("textures") or {})
     said: list[str] = [] if notes is None else notes
+    changed: list[str] = []
 
     def add(table: dict, key: str, value: dict, what: str, where: str) -> None:
         old = table.setdefault(key, value)
@@ -262,6 +283,7 @@ def expand_mesh_files(
                 return [o]
         else:
             return [o]
+        changed.append(o["file"])
         for k, v in ex.materials.items():
             add(materials, k, v, "material", w)
         for k, v in ex.textures.items():
@@ -272,6 +294,8 @@ def expand_mesh_files(
     objects: list[dict] = []
     for i, o in enumerate(data.get("objects") or []):
         objects.extend(expand(o, f"objects[{i}]"))
+    if not changed:
+        return scene
     data["objects"] = objects
     data["materials"] = materials
     data["textures"] = textures
