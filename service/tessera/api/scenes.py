@@ -18,8 +18,8 @@ from ..formats.cs1230 import convert_cs1230, is_cs1230
 from ..formats.cs1230.settings import settings_from_mapping
 from ..imageio import parse_format
 from ..scene import parse_scene
-from ..scene.model import Scene
 from ..scene.meshes import expand_mesh_files
+from ..scene.model import Scene
 from ..scene.prepared import PreparedScene, prepare_scene
 from ..scene.textures import TextureBudget
 from ..settings import Limits
