@@ -55,6 +55,12 @@ class Limits(_Plain):
         32 * 1024 * 1024, ge=1024, description="largest request body (textures travel as base64)"
     )
     max_batch: int = Field(1000, ge=1, description="scenes in one POST /v1/jobs")
+    max_asset_bytes: int = Field(
+        512 * 2**20, ge=1024, description="largest uploaded asset (PUT /v1/assets/{sha256})"
+    )
+    asset_quota_bytes: int = Field(
+        2 * 2**30, ge=1024, description="bytes of uploaded assets one tenant may keep"
+    )
     sync_timeout_s: float = Field(
         120.0, gt=0, description="time limit of a synchronous POST /v1/render (504 past it)"
     )

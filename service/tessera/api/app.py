@@ -204,6 +204,7 @@ def create_app(
         max_bytes=settings.limits.max_body_bytes,
         timeout_s=settings.http.body_timeout_s,
         max_header_bytes=settings.http.max_header_bytes,
+        upload_max_bytes=settings.limits.max_asset_bytes,
     )
     app.add_middleware(RequestMetrics, metrics=state.metrics)
     return app

@@ -18,6 +18,8 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from .errors import BodyTooLarge, RequestTimeout, error_body
 from .metrics import Metrics
 
+UPLOADS = "/v1/assets/"  # the one prefix whose bodies may be larger (upload_max_bytes)
+
 
 class BodyLimit:
     """Reject request bodies larger than ``max_bytes`` with 413 ``limit_exceeded``, and
@@ -29,9 +31,11 @@ class BodyLimit:
         max_bytes: int,
         timeout_s: float | None = None,
         max_header_bytes: int | None = None,
+        upload_max_bytes: int | None = None,
     ):
         self.app = app
         self.max_bytes = max_bytes
+        self.upload_max_bytes = upload_max_bytes  # PUT /v1/assets/...: streamed to disk
         self.timeout_s = timeout_s
         self.max_header_bytes = max_header_bytes
 
@@ -52,14 +56,17 @@ class BodyLimit:
                     f"{self.max_header_bytes}",
                 )
                 return
+        limit = self.max_bytes
+        if self.upload_max_bytes is not None and scope.get("path", "").startswith(UPLOADS):
+            limit = self.upload_max_bytes
         for name, value in headers:
             if name == b"content-length":
                 try:
                     length = int(value)
                 except ValueError:
                     length = -1
-                if length > self.max_bytes:
-                    await _send_413(send, self.max_bytes)
+                if length > limit:
+                    await _send_413(send, limit)
                     return
                 break
         seen = 0
@@ -80,8 +87,8 @@ class BodyLimit:
                     raise RequestTimeout(self.timeout_s or 0.0) from None
             if message["type"] == "http.request":
                 seen += len(message.get("body", b""))
-                if seen > self.max_bytes:
-                    raise BodyTooLarge(self.max_bytes)
+                if seen > limit:
+                    raise BodyTooLarge(limit)
                 if not message.get("more_body", False):
                     complete = True
             return message

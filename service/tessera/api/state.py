@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 from starlette.concurrency import run_in_threadpool
 
+from ..assets import AssetStore
 from ..errors import RenderTimeout, TesseraError
 from ..jobs import EngineSlot, EventHub, JobRunner, JobStore, ResultStore
 from ..jobs.results import encode_result
@@ -93,6 +94,7 @@ class AppState:
         self.store: JobStore | None = None
         self.results: ResultStore | None = None
         self.runner: JobRunner | None = None
+        self.assets: AssetStore | None = None
         self.started_at = time.time()
         self._sync_pool: ThreadPoolExecutor | None = None
         self._engine_thread: threading.Thread | None = None
@@ -114,6 +116,8 @@ class AppState:
         s = self.settings
         s.data_dir.mkdir(parents=True, exist_ok=True)
         scrub_roots(s.data_dir, s.texture_dir)
+        self.assets = AssetStore(s.data_dir / "assets")  # before the workers: they inherit
+        self.assets.install()  # where asset:sha256: names resolve (tessera/assets.py)
         # decoding and big bodies in worker processes (a bomb kills a worker, not us)
         self.workers.start()
         set_decoder(self._decode, texture_budget(s.limits))

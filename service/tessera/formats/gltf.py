@@ -87,6 +87,7 @@ class GltfFile:
     doc: object  # pygltflib.GLTF2
     buffers: list[bytes | None]
     where: str
+    external: bool = True  # may a uri name a file beside it (not for uploaded assets)
     _parts: dict[str, MeshData] = field(default_factory=dict)
     _lock: threading.Lock = field(default_factory=threading.Lock)
 
@@ -127,6 +128,8 @@ class GltfFile:
                 return base64.b64decode(payload, validate=True)
             except ValueError:
                 raise self.fail(element, "the data: URI is not valid base64") from None
+        if not self.external:
+            raise self.fail(element, "an uploaded asset is one file: its uris must be data: URIs")
         rel = self.relative_uri(uri, element)
         p = self.path.parent / rel
         try:
@@ -319,8 +322,9 @@ def _triangles(idx: np.ndarray, mode: int) -> np.ndarray:
     return np.stack([np.full(len(k), idx[0]), idx[k + 1], idx[k + 2]], axis=1).astype(np.int64)
 
 
-def read_gltf(path: Path, where: str) -> GltfFile:
-    """Parse a .gltf/.glb file (its buffers are read when an accessor needs them)."""
+def read_gltf(path: Path, where: str, *, external: bool = True) -> GltfFile:
+    """Parse a .gltf/.glb file (its buffers are read when an accessor needs them);
+    ``external=False`` refuses uris that name other files (an uploaded asset)."""
     import pygltflib
 
     name = path.name
@@ -349,7 +353,7 @@ def read_gltf(path: Path, where: str) -> GltfFile:
             raise _fail(
                 where, name, "extensionsRequired", f"extension {ext} is required and not read"
             )
-    return GltfFile(path, name, doc, [None] * len(doc.buffers or []), where)
+    return GltfFile(path, name, doc, [None] * len(doc.buffers or []), where, external)
 
 
 # --------------------------------------------------------------------------- nodes
@@ -638,6 +642,8 @@ class _Materials:
             return key, data
         if img.uri is None:
             raise g.fail(el, "has neither uri nor bufferView")
+        if not g.external:
+            raise g.fail(f"{el}.uri", "an uploaded asset is one file: its uris must be data: URIs")
         rel = g.relative_uri(img.uri, f"{el}.uri")
         path = posixpath.join(self.base_rel, rel) if self.base_rel else rel
         try:

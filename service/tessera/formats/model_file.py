@@ -101,9 +101,9 @@ def scene_for_model(
     camera = lights = None
     if p.suffix.lower() in (".gltf", ".glb"):
         from ..formats import gltf
-        from ..scene.meshes import _gltf_file
+        from ..scene.meshes import gltf_file
 
-        g = _gltf_file(base / p.name, "objects[0].file")
+        g = gltf_file(base / p.name, "objects[0].file")
         got = gltf.first_camera(g, w)
         if got is not None:
             camera, (cw, ch) = got

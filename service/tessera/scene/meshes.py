@@ -40,7 +40,12 @@ def _where(flat: FlatScene, k: int) -> str:
 
 
 def resolve_mesh_file(rel: str, base: str | os.PathLike | None, where: str) -> Path:
-    """``base / rel``, refusing what is absent or resolves outside ``base``."""
+    """``base / rel``, refusing what is absent or resolves outside ``base``; an uploaded
+    asset (``asset:sha256:<hex>``) from the server's asset store (tessera/assets.py)."""
+    from .. import assets
+
+    if assets.is_asset(rel):
+        return assets.resolve(rel, where)
     if base is None:
         raise SceneError(
             [
@@ -87,10 +92,16 @@ def _cached(key: tuple, make):
     return data
 
 
-def _gltf_file(path: Path, where: str):
+def gltf_file(path: Path, where: str):
+    """The parsed glTF at ``path`` (cached; an uploaded asset's uris may not name files)."""
+    from .. import assets
     from ..formats import gltf
 
-    return _cached(("gltf", *_file_key(path)), lambda: gltf.read_gltf(path, where))
+    root = assets.store_root()
+    external = root is None or root.resolve() not in path.resolve().parents
+    return _cached(
+        ("gltf", *_file_key(path)), lambda: gltf.read_gltf(path, where, external=external)
+    )
 
 
 def _obj_materials(path: Path, where: str, base: Path):
@@ -166,7 +177,7 @@ def load_mesh(mesh: M.Mesh, where: str, base: str | os.PathLike | None):
         )
     path = resolve_mesh_file(mesh.file, base, f"{where}.file")
     w = f"{where}.file"
-    if _is_gltf(mesh.file):
+    if _is_gltf(path.name):
         from ..formats import gltf
 
         if mesh.part is None:
@@ -180,8 +191,10 @@ def load_mesh(mesh: M.Mesh, where: str, base: str | os.PathLike | None):
                     )
                 ]
             )
-        return gltf.part_mesh(_gltf_file(path, w), mesh.part, f"{where}.part")
+        return gltf.part_mesh(gltf_file(path, w), mesh.part, f"{where}.part")
     if mesh.part is not None:
+        if base is None:
+            raise SceneError([FieldError(w, "an OBJ part needs the scene's folder")])
         return _obj_part(path, mesh.part, f"{where}.part", Path(base).resolve())
     return _whole_file(path, w)
 
@@ -231,7 +244,9 @@ def mesh_files(flat: FlatScene, base: str | os.PathLike | None) -> list[Path]:
 def _needs_expansion(m: M.Mesh, base: str | os.PathLike | None) -> bool:
     if m.file is None or m.part is not None:
         return False
-    if _is_gltf(m.file):
+    if _is_gltf(m.file) or (
+        m.file.startswith("asset:") and _is_gltf(resolve_mesh_file(m.file, base, "objects").name)
+    ):
         return True
     if m.file.lower().endswith(".obj") and base is not None:
         path = resolve_mesh_file(m.file, base, "objects")
@@ -273,10 +288,10 @@ def expand_mesh_files(
             return [o]
         w = f"{where}.file"
         path = resolve_mesh_file(o["file"], base, w)
-        if _is_gltf(o["file"]):
+        if _is_gltf(path.name):
             from ..formats import gltf
 
-            ex = gltf.expand(_gltf_file(path, w), o, o["file"])
+            ex = gltf.expand(gltf_file(path, w), o, o["file"])
         elif o.get("material") is None and o["file"].lower().endswith(".obj"):
             ex = _expand_obj(path, o, w, Path(base).resolve())
             if ex is None:

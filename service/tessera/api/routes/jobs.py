@@ -11,6 +11,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, StreamingResponse
 from starlette.concurrency import run_in_threadpool
 
+from ...assets import check_access
 from ...imageio import FORMATS, MEDIA_TYPES
 from ...jobs import STATUSES, JobRecord, NewJob
 from ...jobs.results import encode_result as encode
@@ -85,6 +86,7 @@ async def submit(
     """Accepted jobs are committed to SQLite before this answers 202. A scene whose
     result is already stored is done at once (``cache_hit: true``)."""
     body = await request.body()
+    check_access(state.assets, body, who)  # asset:sha256: names: this tenant's only
     prepared: PreparedJobs = await state.prepare(prepare_jobs, body)
     problem = await run_in_threadpool(state.check_storage)
     if problem is not None:

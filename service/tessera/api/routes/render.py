@@ -10,6 +10,7 @@ from typing import Annotated
 from fastapi import APIRouter, BackgroundTasks, Depends, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
+from ...assets import check_access
 from ...errors import RenderTimeout
 from ...imageio import MEDIA_TYPES
 from ...jobs.results import encode_result
@@ -99,7 +100,9 @@ async def render(
     settings = state.settings
     fmt = negotiate_format(format_, request.headers.get("accept"))
     # parsing, validation, texture checks and hashing: off the event loop unless small
-    accepted = await _accept(state, await request.body())
+    body = await request.body()
+    check_access(state.assets, body, who)  # asset:sha256: names: this tenant's only
+    accepted = await _accept(state, body)
     read_cache, write_cache = cache_policy(
         request.headers.get("cache-control"), settings.cache.enabled
     )
