@@ -15,11 +15,13 @@ import time
 import uuid
 from collections.abc import AsyncIterator, Iterator, Mapping, Sequence
 from contextlib import closing
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, overload
 from urllib.parse import quote
 
 import httpx
 
+from ._assets import PREFIX, file_digest, with_assets
 from ._exceptions import (
     APIError,
     FieldError,
@@ -44,7 +46,7 @@ from ._models import (
 )
 from ._quality import BudgetLike, QualityLike, with_quality
 from ._retry import Retry
-from ._scenes import SceneLike, scene_json, scenes_json
+from ._scenes import SceneLike, is_single_scene, scene_json, scenes_json
 from ._sse import ServerSentEvent, SSEDecoder
 
 if TYPE_CHECKING:
@@ -435,6 +437,7 @@ class Client(_BaseClient):
         client_token: str | None = None,
         quality: QualityLike | None = None,
         budget_ms: BudgetLike | None = None,
+        upload_assets: bool = False,
     ) -> Job | list[Job]:
         """Queue one scene (-> :class:`Job`) or a list of scenes as a batch (-> ``list[Job]``).
 
@@ -442,7 +445,13 @@ class Client(_BaseClient):
         generated when not given, so the client's own retries never duplicate a job).
         ``quality`` / ``budget_ms`` (as for :meth:`render`) apply to every scene: the job
         renders progressively, one ``pass`` event per pass (:class:`PassEvent`).
+        ``upload_assets``: the .glb/.obj/.ply mesh files a scene names, relative to its
+        file's folder (the current folder for a scene given as data), are uploaded first
+        where the server lacks them and the scene names them as assets
+        (:meth:`upload_asset`).
         """
+        if upload_assets:
+            scenes = self._with_assets(scenes)
         body, single = self._submit_body(
             scenes,
             priority=priority,
@@ -455,6 +464,40 @@ class Client(_BaseClient):
         data = self._json(self._send("POST", "/v1/jobs", json=body))
         jobs = [Job._bind(j, self) for j in data.get("jobs", [])]
         return jobs[0] if single else jobs
+
+    # ---------------------------------------------------------------- assets
+
+    def has_asset(self, sha256: str) -> bool:
+        """Whether the server holds this asset for this token (``HEAD /v1/assets/{sha256}``)."""
+        r = self._http.head(f"/v1/assets/{quote(sha256)}", timeout=self.timeout)
+        if r.status_code == 404:
+            return False
+        if r.status_code >= 400:
+            raise self._error(r)
+        return True
+
+    def upload_asset(self, path: str | os.PathLike) -> str:
+        """Upload a mesh file (.glb, .obj, .ply) unless the server has it already; its
+        asset name ``asset:sha256:<hex>``, for a scene's ``file``."""
+        digest = file_digest(path)
+        if not self.has_asset(digest):
+            with open(path, "rb") as f:
+                data = f.read()
+            self._json(self._send("PUT", f"/v1/assets/{digest}", content=data))
+        return PREFIX + digest
+
+    def _with_assets(self, scenes: SceneLike | Sequence[SceneLike]) -> Any:
+        """The scenes as dicts, their local mesh files uploaded and named as assets."""
+        single = is_single_scene(scenes)
+        items = [scenes] if single else list(scenes)  # type: ignore[arg-type]
+        out = []
+        for item in items:
+            is_path = isinstance(item, str | os.PathLike) and not (
+                isinstance(item, str) and item.lstrip().startswith("{")
+            )
+            base = Path(item).resolve().parent if is_path else Path.cwd()  # type: ignore[arg-type]
+            out.append(with_assets(scene_json(item), base, self.upload_asset))
+        return out[0] if single else out
 
     def get_job(self, job_id: str) -> Job:
         """The job's current state (``GET /v1/jobs/{id}``)."""

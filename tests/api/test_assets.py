@@ -183,3 +183,33 @@ def test_a_scene_on_an_uploaded_gltf_renders_like_the_file(srv: Server, tmp_path
     assert np.count_nonzero(ref[:, :, 0] > 2 * ref[:, :, 1] + 0.05) > 100  # the red box
     off = np.abs(img - ref).max(axis=2) > 2 / 255
     assert off.mean() < 0.01, off.mean()
+
+
+def test_the_client_uploads_what_the_server_lacks_then_submits(srv: Server, tmp_path) -> None:
+    import json
+
+    import httpx
+    from tessera_client import Client
+
+    data = glb(0.6, colour=(40, 200, 40, 255))
+    (tmp_path / "tree.glb").write_bytes(data)
+    (tmp_path / "scene.json").write_text(json.dumps(scene_on("tree.glb")))
+    puts: list[str] = []
+    transport = httpx.HTTPTransport()
+
+    class Counting(httpx.BaseTransport):
+        def handle_request(self, request: httpx.Request) -> httpx.Response:
+            if request.method == "PUT":
+                puts.append(request.url.path)
+            return transport.handle_request(request)
+
+    with Client(srv.url, token=ALICE, transport=Counting()) as c:
+        job = c.submit(tmp_path / "scene.json", upload_assets=True)
+        assert puts == [f"/v1/assets/{sha(data)}"]
+        assert c.has_asset(sha(data))
+        job.wait(timeout=120)
+        assert job.status == "done", job.error
+        again = c.submit(str(tmp_path / "scene.json"), upload_assets=True)
+        assert len(puts) == 1  # the server has it: nothing uploaded
+        again.wait(timeout=120)
+        assert again.status == "done"

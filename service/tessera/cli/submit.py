@@ -1,5 +1,7 @@
 """``tessera submit SCENE.json...``: queue scenes on a server as jobs (one batch), print the
-job ids; ``--wait`` follows them with a progress bar and ``-o DIR`` saves the images.
+job ids (the .glb/.obj/.ply mesh files beside a scene are uploaded first where the
+server lacks them, and the scene names them as assets; ``--no-upload`` sends the names as
+they are); ``--wait`` follows them with a progress bar and ``-o DIR`` saves the images.
 ``--quality flip=0.01`` / ``--budget 200ms`` set ``image.quality`` / ``image.budget_ms`` of
 every scene (progressive jobs: one ``pass`` event per pass)."""
 
@@ -41,6 +43,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--timeout", type=float, metavar="S", help="give up waiting after S seconds")
     p.add_argument("--json", action="store_true", help="print the jobs as JSON")
+    p.add_argument(
+        "--no-upload",
+        action="store_true",
+        help="send mesh file names as they are (resolved in the server's asset folder) "
+        "instead of uploading the .glb/.obj/.ply files beside each scene the server lacks",
+    )
     add_connection_args(p)
     p.set_defaults(func=run)
 
@@ -70,6 +78,7 @@ def run(args: argparse.Namespace) -> int:
                 format=args.format,
                 quality=args.quality,
                 budget_ms=args.budget,
+                upload_assets=not args.no_upload,
             )
         except ValueError as e:  # quality/budget on a scene they cannot apply to
             print(f"tessera submit: {e}", file=sys.stderr)
