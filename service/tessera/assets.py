@@ -79,6 +79,16 @@ def resolve(name: str, where: str) -> Path:
     raise SceneError([FieldError(where, f"unknown asset {name} (upload it first)")])
 
 
+def known_digest(path: Path) -> str | None:
+    """The sha256 of a stored asset's bytes (its name, verified when it was uploaded), or
+    None for any other file."""
+    root = store_root()
+    if root is None or path.parent != root / "blobs":
+        return None
+    stem = path.name.split(".", 1)[0]
+    return stem if HEX.fullmatch(stem) else None
+
+
 @dataclass
 class AssetStore:
     """The asset folder of one server (the module docstring)."""

@@ -187,7 +187,8 @@ EXTENSIONS = {
     M.Camera: {"aperture", "focal_distance"},  # thin lens (docs/scene-format-notes.md)
     M.Image: {"sampling", "transmission", "quality", "budget_ms"},
     M.SpotLight: {"penumbra"},  # the spec gives its range only; 0 is a hard edge
-    M.Mesh: {"file", "vertices", "faces", "normals", "uvs", "smooth"},  # one of file/inline
+    M.Mesh: {"file", "part", "vertices", "faces", "normals", "uvs", "smooth"},  # one of file/inline
+    # part: one piece of a glTF/OBJ file, written by the expansion (scene-format-notes.md)
 }
 SPEC_MODELS = [
     M.Scene,

@@ -61,6 +61,7 @@ globals().update({t.__name__: t for t in _SHAPE_STRUCTS})  # fastjson.Sphere, ..
 class Mesh(_Obj, tag="mesh"):  # validated object by object by the model (meshes are few)
     KIND: ClassVar[str] = "mesh"
     file: Any = None
+    part: Any = None
     vertices: Any = None
     faces: Any = None
     normals: Any = None

@@ -40,9 +40,15 @@ def canonical_json(scene: Scene) -> str:
 
 def scene_digest(canonical: str, files: list[Path] | None = None) -> str:
     """sha256 of the canonical JSON and of the bytes of the (texture, mesh) files it reads."""
+    from ..assets import known_digest
+
     h = hashlib.sha256(canonical.encode())
     for path in files or []:
         h.update(b"\0texture\0" + str(path).encode() + b"\0")
+        known = known_digest(path)  # an uploaded asset: its name is its verified sha256
+        if known is not None:
+            h.update(bytes.fromhex(known))
+            continue
         try:
             fh = hashlib.sha256()
             with open(path, "rb") as f:  # in pieces: a large file is never held whole
