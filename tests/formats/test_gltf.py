@@ -499,3 +499,18 @@ def test_a_part_names_what_it_renders(tmp_path) -> None:
     kid = again.objects[0].children[0]
     assert kid.file == "p.glb" and kid.part == "mesh/0/primitive/0"
     assert np.abs(ref(got, tmp_path) - ref(again, tmp_path)).max() == 0
+
+
+def test_parts_past_the_object_limit_are_refused_before_they_are_made(tmp_path) -> None:
+    from tessera.errors import LimitError
+
+    b = Builder()
+    mesh = b.mesh(*cube(0.2))
+    for x in range(5):
+        b.node(mesh=mesh, translation=[x, 0, 0])
+    b.glb(tmp_path / "many.glb")
+    s = parse_scene(scene_with([{"type": "mesh", "file": "many.glb"}]))
+    with pytest.raises(LimitError) as e:
+        expand_mesh_files(s, tmp_path, max_objects=3)
+    assert "many.glb" in str(e.value.errors[0]) and "more than 3" in str(e.value.errors[0])
+    assert len(flatten(expand_mesh_files(s, tmp_path, max_objects=5))) == 5

@@ -124,7 +124,7 @@ def accept_scene(
             )
         guard.check_counts(data, limits)
         scene = parse_scene(data if isinstance(data, dict | Scene) else _not_object(data))
-        scene = expand_mesh_files(scene, texture_dir)  # glTF, OBJ+MTL: their parts
+        scene = expand_mesh_files(scene, texture_dir, max_objects=limits.max_objects)
     except LimitError as e:
         raise type(e)(_prefixed(e.errors, prefix)) from None
     except SceneError as e:

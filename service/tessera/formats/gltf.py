@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import FieldError, SceneError
+from ..errors import FieldError, LimitError, SceneError
 from ..scene.meshio import MAX_MESH_FILE_BYTES, MeshData
 
 SUFFIXES = (".gltf", ".glb")
@@ -664,11 +664,12 @@ def _check_image(g: GltfFile, el: str, data: bytes) -> None:
 # --------------------------------------------------------------------------- expansion
 
 
-def expand(g: GltfFile, obj: dict, file: str) -> Expansion:
+def expand(g: GltfFile, obj: dict, file: str, *, max_parts: int | None = None) -> Expansion:
     """The objects one ``{"type": "mesh", "file": ...}`` object becomes: a group with the
     object's transform holding one mesh per (node, primitive) of the default scene, each
     with its node's world matrix and its material (the object's own ``material``, when it
-    has one, overrides the file's)."""
+    has one, overrides the file's). More than ``max_parts`` meshes is a LimitError, raised
+    before the rest is decoded."""
     base_rel = posixpath.dirname(file.replace("\\", "/"))
     mats = _Materials(g, file, base_rel)
     override = obj.get("material")
@@ -704,6 +705,16 @@ def expand(g: GltfFile, obj: dict, file: str) -> Expansion:
                 if material is not None:
                     child["material"] = material
                 children.append(child)
+                if max_parts is not None and len(children) > max_parts:
+                    raise LimitError(
+                        [
+                            FieldError(
+                                g.where,
+                                f"{g.name}: its default scene draws more than {max_parts} "
+                                "meshes (this server's limit on objects)",
+                            )
+                        ]
+                    )
     if not children:
         raise g.fail(f"scenes[{g.doc.scene or 0}]", "draws no triangles")
     group = {"type": "group", "transform": obj.get("transform") or [], "children": children}

@@ -255,13 +255,18 @@ def _needs_expansion(m: M.Mesh, base: str | os.PathLike | None) -> bool:
 
 
 def expand_mesh_files(
-    scene: M.Scene, base: str | os.PathLike | None, *, notes: list[str] | None = None
+    scene: M.Scene,
+    base: str | os.PathLike | None,
+    *,
+    notes: list[str] | None = None,
+    max_objects: int | None = None,
 ) -> M.Scene:
     """``scene`` with every glTF mesh object, and every OBJ mesh object with MTL materials
     and no ``material`` of its own, replaced by the group of parts its file describes
     (the module docstring); the scene itself when there is none. ``notes`` receives what
     the mapping could not carry over (docs/scene-format-notes.md). The result is
-    validated again, so its limits are checked like any scene's."""
+    validated again, so its limits are checked like any scene's; ``max_objects`` bounds
+    the parts one glTF may add before they are made (LimitError)."""
     flat = flatten(scene)
     if not any(_needs_expansion(m, base) for m in flat.meshes):
         return scene
@@ -291,7 +296,7 @@ def expand_mesh_files(
         if _is_gltf(path.name):
             from ..formats import gltf
 
-            ex = gltf.expand(gltf_file(path, w), o, o["file"])
+            ex = gltf.expand(gltf_file(path, w), o, o["file"], max_parts=max_objects)
         elif o.get("material") is None and o["file"].lower().endswith(".obj"):
             ex = _expand_obj(path, o, w, Path(base).resolve())
             if ex is None:
