@@ -262,7 +262,10 @@ def test_clamp_wrap_outside_unit_texcoords_is_refused(tmp_path) -> None:
     tex = b.image_texture(png(TEXELS), sampler={"wrapS": 33071})
     mat = b.material(pbrMetallicRoughness={"baseColorTexture": {"index": tex}})
     v, f, n, uv = quad()
-    b.node(mesh=b.mesh(v, f, uvs=uv * 2, material=mat))
+    b.node(mesh=b.mesh(v, f, uvs=uv, material=mat))  # inside [0, 1]: fine
+    b.glb(tmp_path / "c.glb")
+    assert len(flatten(expanded(tmp_path, {"type": "mesh", "file": "c.glb"}))) == 1
+    b.node(mesh=b.mesh(v, f, uvs=uv * 2, material=mat))  # the same material, outside
     b.glb(tmp_path / "c.glb")
     with pytest.raises(SceneError) as e:
         expanded(tmp_path, {"type": "mesh", "file": "c.glb"})

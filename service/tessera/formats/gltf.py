@@ -275,6 +275,8 @@ class GltfFile:
                 )
         else:
             idx = np.arange(n, dtype=np.int64)
+        if mode == 4 and len(idx) % 3:
+            raise self.fail(el, f"{len(idx)} indices in mode TRIANGLES is not a multiple of 3")
         faces = _triangles(idx, mode)
         if not len(faces):
             raise self.fail(el, f"has no triangles ({len(idx)} indices in mode {_MODES[mode]})")
@@ -311,7 +313,7 @@ class GltfFile:
 def _triangles(idx: np.ndarray, mode: int) -> np.ndarray:
     """(t, 3) triangles of an index list in a triangle mode (3.7.2.1)."""
     if mode == 4:
-        t = len(idx) // 3
+        t = len(idx) // 3  # a count not a multiple of 3: refused by the caller
         return idx[: 3 * t].reshape(t, 3).astype(np.int64)
     k = np.arange(max(len(idx) - 2, 0))
     if mode == 5:  # strip: every other triangle reversed, so all wind the same way
@@ -500,6 +502,7 @@ class _Materials:
         self.textures: dict[str, dict] = {}
         self.notes: list[str] = []
         self._keys: dict[int, str | None] = {}
+        self._clamps: dict[int, list[tuple[str, int, str]]] = {}  # per material: non-REPEAT
 
     def note(self, text: str) -> None:
         if text not in self.notes:
@@ -511,7 +514,14 @@ class _Materials:
         if k is None:
             return None
         if k not in self._keys:
-            self._keys[k] = self._make(k, uvs)
+            self._keys[k] = self._make(k)
+        for element, c, mode in self._clamps.get(k, ()):  # every primitive's texcoords
+            if uvs is not None and (uvs[:, c].min() < 0.0 or uvs[:, c].max() > 1.0):
+                raise self.g.fail(
+                    element,
+                    f"{mode} with texcoords outside [0, 1] is not rendered (Tessera "
+                    "textures repeat)",
+                )
         return self._keys[k]
 
     def cut(self, k: int | None) -> bool:
@@ -526,7 +536,7 @@ class _Materials:
         cutoff = 0.5 if mat.alphaCutoff is None else float(mat.alphaCutoff)
         return alpha < cutoff
 
-    def _make(self, k: int, uvs: np.ndarray | None) -> str:
+    def _make(self, k: int) -> str:
         g = self.g
         mats = g.doc.materials or []
         if not 0 <= k < len(mats):
@@ -548,7 +558,7 @@ class _Materials:
             raise g.fail(f"{el}.alphaMode", f"{mode!r} is not OPAQUE, MASK or BLEND")
         tex = pbr.baseColorTexture if pbr else None
         if tex is not None:
-            out["texture"] = self._texture(tex.index, el, mode, uvs)
+            out["texture"] = self._texture(k, tex.index, el, mode)
             out["diffuse"] = (np.ones(3) * (1.0 - min(max(metallic, 0), 1))).tolist()
             if not np.allclose(factor[:3], 1.0):
                 self.note(
@@ -573,7 +583,7 @@ class _Materials:
         self.materials[key] = out
         return key
 
-    def _texture(self, t: int, el: str, mode: str, uvs: np.ndarray | None) -> dict:
+    def _texture(self, k: int, t: int, el: str, mode: str) -> dict:
         g = self.g
         texs = g.doc.textures or []
         if not isinstance(t, int) or not 0 <= t < len(texs):
@@ -599,12 +609,7 @@ class _Materials:
             if w not in _WRAP:
                 raise g.fail(f"samplers[{tx.sampler}].{axis}", f"{w} is not a glTF wrap mode")
             c = 0 if axis == "wrapS" else 1
-            if uvs is not None and (uvs[:, c].min() < 0.0 or uvs[:, c].max() > 1.0):
-                raise g.fail(
-                    f"samplers[{tx.sampler}].{axis}",
-                    f"{_WRAP[w]} with texcoords outside [0, 1] is not rendered (Tessera "
-                    "textures repeat)",
-                )
+            self._clamps.setdefault(k, []).append((f"samplers[{tx.sampler}].{axis}", c, _WRAP[w]))
         image_key, data = self._image(tx.source)
         if mode in ("MASK", "BLEND") and data is not None and _png_has_alpha(data):
             raise g.fail(

@@ -230,12 +230,13 @@ def meshes_for(
 
 
 def mesh_files(flat: FlatScene, base: str | os.PathLike | None) -> list[Path]:
-    """The resolved files of the scene's file meshes (their bytes belong in a cache key)."""
-    return [
-        resolve_mesh_file(m.file, base, f"{_where(flat, k)}.file")
-        for k, m in enumerate(flat.meshes)
-        if m.file is not None
-    ]
+    """The resolved files of the scene's file meshes, each once (the parts of one glTF
+    share it; their bytes belong in a cache key)."""
+    files: dict[Path, None] = {}
+    for k, m in enumerate(flat.meshes):
+        if m.file is not None:
+            files.setdefault(resolve_mesh_file(m.file, base, f"{_where(flat, k)}.file"))
+    return list(files)
 
 
 # --------------------------------------------------------------------------- expansion
