@@ -242,16 +242,21 @@ def mesh_files(flat: FlatScene, base: str | os.PathLike | None) -> list[Path]:
 # --------------------------------------------------------------------------- expansion
 
 
-def _needs_expansion(m: M.Mesh, base: str | os.PathLike | None) -> bool:
+def _needs_expansion(m: M.Mesh, base: str | os.PathLike | None, where: str) -> bool:
+    """Whether a mesh model's file is a glTF or an OBJ with MTL materials (a file that is
+    not there is left for the loader to report; a bad .mtl is refused here)."""
     if m.file is None or m.part is not None:
         return False
-    if _is_gltf(m.file) or (
-        m.file.startswith("asset:") and _is_gltf(resolve_mesh_file(m.file, base, "objects").name)
-    ):
+    if _is_gltf(m.file):
         return True
+    try:
+        path = resolve_mesh_file(m.file, base, where)
+    except SceneError:
+        return False
+    if m.file.startswith("asset:"):
+        return _is_gltf(path.name)
     if m.file.lower().endswith(".obj") and base is not None:
-        path = resolve_mesh_file(m.file, base, "objects")
-        return _obj_materials(path, "objects", Path(base).resolve()) is not None
+        return _obj_materials(path, where, Path(base).resolve()) is not None
     return False
 
 
@@ -269,7 +274,9 @@ def expand_mesh_files(
     validated again, so its limits are checked like any scene's; ``max_objects`` bounds
     the parts one glTF may add before they are made (LimitError)."""
     flat = flatten(scene)
-    if not any(_needs_expansion(m, base) for m in flat.meshes):
+    if not any(
+        _needs_expansion(m, base, f"{_where(flat, k)}.file") for k, m in enumerate(flat.meshes)
+    ):
         return scene
     from .parse import parse_scene
 
