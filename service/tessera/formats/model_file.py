@@ -31,19 +31,22 @@ def is_model_file(path: str | Path) -> bool:
 
 
 def world_bounds(scene: Scene, meshes: list) -> tuple[np.ndarray, np.ndarray]:
-    """(min, max) corners of every mesh triangle's vertices, placed by its object."""
+    """(min, max) corners of a box holding every mesh as placed by its objects: each
+    mesh's own box, its eight corners mapped (exact for axis-aligned placements, a little
+    larger otherwise; enough to frame it)."""
     from ..scene.flat import flatten
 
     flat = flatten(scene)
     lo = np.full(3, np.inf)
     hi = np.full(3, -np.inf)
+    bits = np.array([[i >> 2 & 1, i >> 1 & 1, i & 1] for i in range(8)], dtype=bool)
     for k in np.unique(flat.mesh[flat.mesh >= 0]):
         v = np.asarray(meshes[int(k)].vertices, dtype=np.float64)
-        mids = np.unique(flat.matrix_id[flat.mesh == k])
-        for m in flat.matrices[mids]:
-            w = v @ m[:3, :3].T + m[:3, 3]
-            lo = np.minimum(lo, w.min(axis=0))
-            hi = np.maximum(hi, w.max(axis=0))
+        corners = np.where(bits, v.max(axis=0), v.min(axis=0))  # (8, 3)
+        mats = flat.matrices[np.unique(flat.matrix_id[flat.mesh == k])]  # (j, 4, 4)
+        w = corners @ mats[:, :3, :3].transpose(0, 2, 1) + mats[:, None, :3, 3]
+        lo = np.minimum(lo, w.reshape(-1, 3).min(axis=0))
+        hi = np.maximum(hi, w.reshape(-1, 3).max(axis=0))
     return lo, hi
 
 
