@@ -195,7 +195,8 @@ EXTENSIONS = {
     M.SpotLight: {"name"},
     M.Image: {"sampling", "transmission", "quality", "budget_ms"},
     M.SpotLight: {"penumbra"},  # the spec gives its range only; 0 is a hard edge
-    M.Mesh: {"file", "vertices", "faces", "normals", "uvs", "smooth"},  # one of file/inline
+    M.Mesh: {"file", "part", "vertices", "faces", "normals", "uvs", "smooth"},  # one of file/inline
+    # part: one piece of a glTF/OBJ file, written by the expansion (scene-format-notes.md)
 }
 SPEC_MODELS = [
     M.Scene,

@@ -18,6 +18,7 @@ from ..formats.cs1230 import convert_cs1230, is_cs1230
 from ..formats.cs1230.settings import settings_from_mapping
 from ..imageio import parse_format
 from ..scene import parse_scene
+from ..scene.meshes import expand_mesh_files
 from ..scene.model import Scene
 from ..scene.prepared import PreparedScene, prepare_scene
 from ..scene.textures import TextureBudget
@@ -123,6 +124,7 @@ def accept_scene(
             )
         guard.check_counts(data, limits)
         scene = parse_scene(data if isinstance(data, dict | Scene) else _not_object(data))
+        scene = expand_mesh_files(scene, texture_dir, max_objects=limits.max_objects)
     except LimitError as e:
         raise type(e)(_prefixed(e.errors, prefix)) from None
     except SceneError as e:
