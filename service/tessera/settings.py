@@ -6,7 +6,8 @@ Every setting has an environment variable: top-level ones are ``TESSERA_<NAME>``
 better in a shell and are what the README shows:
 
 * ``TESSERA_API_KEYS=key1,key2`` sets ``auth.api_keys`` (a comma list; JSON works too);
-* ``TESSERA_MAX_RUNNING=2`` sets ``jobs.max_running``.
+* ``TESSERA_MAX_RUNNING=2`` sets ``jobs.max_running``;
+* ``TESSERA_DATABASE_URL=postgresql://...`` sets ``database.url``.
 
 The CLI (``tessera serve``) maps its flags onto the same names and passes them as
 init arguments, which win over the environment.
@@ -122,6 +123,35 @@ class Jobs(_Plain):
     )
 
 
+class Database(_Plain):
+    """The job store: SQLite in the data folder (one server), or a PostgreSQL database
+    that several servers share (docs/cluster.md)."""
+
+    url: str | None = Field(
+        None,
+        description="postgresql://user:password@host:port/dbname (needs the 'postgres' "
+        "extra), sqlite:///PATH, or none: SQLite in the data folder (TESSERA_DATABASE_URL)",
+    )
+    lease_s: float = Field(
+        30.0,
+        ge=1.0,
+        le=3600.0,
+        description="a server renews its running jobs' leases every lease_s/3; a job whose "
+        "server stopped renewing (killed) is queued again this long after its last renewal",
+    )
+    pool_max: int = Field(8, ge=2, le=256, description="PostgreSQL connections per server")
+    connect_timeout_s: float = Field(
+        10.0, gt=0, description="longest wait for a PostgreSQL connection"
+    )
+
+    @field_validator("url")
+    @classmethod
+    def _scheme(cls, v: str | None) -> str | None:
+        if v is not None and not v.startswith(("postgresql://", "postgres://", "sqlite:///")):
+            raise ValueError("expected postgresql://..., postgres://... or sqlite:///PATH")
+        return v or None
+
+
 class Http(_Plain):
     """Connection hygiene of the HTTP server (uvicorn, h11)."""
 
@@ -176,9 +206,14 @@ def _split_list(v: Any) -> Any:
 
 
 class _ShortcutEnv(PydanticBaseSettingsSource):
-    """The flat shortcuts ``TESSERA_API_KEYS`` and ``TESSERA_MAX_RUNNING`` (see module doc)."""
+    """The flat shortcuts ``TESSERA_API_KEYS``, ``TESSERA_MAX_RUNNING`` and
+    ``TESSERA_DATABASE_URL`` (see module doc)."""
 
-    _MAP = {"API_KEYS": ("auth", "api_keys"), "MAX_RUNNING": ("jobs", "max_running")}
+    _MAP = {
+        "API_KEYS": ("auth", "api_keys"),
+        "MAX_RUNNING": ("jobs", "max_running"),
+        "DATABASE_URL": ("database", "url"),
+    }
 
     def get_field_value(self, field: FieldInfo, field_name: str) -> tuple[Any, str, bool]:
         return None, field_name, False  # unused: __call__ builds the whole dict
@@ -231,6 +266,13 @@ class Settings(BaseSettings):
         "the default), host:port of a head started with 'ray start --head', or 'local' (a "
         "one-node cluster inside the service)",
     )
+    shared_dir: Path | None = Field(
+        None,
+        description="results/ and cache/ live here instead of the data folder: with several "
+        "servers, a folder they all mount (rename atomic within it, fsync durable, files "
+        "visible to every server once renamed: a local disk, NFS, CephFS; not an object "
+        "store mount)",
+    )
     texture_dir: Path | None = Field(
         None,
         description="folder that scene textures with a 'path' are read from; none: such scenes are rejected",
@@ -263,6 +305,7 @@ class Settings(BaseSettings):
     auth: Auth = Field(default_factory=Auth)
     cache: Cache = Field(default_factory=Cache)
     http: Http = Field(default_factory=Http)
+    database: Database = Field(default_factory=Database)
     min_free_bytes: int = Field(
         16 * 1024 * 1024,
         ge=0,
@@ -289,15 +332,15 @@ class Settings(BaseSettings):
 
     @property
     def db_path(self) -> Path:
-        """The SQLite job store."""
+        """The SQLite job store (when ``database.url`` names none)."""
         return self.data_dir / "jobs.sqlite3"
 
     @property
     def results_dir(self) -> Path:
         """Finished job results (content-addressed files)."""
-        return self.data_dir / "results"
+        return (self.shared_dir or self.data_dir) / "results"
 
     @property
     def cache_dir(self) -> Path:
         """Results of synchronous renders, kept for the result cache (size-bounded)."""
-        return self.data_dir / "cache"
+        return (self.shared_dir or self.data_dir) / "cache"

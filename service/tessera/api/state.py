@@ -22,7 +22,7 @@ import numpy as np
 from starlette.concurrency import run_in_threadpool
 
 from ..errors import RenderTimeout, TesseraError
-from ..jobs import EngineSlot, EventHub, JobRunner, JobStore, ResultStore
+from ..jobs import BaseJobStore, EngineSlot, EventHub, JobRunner, ResultStore, open_store
 from ..jobs.results import encode_result
 from ..scene.prepared import PreparedScene
 from ..scene.textures import decode_jobs, set_decoder
@@ -90,7 +90,7 @@ class AppState:
         self.engines = EngineSlot()
         self.hub = EventHub()
         self.metrics = Metrics(self._job_counts)
-        self.store: JobStore | None = None
+        self.store: BaseJobStore | None = None
         self.results: ResultStore | None = None
         self.runner: JobRunner | None = None
         self.started_at = time.time()
@@ -118,7 +118,7 @@ class AppState:
         self.workers.start()
         set_decoder(self._decode, texture_budget(s.limits))
         self.results = ResultStore(s.results_dir, s.cache_dir, cache_max_bytes=s.cache.max_bytes)
-        self.store = JobStore(s.db_path)
+        self.store = open_store(s)  # SQLite, or PostgreSQL shared with other servers
         requeued, failed = self.store.recover(s.jobs.max_attempts)
         if requeued or failed:
             log.warning(
@@ -145,6 +145,8 @@ class AppState:
             storage_retry_s=s.jobs.storage_retry_s,
             on_storage=self._on_storage,
         )
+        # events, cancels and new work from the other servers on a shared store
+        self.store.follow(self.hub, cancel=self.runner.cancel, queued=self.runner.wake)
         self.runner.start()
         self._engine_thread = threading.Thread(
             target=self._open_engine, name="tessera-engine-open", daemon=True

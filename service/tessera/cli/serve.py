@@ -36,6 +36,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="job store and results [TESSERA_DATA_DIR] (default ./data)",
     )
     p.add_argument(
+        "--database",
+        metavar="URL",
+        help="the job store: postgresql://user:password@host:port/dbname, shared by several "
+        "servers (pip install 'tessera[postgres]'; docs/cluster.md), or sqlite:///PATH "
+        "[TESSERA_DATABASE_URL] (default: SQLite in the data directory)",
+    )
+    p.add_argument(
+        "--shared-dir",
+        type=Path,
+        metavar="DIR",
+        help="results and result cache here, a folder every server mounts "
+        "[TESSERA_SHARED_DIR] (default: the data directory)",
+    )
+    p.add_argument(
         "--devices",
         metavar="SPEC",
         help="OpenCL devices: cpu, gpu, all, or a comma list of indices or name fragments "
@@ -113,6 +127,7 @@ def overrides(args: argparse.Namespace) -> dict[str, Any]:
         "log_level",
         "backend",
         "ray_address",
+        "shared_dir",
     ):
         value = getattr(args, flag, None)
         if value is not None:
@@ -132,6 +147,8 @@ def overrides(args: argparse.Namespace) -> dict[str, Any]:
         out["jobs"] = jobs
     if args.sync_timeout is not None:
         out["limits"] = {"sync_timeout_s": args.sync_timeout}
+    if getattr(args, "database", None):
+        out["database"] = {"url": args.database}
     return out
 
 
@@ -149,6 +166,13 @@ def run(args: argparse.Namespace) -> int:
             print(f"tessera serve: {where}: {err['msg']}", file=sys.stderr)
         return EXIT_USAGE
     from ..api import serve
+    from ..jobs.store import StoreUnavailable, open_store
+
+    try:  # a store that cannot be opened (or is newer than this server) stops us here
+        open_store(settings).close()
+    except StoreUnavailable as e:
+        print(f"tessera serve: database: {e}", file=sys.stderr)
+        return EXIT_FAILURE
 
     try:
         serve(settings)

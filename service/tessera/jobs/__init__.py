@@ -1,13 +1,24 @@
-"""Durable batch jobs: the SQLite store, result files and cache, SSE events, the runner."""
+"""Durable batch jobs: the job store (SQLite or PostgreSQL), result files and cache, SSE
+events, the runner."""
 
 from .events import Event, EventHub
 from .results import ResultStore
 from .runner import EngineSlot, JobRunner
-from .store import FINAL_STATUSES, STATUSES, JobRecord, JobStore, NewJob, QueueFull
+from .store import (
+    FINAL_STATUSES,
+    STATUSES,
+    BaseJobStore,
+    JobRecord,
+    JobStore,
+    NewJob,
+    QueueFull,
+    open_store,
+)
 
 __all__ = [
     "FINAL_STATUSES",
     "STATUSES",
+    "BaseJobStore",
     "EngineSlot",
     "Event",
     "EventHub",
@@ -17,4 +28,5 @@ __all__ = [
     "NewJob",
     "QueueFull",
     "ResultStore",
+    "open_store",
 ]

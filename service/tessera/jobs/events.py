@@ -3,12 +3,18 @@
 A subscriber is an ``asyncio.Queue`` bound to its event loop; ``publish`` may be
 called from any thread and hands each event over with ``call_soon_threadsafe``.
 ``close()`` (server shutdown) ends every open stream.
+
+With several servers on one job store the hub has a ``relay`` (the PostgreSQL store's
+:class:`~tessera.jobs.store.postgres.Follower`): every event published here is also
+sent to the other servers, and theirs arrive through :meth:`EventHub.deliver`, so a
+stream on any server sees the events of a job rendering on another.
 """
 
 from __future__ import annotations
 
 import asyncio
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -37,6 +43,8 @@ class EventHub:
         self._lock = threading.Lock()
         self._subs: dict[str, set[Subscription]] = {}
         self._closed = False
+        # sends each event to the other servers too (set by a shared store's follower)
+        self.relay: Callable[[str, str, dict[str, Any]], None] | None = None
 
     def subscribe(self, job_id: str) -> Subscription:
         """Start watching ``job_id`` (call on the event loop)."""
@@ -62,8 +70,21 @@ class EventHub:
         with self._lock:
             return len(self._subs.get(job_id, ()))
 
+    def watched(self) -> list[str]:
+        """The jobs some stream here watches."""
+        with self._lock:
+            return list(self._subs)
+
     def publish(self, job_id: str, name: str, data: dict[str, Any]) -> None:
-        """Send an event to every stream of ``job_id``; thread-safe, never blocks."""
+        """Send an event to every stream of ``job_id``, here and (with a relay) on the
+        other servers; thread-safe, never blocks."""
+        self.deliver(job_id, name, data)
+        relay = self.relay
+        if relay is not None:
+            relay(job_id, name, data)
+
+    def deliver(self, job_id: str, name: str, data: dict[str, Any]) -> None:
+        """Send an event to the streams of ``job_id`` on this server only."""
         with self._lock:
             subs = list(self._subs.get(job_id, ()))
         if not subs:

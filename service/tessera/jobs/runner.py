@@ -5,7 +5,7 @@ order), renders it with ``engine.render`` in its own thread, and on every tile:
 
 * copies the tile into the job's partial image (``GET /v1/jobs/{id}/image?partial=1``),
 * publishes a ``tile`` event (SSE),
-* writes progress to SQLite at most every ``jobs.progress_interval_s``.
+* writes progress to the job store at most every ``jobs.progress_interval_s``.
 
 A scene with ``image.quality`` / ``image.budget_ms`` renders progressively
 (:mod:`tessera.progressive`): the first pass's tiles as above, then after every pass a
@@ -15,6 +15,13 @@ pass's image; the estimate, passes, samples and stop reason go into the job's st
 Cancellation sets the job's ``threading.Event``; the engine stops between tiles.
 At shutdown running jobs are stopped the same way and put back in the queue,
 so the next start finishes them (as it does after a crash, via ``store.recover``).
+
+A claimed job is leased to this server (:mod:`tessera.jobs.store.base`). A lease thread
+renews the leases of the running jobs every ``lease_s / 3``; a job whose lease the
+store no longer gives this server was canceled (on any server: it stops, as for a
+cancel here) or was taken over after this server failed to renew in time (it stops and
+records nothing). The same thread re-queues the jobs whose servers stopped renewing
+(``store.reap``), so the work of a killed server goes on elsewhere.
 """
 
 from __future__ import annotations
@@ -44,7 +51,7 @@ from ..scene.prepared import PreparedScene
 from .events import EventHub
 from .pending import PendingScenes
 from .results import ResultStore
-from .store import JobRecord, JobStore, is_storage_fault
+from .store import BaseJobStore, JobRecord, is_storage_fault
 
 log = logging.getLogger("tessera.jobs")
 
@@ -98,6 +105,7 @@ class RunningJob:
     cancel: threading.Event = field(default_factory=threading.Event)
     shutdown: bool = False  # canceled because the server stops: re-queue, don't cancel
     requested: bool = False  # a cancel or a stop asked for (the engine sets cancel on a timeout)
+    lost: bool = False  # the lease went to another server: stop, record nothing
     image: np.ndarray | None = None
     tiles_done: int = 0
     tiles_total: int = 0
@@ -112,7 +120,7 @@ class JobRunner:
     def __init__(
         self,
         *,
-        store: JobStore,
+        store: BaseJobStore,
         results: ResultStore,
         engines: EngineSlot,
         hub: EventHub,
@@ -155,11 +163,14 @@ class JobRunner:
     # ------------------------------------------------------------ control
 
     def start(self) -> None:
-        """Start the worker threads."""
+        """Start the worker threads and the lease thread."""
         for i in range(self.max_running):
             t = threading.Thread(target=self._worker, name=f"tessera-job-{i}", daemon=True)
             t.start()
             self._threads.append(t)
+        t = threading.Thread(target=self._lease_loop, name="tessera-job-leases", daemon=True)
+        t.start()
+        self._threads.append(t)
 
     def wake(self) -> None:
         """A job was queued: let an idle worker look."""
@@ -206,6 +217,60 @@ class JobRunner:
         with self._running_lock:
             rj = self._running.get(job_id)
         return 0 if rj is None else rj.passes
+
+    # ------------------------------------------------------------ leases
+
+    def _lease_loop(self) -> None:
+        period = max(0.2, self.store.lease_s / 3)
+        while True:
+            with self._wake:
+                if self._stopping:
+                    return
+                self._wake.wait(period)
+                if self._stopping:
+                    return
+            try:
+                self.renew_leases()
+                self.reap()
+            except Exception as e:  # noqa: BLE001 - the store is away: try again next period
+                log.warning("job leases not renewed: %s", e)
+
+    def renew_leases(self) -> None:
+        """Renew this server's leases; stop the jobs it no longer holds."""
+        with self._running_lock:
+            running = dict(self._running)
+        if not running:
+            return
+        kept = self.store.renew(running)
+        for job_id, rj in running.items():
+            if job_id in kept or rj.cancel.is_set():
+                continue
+            rec = self.store.get(job_id)
+            if rec is None or (rec.status == "running" and rec.lease_owner == self.store.server_id):
+                continue  # finished between the two reads
+            if rec.status == "canceled":  # canceled on another server
+                self.cancel(job_id)
+            elif not rec.final:
+                log.warning(
+                    "job %s: lease lost (not renewed in time); another server runs it", job_id
+                )
+                rj.lost = True
+                rj.requested = True
+                rj.cancel.set()
+
+    def reap(self) -> None:
+        """Queue again the jobs whose server stopped renewing their leases."""
+        requeued, failed = self.store.reap(self.max_attempts)
+        if requeued or failed:
+            log.warning(
+                "leases ran out (a server stopped): %d job(s) re-queued, %d failed",
+                len(requeued),
+                len(failed),
+            )
+        for job_id in failed:
+            self._publish_final(job_id)
+        if requeued:
+            self.wake()
 
     # ------------------------------------------------------------ workers
 
@@ -473,6 +538,8 @@ class JobRunner:
             if failing:
                 log.info("job %s: result stored after the disk recovered", job.id)
                 self._storage(None)
+            if not finished and rj.lost:
+                return  # another server took the job over: it records the result
             if not finished:  # canceled while the result was written: not done
                 log.info("job %s: canceled while its result was stored", job.id)
                 self._observe("canceled", None)
@@ -482,7 +549,9 @@ class JobRunner:
 
     def _still_running(self, job_id: str) -> bool:
         rec = self.store.get(job_id)
-        return rec is not None and rec.status == "running"
+        return (
+            rec is not None and rec.status == "running" and rec.lease_owner == self.store.server_id
+        )
 
     def _storage(self, problem: str | None) -> None:
         if self.on_storage is not None:
@@ -492,7 +561,10 @@ class JobRunner:
                 log.exception("storage observer failed")
 
     def _stopped(self, rj: RunningJob) -> None:
-        """The render stopped on its cancel switch: re-queue (shutdown) or confirm canceled."""
+        """The render stopped on its cancel switch: re-queue (shutdown) or confirm canceled;
+        nothing when another server holds the job now."""
+        if rj.lost:
+            return
         if rj.shutdown:
             self.store.requeue(rj.record.id)
         else:

@@ -46,11 +46,27 @@ async def readyz(state: State) -> JSONResponse:
     if not healthy:
         body = {**error_body("unavailable", "no healthy device"), "status": "degraded"}
         return JSONResponse(body, status_code=503, headers={"Retry-After": "10"})
+    database, problem = await run_in_threadpool(_database, state)
+    if problem is not None:  # the job store does not answer: do not send work here
+        body = {**error_body("unavailable", problem), "status": "database", "database": database}
+        return JSONResponse(body, status_code=503, headers={"Retry-After": "5"})
     problem = await run_in_threadpool(state.check_storage)
     if problem is not None:  # results and jobs cannot be written: do not send work here
         body = {**error_body("unavailable", problem), "status": "storage"}
         return JSONResponse(body, status_code=503, headers={"Retry-After": "10"})
-    return JSONResponse({"status": "ready", "devices": len(healthy)})
+    return JSONResponse({"status": "ready", "devices": len(healthy), "database": database})
+
+
+def _database(state) -> tuple[dict, str | None]:
+    """The job store's backend, schema version and round trip, or why it does not answer."""
+    store = state.store
+    if store is None:
+        return {}, "the job store is not open"
+    try:
+        return store.health(), None
+    except Exception as e:  # noqa: BLE001 - any failure is the answer
+        info = {"backend": store.backend, "server_id": store.server_id}
+        return info, f"the job store ({store.where()}) does not answer: {e}"
 
 
 @router.get(

@@ -1,0 +1,506 @@
+"""The job store's operations, once, in SQL both backends run (SQLite and PostgreSQL).
+
+One row per job (a batch is several rows sharing ``batch``). A job is committed before
+``POST /v1/jobs`` answers 202. Servers claim queued jobs in priority then submission
+order (``seq``); a claim is a **lease**: the row names the server (``lease_owner``) and
+a deadline (``lease_expires``, ``lease_s`` ahead) that the server's runner renews while
+the job renders. Progress, finish and requeue only apply while the lease is the
+caller's, so a server that lost its lease (killed, partitioned, stalled) cannot overwrite
+what the server that took the job over records. ``reap`` puts the jobs whose lease ran
+out back in the queue (or fails those started ``max_attempts`` times), as ``recover``
+does at start-up.
+
+**Schema versions.** Each backend lists its migrations in order; version N is the N-th.
+The table ``tessera_schema`` has one row per migration applied (version, name, time).
+At open, under a lock (SQLite: ``BEGIN IMMEDIATE``; PostgreSQL: an advisory lock), the
+migrations past the highest row are applied in one transaction; a store whose highest
+version is above what this server knows is refused (:class:`SchemaTooNew`): a newer
+server migrated it, and an older one must not write rows it does not understand.
+
+Placeholders are written ``?`` here; the PostgreSQL backend turns them into ``%s``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import socket
+import time
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import Any
+
+from ... import __version__
+from .records import (
+    COLUMNS,
+    STATUSES,
+    ClientTokenConflict,
+    JobRecord,
+    NewJob,
+    QueueFull,
+    SchemaTooNew,
+    StorageError,
+    is_storage_fault,
+    new_id,
+    record,
+)
+
+log = logging.getLogger("tessera.jobs")
+
+DEFAULT_LEASE_S = 30.0
+
+SCHEMA_TABLE = (
+    "CREATE TABLE IF NOT EXISTS tessera_schema ("
+    "version INTEGER PRIMARY KEY, name TEXT NOT NULL, applied_at DOUBLE PRECISION NOT NULL)"
+)
+
+Executor = Any  # what a transaction yields: .execute(sql, args) -> a DB-API cursor
+
+
+@dataclass(frozen=True)
+class Migration:
+    """One schema version: statements (or callables taking the executor) run in order."""
+
+    name: str
+    steps: tuple[str | Callable[[Executor], None], ...]
+
+
+def server_identity() -> str:
+    """This process among the servers sharing a store: host, pid and a random tag."""
+    return f"{socket.gethostname()}:{os.getpid()}:{new_id('s')[2:10]}"
+
+
+class JobStore(ABC):
+    """The jobs table and every query the service makes of it (thread-safe)."""
+
+    backend: str = ""  # "sqlite" or "postgresql"
+    migrations: Sequence[Migration] = ()
+    skip_locked = ""  # appended to the claim's inner SELECT (PostgreSQL: FOR UPDATE SKIP LOCKED)
+    for_update = ""  # appended to a SELECT that a transaction then updates
+    single_server = False  # True: no other server can hold a lease (one SQLite file)
+
+    def __init__(self, *, lease_s: float = DEFAULT_LEASE_S, server_id: str | None = None):
+        self.lease_s = float(lease_s)
+        self.server_id = server_id or server_identity()
+
+    # ------------------------------------------------------------ backend hooks
+
+    @abstractmethod
+    def _transaction(self) -> Any:
+        """A context manager: one transaction, yielding an executor; commits on success."""
+
+    @abstractmethod
+    def _query(self, sql: str, args: Sequence[Any] = ()) -> list[tuple]:
+        """Rows of one read-only statement."""
+
+    @abstractmethod
+    def _lock_schema(self, ex: Executor) -> None:
+        """Inside the migration transaction: keep other servers out until it commits."""
+
+    def _lock_submit(self, ex: Executor) -> None:
+        """Inside a submit: serialise submits (the queue bound and client tokens)."""
+        return None  # one writer at a time already (SQLite)
+
+    def _notify(self, ex: Executor, channel: str, payload: str) -> None:
+        """Inside a transaction: tell the other servers (sent when it commits)."""
+        return None  # no other servers (SQLite)
+
+    @abstractmethod
+    def close(self) -> None:
+        """Close connections."""
+
+    @abstractmethod
+    def writable(self) -> str | None:
+        """None when the store can write now, else why not."""
+
+    def where(self) -> str:
+        """The store, for messages (no password)."""
+        return self.backend
+
+    def follow(self, hub: Any, *, cancel: Callable[[str], Any], queued: Callable[[], Any]) -> None:
+        """Carry events, cancels and new-job wake-ups between the servers sharing this
+        store (one server per SQLite file: nothing to carry)."""
+        return None
+
+    # ------------------------------------------------------------ transactions
+
+    @contextmanager
+    def _tx(self) -> Iterator[Executor]:
+        """A write transaction; a store that refuses the write is a :class:`StorageError`."""
+        try:
+            with self._transaction() as ex:
+                yield ex
+        except Exception as e:
+            if is_storage_fault(e) and not isinstance(e, StorageError):
+                raise StorageError(f"the job store cannot write: {e}") from None
+            raise
+
+    def _read(self, sql: str, args: Sequence[Any] = ()) -> list[tuple]:
+        try:
+            return self._query(sql, args)
+        except Exception as e:
+            if is_storage_fault(e) and not isinstance(e, StorageError):
+                raise StorageError(f"the job store cannot be read: {e}") from None
+            raise
+
+    # ------------------------------------------------------------ schema
+
+    @property
+    def known_version(self) -> int:
+        """The newest schema version this server knows."""
+        return len(self.migrations)
+
+    def migrate(self) -> int:
+        """Apply the migrations the store lacks; the schema version after. Raises
+        :class:`SchemaTooNew` for a store newer than this server."""
+        with self._tx() as ex:
+            self._lock_schema(ex)
+            ex.execute(SCHEMA_TABLE, ())
+            (found,) = ex.execute(
+                "SELECT COALESCE(MAX(version), 0) FROM tessera_schema", ()
+            ).fetchone()
+            if found > self.known_version:
+                raise SchemaTooNew(
+                    f"the job store ({self.where()}) has schema version {found}, newer than "
+                    f"this server knows ({self.known_version}, tessera {__version__}): a newer "
+                    "tessera migrated it. Run that version (or newer) here, or point "
+                    "--database at another store."
+                )
+            for version in range(found + 1, self.known_version + 1):
+                m = self.migrations[version - 1]
+                for step in m.steps:
+                    if callable(step):
+                        step(ex)
+                    else:
+                        ex.execute(step, ())
+                ex.execute(
+                    "INSERT INTO tessera_schema (version, name, applied_at) VALUES (?, ?, ?)",
+                    (version, m.name, time.time()),
+                )
+                if found:
+                    log.info("job store migrated to schema version %d (%s)", version, m.name)
+        return max(found, self.known_version)
+
+    def schema_version(self) -> int:
+        """The highest migration applied."""
+        return self._read("SELECT COALESCE(MAX(version), 0) FROM tessera_schema")[0][0]
+
+    def health(self) -> dict[str, Any]:
+        """What ``/readyz`` says of the store: backend, schema version, this server's id,
+        the round trip of one query (raises when the store does not answer)."""
+        t0 = time.perf_counter()
+        version = self.schema_version()
+        return {
+            "backend": self.backend,
+            "schema_version": version,
+            "server_id": self.server_id,
+            "lease_s": self.lease_s,
+            "latency_ms": round((time.perf_counter() - t0) * 1000, 3),
+        }
+
+    # ------------------------------------------------------------------ writes
+
+    def submit(
+        self,
+        jobs: list[NewJob],
+        *,
+        max_queued: int,
+        owner: str | None = None,
+        client_token: str | None = None,
+        request_hash: str | None = None,
+    ) -> tuple[list[JobRecord], bool]:
+        """Insert ``jobs`` (one batch when several) in one transaction.
+
+        Returns ``(records, created)``; ``created`` is False when ``client_token``
+        was already used for the same request (the earlier jobs are returned).
+        Raises :class:`QueueFull` or :class:`ClientTokenConflict`.
+        """
+        now = time.time()
+        batch = new_id("b") if len(jobs) > 1 else None
+        out: list[JobRecord] = []
+        with self._tx() as ex:
+            self._lock_submit(ex)
+            if client_token is not None:
+                rows = ex.execute(
+                    f"SELECT {COLUMNS}, request_hash FROM jobs WHERE COALESCE(owner, '') = "
+                    "COALESCE(?, '') AND client_token = ? ORDER BY idx",
+                    (owner, client_token),
+                ).fetchall()
+                if rows:
+                    if rows[0][-1] != request_hash:
+                        raise ClientTokenConflict(
+                            "client_token was already used for a different request"
+                        )
+                    return [record(r[:-1]) for r in rows], False
+            to_queue = sum(1 for j in jobs if j.cached_result is None)
+            if to_queue:
+                (queued,) = ex.execute(
+                    "SELECT COUNT(*) FROM jobs WHERE status = 'queued'", ()
+                ).fetchone()
+                if queued + to_queue > max_queued:
+                    raise QueueFull(queued, max_queued)
+            for i, j in enumerate(jobs):
+                done = j.cached_result is not None
+                row = ex.execute(
+                    "INSERT INTO jobs (id, batch, idx, name, status, priority, format, scene, "
+                    "scene_hash, width, height, created_at, started_at, finished_at, stats, "
+                    "result_path, cache_hit, owner, client_token, request_hash, result_sha256, "
+                    "encoding) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?) "
+                    f"RETURNING {COLUMNS}",
+                    (
+                        new_id("j"),
+                        batch,
+                        i,
+                        j.name,
+                        "done" if done else "queued",
+                        j.priority,
+                        j.format,
+                        j.scene_json,
+                        j.scene_hash,
+                        j.width,
+                        j.height,
+                        now,
+                        now if done else None,
+                        now if done else None,
+                        json.dumps(j.cached_stats) if done and j.cached_stats else None,
+                        j.cached_result,
+                        1 if done else 0,
+                        owner,
+                        client_token,
+                        request_hash,
+                        j.cached_sha256 if done else None,
+                        j.encoding,
+                    ),
+                ).fetchall()[0]
+                out.append(record(row))
+            if to_queue:
+                self._notify(ex, "tessera_control", "queued")
+        return out, True
+
+    def claim_next(self, *, allow_suspect: bool = True) -> JobRecord | None:
+        """Lease the next queued job to this server (running, attempts + 1) and return
+        it: jobs that were running when a server stopped uncleanly (``crashes`` > 0:
+        perhaps their cause) after every other queued job, then highest priority, then
+        oldest. ``allow_suspect`` False skips those (the runner starts one only when
+        nothing else runs). Servers claiming at once never take the same job."""
+        now = time.time()
+        with self._tx() as ex:
+            rows = ex.execute(
+                "UPDATE jobs SET status = 'running', started_at = ?, attempts = attempts + 1, "
+                "tiles_done = 0, error = NULL, lease_owner = ?, lease_expires = ? "
+                "WHERE status = 'queued' AND seq = (SELECT seq FROM jobs WHERE status = 'queued' "
+                "AND (? OR crashes = 0) ORDER BY crashes > 0, priority DESC, seq LIMIT 1"
+                f"{self.skip_locked}) RETURNING {COLUMNS}",
+                (now, self.server_id, now + self.lease_s, bool(allow_suspect)),
+            ).fetchall()
+        return record(rows[0]) if rows else None
+
+    def renew(self, job_ids: Iterable[str]) -> set[str]:
+        """Extend this server's leases of ``job_ids``; the ids whose lease it still
+        holds (a job missing was canceled, or its lease ran out and was taken)."""
+        ids = list(job_ids)
+        if not ids:
+            return set()
+        with self._tx() as ex:
+            rows = ex.execute(
+                "UPDATE jobs SET lease_expires = ? WHERE status = 'running' AND lease_owner = ? "
+                f"AND id IN ({','.join('?' * len(ids))}) RETURNING id",
+                (time.time() + self.lease_s, self.server_id, *ids),
+            ).fetchall()
+        return {r[0] for r in rows}
+
+    def update_progress(self, job_id: str, tiles_done: int, tiles_total: int) -> None:
+        """Record progress of a job this server runs."""
+        with self._tx() as ex:
+            ex.execute(
+                "UPDATE jobs SET tiles_done = ?, tiles_total = ? "
+                "WHERE id = ? AND status = 'running' AND lease_owner = ?",
+                (tiles_done, tiles_total, job_id, self.server_id),
+            )
+
+    def finish(
+        self,
+        job_id: str,
+        status: str,
+        *,
+        error: str | None = None,
+        stats: dict | None = None,
+        result_path: str | None = None,
+        tiles_done: int | None = None,
+        tiles_total: int | None = None,
+        result_sha256: str | None = None,
+    ) -> bool:
+        """Move a job this server runs to a final state; False when it was not running
+        here any more (canceled, or its lease taken over)."""
+        assert status in ("done", "failed", "canceled")
+        with self._tx() as ex:
+            cur = ex.execute(
+                "UPDATE jobs SET status = ?, finished_at = ?, error = ?, stats = ?, "
+                "result_path = ?, tiles_done = COALESCE(?, tiles_done), "
+                "tiles_total = COALESCE(?, tiles_total), result_sha256 = ?, lease_expires = NULL "
+                "WHERE id = ? AND status = 'running' AND lease_owner = ?",
+                (
+                    status,
+                    time.time(),
+                    error,
+                    json.dumps(stats) if stats is not None else None,
+                    result_path,
+                    tiles_done,
+                    tiles_total,
+                    result_sha256,
+                    job_id,
+                    self.server_id,
+                ),
+            )
+            return cur.rowcount == 1
+
+    def requeue(self, job_id: str, *, error: str | None = None) -> bool:
+        """Put a job this server runs back in the queue (shutdown, transient device error)."""
+        with self._tx() as ex:
+            cur = ex.execute(
+                "UPDATE jobs SET status = 'queued', started_at = NULL, tiles_done = 0, error = ?, "
+                "lease_owner = NULL, lease_expires = NULL "
+                "WHERE id = ? AND status = 'running' AND lease_owner = ?",
+                (error, job_id, self.server_id),
+            )
+            if cur.rowcount == 1:
+                self._notify(ex, "tessera_control", "queued")
+            return cur.rowcount == 1
+
+    def rerun(self, job_id: str) -> bool:
+        """Put a done job back in the queue (its stored result failed its checksum)."""
+        with self._tx() as ex:
+            cur = ex.execute(
+                "UPDATE jobs SET status = 'queued', started_at = NULL, finished_at = NULL, "
+                "tiles_done = 0, result_path = NULL, result_sha256 = NULL, cache_hit = 0, "
+                "error = 'the stored result failed its checksum; rendering again' "
+                "WHERE id = ? AND status = 'done'",
+                (job_id,),
+            )
+            if cur.rowcount == 1:
+                self._notify(ex, "tessera_control", "queued")
+            return cur.rowcount == 1
+
+    def cancel(self, job_id: str, owner: str | None = None) -> tuple[JobRecord | None, str | None]:
+        """Cancel a queued or running job (on whichever server runs it): ``(record
+        after, status before)``. Returns ``(None, None)`` for an unknown (or someone
+        else's) job; a finished job comes back unchanged with its status."""
+        sql = f"SELECT {COLUMNS} FROM jobs WHERE id = ?"
+        args: list[Any] = [job_id]
+        if owner is not None:
+            sql += " AND owner = ?"
+            args.append(owner)
+        with self._tx() as ex:
+            found = ex.execute(sql + self.for_update, args).fetchall()
+            if not found:
+                return None, None
+            rec = record(found[0])
+            before = rec.status
+            if not rec.final:
+                row = ex.execute(
+                    "UPDATE jobs SET status = 'canceled', finished_at = ?, error = ?, "
+                    f"lease_expires = NULL WHERE id = ? RETURNING {COLUMNS}",
+                    (time.time(), "canceled by request", job_id),
+                ).fetchall()[0]
+                rec = record(row)
+                if before == "running":
+                    self._notify(ex, "tessera_control", f"cancel:{job_id}")
+            return rec, before
+
+    def reap(self, max_attempts: int) -> tuple[list[str], list[str]]:
+        """Jobs whose lease ran out (their server stopped renewing): re-queued, or
+        failed when started ``max_attempts`` times. Returns ``(requeued, failed)``."""
+        return self._interrupted(max_attempts, expired_only=True)
+
+    def recover(self, max_attempts: int) -> tuple[list[str], list[str]]:
+        """At start-up: re-queue the jobs a crash left running (failing those started
+        too often). Returns ``(requeued ids, failed ids)``. A store only one server
+        uses (SQLite) takes every running job back; a shared one only those whose
+        lease ran out (the others' servers are alive)."""
+        return self._interrupted(max_attempts, expired_only=not self.single_server)
+
+    def _interrupted(self, max_attempts: int, *, expired_only: bool) -> tuple[list[str], list[str]]:
+        now = time.time()
+        sql = "SELECT id, attempts FROM jobs WHERE status = 'running'"
+        args: tuple = ()
+        if expired_only:
+            sql += " AND (lease_expires IS NULL OR lease_expires < ?)"
+            args = (now,)
+        requeued, failed = [], []
+        with self._tx() as ex:
+            rows = ex.execute(sql + self.skip_locked, args).fetchall()
+            for jid, attempts in rows:
+                if attempts >= max_attempts:
+                    ex.execute(
+                        "UPDATE jobs SET status = 'failed', finished_at = ?, error = ?, "
+                        "lease_expires = NULL WHERE id = ?",
+                        (
+                            now,
+                            f"interrupted {attempts} times (the server stopped while it ran)",
+                            jid,
+                        ),
+                    )
+                    failed.append(jid)
+                else:
+                    # it may have caused the crash: it runs again alone, after the others
+                    ex.execute(
+                        "UPDATE jobs SET status = 'queued', started_at = NULL, tiles_done = 0, "
+                        "crashes = crashes + 1, lease_owner = NULL, lease_expires = NULL "
+                        "WHERE id = ?",
+                        (jid,),
+                    )
+                    requeued.append(jid)
+            if requeued:
+                self._notify(ex, "tessera_control", "queued")
+        return requeued, failed
+
+    # ------------------------------------------------------------------ reads
+
+    def get(self, job_id: str, owner: str | None = None) -> JobRecord | None:
+        """One job; ``owner`` (a token hash) restricts to that owner's jobs."""
+        sql = f"SELECT {COLUMNS} FROM jobs WHERE id = ?"
+        args: list[Any] = [job_id]
+        if owner is not None:
+            sql += " AND owner = ?"
+            args.append(owner)
+        rows = self._read(sql, args)
+        return record(rows[0]) if rows else None
+
+    def page(
+        self,
+        *,
+        owner: str | None = None,
+        statuses: Iterable[str] | None = None,
+        limit: int = 50,
+        offset: int = 0,
+    ) -> tuple[list[JobRecord], int]:
+        """A page of jobs, newest first, and the total matching."""
+        where, args = [], []
+        if owner is not None:
+            where.append("owner = ?")
+            args.append(owner)
+        wanted = list(statuses or [])
+        if wanted:
+            where.append(f"status IN ({','.join('?' * len(wanted))})")
+            args.extend(wanted)
+        clause = (" WHERE " + " AND ".join(where)) if where else ""
+        (total,) = self._read(f"SELECT COUNT(*) FROM jobs{clause}", args)[0]
+        rows = self._read(
+            f"SELECT {COLUMNS} FROM jobs{clause} ORDER BY seq DESC LIMIT ? OFFSET ?",
+            [*args, limit, offset],
+        )
+        return [record(r) for r in rows], total
+
+    def counts(self) -> dict[str, int]:
+        """Jobs per status (every status present, zero when none)."""
+        rows = self._read("SELECT status, COUNT(*) FROM jobs GROUP BY status")
+        out = dict.fromkeys(STATUSES, 0)
+        out.update({s: int(n) for s, n in rows})
+        return out
+
+    def has_queued(self) -> bool:
+        """Whether any job waits."""
+        return bool(self._read("SELECT 1 FROM jobs WHERE status = 'queued' LIMIT 1"))

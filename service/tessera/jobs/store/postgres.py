@@ -1,0 +1,372 @@
+"""The shared job store: PostgreSQL (psycopg 3, a psycopg_pool connection pool).
+
+Several API servers use one database. What makes that safe:
+
+* **Claims** take the next queued row with ``SELECT ... FOR UPDATE SKIP LOCKED`` inside
+  the claiming ``UPDATE``: servers claiming at once lock different rows and never wait
+  for each other; the row gets the claimer's lease (see :mod:`.base`).
+* **Submits** take a transaction-scoped advisory lock, so the queue bound and client
+  tokens hold across servers.
+* **Migrations** run under another advisory lock: servers starting together migrate once.
+* **Events** (``status``, ``tile``, ``pass``, ``done``) go out with ``NOTIFY`` on
+  ``tessera_events`` (JSON, batched by a sender thread; a payload over PostgreSQL's
+  8000-byte limit travels as a reference the receiver reads from the table). Cancels and
+  new work go on ``tessera_control`` (``cancel:<job id>``, ``queued``), sent in the
+  transaction that made them, so they arrive once it has committed. Every server
+  ``LISTEN``s on one dedicated connection (:class:`Follower`); after a lost connection it
+  listens again and re-reads the jobs its streams watch, so a ``done`` sent meanwhile is
+  not missed.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import queue
+import threading
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from typing import Any
+
+import psycopg
+from psycopg import conninfo
+from psycopg_pool import ConnectionPool
+
+from .base import DEFAULT_LEASE_S, Executor, JobStore, Migration
+from .records import StoreUnavailable
+
+log = logging.getLogger("tessera.jobs")
+
+EVENTS = "tessera_events"
+CONTROL = "tessera_control"
+NOTIFY_MAX_BYTES = 7900  # PostgreSQL refuses payloads of 8000 bytes and more
+_SCHEMA_LOCK = 0x7E55E4A0  # advisory lock keys (any constants, the same on every server)
+_SUBMIT_LOCK = 0x7E55E4A1
+
+MIGRATIONS = (
+    Migration(
+        "jobs table",
+        (
+            """CREATE TABLE IF NOT EXISTS jobs (
+                seq           BIGINT GENERATED ALWAYS AS IDENTITY PRIMARY KEY,
+                id            TEXT NOT NULL UNIQUE,
+                batch         TEXT,
+                idx           INTEGER NOT NULL DEFAULT 0,
+                name          TEXT,
+                status        TEXT NOT NULL
+                              CHECK (status IN ('queued','running','done','failed','canceled')),
+                priority      INTEGER NOT NULL DEFAULT 0,
+                format        TEXT NOT NULL,
+                scene         TEXT NOT NULL,
+                scene_hash    TEXT NOT NULL,
+                width         INTEGER NOT NULL,
+                height        INTEGER NOT NULL,
+                created_at    DOUBLE PRECISION NOT NULL,
+                started_at    DOUBLE PRECISION,
+                finished_at   DOUBLE PRECISION,
+                tiles_done    INTEGER NOT NULL DEFAULT 0,
+                tiles_total   INTEGER NOT NULL DEFAULT 0,
+                attempts      INTEGER NOT NULL DEFAULT 0,
+                error         TEXT,
+                stats         TEXT,
+                result_path   TEXT,
+                cache_hit     INTEGER NOT NULL DEFAULT 0,
+                owner         TEXT,
+                client_token  TEXT,
+                request_hash  TEXT,
+                result_sha256 TEXT,
+                crashes       INTEGER NOT NULL DEFAULT 0,
+                encoding      TEXT
+            )""",
+            "CREATE INDEX IF NOT EXISTS jobs_queue ON jobs (priority DESC, seq) "
+            "WHERE status = 'queued'",
+            "CREATE INDEX IF NOT EXISTS jobs_status ON jobs (status)",
+            "CREATE INDEX IF NOT EXISTS jobs_owner ON jobs (owner, seq)",
+            "CREATE UNIQUE INDEX IF NOT EXISTS jobs_client_token "
+            "ON jobs (COALESCE(owner, ''), client_token, idx) WHERE client_token IS NOT NULL",
+        ),
+    ),
+    Migration(
+        "leases",
+        (
+            "ALTER TABLE jobs ADD COLUMN lease_owner TEXT, "
+            "ADD COLUMN lease_expires DOUBLE PRECISION",
+            "CREATE INDEX IF NOT EXISTS jobs_leases ON jobs (lease_expires) "
+            "WHERE status = 'running'",
+        ),
+    ),
+)
+
+
+def describe(url: str) -> str:
+    """``postgresql://user@host:port/dbname`` without the password."""
+    try:
+        info = conninfo.conninfo_to_dict(url)
+    except psycopg.ProgrammingError:
+        return "postgresql://(unparsable URL)"
+    user = f"{info['user']}@" if info.get("user") else ""
+    port = f":{info['port']}" if info.get("port") else ""
+    return f"postgresql://{user}{info.get('host', '')}{port}/{info.get('dbname', '')}"
+
+
+class _Exec:
+    """A connection whose ``execute`` takes the ``?`` placeholders of :mod:`.base`."""
+
+    __slots__ = ("conn",)
+
+    def __init__(self, conn: psycopg.Connection):
+        self.conn = conn
+
+    def execute(self, sql: str, args: Sequence[Any] = ()) -> psycopg.Cursor:
+        return self.conn.execute(sql.replace("?", "%s"), args)  # type: ignore[arg-type]
+
+
+class PostgresJobStore(JobStore):
+    """The job store in a PostgreSQL database, shared by every server pointed at it."""
+
+    backend = "postgresql"
+    migrations = MIGRATIONS
+    skip_locked = " FOR UPDATE SKIP LOCKED"
+    for_update = " FOR UPDATE"
+
+    def __init__(
+        self,
+        url: str,
+        *,
+        lease_s: float = DEFAULT_LEASE_S,
+        server_id: str | None = None,
+        pool_max: int = 8,
+        connect_timeout_s: float = 10.0,
+    ):
+        super().__init__(lease_s=lease_s, server_id=server_id)
+        self.url = url
+        self.connect_timeout_s = connect_timeout_s
+        self._follower: Follower | None = None
+        self._pool = ConnectionPool(
+            url,
+            min_size=1,
+            max_size=max(2, pool_max),
+            kwargs={"autocommit": True, "connect_timeout": max(1, int(connect_timeout_s))},
+            check=ConnectionPool.check_connection,  # a connection the server dropped is replaced
+            timeout=connect_timeout_s,
+            open=False,
+            name="tessera-jobs",
+        )
+        try:
+            self._pool.open(wait=True, timeout=connect_timeout_s)
+        except Exception as e:  # noqa: BLE001 - PoolTimeout carries no cause: try once to say why
+            self._pool.close()
+            raise StoreUnavailable(
+                f"cannot connect to the job store {self.where()} within "
+                f"{connect_timeout_s:g} s: {self._why(e)}"
+            ) from None
+        try:
+            self.migrate()
+        except BaseException:
+            self._pool.close()
+            raise
+
+    def _why(self, e: BaseException) -> str:
+        try:
+            with psycopg.connect(self.url, connect_timeout=max(1, int(self.connect_timeout_s))):
+                pass
+        except psycopg.Error as direct:
+            return str(direct).strip() or type(direct).__name__
+        return str(e) or type(e).__name__
+
+    def where(self) -> str:
+        return describe(self.url)
+
+    @contextmanager
+    def _transaction(self) -> Iterator[Executor]:
+        with self._pool.connection() as conn, conn.transaction():
+            yield _Exec(conn)
+
+    def _query(self, sql: str, args: Sequence[Any] = ()) -> list[tuple]:
+        with self._pool.connection() as conn:
+            return conn.execute(sql.replace("?", "%s"), args).fetchall()  # type: ignore[arg-type]
+
+    def _lock_schema(self, ex: Executor) -> None:
+        ex.execute("SELECT pg_advisory_xact_lock(?)", (_SCHEMA_LOCK,))
+
+    def _lock_submit(self, ex: Executor) -> None:
+        ex.execute("SELECT pg_advisory_xact_lock(?)", (_SUBMIT_LOCK,))
+
+    def _notify(self, ex: Executor, channel: str, payload: str) -> None:
+        ex.execute("SELECT pg_notify(?, ?)", (channel, payload))
+
+    def writable(self) -> str | None:
+        """None when the database takes a write now (one, rolled back), else why not."""
+        try:
+            with self._pool.connection() as conn:
+                with conn.transaction(force_rollback=True):
+                    conn.execute("UPDATE tessera_schema SET applied_at = applied_at")
+        except Exception as e:  # noqa: BLE001 - any failure is the answer
+            return (
+                f"the job store {self.where()} cannot write: {str(e).strip() or type(e).__name__}"
+            )
+        return None
+
+    def follow(self, hub: Any, *, cancel: Callable[[str], Any], queued: Callable[[], Any]) -> None:
+        """Relay ``hub``'s events to every server and theirs to ``hub``; call ``cancel``
+        for cancels made on any server and ``queued`` when any server queued work."""
+        if self._follower is None:
+            self._follower = Follower(self, hub, cancel=cancel, queued=queued)
+            self._follower.start()
+
+    def publish_many(self, payloads: list[str]) -> None:
+        """NOTIFY ``tessera_events`` once per payload, in one round trip."""
+        with self._pool.connection() as conn:
+            conn.execute(
+                "SELECT pg_notify(%s, p) FROM unnest(%s::text[]) WITH ORDINALITY AS t(p, n) "
+                "ORDER BY n",
+                (EVENTS, payloads),
+            )
+
+    def close(self) -> None:
+        if self._follower is not None:
+            self._follower.stop()
+            self._follower = None
+        self._pool.close()
+
+
+class Follower:
+    """One server's link to the others: a sender thread for its events, a listener
+    thread (its own connection) for theirs and for control messages."""
+
+    SEND_BATCH = 200
+
+    def __init__(
+        self,
+        store: PostgresJobStore,
+        hub: Any,
+        *,
+        cancel: Callable[[str], Any],
+        queued: Callable[[], Any],
+    ):
+        self.store = store
+        self.hub = hub
+        self.cancel = cancel
+        self.queued = queued
+        self.origin = store.server_id
+        self._out: queue.SimpleQueue[str | None] = queue.SimpleQueue()
+        self._stop = threading.Event()
+        self._listening = threading.Event()
+        self._threads: list[threading.Thread] = []
+
+    def start(self) -> None:
+        self.hub.relay = self.send
+        for target, name in ((self._listen, "listen"), (self._send_loop, "notify")):
+            t = threading.Thread(target=target, name=f"tessera-pg-{name}", daemon=True)
+            t.start()
+            self._threads.append(t)
+        self._listening.wait(self.store.connect_timeout_s)
+
+    def stop(self) -> None:
+        if self.hub.relay == self.send:
+            self.hub.relay = None
+        self._stop.set()
+        self._out.put(None)
+        for t in self._threads:
+            t.join(5.0)
+
+    # ------------------------------------------------------------ sending
+
+    def send(self, job_id: str, name: str, data: dict[str, Any]) -> None:
+        """Queue one event for the other servers (any thread; never blocks)."""
+        payload = json.dumps({"o": self.origin, "j": job_id, "n": name, "d": data})
+        if len(payload.encode()) > NOTIFY_MAX_BYTES:
+            payload = json.dumps({"o": self.origin, "j": job_id, "n": name, "ref": True})
+        self._out.put(payload)
+
+    def _send_loop(self) -> None:
+        while True:
+            item = self._out.get()
+            if item is None:
+                return
+            batch = [item]
+            while len(batch) < self.SEND_BATCH:
+                try:
+                    nxt = self._out.get_nowait()
+                except queue.Empty:
+                    break
+                if nxt is None:
+                    self._out.put(None)
+                    break
+                batch.append(nxt)
+            try:
+                self.store.publish_many(batch)
+            except Exception as e:  # noqa: BLE001 - streams elsewhere miss these events
+                log.warning("%d job event(s) not sent to the other servers: %s", len(batch), e)
+
+    # ------------------------------------------------------------ listening
+
+    def _listen(self) -> None:
+        first = True
+        while not self._stop.is_set():
+            try:
+                with psycopg.connect(
+                    self.store.url,
+                    autocommit=True,
+                    connect_timeout=max(1, int(self.store.connect_timeout_s)),
+                ) as conn:
+                    conn.execute(f"LISTEN {EVENTS}")
+                    conn.execute(f"LISTEN {CONTROL}")
+                    self._listening.set()
+                    if not first:
+                        self._catch_up()
+                    first = False
+                    while not self._stop.is_set():
+                        for note in conn.notifies(timeout=0.5):
+                            self._handle(note.channel, note.payload)
+            except Exception as e:  # noqa: BLE001 - listen again after a pause
+                if self._stop.is_set():
+                    return
+                log.warning("job event listener lost its connection (%s); reconnecting", e)
+                self._listening.set()  # start() must not wait for a database that is gone
+                self._stop.wait(1.0)
+
+    def _catch_up(self) -> None:
+        """After a reconnection: the final state of every job watched here (its ``done``
+        may have been sent while this server was not listening), and a look at the queue."""
+        for job_id in self.hub.watched():
+            try:
+                rec = self.store.get(job_id)
+            except Exception:  # noqa: BLE001
+                continue
+            if rec is not None:
+                self.hub.deliver(job_id, "done" if rec.final else "status", rec.as_api())
+        self._call(self.queued)
+
+    def _handle(self, channel: str, payload: str) -> None:
+        if channel == CONTROL:
+            if payload == "queued":
+                self._call(self.queued)
+            elif payload.startswith("cancel:"):
+                self._call(self.cancel, payload[len("cancel:") :])
+            return
+        try:
+            msg = json.loads(payload)
+            if msg["o"] == self.origin:
+                return
+            job_id, name = msg["j"], msg["n"]
+        except (ValueError, KeyError, TypeError):
+            return
+        if not self.hub.watchers(job_id):
+            return
+        data = msg.get("d")
+        if msg.get("ref"):  # too large to travel: read it here
+            if name not in ("status", "done"):
+                return
+            rec = self.store.get(job_id)
+            if rec is None:
+                return
+            data = rec.as_api()
+        self.hub.deliver(job_id, name, data)
+
+    @staticmethod
+    def _call(fn: Callable[..., Any], *args: Any) -> None:
+        try:
+            fn(*args)
+        except Exception:  # noqa: BLE001 - the listener must live on
+            log.exception("handling a message from another server failed")

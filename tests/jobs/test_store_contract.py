@@ -1,0 +1,322 @@
+"""The job-store contract: every operation, restart recovery, leases and storage faults,
+the same assertions on SQLite and on a real PostgreSQL (tests/jobs/conftest.py)."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+from tessera.jobs.store import (
+    ClientTokenConflict,
+    NewJob,
+    QueueFull,
+    SchemaTooNew,
+    StorageError,
+)
+
+
+def _new(k: int = 0, priority: int = 0, **kw) -> NewJob:
+    return NewJob(
+        scene_json="{}",
+        scene_hash=f"h{k}",
+        width=8,
+        height=8,
+        format="png",
+        priority=priority,
+        **kw,
+    )
+
+
+def test_submit_get_and_fields(backend) -> None:
+    store = backend.open()
+    (rec,), created = store.submit(
+        [_new(1, 3, name="one", encoding="linear")], max_queued=10, owner="alice"
+    )
+    assert created and rec.status == "queued" and rec.id.startswith("j_")
+    got = store.get(rec.id)
+    assert got == rec
+    assert (got.name, got.priority, got.owner, got.encoding) == ("one", 3, "alice", "linear")
+    assert (got.attempts, got.crashes, got.lease_owner, got.batch) == (0, 0, None, None)
+    assert store.get(rec.id, "bob") is None and store.get(rec.id, "alice") == rec
+    assert store.get("j_nope") is None
+    api = got.as_api()
+    assert api["status"] == "queued" and api["links"]["events"].endswith("/events")
+    batch, _ = store.submit([_new(2), _new(3)], max_queued=10)
+    assert batch[0].batch is not None and batch[0].batch == batch[1].batch
+    assert [r.index for r in batch] == [0, 1]
+    assert store.has_queued()
+
+
+def test_claims_by_priority_then_age_suspects_last(backend) -> None:
+    store = backend.open()
+    a, b, c, d = (
+        store.submit([_new(k, p)], max_queued=10)[0][0] for k, p in enumerate((0, 5, 0, 5))
+    )
+    backend.sql("UPDATE jobs SET crashes = 1 WHERE id = ?", b.id)  # b was running at a crash
+    assert store.claim_next(allow_suspect=False).id == d.id
+    order = [store.claim_next().id for _ in range(3)]
+    assert order == [a.id, c.id, b.id]
+    assert store.claim_next() is None and not store.has_queued()
+    rec = store.get(a.id)
+    assert rec.status == "running" and rec.attempts == 1 and rec.started_at is not None
+    assert rec.lease_owner == store.server_id and rec.lease_expires > time.time()
+
+
+def test_queue_bound_counts_whole_batches(backend) -> None:
+    store = backend.open()
+    store.submit([_new(1), _new(2)], max_queued=3)
+    with pytest.raises(QueueFull) as e:
+        store.submit([_new(3), _new(4)], max_queued=3)
+    assert (e.value.queued, e.value.max_queued) == (2, 3)
+    assert store.counts()["queued"] == 2
+    done = _new(5, cached_result="ab/x.png", cached_stats={"tiles": 1}, cached_sha256="s")
+    recs, _ = store.submit([done, done], max_queued=2)  # cache hits take no slot
+    assert [(r.status, r.cache_hit, r.result_path) for r in recs] == [
+        ("done", True, "ab/x.png")
+    ] * 2
+    assert recs[0].stats == {"tiles": 1} and recs[0].result_sha256 == "s"
+
+
+def test_owner_and_client_token(backend) -> None:
+    store = backend.open()
+    (a,), created = store.submit(
+        [_new(1)], max_queued=10, owner="alice", client_token="t", request_hash="r1"
+    )
+    assert created
+    (again,), created = store.submit(
+        [_new(1)], max_queued=10, owner="alice", client_token="t", request_hash="r1"
+    )
+    assert not created and again.id == a.id
+    with pytest.raises(ClientTokenConflict):
+        store.submit([_new(2)], max_queued=10, owner="alice", client_token="t", request_hash="r2")
+    (other,), created = store.submit(
+        [_new(1)], max_queued=10, owner="bob", client_token="t", request_hash="r1"
+    )
+    assert created and other.id != a.id  # tokens are per owner
+    assert store.counts()["queued"] == 2
+
+
+def test_page_and_counts(backend) -> None:
+    store = backend.open()
+    ids = [
+        store.submit([_new(k)], max_queued=50, owner="a" if k % 2 else "b")[0][0].id
+        for k in range(7)
+    ]
+    store.claim_next()
+    page, total = store.page(limit=3)
+    assert total == 7 and [r.id for r in page] == ids[::-1][:3]  # newest first
+    page, total = store.page(limit=3, offset=6)
+    assert total == 7 and [r.id for r in page] == [ids[0]]
+    page, total = store.page(owner="a", statuses=["queued"])
+    assert total == 3 and {r.owner for r in page} == {"a"}
+    page, total = store.page(statuses=["running", "done"])
+    assert total == 1 and page[0].id == ids[0]
+    assert store.counts() == {"queued": 6, "running": 1, "done": 0, "failed": 0, "canceled": 0}
+
+
+def test_progress_finish_requeue_rerun(backend) -> None:
+    store = backend.open()
+    (a, b), _ = store.submit([_new(1), _new(2)], max_queued=10)
+    assert store.claim_next().id == a.id
+    store.update_progress(a.id, 3, 10)
+    assert (store.get(a.id).tiles_done, store.get(a.id).tiles_total) == (3, 10)
+    assert store.finish(
+        a.id, "done", stats={"rays": 5}, result_path="ab/a.png", tiles_done=10, tiles_total=10,
+        result_sha256="abc",
+    )  # fmt: skip
+    rec = store.get(a.id)
+    assert (rec.status, rec.stats, rec.result_path, rec.result_sha256) == (
+        "done", {"rays": 5}, "ab/a.png", "abc",
+    )  # fmt: skip
+    assert rec.finished_at is not None and rec.lease_expires is None
+    assert not store.finish(a.id, "failed")  # only a running job finishes
+    assert not store.requeue(b.id)  # b is queued, not running
+    assert store.claim_next().id == b.id
+    assert store.requeue(b.id, error="device went away")
+    rec = store.get(b.id)
+    assert (rec.status, rec.error, rec.lease_owner, rec.attempts) == (
+        "queued", "device went away", None, 1,
+    )  # fmt: skip
+    assert store.rerun(a.id) and not store.rerun(b.id)
+    rec = store.get(a.id)
+    assert rec.status == "queued" and rec.result_path is None and "checksum" in rec.error
+
+
+def test_cancel(backend) -> None:
+    store = backend.open()
+    (a, b, c), _ = store.submit([_new(1), _new(2), _new(3)], max_queued=10, owner="o")
+    store.claim_next()
+    rec, before = store.cancel(a.id, "o")
+    assert before == "running" and rec.status == "canceled" and rec.error == "canceled by request"
+    assert not store.finish(a.id, "done")  # a canceled job stays canceled
+    rec, before = store.cancel(b.id)
+    assert before == "queued" and rec.status == "canceled"
+    assert store.cancel(c.id, "someone else") == (None, None)
+    assert store.cancel("j_nope") == (None, None)
+    rec, before = store.cancel(b.id)
+    assert before == "canceled" and rec.status == "canceled"
+    assert store.renew([a.id]) == set()  # its runner learns it stopped
+
+
+def test_restart_recovery(backend) -> None:
+    first = backend.open(lease_s=1.0)
+    (a, b, c), _ = first.submit([_new(1), _new(2), _new(3)], max_queued=10)
+    assert first.claim_next().id == a.id
+    assert first.claim_next().id == b.id
+    first.finish(b.id, "done", result_path="x")
+    first.close()  # the server died with a running
+
+    second = backend.open(lease_s=1.0)
+    requeued, failed = second.recover(max_attempts=3)
+    if backend.name == "postgresql":
+        # another server may be alive and renewing: only an expired lease is taken back
+        assert (requeued, failed) == ([], [])
+        time.sleep(1.1)
+        requeued, failed = second.recover(max_attempts=3)
+    assert requeued == [a.id] and failed == []
+    rec = second.get(a.id)
+    assert (rec.status, rec.crashes, rec.attempts, rec.lease_owner) == ("queued", 1, 1, None)
+    assert second.get(b.id).status == "done" and second.get(c.id).status == "queued"
+    assert second.claim_next().id == c.id  # a suspect goes after the others
+    again = second.claim_next()
+    assert again.id == a.id and again.attempts == 2
+
+
+def test_attempt_limit_fails_an_interrupted_job(backend) -> None:
+    store = backend.open(lease_s=1.0)
+    (a,), _ = store.submit([_new(1)], max_queued=10)
+    for attempt in (1, 2):
+        assert store.claim_next().attempts == attempt
+        time.sleep(1.1)
+        assert store.reap(max_attempts=2) == (([a.id], []) if attempt == 1 else ([], [a.id]))
+    rec = store.get(a.id)
+    assert rec.status == "failed" and "interrupted 2 times" in rec.error
+
+
+def test_lease_renewal_and_takeover(backend) -> None:
+    a = backend.open(lease_s=1.0)
+    b = backend.open(lease_s=1.0)
+    assert a.server_id != b.server_id
+    (job,), _ = a.submit([_new(1)], max_queued=10)
+    assert a.claim_next().id == job.id
+    for _ in range(3):  # renewed in time: never taken
+        time.sleep(0.4)
+        assert a.renew([job.id, "j_other"]) == {job.id}
+        assert b.reap(max_attempts=3) == ([], [])
+    assert b.claim_next() is None
+    time.sleep(1.1)  # a stops renewing (killed, partitioned)
+    assert b.reap(max_attempts=3) == ([job.id], [])
+    taken = b.claim_next()
+    assert taken.id == job.id and taken.attempts == 2 and taken.lease_owner == b.server_id
+    # a comes back: it holds nothing, and can overwrite nothing
+    assert a.renew([job.id]) == set()
+    a.update_progress(job.id, 9, 9)
+    assert not a.finish(job.id, "done", result_path="stale")
+    assert not a.requeue(job.id)
+    assert b.get(job.id).tiles_done == 0
+    assert b.finish(job.id, "done", result_path="fresh")
+    assert a.get(job.id).result_path == "fresh"
+
+
+def test_concurrent_claims_never_share_a_job(backend) -> None:
+    stores = [backend.open(), backend.open()]
+    ids = {r.id for r in stores[0].submit([_new(k) for k in range(60)], max_queued=100)[0]}
+    claimed: list[str] = []
+    lock = threading.Lock()
+
+    def worker(store) -> None:
+        while (rec := store.claim_next()) is not None:
+            with lock:
+                claimed.append(rec.id)
+            assert store.finish(rec.id, "done")
+
+    threads = [threading.Thread(target=worker, args=(s,)) for s in stores for _ in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(60)
+    assert sorted(claimed) == sorted(ids)  # every job once, none twice
+    assert stores[1].counts()["done"] == 60
+
+
+def test_schema_versions(backend) -> None:
+    store = backend.open()
+    known = store.known_version
+    assert known >= 2 and store.schema_version() == known
+    assert store.migrate() == known  # idempotent
+    rows = backend.sql("SELECT version, name FROM tessera_schema ORDER BY version")
+    assert [r[0] for r in rows] == list(range(1, known + 1)) and rows[1][1] == "leases"
+    assert store.health()["schema_version"] == known
+    store.close()
+    backend.sql(
+        "INSERT INTO tessera_schema (version, name, applied_at) VALUES (?, ?, ?)", 99, "future", 0.0
+    )
+    with pytest.raises(SchemaTooNew) as e:
+        backend.open()
+    msg = str(e.value)
+    assert "schema version 99" in msg and f"this server knows ({known}" in msg and "newer" in msg
+
+
+def test_storage_fault_refuses_writes_and_recovers(backend) -> None:
+    store = backend.open()
+    (a,), _ = store.submit([_new(1)], max_queued=10)
+    assert store.writable() is None
+    with backend.refusing_writes(store):
+        problem = store.writable()
+        assert problem is not None and "cannot write" in problem
+        with pytest.raises(StorageError) as e:
+            store.submit([_new(2)], max_queued=10)
+        assert "cannot write" in str(e.value)
+        with pytest.raises(StorageError):
+            store.claim_next()
+        assert store.get(a.id).status == "queued"  # reads go on
+        assert store.counts()["queued"] == 1  # nothing half-written
+    assert store.writable() is None
+    (b,), _ = store.submit([_new(2)], max_queued=10)
+    assert store.claim_next().id == a.id and store.counts()["queued"] == 1
+
+
+def test_connections_dropped_by_the_database(backend) -> None:
+    if backend.name != "postgresql":
+        pytest.skip("SQLite has no server to drop connections")
+    store = backend.open()
+    (a,), _ = store.submit([_new(1)], max_queued=10)
+    backend.drop_connections()  # as a database restart or failover does
+    assert store.get(a.id).status == "queued"  # the pool replaces a dropped connection
+    assert store.claim_next().id == a.id
+    assert store.health()["backend"] == "postgresql"
+
+
+def test_legacy_sqlite_file_is_migrated(tmp_path) -> None:
+    """A file from before schema versions (no tessera_schema, no lease columns) opens."""
+    import sqlite3
+
+    from tessera.jobs.store import JobStore
+
+    path = tmp_path / "jobs.sqlite3"
+    con = sqlite3.connect(path)
+    con.execute(
+        "CREATE TABLE jobs (seq INTEGER PRIMARY KEY AUTOINCREMENT, id TEXT NOT NULL UNIQUE, "
+        "batch TEXT, idx INTEGER NOT NULL DEFAULT 0, name TEXT, status TEXT NOT NULL, "
+        "priority INTEGER NOT NULL DEFAULT 0, format TEXT NOT NULL, scene TEXT NOT NULL, "
+        "scene_hash TEXT NOT NULL, width INTEGER NOT NULL, height INTEGER NOT NULL, "
+        "created_at REAL NOT NULL, started_at REAL, finished_at REAL, tiles_done INTEGER NOT "
+        "NULL DEFAULT 0, tiles_total INTEGER NOT NULL DEFAULT 0, attempts INTEGER NOT NULL "
+        "DEFAULT 0, error TEXT, stats TEXT, result_path TEXT, cache_hit INTEGER NOT NULL "
+        "DEFAULT 0, owner TEXT, client_token TEXT, request_hash TEXT)"
+    )
+    con.execute(
+        "INSERT INTO jobs (id, status, format, scene, scene_hash, width, height, created_at, "
+        "attempts) VALUES ('j_old', 'running', 'png', '{}', 'h', 8, 8, 1.0, 1)"
+    )
+    con.commit()
+    con.close()
+    store = JobStore(path)
+    try:
+        assert store.schema_version() == store.known_version
+        assert store.recover(max_attempts=3) == (["j_old"], [])
+        rec = store.get("j_old")
+        assert rec.status == "queued" and rec.crashes == 1 and rec.encoding is None
+    finally:
+        store.close()
