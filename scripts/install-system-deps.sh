@@ -7,13 +7,15 @@
 # to it: "unknown target CPU 'generic'"); Debian's PoCL picks a target it knows, and
 # Tessera renders through whichever PoCL builds (service/tessera/device/select.py).
 # Tests: chromium (browser tests of the web page) and povray (the peer renderer in the
-# bench). Everything else (OpenImageIO, ...) comes from PyPI into the virtual environment.
+# bench), postgresql (the job-store tests start a throwaway server: tessera/bench/pgtemp.py).
+# Everything else (OpenImageIO, ...) comes from PyPI into the virtual environment.
 set -euo pipefail
 need=()
 [ -e /etc/OpenCL/vendors/pocl.icd ] || need+=(pocl-opencl-icd)
 if [ "${1:-}" != "--runtime" ]; then
   command -v chromium >/dev/null 2>&1 || need+=(chromium)
   command -v povray >/dev/null 2>&1 || need+=(povray)
+  ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1 || need+=(postgresql)
 fi
 [ ${#need[@]} -eq 0 ] && exit 0
 if [ "$(id -u)" -ne 0 ] || ! command -v apt-get >/dev/null 2>&1; then
