@@ -32,7 +32,11 @@ def test_healthz(client: httpx.Client) -> None:
 def test_readyz(client: httpx.Client) -> None:
     r = client.get("/readyz")
     assert r.status_code == 200
-    assert r.json() == {"status": "ready", "devices": 1}
+    body = r.json()
+    database = body.pop("database")
+    assert body == {"status": "ready", "devices": 1}
+    assert database["backend"] == "sqlite" and database["schema_version"] >= 2
+    assert database["latency_ms"] >= 0 and database["server_id"]
 
 
 def test_devices(client: httpx.Client) -> None:

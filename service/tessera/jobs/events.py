@@ -45,6 +45,7 @@ class EventHub:
         self._closed = False
         # sends each event to the other servers too (set by a shared store's follower)
         self.relay: Callable[[str, str, dict[str, Any]], None] | None = None
+        self.on_subscribe: Callable[[str], None] | None = None  # tells the other servers
 
     def subscribe(self, job_id: str) -> Subscription:
         """Start watching ``job_id`` (call on the event loop)."""
@@ -54,6 +55,8 @@ class EventHub:
                 sub.queue.put_nowait(None)
             else:
                 self._subs.setdefault(job_id, set()).add(sub)
+        if self.on_subscribe is not None:
+            self.on_subscribe(job_id)
         return sub
 
     def unsubscribe(self, sub: Subscription) -> None:

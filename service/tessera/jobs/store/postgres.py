@@ -10,9 +10,11 @@ Several API servers use one database. What makes that safe:
 * **Migrations** run under another advisory lock: servers starting together migrate once.
 * **Events** (``status``, ``tile``, ``pass``, ``done``) go out with ``NOTIFY`` on
   ``tessera_events`` (JSON, batched by a sender thread; a payload over PostgreSQL's
-  8000-byte limit travels as a reference the receiver reads from the table). Cancels and
-  new work go on ``tessera_control`` (``cancel:<job id>``, ``queued``), sent in the
-  transaction that made them, so they arrive once it has committed. Every server
+  8000-byte limit travels as a reference the receiver reads from the table). ``tile``
+  events only for jobs a stream on another server watches: a server that opens a stream
+  says ``watch:<job id>`` first. Cancels and new work go on ``tessera_control``
+  (``cancel:<job id>``, ``queued``), sent in the transaction that made them, so they
+  arrive once it has committed. Every server
   ``LISTEN``s on one dedicated connection (:class:`Follower`); after a lost connection it
   listens again and re-reads the jobs its streams watch, so a ``done`` sent meanwhile is
   not missed.
@@ -214,13 +216,13 @@ class PostgresJobStore(JobStore):
             self._follower = Follower(self, hub, cancel=cancel, queued=queued)
             self._follower.start()
 
-    def publish_many(self, payloads: list[str]) -> None:
-        """NOTIFY ``tessera_events`` once per payload, in one round trip."""
+    def notify_many(self, messages: list[tuple[str, str]]) -> None:
+        """NOTIFY each (channel, payload), in order, in one round trip."""
         with self._pool.connection() as conn:
             conn.execute(
-                "SELECT pg_notify(%s, p) FROM unnest(%s::text[]) WITH ORDINALITY AS t(p, n) "
-                "ORDER BY n",
-                (EVENTS, payloads),
+                "SELECT pg_notify(c, p) FROM unnest(%s::text[], %s::text[]) "
+                "WITH ORDINALITY AS t(c, p, n) ORDER BY n",
+                ([c for c, _ in messages], [p for _, p in messages]),
             )
 
     def close(self) -> None:
@@ -235,6 +237,7 @@ class Follower:
     thread (its own connection) for theirs and for control messages."""
 
     SEND_BATCH = 200
+    MAX_REMOTE_WATCH = 10_000
 
     def __init__(
         self,
@@ -249,13 +252,16 @@ class Follower:
         self.cancel = cancel
         self.queued = queued
         self.origin = store.server_id
-        self._out: queue.SimpleQueue[str | None] = queue.SimpleQueue()
+        self._out: queue.SimpleQueue[tuple[str, str] | None] = queue.SimpleQueue()
+        self._prefix = json.dumps({"o": self.origin})[:-1] + ", "  # '{"o": "<id>", '
+        self._remote_watch: dict[str, None] = {}  # jobs streams on other servers watch
         self._stop = threading.Event()
         self._listening = threading.Event()
         self._threads: list[threading.Thread] = []
 
     def start(self) -> None:
         self.hub.relay = self.send
+        self.hub.on_subscribe = self.watch
         for target, name in ((self._listen, "listen"), (self._send_loop, "notify")):
             t = threading.Thread(target=target, name=f"tessera-pg-{name}", daemon=True)
             t.start()
@@ -265,6 +271,7 @@ class Follower:
     def stop(self) -> None:
         if self.hub.relay == self.send:
             self.hub.relay = None
+            self.hub.on_subscribe = None
         self._stop.set()
         self._out.put(None)
         for t in self._threads:
@@ -273,11 +280,22 @@ class Follower:
     # ------------------------------------------------------------ sending
 
     def send(self, job_id: str, name: str, data: dict[str, Any]) -> None:
-        """Queue one event for the other servers (any thread; never blocks)."""
-        payload = json.dumps({"o": self.origin, "j": job_id, "n": name, "d": data})
+        """Queue one event for the other servers (any thread; never blocks). ``tile``
+        events go only where a stream watches the job (a ``watch`` message said so):
+        there are many, and no other server needs them otherwise."""
+        if name == "tile" and job_id not in self._remote_watch:
+            return
+        if name == "done":
+            self._remote_watch.pop(job_id, None)
+        payload = self._prefix + json.dumps({"j": job_id, "n": name, "d": data})[1:]
         if len(payload.encode()) > NOTIFY_MAX_BYTES:
-            payload = json.dumps({"o": self.origin, "j": job_id, "n": name, "ref": True})
-        self._out.put(payload)
+            payload = self._prefix + json.dumps({"j": job_id, "n": name, "ref": True})[1:]
+        self._out.put((EVENTS, payload))
+
+    def watch(self, job_id: str) -> None:
+        """A stream here started watching ``job_id``: the server running it sends its
+        tiles too."""
+        self._out.put((CONTROL, f"watch:{job_id} {self.origin}"))
 
     def _send_loop(self) -> None:
         while True:
@@ -295,7 +313,7 @@ class Follower:
                     break
                 batch.append(nxt)
             try:
-                self.store.publish_many(batch)
+                self.store.notify_many(batch)
             except Exception as e:  # noqa: BLE001 - streams elsewhere miss these events
                 log.warning("%d job event(s) not sent to the other servers: %s", len(batch), e)
 
@@ -330,6 +348,7 @@ class Follower:
         """After a reconnection: the final state of every job watched here (its ``done``
         may have been sent while this server was not listening), and a look at the queue."""
         for job_id in self.hub.watched():
+            self.watch(job_id)
             try:
                 rec = self.store.get(job_id)
             except Exception:  # noqa: BLE001
@@ -344,14 +363,22 @@ class Follower:
                 self._call(self.queued)
             elif payload.startswith("cancel:"):
                 self._call(self.cancel, payload[len("cancel:") :])
+            elif payload.startswith("watch:"):
+                job_id, _, origin = payload[len("watch:") :].partition(" ")
+                if origin != self.origin:
+                    self._remote_watch[job_id] = None
+                    while len(self._remote_watch) > self.MAX_REMOTE_WATCH:
+                        del self._remote_watch[next(iter(self._remote_watch))]
             return
+        if payload.startswith(self._prefix):
+            return  # this server's own event, delivered here already
         try:
             msg = json.loads(payload)
-            if msg["o"] == self.origin:
-                return
             job_id, name = msg["j"], msg["n"]
         except (ValueError, KeyError, TypeError):
             return
+        if name == "done":
+            self._remote_watch.pop(job_id, None)
         if not self.hub.watchers(job_id):
             return
         data = msg.get("d")
