@@ -29,6 +29,7 @@ import logging
 import os
 import tempfile
 import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -38,6 +39,8 @@ from .. import __version__
 from ..scene.model import Scene
 
 log = logging.getLogger("tessera.jobs")
+
+STALE_TEMPORARY_S = 3600.0
 
 
 # --------------------------------------------------------------------------- encoding
@@ -181,11 +184,13 @@ class ResultStore:
         self._clean_temporaries()
 
     def _clean_temporaries(self) -> None:
-        """Remove temporary files a crash left mid-write."""
+        """Remove temporary files a crash left mid-write: those an hour old (on a folder
+        several servers share, a younger one may be another server's write under way)."""
         for root in (self.results_dir, self.cache_dir):
             for tmp in root.glob("*/.tmp-*"):
                 try:
-                    tmp.unlink()
+                    if time.time() - tmp.stat().st_mtime > STALE_TEMPORARY_S:
+                        tmp.unlink()
                 except OSError:
                     pass
 

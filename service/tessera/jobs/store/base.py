@@ -138,6 +138,22 @@ class JobStore(ABC):
                 raise StorageError(f"the job store cannot write: {e}") from None
             raise
 
+    def _statement(self, sql: str, args: Sequence[Any]) -> tuple[list[tuple], int]:
+        """One write statement on its own (its rows, its row count): a transaction of
+        one; a backend may send it without BEGIN/COMMIT."""
+        with self._transaction() as ex:
+            cur = ex.execute(sql, args)
+            rows = cur.fetchall() if cur.description else []
+            return rows, cur.rowcount
+
+    def _write(self, sql: str, args: Sequence[Any]) -> tuple[list[tuple], int]:
+        try:
+            return self._statement(sql, args)
+        except Exception as e:
+            if is_storage_fault(e) and not isinstance(e, StorageError):
+                raise StorageError(f"the job store cannot write: {e}") from None
+            raise
+
     def _read(self, sql: str, args: Sequence[Any] = ()) -> list[tuple]:
         try:
             return self._query(sql, args)
@@ -287,15 +303,14 @@ class JobStore(ABC):
         oldest. ``allow_suspect`` False skips those (the runner starts one only when
         nothing else runs). Servers claiming at once never take the same job."""
         now = time.time()
-        with self._tx() as ex:
-            rows = ex.execute(
-                "UPDATE jobs SET status = 'running', started_at = ?, attempts = attempts + 1, "
-                "tiles_done = 0, error = NULL, lease_owner = ?, lease_expires = ? "
-                "WHERE status = 'queued' AND seq = (SELECT seq FROM jobs WHERE status = 'queued' "
-                "AND (? OR crashes = 0) ORDER BY crashes > 0, priority DESC, seq LIMIT 1"
-                f"{self.skip_locked}) RETURNING {COLUMNS}",
-                (now, self.server_id, now + self.lease_s, bool(allow_suspect)),
-            ).fetchall()
+        rows, _ = self._write(
+            "UPDATE jobs SET status = 'running', started_at = ?, attempts = attempts + 1, "
+            "tiles_done = 0, error = NULL, lease_owner = ?, lease_expires = ? "
+            "WHERE status = 'queued' AND seq = (SELECT seq FROM jobs WHERE status = 'queued' "
+            "AND (? OR crashes = 0) ORDER BY crashes > 0, priority DESC, seq LIMIT 1"
+            f"{self.skip_locked}) RETURNING {COLUMNS}",
+            (now, self.server_id, now + self.lease_s, bool(allow_suspect)),
+        )
         return record(rows[0]) if rows else None
 
     def renew(self, job_ids: Iterable[str]) -> set[str]:
@@ -304,22 +319,20 @@ class JobStore(ABC):
         ids = list(job_ids)
         if not ids:
             return set()
-        with self._tx() as ex:
-            rows = ex.execute(
-                "UPDATE jobs SET lease_expires = ? WHERE status = 'running' AND lease_owner = ? "
-                f"AND id IN ({','.join('?' * len(ids))}) RETURNING id",
-                (time.time() + self.lease_s, self.server_id, *ids),
-            ).fetchall()
+        rows, _ = self._write(
+            "UPDATE jobs SET lease_expires = ? WHERE status = 'running' AND lease_owner = ? "
+            f"AND id IN ({','.join('?' * len(ids))}) RETURNING id",
+            (time.time() + self.lease_s, self.server_id, *ids),
+        )
         return {r[0] for r in rows}
 
     def update_progress(self, job_id: str, tiles_done: int, tiles_total: int) -> None:
         """Record progress of a job this server runs."""
-        with self._tx() as ex:
-            ex.execute(
-                "UPDATE jobs SET tiles_done = ?, tiles_total = ? "
-                "WHERE id = ? AND status = 'running' AND lease_owner = ?",
-                (tiles_done, tiles_total, job_id, self.server_id),
-            )
+        self._write(
+            "UPDATE jobs SET tiles_done = ?, tiles_total = ? "
+            "WHERE id = ? AND status = 'running' AND lease_owner = ?",
+            (tiles_done, tiles_total, job_id, self.server_id),
+        )
 
     def finish(
         self,
@@ -336,26 +349,25 @@ class JobStore(ABC):
         """Move a job this server runs to a final state; False when it was not running
         here any more (canceled, or its lease taken over)."""
         assert status in ("done", "failed", "canceled")
-        with self._tx() as ex:
-            cur = ex.execute(
-                "UPDATE jobs SET status = ?, finished_at = ?, error = ?, stats = ?, "
-                "result_path = ?, tiles_done = COALESCE(?, tiles_done), "
-                "tiles_total = COALESCE(?, tiles_total), result_sha256 = ?, lease_expires = NULL "
-                "WHERE id = ? AND status = 'running' AND lease_owner = ?",
-                (
-                    status,
-                    time.time(),
-                    error,
-                    json.dumps(stats) if stats is not None else None,
-                    result_path,
-                    tiles_done,
-                    tiles_total,
-                    result_sha256,
-                    job_id,
-                    self.server_id,
-                ),
-            )
-            return cur.rowcount == 1
+        _, count = self._write(
+            "UPDATE jobs SET status = ?, finished_at = ?, error = ?, stats = ?, "
+            "result_path = ?, tiles_done = COALESCE(?, tiles_done), "
+            "tiles_total = COALESCE(?, tiles_total), result_sha256 = ?, lease_expires = NULL "
+            "WHERE id = ? AND status = 'running' AND lease_owner = ?",
+            (
+                status,
+                time.time(),
+                error,
+                json.dumps(stats) if stats is not None else None,
+                result_path,
+                tiles_done,
+                tiles_total,
+                result_sha256,
+                job_id,
+                self.server_id,
+            ),
+        )
+        return count == 1
 
     def requeue(self, job_id: str, *, error: str | None = None) -> bool:
         """Put a job this server runs back in the queue (shutdown, transient device error)."""

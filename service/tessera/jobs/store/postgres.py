@@ -111,6 +111,10 @@ def describe(url: str) -> str:
     return f"postgresql://{user}{info.get('host', '')}{port}/{info.get('dbname', '')}"
 
 
+class _Probed(Exception):
+    """Ends the write probe's transaction (rolled back)."""
+
+
 class _Exec:
     """A connection whose ``execute`` takes the ``?`` placeholders of :mod:`.base`."""
 
@@ -149,7 +153,6 @@ class PostgresJobStore(JobStore):
             min_size=1,
             max_size=max(2, pool_max),
             kwargs={"autocommit": True, "connect_timeout": max(1, int(connect_timeout_s))},
-            check=ConnectionPool.check_connection,  # a connection the server dropped is replaced
             timeout=connect_timeout_s,
             open=False,
             name="tessera-jobs",
@@ -179,14 +182,70 @@ class PostgresJobStore(JobStore):
     def where(self) -> str:
         return describe(self.url)
 
+    # Connections the database dropped (a restart, a failover, an idle timeout) are found
+    # when used: a statement on one fails with OperationalError and the connection is
+    # then ``broken``. The pool discards it when it comes back, and the statement runs
+    # again on another, up to once per pooled connection. That is safe for the single
+    # statements below (a dropped connection ran nothing; a claim whose answer was lost
+    # is a lease that runs out) and for a transaction whose BEGIN failed. A ping before
+    # every use would cost a round trip each time.
+
+    def _with_connection(self, fn: Callable[[psycopg.Connection], Any]) -> Any:
+        for attempt in range(self._pool.max_size + 1):
+            conn = self._pool.getconn()
+            try:
+                return fn(conn)
+            except psycopg.OperationalError:
+                if not conn.broken or attempt == self._pool.max_size:
+                    raise
+            finally:
+                self._pool.putconn(conn)
+        raise AssertionError("unreachable")
+
     @contextmanager
     def _transaction(self) -> Iterator[Executor]:
-        with self._pool.connection() as conn, conn.transaction():
+        conn = self._begin()
+        try:
             yield _Exec(conn)
+            conn.execute("COMMIT")
+        except BaseException:
+            if not conn.broken:
+                try:
+                    conn.execute("ROLLBACK")
+                except psycopg.Error:
+                    pass
+            raise
+        finally:
+            self._pool.putconn(conn)
+
+    def _begin(self) -> psycopg.Connection:
+        """A pooled connection in a transaction (the caller puts it back)."""
+        for attempt in range(self._pool.max_size + 1):
+            conn = self._pool.getconn()
+            try:
+                conn.execute("BEGIN")
+                return conn
+            except psycopg.OperationalError:
+                broken = conn.broken
+                self._pool.putconn(conn)
+                if not broken or attempt == self._pool.max_size:
+                    raise
+            except BaseException:
+                self._pool.putconn(conn)
+                raise
+        raise AssertionError("unreachable")
 
     def _query(self, sql: str, args: Sequence[Any] = ()) -> list[tuple]:
-        with self._pool.connection() as conn:
-            return conn.execute(sql.replace("?", "%s"), args).fetchall()  # type: ignore[arg-type]
+        return self._with_connection(
+            lambda conn: conn.execute(sql.replace("?", "%s"), args).fetchall()  # type: ignore[arg-type]
+        )
+
+    def _statement(self, sql: str, args: Sequence[Any]) -> tuple[list[tuple], int]:
+        def run(conn: psycopg.Connection) -> tuple[list[tuple], int]:
+            cur = conn.execute(sql.replace("?", "%s"), args)  # type: ignore[arg-type]
+            return (cur.fetchall() if cur.description else []), cur.rowcount
+
+        return self._with_connection(run)
 
     def _lock_schema(self, ex: Executor) -> None:
         ex.execute("SELECT pg_advisory_xact_lock(?)", (_SCHEMA_LOCK,))
@@ -200,9 +259,11 @@ class PostgresJobStore(JobStore):
     def writable(self) -> str | None:
         """None when the database takes a write now (one, rolled back), else why not."""
         try:
-            with self._pool.connection() as conn:
-                with conn.transaction(force_rollback=True):
-                    conn.execute("UPDATE tessera_schema SET applied_at = applied_at")
+            with self._transaction() as ex:
+                ex.execute("UPDATE tessera_schema SET applied_at = applied_at", ())
+                raise _Probed
+        except _Probed:
+            pass
         except Exception as e:  # noqa: BLE001 - any failure is the answer
             return (
                 f"the job store {self.where()} cannot write: {str(e).strip() or type(e).__name__}"
@@ -218,12 +279,11 @@ class PostgresJobStore(JobStore):
 
     def notify_many(self, messages: list[tuple[str, str]]) -> None:
         """NOTIFY each (channel, payload), in order, in one round trip."""
-        with self._pool.connection() as conn:
-            conn.execute(
-                "SELECT pg_notify(c, p) FROM unnest(%s::text[], %s::text[]) "
-                "WITH ORDINALITY AS t(c, p, n) ORDER BY n",
-                ([c for c, _ in messages], [p for _, p in messages]),
-            )
+        self._statement(
+            "SELECT pg_notify(c, p) FROM unnest(?::text[], ?::text[]) "
+            "WITH ORDINALITY AS t(c, p, n) ORDER BY n",
+            ([c for c, _ in messages], [p for _, p in messages]),
+        )
 
     def close(self) -> None:
         if self._follower is not None:
