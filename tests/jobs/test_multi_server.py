@@ -6,33 +6,17 @@ schema is refused with a clear message (PostgreSQL and SQLite)."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import sqlite3
 import sys
 import time
 from pathlib import Path
-from types import ModuleType
 
 import httpx
 import pytest
+from real_servers import helpers, servers
 
-TESTS = Path(__file__).resolve().parents[1]
 LEASE_S = 2.0
-
-
-def _load(name: str, path: Path) -> ModuleType:
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, path)
-        assert spec is not None and spec.loader is not None, path
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module
-        spec.loader.exec_module(module)
-    return sys.modules[name]
-
-
-servers = _load("_tessera_api_servers", TESTS / "api" / "conftest.py")
-helpers = _load("_tessera_api_helpers", TESTS / "api" / "helpers.py")
 
 
 def _cluster_env(url: str, shared: Path) -> dict[str, str]:

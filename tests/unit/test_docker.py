@@ -5,7 +5,8 @@
   the replay runs too), the entry point script.
 * compose.yaml parsed with a YAML loader and checked against what ``docker compose up
   --scale worker=N`` needs: a head with the API and its port, workers with no fixed host
-  port or container name, the same Ray token for every container.
+  port or container name, the same Ray token for every Tessera container; and two API
+  replicas on one PostgreSQL service and one shared results volume, behind nginx.
 * The shell scripts parse (``sh -n``).
 * docker/replay.sh: the Dockerfile's install step into a clean venv, then the image's
   default command (a Ray head and the API on it), /readyz and one render. It installs the
@@ -80,11 +81,39 @@ def test_compose_file_scales_workers_and_shares_the_token() -> None:
     assert "/readyz" in " ".join(head["healthcheck"]["test"])
     assert worker["depends_on"]["head"]["condition"] == "service_healthy"
     for name, svc in services.items():
+        for vol in svc.get("volumes", []):
+            src = vol.split(":")[0]
+            assert src in doc["volumes"] or (DOCKER / src).exists(), f"{name}: volume {vol}"
+        if svc.get("image") != "tessera:latest":
+            continue  # PostgreSQL, the load balancer
         token = svc["environment"]["RAY_AUTH_TOKEN"]
         assert token.startswith("${RAY_AUTH_TOKEN"), f"{name}: every container needs the token"
-        for vol in svc.get("volumes", []):
-            assert vol.split(":")[0] in doc["volumes"], f"{name}: volume {vol} is not declared"
     assert worker["environment"]["RAY_HEAD"].startswith("head:")
+
+
+def test_compose_file_runs_two_api_replicas_on_one_postgres() -> None:
+    yaml = pytest.importorskip("yaml", reason="PyYAML comes with the test and cluster extras")
+    doc = yaml.safe_load((DOCKER / "compose.yaml").read_text())
+    services = doc["services"]
+    pg = services["postgres"]
+    assert pg["image"].startswith("postgres:") and "pg_isready" in pg["healthcheck"]["test"]
+    assert any(v.endswith(":/var/lib/postgresql/data") for v in pg["volumes"])
+    replicas = {n: s for n, s in services.items() if s.get("command") in (["api"], ["driver"])}
+    assert len(replicas) == 2, list(replicas)
+    urls = {s["environment"]["TESSERA_DATABASE_URL"] for s in replicas.values()}
+    assert len(urls) == 1 and "@postgres:5432/" in urls.pop()
+    for name, svc in replicas.items():
+        assert svc["depends_on"]["postgres"]["condition"] == "service_healthy", name
+        shared = svc["environment"]["TESSERA_SHARED_DIR"]
+        assert any(v == f"shared:{shared}" for v in svc["volumes"]), f"{name}: no shared results"
+        assert "/readyz" in " ".join(svc["healthcheck"]["test"])
+        assert any(str(p).endswith(":8000") for p in svc["ports"])
+    assert replicas["api2"]["environment"]["RAY_HEAD"].startswith("head:")
+    conf = (DOCKER / "nginx.conf").read_text()
+    assert "server head:8000" in conf and "server api2:8000" in conf
+    assert "proxy_buffering off" in conf  # SSE streams through the balancer
+    entry = (DOCKER / "entrypoint.sh").read_text()
+    assert "driver)" in entry
 
 
 @pytest.mark.parametrize("script", ["install.sh", "entrypoint.sh", "replay.sh"])
