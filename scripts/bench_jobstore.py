@@ -2,6 +2,7 @@
 """Job-store benchmark (issue 24): real servers, real PoCL renders, a throwaway PostgreSQL.
 
     .venv/bin/python scripts/bench_jobstore.py throughput [--jobs 200] [--rounds 2]
+    .venv/bin/python scripts/bench_jobstore.py submit     [--jobs 1000]
     .venv/bin/python scripts/bench_jobstore.py cluster    [--jobs 500]
     .venv/bin/python scripts/bench_jobstore.py kill       [--jobs 500] [--kills 10] [--lease 5]
     .venv/bin/python scripts/bench_jobstore.py all        (the three, the issue's sizes)
@@ -9,6 +10,8 @@
 * throughput: one server, N distinct 64x64 jobs submitted one POST each, SQLite then
   PostgreSQL, alternating for ``--rounds`` (so machine load hits both alike): jobs/s from
   the first submit to the last done, and submit latency p50/p99.
+* submit: the stores alone in this process, SQLite and PostgreSQL alternately: submit
+  latency p50/p99 and claim + finish (what the store adds to a POST and to a job).
 * cluster: two servers on one PostgreSQL, N jobs submitted round-robin: every job done,
   none started twice (``attempts`` = 1), each server's share.
 * kill: the same while one server at a time is SIGKILLed and restarted ``--kills`` times:
@@ -124,11 +127,13 @@ def _submit_all(urls: list[str], n: int, offset: int) -> tuple[list[str], list[f
             for _ in range(50):
                 try:
                     t0 = time.perf_counter()
-                    r = c.post("/v1/jobs", json={"scene": _scene(offset + k)})
+                    # a client token: a retry after a kill returns the job, not a copy
+                    body = {"scene": _scene(offset + k), "client_token": f"bench-{offset + k}"}
+                    r = c.post("/v1/jobs", json=body)
                     lat.append(time.perf_counter() - t0)
                     break
                 except httpx.TransportError:  # the server was just killed: the next one
-                    c = clients[(k + 1) % len(clients)]
+                    c = clients[(clients.index(c) + 1) % len(clients)]
                     time.sleep(0.2)
             assert r.status_code == 202, r.text
             ids.append(r.json()["ids"][0])
@@ -147,6 +152,22 @@ def _rows(url: str, ids: list[str]) -> dict[str, tuple]:
             (ids,),
         ).fetchall()
     return {r[0]: r[1:] for r in rows}
+
+
+def _pending(url: str) -> int:
+    import psycopg
+
+    with psycopg.connect(url) as conn:
+        sql = "SELECT COUNT(*) FROM jobs WHERE status IN ('queued', 'running')"
+        return conn.execute(sql).fetchone()[0]
+
+
+def _running(url: str) -> list[tuple]:
+    import psycopg
+
+    with psycopg.connect(url) as conn:
+        sql = "SELECT id, lease_owner FROM jobs WHERE status = 'running'"
+        return conn.execute(sql).fetchall()
 
 
 def _wait_done(count, n: int, timeout: float) -> None:
@@ -205,6 +226,39 @@ def throughput(args, pg) -> dict:
     return out
 
 
+def store_submit(args, pg) -> dict:
+    """The stores alone, in this process: ``submit`` of one job alternately on SQLite and
+    PostgreSQL (interleaved, so load hits both alike), then a claim and a finish."""
+    from tessera.jobs.store import NewJob, open_url
+
+    scene = json.dumps(_scene(0))
+    stores = {
+        "sqlite": open_url(None, sqlite_path=Path(tempfile.mkdtemp()) / "jobs.sqlite3"),
+        "postgresql": open_url(pg.create_database("sub"), sqlite_path=Path("unused")),
+    }
+    lat: dict[str, dict[str, list[float]]] = {b: {"submit": [], "claim+finish": []} for b in stores}
+    try:
+        for k in range(args.jobs):
+            for name, store in stores.items():
+                t0 = time.perf_counter()
+                store.submit([NewJob(scene, f"h{k}", 64, 64, "png")], max_queued=10**6)
+                t1 = time.perf_counter()
+                rec = store.claim_next()
+                store.finish(rec.id, "done", result_path="x")
+                t2 = time.perf_counter()
+                lat[name]["submit"].append(t1 - t0)
+                lat[name]["claim+finish"].append(t2 - t1)
+    finally:
+        for store in stores.values():
+            store.close()
+    return {
+        f"{b}_{op}_{q}_ms": round(1000 * _pct(xs, p), 3)
+        for b, ops in lat.items()
+        for op, xs in ops.items()
+        for q, p in (("p50", 0.5), ("p99", 0.99))
+    }
+
+
 def _cluster(args, pg, kills: int) -> dict:
     url = pg.create_database("cl")
     work = Path(tempfile.mkdtemp(prefix="bench-cluster-"))
@@ -220,24 +274,36 @@ def _cluster(args, pg, kills: int) -> dict:
     done_before_kill = [0.0, 0.0]  # metrics of killed incarnations
     orphans: dict[str, float] = {}  # job id -> when its server was killed
     try:
+        import threading
+
         t0 = time.perf_counter()
-        ids, lat = _submit_all([s.url for s in servers], args.jobs, 0)
-        submit_s = time.perf_counter() - t0
-        for k in range(kills):
+        got: dict = {}
+
+        def feed() -> None:
+            got["ids"], got["lat"] = _submit_all([s.url for s in servers], args.jobs, 0)
+
+        feeder = threading.Thread(target=feed)
+        feeder.start()
+        kills_done = 0
+        while kills_done < kills and (feeder.is_alive() or _pending(url) > 0):
             time.sleep(args.kill_every)
-            victim = servers[k % 2]
+            victim = servers[kills_done % 2]
             try:
-                done_before_kill[k % 2] += victim.renders_done()
+                done_before_kill[kills_done % 2] += victim.renders_done()
             except httpx.HTTPError:
                 pass
             tag = f":{victim.pid()}:"
             victim.kill()
             at = time.time()
-            for jid, (status, _, owner, _) in _rows(url, ids).items():
-                if status == "running" and owner and tag in owner:
+            for jid, owner in _running(url):
+                if tag in (owner or ""):
                     orphans[jid] = at
-            print(f"killed {victim.name} (#{k + 1}); {len(orphans)} orphan(s) so far", flush=True)
+            kills_done += 1
+            print(f"killed {victim.name} (#{kills_done}); {len(orphans)} orphan(s)", flush=True)
             victim.start()
+        feeder.join()
+        submit_s = time.perf_counter() - t0
+        ids, lat = got["ids"], got["lat"]
 
         def done() -> int:
             return sum(1 for r in _rows(url, ids).values() if r[0] == "done")
@@ -245,7 +311,8 @@ def _cluster(args, pg, kills: int) -> dict:
         _wait_done(done, args.jobs, 900)
         wall = time.perf_counter() - t0
         rows = _rows(url, ids)
-        renders = sum(done_before_kill) + sum(s.renders_done() for s in servers)
+        shares = [s.renders_done() for s in servers]
+        renders = sum(done_before_kill) + sum(shares)
     finally:
         for s in servers:
             s.stop()
@@ -259,12 +326,14 @@ def _cluster(args, pg, kills: int) -> dict:
         "started_more_than_once": sum(1 for r in rows.values() if r[1] > 1),
         "results_recorded_by_servers": renders,
         "duplicated_results": max(0, renders - args.jobs),
+        "results_per_server": [d + s for d, s in zip(done_before_kill, shares, strict=True)],
         "wall_s": round(wall, 2),
         "submit_s": round(submit_s, 2),
         "submit_p99_ms": round(1000 * _pct(lat, 0.99), 2),
     }
     if kills:
         result.update(
+            kills_during_batch=kills_done,
             orphans=len(orphans),
             orphan_resume_max_s=round(max(resumed), 2) if resumed else None,
             orphan_resume_target_s=args.lease + 5,
@@ -274,7 +343,7 @@ def _cluster(args, pg, kills: int) -> dict:
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("mode", choices=("throughput", "cluster", "kill", "all"))
+    p.add_argument("mode", choices=("throughput", "submit", "cluster", "kill", "all"))
     p.add_argument("--jobs", type=int)
     p.add_argument("--rounds", type=int, default=2)
     p.add_argument("--kills", type=int, default=10)
@@ -284,7 +353,7 @@ def main() -> int:
     args = p.parse_args()
     from tessera.bench.pgtemp import TempPostgres
 
-    modes = ["throughput", "cluster", "kill"] if args.mode == "all" else [args.mode]
+    modes = ["throughput", "submit", "cluster", "kill"] if args.mode == "all" else [args.mode]
     args.out.mkdir(parents=True, exist_ok=True)
     jobs = args.jobs
     with TempPostgres(fsync=True) as pg:
@@ -292,6 +361,9 @@ def main() -> int:
             if mode == "throughput":
                 args.jobs = jobs or 200
                 result = throughput(args, pg)
+            elif mode == "submit":
+                args.jobs = jobs or 1000
+                result = store_submit(args, pg)
             else:
                 args.jobs = jobs or 500
                 result = _cluster(args, pg, args.kills if mode == "kill" else 0)

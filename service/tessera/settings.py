@@ -147,9 +147,11 @@ class Database(_Plain):
     @field_validator("url")
     @classmethod
     def _scheme(cls, v: str | None) -> str | None:
-        if v is not None and not v.startswith(("postgresql://", "postgres://", "sqlite:///")):
+        if not v:
+            return None
+        if not v.startswith(("postgresql://", "postgres://", "sqlite:///")):
             raise ValueError("expected postgresql://..., postgres://... or sqlite:///PATH")
-        return v or None
+        return v
 
 
 class Http(_Plain):

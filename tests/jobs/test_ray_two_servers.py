@@ -35,7 +35,7 @@ NODE_ENV = {"TESSERA_DEVICES": "cpu", "POCL_MAX_PTHREAD_COUNT": "1"}
 def _scene(name: str, k: int):
     scene = load_example(name)
     image = scene.image.model_copy(
-        update={"width": 64, "height": 48, "background": [0.0, 0.0, 0.01 * k]}
+        update={"width": 64, "height": 48, "background": (0.0, 0.0, 0.01 * k)}
     )
     return scene.model_copy(update={"image": image})
 

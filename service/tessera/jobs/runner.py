@@ -159,6 +159,7 @@ class JobRunner:
         self._running_lock = threading.Lock()
         self._active = 0  # jobs claimed and not finished (under _wake)
         self._exclusive = False  # a job suspected of a crash runs: nothing else starts
+        self._lease_stop = threading.Event()
 
     # ------------------------------------------------------------ control
 
@@ -182,6 +183,7 @@ class JobRunner:
         with self._wake:
             self._stopping = True
             self._wake.notify_all()
+        self._lease_stop.set()
         with self._running_lock:
             for rj in self._running.values():
                 rj.shutdown = True
@@ -222,13 +224,7 @@ class JobRunner:
 
     def _lease_loop(self) -> None:
         period = max(0.2, self.store.lease_s / 3)
-        while True:
-            with self._wake:
-                if self._stopping:
-                    return
-                self._wake.wait(period)
-                if self._stopping:
-                    return
+        while not self._lease_stop.wait(period):  # its own clock: wake() is for workers
             try:
                 self.renew_leases()
                 self.reap()
