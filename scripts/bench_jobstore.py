@@ -67,7 +67,7 @@ class Server:
         return f"http://127.0.0.1:{self.port}"
 
     def start(self) -> Server:
-        self.port = _port()
+        self.port = self.port or _port()  # a restart keeps the port: clients keep the URL
         env = {k: v for k, v in os.environ.items() if not k.startswith("TESSERA_")}
         env.update(self.env)
         log = open(self.work / f"{self.name}.log", "ab")  # noqa: SIM115 - the child holds it
@@ -352,6 +352,8 @@ def main() -> int:
     p.add_argument("--out", type=Path, default=ROOT / "artifacts" / "jobstore")
     args = p.parse_args()
     from tessera.bench.pgtemp import TempPostgres
+
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # stop the servers and PostgreSQL
 
     modes = ["throughput", "submit", "cluster", "kill"] if args.mode == "all" else [args.mode]
     args.out.mkdir(parents=True, exist_ok=True)

@@ -68,13 +68,15 @@ def open_url(
     lease_s: float = DEFAULT_LEASE_S,
     **postgres: Any,
 ) -> BaseJobStore:
-    """The store at ``url``: None for the SQLite file ``sqlite_path``, ``sqlite:///PATH``,
+    """The store at ``url``: None for the SQLite file ``sqlite_path``, ``sqlite:///PATH``
+    (relative; ``sqlite:////PATH`` absolute),
     or ``postgresql://...`` (``postgres`` options: ``pool_max``, ``connect_timeout_s``).
     Migrates it; raises :class:`StoreUnavailable` (with what to do) when it cannot."""
     if url is None or url == "sqlite":
         return SQLiteJobStore(sqlite_path, lease_s=lease_s)
     if url.startswith(SQLITE_SCHEME):
-        return SQLiteJobStore(Path(url[len(SQLITE_SCHEME) - 1 :]), lease_s=lease_s)
+        # SQLAlchemy's convention: sqlite:///relative/path, sqlite:////absolute/path
+        return SQLiteJobStore(Path(url[len(SQLITE_SCHEME) :]), lease_s=lease_s)
     if url.startswith(POSTGRES_SCHEMES):
         try:
             from .postgres import PostgresJobStore

@@ -128,15 +128,20 @@ class JobStore(ABC):
     # ------------------------------------------------------------ transactions
 
     @contextmanager
-    def _tx(self) -> Iterator[Executor]:
-        """A write transaction; a store that refuses the write is a :class:`StorageError`."""
+    def _faults(self, doing: str) -> Iterator[None]:
+        """A store that refuses (full, read-only, gone) is a :class:`StorageError`."""
         try:
-            with self._transaction() as ex:
-                yield ex
+            yield
         except Exception as e:
             if is_storage_fault(e) and not isinstance(e, StorageError):
-                raise StorageError(f"the job store cannot write: {e}") from None
+                raise StorageError(f"the job store cannot {doing}: {e}") from None
             raise
+
+    @contextmanager
+    def _tx(self) -> Iterator[Executor]:
+        """A write transaction."""
+        with self._faults("write"), self._transaction() as ex:
+            yield ex
 
     def _statement(self, sql: str, args: Sequence[Any]) -> tuple[list[tuple], int]:
         """One write statement on its own (its rows, its row count): a transaction of
@@ -147,20 +152,12 @@ class JobStore(ABC):
             return rows, cur.rowcount
 
     def _write(self, sql: str, args: Sequence[Any]) -> tuple[list[tuple], int]:
-        try:
+        with self._faults("write"):
             return self._statement(sql, args)
-        except Exception as e:
-            if is_storage_fault(e) and not isinstance(e, StorageError):
-                raise StorageError(f"the job store cannot write: {e}") from None
-            raise
 
     def _read(self, sql: str, args: Sequence[Any] = ()) -> list[tuple]:
-        try:
+        with self._faults("be read"):
             return self._query(sql, args)
-        except Exception as e:
-            if is_storage_fault(e) and not isinstance(e, StorageError):
-                raise StorageError(f"the job store cannot be read: {e}") from None
-            raise
 
     # ------------------------------------------------------------ schema
 
