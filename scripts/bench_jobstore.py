@@ -14,7 +14,8 @@
   latency p50/p99 and claim + finish (what the store adds to a POST and to a job).
 * cluster: two servers on one PostgreSQL, N jobs submitted round-robin: every job done,
   none started twice (``attempts`` = 1), each server's share.
-* kill: the same while one server at a time is SIGKILLed and restarted ``--kills`` times:
+* kill: the same while one server (A) is SIGKILLed while it renders a job, and restarted,
+  ``--kills`` times (B stays up):
   jobs lost (not done at the end), results duplicated (done twice: impossible by
   construction, counted from the servers' metrics), and for each job the killed server was
   running, the time from the kill to its start on another server (target: lease + 5 s).
@@ -287,12 +288,17 @@ def _cluster(args, pg, kills: int) -> dict:
         kills_done = 0
         while kills_done < kills and (feeder.is_alive() or _pending(url) > 0):
             time.sleep(args.kill_every)
-            victim = servers[kills_done % 2]
+            victim = servers[0]  # one server killed again and again; the other stays
+            tag = f":{victim.pid()}:"
+            deadline = time.monotonic() + 5.0  # when it runs a job: each kill orphans one
+            while time.monotonic() < deadline and not any(
+                tag in (owner or "") for _, owner in _running(url)
+            ):
+                time.sleep(0.01)
             try:
-                done_before_kill[kills_done % 2] += victim.renders_done()
+                done_before_kill[0] += victim.renders_done()
             except httpx.HTTPError:
                 pass
-            tag = f":{victim.pid()}:"
             victim.kill()
             at = time.time()
             for jid, owner in _running(url):

@@ -53,7 +53,9 @@ def test_claims_by_priority_then_age_suspects_last(backend) -> None:
     a, b, c, d = (
         store.submit([_new(k, p)], max_queued=10)[0][0] for k, p in enumerate((0, 5, 0, 5))
     )
-    backend.sql("UPDATE jobs SET crashes = 1 WHERE id = ?", b.id)  # b was running at a crash
+    # b was running at enough unclean stops to be a suspect (one on SQLite, two shared)
+    backend.sql("UPDATE jobs SET crashes = ? WHERE id = ?", store.suspect_crashes, b.id)
+    backend.sql("UPDATE jobs SET crashes = ? WHERE id = ?", store.suspect_crashes - 1, c.id)
     assert store.claim_next(allow_suspect=False).id == d.id
     order = [store.claim_next().id for _ in range(3)]
     assert order == [a.id, c.id, b.id]
@@ -178,9 +180,14 @@ def test_restart_recovery(backend) -> None:
     rec = second.get(a.id)
     assert (rec.status, rec.crashes, rec.attempts, rec.lease_owner) == ("queued", 1, 1, None)
     assert second.get(b.id).status == "done" and second.get(c.id).status == "queued"
-    assert second.claim_next().id == c.id  # a suspect goes after the others
-    again = second.claim_next()
+    if second.suspect(rec):  # one server: its crash may be a's doing, a goes last
+        assert second.claim_next().id == c.id
+        again = second.claim_next()
+    else:  # shared: servers die of their own, a resumes in its place in the queue
+        again = second.claim_next()
+        assert second.claim_next().id == c.id
     assert again.id == a.id and again.attempts == 2
+    assert second.suspect(rec) == (backend.name == "sqlite")
 
 
 def test_attempt_limit_fails_an_interrupted_job(backend) -> None:

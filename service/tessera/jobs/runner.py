@@ -299,7 +299,8 @@ class JobRunner:
                     self._wake.wait(1.0)
                     continue
                 self._active += 1
-                if job.crashes:
+                suspect = self.store.suspect(job)
+                if suspect:
                     self._exclusive = True
                     log.warning(
                         "job %s was running at %d unclean stop(s): it runs alone",
@@ -322,7 +323,7 @@ class JobRunner:
             finally:
                 with self._wake:
                     self._active -= 1
-                    if job.crashes:
+                    if suspect:
                         self._exclusive = False
                     self._wake.notify_all()
 

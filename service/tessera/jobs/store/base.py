@@ -81,6 +81,12 @@ class JobStore(ABC):
     skip_locked = ""  # appended to the claim's inner SELECT (PostgreSQL: FOR UPDATE SKIP LOCKED)
     for_update = ""  # appended to a SELECT that a transaction then updates
     single_server = False  # True: no other server can hold a lease (one SQLite file)
+    # Unclean stops while a job ran after which it is a suspect (perhaps their cause):
+    # claimed after every other job, and run alone. One server: the first (its crash is
+    # likely the job's). Several: the second, since servers also die of their own (a
+    # node lost, a deploy) and an orphan must resume within its lease, not behind the
+    # whole queue; a job that kills two servers is isolated, and max_attempts ends it.
+    suspect_crashes = 1
 
     def __init__(self, *, lease_s: float = DEFAULT_LEASE_S, server_id: str | None = None):
         self.lease_s = float(lease_s)
@@ -295,20 +301,24 @@ class JobStore(ABC):
 
     def claim_next(self, *, allow_suspect: bool = True) -> JobRecord | None:
         """Lease the next queued job to this server (running, attempts + 1) and return
-        it: jobs that were running when a server stopped uncleanly (``crashes`` > 0:
-        perhaps their cause) after every other queued job, then highest priority, then
+        it: suspects (``crashes`` >= ``suspect_crashes``: running at that many unclean
+        stops, perhaps their cause) after every other queued job, then highest priority, then
         oldest. ``allow_suspect`` False skips those (the runner starts one only when
         nothing else runs). Servers claiming at once never take the same job."""
-        now = time.time()
+        now, n = time.time(), int(self.suspect_crashes)
         rows, _ = self._write(
             "UPDATE jobs SET status = 'running', started_at = ?, attempts = attempts + 1, "
             "tiles_done = 0, error = NULL, lease_owner = ?, lease_expires = ? "
             "WHERE status = 'queued' AND seq = (SELECT seq FROM jobs WHERE status = 'queued' "
-            "AND (? OR crashes = 0) ORDER BY crashes > 0, priority DESC, seq LIMIT 1"
+            f"AND (? OR crashes < {n}) ORDER BY crashes >= {n}, priority DESC, seq LIMIT 1"
             f"{self.skip_locked}) RETURNING {COLUMNS}",
             (now, self.server_id, now + self.lease_s, bool(allow_suspect)),
         )
         return record(rows[0]) if rows else None
+
+    def suspect(self, job: JobRecord) -> bool:
+        """Whether ``job`` runs alone (see ``suspect_crashes``)."""
+        return job.crashes >= self.suspect_crashes
 
     def renew(self, job_ids: Iterable[str]) -> set[str]:
         """Extend this server's leases of ``job_ids``; the ids whose lease it still

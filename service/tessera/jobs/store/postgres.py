@@ -134,6 +134,7 @@ class PostgresJobStore(JobStore):
     migrations = MIGRATIONS
     skip_locked = " FOR UPDATE SKIP LOCKED"
     for_update = " FOR UPDATE"
+    suspect_crashes = 2
 
     def __init__(
         self,
