@@ -106,8 +106,10 @@ def test_server_killed_mid_job_another_finishes_it(pg_server, tmp_path: Path) ->
             running = helpers.submit(ca, {"scene": helpers.medium_scene(3)})
             queued = helpers.submit(ca, {"scene": helpers.variant(helpers.spec_scene(64, 48), 9)})
             helpers.wait_job(ca, running["id"], ("running",), min_tiles=3)
+        # SIGKILL while it renders (before B starts, which takes longer than the render:
+        # A must not finish it first): A's lease is not renewed any more
+        a.kill()
         b = servers.start_server(tmp_path / "b", env=env)
-        a.kill()  # SIGKILL: A's lease is not renewed any more
         with b.client() as cb:
             again = helpers.wait_job(cb, running["id"], timeout=300)
             assert again["attempts"] == 2 and again["error"] is None
@@ -120,7 +122,13 @@ def test_server_killed_mid_job_another_finishes_it(pg_server, tmp_path: Path) ->
             helpers.compare_with_reference(
                 data, "png", helpers.variant(helpers.spec_scene(64, 48), 9)
             )
-        taken = [line for line in b.log().splitlines() if "leases ran out" in line]
+        # B took the orphan back because A's lease ran out: at its start-up when that came
+        # first (only expired leases are taken on a shared store), else at a renewal
+        taken = [
+            line
+            for line in b.log().splitlines()
+            if "leases ran out" in line or "recovered after an unclean stop" in line
+        ]
         assert taken, "B never reaped A's lease"
     finally:
         a.kill()
