@@ -3,8 +3,8 @@
 #pragma OPENCL FP_CONTRACT OFF
 
 /* Every feature flag must be defined to 0 or 1 by the host (device/program.py). */
-/* (The shapes' and lights' TESSERA_HAS_* flags are checked by the block generated after this
- * file from the registries, tessera/shapes/ and tessera/lights/.) */
+/* (The shapes', lights' and materials' TESSERA_HAS_* flags are checked by the block generated
+ * after this file from the registries, tessera/shapes/, tessera/lights/, tessera/materials/.) */
 #if !defined(TESSERA_SHADOWS) ||                                                                     \
     !defined(TESSERA_REFLECTION) || !defined(TESSERA_REFRACTION) || !defined(TESSERA_MAX_DEPTH) ||   \
     !defined(TESSERA_SUPERSAMPLE) || !defined(TESSERA_USE_BVH) || !defined(TESSERA_CLAMP_BOUNCES) || \
@@ -104,18 +104,20 @@ typedef struct {
     uint pad;
 } Object;
 
-/* A material with the global coefficients and the ambient light folded in on the host:
- * ambient = ka*O_a*I_a, diffuse = kd*O_d, specular = ks*O_s. */
+/* A material: its model (MATERIAL_<MODEL>, generated from tessera/materials/) and the
+ * model's parameter block, packed on the host with the global coefficients and the ambient
+ * light folded in (tessera/materials/<model>.py; kernels/shading/<model>.cl reads it), then
+ * what every model has. */
+#define MATERIAL_PARAMS 4
 typedef struct {
-    float4 ambient;     /* xyz: ka*O_a*I_a */
-    float4 diffuse;     /* xyz: kd*O_d; w: shininess */
-    float4 specular;    /* xyz: ks*O_s; w: ior */
-    float4 reflective;  /* xyz: O_r */
-    float4 transparent; /* xyz: O_t */
-    float4 tex;         /* x: repeat u, y: repeat v, z: blend, w: kd (to scale texels) */
-    int texture;        /* index into the texture table, -1: none */
-    int tex_filter;     /* 0 nearest, 1 bilinear (texel centres), 2 bilinear (texel corners) */
-    int pad0, pad1;
+    float4 param[MATERIAL_PARAMS]; /* the model's parameters */
+    float4 reflective;             /* xyz: O_r */
+    float4 transparent;            /* xyz: O_t; w: ior */
+    float4 tex;                    /* x: repeat u, y: repeat v, z: blend, w: kd (to scale texels) */
+    uint type;                     /* MATERIAL_<MODEL> */
+    int texture;                   /* index into the texture table, -1: none */
+    int tex_filter;                /* 0 nearest, 1 bilinear (texel centres), 2 bilinear (texel corners) */
+    int pad;
 } Material;
 
 /* A light. pos: point/spot position (camera-relative), or for directional lights the unit

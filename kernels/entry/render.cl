@@ -33,18 +33,17 @@ inline v3 shade_packet(TRACE_ARGS, const RayPacket* r, RayPacket* kids, int* n_k
     v3 bg = v3_splat(P->background);
     if (!any(hitm)) return bg;
 
-    MatPacket m = gather_material(materials, hit.mat, hitm);
+    MatLanes ml = material_lanes(hit.mat, hitm);
+    SurfacePacket surf = gather_surface(materials, &ml);
     v3 p = v3_madd(r->o, r->d, hit.t);
     v3 Ng = v3_normalize(hit.n);
     vmask front = v3_dot(Ng, r->d) < VR(0.0); /* entering a closed object */
     v3 N = v3_select(v3_neg(Ng), Ng, front);
     v3 V = v3_neg(r->d);
-    v3 diffuse = m.diffuse;
-#if TESSERA_TEXTURES
-    diffuse = textured_diffuse(materials, texels, texinfo, hit.mat, hitm, diffuse, hit.u, hit.v);
-#endif
-    v3 direct = shade_local(P, objects, nodes, order, geom, lights, &m, diffuse, p, N, V, hitm, rays);
-    direct = v3_select(bg, direct, hitm);
+    /* The local term: each material model's lanes take its material_<model>_shade
+     * (kernels/shading/<model>.cl), the lanes that missed the background. */
+    v3 direct = bg;
+/* @material-cases */
 
 #if TESSERA_REFLECTION || TESSERA_REFRACTION
     if (r->depth < TESSERA_MAX_DEPTH && r->depth < (int)P->max_depth) {
@@ -57,18 +56,18 @@ inline v3 shade_packet(TRACE_ARGS, const RayPacket* r, RayPacket* kids, int* n_k
         vmask inside = (P->transmission != 0u) ? (hit.closed & ~front) : VM(0);
 #endif
 #if TESSERA_REFLECTION
-        v3 wr = v3_mul(r->w, m.reflective);
+        v3 wr = v3_mul(r->w, surf.reflective);
         vmask rm = hitm & (v3_max(wr) > cut);
 #if TESSERA_COURSE_TRANSMISSION
         rm &= ~inside;
 #endif
         if (any(rm)) {
-            RayPacket k = {offset_ray(p, N), refl, wr, m.reflective, rm, r->depth + 1, 0};
+            RayPacket k = {offset_ray(p, N), refl, wr, surf.reflective, rm, r->depth + 1, 0};
             kids[(*n_kids)++] = k;
         }
 #endif
 #if TESSERA_REFRACTION
-        v3 ot = m.transparent;
+        v3 ot = surf.transparent;
 #if TESSERA_COURSE_TRANSMISSION
         vmask pass = inside & (v3_max(ot) > VR(0.0));
         ot = v3_select(ot, v3_make(VR(1.0), VR(1.0), VR(1.0)), pass);
@@ -78,7 +77,7 @@ inline v3 shade_packet(TRACE_ARGS, const RayPacket* r, RayPacket* kids, int* n_k
         if (any(tm)) {
             /* Snell: eta = 1/ior entering, ior leaving; TIR takes the reflected ray. Thin
              * sheets (planes, open cylinders and cones) let the ray go on unbent. */
-            vreal eta = select(m.ior, VR(1.0) / m.ior, front);
+            vreal eta = select(surf.ior, VR(1.0) / surf.ior, front);
             vreal cosi = -v3_dot(r->d, N);
             vreal k2 = VR(1.0) - eta * eta * (VR(1.0) - cosi * cosi);
             vmask tir = hit.closed & (k2 < VR(0.0));

@@ -10,10 +10,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import lights, shapes
+from .. import lights, materials, shapes
 
 SHAPE_CODES = dict(shapes.CODES)  # the registry's order; the kernels' SHAPE_* are generated from it
 LIGHT_CODES = dict(lights.CODES)  # the light registry's order; the kernels' LIGHT_* are generated
+MATERIAL_CODES = dict(materials.CODES)  # the material registry's order; MATERIAL_* generated
+MATERIAL_PARAMS = 4  # float4s of a model's parameter block (_types.cl: Material.param)
 
 OBJ_IDENTITY = 1
 OBJ_CAPPED = 2  # cylinder/cone caps; mesh: closed
@@ -54,18 +56,16 @@ OBJECT = _struct(
 )
 MATERIAL = _struct(
     [
-        ("ambient", _f4),
-        ("diffuse", _f4),
-        ("specular", _f4),
+        ("param", (np.float32, (MATERIAL_PARAMS, 4))),
         ("reflective", _f4),
         ("transparent", _f4),
         ("tex", _f4),
+        ("type", np.uint32),
         ("texture", np.int32),
         ("tex_filter", np.int32),
-        ("pad0", np.int32),
-        ("pad1", np.int32),
+        ("pad", np.int32),
     ],
-    112,
+    128,
 )
 LIGHT = _struct(
     [

@@ -24,12 +24,13 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-from .. import lights, shapes
+from .. import lights, materials, shapes
 from ..scene.compile import KernelFeatures
 
-# The declared order of the sources: types, the generated shape and light constants, helpers,
-# shapes (the registry's .cl files, tessera/shapes/), dispatch, shading, camera, entry.
-GENERATED = "<generated from tessera/shapes and tessera/lights>"
+# The declared order of the sources: types, the generated shape, light and material constants,
+# helpers, shapes (the registry's .cl files, tessera/shapes/), dispatch, shading (the material
+# models' .cl files, tessera/materials/), camera, entry.
+GENERATED = "<generated from tessera/shapes, tessera/lights and tessera/materials>"
 SOURCES = [
     "common/_types.cl",
     GENERATED,
@@ -38,7 +39,8 @@ SOURCES = [
     "shading/texture.cl",
     "shapes/dispatch.cl",
     "shading/lights.cl",
-    "shading/phong.cl",
+    "shading/material.cl",
+    *materials.kernel_sources(),
     "camera/camera.cl",
     "entry/render.cl",
 ]
@@ -49,14 +51,15 @@ CASE_MARKERS = {
     "/* @shape-normals */\n": "normals",
     "/* @shape-uv */\n": "uv",
 }
+MATERIAL_MARKER = "/* @material-cases */\n"  # where render.cl takes each model's shading
 
 
 def _generated() -> str:
-    """The shape and light codes and the check that every shape and light flag is defined."""
+    """The shape, light and material codes and the check that every such flag is defined."""
     return (
-        f"#if !({shapes.cl_flags_check()} && {lights.cl_flags_check()})\n"
-        '#error "a TESSERA_HAS_<shape or light> flag is missing: the host must define every flag to 0 or 1"\n'
-        "#endif\n" + shapes.cl_codes() + lights.cl_codes()
+        f"#if !({shapes.cl_flags_check()} && {lights.cl_flags_check()} && {materials.cl_flags_check()})\n"
+        '#error "a TESSERA_HAS_<shape, light or material> flag is missing: the host must define every flag to 0 or 1"\n'
+        "#endif\n" + shapes.cl_codes() + lights.cl_codes() + materials.cl_codes()
     )
 
 
@@ -67,7 +70,9 @@ def _read(root, rel: str) -> str:
     out = []
     for k, line in enumerate(text.splitlines(keepends=True), start=1):
         which = CASE_MARKERS.get(line)
-        if which is None:
+        if line == MATERIAL_MARKER:  # the models' shading calls, then the file's lines again
+            out.append(materials.cl_cases() + f'#line {k + 1} "{rel}"\n')
+        elif which is None:
             out.append(line)
         else:  # the shapes' code, then the file's own line numbers again
             out.append(shapes.cl_cases(which) + f'#line {k + 1} "{rel}"\n')

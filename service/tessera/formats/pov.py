@@ -85,6 +85,7 @@ from pathlib import Path
 import numpy as np
 
 from ..lights import BY_NAME as LIGHT_KINDS
+from ..materials import of as material_model
 from ..scene import model as M
 from ..scene.flat import FLAG_CAPPED, FLAG_SMOOTH, FlatScene, flatten
 from ..scene.meshes import meshes_for
@@ -134,7 +135,7 @@ class _Flat:
 
     shape: M.Primitive
     matrix: np.ndarray
-    material: M.Material
+    material: M.MaterialBase
     path: str
     mesh: int = -1  # index into the scene's distinct meshes
     data: object = None  # MeshData of a mesh
@@ -209,45 +210,27 @@ def _geometry(shape: M.Primitive) -> tuple[str, str]:
     return get_shape(shape.type).pov(shape, _num, _vec)
 
 
+@dataclass
+class _MaterialContext:
+    """What a material model's ``pov`` hook is given: the scene, the notes it adds to (and
+    the JSON path they name), whether the texture applies, and the formatters."""
+
+    scene: Scene
+    notes: list[str]
+    where: str
+    textured: bool
+    num = staticmethod(_num)
+    rgb = staticmethod(_rgb)
+    show = staticmethod(_show)
+
+
 def _texture(
-    scene: Scene, mat: M.Material, notes: list[str], where: str, textured: bool = True
+    scene: Scene, mat: M.MaterialBase, notes: list[str], where: str, textured: bool = True
 ) -> str:
-    """``pigment``/``finish`` (and ``interior`` handled by the caller) of a material;
-    ``textured`` False where the spec itself ignores the texture (a mesh without uvs)."""
-    co = scene.coefficients
-    od = co.kd * np.asarray(mat.diffuse, dtype=np.float64)
-    oa = np.asarray(mat.ambient if mat.ambient is not None else mat.diffuse, dtype=np.float64)
-    amb_target = co.ka * oa * np.asarray(scene.ambient, dtype=np.float64)
-    ot = np.asarray(mat.transparent, dtype=np.float64)
-    transmit = float(ot.mean())
-    if float(ot.max() - ot.min()) > 1e-12:
-        notes.append(f"{where}: colour-dependent transparent {_show(ot)}: transmit {transmit:.6g}")
-    opacity = 1.0 - transmit
-    if opacity > 1e-12:
-        pigment = od / opacity
-    else:
-        pigment = np.zeros(3)
-        if od.max() > 0:
-            notes.append(f"{where}: transparent 1 with a non-zero diffuse colour: diffuse lost")
-    ambient = np.zeros(3)
-    for c in range(3):
-        if od[c] > 0:
-            ambient[c] = amb_target[c] / od[c]
-        elif amb_target[c] > 0:
-            notes.append(f"{where}: ambient in channel {c} where kd*O_d is 0: lost in POV")
-    os_ = co.ks * np.asarray(mat.specular, dtype=np.float64)
-    phong = float(os_.mean())
-    if float(os_.max() - os_.min()) > 1e-12:
-        notes.append(f"{where}: colour-dependent specular {_show(os_)}: phong {phong:.6g}")
-    if mat.texture is not None and textured:
-        notes.append(f"{where}: texture {mat.texture.image!r} not exported (untextured diffuse)")
-    pig = f"rgbt <{_num(pigment[0])}, {_num(pigment[1])}, {_num(pigment[2])}, {_num(transmit)}>"
-    fin = [f"ambient {_rgb(ambient)}", "diffuse 1", "brilliance 1", "specular 0"]
-    if phong > 0:
-        fin.append(f"phong {_num(phong)} phong_size {_num(mat.shininess)}")
-    if max(mat.reflective) > 0:
-        fin.append(f"reflection {{ {_rgb(mat.reflective)} }}")
-    return f"  pigment {{ {pig} }}\n  finish {{ {' '.join(fin)} }}\n"
+    """``pigment``/``finish`` (and ``interior`` handled by the caller) of a material, its
+    model's (tessera/materials/<model>.py: pov); ``textured`` False where the spec itself
+    ignores the texture (a mesh without uvs)."""
+    return material_model(mat).pov(mat, _MaterialContext(scene, notes, where, textured))
 
 
 def _fade(

@@ -25,7 +25,7 @@ Numerical choices (where the spec leaves room):
 * ``max(0, R.V)^n`` with n = 0 is 1 (NumPy's 0**0), as pow() in C.
 * The spot angle x is computed as atan2(|a x b|, a . b) (accurate near 0).
 * When a material has no ``ambient``, O_a is its ``diffuse`` key, not the
-  textured diffuse colour (the texture changes O_d only; see ``AMBIENT_TEXTURED``).
+  textured diffuse colour (the texture changes O_d only; tessera/materials/phong.py).
 * ``image.adaptive`` is ignored: the reference always takes the base samples.
 * ``image.transmission`` "course" (the CS1230 course's rule, a Tessera extension): at the
   inside surface of a closed object no reflected ray is spawned and the refracted ray is
@@ -58,8 +58,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..lights import BY_NAME as LIGHT_KINDS
+from ..materials import CODES as MATERIAL_CODES
+from ..materials import MATERIALS
 from ..scene.flat import FLAG_CAPPED, FLAG_SMOOTH, KINDS, flatten
-from ..scene.model import Material, Scene
+from ..scene.model import MaterialBase, Scene
 from ..shapes import get as get_shape
 from .mesh import MeshGeometry, intersect_mesh, mesh_normals, mesh_uv
 from .shapes import intersect_shape_parts, is_closed
@@ -67,7 +69,6 @@ from .textures import as_rgb, load_textures, sample_texture, surface_uv
 
 SPAWN_EPS = 1e-9
 SHADOW_SHORTEN = 1e-9
-AMBIENT_TEXTURED = False  # O_a default = untextured diffuse (see module docstring)
 CHUNK_RAYS = 1 << 17  # primary rays per batch (bounds memory)
 
 
@@ -103,7 +104,7 @@ class Primitive:
     kind: str
     params: dict
     matrix: np.ndarray  # object -> world, 4x4
-    material: Material
+    material: MaterialBase
     inverse: np.ndarray = field(init=False)  # world -> object
     closed: bool = field(init=False)
     identity: bool = field(init=False)
@@ -427,15 +428,12 @@ class ReferenceTracer:
         co = scene.coefficients
         self.ka, self.kd, self.ks = float(co.ka), float(co.kd), float(co.ks)
         self.ambient = np.asarray(scene.ambient, dtype=np.float64)
-        # Material table, one row per primitive.
+        # Material table, one row per primitive: its model (tessera/materials/, whose
+        # ``shade`` is the local term and reads its own columns: ``column``) and what every
+        # model has.
         mats = [p.material for p in self.prims]
-        self.m_diffuse = np.array([m.diffuse for m in mats], dtype=np.float64).reshape(-1, 3)
-        self.m_ambient = np.array(
-            [m.ambient if m.ambient is not None else m.diffuse for m in mats], dtype=np.float64
-        ).reshape(-1, 3)
-        self.m_ambient_is_diffuse = np.array([m.ambient is None for m in mats], dtype=bool)
-        self.m_specular = np.array([m.specular for m in mats], dtype=np.float64).reshape(-1, 3)
-        self.m_shininess = np.array([m.shininess for m in mats], dtype=np.float64)
+        self.m_model = np.array([MATERIAL_CODES[m.type] for m in mats], dtype=np.int64)
+        self._columns: dict[str, np.ndarray] = {}
         self.m_reflective = np.array([m.reflective for m in mats], dtype=np.float64).reshape(-1, 3)
         self.m_transparent = np.array([m.transparent for m in mats], dtype=np.float64).reshape(
             -1, 3
@@ -443,17 +441,19 @@ class ReferenceTracer:
         self.m_ior = np.array([m.ior for m in mats], dtype=np.float64)
         self.m_closed = np.array([p.closed for p in self.prims], dtype=bool)
         # Textures, only when some material uses one (and, on a mesh, the mesh has uvs).
-        self.textured = [
+        self.textured_prims = [
             k
             for k, (m, p) in enumerate(zip(mats, self.prims, strict=True))
             if m.texture is not None and (p.kind != "mesh" or p.mesh.uvs is not None)
         ]
         self.textures: dict[str, np.ndarray] = {}
-        if self.textured:
+        if self.textured_prims:
             if textures is None:
                 textures = load_textures(scene, scene_dir)
             self.textures = {k: as_rgb(v) for k, v in textures.items()}
-            missing = sorted({mats[j].texture.image for j in self.textured} - set(self.textures))
+            missing = sorted(
+                {mats[j].texture.image for j in self.textured_prims} - set(self.textures)
+            )
             if missing:
                 raise ValueError(f"no image given for texture(s) {', '.join(missing)}")
 
@@ -513,10 +513,27 @@ class ReferenceTracer:
 
     # ------------------------------------------------------------------ shading
 
-    def _diffuse_colour(self, k: np.ndarray, p: np.ndarray, part: np.ndarray) -> np.ndarray:
-        """O_d per hit, with textures blended in: O_d' = (1 - b) O_d + b T(u, v)."""
-        od = self.m_diffuse[k]
-        for j in self.textured:
+    dot = staticmethod(_dot)
+
+    def column(self, cls: type, key: str, value, width: int = 3) -> np.ndarray:
+        """Per primitive, ``value(material)`` where its material is a ``cls`` (0 elsewhere),
+        as float64 (n,) or (n, width); made once per key."""
+        col = self._columns.get(key)
+        if col is None:
+            shape = (len(self.prims), width) if width else (len(self.prims),)
+            col = np.zeros(shape, dtype=np.float64)
+            for j, prim in enumerate(self.prims):
+                if isinstance(prim.material, cls):
+                    col[j] = value(prim.material)
+            self._columns[key] = col
+        return col
+
+    def textured(
+        self, k: np.ndarray, p: np.ndarray, part: np.ndarray, od: np.ndarray
+    ) -> np.ndarray:
+        """``od`` (a colour per hit, e.g. Phong's O_d) with the textures blended in:
+        O_d' = (1 - b) O_d + b T(u, v)."""
+        for j in self.textured_prims:
             sel = np.nonzero(k == j)[0]
             if len(sel) == 0:
                 continue
@@ -530,9 +547,11 @@ class ReferenceTracer:
             od[sel] = (1 - tex.blend) * od[sel] + tex.blend * texel
         return od
 
-    def _light_terms(self, p, nf, gf, view, od, os_, shin):
-        """sum_m S_m f_att I_m (kd O_d max(0, N.L) + ks O_s max(0, R.V)^n) per hit; ``gf``
-        the geometric normal facing V (shadow rays start on its side)."""
+    def direct(self, p, nf, gf, view, term):
+        """sum_m S_m f_att I_m term_m per hit, over the lights that reach it; ``gf`` the
+        geometric normal facing V (shadow rays start on its side). A material model's
+        ``term(lit, N.L, N, L, V)`` is its reflected light of unit intensity at the hits
+        ``lit`` (indices), as (len(lit), 3)."""
         out = np.zeros_like(p)
         for light in self.scene.lights:
             kind = LIGHT_KINDS[light.type]
@@ -550,14 +569,11 @@ class ReferenceTracer:
                 lit = lit[~self.occluded(origin, sdir, tmax)]
                 if len(lit) == 0:
                     continue
-            n_l = nl[lit][:, None]
-            nn = nf[lit]
-            ll = ldir[lit]
-            r = 2 * n_l * nn - ll
-            rv = np.maximum(0.0, _dot(r, view[lit]))
-            spec = rv ** shin[lit]
-            term = self.kd * od[lit] * n_l + self.ks * os_[lit] * spec[:, None]
-            out[lit] += scale[lit, None] * color * term
+            out[lit] += (
+                scale[lit, None]
+                * color
+                * term(lit, nl[lit][:, None], nf[lit], ldir[lit], view[lit])
+            )
         return out
 
     def trace(self, o: np.ndarray, d: np.ndarray, depth: int = 0) -> np.ndarray:
@@ -582,15 +598,17 @@ class ReferenceTracer:
         nf = np.where((_dot(n, view) >= 0)[:, None], n, -n)
         front = _dot(g, view) >= 0
         gf = np.where(front[:, None], g, -g)
-        od = self._diffuse_colour(k, p, part)
-        oa = self.m_ambient[k]
-        if AMBIENT_TEXTURED and self.textured:
-            oa = np.where(self.m_ambient_is_diffuse[k][:, None], od, oa)
-        # Local Phong term.
-        color = self.ka * oa * self.ambient
-        color = color + self._light_terms(
-            p, nf, gf, view, od, self.m_specular[k], self.m_shininess[k]
-        )
+        # The local term, each material model's (tessera/materials/<model>.py: shade).
+        color = np.empty((len(k), 3))
+        models = self.m_model[k]
+        for code, model in enumerate(MATERIALS):
+            sel = np.nonzero(models == code)[0]
+            if len(sel) == len(k):  # one model: no copies
+                color = model.shade(self, k, p, nf, gf, view, part)
+            elif len(sel):
+                color[sel] = model.shade(
+                    self, k[sel], p[sel], nf[sel], gf[sel], view[sel], part[sel]
+                )
         if depth >= self.max_depth:
             return color
         # Secondary rays, traced as one batch: reflected, then refracted.

@@ -71,6 +71,14 @@ def _strict_model(cls, data: Any):
         raise _GiveUp from None
 
 
+def _strict_material(data: Any):
+    """A material of any model, validated like parse_scene does."""
+    try:
+        return M.MATERIAL_ADAPTER.validate_json(json.dumps(data, allow_nan=False), strict=True)
+    except (ValidationError, ValueError, TypeError):
+        raise _GiveUp from None
+
+
 _transform_cache: dict[str, np.ndarray | None] = {}
 
 
@@ -292,10 +300,10 @@ class _Materials:
         self.scene = scene
         self.keys: dict[tuple, int] = {}
         self.refs: list[Any] = []  # per entry: a name, None, or the inline Material
-        self.materials: list[M.Material] = []
+        self.materials: list[M.MaterialBase] = []
         self.by_text: dict[str, int] = {}  # inline JSON text -> entry (validated once)
 
-    def _entry(self, key: tuple, ref: Any, mat: M.Material) -> int:
+    def _entry(self, key: tuple, ref: Any, mat: M.MaterialBase) -> int:
         k = self.keys.get(key)
         if k is None:
             k = self.keys[key] = len(self.materials)
@@ -305,7 +313,7 @@ class _Materials:
 
     def index(self, ref: Any) -> int:
         if ref is None:
-            return self._entry(("default",), None, M.Material())
+            return self._entry(("default",), None, M.default_material())
         if type(ref) is str:
             mat = self.scene.materials.get(ref)
             if mat is None:
@@ -315,9 +323,9 @@ class _Materials:
             text = json.dumps(ref, sort_keys=True, allow_nan=False)
             k = self.by_text.get(text)
             if k is None:
-                k = self.by_text[text] = self.index(_strict_model(M.Material, ref))
+                k = self.by_text[text] = self.index(_strict_material(ref))
             return k
-        if isinstance(ref, M.Material):  # inline: one entry per distinct value
+        if isinstance(ref, M.MaterialBase):  # inline: one entry per distinct value
             if ref.texture is not None and ref.texture.image not in self.scene.textures:
                 raise _GiveUp
             return self._entry(("inline", ref.model_dump_json()), ref, ref)

@@ -48,7 +48,7 @@ class FlatScene:
     matrix_id: np.ndarray  # int32 (n,): index into matrices
     matrices: np.ndarray  # float64 (k, 4, 4): the distinct object -> world maps
     material: np.ndarray  # int32 (n,): index into materials
-    materials: list[M.Material]  # resolved, one per distinct reference
+    materials: list[M.MaterialBase]  # resolved, one per distinct reference
     mesh: np.ndarray  # int32 (n,): index into meshes, -1 for analytic shapes
     meshes: list[M.Mesh] = field(default_factory=list)  # one per distinct mesh source
     paths: list[str] | None = None  # JSON path per primitive (None: from the three below)
@@ -99,7 +99,7 @@ class FlatScene:
         scene (``Scene.model_dump``)."""
         refs = self.material_refs or [None] * len(self.materials)
         mode = "json" if json else "python"
-        ref_out = [r.model_dump(mode=mode) if isinstance(r, M.Material) else r for r in refs]
+        ref_out = [r.model_dump(mode=mode) if isinstance(r, M.MaterialBase) else r for r in refs]
         out = []
         eye = np.eye(4)
         for i in range(len(self)):
@@ -113,7 +113,7 @@ class FlatScene:
             out.append(d)
         return out
 
-    def items(self) -> Iterator[tuple[int, object, np.ndarray, M.Material]]:
+    def items(self) -> Iterator[tuple[int, object, np.ndarray, M.MaterialBase]]:
         """(index, primitive model, object->world matrix, material) for every primitive."""
         for i in range(len(self)):
             yield i, self.primitive(i), self.matrix[i], self.materials[int(self.material[i])]
@@ -129,9 +129,9 @@ def material_key(ref: M.MaterialRef | None) -> tuple:
     return ("inline", id(ref))
 
 
-def resolve_material(scene: M.Scene, ref: M.MaterialRef | None) -> M.Material:
+def resolve_material(scene: M.Scene, ref: M.MaterialRef | None) -> M.MaterialBase:
     if ref is None:
-        return M.Material()
+        return M.default_material()
     if isinstance(ref, str):
         return scene.materials[ref]
     return ref
@@ -168,7 +168,7 @@ def flatten_models(scene: M.Scene) -> FlatScene:
     mesh_of: list[int] = []
     paths: list[str] = []
     mat_index: dict[tuple, int] = {}
-    materials: list[M.Material] = []
+    materials: list[M.MaterialBase] = []
     mesh_index: dict[tuple, int] = {}
     meshes: list[M.Mesh] = []
 

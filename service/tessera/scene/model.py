@@ -46,11 +46,14 @@ from ..shapes.plane import Plane  # noqa: F401
 from ..shapes.sphere import Sphere  # noqa: F401
 from .model_base import (  # noqa: F401 - the names of the format, re-exported
     _IDENTITY,
+    MATERIAL_ADAPTER,
     MAX_SAMPLES,
     PARALLEL_TOLERANCE,
     SINGULAR_TOLERANCE,
+    AnyMaterial,
     Color,
     Material,
+    MaterialBase,
     MaterialRef,
     MeshFace,
     Rotate,
@@ -68,6 +71,7 @@ from .model_base import (  # noqa: F401 - the names of the format, re-exported
     check_invertible,
     check_relative_path,
     compose,
+    default_material,
     singular_rows,
 )
 
@@ -294,7 +298,7 @@ class Scene(_Strict):
     ambient: Color = Field((0.0, 0.0, 0.0), description="ambient light intensity I_a")
     coefficients: Coefficients = Field(default_factory=Coefficients)
     lights: list[Light] = Field(default_factory=list)
-    materials: dict[str, Material] = Field(default_factory=dict)
+    materials: dict[str, AnyMaterial] = Field(default_factory=dict)
     objects: list[Object] = Field(default_factory=list)
     textures: dict[str, Texture] = Field(default_factory=dict)
 
@@ -340,7 +344,7 @@ class Scene(_Strict):
                         f"{path}.material: unknown material {mat!r} (not a key of materials)"
                     )
                 return  # a named material's own fields are checked once, under materials
-            if isinstance(mat, Material) and mat.texture is not None:
+            if isinstance(mat, MaterialBase) and mat.texture is not None:
                 if mat.texture.image not in self.textures:
                     errors.append(
                         f"{path}.material.texture.image: unknown texture {mat.texture.image!r}"

@@ -17,6 +17,7 @@ from pydantic import (
     Discriminator,
     Field,
     Tag,
+    TypeAdapter,
     field_validator,
     model_validator,
 )
@@ -85,15 +86,49 @@ class TextureRef(_Strict):
     )
 
 
-class Material(_Strict):
-    diffuse: Color = (0.8, 0.8, 0.8)
-    ambient: Color | None = Field(None, description="O_a; defaults to diffuse")
-    specular: Color = (0.0, 0.0, 0.0)
-    shininess: float = Field(32.0, ge=0, description="Phong exponent n")
+class MaterialBase(_Strict):
+    """What every material model has (tessera/materials/<model>.py subclasses it): the
+    weights of the reflected and refracted rays, the index of refraction and the texture
+    (what the texture modulates is the model's: Phong's diffuse colour)."""
+
     reflective: Color = (0.0, 0.0, 0.0)
     transparent: Color = (0.0, 0.0, 0.0)
     ior: float = Field(1.0, gt=0, description="index of refraction of the inside; outside is 1")
     texture: TextureRef | None = None
+
+
+# The models, from the registry (tessera/materials/, which imports this module first so
+# that the list is complete whichever of the two is imported first): here, because the
+# objects below refer to them.
+from ..materials._registry import MATERIALS as _MATERIALS  # noqa: E402
+
+
+def _model_tag(v: Any) -> Any:
+    """A material's model: its "type", the first model's (Phong) when it has none."""
+    if isinstance(v, dict):
+        return v.get("type", _MATERIALS[0].name)
+    return getattr(v, "type", None)
+
+
+_MATERIAL_DOC = "a material; its type is a model of tessera/materials (default phong)"
+if len(_MATERIALS) > 1:
+    AnyMaterial = Annotated[
+        Union[tuple(Annotated[m.model_class, Tag(m.name)] for m in _MATERIALS)],  # noqa: UP007
+        Discriminator(_model_tag),
+        Field(description=_MATERIAL_DOC),
+    ]
+else:  # one model: no union to choose in
+    AnyMaterial = Annotated[_MATERIALS[0].model_class, Field(description=_MATERIAL_DOC)]
+"""A material of any registered model (the pydantic type; ``isinstance`` checks use
+:class:`MaterialBase`)."""
+MATERIAL_ADAPTER: TypeAdapter = TypeAdapter(AnyMaterial)
+Material = _MATERIALS[0].model_class
+"""The scene format's material (SCENE_FORMAT.md "Materials"): Phong, the first model."""
+
+
+def default_material() -> MaterialBase:
+    """The material of an object without one: the first model's defaults (Phong's)."""
+    return _MATERIALS[0].model_class()
 
 
 def _material_tag(v: Any) -> str:
@@ -101,7 +136,7 @@ def _material_tag(v: Any) -> str:
 
 
 MaterialRef = Annotated[
-    Union[Annotated[str, Tag("name")], Annotated[Material, Tag("inline")]],  # noqa: UP007
+    Union[Annotated[str, Tag("name")], Annotated[AnyMaterial, Tag("inline")]],  # noqa: UP007
     Discriminator(_material_tag),
     Field(description="a name from materials, or an inline material"),
 ]

@@ -20,6 +20,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ...lights import LIGHTS
+from ...materials import BY_NAME as MODEL_OF
+from ...materials import MATERIALS
 from ...shapes import SHAPES
 from .. import model as M
 from ..flat import flatten
@@ -114,6 +116,7 @@ def compile_scene(
 
     kinds = flat.kinds()
     lkinds = {lt.type for lt in scene.lights}
+    mkinds = {m.type for m in used}
     reflection = max_depth > 0 and any(max(m.reflective) > 0 for m in used)
     refraction = max_depth > 0 and any(max(m.transparent) > 0 for m in used)
     secondary = reflection or refraction
@@ -121,6 +124,7 @@ def compile_scene(
     feats = KernelFeatures(
         **{s.flag: s.name in kinds for s in SHAPES},
         **{k.flag: k.name in lkinds for k in LIGHTS},
+        **{m.flag: m.name in mkinds for m in MATERIALS},
         shadows=img.shadows and bool(scene.lights) and len(flat) > 0,
         reflection=reflection,
         refraction=refraction,
@@ -130,7 +134,9 @@ def compile_scene(
         clamp_bounces=img.clamp_bounces and secondary,
         textures=used_tex,
         transforms=geo.any_transform,
-        specular=co.ks > 0 and bool(scene.lights) and any(max(m.specular) > 0 for m in used),
+        specular=co.ks > 0
+        and bool(scene.lights)
+        and any(MODEL_OF[m.type].specular(m) for m in used),
         double=opts.double,
         thin_lens=scene.camera.aperture > 0,
         course_transmission=refraction and img.transmission == "course",

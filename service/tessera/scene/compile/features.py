@@ -5,13 +5,15 @@ from __future__ import annotations
 from dataclasses import dataclass, field, fields, make_dataclass
 
 from ...lights import LIGHTS
+from ...materials import MATERIALS
 from ...shapes import SHAPES
 
 
 class _FeatureMethods:
     """The coarse feature set a kernel variant is specialised for (one -D flag each): a
     ``has_<shape>`` per shape of the registry (tessera/shapes/, in its order), a
-    ``has_<kind>`` per light kind (tessera/lights/), then the effects below."""
+    ``has_<kind>`` per light kind (tessera/lights/), a ``has_<model>`` per material model
+    (tessera/materials/), then the effects below."""
 
     def defines(self) -> dict[str, int]:
         return {f"TESSERA_{f.name.upper()}": int(getattr(self, f.name)) for f in fields(self)}
@@ -40,10 +42,11 @@ class _FeatureMethods:
         return KernelFeatures.everything(clamp_bounces=self.clamp_bounces, double=self.double)
 
 
-# Shapes and light kinds from their registries, then the rest; all default to on (the all-features variant).
+# Shapes, light kinds and material models from their registries, then the rest; all default to on (the all-features variant).
 _FIELDS = (
     [(s.flag, bool, field(default=True)) for s in SHAPES]
     + [(k.flag, bool, field(default=True)) for k in LIGHTS]
+    + [(m.flag, bool, field(default=True)) for m in MATERIALS]
     + [
         ("shadows", bool, field(default=True)),
         ("reflection", bool, field(default=True)),

@@ -1,11 +1,13 @@
-"""Materials: one table entry per distinct material reference, with the global
-coefficients and the ambient light folded in; and the ray-weight cutoff they imply."""
+"""Materials: one table entry per distinct material reference, its model's parameter block
+with the global coefficients and the ambient light folded in (tessera/materials/); and the
+ray-weight cutoff they imply."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from ...device import layout as L
+from ...materials import BY_NAME
 from .. import model as M
 
 #: The kernel's codes of the texel filters (texture.cl: texture_lookup).
@@ -13,32 +15,31 @@ TEXTURE_FILTERS = {"nearest": 0, "bilinear": 1, "bilinear-corner": 2}
 SRGB_MAX_SLOPE = 12.92  # steepest part of the sRGB curve (linear segment near black)
 
 
-def material_table(scene: M.Scene, used: list[M.Material]) -> np.ndarray:
-    """The MATERIAL records of ``used`` (the flat scene's materials, in table order)."""
+def material_table(scene: M.Scene, used: list[M.MaterialBase]) -> np.ndarray:
+    """The MATERIAL records of ``used`` (the flat scene's materials, in table order): the
+    model's code and parameter block (its ``pack``, tessera/materials/<model>.py), then
+    what every model has: O_r, O_t and ior, the texture."""
     co = scene.coefficients
-    ia = np.asarray(scene.ambient, dtype=np.float64)
     tex_names = sorted(scene.textures)
     materials = np.zeros(max(1, len(used)), dtype=L.MATERIAL)
     for i, m in enumerate(used):
-        oa = np.asarray(m.ambient if m.ambient is not None else m.diffuse)
-        materials[i]["ambient"][:3] = co.ka * oa * ia
-        materials[i]["diffuse"][:3] = co.kd * np.asarray(m.diffuse)
-        materials[i]["diffuse"][3] = m.shininess
-        materials[i]["specular"][:3] = co.ks * np.asarray(m.specular)
-        materials[i]["specular"][3] = m.ior
-        materials[i]["reflective"][:3] = m.reflective
-        materials[i]["transparent"][:3] = m.transparent
-        materials[i]["texture"] = -1
+        rec = materials[i]
+        rec["type"] = L.MATERIAL_CODES[m.type]
+        BY_NAME[m.type].pack(m, rec, scene)
+        rec["reflective"][:3] = m.reflective
+        rec["transparent"][:3] = m.transparent
+        rec["transparent"][3] = m.ior
+        rec["texture"] = -1
         if m.texture is not None:
-            materials[i]["texture"] = tex_names.index(m.texture.image)
-            materials[i]["tex"] = (m.texture.repeat[0], m.texture.repeat[1], m.texture.blend, co.kd)
-            materials[i]["tex_filter"] = TEXTURE_FILTERS[m.texture.filter]
+            rec["texture"] = tex_names.index(m.texture.image)
+            rec["tex"] = (m.texture.repeat[0], m.texture.repeat[1], m.texture.blend, co.kd)
+            rec["tex_filter"] = TEXTURE_FILTERS[m.texture.filter]
     return materials
 
 
 def weight_cutoff(
     scene: M.Scene,
-    used: list[M.Material],
+    used: list[M.MaterialBase],
     materials: np.ndarray,
     max_depth: int,
     setting: float | str,
@@ -47,7 +48,7 @@ def weight_cutoff(
     the largest radiance any ray can return; below half an 8-bit step it cannot matter."""
     if setting != "auto":
         return float(setting) if isinstance(setting, int | float) else 0.0
-    img, co = scene.image, scene.coefficients
+    img = scene.image
     step = 0.5 / 255.0 / (SRGB_MAX_SLOPE if img.encoding == "srgb" else 1.0)
     if img.clamp_bounces:
         bound = 1.0
@@ -55,12 +56,7 @@ def weight_cutoff(
         light_sum = sum(max(lt.color) for lt in scene.lights)
         local = max(
             [
-                max(materials[i]["ambient"][:3])
-                + light_sum
-                * (
-                    max(co.kd * max(max(m.diffuse), 1.0 if m.texture else 0.0), 0.0)
-                    + co.ks * max(m.specular)
-                )
+                BY_NAME[m.type].local_bound(m, materials[i], scene, light_sum)
                 for i, m in enumerate(used)
             ]
             + [max(img.background)]
