@@ -31,6 +31,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from tessera import materials
 from tessera.lights import LIGHTS
 from tessera.scene.compile import KernelFeatures, RenderOptions
 from tessera.scene.parse import parse_scene
@@ -272,7 +273,9 @@ def assert_same(a: np.ndarray, b: np.ndarray, what: str) -> float:
 
 def test_every_flag_is_covered():
     names = {f.name for f in dataclasses.fields(KernelFeatures)}
-    assert names == set(FLAG_OFF) | SEMANTIC, "a KernelFeatures flag has no corner test here"
+    assert names == set(FLAG_OFF) | SEMANTIC | {m.flag for m in materials.MATERIALS}, (
+        "a KernelFeatures flag has no corner test here"
+    )
     kinds = {o["type"] for o in BASE["objects"]}
     assert kinds >= {s.name for s in SHAPES}, (
         "a registered shape is missing from BASE (its has_ flag is untested)"
@@ -280,6 +283,43 @@ def test_every_flag_is_covered():
     assert {lt["type"] for lt in BASE["lights"]} >= {k.name for k in LIGHTS}, (
         "a light kind is missing from BASE"
     )
+    assert set(map(_model_of, BASE["materials"].values())) >= set(materials.NAMES), (
+        "a material model is missing from BASE (its has_ flag is untested)"
+    )
+
+
+def _model_of(material: dict) -> str:
+    return material.get("type", materials.DEFAULT.name)
+
+
+def _object_model(s: dict, o: dict) -> str:
+    m = o.get("material")
+    if m is None:
+        return materials.DEFAULT.name
+    return _model_of(s["materials"][m] if isinstance(m, str) else m)
+
+
+@pytest.mark.parametrize("model", materials.NAMES)
+def test_material_flag_off(cl_engine, model):
+    """A material model's flag off: the scene without its objects renders the same with the
+    flag on or off, and its specialised variant has it off. (With one model registered
+    nothing is left but the background, which the variant must still give exactly.)"""
+    flag = materials.BY_NAME[model].flag
+
+    def edit(s: dict) -> None:
+        s["objects"] = [o for o in s["objects"] if _object_model(s, o) != model]
+
+    scene = scene_of(edit)
+    cs = cl_engine.compile(scene, options=BVH)
+    assert getattr(cs.features, flag) is False
+    base = render(cl_engine, cs, all_on())
+    variant = render(cl_engine, cs, dataclasses.replace(all_on(), **{flag: False}))
+    assert_same(variant, base, f"{flag}=False vs all on")
+    if scene.objects:
+        assert np.ptp(base) > 0.05, "the image is (nearly) flat: the comparison proves little"
+    else:
+        bg = np.float32(scene.image.background)
+        np.testing.assert_array_equal(base, np.broadcast_to(bg, base.shape))
 
 
 # BVH nodes are built for every scene of this module (use_bvh=True), so the
