@@ -48,6 +48,7 @@ PROTECTED = [
     ("GET", "/v1/devices"),
     ("GET", "/v1/examples"),
     ("GET", "/v1/examples/spec"),
+    ("GET", "/v1/formats"),
     ("GET", "/metrics"),
 ]
 

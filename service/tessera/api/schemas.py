@@ -11,6 +11,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from ..imageio import FORMATS
 from ..scene.model import Scene
 
 JobStatus = Literal["queued", "running", "done", "failed", "canceled"]
@@ -26,7 +27,7 @@ class JobRequest(BaseModel):
         None, min_length=1, description="a batch (e.g. the frames of an animation): one job each"
     )
     priority: int = Field(0, ge=-1000, le=1000, description="higher runs first; ties by age")
-    format: str = Field("png", description="png, jpeg, tiff, exr, exr32 or hdr")
+    format: str = Field("png", description="one of " + ", ".join(FORMATS) + " (GET /v1/formats)")
     name: str | None = Field(None, max_length=200, description="a label for people")
     client_token: str | None = Field(
         None,
@@ -135,3 +136,32 @@ class ErrorBody(BaseModel):
     """Every 4xx/5xx."""
 
     error: ErrorDetail
+
+
+class FileFormatInfo(BaseModel):
+    """One file format of ``GET /v1/formats`` (tessera.formats.table.FileFormat)."""
+
+    name: str = Field(description="the format's short name")
+    extensions: list[str] = Field(description="file extensions, with the dot; first canonical")
+    media_type: str | None = Field(description="Content-Type, where there is one")
+    reads: bool = Field(description="Tessera accepts it as input")
+    writes: bool = Field(description="Tessera produces it")
+    description: str
+
+
+class ImageFormatInfo(FileFormatInfo):
+    """One output image format (tessera.imageio.ImageFormat): ``name`` is the ``?format=``
+    and job ``format`` value."""
+
+    pixel_type: str = Field(description="stored channels: uint8, half or float")
+    eight_bit: bool = Field(description="8-bit display codes (clamped), not linear radiance")
+
+
+class FormatList(BaseModel):
+    """``GET /v1/formats``: the file formats Tessera reads and writes, by kind, each kind in
+    the order to offer its formats."""
+
+    scenes: list[FileFormatInfo] = Field(description="scene documents")
+    meshes: list[FileFormatInfo] = Field(description="a mesh object's file")
+    textures: list[FileFormatInfo] = Field(description="a texture's data or path")
+    images: list[ImageFormatInfo] = Field(description="rendered images: ?format=, job format")
