@@ -135,3 +135,162 @@ def test_compile_sets_the_flag_of_each_model_used():
     for m in materials.MATERIALS:
         assert getattr(empty.features, m.flag) is False
         assert getattr(one.features, m.flag) is (m is materials.DEFAULT)
+
+
+# --------------------------------------------------------------------------- a new model
+
+# A toy model, "toy": a constant colour whatever the lights (param[0] = its colour). Adding
+# it is what the registry asks of a model: its module, its .cl file, one entry appended to
+# _registry.MATERIALS. Nothing else of Tessera is edited.
+TOY_MODULE = """
+from typing import Literal
+
+from pydantic import Field
+
+from ..scene.model_base import Color, MaterialBase
+from .spec import MaterialModel
+
+
+class ToyMaterial(MaterialBase):
+    type: Literal["toy"] = Field("toy")
+    colour: Color = (0.25, 0.5, 0.75)
+
+
+def _pack(m, rec, scene):
+    rec["param"][0, :3] = m.colour
+
+
+def _shade(R, k, p, nf, gf, view, part):
+    return R.column(ToyMaterial, "toy.colour", lambda m: m.colour)[k]
+
+
+MODEL = MaterialModel(
+    name="toy",
+    model_class=ToyMaterial,
+    pack=_pack,
+    local_bound=lambda m, rec, scene, light_sum: max(m.colour),
+    shade=_shade,
+    pov=lambda m, pov: f"  pigment {{ rgb {pov.rgb(m.colour)} }}\\n  finish {{ ambient 1 }}\\n",
+)
+"""
+
+TOY_KERNEL = """
+inline v3 material_toy_shade(MATERIAL_SHADE_ARGS) {
+    return material_param_xyz(materials, ml, 0);
+}
+"""
+
+# Run in a copy of the package with the toy model added: what the rest of Tessera makes of
+# it. Prints one JSON object of findings; the test judges them.
+TOY_CHECK = r"""
+import json, sys
+import numpy as np
+from tessera import materials
+from tessera.device import layout as L, program
+from tessera.formats.pov import export_pov
+from tessera.reference.render import render_reference
+from tessera.scene import parse_scene
+from tessera.scene.compile import KernelFeatures, compile_scene
+from tessera.scene.compile.materials import material_table
+from dataclasses import fields
+
+toy = {"type": "toy", "colour": [0.125, 0.5, 1.0]}
+doc = {
+    "camera": {"eye": [0, 0, 5], "look_at": [0, 0, 0]},
+    "image": {"width": 9, "height": 9, "background": [0.0, 0.0, 0.0]},
+    "lights": [{"type": "point", "position": [3, 3, 3], "color": [1, 1, 1]}],
+    "materials": {"t": toy},
+    "objects": [{"type": "sphere", "material": "t"}],
+}
+scene = parse_scene(doc)
+m = scene.materials["t"]
+rec = material_table(scene, [m])[0]
+cs = compile_scene(scene)
+phong_only = compile_scene(parse_scene({**doc, "objects": [{"type": "sphere"}]}))
+src = program.kernel_source()
+ref = render_reference(scene)
+from tessera.render import render
+img = render(scene).image  # the OpenCL kernels (PoCL here), built with the toy's code
+out = {
+    "where": __import__("tessera").__file__,
+    "kernel_centre": img[4, 4].tolist(),
+    "kernel_max_diff": float(np.abs(img - ref).max()),
+    "names": list(materials.NAMES),
+    "codes": L.MATERIAL_CODES,
+    "class": type(m).__name__,
+    "dump": scene.model_dump(mode="json")["materials"]["t"],
+    "rec_type": int(rec["type"]),
+    "param0": rec["param"][0, :3].tolist(),
+    "flags": [f.name for f in fields(KernelFeatures)],
+    "features": {"toy": cs.features.has_toy, "phong": cs.features.has_phong},
+    "phong_only": {"toy": phong_only.features.has_toy, "phong": phong_only.features.has_phong},
+    "kernel_files": list(program.SOURCES),
+    "kernel_define": "#define MATERIAL_TOY 1u" in src,
+    "kernel_fn": "inline v3 material_toy_shade(MATERIAL_SHADE_ARGS)" in src,
+    "kernel_case": "MATERIAL_CASE(MATERIAL_TOY, toy)" in src,
+    "kernel_check": "defined(TESSERA_HAS_TOY)" in src,
+    "centre": ref[4, 4].tolist(),
+    "corner": ref[0, 0].tolist(),
+    "pov": export_pov(scene).text,
+}
+json.dump(out, sys.stdout)
+"""
+
+
+def test_a_new_model_needs_only_its_module_its_kernel_file_and_its_registry_entry(tmp_path):
+    """A toy model added to a copy of the package the way the registry says (a module, a
+    .cl file, one entry appended to _registry.MATERIALS) is parsed, gets the next kernel
+    code, its has_ flag (set when an object uses it), its packed block, its kernel function
+    and shade_packet case, its reference shading and its POV export."""
+    import json
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import tessera
+    import tessera.kernels
+
+    pkg = tmp_path / "tessera"
+    shutil.copytree(Path(tessera.__file__).parent, pkg, ignore=shutil.ignore_patterns("*.pyc"))
+    shutil.copytree(Path(tessera.kernels.__file__).parent, pkg / "kernels")
+    (pkg / "materials" / "toy.py").write_text(TOY_MODULE)
+    (pkg / "kernels" / "shading" / "toy.cl").write_text(TOY_KERNEL)
+    reg = pkg / "materials" / "_registry.py"
+    text = reg.read_text()
+    assert text.count("(phong.MODEL,)") == 1 and text.count("from . import phong\n") == 1
+    reg.write_text(
+        text.replace("from . import phong\n", "from . import phong, toy\n").replace(
+            "(phong.MODEL,)", "(phong.MODEL, toy.MODEL)"
+        )
+    )
+    env = {k: v for k, v in __import__("os").environ.items() if k != "PYTHONPATH"}
+    env["PYTHONPATH"] = str(tmp_path)
+    r = subprocess.run(
+        [sys.executable, "-c", TOY_CHECK],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    got = json.loads(r.stdout)
+    assert Path(got["where"]).is_relative_to(tmp_path)  # the copy, not this tree
+    assert got["names"] == ["phong", "toy"] and got["codes"] == {"phong": 0, "toy": 1}
+    assert got["class"] == "ToyMaterial" and got["dump"]["type"] == "toy"
+    assert got["rec_type"] == 1
+    np.testing.assert_array_equal(np.float32(got["param0"]), np.float32([0.125, 0.5, 1.0]))
+    i = got["flags"].index("has_phong")
+    assert got["flags"][i : i + 2] == ["has_phong", "has_toy"]
+    assert got["features"] == {"toy": True, "phong": False}
+    assert got["phong_only"] == {"toy": False, "phong": True}
+    assert "shading/toy.cl" in got["kernel_files"]
+    assert got["kernel_define"] and got["kernel_fn"] and got["kernel_case"] and got["kernel_check"]
+    # The reference's local term is the toy's (lights ignored): its colour at the centre.
+    np.testing.assert_allclose(got["centre"], [0.125, 0.5, 1.0], atol=1e-12)
+    assert got["corner"] == [0.0, 0.0, 0.0]  # the background
+    # The kernels built with toy.cl give the same image.
+    np.testing.assert_allclose(got["kernel_centre"], [0.125, 0.5, 1.0], atol=1e-6)
+    assert got["kernel_max_diff"] < 1e-5
+    assert "rgb <0.125, 0.5, 1>" in got["pov"]
