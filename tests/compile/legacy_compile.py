@@ -271,14 +271,17 @@ def compile_scene(
 
     materials = np.zeros(max(1, len(mat_list)), dtype=L.MATERIAL)
     for i, m in enumerate(mat_list):
+        # The record as the kernel now lays it out (issue 25: a type tag, Phong's terms
+        # in the parameter block: ka O_a I_a, kd O_d, ks O_s, n; ior beside O_t).
         oa = np.asarray(m.ambient if m.ambient is not None else m.diffuse)
-        materials[i]["ambient"][:3] = co.ka * oa * ia
-        materials[i]["diffuse"][:3] = co.kd * np.asarray(m.diffuse)
-        materials[i]["diffuse"][3] = m.shininess
-        materials[i]["specular"][:3] = co.ks * np.asarray(m.specular)
-        materials[i]["specular"][3] = m.ior
+        materials[i]["type"] = 0  # Phong, the only model of the old compiler
+        materials[i]["param"][0, :3] = co.ka * oa * ia
+        materials[i]["param"][1, :3] = co.kd * np.asarray(m.diffuse)
+        materials[i]["param"][2, :3] = co.ks * np.asarray(m.specular)
+        materials[i]["param"][3, 0] = m.shininess
         materials[i]["reflective"][:3] = m.reflective
         materials[i]["transparent"][:3] = m.transparent
+        materials[i]["transparent"][3] = m.ior
         materials[i]["texture"] = -1
         if m.texture is not None:
             materials[i]["texture"] = tex_names.index(m.texture.image)
@@ -437,7 +440,7 @@ def compile_scene(
             light_sum = sum(max(lt.color) for lt in scene.lights)
             local = max(
                 [
-                    max(materials[i]["ambient"][:3])
+                    max(materials[i]["param"][0, :3])
                     + light_sum
                     * (
                         max(co.kd * max(max(m.diffuse), 1.0 if m.texture else 0.0), 0.0)

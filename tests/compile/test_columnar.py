@@ -51,9 +51,14 @@ def _same_inputs(new: CompiledScene, old) -> None:
     got = new.materials[new.objects["material"]].tobytes()
     want = old.materials[old.objects["material"]].tobytes()
     assert got == want, "materials per object"
+    # Flags the old compiler did not have: meshes (it had none) and the material models'
+    # (issue 25): its every material was Phong, so Phong's is on where there is an object.
+    shapes = ("sphere", "box", "cylinder", "cone", "plane")
+    phong = int(any(getattr(old.features, f"has_{s}") for s in shapes))
     assert new.features.defines() | {"TESSERA_HAS_MESH": 0} == {
         **old.features.defines(),
         "TESSERA_HAS_MESH": 0,
+        "TESSERA_HAS_PHONG": phong,
     }
 
 
@@ -259,7 +264,9 @@ def _as_new(old) -> CompiledScene:
     }
     from tessera.scene.compile import KernelFeatures
 
-    feats = KernelFeatures(**{k: v for k, v in vars(old.features).items()}, has_mesh=False)
+    feats = KernelFeatures(
+        **{k: v for k, v in vars(old.features).items()}, has_mesh=False, has_phong=True
+    )
     fields["features"] = feats
     fields["key"] = "legacy-" + old.key
     return CompiledScene(**fields)
