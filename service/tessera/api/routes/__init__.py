@@ -1,12 +1,12 @@
 """The API's resources, one router per module: ``render`` (``POST /v1/render``), ``jobs``
 (``/v1/jobs``), ``estimate`` (``POST /v1/estimate``), ``assets`` (``/v1/assets``), ``devices``,
-``limits`` (``GET /v1/limits``), ``examples`` and ``health`` (``/healthz``, ``/readyz``,
-``/metrics``). What they share (state, dependencies, errors, acceptance of scenes,
-middleware) is the API's infrastructure one level up, in ``tessera.api``."""
+``limits`` (``GET /v1/limits``), ``examples``, ``formats`` (``GET /v1/formats``) and ``health``
+(``/healthz``, ``/readyz``, ``/metrics``). What they share (state, dependencies, errors,
+acceptance of scenes, middleware) is the API's infrastructure one level up, in ``tessera.api``."""
 
-from . import assets, devices, estimate, examples, health, jobs, limits, render
+from . import assets, devices, estimate, examples, formats, health, jobs, limits, render
 
-ROUTERS = (render, jobs, estimate, assets, devices, limits, examples, health)  # OpenAPI order
+ROUTERS = (render, jobs, estimate, assets, devices, limits, examples, formats, health)  # OpenAPI
 
 __all__ = [
     "ROUTERS",
@@ -14,6 +14,7 @@ __all__ = [
     "devices",
     "estimate",
     "examples",
+    "formats",
     "health",
     "jobs",
     "limits",
