@@ -9,7 +9,8 @@
     !defined(TESSERA_REFLECTION) || !defined(TESSERA_REFRACTION) || !defined(TESSERA_MAX_DEPTH) ||   \
     !defined(TESSERA_SUPERSAMPLE) || !defined(TESSERA_USE_BVH) || !defined(TESSERA_CLAMP_BOUNCES) || \
     !defined(TESSERA_TEXTURES) || !defined(TESSERA_TRANSFORMS) || !defined(TESSERA_SPECULAR) ||      \
-    !defined(TESSERA_DOUBLE) || !defined(TESSERA_THIN_LENS) || !defined(TESSERA_COURSE_TRANSMISSION)
+    !defined(TESSERA_DOUBLE) || !defined(TESSERA_THIN_LENS) || !defined(TESSERA_COURSE_TRANSMISSION) || \
+    !defined(TESSERA_BVH_WIDTH)
 #error "a TESSERA_* feature flag is missing: the host must define every flag to 0 or 1"
 #endif
 

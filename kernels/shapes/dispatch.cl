@@ -109,6 +109,19 @@ inline void scene_intersect(const __constant Params* P, const __global Object* o
         return;
     }
     v3 inv = safe_inverse(rd);
+#if TESSERA_BVH_WIDTH > 2
+    WideStack st;
+    wide_start(&st, 0u);
+    uint node, count;
+    while (wide_pop(&st, hit->t, active, &node, &count)) {
+        if (count == 0u) {
+            wide_push(&st, nodes, node, ro, inv, hit->t, active);
+            continue;
+        }
+        for (uint k = node; k < node + count; ++k)
+            object_intersect(&objects[order[k]], object_prio(P, order[k]), nodes, geom, ro, rd, active, hit);
+    }
+#else
     uint signs = packet_dir_signs(rd, active);
     uint stack[BVH_STACK];
     int sp = 0;
@@ -132,6 +145,7 @@ inline void scene_intersect(const __constant Params* P, const __global Object* o
         if (sp == 0) break;
         node = stack[--sp];
     }
+#endif
 #else
     for (uint i = 0u; i < P->n_objects; ++i) object_intersect(&objects[i], object_prio(P, i), nodes, geom, ro, rd, active, hit);
 #endif
@@ -157,6 +171,21 @@ inline vmask scene_occluded(const __constant Params* P, const __global Object* o
         return occ;
     }
     v3 inv = safe_inverse(rd);
+#if TESSERA_BVH_WIDTH > 2
+    WideStack st;
+    wide_start(&st, 0u);
+    uint node, count;
+    while (wide_pop(&st, tmax, active & ~occ, &node, &count)) {
+        if (count == 0u) {
+            wide_push(&st, nodes, node, ro, inv, tmax, active & ~occ);
+            continue;
+        }
+        for (uint k = node; k < node + count; ++k) {
+            occ |= object_occluded(&objects[order[k]], nodes, geom, ro, rd, tmax, active & ~occ);
+            if (!any(active & ~occ)) return occ;
+        }
+    }
+#else
     uint signs = packet_dir_signs(rd, active);
     uint stack[BVH_STACK];
     int sp = 0;
@@ -182,6 +211,7 @@ inline vmask scene_occluded(const __constant Params* P, const __global Object* o
         if (sp == 0) break;
         node = stack[--sp];
     }
+#endif
 #else
     for (uint i = 0u; i < P->n_objects; ++i) {
         occ |= object_occluded(&objects[i], nodes, geom, ro, rd, tmax, active & ~occ);

@@ -59,6 +59,41 @@ inline vmask tri_intersect(const TriRay* r, float4 a, float4 b, float4 c, vreal 
     return ~miss & (t > VR(0.0)) & (t < tmax);
 }
 
+/* The triangles [first, first + count) of one leaf against the active lanes: where one is
+ * nearer than *best, record it (t, normal, (u, v)). */
+inline void mesh_leaf(const __global Object* ob, const __global float4* geom, const TriRay* tr,
+                      uint attr, uint first, uint count, vmask active, vreal* best,
+                      vmask* found, v3* n, vreal* u, vreal* v) {
+    for (uint k = first; k < first + count; ++k) {
+        const __global float4* tri = &geom[3u * k];
+        vreal t, wa, wb, wc;
+        vmask ok = tri_intersect(tr, tri[0], tri[1], tri[2], *best, &t, &wa, &wb, &wc) & active;
+        if (!any(ok)) continue;
+        *best = select(*best, t, ok);
+        *found |= ok;
+        v3 nk;
+        if ((ob->flags & OBJ_SMOOTH) != 0u) {
+            const __global float4* at = &geom[attr + 4u * (k - as_uint(ob->p0.y))];
+            nk = v3_add(v3_add(v3_scale(v3_splat(at[0]), wa), v3_scale(v3_splat(at[1]), wb)),
+                        v3_scale(v3_splat(at[2]), wc));
+        } else {
+            float4 e1 = tri[1] - tri[0], e2 = tri[2] - tri[0];
+            nk = v3_make(VR(e1.y * e2.z - e1.z * e2.y), VR(e1.z * e2.x - e1.x * e2.z),
+                         VR(e1.x * e2.y - e1.y * e2.x));
+        }
+        *n = v3_select(*n, nk, ok);
+#if TESSERA_TEXTURES
+        if ((ob->flags & OBJ_UV) != 0u) {
+            const __global float4* at = &geom[attr + 4u * (k - as_uint(ob->p0.y))];
+            vreal uk = wa * VR(at[0].w) + wb * VR(at[2].w) + wc * VR(at[3].y);
+            vreal vk = wa * VR(at[1].w) + wb * VR(at[3].x) + wc * VR(at[3].z);
+            *u = select(*u, uk, ok);
+            *v = select(*v, vk, ok);
+        }
+#endif
+    }
+}
+
 /* Nearest triangle of one instance, for the active lanes, nearer than tmax: t, the
  * object-space normal (geometric, or interpolated with OBJ_SMOOTH) and (u, v). */
 inline vmask mesh_intersect(const __global Object* ob, const __global BVHNode* nodes,
@@ -68,11 +103,22 @@ inline vmask mesh_intersect(const __global Object* ob, const __global BVHNode* n
     uint attr = as_uint(ob->p0.z);
     TriRay tr = tri_ray(o, d);
     v3 inv = safe_inverse(d);
-    uint signs = packet_dir_signs(d, active);
     vreal best = tmax;
     vmask found = VM(0);
     v3 n = v3_make(VR(0.0), VR(0.0), VR(1.0));
     vreal u = VR(0.0), v = VR(0.0);
+#if TESSERA_BVH_WIDTH > 2
+    WideStack st;
+    wide_start(&st, root);
+    uint node, count;
+    while (wide_pop(&st, best, active, &node, &count)) {
+        if (count == 0u)
+            wide_push(&st, nodes, node, o, inv, best, active);
+        else
+            mesh_leaf(ob, geom, &tr, attr, node, count, active, &best, &found, &n, &u, &v);
+    }
+#else
+    uint signs = packet_dir_signs(d, active);
     uint stack[BVH_STACK];
     int sp = 0;
     uint node = root;
@@ -82,34 +128,7 @@ inline vmask mesh_intersect(const __global Object* ob, const __global BVHNode* n
             uint count = NODE_COUNT(nd);
             uint first = NODE_FIRST(nd);
             if (count > 0u) {
-                for (uint k = first; k < first + count; ++k) {
-                    const __global float4* tri = &geom[3u * k];
-                    vreal t, wa, wb, wc;
-                    vmask ok = tri_intersect(&tr, tri[0], tri[1], tri[2], best, &t, &wa, &wb, &wc) & active;
-                    if (!any(ok)) continue;
-                    best = select(best, t, ok);
-                    found |= ok;
-                    v3 nk;
-                    if ((ob->flags & OBJ_SMOOTH) != 0u) {
-                        const __global float4* at = &geom[attr + 4u * (k - as_uint(ob->p0.y))];
-                        nk = v3_add(v3_add(v3_scale(v3_splat(at[0]), wa), v3_scale(v3_splat(at[1]), wb)),
-                                    v3_scale(v3_splat(at[2]), wc));
-                    } else {
-                        float4 e1 = tri[1] - tri[0], e2 = tri[2] - tri[0];
-                        nk = v3_make(VR(e1.y * e2.z - e1.z * e2.y), VR(e1.z * e2.x - e1.x * e2.z),
-                                     VR(e1.x * e2.y - e1.y * e2.x));
-                    }
-                    n = v3_select(n, nk, ok);
-#if TESSERA_TEXTURES
-                    if ((ob->flags & OBJ_UV) != 0u) {
-                        const __global float4* at = &geom[attr + 4u * (k - as_uint(ob->p0.y))];
-                        vreal uk = wa * VR(at[0].w) + wb * VR(at[2].w) + wc * VR(at[3].y);
-                        vreal vk = wa * VR(at[1].w) + wb * VR(at[3].x) + wc * VR(at[3].z);
-                        u = select(u, uk, ok);
-                        v = select(v, vk, ok);
-                    }
-#endif
-                }
+                mesh_leaf(ob, geom, &tr, attr, first, count, active, &best, &found, &n, &u, &v);
             } else {
                 uint near_first = (signs >> NODE_AXIS(nd)) & 1u;
                 stack[sp++] = first + 1u - near_first;
@@ -120,6 +139,7 @@ inline vmask mesh_intersect(const __global Object* ob, const __global BVHNode* n
         if (sp == 0) break;
         node = stack[--sp];
     }
+#endif
     *t_out = best;
     *n_out = n;
     *u_out = u;
@@ -133,6 +153,23 @@ inline vmask mesh_any_hit(const __global Object* ob, const __global BVHNode* nod
     TriRay tr = tri_ray(o, d);
     v3 inv = safe_inverse(d);
     vmask occ = VM(0);
+#if TESSERA_BVH_WIDTH > 2
+    WideStack st;
+    wide_start(&st, as_uint(ob->p0.x));
+    uint node, count;
+    while (wide_pop(&st, tmax, active & ~occ, &node, &count)) {
+        if (count == 0u) {
+            wide_push(&st, nodes, node, o, inv, tmax, active & ~occ);
+            continue;
+        }
+        for (uint k = node; k < node + count; ++k) {
+            const __global float4* tri = &geom[3u * k];
+            vreal t, wa, wb, wc;
+            occ |= tri_intersect(&tr, tri[0], tri[1], tri[2], tmax, &t, &wa, &wb, &wc) & active;
+            if (!any(active & ~occ)) return occ;
+        }
+    }
+#else
     uint stack[BVH_STACK];
     int sp = 0;
     uint node = as_uint(ob->p0.x);
@@ -157,6 +194,7 @@ inline vmask mesh_any_hit(const __global Object* ob, const __global BVHNode* nod
         if (sp == 0) break;
         node = stack[--sp];
     }
+#endif
     return occ;
 }
 

@@ -364,3 +364,173 @@ def check_bvh(nodes: np.ndarray, order: np.ndarray, lo: np.ndarray, hi: np.ndarr
             f"primitive(s), e.g. {p[i].tolist()} in leaves {leaf_of[i].tolist()}"
         )
     return errs
+
+
+# ---------------------------------------------------------------------------------------
+# Wide nodes (kernels/shapes/bvh.cl, TESSERA_BVH_WIDTH 4 or 8): the binary tree collapsed
+# so one node holds up to W child boxes as structure of arrays. A wide node of width W is
+# 8 rows of W 32-bit words, W BVH_NODE records in all (so the node buffer keeps its
+# dtype): rows 0-5 the children's xmin, xmax, ymin, ymax, zmin, zmax (float32), row 6
+# the child (an inner child: its wide node index; a leaf: its first position in ``order``;
+# an empty slot: WIDE_EMPTY), row 7 the leaf's primitive count (0: inner child). Occupied
+# slots come first.
+
+WIDTHS = (2, 4, 8)
+DEFAULT_WIDTH = 4  # the kernels' default node width (docs/bench/traversal.md: why)
+WIDE_EMPTY = 0xFFFFFFFF
+_ROW_BOX = ((0, 0), (4, 0), (0, 1), (4, 1), (0, 2), (4, 2))  # (bmin/bmax offset, axis)
+
+
+def wide_records(width: int) -> int:
+    """BVH_NODE records one wide node of ``width`` occupies."""
+    return width
+
+
+def collapse(nodes: np.ndarray, width: int) -> np.ndarray:
+    """The binary tree ``nodes`` (build_bvh's) as wide nodes of ``width`` (4 or 8), root
+    at wide node 0: every wide node takes the binary nodes log2(width) levels below one
+    binary inner node (a leaf met earlier stays a child as it is), breadth first, so the
+    wide depth is ceil(binary depth / log2(width)). Vectorised per wide level."""
+    if width not in (4, 8):
+        raise ValueError(f"wide node width {width} is not 4 or 8")
+    k = len(nodes)
+    if k == 0:
+        return np.zeros(0, dtype=BVH_NODE)
+    bmin, bmax, first, count, _axis = decode(nodes)
+    leaf = count > 0
+    steps = width.bit_length() - 1
+    empty = -1
+    levels = []  # per wide level: (m, width) binary node ids of the children, -1 empty
+    frontier = np.zeros(1, dtype=np.int64)  # binary nodes that become wide nodes
+    while len(frontier):
+        slots = frontier[:, None]
+        for _ in range(steps):  # each occupied inner slot is replaced by its two children
+            inner = (slots >= 0) & ~leaf[np.maximum(slots, 0)]
+            a = np.where(inner, first[np.maximum(slots, 0)], slots)
+            b = np.where(inner, first[np.maximum(slots, 0)] + 1, empty)
+            slots = np.stack([a, b], axis=2).reshape(len(slots), -1)
+        # occupied slots first, keeping their order (the lower side of each split first)
+        key = np.argsort(slots < 0, axis=1, kind="stable")
+        slots = np.take_along_axis(slots, key, axis=1)
+        levels.append(slots)
+        occ = slots[slots >= 0]
+        frontier = occ[~leaf[occ]]
+    n_wide = sum(len(s) for s in levels)
+    out = np.empty((n_wide, 8, width), dtype=np.float32)
+    uv = out.view(np.uint32)
+    base = 0
+    for lvl, slots in enumerate(levels):
+        m = len(slots)
+        occ = slots >= 0
+        s = np.maximum(slots, 0)
+        rows = out[base : base + m]
+        for r, (half, a) in enumerate(_ROW_BOX):
+            src = bmin if half == 0 else bmax
+            rows[:, r] = np.where(occ, src[s, a], np.nan)
+        child = np.full((m, width), WIDE_EMPTY, dtype=np.uint32)
+        cnt = np.zeros((m, width), dtype=np.uint32)
+        lf = occ & leaf[s]
+        child[lf] = first[s[lf]]
+        cnt[lf] = count[s[lf]]
+        inn = occ & ~leaf[s]
+        # inner children of this level are the next level's wide nodes, in slot order
+        child[inn] = base + m + np.arange(int(inn.sum()))
+        uv[base : base + m, 6] = child
+        uv[base : base + m, 7] = cnt
+        base += m
+        del lvl
+    return out.reshape(-1).view(BVH_NODE)
+
+
+def wide_decode(wide: np.ndarray, width: int) -> tuple[np.ndarray, ...]:
+    """(box (k, W, 2, 3) float32 as (min, max) per child, child (k, W), count (k, W)) of
+    wide nodes."""
+    f = wide.view(np.float32).reshape(-1, 8, width)
+    u = wide.view(np.uint32).reshape(-1, 8, width)
+    box = np.stack(
+        [np.stack([f[:, 0], f[:, 2], f[:, 4]], -1), np.stack([f[:, 1], f[:, 3], f[:, 5]], -1)],
+        axis=2,
+    )
+    return box, u[:, 6].astype(np.int64), u[:, 7].astype(np.int64)
+
+
+def check_wide(
+    wide: np.ndarray, width: int, order: np.ndarray, lo: np.ndarray, hi: np.ndarray
+) -> list[str]:
+    """What is wrong with wide nodes over boxes ``lo``/``hi`` (empty when valid): every
+    wide node reached once from the root, occupied slots first, each primitive in exactly
+    one leaf range and inside its leaf's box, every inner child's boxes inside its slot's
+    box, and the stack the kernel keeps for this width never overflowing."""
+    lo = np.asarray(lo, dtype=np.float64).reshape(-1, 3)
+    hi = np.asarray(hi, dtype=np.float64).reshape(-1, 3)
+    n = len(lo)
+    if n == 0:
+        return [] if len(wide) == 0 else ["no boxes but wide nodes are not empty"]
+    k = len(wide) * BVH_NODE.itemsize // (32 * width)
+    if k == 0:
+        return ["no wide nodes for a non-empty set of boxes"]
+    box, child, cnt = wide_decode(wide, width)
+    errs: list[str] = []
+    occ = child != WIDE_EMPTY
+    if np.any(occ[:, 1:] & ~occ[:, :-1]):
+        errs.append("an occupied slot after an empty one")
+    if not occ[:, 0].all():
+        errs.append("a wide node with no children")
+    inner = occ & (cnt == 0)
+    if np.any(child[inner] >= k):
+        return errs + ["inner child index out of range"]
+    if np.any(occ & (cnt > 0) & (child + cnt > len(order))):
+        return errs + ["leaf range past the end of order"]
+    seen = np.zeros(k, dtype=np.int64)
+    depth_of = np.zeros(k, dtype=np.int64)
+    frontier = np.zeros(1, dtype=np.int64)
+    depth = 0
+    while len(frontier):
+        depth += 1
+        if depth > k:
+            return errs + ["a cycle among the wide nodes"]
+        np.add.at(seen, frontier, 1)
+        depth_of[frontier] = depth
+        rows = frontier[:, None].repeat(width, 1)
+        m = inner[frontier]
+        ch = child[frontier][m]
+        parent_box = box[frontier][m]  # (j, 2, 3)
+        cb = box[ch]  # (j, W, 2, 3) boxes of the child's own children
+        cocc = occ[ch]
+        below = np.any(cb[:, :, 0] < parent_box[:, None, 0], axis=2) | np.any(
+            cb[:, :, 1] > parent_box[:, None, 1], axis=2
+        )
+        if np.any(below & cocc):
+            errs.append("a child box outside its parent's slot box")
+        frontier = ch
+        del rows
+    if seen.max() > 1:
+        errs.append("a wide node reachable more than once")
+    if np.any(seen == 0):
+        errs.append(f"{int(np.sum(seen == 0))} unreachable wide node(s)")
+    if depth > wide_depth_limit(width):
+        errs.append(f"wide depth {depth} exceeds {wide_depth_limit(width)}")
+    lf = occ & (cnt > 0)
+    starts, counts = child[lf], cnt[lf]
+    cover = np.zeros(len(order) + 1, dtype=np.int64)
+    np.add.at(cover, starts, 1)
+    np.add.at(cover, starts + counts, -1)
+    if np.any(np.cumsum(cover)[:-1] != 1):
+        errs.append("leaf ranges do not cover order exactly once")
+        return errs
+    pos = np.repeat(starts, counts) + (
+        np.arange(int(counts.sum())) - np.repeat(np.cumsum(counts) - counts, counts)
+    )
+    lbox = np.repeat(box[lf], counts, axis=0)
+    p = np.asarray(order, dtype=np.int64)[pos]
+    if np.any(p >= n) or np.any(np.bincount(p, minlength=n) != 1):
+        return errs + [f"order is not a permutation of the {n} primitives"]
+    if np.any(lo[p] < lbox[:, 0]) or np.any(hi[p] > lbox[:, 1]):
+        errs.append("primitive box outside its leaf's slot box")
+    return errs
+
+
+def wide_depth_limit(width: int) -> int:
+    """Wide levels a collapsed tree of at most MAX_DEPTH binary levels can have."""
+    steps = width.bit_length() - 1
+    return -(-MAX_DEPTH // steps)

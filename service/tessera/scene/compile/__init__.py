@@ -105,7 +105,9 @@ def compile_scene(
     mats = material_table(scene, used)
     textured = np.array([m.texture is not None for m in used], dtype=bool)
     repeats = [m.texture.repeat if m.texture is not None else (1.0, 1.0) for m in used]
-    geo = build_geometry(flat, scene.camera, textured, repeats, meshes or [], opts.use_bvh)
+    geo = build_geometry(
+        flat, scene.camera, textured, repeats, meshes or [], opts.use_bvh, opts.bvh_width
+    )
     S = geo.scale
     eye = np.asarray(scene.camera.eye, dtype=np.float64)
     lights = light_table(scene.lights, eye, S)
@@ -127,6 +129,7 @@ def compile_scene(
         max_depth=max_depth if secondary else 0,
         supersample=samples > 1 or (img.adaptive is not None and opts.adaptive),
         use_bvh=geo.use_bvh,
+        bvh_width=opts.bvh_width,
         clamp_bounces=img.clamp_bounces and secondary,
         textures=used_tex,
         transforms=geo.any_transform,

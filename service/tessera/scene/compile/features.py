@@ -6,6 +6,7 @@ from dataclasses import dataclass, field, fields, make_dataclass
 
 from ...lights import LIGHTS
 from ...shapes import SHAPES
+from ..bvh import DEFAULT_WIDTH
 
 
 class _FeatureMethods:
@@ -28,16 +29,20 @@ class _FeatureMethods:
         return [f.name for f in fields(self) if getattr(self, f.name) is False]
 
     @classmethod
-    def everything(cls, *, clamp_bounces: bool = False, double: bool = False) -> KernelFeatures:
+    def everything(
+        cls, *, clamp_bounces: bool = False, double: bool = False, bvh_width: int = DEFAULT_WIDTH
+    ) -> KernelFeatures:
         """The all-features ("generic") variant: every shape, light and effect compiled in,
         depth bounded by 16 and tested at run time. It renders any scene with the same
         ``clamp_bounces`` and precision, bit for bit as the specialised variant does (the
         code it adds is skipped or adds exact zeros)."""
-        return cls(max_depth=16, clamp_bounces=clamp_bounces, double=double)
+        return cls(max_depth=16, clamp_bounces=clamp_bounces, double=double, bvh_width=bvh_width)
 
     def generic(self) -> KernelFeatures:
         """The all-features variant that can stand in for this one."""
-        return KernelFeatures.everything(clamp_bounces=self.clamp_bounces, double=self.double)
+        return KernelFeatures.everything(
+            clamp_bounces=self.clamp_bounces, double=self.double, bvh_width=self.bvh_width
+        )
 
 
 # Shapes and light kinds from their registries, then the rest; all default to on (the all-features variant).
@@ -51,6 +56,7 @@ _FIELDS = (
         ("max_depth", int, field(default=16)),
         ("supersample", bool, field(default=True)),
         ("use_bvh", bool, field(default=True)),
+        ("bvh_width", int, field(default=DEFAULT_WIDTH)),  # BVH node width: 2, 4 or 8
         ("clamp_bounces", bool, field(default=False)),
         ("textures", bool, field(default=True)),
         ("transforms", bool, field(default=True)),
@@ -81,6 +87,7 @@ class RenderOptions:
     max_depth: int | None = None  # override image.max_depth
     weight_cutoff: float | str = "auto"  # "auto": cannot change the 8-bit result; 0: off
     use_bvh: bool | None = None  # None: when the scene has >= BVH_MIN_OBJECTS bounded objects
+    bvh_width: int = DEFAULT_WIDTH  # BVH node width (2, 4 or 8; scene/bvh.py)
     specialize: bool = True  # False: the all-features kernel
     double: bool = False  # float64 kernels (cl_khr_fp64)
     adaptive: bool = True  # honour image.adaptive

@@ -17,7 +17,7 @@ import numpy as np
 from ...device import layout as L
 from ...shapes import SHAPES
 from .. import model as M
-from ..bvh import build_bvh
+from ..bvh import DEFAULT_WIDTH, WIDE_EMPTY, build_bvh, collapse
 from ..flat import FLAG_CAPPED, FLAG_SMOOTH, KIND, FlatScene
 
 BVH_MIN_OBJECTS = 4  # below this a brute-force loop is as fast as the BVH walk (bench_scene, 5 bounded objects: the BVH is 1.2x faster)
@@ -284,6 +284,23 @@ def pack_meshes(meshes: list) -> MeshPack:
     )
 
 
+def _rebase(t: np.ndarray, width: int, node_base: int, tri_base: int) -> np.ndarray:
+    """Move a mesh's own BVH (local indices) to where it lands in the shared buffers:
+    inner children by ``node_base`` nodes, leaves' first triangles by ``tri_base``."""
+    if width > 2:
+        u = t.view(np.uint32).reshape(-1, 8, width)
+        child, cnt = u[:, 6], u[:, 7]
+        occ = child != np.uint32(WIDE_EMPTY)
+        child[occ & (cnt > 0)] += np.uint32(tri_base)
+        child[occ & (cnt == 0)] += np.uint32(node_base)
+        return t
+    first = t["bmin"][:, 3].view(np.uint32)
+    cw = t["bmax"][:, 3].view(np.uint32)
+    leaf = (cw & np.uint32(0x3FFFFFFF)) != 0
+    first[:] = np.where(leaf, first + np.uint32(tri_base), first + np.uint32(node_base))
+    return t
+
+
 @dataclass
 class Geometry:
     objects: np.ndarray
@@ -379,9 +396,10 @@ def build_geometry(
     repeats: list,
     meshes: list,
     use_bvh: bool | None,
+    bvh_width: int = DEFAULT_WIDTH,
 ) -> Geometry:
-    """Pack the object table (bounded objects first, then planes), the BVHs and the mesh
-    triangles. ``textured[j]`` says whether material j has a texture (a textured sphere
+    """Pack the object table (bounded objects first, then planes), the BVHs (binary, or
+    collapsed to wide nodes of ``bvh_width``) and the mesh triangles. ``textured[j]`` says whether material j has a texture (a textured sphere
     keeps its matrix so the texture turns with it); ``repeats[j]`` its repeat."""
     bad = M.singular_rows(flat.matrices)
     if len(bad):
@@ -471,22 +489,26 @@ def build_geometry(
     want = bool(want and nb > 0)
     if want:
         tlas, order = build_bvh(blo, bhi)
+        if bvh_width > 2:
+            tlas = collapse(tlas, bvh_width)
     else:
         tlas, order = np.zeros(0, dtype=L.BVH_NODE), np.zeros(0, dtype=np.uint32)
+    rec = bvh_width if bvh_width > 2 else 1  # BVH_NODE records per node
     parts = [tlas]
-    base = len(tlas)
+    base = len(tlas) // rec  # in nodes of this width
     roots = np.zeros(len(meshes), dtype=np.int64)
     for i, t in enumerate(pack.nodes):
-        t = t.copy()
-        first = t["bmin"][:, 3].view(np.uint32)
-        cw = t["bmax"][:, 3].view(np.uint32)
-        leaf = (cw & np.uint32(0x3FFFFFFF)) != 0
         # Inner: children move with the block; leaf: triangles are global indices.
-        first[:] = np.where(leaf, first + np.uint32(pack.tri_base[i]), first + np.uint32(base))
+        t = _rebase(
+            collapse(t, bvh_width) if bvh_width > 2 else t.copy(),
+            bvh_width,
+            base,
+            int(pack.tri_base[i]),
+        )
         roots[i] = base
-        base += len(t)
+        base += len(t) // rec
         parts.append(t)
-    nodes = np.concatenate(parts) if base else np.zeros(1, dtype=L.BVH_NODE)
+    nodes = np.concatenate(parts) if base else np.zeros(rec, dtype=L.BVH_NODE)
     if is_mesh.any():
         mb = kind[bounded] == _MESH
         mi = flat.mesh[bounded][mb]
