@@ -301,3 +301,24 @@ __kernel void probe_rays(TRACE_ARGS, __global const float4* origins, __global co
     for (int l = 0; l < min(TESSERA_PACKET, count - base); ++l)
         out[base + l] = (float4)((float)t[l], (float)nx[l], (float)ny[l], (float)nz[l]);
 }
+
+/* Any hit of arbitrary rays within (0, dirs.w) (tests and tools): out = 1 where blocked.
+ * The same scene_occluded as shadow rays use. */
+__kernel void probe_occluded(TRACE_ARGS, __global const float4* origins, __global const float4* dirs,
+                             int count, __global int* out) {
+    int base = get_global_id(0) * TESSERA_PACKET;
+    if (base >= count) return;
+    real ox[TESSERA_PACKET], oy[TESSERA_PACKET], oz[TESSERA_PACKET];
+    real dx[TESSERA_PACKET], dy[TESSERA_PACKET], dz[TESSERA_PACKET], tm[TESSERA_PACKET];
+    for (int l = 0; l < TESSERA_PACKET; ++l) {
+        int i = min(base + l, count - 1);
+        ox[l] = origins[i].x; oy[l] = origins[i].y; oz[l] = origins[i].z;
+        dx[l] = dirs[i].x; dy[l] = dirs[i].y; dz[l] = dirs[i].z; tm[l] = dirs[i].w;
+    }
+    vmask valid = (VM(base) + LANE_IDS) < VM(count);
+    vmask occ = scene_occluded(P, objects, nodes, order, geom, v3_make(VLOAD(0, ox), VLOAD(0, oy), VLOAD(0, oz)),
+                               v3_make(VLOAD(0, dx), VLOAD(0, dy), VLOAD(0, dz)), VLOAD(0, tm), valid);
+    mask_t o[TESSERA_PACKET];
+    VSTORE(occ, 0, o);
+    for (int l = 0; l < min(TESSERA_PACKET, count - base); ++l) out[base + l] = o[l] ? 1 : 0;
+}

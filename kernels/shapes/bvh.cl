@@ -77,6 +77,9 @@ inline real vhmax(vreal v) {
 #error "TESSERA_BVH_WIDTH must be 2, 4 or 8"
 #endif
 #define WIDE_STACK ((WIDE_W - 1) * ((BVH_STACK + WIDE_STEPS - 1) / WIDE_STEPS) + 1)
+typedef CAT(REAL_NAME, WIDE_W) wreal; /* one value per child */
+typedef CAT(MASK_NAME, WIDE_W) wmask;
+#define WLOAD(row, wn) CAT(CAT(convert_, REAL_NAME), WIDE_W)(CAT(vload, WIDE_W)(row, wn))
 
 typedef struct {
     uint node[WIDE_STACK];
@@ -84,14 +87,43 @@ typedef struct {
     real key[WIDE_STACK];    /* nearest entry over the lanes: the visiting order */
     vreal entry[WIDE_STACK]; /* per lane */
     int sp;
+    /* Packet culling: when every active lane has the same origin os and a finite inverse
+     * direction, inv lies per axis in [ilo, ihi]; interval arithmetic over the W child boxes
+     * at once then skips the children no lane can enter before the per-lane test. */
+    bool frustum;
+    real os[3], ilo[3], ihi[3];
 } WideStack;
 
-inline void wide_start(WideStack* s, uint root) {
+inline void wide_start(WideStack* s, uint root, v3 ro, v3 inv, vmask active) {
     s->node[0] = root;
     s->count[0] = 0u;
     s->key[0] = R(0.0);
     s->entry[0] = VR(0.0);
     s->sp = 1;
+    mask_t act[TESSERA_PACKET];
+    real o[3][TESSERA_PACKET], iv[3][TESSERA_PACKET];
+    VSTORE(active, 0, act);
+    VSTORE(ro.x, 0, o[0]);
+    VSTORE(ro.y, 0, o[1]);
+    VSTORE(ro.z, 0, o[2]);
+    VSTORE(inv.x, 0, iv[0]);
+    VSTORE(inv.y, 0, iv[1]);
+    VSTORE(inv.z, 0, iv[2]);
+    bool any_lane = false, ok = true;
+    for (int l = 0; l < TESSERA_PACKET; ++l) {
+        if (!act[l]) continue;
+        for (int a = 0; a < 3; ++a) {
+            if (!any_lane) {
+                s->os[a] = o[a][l];
+                s->ilo[a] = s->ihi[a] = iv[a][l];
+            }
+            ok &= o[a][l] == s->os[a] && isfinite(iv[a][l]);
+            s->ilo[a] = fmin(s->ilo[a], iv[a][l]);
+            s->ihi[a] = fmax(s->ihi[a], iv[a][l]);
+        }
+        any_lane = true;
+    }
+    s->frustum = ok && any_lane;
 }
 
 /* Push the children of wide node `node` that some active lane enters within (0, tmax),
@@ -103,12 +135,32 @@ inline void wide_push(WideStack* s, const __global BVHNode* nodes, uint node, v3
     const __global float* wn = (const __global float*)nodes + (size_t)node * (8u * WIDE_W);
     const __global uint* wu = (const __global uint*)wn;
     int base = s->sp;
+    mask_t maybe[WIDE_W];
+    if (s->frustum) {
+        real reach = vhmax(select(VR(-REAL_MAX), tmax, active));
+        wreal lo = (wreal)(R(0.0)), hi = (wreal)(reach);
+        for (int a = 0; a < 3; ++a) {
+            wreal n0 = WLOAD(2 * a, wn) - s->os[a], n1 = WLOAD(2 * a + 1, wn) - s->os[a];
+            wreal p0 = n0 * s->ilo[a], p1 = n0 * s->ihi[a], p2 = n1 * s->ilo[a], p3 = n1 * s->ihi[a];
+            lo = fmax(lo, fmin(fmin(p0, p1), fmin(p2, p3)));
+            hi = fmin(hi, fmax(fmax(p0, p1), fmax(p2, p3)));
+        }
+        CAT(vstore, WIDE_W)(lo <= hi, 0, maybe);
+    }
     for (int c = 0; c < WIDE_W; ++c) {
         uint ch = wu[6 * WIDE_W + c];
         if (ch == WIDE_EMPTY) break;
-        vreal ax = (VR(wn[c]) - ro.x) * inv.x, bx = (VR(wn[WIDE_W + c]) - ro.x) * inv.x;
-        vreal ay = (VR(wn[2 * WIDE_W + c]) - ro.y) * inv.y, by = (VR(wn[3 * WIDE_W + c]) - ro.y) * inv.y;
-        vreal az = (VR(wn[4 * WIDE_W + c]) - ro.z) * inv.z, bz = (VR(wn[5 * WIDE_W + c]) - ro.z) * inv.z;
+        vreal ax, bx, ay, by, az, bz;
+        if (s->frustum) {
+            if (!maybe[c]) continue;
+            ax = VR(wn[c] - s->os[0]) * inv.x, bx = VR(wn[WIDE_W + c] - s->os[0]) * inv.x;
+            ay = VR(wn[2 * WIDE_W + c] - s->os[1]) * inv.y, by = VR(wn[3 * WIDE_W + c] - s->os[1]) * inv.y;
+            az = VR(wn[4 * WIDE_W + c] - s->os[2]) * inv.z, bz = VR(wn[5 * WIDE_W + c] - s->os[2]) * inv.z;
+        } else {
+            ax = (VR(wn[c]) - ro.x) * inv.x, bx = (VR(wn[WIDE_W + c]) - ro.x) * inv.x;
+            ay = (VR(wn[2 * WIDE_W + c]) - ro.y) * inv.y, by = (VR(wn[3 * WIDE_W + c]) - ro.y) * inv.y;
+            az = (VR(wn[4 * WIDE_W + c]) - ro.z) * inv.z, bz = (VR(wn[5 * WIDE_W + c]) - ro.z) * inv.z;
+        }
         vreal t0 = fmax(fmax(fmin(ax, bx), fmin(ay, by)), fmax(fmin(az, bz), VR(0.0)));
         vreal t1 = fmin(fmin(fmax(ax, bx), fmax(ay, by)), fmin(fmax(az, bz), tmax));
         vmask h = active & (t0 <= t1);
@@ -137,6 +189,71 @@ inline bool wide_pop(WideStack* s, vreal tmax, vmask active, uint* node, uint* c
     while (s->sp > 0) {
         int i = --s->sp;
         if (!any(active & (s->entry[i] <= tmax))) continue;
+        *node = s->node[i];
+        *count = s->count[i];
+        return true;
+    }
+    return false;
+}
+#endif
+
+#if TESSERA_BVH_WIDTH > 2
+/* Per-ray mode: one ray meets the W child boxes of a node in one W-wide vector operation
+ * (the GPU's natural mode, and the CPU's for packets whose active lanes have thinned out:
+ * see TESSERA_RAY_LANES in mesh.cl). */
+
+typedef struct {
+    real o[3], inv[3];
+} WideRay;
+
+/* Entry distance of the ray into each child of wide node `node` within (0, tmax); REAL_MAX
+ * where it misses or the slot is empty. */
+inline wreal wide_ray_entry(const __global BVHNode* nodes, uint node, const WideRay* r, real tmax) {
+    const __global float* wn = (const __global float*)nodes + (size_t)node * (8u * WIDE_W);
+    wreal ax = (WLOAD(0, wn) - r->o[0]) * r->inv[0], bx = (WLOAD(1, wn) - r->o[0]) * r->inv[0];
+    wreal ay = (WLOAD(2, wn) - r->o[1]) * r->inv[1], by = (WLOAD(3, wn) - r->o[1]) * r->inv[1];
+    wreal az = (WLOAD(4, wn) - r->o[2]) * r->inv[2], bz = (WLOAD(5, wn) - r->o[2]) * r->inv[2];
+    wreal t0 = fmax(fmax(fmin(ax, bx), fmin(ay, by)), fmax(fmin(az, bz), (wreal)(R(0.0))));
+    wreal t1 = fmin(fmin(fmax(ax, bx), fmax(ay, by)), fmin(fmax(az, bz), (wreal)(tmax)));
+    CAT(uint, WIDE_W) ch = CAT(vload, WIDE_W)(6, (const __global uint*)wn);
+    wmask ok = (t0 <= t1) & CAT(CAT(convert_, MASK_NAME), WIDE_W)(ch != (CAT(uint, WIDE_W))(WIDE_EMPTY));
+    return select((wreal)(REAL_MAX), t0, ok);
+}
+
+typedef struct {
+    uint node[WIDE_STACK];
+    uint count[WIDE_STACK];
+    real entry[WIDE_STACK];
+    int sp;
+} RayStack;
+
+/* Push the children the ray enters, nearest on top. */
+inline void ray_push(RayStack* s, const __global BVHNode* nodes, uint node, const WideRay* r,
+                     real tmax) {
+    real ent[WIDE_W];
+    CAT(vstore, WIDE_W)(wide_ray_entry(nodes, node, r, tmax), 0, ent);
+    const __global uint* wu = (const __global uint*)nodes + (size_t)node * (8u * WIDE_W);
+    int base = s->sp;
+    for (int c = 0; c < WIDE_W; ++c) {
+        real e = ent[c];
+        if (e == REAL_MAX) continue;
+        int j = s->sp++;
+        while (j > base && s->entry[j - 1] < e) {
+            s->node[j] = s->node[j - 1];
+            s->count[j] = s->count[j - 1];
+            s->entry[j] = s->entry[j - 1];
+            --j;
+        }
+        s->node[j] = wu[6 * WIDE_W + c];
+        s->count[j] = wu[7 * WIDE_W + c];
+        s->entry[j] = e;
+    }
+}
+
+inline bool ray_pop(RayStack* s, real tmax, uint* node, uint* count) {
+    while (s->sp > 0) {
+        int i = --s->sp;
+        if (s->entry[i] > tmax) continue;
         *node = s->node[i];
         *count = s->count[i];
         return true;

@@ -111,7 +111,7 @@ inline void scene_intersect(const __constant Params* P, const __global Object* o
     v3 inv = safe_inverse(rd);
 #if TESSERA_BVH_WIDTH > 2
     WideStack st;
-    wide_start(&st, 0u);
+    wide_start(&st, 0u, ro, inv, active);
     uint node, count;
     while (wide_pop(&st, hit->t, active, &node, &count)) {
         if (count == 0u) {
@@ -173,7 +173,7 @@ inline vmask scene_occluded(const __constant Params* P, const __global Object* o
     v3 inv = safe_inverse(rd);
 #if TESSERA_BVH_WIDTH > 2
     WideStack st;
-    wide_start(&st, 0u);
+    wide_start(&st, 0u, ro, inv, active);
     uint node, count;
     while (wide_pop(&st, tmax, active & ~occ, &node, &count)) {
         if (count == 0u) {

@@ -305,3 +305,65 @@ def test_sah_cost_close_to_binned_sah_reference():
     # measured (see the module docstring): mean RATIO_MEAN, worst RATIO_MAX
     assert ratios.mean() <= 1.10, ratios
     assert ratios.max() <= 1.40, ratios
+
+
+def test_check_reports_leaf_ranges_that_miss_order():
+    """Leaf ranges that leave a position of ``order`` uncovered are reported, not an
+    IndexError (issue 26)."""
+    nodes, order, lo, hi = _small()
+    leaf = np.flatnonzero(bvh.decode(nodes)[3] > 0)[0]
+    _set_u(nodes, leaf, 3, bvh.decode(nodes)[2][leaf] + 1)  # the leaf skips a position
+    errs = bvh.check_bvh(nodes, order, lo, hi)
+    assert any("cover order" in e for e in errs)
+
+
+# ---------------------------------------------------------------------------------------
+# Wide nodes (collapse): valid over the same random scenes, the depth bound per width,
+# and check_wide's own rules.
+
+
+@pytest.mark.parametrize("width", [4, 8])
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(boxes=_boxes(), leaf_size=st.integers(1, 4))
+def test_collapsed_random_scenes_valid(width, boxes, leaf_size):
+    lo, hi = boxes
+    nodes, order = bvh.build_bvh(lo, hi, leaf_size=leaf_size)
+    wide = bvh.collapse(nodes, width)
+    assert wide.dtype == BVH_NODE and len(wide) % bvh.wide_records(width) == 0
+    assert bvh.check_wide(wide, width, order, lo, hi) == []
+
+
+@pytest.mark.parametrize("width", [4, 8])
+def test_collapsed_depth_within_the_stack(width):
+    """The deepest binary tree the builder makes (the chain over an identical cluster)
+    collapses within the wide stack's depth bound."""
+    pts = [(2.0**b, 0, 0) for b in range(21)] + [(0, 2.0**b, 0) for b in range(21)]
+    lo = np.concatenate([np.array(pts, dtype=np.float64), np.zeros((20_000, 3))])
+    nodes, order = bvh.build_bvh(lo, lo + 0.5)
+    assert bvh.tree_depth(nodes) > 30
+    wide = bvh.collapse(nodes, width)
+    assert bvh.check_wide(wide, width, order, lo, lo + 0.5) == []
+
+
+def test_check_wide_finds_faults():
+    rng = np.random.default_rng(3)
+    lo = rng.uniform(0, 10, size=(300, 3))
+    hi = lo + rng.uniform(0, 1, size=(300, 3))
+    nodes, order = bvh.build_bvh(lo, hi)
+    wide = bvh.collapse(nodes, 4)
+    assert bvh.check_wide(wide, 4, order, lo, hi) == []
+    f = wide.view(np.float32).reshape(-1, 8, 4)
+    u = wide.view(np.uint32).reshape(-1, 8, 4)
+    w = wide.copy()
+    w.view(np.float32).reshape(-1, 8, 4)[0, 1, 0] = f[0, 0, 0]  # shrink a root slot's xmax
+    assert bvh.check_wide(w, 4, order, lo, hi)
+    w = wide.copy()
+    leaf = np.argwhere(u[:, 7] > 0)[0]
+    w.view(np.uint32).reshape(-1, 8, 4)[leaf[0], 6, leaf[1]] += 1  # a leaf skips a position
+    assert any("cover" in e or "past the end" in e for e in bvh.check_wide(w, 4, order, lo, hi))
+    w = wide.copy()
+    inner = np.argwhere((u[:, 7] == 0) & (u[:, 6] != bvh.WIDE_EMPTY))[0]
+    w.view(np.uint32).reshape(-1, 8, 4)[inner[0], 6, inner[1]] = 0  # a cycle to the root
+    assert bvh.check_wide(w, 4, order, lo, hi)
+    with pytest.raises(ValueError):
+        bvh.collapse(nodes, 3)

@@ -75,6 +75,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "the course's recursive spheres; whole process and peak RSS beside POV-Ray",
     )
     p.add_argument(
+        "--traversal",
+        action="store_true",
+        help="BVH traversal rates instead: the bench example, sphere grids, meshes of 1-2 M "
+        "triangles, every node width, beside native Embree 3 and Mitsuba 3 where present "
+        "(output under artifacts/traversal unless --out)",
+    )
+    p.add_argument(
         "--scale-sizes",
         default="7,400,10000,100000,1000000",
         metavar="N,N,...",
@@ -125,6 +132,24 @@ def run_scale(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def run_traversal(args: argparse.Namespace) -> int:
+    from ..bench.traversal import markdown, run_traversal
+
+    log = (
+        (lambda line: None)
+        if args.quiet
+        else (lambda line: print(line, file=sys.stderr, flush=True))
+    )
+    out = args.out if args.out != "bench-results" else "artifacts/traversal"
+    if args.quick:  # a smoke run: small scenes, peers included
+        kw = {"grids": (10_000,), "torus": 50_000, "extra_mesh": 100_000, "repeat": 2}
+    else:
+        kw = {"repeat": args.repeat or 5}
+    report = run_traversal(out, peers=not args.no_povray, log=log, **kw)
+    print(markdown(report))
+    return EXIT_OK
+
+
 def run_quality(args: argparse.Namespace) -> int:
     from ..bench.quality import QualityConfig, markdown, run_quality_bench
 
@@ -156,6 +181,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.scale:
         return run_scale(args)
+    if args.traversal:
+        return run_traversal(args)
 
     from ..bench import SCENES, BenchConfig, markdown_report, run_bench
 

@@ -132,9 +132,19 @@ def kernel_source() -> str:
         return _source_text
 
 
-def build_options(features: KernelFeatures, packet: int = 8) -> list[str]:
-    defines = [f"-D{k}={v}" for k, v in sorted(features.defines().items())]
-    return [*defines, f"-DTESSERA_PACKET={packet}", *_settings().cl_options.split()]
+RAY_LANES_CPU = 4  # the CPU's switch to per-ray traversal (docs/bench/traversal.md)
+
+
+def build_options(features: KernelFeatures, packet: int = 8, gpu: bool = False) -> list[str]:
+    defines = features.defines()
+    # Traversal mode (kernels/shapes/mesh.cl): a walk whose packet has at most this many
+    # active lanes goes ray by ray; -1 picks by device (a GPU always per ray).
+    lanes = defines.pop("TESSERA_RAY_LANES")
+    if lanes < 0:
+        lanes = packet if gpu else RAY_LANES_CPU
+    defines["TESSERA_RAY_LANES"] = lanes
+    flags = [f"-D{k}={v}" for k, v in sorted(defines.items())]
+    return [*flags, f"-DTESSERA_PACKET={packet}", *_settings().cl_options.split()]
 
 
 def packet_width(device) -> int:
@@ -150,6 +160,15 @@ def packet_width(device) -> int:
     return 16 if w >= 16 else 8
 
 
+def _is_gpu(device) -> bool:
+    import pyopencl as cl
+
+    try:
+        return bool(device.type & cl.device_type.GPU)
+    except Exception:  # noqa: BLE001 - a stand-in device without a type: a CPU
+        return False
+
+
 _source_digest: bytes | None = None
 
 
@@ -162,10 +181,12 @@ def _source_hash() -> bytes:
 
 
 @functools.lru_cache(maxsize=1024)
-def variant_key(features: KernelFeatures, device_id: str, packet: int = 8) -> str:
+def variant_key(
+    features: KernelFeatures, device_id: str, packet: int = 8, gpu: bool = False
+) -> str:
     """Cache key of a variant: the full source, the options and the device."""
     h = hashlib.sha256(_source_hash())
-    h.update(" ".join(build_options(features, packet)).encode())
+    h.update(" ".join(build_options(features, packet, gpu)).encode())
     h.update(device_id.encode())
     return h.hexdigest()[:24]
 
@@ -191,6 +212,7 @@ class ProgramCache:
         self.device = device
         self.device_id = f"{device.platform.name}|{device.name}|{device.driver_version}"
         self.packet = packet_width(device)
+        self.gpu = _is_gpu(device)
         self._programs: dict[str, BuiltProgram] = {}
         self._locks: dict[str, threading.Lock] = {}
         self._lock = threading.Lock()
@@ -209,7 +231,7 @@ class ProgramCache:
             return None, "miss"
         try:
             prg = cl.Program(self.context, [self.device], [binary])
-            prg.build(options=build_options(features, self.packet), devices=[self.device])
+            prg.build(options=build_options(features, self.packet, self.gpu), devices=[self.device])
             return prg, "disk"
         except cl.Error:  # stale or corrupt: rebuild from source and overwrite it
             return None, "miss"
@@ -229,7 +251,7 @@ class ProgramCache:
 
     def ready(self, features: KernelFeatures) -> bool:
         """True when ``get`` would not compile: built in this process or saved on disk."""
-        key = variant_key(features, self.device_id, self.packet)
+        key = variant_key(features, self.device_id, self.packet, self.gpu)
         with self._lock:
             if key in self._programs:
                 return True
@@ -238,7 +260,7 @@ class ProgramCache:
     def get(self, features: KernelFeatures) -> BuiltProgram:
         import pyopencl as cl
 
-        key = variant_key(features, self.device_id, self.packet)
+        key = variant_key(features, self.device_id, self.packet, self.gpu)
         with self._lock:
             if key in self._programs:
                 self.hits += 1
@@ -255,7 +277,10 @@ class ProgramCache:
             if prg is None:
                 prg = cl.Program(self.context, kernel_source())
                 try:
-                    prg.build(options=build_options(features, self.packet), devices=[self.device])
+                    prg.build(
+                        options=build_options(features, self.packet, self.gpu),
+                        devices=[self.device],
+                    )
                 except cl.RuntimeError as e:
                     from ..errors import DeviceError
 

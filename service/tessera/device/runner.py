@@ -390,6 +390,37 @@ class DeviceRunner:
         t = np.where(res[:, 0] >= np.finfo(np.float32).max, np.inf, res[:, 0] * cs.scale)
         return t, res[:, 1:4]
 
+    def probe_occluded(
+        self, cs: CompiledScene, origins: np.ndarray, dirs: np.ndarray, tmax: np.ndarray
+    ) -> np.ndarray:
+        """Whether each world-space ray (n, 3) is blocked within (0, tmax) world units (t
+        along ``dirs`` as given), by the shadow rays' any-hit walk: (n,) bool."""
+        import pyopencl as cl
+
+        bp = self.program(cs.features)
+        sb = self._scene(cs)
+        k = self._kernel(bp, "probe_occluded")
+        o = np.atleast_2d(np.asarray(origins, dtype=np.float64))
+        d = np.atleast_2d(np.asarray(dirs, dtype=np.float64))
+        o, d = np.broadcast_arrays(o, d)
+        n = len(o)
+        o4 = np.zeros((n, 4), dtype=np.float32)
+        d4 = np.zeros((n, 4), dtype=np.float32)
+        o4[:, :3] = (o - cs.eye) / cs.scale
+        d4[:, :3] = d
+        d4[:, 3] = np.broadcast_to(np.asarray(tmax, dtype=np.float64), (n,)) / cs.scale
+        mf = cl.mem_flags
+        ob = cl.Buffer(self.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=o4)
+        db = cl.Buffer(self.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=d4)
+        out = cl.Buffer(self.context, mf.WRITE_ONLY, size=max(n, 1) * 4)
+        k.set_args(*sb.args(), ob, db, np.int32(n), out)
+        packets = (n + self.programs.packet - 1) // self.programs.packet
+        self.launch(k, (self.padded(max(packets, 1)),), (LOCAL,))
+        res = np.empty(max(n, 1), dtype=np.int32)
+        cl.enqueue_copy(self.queue, res, out, is_blocking=True)
+        self.collect_launches()
+        return res[:n] != 0
+
     def probe_layout(self) -> np.ndarray:
         """sizeof/offsetof of the kernel structs as this device's compiler lays them out."""
         import pyopencl as cl

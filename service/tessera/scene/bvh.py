@@ -344,7 +344,8 @@ def check_bvh(nodes: np.ndarray, order: np.ndarray, lo: np.ndarray, hi: np.ndarr
     np.add.at(pos_count, first[lf] + count[lf], -1)
     cover = np.cumsum(pos_count)[:-1]
     if np.any(cover != 1):
-        errs.append("leaf ranges do not cover order exactly once")
+        # the leaf of each position below is only defined where they do (issue 26)
+        return errs + ["leaf ranges do not cover order exactly once"]
     prim = order.astype(np.int64)
     if len(order) != n or np.any(prim >= n) or np.any(np.bincount(prim, minlength=n) != 1):
         errs.append(f"order is not a permutation of the {n} primitives")
@@ -376,7 +377,7 @@ def check_bvh(nodes: np.ndarray, order: np.ndarray, lo: np.ndarray, hi: np.ndarr
 # slots come first.
 
 WIDTHS = (2, 4, 8)
-DEFAULT_WIDTH = 4  # the kernels' default node width (docs/bench/traversal.md: why)
+DEFAULT_WIDTH = 2  # the kernels' default node width (docs/bench/traversal.md: why)
 WIDE_EMPTY = 0xFFFFFFFF
 _ROW_BOX = ((0, 0), (4, 0), (0, 1), (4, 1), (0, 2), (4, 2))  # (bmin/bmax offset, axis)
 
@@ -419,7 +420,7 @@ def collapse(nodes: np.ndarray, width: int) -> np.ndarray:
     out = np.empty((n_wide, 8, width), dtype=np.float32)
     uv = out.view(np.uint32)
     base = 0
-    for lvl, slots in enumerate(levels):
+    for slots in levels:
         m = len(slots)
         occ = slots >= 0
         s = np.maximum(slots, 0)
@@ -438,7 +439,6 @@ def collapse(nodes: np.ndarray, width: int) -> np.ndarray:
         uv[base : base + m, 6] = child
         uv[base : base + m, 7] = cnt
         base += m
-        del lvl
     return out.reshape(-1).view(BVH_NODE)
 
 
@@ -491,7 +491,6 @@ def check_wide(
             return errs + ["a cycle among the wide nodes"]
         np.add.at(seen, frontier, 1)
         depth_of[frontier] = depth
-        rows = frontier[:, None].repeat(width, 1)
         m = inner[frontier]
         ch = child[frontier][m]
         parent_box = box[frontier][m]  # (j, 2, 3)
@@ -503,7 +502,6 @@ def check_wide(
         if np.any(below & cocc):
             errs.append("a child box outside its parent's slot box")
         frontier = ch
-        del rows
     if seen.max() > 1:
         errs.append("a wide node reachable more than once")
     if np.any(seen == 0):

@@ -130,6 +130,7 @@ def compile_scene(
         supersample=samples > 1 or (img.adaptive is not None and opts.adaptive),
         use_bvh=geo.use_bvh,
         bvh_width=opts.bvh_width,
+        ray_lanes=opts.ray_lanes,
         clamp_bounces=img.clamp_bounces and secondary,
         textures=used_tex,
         transforms=geo.any_transform,

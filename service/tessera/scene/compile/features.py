@@ -30,18 +30,32 @@ class _FeatureMethods:
 
     @classmethod
     def everything(
-        cls, *, clamp_bounces: bool = False, double: bool = False, bvh_width: int = DEFAULT_WIDTH
+        cls,
+        *,
+        clamp_bounces: bool = False,
+        double: bool = False,
+        bvh_width: int = DEFAULT_WIDTH,
+        ray_lanes: int = -1,
     ) -> KernelFeatures:
         """The all-features ("generic") variant: every shape, light and effect compiled in,
         depth bounded by 16 and tested at run time. It renders any scene with the same
         ``clamp_bounces`` and precision, bit for bit as the specialised variant does (the
         code it adds is skipped or adds exact zeros)."""
-        return cls(max_depth=16, clamp_bounces=clamp_bounces, double=double, bvh_width=bvh_width)
+        return cls(
+            max_depth=16,
+            clamp_bounces=clamp_bounces,
+            double=double,
+            bvh_width=bvh_width,
+            ray_lanes=ray_lanes,
+        )
 
     def generic(self) -> KernelFeatures:
         """The all-features variant that can stand in for this one."""
         return KernelFeatures.everything(
-            clamp_bounces=self.clamp_bounces, double=self.double, bvh_width=self.bvh_width
+            clamp_bounces=self.clamp_bounces,
+            double=self.double,
+            bvh_width=self.bvh_width,
+            ray_lanes=self.ray_lanes,
         )
 
 
@@ -57,6 +71,8 @@ _FIELDS = (
         ("supersample", bool, field(default=True)),
         ("use_bvh", bool, field(default=True)),
         ("bvh_width", int, field(default=DEFAULT_WIDTH)),  # BVH node width: 2, 4 or 8
+        # wide walks with at most this many active lanes go per ray; -1: by device type
+        ("ray_lanes", int, field(default=-1)),
         ("clamp_bounces", bool, field(default=False)),
         ("textures", bool, field(default=True)),
         ("transforms", bool, field(default=True)),
@@ -88,6 +104,7 @@ class RenderOptions:
     weight_cutoff: float | str = "auto"  # "auto": cannot change the 8-bit result; 0: off
     use_bvh: bool | None = None  # None: when the scene has >= BVH_MIN_OBJECTS bounded objects
     bvh_width: int = DEFAULT_WIDTH  # BVH node width (2, 4 or 8; scene/bvh.py)
+    ray_lanes: int = -1  # per-ray traversal at <= this many active lanes; -1: by device type
     specialize: bool = True  # False: the all-features kernel
     double: bool = False  # float64 kernels (cl_khr_fp64)
     adaptive: bool = True  # honour image.adaptive
