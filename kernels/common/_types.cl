@@ -68,6 +68,9 @@ typedef MASK_NAME mask_t;                     /* one lane of a vmask */
 #define AS_VREAL CAT(CAT(as_, REAL_NAME), TESSERA_PACKET)
 #define VR(x) ((vreal)((real)(x)))
 #define VM(x) ((vmask)(x))
+/* A tile's packet is a block of PACKET_BW x PACKET_BH pixels (entry/render.cl). */
+#define PACKET_BW 4
+#define PACKET_BH (TESSERA_PACKET / PACKET_BW)
 #if TESSERA_PACKET == 8
 #define LANE_IDS ((vmask)(0, 1, 2, 3, 4, 5, 6, 7))
 #elif TESSERA_PACKET == 16

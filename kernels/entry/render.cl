@@ -199,21 +199,29 @@ inline v3 render_packet(TRACE_ARGS, vreal x, vreal y, vmask valid, int n, vmask*
     return v3_scale(sum, VR(R(1.0) / (real)count));
 }
 
-inline void store_packet(__global float4* out, int base, int count, v3 c, vmask rays) {
+/* Lane l's result goes to out[base + l] for l < count (a list of pixels), or with `block`
+ * (a tile's block of pixels) to out[at[l]] for the lanes with at[l] >= 0. */
+inline void store_packet(__global float4* out, int base, int count, bool block, vmask at, v3 c,
+                         vmask rays) {
     real r[TESSERA_PACKET], g[TESSERA_PACKET], b[TESSERA_PACKET];
-    mask_t k[TESSERA_PACKET];
+    mask_t k[TESSERA_PACKET], a[TESSERA_PACKET];
     VSTORE(c.x, 0, r);
     VSTORE(c.y, 0, g);
     VSTORE(c.z, 0, b);
     VSTORE(rays, 0, k);
-    for (int l = 0; l < count; ++l) out[base + l] = (float4)((float)r[l], (float)g[l], (float)b[l], (float)k[l]);
+    VSTORE(at, 0, a);
+    for (int l = 0; l < count; ++l) {
+        int o = block ? (int)a[l] : base + l;
+        if (o >= 0) out[o] = (float4)((float)r[l], (float)g[l], (float)b[l], (float)k[l]);
+    }
 }
 
 /* One launch renders either a tile or a list of pixels (one kernel, so the integrator is
- * compiled once). Tile mode (count == 0): work-item (gx, gy) renders the TESSERA_PACKET
- * pixels starting at (x0 + gx * TESSERA_PACKET, y0 + gy) of the tw x th tile at (x0, y0);
- * the launch is padded to a fixed size so every tile uses the same compiled work-group
- * function. List mode (count > 0, adaptive refinement): work-item g renders pixel ids
+ * compiled once). Tile mode (count == 0): each work-item renders one PACKET_BW x PACKET_BH
+ * block of the tw x th tile at (x0, y0); the launch is padded to a fixed size so every
+ * tile uses the same compiled work-group function (the host's gx x gy launch, gx *
+ * TESSERA_PACKET >= tw, gy >= th and a multiple of PACKET_BH, holds every block). List
+ * mode (count > 0, adaptive refinement): work-item g renders pixel ids
  * [g * TESSERA_PACKET, ...) of ids (y * width + x). */
 __kernel void render(TRACE_ARGS, int x0, int y0, int tw, int th, int n,
                      __global const uint* ids, int count, __global float4* out) {
@@ -221,15 +229,22 @@ __kernel void render(TRACE_ARGS, int x0, int y0, int tw, int th, int n,
     vreal x, y;
     vmask valid;
     int base, store;
+    vmask at = VM(-1); /* tile mode: each lane's index in the tile's output */
     if (count == 0) {
-        int gx = get_global_id(0), gy = get_global_id(1);
-        int lx = gx * TESSERA_PACKET;
-        if (lx >= tw || gy >= th) return;
-        valid = (VM(lx) + lanes) < VM(tw);
-        x = CONVERT_VREAL(VM(x0 + lx) + lanes);
-        y = VR(y0 + gy);
-        base = gy * tw + lx;
-        store = min(TESSERA_PACKET, tw - lx);
+        /* Work-item i (row-major over the launch) takes block i of the padded tile's
+         * PACKET_BW x PACKET_BH blocks, row by row: a square-ish packet meets fewer BVH
+         * nodes than a row of pixels (the launch shape is the host's, one row each). */
+        int bpr = (int)get_global_size(0) * (TESSERA_PACKET / PACKET_BW); /* blocks per row */
+        int i = get_global_id(1) * (int)get_global_size(0) + get_global_id(0);
+        int bx = (i % bpr) * PACKET_BW, by = (i / bpr) * PACKET_BH;
+        if (bx >= tw || by >= th) return;
+        vmask px = VM(bx) + (lanes % VM(PACKET_BW)), py = VM(by) + lanes / VM(PACKET_BW);
+        valid = (px < VM(tw)) & (py < VM(th));
+        x = CONVERT_VREAL(VM(x0) + px);
+        y = CONVERT_VREAL(VM(y0) + py);
+        at = select(VM(-1), py * VM(tw) + px, valid);
+        base = 0;
+        store = TESSERA_PACKET;
     } else {
         base = (get_global_id(1) * get_global_size(0) + get_global_id(0)) * TESSERA_PACKET;
         if (base >= count) return;
@@ -246,7 +261,7 @@ __kernel void render(TRACE_ARGS, int x0, int y0, int tw, int th, int n,
     }
     vmask rays = VM(0);
     v3 c = render_packet(TRACE_PASS, x, y, valid, n, &rays);
-    store_packet(out, base, store, c, rays);
+    store_packet(out, base, store, count == 0, at, c, rays);
 }
 
 #ifndef offsetof

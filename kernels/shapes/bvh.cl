@@ -21,6 +21,42 @@ inline vmask node_hit(const __global BVHNode* nd, v3 ro, v3 inv, vreal tmax, vma
     return active & (t0 <= t1);
 }
 
+/* Whether every active lane starts at the same point (a pinhole camera's primary rays),
+ * and that point: the slab test then takes the box's differences in scalar. */
+inline bool uniform_origin(v3 o, vmask active, real* os) {
+    mask_t act[TESSERA_PACKET];
+    real x[TESSERA_PACKET], y[TESSERA_PACKET], z[TESSERA_PACKET];
+    VSTORE(active, 0, act);
+    VSTORE(o.x, 0, x);
+    VSTORE(o.y, 0, y);
+    VSTORE(o.z, 0, z);
+    bool first = true, same = true;
+    for (int l = 0; l < TESSERA_PACKET; ++l) {
+        if (!act[l]) continue;
+        if (first) {
+            os[0] = x[l];
+            os[1] = y[l];
+            os[2] = z[l];
+            first = false;
+        }
+        same &= x[l] == os[0] && y[l] == os[1] && z[l] == os[2];
+    }
+    return same && !first;
+}
+
+/* node_hit, with the box's differences from a packet-uniform origin os in scalar when uo
+ * (the same values). */
+inline vmask node_hit_from(const __global BVHNode* nd, bool uo, const real* os, v3 ro, v3 inv,
+                           vreal tmax, vmask active) {
+    if (!uo) return node_hit(nd, ro, inv, tmax, active);
+    vreal ax = VR(nd->bmin.x - os[0]) * inv.x, bx = VR(nd->bmax.x - os[0]) * inv.x;
+    vreal ay = VR(nd->bmin.y - os[1]) * inv.y, by = VR(nd->bmax.y - os[1]) * inv.y;
+    vreal az = VR(nd->bmin.z - os[2]) * inv.z, bz = VR(nd->bmax.z - os[2]) * inv.z;
+    vreal t0 = fmax(fmax(fmin(ax, bx), fmin(ay, by)), fmax(fmin(az, bz), VR(0.0)));
+    vreal t1 = fmin(fmin(fmax(ax, bx), fmax(ay, by)), fmin(fmax(az, bz), tmax));
+    return active & (t0 <= t1);
+}
+
 /* Bit a of the result is set when the packet travels towards -a (the sign of the sum of
  * the active lanes' direction components): near-first traversal visits the upper child
  * first along such an axis. One choice per packet keeps control flow uniform. */

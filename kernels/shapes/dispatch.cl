@@ -123,12 +123,14 @@ inline void scene_intersect(const __constant Params* P, const __global Object* o
     }
 #else
     uint signs = packet_dir_signs(rd, active);
+    real os[3];
+    bool uo = uniform_origin(ro, active, os);
     uint stack[BVH_STACK];
     int sp = 0;
     uint node = 0u;
     while (true) {
         const __global BVHNode* nd = &nodes[node];
-        if (any(node_hit(nd, ro, inv, hit->t, active))) {
+        if (any(node_hit_from(nd, uo, os, ro, inv, hit->t, active))) {
             uint count = NODE_COUNT(nd);
             uint first = NODE_FIRST(nd);
             if (count > 0u) {
@@ -187,12 +189,14 @@ inline vmask scene_occluded(const __constant Params* P, const __global Object* o
     }
 #else
     uint signs = packet_dir_signs(rd, active);
+    real os[3];
+    bool uo = uniform_origin(ro, active, os);
     uint stack[BVH_STACK];
     int sp = 0;
     uint node = 0u;
     while (true) {
         const __global BVHNode* nd = &nodes[node];
-        if (any(node_hit(nd, ro, inv, tmax, active & ~occ))) {
+        if (any(node_hit_from(nd, uo, os, ro, inv, tmax, active & ~occ))) {
             uint count = NODE_COUNT(nd);
             uint first = NODE_FIRST(nd);
             if (count > 0u) {

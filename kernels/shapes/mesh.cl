@@ -12,6 +12,15 @@
 
 #if TESSERA_HAS_MESH
 
+/* The packet's triangle-test constants, made once at the walk's first leaf. */
+#define TRI_READY                   \
+    do {                            \
+        if (!tr_ready) {            \
+            tr = tri_ray(o, d, active); \
+            tr_ready = true;        \
+        }                           \
+    } while (0)
+
 typedef struct {
     v3 o;
     vmask kx, ky, kz; /* per-lane axis permutation: kz is the dominant axis of d */
@@ -343,7 +352,8 @@ inline vmask mesh_intersect(const __global Object* ob, const __global BVHNode* n
                             vreal* t_out, v3* n_out, vreal* u_out, vreal* v_out) {
     uint root = as_uint(ob->p0.x);
     uint attr = as_uint(ob->p0.z);
-    TriRay tr = tri_ray(o, d, active);
+    TriRay tr; /* set at the first leaf: a packet that misses the mesh skips it */
+    bool tr_ready = false;
     v3 inv = safe_inverse(d);
     vreal best = tmax;
     vmask found = VM(0);
@@ -357,23 +367,28 @@ inline vmask mesh_intersect(const __global Object* ob, const __global BVHNode* n
         wide_start(&st, root, o, inv, active);
         uint node, count;
         while (wide_pop(&st, best, active, &node, &count)) {
-            if (count == 0u)
+            if (count == 0u) {
                 wide_push(&st, nodes, node, o, inv, best, active);
-            else
+            } else {
+                TRI_READY;
                 mesh_leaf(ob, geom, &tr, attr, node, count, active, &best, &found, &n, &u, &v);
+            }
         }
     }
 #else
     uint signs = packet_dir_signs(d, active);
+    real os[3];
+    bool uo = uniform_origin(o, active, os);
     uint stack[BVH_STACK];
     int sp = 0;
     uint node = root;
     while (true) {
         const __global BVHNode* nd = &nodes[node];
-        if (any(node_hit(nd, o, inv, best, active))) {
+        if (any(node_hit_from(nd, uo, os, o, inv, best, active))) {
             uint count = NODE_COUNT(nd);
             uint first = NODE_FIRST(nd);
             if (count > 0u) {
+                TRI_READY;
                 mesh_leaf(ob, geom, &tr, attr, first, count, active, &best, &found, &n, &u, &v);
             } else {
                 uint near_first = (signs >> NODE_AXIS(nd)) & 1u;
@@ -396,7 +411,8 @@ inline vmask mesh_intersect(const __global Object* ob, const __global BVHNode* n
 /* Lanes for which some triangle of the instance lies in (0, tmax); stops when all do. */
 inline vmask mesh_any_hit(const __global Object* ob, const __global BVHNode* nodes,
                           const __global float4* geom, v3 o, v3 d, vreal tmax, vmask active) {
-    TriRay tr = tri_ray(o, d, active);
+    TriRay tr; /* set at the first leaf: a packet that misses the mesh skips it */
+    bool tr_ready = false;
     v3 inv = safe_inverse(d);
     vmask occ = VM(0);
 #if TESSERA_BVH_WIDTH > 2
@@ -423,6 +439,7 @@ inline vmask mesh_any_hit(const __global Object* ob, const __global BVHNode* nod
             wide_push(&st, nodes, node, o, inv, tmax, active & ~occ);
             continue;
         }
+        TRI_READY;
         for (uint k = node; k < node + count; ++k) {
             const __global float4* tri = &geom[3u * k];
             vreal t, wa, wb, wc;
@@ -431,15 +448,19 @@ inline vmask mesh_any_hit(const __global Object* ob, const __global BVHNode* nod
         }
     }
 #else
+    uint signs = packet_dir_signs(d, active);
+    real os[3];
+    bool uo = uniform_origin(o, active, os);
     uint stack[BVH_STACK];
     int sp = 0;
     uint node = as_uint(ob->p0.x);
     while (true) {
         const __global BVHNode* nd = &nodes[node];
-        if (any(node_hit(nd, o, inv, tmax, active & ~occ))) {
+        if (any(node_hit_from(nd, uo, os, o, inv, tmax, active & ~occ))) {
             uint count = NODE_COUNT(nd);
             uint first = NODE_FIRST(nd);
             if (count > 0u) {
+                TRI_READY;
                 for (uint k = first; k < first + count; ++k) {
                     const __global float4* tri = &geom[3u * k];
                     vreal t, wa, wb, wc;
@@ -447,8 +468,10 @@ inline vmask mesh_any_hit(const __global Object* ob, const __global BVHNode* nod
                     if (!any(active & ~occ)) return occ;
                 }
             } else {
-                stack[sp++] = first + 1u;
-                node = first;
+                /* near child first: occluders next to the surface are met soonest */
+                uint near_first = (signs >> NODE_AXIS(nd)) & 1u;
+                stack[sp++] = first + 1u - near_first;
+                node = first + near_first;
                 continue;
             }
         }

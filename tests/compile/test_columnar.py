@@ -51,10 +51,15 @@ def _same_inputs(new: CompiledScene, old) -> None:
     got = new.materials[new.objects["material"]].tobytes()
     want = old.materials[old.objects["material"]].tobytes()
     assert got == want, "materials per object"
-    assert new.features.defines() | {"TESSERA_HAS_MESH": 0} == {
-        **old.features.defines(),
-        "TESSERA_HAS_MESH": 0,
-    }
+    # The traversal defines are newer than the legacy compiler; `old` may also be the new
+    # compiler's model path, which has them: compared without them on both sides.
+    traversal = ("TESSERA_BVH_WIDTH", "TESSERA_RAY_LANES")
+
+    def defines(cs) -> dict:
+        d = {k: v for k, v in cs.features.defines().items() if k not in traversal}
+        return d | {"TESSERA_HAS_MESH": 0}
+
+    assert defines(new) == defines(old)
 
 
 @pytest.mark.parametrize("name", list_examples())
@@ -162,6 +167,7 @@ def test_bulk_compiles_like_model_path_and_like_before() -> None:
     # the model path keeps one per inline object. Per object they are the same.
     assert len(a.materials) < len(b.materials)
     _same_inputs(a, b)
+    assert a.features.defines() == b.features.defines()  # the traversal ones too
     _same_inputs(a, LC.compile_scene(model))
 
 

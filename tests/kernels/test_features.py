@@ -32,6 +32,7 @@ import dataclasses
 import numpy as np
 import pytest
 from tessera.lights import LIGHTS
+from tessera.scene import bvh
 from tessera.scene.compile import KernelFeatures, RenderOptions
 from tessera.scene.parse import parse_scene
 from tessera.shapes import SHAPES
@@ -223,7 +224,9 @@ FLAG_OFF = {
     "course_transmission": (_nothing, False),  # the base scene keeps the spec's rule
 }
 # Flags that change the result rather than skip code: tested on their own below.
-SEMANTIC = {"clamp_bounces", "double"}
+# bvh_width and ray_lanes pick how the BVH is walked, not what is drawn: every width and
+# mode gives the same hits and images (test_traversal.py)
+SEMANTIC = {"clamp_bounces", "double", "bvh_width", "ray_lanes"}
 
 
 def scene_of(edit=_nothing, **image):
@@ -330,11 +333,9 @@ def test_all_off(cl_engine):
         }
     )
     cs = cl_engine.compile(scene)
+    walk = {"max_depth": 0, "bvh_width": bvh.DEFAULT_WIDTH, "ray_lanes": -1}  # not on/off
     off = KernelFeatures(
-        **{
-            f.name: (0 if f.name == "max_depth" else False)
-            for f in dataclasses.fields(KernelFeatures)
-        }
+        **{f.name: walk.get(f.name, False) for f in dataclasses.fields(KernelFeatures)}
     )
     assert cs.features == off, "an empty scene should compile to the all-off variant"
     img = render(cl_engine, cs, off)

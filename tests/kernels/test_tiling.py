@@ -68,3 +68,34 @@ def test_adaptive_refines_something(cl_engine, cl_device):
     cl_device.program(cs.features)
     res = cl_engine.render_compiled(cs, tile_size=37)
     assert 0 < res.stats.refined_pixels < W * H // 2
+
+
+# (x, y, w, h, launch size): tiles whose edges are multiples of neither the packet's block
+# (4 pixels wide, 2 or 4 rows: kernels/entry/render.cl) nor the launch's padding, a one-pixel
+# tile, a one-row and a one-column tile, and a tile wider and taller than its launch size.
+TILE_SHAPES = [(5, 3, 13, 7, 16), (0, 0, 1, 1, 16), (17, 40, 37, 1, 37), (149, 0, 1, 101, 37)]
+TILE_SHAPES += [(10, 20, 70, 45, 64), (3, 9, 41, 33, 16)]
+
+
+@pytest.mark.parametrize("shape", TILE_SHAPES, ids=lambda s: "x".join(map(str, s)))
+def test_tile_mode_matches_pixel_list(cl_engine, cl_device, shape):
+    """A tile launch (blocks of pixels per work-item) writes every pixel of the tile with
+    the value the pixel-list launch (pixels in id order) gives it: a pixel skipped, written
+    twice with another's value, or written by a padding lane shows up as a difference."""
+    x, y, w, h, size = shape
+    cs = cl_engine.compile(CASES["showcase-4spp"]())
+    cl_device.program(cs.features)
+    # Leave other values in the reused output buffer first: a pixel the tile launch never
+    # writes keeps one of them.
+    cl_device.render_tile(cs, 0, 0, W, H, max(W, H), cs.samples)
+    tile, rays = cl_device.render_tile(cs, x, y, w, h, size, cs.samples)
+    ys, xs = np.mgrid[y : y + h, x : x + w]
+    ids = (ys * W + xs).ravel().astype(np.uint32)
+    listed, list_rays = cl_device.render_pixels(cs, ids, cs.samples)
+    assert tile.shape == (h, w, 3) and np.isfinite(tile).all()
+    diff = np.argwhere((tile.reshape(-1, 3) != listed).any(axis=1)).ravel()
+    assert diff.size == 0, (
+        f"{diff.size} of {w * h} pixels differ, first at (y, x) = "
+        f"{[int(y + diff[0] // w), int(x + diff[0] % w)]}"
+    )
+    assert rays == list_rays > 0

@@ -304,8 +304,10 @@ class DeviceRunner:
         sb = self._scene(cs)
         k = self._kernel(bp, "render")
         size = max(tile_size, w, h)
-        # Each work-item traces a packet of W pixels of one row; the launch is padded to the
-        # tile size so every tile runs the same work-group function.
+        # gx x gy work-items, padded to the tile size so every tile runs the same work-group
+        # function; each traces one packet of W pixels, a 4 x W/4 block (kernels/entry/render.cl
+        # reads only the launch's size: gx * W >= the tile's width, gy >= its height, gy a
+        # multiple of LOCAL and so of W/4).
         gx = (size + self.programs.packet - 1) // self.programs.packet
         gy = self.padded(size)
         out = self._output(max(w * h, 1))
