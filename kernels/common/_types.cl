@@ -9,7 +9,8 @@
     !defined(TESSERA_REFLECTION) || !defined(TESSERA_REFRACTION) || !defined(TESSERA_MAX_DEPTH) ||   \
     !defined(TESSERA_SUPERSAMPLE) || !defined(TESSERA_USE_BVH) || !defined(TESSERA_CLAMP_BOUNCES) || \
     !defined(TESSERA_TEXTURES) || !defined(TESSERA_TRANSFORMS) || !defined(TESSERA_SPECULAR) ||      \
-    !defined(TESSERA_DOUBLE) || !defined(TESSERA_THIN_LENS) || !defined(TESSERA_COURSE_TRANSMISSION)
+    !defined(TESSERA_DOUBLE) || !defined(TESSERA_THIN_LENS) || !defined(TESSERA_COURSE_TRANSMISSION) || \
+    !defined(TESSERA_BVH_WIDTH)
 #error "a TESSERA_* feature flag is missing: the host must define every flag to 0 or 1"
 #endif
 
@@ -67,6 +68,9 @@ typedef MASK_NAME mask_t;                     /* one lane of a vmask */
 #define AS_VREAL CAT(CAT(as_, REAL_NAME), TESSERA_PACKET)
 #define VR(x) ((vreal)((real)(x)))
 #define VM(x) ((vmask)(x))
+/* A tile's packet is a block of PACKET_BW x PACKET_BH pixels (entry/render.cl). */
+#define PACKET_BW 4
+#define PACKET_BH (TESSERA_PACKET / PACKET_BW)
 #if TESSERA_PACKET == 8
 #define LANE_IDS ((vmask)(0, 1, 2, 3, 4, 5, 6, 7))
 #elif TESSERA_PACKET == 16

@@ -109,13 +109,28 @@ inline void scene_intersect(const __constant Params* P, const __global Object* o
         return;
     }
     v3 inv = safe_inverse(rd);
+#if TESSERA_BVH_WIDTH > 2
+    WideStack st;
+    wide_start(&st, 0u, ro, inv, active);
+    uint node, count;
+    while (wide_pop(&st, hit->t, active, &node, &count)) {
+        if (count == 0u) {
+            wide_push(&st, nodes, node, ro, inv, hit->t, active);
+            continue;
+        }
+        for (uint k = node; k < node + count; ++k)
+            object_intersect(&objects[order[k]], object_prio(P, order[k]), nodes, geom, ro, rd, active, hit);
+    }
+#else
     uint signs = packet_dir_signs(rd, active);
+    real os[3];
+    bool uo = uniform_origin(ro, active, os);
     uint stack[BVH_STACK];
     int sp = 0;
     uint node = 0u;
     while (true) {
         const __global BVHNode* nd = &nodes[node];
-        if (any(node_hit(nd, ro, inv, hit->t, active))) {
+        if (any(node_hit_from(nd, uo, os, ro, inv, hit->t, active))) {
             uint count = NODE_COUNT(nd);
             uint first = NODE_FIRST(nd);
             if (count > 0u) {
@@ -132,6 +147,7 @@ inline void scene_intersect(const __constant Params* P, const __global Object* o
         if (sp == 0) break;
         node = stack[--sp];
     }
+#endif
 #else
     for (uint i = 0u; i < P->n_objects; ++i) object_intersect(&objects[i], object_prio(P, i), nodes, geom, ro, rd, active, hit);
 #endif
@@ -157,13 +173,30 @@ inline vmask scene_occluded(const __constant Params* P, const __global Object* o
         return occ;
     }
     v3 inv = safe_inverse(rd);
+#if TESSERA_BVH_WIDTH > 2
+    WideStack st;
+    wide_start(&st, 0u, ro, inv, active);
+    uint node, count;
+    while (wide_pop(&st, tmax, active & ~occ, &node, &count)) {
+        if (count == 0u) {
+            wide_push(&st, nodes, node, ro, inv, tmax, active & ~occ);
+            continue;
+        }
+        for (uint k = node; k < node + count; ++k) {
+            occ |= object_occluded(&objects[order[k]], nodes, geom, ro, rd, tmax, active & ~occ);
+            if (!any(active & ~occ)) return occ;
+        }
+    }
+#else
     uint signs = packet_dir_signs(rd, active);
+    real os[3];
+    bool uo = uniform_origin(ro, active, os);
     uint stack[BVH_STACK];
     int sp = 0;
     uint node = 0u;
     while (true) {
         const __global BVHNode* nd = &nodes[node];
-        if (any(node_hit(nd, ro, inv, tmax, active & ~occ))) {
+        if (any(node_hit_from(nd, uo, os, ro, inv, tmax, active & ~occ))) {
             uint count = NODE_COUNT(nd);
             uint first = NODE_FIRST(nd);
             if (count > 0u) {
@@ -182,6 +215,7 @@ inline vmask scene_occluded(const __constant Params* P, const __global Object* o
         if (sp == 0) break;
         node = stack[--sp];
     }
+#endif
 #else
     for (uint i = 0u; i < P->n_objects; ++i) {
         occ |= object_occluded(&objects[i], nodes, geom, ro, rd, tmax, active & ~occ);

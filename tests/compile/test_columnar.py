@@ -51,15 +51,21 @@ def _same_inputs(new: CompiledScene, old) -> None:
     got = new.materials[new.objects["material"]].tobytes()
     want = old.materials[old.objects["material"]].tobytes()
     assert got == want, "materials per object"
-    # Flags the old compiler did not have: meshes (it had none) and the material models'
-    # (issue 25): its every material was Phong, so Phong's is on where there is an object.
-    shapes = ("sphere", "box", "cylinder", "cone", "plane")
-    phong = int(any(getattr(old.features, f"has_{s}") for s in shapes))
-    assert new.features.defines() | {"TESSERA_HAS_MESH": 0} == {
-        **old.features.defines(),
-        "TESSERA_HAS_MESH": 0,
-        "TESSERA_HAS_PHONG": phong,
-    }
+    # Defines newer than the legacy compiler: the traversal's (`old` may also be the new
+    # compiler's model path, which has them: compared without them on both sides), meshes
+    # (it had none) and the material models' (issue 25): its every material was Phong, so
+    # Phong's is on where there is an object.
+    traversal = ("TESSERA_BVH_WIDTH", "TESSERA_RAY_LANES")
+
+    def defines(cs) -> dict:
+        d = {k: v for k, v in cs.features.defines().items() if k not in traversal}
+        return d | {"TESSERA_HAS_MESH": 0}
+
+    want = defines(old)
+    if "TESSERA_HAS_PHONG" not in want:
+        shapes = ("sphere", "box", "cylinder", "cone", "plane")
+        want["TESSERA_HAS_PHONG"] = int(any(getattr(old.features, f"has_{s}") for s in shapes))
+    assert defines(new) == want
 
 
 @pytest.mark.parametrize("name", list_examples())
@@ -167,6 +173,7 @@ def test_bulk_compiles_like_model_path_and_like_before() -> None:
     # the model path keeps one per inline object. Per object they are the same.
     assert len(a.materials) < len(b.materials)
     _same_inputs(a, b)
+    assert a.features.defines() == b.features.defines()  # the traversal ones too
     _same_inputs(a, LC.compile_scene(model))
 
 

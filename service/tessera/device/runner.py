@@ -304,8 +304,10 @@ class DeviceRunner:
         sb = self._scene(cs)
         k = self._kernel(bp, "render")
         size = max(tile_size, w, h)
-        # Each work-item traces a packet of W pixels of one row; the launch is padded to the
-        # tile size so every tile runs the same work-group function.
+        # gx x gy work-items, padded to the tile size so every tile runs the same work-group
+        # function; each traces one packet of W pixels, a 4 x W/4 block (kernels/entry/render.cl
+        # reads only the launch's size: gx * W >= the tile's width, gy >= its height, gy a
+        # multiple of LOCAL and so of W/4).
         gx = (size + self.programs.packet - 1) // self.programs.packet
         gy = self.padded(size)
         out = self._output(max(w * h, 1))
@@ -389,6 +391,37 @@ class DeviceRunner:
         res = res[:n].astype(np.float64)
         t = np.where(res[:, 0] >= np.finfo(np.float32).max, np.inf, res[:, 0] * cs.scale)
         return t, res[:, 1:4]
+
+    def probe_occluded(
+        self, cs: CompiledScene, origins: np.ndarray, dirs: np.ndarray, tmax: np.ndarray
+    ) -> np.ndarray:
+        """Whether each world-space ray (n, 3) is blocked within (0, tmax) world units (t
+        along ``dirs`` as given), by the shadow rays' any-hit walk: (n,) bool."""
+        import pyopencl as cl
+
+        bp = self.program(cs.features)
+        sb = self._scene(cs)
+        k = self._kernel(bp, "probe_occluded")
+        o = np.atleast_2d(np.asarray(origins, dtype=np.float64))
+        d = np.atleast_2d(np.asarray(dirs, dtype=np.float64))
+        o, d = np.broadcast_arrays(o, d)
+        n = len(o)
+        o4 = np.zeros((n, 4), dtype=np.float32)
+        d4 = np.zeros((n, 4), dtype=np.float32)
+        o4[:, :3] = (o - cs.eye) / cs.scale
+        d4[:, :3] = d
+        d4[:, 3] = np.broadcast_to(np.asarray(tmax, dtype=np.float64), (n,)) / cs.scale
+        mf = cl.mem_flags
+        ob = cl.Buffer(self.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=o4)
+        db = cl.Buffer(self.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=d4)
+        out = cl.Buffer(self.context, mf.WRITE_ONLY, size=max(n, 1) * 4)
+        k.set_args(*sb.args(), ob, db, np.int32(n), out)
+        packets = (n + self.programs.packet - 1) // self.programs.packet
+        self.launch(k, (self.padded(max(packets, 1)),), (LOCAL,))
+        res = np.empty(max(n, 1), dtype=np.int32)
+        cl.enqueue_copy(self.queue, res, out, is_blocking=True)
+        self.collect_launches()
+        return res[:n] != 0
 
     def probe_layout(self) -> np.ndarray:
         """sizeof/offsetof of the kernel structs as this device's compiler lays them out."""
