@@ -60,9 +60,11 @@ class RenderWorkerCrashed(DeviceError):
     """The render worker process died while a tile of this frame was in flight (memory, a
     driver crash, a kill). ``fatal_to_frame`` (set when this frame's scene was the only one
     in flight): the frame fails at once, a scene that kills its worker is not retried into
-    the next one; otherwise the tile is retried like any device fault."""
+    the next one; otherwise the tile is retried like any device fault. ``too_large``: the
+    worker ran out of memory with this scene alone in flight (its size is the cause)."""
 
     fatal_to_frame = True
+    too_large = False
 
 
 class RenderCanceled(TesseraError):

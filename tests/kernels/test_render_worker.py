@@ -6,9 +6,11 @@ render past the worker's memory limit fails like a crash, never the API process.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import signal
 import threading
+import time
 from collections.abc import Iterator
 
 import numpy as np
@@ -46,6 +48,19 @@ def worker_pid(engine: Engine) -> int:
     return engine.devices()[0]["worker_pid"]
 
 
+def new_worker_pid(engine: Engine, old: int, timeout: float = 60.0) -> int:
+    """The pid of the worker that replaced ``old``, once it runs (the replacement starts
+    on the reader thread after the crash is seen: reading the pid at once races it)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        engine.scheduler.worker.wait_up(max(0.0, deadline - time.monotonic()))
+        pid = worker_pid(engine)
+        if pid != old:
+            return pid
+        time.sleep(0.05)
+    raise AssertionError(f"no new render worker replaced pid {old} within {timeout} s")
+
+
 @pytest.mark.parametrize("name", ["spec", "showcase", "bench", "glass_tir"])
 def test_images_identical_to_in_process(isolated: Engine, local: Engine, name: str) -> None:
     scene = sized(name, 200, 120)
@@ -69,7 +84,7 @@ def test_a_worker_killed_mid_frame_fails_that_frame_and_the_next_renders(
         isolated.render(sized("showcase", 320, 192, samples=16), on_tile=on_tile)
     after = sized("spec", 160, 96)
     assert np.array_equal(isolated.render(after).image, local.render(after, tile_size=32).image)
-    assert worker_pid(isolated) != pid
+    new_worker_pid(isolated, pid)
     assert isolated.devices()[0]["healthy"]
 
 
@@ -118,7 +133,7 @@ def test_a_crash_with_two_frames_running_never_fails_both(local: Engine) -> None
         for name, r in out.items():
             if name not in failed:
                 assert np.array_equal(r.image, local.render(scenes[name], tile_size=32).image)
-        assert worker_pid(engine) != pid
+        new_worker_pid(engine, pid)
     finally:
         engine.close()
 
@@ -149,5 +164,79 @@ def test_a_render_past_the_memory_limit_fails_like_a_crash(local: Engine) -> Non
         with pytest.raises(RenderWorkerCrashed):
             engine.render(big)
         assert np.array_equal(engine.render(small).image, local.render(small).image)
+    finally:
+        engine.close()
+
+
+def _peak_of_a_small_render() -> int:
+    base = Engine(scheduler=IsolatedScheduler("cpu", memory_bytes=None))
+    try:
+        base.render(sized("spec", 64, 64))
+        import re
+
+        status = open(f"/proc/{worker_pid(base)}/status").read()
+        return int(re.search(r"VmPeak:\s+(\d+) kB", status).group(1)) * 1024
+    finally:
+        base.close()
+
+
+def test_a_worker_that_dies_receiving_a_scene_is_that_scene_s_crash(local: Engine) -> None:
+    """Issue 27: a scene too large for the worker's memory limit kills it while it is being
+    received (unpickled). That is a crash of that scene, marked as caused by its size (the
+    API answers 413), never a device failure: the device stays in service and the next
+    frame renders on the new worker."""
+    limit = _peak_of_a_small_render() + 64 * 2**20
+    engine = Engine(scheduler=IsolatedScheduler("cpu", memory_bytes=limit))
+    try:
+        small = sized("spec", 64, 64)
+        engine.render(small)
+        pid = worker_pid(engine)
+        cs = engine.compile(small)
+        # the same scene carrying 256 MiB more texels than the worker can take in
+        big = dataclasses.replace(
+            cs, texels=np.zeros((2**24, 4), np.float32), key="too-large-to-receive"
+        )
+        t0 = time.monotonic()
+        with pytest.raises(RenderWorkerCrashed, match="out of memory") as e:
+            engine.render_compiled(big)
+        assert e.value.too_large
+        assert engine.devices()[0]["healthy"], engine.devices()[0]["error"]
+        assert np.array_equal(engine.render(small).image, local.render(small).image)
+        print(f"[recovery] rendering again {time.monotonic() - t0:.2f} s after the crash")
+        new_worker_pid(engine, pid)
+    finally:
+        engine.close()
+
+
+def test_a_device_taken_out_by_a_fault_is_probed_back_into_service(
+    local: Engine, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A device whose build fails inside a live worker (a real device fault: here the
+    driver's build error, injected once) is taken out of service; it is probed again with
+    backoff and comes back once it builds and renders, its error cleared."""
+    from tessera.errors import DeviceError, NoDeviceError
+    from tessera.schedule import isolated as iso
+
+    engine = Engine(scheduler=IsolatedScheduler("cpu", policy=TilePolicy(base=32)))
+    try:
+        faults = [DeviceError("clBuildProgram failed: CL_OUT_OF_RESOURCES (injected)")]
+        real = iso.ProcessRunner._prepare_call
+
+        def flaky(self, cs, tile_size):
+            if faults:
+                raise faults.pop()
+            return real(self, cs, tile_size)
+
+        monkeypatch.setattr(iso.ProcessRunner, "_prepare_call", flaky)
+        scene = sized("spec", 96, 64)
+        with pytest.raises(NoDeviceError, match="CL_OUT_OF_RESOURCES"):
+            engine.render(scene)
+        assert not engine.devices()[0]["healthy"]
+        deadline = time.monotonic() + 60
+        while not engine.devices()[0]["healthy"] and time.monotonic() < deadline:
+            time.sleep(0.1)
+        d = engine.devices()[0]
+        assert d["healthy"] and d["error"] is None, d
+        assert np.array_equal(engine.render(scene).image, local.render(scene, tile_size=32).image)
     finally:
         engine.close()

@@ -281,6 +281,9 @@ def install(app: FastAPI, *, retry_after_s: int) -> None:
         # The request's render took its worker process down (memory, a driver crash): the
         # service lives on (a new worker is started); this request is not retried.
         log.error("render worker crashed: %s", exc)
+        if exc.too_large:  # it ran out of memory on this scene alone: its size is the cause
+            field = FieldError("limits.render_worker_memory_bytes", str(exc))
+            return error_response(413, "limit_exceeded", str(exc), [field])
         return error_response(422, "render_crashed", str(exc), [FieldError("", str(exc))])
 
     @app.exception_handler(ClientDisconnect)

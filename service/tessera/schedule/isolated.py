@@ -44,6 +44,9 @@ log = logging.getLogger("tessera.isolated")
 
 SCENES_KEPT = 4  # compiled scenes the worker keeps (by key) between frames
 START_TIMEOUT_S = 120.0  # opening the devices in a new worker
+OUT_OF_MEMORY_EXIT = 70  # the worker's exit status after a MemoryError (EX_SOFTWARE)
+RESTART_BACKOFF_S = (0.5, 1.0, 2.0, 5.0, 10.0, 30.0)  # between tries to start a worker
+PROBE_BACKOFF_S = (1.0, 2.0, 5.0, 10.0, 30.0, 60.0)  # between probes of a device taken out
 DEFAULT_MEMORY_BYTES = 12 * 2**30  # the worker's address-space limit
 ISOLATED_TILE = 256  # CPU tile edge: a call to the worker costs ~0.25 ms of CPU (1280x720
 # bench: 128-pixel tiles lost 26% against in-process, 256-pixel tiles 4%)
@@ -56,6 +59,11 @@ class SceneMissing(Exception):
 def _cause(exitcode: int | None) -> str:
     if exitcode is None:
         return "the render worker process stopped answering"
+    if exitcode == OUT_OF_MEMORY_EXIT:
+        return (
+            "the render worker process ran out of memory (limits.render_worker_memory_bytes, "
+            "TESSERA_LIMITS__RENDER_WORKER_MEMORY_BYTES)"
+        )
     if exitcode < 0:
         try:
             name = signal.Signals(-exitcode).name
@@ -178,14 +186,12 @@ def _worker_main(conn, devices: str | None, memory_bytes: int | None) -> None:
             # Past the address-space limit: this render fails like a crash (not a device
             # fault), and the worker ends so that a fresh one serves the next frames.
             limit = f" of {memory_bytes / 2**30:.1f} GiB" if memory_bytes else ""
-            reply(
-                rid,
-                False,
-                RenderWorkerCrashed(
-                    f"the render worker ran out of memory (its limit{limit}: "
-                    "limits.render_worker_memory_bytes)"
-                ),
+            crash = RenderWorkerCrashed(
+                f"the render worker ran out of memory (its limit{limit}: "
+                "limits.render_worker_memory_bytes, TESSERA_LIMITS__RENDER_WORKER_MEMORY_BYTES)"
             )
+            crash.too_large = True
+            reply(rid, False, crash)
             os._exit(70)
         except BaseException as e:  # noqa: BLE001 - every error goes back to the caller
             reply(rid, False, e)
@@ -195,6 +201,8 @@ def _worker_main(conn, devices: str | None, memory_bytes: int | None) -> None:
             rid, method, args = conn.recv()
         except (EOFError, OSError):  # the API process died: stop now, without waiting on
             os._exit(0)  # idle pool threads or the OpenCL driver's exit hooks
+        except MemoryError:  # a scene too large to unpickle under the limit: the parent
+            os._exit(OUT_OF_MEMORY_EXIT)  # fails what was in flight and starts a new one
         if method == "stop":
             os._exit(0)
         pool = host.pools[args[0]] if method == "render" else general
@@ -282,23 +290,38 @@ class _Worker:
         for key, fut in stranded.values():
             e = RenderWorkerCrashed(cause)
             e.fatal_to_frame = key is not None and len(scenes) == 1
+            # out of memory with one scene in flight: that scene's size is the cause
+            e.too_large = e.fatal_to_frame and proc.exitcode == OUT_OF_MEMORY_EXIT
             fut.set_exception(e)
         if self.closed:
             return
         log.error("%s (pid %d); starting a new one", cause, proc.pid)
-        try:
-            self._start()
-        except Exception as e:  # noqa: BLE001 - calls fail with this until one starts
-            self.error = f"the render worker could not be restarted: {type(e).__name__}: {e}"
-            log.error("%s", self.error)
+        self.restart()
+
+    def restart(self) -> bool:
+        """Start a new worker, trying again with backoff (``RESTART_BACKOFF_S``, the last
+        step repeated) until one opens its devices or the scheduler closes; calls wait
+        meanwhile and fail with :attr:`error` past their wait."""
+        for attempt in itertools.count():
+            if self.closed:
+                return False
+            try:
+                self._start()
+                return True
+            except Exception as e:  # noqa: BLE001 - calls fail with this until one starts
+                self.error = f"the render worker could not be restarted: {type(e).__name__}: {e}"
+                log.error("%s (try %d)", self.error, attempt + 1)
+            threading.Event().wait(RESTART_BACKOFF_S[min(attempt, len(RESTART_BACKOFF_S) - 1)])
+        return False
 
     def call(self, method: str, *args: Any) -> Any:
         """Send one request and wait for its reply. While the worker is down (a crash
         being replaced) the request waits for the new one; a request that could not be
         sent is sent again there (it never reached the dead worker)."""
         fut: Future = Future()
-        key = args[1] if method == "render" else None  # the scene of a tile in flight
-        while True:
+        # the scene of a tile in flight, or of a build that carries it
+        key = args[1] if method in ("render", "prepare") else None
+        for attempt in itertools.count():
             if not self._up.wait(START_TIMEOUT_S) or self.closed:
                 raise NoDeviceError(self.error or "the render worker is not running")
             with self._lock:
@@ -309,10 +332,25 @@ class _Worker:
                 try:
                     self.conn.send((rid, method, args))
                     break
-                except (OSError, ValueError):  # it just died: the reader starts a new one
+                except (OSError, ValueError):  # it died: the reader starts a new one
                     self.pending.pop(rid, None)
                     self._up.clear()
+                    proc = self.proc
+            self._refused(proc, attempt)
         return fut.result()
+
+    @staticmethod
+    def _refused(proc, attempt: int) -> None:
+        """After a send failed because the worker died: the request is sent again to the
+        next worker, unless the worker died receiving it (out of memory taking it in) or
+        this was the second worker lost to it; then it is the request's crash."""
+        proc.join(5)
+        too_large = proc.exitcode == OUT_OF_MEMORY_EXIT
+        if too_large or attempt >= 1:
+            crash = RenderWorkerCrashed(_cause(proc.exitcode) + " while receiving this request")
+            crash.fatal_to_frame = True
+            crash.too_large = too_large
+            raise crash
 
     def wait_up(self, timeout: float = START_TIMEOUT_S) -> bool:
         """True once a worker runs (after a crash: the new one)."""
@@ -373,14 +411,30 @@ class ProcessRunner:
         return ready
 
     def prepare(self, cs: CompiledScene, tile_size: int | None) -> str:
+        """Build the variant (sending the scene the first time). A worker that dies on
+        the way is this scene's crash, never the device's: with other scenes in flight
+        it is tried once more in the new worker, then raised as fatal to the frame."""
         self._sync()
         if (cs.features, tile_size) in self._warm:
             return "memory"
-        cache = self.worker.call("prepare", self.k, cs.key, self._scene(cs), cs.features, tile_size)
+        try:
+            cache = self._prepare_call(cs, tile_size)
+        except RenderWorkerCrashed as e:
+            if e.fatal_to_frame or not self.worker.wait_up():
+                raise
+            self._sync()
+            try:
+                cache = self._prepare_call(cs, tile_size)
+            except RenderWorkerCrashed as again:
+                again.fatal_to_frame = True
+                raise
         self._held.add(cs.key)
         self._warm.add((cs.features, tile_size))
         self._ready.add(cs.features)
         return cache
+
+    def _prepare_call(self, cs: CompiledScene, tile_size: int | None) -> str:
+        return self.worker.call("prepare", self.k, cs.key, self._scene(cs), cs.features, tile_size)
 
     def prepare_in_background(self, cs: CompiledScene, tile_size: int) -> None:
         """``prepare`` on a daemon thread; no-op while one is under way for that variant and
@@ -463,6 +517,8 @@ class IsolatedScheduler(TileScheduler):
         **kw: Any,
     ) -> None:
         self.worker = _Worker(devices, memory_bytes)
+        self._probe_lock = threading.Lock()
+        self._probing: set = set()  # devices taken out and being probed again
         runners = [
             ProcessRunner(self.worker, k, DeviceInfo(**d))
             for k, d in enumerate(self.worker.description["devices"])
@@ -472,6 +528,69 @@ class IsolatedScheduler(TileScheduler):
             policy=policy or TilePolicy(base=ISOLATED_TILE),
             workers_per_device=workers_per_device,
             **kw,
+        )
+
+    def device_failed(self, runner, exc: BaseException, what: str = "launch") -> None:
+        """Take the device out (see ``TileScheduler``), then probe it again with backoff
+        (``PROBE_BACKOFF_S``) until it builds and renders a small scene: then it is back
+        in service, its error cleared."""
+        super().device_failed(runner, exc, what)
+        with self._probe_lock:
+            if runner in self._probing or self._closed:
+                return
+            self._probing.add(runner)
+        threading.Thread(
+            target=self._probe, args=(runner,), daemon=True, name="tessera-device-probe"
+        ).start()
+
+    def _probe(self, runner: ProcessRunner) -> None:
+        from ..scene.compile import compile_scene
+        from ..scene.model import Scene
+        from .tiles import Tile
+
+        probe = compile_scene(
+            Scene.model_validate(
+                {
+                    "camera": {"eye": [0, 0, 1], "look_at": [0, 0, 0]},
+                    "image": {"width": 8, "height": 8},
+                }
+            )
+        )
+        probe = dataclasses.replace(probe, key=f"device-probe-{id(self)}")
+        try:
+            for attempt in itertools.count():
+                threading.Event().wait(PROBE_BACKOFF_S[min(attempt, len(PROBE_BACKOFF_S) - 1)])
+                if self._closed:
+                    return
+                if not self.worker.wait_up():  # the reader thread starts new workers
+                    continue
+                try:
+                    runner._sync()
+                    runner.prepare(probe, 8)
+                    runner.render(probe, WorkItem(Tile(0, 0, 0, 8, 8), nominal=8), 8, 1)
+                except Exception as e:  # noqa: BLE001 - still out: the next probe later
+                    log.warning("device %s still out of service: %s", runner.info.label, e)
+                    continue
+                self._reinstate(runner)
+                return
+        finally:
+            with self._probe_lock:
+                self._probing.discard(runner)
+
+    def _reinstate(self, runner: ProcessRunner) -> None:
+        """Back in service: healthy again, with its worker threads pulling tiles."""
+        k = self.runners.index(runner)
+        with self._cv:
+            if self._closed or runner.healthy:
+                return
+            runner.healthy = True
+            runner.error = None
+            threads = self._worker_threads(k, runner)
+            self._cv.notify_all()
+        for t in threads:
+            t.start()
+        log.warning(
+            "device %s is back in service (it built and rendered a probe)", runner.info.label
         )
 
     def close(self) -> None:

@@ -410,19 +410,25 @@ class TileScheduler:
         with self._cv:
             k = len(self.runners)
             self.runners.append(runner)
-            threads = [
-                threading.Thread(
-                    target=self._worker,
-                    args=(k, runner),
-                    daemon=True,
-                    name=f"tessera-dev{runner.info.index}.{j}",
-                )
-                for j in range(self.workers_per_device)
-            ]
-            self._threads += threads
+            threads = self._worker_threads(k, runner)
             self._cv.notify_all()
         for t in threads:
             t.start()
+
+    def _worker_threads(self, k: int, runner: TileRunner) -> list[threading.Thread]:
+        """The worker threads of device ``k`` (under the lock; the caller starts them once
+        it is released): on joining, and on coming back into service."""
+        threads = [
+            threading.Thread(
+                target=self._worker,
+                args=(k, runner),
+                daemon=True,
+                name=f"tessera-dev{runner.info.index}.{j}",
+            )
+            for j in range(self.workers_per_device)
+        ]
+        self._threads += threads
+        return threads
 
     # ------------------------------------------------------------------ interface
     def tile_size_for(self, runner: TileRunner, frame: Frame | None = None) -> int:
@@ -472,6 +478,7 @@ class TileScheduler:
             raise NoDeviceError(self._none_left_message())
         t0 = time.perf_counter()
         caches: list[str] = []
+        scene_faults: list[BaseException] = []  # the scene's own: the devices stay in
         cs = frame.scene
 
         def one(r: TileRunner) -> None:
@@ -483,6 +490,11 @@ class TileScheduler:
                 error: BaseException = e
             try:
                 if r.recover(error):
+                    if getattr(error, "fatal_to_frame", False):
+                        # the scene alone was in flight when its worker died: its crash,
+                        # not the device's fault (and not tried again into the next one)
+                        scene_faults.append(error)
+                        return
                     caches.append(r.prepare(cs, tile))
                     return
             except Exception as e:  # noqa: BLE001
@@ -494,6 +506,8 @@ class TileScheduler:
         else:
             with ThreadPoolExecutor(len(healthy), thread_name_prefix="tessera-build") as ex:
                 list(ex.map(one, healthy))
+        if scene_faults:
+            raise scene_faults[0]
         if not any(r.healthy for r in self.runners):
             raise NoDeviceError(
                 "kernel build failed on every device: "
@@ -732,12 +746,12 @@ class TileScheduler:
                 fs.handle.requeued += 1
                 self._cv.notify_all()
         if poisoned and fatal:
-            fs.handle.fail(
-                type(exc)(
-                    f"{exc} while rendering the tile at ({item.tile.x}, "
-                    f"{item.tile.y}) on {runner.info.label}"
-                )
+            located = type(exc)(
+                f"{exc} while rendering the tile at ({item.tile.x}, "
+                f"{item.tile.y}) on {runner.info.label}"
             )
+            located.__dict__.update(vars(exc))  # what it says of its cause (too_large)
+            fs.handle.fail(located)
         elif poisoned:
             fs.handle.fail(
                 DeviceError(
