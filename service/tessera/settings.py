@@ -161,7 +161,11 @@ class Cache(_Plain):
     max_bytes: int = Field(
         1024**3,
         ge=0,
-        description="size of the synchronous-render cache folder before old entries go",
+        description="size of the synchronous-render cache folder before the least "
+        "recently used entries go",
+    )
+    max_entries: int = Field(
+        10_000, ge=1, description="entries of that cache before the least recently used go"
     )
 
 

@@ -117,7 +117,12 @@ class AppState:
         # decoding and big bodies in worker processes (a bomb kills a worker, not us)
         self.workers.start()
         set_decoder(self._decode, texture_budget(s.limits))
-        self.results = ResultStore(s.results_dir, s.cache_dir, cache_max_bytes=s.cache.max_bytes)
+        self.results = ResultStore(
+            s.results_dir,
+            s.cache_dir,
+            cache_max_bytes=s.cache.max_bytes,
+            cache_max_entries=s.cache.max_entries,
+        )
         self.store = JobStore(s.db_path)
         requeued, failed = self.store.recover(s.jobs.max_attempts)
         if requeued or failed:

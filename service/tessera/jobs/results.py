@@ -11,7 +11,8 @@ Layout under the data directory::
     results/ab/<key>.json      its RenderStats and media type
     results/ab/<hash>.npy      the job's linear float32 image (other formats are encoded from it)
     results/ab/<hash>.npy.json its sha256 and shape
-    cache/ab/<key>.<fmt>       synchronous renders (pruned, oldest first, past cache.max_bytes)
+    cache/ab/<key>.<fmt>       synchronous renders (least recently used go first past
+                               cache.max_bytes or cache.max_entries)
 
 With auth, ``<hash>`` and ``<key>`` are per tenant (:func:`scoped`). Every file's
 sha256 is kept (the ``.json`` beside it; a job's also in the job store) and checked
@@ -29,6 +30,7 @@ import logging
 import os
 import tempfile
 import threading
+from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -171,14 +173,42 @@ class StoredResult:
 class ResultStore:
     """Reads and writes result files and prunes the synchronous-render cache."""
 
-    def __init__(self, results_dir: Path, cache_dir: Path, *, cache_max_bytes: int):
+    def __init__(
+        self,
+        results_dir: Path,
+        cache_dir: Path,
+        *,
+        cache_max_bytes: int,
+        cache_max_entries: int = 10_000,
+    ):
         self.results_dir = Path(results_dir)
         self.cache_dir = Path(cache_dir)
         self.cache_max_bytes = cache_max_bytes
+        self.cache_max_entries = cache_max_entries
         self.results_dir.mkdir(parents=True, exist_ok=True)
         self.cache_dir.mkdir(parents=True, exist_ok=True)
         self._prune_lock = threading.Lock()
         self._clean_temporaries()
+        # the cache's entries, least recently used first: image path -> bytes (the folder
+        # is read once here; hits and writes keep the order, so no write scans it)
+        self._lru: OrderedDict[Path, int] = OrderedDict()
+        self._lru_bytes = 0
+        self._index_cache()
+
+    def _index_cache(self) -> None:
+        entries = []
+        for p in self.cache_dir.glob("*/*"):
+            if p.suffix == ".json" or p.name.startswith(".tmp-"):
+                continue
+            try:
+                st = p.stat()
+            except OSError:
+                continue
+            entries.append((st.st_mtime, st.st_size, p))
+        for _, size, p in sorted(entries):
+            self._lru[p] = size
+            self._lru_bytes += size
+        self.prune()
 
     def _clean_temporaries(self) -> None:
         """Remove temporary files a crash left mid-write."""
@@ -294,11 +324,17 @@ class ResultStore:
             if meta.get("sha256") != sha256_hex(data):
                 log.warning("result %s fails its checksum: a cache miss", img.name)
                 _drop(img)
+                if root is self.cache_dir:
+                    with self._prune_lock:
+                        self._lru_bytes -= self._lru.pop(img, 0)
                 continue
             stats = meta.get("stats")
             if root is self.cache_dir:
+                with self._prune_lock:  # LRU: a hit keeps an entry young
+                    if img in self._lru:
+                        self._lru.move_to_end(img)
                 try:
-                    os.utime(img)  # LRU: a hit keeps an entry young
+                    os.utime(img)  # and across restarts (the index is read by mtime)
                 except OSError:
                     pass
             return StoredResult(data, stats, img, meta["sha256"])
@@ -318,10 +354,14 @@ class ResultStore:
                 json.dumps({"stats": stats, "format": fmt, "sha256": sha256_hex(data)}).encode(),
                 durable=False,
             )
-            _atomic_write(self.cache_dir / self._rel(f"{key}.{fmt}"), data, durable=False)
+            img = self.cache_dir / self._rel(f"{key}.{fmt}")
+            _atomic_write(img, data, durable=False)
         except OSError as e:
             log.warning("result cache not written: %s", e.strerror or e)
             return
+        with self._prune_lock:
+            self._lru_bytes += len(data) - self._lru.pop(img, 0)
+            self._lru[img] = len(data)
         self.prune()
 
     def writable(self) -> str | None:
@@ -340,29 +380,24 @@ class ResultStore:
         return None
 
     def prune(self) -> None:
-        """Drop the oldest cache entries until the folder is under ``cache_max_bytes``."""
+        """Drop the least recently used cache entries until the cache holds at most
+        ``cache_max_bytes`` and ``cache_max_entries``."""
         with self._prune_lock:
-            entries = []
-            total = 0
-            for p in self.cache_dir.glob("*/*"):
-                if p.suffix == ".json" or p.name.startswith(".tmp-"):
-                    continue
-                try:
-                    st = p.stat()
-                except OSError:
-                    continue
-                entries.append((st.st_mtime, st.st_size, p))
-                total += st.st_size
-            entries.sort()
-            for _, size, p in entries:
-                if total <= self.cache_max_bytes:
-                    break
+            while self._lru and (
+                self._lru_bytes > self.cache_max_bytes or len(self._lru) > self.cache_max_entries
+            ):
+                p, size = self._lru.popitem(last=False)
+                self._lru_bytes -= size
                 for victim in (p, p.with_suffix(".json")):
                     try:
                         victim.unlink()
                     except OSError:
                         pass
-                total -= size
+
+    def cache_usage(self) -> tuple[int, int]:
+        """(entries, bytes) the result cache holds."""
+        with self._prune_lock:
+            return len(self._lru), self._lru_bytes
 
 
 def _meta(path: Path) -> dict:
