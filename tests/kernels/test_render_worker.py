@@ -74,16 +74,23 @@ def test_a_worker_killed_mid_frame_fails_that_frame_and_the_next_renders(
 ) -> None:
     pid = worker_pid(isolated)
     killed = threading.Event()
+    t_kill: list[float] = []
 
     def on_tile(t) -> None:  # a tile has landed: the next ones are in flight
         if not killed.is_set():
             killed.set()
+            t_kill.append(time.monotonic())
             os.kill(pid, signal.SIGKILL)
 
     with pytest.raises(RenderWorkerCrashed, match="SIGKILL"):
         isolated.render(sized("showcase", 320, 192, samples=16), on_tile=on_tile)
     after = sized("spec", 160, 96)
     assert np.array_equal(isolated.render(after).image, local.render(after, tile_size=32).image)
+    # issue 27's target: the device renders again within 10 s of its worker's death
+    # (the reference render above is in-process and quick; the bound includes it)
+    back = time.monotonic() - t_kill[0]
+    print(f"[recovery] rendering again {back:.2f} s after the kill")
+    assert back < 10.0
     new_worker_pid(isolated, pid)
     assert isolated.devices()[0]["healthy"]
 
