@@ -15,6 +15,7 @@ import time
 
 import numpy as np
 
+from . import memory
 from .errors import RenderCanceled, RenderTimeout
 from .render_result import RenderResult, RenderStats
 from .scene.compile import CompiledScene, RenderOptions, compile_scene
@@ -91,6 +92,9 @@ class Engine:
         # competes with the timed renders).
         self.stand_in = stand_in
         self.max_scene_bytes = max_scene_bytes  # compiled-size budget (None: no limit)
+        # the server-wide memory budget every render is admitted to (None: none; the
+        # service sets it, see tessera.memory)
+        self.memory: memory.MemoryBudget | None = None
         self.scheduler: Scheduler = scheduler or LocalScheduler.open(
             devices, policy=TilePolicy(base=tile_size, gpu_min=gpu_tile_min)
         )
@@ -134,18 +138,22 @@ class Engine:
         timeout: float | None = None,
         texture_dir: str | None = None,
     ) -> RenderResult:
-        """Render ``scene``; ``on_tile`` gets each tile as it lands (from device threads)."""
+        """Render ``scene``; ``on_tile`` gets each tile as it lands (from device threads).
+        With a memory budget the render is admitted first (waiting within ``timeout``)
+        unless this thread runs under its caller's reservation (``memory.holding``)."""
         t_start = time.perf_counter()
-        cs = self.compile(scene, scene_dir=scene_dir, options=options, texture_dir=texture_dir)
-        return self.render_compiled(
-            cs,
-            tile_size=tile_size,
-            on_tile=on_tile,
-            cancel=cancel,
-            priority=priority,
-            timeout=timeout,
-            t_start=t_start,
-        )
+        with memory.admit(self.memory, scene, wait_s=timeout, cancel=cancel) as res:
+            cs = self.compile(scene, scene_dir=scene_dir, options=options, texture_dir=texture_dir)
+            memory.scene_compiled(res, scene, cs.nbytes())
+            return self.render_compiled(
+                cs,
+                tile_size=tile_size,
+                on_tile=on_tile,
+                cancel=cancel,
+                priority=priority,
+                timeout=timeout,
+                t_start=t_start,
+            )
 
     def render_compiled(
         self,

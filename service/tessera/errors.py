@@ -43,6 +43,20 @@ class SceneTooLarge(LimitError):
     """The compiled scene would exceed the memory budget (HTTP 413)."""
 
 
+class MemoryTooLarge(SceneTooLarge):
+    """A render's estimated footprint is larger than the server's whole memory budget
+    (``memory.budget_bytes``): it can never be admitted (HTTP 413)."""
+
+
+class MemoryBusy(TesseraError):
+    """The memory budget has no room for this render now and its wait ran out (HTTP 429
+    with Retry-After)."""
+
+    def __init__(self, message: str, *, retry_after_s: int = 5):
+        super().__init__(message)
+        self.retry_after_s = retry_after_s
+
+
 class DeviceError(TesseraError):
     """An OpenCL device failed to build or run a kernel."""
 

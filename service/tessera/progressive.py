@@ -62,6 +62,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import memory
 from .errors import FieldError, SceneError
 from .render_result import RenderStats
 from .scene.model import MAX_PROGRESSIVE_SAMPLES, Scene
@@ -397,8 +398,44 @@ def render_progressive(
     does. The stats carry ``passes``,
     ``samples_used`` (mean per pixel), ``error_metric``/``error_estimate``/``error_target``,
     ``budget_ms`` and ``stop_reason``. A :class:`PreparedScene` renders with its own
-    decoded assets."""
+    decoded assets. With a memory budget on the engine the whole render (its half images,
+    counts and estimates) is admitted first, unless this thread runs under its caller's
+    reservation (``memory.holding``)."""
     t0 = t_start if t_start is not None else time.perf_counter()
+    budget = getattr(engine, "memory", None)
+    wait = None if timeout is None else max(0.0, t0 + timeout - time.perf_counter())
+    with memory.admit(budget, scene, wait_s=wait, cancel=cancel) as res:
+        return _render_progressive(
+            engine,
+            scene,
+            res,
+            scene_dir=scene_dir,
+            texture_dir=texture_dir,
+            tile_size=tile_size,
+            cancel=cancel,
+            priority=priority,
+            timeout=timeout,
+            t0=t0,
+            on_pass=on_pass,
+            on_tile=on_tile,
+        )
+
+
+def _render_progressive(
+    engine,
+    scene: Scene | PreparedScene,
+    res: memory.Reservation | None,
+    *,
+    scene_dir: str | None,
+    texture_dir: str | None,
+    tile_size: int | None,
+    cancel: threading.Event | None,
+    priority: int,
+    timeout: float | None,
+    t0: float,
+    on_pass,
+    on_tile,
+) -> _Result:
     source = scene
     if isinstance(scene, PreparedScene):
         scene = scene.model()
@@ -419,6 +456,7 @@ def render_progressive(
     budget_s = img.budget_ms / 1000.0 if img.budget_ms is not None else None
     deadline = None if timeout is None else t0 + timeout
     cs = engine.compile(source, scene_dir=scene_dir, texture_dir=texture_dir)
+    memory.scene_compiled(res, source, cs.nbytes())
     W, H = cs.width, cs.height
     st = _State(W, H)
     full = (0, 0, W, H)

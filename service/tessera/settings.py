@@ -169,6 +169,26 @@ class Cache(_Plain):
     )
 
 
+class Memory(_Plain):
+    """Memory admission: what renders in progress may hold together (issue 27)."""
+
+    budget_bytes: int | None = Field(
+        None,
+        ge=0,
+        description="memory every render in progress may hold together (image, progressive "
+        "and adaptive buffers, encoding, compiled scene; estimated before it starts); a "
+        "render larger than it is 413, one that finds no room within wait_s is 429. "
+        "Default: half the memory of the process's cgroup or machine; 0: no budget",
+    )
+    wait_s: float = Field(
+        10.0,
+        ge=0,
+        description="longest a synchronous render waits for room in the budget (within its "
+        "time limit) before 429; jobs wait within jobs.time_limit_s",
+    )
+    retry_after_s: int = Field(5, ge=1, description="Retry-After of a 429 from the budget")
+
+
 def _split_list(v: Any) -> Any:
     """``"a, b"`` or ``'["a","b"]'`` -> ``["a", "b"]``; lists pass through."""
     if isinstance(v, str):
@@ -267,6 +287,7 @@ class Settings(BaseSettings):
     auth: Auth = Field(default_factory=Auth)
     cache: Cache = Field(default_factory=Cache)
     http: Http = Field(default_factory=Http)
+    memory: Memory = Field(default_factory=Memory)
     min_free_bytes: int = Field(
         16 * 1024 * 1024,
         ge=0,

@@ -26,6 +26,7 @@ from starlette.requests import ClientDisconnect
 from ..errors import (
     FieldError,
     LimitError,
+    MemoryBusy,
     NoDeviceError,
     RenderCanceled,
     RenderTimeout,
@@ -244,6 +245,16 @@ def install(app: FastAPI, *, retry_after_s: int) -> None:
     async def _queue_full(request: Request, exc: QueueFull) -> JSONResponse:
         return error_response(
             429, "queue_full", str(exc), headers={"Retry-After": str(retry_after_s)}
+        )
+
+    @app.exception_handler(MemoryBusy)
+    async def _memory_busy(request: Request, exc: MemoryBusy) -> JSONResponse:
+        return error_response(
+            429,
+            "memory_busy",
+            str(exc),
+            [FieldError("memory.budget_bytes", str(exc))],
+            headers={"Retry-After": str(exc.retry_after_s)},
         )
 
     @app.exception_handler(ClientTokenConflict)

@@ -8,6 +8,8 @@ Exposed at ``GET /metrics`` in the text format:
 * ``tessera_compile_cache_total{result}`` (``memory``, ``disk`` or ``miss`` per render)
 * ``tessera_result_cache_total{result}`` (``hit`` or ``miss``)
 * ``tessera_jobs{state}`` and ``tessera_queue_depth``, read from the store at scrape time
+* ``tessera_memory_budget_bytes``, ``tessera_memory_used_bytes``, ``tessera_memory_peak_bytes``
+  and ``tessera_memory_renders``: the memory admission budget (tessera.memory)
 """
 
 from __future__ import annotations
@@ -48,10 +50,32 @@ class _JobsCollector(Collector):
         )
 
 
-class Metrics:
-    """The app's collectors and the hooks that feed them."""
+class _MemoryCollector(Collector):
+    """The memory admission budget's state when scraped."""
 
-    def __init__(self, job_counts: Callable[[], dict[str, int]] | None = None):
+    def __init__(self, snapshot: Callable[[], dict[str, int]]):
+        self._snapshot = snapshot
+
+    def collect(self) -> Iterator[Metric]:
+        snap = self._snapshot()
+        for key, text in (
+            ("budget_bytes", "memory renders may hold together (0: no budget)"),
+            ("used_bytes", "memory held by admitted renders now"),
+            ("peak_bytes", "most memory admitted renders held at once"),
+            ("renders", "renders holding memory now"),
+        ):
+            yield GaugeMetricFamily(f"tessera_memory_{key}", text, value=snap[key])
+
+
+class Metrics:
+    """The app's collectors and the hooks that feed them (``memory``: the memory
+    budget's snapshot)."""
+
+    def __init__(
+        self,
+        job_counts: Callable[[], dict[str, int]] | None = None,
+        memory: Callable[[], dict[str, int]] | None = None,
+    ):
         self.registry = CollectorRegistry()
         r = self.registry
         self.requests = Counter(
@@ -90,6 +114,8 @@ class Metrics:
             self.result_cache.labels(result)
         if job_counts is not None:
             r.register(_JobsCollector(job_counts))
+        if memory is not None:
+            r.register(_MemoryCollector(memory))
 
     def observe_request(self, method: str, route: str, status: int, seconds: float) -> None:
         """One HTTP request answered."""

@@ -20,8 +20,10 @@ from typing import Any
 
 import numpy as np
 from starlette.concurrency import run_in_threadpool
+from starlette.requests import ClientDisconnect
 
-from ..errors import RenderTimeout, TesseraError
+from .. import memory
+from ..errors import RenderCanceled, RenderTimeout, TesseraError
 from ..jobs import EngineSlot, EventHub, JobRunner, JobStore, ResultStore
 from ..jobs.results import encode_result
 from ..scene.prepared import PreparedScene
@@ -89,7 +91,12 @@ class AppState:
         self.engine_factory = engine_factory or default_engine_factory
         self.engines = EngineSlot()
         self.hub = EventHub()
-        self.metrics = Metrics(self._job_counts)
+        mem = settings.memory
+        budget = (
+            mem.budget_bytes if mem.budget_bytes is not None else memory.available_memory() // 2
+        )
+        self.memory = memory.MemoryBudget(budget, retry_after_s=mem.retry_after_s)
+        self.metrics = Metrics(self._job_counts, self.memory.snapshot)
         self.store: JobStore | None = None
         self.results: ResultStore | None = None
         self.runner: JobRunner | None = None
@@ -165,6 +172,7 @@ class AppState:
             self.engines.fail(f"{type(e).__name__}: {e}")
             return
         log.info("render engine open in %.2f s", time.monotonic() - t0)
+        engine.memory = self.memory  # every render it starts is admitted to the budget
         prewarm = getattr(engine, "prewarm", None)
         if callable(prewarm):  # generic kernels stand in while new variants compile
             try:
@@ -264,8 +272,11 @@ class AppState:
             raise Unavailable("the render engine is starting", retry_after=2)
         return engine
 
-    async def render_sync(self, prepared: PreparedScene, fmt: str) -> tuple[bytes, dict]:
-        """Render and encode on the sync pool within ``limits.sync_timeout_s`` (504 past it)."""
+    async def render_sync(
+        self, prepared: PreparedScene, fmt: str, disconnected=None
+    ) -> tuple[bytes, dict]:
+        """Render and encode on the sync pool within ``limits.sync_timeout_s`` (504 past it),
+        admitted to the memory budget first."""
         engine = self.engine()
         scene = prepared.model()
         cancel = threading.Event()
@@ -290,22 +301,67 @@ class AppState:
 
         timeout = s.limits.sync_timeout_s
         deadline = time.monotonic() + timeout
-        return await self.run_sync(work, cancel, timeout)
+        need = memory.footprint(prepared)
+        return await self.run_sync(
+            work, cancel, timeout, need=need, disconnected=disconnected, started=time.monotonic()
+        )
 
     async def run_sync(
-        self, work, cancel: threading.Event, left: float, timeout: float | None = None
+        self,
+        work,
+        cancel: threading.Event,
+        left: float,
+        timeout: float | None = None,
+        *,
+        need: memory.Footprint | None = None,
+        disconnected=None,
+        started: float | None = None,
     ) -> tuple[bytes, dict]:
         """Run ``work`` (render and encode) on the sync pool: at most
-        ``limits.max_sync_renders`` at once, whatever the kind of render. Past ``left``
-        seconds (+5 for encoding) ``cancel`` is set and the request is a 504 naming
-        ``timeout`` (the server's limit)."""
+        ``limits.max_sync_renders`` at once, whatever the kind of render, each admitted to
+        the memory budget first (``need``: waiting up to ``memory.wait_s`` within its
+        time, else 429; 413 when it can never fit) and holding its share until ``work``
+        really ends. Past ``left`` seconds (+5 for encoding), or when ``disconnected()``
+        says the client went away, ``cancel`` is set (a 504 naming ``timeout``, the
+        server's limit)."""
         assert self._sync_pool is not None
         timeout = left if timeout is None else timeout
+        t0 = time.monotonic() if started is None else started
+        res = None
+        if need is not None:
+            wait = min(self.settings.memory.wait_s, max(0.0, left - 1.0))
+            try:
+                res = await self.memory.reserve_async(need, wait_s=wait)
+            except TesseraError:
+                self.metrics.observe_render("sync", "refused", None)
+                raise
+            left = max(0.001, left - (time.monotonic() - t0))
+
+        def admitted() -> tuple[bytes, dict]:
+            try:
+                with memory.holding(res):
+                    return work()
+            finally:  # the buffers are gone once work has returned or raised
+                if res is not None:
+                    res.release()
+
         loop = asyncio.get_running_loop()
-        fut = loop.run_in_executor(self._sync_pool, work)
+        try:
+            fut = loop.run_in_executor(self._sync_pool, admitted)
+        except RuntimeError:  # the pool is shut down (the server stops)
+            if res is not None:
+                res.release()
+            raise
+        gone: list[bool] = []  # set when the client went away (the render was stopped)
         try:
             # the engine stops itself at the deadline; the margin covers encoding
-            data, stats = await asyncio.wait_for(asyncio.shield(fut), left + 5.0)
+            data, stats = await _wait(fut, left + 5.0, cancel, disconnected, gone)
+        except RenderCanceled:
+            if not gone:
+                self.metrics.observe_render("sync", "failed", None)
+                raise
+            self.metrics.observe_render("sync", "canceled", None)
+            raise ClientDisconnect() from None
         except (TimeoutError, RenderTimeout):
             cancel.set()
             fut.add_done_callback(_swallow)
@@ -323,6 +379,30 @@ class AppState:
             raise InternalError() from None
         self.metrics.observe_render("sync", "done", stats)
         return data, stats
+
+
+DISCONNECT_POLL_S = 0.5  # how often a waiting synchronous render looks for its client
+
+
+async def _wait(
+    fut: asyncio.Future, seconds: float, cancel: threading.Event, disconnected, gone: list
+):
+    """The result of ``fut`` within ``seconds`` (TimeoutError past them); with
+    ``disconnected`` (an async predicate) ``cancel`` is set once the client is gone, so
+    the render stops and frees its buffers (the answer goes nowhere)."""
+    if disconnected is None:
+        return await asyncio.wait_for(asyncio.shield(fut), seconds)
+    deadline = time.monotonic() + seconds
+    while True:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            raise TimeoutError
+        done, _ = await asyncio.wait({fut}, timeout=min(DISCONNECT_POLL_S, left))
+        if done:
+            return fut.result()
+        if not cancel.is_set() and await disconnected():
+            gone.append(True)
+            cancel.set()
 
 
 def _swallow(fut: asyncio.Future) -> None:

@@ -10,6 +10,7 @@ from typing import Annotated
 from fastapi import APIRouter, BackgroundTasks, Depends, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
+from ... import memory
 from ...errors import RenderTimeout
 from ...imageio import MEDIA_TYPES
 from ...jobs.results import encode_result
@@ -40,10 +41,13 @@ async def _accept(state, body: bytes):
     return await state.prepare(prepare_render, body)
 
 
-async def _render_progressive(state, prepared, fmt: str, t_request: float) -> tuple[bytes, dict]:
+async def _render_progressive(
+    state, prepared, fmt: str, t_request: float, disconnected
+) -> tuple[bytes, dict]:
     """image.quality / image.budget_ms: progressive passes (tessera.progressive) on the sync
-    pool (``limits.max_sync_renders`` at once, like every synchronous render), the budget
-    counted from the request's arrival, encoding included; 504 past ``sync_timeout_s``."""
+    pool (``limits.max_sync_renders`` at once, like every synchronous render), admitted to
+    the memory budget with its half images and estimates, the budget counted from the
+    request's arrival, encoding included; 504 past ``sync_timeout_s``."""
     engine = state.engine()
     s = state.settings
     timeout = s.limits.sync_timeout_s
@@ -69,7 +73,9 @@ async def _render_progressive(state, prepared, fmt: str, t_request: float) -> tu
         return data, stats
 
     left = max(0.001, t_request + timeout - time.perf_counter())
-    return await state.run_sync(work, cancel, left, timeout)  # the same sync pool and limit
+    need = memory.footprint(prepared)
+    # the same sync pool, limit and memory budget
+    return await state.run_sync(work, cancel, left, timeout, need=need, disconnected=disconnected)
 
 
 @router.post(
@@ -117,9 +123,11 @@ async def render(
     if accepted.scene is None:  # validated in a worker: rebuilt from canonical JSON
         await run_in_threadpool(accepted.model)
     if is_progressive(accepted.model()):
-        image, stats = await _render_progressive(state, accepted, fmt, t_request)
+        image, stats = await _render_progressive(
+            state, accepted, fmt, t_request, request.is_disconnected
+        )
     else:
-        image, stats = await state.render_sync(accepted, fmt)
+        image, stats = await state.render_sync(accepted, fmt, request.is_disconnected)
     if write_cache:
         background.add_task(results.write_cache, accepted.digest, fmt, image, stats, who)
     return Response(
