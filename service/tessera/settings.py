@@ -19,7 +19,7 @@ import os
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import AliasChoices, BaseModel, ConfigDict, Field, field_validator
+from pydantic import AliasChoices, BaseModel, ConfigDict, Field, field_validator, model_validator
 from pydantic.fields import FieldInfo
 from pydantic_settings import (
     BaseSettings,
@@ -148,10 +148,27 @@ class Auth(_Plain):
         description="accepted bearer tokens; empty turns authentication off (TESSERA_API_KEYS=a,b)",
     )
 
-    @field_validator("api_keys", mode="before")
+    public_docs: bool = Field(
+        False,
+        description="with API keys: serve /docs, /redoc and /openapi.json without a token "
+        "(false: they need one, like every endpoint but health, readiness and the page)",
+    )
+    admin_keys: Annotated[list[str], NoDecode] = Field(
+        default_factory=list,
+        description="bearer tokens that also see server-wide /metrics (every tenant's); "
+        "other keys see their own counts (TESSERA_AUTH__ADMIN_KEYS=a,b)",
+    )
+
+    @field_validator("api_keys", "admin_keys", mode="before")
     @classmethod
     def _split(cls, v: Any) -> Any:
         return _split_list(v)
+
+    @model_validator(mode="after")
+    def _admins_are_keys(self) -> Auth:
+        """An admin key is an API key that sees more: it is accepted wherever keys are."""
+        self.api_keys += [k for k in self.admin_keys if k not in self.api_keys]
+        return self
 
 
 class Cache(_Plain):
@@ -187,6 +204,26 @@ class Memory(_Plain):
         "time limit) before 429; jobs wait within jobs.time_limit_s",
     )
     retry_after_s: int = Field(5, ge=1, description="Retry-After of a 429 from the budget")
+
+
+class Connections(_Plain):
+    """Requests and event streams one client or tenant may hold open (429 past them)."""
+
+    max_streams_per_client: int = Field(
+        64, ge=1, description="open /v1/jobs/{id}/events streams from one client address"
+    )
+    max_streams_per_tenant: int = Field(
+        256, ge=1, description="open event streams of one API key (all addresses)"
+    )
+    max_requests_per_client: int = Field(
+        128,
+        ge=1,
+        description="requests in progress from one client address (streams included)",
+    )
+    max_requests_per_tenant: int = Field(
+        512, ge=1, description="requests in progress of one API key (streams included)"
+    )
+    retry_after_s: int = Field(2, ge=1, description="Retry-After of a connection-limit 429")
 
 
 def _split_list(v: Any) -> Any:
@@ -288,6 +325,7 @@ class Settings(BaseSettings):
     cache: Cache = Field(default_factory=Cache)
     http: Http = Field(default_factory=Http)
     memory: Memory = Field(default_factory=Memory)
+    connections: Connections = Field(default_factory=Connections)
     min_free_bytes: int = Field(
         16 * 1024 * 1024,
         ge=0,

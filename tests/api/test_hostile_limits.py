@@ -1,11 +1,16 @@
 """Hostile clients against the server-wide limits of issue 27, on real servers on
-127.0.0.1: memory admission (413 / 429 naming memory.budget_bytes, the budget back to
-zero after a 504 or a disconnect, the API's RSS back near its start after a storm of
-progressive renders). Never a 5xx other than the 504 asked for."""
+127.0.0.1: connection limits per client address and per tenant (a JSON 429 with
+Retry-After naming the setting, health and readiness still answered), the API
+description behind a token, per-tenant /metrics, memory admission (413 / 429 naming
+memory.budget_bytes, the budget back to zero after a 504 or a disconnect, the API's RSS
+back near its start after a storm of progressive renders) and partial images shared by
+concurrent pollers. Never a 5xx other than the 504 asked for."""
 
 from __future__ import annotations
 
+import contextlib
 import re
+import socket
 import threading
 import time
 from collections.abc import Iterator
@@ -15,9 +20,11 @@ from pathlib import Path
 import httpx
 import pytest
 from conftest import Server, start_server
-from helpers import spec_scene, wait_job
+from helpers import long_scene, spec_scene, submit, wait_job
 
 MB = 1024 * 1024
+KEYS = {"alice": "alice-key-0123456789", "bob": "bob-key-0123456789"}
+ADMIN = "admin-key-0123456789"
 
 
 def _rss(pid: int) -> int:
@@ -25,6 +32,155 @@ def _rss(pid: int) -> int:
         if line.startswith("VmRSS:"):
             return int(line.split()[1]) * 1024
     raise AssertionError("VmRSS")
+
+
+def _limit_error(r: httpx.Response, setting: str) -> dict:
+    assert r.status_code == 429, (r.status_code, r.text[:300])
+    assert r.headers["content-type"].startswith("application/json")
+    assert int(r.headers["retry-after"]) >= 1
+    body = r.json()["error"]
+    assert body["code"] == "too_many_requests", body
+    assert f"connections.{setting}" in body["message"], body
+    assert f"TESSERA_CONNECTIONS__{setting.upper()}" in body["message"], body
+    return body
+
+
+# ---------------------------------------------------------------- connection limits
+
+
+@pytest.fixture(scope="module")
+def limited(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    srv = start_server(
+        tmp_path_factory.mktemp("limited") / "data",
+        env={
+            "TESSERA_API_KEYS": ",".join(KEYS.values()),
+            "TESSERA_AUTH__ADMIN_KEYS": ADMIN,
+            "TESSERA_CONNECTIONS__MAX_STREAMS_PER_TENANT": "2",
+            "TESSERA_CONNECTIONS__MAX_STREAMS_PER_CLIENT": "3",
+            "TESSERA_CONNECTIONS__MAX_REQUESTS_PER_CLIENT": "5",
+            "TESSERA_CONNECTIONS__RETRY_AFTER_S": "3",
+        },
+    )
+    try:
+        yield srv
+    finally:
+        srv.stop()
+
+
+def _open_stream(stack: contextlib.ExitStack, srv: Server, token: str, job_id: str):
+    c = stack.enter_context(srv.client(token, timeout=30))
+    r = stack.enter_context(c.stream("GET", f"/v1/jobs/{job_id}/events"))
+    return r
+
+
+def _slow_request(srv: Server, token: str) -> socket.socket:
+    """A request whose body never finishes arriving (in progress until closed)."""
+    s = socket.create_connection(("127.0.0.1", srv.port))
+    s.sendall(
+        b"POST /v1/render HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+        + f"Authorization: Bearer {token}\r\nContent-Length: 1000\r\n\r\n{{".encode()
+    )
+    return s
+
+
+def test_streams_and_requests_per_tenant_and_client_are_429_health_still_answers(
+    limited: Server,
+) -> None:
+    alice, bob = KEYS["alice"], KEYS["bob"]
+    with limited.client(alice) as a, limited.client(bob) as b:
+        ja = submit(a, {"scene": long_scene(1)})["id"]
+        jb = submit(b, {"scene": long_scene(2)})["id"]
+        try:
+            with contextlib.ExitStack() as stack:
+                for _ in range(2):
+                    assert _open_stream(stack, limited, alice, ja).status_code == 200
+                # alice's third stream: her tenant's limit (2)
+                _limit_error(a.get(f"/v1/jobs/{ja}/events"), "max_streams_per_tenant")
+                # bob's first is fine; his second is past this address's limit (3)
+                assert _open_stream(stack, limited, bob, jb).status_code == 200
+                _limit_error(b.get(f"/v1/jobs/{jb}/events"), "max_streams_per_client")
+                # plain requests still pass (3 streams + this one < 5) ...
+                assert a.get(f"/v1/jobs/{ja}").status_code == 200
+                # ... until two slow bodies fill the address's 5 requests in progress
+                socks = [_slow_request(limited, alice), _slow_request(limited, bob)]
+                try:
+                    time.sleep(0.5)
+                    _limit_error(a.get(f"/v1/jobs/{ja}"), "max_requests_per_client")
+                    for path in ("/healthz", "/readyz"):
+                        assert httpx.get(limited.url + path, timeout=10).status_code == 200
+                finally:
+                    for s in socks:
+                        s.close()
+            # everything closed: the counts are back (streams end with their clients)
+            deadline = time.monotonic() + 10
+            while time.monotonic() < deadline:
+                r = a.get(f"/v1/jobs/{ja}/events", timeout=httpx.Timeout(5, read=0.5))
+                if r.status_code != 429:
+                    break
+                time.sleep(0.2)
+        except httpx.ReadTimeout:
+            pass  # the stream opened (200) and keeps going: the limit no longer refuses it
+        finally:
+            a.delete(f"/v1/jobs/{ja}")
+            b.delete(f"/v1/jobs/{jb}")
+        with limited.client(alice) as again:
+            with again.stream("GET", f"/v1/jobs/{ja}/events") as r:
+                assert r.status_code == 200
+    assert limited.proc.poll() is None
+
+
+# ---------------------------------------------------------------- API description
+
+
+@pytest.mark.parametrize("path", ["/openapi.json", "/docs", "/redoc"])
+def test_the_api_description_needs_a_token_when_keys_are_set(limited: Server, path: str) -> None:
+    r = httpx.get(limited.url + path, timeout=10)
+    assert r.status_code == 401, (r.status_code, r.text[:200])
+    assert r.json()["error"]["code"] == "unauthorized"
+    r = httpx.get(limited.url + path, headers={"Authorization": "Bearer wrong"}, timeout=10)
+    assert r.status_code == 401
+    with limited.client(KEYS["bob"]) as c:
+        assert c.get(path).status_code == 200
+
+
+# ---------------------------------------------------------------- per-tenant metrics
+
+
+def _count(text: str, route: str, method: str = "GET", status: str = "200") -> float:
+    total = 0.0
+    for line in text.splitlines():
+        if not line.startswith("tessera_http_requests_total{"):
+            continue
+        labels = dict(re.findall(r'(\w+)="([^"]*)"', line))
+        if labels == {"method": method, "route": route, "status": status}:
+            total += float(line.rsplit(" ", 1)[1])
+    return total
+
+
+def test_a_tenant_sees_its_own_counts_an_admin_the_server_s(limited: Server) -> None:
+    with (
+        limited.client(KEYS["alice"]) as a,
+        limited.client(KEYS["bob"]) as b,
+        limited.client(ADMIN) as admin,
+    ):
+        before_a = _count(a.get("/metrics").text, "/v1/devices")
+        before_all = _count(admin.get("/metrics").text, "/v1/devices")
+        for _ in range(3):
+            assert a.get("/v1/devices").status_code == 200
+        for _ in range(5):
+            assert b.get("/v1/devices").status_code == 200
+        mine = a.get("/metrics")
+        assert mine.status_code == 200
+        assert _count(mine.text, "/v1/devices") - before_a == 3  # not bob's 5
+        assert "tessera_memory_budget_bytes" not in mine.text  # server-wide: admins only
+        server = admin.get("/metrics").text
+        assert _count(server, "/v1/devices") - before_all == 8
+        assert "tessera_memory_budget_bytes" in server
+        # alice's jobs gauge counts her jobs only: bob's canceled job is not in it
+        jobs = dict(re.findall(r'tessera_jobs\{state="(\w+)"\} ([\d.e+]+)', mine.text))
+        everyone = dict(re.findall(r'tessera_jobs\{state="(\w+)"\} ([\d.e+]+)', server))
+        assert sum(map(float, jobs.values())) < sum(map(float, everyone.values()))
+    assert httpx.get(limited.url + "/metrics", timeout=10).status_code == 401
 
 
 # ---------------------------------------------------------------- memory admission

@@ -25,7 +25,7 @@ from .. import __version__
 from ..scene.model import Scene
 from ..settings import Settings
 from .errors import install as install_errors
-from .middleware import BodyLimit, RequestMetrics
+from .middleware import BodyLimit, ConnectionLimits, DescriptionAuth, RequestMetrics
 from .routes import ROUTERS
 from .schemas import ErrorBody, JobRequestDoc
 from .state import AppState, EngineFactory
@@ -205,5 +205,14 @@ def create_app(
         timeout_s=settings.http.body_timeout_s,
         max_header_bytes=settings.http.max_header_bytes,
     )
-    app.add_middleware(RequestMetrics, metrics=state.metrics)
+    if not settings.auth.public_docs:
+        paths = (app.openapi_url, app.docs_url, app.redoc_url)
+        app.add_middleware(DescriptionAuth, api_keys=settings.auth.api_keys, paths=paths)
+    app.add_middleware(
+        ConnectionLimits,
+        limits=settings.connections,
+        max_requests=settings.http.max_connections,
+        api_keys=settings.auth.api_keys,
+    )
+    app.add_middleware(RequestMetrics, metrics=state.metrics, api_keys=settings.auth.api_keys)
     return app

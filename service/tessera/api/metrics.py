@@ -10,6 +10,10 @@ Exposed at ``GET /metrics`` in the text format:
 * ``tessera_jobs{state}`` and ``tessera_queue_depth``, read from the store at scrape time
 * ``tessera_memory_budget_bytes``, ``tessera_memory_used_bytes``, ``tessera_memory_peak_bytes``
   and ``tessera_memory_renders``: the memory admission budget (tessera.memory)
+
+With API keys a tenant's scrape shows only its own series (:meth:`Metrics.render_text`
+with its owner id): its requests and its jobs. The server-wide exposition is for an
+admin key (``auth.admin_keys``) or a server without keys.
 """
 
 from __future__ import annotations
@@ -34,13 +38,15 @@ _REQUEST_BUCKETS = (0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 
 
 
 class _JobsCollector(Collector):
-    """Jobs per state and queue depth, counted in SQLite when scraped."""
+    """Jobs per state and queue depth (of one tenant, or all), counted in the store when
+    scraped."""
 
-    def __init__(self, counts: Callable[[], dict[str, int]]):
+    def __init__(self, counts: Callable[..., dict[str, int]], owner: str | None = None):
         self._counts = counts
+        self._owner = owner
 
     def collect(self) -> Iterator[Metric]:
-        counts = self._counts()
+        counts = self._counts() if self._owner is None else self._counts(self._owner)
         jobs = GaugeMetricFamily("tessera_jobs", "jobs in the store by state", labels=["state"])
         for state, n in counts.items():
             jobs.add_metric([state], n)
@@ -67,16 +73,33 @@ class _MemoryCollector(Collector):
             yield GaugeMetricFamily(f"tessera_memory_{key}", text, value=snap[key])
 
 
+class _Tenant:
+    """One tenant's own series (a registry per API key: their number is the keys')."""
+
+    def __init__(self, owner: str, job_counts: Callable[..., dict[str, int]] | None):
+        self.registry = CollectorRegistry()
+        self.requests = Counter(
+            "tessera_http_requests",
+            "HTTP requests of this tenant",
+            ["method", "route", "status"],
+            registry=self.registry,
+        )
+        if job_counts is not None:
+            self.registry.register(_JobsCollector(job_counts, owner))
+
+
 class Metrics:
-    """The app's collectors and the hooks that feed them (``memory``: the memory
-    budget's snapshot)."""
+    """The app's collectors and the hooks that feed them. ``job_counts(owner=None)``:
+    jobs per state (a tenant's with an owner id); ``memory``: the budget's snapshot."""
 
     def __init__(
         self,
-        job_counts: Callable[[], dict[str, int]] | None = None,
+        job_counts: Callable[..., dict[str, int]] | None = None,
         memory: Callable[[], dict[str, int]] | None = None,
     ):
         self.registry = CollectorRegistry()
+        self._job_counts = job_counts
+        self._tenants: dict[str, _Tenant] = {}
         r = self.registry
         self.requests = Counter(
             "tessera_http_requests", "HTTP requests", ["method", "route", "status"], registry=r
@@ -117,10 +140,21 @@ class Metrics:
         if memory is not None:
             r.register(_MemoryCollector(memory))
 
-    def observe_request(self, method: str, route: str, status: int, seconds: float) -> None:
-        """One HTTP request answered."""
+    def tenant(self, owner: str) -> _Tenant:
+        """The series of one tenant (created on its first request)."""
+        t = self._tenants.get(owner)
+        if t is None:
+            t = self._tenants.setdefault(owner, _Tenant(owner, self._job_counts))
+        return t
+
+    def observe_request(
+        self, method: str, route: str, status: int, seconds: float, tenant: str | None = None
+    ) -> None:
+        """One HTTP request answered (``tenant``: the owner id of its API key, if any)."""
         self.requests.labels(method, route, str(status)).inc()
         self.request_seconds.labels(route).observe(seconds)
+        if tenant is not None:
+            self.tenant(tenant).requests.labels(method, route, str(status)).inc()
 
     def observe_render(self, kind: str, status: str, stats: dict | None) -> None:
         """One render finished (``stats`` is ``RenderStats.as_dict()`` when it succeeded)."""
@@ -131,6 +165,8 @@ class Metrics:
             cache = str(stats.get("compile_cache") or "miss")
             self.compile_cache.labels(cache).inc()
 
-    def render_text(self) -> bytes:
-        """The Prometheus text exposition."""
+    def render_text(self, tenant: str | None = None) -> bytes:
+        """The Prometheus text exposition: server-wide, or one tenant's own series."""
+        if tenant is not None:
+            return generate_latest(self.tenant(tenant).registry)
         return generate_latest(self.registry)

@@ -13,6 +13,7 @@ from .protocol import guarded_protocol
 
 GRACEFUL_SHUTDOWN_S = 5
 """Seconds open requests (SSE streams, long renders) get after SIGTERM before they are cut."""
+HEALTH_HEADROOM = 64  # connections past http.max_connections kept for health and readiness
 
 
 def serve(settings: Settings | None = None) -> None:
@@ -40,5 +41,7 @@ def serve(settings: Settings | None = None) -> None:
         http=guarded_protocol(http.header_timeout_s),
         h11_max_incomplete_event_size=http.max_header_bytes,
         timeout_keep_alive=http.keep_alive_s,
-        limit_concurrency=http.max_connections,
+        # past it uvicorn answers plain-text 503 to everything; below it ConnectionLimits
+        # answers JSON and lets health and readiness through
+        limit_concurrency=http.max_connections + HEALTH_HEADROOM,
     )

@@ -111,8 +111,14 @@ class AppState:
         self._partial_lock = threading.Lock()
         self.partial_slots = asyncio.Semaphore(2)  # partial images encoded at once
 
-    def _job_counts(self) -> dict[str, int]:
-        return self.store.counts() if self.store is not None else {}
+    def _job_counts(self, owner: str | None = None) -> dict[str, int]:
+        if self.store is None:
+            return {}
+        if owner is None:
+            return self.store.counts()
+        from ..jobs import STATUSES
+
+        return {s: self.store.page(owner=owner, statuses=[s], limit=1)[1] for s in STATUSES}
 
     # ------------------------------------------------------------ lifecycle
 

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import time
 
-from fastapi import APIRouter, Depends, Response
+from fastapi import APIRouter, Response
 from fastapi.responses import JSONResponse
 from prometheus_client import CONTENT_TYPE_LATEST
 from starlette.concurrency import run_in_threadpool
 
 from ... import __version__
-from ..deps import State, owner
+from ..deps import Owner, State, token_hash
 from ..errors import error_body
 
 router = APIRouter(tags=["health"])
@@ -57,10 +57,13 @@ async def readyz(state: State) -> JSONResponse:
     "/metrics",
     summary="Prometheus metrics (text format)",
     response_class=Response,
-    dependencies=[Depends(owner)],
     responses={200: {"content": {CONTENT_TYPE_LATEST.split(";")[0]: {}}}},
 )
-async def metrics(state: State) -> Response:
-    """Requests, render seconds, rays, queue depth, jobs by state, compile-cache hits."""
-    text = await run_in_threadpool(state.metrics.render_text)
+async def metrics(state: State, who: Owner) -> Response:
+    """Requests, render seconds, rays, queue depth, jobs by state, compile-cache hits,
+    the memory budget. With API keys a tenant sees its own requests and jobs; the
+    server-wide counts need an admin key (``auth.admin_keys``)."""
+    admins = {token_hash(k) for k in state.settings.auth.admin_keys}
+    tenant = who if who is not None and who not in admins else None
+    text = await run_in_threadpool(state.metrics.render_text, tenant)
     return Response(text, media_type=CONTENT_TYPE_LATEST)
