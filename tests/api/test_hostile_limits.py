@@ -312,3 +312,27 @@ def test_a_progressive_storm_leaves_the_api_where_it_was(budgeted: Server) -> No
         print(f"[rss] after the storm: {grown / MB:+.1f} MB ({codes.count(200)} rendered)")
         assert grown <= 64 * MB
         assert c.get("/healthz").status_code == 200
+
+
+# ---------------------------------------------------------------- partial images
+
+
+def test_concurrent_partial_polls_share_one_snapshot_per_step(budgeted: Server) -> None:
+    with budgeted.client() as c:
+        job = submit(c, {"scene": spec_scene(640, 480, samples=196)})
+        try:
+            wait_job(c, job["id"], ("running",), timeout=60, min_tiles=1)
+
+            def poll(_: int) -> httpx.Response:
+                with budgeted.client() as own:
+                    return own.get(f"/v1/jobs/{job['id']}/image", params={"partial": 1})
+
+            with ThreadPoolExecutor(8) as ex:
+                got = list(ex.map(poll, range(8)))
+            assert all(r.status_code == 200 for r in got), [r.status_code for r in got]
+            # one snapshot shared: the same bytes and the same progress for all of them,
+            # while tiles keep landing between the requests
+            assert len({r.content for r in got}) == 1
+            assert len({r.headers.get("x-tiles-done") for r in got}) == 1
+        finally:
+            c.delete(f"/v1/jobs/{job['id']}")

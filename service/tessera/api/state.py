@@ -31,6 +31,7 @@ from ..scene.textures import decode_jobs, set_decoder
 from ..settings import Settings
 from .errors import InternalError, Unavailable, scrub_roots
 from .metrics import Metrics
+from .partials import PartialCache
 from .prepare import REMOTE
 from .scenes import texture_budget
 from .workers import Workers
@@ -110,6 +111,7 @@ class AppState:
         self._partials: dict[tuple, bytes] = {}  # black images of queued jobs, by size
         self._partial_lock = threading.Lock()
         self.partial_slots = asyncio.Semaphore(2)  # partial images encoded at once
+        self.partials = PartialCache()  # running jobs' partial images, per step
 
     def _job_counts(self, owner: str | None = None) -> dict[str, int]:
         if self.store is None:

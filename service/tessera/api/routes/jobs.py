@@ -204,16 +204,23 @@ async def job_image(
                 f"job {job_id} is {rec.status}; add ?partial=1 for the tiles done so far"
             )
         encoding = rec.image_encoding()
-        # a few snapshots at once (each copies the job's float image), never one per request
-        async with state.partial_slots:
-            snap = runner.partial(job_id)
-            passes = runner.passes(job_id)  # progressive jobs: the image is that pass's
-            have = snap is not None
-            if snap is not None:
+        passes = runner.passes(job_id)  # progressive jobs: the image is that pass's
+
+        async def snapshot() -> tuple[bytes, int, int] | None:
+            # a few snapshots at once (each copies the job's float image)
+            async with state.partial_slots:
+                snap = await run_in_threadpool(runner.partial, job_id)
+                if snap is None:
+                    return None
                 image, done, total = snap
-                snap = None
-                data = await run_in_threadpool(encode, image, fmt, encoding)
-                del image
+                del snap
+                return await run_in_threadpool(encode, image, fmt, encoding), done, total
+
+        # one snapshot per step and format, shared by every poller (api/partials.py)
+        part = await state.partials.get((job_id, fmt, encoding), passes, snapshot)
+        have = part is not None
+        if part is not None:
+            data, done, total = part.data, part.done, part.total
         if not have:  # queued (or between tiles): one cached black image per size
             done, total = 0, rec.tiles_total
             data = await run_in_threadpool(
