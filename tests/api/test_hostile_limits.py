@@ -8,8 +8,11 @@ concurrent pollers. Never a 5xx other than the 504 asked for."""
 
 from __future__ import annotations
 
+import base64
 import contextlib
+import os
 import re
+import signal
 import socket
 import threading
 import time
@@ -20,7 +23,7 @@ from pathlib import Path
 import httpx
 import pytest
 from conftest import Server, start_server
-from helpers import long_scene, spec_scene, submit, wait_job
+from helpers import long_scene, spec_scene, submit, tiles_rendered, wait_job
 
 MB = 1024 * 1024
 KEYS = {"alice": "alice-key-0123456789", "bob": "bob-key-0123456789"}
@@ -336,3 +339,110 @@ def test_concurrent_partial_polls_share_one_snapshot_per_step(budgeted: Server) 
             assert len({r.headers.get("x-tiles-done") for r in got}) == 1
         finally:
             c.delete(f"/v1/jobs/{job['id']}")
+
+
+# ---------------------------------------------------------------- render worker deaths
+
+
+def _vm_peak(pid: int) -> int:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmPeak:"):
+            return int(line.split()[1]) * 1024
+    raise AssertionError("VmPeak")
+
+
+def _worker_pid(c: httpx.Client) -> int:
+    return c.get("/v1/devices").json()["devices"][0]["worker_pid"]
+
+
+def _renders_again_within(c: httpx.Client, seconds: float) -> float:
+    """Seconds until a small render is 200 again (and the device healthy)."""
+    t0 = time.monotonic()
+    while True:
+        r = c.post("/v1/render", json=spec_scene(24, 16))
+        if r.status_code == 200:
+            break
+        assert r.status_code < 500 or r.status_code == 503, (r.status_code, r.text[:300])
+        assert time.monotonic() - t0 < seconds, (r.status_code, r.text[:300])
+        time.sleep(0.1)
+    took = time.monotonic() - t0
+    assert took < seconds
+    assert all(d["healthy"] for d in c.get("/v1/devices").json()["devices"])
+    return took
+
+
+@pytest.fixture(scope="module")
+def worker_limited(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    """A server whose render worker may use 48 MiB more address space than one that has
+    opened its devices and rendered a small scene (measured on a first server)."""
+    root = tmp_path_factory.mktemp("worker_limited")
+    probe = start_server(root / "probe")
+    try:
+        with probe.client() as c:
+            assert c.post("/v1/render", json=spec_scene(64, 64)).status_code == 200
+            peak = _vm_peak(_worker_pid(c))
+    finally:
+        probe.stop()
+    srv = start_server(
+        root / "data",
+        env={
+            "TESSERA_LIMITS__RENDER_WORKER_MEMORY_BYTES": str(peak + 48 * MB),
+            "TESSERA_LIMITS__MAX_TEXTURE_BYTES": str(256 * MB),
+            "TESSERA_LIMITS__MAX_SCENE_TEXTURE_BYTES": str(256 * MB),
+            "TESSERA_CACHE__ENABLED": "false",
+        },
+    )
+    try:
+        yield srv
+    finally:
+        srv.stop()
+
+
+def test_a_scene_too_large_for_the_render_worker_is_413_and_the_device_stays(
+    worker_limited: Server,
+) -> None:
+    from test_hostile import png  # the hand-written PNG (no big image in this process)
+
+    scene = spec_scene(32, 32)
+    # 4096 x 2048 texels: ~100 MiB as float32, twice the worker's 48 MiB of room
+    scene["textures"] = {"big": {"data": base64.b64encode(png(4096, 2048, 128)).decode()}}
+    scene["materials"]["red"]["texture"] = {"image": "big"}
+    with worker_limited.client(timeout=120) as c:
+        pid = _worker_pid(c)
+        r = c.post("/v1/render", json=scene)
+        assert r.status_code == 413, (r.status_code, r.text[:400])
+        err = r.json()["error"]
+        assert err["code"] == "limit_exceeded"
+        assert err["errors"][0]["path"] == "limits.render_worker_memory_bytes"
+        assert "TESSERA_LIMITS__RENDER_WORKER_MEMORY_BYTES" in err["message"]
+        took = _renders_again_within(c, 10.0)
+        print(f"[recovery] rendering again {took:.2f} s after the 413")
+        assert _worker_pid(c) != pid
+
+
+def test_a_killed_render_worker_is_that_render_s_422_and_rendering_resumes(
+    worker_limited: Server,
+) -> None:
+    with worker_limited.client(timeout=120) as c:
+        pid = _worker_pid(c)
+        before = tiles_rendered(c)
+        out: list[httpx.Response] = []
+
+        def render() -> None:
+            with worker_limited.client(timeout=120) as own:
+                out.append(own.post("/v1/render", json=spec_scene(640, 480, samples=16)))
+
+        t = threading.Thread(target=render)
+        t.start()
+        deadline = time.monotonic() + 30
+        while tiles_rendered(c) == before:  # its tiles are landing: the next are in flight
+            assert time.monotonic() < deadline and t.is_alive(), "the render never started"
+            time.sleep(0.02)
+        os.kill(pid, signal.SIGKILL)
+        t.join(60)
+        r = out[0]
+        assert r.status_code == 422, (r.status_code, r.text[:400])
+        err = r.json()["error"]
+        assert err["code"] == "render_crashed" and "SIGKILL" in err["message"]
+        took = _renders_again_within(c, 10.0)
+        print(f"[recovery] rendering again {took:.2f} s after the kill")
