@@ -136,7 +136,10 @@ class Http(_Plain):
     )
     keep_alive_s: int = Field(5, ge=1, description="idle keep-alive connections close after this")
     max_connections: int = Field(
-        2048, ge=1, description="open connections before new requests get 503"
+        2048,
+        ge=1,
+        description="requests in progress before new ones get a JSON 503 (health and "
+        "readiness are still answered)",
     )
 
 

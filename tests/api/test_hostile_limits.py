@@ -146,6 +146,52 @@ def test_the_api_description_needs_a_token_when_keys_are_set(limited: Server, pa
         assert c.get(path).status_code == 200
 
 
+@pytest.fixture(scope="module")
+def crowded(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    """Keys with a public API description, 2 requests per tenant, 4 on the server."""
+    srv = start_server(
+        tmp_path_factory.mktemp("crowded") / "data",
+        env={
+            "TESSERA_API_KEYS": ",".join(KEYS.values()),
+            "TESSERA_AUTH__PUBLIC_DOCS": "true",
+            "TESSERA_CONNECTIONS__MAX_REQUESTS_PER_TENANT": "2",
+            "TESSERA_HTTP__MAX_CONNECTIONS": "4",
+        },
+    )
+    try:
+        yield srv
+    finally:
+        srv.stop()
+
+
+def test_requests_per_tenant_then_per_server_health_still_answers(crowded: Server) -> None:
+    assert httpx.get(crowded.url + "/openapi.json", timeout=10).status_code == 200  # public
+    alice, bob = KEYS["alice"], KEYS["bob"]
+    socks = [_slow_request(crowded, alice), _slow_request(crowded, alice)]
+    try:
+        time.sleep(0.5)
+        with crowded.client(alice) as a, crowded.client(bob) as b:
+            _limit_error(a.get("/v1/devices"), "max_requests_per_tenant")
+            assert b.get("/v1/devices").status_code == 200  # another tenant is not refused
+            socks += [_slow_request(crowded, bob), _slow_request(crowded, bob)]
+            time.sleep(0.5)
+            r = b.get("/v1/devices")  # 4 in progress: the server's limit
+            assert r.status_code == 503, (r.status_code, r.text[:300])
+            assert r.headers["content-type"].startswith("application/json")
+            assert "retry-after" in r.headers
+            err = r.json()["error"]
+            assert "http.max_connections" in err["message"]
+            assert "TESSERA_HTTP__MAX_CONNECTIONS" in err["message"]
+            for path in ("/healthz", "/readyz"):
+                assert httpx.get(crowded.url + path, timeout=10).status_code == 200
+    finally:
+        for s in socks:
+            s.close()
+    time.sleep(0.5)
+    with crowded.client(alice) as a:
+        assert a.get("/v1/devices").status_code == 200  # counts freed with the connections
+
+
 # ---------------------------------------------------------------- per-tenant metrics
 
 
