@@ -45,6 +45,7 @@ def _limit_error(r: httpx.Response, setting: str) -> dict:
     assert body["code"] == "too_many_requests", body
     assert f"connections.{setting}" in body["message"], body
     assert f"TESSERA_CONNECTIONS__{setting.upper()}" in body["message"], body
+    assert [e["path"] for e in body["errors"]] == [f"connections.{setting}"], body
     return body
 
 
@@ -182,6 +183,7 @@ def test_requests_per_tenant_then_per_server_health_still_answers(crowded: Serve
             err = r.json()["error"]
             assert "http.max_connections" in err["message"]
             assert "TESSERA_HTTP__MAX_CONNECTIONS" in err["message"]
+            assert [e["path"] for e in err["errors"]] == ["http.max_connections"]
             for path in ("/healthz", "/readyz"):
                 assert httpx.get(crowded.url + path, timeout=10).status_code == 200
     finally:

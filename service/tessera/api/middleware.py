@@ -22,6 +22,7 @@ from typing import Any
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from ..errors import FieldError
 from ..settings import Connections
 from .errors import BodyTooLarge, RequestTimeout, error_body
 from .metrics import Metrics
@@ -247,12 +248,17 @@ class ConnectionLimits:
         self.requests: Counter[tuple[str, str]] = Counter()
         self.streams: Counter[tuple[str, str]] = Counter()
 
-    def _refusal(self, client: str, tenant: str | None, stream: bool) -> tuple[int, str] | None:
+    def _refusal(
+        self, client: str, tenant: str | None, stream: bool
+    ) -> tuple[int, str, str] | None:
+        """(status, message, setting) when the request is refused, else None."""
         lim = self.limits
         if self.total >= self.max_requests:
-            return 503, (
+            return (
+                503,
                 f"the server has {self.total} requests in progress, its limit "
-                f"(http.max_connections, TESSERA_HTTP__MAX_CONNECTIONS)"
+                f"(http.max_connections, TESSERA_HTTP__MAX_CONNECTIONS)",
+                "http.max_connections",
             )
         checks = [
             (
@@ -289,9 +295,11 @@ class ConnectionLimits:
             ]
         for counter, key, cap, what, setting in checks:
             if key[1] is not None and counter[key] >= cap:
-                return 429, (
+                return (
+                    429,
                     f"{counter[key]} {what}, this server's limit (connections.{setting}, "
-                    f"TESSERA_CONNECTIONS__{setting.upper()}); close some or try again later"
+                    f"TESSERA_CONNECTIONS__{setting.upper()}); close some or try again later",
+                    f"connections.{setting}",
                 )
         return None
 
@@ -304,9 +312,12 @@ class ConnectionLimits:
         stream = scope.get("method") == "GET" and bool(_EVENTS.match(scope.get("path", "")))
         refused = self._refusal(client, tenant, stream)
         if refused is not None:
-            status, message = refused
+            status, message, setting = refused
             code = "too_many_requests" if status == 429 else "unavailable"
-            await _send_error(send, status, code, message, retry_after=self.limits.retry_after_s)
+            errors = [FieldError(setting, message)]
+            await _send_error(
+                send, status, code, message, errors, retry_after=self.limits.retry_after_s
+            )
             return
         keys = [("client", client)] + ([("tenant", tenant)] if tenant is not None else [])
         self.total += 1
