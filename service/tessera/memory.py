@@ -15,7 +15,8 @@ A :class:`Reservation` is released when the render's work really ends (completio
 error, a timeout or a cancel noticed by the render), not when its HTTP answer is sent: a
 504'd render keeps its share until its buffers are gone. The API reserves a synchronous
 render before it takes a thread of the sync pool and marks the thread as holding it
-(:func:`holding`); the engine reserves every other render itself (:func:`admit`: jobs).
+(:func:`holding`); the job runner reserves each job around its render and the encoding
+of its result; the engine reserves any other render itself (:func:`admit`).
 
 The per-pixel figures are peaks measured with ``tracemalloc`` (numpy's buffers) plus a
 margin; ``tests/unit/test_memory_budget.py`` checks them against real renders.

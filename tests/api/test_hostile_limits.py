@@ -385,8 +385,12 @@ def test_concurrent_partial_polls_share_one_snapshot_per_step(budgeted: Server) 
             # while tiles keep landing between the requests
             assert len({r.content for r in got}) == 1
             assert len({r.headers.get("x-tiles-done") for r in got}) == 1
+            # the running job holds its share of the memory budget ...
+            m = _memory(c)
+            assert m["renders"] == 1 and m["used_bytes"] >= 640 * 480 * 32, m
         finally:
             c.delete(f"/v1/jobs/{job['id']}")
+        _settles_to_zero(c)  # ... and a cancel gives it back
 
 
 # ---------------------------------------------------------------- render worker deaths

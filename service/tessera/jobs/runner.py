@@ -19,6 +19,7 @@ so the next start finishes them (as it does after a crash, via ``store.recover``
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import threading
 import time
@@ -29,6 +30,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from .. import memory
 from ..errors import (
     DeviceError,
     NoDeviceError,
@@ -374,6 +376,26 @@ class JobRunner:
         except TesseraError as e:
             self.store.finish(job.id, "failed", error=str(e))
             return
+        # the whole job is admitted to the memory budget (tessera.memory): its render and
+        # the encoding of its result, released once the result is stored or the job ends
+        # (the engine sees this thread's reservation and does not count it twice)
+        budget = getattr(engine, "memory", None)
+        with contextlib.ExitStack() as admitted:
+            try:
+                admitted.enter_context(
+                    memory.admit(budget, prepared, wait_s=self.time_limit_s, cancel=rj.cancel)
+                )
+            except RenderCanceled:
+                self._stopped(rj)
+                return
+            except TesseraError as e:  # larger than the budget, or no room in the time limit
+                self.store.finish(job.id, "failed", error=str(e))
+                self._observe("failed", None)
+                return
+            self._render_admitted(engine, rj, prepared)
+
+    def _render_admitted(self, engine: Engine, rj: RunningJob, prepared: PreparedScene) -> None:
+        job = rj.record
         scene = prepared.model()
         rj.image = np.zeros((job.height, job.width, 3), dtype=np.float32)
         t0 = time.monotonic()
