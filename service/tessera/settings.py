@@ -20,7 +20,7 @@ import os
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import AliasChoices, BaseModel, ConfigDict, Field, field_validator
+from pydantic import AliasChoices, BaseModel, ConfigDict, Field, field_validator, model_validator
 from pydantic.fields import FieldInfo
 from pydantic_settings import (
     BaseSettings,
@@ -185,7 +185,10 @@ class Http(_Plain):
     )
     keep_alive_s: int = Field(5, ge=1, description="idle keep-alive connections close after this")
     max_connections: int = Field(
-        2048, ge=1, description="open connections before new requests get 503"
+        2048,
+        ge=1,
+        description="requests in progress before new ones get a JSON 503 (health and "
+        "readiness are still answered)",
     )
 
 
@@ -197,10 +200,27 @@ class Auth(_Plain):
         description="accepted bearer tokens; empty turns authentication off (TESSERA_API_KEYS=a,b)",
     )
 
-    @field_validator("api_keys", mode="before")
+    public_docs: bool = Field(
+        False,
+        description="with API keys: serve /docs, /redoc and /openapi.json without a token "
+        "(false: they need one, like every endpoint but health, readiness and the page)",
+    )
+    admin_keys: Annotated[list[str], NoDecode] = Field(
+        default_factory=list,
+        description="bearer tokens that also see server-wide /metrics (every tenant's); "
+        "other keys see their own counts (TESSERA_AUTH__ADMIN_KEYS=a,b)",
+    )
+
+    @field_validator("api_keys", "admin_keys", mode="before")
     @classmethod
     def _split(cls, v: Any) -> Any:
         return _split_list(v)
+
+    @model_validator(mode="after")
+    def _admins_are_keys(self) -> Auth:
+        """An admin key is an API key that sees more: it is accepted wherever keys are."""
+        self.api_keys += [k for k in self.admin_keys if k not in self.api_keys]
+        return self
 
 
 class Cache(_Plain):
@@ -210,8 +230,52 @@ class Cache(_Plain):
     max_bytes: int = Field(
         1024**3,
         ge=0,
-        description="size of the synchronous-render cache folder before old entries go",
+        description="size of the synchronous-render cache folder before the least "
+        "recently used entries go",
     )
+    max_entries: int = Field(
+        10_000, ge=1, description="entries of that cache before the least recently used go"
+    )
+
+
+class Memory(_Plain):
+    """Memory admission: what renders in progress may hold together (issue 27)."""
+
+    budget_bytes: int | None = Field(
+        None,
+        ge=0,
+        description="memory every render in progress may hold together (image, progressive "
+        "and adaptive buffers, encoding, compiled scene; estimated before it starts); a "
+        "render larger than it is 413, one that finds no room within wait_s is 429. "
+        "Default: half the memory of the process's cgroup or machine; 0: no budget",
+    )
+    wait_s: float = Field(
+        10.0,
+        ge=0,
+        description="longest a synchronous render waits for room in the budget (within its "
+        "time limit) before 429; jobs wait within jobs.time_limit_s",
+    )
+    retry_after_s: int = Field(5, ge=1, description="Retry-After of a 429 from the budget")
+
+
+class Connections(_Plain):
+    """Requests and event streams one client or tenant may hold open (429 past them)."""
+
+    max_streams_per_client: int = Field(
+        64, ge=1, description="open /v1/jobs/{id}/events streams from one client address"
+    )
+    max_streams_per_tenant: int = Field(
+        256, ge=1, description="open event streams of one API key (all addresses)"
+    )
+    max_requests_per_client: int = Field(
+        128,
+        ge=1,
+        description="requests in progress from one client address (streams included)",
+    )
+    max_requests_per_tenant: int = Field(
+        512, ge=1, description="requests in progress of one API key (streams included)"
+    )
+    retry_after_s: int = Field(2, ge=1, description="Retry-After of a connection-limit 429")
 
 
 def _split_list(v: Any) -> Any:
@@ -331,6 +395,8 @@ class Settings(BaseSettings):
     cache: Cache = Field(default_factory=Cache)
     http: Http = Field(default_factory=Http)
     database: Database = Field(default_factory=Database)
+    memory: Memory = Field(default_factory=Memory)
+    connections: Connections = Field(default_factory=Connections)
     min_free_bytes: int = Field(
         16 * 1024 * 1024,
         ge=0,

@@ -26,6 +26,7 @@ from starlette.requests import ClientDisconnect
 from ..errors import (
     FieldError,
     LimitError,
+    MemoryBusy,
     NoDeviceError,
     RenderCanceled,
     RenderTimeout,
@@ -304,6 +305,16 @@ def install(app: FastAPI, *, retry_after_s: int) -> None:
             429, "queue_full", str(exc), headers={"Retry-After": str(retry_after_s)}
         )
 
+    @app.exception_handler(MemoryBusy)
+    async def _memory_busy(request: Request, exc: MemoryBusy) -> JSONResponse:
+        return error_response(
+            429,
+            "memory_busy",
+            str(exc),
+            [FieldError("memory.budget_bytes", str(exc))],
+            headers={"Retry-After": str(exc.retry_after_s)},
+        )
+
     @app.exception_handler(ClientTokenConflict)
     async def _token_conflict(request: Request, exc: ClientTokenConflict) -> JSONResponse:
         return error_response(409, "conflict", str(exc), [FieldError("client_token", str(exc))])
@@ -339,6 +350,9 @@ def install(app: FastAPI, *, retry_after_s: int) -> None:
         # The request's render took its worker process down (memory, a driver crash): the
         # service lives on (a new worker is started); this request is not retried.
         log.error("render worker crashed: %s", exc)
+        if exc.too_large:  # it ran out of memory on this scene alone: its size is the cause
+            field = FieldError("limits.render_worker_memory_bytes", str(exc))
+            return error_response(413, "limit_exceeded", str(exc), [field])
         return error_response(422, "render_crashed", str(exc), [FieldError("", str(exc))])
 
     @app.exception_handler(ClientDisconnect)

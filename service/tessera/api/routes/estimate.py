@@ -84,14 +84,16 @@ async def estimate_route(request: Request, state: State) -> JSONResponse:
     body = await request.body()
     tdir = str(s.texture_dir) if s.texture_dir else None
     accepted = await state.prepare(_accept, body)
-    engine = state.engine()
-    cancel = threading.Event()
     t0 = time.perf_counter()
+    engine = await state.wait_engine(s.limits.sync_timeout_s)  # as a render does at start-up
+    cancel = threading.Event()
 
     def work() -> tuple[bytes, dict]:
         parts = [estimate(engine, p, frames=f, texture_dir=tdir) for p, f in accepted]
         return b"", combine(parts).as_dict()
 
-    _, result = await state.run_sync(work, cancel, s.limits.sync_timeout_s)
+    _, result = await state.run_sync(
+        work, cancel, max(0.001, s.limits.sync_timeout_s - (time.perf_counter() - t0))
+    )
     result["request_seconds"] = round(time.perf_counter() - t0, 6)
     return JSONResponse(result)
