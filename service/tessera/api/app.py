@@ -211,7 +211,9 @@ def create_app(
         upload_max_bytes=settings.limits.max_asset_bytes,
     )
     if not settings.auth.public_docs:
-        paths = (app.openapi_url, app.docs_url, app.redoc_url)
+        # the pages install_docs serves (FastAPI's own docs_url/redoc_url are off); their
+        # static scripts under ASSETS_URL are fastapi-offline's public files, left open
+        paths = (app.openapi_url, "/docs", "/docs/oauth2-redirect", "/redoc")
         app.add_middleware(DescriptionAuth, api_keys=settings.auth.api_keys, paths=paths)
     app.add_middleware(
         ConnectionLimits,

@@ -183,7 +183,7 @@ class RequestMetrics:
 
 
 class DescriptionAuth:
-    """The API description (``/openapi.json``, ``/docs`` and what it serves, ``/redoc``)
+    """The API description (``/openapi.json``, the ``/docs`` and ``/redoc`` pages)
     behind a bearer token when API keys are set, like every endpoint but health,
     readiness and the page (``auth.public_docs`` opens it)."""
 
@@ -193,7 +193,7 @@ class DescriptionAuth:
         self.paths = tuple(p for p in paths if p)
 
     def _guarded(self, path: str) -> bool:
-        return any(path == p or path.startswith(p.rstrip("/") + "/") for p in self.paths)
+        return path in self.paths
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http" or not self.keys or not self._guarded(scope.get("path", "")):
