@@ -173,7 +173,7 @@ inline v3 trace(TRACE_ARGS, v3 o, v3 d, vmask active, vmask* rays) {
  * an n x n grid; the base pass of a scene with a non-square count (stratified sampling)
  * passes n = isqrt(samples) = P->grid_n and takes P->samples in the stratified pattern
  * (camera.cl: pattern_cell; n x n is the same grid, in the same order). */
-inline v3 render_packet(TRACE_ARGS, vreal x, vreal y, vmask valid, int n, vmask* rays) {
+inline v3 render_packet(TRACE_ARGS, vreal x, vreal y, vmask valid, int n, vmask* rays PASS_PARAM) {
     v3 sum = v3_make(VR(0.0), VR(0.0), VR(0.0));
     int count = (n == (int)P->grid_n) ? (int)P->samples : n * n;
     int rows = n, row_n = n, i = 0, j = 0;
@@ -194,6 +194,9 @@ inline v3 render_packet(TRACE_ARGS, vreal x, vreal y, vmask valid, int n, vmask*
             primary_ray(P, x, y, sx, sy, k, count, &o, &d);
             v3 c = trace(TRACE_PASS, o, d, valid, rays);
             sum = v3_add(sum, c);
+#if TESSERA_PASSES
+            passes_sample(P, objects, materials, nodes, order, texels, texinfo, geom, o, d, valid, k, pa);
+#endif
         }
     }
     return v3_scale(sum, VR(R(1.0) / (real)count));
@@ -216,7 +219,7 @@ inline void store_packet(__global float4* out, int base, int count, v3 c, vmask 
  * function. List mode (count > 0, adaptive refinement): work-item g renders pixel ids
  * [g * TESSERA_PACKET, ...) of ids (y * width + x). */
 __kernel void render(TRACE_ARGS, int x0, int y0, int tw, int th, int n,
-                     __global const uint* ids, int count, __global float4* out) {
+                     __global const uint* ids, int count, __global float4* out PASS_OUT_PARAM) {
     vmask lanes = LANE_IDS;
     vreal x, y;
     vmask valid;
@@ -245,8 +248,15 @@ __kernel void render(TRACE_ARGS, int x0, int y0, int tw, int th, int n,
         store = min(TESSERA_PACKET, count - base);
     }
     vmask rays = VM(0);
-    v3 c = render_packet(TRACE_PASS, x, y, valid, n, &rays);
+#if TESSERA_PASSES
+    PassAcc pa;
+    passes_init(&pa);
+#endif
+    v3 c = render_packet(TRACE_PASS, x, y, valid, n, &rays PASS_ARG);
     store_packet(out, base, store, c, rays);
+#if TESSERA_PASSES
+    passes_store(pass_out, base, store, &pa, (n == (int)P->grid_n) ? (int)P->samples : n * n);
+#endif
 }
 
 #ifndef offsetof

@@ -171,9 +171,16 @@ class Engine:
         cache = stand_in or cache
         handle = self._run(frame, deadline, cancel, on_tile)
         image = np.zeros((cs.height, cs.width, 3), dtype=np.float32)
+        raw = None  # image.passes: the kernels' passes records (tessera/passes.py)
+        if cs.features.passes:
+            from .passes import RAW_FIELDS
+
+            raw = np.zeros((cs.height, cs.width, RAW_FIELDS), dtype=np.float32)
         for r in handle.results:
             t = r.tile
             image[t.y : t.y + t.h, t.x : t.x + t.w] = r.pixels
+            if raw is not None and r.passes is not None:
+                raw[t.y : t.y + t.h, t.x : t.x + t.w] = r.passes
         handles = [handle]
         refined = 0
 
@@ -189,6 +196,8 @@ class Engine:
                 flat = image.reshape(-1, 3)
                 for r in h2.results:
                     flat[r.pixel_ids] = r.pixels
+                    if raw is not None and r.passes is not None:
+                        raw.reshape(-1, raw.shape[2])[r.pixel_ids] = r.passes
                 handles.append(h2)
 
         per_device: dict[str, int] = {}
@@ -220,7 +229,12 @@ class Engine:
             device_seconds={d: round(v, 6) for d, v in seconds.items()},
             kernel_seconds=sum(h.kernel_seconds for h in handles),
         )
-        return RenderResult(image, stats)
+        passes = {}
+        if raw is not None:
+            from .passes import assemble
+
+            passes = assemble(raw, cs, cs.passes)
+        return RenderResult(image, stats, passes)
 
     def prewarm(self) -> None:
         """Build the generic (all-features) float variants and their launch shapes in the

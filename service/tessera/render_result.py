@@ -47,3 +47,5 @@ class RenderStats:
 class RenderResult:
     image: np.ndarray  # float32 (height, width, 3), linear radiance
     stats: RenderStats
+    # image.passes besides colour, by name (tessera/passes.py: assemble), world units
+    passes: dict[str, np.ndarray] = field(default_factory=dict)

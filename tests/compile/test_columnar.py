@@ -51,9 +51,12 @@ def _same_inputs(new: CompiledScene, old) -> None:
     got = new.materials[new.objects["material"]].tobytes()
     want = old.materials[old.objects["material"]].tobytes()
     assert got == want, "materials per object"
-    assert new.features.defines() | {"TESSERA_HAS_MESH": 0} == {
+    # (TESSERA_PASSES, image.passes, came after the legacy compiler: off in both)
+    assert new.features.defines().pop("TESSERA_PASSES") == 0
+    assert {**new.features.defines(), "TESSERA_HAS_MESH": 0, "TESSERA_PASSES": 0} == {
         **old.features.defines(),
         "TESSERA_HAS_MESH": 0,
+        "TESSERA_PASSES": 0,
     }
 
 

@@ -223,7 +223,7 @@ FLAG_OFF = {
     "course_transmission": (_nothing, False),  # the base scene keeps the spec's rule
 }
 # Flags that change the result rather than skip code: tested on their own below.
-SEMANTIC = {"clamp_bounces", "double"}
+SEMANTIC = {"clamp_bounces", "double", "passes"}  # passes: tests/kernels/test_passes.py
 
 
 def scene_of(edit=_nothing, **image):

@@ -193,7 +193,13 @@ EXTENSIONS = {
     M.Scene: {"animation"},  # docs/scene-format.md, Animation (a Tessera extension)
     M.PointLight: {"name"},  # names: docs/scene-format.md, Animation
     M.SpotLight: {"name"},
-    M.Image: {"sampling", "transmission", "quality", "budget_ms"},
+    M.Image: {
+        "sampling",
+        "transmission",
+        "quality",
+        "budget_ms",
+        "passes",
+    },  # passes: Passes section
     M.SpotLight: {"penumbra"},  # the spec gives its range only; 0 is a hard edge
     M.Mesh: {"file", "part", "vertices", "faces", "normals", "uvs", "smooth"},  # one of file/inline
     # part: one piece of a glTF/OBJ file, written by the expansion (scene-format-notes.md)

@@ -41,6 +41,7 @@ SOURCES = [
     "shading/lights.cl",
     "shading/phong.cl",
     "camera/camera.cl",
+    "entry/passes.cl",
     "entry/render.cl",
 ]
 # Where dispatch.cl and texture.cl take each shape's code (shapes.cl_cases).

@@ -23,6 +23,7 @@ from .program import BuiltProgram, ProgramCache
 LOCAL = 8  # work-group edge: global sizes are padded to multiples of it
 SCENE_SLOTS = 4  # scenes whose buffers stay resident per device
 SCENE_ARGS = 9  # leading kernel arguments that are scene buffers (_SceneBuffers.args)
+PASS_FLOATS = 13  # floats per pixel of the passes buffer (kernels/entry/passes.cl)
 
 
 class _SceneBuffers:
@@ -184,6 +185,36 @@ class DeviceRunner:
             loc.out_size = n
         return loc.out
 
+    def _pass_output(self, n: int):
+        """The passes buffer (PASS_FLOATS floats a pixel) of a variant with ``passes``."""
+        import pyopencl as cl
+
+        loc = self._local
+        if getattr(loc, "pass_out", None) is None or loc.pass_out_size < n:
+            loc.pass_out = cl.Buffer(
+                self.context, cl.mem_flags.WRITE_ONLY, size=max(n, 1) * 4 * PASS_FLOATS
+            )
+            loc.pass_out_size = n
+        return loc.pass_out
+
+    def _with_passes(self, k, bp: BuiltProgram, n: int):
+        """Bind the passes buffer where the variant writes passes; returns it or None."""
+        if not bp.features.passes:
+            return None
+        buf = self._pass_output(n)
+        k.set_arg(SCENE_ARGS + 8, buf)
+        return buf
+
+    def _read_passes(self, buf, n: int, colour: np.ndarray) -> np.ndarray:
+        """``colour`` (n, 3) with the n pixels' passes appended: (n, 3 + PASS_FLOATS)."""
+        import pyopencl as cl
+
+        if buf is None:
+            return colour
+        res = np.empty((max(n, 1), PASS_FLOATS), dtype=np.float32)
+        cl.enqueue_copy(self.queue, res, buf, is_blocking=True)
+        return np.concatenate([colour, res[:n]], axis=1)
+
     def _bind_scene(self, k, sb: _SceneBuffers, n: int) -> None:
         """Set the scene's buffer arguments of kernel ``k`` unless they are already set."""
         bound = getattr(self._local, "bound", None)
@@ -316,11 +347,15 @@ class DeviceRunner:
         k.set_arg(SCENE_ARGS + 5, self._no_ids())
         k.set_arg(SCENE_ARGS + 6, np.int32(0))  # tile mode
         k.set_arg(SCENE_ARGS + 7, out)
+        pbuf = self._with_passes(k, bp, max(w * h, 1))
         self.launch(k, (gx, gy), (gx, LOCAL))
         res = np.empty((max(w * h, 1), 4), dtype=np.float32)
         cl.enqueue_copy(self.queue, res, out, is_blocking=True)
         res = res[: w * h]
         rays = int(res[:, 3].sum(dtype=np.float64))
+        if pbuf is not None:  # colour, then the passes: (h, w, 3 + PASS_FLOATS)
+            px = self._read_passes(pbuf, w * h, res[:, :3])
+            return px.reshape(h, w, px.shape[1]), rays
         return res[:, :3].reshape(h, w, 3), rays
 
     def render_pixels(
@@ -346,12 +381,13 @@ class DeviceRunner:
         k.set_arg(SCENE_ARGS + 5, ids_buf)
         k.set_arg(SCENE_ARGS + 6, np.int32(n))  # list mode
         k.set_arg(SCENE_ARGS + 7, out)
+        pbuf = self._with_passes(k, bp, max(n, 1))
         packets = (n + self.programs.packet - 1) // self.programs.packet
         self.launch(k, (self.padded(max(packets, 1)),), (LOCAL,))
         res = np.empty((max(n, 1), 4), dtype=np.float32)
         cl.enqueue_copy(self.queue, res, out, is_blocking=True)
         res = res[:n]
-        return res[:, :3], int(res[:, 3].astype(np.int64).sum())
+        return self._read_passes(pbuf, n, res[:, :3]), int(res[:, 3].astype(np.int64).sum())
 
     def probe_rays(
         self,

@@ -19,6 +19,7 @@ space), ``intersect_mesh`` and ``MeshGeometry`` (triangle meshes, :mod:`.mesh`),
 from ..lights._num import attenuation  # the light kinds' own float64 falloff
 from ..lights.spot import spot_factor
 from .mesh import MeshGeometry, intersect_mesh
+from .passes import render_reference_passes
 from .render import (
     SPAWN_EPS,
     Primitive,
@@ -56,6 +57,7 @@ __all__ = [
     "reflect",
     "refract",
     "render_reference",
+    "render_reference_passes",
     "sample_offsets",
     "sample_texture",
     "spawn_origin",

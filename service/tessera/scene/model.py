@@ -162,6 +162,19 @@ class Quality(_Strict):
         return self
 
 
+PASS_NAMES = (
+    "color",
+    "alpha",
+    "depth",
+    "normal",
+    "albedo",
+    "position",
+    "object_id",
+    "material_id",
+)
+"""The render passes of ``image.passes`` (docs/scene-format.md, Passes)."""
+
+
 class Image(_Strict):
     """Output size and sampling."""
 
@@ -204,6 +217,27 @@ class Image(_Strict):
         description="Tessera extension: the best image within this many milliseconds of server "
         "wall time, encoding included (with quality: whichever bound comes first)",
     )
+    passes: tuple[str, ...] | None = Field(
+        None,
+        description="Tessera extension: render passes to write besides colour, any of "
+        + ", ".join(PASS_NAMES)
+        + " (absent: colour only)",
+    )
+
+    @field_validator("passes")
+    @classmethod
+    def _known_passes(cls, v: tuple[str, ...] | None) -> tuple[str, ...] | None:
+        if v is None:
+            return v
+        for name in v:
+            if name not in PASS_NAMES:
+                raise ValueError(
+                    f"image.passes: unknown pass {name!r}; each entry must be one of "
+                    + ", ".join(PASS_NAMES)
+                )
+        if len(set(v)) != len(v):
+            raise ValueError("image.passes: each pass may be named once")
+        return v
 
     @field_validator("samples")
     @classmethod
@@ -233,13 +267,29 @@ class Image(_Strict):
                 f"samples (the first pass) must be at most {MAX_PROGRESSIVE_SAMPLES} with "
                 "quality or budget_ms"
             )
+        if self.extra_passes() and (self.quality is not None or self.budget_ms is not None):
+            raise ValueError(
+                "image.passes: render passes other than color are not written by progressive "
+                "refinement (quality or budget_ms); drop them or render with a fixed samples count"
+            )
         return self
+
+    def extra_passes(self) -> tuple[str, ...]:
+        """The passes asked for besides colour, in the order of PASS_NAMES."""
+        asked = set(self.passes or ())
+        return tuple(n for n in PASS_NAMES if n != "color" and n in asked)
 
     @model_serializer(mode="wrap")
     def _serialize(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
         return _drop_extension_defaults(
             handler(self),
-            {"sampling": "grid", "transmission": "spec", "quality": None, "budget_ms": None},
+            {
+                "sampling": "grid",
+                "transmission": "spec",
+                "quality": None,
+                "budget_ms": None,
+                "passes": None,
+            },
         )
 
 

@@ -45,7 +45,7 @@ from ..device.info import DeviceCounters, DeviceInfo
 from ..errors import NoDeviceError, TesseraError
 from ..scene.compile import CompiledScene
 from .scheduler import TileScheduler, WorkItem
-from .shm import AttachedBuffers, ResultBuffers
+from .shm import AttachedBuffers, ResultBuffers, pixel_bytes
 from .tiles import TilePolicy
 
 log = logging.getLogger("tessera.cluster")
@@ -258,7 +258,7 @@ class RemoteRunner:
         from ray.exceptions import RayTaskError
 
         box = self._box(cs)
-        buf = self.buffers.get(item.pixels * 12) if self.local else None
+        buf = self.buffers.get(item.pixels * pixel_bytes(cs)) if self.local else None
         try:
             out = self._get(
                 self.actor.render.remote(

@@ -37,7 +37,7 @@ from ..device.info import DeviceCounters, DeviceInfo
 from ..errors import DeviceError, NoDeviceError, RenderWorkerCrashed
 from ..scene.compile import CompiledScene
 from .scheduler import TileScheduler, WorkItem
-from .shm import AttachedBuffers, ResultBuffers
+from .shm import AttachedBuffers, ResultBuffers, pixel_bytes
 from .tiles import TilePolicy
 
 log = logging.getLogger("tessera.isolated")
@@ -415,7 +415,7 @@ class ProcessRunner:
     ) -> tuple[np.ndarray, int, float | None]:
         self._sync()
         sent = self._scene(cs)
-        buf = self.buffers.get(item.pixels * 12)  # float32 RGB
+        buf = self.buffers.get(item.pixels * pixel_bytes(cs))  # float32 RGB (+ passes)
         try:
             shape, rays, kernel_s = self.worker.call(
                 "render", self.k, cs.key, sent, cs.features, item, tile_size, samples, buf.name

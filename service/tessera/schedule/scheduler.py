@@ -173,6 +173,9 @@ class FrameHandle:
             self.seconds_per_device[device] = self.seconds_per_device.get(device, 0.0) + (t1 - t0)
             self.first_start = t0 if self.first_start is None else min(self.first_start, t0)
             self.last_end = t1 if self.last_end is None else max(self.last_end, t1)
+            passes = None
+            if pixels.shape[-1] > 3:  # a passes variant: colour, then its passes channels
+                pixels, passes = pixels[..., :3], pixels[..., 3:]
             result = TileResult(
                 item.tile,
                 pixels,
@@ -183,6 +186,7 @@ class FrameHandle:
                 self.tiles_total,
                 item.pixel_ids,
                 kernel_seconds,
+                passes,
             )
             self.results.append(result)
             if self.on_tile is not None:

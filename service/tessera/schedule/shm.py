@@ -85,3 +85,11 @@ class AttachedBuffers:
                 while len(self._open) > ATTACHED_KEPT:
                     self._open.popitem(last=False)[1].close()
             return shm
+
+
+PASS_FLOATS = 13  # floats per pixel of a passes variant's extra channels (kernels/entry/passes.cl)
+
+
+def pixel_bytes(cs) -> int:
+    """Bytes a rendered pixel takes: float32 RGB, plus the passes of a variant with them."""
+    return 4 * (3 + (PASS_FLOATS if cs.features.passes else 0))

@@ -170,3 +170,4 @@ class TileResult:
     tiles_total: int
     pixel_ids: np.ndarray | None = None  # a refinement pass: the pixels of ``pixels``
     kernel_seconds: float | None = None  # device time from profiling events, when recorded
+    passes: np.ndarray | None = None  # image.passes: (h, w, 13) or (n, 13), passes.cl's layout

@@ -64,6 +64,8 @@ class CompiledScene:
     geometry: np.ndarray = field(default_factory=lambda: np.zeros((1, 4), dtype=np.float32))
     key: str = ""  # content hash, so devices can keep uploaded buffers per scene
     stats: dict = field(default_factory=dict)
+    passes: tuple[str, ...] = ("color",)  # image.passes asked (tessera/passes.py)
+    pass_objects: np.ndarray | None = None  # object id per kernel tie priority (passes only)
 
     def nbytes(self) -> int:
         """Bytes the arrays take on a device."""
@@ -136,6 +138,7 @@ def compile_scene(
         double=opts.double,
         thin_lens=scene.camera.aperture > 0,
         course_transmission=refraction and img.transmission == "course",
+        passes=bool(img.extra_passes()),
     )
     if not opts.specialize:
         feats = feats.generic()
@@ -187,4 +190,12 @@ def compile_scene(
             "cutoff": cutoff,
             "triangles": geo.triangles,
         },
+        passes=("color", *img.extra_passes()),
+        pass_objects=_slot_objects(flat) if feats.passes else None,
     )
+
+
+def _slot_objects(flat) -> np.ndarray:
+    from ...passes import slot_objects
+
+    return slot_objects(flat)

@@ -28,16 +28,20 @@ class _FeatureMethods:
         return [f.name for f in fields(self) if getattr(self, f.name) is False]
 
     @classmethod
-    def everything(cls, *, clamp_bounces: bool = False, double: bool = False) -> KernelFeatures:
+    def everything(
+        cls, *, clamp_bounces: bool = False, double: bool = False, passes: bool = False
+    ) -> KernelFeatures:
         """The all-features ("generic") variant: every shape, light and effect compiled in,
         depth bounded by 16 and tested at run time. It renders any scene with the same
-        ``clamp_bounces`` and precision, bit for bit as the specialised variant does (the
-        code it adds is skipped or adds exact zeros)."""
-        return cls(max_depth=16, clamp_bounces=clamp_bounces, double=double)
+        ``clamp_bounces``, precision and ``passes``, bit for bit as the specialised variant
+        does (the code it adds is skipped or adds exact zeros)."""
+        return cls(max_depth=16, clamp_bounces=clamp_bounces, double=double, passes=passes)
 
     def generic(self) -> KernelFeatures:
         """The all-features variant that can stand in for this one."""
-        return KernelFeatures.everything(clamp_bounces=self.clamp_bounces, double=self.double)
+        return KernelFeatures.everything(
+            clamp_bounces=self.clamp_bounces, double=self.double, passes=self.passes
+        )
 
 
 # Shapes and light kinds from their registries, then the rest; all default to on (the all-features variant).
@@ -66,6 +70,9 @@ _FIELDS = (
             bool,
             field(default=True),
         ),  # image.transmission "course" (tested at run time)
+        # image.passes beyond colour: the first-hit passes buffer (kernels/entry/passes.cl);
+        # off by default, so the all-features variant of a colour-only scene is unchanged.
+        ("passes", bool, field(default=False)),
     ]
 )
 KernelFeatures = make_dataclass("KernelFeatures", _FIELDS, bases=(_FeatureMethods,), frozen=True)

@@ -1,0 +1,215 @@
+"""Render passes (``image.passes``, docs/scene-format.md "Passes"): what the kernels'
+passes buffer holds (kernels/entry/passes.cl), its conversion to world units, the id <->
+name tables, and the channel layout of the multi-channel EXR.
+
+The kernel writes, per pixel, 13 floats (:data:`RAW_FIELDS`) in the camera-relative space
+at scene scale S the compiled scene uses; :func:`assemble` turns them into named float32
+arrays in world units (depth x S, position eye + S p) and the object slots into object
+ids (the primitive's index in document order, ``tessera.scene.flat.flatten``).
+
+Channel names follow Blender's OpenEXR multilayer output for the view layer passes
+without the layer prefix, the way Nuke and Blender read single-part EXRs: ``R G B A``,
+``Z``, ``N.X N.Y N.Z`` (Blender's "Normal" pass), ``albedo.R albedo.G albedo.B`` (Blender's
+"DiffCol"), ``P.X P.Y P.Z`` (Blender's "Position"), ``object_id`` and ``material_id``
+(Blender's IndexOB and IndexMA: float channels holding whole numbers).
+"""
+
+from __future__ import annotations
+
+import re
+from typing import Any
+
+import numpy as np
+
+from .scene import model as M
+
+PASS_NAMES = M.PASS_NAMES
+RAW_FIELDS = 13  # floats per pixel in the kernel's passes buffer (passes.cl: PASS_FLOATS)
+# passes.cl's layout: name -> slice of the raw record
+_RAW = {
+    "alpha": slice(0, 1),
+    "depth": slice(1, 2),
+    "normal": slice(2, 5),
+    "albedo": slice(5, 8),
+    "position": slice(8, 11),
+    "object_id": slice(11, 12),
+    "material_id": slice(12, 13),
+}
+CHANNELS: dict[str, tuple[str, ...]] = {
+    "color": ("R", "G", "B"),
+    "alpha": ("A",),
+    "depth": ("Z",),
+    "normal": ("N.X", "N.Y", "N.Z"),
+    "albedo": ("albedo.R", "albedo.G", "albedo.B"),
+    "position": ("P.X", "P.Y", "P.Z"),
+    "object_id": ("object_id",),
+    "material_id": ("material_id",),
+}
+"""EXR channel names of each pass (Blender/OpenEXR conventions, see the module doc)."""
+FULL_FLOAT = {"depth", "position", "object_id", "material_id"}
+"""Passes stored as 32-bit float even in a half-float EXR (distances and whole numbers)."""
+MAX_ID_TABLE = 10_000
+"""Objects (or materials) above which the id table is left out of the metadata."""
+
+
+def asked(image: M.Image) -> tuple[str, ...]:
+    """The passes an image asks for, colour first, in the order of PASS_NAMES."""
+    return ("color", *image.extra_passes())
+
+
+def slot_objects(flat) -> np.ndarray:
+    """Object id (primitive index) of each kernel tie priority (dispatch.cl object_prio:
+    planes first, then the bounded objects in slot order)."""
+    kind = np.asarray(flat.kind)
+    plane = np.flatnonzero(kind == _plane_kind())
+    bounded = np.flatnonzero(kind != _plane_kind())
+    return np.concatenate([plane, bounded]).astype(np.int64)
+
+
+def _plane_kind() -> int:
+    from .scene.flat import KIND
+
+    return KIND["plane"]
+
+
+def assemble(raw: np.ndarray, cs, names: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """The passes ``names`` (not colour) from the kernel's raw (h, w, 13) records, in world
+    units: depth (h, w) with +inf where the first sample missed, position (h, w, 3), ids
+    (h, w) float32 whole numbers (-1: background)."""
+    out: dict[str, np.ndarray] = {}
+    for name in names:
+        if name == "color":
+            continue
+        a = raw[..., _RAW[name]]
+        if name == "depth":
+            t = a[..., 0].astype(np.float64)
+            out[name] = np.where(t >= np.finfo(np.float32).max, np.inf, t * cs.scale).astype(
+                np.float32
+            )
+        elif name == "position":
+            hit = raw[..., 1] < np.finfo(np.float32).max
+            p = cs.eye + a.astype(np.float64) * cs.scale
+            out[name] = np.where(hit[..., None], p, 0.0).astype(np.float32)
+        elif name == "object_id":
+            slot = a[..., 0].astype(np.int64)
+            table = cs.pass_objects if cs.pass_objects is not None else np.zeros(0, np.int64)
+            ok = (slot >= 0) & (slot < len(table))
+            ids = np.where(ok, table[np.clip(slot, 0, max(len(table) - 1, 0))], -1)
+            out[name] = ids.astype(np.float32)
+        elif name in ("alpha", "material_id"):
+            out[name] = np.ascontiguousarray(a[..., 0], dtype=np.float32)
+        else:
+            out[name] = np.ascontiguousarray(a, dtype=np.float32)
+    return out
+
+
+# --------------------------------------------------------------------------- id tables
+
+_STEP = re.compile(r"\.?([A-Za-z_]+)\[(\d+)\]")
+
+
+def _at(scene: M.Scene, path: str):
+    """The scene object at a flatten path (``objects[2].children[0]``), or None."""
+    node: Any = scene
+    for key, idx in _STEP.findall(path):
+        items = getattr(node, key, None)
+        if not isinstance(items, list) or int(idx) >= len(items):
+            return None
+        node = items[int(idx)]
+    return node
+
+
+def id_tables(scene: M.Scene) -> dict:
+    """The id <-> name tables written into the image metadata: ``objects`` and
+    ``materials``, each a list indexed by id of ``{"path": ..., "name": ...}`` (objects: the
+    JSON path and the object's ``name`` or null; materials: the name a material was
+    referenced by, ``"default"``, or ``"inline"`` with the path of its first object). A
+    table of more than MAX_ID_TABLE entries is replaced by its length."""
+    from .scene.animation import still
+    from .scene.flat import flatten
+
+    scene = still(scene)
+    flat = flatten(scene)
+    n = len(flat)
+    tables: dict[str, Any] = {}
+    if n > MAX_ID_TABLE:
+        tables["objects"] = {"count": n, "omitted": True}
+    else:
+        objs = []
+        for i in range(n):
+            path = flat.path(i)
+            o = _at(scene, path) if not flat.bulk else None
+            objs.append({"path": path, "name": getattr(o, "name", None)})
+        tables["objects"] = objs
+    m = len(flat.materials)
+    if m > MAX_ID_TABLE or n > MAX_ID_TABLE:
+        tables["materials"] = {"count": m, "omitted": True}
+        return tables
+    mats: list[dict | None] = [None] * m
+    for i in range(n):
+        j = int(flat.material[i])
+        if mats[j] is not None:
+            continue
+        o = _at(scene, flat.path(i)) if not flat.bulk else None
+        ref = getattr(o, "material", None) if o is not None else None
+        if isinstance(ref, str):
+            mats[j] = {"name": ref}
+        elif ref is None and o is not None:
+            mats[j] = {"name": "default"}
+        else:
+            mats[j] = {"name": "inline", "path": flat.path(i)}
+    tables["materials"] = mats
+    return tables
+
+
+# --------------------------------------------------------------------------- channels
+
+
+def channel_stack(
+    color: np.ndarray, passes: dict[str, np.ndarray], names: tuple[str, ...]
+) -> tuple[np.ndarray, list[str], list[str]]:
+    """(h, w, c) float32 pixels, their channel names and the pass each belongs to, for
+    ``names`` (colour first where asked), in the order of PASS_NAMES."""
+    planes, chans, owner = [], [], []
+    for name in PASS_NAMES:
+        if name not in names:
+            continue
+        a = color if name == "color" else passes[name]
+        if a.ndim == 2:
+            a = a[..., None]
+        planes.append(np.asarray(a, dtype=np.float32))
+        chans.extend(CHANNELS[name])
+        owner.extend([name] * len(CHANNELS[name]))
+    return np.concatenate(planes, axis=2), chans, owner
+
+
+def single_pass(color: np.ndarray, passes: dict[str, np.ndarray], name: str) -> np.ndarray:
+    """One pass as an (h, w, c) float image (c = 1 or 3)."""
+    a = color if name == "color" else passes[name]
+    return a if a.ndim == 3 else a[..., None]
+
+
+def normalised(a: np.ndarray, name: str) -> np.ndarray:
+    """A pass mapped to [0, 1] for an 8-bit image (PNG, docs/api-contract.md): depth from
+    the nearest (0) to the farthest hit (1), background 1; normals from [-1, 1]; positions
+    by each axis's range; ids as (id + 1) / (largest id + 1), background 0; colour, alpha
+    and albedo as they are."""
+    a = np.asarray(a, dtype=np.float64)
+    if name in ("color", "alpha", "albedo"):
+        return a
+    if name == "normal":
+        return 0.5 * (a + 1.0)
+    if name == "depth":
+        fin = np.isfinite(a)
+        if not fin.any():
+            return np.ones_like(a)
+        lo, hi = float(a[fin].min()), float(a[fin].max())
+        span = hi - lo if hi > lo else 1.0
+        return np.where(fin, (a - lo) / span, 1.0)
+    if name == "position":
+        lo, hi = a.min(axis=(0, 1)), a.max(axis=(0, 1))
+        span = np.where(hi > lo, hi - lo, 1.0)
+        return (a - lo) / span
+    # ids: 0 background, the ids spread over (0, 1]
+    top = float(a.max()) if a.size else 0.0
+    return np.where(a < 0, 0.0, (a + 1.0) / (top + 1.0 if top >= 0 else 1.0))

@@ -1,0 +1,105 @@
+"""Render passes (image.passes, issue 22) on every OpenCL device, against the float64
+reference's own passes (tessera.reference.passes): depth and normals on analytic shapes to
+float32 accuracy, ids equal to the reference's first hits, albedo and alpha as the
+reference averages them; and the colour image of a scene is the same, bit for bit, with
+and without passes (TESSERA_PASSES only adds the passes buffer)."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+from tessera.reference import render_reference_passes
+from tessera.scene.parse import parse_scene
+
+ALL = ["color", "alpha", "depth", "normal", "albedo", "position", "object_id", "material_id"]
+
+SCENE = {
+    "camera": {"eye": [0.5, 2.0, 7.0], "look_at": [0, 0.6, 0], "fov_y": 50},
+    "image": {"width": 48, "height": 36, "max_depth": 3},
+    "lights": [{"type": "point", "position": [4, 6, 5], "color": [0.9, 0.9, 0.9]}],
+    "materials": {
+        "floor": {"diffuse": [0.5, 0.55, 0.6], "reflective": [0.2, 0.2, 0.2]},
+        "red": {"diffuse": [0.8, 0.1, 0.1], "specular": [0.5, 0.5, 0.5]},
+    },
+    "objects": [
+        {"type": "plane", "material": "floor"},
+        {"type": "sphere", "name": "ball", "center": [-1, 1, 0], "radius": 1, "material": "red"},
+        {
+            "type": "sphere",
+            "center": [1.4, 0.7, 0.8],
+            "radius": 0.7,
+            "material": {"diffuse": [0.2, 0.3, 0.9], "transparent": [0.5, 0.5, 0.5], "ior": 1.4},
+        },
+        {"type": "box", "transform": [{"translate": [1.5, 0.5, -2]}], "material": "red"},
+    ],
+}
+
+
+def scene(**image):
+    s = copy.deepcopy(SCENE)
+    s["image"].update(image)
+    return parse_scene(s)
+
+
+def render(engine, sc):
+    cs = engine.compile(sc)
+    for r in engine.scheduler.runners:  # the variant under test, not a stand-in
+        r.program(cs.features)
+    return engine.render_compiled(cs)
+
+
+@pytest.mark.parametrize("samples", [1, 4])
+def test_colour_is_bit_identical_with_passes(cl_engine, samples):
+    plain = render(cl_engine, scene(samples=samples))
+    assert plain.passes == {}
+    asked_colour = render(cl_engine, scene(samples=samples, passes=["color"]))
+    with_passes = render(cl_engine, scene(samples=samples, passes=ALL))
+    assert "passes" not in plain.stats.features and "passes" in with_passes.stats.features
+    assert np.ptp(plain.image) > 0.1, "the image is nearly flat: the comparison proves little"
+    assert np.array_equal(asked_colour.image, plain.image)
+    assert np.array_equal(with_passes.image, plain.image), "passes changed the colour image"
+    assert set(with_passes.passes) == set(ALL) - {"color"}
+
+
+def test_passes_match_reference_first_hits(cl_engine):
+    sc = scene(passes=ALL)
+    got = render(cl_engine, sc).passes
+    ref = render_reference_passes(sc)
+    oid, rid = got["object_id"], ref["object_id"]
+    assert set(np.unique(rid).tolist()) == {-1, 0, 1, 2, 3}, "every object should be seen"
+    same = oid == rid
+    # Only silhouette pixels may differ (float32 vs float64 hit/miss on a grazing ray).
+    assert same.mean() >= 0.995, f"{(~same).sum()} object ids differ from the reference's"
+    np.testing.assert_array_equal(got["material_id"][same], ref["material_id"][same])
+    hit = same & (rid >= 0)
+    assert np.isinf(got["depth"][same & (rid < 0)]).all()
+    np.testing.assert_allclose(got["depth"][hit], ref["depth"][hit], rtol=2e-5)
+    np.testing.assert_allclose(got["normal"][hit], ref["normal"][hit], atol=2e-5)
+    err = np.abs(got["position"][hit] - ref["position"][hit]).max(axis=1)
+    assert (err <= 2e-5 * np.maximum(ref["depth"][hit], 1.0)).all(), float(err.max())
+    np.testing.assert_allclose(got["albedo"][hit], ref["albedo"][hit], atol=1e-6)
+    np.testing.assert_array_equal(got["alpha"][same], ref["alpha"][same])
+
+
+def test_antialiased_passes_match_reference(cl_engine):
+    """4 samples: alpha, normal and albedo are means over the samples; depth and ids come
+    from the first sample (not the pixel centre)."""
+    sc = scene(samples=4, passes=ALL)
+    got = render(cl_engine, sc).passes
+    ref = render_reference_passes(sc)
+    assert ((ref["alpha"] > 0) & (ref["alpha"] < 1)).any(), "no edge pixel to average over"
+    same = got["object_id"] == ref["object_id"]
+    assert same.mean() >= 0.99
+    close = np.abs(got["alpha"] - ref["alpha"]) <= 1e-6
+    assert close.mean() >= 0.99, "alpha is not the mean coverage of the samples"
+    ok = close & same
+    np.testing.assert_allclose(got["normal"][ok], ref["normal"][ok], atol=3e-5)
+    np.testing.assert_allclose(got["albedo"][ok], ref["albedo"][ok], atol=1e-6)
+    hit = ok & (ref["object_id"] >= 0)
+    np.testing.assert_allclose(got["depth"][hit], ref["depth"][hit], rtol=2e-5)
+    # the first sample is not the pixel centre: its depth differs from a 1-sample render's
+    centre = render_reference_passes(sc, samples=1)["depth"]
+    both = hit & np.isfinite(centre)
+    assert not np.allclose(ref["depth"][both], centre[both], rtol=1e-4)
