@@ -52,7 +52,7 @@ import struct
 import tempfile
 import threading
 import zlib
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -70,14 +70,17 @@ __all__ = [
     "FORMATS",
     "MEDIA_TYPES",
     "ImageFormat",
+    "encode_channels",
     "encode_image",
     "encode_png",
     "format_for_path",
     "linear_to_u8",
     "parse_format",
+    "read_channels",
     "read_image",
     "read_metadata",
     "software_name",
+    "write_channels",
     "write_image",
 ]
 
@@ -484,6 +487,91 @@ def write_image(
     return name
 
 
+# --------------------------------------------------------------------------- named channels
+
+
+def _write_channels(
+    path: str,
+    pixels: np.ndarray,
+    names: list[str] | tuple[str, ...],
+    fmt: ImageFormat,
+    full_float: Iterable[str],
+    metadata: Mapping[str, Any] | None,
+) -> None:
+    """A float image of any number of named channels (render passes, tessera/passes.py).
+    In a half-float EXR the channels in ``full_float`` are stored as 32-bit float."""
+    if fmt.eight_bit or fmt.name == "hdr":
+        raise ValueError(f"{fmt.name} cannot hold named float channels: use exr, exr32 or tiff")
+    data = np.ascontiguousarray(pixels, dtype=np.float32)
+    if data.ndim != 3 or data.shape[2] != len(names):
+        raise ValueError(f"pixels {data.shape} do not match {len(names)} channel names")
+    height, width, channels = data.shape
+    spec = _spec(height, width, channels, fmt, "linear", metadata)
+    spec.channelnames = tuple(names)
+    for k, name in enumerate(names):  # no alpha channel unless the image has an "A"
+        if name == "A":
+            spec.alpha_channel = k
+            break
+    else:
+        spec.alpha_channel = -1
+    if fmt.oiio_format == "openexr":
+        wide = set(full_float)
+        types = ["float" if n in wide else fmt.pixel_type for n in names]
+        if len(set(types)) == 1:  # one type: the spec's own (per-channel lists of one are lost)
+            spec.set_format(oiio.TypeDesc(types[0]))
+        else:
+            spec.channelformats = tuple(oiio.TypeDesc(t) for t in types)
+    out = oiio.ImageOutput.create(fmt.oiio_format)
+    if out is None:
+        raise RuntimeError(f"OpenImageIO has no {fmt.oiio_format} writer: {oiio.geterror()}")
+    try:
+        if not out.open(path, spec):
+            raise OSError(f"cannot write {path}: {out.geterror()}")
+        if not out.write_image(data):
+            raise OSError(f"cannot write {path}: {out.geterror()}")
+    finally:
+        out.close()
+
+
+def encode_channels(
+    pixels: np.ndarray,
+    names: list[str] | tuple[str, ...],
+    fmt: str = "exr",
+    *,
+    full_float: Iterable[str] = (),
+    metadata: Mapping[str, Any] | None = None,
+) -> bytes:
+    """The bytes of a float image (EXR or TIFF) whose channels are named ``names``."""
+    f = FORMATS[parse_format(fmt)]
+    fd, tmp = tempfile.mkstemp(prefix="tessera-", suffix=f.extension)
+    os.close(fd)
+    try:
+        _write_channels(tmp, pixels, names, f, full_float, metadata)
+        with open(tmp, "rb") as fh:
+            return fh.read()
+    finally:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+
+
+def write_channels(
+    path: str | os.PathLike[str],
+    pixels: np.ndarray,
+    names: list[str] | tuple[str, ...],
+    *,
+    fmt: str | None = None,
+    full_float: Iterable[str] = (),
+    metadata: Mapping[str, Any] | None = None,
+) -> str:
+    """Write a float image of named channels to ``path`` (format ``fmt`` or the
+    extension's); returns the format."""
+    name = parse_format(fmt) if fmt is not None else format_for_path(path)
+    _write_channels(os.fspath(path), pixels, names, FORMATS[name], full_float, metadata)
+    return name
+
+
 # --------------------------------------------------------------------------- PNG
 
 try:  # ISA-L's deflate: ~5x zlib's level 1 speed at the same size on renders
@@ -757,3 +845,26 @@ def read_metadata(
         decoded = {}
     attrs["tessera"] = decoded if isinstance(decoded, dict) else {}
     return attrs
+
+
+def read_channels(
+    source: str | os.PathLike[str] | bytes | bytearray | memoryview,
+) -> tuple[dict[str, np.ndarray], dict[str, str]]:
+    """The channels of an image file by name: ({name: float32 (h, w)}, {name: stored type
+    such as "half" or "float"}), as OpenImageIO reads them back (render passes)."""
+    with _Source(source) as path:
+        inp = _open(path)
+        try:
+            spec = inp.spec()
+            names = list(spec.channelnames)
+            types = [str(t) for t in spec.channelformats] or [str(spec.format)] * len(names)
+            pixels = inp.read_image(format="float")
+            if pixels is None:
+                raise ValueError(f"cannot read image {path}: {_error_text(inp)}")
+        finally:
+            inp.close()
+    pixels = np.asarray(pixels, dtype=np.float32)
+    if pixels.ndim == 2:
+        pixels = pixels[:, :, None]
+    chans = {n: pixels[:, :, k] for k, n in enumerate(names)}
+    return chans, dict(zip(names, types, strict=True))

@@ -213,3 +213,66 @@ def normalised(a: np.ndarray, name: str) -> np.ndarray:
     # ids: 0 background, the ids spread over (0, 1]
     top = float(a.max()) if a.size else 0.0
     return np.where(a < 0, 0.0, (a + 1.0) / (top + 1.0 if top >= 0 else 1.0))
+
+
+# --------------------------------------------------------------------------- files
+
+FLOAT_FORMATS = ("exr", "exr32", "tiff")
+"""Formats that hold every pass (named float channels); others get colour only (all
+passes) or one normalised pass (``?pass=``)."""
+DEPTH_DEFINITION = "distance along the primary ray of the pixel's first sample, world units"
+
+
+def pass_metadata(scene: M.Scene | None, names: tuple[str, ...]) -> dict:
+    """What the file says about its passes: ``render_passes`` (the passes it holds),
+    ``depth_pass`` (the definition), ``object_ids`` / ``material_ids`` (id tables)."""
+    meta: dict[str, Any] = {"render_passes": list(names)}
+    if "depth" in names:
+        meta["depth_pass"] = DEPTH_DEFINITION + " (+inf: background)"
+    if scene is not None and ({"object_id", "material_id"} & set(names)):
+        tables = id_tables(scene)
+        if "object_id" in names:
+            meta["object_ids"] = tables["objects"]
+        if "material_id" in names:
+            meta["material_ids"] = tables["materials"]
+    return meta
+
+
+def encode_passes(
+    color: np.ndarray,
+    passes: dict[str, np.ndarray],
+    names: tuple[str, ...],
+    fmt: str,
+    encoding: str,
+    meta: dict,
+    *,
+    scene: M.Scene | None = None,
+    only: str | None = None,
+) -> bytes:
+    """The image file of a render with passes: every pass of ``names`` as named channels
+    (float formats), the colour image (8-bit formats, ``only`` None), or just the pass
+    ``only`` (float: its channels as written in the full file; 8-bit: :func:`normalised`)."""
+    from .imageio import encode_channels, encode_image, parse_format
+
+    name = parse_format(fmt)
+    if only is not None:
+        if only not in names:
+            raise KeyError(only)
+        meta = {**meta, **pass_metadata(scene, (only,))}
+        if name in FLOAT_FORMATS:
+            a = single_pass(color, passes, only)
+            return encode_channels(a, CHANNELS[only], name, full_float=_wide(only), metadata=meta)
+        if only == "color":
+            return encode_image(color, name, encoding=encoding, metadata=meta)
+        a = normalised(single_pass(color, passes, only), only)
+        return encode_image(a, name, encoding="linear", metadata=meta)
+    if name not in FLOAT_FORMATS:
+        return encode_image(color, name, encoding=encoding, metadata=meta)
+    pixels, chans, owner = channel_stack(color, passes, names)
+    meta = {**meta, **pass_metadata(scene, names)}
+    wide = [c for c, o in zip(chans, owner, strict=True) if o in FULL_FLOAT]
+    return encode_channels(pixels, chans, name, full_float=wide, metadata=meta)
+
+
+def _wide(name: str) -> tuple[str, ...]:
+    return CHANNELS[name] if name in FULL_FLOAT else ()

@@ -103,3 +103,31 @@ def test_antialiased_passes_match_reference(cl_engine):
     centre = render_reference_passes(sc, samples=1)["depth"]
     both = hit & np.isfinite(centre)
     assert not np.allclose(ref["depth"][both], centre[both], rtol=1e-4)
+
+
+def test_cli_writes_every_pass_to_one_exr(cl_device_index, tmp_path):
+    """``tessera render scene.json -o out.exr``: one file, every pass asked, values as the
+    engine's (the reference's depth where both see the same object)."""
+    import json
+
+    from tessera.cli import main
+    from tessera.imageio import read_channels, read_metadata
+
+    src = copy.deepcopy(SCENE)
+    src["image"]["passes"] = ["depth", "object_id", "normal"]
+    path = tmp_path / "scene.json"
+    path.write_text(json.dumps(src))
+    out = tmp_path / "out.exr"
+    assert main(["render", str(path), "-o", str(out), "--quiet"]) == 0
+    chans, types = read_channels(str(out))
+    assert sorted(chans) == sorted(["R", "G", "B", "Z", "N.X", "N.Y", "N.Z", "object_id"])
+    assert types["Z"] == "float" and types["object_id"] == "float" and types["R"] == "half"
+    ref = render_reference_passes(parse_scene(src))
+    same = chans["object_id"] == ref["object_id"]
+    assert same.mean() >= 0.995
+    hit = same & (ref["object_id"] >= 0)
+    np.testing.assert_allclose(chans["Z"][hit], ref["depth"][hit], rtol=2e-5)
+    assert np.isinf(chans["Z"][same & (ref["object_id"] < 0)]).all()
+    meta = read_metadata(str(out))
+    assert meta["tessera:render_passes"] == "color,depth,normal,object_id"
+    assert json.loads(meta["tessera:object_ids"])[1] == {"path": "objects[1]", "name": "ball"}

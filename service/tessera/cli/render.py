@@ -256,7 +256,7 @@ def run(args: argparse.Namespace) -> int:
     if args.frames is not None:
         return _run_sequence(args, scene, source, scene_dir, fmt)
     try:
-        image, stats = _render(scene, args, scene_dir)
+        image, stats, passes = _render(scene, args, scene_dir)
     except SceneError as e:  # rules only the compiler can check (textures, ...)
         _print_errors(e.errors, source)
         return EXIT_USAGE
@@ -271,7 +271,9 @@ def run(args: argparse.Namespace) -> int:
     if course is not None:  # the course's switches, recorded in the image's metadata
         stats["course_settings"] = ",".join(f"{k}={v}" for k, v in course.metadata().items())
     t0 = time.perf_counter()
-    data = encode_result(image, fmt, scene.image.encoding, stats, scene=scene, source=source)
+    data = encode_result(
+        image, fmt, scene.image.encoding, stats, scene=scene, source=source, passes=passes
+    )
     try:
         if args.output == "-":
             sys.stdout.buffer.write(data)
@@ -380,8 +382,9 @@ def _run_sequence(
 
 def _render(
     scene: Scene, args: argparse.Namespace, scene_dir: str | None
-) -> tuple[np.ndarray, dict[str, Any]]:
-    """The linear image and a stats dict (RenderStats.as_dict() layout where it applies)."""
+) -> tuple[np.ndarray, dict[str, Any], dict[str, np.ndarray]]:
+    """The linear image, a stats dict (RenderStats.as_dict() layout where it applies) and
+    the render passes (image.passes; the reference computes its own)."""
     if args.reference:
         from ..reference import render_reference
 
@@ -396,17 +399,24 @@ def _render(
             "render_seconds": seconds,
             "total_seconds": seconds,
         }
-        return image, stats
+        passes = {}
+        if scene.image.extra_passes():
+            from ..passes import asked
+            from ..reference import render_reference_passes
+
+            ref = render_reference_passes(scene, scene_dir=scene_dir)
+            passes = {k: ref[k].astype(np.float32) for k in asked(scene.image) if k in ref}
+        return image, stats, passes
     from ..progressive import is_progressive
 
     if is_progressive(scene):
-        return _render_progressive(scene, args, scene_dir)
+        return (*_render_progressive(scene, args, scene_dir), {})
     from ..render import render
 
     result = render(scene, tile_size=args.tile, scene_dir=scene_dir, devices=args.devices)
     stats = result.stats.as_dict()
     stats["renderer"] = "opencl"
-    return result.image, stats
+    return result.image, stats, result.passes
 
 
 def _render_progressive(

@@ -107,12 +107,23 @@ def encode_result(
     *,
     scene: Scene | None = None,
     source: str | None = None,
+    passes: dict | None = None,
+    only: str | None = None,
 ) -> bytes:
     """A rendered linear image encoded as ``fmt``, with :func:`result_metadata`: the one
-    encoder of results (CLI, synchronous API, jobs, a job's image in another format)."""
+    encoder of results (CLI, synchronous API, jobs, a job's image in another format).
+    With render passes (``image.passes``; ``passes`` by name, tessera/passes.py) a float
+    format holds them all as named channels, and ``only`` picks one pass."""
     from ..imageio import encode_image
 
     meta = result_metadata(stats, encoding, scene=scene, source=source)
+    if passes or only is not None:
+        from ..passes import asked, encode_passes
+
+        names = asked(scene.image) if scene is not None else ("color", *sorted(passes or {}))
+        return encode_passes(
+            image, passes or {}, names, fmt, encoding, meta, scene=scene, only=only
+        )
     return encode_image(image, fmt, encoding=encoding, metadata=meta)  # type: ignore[arg-type]
 
 
