@@ -286,9 +286,12 @@ class AppState:
             await asyncio.sleep(min(ENGINE_POLL_S, left))
         return self.engine()
 
-    async def render_sync(self, prepared: PreparedScene, fmt: str) -> tuple[bytes, dict]:
+    async def render_sync(
+        self, prepared: PreparedScene, fmt: str, only: str | None = None
+    ) -> tuple[bytes, dict]:
         """Render and encode on the sync pool within ``limits.sync_timeout_s`` (504 past it;
-        waiting for the engine to open counts against it)."""
+        waiting for the engine to open counts against it). Render passes: every pass in a
+        float format, or only the pass ``only`` (tessera/passes.py)."""
         s = self.settings
         timeout = s.limits.sync_timeout_s
         deadline = time.monotonic() + timeout
@@ -310,7 +313,15 @@ class AppState:
                 texture_dir=str(s.texture_dir) if s.texture_dir else None,
             )
             stats = result.stats.as_dict()
-            data = encode_result(result.image, fmt, scene.image.encoding, stats, scene=scene)
+            data = encode_result(
+                result.image,
+                fmt,
+                scene.image.encoding,
+                stats,
+                scene=scene,
+                passes=result.passes,
+                only=only,
+            )
             return data, stats
 
         left = max(0.001, deadline - time.monotonic())

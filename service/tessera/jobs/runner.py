@@ -64,7 +64,7 @@ class Engine(Protocol):
     def devices(self) -> list[dict]: ...
 
 
-Encoder = Callable[[np.ndarray, str, str, dict], bytes]  # (linear image, format, encoding, stats)
+Encoder = Callable[..., bytes]  # (linear image, format, encoding, stats[, scene=, passes=])
 RenderObserver = Callable[[str, str, dict | None], None]  # (kind, status, stats)
 
 
@@ -110,6 +110,7 @@ class RunningJob:
     tiles_done: int = 0
     tiles_total: int = 0
     passes: int = 0  # progressive jobs: passes finished
+    render_passes: dict = field(default_factory=dict)  # image.passes, by name (tessera/passes.py)
     last_write: float = 0.0
     lock: threading.Lock = field(default_factory=threading.Lock)
 
@@ -427,6 +428,7 @@ class JobRunner:
             timeout=self.time_limit_s,
             texture_dir=texture_dir,
         )
+        rj.render_passes = result.passes
         return result.image, result.stats.as_dict()
 
     def _render(self, engine: Engine, rj: RunningJob) -> None:
@@ -488,7 +490,17 @@ class JobRunner:
             return
         stats.setdefault("wall_seconds", time.monotonic() - t0)
         stats.setdefault("max_depth", scene.image.max_depth)  # for the file's metadata
-        data = self.encode(image, job.format, scene.image.encoding, stats)
+        if rj.render_passes:  # image.passes: a float format keeps them all in the file
+            data = self.encode(
+                image,
+                job.format,
+                scene.image.encoding,
+                stats,
+                scene=scene,
+                passes=rj.render_passes,
+            )
+        else:
+            data = self.encode(image, job.format, scene.image.encoding, stats)
         with rj.lock:
             rj.image = np.asarray(image, dtype=np.float32)
         total = stats.get("tiles") or rj.tiles_total

@@ -11,11 +11,12 @@ from fastapi import APIRouter, BackgroundTasks, Depends, Query, Request, Respons
 from starlette.concurrency import run_in_threadpool
 
 from ...assets import check_access
-from ...errors import RenderTimeout
+from ...errors import FieldError, RenderTimeout
 from ...imageio import MEDIA_TYPES
 from ...jobs.results import encode_result
 from ...progressive import is_progressive, render_progressive
 from ..deps import Owner, Results, State, owner
+from ..errors import HTTPError
 from ..prepare import prepare_render, prepare_render_on_loop
 from ..responses import FORMAT_DOC, IMAGE_RESPONSES, cache_policy, stats_headers
 from ..scenes import negotiate_format
@@ -39,6 +40,32 @@ async def _accept(state, body: bytes):
         if accepted is not None:
             return accepted
     return await state.prepare(prepare_render, body)
+
+
+PASS_DOC = (
+    "one render pass of the scene's image.passes (color, alpha, depth, normal, albedo, "
+    "position, object_id, material_id): as float channels in exr, exr32 or tiff, normalised "
+    "to [0, 1] in png or jpeg (docs/api-contract.md, Render passes); absent: every pass in a "
+    "float format, the colour image otherwise"
+)
+
+
+def check_pass(name: str | None, scene) -> str | None:
+    """``?pass=``: a pass the scene asked for (422 naming ``pass`` otherwise)."""
+    if name is None:
+        return None
+    from ...passes import PASS_NAMES, asked
+
+    if name not in PASS_NAMES:
+        msg = f"unknown pass {name!r}; must be one of {', '.join(PASS_NAMES)}"
+    elif name not in asked(scene.image):
+        msg = (
+            f"pass {name!r} is not in the scene's image.passes "
+            f"({', '.join(asked(scene.image))}): add it there to render it"
+        )
+    else:
+        return name
+    raise HTTPError(422, "invalid_request", msg, errors=[FieldError("pass", msg)])
 
 
 async def _render_progressive(state, prepared, fmt: str, t_request: float) -> tuple[bytes, dict]:
@@ -92,6 +119,7 @@ async def render(
     background: BackgroundTasks,
     who: Owner,
     format_: Annotated[str | None, Query(alias="format", description=FORMAT_DOC)] = None,
+    pass_: Annotated[str | None, Query(alias="pass", description=PASS_DOC)] = None,
 ) -> Response:
     """Render synchronously. Identical requests of the same caller may come from the
     result cache (``X-Cache: hit``); send ``Cache-Control: no-cache`` to force a render
@@ -106,6 +134,11 @@ async def render(
     read_cache, write_cache = cache_policy(
         request.headers.get("cache-control"), settings.cache.enabled
     )
+    if pass_ is not None:  # one pass of a render: checked now, never cached
+        if accepted.scene is None:
+            await run_in_threadpool(accepted.model)
+        check_pass(pass_, accepted.model())
+        read_cache = write_cache = False
     media_type = MEDIA_TYPES[fmt]
     if read_cache:
         hit = await run_in_threadpool(results.find, accepted.digest, fmt, who)
@@ -122,7 +155,7 @@ async def render(
     if is_progressive(accepted.model()):
         image, stats = await _render_progressive(state, accepted, fmt, t_request)
     else:
-        image, stats = await state.render_sync(accepted, fmt)
+        image, stats = await state.render_sync(accepted, fmt, only=pass_)
     if write_cache:
         background.add_task(results.write_cache, accepted.digest, fmt, image, stats, who)
     return Response(
