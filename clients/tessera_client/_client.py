@@ -399,6 +399,15 @@ class Client(_BaseClient):
         )
         return decode_image(data, format, dtype=dtype)
 
+    def render_passes(
+        self, scene: SceneLike, *, format: str = "exr32", timeout: Any = _UNSET
+    ) -> dict[str, np.ndarray]:
+        """Render a scene with ``image.passes`` and decode every pass by name (float32):
+        ``{"color": (h, w, 3), "depth": (h, w), "normal": (h, w, 3), ...}``."""
+        from ._image import decode_passes
+
+        return decode_passes(self.render(scene, format=format, timeout=timeout), format)
+
     # ---------------------------------------------------------------- jobs
 
     @overload
@@ -783,6 +792,14 @@ class AsyncClient(_BaseClient):
             scene, format=format, quality=quality, budget_ms=budget_ms, timeout=timeout
         )
         return decode_image(data, format, dtype=dtype)
+
+    async def render_passes(
+        self, scene: SceneLike, *, format: str = "exr32", timeout: Any = _UNSET
+    ) -> dict[str, np.ndarray]:
+        """Render a scene with ``image.passes`` and decode every pass by name (float32)."""
+        from ._image import decode_passes
+
+        return decode_passes(await self.render(scene, format=format, timeout=timeout), format)
 
     @overload
     async def submit(

@@ -49,3 +49,50 @@ def decode_image(data: bytes, format: str, *, dtype: str | None = None) -> np.nd
         return pixels.reshape(spec.height, spec.width, spec.nchannels)
     finally:
         os.unlink(path)
+
+
+# Render passes (image.passes): the EXR channel names of each pass (docs/api-contract.md).
+PASS_CHANNELS = {
+    "color": ("R", "G", "B"),
+    "alpha": ("A",),
+    "depth": ("Z",),
+    "normal": ("N.X", "N.Y", "N.Z"),
+    "albedo": ("albedo.R", "albedo.G", "albedo.B"),
+    "position": ("P.X", "P.Y", "P.Z"),
+    "object_id": ("object_id",),
+    "material_id": ("material_id",),
+}
+
+
+def decode_passes(data: bytes, format: str = "exr") -> dict[str, np.ndarray]:
+    """The render passes of an EXR/TIFF file by pass name, float32: ``color``, ``normal``,
+    ``albedo``, ``position`` (height, width, 3); ``alpha``, ``depth``, ``object_id``,
+    ``material_id`` (height, width). Channels are looked up by name (readers reorder them)."""
+    import OpenImageIO as oiio
+
+    suffix = _SUFFIX.get(format.lower(), "." + format.lower())
+    fd, path = tempfile.mkstemp(suffix=suffix, prefix="tessera-")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        inp = oiio.ImageInput.open(path)
+        if inp is None:
+            raise ValueError(f"cannot decode {format} image: {oiio.geterror()}")
+        try:
+            spec = inp.spec()
+            names = list(spec.channelnames)
+            pixels = inp.read_image("float")
+        finally:
+            inp.close()
+        if pixels is None:
+            raise ValueError(f"cannot decode {format} image: {oiio.geterror()}")
+        pixels = pixels.reshape(spec.height, spec.width, spec.nchannels)
+    finally:
+        os.unlink(path)
+    index = {n: k for k, n in enumerate(names)}
+    out = {}
+    for name, chans in PASS_CHANNELS.items():
+        if all(c in index for c in chans):
+            a = pixels[:, :, [index[c] for c in chans]]
+            out[name] = a[:, :, 0] if len(chans) == 1 else a
+    return out

@@ -276,3 +276,20 @@ def encode_passes(
 
 def _wide(name: str) -> tuple[str, ...]:
     return CHANNELS[name] if name in FULL_FLOAT else ()
+
+
+def from_channels(chans: dict[str, np.ndarray]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """(colour, passes by name) back from a file's named channels (:func:`channel_stack`'s
+    inverse; a pass whose channels are not all there is left out)."""
+    h, w = next(iter(chans.values())).shape
+    color = np.zeros((h, w, 3), dtype=np.float32)
+    for k, c in enumerate(CHANNELS["color"]):
+        if c in chans:
+            color[..., k] = chans[c]
+    passes: dict[str, np.ndarray] = {}
+    for name, cs in CHANNELS.items():
+        if name == "color" or not all(c in chans for c in cs):
+            continue
+        a = np.stack([chans[c] for c in cs], axis=2)
+        passes[name] = a[..., 0] if len(cs) == 1 else a
+    return color, passes

@@ -105,3 +105,30 @@ def test_an_exr_job_keeps_every_pass(client: httpx.Client) -> None:
     assert same.mean() >= 0.99
     hit = same & (ref["object_id"] >= 0)
     np.testing.assert_allclose(chans["Z"][hit], ref["depth"][hit], rtol=2e-5)
+
+
+def test_a_job_serves_one_pass(client: httpx.Client) -> None:
+    from helpers import submit, wait_job
+
+    body = scene(["color", "depth", "normal"])
+    job = submit(client, {"scene": body, "format": "exr32"})
+    wait_job(client, job["id"])
+    url = f"/v1/jobs/{job['id']}/image"
+    r = client.get(url + "?pass=depth")
+    assert r.status_code == 200, r.text
+    chans, types = read_channels(r.content)
+    assert list(chans) == ["Z"] and types == {"Z": "float"}
+    ref = render_reference_passes(parse_scene(body))["depth"]
+    fin = np.isfinite(ref) & np.isfinite(chans["Z"])
+    assert fin.mean() > 0.5
+    np.testing.assert_allclose(chans["Z"][fin], ref[fin], rtol=2e-5)
+    png = client.get(url + "?pass=normal&format=png")
+    assert png.status_code == 200 and png.headers["content-type"] == "image/png"
+    np.testing.assert_allclose(read_image(png.content)[-1, 0], [0.5, 1.0, 0.5], atol=1 / 255)
+    r = client.get(url + "?pass=object_id")
+    assert r.status_code == 422 and r.json()["error"]["errors"][0]["path"] == "pass"
+    assert "image.passes" in r.text
+    png_job = submit(client, {"scene": body, "format": "png"})
+    wait_job(client, png_job["id"])
+    r = client.get(f"/v1/jobs/{png_job['id']}/image?pass=depth")
+    assert r.status_code == 422 and "exr" in r.json()["error"]["message"]

@@ -7,6 +7,7 @@ answered from the server's result cache (``live_servers.unique``).
 from __future__ import annotations
 
 import asyncio
+import copy
 import json
 import threading
 import time
@@ -79,6 +80,29 @@ def test_render_array(tc: Client) -> None:
     assert srgb.shape == (30, 40, 3) and srgb.dtype.name == "uint8"
     as_float = tc.render_array(scene, format="png", dtype="float")
     assert as_float.dtype.name == "float32" and float(as_float.max()) <= 1.0
+
+
+def test_render_passes_by_name(tc: Client) -> None:
+    """image.passes: the client decodes every pass of the EXR by name (issue 22); the
+    values are the server's own reference definitions (tests/api/test_passes_api.py)."""
+    import numpy as np
+    from tessera.reference import render_reference_passes
+    from tessera.scene.parse import parse_scene
+
+    plain = small_scene(40, 30)
+    scene = copy.deepcopy(plain)
+    scene["image"]["passes"] = ["color", "depth", "normal", "object_id"]
+    got = tc.render_passes(scene)
+    assert set(got) == {"color", "depth", "normal", "object_id"}
+    assert got["color"].shape == (30, 40, 3) and got["depth"].shape == (30, 40)
+    # the colour is the same, bit for bit, as the render without passes
+    np.testing.assert_array_equal(got["color"], tc.render_array(plain, format="exr32"))
+    ref = render_reference_passes(parse_scene(scene))
+    same = got["object_id"] == ref["object_id"]
+    assert same.mean() >= 0.99 and (ref["object_id"] >= 0).any()
+    hit = same & (ref["object_id"] >= 0)
+    np.testing.assert_allclose(got["depth"][hit], ref["depth"][hit], rtol=2e-5)
+    np.testing.assert_allclose(got["normal"][hit], ref["normal"][hit], atol=2e-5)
 
 
 def test_scene_as_file_text_and_model(tc: Client, tmp_path: Path) -> None:

@@ -12,17 +12,24 @@ from fastapi.responses import JSONResponse, StreamingResponse
 from starlette.concurrency import run_in_threadpool
 
 from ...assets import check_access
+from ...errors import FieldError
 from ...imageio import FORMATS, MEDIA_TYPES
 from ...jobs import STATUSES, JobRecord, NewJob
 from ...jobs.results import encode_result as encode
 from ..deps import Owner, Results, Runner, State, Store, owner
-from ..errors import Conflict, InsufficientStorage, NotFound
+from ..errors import Conflict, HTTPError, InsufficientStorage, NotFound
 from ..prepare import PreparedJobs, prepare_jobs
 from ..responses import FORMAT_DOC, IMAGE_RESPONSES, stats_headers
 from ..scenes import negotiate_format
 from ..schemas import Job, JobPage, Submitted
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"], dependencies=[Depends(owner)])
+
+JOB_PASS_DOC = (
+    "one render pass of the finished job (its image.passes, kept by exr, exr32 and tiff jobs): "
+    "float channels in exr, exr32 or tiff, normalised in png or jpeg (docs/api-contract.md)"
+)
+
 
 KEEPALIVE_S = 15.0
 MAX_OFFSET = 2**53  # SQLite integers are 64-bit: a larger offset is a 422, not an overflow
@@ -194,12 +201,19 @@ async def job_image(
     who: Owner,
     format_: Annotated[str | None, Query(alias="format", description=FORMAT_DOC)] = None,
     partial: Annotated[bool, Query(description="while running: the tiles done so far")] = False,
+    pass_: Annotated[str | None, Query(alias="pass", description=JOB_PASS_DOC)] = None,
 ) -> Response:
     """The finished image in the job's format, or another one (``?format=`` / Accept)."""
     rec = await run_in_threadpool(_job_or_404, store, job_id, who)
     fmt = negotiate_format(format_, request.headers.get("accept"), default=rec.format)
     media_type = MEDIA_TYPES[fmt]
     filename = f"{rec.id}{FORMATS[fmt].extension}"
+    if pass_ is not None:
+        data = await _job_pass(rec, job_id, pass_, fmt, results)
+        headers = stats_headers(rec.stats, "hit" if rec.cache_hit else "miss", rec.scene_hash)
+        headers["Content-Disposition"] = f'inline; filename="{filename}"'
+        headers["X-Job-Status"] = rec.status
+        return Response(data, media_type=media_type, headers=headers)
     if rec.status != "done":
         if not partial:
             raise Conflict(
@@ -255,6 +269,41 @@ async def job_image(
     headers["Content-Disposition"] = f'inline; filename="{filename}"'
     headers["X-Job-Status"] = rec.status
     return Response(data, media_type=media_type, headers=headers)
+
+
+def _pass_error(msg: str) -> HTTPError:
+    return HTTPError(422, "invalid_request", msg, errors=[FieldError("pass", msg)])
+
+
+async def _job_pass(rec, job_id: str, name: str, fmt: str, results) -> bytes:
+    """``GET /v1/jobs/{id}/image?pass=``: one pass from the job's stored file."""
+    from ...imageio import read_channels
+    from ...jobs.results import result_metadata
+    from ...passes import FLOAT_FORMATS, PASS_NAMES, encode_passes, from_channels
+
+    if name not in PASS_NAMES:
+        raise _pass_error(f"unknown pass {name!r}; must be one of {', '.join(PASS_NAMES)}")
+    if rec.status != "done":
+        raise Conflict(f"job {job_id} is {rec.status}; its passes come with its finished image")
+    if rec.format not in FLOAT_FORMATS:
+        raise _pass_error(
+            f"job {job_id} was rendered as {rec.format}, which keeps the colour image only; "
+            "submit it with format exr, exr32 or tiff to keep its passes"
+        )
+    data = None
+    if rec.result_path:
+        data = await run_in_threadpool(results.read_job_result, rec.result_path, rec.result_sha256)
+    if data is None:
+        raise NotFound(f"the result file of job {job_id} is no longer stored")
+    chans, _ = await run_in_threadpool(read_channels, data)
+    color, passes = from_channels(chans)
+    if name != "color" and name not in passes:
+        raise _pass_error(f"pass {name!r} is not in job {job_id}'s image.passes")
+    names = ("color", *passes)
+    meta = result_metadata(rec.stats, rec.image_encoding())
+    return await run_in_threadpool(
+        lambda: encode_passes(color, passes, names, fmt, rec.image_encoding(), meta, only=name)
+    )
 
 
 def _sse(name: str, data: dict) -> str:
