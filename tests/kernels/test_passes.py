@@ -131,3 +131,92 @@ def test_cli_writes_every_pass_to_one_exr(cl_device_index, tmp_path):
     meta = read_metadata(str(out))
     assert meta["tessera:render_passes"] == "color,depth,normal,object_id"
     assert json.loads(meta["tessera:object_ids"])[1] == {"path": "objects[1]", "name": "ball"}
+
+
+CHECKER_PNG = (  # a 4 x 4 red/blue checker (tests/render/test_images_reference.py)
+    "iVBORw0KGgoAAAANSUhEUgAAAAQAAAAECAIAAAAmkwkpAAAAAXNSR0IDN8dNUwAAAARnQU1BAACxjwv8YQUAAAAgY0hSTQAAeiYAAICE"
+    "AAD6AAAAgOgAAHUwAADqYAAAOpgAABdwnLpRPAAAAA5lWElmTU0AKgAAAAgAAAAAAAAA0lOTAAAACW9GRnMAAAAAAAAAAADaKrbOAAAA"
+    "GElEQVQImWN4pqEhZ3MHQjLAWUCSAacMAPgDE2HzQ5IRAAAAAElFTkSuQmCC"
+)
+
+
+def test_textured_albedo_bvh_and_transforms_match_reference(cl_engine):
+    """Albedo with textures blended in (nearest and bilinear), ids through the BVH (slots
+    are not document order: planes come first in the kernel), normals of a non-uniformly
+    scaled, rotated sphere."""
+    from tessera.scene.compile import RenderOptions
+
+    s = copy.deepcopy(SCENE)
+    s["image"]["passes"] = ALL
+    s["coefficients"] = {"kd": 0.8}
+    s["textures"] = {"checker": {"data": CHECKER_PNG}}
+    s["materials"]["floor"]["texture"] = {"image": "checker", "repeat": [3, 3], "blend": 0.6}
+    s["materials"]["red"]["texture"] = {"image": "checker", "filter": "bilinear"}
+    s["objects"].insert(
+        1,
+        {
+            "type": "sphere",
+            "transform": [
+                {"scale": [1.6, 0.5, 0.8]},
+                {"rotate": {"axis": [0, 0, 1], "angle": 30}},
+                {"translate": [0.2, 2.4, -1]},
+            ],
+            "material": {"diffuse": [0.3, 0.9, 0.3]},
+        },
+    )
+    sc = parse_scene(s)
+    cs = cl_engine.compile(sc, options=RenderOptions(use_bvh=True))
+    assert cs.features.use_bvh and cs.features.textures and cs.features.transforms
+    for r in cl_engine.scheduler.runners:
+        r.program(cs.features)
+    got = cl_engine.render_compiled(cs).passes
+    ref = render_reference_passes(sc)
+    rid = ref["object_id"]
+    assert set(np.unique(rid).tolist()) == {-1, 0, 1, 2, 3, 4}
+    same = got["object_id"] == rid
+    assert same.mean() >= 0.995
+    hit = same & (rid >= 0)
+    np.testing.assert_array_equal(got["material_id"][same], ref["material_id"][same])
+    np.testing.assert_allclose(got["depth"][hit], ref["depth"][hit], rtol=2e-5)
+    np.testing.assert_allclose(got["normal"][hit], ref["normal"][hit], atol=5e-5)
+    floor = hit & (rid == 0)
+    assert np.ptp(ref["albedo"][floor][:, 0]) > 0.1, "the texture does not show in the albedo"
+    err = np.abs(got["albedo"][hit] - ref["albedo"][hit]).max(axis=1)
+    # a texel edge may fall either side of a float32 (u, v): a few nearest-filter pixels
+    assert (err <= 1e-5).mean() >= 0.98, f"{(err > 1e-5).sum()} albedo pixels differ"
+
+
+def test_adaptive_refinement_keeps_colour_and_refines_passes(cl_engine):
+    """image.adaptive: the colour is the same bit for bit with passes; refined pixels'
+    alpha is their max_samples coverage (the reference's at that count)."""
+    adaptive = {"threshold": 0.05, "max_samples": 16}
+    plain = render(cl_engine, scene(samples=1, adaptive=adaptive))
+    res = render(cl_engine, scene(samples=1, adaptive=adaptive, passes=ALL))
+    assert res.stats.refined_pixels > 0
+    assert np.array_equal(res.image, plain.image)
+    alpha = res.passes["alpha"]
+    fractional = (alpha > 0) & (alpha < 1)
+    assert fractional.any(), "no refined edge pixel shows a partial coverage"
+    ref16 = render_reference_passes(scene(samples=16, passes=ALL))["alpha"]
+    close = np.abs(alpha[fractional] - ref16[fractional]) <= 1e-6
+    assert close.mean() >= 0.95
+    # 1 sample elsewhere: coverage 0 or 1 only where the pixel was not refined
+    assert set(np.unique(alpha[~fractional]).tolist()) <= {0.0, 1.0}
+
+
+def test_generic_stand_in_writes_the_same_passes(cl_engine):
+    """The all-features variant that stands in while a specialised one builds keeps
+    ``passes`` (KernelFeatures.generic) and writes the same passes, bit for bit."""
+    import dataclasses
+
+    cs = cl_engine.compile(scene(samples=4, passes=ALL))
+    generic = dataclasses.replace(cs, features=cs.features.generic())
+    assert generic.features.passes and generic.features != cs.features
+    out = []
+    for c in (cs, generic):
+        for r in cl_engine.scheduler.runners:
+            r.program(c.features)
+        out.append(cl_engine.render_compiled(c))
+    assert np.array_equal(out[0].image, out[1].image)
+    for name in ALL[1:]:
+        np.testing.assert_array_equal(out[0].passes[name], out[1].passes[name], err_msg=name)
