@@ -220,3 +220,25 @@ def test_generic_stand_in_writes_the_same_passes(cl_engine):
     assert np.array_equal(out[0].image, out[1].image)
     for name in ALL[1:]:
         np.testing.assert_array_equal(out[0].passes[name], out[1].passes[name], err_msg=name)
+
+
+def test_isolated_render_worker_carries_the_passes(cl_device_index):
+    """Tiles rendered in a render worker process come back through shared memory with
+    their passes (a larger buffer per pixel), the same as in process (both on the CPU)."""
+    from tessera.engine import Engine
+    from tessera.schedule.isolated import IsolatedScheduler
+    from tessera.schedule.tiles import TilePolicy
+
+    sc = scene(samples=4, passes=ALL)
+    local = Engine("cpu", stand_in=False)
+    engine = Engine(scheduler=IsolatedScheduler("cpu", policy=TilePolicy(base=16)), stand_in=False)
+    try:
+        here = local.render(sc)
+        there = engine.render(sc)
+    finally:
+        engine.close()
+        local.close()
+    assert there.stats.tiles > 1
+    assert np.array_equal(there.image, here.image)
+    for name in ALL[1:]:
+        np.testing.assert_array_equal(there.passes[name], here.passes[name], err_msg=name)
