@@ -81,6 +81,8 @@ def decode_passes(data: bytes, format: str = "exr") -> dict[str, np.ndarray]:
         try:
             spec = inp.spec()
             names = list(spec.channelnames)
+            if inp.format_name() != "openexr":  # TIFF keeps no names: the server's record
+                names = _described_channels(spec.get_string_attribute("ImageDescription"), names)
             pixels = inp.read_image("float")
         finally:
             inp.close()
@@ -96,3 +98,21 @@ def decode_passes(data: bytes, format: str = "exr") -> dict[str, np.ndarray]:
             a = pixels[:, :, [index[c] for c in chans]]
             out[name] = a[:, :, 0] if len(chans) == 1 else a
     return out
+
+
+def _described_channels(description: str, names: list[str]) -> list[str]:
+    """The ``channels`` list the server wrote into the ImageDescription, else ``names``."""
+    import json
+
+    try:
+        described = json.loads(description or "{}")
+    except ValueError:
+        return names
+    chans = described.get("channels") if isinstance(described, dict) else None
+    if (
+        isinstance(chans, list)
+        and len(chans) == len(names)
+        and all(isinstance(c, str) for c in chans)
+    ):
+        return list(chans)
+    return names

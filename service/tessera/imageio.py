@@ -847,6 +847,20 @@ def read_metadata(
     return attrs
 
 
+def _described_channels(spec, names: list[str]) -> list[str]:
+    """The ``channels`` list of a Tessera file's ImageDescription (formats that keep no
+    channel names, e.g. TIFF), else ``names``."""
+    try:
+        described = json.loads(spec.get_string_attribute("ImageDescription") or "{}")
+    except ValueError:
+        return names
+    chans = described.get("channels") if isinstance(described, dict) else None
+    if isinstance(chans, list) and len(chans) == len(names):
+        if all(isinstance(c, str) for c in chans):
+            return list(chans)
+    return names
+
+
 def read_channels(
     source: str | os.PathLike[str] | bytes | bytearray | memoryview,
 ) -> tuple[dict[str, np.ndarray], dict[str, str]]:
@@ -858,6 +872,8 @@ def read_channels(
             spec = inp.spec()
             names = list(spec.channelnames)
             types = [str(t) for t in spec.channelformats] or [str(spec.format)] * len(names)
+            if inp.format_name() != "openexr":  # TIFF: the names Tessera recorded, if any
+                names = _described_channels(spec, names)
             pixels = inp.read_image(format="float")
             if pixels is None:
                 raise ValueError(f"cannot read image {path}: {_error_text(inp)}")

@@ -261,6 +261,7 @@ def encode_passes(
         meta = {**meta, **pass_metadata(scene, (only,))}
         if name in FLOAT_FORMATS:
             a = single_pass(color, passes, only)
+            meta["channels"] = list(CHANNELS[only])  # TIFF keeps no channel names of its own
             return encode_channels(a, CHANNELS[only], name, full_float=_wide(only), metadata=meta)
         if only == "color":
             return encode_image(color, name, encoding=encoding, metadata=meta)
@@ -269,7 +270,7 @@ def encode_passes(
     if name not in FLOAT_FORMATS:
         return encode_image(color, name, encoding=encoding, metadata=meta)
     pixels, chans, owner = channel_stack(color, passes, names)
-    meta = {**meta, **pass_metadata(scene, names)}
+    meta = {**meta, **pass_metadata(scene, names), "channels": chans}
     wide = [c for c, o in zip(chans, owner, strict=True) if o in FULL_FLOAT]
     return encode_channels(pixels, chans, name, full_float=wide, metadata=meta)
 

@@ -148,3 +148,23 @@ def test_png_of_all_passes_is_the_colour_image():
     a = read_image(encode_result(color, "png", "srgb", {}, scene=sc, passes=passes))
     b = read_image(encode_result(color, "png", "srgb", {}, scene=sc))
     np.testing.assert_array_equal(a, b)
+
+
+def test_tiff_keeps_every_pass_with_the_names_recorded():
+    """TIFF has no channel names of its own: the file records them (ImageDescription's
+    ``channels``), and both readers (tessera.imageio, the client) use that record."""
+    from tessera_client._image import decode_passes
+
+    sc = scene(ALL)
+    color, passes = _fake()
+    data = encode_result(color, "tiff", "srgb", {}, scene=sc, passes=passes)
+    chans, types = read_channels(data)
+    assert list(chans) == [c for n in ALL for c in CHANNELS[n]]
+    assert set(types.values()) == {"float"}
+    np.testing.assert_array_equal(chans["object_id"], passes["object_id"])
+    np.testing.assert_array_equal(chans["N.Y"], passes["normal"][..., 1])
+    got = decode_passes(data, "tiff")
+    assert set(got) == set(ALL)
+    np.testing.assert_array_equal(got["color"], color)
+    for name, a in passes.items():
+        np.testing.assert_array_equal(got[name], a, err_msg=name)
