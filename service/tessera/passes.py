@@ -94,7 +94,10 @@ def assemble(raw: np.ndarray, cs, names: tuple[str, ...]) -> dict[str, np.ndarra
             slot = a[..., 0].astype(np.int64)
             table = cs.pass_objects if cs.pass_objects is not None else np.zeros(0, np.int64)
             ok = (slot >= 0) & (slot < len(table))
-            ids = np.where(ok, table[np.clip(slot, 0, max(len(table) - 1, 0))], -1)
+            if len(table):
+                ids = np.where(ok, table[np.clip(slot, 0, len(table) - 1)], -1)
+            else:  # no objects: every pixel is background
+                ids = np.full(slot.shape, -1)
             out[name] = ids.astype(np.float32)
         elif name in ("alpha", "material_id"):
             out[name] = np.ascontiguousarray(a[..., 0], dtype=np.float32)

@@ -242,3 +242,18 @@ def test_isolated_render_worker_carries_the_passes(cl_device_index):
     assert np.array_equal(there.image, here.image)
     for name in ALL[1:]:
         np.testing.assert_array_equal(there.passes[name], here.passes[name], err_msg=name)
+
+
+def test_an_empty_scene_is_all_background(cl_engine):
+    sc = parse_scene(
+        {
+            "camera": SCENE["camera"],
+            "image": {"width": 8, "height": 6, "passes": ALL, "background": [0.2, 0.3, 0.4]},
+        }
+    )
+    p = render(cl_engine, sc).passes
+    assert np.isinf(p["depth"]).all() and (p["alpha"] == 0).all()
+    assert (p["object_id"] == -1).all() and (p["material_id"] == -1).all()
+    assert (p["normal"] == 0).all() and (p["albedo"] == 0).all() and (p["position"] == 0).all()
+    ref = render_reference_passes(sc)
+    assert (ref["object_id"] == -1).all() and np.isinf(ref["depth"]).all()
