@@ -168,3 +168,15 @@ def test_tiff_keeps_every_pass_with_the_names_recorded():
     np.testing.assert_array_equal(got["color"], color)
     for name, a in passes.items():
         np.testing.assert_array_equal(got[name], a, err_msg=name)
+
+
+def test_the_host_reads_the_kernels_passes_layout():
+    """tessera/passes.py's RAW_FIELDS is kernels/entry/passes.cl's PASS_FLOATS."""
+    import re
+    from importlib import resources
+
+    from tessera.passes import RAW_FIELDS
+
+    src = resources.files("tessera.kernels").joinpath("entry/passes.cl").read_text()
+    (n,) = re.findall(r"#define PASS_FLOATS (\d+)", src)
+    assert int(n) == RAW_FIELDS

@@ -15,6 +15,7 @@ from collections import OrderedDict
 
 import numpy as np
 
+from ..passes import RAW_FIELDS as PASS_FLOATS  # floats a pixel in the passes buffer
 from ..scene.compile import CompiledScene
 from . import layout as L
 from .info import DeviceCounters, DeviceInfo
@@ -23,7 +24,6 @@ from .program import BuiltProgram, ProgramCache
 LOCAL = 8  # work-group edge: global sizes are padded to multiples of it
 SCENE_SLOTS = 4  # scenes whose buffers stay resident per device
 SCENE_ARGS = 9  # leading kernel arguments that are scene buffers (_SceneBuffers.args)
-PASS_FLOATS = 13  # floats per pixel of the passes buffer (kernels/entry/passes.cl)
 
 
 class _SceneBuffers:

@@ -87,9 +87,9 @@ class AttachedBuffers:
             return shm
 
 
-PASS_FLOATS = 13  # floats per pixel of a passes variant's extra channels (kernels/entry/passes.cl)
-
-
 def pixel_bytes(cs) -> int:
-    """Bytes a rendered pixel takes: float32 RGB, plus the passes of a variant with them."""
-    return 4 * (3 + (PASS_FLOATS if cs.features.passes else 0))
+    """Bytes a rendered pixel takes: float32 RGB, plus the passes of a variant with them
+    (tessera/passes.py: RAW_FIELDS floats, kernels/entry/passes.cl's layout)."""
+    from ..passes import RAW_FIELDS
+
+    return 4 * (3 + (RAW_FIELDS if cs.features.passes else 0))
