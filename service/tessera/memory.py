@@ -90,6 +90,11 @@ def footprint(scene, *, encode: bool = True, scene_bytes: int | None = None) -> 
     pixels = model.image.width * model.image.height
     kind = render_kind(model)
     parts = {f"{kind} buffers": pixels * RENDER_BYTES_PER_PIXEL[kind]}
+    if any(p != "color" for p in (model.image.passes or ())):
+        from .passes import RAW_FIELDS
+
+        # the kernels' passes buffer and the assembled float32 image of the same size
+        parts["passes"] = pixels * RAW_FIELDS * 4 * 2
     if encode:
         parts["encoding"] = pixels * ENCODE_BYTES_PER_PIXEL
     if scene_bytes is None:

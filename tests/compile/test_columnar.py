@@ -53,13 +53,14 @@ def _same_inputs(new: CompiledScene, old) -> None:
     assert got == want, "materials per object"
     # Defines newer than the legacy compiler: the traversal's (`old` may also be the new
     # compiler's model path, which has them: compared without them on both sides), meshes
-    # (it had none) and the material models' (issue 25): its every material was Phong, so
-    # Phong's is on where there is an object.
+    # (it had none), image.passes (off in both) and the material models' (issue 25): its
+    # every material was Phong, so Phong's is on where there is an object.
+    assert new.features.defines()["TESSERA_PASSES"] == 0
     traversal = ("TESSERA_BVH_WIDTH", "TESSERA_RAY_LANES")
 
     def defines(cs) -> dict:
         d = {k: v for k, v in cs.features.defines().items() if k not in traversal}
-        return d | {"TESSERA_HAS_MESH": 0}
+        return d | {"TESSERA_HAS_MESH": 0, "TESSERA_PASSES": 0}
 
     want = defines(old)
     if "TESSERA_HAS_PHONG" not in want:

@@ -226,8 +226,8 @@ FLAG_OFF = {
 }
 # Flags that change the result rather than skip code: tested on their own below.
 # bvh_width and ray_lanes pick how the BVH is walked, not what is drawn: every width and
-# mode gives the same hits and images (test_traversal.py)
-SEMANTIC = {"clamp_bounces", "double", "bvh_width", "ray_lanes"}
+# mode gives the same hits and images (test_traversal.py); passes: tests/kernels/test_passes.py
+SEMANTIC = {"clamp_bounces", "double", "bvh_width", "ray_lanes", "passes"}
 
 
 def scene_of(edit=_nothing, **image):

@@ -43,6 +43,7 @@ SOURCES = [
     "shading/material.cl",
     *materials.kernel_sources(),
     "camera/camera.cl",
+    "entry/passes.cl",
     "entry/render.cl",
 ]
 # Where dispatch.cl and texture.cl take each shape's code (shapes.cl_cases).

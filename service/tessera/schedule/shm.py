@@ -85,3 +85,11 @@ class AttachedBuffers:
                 while len(self._open) > ATTACHED_KEPT:
                     self._open.popitem(last=False)[1].close()
             return shm
+
+
+def pixel_bytes(cs) -> int:
+    """Bytes a rendered pixel takes: float32 RGB, plus the passes of a variant with them
+    (tessera/passes.py: RAW_FIELDS floats, kernels/entry/passes.cl's layout)."""
+    from ..passes import RAW_FIELDS
+
+    return 4 * (3 + (RAW_FIELDS if cs.features.passes else 0))

@@ -38,17 +38,19 @@ class _FeatureMethods:
         double: bool = False,
         bvh_width: int = DEFAULT_WIDTH,
         ray_lanes: int = -1,
+        passes: bool = False,
     ) -> KernelFeatures:
         """The all-features ("generic") variant: every shape, light and effect compiled in,
         depth bounded by 16 and tested at run time. It renders any scene with the same
-        ``clamp_bounces`` and precision, bit for bit as the specialised variant does (the
-        code it adds is skipped or adds exact zeros)."""
+        ``clamp_bounces``, precision and ``passes``, bit for bit as the specialised variant
+        does (the code it adds is skipped or adds exact zeros)."""
         return cls(
             max_depth=16,
             clamp_bounces=clamp_bounces,
             double=double,
             bvh_width=bvh_width,
             ray_lanes=ray_lanes,
+            passes=passes,
         )
 
     def generic(self) -> KernelFeatures:
@@ -58,6 +60,7 @@ class _FeatureMethods:
             double=self.double,
             bvh_width=self.bvh_width,
             ray_lanes=self.ray_lanes,
+            passes=self.passes,
         )
 
 
@@ -91,6 +94,9 @@ _FIELDS = (
             bool,
             field(default=True),
         ),  # image.transmission "course" (tested at run time)
+        # image.passes beyond colour: the first-hit passes buffer (kernels/entry/passes.cl);
+        # off by default, so the all-features variant of a colour-only scene is unchanged.
+        ("passes", bool, field(default=False)),
     ]
 )
 KernelFeatures = make_dataclass("KernelFeatures", _FIELDS, bases=(_FeatureMethods,), frozen=True)
