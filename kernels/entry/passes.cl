@@ -56,10 +56,11 @@ inline void passes_sample(const __constant Params* P, const __global Object* obj
     v3 N = v3_select(v3_neg(Ng), Ng, front);
     v3 diffuse = zero;
     if (any(hitm)) {
-        MatPacket m = gather_material(materials, hit.mat, hitm);
-        diffuse = m.diffuse;
+        MatLanes ml = material_lanes(hit.mat, hitm);
+        /* the diffuse factor, row 1 of the parameter block (Phong's kd O_d, phong.cl) */
+        diffuse = material_param_xyz(materials, &ml, 1);
 #if TESSERA_TEXTURES
-        diffuse = textured_diffuse(materials, texels, texinfo, hit.mat, hitm, diffuse, hit.u, hit.v);
+        diffuse = textured_colour(materials, texels, texinfo, hit.mat, hitm, diffuse, hit.u, hit.v);
 #endif
     }
     a->alpha += select(VR(0.0), VR(1.0), hitm);

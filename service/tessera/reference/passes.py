@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..materials.phong import PhongMaterial
 from ..scene.animation import still
 from ..scene.flat import flatten
 from ..scene.model import Scene
@@ -62,7 +63,8 @@ def render_reference_passes(
         normal = np.zeros((len(o), 3))
         normal[hi] = nf
         albedo = np.zeros((len(o), 3))
-        albedo[hi] = tracer.kd * tracer._diffuse_colour(k[hi], p, part[hi])
+        od = tracer.column(PhongMaterial, "diffuse", lambda m: m.diffuse)[k[hi]]
+        albedo[hi] = tracer.kd * tracer.textured(k[hi], p, part[hi], od.copy())
         m = len(pix)
         out["alpha"][pix] = hit.reshape(m, s).mean(axis=1)
         out["normal"][pix] = normal.reshape(m, s, 3).mean(axis=1)
