@@ -64,6 +64,9 @@ class Limits(_Plain):
         "their own transforms 113 MB; textures travel as base64)",
     )
     max_batch: int = Field(1000, ge=1, description="scenes in one POST /v1/jobs")
+    max_after: int = Field(
+        100, ge=1, description="jobs one job may wait for (after, in POST /v1/jobs)"
+    )
     max_asset_bytes: int = Field(
         512 * 2**20, ge=1024, description="largest uploaded asset (PUT /v1/assets/{sha256})"
     )

@@ -114,7 +114,14 @@ def test_page_and_counts(backend) -> None:
     assert total == 3 and {r.owner for r in page} == {"a"}
     page, total = store.page(statuses=["running", "done"])
     assert total == 1 and page[0].id == ids[0]
-    assert store.counts() == {"queued": 6, "running": 1, "done": 0, "failed": 0, "canceled": 0}
+    assert store.counts() == {
+        "waiting": 0,
+        "queued": 6,
+        "running": 1,
+        "done": 0,
+        "failed": 0,
+        "canceled": 0,
+    }
 
 
 def test_progress_finish_requeue_rerun(backend) -> None:
@@ -254,6 +261,7 @@ def test_schema_versions(backend) -> None:
     assert store.migrate() == known  # idempotent
     rows = backend.sql("SELECT version, name FROM tessera_schema ORDER BY version")
     assert [r[0] for r in rows] == list(range(1, known + 1)) and rows[1][1] == "leases"
+    assert rows[2][1] == "dependencies"
     assert store.health()["schema_version"] == known
     store.close()
     backend.sql(
@@ -327,3 +335,154 @@ def test_legacy_sqlite_file_is_migrated(tmp_path) -> None:
         assert rec.status == "queued" and rec.crashes == 1 and rec.encoding is None
     finally:
         store.close()
+
+
+# ------------------------------------------------------------ dependencies (issue 23)
+
+
+def _after(*refs, any_outcome: bool = False) -> dict:
+    return {
+        "after": [(f"after[{i}]", r) for i, r in enumerate(refs)],
+        "after_any_outcome": any_outcome,
+    }
+
+
+def _run(store, job_id: str, status: str = "done") -> None:
+    """Claim ``job_id`` (it must be the next in the queue) and finish it."""
+    got = store.claim_next()
+    assert got is not None and got.id == job_id, (got, job_id)
+    assert store.finish(job_id, status, error=None if status == "done" else "it broke")
+
+
+def test_dependencies_wait_until_every_job_is_done(backend) -> None:
+    store = backend.open()
+    seen: list[tuple[list[str], list[str]]] = []
+    store.on_settle = lambda released, failed: seen.append((released, failed))
+    (a,), _ = store.submit([_new(1)], max_queued=10, owner="o")
+    (b,), _ = store.submit([_new(2)], max_queued=10, owner="o")
+    (c,), _ = store.submit([_new(3, priority=9, **_after(a.id, b.id))], max_queued=10, owner="o")
+    assert c.status == "waiting" and c.after == [a.id, b.id] and not c.after_any_outcome
+    assert c.as_api()["after"] == [a.id, b.id] and c.as_api()["status"] == "waiting"
+    assert store.counts()["waiting"] == 1
+    assert [r.id for r in store.page(statuses=["waiting"])[0]] == [c.id]
+    assert store.waiting_for(a.id) == [c.id]
+    _run(store, a.id)  # c has the higher priority, but it waits: a, then b
+    assert store.get(c.id).status == "waiting" and seen == []
+    assert store.claim_next().id == b.id
+    assert store.finish(b.id, "done")
+    assert store.get(c.id).status == "queued" and seen == [([c.id], [])]
+    assert store.claim_next().id == c.id
+
+
+def test_a_failed_or_canceled_dependency_fails_its_dependents(backend) -> None:
+    store = backend.open()
+    (a,), _ = store.submit([_new(1)], max_queued=10)
+    # a batch: b after a; c after b (an index of the batch); d after a, whatever happens
+    b, c, d = store.submit(
+        [
+            _new(2, **_after(a.id)),
+            _new(3, after=[("after.1[0]", 0)]),
+            _new(4, **_after(a.id, any_outcome=True)),
+        ],
+        max_queued=10,
+    )[0]
+    assert (b.status, c.status, d.status) == ("waiting",) * 3 and c.after == [b.id]
+    _run(store, a.id, "failed")
+    b, c, d = (store.get(j.id) for j in (b, c, d))
+    assert b.status == "failed" and a.id in b.error and "failed" in b.error
+    assert c.status == "failed" and b.id in c.error  # the reason names its own dependency
+    assert d.status == "queued" and d.error is None
+    assert b.finished_at is not None
+    (e,), _ = store.submit([_new(5)], max_queued=10)
+    (f,), _ = store.submit([_new(6, **_after(e.id))], max_queued=10)
+    store.cancel(e.id)
+    f = store.get(f.id)
+    assert f.status == "failed" and e.id in f.error and "canceled" in f.error
+    # a waiting job canceled: nothing else changes, its dependents fail
+    (g,), _ = store.submit([_new(7, **_after(d.id))], max_queued=10)
+    (h,), _ = store.submit([_new(8, **_after(g.id))], max_queued=10)
+    rec, before = store.cancel(g.id)
+    assert before == "waiting" and rec.status == "canceled"
+    assert store.get(h.id).status == "failed" and g.id in store.get(h.id).error
+
+
+def test_dependencies_finished_before_the_submit(backend) -> None:
+    store = backend.open()
+    (a, b), _ = store.submit([_new(1), _new(2)], max_queued=10)
+    _run(store, a.id, "done")
+    _run(store, b.id, "failed")
+    (c,), _ = store.submit([_new(3, **_after(a.id))], max_queued=10)
+    assert c.status == "queued"
+    (d,), _ = store.submit([_new(4, **_after(a.id, b.id))], max_queued=10)
+    assert d.status == "failed" and b.id in d.error
+    (e,), _ = store.submit([_new(5, **_after(a.id, b.id, any_outcome=True))], max_queued=10)
+    assert e.status == "queued"
+    # a job with dependencies is not served from the result cache at submit: it waits
+    hit = _new(6, cached_result="ab/x.png", cached_sha256="s", **_after(c.id))
+    (f,), _ = store.submit([hit], max_queued=10)
+    assert (f.status, f.cache_hit, f.result_path) == ("waiting", False, None)
+
+
+def test_unknown_or_foreign_dependencies_are_refused(backend) -> None:
+    from tessera.jobs.store import DependencyError
+
+    store = backend.open()
+    (mine,), _ = store.submit([_new(1)], max_queued=10, owner="alice")
+    (theirs,), _ = store.submit([_new(2)], max_queued=10, owner="bob")
+    for bad in ("j_0000000000000000", theirs.id):
+        with pytest.raises(DependencyError) as e:
+            store.submit([_new(3, **_after(mine.id, bad))], max_queued=10, owner="alice")
+        assert e.value.path == "after[1]" and bad in str(e.value)
+    assert store.counts()["queued"] == 2 and store.counts()["waiting"] == 0  # nothing stored
+    # waiting jobs count against the queue bound
+    store.submit([_new(4, **_after(mine.id))], max_queued=10, owner="alice")
+    with pytest.raises(QueueFull):
+        store.submit([_new(5)], max_queued=3, owner="alice")
+
+
+def test_dependencies_survive_a_restart(backend) -> None:
+    first = backend.open(lease_s=1.0)
+    (a,), _ = first.submit([_new(1)], max_queued=10)
+    (b,), _ = first.submit([_new(2, **_after(a.id))], max_queued=10)
+    assert first.claim_next().id == a.id
+    first.close()  # the server died while a ran
+    time.sleep(1.1)  # PostgreSQL: a's lease must run out before another server takes it
+    second = backend.open(lease_s=1.0)
+    assert second.recover(max_attempts=3) == ([a.id], [])
+    rec = second.get(b.id)
+    assert rec.status == "waiting" and rec.after == [a.id]
+    assert second.claim_next().id == a.id and second.claim_next() is None
+    assert second.finish(a.id, "done")
+    assert second.get(b.id).status == "queued"
+    # a dependency left finished with its dependent still waiting (a store written by
+    # hand, or before the fix): the start-up recovery settles it
+    (c,), _ = second.submit([_new(3, **_after(b.id))], max_queued=10)
+    backend.sql("UPDATE jobs SET status = 'done' WHERE id = ?", b.id)
+    second.recover(max_attempts=3)
+    assert second.get(c.id).status == "queued"
+
+
+def test_two_dependencies_finishing_at_once_release_their_job(backend) -> None:
+    """Two servers finish the two jobs one job waits for at the same moment: the job is
+    queued once, whatever the order of the commits."""
+    one, two = backend.open(), backend.open()
+    for _ in range(5):
+        (a, b), _ = one.submit([_new(1), _new(2)], max_queued=100)
+        (c,), _ = one.submit([_new(3, **_after(a.id, b.id))], max_queued=100)
+        assert one.claim_next().id == a.id and two.claim_next().id == b.id
+        barrier = threading.Barrier(2)
+
+        def finish(store, job_id, barrier=barrier):
+            barrier.wait()
+            store.finish(job_id, "done")
+
+        threads = [
+            threading.Thread(target=finish, args=(s, j)) for s, j in ((one, a.id), (two, b.id))
+        ]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        assert one.get(c.id).status == "queued"
+        assert one.claim_next().id == c.id
+        one.finish(c.id, "done")

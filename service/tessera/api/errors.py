@@ -35,7 +35,7 @@ from ..errors import (
     TesseraError,
     WorkerCrashed,
 )
-from ..jobs.store import ClientTokenConflict, QueueFull, StorageError
+from ..jobs.store import ClientTokenConflict, DependencyError, QueueFull, StorageError
 from ..scene.parse import format_loc
 
 log = logging.getLogger("tessera.api")
@@ -198,6 +198,7 @@ LIMIT_SETTINGS: tuple[tuple[re.Pattern[str], tuple[str, ...]], ...] = tuple(
         (r"request headers of \d+ bytes", ("http.max_header_bytes",)),
         (r"did not arrive within this server's limit", ("http.body_timeout_s",)),
         (r"the job queue is full", ("jobs.max_queued",)),
+        (r"jobs to wait for is above this server's limit", ("limits.max_after",)),
     )
 )
 
@@ -307,6 +308,11 @@ def install(app: FastAPI, *, retry_after_s: int) -> None:
     @app.exception_handler(ClientTokenConflict)
     async def _token_conflict(request: Request, exc: ClientTokenConflict) -> JSONResponse:
         return error_response(409, "conflict", str(exc), [FieldError("client_token", str(exc))])
+
+    @app.exception_handler(DependencyError)
+    async def _dependency(request: Request, exc: DependencyError) -> JSONResponse:
+        message = f"{exc.path}: {exc}"
+        return error_response(422, "invalid_request", message, [FieldError(exc.path, str(exc))])
 
     @app.exception_handler(RenderTimeout)
     async def _timeout(request: Request, exc: RenderTimeout) -> JSONResponse:

@@ -149,6 +149,83 @@ class PreparedJobs:
     format: str
     scenes: list[PreparedScene]
     request_hash: str
+    # per scene: what its job waits for, (the request's path, a job id or a batch index)
+    after: tuple[tuple[tuple[str, str | int], ...], ...] = ()
+    after_any_outcome: bool = False
+
+
+def _dependencies(
+    after: list[str] | dict[str, list[str | int]] | None, n: int, limits: Limits
+) -> tuple[tuple[tuple[str, str | int], ...], ...]:
+    """Each of the ``n`` jobs' dependencies from the request's ``after``: a list for every
+    job, or an object from a scene's index to its list (integers: other scenes of the
+    batch). Refuses (422 naming the field) indexes out of range, too many entries and
+    cycles among the batch's scenes."""
+    if after is None:
+        return ((),) * n
+    if isinstance(after, list):
+        own: dict[int, list[tuple[str, str | int]]] = {
+            i: [(f"after[{k}]", ref) for k, ref in enumerate(after)] for i in range(n)
+        }
+        if len(after) > limits.max_after:
+            _too_many("after", len(after), limits)
+    else:
+        own = {i: [] for i in range(n)}
+        for key, refs in after.items():
+            if not key.isdigit() or int(key) >= n:
+                raise SceneError(
+                    [FieldError(f"after.{key}", f"expected the index of a scene (0..{n - 1})")]
+                )
+            if len(refs) > limits.max_after:
+                _too_many(f"after.{key}", len(refs), limits)
+            for k, ref in enumerate(refs):
+                path = f"after.{key}[{k}]"
+                if isinstance(ref, int) and not 0 <= ref < n:
+                    raise SceneError(
+                        [FieldError(path, f"{ref} is not the index of a scene (0..{n - 1})")]
+                    )
+                own[int(key)].append((path, ref))
+    _refuse_cycles(own)
+    return tuple(tuple(own[i]) for i in range(n))
+
+
+def _too_many(path: str, count: int, limits: Limits) -> None:
+    raise LimitError(
+        [
+            FieldError(
+                path,
+                f"{count} jobs to wait for is above this server's limit of {limits.max_after}",
+            )
+        ]
+    )
+
+
+def _refuse_cycles(own: dict[int, list[tuple[str, str | int]]]) -> None:
+    """A batch whose scenes wait for each other in a circle would wait for ever: 422."""
+    edges = {i: [r for _, r in refs if isinstance(r, int)] for i, refs in own.items()}
+    state: dict[int, int] = {}  # 1: on the current path, 2: done
+    for start in edges:
+        if state.get(start):
+            continue
+        path = [start]
+        stack = [iter(edges[start])]
+        state[start] = 1
+        while stack:
+            nxt = next(stack[-1], None)
+            if nxt is None:
+                state[path.pop()] = 2
+                stack.pop()
+                continue
+            if state.get(nxt) == 1:
+                loop = path[path.index(nxt) :] + [nxt]
+                names = " -> ".join(f"scenes[{i}]" for i in loop)
+                raise SceneError(
+                    [FieldError(f"after.{loop[0]}", f"a cycle: {names} (each waits for the next)")]
+                )
+            if not state.get(nxt):
+                state[nxt] = 1
+                path.append(nxt)
+                stack.append(iter(edges[nxt]))
 
 
 def prepare_jobs(body: bytes, limits: Limits, texture_dir: Path | None) -> PreparedJobs:
@@ -200,12 +277,21 @@ def prepare_jobs(body: bytes, limits: Limits, texture_dir: Path | None) -> Prepa
             scenes.append(prepared)
         if errors:
             raise SceneError(errors)
-    request_hash = hashlib.sha256(
-        json.dumps(
-            [[s.digest for s in scenes], fmt, req.priority, req.name], separators=(",", ":")
-        ).encode()
-    ).hexdigest()
-    return PreparedJobs(req.priority, req.name, req.client_token, fmt, scenes, request_hash)
+    after = _dependencies(req.after, len(scenes), limits)
+    identity: list[Any] = [[s.digest for s in scenes], fmt, req.priority, req.name]
+    if req.after is not None:  # a request without dependencies hashes as it always did
+        identity += [req.after, req.after_any_outcome]
+    request_hash = hashlib.sha256(json.dumps(identity, separators=(",", ":")).encode()).hexdigest()
+    return PreparedJobs(
+        req.priority,
+        req.name,
+        req.client_token,
+        fmt,
+        scenes,
+        request_hash,
+        after,
+        req.after_any_outcome,
+    )
 
 
 def prepare_jobs_remote(body: bytes, limits: Limits, texture_dir: Path | None) -> PreparedJobs:

@@ -13,7 +13,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from ..scene.model import Scene
 
-JobStatus = Literal["queued", "running", "done", "failed", "canceled"]
+JobStatus = Literal["waiting", "queued", "running", "done", "failed", "canceled"]
 
 
 class JobRequest(BaseModel):
@@ -33,6 +33,16 @@ class JobRequest(BaseModel):
         min_length=1,
         max_length=200,
         description="idempotent submit: the same token and body return the same jobs",
+    )
+
+    after: list[str] | dict[str, list[str | int]] | None = Field(
+        None,
+        description="jobs (ids, this caller's) that must be done before these start; in a "
+        "batch, an object maps a scene's index ('0', '1', ...) to its own list, whose "
+        "integers are indexes of other scenes of the batch",
+    )
+    after_any_outcome: bool = Field(
+        False, description="start once the jobs in after finished, even failed or canceled"
     )
 
     @model_validator(mode="after")
@@ -81,6 +91,10 @@ class Job(BaseModel):
     attempts: int = Field(description="times the job was started (retries after a crash count)")
     cache_hit: bool = Field(description="served from the result cache without rendering")
     scene_hash: str
+    after: list[str] = Field(
+        default_factory=list, description="the jobs this one waits for (status waiting)"
+    )
+    after_any_outcome: bool = False
     links: JobLinks
 
 

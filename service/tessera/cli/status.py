@@ -13,7 +13,7 @@ from ._remote import add_connection_args, client, report, tiles_text
 if TYPE_CHECKING:
     import tessera_client
 
-STATUSES = ("queued", "running", "done", "failed", "canceled")
+STATUSES = ("waiting", "queued", "running", "done", "failed", "canceled")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

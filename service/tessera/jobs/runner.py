@@ -165,6 +165,7 @@ class JobRunner:
 
     def start(self) -> None:
         """Start the worker threads and the lease thread."""
+        self.store.on_settle = self._settled  # jobs waiting for others moved on
         for i in range(self.max_running):
             t = threading.Thread(target=self._worker, name=f"tessera-job-{i}", daemon=True)
             t.start()
@@ -326,6 +327,14 @@ class JobRunner:
                     if suspect:
                         self._exclusive = False
                     self._wake.notify_all()
+
+    def _settled(self, released: list[str], failed: list[str]) -> None:
+        """Waiting jobs were queued (their ``after`` jobs are done) or failed (one of
+        them failed): wake the workers, tell the streams."""
+        for job_id in failed:
+            self._publish_final(job_id)
+        if released:
+            self.wake()
 
     def _publish_final(self, job_id: str) -> None:
         rec = self.store.get(job_id)

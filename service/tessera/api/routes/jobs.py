@@ -39,7 +39,7 @@ def _build_jobs(state: Any, results: Any, prepared: PreparedJobs, who: str | Non
     """The jobs to insert, done at once where this caller's result is stored (runs in
     the thread pool: cache lookups read and hash files)."""
     new = []
-    for sc in prepared.scenes:
+    for i, sc in enumerate(prepared.scenes):
         job = NewJob(
             scene_json=sc.canonical,
             scene_hash=sc.digest,
@@ -50,7 +50,10 @@ def _build_jobs(state: Any, results: Any, prepared: PreparedJobs, who: str | Non
             priority=prepared.priority,
             name=prepared.name,
         )
-        if state.settings.cache.enabled:
+        if prepared.after:
+            job.after = list(prepared.after[i])
+            job.after_any_outcome = prepared.after_any_outcome
+        if state.settings.cache.enabled and not job.after:  # a waiting job waits, cached or not
             hit = results.find(sc.digest, prepared.format, who)
             if hit is not None and hit.path.is_relative_to(results.results_dir):
                 job.cached_result = str(hit.path.relative_to(results.results_dir))

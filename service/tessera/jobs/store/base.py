@@ -36,8 +36,10 @@ from typing import Any
 from ... import __version__
 from .records import (
     COLUMNS,
+    FINAL_STATUSES,
     STATUSES,
     ClientTokenConflict,
+    DependencyError,
     JobRecord,
     NewJob,
     QueueFull,
@@ -91,6 +93,9 @@ class JobStore(ABC):
     def __init__(self, *, lease_s: float = DEFAULT_LEASE_S, server_id: str | None = None):
         self.lease_s = float(lease_s)
         self.server_id = server_id or server_identity()
+        # called after a commit that moved waiting jobs on (released: queued; failed: a
+        # dependency failed): the runner publishes their events and wakes its workers
+        self.on_settle: Callable[[list[str], list[str]], None] | None = None
 
     # ------------------------------------------------------------ backend hooks
 
@@ -233,12 +238,16 @@ class JobStore(ABC):
     ) -> tuple[list[JobRecord], bool]:
         """Insert ``jobs`` (one batch when several) in one transaction.
 
-        Returns ``(records, created)``; ``created`` is False when ``client_token``
-        was already used for the same request (the earlier jobs are returned).
-        Raises :class:`QueueFull` or :class:`ClientTokenConflict`.
+        A job with ``after`` is ``waiting`` until those jobs are done (see
+        :meth:`_settle`); they must be this owner's (or, as an index, another job of the
+        batch). Returns ``(records, created)``; ``created`` is False when
+        ``client_token`` was already used for the same request (the earlier jobs are
+        returned). Raises :class:`QueueFull`, :class:`ClientTokenConflict` or
+        :class:`DependencyError` (an unknown job, or another owner's).
         """
         now = time.time()
         batch = new_id("b") if len(jobs) > 1 else None
+        ids = [new_id("j") for _ in jobs]
         out: list[JobRecord] = []
         with self._tx() as ex:
             self._lock_submit(ex)
@@ -254,27 +263,32 @@ class JobStore(ABC):
                             "client_token was already used for a different request"
                         )
                     return [record(r[:-1]) for r in rows], False
-            to_queue = sum(1 for j in jobs if j.cached_result is None)
+            deps = [self._resolve_after(ex, j, ids, owner) for j in jobs]
+            to_queue = sum(
+                1 for j, d in zip(jobs, deps, strict=True) if d or j.cached_result is None
+            )
             if to_queue:
                 (queued,) = ex.execute(
-                    "SELECT COUNT(*) FROM jobs WHERE status = 'queued'", ()
+                    "SELECT COUNT(*) FROM jobs WHERE status IN ('queued', 'waiting')", ()
                 ).fetchone()
                 if queued + to_queue > max_queued:
                     raise QueueFull(queued, max_queued)
-            for i, j in enumerate(jobs):
-                done = j.cached_result is not None
+            for i, (j, after) in enumerate(zip(jobs, deps, strict=True)):
+                done = j.cached_result is not None and not after
+                status = "waiting" if after else "done" if done else "queued"
                 row = ex.execute(
                     "INSERT INTO jobs (id, batch, idx, name, status, priority, format, scene, "
                     "scene_hash, width, height, created_at, started_at, finished_at, stats, "
                     "result_path, cache_hit, owner, client_token, request_hash, result_sha256, "
-                    "encoding) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?) "
+                    "encoding, after_ids, after_any_outcome) "
+                    "VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?) "
                     f"RETURNING {COLUMNS}",
                     (
-                        new_id("j"),
+                        ids[i],
                         batch,
                         i,
                         j.name,
-                        "done" if done else "queued",
+                        status,
                         j.priority,
                         j.format,
                         j.scene_json,
@@ -285,19 +299,134 @@ class JobStore(ABC):
                         now if done else None,
                         now if done else None,
                         json.dumps(j.cached_stats) if done and j.cached_stats else None,
-                        j.cached_result,
+                        j.cached_result if done else None,
                         1 if done else 0,
                         owner,
                         client_token,
                         request_hash,
                         j.cached_sha256 if done else None,
                         j.encoding,
+                        json.dumps(after) if after else None,
+                        1 if j.after_any_outcome else 0,
                     ),
                 ).fetchall()[0]
                 out.append(record(row))
+            for i, after in enumerate(deps):
+                for pos, dep in enumerate(after):
+                    ex.execute(
+                        "INSERT INTO job_deps (job_id, pos, dep_id) VALUES (?, ?, ?)",
+                        (ids[i], pos, dep),
+                    )
+            waiting = [ids[i] for i, d in enumerate(deps) if d]
+            released, failed = self._settle(ex, waiting) if waiting else ([], [])
             if to_queue:
                 self._notify(ex, "tessera_control", "queued")
+        if released or failed:  # a dependency had finished already: read them again
+            changed = set(released) | set(failed)
+            out = [self.get(r.id) or r if r.id in changed else r for r in out]
         return out, True
+
+    def _resolve_after(
+        self, ex: Executor, job: NewJob, ids: list[str], owner: str | None
+    ) -> list[str]:
+        """The ids ``job`` waits for: batch indexes resolved to the new jobs' ids, the
+        others checked to be this owner's jobs (:class:`DependencyError` naming the
+        request's field when not)."""
+        out: list[str] = []
+        for path, ref in job.after:
+            if isinstance(ref, int):
+                dep = ids[ref]
+            else:
+                found = ex.execute(
+                    "SELECT 1 FROM jobs WHERE id = ? AND COALESCE(owner, '') = COALESCE(?, '')",
+                    (ref, owner),
+                ).fetchall()
+                if not found:
+                    raise DependencyError(path, f"no job {ref!r} (of this caller) to wait for")
+                dep = ref
+            if dep not in out:
+                out.append(dep)
+        return out
+
+    def _settle(self, ex: Executor, job_ids: Iterable[str]) -> tuple[list[str], list[str]]:
+        """Inside a transaction: move the waiting jobs among ``job_ids`` on. One whose
+        jobs in ``after`` are all done (or all finished, with ``after_any_outcome``) is
+        queued; one with a failed or canceled job in ``after`` (without
+        ``after_any_outcome``) fails, its error naming that job, and the jobs waiting for
+        it are settled in turn. Returns ``(queued ids, failed ids)``.
+
+        The waiting row is locked first (PostgreSQL: ``FOR UPDATE``), so two of its jobs
+        finishing at once on two servers settle it one after the other, and the second
+        sees the first's commit."""
+        todo = list(job_ids)
+        released: list[str] = []
+        failed: list[str] = []
+        now = time.time()
+        while todo:
+            jid = todo.pop(0)
+            row = ex.execute(
+                "SELECT status, after_any_outcome FROM jobs WHERE id = ?" + self.for_update,
+                (jid,),
+            ).fetchall()
+            if not row or row[0][0] != "waiting":
+                continue
+            any_outcome = bool(row[0][1])
+            deps = ex.execute(
+                "SELECT d.dep_id, j.status FROM job_deps d LEFT JOIN jobs j ON j.id = d.dep_id "
+                "WHERE d.job_id = ? ORDER BY d.pos",
+                (jid,),
+            ).fetchall()
+            bad = [(d, st or "failed") for d, st in deps if st in ("failed", "canceled", None)]
+            if bad and not any_outcome:
+                dep, st = bad[0]
+                ex.execute(
+                    "UPDATE jobs SET status = 'failed', finished_at = ?, error = ? "
+                    "WHERE id = ? AND status = 'waiting'",
+                    (now, f"dependency {dep} {st}: this job waited for it (after)", jid),
+                )
+                failed.append(jid)
+                todo.extend(
+                    r[0]
+                    for r in ex.execute(
+                        "SELECT job_id FROM job_deps WHERE dep_id = ? ORDER BY job_id", (jid,)
+                    ).fetchall()
+                )
+            elif all(st in FINAL_STATUSES for _, st in deps) and (
+                any_outcome or all(st == "done" for _, st in deps)
+            ):
+                ex.execute(
+                    "UPDATE jobs SET status = 'queued' WHERE id = ? AND status = 'waiting'", (jid,)
+                )
+                released.append(jid)
+        if released:
+            self._notify(ex, "tessera_control", "queued")
+        return released, failed
+
+    def _settle_after(self, ex: Executor, job_id: str) -> tuple[list[str], list[str]]:
+        """Inside a transaction: ``job_id`` has just finished; settle the jobs waiting for it."""
+        rows = ex.execute(
+            "SELECT job_id FROM job_deps WHERE dep_id = ? ORDER BY job_id", (job_id,)
+        ).fetchall()
+        return self._settle(ex, [r[0] for r in rows]) if rows else ([], [])
+
+    def _settled(self, released: list[str], failed: list[str]) -> None:
+        """After the commit: tell ``on_settle``."""
+        if (released or failed) and self.on_settle is not None:
+            try:
+                self.on_settle(released, failed)
+            except Exception:  # noqa: BLE001 - an observer must not undo a commit
+                log.exception("on_settle failed")
+
+    def waiting_for(self, job_id: str) -> list[str]:
+        """The jobs waiting for ``job_id`` (those with it in ``after``)."""
+        return [
+            r[0]
+            for r in self._read(
+                "SELECT d.job_id FROM job_deps d JOIN jobs j ON j.id = d.job_id "
+                "WHERE d.dep_id = ? AND j.status = 'waiting' ORDER BY d.job_id",
+                (job_id,),
+            )
+        ]
 
     def claim_next(self, *, allow_suspect: bool = True) -> JobRecord | None:
         """Lease the next queued job to this server (running, attempts + 1) and return
@@ -356,24 +485,28 @@ class JobStore(ABC):
         """Move a job this server runs to a final state; False when it was not running
         here any more (canceled, or its lease taken over)."""
         assert status in ("done", "failed", "canceled")
-        _, count = self._write(
-            "UPDATE jobs SET status = ?, finished_at = ?, error = ?, stats = ?, "
-            "result_path = ?, tiles_done = COALESCE(?, tiles_done), "
-            "tiles_total = COALESCE(?, tiles_total), result_sha256 = ?, lease_expires = NULL "
-            "WHERE id = ? AND status = 'running' AND lease_owner = ?",
-            (
-                status,
-                time.time(),
-                error,
-                json.dumps(stats) if stats is not None else None,
-                result_path,
-                tiles_done,
-                tiles_total,
-                result_sha256,
-                job_id,
-                self.server_id,
-            ),
-        )
+        with self._tx() as ex:
+            cur = ex.execute(
+                "UPDATE jobs SET status = ?, finished_at = ?, error = ?, stats = ?, "
+                "result_path = ?, tiles_done = COALESCE(?, tiles_done), "
+                "tiles_total = COALESCE(?, tiles_total), result_sha256 = ?, lease_expires = NULL "
+                "WHERE id = ? AND status = 'running' AND lease_owner = ?",
+                (
+                    status,
+                    time.time(),
+                    error,
+                    json.dumps(stats) if stats is not None else None,
+                    result_path,
+                    tiles_done,
+                    tiles_total,
+                    result_sha256,
+                    job_id,
+                    self.server_id,
+                ),
+            )
+            count = cur.rowcount
+            settled = self._settle_after(ex, job_id) if count == 1 else ([], [])
+        self._settled(*settled)
         return count == 1
 
     def requeue(self, job_id: str, *, error: str | None = None) -> bool:
@@ -427,7 +560,11 @@ class JobStore(ABC):
                 rec = record(row)
                 if before == "running":
                     self._notify(ex, "tessera_control", f"cancel:{job_id}")
-            return rec, before
+                settled = self._settle_after(ex, job_id)
+            else:
+                settled = ([], [])
+        self._settled(*settled)
+        return rec, before
 
     def reap(self, max_attempts: int) -> tuple[list[str], list[str]]:
         """Jobs whose lease ran out (their server stopped renewing): re-queued, or
@@ -439,16 +576,20 @@ class JobStore(ABC):
         too often). Returns ``(requeued ids, failed ids)``. A store only one server
         uses (SQLite) takes every running job back; a shared one only those whose
         lease ran out (the others' servers are alive)."""
-        return self._interrupted(max_attempts, expired_only=not self.single_server)
+        return self._interrupted(max_attempts, expired_only=not self.single_server, settle_all=True)
 
-    def _interrupted(self, max_attempts: int, *, expired_only: bool) -> tuple[list[str], list[str]]:
+    def _interrupted(
+        self, max_attempts: int, *, expired_only: bool, settle_all: bool = False
+    ) -> tuple[list[str], list[str]]:
         now = time.time()
         sql = "SELECT id, attempts FROM jobs WHERE status = 'running'"
         args: tuple = ()
         if expired_only:
             sql += " AND (lease_expires IS NULL OR lease_expires < ?)"
             args = (now,)
-        requeued, failed = [], []
+        requeued: list[str] = []
+        failed: list[str] = []
+        released: list[str] = []
         with self._tx() as ex:
             rows = ex.execute(sql + self.skip_locked, args).fetchall()
             for jid, attempts in rows:
@@ -472,8 +613,19 @@ class JobStore(ABC):
                         (jid,),
                     )
                     requeued.append(jid)
+            cascade: list[str] = []
+            for jid in failed:
+                up, down = self._settle_after(ex, jid)
+                released += up
+                cascade += down
+            if settle_all:  # start-up: any job left waiting for jobs that have finished
+                waiting = ex.execute("SELECT id FROM jobs WHERE status = 'waiting'", ()).fetchall()
+                up, down = self._settle(ex, [r[0] for r in waiting])
+                released += up
+                cascade += down
             if requeued:
                 self._notify(ex, "tessera_control", "queued")
+        self._settled(released, cascade)
         return requeued, failed
 
     # ------------------------------------------------------------------ reads

@@ -97,6 +97,19 @@ MIGRATIONS = (
             "WHERE status = 'running'",
         ),
     ),
+    Migration(
+        "dependencies",
+        (
+            "ALTER TABLE jobs DROP CONSTRAINT IF EXISTS jobs_status_check, "
+            "ADD CONSTRAINT jobs_status_check CHECK "
+            "(status IN ('waiting','queued','running','done','failed','canceled')), "
+            "ADD COLUMN after_ids TEXT, "
+            "ADD COLUMN after_any_outcome INTEGER NOT NULL DEFAULT 0",
+            "CREATE TABLE IF NOT EXISTS job_deps (job_id TEXT NOT NULL, pos INTEGER NOT NULL, "
+            "dep_id TEXT NOT NULL, PRIMARY KEY (job_id, pos))",
+            "CREATE INDEX IF NOT EXISTS job_deps_dep ON job_deps (dep_id)",
+        ),
+    ),
 )
 
 

@@ -5,13 +5,14 @@ from __future__ import annotations
 import json
 import secrets
 import sqlite3
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from typing import Any
 
 from ...errors import TesseraError
 
-STATUSES = ("queued", "running", "done", "failed", "canceled")
+STATUSES = ("waiting", "queued", "running", "done", "failed", "canceled")
+# waiting: submitted with ``after`` and some of those jobs are not finished yet
 FINAL_STATUSES = frozenset({"done", "failed", "canceled"})
 
 
@@ -26,6 +27,14 @@ class QueueFull(TesseraError):
 
 class ClientTokenConflict(TesseraError):
     """A client token was reused for a different request."""
+
+
+class DependencyError(TesseraError):
+    """``after`` names a job that does not exist for this caller (422, naming the field)."""
+
+    def __init__(self, path: str, message: str):
+        self.path = path
+        super().__init__(message)
 
 
 class StorageError(TesseraError):
@@ -94,6 +103,10 @@ class NewJob:
     cached_stats: dict | None = None
     cached_sha256: str | None = None
     encoding: str | None = None  # the scene's image.encoding (its 8-bit results' curve)
+    # jobs that must finish first: (the request's path of the entry, a job id or the
+    # index of another job of the same batch); the job is ``waiting`` until they are done
+    after: list[tuple[str, str | int]] = field(default_factory=list)
+    after_any_outcome: bool = False  # start when they finished, failed or canceled too
 
 
 @dataclass
@@ -129,6 +142,8 @@ class JobRecord:
     encoding: str | None = None  # image.encoding; None in stores from before the column
     lease_owner: str | None = None  # the server that runs (or last ran) the job
     lease_expires: float | None = None  # while running: the server must renew before this
+    after: list[str] = field(default_factory=list)  # the jobs it waits for (ids)
+    after_any_outcome: bool = False
 
     def image_encoding(self) -> str:
         """The scene's ``image.encoding`` (read from its JSON for jobs stored before the
@@ -167,6 +182,8 @@ class JobRecord:
             "attempts": self.attempts,
             "cache_hit": self.cache_hit,
             "scene_hash": self.scene_hash,
+            "after": list(self.after),
+            "after_any_outcome": self.after_any_outcome,
             "links": {"self": base, "image": f"{base}/image", "events": f"{base}/events"},
         }
 
@@ -175,7 +192,7 @@ COLUMNS = (
     "seq, id, batch, idx, name, status, priority, format, scene, scene_hash, width, height, "
     "created_at, started_at, finished_at, tiles_done, tiles_total, attempts, error, stats, "
     "result_path, cache_hit, owner, client_token, result_sha256, crashes, encoding, "
-    "lease_owner, lease_expires"
+    "lease_owner, lease_expires, after_ids, after_any_outcome"
 )
 
 
@@ -211,6 +228,8 @@ def record(row: tuple | Any) -> JobRecord:
         encoding,
         lease_owner,
         lease_expires,
+        after_ids,
+        any_outcome,
     ) = row
     return JobRecord(
         seq=seq,
@@ -242,4 +261,6 @@ def record(row: tuple | Any) -> JobRecord:
         encoding=encoding,
         lease_owner=lease_owner,
         lease_expires=lease_expires,
+        after=json.loads(after_ids) if after_ids else [],
+        after_any_outcome=bool(any_outcome),
     )

@@ -90,6 +90,58 @@ MIGRATIONS = (
 )
 
 
+_STATUS_CHECK = "CHECK (status IN ('queued','running','done','failed','canceled'))"
+_COPIED = (
+    "seq, id, batch, idx, name, status, priority, format, scene, scene_hash, width, height, "
+    "created_at, started_at, finished_at, tiles_done, tiles_total, attempts, error, stats, "
+    "result_path, cache_hit, owner, client_token, request_hash, result_sha256, crashes, "
+    "encoding, lease_owner, lease_expires"
+)
+
+
+def _waiting_status(ex: Executor) -> None:
+    """SQLite cannot alter a CHECK constraint: the jobs table is rebuilt with 'waiting'
+    among its statuses and the dependency columns (rows, seq and indexes kept)."""
+    seq = ex.execute("SELECT seq FROM sqlite_sequence WHERE name = 'jobs'", ()).fetchall()
+    new = _JOBS.replace("CREATE TABLE IF NOT EXISTS jobs", "CREATE TABLE jobs_v3").replace(
+        _STATUS_CHECK, "CHECK (status IN ('waiting','queued','running','done','failed','canceled'))"
+    )
+    new = new.rstrip().rstrip(")") + (
+        ",\n    lease_owner TEXT,\n    lease_expires REAL,\n"
+        "    after_ids TEXT,                              -- JSON list of the jobs it waits for\n"
+        "    after_any_outcome INTEGER NOT NULL DEFAULT 0\n)"
+    )
+    ex.execute(new, ())
+    ex.execute(f"INSERT INTO jobs_v3 ({_COPIED}) SELECT {_COPIED} FROM jobs", ())
+    ex.execute("DROP TABLE jobs", ())
+    ex.execute("ALTER TABLE jobs_v3 RENAME TO jobs", ())
+    if seq:
+        ex.execute("UPDATE sqlite_sequence SET seq = ? WHERE name = 'jobs'", (seq[0][0],))
+    for stmt in _INDEXES:
+        ex.execute(stmt, ())
+
+
+_INDEXES = (
+    "CREATE INDEX IF NOT EXISTS jobs_queue ON jobs (status, priority DESC, seq)",
+    "CREATE INDEX IF NOT EXISTS jobs_owner ON jobs (owner, seq)",
+    "CREATE UNIQUE INDEX IF NOT EXISTS jobs_client_token "
+    "ON jobs (COALESCE(owner, ''), client_token, idx) WHERE client_token IS NOT NULL",
+)
+
+MIGRATIONS = (
+    *MIGRATIONS,
+    Migration(
+        "dependencies",
+        (
+            _waiting_status,
+            "CREATE TABLE IF NOT EXISTS job_deps (job_id TEXT NOT NULL, pos INTEGER NOT NULL, "
+            "dep_id TEXT NOT NULL, PRIMARY KEY (job_id, pos))",
+            "CREATE INDEX IF NOT EXISTS job_deps_dep ON job_deps (dep_id)",
+        ),
+    ),
+)
+
+
 class SQLiteJobStore(JobStore):
     """The job store in one SQLite file."""
 
