@@ -206,6 +206,52 @@ class Auth(_Plain):
         return _split_list(v)
 
 
+class Webhooks(_Plain):
+    """Job events POSTed to a URL the submit names (``notify``), signed per tenant."""
+
+    allow_networks: Annotated[list[str], NoDecode] = Field(
+        default_factory=list,
+        description="CIDR ranges webhook URLs may resolve into although they are private, "
+        "loopback, link-local or otherwise not public (comma-separated; none by default)",
+    )
+    secret: str | None = Field(
+        None,
+        description="the server's webhook key, from which each tenant's signing secret is "
+        "derived; none: a random key kept in the data folder (webhooks.key). Several "
+        "servers sharing a database need the same one",
+    )
+    retry_for_s: float = Field(
+        3600.0, gt=0, description="how long an event is retried before it is given up"
+    )
+    timeout_s: float = Field(10.0, gt=0, description="one delivery attempt's time limit")
+    backoff_s: float = Field(
+        1.0, gt=0, description="wait before the first retry; doubled each time"
+    )
+    backoff_max_s: float = Field(300.0, gt=0, description="longest wait between two attempts")
+    progress_interval_s: float = Field(
+        5.0, ge=0, description="least time between two progress events of one job"
+    )
+    concurrency: int = Field(8, ge=1, le=256, description="deliveries in flight at once")
+
+    @field_validator("allow_networks", mode="before")
+    @classmethod
+    def _split(cls, v: Any) -> Any:
+        return _split_list(v)
+
+    @field_validator("allow_networks")
+    @classmethod
+    def _cidrs(cls, v: list[str]) -> list[str]:
+        import ipaddress
+
+        out = []
+        for item in v:
+            try:
+                out.append(str(ipaddress.ip_network(item, strict=False)))
+            except ValueError as e:
+                raise ValueError(f"not a CIDR range: {item!r} ({e})") from None
+        return out
+
+
 class Cache(_Plain):
     """The content-addressed result cache (scene hash + format)."""
 
@@ -334,6 +380,7 @@ class Settings(BaseSettings):
     cache: Cache = Field(default_factory=Cache)
     http: Http = Field(default_factory=Http)
     database: Database = Field(default_factory=Database)
+    webhooks: Webhooks = Field(default_factory=Webhooks)
     min_free_bytes: int = Field(
         16 * 1024 * 1024,
         ge=0,

@@ -3,6 +3,7 @@ the same assertions on SQLite and on a real PostgreSQL (tests/jobs/conftest.py).
 
 from __future__ import annotations
 
+import json
 import threading
 import time
 
@@ -486,3 +487,105 @@ def test_two_dependencies_finishing_at_once_release_their_job(backend) -> None:
         assert one.get(c.id).status == "queued"
         assert one.claim_next().id == c.id
         one.finish(c.id, "done")
+
+
+# ------------------------------------------------------------ webhook outbox (issue 23)
+
+HOOK = {"url": "https://hooks.example.com/t", "events": ["done", "failed", "canceled"]}
+
+
+def test_outbox_events_are_written_with_the_change(backend) -> None:
+    store = backend.open()
+    (a, b, plain), _ = store.submit(
+        [_new(1, notify=HOOK), _new(2, notify={**HOOK, "events": ["failed"]}), _new(3)],
+        max_queued=10,
+        owner="o",
+    )
+    assert a.notify == HOOK and store.get(a.id).notify == HOOK and plain.notify is None
+    _run(store, a.id, "done")
+    _run(store, b.id, "done")  # b asked for failures only
+    _run(store, plain.id, "done")  # no notify: no event
+    (ev,) = [e for e, _ in store.deliveries(a.id)]
+    assert store.deliveries(b.id) == [] and store.deliveries(plain.id) == []
+    body = json.loads(ev.payload)
+    assert (ev.kind, ev.url, ev.owner, ev.status, ev.attempts) == (
+        "done",
+        HOOK["url"],
+        "o",
+        "pending",
+        0,
+    )
+    assert body["id"] == ev.id and body["type"] == "job.done"
+    assert body["job"]["id"] == a.id and body["job"]["status"] == "done"
+    # canceled, a failed dependency, and a cache hit done at submit
+    (c,), _ = store.submit([_new(4, notify=HOOK)], max_queued=10)
+    (d,), _ = store.submit([_new(5, notify=HOOK, **_after(c.id))], max_queued=10)
+    store.cancel(c.id)
+    assert [e.kind for e, _ in store.deliveries(c.id)] == ["canceled"]
+    (dev,) = [e for e, _ in store.deliveries(d.id)]
+    assert dev.kind == "failed" and c.id in json.loads(dev.payload)["job"]["error"]
+    hit = _new(6, notify=HOOK, cached_result="ab/x.png", cached_sha256="s")
+    (e,), _ = store.submit([hit], max_queued=10)
+    assert [x.kind for x, _ in store.deliveries(e.id)] == ["done"]
+    # progress: only while the job runs
+    (f,), _ = store.submit([_new(7, notify={**HOOK, "events": ["progress"]})], max_queued=10)
+    assert store.add_progress_event(f.id, 1, 4) is None  # queued, not running
+    assert store.claim_next().id == f.id
+    pid = store.add_progress_event(f.id, 2, 4)
+    (pev,) = [x for x, _ in store.deliveries(f.id)]
+    assert pev.id == pid and json.loads(pev.payload)["job"]["progress"] == {
+        "tiles_done": 2,
+        "tiles_total": 4,
+    }
+
+
+def test_outbox_leases_attempts_and_at_least_once(backend) -> None:
+    store = backend.open()
+    other = backend.open()  # another server on the same store
+    (a,), _ = store.submit([_new(1, notify=HOOK)], max_queued=10)
+    _run(store, a.id, "done")
+    (ev,) = store.claim_events(10, lease_s=0.5)
+    assert other.claim_events(10, lease_s=0.5) == []  # leased to the first
+    time.sleep(0.6)  # the first died mid-delivery: the lease runs out, the event is due again
+    (again,) = other.claim_events(10, lease_s=30)
+    assert again.id == ev.id and again.payload == ev.payload
+    later = time.time() + 60
+    other.record_attempt(
+        ev.id, status_code=500, error="the receiver answered 500", duration_ms=3.0,
+        delivered=False, next_at=later,
+    )  # fmt: skip
+    (rec, attempts) = store.deliveries(a.id)[0]
+    assert (rec.status, rec.attempts, rec.last_error) == ("pending", 1, "the receiver answered 500")
+    assert abs(rec.next_at - later) < 1e-3 and attempts[0]["status_code"] == 500
+    assert store.claim_events(10, lease_s=30) == []  # not due before next_at
+    backend.sql("UPDATE webhook_events SET next_at = 0 WHERE id = ?", ev.id)
+    (due,) = store.claim_events(10, lease_s=30)
+    store.record_attempt(
+        due.id, status_code=200, error=None, duration_ms=2.0, delivered=True, next_at=None
+    )
+    rec, attempts = store.deliveries(a.id)[0]
+    assert (rec.status, rec.attempts, rec.last_error) == ("delivered", 2, None)
+    assert [x["attempt"] for x in attempts] == [1, 2] and rec.delivered_at is not None
+    assert store.claim_events(10, lease_s=30) == []  # delivered: never again
+    (b,), _ = store.submit([_new(2, notify=HOOK)], max_queued=10)
+    _run(store, b.id, "failed")
+    (ev,) = store.claim_events(10, lease_s=30)
+    store.record_attempt(
+        ev.id, status_code=None, error="timeout", duration_ms=1.0, delivered=False, next_at=None
+    )
+    assert store.deliveries(b.id)[0][0].status == "gave_up"
+    assert store.claim_events(10, lease_s=30) == []
+
+
+def test_outbox_leases_are_released_at_a_single_servers_restart(backend) -> None:
+    first = backend.open(lease_s=1.0)
+    (a,), _ = first.submit([_new(1, notify=HOOK)], max_queued=10)
+    _run(first, a.id, "done")
+    assert len(first.claim_events(10, lease_s=600)) == 1
+    first.close()  # killed while it delivered
+    second = backend.open(lease_s=1.0)
+    second.recover(max_attempts=3)
+    got = second.claim_events(10, lease_s=600)
+    # one server per SQLite file: its restart takes the leases back at once; a shared
+    # store waits for the lease (another server may be delivering it)
+    assert len(got) == (1 if backend.name == "sqlite" else 0)

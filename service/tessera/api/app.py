@@ -22,6 +22,7 @@ from starlette.staticfiles import StaticFiles
 from starlette.types import Scope
 
 from .. import __version__
+from ..jobs.webhooks import Deliverer, server_key
 from ..scene.model import Scene
 from ..settings import Settings
 from .docs import install_docs
@@ -174,10 +175,18 @@ def create_app(
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         await run_in_threadpool(state.open)
+        # webhooks: delivered from the job store's outbox by a task of this event loop
+        key = await run_in_threadpool(server_key, settings.webhooks.secret, settings.data_dir)
+        deliverer = Deliverer(state.store, settings, key)
+        app.state.webhooks = deliverer
+        if state.runner is not None:
+            state.runner.progress_event_s = settings.webhooks.progress_interval_s
+        deliverer.start()
         log.info("tessera %s serving, data in %s", __version__, settings.data_dir)
         try:
             yield
         finally:
+            await deliverer.stop()
             await run_in_threadpool(state.close)
 
     app = FastAPI(

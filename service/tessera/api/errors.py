@@ -36,6 +36,7 @@ from ..errors import (
     WorkerCrashed,
 )
 from ..jobs.store import ClientTokenConflict, DependencyError, QueueFull, StorageError
+from ..jobs.webhooks import UrlRefused
 from ..scene.parse import format_loc
 
 log = logging.getLogger("tessera.api")
@@ -310,7 +311,8 @@ def install(app: FastAPI, *, retry_after_s: int) -> None:
         return error_response(409, "conflict", str(exc), [FieldError("client_token", str(exc))])
 
     @app.exception_handler(DependencyError)
-    async def _dependency(request: Request, exc: DependencyError) -> JSONResponse:
+    @app.exception_handler(UrlRefused)
+    async def _dependency(request: Request, exc: DependencyError | UrlRefused) -> JSONResponse:
         message = f"{exc.path}: {exc}"
         return error_response(422, "invalid_request", message, [FieldError(exc.path, str(exc))])
 

@@ -152,6 +152,7 @@ class PreparedJobs:
     # per scene: what its job waits for, (the request's path, a job id or a batch index)
     after: tuple[tuple[tuple[str, str | int], ...], ...] = ()
     after_any_outcome: bool = False
+    notify: dict | None = None  # {"url": ..., "events": [...]}, checked by the route
 
 
 def _dependencies(
@@ -281,6 +282,9 @@ def prepare_jobs(body: bytes, limits: Limits, texture_dir: Path | None) -> Prepa
     identity: list[Any] = [[s.digest for s in scenes], fmt, req.priority, req.name]
     if req.after is not None:  # a request without dependencies hashes as it always did
         identity += [req.after, req.after_any_outcome]
+    notify = req.notify.model_dump() if req.notify is not None else None
+    if notify is not None:
+        identity += [notify]
     request_hash = hashlib.sha256(json.dumps(identity, separators=(",", ":")).encode()).hexdigest()
     return PreparedJobs(
         req.priority,
@@ -291,6 +295,7 @@ def prepare_jobs(body: bytes, limits: Limits, texture_dir: Path | None) -> Prepa
         request_hash,
         after,
         req.after_any_outcome,
+        notify,
     )
 
 

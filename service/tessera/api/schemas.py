@@ -16,6 +16,20 @@ from ..scene.model import Scene
 JobStatus = Literal["waiting", "queued", "running", "done", "failed", "canceled"]
 
 
+class Notify(BaseModel):
+    """``notify``: where the job's events are POSTed (signed; docs/api-contract.md)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    url: str = Field(min_length=1, max_length=2000, description="an http(s) URL")
+    events: list[Literal["done", "failed", "canceled", "progress"]] = Field(
+        default_factory=lambda: ["done", "failed", "canceled"],
+        min_length=1,
+        description="which events to send (progress: at most every "
+        "webhooks.progress_interval_s while it renders)",
+    )
+
+
 class JobRequest(BaseModel):
     """``POST /v1/jobs``: one scene or a batch, with options shared by every job."""
 
@@ -43,6 +57,10 @@ class JobRequest(BaseModel):
     )
     after_any_outcome: bool = Field(
         False, description="start once the jobs in after finished, even failed or canceled"
+    )
+
+    notify: Notify | None = Field(
+        None, description="a webhook for every job of the request (a batch: each of its jobs)"
     )
 
     @model_validator(mode="after")
@@ -95,6 +113,7 @@ class Job(BaseModel):
         default_factory=list, description="the jobs this one waits for (status waiting)"
     )
     after_any_outcome: bool = False
+    notify: dict[str, Any] | None = None
     links: JobLinks
 
 

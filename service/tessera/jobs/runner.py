@@ -111,6 +111,7 @@ class RunningJob:
     tiles_total: int = 0
     passes: int = 0  # progressive jobs: passes finished
     last_write: float = 0.0
+    last_event: float = 0.0  # the last progress webhook event (monotonic)
     lock: threading.Lock = field(default_factory=threading.Lock)
 
 
@@ -160,6 +161,7 @@ class JobRunner:
         self._active = 0  # jobs claimed and not finished (under _wake)
         self._exclusive = False  # a job suspected of a crash runs: nothing else starts
         self._lease_stop = threading.Event()
+        self.progress_event_s = 5.0  # least time between two progress webhooks of a job
 
     # ------------------------------------------------------------ control
 
@@ -365,6 +367,14 @@ class JobRunner:
             write = now - rj.last_write >= self.progress_interval_s
             if write:
                 rj.last_write = now
+            notify = rj.record.notify
+            progress_event = (
+                bool(notify)
+                and "progress" in notify.get("events", ())
+                and now - rj.last_event >= self.progress_event_s
+            )
+            if progress_event:
+                rj.last_event = now
             done, total = rj.tiles_done, rj.tiles_total
         self.hub.publish(
             rj.record.id,
@@ -384,6 +394,11 @@ class JobRunner:
                 self.store.update_progress(rj.record.id, done, total)
             except Exception as e:  # noqa: BLE001 - a full disk must not stop the render
                 log.warning("job %s: progress not recorded: %s", rj.record.id, e)
+        if progress_event:
+            try:
+                self.store.add_progress_event(rj.record.id, done, total)
+            except Exception as e:  # noqa: BLE001 - nor a webhook
+                log.warning("job %s: progress event not recorded: %s", rj.record.id, e)
 
     def _on_pass(self, rj: RunningJob, progress: Any, metric: str, target: float | None) -> None:
         """Progressive jobs, after each pass: the partial image is this pass's, a ``pass``

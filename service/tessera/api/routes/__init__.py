@@ -4,9 +4,19 @@
 ``/metrics``). What they share (state, dependencies, errors, acceptance of scenes,
 middleware) is the API's infrastructure one level up, in ``tessera.api``."""
 
-from . import assets, devices, estimate, examples, health, jobs, limits, render
+from . import assets, devices, estimate, examples, health, jobs, limits, render, webhooks
 
-ROUTERS = (render, jobs, estimate, assets, devices, limits, examples, health)  # OpenAPI order
+ROUTERS = (
+    render,
+    jobs,
+    webhooks,
+    estimate,
+    assets,
+    devices,
+    limits,
+    examples,
+    health,
+)  # OpenAPI order
 
 __all__ = [
     "ROUTERS",
@@ -18,4 +28,5 @@ __all__ = [
     "jobs",
     "limits",
     "render",
+    "webhooks",
 ]

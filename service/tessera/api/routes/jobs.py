@@ -15,6 +15,7 @@ from ...assets import check_access
 from ...imageio import FORMATS, MEDIA_TYPES
 from ...jobs import STATUSES, JobRecord, NewJob
 from ...jobs.results import encode_result as encode
+from ...jobs.webhooks import check_url, networks
 from ..deps import Owner, Results, Runner, State, Store, owner
 from ..errors import Conflict, InsufficientStorage, NotFound
 from ..prepare import PreparedJobs, prepare_jobs
@@ -50,6 +51,7 @@ def _build_jobs(state: Any, results: Any, prepared: PreparedJobs, who: str | Non
             priority=prepared.priority,
             name=prepared.name,
         )
+        job.notify = prepared.notify
         if prepared.after:
             job.after = list(prepared.after[i])
             job.after_any_outcome = prepared.after_any_outcome
@@ -91,6 +93,8 @@ async def submit(
     body = await request.body()
     check_access(state.assets, body, who)  # asset:sha256: names: this tenant's only
     prepared: PreparedJobs = await state.prepare(prepare_jobs, body)
+    if prepared.notify is not None:  # resolved, every address checked (422 notify.url)
+        await check_url(prepared.notify["url"], networks(state.settings.webhooks.allow_networks))
     problem = await run_in_threadpool(state.check_storage)
     if problem is not None:
         raise InsufficientStorage(f"{problem}; the jobs were not accepted, try again later")

@@ -36,6 +36,7 @@ from typing import Any
 from ... import __version__
 from .records import (
     COLUMNS,
+    EVENT_COLUMNS,
     FINAL_STATUSES,
     STATUSES,
     ClientTokenConflict,
@@ -45,7 +46,10 @@ from .records import (
     QueueFull,
     SchemaTooNew,
     StorageError,
+    WebhookEvent,
+    event,
     is_storage_fault,
+    iso,
     new_id,
     record,
 )
@@ -60,6 +64,25 @@ SCHEMA_TABLE = (
 )
 
 Executor = Any  # what a transaction yields: .execute(sql, args) -> a DB-API cursor
+
+# Schema version 4 on both backends (DOUBLE PRECISION is REAL to SQLite): the webhook
+# outbox, one row per event, written in the transaction that made the event; and every
+# delivery attempt.
+WEBHOOK_STEPS = (
+    "ALTER TABLE jobs ADD COLUMN notify TEXT",
+    "CREATE TABLE IF NOT EXISTS webhook_events ("
+    "id TEXT PRIMARY KEY, job_id TEXT NOT NULL, owner TEXT, kind TEXT NOT NULL, "
+    "url TEXT NOT NULL, payload TEXT NOT NULL, created_at DOUBLE PRECISION NOT NULL, "
+    "next_at DOUBLE PRECISION NOT NULL, attempts INTEGER NOT NULL DEFAULT 0, "
+    "status TEXT NOT NULL DEFAULT 'pending', delivered_at DOUBLE PRECISION, last_error TEXT, "
+    "lease_owner TEXT, lease_expires DOUBLE PRECISION)",
+    "CREATE INDEX IF NOT EXISTS webhook_events_due ON webhook_events (status, next_at)",
+    "CREATE INDEX IF NOT EXISTS webhook_events_job ON webhook_events (job_id, created_at)",
+    "CREATE TABLE IF NOT EXISTS webhook_attempts ("
+    "event_id TEXT NOT NULL, attempt INTEGER NOT NULL, at DOUBLE PRECISION NOT NULL, "
+    "status_code INTEGER, error TEXT, duration_ms DOUBLE PRECISION, "
+    "PRIMARY KEY (event_id, attempt))",
+)
 
 
 @dataclass(frozen=True)
@@ -96,6 +119,8 @@ class JobStore(ABC):
         # called after a commit that moved waiting jobs on (released: queued; failed: a
         # dependency failed): the runner publishes their events and wakes its workers
         self.on_settle: Callable[[list[str], list[str]], None] | None = None
+        # called when a webhook event was written (the deliverer looks sooner)
+        self.on_event: Callable[[], None] | None = None
 
     # ------------------------------------------------------------ backend hooks
 
@@ -280,8 +305,8 @@ class JobStore(ABC):
                     "INSERT INTO jobs (id, batch, idx, name, status, priority, format, scene, "
                     "scene_hash, width, height, created_at, started_at, finished_at, stats, "
                     "result_path, cache_hit, owner, client_token, request_hash, result_sha256, "
-                    "encoding, after_ids, after_any_outcome) "
-                    "VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?) "
+                    "encoding, after_ids, after_any_outcome, notify) "
+                    "VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?) "
                     f"RETURNING {COLUMNS}",
                     (
                         ids[i],
@@ -308,9 +333,12 @@ class JobStore(ABC):
                         j.encoding,
                         json.dumps(after) if after else None,
                         1 if j.after_any_outcome else 0,
+                        json.dumps(j.notify) if j.notify else None,
                     ),
                 ).fetchall()[0]
                 out.append(record(row))
+                if done:
+                    self._enqueue(ex, ids[i], "done")
             for i, after in enumerate(deps):
                 for pos, dep in enumerate(after):
                     ex.execute(
@@ -385,6 +413,7 @@ class JobStore(ABC):
                     (now, f"dependency {dep} {st}: this job waited for it (after)", jid),
                 )
                 failed.append(jid)
+                self._enqueue(ex, jid, "failed")
                 todo.extend(
                     r[0]
                     for r in ex.execute(
@@ -505,7 +534,10 @@ class JobStore(ABC):
                 ),
             )
             count = cur.rowcount
-            settled = self._settle_after(ex, job_id) if count == 1 else ([], [])
+            settled = ([], [])
+            if count == 1:
+                self._enqueue(ex, job_id, status)
+                settled = self._settle_after(ex, job_id)
         self._settled(*settled)
         return count == 1
 
@@ -560,6 +592,7 @@ class JobStore(ABC):
                 rec = record(row)
                 if before == "running":
                     self._notify(ex, "tessera_control", f"cancel:{job_id}")
+                self._enqueue(ex, job_id, "canceled")
                 settled = self._settle_after(ex, job_id)
             else:
                 settled = ([], [])
@@ -604,6 +637,7 @@ class JobStore(ABC):
                         ),
                     )
                     failed.append(jid)
+                    self._enqueue(ex, jid, "failed")
                 else:
                     # it may have caused the crash: it runs again alone, after the others
                     ex.execute(
@@ -618,6 +652,12 @@ class JobStore(ABC):
                 up, down = self._settle_after(ex, jid)
                 released += up
                 cascade += down
+            if settle_all and self.single_server:  # deliveries a crash left leased
+                ex.execute(
+                    "UPDATE webhook_events SET lease_owner = NULL, lease_expires = NULL "
+                    "WHERE status = 'pending' AND lease_owner IS NOT NULL",
+                    (),
+                )
             if settle_all:  # start-up: any job left waiting for jobs that have finished
                 waiting = ex.execute("SELECT id FROM jobs WHERE status = 'waiting'", ()).fetchall()
                 up, down = self._settle(ex, [r[0] for r in waiting])
@@ -627,6 +667,128 @@ class JobStore(ABC):
                 self._notify(ex, "tessera_control", "queued")
         self._settled(released, cascade)
         return requeued, failed
+
+    # ------------------------------------------------------------------ webhooks
+
+    def _enqueue(
+        self, ex: Executor, job_id: str, kind: str, progress: dict | None = None
+    ) -> str | None:
+        """Inside the transaction that made it: the webhook event ``kind`` of ``job_id``
+        into the outbox, when the job's ``notify`` asks for it (its id, else None). The
+        body is fixed here (the job as it is now), so every attempt sends the same bytes."""
+        rows = ex.execute(f"SELECT {COLUMNS} FROM jobs WHERE id = ?", (job_id,)).fetchall()
+        if not rows:
+            return None
+        rec = record(rows[0])
+        if not rec.notify or kind not in rec.notify.get("events", ()):
+            return None
+        if kind == "progress" and rec.status != "running":
+            return None  # a tile that landed after the job stopped
+        evt, now = new_id("evt"), time.time()
+        job = rec.as_api()
+        if progress is not None:
+            job["progress"] = progress
+        body = {"id": evt, "type": f"job.{kind}", "created_at": iso(now), "job": job}
+        ex.execute(
+            "INSERT INTO webhook_events (id, job_id, owner, kind, url, payload, created_at, "
+            "next_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+            (evt, job_id, rec.owner, kind, rec.notify["url"], json.dumps(body), now, now),
+        )
+        if self.on_event is not None:
+            try:
+                self.on_event()
+            except Exception:  # noqa: BLE001 - only a wake-up
+                log.exception("on_event failed")
+        return evt
+
+    def add_progress_event(self, job_id: str, tiles_done: int, tiles_total: int) -> str | None:
+        """A ``progress`` webhook event of a running job (when its notify asks for one)."""
+        with self._tx() as ex:
+            return self._enqueue(
+                ex, job_id, "progress", {"tiles_done": tiles_done, "tiles_total": tiles_total}
+            )
+
+    def claim_events(self, limit: int, lease_s: float) -> list[WebhookEvent]:
+        """Lease up to ``limit`` due events to this server for ``lease_s`` (an event whose
+        server died mid-delivery is due again when the lease runs out: at least once)."""
+        now = time.time()
+        rows, _ = self._write(
+            "UPDATE webhook_events SET lease_owner = ?, lease_expires = ? WHERE id IN ("
+            "SELECT id FROM webhook_events WHERE status = 'pending' AND next_at <= ? AND "
+            "(lease_expires IS NULL OR lease_expires < ?) ORDER BY next_at LIMIT ?"
+            f"{self.skip_locked}) RETURNING {EVENT_COLUMNS}",
+            (self.server_id, now + lease_s, now, now, int(limit)),
+        )
+        return sorted((event(r) for r in rows), key=lambda e: (e.created_at, e.id))
+
+    def record_attempt(
+        self,
+        event_id: str,
+        *,
+        status_code: int | None,
+        error: str | None,
+        duration_ms: float,
+        delivered: bool,
+        next_at: float | None,
+    ) -> None:
+        """One delivery attempt: delivered (a 2xx), due again at ``next_at``, or given up
+        (``next_at`` None)."""
+        now = time.time()
+        with self._tx() as ex:
+            rows = ex.execute(
+                "SELECT attempts FROM webhook_events WHERE id = ?" + self.for_update, (event_id,)
+            ).fetchall()
+            if not rows:
+                return
+            n = rows[0][0] + 1
+            ex.execute(
+                "INSERT INTO webhook_attempts (event_id, attempt, at, status_code, error, "
+                "duration_ms) VALUES (?, ?, ?, ?, ?, ?)",
+                (event_id, n, now, status_code, error, duration_ms),
+            )
+            status = "delivered" if delivered else "pending" if next_at is not None else "gave_up"
+            ex.execute(
+                "UPDATE webhook_events SET attempts = ?, status = ?, next_at = ?, "
+                "delivered_at = ?, last_error = ?, lease_owner = NULL, lease_expires = NULL "
+                "WHERE id = ?",
+                (
+                    n,
+                    status,
+                    next_at if next_at is not None else now,
+                    now if delivered else None,
+                    None if delivered else error,
+                    event_id,
+                ),
+            )
+
+    def deliveries(self, job_id: str) -> list[tuple[WebhookEvent, list[dict[str, Any]]]]:
+        """The job's webhook events, oldest first, each with its attempts."""
+        events = [
+            event(r)
+            for r in self._read(
+                f"SELECT {EVENT_COLUMNS} FROM webhook_events WHERE job_id = ? "
+                "ORDER BY created_at, id",
+                (job_id,),
+            )
+        ]
+        out = []
+        for ev in events:
+            attempts = [
+                {
+                    "attempt": a,
+                    "at": iso(at),
+                    "status_code": code,
+                    "error": err,
+                    "duration_ms": ms,
+                }
+                for a, at, code, err, ms in self._read(
+                    "SELECT attempt, at, status_code, error, duration_ms FROM webhook_attempts "
+                    "WHERE event_id = ? ORDER BY attempt",
+                    (ev.id,),
+                )
+            ]
+            out.append((ev, attempts))
+        return out
 
     # ------------------------------------------------------------------ reads
 

@@ -34,7 +34,7 @@ import psycopg
 from psycopg import conninfo
 from psycopg_pool import ConnectionPool
 
-from .base import DEFAULT_LEASE_S, Executor, JobStore, Migration
+from .base import DEFAULT_LEASE_S, WEBHOOK_STEPS, Executor, JobStore, Migration
 from .records import StoreUnavailable
 
 log = logging.getLogger("tessera.jobs")
@@ -110,6 +110,7 @@ MIGRATIONS = (
             "CREATE INDEX IF NOT EXISTS job_deps_dep ON job_deps (dep_id)",
         ),
     ),
+    Migration("webhooks", WEBHOOK_STEPS),
 )
 
 

@@ -107,6 +107,7 @@ class NewJob:
     # index of another job of the same batch); the job is ``waiting`` until they are done
     after: list[tuple[str, str | int]] = field(default_factory=list)
     after_any_outcome: bool = False  # start when they finished, failed or canceled too
+    notify: dict | None = None  # webhook: {"url": ..., "events": [...]}
 
 
 @dataclass
@@ -144,6 +145,7 @@ class JobRecord:
     lease_expires: float | None = None  # while running: the server must renew before this
     after: list[str] = field(default_factory=list)  # the jobs it waits for (ids)
     after_any_outcome: bool = False
+    notify: dict | None = None  # webhook: {"url": ..., "events": [...]}
 
     def image_encoding(self) -> str:
         """The scene's ``image.encoding`` (read from its JSON for jobs stored before the
@@ -184,6 +186,7 @@ class JobRecord:
             "scene_hash": self.scene_hash,
             "after": list(self.after),
             "after_any_outcome": self.after_any_outcome,
+            "notify": self.notify,
             "links": {"self": base, "image": f"{base}/image", "events": f"{base}/events"},
         }
 
@@ -192,8 +195,37 @@ COLUMNS = (
     "seq, id, batch, idx, name, status, priority, format, scene, scene_hash, width, height, "
     "created_at, started_at, finished_at, tiles_done, tiles_total, attempts, error, stats, "
     "result_path, cache_hit, owner, client_token, result_sha256, crashes, encoding, "
-    "lease_owner, lease_expires, after_ids, after_any_outcome"
+    "lease_owner, lease_expires, after_ids, after_any_outcome, notify"
 )
+
+EVENT_COLUMNS = (
+    "id, job_id, owner, kind, url, payload, created_at, next_at, attempts, status, "
+    "delivered_at, last_error"
+)
+EVENT_KINDS = ("done", "failed", "canceled", "progress")
+
+
+@dataclass
+class WebhookEvent:
+    """One event of the webhook outbox: POSTed until a 2xx, or given up."""
+
+    id: str
+    job_id: str
+    owner: str | None
+    kind: str
+    url: str
+    payload: str  # the JSON body, exactly as signed and sent
+    created_at: float
+    next_at: float
+    attempts: int
+    status: str  # pending, delivered, gave_up
+    delivered_at: float | None
+    last_error: str | None
+
+
+def event(row: tuple | Any) -> WebhookEvent:
+    """A row of ``SELECT {EVENT_COLUMNS}``."""
+    return WebhookEvent(*row)
 
 
 def record(row: tuple | Any) -> JobRecord:
@@ -230,6 +262,7 @@ def record(row: tuple | Any) -> JobRecord:
         lease_expires,
         after_ids,
         any_outcome,
+        notify,
     ) = row
     return JobRecord(
         seq=seq,
@@ -263,4 +296,5 @@ def record(row: tuple | Any) -> JobRecord:
         lease_expires=lease_expires,
         after=json.loads(after_ids) if after_ids else [],
         after_any_outcome=bool(any_outcome),
+        notify=json.loads(notify) if notify else None,
     )

@@ -17,7 +17,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from .base import DEFAULT_LEASE_S, Executor, JobStore, Migration
+from .base import DEFAULT_LEASE_S, WEBHOOK_STEPS, Executor, JobStore, Migration
 from .records import StoreUnavailable
 
 _JOBS = """
@@ -139,6 +139,7 @@ MIGRATIONS = (
             "CREATE INDEX IF NOT EXISTS job_deps_dep ON job_deps (dep_id)",
         ),
     ),
+    Migration("webhooks", WEBHOOK_STEPS),
 )
 
 
