@@ -131,6 +131,9 @@ class _BaseClient:
         client_token: str | None,
         quality: QualityLike | None = None,
         budget_ms: BudgetLike | None = None,
+        after: Sequence[str] | Mapping[str, Sequence[str | int]] | None = None,
+        after_any_outcome: bool = False,
+        notify: Mapping[str, Any] | None = None,
     ) -> tuple[dict[str, Any], bool]:
         docs, single = scenes_json(scenes)
         docs = [with_quality(d, quality, budget_ms) for d in docs]
@@ -140,6 +143,16 @@ class _BaseClient:
             body["format"] = format
         if name is not None:
             body["name"] = name
+        if after is not None:  # dependencies (docs/api-contract.md, Jobs)
+            body["after"] = (
+                {str(k): list(v) for k, v in after.items()}
+                if isinstance(after, Mapping)
+                else list(after)
+            )
+            if after_any_outcome:
+                body["after_any_outcome"] = True
+        if notify is not None:  # a webhook (docs/api-contract.md, Webhooks)
+            body["notify"] = dict(notify)
         # Always idempotent: a retried or repeated submit with this token is one job.
         body["client_token"] = client_token or uuid.uuid4().hex
         return body, single
@@ -412,6 +425,9 @@ class Client(_BaseClient):
         client_token: str | None = None,
         quality: QualityLike | None = None,
         budget_ms: BudgetLike | None = None,
+        after: Sequence[str] | Mapping[str, Sequence[str | int]] | None = None,
+        after_any_outcome: bool = False,
+        notify: Mapping[str, Any] | None = None,
     ) -> Job: ...
 
     @overload
@@ -425,6 +441,9 @@ class Client(_BaseClient):
         client_token: str | None = None,
         quality: QualityLike | None = None,
         budget_ms: BudgetLike | None = None,
+        after: Sequence[str] | Mapping[str, Sequence[str | int]] | None = None,
+        after_any_outcome: bool = False,
+        notify: Mapping[str, Any] | None = None,
     ) -> list[Job]: ...
 
     def submit(
@@ -438,6 +457,9 @@ class Client(_BaseClient):
         quality: QualityLike | None = None,
         budget_ms: BudgetLike | None = None,
         upload_assets: bool = False,
+        after: Sequence[str] | Mapping[str, Sequence[str | int]] | None = None,
+        after_any_outcome: bool = False,
+        notify: Mapping[str, Any] | None = None,
     ) -> Job | list[Job]:
         """Queue one scene (-> :class:`Job`) or a list of scenes as a batch (-> ``list[Job]``).
 
@@ -448,7 +470,10 @@ class Client(_BaseClient):
         ``upload_assets``: the .glb/.obj/.ply mesh files a scene names, relative to its
         file's folder (the current folder for a scene given as data), are uploaded first
         where the server lacks them and the scene names them as assets
-        (:meth:`upload_asset`).
+        (:meth:`upload_asset`). ``after``: job ids every job waits for (or, for a batch,
+        ``{"2": [0, "j_..."]}``: one scene's own list, integers naming other scenes of the
+        batch), ``after_any_outcome`` to start even when they failed; ``notify``:
+        ``{"url": ..., "events": [...]}``, a signed webhook (docs/api-contract.md).
         """
         if upload_assets:
             scenes = self._with_assets(scenes)
@@ -460,6 +485,9 @@ class Client(_BaseClient):
             client_token=client_token,
             quality=quality,
             budget_ms=budget_ms,
+            after=after,
+            after_any_outcome=after_any_outcome,
+            notify=notify,
         )
         data = self._json(self._send("POST", "/v1/jobs", json=body))
         jobs = [Job._bind(j, self) for j in data.get("jobs", [])]
@@ -795,6 +823,9 @@ class AsyncClient(_BaseClient):
         client_token: str | None = None,
         quality: QualityLike | None = None,
         budget_ms: BudgetLike | None = None,
+        after: Sequence[str] | Mapping[str, Sequence[str | int]] | None = None,
+        after_any_outcome: bool = False,
+        notify: Mapping[str, Any] | None = None,
     ) -> AsyncJob: ...
 
     @overload
@@ -808,6 +839,9 @@ class AsyncClient(_BaseClient):
         client_token: str | None = None,
         quality: QualityLike | None = None,
         budget_ms: BudgetLike | None = None,
+        after: Sequence[str] | Mapping[str, Sequence[str | int]] | None = None,
+        after_any_outcome: bool = False,
+        notify: Mapping[str, Any] | None = None,
     ) -> list[AsyncJob]: ...
 
     async def submit(
@@ -820,6 +854,9 @@ class AsyncClient(_BaseClient):
         client_token: str | None = None,
         quality: QualityLike | None = None,
         budget_ms: BudgetLike | None = None,
+        after: Sequence[str] | Mapping[str, Sequence[str | int]] | None = None,
+        after_any_outcome: bool = False,
+        notify: Mapping[str, Any] | None = None,
     ) -> AsyncJob | list[AsyncJob]:
         """Queue one scene or a batch; see :meth:`Client.submit`."""
         body, single = self._submit_body(
@@ -830,6 +867,9 @@ class AsyncClient(_BaseClient):
             client_token=client_token,
             quality=quality,
             budget_ms=budget_ms,
+            after=after,
+            after_any_outcome=after_any_outcome,
+            notify=notify,
         )
         data = self._json(await self._send("POST", "/v1/jobs", json=body))
         jobs = [AsyncJob._bind(j, self) for j in data.get("jobs", [])]

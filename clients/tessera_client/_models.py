@@ -18,7 +18,7 @@ if TYPE_CHECKING:
 
     from ._client import AsyncClient, Client
 
-JobStatus = Literal["queued", "running", "done", "failed", "canceled"]
+JobStatus = Literal["waiting", "queued", "running", "done", "failed", "canceled"]
 TERMINAL_STATUSES: frozenset[str] = frozenset({"done", "failed", "canceled"})
 
 

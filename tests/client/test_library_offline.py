@@ -462,3 +462,27 @@ def test_list_and_iter_jobs() -> None:
     assert [j.id for j in client.iter_jobs(status="queued", page_size=2)] == [
         f"j_{i}" for i in range(5)
     ]
+
+
+def test_submit_sends_dependencies_and_notify_and_reads_waiting_jobs() -> None:
+    """Issue 23: ``after``, ``after_any_outcome`` and ``notify`` travel as the contract
+    names them; a ``waiting`` job is not finished."""
+    sent: list[dict] = []
+
+    def handler(request: httpx.Request) -> httpx.Response:
+        body = json.loads(request.content)
+        sent.append(body)
+        n = len(body.get("scenes") or [body.get("scene")])
+        jobs = [job_json(f"j_{k}", "waiting", after=["j_a"]) for k in range(n)]
+        return httpx.Response(202, json={"jobs": jobs, "ids": [j["id"] for j in jobs]})
+
+    hook = {"url": "https://hooks.example.com/x", "events": ["done"]}
+    with tc.Client("http://t", transport=httpx.MockTransport(handler)) as c:
+        job = c.submit(SCENE, after=["j_a"], after_any_outcome=True, notify=hook)
+        assert job.status == "waiting" and not job.finished
+        c.submit([SCENE, SCENE], after={1: [0, "j_a"]})
+        c.submit(SCENE)
+    assert sent[0]["after"] == ["j_a"] and sent[0]["after_any_outcome"] is True
+    assert sent[0]["notify"] == hook
+    assert sent[1]["after"] == {"1": [0, "j_a"]} and "after_any_outcome" not in sent[1]
+    assert not {"after", "after_any_outcome", "notify"} & set(sent[2])
