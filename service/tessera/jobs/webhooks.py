@@ -123,6 +123,8 @@ def address_problem(addr: str, allow: list[Any]) -> str | None:
         if ip.is_link_local
         else "multicast"
         if ip.is_multicast
+        else "unspecified"
+        if ip.is_unspecified
         else "private"
         if ip.is_private
         else None
@@ -190,6 +192,7 @@ class Deliverer:
         self._wake: asyncio.Event | None = None
         self._task: asyncio.Task | None = None
         self._inflight: set[asyncio.Task] = set()
+        self._soonest = 0.0  # when the earliest retry this server scheduled is due
 
     def secret(self, owner: str | None) -> str:
         return tenant_secret(self.key, owner)
@@ -239,8 +242,10 @@ class Deliverer:
                     self._inflight.add(task)
                     task.add_done_callback(self._done)
                 if len(due) < max(free, 1):
+                    # until a wake-up, this server's next retry, or a look for the others'
+                    wait = min(POLL_S, max(0.01, self._soonest - time.time()))
                     try:
-                        await asyncio.wait_for(self._wake.wait(), POLL_S)
+                        await asyncio.wait_for(self._wake.wait(), wait)
                     except TimeoutError:
                         pass
 
@@ -288,6 +293,8 @@ class Deliverer:
             delay = min(self.backoff_s * 2**ev.attempts, self.backoff_max_s)
             if time.time() + delay <= ev.created_at + self.retry_for_s:
                 next_at = time.time() + delay
+                now = time.time()
+                self._soonest = next_at if self._soonest <= now else min(self._soonest, next_at)
             log.info(
                 "webhook %s of job %s, attempt %d: %s (%s)",
                 ev.id,
