@@ -589,3 +589,46 @@ def test_outbox_leases_are_released_at_a_single_servers_restart(backend) -> None
     # one server per SQLite file: its restart takes the leases back at once; a shared
     # store waits for the lease (another server may be delivering it)
     assert len(got) == (1 if backend.name == "sqlite" else 0)
+
+
+def test_a_version_2_sqlite_file_keeps_its_jobs_through_the_rebuild(tmp_path) -> None:
+    """Schema version 3 rebuilds SQLite's jobs table (a CHECK constraint cannot be
+    altered): every row, its order (seq) and the AUTOINCREMENT counter survive."""
+    import sqlite3
+
+    from tessera.jobs.store import SQLiteJobStore
+    from tessera.jobs.store import sqlite as sqlite_backend
+
+    class Version2(SQLiteJobStore):
+        migrations = sqlite_backend.MIGRATIONS[:2]
+
+    path = tmp_path / "jobs.sqlite3"
+    Version2(path).close()  # a file as the server before dependencies left it
+    con = sqlite3.connect(path)
+    for jid, status, lease in (("j_a", "running", "old-server"), ("j_b", "queued", None)):
+        con.execute(
+            "INSERT INTO jobs (id, status, format, scene, scene_hash, width, height, "
+            "created_at, attempts, owner, lease_owner) VALUES (?, ?, 'png', '{}', 'h', 8, 8, "
+            "1.0, ?, 'o', ?)",
+            (jid, status, 1 if lease else 0, lease),
+        )
+    con.execute(
+        "INSERT INTO jobs (id, status, format, scene, scene_hash, width, height, created_at) "
+        "VALUES ('j_c', 'done', 'png', '{}', 'h', 8, 8, 1.0)"
+    )
+    con.execute("DELETE FROM jobs WHERE id = 'j_c'")  # the counter is past every row
+    con.commit()
+    top = con.execute("SELECT seq FROM sqlite_sequence WHERE name = 'jobs'").fetchone()[0]
+    con.close()
+    store = SQLiteJobStore(path)
+    try:
+        assert store.schema_version() == store.known_version >= 3
+        got = store.get("j_a")
+        assert (got.status, got.owner, got.attempts) == ("running", "o", 1)
+        assert got.lease_owner == "old-server" and got.after == [] and got.notify is None
+        assert store.get("j_b").status == "queued" and store.get("j_c") is None
+        (d,), _ = store.submit([_new(4, **_after("j_b"))], max_queued=10, owner="o")
+        assert d.seq > top and d.status == "waiting"  # no seq is handed out twice
+        assert [r.id for r in store.page()[0]] == [d.id, "j_b", "j_a"]
+    finally:
+        store.close()

@@ -177,6 +177,16 @@ def create_app(
         await run_in_threadpool(state.open)
         # webhooks: delivered from the job store's outbox by a task of this event loop
         key = await run_in_threadpool(server_key, settings.webhooks.secret, settings.data_dir)
+        if (
+            state.store is not None
+            and not state.store.single_server
+            and not settings.webhooks.secret
+        ):
+            log.warning(
+                "webhooks: no webhooks.secret (TESSERA_WEBHOOKS__SECRET) on a shared job "
+                "store: this server signs with its own key in %s; give every server the same one",
+                settings.data_dir,
+            )
         deliverer = Deliverer(state.store, settings, key)
         app.state.webhooks = deliverer
         if state.runner is not None:
