@@ -13,7 +13,7 @@ from types import SimpleNamespace
 
 import pytest
 from tessera.jobs.store import NewJob
-from tessera.jobs.webhooks import Deliverer, address_problem, networks
+from tessera.jobs.webhooks import Deliverer, address_problem, networks, pinned
 from tessera.settings import Webhooks
 
 
@@ -22,12 +22,14 @@ class Receiver:
 
     def __init__(self, status: int = 200, delay: float = 0.0) -> None:
         self.hits: list[float] = []
+        self.hosts: list[str | None] = []
         outer = self
 
         class Handler(BaseHTTPRequestHandler):
             def do_POST(self) -> None:  # noqa: N802
                 self.rfile.read(int(self.headers.get("Content-Length", 0)))
                 outer.hits.append(time.time())
+                outer.hosts.append(self.headers.get("Host"))
                 time.sleep(delay)
                 self.send_response(status)
                 self.send_header("Content-Length", "0")
@@ -165,3 +167,25 @@ def test_allow_networks_setting_from_the_environment(monkeypatch) -> None:
     monkeypatch.setenv("TESSERA_WEBHOOKS__ALLOW_NETWORKS", "10.0.0.0/8,not-a-range")
     with pytest.raises(ValidationError, match="not a CIDR range"):
         Settings()
+
+
+def test_http_goes_to_the_checked_address_with_the_name_as_host(backend) -> None:
+    store = backend.open()
+    rx = Receiver()
+    try:
+        port = rx.httpd.server_address[1]
+        job = _job(store, f"http://localhost:{port}/hook")
+        _deliver_for(store, 1.0, allow_networks=["127.0.0.0/8", "::1/128"], retry_for_s=60, **FAST)
+        ((ev, _),) = store.deliveries(job)
+        assert ev.status == "delivered" and rx.hosts == [f"localhost:{port}"]
+    finally:
+        rx.close()
+
+
+def test_pinned_targets() -> None:
+    assert pinned("http://h.example:8080/p?q=1", ["::1", "10.0.0.1"]) == [
+        ("http://10.0.0.1:8080/p?q=1", "h.example:8080"),
+        ("http://[::1]:8080/p?q=1", "h.example:8080"),
+    ]
+    assert pinned("http://h.example/p", ["10.0.0.1"]) == [("http://10.0.0.1/p", "h.example")]
+    assert pinned("https://h.example/p", ["10.0.0.1"]) == [("https://h.example/p", None)]

@@ -18,7 +18,8 @@
   (:func:`check_url`): private, loopback, link-local, multicast, reserved and other
   non-public addresses are refused unless inside ``webhooks.allow_networks``; at submit
   (422 naming ``notify.url``) and again before every attempt (a name that resolves
-  elsewhere now is refused and retried).
+  elsewhere now is refused and retried); an ``http://`` attempt connects to the
+  addresses checked (:func:`pinned`).
 * **Never in the way.** Delivery is an asyncio task with an ``httpx.AsyncClient``;
   store calls go to threads; renders never wait for it.
 """
@@ -171,6 +172,23 @@ async def check_url(url: str, allow: list[Any]) -> list[str]:
     return addrs
 
 
+def pinned(url: str, addrs: list[str]) -> list[tuple[str, str | None]]:
+    """Where to send: an ``http://`` URL goes to the addresses just checked (IPv4 first),
+    with the name in ``Host``, so a name re-resolved between the check and the connection
+    (DNS rebinding) cannot point it elsewhere; ``https://`` keeps the name (TLS checks the
+    certificate against it), each as ``(url, Host header or None)``."""
+    parts = urlsplit(url)
+    if parts.scheme != "http" or not addrs:
+        return [(url, None)]
+    host = parts.netloc.rsplit("@", 1)[-1]
+    port = f":{parts.port}" if parts.port else ""
+    out = []
+    for addr in sorted(addrs, key=lambda a: (":" in a, a)):
+        literal = f"[{addr}]" if ":" in addr else addr
+        out.append((parts._replace(netloc=literal + port).geturl(), host))
+    return out
+
+
 # ------------------------------------------------------------------ delivery
 
 
@@ -264,19 +282,25 @@ class Deliverer:
         code: int | None = None
         error: str | None = None
         try:
-            await check_url(ev.url, self.allow)  # again: the name may resolve elsewhere now
+            addrs = await check_url(ev.url, self.allow)  # again: it may resolve elsewhere now
             t = int(time.time())
-            r = await client.post(
-                ev.url,
-                content=body,
-                headers={
-                    "Content-Type": "application/json",
-                    "User-Agent": "tessera-webhooks",
-                    SIGNATURE_HEADER: sign(self.secret(ev.owner), body, t),
-                    EVENT_ID_HEADER: ev.id,
-                    EVENT_TYPE_HEADER: f"job.{ev.kind}",
-                },
-            )
+            headers = {
+                "Content-Type": "application/json",
+                "User-Agent": "tessera-webhooks",
+                SIGNATURE_HEADER: sign(self.secret(ev.owner), body, t),
+                EVENT_ID_HEADER: ev.id,
+                EVENT_TYPE_HEADER: f"job.{ev.kind}",
+            }
+            targets = pinned(ev.url, addrs)
+            for k, (url, host) in enumerate(targets):
+                try:
+                    r = await client.post(
+                        url, content=body, headers={**headers, **({"Host": host} if host else {})}
+                    )
+                    break
+                except httpx.ConnectError:
+                    if k == len(targets) - 1:
+                        raise
             code = r.status_code
             if not 200 <= code < 300:
                 error = f"the receiver answered {code}"
