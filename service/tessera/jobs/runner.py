@@ -334,6 +334,7 @@ class JobRunner:
         """Waiting jobs were queued (their ``after`` jobs are done) or failed (one of
         them failed): wake the workers, tell the streams."""
         for job_id in failed:
+            self.pending.discard(job_id)
             self._publish_final(job_id)
         if released:
             self.wake()

@@ -110,7 +110,9 @@ async def submit(
     )
     if created:
         for rec in records:
-            if not rec.cache_hit:  # what the runner renders: the scene as accepted
+            # what the runner renders: the scene as accepted (a waiting job, which may
+            # wait long, is prepared again from its stored JSON when it runs)
+            if rec.status == "queued":
                 runner.pending.put(rec.id, prepared.scenes[rec.index])
         hits = sum(1 for j in new if j.cached_result is not None)
         if cache_on:
@@ -177,7 +179,7 @@ def cancel_job(job_id: str, state: State, store: Store, runner: Runner, who: Own
         raise Conflict(f"job {job_id} is already {before}")
     if before == "running":
         runner.cancel(job_id)
-    if before == "queued":  # a running job is counted by the runner when it stops
+    if before in ("queued", "waiting"):  # a running job is counted when it stops
         runner.pending.discard(job_id)
         state.metrics.renders.labels("job", "canceled").inc()
     body = rec.as_api()
