@@ -3,6 +3,7 @@ the same assertions on SQLite and on a real PostgreSQL (tests/jobs/conftest.py).
 
 from __future__ import annotations
 
+import json
 import threading
 import time
 
@@ -114,7 +115,14 @@ def test_page_and_counts(backend) -> None:
     assert total == 3 and {r.owner for r in page} == {"a"}
     page, total = store.page(statuses=["running", "done"])
     assert total == 1 and page[0].id == ids[0]
-    assert store.counts() == {"queued": 6, "running": 1, "done": 0, "failed": 0, "canceled": 0}
+    assert store.counts() == {
+        "waiting": 0,
+        "queued": 6,
+        "running": 1,
+        "done": 0,
+        "failed": 0,
+        "canceled": 0,
+    }
 
 
 def test_progress_finish_requeue_rerun(backend) -> None:
@@ -254,6 +262,7 @@ def test_schema_versions(backend) -> None:
     assert store.migrate() == known  # idempotent
     rows = backend.sql("SELECT version, name FROM tessera_schema ORDER BY version")
     assert [r[0] for r in rows] == list(range(1, known + 1)) and rows[1][1] == "leases"
+    assert rows[2][1] == "dependencies"
     assert store.health()["schema_version"] == known
     store.close()
     backend.sql(
@@ -325,5 +334,301 @@ def test_legacy_sqlite_file_is_migrated(tmp_path) -> None:
         assert store.recover(max_attempts=3) == (["j_old"], [])
         rec = store.get("j_old")
         assert rec.status == "queued" and rec.crashes == 1 and rec.encoding is None
+    finally:
+        store.close()
+
+
+# ------------------------------------------------------------ dependencies (issue 23)
+
+
+def _after(*refs, any_outcome: bool = False) -> dict:
+    return {
+        "after": [(f"after[{i}]", r) for i, r in enumerate(refs)],
+        "after_any_outcome": any_outcome,
+    }
+
+
+def _run(store, job_id: str, status: str = "done") -> None:
+    """Claim ``job_id`` (it must be the next in the queue) and finish it."""
+    got = store.claim_next()
+    assert got is not None and got.id == job_id, (got, job_id)
+    assert store.finish(job_id, status, error=None if status == "done" else "it broke")
+
+
+def test_dependencies_wait_until_every_job_is_done(backend) -> None:
+    store = backend.open()
+    seen: list[tuple[list[str], list[str]]] = []
+    store.on_settle = lambda released, failed: seen.append((released, failed))
+    (a,), _ = store.submit([_new(1)], max_queued=10, owner="o")
+    (b,), _ = store.submit([_new(2)], max_queued=10, owner="o")
+    (c,), _ = store.submit([_new(3, priority=9, **_after(a.id, b.id))], max_queued=10, owner="o")
+    assert c.status == "waiting" and c.after == [a.id, b.id] and not c.after_any_outcome
+    assert c.as_api()["after"] == [a.id, b.id] and c.as_api()["status"] == "waiting"
+    assert store.counts()["waiting"] == 1
+    assert [r.id for r in store.page(statuses=["waiting"])[0]] == [c.id]
+    assert store.waiting_for(a.id) == [c.id]
+    _run(store, a.id)  # c has the higher priority, but it waits: a, then b
+    assert store.get(c.id).status == "waiting" and seen == []
+    assert store.claim_next().id == b.id
+    assert store.finish(b.id, "done")
+    assert store.get(c.id).status == "queued" and seen == [([c.id], [])]
+    assert store.claim_next().id == c.id
+
+
+def test_a_failed_or_canceled_dependency_fails_its_dependents(backend) -> None:
+    store = backend.open()
+    (a,), _ = store.submit([_new(1)], max_queued=10)
+    # a batch: b after a; c after b (an index of the batch); d after a, whatever happens
+    b, c, d = store.submit(
+        [
+            _new(2, **_after(a.id)),
+            _new(3, after=[("after.1[0]", 0)]),
+            _new(4, **_after(a.id, any_outcome=True)),
+        ],
+        max_queued=10,
+    )[0]
+    assert (b.status, c.status, d.status) == ("waiting",) * 3 and c.after == [b.id]
+    _run(store, a.id, "failed")
+    b, c, d = (store.get(j.id) for j in (b, c, d))
+    assert b.status == "failed" and a.id in b.error and "failed" in b.error
+    assert c.status == "failed" and b.id in c.error  # the reason names its own dependency
+    assert d.status == "queued" and d.error is None
+    assert b.finished_at is not None
+    (e,), _ = store.submit([_new(5)], max_queued=10)
+    (f,), _ = store.submit([_new(6, **_after(e.id))], max_queued=10)
+    store.cancel(e.id)
+    f = store.get(f.id)
+    assert f.status == "failed" and e.id in f.error and "canceled" in f.error
+    # a waiting job canceled: nothing else changes, its dependents fail
+    (g,), _ = store.submit([_new(7, **_after(d.id))], max_queued=10)
+    (h,), _ = store.submit([_new(8, **_after(g.id))], max_queued=10)
+    rec, before = store.cancel(g.id)
+    assert before == "waiting" and rec.status == "canceled"
+    assert store.get(h.id).status == "failed" and g.id in store.get(h.id).error
+
+
+def test_dependencies_finished_before_the_submit(backend) -> None:
+    store = backend.open()
+    (a, b), _ = store.submit([_new(1), _new(2)], max_queued=10)
+    _run(store, a.id, "done")
+    _run(store, b.id, "failed")
+    (c,), _ = store.submit([_new(3, **_after(a.id))], max_queued=10)
+    assert c.status == "queued"
+    (d,), _ = store.submit([_new(4, **_after(a.id, b.id))], max_queued=10)
+    assert d.status == "failed" and b.id in d.error
+    (e,), _ = store.submit([_new(5, **_after(a.id, b.id, any_outcome=True))], max_queued=10)
+    assert e.status == "queued"
+    # a job with dependencies is not served from the result cache at submit: it waits
+    hit = _new(6, cached_result="ab/x.png", cached_sha256="s", **_after(c.id))
+    (f,), _ = store.submit([hit], max_queued=10)
+    assert (f.status, f.cache_hit, f.result_path) == ("waiting", False, None)
+
+
+def test_unknown_or_foreign_dependencies_are_refused(backend) -> None:
+    from tessera.jobs.store import DependencyError
+
+    store = backend.open()
+    (mine,), _ = store.submit([_new(1)], max_queued=10, owner="alice")
+    (theirs,), _ = store.submit([_new(2)], max_queued=10, owner="bob")
+    for bad in ("j_0000000000000000", theirs.id):
+        with pytest.raises(DependencyError) as e:
+            store.submit([_new(3, **_after(mine.id, bad))], max_queued=10, owner="alice")
+        assert e.value.path == "after[1]" and bad in str(e.value)
+    assert store.counts()["queued"] == 2 and store.counts()["waiting"] == 0  # nothing stored
+    # waiting jobs count against the queue bound
+    store.submit([_new(4, **_after(mine.id))], max_queued=10, owner="alice")
+    with pytest.raises(QueueFull):
+        store.submit([_new(5)], max_queued=3, owner="alice")
+
+
+def test_dependencies_survive_a_restart(backend) -> None:
+    first = backend.open(lease_s=1.0)
+    (a,), _ = first.submit([_new(1)], max_queued=10)
+    (b,), _ = first.submit([_new(2, **_after(a.id))], max_queued=10)
+    assert first.claim_next().id == a.id
+    first.close()  # the server died while a ran
+    time.sleep(1.1)  # PostgreSQL: a's lease must run out before another server takes it
+    second = backend.open(lease_s=1.0)
+    assert second.recover(max_attempts=3) == ([a.id], [])
+    rec = second.get(b.id)
+    assert rec.status == "waiting" and rec.after == [a.id]
+    assert second.claim_next().id == a.id and second.claim_next() is None
+    assert second.finish(a.id, "done")
+    assert second.get(b.id).status == "queued"
+    # a dependency left finished with its dependent still waiting (a store written by
+    # hand, or before the fix): the start-up recovery settles it
+    (c,), _ = second.submit([_new(3, **_after(b.id))], max_queued=10)
+    backend.sql("UPDATE jobs SET status = 'done' WHERE id = ?", b.id)
+    second.recover(max_attempts=3)
+    assert second.get(c.id).status == "queued"
+
+
+def test_two_dependencies_finishing_at_once_release_their_job(backend) -> None:
+    """Two servers finish the two jobs one job waits for at the same moment: the job is
+    queued once, whatever the order of the commits."""
+    one, two = backend.open(), backend.open()
+    for _ in range(5):
+        (a, b), _ = one.submit([_new(1), _new(2)], max_queued=100)
+        (c,), _ = one.submit([_new(3, **_after(a.id, b.id))], max_queued=100)
+        assert one.claim_next().id == a.id and two.claim_next().id == b.id
+        barrier = threading.Barrier(2)
+
+        def finish(store, job_id, barrier=barrier):
+            barrier.wait()
+            store.finish(job_id, "done")
+
+        threads = [
+            threading.Thread(target=finish, args=(s, j)) for s, j in ((one, a.id), (two, b.id))
+        ]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        assert one.get(c.id).status == "queued"
+        assert one.claim_next().id == c.id
+        one.finish(c.id, "done")
+
+
+# ------------------------------------------------------------ webhook outbox (issue 23)
+
+HOOK = {"url": "https://hooks.example.com/t", "events": ["done", "failed", "canceled"]}
+
+
+def test_outbox_events_are_written_with_the_change(backend) -> None:
+    store = backend.open()
+    (a, b, plain), _ = store.submit(
+        [_new(1, notify=HOOK), _new(2, notify={**HOOK, "events": ["failed"]}), _new(3)],
+        max_queued=10,
+        owner="o",
+    )
+    assert a.notify == HOOK and store.get(a.id).notify == HOOK and plain.notify is None
+    _run(store, a.id, "done")
+    _run(store, b.id, "done")  # b asked for failures only
+    _run(store, plain.id, "done")  # no notify: no event
+    (ev,) = [e for e, _ in store.deliveries(a.id)]
+    assert store.deliveries(b.id) == [] and store.deliveries(plain.id) == []
+    body = json.loads(ev.payload)
+    assert (ev.kind, ev.url, ev.owner, ev.status, ev.attempts) == (
+        "done",
+        HOOK["url"],
+        "o",
+        "pending",
+        0,
+    )
+    assert body["id"] == ev.id and body["type"] == "job.done"
+    assert body["job"]["id"] == a.id and body["job"]["status"] == "done"
+    # canceled, a failed dependency, and a cache hit done at submit
+    (c,), _ = store.submit([_new(4, notify=HOOK)], max_queued=10)
+    (d,), _ = store.submit([_new(5, notify=HOOK, **_after(c.id))], max_queued=10)
+    store.cancel(c.id)
+    assert [e.kind for e, _ in store.deliveries(c.id)] == ["canceled"]
+    (dev,) = [e for e, _ in store.deliveries(d.id)]
+    assert dev.kind == "failed" and c.id in json.loads(dev.payload)["job"]["error"]
+    hit = _new(6, notify=HOOK, cached_result="ab/x.png", cached_sha256="s")
+    (e,), _ = store.submit([hit], max_queued=10)
+    assert [x.kind for x, _ in store.deliveries(e.id)] == ["done"]
+    # progress: only while the job runs
+    (f,), _ = store.submit([_new(7, notify={**HOOK, "events": ["progress"]})], max_queued=10)
+    assert store.add_progress_event(f.id, 1, 4) is None  # queued, not running
+    assert store.claim_next().id == f.id
+    pid = store.add_progress_event(f.id, 2, 4)
+    (pev,) = [x for x, _ in store.deliveries(f.id)]
+    assert pev.id == pid and json.loads(pev.payload)["job"]["progress"] == {
+        "tiles_done": 2,
+        "tiles_total": 4,
+    }
+
+
+def test_outbox_leases_attempts_and_at_least_once(backend) -> None:
+    store = backend.open()
+    other = backend.open()  # another server on the same store
+    (a,), _ = store.submit([_new(1, notify=HOOK)], max_queued=10)
+    _run(store, a.id, "done")
+    (ev,) = store.claim_events(10, lease_s=0.5)
+    assert other.claim_events(10, lease_s=0.5) == []  # leased to the first
+    time.sleep(0.6)  # the first died mid-delivery: the lease runs out, the event is due again
+    (again,) = other.claim_events(10, lease_s=30)
+    assert again.id == ev.id and again.payload == ev.payload
+    later = time.time() + 60
+    other.record_attempt(
+        ev.id, status_code=500, error="the receiver answered 500", duration_ms=3.0,
+        delivered=False, next_at=later,
+    )  # fmt: skip
+    (rec, attempts) = store.deliveries(a.id)[0]
+    assert (rec.status, rec.attempts, rec.last_error) == ("pending", 1, "the receiver answered 500")
+    assert abs(rec.next_at - later) < 1e-3 and attempts[0]["status_code"] == 500
+    assert store.claim_events(10, lease_s=30) == []  # not due before next_at
+    backend.sql("UPDATE webhook_events SET next_at = 0 WHERE id = ?", ev.id)
+    (due,) = store.claim_events(10, lease_s=30)
+    store.record_attempt(
+        due.id, status_code=200, error=None, duration_ms=2.0, delivered=True, next_at=None
+    )
+    rec, attempts = store.deliveries(a.id)[0]
+    assert (rec.status, rec.attempts, rec.last_error) == ("delivered", 2, None)
+    assert [x["attempt"] for x in attempts] == [1, 2] and rec.delivered_at is not None
+    assert store.claim_events(10, lease_s=30) == []  # delivered: never again
+    (b,), _ = store.submit([_new(2, notify=HOOK)], max_queued=10)
+    _run(store, b.id, "failed")
+    (ev,) = store.claim_events(10, lease_s=30)
+    store.record_attempt(
+        ev.id, status_code=None, error="timeout", duration_ms=1.0, delivered=False, next_at=None
+    )
+    assert store.deliveries(b.id)[0][0].status == "gave_up"
+    assert store.claim_events(10, lease_s=30) == []
+
+
+def test_outbox_leases_are_released_at_a_single_servers_restart(backend) -> None:
+    first = backend.open(lease_s=1.0)
+    (a,), _ = first.submit([_new(1, notify=HOOK)], max_queued=10)
+    _run(first, a.id, "done")
+    assert len(first.claim_events(10, lease_s=600)) == 1
+    first.close()  # killed while it delivered
+    second = backend.open(lease_s=1.0)
+    second.recover(max_attempts=3)
+    got = second.claim_events(10, lease_s=600)
+    # one server per SQLite file: its restart takes the leases back at once; a shared
+    # store waits for the lease (another server may be delivering it)
+    assert len(got) == (1 if backend.name == "sqlite" else 0)
+
+
+def test_a_version_2_sqlite_file_keeps_its_jobs_through_the_rebuild(tmp_path) -> None:
+    """Schema version 3 rebuilds SQLite's jobs table (a CHECK constraint cannot be
+    altered): every row, its order (seq) and the AUTOINCREMENT counter survive."""
+    import sqlite3
+
+    from tessera.jobs.store import SQLiteJobStore
+    from tessera.jobs.store import sqlite as sqlite_backend
+
+    class Version2(SQLiteJobStore):
+        migrations = sqlite_backend.MIGRATIONS[:2]
+
+    path = tmp_path / "jobs.sqlite3"
+    Version2(path).close()  # a file as the server before dependencies left it
+    con = sqlite3.connect(path)
+    for jid, status, lease in (("j_a", "running", "old-server"), ("j_b", "queued", None)):
+        con.execute(
+            "INSERT INTO jobs (id, status, format, scene, scene_hash, width, height, "
+            "created_at, attempts, owner, lease_owner) VALUES (?, ?, 'png', '{}', 'h', 8, 8, "
+            "1.0, ?, 'o', ?)",
+            (jid, status, 1 if lease else 0, lease),
+        )
+    con.execute(
+        "INSERT INTO jobs (id, status, format, scene, scene_hash, width, height, created_at) "
+        "VALUES ('j_c', 'done', 'png', '{}', 'h', 8, 8, 1.0)"
+    )
+    con.execute("DELETE FROM jobs WHERE id = 'j_c'")  # the counter is past every row
+    con.commit()
+    top = con.execute("SELECT seq FROM sqlite_sequence WHERE name = 'jobs'").fetchone()[0]
+    con.close()
+    store = SQLiteJobStore(path)
+    try:
+        assert store.schema_version() == store.known_version >= 3
+        got = store.get("j_a")
+        assert (got.status, got.owner, got.attempts) == ("running", "o", 1)
+        assert got.lease_owner == "old-server" and got.after == [] and got.notify is None
+        assert store.get("j_b").status == "queued" and store.get("j_c") is None
+        (d,), _ = store.submit([_new(4, **_after("j_b"))], max_queued=10, owner="o")
+        assert d.seq > top and d.status == "waiting"  # no seq is handed out twice
+        assert [r.id for r in store.page()[0]] == [d.id, "j_b", "j_a"]
     finally:
         store.close()

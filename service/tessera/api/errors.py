@@ -36,7 +36,8 @@ from ..errors import (
     TesseraError,
     WorkerCrashed,
 )
-from ..jobs.store import ClientTokenConflict, QueueFull, StorageError
+from ..jobs.store import ClientTokenConflict, DependencyError, QueueFull, StorageError
+from ..jobs.webhooks import UrlRefused
 from ..scene.parse import format_loc
 
 log = logging.getLogger("tessera.api")
@@ -199,6 +200,7 @@ LIMIT_SETTINGS: tuple[tuple[re.Pattern[str], tuple[str, ...]], ...] = tuple(
         (r"request headers of \d+ bytes", ("http.max_header_bytes",)),
         (r"did not arrive within this server's limit", ("http.body_timeout_s",)),
         (r"the job queue is full", ("jobs.max_queued",)),
+        (r"jobs to wait for is above this server's limit", ("limits.max_after",)),
     )
 )
 
@@ -318,6 +320,12 @@ def install(app: FastAPI, *, retry_after_s: int) -> None:
     @app.exception_handler(ClientTokenConflict)
     async def _token_conflict(request: Request, exc: ClientTokenConflict) -> JSONResponse:
         return error_response(409, "conflict", str(exc), [FieldError("client_token", str(exc))])
+
+    @app.exception_handler(DependencyError)
+    @app.exception_handler(UrlRefused)
+    async def _dependency(request: Request, exc: DependencyError | UrlRefused) -> JSONResponse:
+        message = f"{exc.path}: {exc}"
+        return error_response(422, "invalid_request", message, [FieldError(exc.path, str(exc))])
 
     @app.exception_handler(RenderTimeout)
     async def _timeout(request: Request, exc: RenderTimeout) -> JSONResponse:

@@ -14,7 +14,21 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from ..imageio import FORMATS
 from ..scene.model import Scene
 
-JobStatus = Literal["queued", "running", "done", "failed", "canceled"]
+JobStatus = Literal["waiting", "queued", "running", "done", "failed", "canceled"]
+
+
+class Notify(BaseModel):
+    """``notify``: where the job's events are POSTed (signed; docs/api-contract.md)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    url: str = Field(min_length=1, max_length=2000, description="an http(s) URL")
+    events: list[Literal["done", "failed", "canceled", "progress"]] = Field(
+        default_factory=lambda: ["done", "failed", "canceled"],
+        min_length=1,
+        description="which events to send (progress: at most every "
+        "webhooks.progress_interval_s while it renders)",
+    )
 
 
 class JobRequest(BaseModel):
@@ -34,6 +48,20 @@ class JobRequest(BaseModel):
         min_length=1,
         max_length=200,
         description="idempotent submit: the same token and body return the same jobs",
+    )
+
+    after: list[str] | dict[str, list[str | int]] | None = Field(
+        None,
+        description="jobs (ids, this caller's) that must be done before these start; in a "
+        "batch, an object maps a scene's index ('0', '1', ...) to its own list, whose "
+        "integers are indexes of other scenes of the batch",
+    )
+    after_any_outcome: bool = Field(
+        False, description="start once the jobs in after finished, even failed or canceled"
+    )
+
+    notify: Notify | None = Field(
+        None, description="a webhook for every job of the request (a batch: each of its jobs)"
     )
 
     @model_validator(mode="after")
@@ -82,6 +110,11 @@ class Job(BaseModel):
     attempts: int = Field(description="times the job was started (retries after a crash count)")
     cache_hit: bool = Field(description="served from the result cache without rendering")
     scene_hash: str
+    after: list[str] = Field(
+        default_factory=list, description="the jobs this one waits for (status waiting)"
+    )
+    after_any_outcome: bool = False
+    notify: dict[str, Any] | None = None
     links: JobLinks
 
 

@@ -114,6 +114,7 @@ class RunningJob:
     passes: int = 0  # progressive jobs: passes finished
     render_passes: dict = field(default_factory=dict)  # image.passes, by name (tessera/passes.py)
     last_write: float = 0.0
+    last_event: float = 0.0  # the last progress webhook event (monotonic)
     lock: threading.Lock = field(default_factory=threading.Lock)
 
 
@@ -163,11 +164,13 @@ class JobRunner:
         self._active = 0  # jobs claimed and not finished (under _wake)
         self._exclusive = False  # a job suspected of a crash runs: nothing else starts
         self._lease_stop = threading.Event()
+        self.progress_event_s = 5.0  # least time between two progress webhooks of a job
 
     # ------------------------------------------------------------ control
 
     def start(self) -> None:
         """Start the worker threads and the lease thread."""
+        self.store.on_settle = self._settled  # jobs waiting for others moved on
         for i in range(self.max_running):
             t = threading.Thread(target=self._worker, name=f"tessera-job-{i}", daemon=True)
             t.start()
@@ -330,6 +333,15 @@ class JobRunner:
                         self._exclusive = False
                     self._wake.notify_all()
 
+    def _settled(self, released: list[str], failed: list[str]) -> None:
+        """Waiting jobs were queued (their ``after`` jobs are done) or failed (one of
+        them failed): wake the workers, tell the streams."""
+        for job_id in failed:
+            self.pending.discard(job_id)
+            self._publish_final(job_id)
+        if released:
+            self.wake()
+
     def _publish_final(self, job_id: str) -> None:
         rec = self.store.get(job_id)
         if rec is not None:
@@ -359,6 +371,14 @@ class JobRunner:
             write = now - rj.last_write >= self.progress_interval_s
             if write:
                 rj.last_write = now
+            notify = rj.record.notify
+            progress_event = (
+                bool(notify)
+                and "progress" in notify.get("events", ())
+                and now - rj.last_event >= self.progress_event_s
+            )
+            if progress_event:
+                rj.last_event = now
             done, total = rj.tiles_done, rj.tiles_total
         self.hub.publish(
             rj.record.id,
@@ -378,6 +398,11 @@ class JobRunner:
                 self.store.update_progress(rj.record.id, done, total)
             except Exception as e:  # noqa: BLE001 - a full disk must not stop the render
                 log.warning("job %s: progress not recorded: %s", rj.record.id, e)
+        if progress_event:
+            try:
+                self.store.add_progress_event(rj.record.id, done, total)
+            except Exception as e:  # noqa: BLE001 - nor a webhook
+                log.warning("job %s: progress event not recorded: %s", rj.record.id, e)
 
     def _on_pass(self, rj: RunningJob, progress: Any, metric: str, target: float | None) -> None:
         """Progressive jobs, after each pass: the partial image is this pass's, a ``pass``

@@ -16,6 +16,7 @@ from ...errors import FieldError
 from ...imageio import FORMATS, MEDIA_TYPES
 from ...jobs import STATUSES, JobRecord, NewJob
 from ...jobs.results import encode_result as encode
+from ...jobs.webhooks import check_url, networks
 from ..deps import Owner, Results, Runner, State, Store, owner
 from ..errors import Conflict, HTTPError, InsufficientStorage, NotFound
 from ..prepare import PreparedJobs, prepare_jobs
@@ -46,7 +47,7 @@ def _build_jobs(state: Any, results: Any, prepared: PreparedJobs, who: str | Non
     """The jobs to insert, done at once where this caller's result is stored (runs in
     the thread pool: cache lookups read and hash files)."""
     new = []
-    for sc in prepared.scenes:
+    for i, sc in enumerate(prepared.scenes):
         job = NewJob(
             scene_json=sc.canonical,
             scene_hash=sc.digest,
@@ -57,7 +58,11 @@ def _build_jobs(state: Any, results: Any, prepared: PreparedJobs, who: str | Non
             priority=prepared.priority,
             name=prepared.name,
         )
-        if state.settings.cache.enabled:
+        job.notify = prepared.notify
+        if prepared.after:
+            job.after = list(prepared.after[i])
+            job.after_any_outcome = prepared.after_any_outcome
+        if state.settings.cache.enabled and not job.after:  # a waiting job waits, cached or not
             hit = results.find(sc.digest, prepared.format, who)
             if hit is not None and hit.path.is_relative_to(results.results_dir):
                 job.cached_result = str(hit.path.relative_to(results.results_dir))
@@ -95,6 +100,8 @@ async def submit(
     body = await request.body()
     check_access(state.assets, body, who)  # asset:sha256: names: this tenant's only
     prepared: PreparedJobs = await state.prepare(prepare_jobs, body)
+    if prepared.notify is not None:  # resolved, every address checked (422 notify.url)
+        await check_url(prepared.notify["url"], networks(state.settings.webhooks.allow_networks))
     problem = await run_in_threadpool(state.check_storage)
     if problem is not None:
         raise InsufficientStorage(f"{problem}; the jobs were not accepted, try again later")
@@ -110,7 +117,9 @@ async def submit(
     )
     if created:
         for rec in records:
-            if not rec.cache_hit:  # what the runner renders: the scene as accepted
+            # what the runner renders: the scene as accepted (a waiting job, which may
+            # wait long, is prepared again from its stored JSON when it runs)
+            if rec.status == "queued":
                 runner.pending.put(rec.id, prepared.scenes[rec.index])
         hits = sum(1 for j in new if j.cached_result is not None)
         if cache_on:
@@ -177,7 +186,7 @@ def cancel_job(job_id: str, state: State, store: Store, runner: Runner, who: Own
         raise Conflict(f"job {job_id} is already {before}")
     if before == "running":
         runner.cancel(job_id)
-    if before == "queued":  # a running job is counted by the runner when it stops
+    if before in ("queued", "waiting"):  # a running job is counted when it stops
         runner.pending.discard(job_id)
         state.metrics.renders.labels("job", "canceled").inc()
     body = rec.as_api()

@@ -34,7 +34,7 @@ import psycopg
 from psycopg import conninfo
 from psycopg_pool import ConnectionPool
 
-from .base import DEFAULT_LEASE_S, Executor, JobStore, Migration
+from .base import DEFAULT_LEASE_S, WEBHOOK_STEPS, Executor, JobStore, Migration
 from .records import StoreUnavailable
 
 log = logging.getLogger("tessera.jobs")
@@ -97,6 +97,20 @@ MIGRATIONS = (
             "WHERE status = 'running'",
         ),
     ),
+    Migration(
+        "dependencies",
+        (
+            "ALTER TABLE jobs DROP CONSTRAINT IF EXISTS jobs_status_check, "
+            "ADD CONSTRAINT jobs_status_check CHECK "
+            "(status IN ('waiting','queued','running','done','failed','canceled')), "
+            "ADD COLUMN after_ids TEXT, "
+            "ADD COLUMN after_any_outcome INTEGER NOT NULL DEFAULT 0",
+            "CREATE TABLE IF NOT EXISTS job_deps (job_id TEXT NOT NULL, pos INTEGER NOT NULL, "
+            "dep_id TEXT NOT NULL, PRIMARY KEY (job_id, pos))",
+            "CREATE INDEX IF NOT EXISTS job_deps_dep ON job_deps (dep_id)",
+        ),
+    ),
+    Migration("webhooks", WEBHOOK_STEPS),
 )
 
 
