@@ -1,9 +1,9 @@
 /* passes.cl: render passes besides colour (image.passes; compiled in with TESSERA_PASSES=1
  * only, so a colour-only variant is the same code as without this file).
  *
- * Per sample, the primary ray's first hit is found again (scene_intersect, the same test
- * the integrator makes, so the same hit) and accumulated; per pixel, PASS_FLOATS floats go
- * to their own output buffer (the colour packet layout of render.cl is untouched):
+ * Per sample, the integrator hands the primary ray's first hit (shade_packet at depth 0,
+ * render.cl) to passes_hit, which accumulates it; per pixel, PASS_FLOATS floats go to their
+ * own output buffer (the colour packet layout of render.cl is untouched):
  *   0 alpha      fraction of the samples whose primary ray hit something
  *   1 depth      first sample: distance along the primary ray (scene scale; REAL_MAX: miss)
  *   2..4 normal  mean over samples of the unit shading normal facing the ray (miss: 0)
@@ -21,6 +21,9 @@
 #define PASS_PARAM , PassAcc* pa
 #define PASS_ARG , &pa
 #define PASS_OUT_PARAM , __global float* pass_out
+/* ... and of trace and shade_packet: the accumulator and the sample's index */
+#define PASS_HIT_PARAM , PassAcc *pa, int pk
+#define PASS_HIT_ARG , pa, pk
 
 typedef struct {
     vreal alpha;
@@ -41,19 +44,14 @@ inline void passes_init(PassAcc* a) {
     a->mat = VM(-1);
 }
 
-/* Add sample k (k == 0: the first sample, which gives depth, position and ids). */
-inline void passes_sample(const __constant Params* P, const __global Object* objects,
-                          const __global Material* materials, const __global BVHNode* nodes,
-                          const __global uint* order, const __global float4* texels,
-                          const __global TextureInfo* texinfo, const __global float4* geom, v3 o,
-                          v3 d, vmask active, int k, PassAcc* a) {
-    Hit hit = no_hit();
-    scene_intersect(P, objects, nodes, order, geom, o, d, active, &hit);
-    vmask hitm = active & (hit.t < VR(REAL_MAX));
+/* Add sample k's first hit (k == 0: the first sample, which gives depth, position and
+ * ids): the hit, the lanes that hit and the shading normal facing the ray, as the
+ * integrator found them. */
+inline void passes_hit(const __global Material* materials, const __global float4* texels,
+                       const __global TextureInfo* texinfo, const Hit* hit_in, vmask hitm, v3 o,
+                       v3 d, v3 N, int k, PassAcc* a) {
+    Hit hit = *hit_in;
     v3 zero = v3_make(VR(0.0), VR(0.0), VR(0.0));
-    v3 Ng = v3_normalize(hit.n);
-    vmask front = v3_dot(Ng, d) < VR(0.0);
-    v3 N = v3_select(v3_neg(Ng), Ng, front);
     v3 diffuse = zero;
     if (any(hitm)) {
         MatLanes ml = material_lanes(hit.mat, hitm);
@@ -74,7 +72,7 @@ inline void passes_sample(const __constant Params* P, const __global Object* obj
     }
 }
 
-/* The pixel means (count samples) of lanes [0, n) to out[(base + l) * PASS_FLOATS ...]. */
+/* The pixel means (count samples) of the packet's lanes. */
 /* Lane l's passes go where store_packet puts its colour: pixel base + l for l < n (a list
  * of pixels), or with `block` (a tile's block) pixel at[l] for the lanes with at[l] >= 0. */
 inline void passes_store(__global float* out, int base, int n, bool block, vmask at,
@@ -110,4 +108,6 @@ inline void passes_store(__global float* out, int base, int n, bool block, vmask
 #define PASS_PARAM
 #define PASS_ARG
 #define PASS_OUT_PARAM
+#define PASS_HIT_PARAM
+#define PASS_HIT_ARG
 #endif

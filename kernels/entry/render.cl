@@ -24,7 +24,8 @@ typedef struct {
 
 /* Shade the nearest hits of a packet: returns the local term per lane (background where
  * the ray missed) and the secondary packets it spawns. */
-inline v3 shade_packet(TRACE_ARGS, const RayPacket* r, RayPacket* kids, int* n_kids, vmask* rays) {
+inline v3 shade_packet(TRACE_ARGS, const RayPacket* r, RayPacket* kids, int* n_kids,
+                       vmask* rays PASS_HIT_PARAM) {
     Hit hit = no_hit();
     *rays -= r->active;
     *n_kids = 0;
@@ -40,6 +41,9 @@ inline v3 shade_packet(TRACE_ARGS, const RayPacket* r, RayPacket* kids, int* n_k
     vmask front = v3_dot(Ng, r->d) < VR(0.0); /* entering a closed object */
     v3 N = v3_select(v3_neg(Ng), Ng, front);
     v3 V = v3_neg(r->d);
+#if TESSERA_PASSES
+    if (r->depth == 0) passes_hit(materials, texels, texinfo, &hit, hitm, r->o, r->d, N, pk, pa);
+#endif
     /* The local term: each material model's lanes take its material_<model>_shade
      * (kernels/shading/<model>.cl), the lanes that missed the background. */
     v3 direct = bg;
@@ -97,7 +101,7 @@ inline v3 shade_packet(TRACE_ARGS, const RayPacket* r, RayPacket* kids, int* n_k
 #if !TESSERA_CLAMP_BOUNCES
 /* Radiance of a packet of primary rays: the ray tree depth first, each ray carrying the
  * product of the weights above it; a ray whose weight is below the cutoff is not traced. */
-inline v3 trace(TRACE_ARGS, v3 o, v3 d, vmask active, vmask* rays) {
+inline v3 trace(TRACE_ARGS, v3 o, v3 d, vmask active, vmask* rays PASS_HIT_PARAM) {
     RayPacket stack[STACK_SIZE];
     int sp = 0;
     v3 one = v3_make(VR(1.0), VR(1.0), VR(1.0));
@@ -108,7 +112,7 @@ inline v3 trace(TRACE_ARGS, v3 o, v3 d, vmask active, vmask* rays) {
         RayPacket r = stack[--sp];
         RayPacket kids[2];
         int n_kids;
-        v3 direct = shade_packet(TRACE_PASS, &r, kids, &n_kids, rays);
+        v3 direct = shade_packet(TRACE_PASS, &r, kids, &n_kids, rays PASS_HIT_ARG);
         v3 w = v3_make(select(VR(0.0), r.w.x, r.active), select(VR(0.0), r.w.y, r.active),
                        select(VR(0.0), r.w.z, r.active));
         color = v3_add(color, v3_mul(w, direct));
@@ -121,7 +125,7 @@ inline v3 trace(TRACE_ARGS, v3 o, v3 d, vmask active, vmask* rays) {
  * 0, 1) into its parent (the primary ray is not clamped), so children finish before their
  * parent: post-order over a node stack of packets. A finished node is on top of the node
  * stack (depth-first order), so popping it frees its slot. */
-inline v3 trace(TRACE_ARGS, v3 o, v3 d, vmask active, vmask* rays) {
+inline v3 trace(TRACE_ARGS, v3 o, v3 d, vmask active, vmask* rays PASS_HIT_PARAM) {
     RayPacket stack[STACK_SIZE];
     v3 acc[STACK_SIZE + 1];
     v3 wrel[STACK_SIZE + 1];
@@ -142,7 +146,7 @@ inline v3 trace(TRACE_ARGS, v3 o, v3 d, vmask active, vmask* rays) {
         act[n] = r.active;
         RayPacket kids[2];
         int n_kids;
-        acc[n] = shade_packet(TRACE_PASS, &r, kids, &n_kids, rays);
+        acc[n] = shade_packet(TRACE_PASS, &r, kids, &n_kids, rays PASS_HIT_ARG);
         for (int k = 0; k < n_kids; ++k) {
             kids[k].parent = n;
             stack[sp++] = kids[k];
@@ -191,11 +195,12 @@ inline v3 render_packet(TRACE_ARGS, vreal x, vreal y, vmask valid, int n, vmask*
 #endif
             v3 o, d;
             primary_ray(P, x, y, sx, sy, k, count, &o, &d);
-            v3 c = trace(TRACE_PASS, o, d, valid, rays);
-            sum = v3_add(sum, c);
 #if TESSERA_PASSES
-            passes_sample(P, objects, materials, nodes, order, texels, texinfo, geom, o, d, valid, k, pa);
+            v3 c = trace(TRACE_PASS, o, d, valid, rays, pa, k); /* passes_hit at the first hit */
+#else
+            v3 c = trace(TRACE_PASS, o, d, valid, rays);
 #endif
+            sum = v3_add(sum, c);
         }
     }
     return v3_scale(sum, VR(R(1.0) / (real)count));
