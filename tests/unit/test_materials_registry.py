@@ -147,7 +147,7 @@ from typing import Literal
 
 from pydantic import Field
 
-from ..scene.model_base import Color, MaterialBase
+from ..scene.model_core import Color, MaterialBase
 from .spec import MaterialModel
 
 

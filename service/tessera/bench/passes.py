@@ -51,9 +51,7 @@ def run(repeats: int) -> dict[str, Any]:
         variants = {"colour": _scene(None), "all passes": _scene(ALL_PASSES)}
         first = {k: engine.render(s) for k, s in variants.items()}  # warm: variants built
         same = bool(
-            np.array_equal(
-                np.asarray(first["colour"].image), np.asarray(first["all passes"].image)
-            )
+            np.array_equal(np.asarray(first["colour"].image), np.asarray(first["all passes"].image))
         )
         times: dict[str, dict[str, list[float]]] = {
             k: {"total": [], "render": []} for k in variants

@@ -2,7 +2,7 @@
 
 Each module (``phong.py``: the scene format's materials) holds one
 :class:`~.spec.MaterialModel`: its pydantic model (a subclass of
-``scene.model_base.MaterialBase``, which holds what every model has: O_r, O_t, ior and the
+``scene.model_core.MaterialBase``, which holds what every model has: O_r, O_t, ior and the
 texture), its packing into the parameter block of the kernel's ``Material`` record, its
 float64 reference shading and its POV-Ray export. Its kernel code is
 ``kernels/shading/<name>.cl``, which defines ``material_<name>_shade`` under its
@@ -20,10 +20,6 @@ keeps the codes), and its ``.cl`` file.
 from __future__ import annotations
 
 from .. import registry
-
-# scene/model_base.py first: it builds the Material union from the list in _registry.py
-# (whose modules use its base), so that both are complete whichever is imported first.
-from ..scene import model_base as _model_base  # noqa: F401, I001
 from ._registry import MATERIALS
 from .spec import MaterialModel
 

@@ -11,7 +11,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import Field, SerializerFunctionWrapHandler, model_serializer
 
-from ..scene.model_base import Color, MaterialBase, _drop_extension_defaults
+from ..scene.model_core import Color, MaterialBase, _drop_extension_defaults
 from .spec import MaterialModel
 
 AMBIENT, DIFFUSE, SPECULAR, SHININESS = range(4)  # rows of the parameter block

@@ -28,7 +28,7 @@ class MaterialModel(KernelNamed):
     """
 
     name: str  # the material's JSON "type" (Phong, the scene format's own, has none)
-    model_class: type  # its pydantic model, a subclass of scene.model_base.MaterialBase
+    model_class: type  # its pydantic model, a subclass of scene.model_core.MaterialBase
     # The model's parameter block of the kernel's Material record (``rec["param"]``, 4
     # float4), with the scene's coefficients and ambient light folded in:
     # (material, record, scene) -> None. The common fields (O_r, O_t, ior, texture) are
