@@ -182,4 +182,8 @@ def test_sync_render_time_limit_is_504(lc: httpx.Client, limited: Server) -> Non
     assert "limit of 1 s" in r.json()["error"]["message"], r.text
     # the render stops: the tile counter settles well short of the image's 3969 tiles
     assert settled_tiles(lc) - before < 3969, "the timed-out render ran to the end"
+    # and the server renders again: the small scene's variant built by a job first (a
+    # build on a loaded machine can take longer than the 1 s limit itself; another
+    # background, so the render below is not a cache hit)
+    wait_job(lc, submit(lc, {"scene": variant(spec_scene(8, 8), 5)})["id"])
     assert lc.post("/v1/render", json=spec_scene(8, 8)).status_code == 200

@@ -22,6 +22,7 @@ from starlette.staticfiles import StaticFiles
 from starlette.types import Scope
 
 from .. import __version__
+from ..jobs import STATUSES
 from ..jobs.webhooks import Deliverer, server_key
 from ..scene.model import Scene
 from ..settings import Settings
@@ -108,11 +109,11 @@ _EXTRA: dict[tuple[str, str], dict[int, str]] = {
         "its checksum",
     },
     ("get", "/v1/jobs/{job_id}/events"): {404: "not_found"},
+    ("get", "/v1/jobs/{job_id}/deliveries"): {404: "not_found"},
     ("get", "/v1/examples/{name}"): {404: "not_found"},
 }
-_STATUS_PATTERN = (
-    "^(|(queued|running|done|failed|canceled)(,(queued|running|done|failed|canceled))*)$"
-)
+_STATUS_WORDS = "|".join(STATUSES)
+_STATUS_PATTERN = f"^(|({_STATUS_WORDS})(,({_STATUS_WORDS}))*)$"
 
 
 def _document_errors(schema: dict[str, Any]) -> None:
