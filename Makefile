@@ -32,7 +32,7 @@ lint: setup
 	$(BIN)/ruff format --check .
 
 test: setup system-deps lint
-	$(BIN)/pytest -q -ra
+	$(BIN)/pytest -q -ra -n 2 --dist loadfile
 
 bench-quick: setup
 	$(BIN)/tessera bench --quick --out artifacts/bench-quick
