@@ -24,7 +24,7 @@ def test_formats_list_the_table(client: httpx.Client) -> None:
                 row.reads,
                 row.writes,
             )
-    assert [f["name"] for f in got["meshes"]] == ["obj", "ply"]
+    assert [f["name"] for f in got["meshes"]] == ["gltf", "obj", "ply"]
     assert {f["name"] for f in got["scenes"] if f["reads"]} == {"tessera", "cs1230"}
     # The images are the writer's own table, in its order, with how pixels are stored.
     assert [f["name"] for f in got["images"]] == list(FORMATS)

@@ -39,7 +39,9 @@ def test_every_kind_is_listed_and_extensions_have_the_dot():
     assert all(f.reads and not f.writes for f in MESHES + TEXTURES)
 
 
-@pytest.mark.parametrize("fmt", MESHES, ids=lambda f: f.name)
+# glTF files carry their own structure and are expanded into part meshes (formats/gltf.py),
+# not read by load_mesh_file: tests/formats/test_gltf.py reads them against trimesh
+@pytest.mark.parametrize("fmt", [f for f in MESHES if f.name != "gltf"], ids=lambda f: f.name)
 def test_every_listed_mesh_format_loads(tmp_path, fmt):
     for ext in fmt.extensions:
         p = tmp_path / f"tri{ext}"
@@ -100,3 +102,11 @@ def test_the_scene_formats_read_and_write_as_listed():
     assert load_any_scene(json.dumps(b.model_dump(mode="json")).encode()) == b
     assert by_name["pov"].writes and not by_name["pov"].reads
     assert "sphere" in export_pov(a).text
+
+
+def test_every_model_file_suffix_is_in_the_meshes_table() -> None:
+    # what `tessera render model.X` and a mesh object's `file` read (formats/model_file.py)
+    from tessera.formats import model_file, table
+
+    listed = {ext for f in table.MESHES for ext in f.extensions}
+    assert set(model_file.SUFFIXES) <= listed, set(model_file.SUFFIXES) - listed

@@ -58,7 +58,23 @@ SCENES: tuple[FileFormat, ...] = (
 )
 
 MESHES: tuple[FileFormat, ...] = (
-    FileFormat("obj", (".obj",), "model/obj", True, False, "Wavefront OBJ (v, vt, vn, f)"),
+    FileFormat(
+        "gltf",
+        (".glb", ".gltf"),
+        "model/gltf-binary",
+        True,
+        False,
+        "glTF 2.0, binary or JSON + .bin + images: the default scene's mesh primitives, their "
+        "node transforms and materials (docs/scene-format-notes.md)",
+    ),
+    FileFormat(
+        "obj",
+        (".obj",),
+        "model/obj",
+        True,
+        False,
+        "Wavefront OBJ (v, vt, vn, f), with its mtllib/usemtl materials",
+    ),
     FileFormat(
         "ply",
         (".ply",),
