@@ -76,7 +76,9 @@ def server_factory(tmp_path: Path) -> Iterator[Callable[..., Any]]:
     yield from live_servers.server_factory_fixture(tmp_path)
 
 
-@pytest.fixture(scope="session")
+# module scope: Playwright's sync API keeps an event loop running in this thread while it
+# is open, and a test file after it in the same process (pytest-xdist) may call asyncio.run
+@pytest.fixture(scope="module")
 def browser() -> Iterator[Any]:
     """One Chromium for the session."""
     executable = chromium_path()

@@ -30,7 +30,7 @@ from ..errors import RenderCanceled, RenderTimeout, TesseraError
 from ..jobs import BaseJobStore, EngineSlot, EventHub, JobRunner, ResultStore, open_store
 from ..jobs.results import encode_result
 from ..scene.prepared import PreparedScene
-from ..scene.textures import decode_jobs, set_decoder
+from ..scene.textures import TextureBudget, decode_jobs, set_decoder
 from ..settings import Settings
 from .errors import InternalError, Unavailable, scrub_roots
 from .metrics import Metrics
@@ -220,7 +220,7 @@ class AppState:
                 log.exception("closing the engine failed")
         if self.store is not None:
             self.store.close()
-        set_decoder(None)
+        set_decoder(None, TextureBudget())  # this process's defaults again, not our limits
         self.workers.close()
 
     # ------------------------------------------------------------ workers, storage
