@@ -728,8 +728,10 @@ def test_escaped_mesh_key_is_still_read_off_the_event_loop(hostile: Server) -> N
     assert f"grid.obj line {lines}:" in body["errors"][0]["message"], body  # read to the end
     # Reading the file costs most of a second of CPU or more (the fast path over 750k
     # lines, then the line-by-line scan of 500k faces that names the last one), all of it
-    # on the loop's thread when the parse ran there.
-    assert loop_cpu < 0.25, loop_cpu
+    # on the loop's thread when the parse ran there; off it, the loop's share (receiving
+    # the body, answering /healthz) measured 0.1-0.28 s, the high end with another test
+    # file rendering beside this one (make test runs two workers).
+    assert loop_cpu < 0.45, loop_cpu
 
 
 def test_escaped_cs1230_keys_are_bounded_like_plain_ones(hostile: Server) -> None:
