@@ -223,3 +223,35 @@ def test_mode_switch_renders_identically(cl_engine, width):
     assert np.array_equal(images[0], images[16])
     assert np.array_equal(images[0], images[4])
     assert images[0].std() > 0.01  # an image, not a blank
+
+
+def test_default_width_follows_the_largest_tree(cl_engine, monkeypatch):
+    """Without ``bvh_width`` the node width is chosen from the largest tree (the top level's
+    objects or one mesh's triangles): binary below ``WIDE_MIN_PRIMITIVES``, 4-wide at or
+    above it, and the image is the binary walk's, bit for bit. The threshold is lowered
+    here so the rule is checked on a small scene."""
+    from tessera.scene import bvh
+
+    rng = np.random.default_rng(11)
+    v, f = _closed_mesh(rng, 12, 24)  # 12 x 24 x 2 = 576 triangles
+    scene = parse_scene(
+        {
+            "camera": {"eye": [0.5, 1.5, 6], "look_at": [0, 0, 0]},
+            "image": {"width": 48, "height": 32},
+            "lights": [{"type": "point", "position": [3, 5, 4], "color": [1, 1, 1]}],
+            "objects": [
+                {"type": "mesh", "vertices": v.tolist(), "faces": f.tolist(), "closed": True},
+                {"type": "sphere", "center": [2, 0, 0], "radius": 0.5},
+            ],
+        }
+    )
+    assert cl_engine.compile(scene).features.bvh_width == bvh.DEFAULT_WIDTH
+    binary = cl_engine.render_compiled(
+        cl_engine.compile(scene, options=RenderOptions(bvh_width=2))
+    ).image
+    monkeypatch.setattr(bvh, "WIDE_MIN_PRIMITIVES", len(f))
+    cs = cl_engine.compile(scene)
+    assert cs.features.bvh_width == bvh.WIDE_WIDTH
+    assert np.array_equal(cl_engine.render_compiled(cs).image, binary)
+    monkeypatch.setattr(bvh, "WIDE_MIN_PRIMITIVES", len(f) + 1)
+    assert cl_engine.compile(scene).features.bvh_width == bvh.DEFAULT_WIDTH

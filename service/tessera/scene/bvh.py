@@ -377,9 +377,21 @@ def check_bvh(nodes: np.ndarray, order: np.ndarray, lo: np.ndarray, hi: np.ndarr
 # slots come first.
 
 WIDTHS = (2, 4, 8)
-DEFAULT_WIDTH = 2  # the kernels' default node width (docs/bench/traversal.md: why)
+DEFAULT_WIDTH = 2  # the kernels' node width for small trees (docs/bench/traversal.md: why)
+WIDE_WIDTH = 4  # the width chosen for big trees
+# A scene whose largest tree (the top level over its objects, or one mesh's triangles)
+# holds at least this many primitives is walked 4-wide: on the 1M-sphere grid BVH4 traced
+# 44% more rays/s than BVH2 and on the 100k grid 8% more, while at 1k-100k primitives the
+# widths measured within noise and on the 7-object bench scene BVH2 was 8% faster
+# (docs/bench/traversal.md).
+WIDE_MIN_PRIMITIVES = 100_000
 WIDE_EMPTY = 0xFFFFFFFF
 _ROW_BOX = ((0, 0), (4, 0), (0, 1), (4, 1), (0, 2), (4, 2))  # (bmin/bmax offset, axis)
+
+
+def auto_width(largest_tree: int) -> int:
+    """The node width for a scene whose largest BVH holds ``largest_tree`` primitives."""
+    return WIDE_WIDTH if largest_tree >= WIDE_MIN_PRIMITIVES else DEFAULT_WIDTH
 
 
 def wide_records(width: int) -> int:

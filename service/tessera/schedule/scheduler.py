@@ -466,9 +466,10 @@ class TileScheduler:
         its specialised variant compiles."""
         for r in list(self.runners):
             for clamp in (False, True):
-                generic = dataclasses.replace(
-                    cs, features=KernelFeatures.everything(clamp_bounces=clamp)
+                feats = KernelFeatures.everything(
+                    clamp_bounces=clamp, bvh_width=cs.features.bvh_width
                 )
+                generic = dataclasses.replace(cs, features=feats)
                 r.prepare_in_background(generic, self.tile_size_for(r))
 
     def prepare(self, frame: Frame) -> tuple[float, str]:

@@ -137,7 +137,7 @@ def compile_scene(
         max_depth=max_depth if secondary else 0,
         supersample=samples > 1 or (img.adaptive is not None and opts.adaptive),
         use_bvh=geo.use_bvh,
-        bvh_width=opts.bvh_width,
+        bvh_width=geo.bvh_width,
         ray_lanes=opts.ray_lanes,
         clamp_bounces=img.clamp_bounces and secondary,
         textures=used_tex,

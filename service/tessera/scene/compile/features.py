@@ -112,7 +112,8 @@ class RenderOptions:
     max_depth: int | None = None  # override image.max_depth
     weight_cutoff: float | str = "auto"  # "auto": cannot change the 8-bit result; 0: off
     use_bvh: bool | None = None  # None: when the scene has >= BVH_MIN_OBJECTS bounded objects
-    bvh_width: int = DEFAULT_WIDTH  # BVH node width (2, 4 or 8; scene/bvh.py)
+    # BVH node width (2, 4 or 8); None: by the largest tree's size (scene/bvh.py, auto_width)
+    bvh_width: int | None = None
     ray_lanes: int = -1  # per-ray traversal at <= this many active lanes; -1: by device type
     specialize: bool = True  # False: the all-features kernel
     double: bool = False  # float64 kernels (cl_khr_fp64)

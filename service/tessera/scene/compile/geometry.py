@@ -18,7 +18,7 @@ import numpy as np
 from ...device import layout as L
 from ...shapes import SHAPES
 from .. import model as M
-from ..bvh import DEFAULT_WIDTH, WIDE_EMPTY, build_bvh, collapse
+from ..bvh import DEFAULT_WIDTH, WIDE_EMPTY, auto_width, build_bvh, collapse
 from ..flat import FLAG_CAPPED, FLAG_SMOOTH, KIND, FlatScene
 
 BVH_MIN_OBJECTS = 4  # below this a brute-force loop is as fast as the BVH walk (bench_scene, 5 bounded objects: the BVH is 1.2x faster)
@@ -339,6 +339,7 @@ class Geometry:
     use_bvh: bool
     any_transform: bool
     triangles: int
+    bvh_width: int  # the node width the BVHs were laid out in
 
 
 OBJECT_CHUNK = 262144  # objects packed per block
@@ -421,10 +422,11 @@ def build_geometry(
     repeats: list,
     meshes: list,
     use_bvh: bool | None,
-    bvh_width: int = DEFAULT_WIDTH,
+    bvh_width: int | None = DEFAULT_WIDTH,
 ) -> Geometry:
     """Pack the object table (bounded objects first, then planes), the BVHs (binary, or
-    collapsed to wide nodes of ``bvh_width``) and the mesh triangles. ``textured[j]`` says whether material j has a texture (a textured sphere
+    collapsed to wide nodes of ``bvh_width``; None: ``auto_width`` of the largest tree) and
+    the mesh triangles. ``textured[j]`` says whether material j has a texture (a textured sphere
     keeps its matrix so the texture turns with it); ``repeats[j]`` its repeat."""
     bad = M.singular_rows(flat.matrices)
     if len(bad):
@@ -512,6 +514,9 @@ def build_geometry(
     # Top-level BVH over the bounded objects; then each mesh's own BVH after it.
     want = use_bvh if use_bvh is not None else nb >= BVH_MIN_OBJECTS
     want = bool(want and nb > 0)
+    if bvh_width is None:
+        per_mesh = np.diff(np.append(pack.tri_base, len(pack.triangles)))
+        bvh_width = auto_width(max([nb if want else 0, *per_mesh.tolist()]))
     if want:
         tlas, order = build_bvh(blo, bhi)
         if bvh_width > 2:
@@ -559,4 +564,5 @@ def build_geometry(
         use_bvh=want,
         any_transform=any_transform or bool(is_mesh.any()),
         triangles=len(pack.triangles),
+        bvh_width=bvh_width,
     )
