@@ -55,8 +55,9 @@ inline void passes_hit(const __global Material* materials, const __global float4
     v3 diffuse = zero;
     if (any(hitm)) {
         MatLanes ml = material_lanes(hit.mat, hitm);
-        /* the diffuse factor, row 1 of the parameter block (Phong's kd O_d, phong.cl) */
-        diffuse = material_param_xyz(materials, &ml, 1);
+        /* the diffuse factor: the models' albedo_row of the parameter block (Phong's kd O_d,
+         * phong.cl; materials/spec.py) */
+        diffuse = material_param_xyz(materials, &ml, MATERIAL_ALBEDO_ROW);
 #if TESSERA_TEXTURES
         diffuse = textured_colour(materials, texels, texinfo, hit.mat, hitm, diffuse, hit.u, hit.v);
 #endif

@@ -2,6 +2,7 @@
 scene model's union, the kernel codes, the ``has_<model>`` flags, the kernel sources and
 the calls of each model's shading are derived from it, not kept equal by hand."""
 
+import dataclasses
 import re
 import typing
 from dataclasses import fields
@@ -192,6 +193,7 @@ from tessera.reference.render import render_reference
 from tessera.scene import parse_scene
 from tessera.scene.compile import KernelFeatures, compile_scene
 from tessera.scene.compile.materials import material_table
+import dataclasses
 from dataclasses import fields
 
 toy = {"type": "toy", "colour": [0.125, 0.5, 1.0]}
@@ -294,3 +296,30 @@ def test_a_new_model_needs_only_its_module_its_kernel_file_and_its_registry_entr
     np.testing.assert_allclose(got["kernel_centre"], [0.125, 0.5, 1.0], atol=1e-6)
     assert got["kernel_max_diff"] < 1e-5
     assert "rgb <0.125, 0.5, 1>" in got["pov"]
+
+
+def test_albedo_row_holds_each_models_diffuse_reflectance(monkeypatch):
+    """The albedo pass reads MATERIAL_ALBEDO_ROW: for Phong that row holds kd O_d as packed,
+    the generated header defines it, and models that disagree on the row are refused."""
+    scene = parse_scene(
+        {
+            "camera": {"eye": [0, 0, 5], "look_at": [0, 0, 0]},
+            "coefficients": {"kd": 0.7},
+            "objects": [
+                {
+                    "type": "sphere",
+                    "center": [0, 0, 0],
+                    "radius": 1,
+                    "material": {"diffuse": [0.5, 0.25, 1.0]},
+                },
+            ],
+        }
+    )
+    rec = material_table(scene, [scene.objects[0].material])[0]
+    row = materials.albedo_row()
+    np.testing.assert_allclose(rec["param"][row][:3], [0.35, 0.175, 0.7], rtol=1e-6)
+    assert f"#define MATERIAL_ALBEDO_ROW {row}\n" in materials.cl_codes()
+    other = dataclasses.replace(materials.MATERIALS[0], name="other", albedo_row=row + 1)
+    monkeypatch.setattr(materials, "MATERIALS", (*materials.MATERIALS, other))
+    with pytest.raises(ValueError, match="albedo_row"):
+        materials.albedo_row()

@@ -39,9 +39,21 @@ def kernel_sources() -> list[str]:
     return [m.kernel for m in MATERIALS]
 
 
+def albedo_row() -> int:
+    """The parameter row the albedo pass reads: every model's ``albedo_row``, which must
+    agree (the pass reads one row for all lanes; a model keeping its diffuse reflectance
+    elsewhere needs a per-lane row in kernels/entry/passes.cl first)."""
+    rows = {m.albedo_row for m in MATERIALS}
+    if len(rows) != 1:
+        raise ValueError(f"material models disagree on albedo_row: {sorted(rows)}")
+    return rows.pop()
+
+
 def cl_codes() -> str:
-    """The kernels' ``MATERIAL_*`` constants."""
-    return registry.cl_codes("MATERIAL", MATERIALS)
+    """The kernels' ``MATERIAL_*`` constants and ``MATERIAL_ALBEDO_ROW``."""
+    return (
+        registry.cl_codes("MATERIAL", MATERIALS) + f"#define MATERIAL_ALBEDO_ROW {albedo_row()}\n"
+    )
 
 
 def cl_flags_check() -> str:
@@ -60,6 +72,7 @@ def cl_cases() -> str:
 
 __all__ = [
     "BY_NAME",
+    "albedo_row",
     "CODES",
     "DEFAULT",
     "MATERIALS",

@@ -45,6 +45,9 @@ class MaterialModel(KernelNamed):
     pov: Callable[[Any, Any], str]
     # Whether it needs the kernels' TESSERA_SPECULAR code (a specular lobe that is not 0).
     specular: Callable[[Any], bool] = _no_specular
+    # The row of its parameter block whose xyz is its diffuse reflectance (before the
+    # texture), what the albedo pass writes (kernels/entry/passes.cl, MATERIAL_ALBEDO_ROW).
+    albedo_row: int = 1
 
     @property
     def kernel(self) -> str:
