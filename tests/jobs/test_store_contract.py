@@ -632,3 +632,103 @@ def test_a_version_2_sqlite_file_keeps_its_jobs_through_the_rebuild(tmp_path) ->
         assert [r.id for r in store.page()[0]] == [d.id, "j_b", "j_a"]
     finally:
         store.close()
+
+
+def _sequence(k: int = 0, frames=(1, 2, 3, 4), chunk: int = 2, **kw) -> NewJob:
+    spec = ",".join(str(f) for f in frames)
+    return _new(k, frames={"spec": spec, "list": list(frames), "chunk": chunk}, **kw)
+
+
+def test_a_sequence_is_one_job_with_a_row_per_frame(backend) -> None:
+    store = backend.open()
+    (rec,), _ = store.submit([_sequence(1, (5, 1, 9))], max_queued=10, owner="o")
+    assert rec.frames == {"spec": "5,1,9", "list": [5, 1, 9], "chunk": 2}
+    assert (rec.status, rec.batch, rec.tiles_done, rec.tiles_total) == ("queued", None, 0, 3)
+    api = rec.as_api()
+    assert api["frames"]["list"] == [5, 1, 9] and api["frames"]["count"] == 3
+    assert api["progress"] == {"tiles_done": 0, "tiles_total": 3, "frames_done": 0,
+                               "frames_total": 3}  # fmt: skip
+    assert [(f.pos, f.frame, f.status, f.attempts) for f in store.frames(rec.id)] == [
+        (0, 5, "queued", 0), (1, 1, "queued", 0), (2, 9, "queued", 0),
+    ]  # fmt: skip
+    assert store.frame(rec.id, 9).pos == 2 and store.frame(rec.id, 2) is None
+    assert store.counts()["queued"] == 1  # one job, however many frames
+    (plain,), _ = store.submit([_new(2)], max_queued=10)
+    assert plain.frames is None and store.frames(plain.id) == []
+    assert plain.as_api()["frames"] is None and "frames_done" not in plain.as_api()["progress"]
+
+
+def test_sequence_frames_progress_retry_and_finish(backend) -> None:
+    store = backend.open()
+    (rec,), _ = store.submit([_sequence(1)], max_queued=10)
+    assert store.start_frames(rec.id, [1, 2]) is None  # not running here: nothing recorded
+    assert store.frames(rec.id)[0].attempts == 0
+    assert store.claim_next().id == rec.id
+    assert store.start_frames(rec.id, [1, 2]) == 1
+    assert store.finish_frame(rec.id, 1, "done", stats={"rays": 7}, result_path="a/1.png",
+                              result_sha256="s1")  # fmt: skip
+    one = store.frame(rec.id, 1)
+    assert (one.status, one.stats, one.result_path, one.result_sha256) == (
+        "done", {"rays": 7}, "a/1.png", "s1",
+    )  # fmt: skip
+    assert one.finished_at is not None
+    assert store.get(rec.id).tiles_done == 1  # progress counts frames
+    # a device error on frame 2: the job is queued again, frame 1 stays done
+    assert store.requeue(rec.id, error="retrying frames 2: device went away")
+    again = store.get(rec.id)
+    assert (again.status, again.tiles_done) == ("queued", 1)
+    assert store.frame(rec.id, 2).state(again.status) == "queued"  # left running: queued
+    assert store.claim_next().id == rec.id and store.get(rec.id).tiles_done == 1
+    assert store.start_frames(rec.id, [1, 2]) == 2  # frame 2's second attempt; 1 is done
+    assert store.frame(rec.id, 1).attempts == 1
+    assert store.finish_frame(rec.id, 2, "done", result_path="a/2.png")
+    assert store.start_frames(rec.id, [3, 4]) == 1
+    assert store.finish_frame(rec.id, 3, "done") and store.finish_frame(rec.id, 4, "done")
+    assert store.finish(rec.id, "done", stats={"frames": 4}, tiles_done=4, tiles_total=4)
+    done = store.get(rec.id)
+    assert (done.status, done.tiles_done, done.tiles_total) == ("done", 4, 4)
+    assert [f.state("done") for f in store.frames(rec.id)] == ["done"] * 4
+    assert not store.finish_frame(rec.id, 4, "failed")  # the job is not running any more
+    # a frame whose stored result fails its checksum renders again: the job is queued
+    assert store.rerun_frame(rec.id, 2) and not store.rerun_frame(rec.id, 2)
+    back = store.get(rec.id)
+    assert (back.status, back.tiles_done) == ("queued", 3)
+    assert store.frame(rec.id, 2).status == "queued" and store.frame(rec.id, 2).result_path is None
+
+
+def test_a_canceled_sequence_records_no_more_frames(backend) -> None:
+    store = backend.open()
+    (rec,), _ = store.submit([_sequence(1)], max_queued=10, owner="o")
+    store.claim_next()
+    store.start_frames(rec.id, [1, 2])
+    store.finish_frame(rec.id, 1, "done")
+    canceled, before = store.cancel(rec.id, "o")
+    assert before == "running" and canceled.status == "canceled"
+    assert not store.finish_frame(rec.id, 2, "done")
+    assert store.start_frames(rec.id, [3, 4]) is None
+    states = [f.state(canceled.status) for f in store.frames(rec.id)]
+    assert states == ["done", "canceled", "canceled", "canceled"]
+    assert store.get(rec.id).tiles_done == 1
+
+
+def test_a_sequence_survives_a_restart(backend) -> None:
+    first = backend.open(lease_s=1.0)
+    (rec,), _ = first.submit([_sequence(1, (1, 2, 3))], max_queued=10)
+    first.claim_next()
+    first.start_frames(rec.id, [1, 2])
+    first.finish_frame(rec.id, 1, "done", result_path="r/1.png", result_sha256="x")
+    first.close()  # the server died rendering frame 2
+
+    second = backend.open(lease_s=1.0)
+    if backend.name == "postgresql":
+        time.sleep(1.1)  # the dead server's lease runs out
+    requeued, _ = second.recover(max_attempts=3)
+    assert requeued == [rec.id]
+    back = second.get(rec.id)
+    assert (back.status, back.tiles_done, back.tiles_total) == ("queued", 1, 3)
+    assert back.frames == {"spec": "1,2,3", "list": [1, 2, 3], "chunk": 2}
+    frames = second.frames(rec.id)
+    assert [(f.frame, f.state(back.status)) for f in frames] == [
+        (1, "done"), (2, "queued"), (3, "queued"),
+    ]  # fmt: skip
+    assert frames[0].result_path == "r/1.png" and frames[1].attempts == 1

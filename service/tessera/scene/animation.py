@@ -144,9 +144,14 @@ class Animation(_Strict):
 # --------------------------------------------------------------------------- frames
 
 
+class FrameLimitError(ValueError):
+    """A frame list with more frames than the limit (a ValueError, as every bad list is)."""
+
+
 def parse_frames(spec: str, limit: int = MAX_FRAMES) -> list[int]:
     """``"1-48"``, ``"1-240x2"``, ``"1,5,10-20"`` -> the frames, in the order given, each
-    once; ValueError naming the part that is wrong."""
+    once; ValueError naming the part that is wrong (:class:`FrameLimitError` when there
+    are more than ``limit``)."""
     if not isinstance(spec, str) or not spec.strip():
         raise ValueError("a frame list is like 1-48, 1-240x2 or 1,5,10-20 (got nothing)")
     frames: list[int] = []
@@ -172,7 +177,7 @@ def parse_frames(spec: str, limit: int = MAX_FRAMES) -> list[int]:
             raise ValueError(f"frame list part {part.strip()!r}: a step needs a range (N-MxS)")
         count = (b - a) // step + 1
         if len(frames) + count > limit:
-            raise ValueError(f"frame list {spec!r} has more than {limit} frames (the limit)")
+            raise FrameLimitError(f"frame list {spec!r} has more than {limit} frames (the limit)")
         for f in range(a, b + 1, step):
             if f not in seen:
                 seen.add(f)

@@ -38,9 +38,11 @@ from .records import (
     COLUMNS,
     EVENT_COLUMNS,
     FINAL_STATUSES,
+    FRAME_COLUMNS,
     STATUSES,
     ClientTokenConflict,
     DependencyError,
+    FrameRecord,
     JobRecord,
     NewJob,
     QueueFull,
@@ -48,6 +50,7 @@ from .records import (
     StorageError,
     WebhookEvent,
     event,
+    frame_record,
     is_storage_fault,
     iso,
     new_id,
@@ -83,6 +86,23 @@ WEBHOOK_STEPS = (
     "status_code INTEGER, error TEXT, duration_ms DOUBLE PRECISION, "
     "PRIMARY KEY (event_id, attempt))",
 )
+
+# Schema version 5 on both backends: sequence jobs (an animated scene's frames). The job
+# row carries its frame list (``frames``, JSON); each frame has a row of job_frames with
+# its state, its chunk's attempts and its result (as a job row holds a single image's).
+FRAME_STEPS = (
+    "ALTER TABLE jobs ADD COLUMN frames TEXT",
+    "CREATE TABLE IF NOT EXISTS job_frames ("
+    "job_id TEXT NOT NULL, pos INTEGER NOT NULL, frame INTEGER NOT NULL, "
+    "status TEXT NOT NULL DEFAULT 'queued', attempts INTEGER NOT NULL DEFAULT 0, "
+    "error TEXT, stats TEXT, result_path TEXT, result_sha256 TEXT, "
+    "finished_at DOUBLE PRECISION, PRIMARY KEY (job_id, pos))",
+    "CREATE UNIQUE INDEX IF NOT EXISTS job_frames_frame ON job_frames (job_id, frame)",
+)
+
+# A sequence job keeps the frames it finished through a re-queue (they are stored): its
+# progress (tiles_done counts its frames) stays; a single image starts again from 0.
+_KEEP_FRAMES = "tiles_done = CASE WHEN frames IS NULL THEN 0 ELSE tiles_done END"
 
 
 @dataclass(frozen=True)
@@ -305,8 +325,8 @@ class JobStore(ABC):
                     "INSERT INTO jobs (id, batch, idx, name, status, priority, format, scene, "
                     "scene_hash, width, height, created_at, started_at, finished_at, stats, "
                     "result_path, cache_hit, owner, client_token, request_hash, result_sha256, "
-                    "encoding, after_ids, after_any_outcome, notify) "
-                    "VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?) "
+                    "encoding, after_ids, after_any_outcome, notify, frames, tiles_total) "
+                    "VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?) "
                     f"RETURNING {COLUMNS}",
                     (
                         ids[i],
@@ -334,9 +354,16 @@ class JobStore(ABC):
                         json.dumps(after) if after else None,
                         1 if j.after_any_outcome else 0,
                         json.dumps(j.notify) if j.notify else None,
+                        json.dumps(j.frames) if j.frames else None,
+                        len(j.frames["list"]) if j.frames else 0,
                     ),
                 ).fetchall()[0]
                 out.append(record(row))
+                for pos, frame in enumerate(j.frames["list"] if j.frames else ()):
+                    ex.execute(
+                        "INSERT INTO job_frames (job_id, pos, frame) VALUES (?, ?, ?)",
+                        (ids[i], pos, frame),
+                    )
                 if done:
                     self._enqueue(ex, ids[i], "done")
             for i, after in enumerate(deps):
@@ -466,7 +493,7 @@ class JobStore(ABC):
         now, n = time.time(), int(self.suspect_crashes)
         rows, _ = self._write(
             "UPDATE jobs SET status = 'running', started_at = ?, attempts = attempts + 1, "
-            "tiles_done = 0, error = NULL, lease_owner = ?, lease_expires = ? "
+            f"{_KEEP_FRAMES}, error = NULL, lease_owner = ?, lease_expires = ? "
             "WHERE status = 'queued' AND seq = (SELECT seq FROM jobs WHERE status = 'queued' "
             f"AND (? OR crashes < {n}) ORDER BY crashes >= {n}, priority DESC, seq LIMIT 1"
             f"{self.skip_locked}) RETURNING {COLUMNS}",
@@ -545,8 +572,8 @@ class JobStore(ABC):
         """Put a job this server runs back in the queue (shutdown, transient device error)."""
         with self._tx() as ex:
             cur = ex.execute(
-                "UPDATE jobs SET status = 'queued', started_at = NULL, tiles_done = 0, error = ?, "
-                "lease_owner = NULL, lease_expires = NULL "
+                f"UPDATE jobs SET status = 'queued', started_at = NULL, {_KEEP_FRAMES}, "
+                "error = ?, lease_owner = NULL, lease_expires = NULL "
                 "WHERE id = ? AND status = 'running' AND lease_owner = ?",
                 (error, job_id, self.server_id),
             )
@@ -641,7 +668,7 @@ class JobStore(ABC):
                 else:
                     # it may have caused the crash: it runs again alone, after the others
                     ex.execute(
-                        "UPDATE jobs SET status = 'queued', started_at = NULL, tiles_done = 0, "
+                        f"UPDATE jobs SET status = 'queued', started_at = NULL, {_KEEP_FRAMES}, "
                         "crashes = crashes + 1, lease_owner = NULL, lease_expires = NULL "
                         "WHERE id = ?",
                         (jid,),
@@ -667,6 +694,116 @@ class JobStore(ABC):
                 self._notify(ex, "tessera_control", "queued")
         self._settled(released, cascade)
         return requeued, failed
+
+    # ------------------------------------------------------------------ frames
+
+    def frames(self, job_id: str) -> list[FrameRecord]:
+        """A sequence job's frames in the order of its frame list (none for other jobs)."""
+        return [
+            frame_record(r)
+            for r in self._read(
+                f"SELECT {FRAME_COLUMNS} FROM job_frames WHERE job_id = ? ORDER BY pos", (job_id,)
+            )
+        ]
+
+    def frame(self, job_id: str, frame: int) -> FrameRecord | None:
+        """One frame of a sequence job (by its number), None when not one of its frames."""
+        rows = self._read(
+            f"SELECT {FRAME_COLUMNS} FROM job_frames WHERE job_id = ? AND frame = ?",
+            (job_id, int(frame)),
+        )
+        return frame_record(rows[0]) if rows else None
+
+    _HELD = "EXISTS (SELECT 1 FROM jobs WHERE id = ? AND status = 'running' AND lease_owner = ?)"
+
+    def start_frames(self, job_id: str, frames: Sequence[int]) -> int | None:
+        """A chunk of a job this server runs starts: its frames that are not done are
+        running, their attempts + 1. The chunk's attempts (the most of its frames), or
+        None when the job is not running here any more."""
+        if not frames:
+            return 0
+        marks = ",".join("?" * len(frames))
+        with self._tx() as ex:
+            cur = ex.execute(
+                "UPDATE job_frames SET status = 'running', attempts = attempts + 1, error = NULL "
+                f"WHERE job_id = ? AND frame IN ({marks}) AND status <> 'done' AND {self._HELD}",
+                (job_id, *frames, job_id, self.server_id),
+            )
+            if cur.rowcount == 0:
+                return None
+            (most,) = ex.execute(
+                f"SELECT MAX(attempts) FROM job_frames WHERE job_id = ? AND frame IN ({marks})",
+                (job_id, *frames),
+            ).fetchone()
+        return int(most)
+
+    def finish_frame(
+        self,
+        job_id: str,
+        frame: int,
+        status: str,
+        *,
+        error: str | None = None,
+        stats: dict | None = None,
+        result_path: str | None = None,
+        result_sha256: str | None = None,
+    ) -> bool:
+        """A frame of a job this server runs is done (its result stored) or failed; the
+        job's progress (tiles_done) becomes its frames done. False when the job is not
+        running here any more (canceled, or its lease taken over): nothing recorded."""
+        assert status in ("done", "failed")
+        with self._tx() as ex:
+            cur = ex.execute(
+                "UPDATE job_frames SET status = ?, error = ?, stats = ?, result_path = ?, "
+                f"result_sha256 = ?, finished_at = ? WHERE job_id = ? AND frame = ? AND {self._HELD}",
+                (
+                    status,
+                    error,
+                    json.dumps(stats) if stats is not None else None,
+                    result_path,
+                    result_sha256,
+                    time.time(),
+                    job_id,
+                    int(frame),
+                    job_id,
+                    self.server_id,
+                ),
+            )
+            if cur.rowcount != 1:
+                return False
+            ex.execute(
+                "UPDATE jobs SET tiles_done = (SELECT COUNT(*) FROM job_frames "
+                "WHERE job_id = ? AND status = 'done') WHERE id = ?",
+                (job_id, job_id),
+            )
+        return True
+
+    def rerun_frame(self, job_id: str, frame: int) -> bool:
+        """A done frame whose stored result failed its checksum renders again: the frame
+        is queued, and its job (done or not) goes back to the queue if it had finished."""
+        with self._tx() as ex:
+            cur = ex.execute(
+                "UPDATE job_frames SET status = 'queued', result_path = NULL, "
+                "result_sha256 = NULL, finished_at = NULL, "
+                "error = 'the stored result failed its checksum; rendering again' "
+                "WHERE job_id = ? AND frame = ? AND status = 'done'",
+                (job_id, int(frame)),
+            )
+            if cur.rowcount != 1:
+                return False
+            ex.execute(
+                "UPDATE jobs SET tiles_done = (SELECT COUNT(*) FROM job_frames "
+                "WHERE job_id = ? AND status = 'done') WHERE id = ?",
+                (job_id, job_id),
+            )
+            requeued = ex.execute(
+                "UPDATE jobs SET status = 'queued', started_at = NULL, finished_at = NULL "
+                "WHERE id = ? AND status = 'done'",
+                (job_id,),
+            ).rowcount
+            if requeued:
+                self._notify(ex, "tessera_control", "queued")
+        return True
 
     # ------------------------------------------------------------------ webhooks
 

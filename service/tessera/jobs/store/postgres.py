@@ -34,7 +34,7 @@ import psycopg
 from psycopg import conninfo
 from psycopg_pool import ConnectionPool
 
-from .base import DEFAULT_LEASE_S, WEBHOOK_STEPS, Executor, JobStore, Migration
+from .base import DEFAULT_LEASE_S, FRAME_STEPS, WEBHOOK_STEPS, Executor, JobStore, Migration
 from .records import StoreUnavailable
 
 log = logging.getLogger("tessera.jobs")
@@ -111,6 +111,7 @@ MIGRATIONS = (
         ),
     ),
     Migration("webhooks", WEBHOOK_STEPS),
+    Migration("frames", FRAME_STEPS),
 )
 
 

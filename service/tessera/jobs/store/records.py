@@ -108,6 +108,56 @@ class NewJob:
     after: list[tuple[str, str | int]] = field(default_factory=list)
     after_any_outcome: bool = False  # start when they finished, failed or canceled too
     notify: dict | None = None  # webhook: {"url": ..., "events": [...]}
+    # a sequence job (an animated scene's frames): {"spec": "1-48", "list": [1, ...],
+    # "chunk": 8}; one job row, one job_frames row per frame (its state and result)
+    frames: dict | None = None
+
+
+FRAME_STATUSES = ("queued", "running", "done", "failed")
+
+
+@dataclass
+class FrameRecord:
+    """One row of the job_frames table: a frame of a sequence job."""
+
+    job_id: str
+    pos: int  # its place in the job's frame list (chunk k holds pos k*chunk .. k*chunk+chunk-1)
+    frame: int
+    status: str  # FRAME_STATUSES
+    attempts: int  # times its chunk was started
+    error: str | None
+    stats: dict | None
+    result_path: str | None
+    result_sha256: str | None
+    finished_at: float | None
+
+    def state(self, job_status: str) -> str:
+        """What the API shows: a frame left running or queued by a job that is not running
+        any more (re-queued, canceled, failed) is queued, or ends with the job."""
+        if self.status in ("done", "failed"):
+            return self.status
+        if job_status in ("canceled", "failed"):
+            return job_status
+        if job_status == "running":
+            return self.status
+        return "queued"
+
+    def as_api(self, job_status: str) -> dict[str, Any]:
+        return {"frame": self.frame, "status": self.state(job_status), "attempts": self.attempts}
+
+
+FRAME_COLUMNS = (
+    "job_id, pos, frame, status, attempts, error, stats, result_path, result_sha256, finished_at"
+)
+
+
+def frame_record(row: tuple | Any) -> FrameRecord:
+    """A row of ``SELECT {FRAME_COLUMNS}``."""
+    job_id, pos, frame, status, attempts, error, stats, path, sha, finished = row
+    return FrameRecord(
+        job_id, pos, frame, status, attempts, error, json.loads(stats) if stats else None,
+        path, sha, finished,
+    )  # fmt: skip
 
 
 @dataclass
@@ -146,6 +196,7 @@ class JobRecord:
     after: list[str] = field(default_factory=list)  # the jobs it waits for (ids)
     after_any_outcome: bool = False
     notify: dict | None = None  # webhook: {"url": ..., "events": [...]}
+    frames: dict | None = None  # a sequence job: {"spec", "list", "chunk"} (NewJob.frames)
 
     def image_encoding(self) -> str:
         """The scene's ``image.encoding`` (read from its JSON for jobs stored before the
@@ -165,6 +216,18 @@ class JobRecord:
     def as_api(self) -> dict[str, Any]:
         """The Job object of docs/api-contract.md."""
         base = f"/v1/jobs/{self.id}"
+        progress: dict[str, Any] = {"tiles_done": self.tiles_done, "tiles_total": self.tiles_total}
+        frames = None
+        links = {"self": base, "image": f"{base}/image", "events": f"{base}/events"}
+        if self.frames is not None:  # a sequence: progress counts frames (tiles_* too)
+            progress.update(frames_done=self.tiles_done, frames_total=self.tiles_total)
+            frames = {
+                "spec": self.frames["spec"],
+                "list": list(self.frames["list"]),
+                "chunk": self.frames["chunk"],
+                "count": len(self.frames["list"]),
+            }
+            links["image"] = f"{base}/frames/{{frame}}/image"
         return {
             "id": self.id,
             "name": self.name,
@@ -176,7 +239,7 @@ class JobRecord:
             "created_at": iso(self.created_at),
             "started_at": iso(self.started_at),
             "finished_at": iso(self.finished_at),
-            "progress": {"tiles_done": self.tiles_done, "tiles_total": self.tiles_total},
+            "progress": progress,
             "error": self.error,
             "stats": self.stats,
             "width": self.width,
@@ -187,7 +250,8 @@ class JobRecord:
             "after": list(self.after),
             "after_any_outcome": self.after_any_outcome,
             "notify": self.notify,
-            "links": {"self": base, "image": f"{base}/image", "events": f"{base}/events"},
+            "frames": frames,
+            "links": links,
         }
 
 
@@ -195,7 +259,7 @@ COLUMNS = (
     "seq, id, batch, idx, name, status, priority, format, scene, scene_hash, width, height, "
     "created_at, started_at, finished_at, tiles_done, tiles_total, attempts, error, stats, "
     "result_path, cache_hit, owner, client_token, result_sha256, crashes, encoding, "
-    "lease_owner, lease_expires, after_ids, after_any_outcome, notify"
+    "lease_owner, lease_expires, after_ids, after_any_outcome, notify, frames"
 )
 
 EVENT_COLUMNS = (
@@ -263,6 +327,7 @@ def record(row: tuple | Any) -> JobRecord:
         after_ids,
         any_outcome,
         notify,
+        frames,
     ) = row
     return JobRecord(
         seq=seq,
@@ -297,4 +362,5 @@ def record(row: tuple | Any) -> JobRecord:
         after=json.loads(after_ids) if after_ids else [],
         after_any_outcome=bool(any_outcome),
         notify=json.loads(notify) if notify else None,
+        frames=json.loads(frames) if frames else None,
     )

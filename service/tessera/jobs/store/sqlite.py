@@ -17,7 +17,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from .base import DEFAULT_LEASE_S, WEBHOOK_STEPS, Executor, JobStore, Migration
+from .base import DEFAULT_LEASE_S, FRAME_STEPS, WEBHOOK_STEPS, Executor, JobStore, Migration
 from .records import StoreUnavailable
 
 _JOBS = """
@@ -140,6 +140,7 @@ MIGRATIONS = (
         ),
     ),
     Migration("webhooks", WEBHOOK_STEPS),
+    Migration("frames", FRAME_STEPS),
 )
 
 
