@@ -35,6 +35,7 @@ from pydantic import ValidationError
 from ..errors import FieldError, LimitError, SceneError
 from ..imageio import parse_format
 from ..jobs.pending import weight
+from ..scene.animation import FrameLimitError, parse_frames
 from ..scene.parse import errors_from_validation
 from ..scene.prepared import PreparedScene
 from ..settings import Limits
@@ -153,6 +154,7 @@ class PreparedJobs:
     after: tuple[tuple[tuple[str, str | int], ...], ...] = ()
     after_any_outcome: bool = False
     notify: dict | None = None  # {"url": ..., "events": [...]}, checked by the route
+    frames: dict | None = None  # a sequence job: {"spec", "list", "chunk"} (NewJob.frames)
 
 
 def _dependencies(
@@ -229,6 +231,35 @@ def _refuse_cycles(own: dict[int, list[tuple[str, str | int]]]) -> None:
                 stack.append(iter(edges[nxt]))
 
 
+DEFAULT_CHUNK = 8
+"""Frames per task of a sequence job submitted without ``chunk``: a fixed default (not
+the cost model: estimating a scene's frame time takes probe renders, which a submit does
+not run). A task reads the scene's assets once and overlaps each frame's host compile with
+the render before it; it is what a device error retries."""
+
+
+def _sequence(req: JobRequest, scenes: list[PreparedScene]) -> dict | None:
+    """``frames`` / ``chunk`` of the request checked (422 naming the field and the rule):
+    the sequence's ``{"spec", "list", "chunk"}``, or None for a job of single images."""
+    if req.frames is None and req.chunk is None:
+        return None
+    if req.frames is None:
+        raise SceneError([FieldError("chunk", "chunk (frames per task) goes with frames")])
+    if req.scene is None:
+        raise SceneError(
+            [FieldError("frames", "frames go with scene (one animated scene), not scenes")]
+        )
+    if scenes[0].model().animation is None:
+        raise SceneError([FieldError("frames", "the scene has no animation block")])
+    try:
+        frames = parse_frames(req.frames)
+    except FrameLimitError as e:
+        raise LimitError([FieldError("frames", str(e))]) from None
+    except ValueError as e:
+        raise SceneError([FieldError("frames", str(e))]) from None
+    return {"spec": req.frames, "list": frames, "chunk": req.chunk or DEFAULT_CHUNK}
+
+
 def prepare_jobs(body: bytes, limits: Limits, texture_dir: Path | None) -> PreparedJobs:
     """Validate the envelope and every scene (paths prefixed ``scene`` / ``scenes[i]``)."""
     data = guard.load_json(body, limits.max_json_depth)
@@ -278,8 +309,11 @@ def prepare_jobs(body: bytes, limits: Limits, texture_dir: Path | None) -> Prepa
             scenes.append(prepared)
         if errors:
             raise SceneError(errors)
+    frames = _sequence(req, scenes)
     after = _dependencies(req.after, len(scenes), limits)
     identity: list[Any] = [[s.digest for s in scenes], fmt, req.priority, req.name]
+    if frames is not None:  # a request without frames hashes as it always did
+        identity += [frames["spec"], frames["chunk"]]
     if req.after is not None:  # a request without dependencies hashes as it always did
         identity += [req.after, req.after_any_outcome]
     notify = req.notify.model_dump() if req.notify is not None else None
@@ -296,6 +330,7 @@ def prepare_jobs(body: bytes, limits: Limits, texture_dir: Path | None) -> Prepa
         after,
         req.after_any_outcome,
         notify,
+        frames,
     )
 
 

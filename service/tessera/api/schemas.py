@@ -7,6 +7,7 @@ envelope and the OpenAPI page.
 
 from __future__ import annotations
 
+import builtins
 from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
@@ -64,6 +65,19 @@ class JobRequest(BaseModel):
         None, description="a webhook for every job of the request (a batch: each of its jobs)"
     )
 
+    frames: str | None = Field(
+        None,
+        description="with scene (animated: an animation block): render these frames as ONE "
+        "sequence job ('1-240', '1-240x2', '1,5,10-20'); each frame's image at "
+        "/v1/jobs/{id}/frames/{n}/image",
+    )
+    chunk: int | None = Field(
+        None,
+        ge=1,
+        description="with frames: frames per task (default 8); a task reads the scene's "
+        "assets once, and is retried on its own after a device error",
+    )
+
     @model_validator(mode="after")
     def _one_of(self) -> JobRequest:
         if (self.scene is None) == (self.scenes is None):
@@ -81,6 +95,24 @@ class JobRequestDoc(JobRequest):
 class Progress(BaseModel):
     tiles_done: int
     tiles_total: int
+    frames_done: int | None = Field(
+        None, description="sequence jobs: frames rendered (tiles_* count frames too)"
+    )
+    frames_total: int | None = None
+
+
+class JobFrames(BaseModel):
+    """A sequence job's frames."""
+
+    spec: str = Field(description="the frame list as submitted")
+    list: builtins.list[int] = Field(description="the frames, in render order")
+    chunk: int = Field(description="frames per task")
+    count: int
+    states: builtins.list[dict[str, Any]] | None = Field(
+        None,
+        description="GET /v1/jobs/{id} only: per frame {frame, status, attempts}, status "
+        "one of queued, running, done, failed, canceled",
+    )
 
 
 class JobLinks(BaseModel):
@@ -115,6 +147,7 @@ class Job(BaseModel):
     )
     after_any_outcome: bool = False
     notify: dict[str, Any] | None = None
+    frames: JobFrames | None = Field(None, description="sequence jobs (submitted with frames)")
     links: JobLinks
 
 

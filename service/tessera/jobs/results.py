@@ -146,6 +146,12 @@ def scoped(scene_digest: str, owner: str | None) -> str:
     return hashlib.sha256(f"{owner}\0{scene_digest}".encode()).hexdigest()
 
 
+def frame_digest(scene_digest: str, frame: int) -> str:
+    """The digest a sequence job's frame is stored under: its image is fixed by the
+    animated scene (its digest) and the frame number."""
+    return hashlib.sha256(f"{scene_digest}\0frame\0{int(frame)}".encode()).hexdigest()
+
+
 def sha256_hex(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 

@@ -52,7 +52,7 @@ from ..scene.model import Scene
 from ..scene.prepared import PreparedScene
 from .events import EventHub
 from .pending import PendingScenes
-from .results import ResultStore
+from .results import ResultStore, frame_digest
 from .store import BaseJobStore, JobRecord, is_storage_fault
 
 log = logging.getLogger("tessera.jobs")
@@ -485,6 +485,9 @@ class JobRunner:
 
     def _render_admitted(self, engine: Engine, rj: RunningJob, prepared: PreparedScene) -> None:
         job = rj.record
+        if job.frames is not None:
+            self._render_frames(engine, rj, prepared)
+            return
         scene = prepared.model()
         rj.image = np.zeros((job.height, job.width, 3), dtype=np.float32)
         t0 = time.monotonic()
@@ -602,6 +605,170 @@ class JobRunner:
                 return
             self._observe("done", stats)
             return
+
+    # ------------------------------------------------------------ sequence jobs
+
+    def _render_frames(self, engine: Engine, rj: RunningJob, prepared: PreparedScene) -> None:
+        """A sequence job (``frames``): its chunks in order, each through
+        ``tessera.sequence.render_sequence`` (the scene's assets read once per chunk, each
+        frame's host compile overlapped with the render before it), every frame's result
+        stored and recorded as it is done, so a re-queued or recovered job resumes at its
+        first frame not done. A device error retries the chunk (its attempts, kept per
+        frame, up to ``max_attempts``) by putting the job back in the queue; any other
+        error fails the job, naming the frame. ``jobs.time_limit_s`` bounds each frame."""
+        from ..sequence import render_sequence
+
+        job = rj.record
+        chunk = int(job.frames["chunk"])
+        rows = self.store.frames(job.id)
+        total = len(rows)
+        texture_dir = str(self.texture_dir) if self.texture_dir else None
+        encoding = prepared.model().image.encoding
+        t0 = time.monotonic()
+        for start in range(0, total, chunk):
+            todo = [r.frame for r in rows[start : start + chunk] if r.status != "done"]
+            if not todo:
+                continue
+            if rj.cancel.is_set():
+                self._stopped(rj)
+                return
+            attempts = self.store.start_frames(job.id, todo)
+            if attempts is None:  # canceled (here or elsewhere) or taken over
+                self._stopped(rj)
+                return
+            at = 0  # the frame being rendered: todo[at]
+            try:
+                for fr in render_sequence(
+                    engine,
+                    prepared,
+                    todo,
+                    texture_dir=texture_dir,
+                    tile_size=self.tile_size,
+                    cancel=rj.cancel,
+                    timeout=self.time_limit_s,
+                ):
+                    if not self._store_frame(rj, fr, encoding, total):
+                        return
+                    at += 1
+            except RenderCanceled:
+                self._stopped(rj)
+                return
+            except (DeviceError, NoDeviceError) as e:
+                if rj.cancel.is_set():
+                    self._stopped(rj)
+                elif attempts < self.max_attempts:
+                    log.warning(
+                        "job %s: device error on frame %d, re-queued: %s", job.id, todo[at], e
+                    )
+                    self.store.requeue(
+                        job.id, error=f"retrying frame {todo[at]} after a device error: {e}"
+                    )
+                    self.wake()
+                else:
+                    self._fail_frame(
+                        rj, todo[at], f"device error ({attempts} attempts of its chunk): {e}"
+                    )
+                return
+            except RenderTimeout:
+                if rj.requested:
+                    self._stopped(rj)
+                    return
+                self._fail_frame(
+                    rj,
+                    todo[at],
+                    f"time limit: the frame took longer than this server's job limit of "
+                    f"{self.time_limit_s:g} s (jobs.time_limit_s)",
+                )
+                return
+            except RenderWorkerCrashed as e:  # the scene took its worker down: no second try
+                self._fail_frame(rj, todo[at], f"render crashed: {e}")
+                return
+            except TesseraError as e:  # a frame's scene invalid (a smooth track overshoots)
+                self._fail_frame(rj, todo[at], str(e))
+                return
+            except Exception as e:
+                log.exception("job %s failed on frame %d", job.id, todo[at])
+                self._fail_frame(rj, todo[at], f"internal error: {type(e).__name__}: {e}")
+                return
+        if rj.cancel.is_set() or not self._still_running(job.id):
+            self._stopped(rj)
+            return
+        frames = self.store.frames(job.id)
+        stats = {
+            "frames": total,
+            "wall_seconds": time.monotonic() - t0,  # of this run (a resumed job: since then)
+            "rays": sum(int((f.stats or {}).get("rays", 0)) for f in frames),
+            "render_seconds": sum(
+                float((f.stats or {}).get("render_seconds", 0.0)) for f in frames
+            ),
+        }
+        if self.store.finish(job.id, "done", stats=stats, tiles_done=total, tiles_total=total):
+            self._observe("done", stats)
+        elif not rj.lost:
+            self._observe("canceled", None)
+
+    def _store_frame(self, rj: RunningJob, fr: Any, encoding: str, total: int) -> bool:
+        """One rendered frame: its result written (retried while the disk refuses, as a
+        job's is), recorded, announced (a ``frame`` event). False when the job stopped."""
+        job = rj.record
+        stats = fr.result.stats.as_dict()
+        stats["frame"] = fr.frame
+        stats.setdefault("max_depth", fr.scene.image.max_depth)
+        if fr.result.passes:
+            data = self.encode(
+                fr.result.image,
+                job.format,
+                encoding,
+                stats,
+                scene=fr.scene,
+                passes=fr.result.passes,
+            )
+        else:
+            data = self.encode(fr.result.image, job.format, encoding, stats)
+        digest = frame_digest(job.scene_hash, fr.frame)
+        failing = False
+        while True:
+            try:
+                rel, sha = self.results.write_job_result(
+                    digest, job.format, data, fr.result.image, stats, owner=job.owner
+                )
+                recorded = self.store.finish_frame(
+                    job.id, fr.frame, "done", stats=stats, result_path=rel, result_sha256=sha
+                )
+                break
+            except Exception as e:
+                if not is_storage_fault(e):
+                    raise
+                if not failing:
+                    log.warning("job %s: frame %d not stored (%s); retrying", job.id, fr.frame, e)
+                    failing = True
+                self._storage(f"results cannot be written: {e}")
+                with self._wake:
+                    stopping = self._stopping
+                if stopping or rj.cancel.wait(self.storage_retry_s):
+                    self._stopped(rj)
+                    return False
+        if failing:
+            self._storage(None)
+        if not recorded:  # canceled, or another server holds the job now
+            self._stopped(rj)
+            return False
+        done = self.store.get(job.id)
+        frames_done = done.tiles_done if done is not None else 0
+        self.hub.publish(
+            job.id,
+            "frame",
+            {"frame": fr.frame, "frames_done": frames_done, "frames_total": total},
+        )
+        return True
+
+    def _fail_frame(self, rj: RunningJob, frame: int, why: str) -> None:
+        """A frame failed for good: it and its job are failed, the error naming it."""
+        job = rj.record
+        log.error("job %s: frame %d failed: %s", job.id, frame, why)
+        self.store.finish_frame(job.id, frame, "failed", error=why)
+        self.store.finish(job.id, "failed", error=f"frame {frame}: {why}")
+        self._observe("failed", None)
 
     def _still_running(self, job_id: str) -> bool:
         rec = self.store.get(job_id)

@@ -16,6 +16,7 @@ from ...errors import FieldError
 from ...imageio import FORMATS, MEDIA_TYPES
 from ...jobs import STATUSES, JobRecord, NewJob
 from ...jobs.results import encode_result as encode
+from ...jobs.results import frame_digest
 from ...jobs.webhooks import check_url, networks
 from ..deps import Owner, Results, Runner, State, Store, owner
 from ..errors import Conflict, HTTPError, InsufficientStorage, NotFound
@@ -59,10 +60,12 @@ def _build_jobs(state: Any, results: Any, prepared: PreparedJobs, who: str | Non
             name=prepared.name,
         )
         job.notify = prepared.notify
+        job.frames = prepared.frames
         if prepared.after:
             job.after = list(prepared.after[i])
             job.after_any_outcome = prepared.after_any_outcome
-        if state.settings.cache.enabled and not job.after:  # a waiting job waits, cached or not
+        # a waiting job waits, cached or not; a sequence's frames are stored per frame
+        if state.settings.cache.enabled and not job.after and job.frames is None:
             hit = results.find(sc.digest, prepared.format, who)
             if hit is not None and hit.path.is_relative_to(results.results_dir):
                 job.cached_result = str(hit.path.relative_to(results.results_dir))
@@ -172,8 +175,13 @@ def list_jobs(
 
 @router.get("/{job_id}", response_model=Job, summary="A job's status and progress")
 def get_job(job_id: str, store: Store, who: Owner) -> dict:
-    """Status, progress (tiles done of total), timings, error, links."""
-    return _job_or_404(store, job_id, who).as_api()
+    """Status, progress (tiles done of total; frames for a sequence job), timings, error,
+    links; a sequence job's ``frames.states`` (each frame's status and attempts)."""
+    rec = _job_or_404(store, job_id, who)
+    body = rec.as_api()
+    if rec.frames is not None:
+        body["frames"]["states"] = [f.as_api(rec.status) for f in store.frames(job_id)]
+    return body
 
 
 @router.delete("/{job_id}", response_model=Job, summary="Cancel a queued or running job")
@@ -214,6 +222,11 @@ async def job_image(
 ) -> Response:
     """The finished image in the job's format, or another one (``?format=`` / Accept)."""
     rec = await run_in_threadpool(_job_or_404, store, job_id, who)
+    if rec.frames is not None:
+        raise NotFound(
+            f"job {job_id} is a sequence ({rec.frames['spec']}): each frame's image is at "
+            f"/v1/jobs/{job_id}/frames/{{n}}/image"
+        )
     fmt = negotiate_format(format_, request.headers.get("accept"), default=rec.format)
     media_type = MEDIA_TYPES[fmt]
     filename = f"{rec.id}{FORMATS[fmt].extension}"
@@ -285,6 +298,69 @@ async def job_image(
     headers["Content-Disposition"] = f'inline; filename="{filename}"'
     headers["X-Job-Status"] = rec.status
     return Response(data, media_type=media_type, headers=headers)
+
+
+@router.get(
+    "/{job_id}/frames/{frame}/image",
+    response_class=Response,
+    responses={
+        **IMAGE_RESPONSES,
+        404: {"description": "no such job, not a sequence, or the frame is not among its frames"},
+        409: {"description": "the frame is not rendered yet (or the job ended without it)"},
+    },
+    summary="One frame's image of a sequence job",
+)
+async def frame_image(
+    job_id: str,
+    frame: int,
+    request: Request,
+    store: Store,
+    results: Results,
+    runner: Runner,
+    who: Owner,
+    format_: Annotated[str | None, Query(alias="format", description=FORMAT_DOC)] = None,
+) -> Response:
+    """The frame's image once it is rendered (the job may still be rendering the others),
+    in the job's format or another one (``?format=`` / Accept), as the job image is."""
+    rec = await run_in_threadpool(_job_or_404, store, job_id, who)
+    if rec.frames is None:
+        raise NotFound(f"job {job_id} is not a sequence job: it has no frames")
+    fr = await run_in_threadpool(store.frame, job_id, frame)
+    if fr is None:
+        raise NotFound(f"frame {frame} is not one of job {job_id}'s frames ({rec.frames['spec']})")
+    fmt = negotiate_format(format_, request.headers.get("accept"), default=rec.format)
+    state = fr.state(rec.status)
+    if state != "done":
+        raise Conflict(
+            f"frame {frame} of job {job_id} is {state}: not rendered"
+            + (" yet" if state in ("queued", "running") else "")
+            + (f" ({fr.error})" if fr.error else "")
+        )
+    data = None
+    if fmt == rec.format and fr.result_path:
+        data = await run_in_threadpool(results.read_job_result, fr.result_path, fr.result_sha256)
+    if data is None:
+        digest = frame_digest(rec.scene_hash, frame)
+        linear = await run_in_threadpool(
+            results.linear_image, digest, rec.owner, (rec.height, rec.width)
+        )
+        if linear is None:
+            # missing or failing its checksum: never served; the frame renders again
+            if await run_in_threadpool(store.rerun_frame, job_id, frame):
+                runner.wake()
+                raise Conflict(
+                    f"the stored result of frame {frame} of job {job_id} is missing or failed "
+                    "its checksum; the frame was queued to render again"
+                )
+            raise NotFound(f"the result of frame {frame} of job {job_id} is no longer stored")
+        data = await run_in_threadpool(encode, linear, fmt, rec.image_encoding(), fr.stats)
+    headers = stats_headers(fr.stats, "miss", frame_digest(rec.scene_hash, frame))
+    headers["Content-Disposition"] = (
+        f'inline; filename="{rec.id}-{frame:04d}{FORMATS[fmt].extension}"'
+    )
+    headers["X-Job-Status"] = rec.status
+    headers["X-Frame"] = str(frame)
+    return Response(data, media_type=MEDIA_TYPES[fmt], headers=headers)
 
 
 def _pass_error(msg: str) -> HTTPError:
