@@ -216,3 +216,104 @@ def test_cancel_a_running_sequence_between_its_frames(client: httpx.Client) -> N
     last = client.get(f"/v1/jobs/{job['id']}/frames/6/image")
     assert last.status_code == 409
     assert client.delete(f"/v1/jobs/{job['id']}").status_code == 409  # finished is finished
+
+
+class FailingFrames:
+    """The real engine, whose renders of the frames named in ``fail`` raise a device error
+    ``times`` times each (the frames are told apart by their compiled scenes' content keys)."""
+
+    def __init__(self, engine, scene: dict, fail: set[int], times: int):
+        self.engine = engine
+        self.memory = None  # no admission budget in this test
+        self.max_scene_bytes = getattr(engine, "max_scene_bytes", None)
+        from tessera.scene.compile import compile_scene
+
+        model = parse_scene(scene)
+        self.keys = {compile_scene(scene_at(model, f)).key: f for f in (1, 2, 3, 4)}
+        assert len(self.keys) == 4
+        self.left = {f: times for f in fail}
+        self.calls: list[int] = []
+
+    def render_compiled(self, cs, **kw):
+        from tessera.errors import DeviceError
+
+        frame = self.keys[cs.key]
+        self.calls.append(frame)
+        if self.left.get(frame, 0) > 0:
+            self.left[frame] -= 1
+            raise DeviceError(f"injected: the device went away rendering frame {frame}")
+        return self.engine.render_compiled(cs, **kw)
+
+    def devices(self) -> list[dict]:
+        return self.engine.devices()
+
+
+def _run_sequence(tmp_path, engine: FailingFrames, scene: dict) -> tuple:
+    """One sequence job (frames 1-4, chunk 2) through a real runner, store and result store
+    in this process, until the runner gives its final word."""
+    from tessera.api.scenes import accept_scene
+    from tessera.jobs import EngineSlot, EventHub, JobRunner, JobStore, NewJob, ResultStore
+    from tessera.jobs.results import encode_result
+    from tessera.settings import Limits
+
+    store = JobStore(tmp_path / "jobs.sqlite3")
+    results = ResultStore(tmp_path / "results", tmp_path / "cache", cache_max_bytes=1 << 20)
+    acc = accept_scene(scene, Limits(), None)
+    job = NewJob(acc.canonical, acc.digest, 32, 24, "exr32")
+    job.frames = {"spec": "1-4", "list": [1, 2, 3, 4], "chunk": 2}
+    (rec,), _ = store.submit([job], max_queued=10)
+    observed: list[str] = []
+    slot = EngineSlot()
+    slot.set(engine)
+    runner = JobRunner(
+        store=store,
+        results=results,
+        engines=slot,
+        hub=EventHub(),
+        encode=encode_result,
+        max_running=1,
+        max_attempts=3,
+        progress_interval_s=0.0,
+        tile_size=32,
+        observe=lambda kind, status, stats: observed.append(status),
+    )
+    runner.start()
+    try:
+        deadline = time.monotonic() + 60
+        while not observed and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert observed, "the runner never finished the job"
+    finally:
+        runner.stop()
+    return store, results, store.get(rec.id), store.frames(rec.id), observed
+
+
+def test_a_device_error_retries_its_chunk_and_keeps_the_frames_done(tmp_path, cl_engine) -> None:
+    from tessera.jobs.results import frame_digest
+
+    scene = animated(k=4)
+    engine = FailingFrames(cl_engine, scene, fail={3}, times=1)
+    _, results, job, frames, observed = _run_sequence(tmp_path, engine, scene)
+    assert observed == ["done"] and job.status == "done" and job.error is None
+    # frames 1 and 2 rendered once; the job went back to the queue and resumed at frame 3
+    assert engine.calls == [1, 2, 3, 3, 4]
+    assert job.attempts == 2 and (job.tiles_done, job.tiles_total) == (4, 4)
+    assert [(f.frame, f.status, f.attempts) for f in frames] == [
+        (1, "done", 1), (2, "done", 1), (3, "done", 2), (4, "done", 2),
+    ]  # fmt: skip
+    model = parse_scene(scene)
+    for f in (1, 3):
+        stored = results.linear_image(frame_digest(job.scene_hash, f), None, (24, 32))
+        alone = cl_engine.render(scene_at(model, f), tile_size=32).image
+        assert np.array_equal(stored, alone), f"frame {f}"
+
+
+def test_a_frame_failing_every_attempt_fails_the_job_naming_it(tmp_path, cl_engine) -> None:
+    scene = animated(k=5)
+    engine = FailingFrames(cl_engine, scene, fail={3}, times=99)
+    _, _, job, frames, observed = _run_sequence(tmp_path, engine, scene)
+    assert observed == ["failed"] and job.status == "failed"
+    assert job.error.startswith("frame 3: device error (3 attempts of its chunk)"), job.error
+    assert engine.calls == [1, 2, 3, 3, 3]  # max_attempts = 3, frame 4 never started
+    assert [f.state(job.status) for f in frames] == ["done", "done", "failed", "failed"]
+    assert frames[2].attempts == 3 and "injected" in frames[2].error
