@@ -134,8 +134,14 @@ class _BaseClient:
         after: Sequence[str] | Mapping[str, Sequence[str | int]] | None = None,
         after_any_outcome: bool = False,
         notify: Mapping[str, Any] | None = None,
+        frames: str | None = None,
+        chunk: int | None = None,
     ) -> tuple[dict[str, Any], bool]:
         docs, single = scenes_json(scenes)
+        if (frames is not None or chunk is not None) and not single:
+            raise ValueError("frames (a sequence job) go with one animated scene, not a batch")
+        if chunk is not None and frames is None:
+            raise ValueError("chunk (frames per task) goes with frames")
         docs = [with_quality(d, quality, budget_ms) for d in docs]
         body: dict[str, Any] = {"scene": docs[0]} if single else {"scenes": docs}
         body["priority"] = int(priority)
@@ -153,6 +159,10 @@ class _BaseClient:
                 body["after_any_outcome"] = True
         if notify is not None:  # a webhook (docs/api-contract.md, Webhooks)
             body["notify"] = dict(notify)
+        if frames is not None:  # a sequence job (docs/api-contract.md, Sequence jobs)
+            body["frames"] = str(frames)
+            if chunk is not None:
+                body["chunk"] = chunk
         # Always idempotent: a retried or repeated submit with this token is one job.
         body["client_token"] = client_token or uuid.uuid4().hex
         return body, single
@@ -437,6 +447,8 @@ class Client(_BaseClient):
         after: Sequence[str] | Mapping[str, Sequence[str | int]] | None = None,
         after_any_outcome: bool = False,
         notify: Mapping[str, Any] | None = None,
+        frames: str | None = None,
+        chunk: int | None = None,
     ) -> Job: ...
 
     @overload
@@ -469,6 +481,8 @@ class Client(_BaseClient):
         after: Sequence[str] | Mapping[str, Sequence[str | int]] | None = None,
         after_any_outcome: bool = False,
         notify: Mapping[str, Any] | None = None,
+        frames: str | None = None,
+        chunk: int | None = None,
     ) -> Job | list[Job]:
         """Queue one scene (-> :class:`Job`) or a list of scenes as a batch (-> ``list[Job]``).
 
@@ -483,6 +497,9 @@ class Client(_BaseClient):
         ``{"2": [0, "j_..."]}``: one scene's own list, integers naming other scenes of the
         batch), ``after_any_outcome`` to start even when they failed; ``notify``:
         ``{"url": ..., "events": [...]}``, a signed webhook (docs/api-contract.md).
+        ``frames`` (one animated scene only): ``"1-240"``, ``"1-240x2"``, ``"1,5,10-20"``:
+        ONE sequence job rendering those frames, ``chunk`` frames per task (the server's
+        default when None); each frame's image by :meth:`frame_image` / ``Job.frame_image``.
         """
         if upload_assets:
             scenes = self._with_assets(scenes)
@@ -497,6 +514,8 @@ class Client(_BaseClient):
             after=after,
             after_any_outcome=after_any_outcome,
             notify=notify,
+            frames=frames,
+            chunk=chunk,
         )
         data = self._json(self._send("POST", "/v1/jobs", json=body))
         jobs = [Job._bind(j, self) for j in data.get("jobs", [])]
@@ -575,6 +594,19 @@ class Client(_BaseClient):
             "GET",
             self._job_path(job_id, "/image"),
             params=params,
+            headers=_IMAGE_ACCEPT,
+            timeout=self.render_timeout,
+        )
+        return response.content
+
+    def frame_image(self, job_id: str, frame: int, *, format: str | None = None) -> bytes:
+        """One frame's image of a sequence job (``GET /v1/jobs/{id}/frames/{n}/image``):
+        :class:`Conflict` while the frame is not rendered yet, :class:`NotFound` for a frame
+        not in the job's frame list."""
+        response = self._send(
+            "GET",
+            self._job_path(job_id, f"/frames/{int(frame)}/image"),
+            params=self._format_params(format),
             headers=_IMAGE_ACCEPT,
             timeout=self.render_timeout,
         )
@@ -843,6 +875,8 @@ class AsyncClient(_BaseClient):
         after: Sequence[str] | Mapping[str, Sequence[str | int]] | None = None,
         after_any_outcome: bool = False,
         notify: Mapping[str, Any] | None = None,
+        frames: str | None = None,
+        chunk: int | None = None,
     ) -> AsyncJob: ...
 
     @overload
@@ -874,6 +908,8 @@ class AsyncClient(_BaseClient):
         after: Sequence[str] | Mapping[str, Sequence[str | int]] | None = None,
         after_any_outcome: bool = False,
         notify: Mapping[str, Any] | None = None,
+        frames: str | None = None,
+        chunk: int | None = None,
     ) -> AsyncJob | list[AsyncJob]:
         """Queue one scene or a batch; see :meth:`Client.submit`."""
         body, single = self._submit_body(
@@ -887,6 +923,8 @@ class AsyncClient(_BaseClient):
             after=after,
             after_any_outcome=after_any_outcome,
             notify=notify,
+            frames=frames,
+            chunk=chunk,
         )
         data = self._json(await self._send("POST", "/v1/jobs", json=body))
         jobs = [AsyncJob._bind(j, self) for j in data.get("jobs", [])]
@@ -938,6 +976,17 @@ class AsyncClient(_BaseClient):
             "GET",
             self._job_path(job_id, "/image"),
             params=params,
+            headers=_IMAGE_ACCEPT,
+            timeout=self.render_timeout,
+        )
+        return response.content
+
+    async def frame_image(self, job_id: str, frame: int, *, format: str | None = None) -> bytes:
+        """One frame's image of a sequence job; see :meth:`Client.frame_image`."""
+        response = await self._send(
+            "GET",
+            self._job_path(job_id, f"/frames/{int(frame)}/image"),
+            params=self._format_params(format),
             headers=_IMAGE_ACCEPT,
             timeout=self.render_timeout,
         )

@@ -100,6 +100,7 @@ class JobInfo:
     width: int = 0
     height: int = 0
     links: dict[str, str] = field(default_factory=dict)
+    frames: list[int] | None = None  # a sequence job: its frames, in render order
     raw: dict[str, Any] = field(default_factory=dict, repr=False)
 
     @staticmethod
@@ -128,6 +129,11 @@ class JobInfo:
             "width": int(data.get("width") or 0),
             "height": int(data.get("height") or 0),
             "links": dict(data.get("links") or {}),
+            "frames": (
+                [int(f) for f in data["frames"].get("list") or []]
+                if isinstance(data.get("frames"), Mapping)
+                else None
+            ),
             "raw": dict(data),
         }
 
@@ -226,6 +232,16 @@ class Job(JobInfo):
         out.write_bytes(self.image(format=format))
         return out
 
+    def frame_image(self, frame: int, *, format: str | None = None) -> bytes:
+        """A sequence job's frame, encoded (:class:`Conflict` while not rendered yet)."""
+        return self._c().frame_image(self.id, frame, format=format)
+
+    def save_frame(self, frame: int, path: str | Path, *, format: str | None = None) -> Path:
+        """Write a rendered frame of a sequence job to ``path``."""
+        out = Path(path)
+        out.write_bytes(self.frame_image(frame, format=format))
+        return out
+
     def cancel(self) -> Job:
         """Cancel the job (409 :class:`Conflict` if it already finished)."""
         self._update(self._c().cancel_job(self.id))
@@ -282,6 +298,16 @@ class AsyncJob(JobInfo):
         """Write the finished image to ``path``; the format defaults to the job's."""
         out = Path(path)
         out.write_bytes(await self.image(format=format))
+        return out
+
+    async def frame_image(self, frame: int, *, format: str | None = None) -> bytes:
+        """A sequence job's frame, encoded; see :meth:`Job.frame_image`."""
+        return await self._c().frame_image(self.id, frame, format=format)
+
+    async def save_frame(self, frame: int, path: str | Path, *, format: str | None = None) -> Path:
+        """Write a rendered frame of a sequence job to ``path``."""
+        out = Path(path)
+        out.write_bytes(await self.frame_image(frame, format=format))
         return out
 
     async def cancel(self) -> AsyncJob:

@@ -317,3 +317,70 @@ def test_a_frame_failing_every_attempt_fails_the_job_naming_it(tmp_path, cl_engi
     assert engine.calls == [1, 2, 3, 3, 3]  # max_attempts = 3, frame 4 never started
     assert [f.state(job.status) for f in frames] == ["done", "done", "failed", "failed"]
     assert frames[2].attempts == 3 and "injected" in frames[2].error
+
+
+def test_the_python_client_submits_frames_and_fetches_each_frame(server) -> None:
+    import tessera_client
+
+    scene = animated(k=6)
+    with tessera_client.Client(server.url) as tc:
+        job = tc.submit(scene, frames="1,4", chunk=1, format="exr32")
+        assert job.frames == [1, 4] and job.raw["frames"]["chunk"] == 1
+        with pytest.raises(ValueError, match="one animated scene"):
+            tc.submit([scene, scene], frames="1-4")  # a batch cannot be a sequence
+        job.wait(timeout=120, raise_on_failure=True)
+        assert (job.progress.tiles_done, job.progress.tiles_total) == (2, 2)
+        for f in (1, 4):
+            data = job.frame_image(f)
+            compare_with_reference(data, "exr32", by_hand(scene, f))
+            assert tc.frame_image(job.id, f) == data
+        with pytest.raises(tessera_client.NotFound):
+            job.frame_image(2)
+
+
+def test_async_client_frame_image(server) -> None:
+    import asyncio
+
+    import tessera_client
+
+    scene = animated(k=7)
+
+    async def go() -> bytes:
+        async with tessera_client.AsyncClient(server.url) as tc:
+            job = await tc.submit(scene, frames="4", format="exr32")
+            await job.wait(timeout=120, raise_on_failure=True)
+            return await job.frame_image(4)
+
+    compare_with_reference(asyncio.run(go()), "exr32", by_hand(scene, 4))
+
+
+def test_cli_submit_frames_writes_every_frame(server, tmp_path) -> None:
+    import json
+    import subprocess
+    import sys
+
+    scene = animated(k=8)
+    path = tmp_path / "orbit.json"
+    path.write_text(json.dumps(scene))
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "tessera.cli", "submit", str(path), "--frames", "1-4",
+           "--chunk", "2", "--format", "png", "-o", str(out), "--server", server.url]  # fmt: skip
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
+    assert r.returncode == 0, r.stderr
+    (job_id,) = r.stdout.split()
+    assert "wrote 4 frames" in r.stderr and "4/4 frames" in r.stderr
+    assert sorted(p.name for p in out.iterdir()) == [f"orbit_000{f}.png" for f in (1, 2, 3, 4)]
+    with httpx.Client(base_url=server.url) as c:
+        for f in (1, 2, 3, 4):
+            served = c.get(f"/v1/jobs/{job_id}/frames/{f}/image").content
+            assert (out / f"orbit_000{f}.png").read_bytes() == served
+    # usage errors before anything is sent
+    bad = subprocess.run([*cmd[:5], str(path), "--frames", "1-2"], capture_output=True,
+                         text=True, timeout=60)  # fmt: skip
+    assert bad.returncode == 2 and "one animated scene file" in bad.stderr
+    bad = subprocess.run([*cmd[:5], "--chunk", "2"], capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "--chunk goes with --frames" in bad.stderr
+    refused = subprocess.run([*cmd[:5], "--frames", "9-1", "--server", server.url],
+                             capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert refused.returncode != 0 and "frames" in refused.stderr
+    assert "ends before it starts" in refused.stderr

@@ -129,11 +129,12 @@ def _source_path(path: str, sources: Sequence[str]) -> str:
 # --------------------------------------------------------------------------- progress
 
 
-def tiles_text(done: int, total: int, cached: bool) -> str:
-    """``12/30 tiles``; a job answered from the result cache rendered none: ``cached``."""
+def tiles_text(done: int, total: int, cached: bool, unit: str = "tiles") -> str:
+    """``12/30 tiles`` (a sequence job: ``3/48 frames``); a job answered from the result
+    cache rendered none: ``cached``."""
     if cached and not total:
         return "from the result cache (no tiles rendered)"
-    return f"{done}/{total or '?'} tiles"
+    return f"{done}/{total or '?'} {unit}"
 
 
 def _si(value: float) -> str:
@@ -181,6 +182,7 @@ class ProgressBar:
         self.passes = 0  # progressive jobs (quality / budget): the last pass event
         self.estimate: str | None = None
         self.cached = False  # done from the result cache: no tiles were rendered
+        self.unit = "tiles"  # what progress counts ("frames": a sequence job)
         self._last_draw = 0.0
         self._drawn = False
 
@@ -188,6 +190,8 @@ class ProgressBar:
         """A status/done event (or a polled Job)."""
         self.status = job.status
         self.cached = bool(job.raw.get("cache_hit"))
+        if job.raw.get("frames"):  # a sequence job: progress counts frames
+            self.unit = "frames"
         if job.progress.tiles_total:
             self.done = max(self.done, job.progress.tiles_done)
             self.total = job.progress.tiles_total
@@ -223,7 +227,7 @@ class ProgressBar:
         bar = "#" * filled + "-" * (self.WIDTH - filled)
         parts = [
             f"{self.label} [{bar}] {frac * 100:5.1f}%",
-            tiles_text(self.done, self.total, self.cached),
+            tiles_text(self.done, self.total, self.cached, self.unit),
         ]
         if self.passes:
             parts.append(f"pass {self.passes}" + (f" {self.estimate}" if self.estimate else ""))

@@ -3,7 +3,9 @@ job ids (the .glb/.obj/.ply mesh files beside a scene are uploaded first where t
 server lacks them, and the scene names them as assets; ``--no-upload`` sends the names as
 they are); ``--wait`` follows them with a progress bar and ``-o DIR`` saves the images.
 ``--quality flip=0.01`` / ``--budget 200ms`` set ``image.quality`` / ``image.budget_ms`` of
-every scene (progressive jobs: one ``pass`` event per pass)."""
+every scene (progressive jobs: one ``pass`` event per pass). ``--frames 1-48`` (one animated
+scene) queues ONE sequence job of those frames (``--chunk N`` frames per task); ``-o DIR``
+then saves each frame as DIR/<scene name>_0001.<ext>."""
 
 from __future__ import annotations
 
@@ -15,6 +17,7 @@ from pathlib import Path
 from . import EXIT_FAILURE, EXIT_OK, EXIT_USAGE
 from ._args import add_quality_args
 from ._remote import add_connection_args, client, follow, report
+from .render import frame_path
 
 FORMATS = ("png", "jpeg", "tiff", "exr", "hdr")
 EXTENSIONS = {"png": ".png", "jpeg": ".jpg", "tiff": ".tif", "exr": ".exr", "hdr": ".hdr"}
@@ -33,6 +36,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--name", help="a name for the job(s)")
     p.add_argument("--format", choices=FORMATS, help="image format (server default: png)")
     add_quality_args(p)
+    p.add_argument(
+        "--frames",
+        metavar="LIST",
+        help="one animated scene: render these frames of its animation as ONE sequence job "
+        "(1-48, 1-240x2 for every second, 1,5,10-20)",
+    )
+    p.add_argument(
+        "--chunk",
+        type=int,
+        metavar="N",
+        help="with --frames: frames per task (server default: 8)",
+    )
     p.add_argument("--wait", action="store_true", help="wait for the jobs to finish")
     p.add_argument(
         "-o",
@@ -69,17 +84,32 @@ def _output_names(paths: list[str], formats: list[str]) -> list[str]:
 def run(args: argparse.Namespace) -> int:
     wait = args.wait or args.output_dir is not None
     sources = [Path(s).name for s in args.scenes]
+    if args.chunk is not None and args.frames is None:
+        print("tessera submit: --chunk goes with --frames", file=sys.stderr)
+        return EXIT_USAGE
+    if args.frames is not None and len(args.scenes) != 1:
+        print("tessera submit: --frames takes one animated scene file", file=sys.stderr)
+        return EXIT_USAGE
+    if args.chunk is not None and args.chunk < 1:
+        print("tessera submit: --chunk must be a positive number of frames", file=sys.stderr)
+        return EXIT_USAGE
     with client(args) as tc:
+        extra = {}
+        if args.frames is not None:
+            extra = {"frames": args.frames, "chunk": args.chunk}
         try:
             jobs = tc.submit(
-                list(args.scenes),
+                list(args.scenes) if args.frames is None else args.scenes[0],
                 priority=args.priority,
                 name=args.name,
                 format=args.format,
                 quality=args.quality,
                 budget_ms=args.budget,
                 upload_assets=not args.no_upload,
+                **extra,
             )
+            if args.frames is not None:
+                jobs = [jobs]
         except ValueError as e:  # quality/budget on a scene they cannot apply to
             print(f"tessera submit: {e}", file=sys.stderr)
             return EXIT_USAGE
@@ -108,7 +138,16 @@ def run(args: argparse.Namespace) -> int:
                     )
                     status = EXIT_FAILURE
                     continue
-                if args.output_dir is not None:
+                if args.output_dir is not None and job.frames is not None:
+                    for frame in job.frames:
+                        path = job.save_frame(
+                            frame, frame_path(str(args.output_dir / out_name), frame)
+                        )
+                    print(
+                        f"{source}: wrote {len(job.frames)} frames to {args.output_dir}",
+                        file=sys.stderr,
+                    )
+                elif args.output_dir is not None:
                     path = job.save(args.output_dir / out_name)
                     print(f"{source}: wrote {path}", file=sys.stderr)
             except Exception as e:
