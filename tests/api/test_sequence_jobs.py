@@ -161,6 +161,18 @@ def _field_error(r: httpx.Response, path: str, says: str, code: str = "scene_inv
         ({"scene": animated(), "frames": "1-4", "chunk": "2"}, "chunk", "integer", "scene_invalid"),
         ({"scene": animated(), "frames": "1-4", "chunk": 1.5}, "chunk", "integer", "scene_invalid"),
         ({"scene": animated(), "chunk": 2}, "chunk", "goes with frames", "scene_invalid"),
+        (
+            {"scene": animated(), "frames": "1-4", "chunk": 10**30},
+            "chunk",
+            "less than",
+            "scene_invalid",
+        ),
+        (
+            {"scene": animated(), "frames": str(10**20)},
+            "frames",
+            "above the last frame",
+            "scene_invalid",
+        ),
         ({"scenes": [animated()], "frames": "1-4"}, "frames", "not scenes", "scene_invalid"),
     ],
 )
@@ -183,6 +195,8 @@ def test_unrendered_and_unknown_frames_and_a_queued_cancel(
     assert "frame 5" in r.text and "queued: not rendered yet" in r.text
     r = client.get(f"/v1/jobs/{jid}/frames/7/image")
     assert r.status_code == 404 and "frame 7 is not one of" in r.text and "1,5,10-12" in r.text
+    r = client.get(f"/v1/jobs/{jid}/frames/{10**20}/image")  # no frame, not a server error
+    assert r.status_code == 404 and "is not one of" in r.text
     r = client.get(f"/v1/jobs/{jid}/image")  # a sequence has no single image
     assert r.status_code == 404 and f"/v1/jobs/{jid}/frames/" in r.text
     r = client.get(f"/v1/jobs/{blocker['id']}/frames/1/image")  # not a sequence
@@ -317,6 +331,14 @@ def test_a_frame_failing_every_attempt_fails_the_job_naming_it(tmp_path, cl_engi
     assert engine.calls == [1, 2, 3, 3, 3]  # max_attempts = 3, frame 4 never started
     assert [f.state(job.status) for f in frames] == ["done", "done", "failed", "failed"]
     assert frames[2].attempts == 3 and "injected" in frames[2].error
+
+
+def test_openapi_documents_sequences(client: httpx.Client) -> None:
+    spec = client.get("/openapi.json").json()
+    assert "/v1/jobs/{job_id}/frames/{frame}/image" in spec["paths"]
+    request = spec["components"]["schemas"]["JobRequestDoc"]["properties"]
+    assert "frames" in request and "chunk" in request
+    assert "frames" in spec["components"]["schemas"]["Job"]["properties"]
 
 
 def test_the_python_client_submits_frames_and_fetches_each_frame(server) -> None:

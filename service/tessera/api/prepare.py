@@ -35,7 +35,7 @@ from pydantic import ValidationError
 from ..errors import FieldError, LimitError, SceneError
 from ..imageio import parse_format
 from ..jobs.pending import weight
-from ..scene.animation import FrameLimitError, parse_frames
+from ..scene.animation import MAX_FRAME_NUMBER, FrameLimitError, parse_frames
 from ..scene.parse import errors_from_validation
 from ..scene.prepared import PreparedScene
 from ..settings import Limits
@@ -257,6 +257,15 @@ def _sequence(req: JobRequest, scenes: list[PreparedScene]) -> dict | None:
         raise LimitError([FieldError("frames", str(e))]) from None
     except ValueError as e:
         raise SceneError([FieldError("frames", str(e))]) from None
+    big = [f for f in frames if f > MAX_FRAME_NUMBER]
+    if big:
+        raise SceneError(
+            [
+                FieldError(
+                    "frames", f"frame {big[0]} is above the last frame number {MAX_FRAME_NUMBER}"
+                )
+            ]
+        )
     return {"spec": req.frames, "list": frames, "chunk": req.chunk or DEFAULT_CHUNK}
 
 

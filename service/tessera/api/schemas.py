@@ -74,6 +74,7 @@ class JobRequest(BaseModel):
     chunk: int | None = Field(
         None,
         ge=1,
+        le=10_000,  # scene/animation.MAX_FRAMES: more than one chunk's worth is one chunk
         description="with frames: frames per task (default 8); a task reads the scene's "
         "assets once, and is retried on its own after a device error",
     )

@@ -18,6 +18,7 @@ from ...jobs import STATUSES, JobRecord, NewJob
 from ...jobs.results import encode_result as encode
 from ...jobs.results import frame_digest
 from ...jobs.webhooks import check_url, networks
+from ...scene.animation import MAX_FRAME_NUMBER
 from ..deps import Owner, Results, Runner, State, Store, owner
 from ..errors import Conflict, HTTPError, InsufficientStorage, NotFound
 from ..prepare import PreparedJobs, prepare_jobs
@@ -325,7 +326,9 @@ async def frame_image(
     rec = await run_in_threadpool(_job_or_404, store, job_id, who)
     if rec.frames is None:
         raise NotFound(f"job {job_id} is not a sequence job: it has no frames")
-    fr = await run_in_threadpool(store.frame, job_id, frame)
+    fr = None
+    if 0 <= frame <= MAX_FRAME_NUMBER:  # a larger number is no frame (nor an SQL integer)
+        fr = await run_in_threadpool(store.frame, job_id, frame)
     if fr is None:
         raise NotFound(f"frame {frame} is not one of job {job_id}'s frames ({rec.frames['spec']})")
     fmt = negotiate_format(format_, request.headers.get("accept"), default=rec.format)
