@@ -92,6 +92,7 @@ def test_each_frame_is_the_render_of_that_frames_scene(client: httpx.Client, cl_
         "frames_total": 4,
     }
     assert done["stats"]["frames"] == 4 and done["stats"]["rays"] >= 4 * 32 * 24
+    assert done["stats"]["total_seconds"] >= done["stats"]["render_seconds"] > 0
     assert done["frames"]["states"] == [
         {"frame": f, "status": "done", "attempts": 1} for f in (1, 2, 3, 4)
     ]

@@ -694,13 +694,13 @@ class JobRunner:
             self._stopped(rj)
             return
         frames = self.store.frames(job.id)
+        per_frame = [f.stats or {} for f in frames]
         stats = {
             "frames": total,
             "wall_seconds": time.monotonic() - t0,  # of this run (a resumed job: since then)
-            "rays": sum(int((f.stats or {}).get("rays", 0)) for f in frames),
-            "render_seconds": sum(
-                float((f.stats or {}).get("render_seconds", 0.0)) for f in frames
-            ),
+            "rays": sum(int(st.get("rays", 0)) for st in per_frame),
+            "render_seconds": sum(float(st.get("render_seconds", 0.0)) for st in per_frame),
+            "total_seconds": sum(float(st.get("total_seconds", 0.0)) for st in per_frame),
         }
         if self.store.finish(job.id, "done", stats=stats, tiles_done=total, tiles_total=total):
             self._observe("done", stats)
