@@ -52,7 +52,7 @@ import struct
 import tempfile
 import threading
 import zlib
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -409,6 +409,36 @@ def _spec(
     return spec
 
 
+def _write_spec(path: str, fmt: ImageFormat, spec: oiio.ImageSpec, data: np.ndarray) -> None:
+    """Write ``data`` laid out as ``spec`` to ``path`` with OpenImageIO's ``fmt`` writer."""
+    out = oiio.ImageOutput.create(fmt.oiio_format)
+    if out is None:
+        raise RuntimeError(f"OpenImageIO has no {fmt.oiio_format} writer: {oiio.geterror()}")
+    try:
+        if not out.open(path, spec):
+            raise OSError(f"cannot write {path}: {out.geterror()}")
+        if not out.write_image(data):
+            raise OSError(f"cannot write {path}: {out.geterror()}")
+    finally:
+        out.close()
+
+
+def _file_bytes(fmt: ImageFormat, write: Callable[[str], None]) -> bytes:
+    """The bytes ``write`` puts in a temporary file of ``fmt``'s extension (then removed):
+    OpenImageIO's writers write files only."""
+    fd, tmp = tempfile.mkstemp(prefix="tessera-", suffix=fmt.extension)
+    os.close(fd)
+    try:
+        write(tmp)
+        with open(tmp, "rb") as fh:
+            return fh.read()
+    finally:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+
+
 def _write_file(
     path: str,
     image: np.ndarray,
@@ -424,16 +454,7 @@ def _write_file(
         data = np.ascontiguousarray(pixels, dtype=np.float32)
     height, width, channels = data.shape
     spec = _spec(height, width, channels, fmt, encoding, metadata)
-    out = oiio.ImageOutput.create(fmt.oiio_format)
-    if out is None:
-        raise RuntimeError(f"OpenImageIO has no {fmt.oiio_format} writer: {oiio.geterror()}")
-    try:
-        if not out.open(path, spec):
-            raise OSError(f"cannot write {path}: {out.geterror()}")
-        if not out.write_image(data):
-            raise OSError(f"cannot write {path}: {out.geterror()}")
-    finally:
-        out.close()
+    _write_spec(path, fmt, spec, data)
 
 
 def encode_image(
@@ -452,17 +473,7 @@ def encode_image(
     f = FORMATS[parse_format(fmt)]
     if f.name == "png" and _png_here(image):
         return encode_png(image, encoding=encoding, metadata=metadata)
-    fd, tmp = tempfile.mkstemp(prefix="tessera-", suffix=f.extension)
-    os.close(fd)
-    try:
-        _write_file(tmp, image, f, encoding, metadata)
-        with open(tmp, "rb") as fh:
-            return fh.read()
-    finally:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
+    return _file_bytes(f, lambda tmp: _write_file(tmp, image, f, encoding, metadata))
 
 
 def write_image(
@@ -521,16 +532,7 @@ def _write_channels(
             spec.set_format(oiio.TypeDesc(types[0]))
         else:
             spec.channelformats = tuple(oiio.TypeDesc(t) for t in types)
-    out = oiio.ImageOutput.create(fmt.oiio_format)
-    if out is None:
-        raise RuntimeError(f"OpenImageIO has no {fmt.oiio_format} writer: {oiio.geterror()}")
-    try:
-        if not out.open(path, spec):
-            raise OSError(f"cannot write {path}: {out.geterror()}")
-        if not out.write_image(data):
-            raise OSError(f"cannot write {path}: {out.geterror()}")
-    finally:
-        out.close()
+    _write_spec(path, fmt, spec, data)
 
 
 def encode_channels(
@@ -543,17 +545,7 @@ def encode_channels(
 ) -> bytes:
     """The bytes of a float image (EXR or TIFF) whose channels are named ``names``."""
     f = FORMATS[parse_format(fmt)]
-    fd, tmp = tempfile.mkstemp(prefix="tessera-", suffix=f.extension)
-    os.close(fd)
-    try:
-        _write_channels(tmp, pixels, names, f, full_float, metadata)
-        with open(tmp, "rb") as fh:
-            return fh.read()
-    finally:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
+    return _file_bytes(f, lambda tmp: _write_channels(tmp, pixels, names, f, full_float, metadata))
 
 
 def write_channels(
