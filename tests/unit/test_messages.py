@@ -121,3 +121,30 @@ def test_cannot_write_says_the_path_once(capsys, tmp_path) -> None:
         status, err = main(capsys, "export", "--pov", str(src), "-o", str(out))
     assert status == 1, err
     assert err.count(str(out)) == 1, err
+
+
+@pytest.mark.parametrize("command", [["estimate"], ["export", "--pov"]])
+@pytest.mark.parametrize(
+    ("scene", "line"),
+    [
+        (
+            {"camera": {"eye": [0, 0, 5], "look_at": [0, 0, 0], "fov": 40}},
+            "camera.fov: unknown key (not part of the scene format); did you mean 'fov_y'?",
+        ),
+        (  # read when the scene is used, after it parsed
+            {
+                "camera": {"eye": [0, 0, 5], "look_at": [0, 0, 0]},
+                "objects": [{"type": "mesh", "file": "nope.obj"}],
+            },
+            "objects[0].file: mesh file 'nope.obj' not found",
+        ),
+    ],
+)
+def test_an_invalid_scene_is_named_then_each_error_on_a_line(
+    capsys, tmp_path, command, scene, line
+) -> None:
+    path = tmp_path / "s.json"
+    path.write_text(json.dumps(scene))
+    status, err = main(capsys, *command, str(path))
+    assert status == 2, err
+    assert err == f"tessera {command[0]}: invalid scene {path}:\n{line}\n"

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from ..errors import SceneError, TesseraError
 from . import EXIT_FAILURE, EXIT_OK, EXIT_USAGE
+from ._report import scene_errors
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -53,10 +54,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"tessera estimate: cannot read {path}: {e.strerror or e}", file=sys.stderr)
         return EXIT_USAGE
     except SceneError as e:
-        print(f"tessera estimate: invalid scene {path}:", file=sys.stderr)
-        for err in e.errors:
-            print(str(err), file=sys.stderr)
-        return EXIT_USAGE
+        return scene_errors("estimate", "invalid scene", str(path), e.errors)
     except ValueError as e:
         print(f"tessera estimate: --frames: {e}", file=sys.stderr)
         return EXIT_USAGE
@@ -64,10 +62,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         est = estimate(engine, scene, frames=frames, scene_dir=str(path.resolve().parent))
     except SceneError as e:
-        print(f"tessera estimate: invalid scene {path}:", file=sys.stderr)
-        for err in e.errors:
-            print(str(err), file=sys.stderr)
-        return EXIT_USAGE
+        return scene_errors("estimate", "invalid scene", str(path), e.errors)
     except TesseraError as e:
         print(f"tessera estimate: {type(e).__name__}: {e}", file=sys.stderr)
         return EXIT_FAILURE

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from ..errors import SceneError
 from . import EXIT_FAILURE, EXIT_OK, EXIT_USAGE
+from ._report import scene_errors
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -66,10 +67,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"tessera export: {e.args[0]}", file=sys.stderr)
         return EXIT_USAGE
     except SceneError as e:
-        print(f"tessera export: invalid scene {args.scene or args.example}:", file=sys.stderr)
-        for err in e.errors:
-            print(str(err), file=sys.stderr)
-        return EXIT_USAGE
+        return scene_errors("export", "invalid scene", args.scene or args.example, e.errors)
     except OSError as e:
         print(f"tessera export: cannot read {args.scene}: {e}", file=sys.stderr)
         return EXIT_FAILURE
@@ -78,10 +76,7 @@ def run(args: argparse.Namespace) -> int:
             scene, width=args.width, height=args.height, source=source, scene_dir=scene_dir
         )
     except SceneError as e:  # a mesh file that cannot be read
-        print(f"tessera export: invalid scene {args.scene or args.example}:", file=sys.stderr)
-        for err in e.errors:
-            print(str(err), file=sys.stderr)
-        return EXIT_USAGE
+        return scene_errors("export", "invalid scene", args.scene or args.example, e.errors)
     if args.output in (None, "-"):
         sys.stdout.write(exp.text)
     else:
