@@ -128,6 +128,22 @@ def _relocated(scene: dict, src_dir: Path, out_dir: Path) -> dict:
     return scene
 
 
+def _write_scene(scene: dict, output: str) -> int | None:
+    """Write ``scene`` as JSON to ``output`` (``-``: stdout). The exit status where the
+    command is done (written to stdout, or the file could not be written); None after
+    writing the file, for the caller to say what it wrote."""
+    text = json.dumps(scene, indent=2) + "\n"
+    if output == "-":
+        sys.stdout.write(text)
+        return EXIT_OK
+    try:
+        Path(output).write_text(text)
+    except OSError as e:
+        print(f"tessera convert: cannot write {output}: {e.strerror or e}", file=sys.stderr)
+        return EXIT_FAILURE
+    return None
+
+
 def _convert_model(args: argparse.Namespace, src: Path) -> int:
     from ..formats.model_file import scene_for_model
 
@@ -143,15 +159,8 @@ def _convert_model(args: argparse.Namespace, src: Path) -> int:
         return EXIT_USAGE
     for n in notes:
         print(f"tessera convert: note: {n}", file=sys.stderr)
-    text = json.dumps(data, indent=2) + "\n"
-    if to_stdout:
-        sys.stdout.write(text)
-        return EXIT_OK
-    try:
-        Path(args.output).write_text(text)
-    except OSError as e:
-        print(f"tessera convert: cannot write {args.output}: {e.strerror or e}", file=sys.stderr)
-        return EXIT_FAILURE
+    if (status := _write_scene(data, args.output)) is not None:
+        return status
     n_obj = _count_shapes(data["objects"])
     print(
         f"tessera convert: wrote {args.output} ({n_obj} mesh part{'s' if n_obj != 1 else ''}, "
@@ -206,15 +215,8 @@ def run(args: argparse.Namespace) -> int:
     except SceneError as e:
         _print_errors(e.errors, str(src))
         return EXIT_USAGE
-    text = json.dumps(scene, indent=2) + "\n"
-    if to_stdout:
-        sys.stdout.write(text)
-        return EXIT_OK
-    try:
-        Path(args.output).write_text(text)
-    except OSError as e:
-        print(f"tessera convert: cannot write {args.output}: {e.strerror or e}", file=sys.stderr)
-        return EXIT_FAILURE
+    if (status := _write_scene(scene, args.output)) is not None:
+        return status
     n_obj = _count_shapes(scene["objects"])
     print(
         f"tessera convert: wrote {args.output} ({n_obj} shape{'s' if n_obj != 1 else ''}, "
