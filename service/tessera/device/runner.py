@@ -391,6 +391,49 @@ class DeviceRunner:
         res = res[:n]
         return self._read_passes(pbuf, n, res[:, :3]), int(res[:, 3].astype(np.int64).sum())
 
+    def _probe(
+        self,
+        cs: CompiledScene,
+        name: str,
+        origins: np.ndarray,
+        dirs: np.ndarray,
+        row: tuple[int, ...],
+        dtype: type,
+        *,
+        tmax: np.ndarray | None = None,
+        bp: BuiltProgram | None = None,
+    ) -> np.ndarray:
+        """Run the probe kernel ``name`` over world-space rays (n, 3), mapped into the
+        kernel's normalized camera-relative space in float64 first, exactly as the scene
+        was (``tmax``, world units, goes in the directions' fourth lane); returns what it
+        wrote, n rows of shape ``row`` and type ``dtype``."""
+        import pyopencl as cl
+
+        bp = bp or self.program(cs.features)
+        sb = self._scene(cs)
+        k = self._kernel(bp, name)
+        o = np.atleast_2d(np.asarray(origins, dtype=np.float64))
+        d = np.atleast_2d(np.asarray(dirs, dtype=np.float64))
+        o, d = np.broadcast_arrays(o, d)
+        n = len(o)
+        o4 = np.zeros((n, 4), dtype=np.float32)
+        d4 = np.zeros((n, 4), dtype=np.float32)
+        o4[:, :3] = (o - cs.eye) / cs.scale
+        d4[:, :3] = d
+        if tmax is not None:
+            d4[:, 3] = np.broadcast_to(np.asarray(tmax, dtype=np.float64), (n,)) / cs.scale
+        res = np.empty((max(n, 1), *row), dtype=dtype)
+        mf = cl.mem_flags
+        ob = cl.Buffer(self.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=o4)
+        db = cl.Buffer(self.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=d4)
+        out = cl.Buffer(self.context, mf.WRITE_ONLY, size=res.nbytes)
+        k.set_args(*sb.args(), ob, db, np.int32(n), out)
+        packets = (n + self.programs.packet - 1) // self.programs.packet
+        self.launch(k, (self.padded(max(packets, 1)),), (LOCAL,))
+        cl.enqueue_copy(self.queue, res, out, is_blocking=True)
+        self.collect_launches()
+        return res[:n]
+
     def probe_rays(
         self,
         cs: CompiledScene,
@@ -401,30 +444,8 @@ class DeviceRunner:
         """Closest hit of world-space rays (n, 3) against the compiled scene: (t, normal) in
         world units (t = inf on a miss). The rays are mapped into the kernel's normalized
         camera-relative space in float64 first, exactly as the scene was."""
-        import pyopencl as cl
-
-        bp = bp or self.program(cs.features)
-        sb = self._scene(cs)
-        k = self._kernel(bp, "probe_rays")
-        o = np.atleast_2d(np.asarray(origins, dtype=np.float64))
-        d = np.atleast_2d(np.asarray(dirs, dtype=np.float64))
-        o, d = np.broadcast_arrays(o, d)
-        n = len(o)
-        o4 = np.zeros((n, 4), dtype=np.float32)
-        d4 = np.zeros((n, 4), dtype=np.float32)
-        o4[:, :3] = (o - cs.eye) / cs.scale
-        d4[:, :3] = d
-        mf = cl.mem_flags
-        ob = cl.Buffer(self.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=o4)
-        db = cl.Buffer(self.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=d4)
-        out = cl.Buffer(self.context, mf.WRITE_ONLY, size=max(n, 1) * 16)
-        k.set_args(*sb.args(), ob, db, np.int32(n), out)
-        packets = (n + self.programs.packet - 1) // self.programs.packet
-        self.launch(k, (self.padded(max(packets, 1)),), (LOCAL,))
-        res = np.empty((max(n, 1), 4), dtype=np.float32)
-        cl.enqueue_copy(self.queue, res, out, is_blocking=True)
-        self.collect_launches()
-        res = res[:n].astype(np.float64)
+        res = self._probe(cs, "probe_rays", origins, dirs, (4,), np.float32, bp=bp)
+        res = res.astype(np.float64)
         t = np.where(res[:, 0] >= np.finfo(np.float32).max, np.inf, res[:, 0] * cs.scale)
         return t, res[:, 1:4]
 
@@ -433,31 +454,7 @@ class DeviceRunner:
     ) -> np.ndarray:
         """Whether each world-space ray (n, 3) is blocked within (0, tmax) world units (t
         along ``dirs`` as given), by the shadow rays' any-hit walk: (n,) bool."""
-        import pyopencl as cl
-
-        bp = self.program(cs.features)
-        sb = self._scene(cs)
-        k = self._kernel(bp, "probe_occluded")
-        o = np.atleast_2d(np.asarray(origins, dtype=np.float64))
-        d = np.atleast_2d(np.asarray(dirs, dtype=np.float64))
-        o, d = np.broadcast_arrays(o, d)
-        n = len(o)
-        o4 = np.zeros((n, 4), dtype=np.float32)
-        d4 = np.zeros((n, 4), dtype=np.float32)
-        o4[:, :3] = (o - cs.eye) / cs.scale
-        d4[:, :3] = d
-        d4[:, 3] = np.broadcast_to(np.asarray(tmax, dtype=np.float64), (n,)) / cs.scale
-        mf = cl.mem_flags
-        ob = cl.Buffer(self.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=o4)
-        db = cl.Buffer(self.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=d4)
-        out = cl.Buffer(self.context, mf.WRITE_ONLY, size=max(n, 1) * 4)
-        k.set_args(*sb.args(), ob, db, np.int32(n), out)
-        packets = (n + self.programs.packet - 1) // self.programs.packet
-        self.launch(k, (self.padded(max(packets, 1)),), (LOCAL,))
-        res = np.empty(max(n, 1), dtype=np.int32)
-        cl.enqueue_copy(self.queue, res, out, is_blocking=True)
-        self.collect_launches()
-        return res[:n] != 0
+        return self._probe(cs, "probe_occluded", origins, dirs, (), np.int32, tmax=tmax) != 0
 
     def probe_layout(self) -> np.ndarray:
         """sizeof/offsetof of the kernel structs as this device's compiler lays them out."""
