@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 import tempfile
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     import numpy as np
@@ -30,6 +30,15 @@ def decode_image(data: bytes, format: str, *, dtype: str | None = None) -> np.nd
     except ImportError as e:  # pragma: no cover - OpenImageIO is a dependency of tessera
         raise ImportError("render_array() needs OpenImageIO (pip install OpenImageIO)") from e
 
+    pixels, _ = _decode(data, format, dtype or oiio.UNKNOWN)  # UNKNOWN: the file's own type
+    return pixels
+
+
+def _decode(data: bytes, format: str, pixel_type: Any) -> tuple[np.ndarray, list[str]]:
+    """The pixels of ``data`` (an encoded ``format`` image) as ``pixel_type``, shape (height,
+    width, channels), and the channels' names (a TIFF's from the server's record)."""
+    import OpenImageIO as oiio
+
     suffix = _SUFFIX.get(format.lower(), "." + format.lower())
     # OpenImageIO's Python binding reads files, not memory: a short-lived temp file.
     fd, path = tempfile.mkstemp(suffix=suffix, prefix="tessera-")
@@ -41,12 +50,15 @@ def decode_image(data: bytes, format: str, *, dtype: str | None = None) -> np.nd
             raise ValueError(f"cannot decode {format} image: {oiio.geterror()}")
         try:
             spec = inp.spec()
-            pixels = inp.read_image(dtype or oiio.UNKNOWN)  # UNKNOWN: the file's own type
+            names = list(spec.channelnames)
+            if inp.format_name() != "openexr":  # TIFF keeps no names: the server's record
+                names = _described_channels(spec.get_string_attribute("ImageDescription"), names)
+            pixels = inp.read_image(pixel_type)
         finally:
             inp.close()
         if pixels is None:
             raise ValueError(f"cannot decode {format} image: {oiio.geterror()}")
-        return pixels.reshape(spec.height, spec.width, spec.nchannels)
+        return pixels.reshape(spec.height, spec.width, spec.nchannels), names
     finally:
         os.unlink(path)
 
@@ -68,29 +80,7 @@ def decode_passes(data: bytes, format: str = "exr") -> dict[str, np.ndarray]:
     """The render passes of an EXR/TIFF file by pass name, float32: ``color``, ``normal``,
     ``albedo``, ``position`` (height, width, 3); ``alpha``, ``depth``, ``object_id``,
     ``material_id`` (height, width). Channels are looked up by name (readers reorder them)."""
-    import OpenImageIO as oiio
-
-    suffix = _SUFFIX.get(format.lower(), "." + format.lower())
-    fd, path = tempfile.mkstemp(suffix=suffix, prefix="tessera-")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        inp = oiio.ImageInput.open(path)
-        if inp is None:
-            raise ValueError(f"cannot decode {format} image: {oiio.geterror()}")
-        try:
-            spec = inp.spec()
-            names = list(spec.channelnames)
-            if inp.format_name() != "openexr":  # TIFF keeps no names: the server's record
-                names = _described_channels(spec.get_string_attribute("ImageDescription"), names)
-            pixels = inp.read_image("float")
-        finally:
-            inp.close()
-        if pixels is None:
-            raise ValueError(f"cannot decode {format} image: {oiio.geterror()}")
-        pixels = pixels.reshape(spec.height, spec.width, spec.nchannels)
-    finally:
-        os.unlink(path)
+    pixels, names = _decode(data, format, "float")
     index = {n: k for k, n in enumerate(names)}
     out = {}
     for name, chans in PASS_CHANNELS.items():
