@@ -10,7 +10,6 @@ is reported per scene, with the share within +-25% and the largest factor off.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import statistics
@@ -24,6 +23,7 @@ from ..estimate import estimate
 from ..examples import list_examples, load_example
 from ..jobs.results import encode_result
 from ..scene.parse import parse_scene
+from ._results import bench_parser, write_results
 from .scale import sphere_grid, torus_ply, torus_scene
 
 
@@ -103,18 +103,10 @@ def markdown(r: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--out", default="artifacts/estimate")
-    p.add_argument("--repeats", type=int, default=3)
+    p = bench_parser(__doc__, out="artifacts/estimate", repeats=3)
     p.add_argument("--quick", action="store_true", help="smaller generated scenes")
     a = p.parse_args(argv)
-    r = run(a.repeats, a.quick)
-    out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "estimate.json").write_text(json.dumps(r, indent=2))
-    md = markdown(r)
-    (out / "estimate.md").write_text(md)
-    print(md)
+    print(write_results(a.out, "estimate", run(a.repeats, a.quick), markdown))
     return 0
 
 

@@ -12,11 +12,8 @@ together costs at most 15% more than colour alone).
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import statistics
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -24,6 +21,7 @@ import numpy as np
 from ..engine import Engine
 from ..examples import load_example
 from ..scene.parse import parse_scene
+from ._results import bench_parser, write_results
 
 ALL_PASSES = (
     "color",
@@ -96,17 +94,9 @@ def markdown(r: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--repeats", type=int, default=15)
-    p.add_argument("--out", default="artifacts/passes")
+    p = bench_parser(__doc__, out="artifacts/passes", repeats=15)
     a = p.parse_args(argv)
-    r = run(a.repeats)
-    out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "passes.json").write_text(json.dumps(r, indent=2))
-    text = markdown(r)
-    (out / "passes.md").write_text(text + "\n")
-    print(text)
+    print(write_results(a.out, "passes", run(a.repeats), markdown))
     return 0
 
 

@@ -11,8 +11,6 @@ Prints a markdown table and writes sequence.json beside it.
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import statistics
 import tempfile
@@ -25,6 +23,7 @@ from ..examples import load_example
 from ..scene.animation import scene_at
 from ..scene.parse import parse_scene
 from ..sequence import render_sequence
+from ._results import bench_parser, write_results
 from .scale import torus_ply, torus_scene
 
 
@@ -139,19 +138,11 @@ def markdown(r: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = bench_parser(__doc__, out="artifacts/sequence", repeats=3)
     p.add_argument("--frames", type=int, default=48)
-    p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--mesh-triangles", type=int, default=1_000_000)
-    p.add_argument("--out", default="artifacts/sequence")
     a = p.parse_args(argv)
-    r = run(a.frames, a.repeats, a.mesh_triangles)
-    out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "sequence.json").write_text(json.dumps(r, indent=2))
-    md = markdown(r)
-    (out / "sequence.md").write_text(md)
-    print(md)
+    print(write_results(a.out, "sequence", run(a.frames, a.repeats, a.mesh_triangles), markdown))
     return 0
 
 
