@@ -150,6 +150,21 @@ def recursive_spheres(depth: int) -> dict:
     }
 
 
+def write_ply(path: str | Path, verts: np.ndarray, faces: np.ndarray) -> int:
+    """Write vertices (n, 3) and triangles (m, 3) as binary little-endian PLY (float32
+    positions, int32 indices); returns the triangle count written."""
+    verts = np.asarray(verts, dtype="<f4")
+    head = (
+        f"ply\nformat binary_little_endian 1.0\nelement vertex {len(verts)}\n"
+        "property float x\nproperty float y\nproperty float z\n"
+        f"element face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n"
+    ).encode()
+    rec = np.zeros(len(faces), dtype=[("n", "u1"), ("i", "<i4", (3,))])
+    rec["n"], rec["i"] = 3, faces
+    Path(path).write_bytes(head + verts.tobytes() + rec.tobytes())
+    return len(faces)
+
+
 def torus_ply(path: str | Path, triangles: int = 1_000_000, R: float = 1.0, r: float = 0.35) -> int:
     """A torus of about ``triangles`` triangles as binary little-endian PLY; returns the
     triangle count written."""
@@ -175,15 +190,7 @@ def torus_ply(path: str | Path, triangles: int = 1_000_000, R: float = 1.0, r: f
     faces = np.concatenate(
         [np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)]
     )
-    head = (
-        f"ply\nformat binary_little_endian 1.0\nelement vertex {len(verts)}\n"
-        "property float x\nproperty float y\nproperty float z\n"
-        f"element face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n"
-    ).encode()
-    rec = np.zeros(len(faces), dtype=[("n", "u1"), ("i", "<i4", (3,))])
-    rec["n"], rec["i"] = 3, faces
-    Path(path).write_bytes(head + verts.tobytes() + rec.tobytes())
-    return len(faces)
+    return write_ply(path, verts, faces)
 
 
 def torus_scene(ply_name: str) -> dict:

@@ -64,15 +64,7 @@ def displaced_sphere_ply(path: str | Path, triangles: int = 2_000_000) -> int:
     faces = np.concatenate(
         [np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3), *caps]
     )
-    head = (
-        f"ply\nformat binary_little_endian 1.0\nelement vertex {len(verts)}\n"
-        "property float x\nproperty float y\nproperty float z\n"
-        f"element face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n"
-    ).encode()
-    rec = np.zeros(len(faces), dtype=[("n", "u1"), ("i", "<i4", (3,))])
-    rec["n"], rec["i"] = 3, faces
-    Path(path).write_bytes(head + verts.tobytes() + rec.tobytes())
-    return len(faces)
+    return scale.write_ply(path, verts, faces)
 
 
 def _mesh_scene(ply: str, eye: list, light: bool) -> dict:
