@@ -19,12 +19,12 @@ import numpy as np
 import pytest
 from fake_engine import FakeEngine
 from helpers import spec_scene
+from store_checks import check_owner_and_client_token
 from tessera.api import create_app
 from tessera.api.errors import BadFormat
 from tessera.api.scenes import negotiate_format
 from tessera.errors import DeviceError
 from tessera.jobs import JobStore, NewJob, QueueFull, ResultStore
-from tessera.jobs.store import ClientTokenConflict
 from tessera.settings import Settings
 
 
@@ -228,20 +228,7 @@ def test_store_recover_and_cancel(tmp_path: Path) -> None:
 
 def test_store_owner_and_client_token(tmp_path: Path) -> None:
     store = JobStore(tmp_path / "j.sqlite3")
-    (a,), created = store.submit(
-        [_new(1)], max_queued=10, owner="alice", client_token="t", request_hash="r1"
-    )
-    assert created
-    (again,), created = store.submit(
-        [_new(1)], max_queued=10, owner="alice", client_token="t", request_hash="r1"
-    )
-    assert not created and again.id == a.id
-    with pytest.raises(ClientTokenConflict):
-        store.submit([_new(2)], max_queued=10, owner="alice", client_token="t", request_hash="r2")
-    (b,), created = store.submit(
-        [_new(1)], max_queued=10, owner="bob", client_token="t", request_hash="r1"
-    )
-    assert created and b.id != a.id
+    a, b = check_owner_and_client_token(store, _new)
     assert store.get(a.id, "bob") is None and store.get(a.id, "alice") is not None
     assert [r.id for r in store.page(owner="bob")[0]] == [b.id]
     store.close()

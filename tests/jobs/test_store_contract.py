@@ -8,8 +8,8 @@ import threading
 import time
 
 import pytest
+from store_checks import check_owner_and_client_token
 from tessera.jobs.store import (
-    ClientTokenConflict,
     NewJob,
     QueueFull,
     SchemaTooNew,
@@ -83,20 +83,7 @@ def test_queue_bound_counts_whole_batches(backend) -> None:
 
 def test_owner_and_client_token(backend) -> None:
     store = backend.open()
-    (a,), created = store.submit(
-        [_new(1)], max_queued=10, owner="alice", client_token="t", request_hash="r1"
-    )
-    assert created
-    (again,), created = store.submit(
-        [_new(1)], max_queued=10, owner="alice", client_token="t", request_hash="r1"
-    )
-    assert not created and again.id == a.id
-    with pytest.raises(ClientTokenConflict):
-        store.submit([_new(2)], max_queued=10, owner="alice", client_token="t", request_hash="r2")
-    (other,), created = store.submit(
-        [_new(1)], max_queued=10, owner="bob", client_token="t", request_hash="r1"
-    )
-    assert created and other.id != a.id  # tokens are per owner
+    check_owner_and_client_token(store, _new)
     assert store.counts()["queued"] == 2
 
 
