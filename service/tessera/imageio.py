@@ -67,6 +67,7 @@ __all__ = [
     "DEFAULT_JPEG_QUALITY",
     "DEFAULT_PNG_COMPRESSION",
     "DEFAULT_PNG_FILTER",
+    "EXTENSIONS",
     "FORMATS",
     "MEDIA_TYPES",
     "ImageFormat",
@@ -123,6 +124,13 @@ FORMATS: dict[str, ImageFormat] = {
 
 MEDIA_TYPES: dict[str, str] = {name: f.media_type for name, f in FORMATS.items()}
 """Format name -> MIME type (``exr`` and ``exr32`` share ``image/x-exr``)."""
+
+EXTENSIONS: dict[str, str] = {}
+"""File extension -> the format a file of it is (the first format of an extension: ``.exr``
+is ``exr``, half float), with the other common spellings of JPEG and TIFF files."""
+for _name, _fmt in FORMATS.items():
+    EXTENSIONS.setdefault(_fmt.extension, _name)
+EXTENSIONS.update({".jpeg": "jpeg", ".tif": "tiff"})
 
 # Other spellings parse_format accepts (names, extensions and MIME types).
 _ALIASES: dict[str, str] = {
@@ -211,7 +219,7 @@ def format_for_path(path: str | os.PathLike[str]) -> str:
     except ValueError:
         raise ValueError(
             f"cannot tell the image format of {str(path)!r} from its extension {suffix!r}: "
-            f"use one of {', '.join(sorted({f.extension for f in FORMATS.values()} | {'.jpeg', '.tif'}))}"
+            f"use one of {', '.join(sorted(EXTENSIONS))}"
         ) from None
 
 

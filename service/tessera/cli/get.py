@@ -7,19 +7,12 @@ import argparse
 import sys
 from pathlib import Path
 
+from ..imageio import EXTENSIONS as SUFFIXES
+from ..imageio import FORMATS as _IMAGE_FORMATS
 from . import EXIT_OK, EXIT_USAGE
 from ._remote import add_connection_args, client, report
 
-FORMATS = ("png", "jpeg", "tiff", "exr", "hdr")
-SUFFIXES = {
-    ".png": "png",
-    ".jpg": "jpeg",
-    ".jpeg": "jpeg",
-    ".tif": "tiff",
-    ".tiff": "tiff",
-    ".exr": "exr",
-    ".hdr": "hdr",
-}
+FORMATS = tuple(_IMAGE_FORMATS)  # the service's table (GET /v1/formats)
 
 
 def format_for_suffix(path: Path) -> str | None:

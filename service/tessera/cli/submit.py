@@ -12,12 +12,14 @@ import json
 import sys
 from pathlib import Path
 
+from ..imageio import FORMATS as _IMAGE_FORMATS
 from . import EXIT_FAILURE, EXIT_OK, EXIT_USAGE
 from ._args import add_quality_args
 from ._remote import add_connection_args, client, follow, report
 
-FORMATS = ("png", "jpeg", "tiff", "exr", "hdr")
-EXTENSIONS = {"png": ".png", "jpeg": ".jpg", "tiff": ".tif", "exr": ".exr", "hdr": ".hdr"}
+FORMATS = tuple(_IMAGE_FORMATS)  # the service's table (GET /v1/formats)
+# -o DIR's file names: the table's extensions, but .tif for TIFF as they always were
+EXTENSIONS = {name: f.extension for name, f in _IMAGE_FORMATS.items()} | {"tiff": ".tif"}
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
