@@ -17,7 +17,6 @@ Everything public is listed in ``__all__``; the modules behind it are private.
 
 from ._client import (
     DEFAULT_SERVER,
-    IMAGE_FORMATS,
     AsyncClient,
     Client,
     __version__,
@@ -41,6 +40,7 @@ from ._exceptions import (
     Unauthorized,
     WaitTimeout,
 )
+from ._formats import IMAGE_FORMATS
 from ._models import (
     AsyncJob,
     Device,

@@ -70,7 +70,6 @@ EVENTS_READ_TIMEOUT = 60.0
 # Stream reopen attempts in a row without receiving an event before giving up.
 MAX_RECONNECTS = 5
 
-IMAGE_FORMATS = ("png", "jpeg", "tiff", "exr", "hdr")
 _UNSET: Any = object()
 # Image routes negotiate the format from Accept when ?format= is absent: take the default.
 _IMAGE_ACCEPT = {"Accept": "*/*"}

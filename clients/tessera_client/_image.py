@@ -6,17 +6,12 @@ import os
 import tempfile
 from typing import TYPE_CHECKING, Any
 
+from ._formats import IMAGE_EXTENSIONS
+
 if TYPE_CHECKING:
     import numpy as np
 
-_SUFFIX = {
-    "png": ".png",
-    "jpeg": ".jpg",
-    "jpg": ".jpg",
-    "tiff": ".tif",
-    "exr": ".exr",
-    "hdr": ".hdr",
-}
+_SUFFIX = {**IMAGE_EXTENSIONS, "jpg": ".jpg"}  # format -> a temp file's suffix, for the reader
 
 
 def decode_image(data: bytes, format: str, *, dtype: str | None = None) -> np.ndarray:

@@ -110,3 +110,15 @@ def test_every_model_file_suffix_is_in_the_meshes_table() -> None:
 
     listed = {ext for f in table.MESHES for ext in f.extensions}
     assert set(model_file.SUFFIXES) <= listed, set(model_file.SUFFIXES) - listed
+
+
+def test_the_client_library_lists_the_tables_image_formats() -> None:
+    # tessera_client keeps its own copy (it must not import the service, and its names are
+    # known without a server): this is what keeps the copy right
+    import tessera_client
+    from tessera.formats.table import IMAGES
+    from tessera_client._formats import IMAGE_EXTENSIONS
+
+    served = [(f.name, f.extensions[0]) for f in IMAGES]
+    assert list(IMAGE_EXTENSIONS.items()) == served
+    assert tessera_client.IMAGE_FORMATS == tuple(name for name, _ in served)
