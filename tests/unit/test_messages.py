@@ -148,3 +148,38 @@ def test_an_invalid_scene_is_named_then_each_error_on_a_line(
     status, err = main(capsys, *command, str(path))
     assert status == 2, err
     assert err == f"tessera {command[0]}: invalid scene {path}:\n{line}\n"
+
+
+def test_render_and_convert_count_the_errors_of_a_scene(capsys, tmp_path) -> None:
+    scene = tmp_path / "s.json"
+    scene.write_text(json.dumps({"camera": {"eye": [0, 0, 5], "look_at": [0, 0, 0], "fov": 40}}))
+    status, err = main(capsys, "render", str(scene), "-o", str(tmp_path / "x.png"))
+    assert status == 2
+    assert err == (
+        f"tessera render: invalid scene {scene} (1 error):\n"
+        "camera.fov: unknown key (not part of the scene format); did you mean 'fov_y'?\n"
+    )
+    course = tmp_path / "c.json"
+    meshes = [{"type": "mesh", "meshFile": "x.obj"}, {"type": "mesh", "meshFile": "y.obj"}]
+    course.write_text(
+        json.dumps(
+            {
+                "globalData": {"ambientCoeff": 0.5, "diffuseCoeff": 0.5, "specularCoeff": 0.5},
+                "cameraData": {
+                    "position": [0, 0, 5],
+                    "up": [0, 1, 0],
+                    "focus": [0, 0, 0],
+                    "heightAngle": 45,
+                },
+                "groups": [{"primitives": meshes}],
+            }
+        )
+    )
+    status, err = main(capsys, "convert", str(course), "-o", "-")
+    assert status == 2
+    where = "(meshFile is relative to the scene file's grandparent folder)"
+    assert err == (
+        f"tessera convert: cannot convert {course} (2 errors):\n"
+        f"groups[0].primitives[0].meshFile: mesh file not found: x.obj {where}\n"
+        f"groups[0].primitives[1].meshFile: mesh file not found: y.obj {where}\n"
+    )

@@ -40,6 +40,7 @@ from ..formats.cs1230.settings import infer_stage, parse_course_settings, valid_
 from ..scene.parse import loads_json, parse_scene
 from . import EXIT_FAILURE, EXIT_OK, EXIT_USAGE
 from ._args import positive
+from ._report import scene_errors
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -84,16 +85,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="default 768 (a model: 480, or its camera's aspect ratio)",
     )
     p.set_defaults(func=run)
-
-
-def _print_errors(errors: list[FieldError], source: str) -> None:
-    n = len(errors)
-    print(
-        f"tessera convert: cannot convert {source} ({n} error{'s' if n != 1 else ''}):",
-        file=sys.stderr,
-    )
-    for e in errors:
-        print(str(e), file=sys.stderr)
 
 
 def _count_shapes(objects: list[dict]) -> int:
@@ -155,8 +146,7 @@ def _convert_model(args: argparse.Namespace, src: Path) -> int:
         data = _relocated(scene.model_dump(mode="json"), src.resolve().parent, out_dir)
         parse_scene(data)
     except SceneError as e:
-        _print_errors(e.errors, str(src))
-        return EXIT_USAGE
+        return scene_errors("convert", "cannot convert", str(src), e.errors, count=True)
     for n in notes:
         print(f"tessera convert: note: {n}", file=sys.stderr)
     if (status := _write_scene(data, args.output)) is not None:
@@ -185,8 +175,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"tessera convert: cannot read {src}: {e.strerror or e}", file=sys.stderr)
         return EXIT_USAGE
     except SceneError as e:
-        _print_errors(e.errors, str(src))
-        return EXIT_USAGE
+        return scene_errors("convert", "cannot convert", str(src), e.errors, count=True)
     if not is_cs1230(data):
         print(
             f"tessera convert: {src} is not a CS1230 scenefile (no globalData or cameraData); "
@@ -213,8 +202,7 @@ def run(args: argparse.Namespace) -> int:
         )
         parse_scene(scene)  # the importer checks everything; this is the contract with render
     except SceneError as e:
-        _print_errors(e.errors, str(src))
-        return EXIT_USAGE
+        return scene_errors("convert", "cannot convert", str(src), e.errors, count=True)
     if (status := _write_scene(scene, args.output)) is not None:
         return status
     n_obj = _count_shapes(scene["objects"])

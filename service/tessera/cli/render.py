@@ -40,6 +40,7 @@ from ..scene.model import Image
 from ..scene.parse import errors_from_validation
 from . import EXIT_FAILURE, EXIT_OK, EXIT_USAGE
 from ._args import add_quality_args, non_negative, positive
+from ._report import scene_errors
 
 # (flag, image field) for the overrides, in the order they are reported.
 OVERRIDES: tuple[tuple[str, str], ...] = (
@@ -124,16 +125,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(func=run)
-
-
-def _print_errors(errors: list[FieldError], source: str) -> None:
-    n = len(errors)
-    print(
-        f"tessera render: invalid scene {source} ({n} error{'s' if n != 1 else ''}):",
-        file=sys.stderr,
-    )
-    for e in errors:
-        print(str(e), file=sys.stderr)
 
 
 def _print_override_errors(
@@ -238,8 +229,13 @@ def run(args: argparse.Namespace) -> int:
         fmt = _output_format(args)
         scene, source, scene_dir = _load(args)
     except SceneError as e:
-        _print_errors(e.errors, args.scene if args.example is None else f"example {args.example!r}")
-        return EXIT_USAGE
+        return scene_errors(
+            "render",
+            "invalid scene",
+            args.scene if args.example is None else f"example {args.example!r}",
+            e.errors,
+            count=True,
+        )
     except (_UsageError, ValueError) as e:
         print(f"tessera render: {e}", file=sys.stderr)
         return EXIT_USAGE
@@ -258,8 +254,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         image, stats, passes = _render(scene, args, scene_dir)
     except SceneError as e:  # rules only the compiler can check (textures, ...)
-        _print_errors(e.errors, source)
-        return EXIT_USAGE
+        return scene_errors("render", "invalid scene", source, e.errors, count=True)
     except TesseraError as e:
         print(f"tessera render: {type(e).__name__}: {e}", file=sys.stderr)
         return EXIT_FAILURE
@@ -360,8 +355,7 @@ def _run_sequence(
                     file=sys.stdout,
                 )
     except SceneError as e:
-        _print_errors(e.errors, source)
-        return EXIT_USAGE
+        return scene_errors("render", "invalid scene", source, e.errors, count=True)
     except TesseraError as e:
         print(f"tessera render: {type(e).__name__}: {e}", file=sys.stderr)
         return EXIT_FAILURE
