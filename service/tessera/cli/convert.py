@@ -40,6 +40,7 @@ from ..formats.cs1230.settings import infer_stage, parse_course_settings, valid_
 from ..scene.parse import loads_json, parse_scene
 from . import EXIT_FAILURE, EXIT_OK, EXIT_USAGE
 from ._args import positive
+from ._report import scene_errors
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -86,16 +87,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _print_errors(errors: list[FieldError], source: str) -> None:
-    n = len(errors)
-    print(
-        f"tessera convert: cannot convert {source} ({n} error{'s' if n != 1 else ''}):",
-        file=sys.stderr,
-    )
-    for e in errors:
-        print(str(e), file=sys.stderr)
-
-
 def _count_shapes(objects: list[dict]) -> int:
     return sum(_count_shapes(o["children"]) if o["type"] == "group" else 1 for o in objects)
 
@@ -128,6 +119,22 @@ def _relocated(scene: dict, src_dir: Path, out_dir: Path) -> dict:
     return scene
 
 
+def _write_scene(scene: dict, output: str) -> int | None:
+    """Write ``scene`` as JSON to ``output`` (``-``: stdout). The exit status where the
+    command is done (written to stdout, or the file could not be written); None after
+    writing the file, for the caller to say what it wrote."""
+    text = json.dumps(scene, indent=2) + "\n"
+    if output == "-":
+        sys.stdout.write(text)
+        return EXIT_OK
+    try:
+        Path(output).write_text(text)
+    except OSError as e:
+        print(f"tessera convert: cannot write {output}: {e.strerror or e}", file=sys.stderr)
+        return EXIT_FAILURE
+    return None
+
+
 def _convert_model(args: argparse.Namespace, src: Path) -> int:
     from ..formats.model_file import scene_for_model
 
@@ -139,19 +146,11 @@ def _convert_model(args: argparse.Namespace, src: Path) -> int:
         data = _relocated(scene.model_dump(mode="json"), src.resolve().parent, out_dir)
         parse_scene(data)
     except SceneError as e:
-        _print_errors(e.errors, str(src))
-        return EXIT_USAGE
+        return scene_errors("convert", "cannot convert", str(src), e.errors, count=True)
     for n in notes:
         print(f"tessera convert: note: {n}", file=sys.stderr)
-    text = json.dumps(data, indent=2) + "\n"
-    if to_stdout:
-        sys.stdout.write(text)
-        return EXIT_OK
-    try:
-        Path(args.output).write_text(text)
-    except OSError as e:
-        print(f"tessera convert: cannot write {args.output}: {e.strerror or e}", file=sys.stderr)
-        return EXIT_FAILURE
+    if (status := _write_scene(data, args.output)) is not None:
+        return status
     n_obj = _count_shapes(data["objects"])
     print(
         f"tessera convert: wrote {args.output} ({n_obj} mesh part{'s' if n_obj != 1 else ''}, "
@@ -176,8 +175,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"tessera convert: cannot read {src}: {e.strerror or e}", file=sys.stderr)
         return EXIT_USAGE
     except SceneError as e:
-        _print_errors(e.errors, str(src))
-        return EXIT_USAGE
+        return scene_errors("convert", "cannot convert", str(src), e.errors, count=True)
     if not is_cs1230(data):
         print(
             f"tessera convert: {src} is not a CS1230 scenefile (no globalData or cameraData); "
@@ -204,17 +202,9 @@ def run(args: argparse.Namespace) -> int:
         )
         parse_scene(scene)  # the importer checks everything; this is the contract with render
     except SceneError as e:
-        _print_errors(e.errors, str(src))
-        return EXIT_USAGE
-    text = json.dumps(scene, indent=2) + "\n"
-    if to_stdout:
-        sys.stdout.write(text)
-        return EXIT_OK
-    try:
-        Path(args.output).write_text(text)
-    except OSError as e:
-        print(f"tessera convert: cannot write {args.output}: {e.strerror or e}", file=sys.stderr)
-        return EXIT_FAILURE
+        return scene_errors("convert", "cannot convert", str(src), e.errors, count=True)
+    if (status := _write_scene(scene, args.output)) is not None:
+        return status
     n_obj = _count_shapes(scene["objects"])
     print(
         f"tessera convert: wrote {args.output} ({n_obj} shape{'s' if n_obj != 1 else ''}, "
