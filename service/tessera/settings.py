@@ -143,6 +143,33 @@ class Jobs(_Plain):
     )
 
 
+class Quotas(_Plain):
+    """Per-tenant quotas (a tenant: one API key; without keys the whole server is one),
+    counted in the job store, so servers sharing it agree (issue 23). None: unlimited,
+    the default for each."""
+
+    max_running: int | None = Field(
+        None,
+        ge=1,
+        description="a tenant's jobs rendering at once over every server; its further "
+        "jobs wait queued while other tenants' run (a submit is not refused for it)",
+    )
+    max_queued: int | None = Field(
+        None,
+        ge=1,
+        description="a tenant's jobs queued or waiting; a POST /v1/jobs past it is 429 "
+        "(the whole batch)",
+    )
+    pixels_per_day: int | None = Field(
+        None,
+        ge=1,
+        description="width x height (x frames) of a tenant's accepted jobs and synchronous "
+        "renders per UTC day; past it POST /v1/jobs and POST /v1/render are 429 with "
+        "Retry-After until the day ends",
+    )
+    retry_after_s: int = Field(10, ge=1, description="Retry-After of a max_queued 429")
+
+
 class Database(_Plain):
     """The job store: SQLite in the data folder (one server), or a PostgreSQL database
     that several servers share (docs/cluster.md)."""
@@ -447,6 +474,7 @@ class Settings(BaseSettings):
     memory: Memory = Field(default_factory=Memory)
     connections: Connections = Field(default_factory=Connections)
     webhooks: Webhooks = Field(default_factory=Webhooks)
+    quotas: Quotas = Field(default_factory=Quotas)
     min_free_bytes: int = Field(
         16 * 1024 * 1024,
         ge=0,

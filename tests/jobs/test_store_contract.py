@@ -12,8 +12,10 @@ from tessera.jobs.store import (
     ClientTokenConflict,
     NewJob,
     QueueFull,
+    QuotaExceeded,
     SchemaTooNew,
     StorageError,
+    TenantQuotas,
 )
 
 
@@ -632,3 +634,90 @@ def test_a_version_2_sqlite_file_keeps_its_jobs_through_the_rebuild(tmp_path) ->
         assert [r.id for r in store.page()[0]] == [d.id, "j_b", "j_a"]
     finally:
         store.close()
+
+
+# ------------------------------------------------------------------ quotas (issue 23)
+
+
+def test_queued_quota_is_per_tenant_and_counts_whole_batches(backend) -> None:
+    store = backend.open()
+    store.quotas = TenantQuotas(max_queued=3)
+    store.quota_retry_s = 7
+    store.submit([_new(1), _new(2)], max_queued=100, owner="alice")
+    with pytest.raises(QuotaExceeded) as e:
+        store.submit([_new(3), _new(4)], max_queued=100, owner="alice")
+    q = e.value
+    assert (q.quota, q.limit, q.used, q.requested, q.retry_after_s) == ("max_queued", 3, 2, 2, 7)
+    assert store.counts()["queued"] == 2  # nothing of the refused batch was written
+    store.submit([_new(5), _new(6), _new(7)], max_queued=100, owner="bob")  # bob's own 3
+    store.submit([_new(8)], max_queued=100, owner="alice")  # alice's third
+    done = _new(9, cached_result="ab/x.png", cached_stats={"tiles": 1}, cached_sha256="s")
+    (hit,), _ = store.submit([done], max_queued=100, owner="alice")  # a cache hit waits not
+    assert hit.status == "done"
+    with pytest.raises(QuotaExceeded):
+        store.submit([_new(10)], max_queued=100, owner="alice")
+    claimed = store.claim_next()  # a running job is no longer queued
+    assert claimed.owner == "alice"
+    store.submit([_new(10)], max_queued=100, owner="alice")
+    assert store.usage("alice")["queued"] == 3 and store.usage("alice")["running"] == 1
+    assert store.usage("bob")["queued"] == 3 and store.usage(None)["queued"] == 0
+
+
+def test_running_quota_is_kept_at_claim_over_every_server(backend) -> None:
+    a_srv, b_srv = backend.open(), backend.open()
+    for s in (a_srv, b_srv):
+        s.quotas = TenantQuotas(max_running=1)
+    (a1, a2), _ = a_srv.submit([_new(1, 5), _new(2, 5)], max_queued=10, owner="alice")
+    (b1,), _ = a_srv.submit([_new(3)], max_queued=10, owner="bob")
+    assert a_srv.claim_next().id == a1.id
+    # alice is at her limit on server A: server B passes over a2 (higher priority) to bob's
+    assert b_srv.claim_next().id == b1.id
+    assert b_srv.claim_next() is None and a_srv.claim_next() is None
+    assert a_srv.has_queued() and a_srv.get(a2.id).status == "queued"
+    assert b_srv.usage("alice")["running"] == 1 and b_srv.usage("alice")["queued"] == 1
+    assert a_srv.finish(a1.id, "done")
+    assert b_srv.claim_next().id == a2.id
+    unlimited = backend.open()  # a store without quotas claims as before
+    (c,), _ = unlimited.submit([_new(4)], max_queued=10, owner="alice")
+    assert unlimited.claim_next().id == c.id
+
+
+def test_pixels_per_day_are_counted_in_the_store_per_utc_day(backend) -> None:
+    from tessera.jobs.store.quotas import seconds_to_day_end, utc_day
+
+    a_srv, b_srv = backend.open(), backend.open()
+    for s in (a_srv, b_srv):
+        s.quotas = TenantQuotas(pixels_per_day=300)
+    # yesterday's count is another day's: it is not today's
+    backend.sql(
+        "INSERT INTO tenant_usage (owner, day, pixels) VALUES (?, ?, ?)",
+        "alice",
+        utc_day(time.time() - 86400),
+        10**6,
+    )
+    a_srv.submit([_new(1), _new(2)], max_queued=10, owner="alice")  # 2 x 8 x 8 = 128
+    assert b_srv.charge_pixels("alice", 100) == 228  # a synchronous render on server B
+    t0 = time.time()
+    with pytest.raises(QuotaExceeded) as e:
+        a_srv.submit([_new(3), _new(4)], max_queued=10, owner="alice")  # 128 more: 356 > 300
+    q = e.value
+    assert (q.quota, q.limit, q.used, q.requested) == ("pixels_per_day", 300, 228, 128)
+    left = seconds_to_day_end(t0)
+    assert left - 2 <= q.retry_after_s <= left and 1 <= q.retry_after_s <= 86400
+    with pytest.raises(QuotaExceeded):
+        b_srv.charge_pixels("alice", 73)  # 301
+    assert a_srv.charge_pixels("alice", 72) == 300  # exactly the limit is allowed
+    assert a_srv.charge_pixels("bob", 300) == 300  # bob has his own day
+    u = b_srv.usage("alice")
+    assert (u["pixels_today"], u["day"], u["queued"]) == (300, utc_day(), 2)
+    assert u["day_ends_at"] > time.time() and u["day_ends_at"] % 86400 == 0
+    assert backend.sql(
+        "SELECT pixels FROM tenant_usage WHERE owner = ? AND day = ?", "alice", utc_day()
+    ) == [(300,)]
+    # an idempotent replay adds nothing; without a limit pixels are still counted
+    free = backend.open()
+    free.submit([_new(5)], max_queued=10, owner="carol", client_token="t", request_hash="r")
+    free.submit([_new(5)], max_queued=10, owner="carol", client_token="t", request_hash="r")
+    assert free.usage("carol")["pixels_today"] == 64
+    free.submit([_new(6)], max_queued=10)  # no auth: the empty tenant
+    assert free.usage(None)["pixels_today"] == 64

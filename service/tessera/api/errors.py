@@ -36,7 +36,13 @@ from ..errors import (
     TesseraError,
     WorkerCrashed,
 )
-from ..jobs.store import ClientTokenConflict, DependencyError, QueueFull, StorageError
+from ..jobs.store import (
+    ClientTokenConflict,
+    DependencyError,
+    QueueFull,
+    QuotaExceeded,
+    StorageError,
+)
 from ..jobs.webhooks import UrlRefused
 from ..scene.parse import format_loc
 
@@ -200,6 +206,8 @@ LIMIT_SETTINGS: tuple[tuple[re.Pattern[str], tuple[str, ...]], ...] = tuple(
         (r"request headers of \d+ bytes", ("http.max_header_bytes",)),
         (r"did not arrive within this server's limit", ("http.body_timeout_s",)),
         (r"the job queue is full", ("jobs.max_queued",)),
+        (r"quota max_queued exceeded", ("quotas.max_queued",)),
+        (r"quota pixels_per_day exceeded", ("quotas.pixels_per_day",)),
         (r"jobs to wait for is above this server's limit", ("limits.max_after",)),
     )
 )
@@ -306,6 +314,18 @@ def install(app: FastAPI, *, retry_after_s: int) -> None:
         return error_response(
             429, "queue_full", str(exc), headers={"Retry-After": str(retry_after_s)}
         )
+
+    @app.exception_handler(QuotaExceeded)
+    async def _quota(request: Request, exc: QuotaExceeded) -> JSONResponse:
+        body = error_body("quota_exceeded", str(exc), [FieldError(f"quotas.{exc.quota}", str(exc))])
+        body["error"]["quota"] = {
+            "name": exc.quota,
+            "limit": exc.limit,
+            "used": exc.used,
+            "requested": exc.requested,
+            "retry_after_s": exc.retry_after_s,
+        }
+        return JSONResponse(body, status_code=429, headers={"Retry-After": str(exc.retry_after_s)})
 
     @app.exception_handler(MemoryBusy)
     async def _memory_busy(request: Request, exc: MemoryBusy) -> JSONResponse:

@@ -29,6 +29,7 @@ from ..assets import AssetStore
 from ..errors import RenderCanceled, RenderTimeout, TesseraError
 from ..jobs import BaseJobStore, EngineSlot, EventHub, JobRunner, ResultStore, open_store
 from ..jobs.results import encode_result
+from ..jobs.store.quotas import TenantQuotas
 from ..scene.prepared import PreparedScene
 from ..scene.textures import TextureBudget, decode_jobs, set_decoder
 from ..settings import Settings
@@ -148,6 +149,8 @@ class AppState:
             cache_max_entries=s.cache.max_entries,
         )
         self.store = open_store(s)  # SQLite, or PostgreSQL shared with other servers
+        self.store.quotas = TenantQuotas(**s.quotas.model_dump(exclude={"retry_after_s"}))
+        self.store.quota_retry_s = s.quotas.retry_after_s
         requeued, failed = self.store.recover(s.jobs.max_attempts)
         if requeued or failed:
             log.warning(

@@ -1,5 +1,5 @@
 """The API's resources, one router per module: ``render`` (``POST /v1/render``), ``jobs``
-(``/v1/jobs``), ``webhooks`` (``GET /v1/webhooks/secret``), ``estimate`` (``POST /v1/estimate``), ``assets`` (``/v1/assets``), ``devices``,
+(``/v1/jobs``), ``usage`` (``GET /v1/usage``), ``webhooks`` (``GET /v1/webhooks/secret``), ``estimate`` (``POST /v1/estimate``), ``assets`` (``/v1/assets``), ``devices``,
 ``limits`` (``GET /v1/limits``), ``examples``, ``formats`` (``GET /v1/formats``) and ``health``
 (``/healthz``, ``/readyz``, ``/metrics``). What they share (state, dependencies, errors,
 acceptance of scenes, middleware) is the API's infrastructure one level up, in ``tessera.api``."""
@@ -14,12 +14,14 @@ from . import (
     jobs,
     limits,
     render,
+    usage,
     webhooks,
 )
 
 ROUTERS = (
     render,
     jobs,
+    usage,
     webhooks,
     estimate,
     assets,
@@ -41,5 +43,6 @@ __all__ = [
     "jobs",
     "limits",
     "render",
+    "usage",
     "webhooks",
 ]

@@ -145,6 +145,8 @@ async def render(
             await run_in_threadpool(accepted.model)
         check_pass(pass_, accepted.model())
         read_cache = write_cache = False
+    # the tenant's pixels of today (quotas.pixels_per_day: 429 past it), counted in the store
+    await run_in_threadpool(state.store.charge_pixels, who, accepted.width * accepted.height)
     media_type = MEDIA_TYPES[fmt]
     if read_cache:
         hit = await run_in_threadpool(results.find, accepted.digest, fmt, who)

@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 from .base import DEFAULT_LEASE_S, Migration
 from .base import JobStore as BaseJobStore
+from .quotas import QuotaExceeded, TenantQuotas
 from .records import (
     FINAL_STATUSES,
     STATUSES,
@@ -52,10 +53,12 @@ __all__ = [
     "Migration",
     "NewJob",
     "QueueFull",
+    "QuotaExceeded",
     "SQLiteJobStore",
     "SchemaTooNew",
     "StorageError",
     "StoreUnavailable",
+    "TenantQuotas",
     "is_storage_fault",
     "new_id",
     "open_store",

@@ -34,6 +34,16 @@ from dataclasses import dataclass
 from typing import Any
 
 from ... import __version__
+from .quotas import (
+    UNLIMITED,
+    TenantQuotas,
+    charge,
+    check_queued,
+    day_end,
+    owner_key,
+    running_clause,
+    utc_day,
+)
 from .records import (
     COLUMNS,
     EVENT_COLUMNS,
@@ -85,6 +95,19 @@ WEBHOOK_STEPS = (
 )
 
 
+def job_pixels(job: NewJob) -> int:
+    """What a job counts against ``quotas.pixels_per_day``: width x height, times its
+    frames when it has several (``frames``: a count or a list)."""
+    frames = getattr(job, "frames", None)
+    if isinstance(frames, int):
+        n = frames
+    elif frames is not None:
+        n = len(frames)
+    else:
+        n = 1
+    return int(job.width) * int(job.height) * max(1, n)
+
+
 @dataclass(frozen=True)
 class Migration:
     """One schema version: statements (or callables taking the executor) run in order."""
@@ -121,6 +144,9 @@ class JobStore(ABC):
         self.on_settle: Callable[[list[str], list[str]], None] | None = None
         # called when a webhook event was written (the deliverer looks sooner)
         self.on_event: Callable[[], None] | None = None
+        # every tenant's limits (quotas.py) and the Retry-After of a count quota's 429
+        self.quotas: TenantQuotas = UNLIMITED
+        self.quota_retry_s = 10
 
     # ------------------------------------------------------------ backend hooks
 
@@ -298,6 +324,15 @@ class JobStore(ABC):
                 ).fetchone()
                 if queued + to_queue > max_queued:
                     raise QueueFull(queued, max_queued)
+            check_queued(ex, owner, to_queue, self.quotas.max_queued, self.quota_retry_s)
+            charge(
+                ex,
+                owner,
+                sum(job_pixels(j) for j in jobs),
+                self.quotas.pixels_per_day,
+                for_update=self.for_update,
+                now=now,
+            )
             for i, (j, after) in enumerate(zip(jobs, deps, strict=True)):
                 done = j.cached_result is not None and not after
                 status = "waiting" if after else "done" if done else "queued"
@@ -467,12 +502,46 @@ class JobStore(ABC):
         rows, _ = self._write(
             "UPDATE jobs SET status = 'running', started_at = ?, attempts = attempts + 1, "
             "tiles_done = 0, error = NULL, lease_owner = ?, lease_expires = ? "
-            "WHERE status = 'queued' AND seq = (SELECT seq FROM jobs WHERE status = 'queued' "
-            f"AND (? OR crashes < {n}) ORDER BY crashes >= {n}, priority DESC, seq LIMIT 1"
+            "WHERE status = 'queued' AND seq = (SELECT q.seq FROM jobs q WHERE q.status = "
+            f"'queued' AND (? OR q.crashes < {n}){running_clause(self.quotas.max_running, 'q')} "
+            f"ORDER BY q.crashes >= {n}, q.priority DESC, q.seq LIMIT 1"
             f"{self.skip_locked}) RETURNING {COLUMNS}",
             (now, self.server_id, now + self.lease_s, bool(allow_suspect)),
         )
         return record(rows[0]) if rows else None
+
+    # ------------------------------------------------------------------ quotas
+
+    def charge_pixels(self, owner: str | None, pixels: int) -> int:
+        """Count a synchronous render's pixels against its tenant's day (raises
+        :class:`QuotaExceeded` past ``quotas.pixels_per_day``); the day's count after."""
+        with self._tx() as ex:
+            return charge(
+                ex, owner, int(pixels), self.quotas.pixels_per_day, for_update=self.for_update
+            )
+
+    def usage(self, owner: str | None) -> dict[str, Any]:
+        """The tenant's use of every quota now, counted in the store (so every server
+        sharing it answers the same): running and queued (or waiting) jobs, and the
+        pixels accepted this UTC day."""
+        now = time.time()
+        day = utc_day(now)
+        rows = self._read(
+            "SELECT status, COUNT(*) FROM jobs WHERE COALESCE(owner, '') = ? "
+            "AND status IN ('queued', 'waiting', 'running') GROUP BY status",
+            (owner_key(owner),),
+        )
+        n = {s: int(c) for s, c in rows}
+        px = self._read(
+            "SELECT pixels FROM tenant_usage WHERE owner = ? AND day = ?", (owner_key(owner), day)
+        )
+        return {
+            "running": n.get("running", 0),
+            "queued": n.get("queued", 0) + n.get("waiting", 0),
+            "pixels_today": int(px[0][0]) if px else 0,
+            "day": day,
+            "day_ends_at": day_end(now),
+        }
 
     def suspect(self, job: JobRecord) -> bool:
         """Whether ``job`` runs alone (see ``suspect_crashes``)."""

@@ -35,6 +35,7 @@ from psycopg import conninfo
 from psycopg_pool import ConnectionPool
 
 from .base import DEFAULT_LEASE_S, WEBHOOK_STEPS, Executor, JobStore, Migration
+from .quotas import USAGE_STEPS
 from .records import StoreUnavailable
 
 log = logging.getLogger("tessera.jobs")
@@ -111,6 +112,7 @@ MIGRATIONS = (
         ),
     ),
     Migration("webhooks", WEBHOOK_STEPS),
+    Migration("tenant usage", USAGE_STEPS),
 )
 
 

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from .base import DEFAULT_LEASE_S, WEBHOOK_STEPS, Executor, JobStore, Migration
+from .quotas import USAGE_STEPS
 from .records import StoreUnavailable
 
 _JOBS = """
@@ -140,6 +141,7 @@ MIGRATIONS = (
         ),
     ),
     Migration("webhooks", WEBHOOK_STEPS),
+    Migration("tenant usage", USAGE_STEPS),
 )
 
 
