@@ -279,6 +279,16 @@ class Webhooks(_Plain):
         5.0, ge=0, description="least time between two progress events of one job"
     )
     concurrency: int = Field(8, ge=1, le=256, description="deliveries in flight at once")
+    retention_s: float = Field(
+        7 * 86400.0,
+        gt=0,
+        description="delivered and given-up events (with their attempts) are deleted from "
+        "the outbox this long after their last attempt (GET /v1/jobs/{id}/deliveries "
+        "no longer lists them); pending ones are kept",
+    )
+    prune_interval_s: float = Field(
+        3600.0, gt=0, description="how often each server prunes the outbox (also at start)"
+    )
 
     @field_validator("allow_networks", mode="before")
     @classmethod

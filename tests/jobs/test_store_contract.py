@@ -636,6 +636,46 @@ def test_a_version_2_sqlite_file_keeps_its_jobs_through_the_rebuild(tmp_path) ->
         store.close()
 
 
+def test_outbox_prune_deletes_only_finished_events_past_the_retention(backend) -> None:
+    store = backend.open()
+    jobs, _ = store.submit([_new(k, notify=HOOK) for k in range(5)], max_queued=10)
+    for j in jobs:
+        _run(store, j.id, "done")
+    evs = [store.deliveries(j.id)[0][0] for j in jobs]
+    old_ok, old_gone, new_ok, old_pending, retrying = (e.id for e in evs)
+    now = time.time()
+    for eid, delivered, next_at in (
+        (old_ok, True, None),
+        (old_gone, False, None),
+        (new_ok, True, None),
+        (retrying, False, now + 60),
+    ):
+        store.record_attempt(
+            eid,
+            status_code=200 if delivered else 500,
+            error=None if delivered else "no",
+            duration_ms=1.0,
+            delivered=delivered,
+            next_at=next_at,
+        )
+    # two finished ones 10 days ago; the pending one never tried, made 10 days ago
+    for eid in (old_ok, old_gone, old_pending):
+        backend.sql(
+            "UPDATE webhook_events SET next_at = ?, created_at = ? WHERE id = ?",
+            now - 10 * 86400,
+            now - 10 * 86400,
+            eid,
+        )
+    assert store.prune_events(now - 7 * 86400, batch=1) == 2  # batches of one: three rounds
+    left = {e.id: e.status for j in jobs for e, _ in store.deliveries(j.id)}
+    assert left == {new_ok: "delivered", old_pending: "pending", retrying: "pending"}
+    attempts = backend.sql("SELECT event_id FROM webhook_attempts ORDER BY event_id")
+    assert sorted(r[0] for r in attempts) == sorted([new_ok, retrying])
+    assert store.prune_events(now - 7 * 86400) == 0
+    assert store.prune_events(time.time() + 1) == 1  # new_ok, once its retention is over
+    assert {e.id for j in jobs for e, _ in store.deliveries(j.id)} == {old_pending, retrying}
+
+
 # ------------------------------------------------------------------ quotas (issue 23)
 
 

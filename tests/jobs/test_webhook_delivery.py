@@ -96,6 +96,42 @@ def test_retries_end_after_retry_for_s(backend) -> None:
         rx.close()
 
 
+def test_delivered_events_are_pruned_periodically_after_the_retention(backend) -> None:
+    store = backend.open()
+    rx, down = Receiver(status=200), Receiver(status=500)
+    settings = SimpleNamespace(
+        webhooks=Webhooks(
+            allow_networks=["127.0.0.0/8"], retention_s=1.0, prune_interval_s=0.3, **FAST
+        )
+    )
+    try:
+        ok, failing = _job(store, rx.url), _job(store, down.url)
+        seen: dict[str, list] = {"ok": [], "failing": [], "at": []}
+
+        async def main() -> int:
+            d = Deliverer(store, settings, b"k" * 32)
+            d.start()
+            end = time.monotonic() + 3.0
+            while time.monotonic() < end:
+                await asyncio.sleep(0.1)
+                seen["ok"].append([e.status for e, _ in store.deliveries(ok)])
+                seen["at"].append(time.time())
+                seen["failing"].append([e.status for e, _ in store.deliveries(failing)])
+            await d.stop()
+            return d.pruned
+
+        pruned = asyncio.run(main())
+        assert len(rx.hits) == 1 and ["delivered"] in seen["ok"]  # it was listed a while
+        assert seen["ok"][-1] == [] and pruned == 1  # then pruned, by a later round
+        gone = seen["at"][seen["ok"].index([], seen["ok"].index(["delivered"]))]
+        assert gone - rx.hits[0] >= 1.0  # not before retention_s after its delivery
+        # the failing event is being retried (pending): listed all along, never pruned
+        assert all(seen["failing"]) and seen["failing"][-1] == ["pending"]
+    finally:
+        rx.close()
+        down.close()
+
+
 def test_the_address_rule_is_applied_again_at_delivery(backend) -> None:
     store = backend.open()
     rx = Receiver()

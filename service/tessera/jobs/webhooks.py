@@ -20,6 +20,9 @@
   (422 naming ``notify.url``) and again before every attempt (a name that resolves
   elsewhere now is refused and retried); an ``http://`` attempt connects to the
   addresses checked (:func:`pinned`).
+* **Pruning.** Delivered and given-up events older than ``webhooks.retention_s`` (their
+  last attempt), with their attempts, are deleted by each server's deliverer every
+  ``webhooks.prune_interval_s`` and at start (:meth:`JobStore.prune_events`).
 * **Never in the way.** Delivery is an asyncio task with an ``httpx.AsyncClient``;
   store calls go to threads; renders never wait for it.
 """
@@ -206,6 +209,10 @@ class Deliverer:
         self.backoff_max_s = w.backoff_max_s
         self.concurrency = w.concurrency
         self.lease_s = w.timeout_s + 30.0
+        self.retention_s = w.retention_s
+        self.prune_interval_s = w.prune_interval_s
+        self._next_prune = 0.0  # monotonic: at start, then every prune_interval_s
+        self.pruned = 0  # events this deliverer deleted (retention_s)
         self._loop: asyncio.AbstractEventLoop | None = None
         self._wake: asyncio.Event | None = None
         self._task: asyncio.Task | None = None
@@ -248,6 +255,7 @@ class Deliverer:
         ) as client:
             while True:
                 self._wake.clear()
+                await self._prune_if_due()
                 free = self.concurrency - len(self._inflight)
                 due: list[WebhookEvent] = []
                 if free > 0:
@@ -266,6 +274,22 @@ class Deliverer:
                         await asyncio.wait_for(self._wake.wait(), wait)
                     except TimeoutError:
                         pass
+
+    async def _prune_if_due(self) -> None:
+        """Every ``prune_interval_s``: delete the finished events older than
+        ``retention_s`` (in a thread; a store that refuses is tried at the next interval)."""
+        now = time.monotonic()
+        if now < self._next_prune:
+            return
+        self._next_prune = now + self.prune_interval_s
+        try:
+            n = await asyncio.to_thread(self.store.prune_events, time.time() - self.retention_s)
+        except Exception as e:  # noqa: BLE001 - the store is away: next time
+            log.warning("webhook outbox not pruned: %s", e)
+            return
+        self.pruned += n
+        if n:
+            log.info("webhook outbox: %d delivered or given-up event(s) pruned", n)
 
     def _done(self, task: asyncio.Task) -> None:
         self._inflight.discard(task)

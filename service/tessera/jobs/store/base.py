@@ -830,6 +830,30 @@ class JobStore(ABC):
                 ),
             )
 
+    def prune_events(self, before: float, *, batch: int = 1000) -> int:
+        """Delete the outbox's finished events (``delivered`` or ``gave_up``) whose last
+        attempt (``next_at``, set to its time when they finished) is older than
+        ``before``, with their attempts, ``batch`` events per transaction (a long prune
+        never holds the store for long); how many events went. Pending events stay."""
+        gone = 0
+        while True:
+            with self._tx() as ex:
+                ids = [
+                    r[0]
+                    for r in ex.execute(
+                        "SELECT id FROM webhook_events WHERE status IN ('delivered', 'gave_up') "
+                        f"AND next_at < ? ORDER BY next_at LIMIT ?{self.skip_locked}",
+                        (before, int(batch)),
+                    ).fetchall()
+                ]
+                if ids:
+                    marks = ",".join("?" * len(ids))
+                    ex.execute(f"DELETE FROM webhook_attempts WHERE event_id IN ({marks})", ids)
+                    ex.execute(f"DELETE FROM webhook_events WHERE id IN ({marks})", ids)
+            gone += len(ids)
+            if len(ids) < batch:
+                return gone
+
     def deliveries(self, job_id: str) -> list[tuple[WebhookEvent, list[dict[str, Any]]]]:
         """The job's webhook events, oldest first, each with its attempts."""
         events = [
