@@ -170,6 +170,21 @@ class Quotas(_Plain):
     retry_after_s: int = Field(10, ge=1, description="Retry-After of a max_queued 429")
 
 
+class DeviceHealth(_Plain):
+    """A device that fails too many tasks is blocked for a while (issue 23)."""
+
+    max_failures: int = Field(
+        3, ge=1, description="failed tasks (tiles) within window_s that block a device"
+    )
+    window_s: float = Field(60.0, gt=0, description="the window those failures are counted in")
+    cooldown_s: float = Field(
+        300.0,
+        gt=0,
+        description="how long a blocked device gets no work; then it gets work again on "
+        "probation (a success clears its count, a failure blocks it again)",
+    )
+
+
 class Database(_Plain):
     """The job store: SQLite in the data folder (one server), or a PostgreSQL database
     that several servers share (docs/cluster.md)."""
@@ -485,6 +500,7 @@ class Settings(BaseSettings):
     connections: Connections = Field(default_factory=Connections)
     webhooks: Webhooks = Field(default_factory=Webhooks)
     quotas: Quotas = Field(default_factory=Quotas)
+    device_health: DeviceHealth = Field(default_factory=DeviceHealth)
     min_free_bytes: int = Field(
         16 * 1024 * 1024,
         ge=0,

@@ -63,6 +63,9 @@ def _devices_facts(engine) -> list[dict]:
             k: d[k]
             for k in (
                 "label",
+                "blocked",
+                "blocked_until",
+                "recent_failures",
                 "healthy",
                 "error",
                 "tiles",
@@ -356,14 +359,19 @@ def test_devices_fail_mid_render_and_at_build(work, reference) -> None:
     _same(images["small"], reference["small"], "fault-small", work)
     _same(images["build"], reference["small"], "fault-build", work)
     mid = facts["mid"]
-    assert mid["requeued_tiles"] == 1
+    # the faulty device fails every tile after its fifth: blocked at its third failure
+    # (device_health.max_failures), each failed tile rendered on the other device
+    assert mid["requeued_tiles"] == 3
     assert sum(mid["tiles_per_device"].values()) == mid["tiles"]  # no tile lost, none twice
     bad, good = facts["after_fault"]
-    assert not bad["healthy"] and "injected fault" in bad["error"] and bad["failures"] == 1
+    assert not bad["healthy"] and "injected fault" in bad["error"] and bad["failures"] == 3
+    assert bad["blocked"] and bad["recent_failures"] == 3 and bad["blocked_until"]
     assert bad["tiles"] == 5 and good["healthy"] and good["tiles"] > 0
     assert facts["small"]["devices"] == [good["label"]]
-    assert facts["last"].startswith("NoDeviceError: no OpenCL device is left")
-    assert bad["label"] in facts["last"] and good["label"] in facts["last"]
+    # the last device fails alone: its first tile fails on it three times (the device it
+    # has left), which fails the render, and the device is blocked too
+    assert facts["last"].startswith("DeviceError: tile at ")
+    assert "failed 3 times on 1 device(s)" in facts["last"] and good["label"] in facts["last"]
     assert not any(d["healthy"] for d in facts["after_last"])
     b0, b1 = facts["after_build"]
     assert b0["healthy"] and not b1["healthy"] and "build failed" in b1["error"]

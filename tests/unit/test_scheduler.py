@@ -276,10 +276,15 @@ def test_device_fault_loses_no_tile(make) -> None:
     h.wait(10)
     assert np.array_equal(assemble(h, cs), expected(333, 201))
     check_coverage([x.tile for x in h.results], 333, 201)
-    assert h.requeued == 1
+    # it fails every task after its third: three failures (the default max_failures,
+    # within the default 60 s window) block it; each failed tile ran on fake1
+    assert h.requeued == 3
     d = {x["label"]: x for x in s.devices()}
     assert d["fake0"]["healthy"] is False and "injected fault" in d["fake0"]["error"]
-    assert d["fake0"]["failures"] == 1 and d["fake0"]["tiles"] == 3
+    assert d["fake0"]["failures"] == 3 and d["fake0"]["tiles"] == 3
+    assert d["fake0"]["blocked"] is True and d["fake0"]["recent_failures"] == 3
+    assert d["fake0"]["block_reason"].startswith("3 failure(s) within 60 s; last: launch")
+    assert d["fake1"]["blocked"] is False and d["fake1"]["block_reason"] is None
     assert d["fake1"]["healthy"] is True and d["fake1"]["tiles"] == len(h.results) - 3
     # The next frame runs on what is left.
     h2 = s.submit(Frame(cs, 1, tile_size=64))
@@ -289,7 +294,9 @@ def test_device_fault_loses_no_tile(make) -> None:
 
 def test_last_device_failing_fails_the_frame_clearly(make) -> None:
     a, b = FakeRunner(0, fault_after=1), FakeRunner(1, fault_after=2)
-    s = make([a, b])
+    # each device is blocked at its third failure; a tile may fail more often than that
+    # here (six failures in all), so the frame ends for want of devices, not of one tile
+    s = make([a, b], max_attempts=10)
     h = s.submit(Frame(scene(), 1, tile_size=16))
     with pytest.raises(NoDeviceError, match="no OpenCL device is left") as e:
         h.wait(5)
@@ -439,8 +446,112 @@ def test_fault_with_mixed_tile_sizes_loses_no_tile(make, dies) -> None:
     h.wait(10)
     assert np.array_equal(assemble(h, cs), expected(700, 450))
     check_coverage([x.tile for x in h.results], 700, 450)
-    assert h.requeued == 1 and h.results[-1].tiles_done == h.tiles_total
+    # the dead device fails every task from then on: blocked at its third (max_failures)
+    assert h.requeued == 3 and h.results[-1].tiles_done == h.tiles_total
     dead, alive = (cpu, gpu) if dies == "cpu" else (gpu, cpu)
     assert not dead.healthy and alive.healthy
     if dies == "cpu":
         assert any(c[2] <= 32 and c[4] == 128 for c in gpu.calls)  # pieces on the GPU
+
+
+# ------------------------------------------------------------------ device health (issue 23)
+
+
+class FlakyRunner(FakeRunner):
+    """Fails its next ``fail_next`` tasks, then renders again."""
+
+    def __init__(self, *a, **kw) -> None:
+        super().__init__(*a, **kw)
+        self.fail_next = 0
+
+    def _step(self) -> None:
+        super()._step()
+        if self.fail_next > 0:
+            self.fail_next -= 1
+            raise DeviceError(f"flaky fault on fake{self.info.index}")
+
+
+def _dev(s, label: str) -> dict:
+    return {d["label"]: d for d in s.devices()}[label]
+
+
+def _render_all(s, cs) -> FrameHandle:
+    h = s.submit(Frame(cs, 1, tile_size=16))
+    h.wait(10)
+    assert np.array_equal(assemble(h, cs), expected(cs.width, cs.height))
+    return h
+
+
+def test_a_device_failing_n_tasks_in_the_window_is_blocked_then_probed(make) -> None:
+    from datetime import datetime
+
+    from tessera.schedule.health import HealthPolicy
+
+    bad, good = FlakyRunner(0, delay=0.002), FakeRunner(1, delay=0.002)
+    s = make([bad, good], health=HealthPolicy(max_failures=2, window_s=5.0, cooldown_s=0.6))
+    cs = scene(160, 96)  # 60 tiles of 16
+
+    bad.fail_next = 1  # one failure, then successes: its count is cleared
+    _render_all(s, cs)
+    d = _dev(s, "fake0")
+    assert d["healthy"] and not d["blocked"] and d["recent_failures"] == 0
+    assert d["failures"] == 1 and d["blocks"] == 0
+
+    bad.fail_next = 2  # two in a row within 5 s: blocked for 0.6 s
+    t0 = time.time()
+    h = _render_all(s, cs)
+    t1 = time.time()
+    d = _dev(s, "fake0")
+    assert not d["healthy"] and d["blocked"] and d["recent_failures"] == 2
+    assert d["block_reason"].startswith("2 failure(s) within 5 s; last: launch failed")
+    assert "flaky fault on fake0" in d["error"] and d["blocks"] == 1
+    until = datetime.fromisoformat(d["blocked_until"].replace("Z", "+00:00")).timestamp()
+    assert t0 + 0.6 <= until <= t1 + 0.6
+    tiles_before = d["tiles"]
+    h = _render_all(s, cs)  # while blocked, everything renders on fake1
+    assert {r.device for r in h.results} == {"fake1"}
+    assert _dev(s, "fake0")["tiles"] == tiles_before
+
+    deadline = time.monotonic() + 5
+    while not bad.healthy and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert time.time() >= until - 0.01  # not before its cooldown ended
+    d = _dev(s, "fake0")
+    assert d["healthy"] and not d["blocked"] and d["probation"] and d["error"] is None
+
+    bad.fail_next = 1  # its probe fails: blocked again at once
+    _render_all(s, cs)
+    d = _dev(s, "fake0")
+    assert d["blocked"] and d["blocks"] == 2
+    assert d["block_reason"].startswith("failed its probe after the cooldown")
+
+    deadline = time.monotonic() + 5
+    while not bad.healthy and time.monotonic() < deadline:
+        time.sleep(0.02)
+    h = _render_all(s, cs)  # the probe succeeds: it is in service, its count cleared
+    assert "fake0" in {r.device for r in h.results}
+    d = _dev(s, "fake0")
+    assert d["healthy"] and not d["probation"] and d["recent_failures"] == 0
+
+
+def test_health_counts_only_failures_within_the_window() -> None:
+    from tessera.schedule.health import DeviceHealth, HealthPolicy
+
+    now = [1000.0]
+    h = DeviceHealth(HealthPolicy(max_failures=3, window_s=10.0, cooldown_s=30.0), lambda: now[0])
+    dev = object()
+    for t in (1000.0, 1005.0, 1011.0):  # the first is out of the window at the third
+        now[0] = t
+        assert h.failed(dev, "x") is None
+    now[0] = 1012.0
+    assert h.failed(dev, "y") == 1042.0  # 1005, 1011, 1012: three within 10 s
+    assert h.describe(dev)["recent_failures"] == 3 and h.blocked_for(dev) == 30.0
+    now[0] = 1041.0
+    assert not h.release(dev)  # its cooldown has not ended
+    now[0] = 1042.0
+    assert h.release(dev) and h.describe(dev)["probation"] and not h.describe(dev)["blocked"]
+    h.succeeded(dev)
+    assert h.describe(dev)["recent_failures"] == 0 and not h.describe(dev)["probation"]
+    assert h.failed(dev, "z") is None  # a fresh count
+    assert h.failed(dev, "z", usable=True) is None
+    assert h.failed(dev, "z") == 1042.0 + 30.0

@@ -148,6 +148,17 @@ class Device(BaseModel):
     rays: int = 0
     backend: str = Field("local", description="'local' or 'ray' (the scheduler that drives it)")
     node: str | None = Field(None, description="the machine it is on (a Ray node's address)")
+    blocked: bool = Field(
+        False, description="taken out for a cooldown after too many failures (device_health.*)"
+    )
+    blocked_until: str | None = Field(None, description="when it gets work again (UTC)")
+    block_reason: str | None = Field(None, description="why it was blocked")
+    recent_failures: int = Field(
+        0, description="failed tasks within device_health.window_s (a success clears them)"
+    )
+    probation: bool = Field(
+        False, description="back after a cooldown: its next failure blocks it again"
+    )
 
 
 class Devices(BaseModel):

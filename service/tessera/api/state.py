@@ -78,12 +78,18 @@ def default_engine_factory(settings: Settings) -> Any:
             policy=TilePolicy(base=base, gpu_min=GPU_TILE_MIN),
             memory_bytes=settings.limits.render_worker_memory_bytes,
         )
-    return Engine(
+    engine = Engine(
         settings.devices,
         tile_size=tile,
         scheduler=scheduler,
         max_scene_bytes=settings.limits.max_scene_bytes,
     )
+    health = getattr(engine.scheduler, "health", None)
+    if health is not None:  # a device failing too often is blocked (schedule/health.py)
+        from ..schedule.health import HealthPolicy
+
+        health.policy = HealthPolicy(**settings.device_health.model_dump())
+    return engine
 
 
 def encode_black(width: int, height: int, fmt: str, encoding: str) -> bytes:

@@ -562,7 +562,7 @@ class IsolatedScheduler(TileScheduler):
         try:
             for attempt in itertools.count():
                 threading.Event().wait(PROBE_BACKOFF_S[min(attempt, len(PROBE_BACKOFF_S) - 1)])
-                if self._closed:
+                if self._closed or runner.healthy:  # closed, or its cooldown ended first
                     return
                 if not self.worker.wait_up():  # the reader thread starts new workers
                     continue
@@ -573,27 +573,12 @@ class IsolatedScheduler(TileScheduler):
                 except Exception as e:  # noqa: BLE001 - still out: the next probe later
                     log.warning("device %s still out of service: %s", runner.info.label, e)
                     continue
-                self._reinstate(runner)
+                self.health.lift(runner)  # a probe that rendered ends its cooldown
+                self._reinstate(runner, "it built and rendered a probe")
                 return
         finally:
             with self._probe_lock:
                 self._probing.discard(runner)
-
-    def _reinstate(self, runner: ProcessRunner) -> None:
-        """Back in service: healthy again, with its worker threads pulling tiles."""
-        k = self.runners.index(runner)
-        with self._cv:
-            if self._closed or runner.healthy:
-                return
-            runner.healthy = True
-            runner.error = None
-            threads = self._worker_threads(k, runner)
-            self._cv.notify_all()
-        for t in threads:
-            t.start()
-        log.warning(
-            "device %s is back in service (it built and rendered a probe)", runner.info.label
-        )
 
     def close(self) -> None:
         super().close()

@@ -25,10 +25,13 @@ tiles; no static split):
   share the devices: each pick goes to the frame that has been given the least work
   (pixels x samples, a virtual clock started at the current minimum when a frame
   arrives), so concurrent jobs progress together instead of first-come-first-served.
-* **Faults.** A device whose build or launch raises is taken out of service (logged, its
-  error shown by ``devices()``), unless it recovers at once (``TileRunner.recover``: a
-  Ray actor that was restarted); its tile goes back to the front of its frame and runs
-  on another device. A frame fails only when no device is left (``NoDeviceError``), or when
+* **Faults.** A task (tile or chunk) whose launch raises goes back first in line for
+  another device (the same one only when it has failed on every device in service). Its
+  device is counted (``schedule.health``): one that has failed ``max_failures`` tasks
+  within ``window_s`` is blocked for ``cooldown_s`` (``devices()`` shows it blocked,
+  until when and why), then gets work again on probation (a success clears its count, a
+  failure blocks it again). A device whose build fails is blocked the same way at once.
+  ``TileRunner.recover`` is still asked first (a Ray actor is restarted there). A frame fails only when no device is left (``NoDeviceError``), or when
   one tile has failed on ``max_attempts`` devices (a tile that kills every device it
   touches should not take the whole machine down).
 * **Cancellation.** A canceled frame hands out no further tiles on any device; tiles
@@ -55,6 +58,7 @@ import numpy as np
 from ..device.info import DeviceCounters, DeviceInfo
 from ..errors import DeviceError, NoDeviceError, RenderCanceled
 from ..scene.compile import CompiledScene, KernelFeatures
+from .health import DeviceHealth, HealthPolicy
 from .tiles import Tile, TilePolicy, TileResult, cells, nested_sizes, split_tiles, subdivide
 
 log = logging.getLogger("tessera.schedule")
@@ -71,7 +75,8 @@ class WorkItem:
     tile: Tile
     pixel_ids: np.ndarray | None = None  # adaptive refinement: pixel ids of this chunk
     nominal: int = 0  # the tile size this rectangle was cut at (0 for a pixel list)
-    attempts: int = 0  # devices it failed on
+    attempts: int = 0  # times it failed
+    failed_on: set[int] = dataclasses.field(default_factory=set)  # devices (indexes) it failed on
 
     @property
     def pixels(self) -> int:
@@ -261,7 +266,9 @@ class TileRunner(Protocol):
 
     def recover(self, error: BaseException) -> bool:
         """After ``render`` raised: True when the device is usable again (its item is
-        re-run elsewhere either way)."""
+        re-run elsewhere either way; the scheduler counts the failure either way and
+        blocks a device that fails too often, ``schedule.health``). A Ray actor is
+        restarted here."""
         ...
 
     def describe(self) -> dict:
@@ -326,29 +333,62 @@ class _FrameState:
         self.vtime = vtime  # work handed out so far (pixels x samples), for fairness
         self.blocks: deque[WorkItem] = deque()
         self.pieces: dict[int, deque[WorkItem]] = {}
+        self.retries: deque[WorkItem] = deque()  # items that failed, for another device
         self.in_flight = 0
         self.dispatched = 0
         self._index = itertools.count()
 
-    def pending(self) -> bool:
-        """Items wait to be handed out."""
-        return bool(self.blocks) or any(self.pieces.values())
+    def pending(self, k: int | None = None, healthy: frozenset[int] = frozenset()) -> bool:
+        """Items wait to be handed out (to device ``k`` when given, see :meth:`_retry_for`)."""
+        if self.blocks or any(self.pieces.values()):
+            return True
+        if k is None:
+            return bool(self.retries)
+        return self._retry_for(k, healthy) is not None
+
+    def _retry_for(self, k: int, healthy: frozenset[int]) -> int | None:
+        """The position of the first failed item device ``k`` may take: one that has not
+        failed on it, or one that has failed on every device in service (it has nowhere
+        else to go: ``max_attempts`` ends it)."""
+        for i, item in enumerate(self.retries):
+            if k not in item.failed_on or healthy <= item.failed_on:
+                return i
+        return None
+
+    def clear(self) -> None:
+        """Drop every item not handed out."""
+        self.blocks.clear()
+        self.pieces.clear()
+        self.retries.clear()
 
     def _cut(self, item: WorkItem, size: int) -> WorkItem:
         """Cut ``item`` into ``size`` tiles; keep all but the first for later."""
         cs = self.frame.scene
         parts = [
-            WorkItem(Tile(-1, t.x, t.y, t.w, t.h), nominal=size, attempts=item.attempts)
+            WorkItem(
+                Tile(-1, t.x, t.y, t.w, t.h),
+                nominal=size,
+                attempts=item.attempts,
+                failed_on=set(item.failed_on),
+            )
             for t in subdivide(item.tile, size, cs.width, cs.height, self.frame.order)
         ]
         q = self.pieces.setdefault(size, deque())
         q.extendleft(reversed(parts[1:]))  # before later ones: this block came first
         return parts[0]
 
-    def take(self, size: int) -> WorkItem:
-        """The next item for a device whose tile size is ``size`` (``pending()`` holds)."""
+    def take(self, size: int, k: int = -1, healthy: frozenset[int] = frozenset()) -> WorkItem:
+        """The next item for device ``k``, whose tile size is ``size`` (``pending(k)``
+        holds): a failed item first (one that failed on another device), then the
+        frame's order."""
         q = self.pieces.get(size)
-        if q:
+        i = self._retry_for(k, healthy) if self.retries else None
+        if i is not None:
+            item = self.retries[i]
+            del self.retries[i]
+            if item.pixel_ids is None and item.nominal > size:
+                item = self._cut(item, size)  # the rest goes with the pieces
+        elif q:
             item = q.popleft()
         elif self.blocks:
             item = self.blocks.popleft()
@@ -369,12 +409,10 @@ class _FrameState:
         self.vtime += item.pixels * max(self.frame.samples, 1)
         return item
 
-    def put_back(self, item: WorkItem) -> None:
-        """A failed item goes back to the front, to run on another device."""
-        if item.pixel_ids is not None or item.nominal >= max(self.sizes.values()):
-            self.blocks.appendleft(item)
-        else:
-            self.pieces.setdefault(item.nominal, deque()).appendleft(item)
+    def put_back(self, item: WorkItem, k: int) -> None:
+        """A failed item goes back first in line, for a device it has not failed on."""
+        item.failed_on.add(k)
+        self.retries.append(item)
 
 
 class TileScheduler:
@@ -395,10 +433,13 @@ class TileScheduler:
         policy: TilePolicy | None = None,
         max_attempts: int = MAX_ATTEMPTS,
         workers_per_device: int = WORKERS_PER_DEVICE,
+        health: HealthPolicy | None = None,
     ) -> None:
         self.runners: list[TileRunner] = []
         self.policy = policy or TilePolicy()
         self.max_attempts = max_attempts
+        self.health = DeviceHealth(health)
+        self._live: dict[int, int] = {}  # worker threads running per device index
         self._active: list[_FrameState] = []
         self._cv = threading.Condition()
         self._seq = itertools.count()
@@ -422,6 +463,7 @@ class TileScheduler:
     def _worker_threads(self, k: int, runner: TileRunner) -> list[threading.Thread]:
         """The worker threads of device ``k`` (under the lock; the caller starts them once
         it is released): on joining, and on coming back into service."""
+        n = max(0, self.workers_per_device - self._live.get(k, 0))
         threads = [
             threading.Thread(
                 target=self._worker,
@@ -429,8 +471,9 @@ class TileScheduler:
                 daemon=True,
                 name=f"tessera-dev{runner.info.index}.{j}",
             )
-            for j in range(self.workers_per_device)
+            for j in range(n)
         ]
+        self._live[k] = self._live.get(k, 0) + n
         self._threads += threads
         return threads
 
@@ -610,6 +653,7 @@ class TileScheduler:
                     "error": r.error,
                     "tile_size": self.tile_size_for(r),
                     **r.counters.snapshot(),
+                    **self.health.describe(r),
                     **r.describe(),
                 }
             )
@@ -628,20 +672,56 @@ class TileScheduler:
             t.join(timeout=10)
 
     def device_failed(self, runner: TileRunner, exc: BaseException, what: str = "launch") -> None:
-        """Take ``runner`` out of service (logged; ``devices()`` shows the error). When no
-        device is left, every queued frame fails with ``NoDeviceError``."""
+        """Take ``runner`` out of service: it cannot go on (its build failed, or its runner
+        did not recover). It is blocked for the cooldown (``health``), then gets work
+        again on probation. When no device is left, every queued frame fails with
+        ``NoDeviceError``."""
         message = f"{what} failed: {type(exc).__name__}: {exc}"
-        log.error("device %s taken out of service: %s", runner.info.label, message)
         runner.counters.record_failure(message)
+        self._block(runner, self.health.block(runner, message), message)
+
+    def _block(self, runner: TileRunner, until: float, message: str) -> None:
+        """Out of service until ``until`` (logged; ``devices()`` shows the error and the
+        block), then back on probation (a timer)."""
+        left = max(0.0, until - self.health.clock())
+        log.error("device %s taken out of service for %.0f s: %s", runner.info.label, left, message)
         with self._cv:
             runner.healthy = False
             runner.error = message
             stranded = self._strand_all_if_none_left()
             self._cv.notify_all()
+        timer = threading.Timer(left, self._cooldown_over, (runner,))
+        timer.daemon = True
+        timer.name = f"tessera-dev{runner.info.index}-cooldown"
+        timer.start()
         if stranded:
             err = NoDeviceError(self._none_left_message())
             for h in stranded:
                 h.fail(err)
+
+    def _cooldown_over(self, runner: TileRunner) -> None:
+        """A blocked device's cooldown ended: it gets work again, on probation."""
+        if self._closed or runner.healthy:
+            return
+        left = self.health.blocked_for(runner)
+        if left > 0:  # blocked again meanwhile: that block's own timer comes later
+            return
+        if self.health.release(runner):
+            self._reinstate(runner, "its cooldown is over; on probation")
+
+    def _reinstate(self, runner: TileRunner, why: str) -> None:
+        """Back in service: healthy again, with its worker threads pulling tiles."""
+        k = self.runners.index(runner)
+        with self._cv:
+            if self._closed or runner.healthy:
+                return
+            runner.healthy = True
+            runner.error = None
+            threads = self._worker_threads(k, runner)
+            self._cv.notify_all()
+        for t in threads:
+            t.start()
+        log.warning("device %s is back in service (%s)", runner.info.label, why)
 
     # ------------------------------------------------------------------ repository
     def _none_left_message(self) -> str:
@@ -670,17 +750,19 @@ class TileScheduler:
                         fs.dispatched,
                         fs.dispatched + len(fs.blocks),
                     )
-                fs.blocks.clear()
-                fs.pieces.clear()
+                fs.clear()
             else:
                 keep.append(fs)
         self._active[:] = keep
 
-    def _pick(self) -> _FrameState | None:
-        """Highest priority first; among equals, the frame given the least work so far."""
+    def _pick(
+        self, k: int | None = None, healthy: frozenset[int] = frozenset()
+    ) -> _FrameState | None:
+        """Highest priority first; among equals, the frame given the least work so far
+        (with ``k``: a frame with an item device ``k`` may take)."""
         best: _FrameState | None = None
         for fs in self._active:
-            if not fs.pending():
+            if not fs.pending(k, healthy):
                 continue
             if best is None or (-fs.frame.priority, fs.vtime, fs.seq) < (
                 -best.frame.priority,
@@ -697,10 +779,11 @@ class TileScheduler:
                     return None
                 if any(fs.handle.canceled or fs.handle.finished.is_set() for fs in self._active):
                     self._drop_canceled()
-                fs = self._pick()
+                healthy = frozenset(j for j, r in enumerate(self.runners) if r.healthy)
+                fs = self._pick(k, healthy)
                 if fs is not None:
                     size = fs.sizes.get(k) or min(fs.sizes.values())
-                    return fs, fs.take(size)
+                    return fs, fs.take(size, k, healthy)
                 self._cv.wait()
 
     def _retire(self, fs: _FrameState) -> None:
@@ -708,6 +791,13 @@ class TileScheduler:
             self._active.remove(fs)
 
     def _worker(self, k: int, runner: TileRunner) -> None:
+        try:
+            self._work(k, runner)
+        finally:
+            with self._cv:
+                self._live[k] = self._live.get(k, 1) - 1
+
+    def _work(self, k: int, runner: TileRunner) -> None:
         while True:
             job = self._next(k, runner)
             if job is None:
@@ -719,10 +809,11 @@ class TileScheduler:
             try:
                 pixels, rays, kernel_s = runner.render(frame.scene, item, size, frame.samples)
             except Exception as e:  # a device fault: re-run the tile elsewhere
-                if not self._item_failed(runner, e, fs, item):
+                if not self._item_failed(k, runner, e, fs, item):
                     return
                 continue
             t1 = time.perf_counter()
+            self.health.succeeded(runner)
             runner.counters.record_tile(item.pixels, rays, t1 - t0)
             with self._cv:
                 fs.in_flight -= 1
@@ -731,10 +822,12 @@ class TileScheduler:
             fs.handle.land(item, pixels, runner.info.label, t0, t1, rays, grid, kernel_s)
 
     def _item_failed(
-        self, runner: TileRunner, exc: BaseException, fs: _FrameState, item: WorkItem
+        self, k: int, runner: TileRunner, exc: BaseException, fs: _FrameState, item: WorkItem
     ) -> bool:
-        """Put the item back (or fail its frame once it has failed on ``max_attempts``
-        devices); then the device recovers or is taken out. True: it goes on working."""
+        """Put the item back for another device (or fail its frame once it has failed
+        ``max_attempts`` times); then the device recovers and goes on, unless it has
+        failed too often (``health``: blocked for the cooldown), or it is taken out. True:
+        it goes on working."""
         poisoned = False
         fatal = getattr(exc, "fatal_to_frame", False)  # e.g. its render worker died
         with self._cv:
@@ -742,11 +835,10 @@ class TileScheduler:
             item.attempts += 1
             if fatal or item.attempts >= self.max_attempts:
                 poisoned = True
-                fs.blocks.clear()
-                fs.pieces.clear()
+                fs.clear()
                 self._retire(fs)
             elif not fs.handle.canceled:
-                fs.put_back(item)
+                fs.put_back(item, k)
                 fs.handle.requeued += 1
                 self._cv.notify_all()
         if poisoned and fatal:
@@ -757,9 +849,15 @@ class TileScheduler:
             located.__dict__.update(vars(exc))  # what it says of its cause (too_large)
             fs.handle.fail(located)
         elif poisoned:
+            devices = len(item.failed_on | {k})
+            where = (
+                f"on {devices} devices"
+                if devices == item.attempts
+                else f"{item.attempts} times on {devices} device(s)"
+            )
             fs.handle.fail(
                 DeviceError(
-                    f"tile at ({item.tile.x}, {item.tile.y}) failed on {item.attempts} devices; "
+                    f"tile at ({item.tile.x}, {item.tile.y}) failed {where}; "
                     f"last: {runner.info.label}: {type(exc).__name__}: {exc}"
                 )
             )
@@ -767,14 +865,23 @@ class TileScheduler:
             recovered = runner.recover(exc)
         except Exception:  # noqa: BLE001 - a device that cannot even say is out
             recovered = False
-        if recovered:
-            log.warning(
-                "device %s recovered after %s: %s", runner.info.label, type(exc).__name__, exc
-            )
-            runner.counters.record_failure(f"launch failed: {type(exc).__name__}: {exc}")
-            return True
-        self.device_failed(runner, exc, "launch")
-        return False
+        # Counted either way (a device that did not recover at once, a local device's
+        # launch error, is not taken out for good on one failure): blocked once it has
+        # failed ``max_failures`` tasks within the window, or its probe failed.
+        message = f"launch failed: {type(exc).__name__}: {exc}"
+        runner.counters.record_failure(message)
+        until = self.health.failed(runner, message)
+        if until is not None:
+            self._block(runner, until, message)
+            return False
+        log.warning(
+            "device %s failed a task (%s%s): %s",
+            runner.info.label,
+            type(exc).__name__,
+            "" if recovered else ", not recovered at once",
+            exc,
+        )
+        return True
 
 
 class LocalScheduler(TileScheduler):
