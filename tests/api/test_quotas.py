@@ -136,3 +136,48 @@ def test_pixels_per_day_refuse_jobs_and_renders_until_the_utc_day_ends(srv: Serv
 def test_usage_needs_a_key(srv: Server) -> None:
     with srv.client() as anon:
         assert anon.get("/v1/usage").status_code == 401
+
+
+@pytest.mark.parametrize("limit", [None, 10_000])
+def test_a_store_that_cannot_count_pixels(tmp_path, monkeypatch, limit) -> None:
+    """Without a pixels_per_day quota a render goes on when its pixels cannot be counted
+    (the store refuses writes); with one it is 507, not passed over."""
+    import asyncio
+    import sqlite3
+
+    import httpx
+    from fake_engine import FakeEngine
+    from tessera.api import create_app
+    from tessera.settings import Settings
+
+    class Full:
+        def __init__(self, db):
+            self.db = db
+
+        def execute(self, sql, *args):
+            if "tenant_usage" in sql and not sql.startswith("SELECT"):
+                raise sqlite3.OperationalError("database or disk is full")
+            return self.db.execute(sql, *args)
+
+        def __getattr__(self, name):
+            return getattr(self.db, name)
+
+    settings = Settings(data_dir=tmp_path / "data", quotas={"pixels_per_day": limit})
+
+    async def main() -> None:
+        app = create_app(settings, engine_factory=lambda s: FakeEngine())
+        async with app.router.lifespan_context(app):
+            state = app.state.tessera
+            monkeypatch.setattr(state.store, "_db", Full(state.store._db))
+            transport = httpx.ASGITransport(app=app)
+            async with httpx.AsyncClient(transport=transport, base_url="http://app") as c:
+                r = await c.post("/v1/render", json=small(9))
+                if limit is None:
+                    assert r.status_code == 200, r.text
+                else:
+                    assert r.status_code == 507, r.text
+                    assert r.json()["error"]["code"] == "insufficient_storage"
+            monkeypatch.undo()
+            assert state.store.usage(None)["pixels_today"] == 0  # nothing was counted
+
+    asyncio.run(main())

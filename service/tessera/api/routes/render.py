@@ -15,6 +15,7 @@ from ...assets import check_access
 from ...errors import FieldError, RenderTimeout
 from ...imageio import MEDIA_TYPES
 from ...jobs.results import encode_result
+from ...jobs.store import StorageError
 from ...progressive import is_progressive, render_progressive
 from ..deps import Owner, Results, State, owner
 from ..errors import HTTPError
@@ -146,7 +147,12 @@ async def render(
         check_pass(pass_, accepted.model())
         read_cache = write_cache = False
     # the tenant's pixels of today (quotas.pixels_per_day: 429 past it), counted in the store
-    await run_in_threadpool(state.store.charge_pixels, who, accepted.width * accepted.height)
+    try:
+        await run_in_threadpool(state.store.charge_pixels, who, accepted.width * accepted.height)
+    except StorageError as e:
+        if state.store.quotas.pixels_per_day is not None:
+            raise  # a quota that cannot be counted is not passed over: 507
+        log.warning("pixels of a render not counted (no quota is set): %s", e)
     media_type = MEDIA_TYPES[fmt]
     if read_cache:
         hit = await run_in_threadpool(results.find, accepted.digest, fmt, who)
