@@ -133,9 +133,16 @@ def test_pixels_per_day_refuse_jobs_and_renders_until_the_utc_day_ends(srv: Serv
         assert b.get("/v1/usage").json()["pixels_per_day"]["used"] == 192 + 30_000
 
 
-def test_usage_needs_a_key(srv: Server) -> None:
+def test_usage_needs_a_key_and_limits_lists_the_quotas(srv: Server) -> None:
     with srv.client() as anon:
         assert anon.get("/v1/usage").status_code == 401
+    with srv.client("bob") as b:
+        limits = b.get("/v1/limits").json()["limits"]
+    assert limits["quotas.max_queued"]["value"] == 2
+    assert limits["quotas.max_running"]["value"] == 1
+    assert limits["quotas.pixels_per_day"]["value"] == PIXELS_PER_DAY
+    assert limits["quotas.pixels_per_day"]["env"] == "TESSERA_QUOTAS__PIXELS_PER_DAY"
+    assert limits["quotas.retry_after_s"]["value"] == 10
 
 
 @pytest.mark.parametrize("limit", [None, 10_000])

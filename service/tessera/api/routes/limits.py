@@ -14,7 +14,7 @@ from ..errors import setting_env
 
 router = APIRouter(prefix="/v1", tags=["limits"], dependencies=[Depends(owner)])
 
-SECTIONS = ("limits", "http", "jobs")
+SECTIONS = ("limits", "http", "jobs", "quotas")
 """The settings groups whose values bound a request (``cache``, ``auth`` and the paths
 are not limits)."""
 

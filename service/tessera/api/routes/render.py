@@ -110,7 +110,13 @@ async def _render_progressive(
 @router.post(
     "/render",
     response_class=Response,
-    responses=IMAGE_RESPONSES,
+    responses={
+        **IMAGE_RESPONSES,
+        429: {
+            "description": "memory_busy, or quota_exceeded (quotas.pixels_per_day), with "
+            "Retry-After"
+        },
+    },
     summary="Render a scene and return the image",
     openapi_extra={
         "requestBody": {
