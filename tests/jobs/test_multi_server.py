@@ -15,6 +15,9 @@ from pathlib import Path
 import httpx
 import pytest
 from real_servers import helpers, servers
+from tessera.jobs.store import SQLiteJobStore
+
+KNOWN = len(SQLiteJobStore.migrations)  # the schema version this server knows
 
 LEASE_S = 2.0
 
@@ -157,7 +160,7 @@ def test_newer_schema_is_refused_postgresql(pg_server, tmp_path: Path) -> None:
     srv = servers.start_server(tmp_path / "a", env={"TESSERA_DATABASE__URL": url}, wait=False)
     log = _refused(srv)
     assert "tessera serve: database: the job store (postgresql://postgres@127.0.0.1:" in log
-    assert "has schema version 99, newer than this server knows (4" in log
+    assert f"has schema version 99, newer than this server knows ({KNOWN}" in log
     assert "Traceback" not in log
 
 
@@ -172,7 +175,7 @@ def test_newer_schema_is_refused_sqlite(tmp_path: Path) -> None:
     con.commit()
     con.close()
     log = _refused(servers.start_server(data, wait=False))
-    assert "has schema version 7, newer than this server knows (4" in log
+    assert f"has schema version 7, newer than this server knows ({KNOWN}" in log
     assert "Traceback" not in log
 
 
