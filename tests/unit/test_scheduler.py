@@ -555,3 +555,16 @@ def test_health_counts_only_failures_within_the_window() -> None:
     assert h.failed(dev, "z") is None  # a fresh count
     assert h.failed(dev, "z", usable=True) is None
     assert h.failed(dev, "z") == 1042.0 + 30.0
+
+
+def test_a_device_whose_node_is_gone_is_blocked_at_its_first_failure(make) -> None:
+    class Gone(FlakyRunner):
+        def alive(self) -> bool:  # as a Ray device whose node left the cluster
+            return False
+
+    bad, good = Gone(0, delay=0.002), FakeRunner(1, delay=0.002)
+    s = make([bad, good])  # default max_failures 3
+    bad.fail_next = 1
+    _render_all(s, scene(160, 96))
+    d = _dev(s, "fake0")
+    assert d["blocked"] and d["failures"] == 1 and not d["healthy"]

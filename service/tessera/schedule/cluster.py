@@ -288,6 +288,11 @@ class RemoteRunner:
         shape, rays, kernel_s = out
         return self.buffers.read(buf, shape), rays, kernel_s
 
+    def alive(self) -> bool:
+        """False once its node has left the cluster: a failure then blocks the device at
+        once (``schedule.health``) instead of counting towards max_failures."""
+        return self.scheduler.node_alive(self.node["node_id"])
+
     def recover(self, error: BaseException) -> bool:
         """True once the node's actor answers again (Ray restarted it), within
         ``RECOVER_S``; False when its node is gone or it does not come back."""

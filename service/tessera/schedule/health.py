@@ -1,9 +1,9 @@
 """Device health: a device that fails too many tasks is blocked for a while (issue 23).
 
 Every failed task (a tile or pixel chunk whose launch raised) counts against its device.
-A device that has failed ``max_failures`` tasks within ``window_s`` seconds, or whose
-runner says it cannot go on (``TileRunner.recover`` false: a node gone, a build that
-failed), is **blocked** for ``cooldown_s``: it gets no work, and ``devices()`` shows it
+A device that has failed ``max_failures`` tasks within ``window_s`` seconds, or that
+cannot go on (its kernel build failed; a Ray device whose node left the cluster), is
+**blocked** for ``cooldown_s``: it gets no work, and ``devices()`` shows it
 blocked, until when, why and its recent failures. When the cooldown ends it gets work
 again **on probation**: its next task is the probe. A success clears its count and ends
 the probation; a failure on probation blocks it again at once.

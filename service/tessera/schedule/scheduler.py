@@ -867,10 +867,13 @@ class TileScheduler:
             recovered = False
         # Counted either way (a device that did not recover at once, a local device's
         # launch error, is not taken out for good on one failure): blocked once it has
-        # failed ``max_failures`` tasks within the window, or its probe failed.
+        # failed ``max_failures`` tasks within the window, or its probe failed, or at once
+        # when its node has left the cluster (``alive()`` false).
         message = f"launch failed: {type(exc).__name__}: {exc}"
         runner.counters.record_failure(message)
-        until = self.health.failed(runner, message)
+        alive = getattr(runner, "alive", None)  # a remote device: is its node still there?
+        gone = not recovered and alive is not None and not alive()
+        until = self.health.failed(runner, message, usable=not gone)
         if until is not None:
             self._block(runner, until, message)
             return False
