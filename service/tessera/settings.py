@@ -143,6 +143,48 @@ class Jobs(_Plain):
     )
 
 
+class Quotas(_Plain):
+    """Per-tenant quotas (a tenant: one API key; without keys the whole server is one),
+    counted in the job store, so servers sharing it agree (issue 23). None: unlimited,
+    the default for each."""
+
+    max_running: int | None = Field(
+        None,
+        ge=1,
+        description="a tenant's jobs rendering at once over every server; its further "
+        "jobs wait queued while other tenants' run (a submit is not refused for it)",
+    )
+    max_queued: int | None = Field(
+        None,
+        ge=1,
+        description="a tenant's jobs queued or waiting; a POST /v1/jobs past it is 429 "
+        "(the whole batch)",
+    )
+    pixels_per_day: int | None = Field(
+        None,
+        ge=1,
+        description="width x height (x frames) of a tenant's accepted jobs and synchronous "
+        "renders per UTC day; past it POST /v1/jobs and POST /v1/render are 429 with "
+        "Retry-After until the day ends",
+    )
+    retry_after_s: int = Field(10, ge=1, description="Retry-After of a max_queued 429")
+
+
+class DeviceHealth(_Plain):
+    """A device that fails too many tasks is blocked for a while (issue 23)."""
+
+    max_failures: int = Field(
+        3, ge=1, description="failed tasks (tiles) within window_s that block a device"
+    )
+    window_s: float = Field(60.0, gt=0, description="the window those failures are counted in")
+    cooldown_s: float = Field(
+        300.0,
+        gt=0,
+        description="how long a blocked device gets no work; then it gets work again on "
+        "probation (a success clears its count, a failure blocks it again)",
+    )
+
+
 class Database(_Plain):
     """The job store: SQLite in the data folder (one server), or a PostgreSQL database
     that several servers share (docs/cluster.md)."""
@@ -252,6 +294,16 @@ class Webhooks(_Plain):
         5.0, ge=0, description="least time between two progress events of one job"
     )
     concurrency: int = Field(8, ge=1, le=256, description="deliveries in flight at once")
+    retention_s: float = Field(
+        7 * 86400.0,
+        gt=0,
+        description="delivered and given-up events (with their attempts) are deleted from "
+        "the outbox this long after their last attempt (GET /v1/jobs/{id}/deliveries "
+        "no longer lists them); pending ones are kept",
+    )
+    prune_interval_s: float = Field(
+        3600.0, gt=0, description="how often each server prunes the outbox (also at start)"
+    )
 
     @field_validator("allow_networks", mode="before")
     @classmethod
@@ -447,6 +499,8 @@ class Settings(BaseSettings):
     memory: Memory = Field(default_factory=Memory)
     connections: Connections = Field(default_factory=Connections)
     webhooks: Webhooks = Field(default_factory=Webhooks)
+    quotas: Quotas = Field(default_factory=Quotas)
+    device_health: DeviceHealth = Field(default_factory=DeviceHealth)
     min_free_bytes: int = Field(
         16 * 1024 * 1024,
         ge=0,

@@ -29,6 +29,7 @@ from ..assets import AssetStore
 from ..errors import RenderCanceled, RenderTimeout, TesseraError
 from ..jobs import BaseJobStore, EngineSlot, EventHub, JobRunner, ResultStore, open_store
 from ..jobs.results import encode_result
+from ..jobs.store.quotas import TenantQuotas
 from ..scene.prepared import PreparedScene
 from ..scene.textures import TextureBudget, decode_jobs, set_decoder
 from ..settings import Settings
@@ -77,12 +78,18 @@ def default_engine_factory(settings: Settings) -> Any:
             policy=TilePolicy(base=base, gpu_min=GPU_TILE_MIN),
             memory_bytes=settings.limits.render_worker_memory_bytes,
         )
-    return Engine(
+    engine = Engine(
         settings.devices,
         tile_size=tile,
         scheduler=scheduler,
         max_scene_bytes=settings.limits.max_scene_bytes,
     )
+    health = getattr(engine.scheduler, "health", None)
+    if health is not None:  # a device failing too often is blocked (schedule/health.py)
+        from ..schedule.health import HealthPolicy
+
+        health.policy = HealthPolicy(**settings.device_health.model_dump())
+    return engine
 
 
 def encode_black(width: int, height: int, fmt: str, encoding: str) -> bytes:
@@ -148,6 +155,8 @@ class AppState:
             cache_max_entries=s.cache.max_entries,
         )
         self.store = open_store(s)  # SQLite, or PostgreSQL shared with other servers
+        self.store.quotas = TenantQuotas(**s.quotas.model_dump(exclude={"retry_after_s"}))
+        self.store.quota_retry_s = s.quotas.retry_after_s
         requeued, failed = self.store.recover(s.jobs.max_attempts)
         if requeued or failed:
             log.warning(

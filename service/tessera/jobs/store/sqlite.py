@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from .base import DEFAULT_LEASE_S, FRAME_STEPS, WEBHOOK_STEPS, Executor, JobStore, Migration
+from .quotas import USAGE_STEPS
 from .records import StoreUnavailable
 
 _JOBS = """
@@ -141,6 +142,7 @@ MIGRATIONS = (
     ),
     Migration("webhooks", WEBHOOK_STEPS),
     Migration("frames", FRAME_STEPS),
+    Migration("tenant usage", USAGE_STEPS),
 )
 
 
