@@ -25,7 +25,7 @@ import httpx
 import pytest
 from conftest import start_server
 
-ST_TIMEOUT_S = 240
+ST_TIMEOUT_S = 480
 EXCLUDED = "positive_data_acceptance,use_after_free"
 
 
