@@ -12,8 +12,16 @@
 //   its parent when the field is missing). A Render the server rejects, or that cannot be
 //   sent, clears the previous result (image, canvas, progress, stats, job line). Without
 //   the event stream the page polls the job and still draws its partial images.
+// * Render passes: a scene whose image.passes asks for more than colour is rendered as a
+//   job that keeps them (its format if a float one, else exr32, the download then in the
+//   format picked); the finished result gets a Pass select that shows each pass as the
+//   server's ?pass=NAME PNG (normalised, drawn with its codes unconverted).
+// * Sequences: a scene with an animation block shows Frames (and Chunk); filled, Render
+//   submits one sequence job ({scene, frames, chunk}); its frame events fill a frame
+//   slider and list, and each finished frame's image (/frames/{n}/image) can be shown.
 // * Jobs view: submit a batch, a table of jobs polled once a second with state, progress,
-//   cancel and open.
+//   cancel and open (a float file's passes in a Pass select; a sequence job's frames in a
+//   frame slider and list).
 
 import { JSONSyntaxError, lineColumn, locate, parseWithSpans } from "./jsonspan.js";
 import { streamEvents } from "./sse.js";
@@ -68,6 +76,215 @@ async function imageResponse(jobId, { format = "png", partial = false } = {}) {
 
 async function imageBlob(jobId, options = {}) {
   return (await imageResponse(jobId, options)).blob();
+}
+
+/** One render pass of a finished job (image.passes), as the contract's normalised PNG. */
+async function passBlob(jobId, name) {
+  const q = new URLSearchParams({ pass: name, format: "png" });
+  return (await api(`v1/jobs/${encodeURIComponent(jobId)}/image?${q}`, { raw: true })).blob();
+}
+
+/** One frame's image of a sequence job. */
+async function frameBlob(jobId, frame, format = "png") {
+  const q = new URLSearchParams({ format });
+  const path = `v1/jobs/${encodeURIComponent(jobId)}/frames/${encodeURIComponent(frame)}/image?${q}`;
+  return (await api(path, { raw: true })).blob();
+}
+
+/** The passes a scene asks for besides colour: ["color", ...] or [] (colour only). */
+export function scenePasses(scene) {
+  const asked = scene?.image?.passes;
+  if (!Array.isArray(asked)) return [];
+  const names = asked.filter((n) => typeof n === "string" && n !== "color");
+  return names.length ? ["color", ...new Set(names)] : [];
+}
+
+/**
+ * The passes an image file holds, from the ImageDescription JSON every float file carries
+ * ({"render_passes": [...]}, docs/scene-format.md): [] when it names none. Read from the
+ * file's first and last MiB (EXR writes it in its header, TIFF where its writer puts tags).
+ */
+export async function filePasses(blob) {
+  const MiB = 1 << 20;
+  const parts = blob.size <= 2 * MiB ? [blob] : [blob.slice(0, MiB), blob.slice(blob.size - MiB)];
+  for (const part of parts) {
+    const text = new TextDecoder("latin1").decode(await part.arrayBuffer());
+    const m = /"render_passes":\s*(\[[^\]]*\])/.exec(text);
+    if (!m) continue;
+    try {
+      const names = JSON.parse(m[1]);
+      if (Array.isArray(names)) return scenePasses({ image: { passes: names } });
+    } catch { /* not JSON after all */ }
+  }
+  return [];
+}
+
+/** The frames the animation keys (lowest to highest key), as a frames value: "1-48". */
+export function keyedFrames(scene) {
+  const tracks = scene?.animation?.tracks;
+  const frames = (Array.isArray(tracks) ? tracks : [])
+    .flatMap((t) => (Array.isArray(t?.keys) ? t.keys : []))
+    .map((k) => k?.frame)
+    .filter((f) => Number.isInteger(f));
+  if (!frames.length) return "";
+  const lo = Math.min(...frames), hi = Math.max(...frames);
+  return lo === hi ? String(lo) : `${lo}-${hi}`;
+}
+
+/**
+ * A pass switcher: ``select`` lists the passes of the shown result; colour is ``img``
+ * (the result image itself), any other pass is fetched once (``fetchPass(name)``, a PNG)
+ * and drawn on ``canvas`` over the image, its codes as the file has them (the pass PNGs
+ * are linear data, drawn without colour conversion). ``box`` (a data-pass attribute, for
+ * tests) says which pass is on screen once it is drawn.
+ */
+function passSwitcher({ label, select, canvas, box, onError }) {
+  const sw = {
+    token: 0,
+    cache: new Map(),
+    fetchPass: null,
+
+    /** Show the switcher for ``names`` (none, or colour only: hidden) of one result. */
+    show(names, fetchPass) {
+      this.reset();
+      if (names.length < 2) return;
+      this.fetchPass = fetchPass;
+      select.replaceChildren(...names.map((name) => {
+        const opt = document.createElement("option");
+        opt.value = opt.textContent = name;
+        return opt;
+      }));
+      select.value = "color";
+      box.dataset.pass = "color";
+      label.hidden = false;
+    },
+
+    reset() {
+      this.token++;
+      this.cache.clear();
+      this.fetchPass = null;
+      label.hidden = true;
+      select.replaceChildren();
+      canvas.hidden = true;
+      delete box.dataset.pass;
+    },
+
+    async pick(name) {
+      const token = ++this.token;
+      delete box.dataset.pass;
+      if (name === "color") {
+        canvas.hidden = true;
+        box.dataset.pass = name;
+        return;
+      }
+      try {
+        if (!this.cache.has(name)) this.cache.set(name, await this.fetchPass(name));
+        const bitmap = await createImageBitmap(this.cache.get(name), {
+          colorSpaceConversion: "none",
+          premultiplyAlpha: "none",
+        });
+        if (token !== this.token) return;
+        canvas.width = bitmap.width;
+        canvas.height = bitmap.height;
+        const ctx = canvas.getContext("2d");
+        ctx.clearRect(0, 0, canvas.width, canvas.height);
+        ctx.drawImage(bitmap, 0, 0);
+        canvas.hidden = false;
+        box.dataset.pass = name;
+      } catch (e) {
+        if (token === this.token) onError(`Could not fetch the ${name} pass: ${e.message}`);
+      }
+    },
+  };
+  select.addEventListener("change", () => sw.pick(select.value));
+  return sw;
+}
+
+/**
+ * A frame viewer of a sequence job: a slider over the job's frame list and a button per
+ * frame (coloured by its state). ``showFrame(frame)`` is called for a finished frame the
+ * user picks; while the job runs, the newest finished frame is shown until the user picks
+ * one (``follow``).
+ */
+function frameViewer({ root, slider, output, list, showFrame }) {
+  const fv = {
+    frames: [],
+    states: new Map(),
+    current: null,
+    follow: true,
+
+    start(frames) {
+      this.frames = frames.slice();
+      this.states = new Map(frames.map((f) => [f, "queued"]));
+      this.current = null;
+      this.follow = true;
+      slider.min = "0";
+      slider.max = String(Math.max(0, frames.length - 1));
+      slider.value = "0";
+      output.textContent = "";
+      list.replaceChildren(...frames.map((f) => {
+        const li = document.createElement("li");
+        const b = document.createElement("button");
+        b.type = "button";
+        b.textContent = String(f);
+        b.dataset.frame = String(f);
+        b.className = "queued";
+        b.title = `frame ${f}: queued`;
+        li.append(b);
+        return li;
+      }));
+      root.hidden = false;
+    },
+
+    hide() {
+      this.frames = [];
+      root.hidden = true;
+      list.replaceChildren();
+    },
+
+    setState(frame, state) {
+      if (!this.states.has(frame)) return;
+      this.states.set(frame, state);
+      const b = list.querySelector(`button[data-frame="${frame}"]`);
+      if (b) { b.className = state; b.title = `frame ${frame}: ${state}`; }
+      if (frame === this.current) this.label();
+    },
+
+    /** States from GET /v1/jobs/{id} (frames.states). */
+    setStates(states) {
+      for (const s of states || []) this.setState(s.frame, s.status);
+    },
+
+    /** A frame finished (a frame event): shown unless the user picked one. */
+    done(frame) {
+      this.setState(frame, "done");
+      if (this.follow) this.go(frame, false);
+    },
+
+    label() {
+      const f = this.current;
+      const st = this.states.get(f);
+      output.textContent = f === null ? "" : `${f}${st === "done" ? "" : ` (${st})`}`;
+    },
+
+    go(frame, byUser = true) {
+      if (!this.states.has(frame)) return;
+      if (byUser) this.follow = false;
+      this.current = frame;
+      slider.value = String(this.frames.indexOf(frame));
+      for (const b of list.querySelectorAll("button")) {
+        b.setAttribute("aria-current", String(b.dataset.frame === String(frame)));
+      }
+      this.label();
+      if (this.states.get(frame) === "done") showFrame(frame);
+    },
+  };
+  slider.addEventListener("input", () => fv.go(fv.frames[Number(slider.value)]));
+  list.addEventListener("click", (e) => {
+    const b = e.target.closest("button[data-frame]");
+    if (b) fv.go(Number(b.dataset.frame));
+  });
+  return fv;
 }
 
 /** JSON with 2-space indents, but arrays of plain values (vectors, colours) on one line. */
@@ -382,6 +599,29 @@ function updatePlaceholders(scene) {
   $("#opt-width").placeholder = img.width ?? 640;
   $("#opt-height").placeholder = img.height ?? 480;
   $("#opt-samples").options[0].textContent = `scene (${img.samples ?? 1})`;
+  // an animation block: the frames field (a sequence job); passes: kept in a float format
+  const animated = !!(scene && typeof scene === "object" && scene.animation && typeof scene.animation === "object");
+  $("#sequence-settings").hidden = !animated;
+  $("#opt-frames").placeholder = (animated && keyedFrames(scene)) || "e.g. 1-48";
+  updatePassesNote(scene);
+}
+
+const FLOAT_FORMATS = new Set(["exr", "exr32", "tiff"]); // they keep every pass in the file
+
+function updatePassesNote(scene) {
+  const passes = scenePasses(scene);
+  $("#passes-note").hidden = !passes.length || FLOAT_FORMATS.has($("#opt-format").value);
+}
+
+/** The frames (and chunk) to submit: set when the scene is animated and Frames is filled. */
+function sequenceRequest() {
+  if ($("#sequence-settings").hidden) return null;
+  const frames = $("#opt-frames").value.trim();
+  if (!frames) return null;
+  const out = { frames };
+  const chunk = $("#opt-chunk").value.trim();
+  if (chunk !== "") out.chunk = Number(chunk);
+  return out;
 }
 
 // The sliders run 0..100. Quality: flip and rmse log-spaced from 0.001 to 0.1 (the largest
@@ -422,7 +662,12 @@ function setupSettings() {
     opt.textContent = `${n * n} (${n}×${n})`;
     samples.appendChild(opt);
   }
-  for (const id of ["#opt-width", "#opt-height", "#opt-samples"]) {
+  $("#opt-format").addEventListener("change", () => {
+    let scene;
+    try { scene = JSON.parse(editor.textarea.value); } catch { /* the editor says why */ }
+    updatePassesNote(scene);
+  });
+  for (const id of ["#opt-width", "#opt-height", "#opt-samples", "#opt-frames", "#opt-chunk"]) {
     $(id).addEventListener("input", () => {
       $(id).classList.remove("invalid");
       const msg = $(id).nextElementSibling;
@@ -461,10 +706,29 @@ const render = {
   partialBusy: false,
   partialWanted: false,
   downloadURL: null,
+  passes: [], // the passes the followed job's scene asks for (["color", ...] or [])
+  downloadFormat: null, // the format picked for the download (the job's may be exr32)
+  switcher: null, // passSwitcher of the result
+  frames: null, // frameViewer of a sequence job
+  frameImages: new Map(), // frame -> PNG blob of the followed sequence job
 
   init() {
     $("#render-btn").addEventListener("click", () => this.start());
     $("#cancel-btn").addEventListener("click", () => this.cancel());
+    this.switcher = passSwitcher({
+      label: $("#pass-switcher"),
+      select: $("#pass-select"),
+      canvas: $("#pass-canvas"),
+      box: $("#viewport"),
+      onError: (msg) => this.status(msg),
+    });
+    this.frames = frameViewer({
+      root: $("#frame-viewer"),
+      slider: $("#frame-slider"),
+      output: $("#frame-label"),
+      list: $("#frame-list"),
+      showFrame: (f) => this.showFrame(f),
+    });
   },
 
   status(text) { $("#render-status").textContent = text; },
@@ -473,13 +737,18 @@ const render = {
     editor.clearErrors();
     const scene = sceneFromEditor();
     if (scene === undefined) return;
-    const format = $("#opt-format").value;
+    const picked = $("#opt-format").value;
+    const sequence = sequenceRequest();
+    // passes are kept by the float formats only: the job is exr32, the download as picked
+    const passes = sequence ? [] : scenePasses(scene);
+    const format = passes.length && !FLOAT_FORMATS.has(picked) ? "exr32" : picked;
     this.abort?.abort();
     $("#render-btn").disabled = true;
     this.status("Submitting…");
     let job;
     try {
-      ({ jobs: [job] } = await api("v1/jobs", { method: "POST", body: { scene, format } }));
+      const body = { scene, format, ...(sequence || {}) };
+      ({ jobs: [job] } = await api("v1/jobs", { method: "POST", body }));
     } catch (e) {
       $("#render-btn").disabled = false;
       this.clearResult(); // no earlier render's image or progress beside the error
@@ -493,6 +762,8 @@ const render = {
       }
       return;
     }
+    this.passes = passes;
+    this.downloadFormat = picked;
     this.follow(job);
   },
 
@@ -505,12 +776,12 @@ const render = {
     $("#render-progress").value = 0;
     this.hideResult();
     $("#render-job").textContent = "";
-    for (const c of [$("#live-canvas"), $("#tile-overlay")]) { // a new size clears it
+    for (const c of [$("#live-canvas"), $("#tile-overlay"), $("#pass-canvas")]) { // a new size clears it
       c.width = 640;
       c.height = 480;
     }
     const vp = $("#viewport");
-    for (const key of ["job", "finished", "tiles", "partials", "passes"]) delete vp.dataset[key];
+    for (const key of ["job", "finished", "tiles", "partials", "passes", "frame", "framesDone"]) delete vp.dataset[key];
   },
 
   /** Hide the last result's image, download link, progressive result and stats. */
@@ -530,11 +801,16 @@ const render = {
     }
     $("#render-stats").replaceChildren();
     $("#progressive-result").hidden = true;
+    this.switcher.reset();
+    this.frames.hide();
+    this.frameImages.clear();
+    delete $("#viewport").dataset.frame;
   },
 
   /** Show a job's progress live, then its image. */
   async follow(job) {
     this.job = job;
+    this.ended = false;
     this.started = performance.now();
     this.abort = new AbortController();
     const { signal } = this.abort;
@@ -549,6 +825,10 @@ const render = {
     vp.dataset.partials = "0";
     vp.dataset.passes = "0";
     this.resetCanvas(job.width || 640, job.height || 480);
+    if (job.frames) { // a sequence job: a frame viewer instead of tiles
+      vp.dataset.framesDone = "0";
+      this.frames.start(job.frames.list);
+    }
     this.progress(job);
     let final = null;
     try {
@@ -562,6 +842,7 @@ const render = {
           if (ev.event === "status") this.progress(data);
           else if (ev.event === "tile") this.tile(data);
           else if (ev.event === "pass") this.pass(data);
+          else if (ev.event === "frame") this.frame(data);
           else if (ev.event === "done") final = data;
         },
       });
@@ -576,7 +857,10 @@ const render = {
       try { final = await api(`v1/jobs/${encodeURIComponent(job.id)}`); } catch { /* retry */ }
       if (!final) continue;
       this.progress(final);
-      if (final.status === "running") { // no tile events to say so: the tiles done so far
+      if (final.frames) { // no frame events to say so: the frames done so far
+        for (const st of final.frames.states || []) if (st.status === "done") this.frame({ frame: st.frame });
+        this.frames.setStates(final.frames.states);
+      } else if (final.status === "running") { // no tile events to say so: the tiles done so far
         this.partialWanted = true;
         this.pullPartial();
       }
@@ -597,11 +881,62 @@ const render = {
 
   progress(job) {
     const p = job.progress || {};
-    const done = p.tiles_done || 0, total = p.tiles_total || 0;
+    const seq = p.frames_total !== undefined;
+    const done = (seq ? p.frames_done : p.tiles_done) || 0;
+    const total = (seq ? p.frames_total : p.tiles_total) || 0;
     $("#render-progress").value = total ? done / total : 0;
     const secs = ((performance.now() - this.started) / 1000).toFixed(1);
-    const tiles = total ? ` · ${done}/${total} tiles` : "";
+    const tiles = total ? ` · ${done}/${total} ${seq ? "frames" : "tiles"}` : "";
     this.status(`${job.status}${tiles} · ${secs} s`);
+  },
+
+  /** A sequence job finished a frame: progress, and that frame shown (unless one was picked). */
+  frame(f) {
+    if (!this.job?.frames || this.frames.states.get(f.frame) === "done") return;
+    const vp = $("#viewport");
+    vp.dataset.framesDone = String(Number(vp.dataset.framesDone || 0) + 1);
+    if (f.frames_total) {
+      $("#render-progress").value = f.frames_done / f.frames_total;
+      const secs = ((performance.now() - this.started) / 1000).toFixed(1);
+      this.status(`running · ${f.frames_done}/${f.frames_total} frames · ${secs} s`);
+    }
+    this.frames.done(f.frame);
+  },
+
+  /** Show a finished frame of the followed sequence job (its PNG; fetched once). */
+  async showFrame(frame) {
+    const job = this.job;
+    if (!job?.frames) return;
+    const current = () => this.job?.id === job.id && this.frames.current === frame;
+    delete $("#viewport").dataset.frame;
+    try {
+      if (!this.frameImages.has(frame)) this.frameImages.set(frame, await frameBlob(job.id, frame, "png"));
+      if (!current()) return;
+      const img = $("#result-image");
+      if (img.src) URL.revokeObjectURL(img.src);
+      img.src = URL.createObjectURL(this.frameImages.get(frame));
+      await img.decode();
+      if (!current()) return;
+      img.hidden = false;
+      $("#live-canvas").getContext("2d").drawImage(img, 0, 0);
+      $("#viewport").dataset.frame = String(frame); // for tests: this frame is on screen
+      if (this.ended) await this.prepareFrameDownload(job, frame);
+    } catch (e) {
+      if (current()) this.status(`Could not fetch frame ${frame}: ${e.message}`);
+    }
+  },
+
+  async prepareFrameDownload(job, frame) {
+    const fmt = this.downloadFormat || job.format || "png";
+    const blob = fmt === "png" ? this.frameImages.get(frame) : await frameBlob(job.id, frame, fmt);
+    if (this.job?.id !== job.id || this.frames.current !== frame) return;
+    if (this.downloadURL) URL.revokeObjectURL(this.downloadURL);
+    this.downloadURL = URL.createObjectURL(blob);
+    const a = $("#download");
+    a.href = this.downloadURL;
+    a.download = `${job.name || job.id}_${String(frame).padStart(4, "0")}.${EXT[fmt] || fmt}`;
+    a.textContent = `Download frame ${frame} ${fmt.toUpperCase()} (${(blob.size / 1024).toFixed(0)} KiB)`;
+    a.hidden = false;
   },
 
   tile(t) {
@@ -670,6 +1005,7 @@ const render = {
 
   async finish(job) {
     $("#cancel-btn").disabled = true;
+    if (job.frames) return this.finishSequence(job);
     this.progress(job);
     if (job.status !== "done") {
       const why = job.error ? `: ${job.error}` : "";
@@ -692,6 +1028,8 @@ const render = {
       const overlay = $("#tile-overlay");
       overlay.getContext("2d").clearRect(0, 0, overlay.width, overlay.height);
       await this.prepareDownload(job);
+      if (!current()) return;
+      this.switcher.show(this.passes, (name) => passBlob(job.id, name));
     } catch (e) {
       if (current()) this.status(`Could not fetch the image: ${e.message}`);
       return;
@@ -703,8 +1041,35 @@ const render = {
     $("#viewport").dataset.finished = job.id; // for tests: this job's result is shown
   },
 
+  /** A sequence job ended: every frame's state, its stats; the frames done stay viewable. */
+  async finishSequence(job) {
+    const current = () => this.job?.id === job.id;
+    let full = job;
+    try { full = await api(`v1/jobs/${encodeURIComponent(job.id)}`); } catch { /* the done event's */ }
+    if (!current()) return;
+    this.ended = true;
+    const states = full.frames?.states || [];
+    for (const st of states) if (st.status === "done") this.frame({ frame: st.frame }); // no event seen
+    this.frames.setStates(states);
+    this.progress(full);
+    const shown = this.frames.current;
+    if (shown !== null && this.frames.states.get(shown) === "done" && $("#viewport").dataset.frame === String(shown)) {
+      try { await this.prepareFrameDownload(full, shown); } catch { /* the frame stays shown */ }
+      if (!current()) return;
+    }
+    if (full.status !== "done") {
+      const why = full.error ? `: ${full.error}` : "";
+      this.status(`Job ${full.status}${why}`);
+      return;
+    }
+    this.showStats(full);
+    const secs = ((performance.now() - this.started) / 1000).toFixed(1);
+    this.status(`done · ${full.frames.count} frames (${full.frames.spec}) · ${full.width}×${full.height} · ${secs} s`);
+    $("#viewport").dataset.finished = job.id; // for tests: this job's frames are all shown
+  },
+
   async prepareDownload(job) {
-    const fmt = job.format || "png";
+    const fmt = this.downloadFormat || job.format || "png";
     const blob = await imageBlob(job.id, { format: fmt });
     if (this.job?.id !== job.id) return;
     if (this.downloadURL) URL.revokeObjectURL(this.downloadURL);
@@ -719,13 +1084,18 @@ const render = {
   showStats(job) {
     const s = job.stats;
     if (!s) return;
-    const rows = [
+    const rows = job.frames ? [
+      ["frames", `${s.frames ?? job.frames.count} (${job.frames.spec}, ${job.frames.chunk} per task)`],
+      ["render", `${(s.render_seconds ?? 0).toFixed(3)} s (${(s.total_seconds ?? 0).toFixed(3)} s with compiles)`],
+      ["rays", `${s.rays ?? "?"}`],
+    ] : [
       ["render", `${(s.render_seconds ?? 0).toFixed(3)} s`],
       ["rays", `${s.rays ?? "?"} (${((s.rays_per_second ?? 0) / 1e6).toFixed(2)} M/s)`],
       ["tiles", `${s.tiles ?? "?"}`],
       ["devices", (s.devices || []).join(", ")],
       ["compile", `${(s.compile_seconds ?? 0).toFixed(3)} s (${s.compile_cache ?? "?"})`],
       ["features", (s.features || []).join(", ")],
+      ...(this.passes.length ? [["passes", this.passes.join(", ")]] : []),
     ];
     $("#render-stats").replaceChildren(...rows.flatMap(([k, v]) => {
       const dt = document.createElement("dt"); dt.textContent = k;
@@ -765,7 +1135,26 @@ const jobs = {
   timer: null,
   rows: new Map(),
 
+  opened: null, // the job shown in the viewer
+  frameImages: new Map(), // frame -> PNG blob of the opened sequence job
+  switcher: null,
+  frames: null,
+
   init() {
+    this.switcher = passSwitcher({
+      label: $("#job-pass-switcher"),
+      select: $("#job-pass-select"),
+      canvas: $("#job-pass-canvas"),
+      box: $("#job-image"),
+      onError: (msg) => { $("#job-viewer-info").textContent = msg; },
+    });
+    this.frames = frameViewer({
+      root: $("#job-frame-viewer"),
+      slider: $("#job-frame-slider"),
+      output: $("#job-frame-label"),
+      list: $("#job-frame-list"),
+      showFrame: (f) => this.showFrame(f),
+    });
     $("#batch-form").addEventListener("submit", (e) => { e.preventDefault(); this.submitBatch(); });
     $("#jobs-filter").addEventListener("change", () => this.refresh());
     $("#jobs-table tbody").addEventListener("click", (e) => this.onAction(e));
@@ -871,12 +1260,14 @@ const jobs = {
     st.title = job.error || "";
     const p = job.progress || {};
     tr.querySelector("progress").value = p.tiles_total ? p.tiles_done / p.tiles_total : job.status === "done" ? 1 : 0;
-    tr.querySelector(".tiles").textContent = p.tiles_total ? `${p.tiles_done}/${p.tiles_total}` : "";
+    const unit = p.frames_total !== undefined ? " frames" : "";
+    tr.querySelector(".tiles").textContent = p.tiles_total ? `${p.tiles_done}/${p.tiles_total}${unit}` : "";
     tr.querySelector(".priority").textContent = job.priority;
     tr.querySelector(".size").textContent = job.width ? `${job.width}×${job.height}` : "";
     tr.querySelector(".created").textContent = job.created_at ? new Date(job.created_at).toLocaleTimeString() : "";
     tr.querySelector(".cancel-btn").hidden = TERMINAL.has(job.status);
-    tr.querySelector(".open-btn").hidden = job.status !== "done";
+    const framesDone = job.frames && (job.progress?.frames_done || 0) > 0 && TERMINAL.has(job.status);
+    tr.querySelector(".open-btn").hidden = job.status !== "done" && !framesDone;
     tr.job = job;
   },
 
@@ -900,6 +1291,11 @@ const jobs = {
 
   async open(job) {
     const viewer = $("#job-viewer");
+    this.opened = job;
+    this.switcher.reset();
+    this.frames.hide();
+    delete $("#job-image").dataset.frame;
+    if (job.frames) return this.openSequence(job);
     try {
       const png = await imageBlob(job.id, { format: "png" });
       const img = $("#job-preview");
@@ -907,11 +1303,17 @@ const jobs = {
       img.src = URL.createObjectURL(png);
       const fmt = job.format || "png";
       const file = fmt === "png" ? png : await imageBlob(job.id, { format: fmt });
+      if (this.opened !== job) return;
       const a = $("#job-download");
       if (a.href) URL.revokeObjectURL(a.href);
       a.href = URL.createObjectURL(file);
       a.download = `${job.name || job.id}.${EXT[fmt] || fmt}`;
       a.textContent = `Download ${fmt.toUpperCase()}`;
+      a.hidden = false;
+      // a float file holds its passes (image.passes): a switcher between them
+      const passes = FLOAT_FORMATS.has(fmt) ? await filePasses(file) : [];
+      if (this.opened !== job) return;
+      this.switcher.show(passes, (name) => passBlob(job.id, name));
       $("#job-viewer-title").textContent = `Result of ${job.id}`;
       const s = job.stats;
       $("#job-viewer-info").textContent = s
@@ -922,6 +1324,62 @@ const jobs = {
     } catch (err) {
       $("#job-viewer-info").textContent = `Could not open ${job.id}: ${err.message}`;
       viewer.hidden = false;
+    }
+  },
+
+  /** A sequence job: its frames' states and a frame viewer (GET /image is 404 for it). */
+  async openSequence(job) {
+    const viewer = $("#job-viewer");
+    $("#job-viewer-title").textContent = `Frames of ${job.id}`;
+    $("#job-download").hidden = true;
+    try {
+      const full = await api(`v1/jobs/${encodeURIComponent(job.id)}`);
+      if (this.opened !== job) return;
+      this.frameImages = new Map();
+      this.frames.start(full.frames.list);
+      this.frames.setStates(full.frames.states);
+      const s = full.stats;
+      const p = full.progress || {};
+      $("#job-viewer-info").textContent = `${full.width}×${full.height} · ${p.frames_done}/${p.frames_total} frames (${full.frames.spec}) · ${full.status}`
+        + (s ? ` · ${(s.render_seconds ?? 0).toFixed(2)} s` : "");
+      viewer.hidden = false;
+      const first = (full.frames.states || []).find((st) => st.status === "done");
+      if (first) this.frames.go(first.frame, false);
+      viewer.scrollIntoView({ block: "nearest" });
+    } catch (err) {
+      $("#job-viewer-info").textContent = `Could not open ${job.id}: ${err.message}`;
+      viewer.hidden = false;
+    }
+  },
+
+  /** Show a finished frame of the opened sequence job, with its download. */
+  async showFrame(frame) {
+    const job = this.opened;
+    if (!job?.frames) return;
+    const current = () => this.opened === job && this.frames.current === frame;
+    const box = $("#job-image");
+    delete box.dataset.frame;
+    try {
+      if (!this.frameImages.has(frame)) this.frameImages.set(frame, await frameBlob(job.id, frame, "png"));
+      if (!current()) return;
+      const png = this.frameImages.get(frame);
+      const img = $("#job-preview");
+      if (img.src) URL.revokeObjectURL(img.src);
+      img.src = URL.createObjectURL(png);
+      await img.decode();
+      if (!current()) return;
+      box.dataset.frame = String(frame); // for tests: this frame is on screen
+      const fmt = job.format || "png";
+      const file = fmt === "png" ? png : await frameBlob(job.id, frame, fmt);
+      if (!current()) return;
+      const a = $("#job-download");
+      if (a.href) URL.revokeObjectURL(a.href);
+      a.href = URL.createObjectURL(file);
+      a.download = `${job.name || job.id}_${String(frame).padStart(4, "0")}.${EXT[fmt] || fmt}`;
+      a.textContent = `Download frame ${frame} ${fmt.toUpperCase()}`;
+      a.hidden = false;
+    } catch (err) {
+      if (current()) $("#job-viewer-info").textContent = `Could not fetch frame ${frame}: ${err.message}`;
     }
   },
 };

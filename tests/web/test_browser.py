@@ -6,11 +6,15 @@ Each test leaves a screenshot in ``artifacts/screenshots/``; a failing one also 
 
 from __future__ import annotations
 
+import io
 import json
 from typing import Any
 
+import httpx
 import live_servers  # loaded by conftest.py from tests/client/
+import numpy as np
 import tessera_client
+from PIL import Image
 from web_helpers import screenshot
 
 RENDER_TIMEOUT_MS = 180_000  # a cold kernel build plus the render on a slow machine
@@ -328,7 +332,7 @@ def test_token_field(page: Any, server_factory: Any) -> None:
 
 # What the image pane shows of a render: the result image, its download link, stats, the
 # progressive result, the job line, the progress bar and the pixels painted on each canvas
-# (alpha > 0: the live canvas and the tile overlay).
+# (alpha > 0: the live canvas, the tile overlay and the pass canvas).
 SHOWN_RESULT = """() => {
   const painted = [...document.querySelectorAll('#viewport canvas')].map((c) => {
     const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
@@ -356,7 +360,7 @@ NOTHING_SHOWN = {
     "progressive": False,
     "job_line": "",
     "progress": 0,
-    "painted": [0, 0],
+    "painted": [0, 0, 0],
     "finished": None,
 }
 
@@ -369,6 +373,9 @@ def _render_small(page: Any) -> None:
     assert shown["image"] and shown["download"] and shown["stats"] > 0, shown
     assert shown["job_line"].startswith("job ") and shown["progress"] == 1, shown
     assert shown["painted"][0] > 0, shown
+    # a scene without passes or animation: no pass switcher, no frames (the page as before)
+    assert page.is_hidden("#pass-switcher") and page.is_hidden("#pass-canvas")
+    assert page.is_hidden("#frame-viewer") and page.is_hidden("#sequence-settings")
 
 
 def test_rejected_or_failed_render_clears_the_previous_result(page: Any, live_server: Any) -> None:
@@ -484,4 +491,197 @@ def test_partials_are_drawn_while_polling_without_the_event_stream(
         where = divmod(r["first"], r["width"])[::-1] if r["first"] >= 0 else None
         assert r["bad"] == 0, f"{r['bad']} pixels neither final nor black, first at (x, y) {where}"
     assert any(0 < r["shown"] and r["black"] > 0 for r in results), results  # mid-render
+    assert page.page_errors == []
+
+
+# The RGBA pixels of what an element shows: a canvas's own pixels, or an <img> drawn on a
+# canvas of its natural size; [width, height, [r, g, b, a, ...]].
+PIXELS_OF = """(sel) => {
+  const el = document.querySelector(sel);
+  let c = el;
+  if (el.tagName === 'IMG') {
+    c = document.createElement('canvas');
+    c.width = el.naturalWidth;
+    c.height = el.naturalHeight;
+    c.getContext('2d').drawImage(el, 0, 0);
+  }
+  const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+  return [c.width, c.height, Array.from(d)];
+}"""
+
+
+def shown_pixels(page: Any, selector: str) -> np.ndarray:
+    """(h, w, 4) uint8: the pixels the page shows in ``selector``."""
+    w, h, data = page.evaluate(PIXELS_OF, selector)
+    return np.array(data, dtype=np.uint8).reshape(h, w, 4)
+
+
+def png_rgba(data: bytes) -> np.ndarray:
+    """(h, w, 4) uint8 codes of a PNG as the file holds them (Pillow applies no gamma)."""
+    return np.asarray(Image.open(io.BytesIO(data)).convert("RGBA"))
+
+
+def passes_scene() -> dict[str, Any]:
+    scene = live_servers.small_scene(48, 32)
+    scene["image"]["passes"] = ["color", "depth", "normal"]
+    return scene
+
+
+def test_pass_switcher_shows_the_servers_pass_pngs(page: Any, live_server: Any) -> None:
+    """A scene asking for passes: the result gets a Pass select (the scene's passes); depth
+    and normal show the server's own ?pass= PNG of that scene (rendered again by
+    POST /v1/render here), code for code; colour shows the colour image again. The job keeps
+    the passes (exr32) while the download is the PNG picked. The Jobs view's Open of the
+    same job finds its passes in the file and switches the same way."""
+    open_page(page, live_server)
+    scene = passes_scene()
+    set_editor(page, scene)
+    page.wait_for_selector("#passes-note:not([hidden])")  # png picked: kept as exr32
+    assert page.is_hidden("#pass-switcher")
+    with page.expect_request(lambda r: r.method == "POST" and r.url.endswith("/v1/jobs")) as req:
+        page.click("#render-btn")
+    page.wait_for_selector("#pass-switcher:not([hidden])", timeout=RENDER_TIMEOUT_MS)
+    body = json.loads(req.value.post_data)
+    assert (
+        body["format"] == "exr32" and body["scene"]["image"]["passes"] == scene["image"]["passes"]
+    )
+    job_id = page.get_attribute("#viewport", "data-job")
+    page.wait_for_selector(f"#viewport[data-finished='{job_id}']")
+    options = page.eval_on_selector_all("#pass-select option", "os => os.map(o => o.value)")
+    assert options == ["color", "depth", "normal"]
+    assert page.get_attribute("#download", "download").endswith(".png")
+    colour = shown_pixels(page, "#result-image")
+
+    with httpx.Client(base_url=live_server.url, timeout=RENDER_TIMEOUT_MS / 1000) as c:
+        expected = {}
+        for name in ("depth", "normal"):
+            r = c.post("/v1/render", params={"pass": name, "format": "png"}, json=body["scene"])
+            assert r.status_code == 200, r.text
+            expected[name] = png_rgba(r.content)
+        downloaded = c.get(f"/v1/jobs/{job_id}/image", params={"format": "png"}).content
+    assert expected["depth"].shape == (32, 48, 4)
+    # the passes differ from each other and from colour: showing the wrong one cannot pass
+    assert not np.array_equal(expected["depth"], expected["normal"])
+    assert len(np.unique(expected["depth"][..., 0])) > 2  # depth varies over the spheres
+
+    for name in ("depth", "normal"):
+        page.select_option("#pass-select", name)
+        page.wait_for_selector(f"#viewport[data-pass='{name}']")
+        assert page.is_visible("#pass-canvas")
+        got = shown_pixels(page, "#pass-canvas")
+        bad = np.argwhere(np.any(got != expected[name], axis=-1))
+        assert bad.size == 0, f"{name}: {len(bad)} pixels differ, first at (y, x) {bad[0]}"
+        screenshot(page, f"pass-{name}")
+    page.select_option("#pass-select", "color")
+    page.wait_for_selector("#viewport[data-pass='color']")
+    assert page.is_hidden("#pass-canvas") and page.is_visible("#result-image")
+    assert np.array_equal(shown_pixels(page, "#result-image"), colour)
+    assert np.array_equal(colour, png_rgba(downloaded))  # the colour image is the job's PNG
+    size = page.evaluate(
+        "async () => (await (await fetch(document.querySelector('#download').href)).blob()).size"
+    )
+    assert size == len(downloaded)
+
+    # the Jobs view: Open reads the passes from the exr32 file
+    page.click("#tab-jobs")
+    row = page.locator(f"#jobs-table tr[data-job-id='{job_id}'][data-status='done']")
+    row.locator(".open-btn").click()
+    page.wait_for_selector("#job-pass-switcher:not([hidden])")
+    options = page.eval_on_selector_all("#job-pass-select option", "os => os.map(o => o.value)")
+    assert options == ["color", "depth", "normal"]
+    page.select_option("#job-pass-select", "depth")
+    page.wait_for_selector("#job-image[data-pass='depth']")
+    assert np.array_equal(shown_pixels(page, "#job-pass-canvas"), expected["depth"])
+    screenshot(page, "jobs-view-pass")
+    assert page.page_errors == []
+
+
+def animated_scene() -> dict[str, Any]:
+    """The small scene at 48x32 with its camera's eye keyed at frames 1 and 3."""
+    scene = live_servers.small_scene(48, 32)
+    eyes = {1: [0, 1, 6], 3: [3, 2, 5]}
+    scene["animation"] = {
+        "tracks": [
+            {
+                "target": "camera",
+                "property": "eye",
+                "keys": [{"frame": f, "value": v} for f, v in eyes.items()],
+            }
+        ]
+    }
+    return scene
+
+
+def test_sequence_job_shows_each_frame(page: Any, live_server: Any) -> None:
+    """An animated scene with Frames filled is one sequence job; the page counts its frames,
+    lists them, and the frame picked on the slider or the list shows the server's image of
+    that frame; the page never asks for the job's /image (404 for a sequence). The Jobs
+    view opens the same job's frames."""
+    missing: list[str] = []
+    page.on("response", lambda r: missing.append(r.url) if r.status == 404 else None)
+    open_page(page, live_server)
+    assert page.is_hidden("#sequence-settings")
+    scene = animated_scene()
+    set_editor(page, scene)
+    page.wait_for_selector("#sequence-settings:not([hidden])")
+    assert page.get_attribute("#opt-frames", "placeholder") == "1-3"  # the keyed frames
+    page.fill("#opt-frames", "1-3")
+    with page.expect_request(lambda r: r.method == "POST" and r.url.endswith("/v1/jobs")) as req:
+        page.click("#render-btn")
+    body = json.loads(req.value.post_data)
+    assert body["frames"] == "1-3" and "chunk" not in body and body["scene"] == scene
+    page.wait_for_selector("#viewport[data-finished]", timeout=RENDER_TIMEOUT_MS)
+    job_id = page.get_attribute("#viewport", "data-job")
+    assert page.get_attribute("#viewport", "data-finished") == job_id
+    status = page.text_content("#render-status")
+    assert status.startswith("done · 3 frames (1-3)"), status
+    assert page.is_visible("#frame-viewer")
+    states = page.eval_on_selector_all(
+        "#frame-list button", "bs => bs.map(b => [b.dataset.frame, b.className])"
+    )
+    assert states == [["1", "done"], ["2", "done"], ["3", "done"]]
+    assert page.eval_on_selector("#render-progress", "p => p.value") == 1
+    assert "frames" in page.inner_text("#render-stats")
+
+    with httpx.Client(base_url=live_server.url) as c:
+        expected = {}
+        for f in (1, 2, 3):
+            r = c.get(f"/v1/jobs/{job_id}/frames/{f}/image", params={"format": "png"})
+            assert r.status_code == 200, r.text
+            expected[f] = png_rgba(r.content)
+    assert not np.array_equal(expected[1], expected[2])  # the camera moves
+    assert not np.array_equal(expected[2], expected[3])
+
+    # the slider: Home is frame 1, one step right frame 2
+    page.focus("#frame-slider")
+    page.keyboard.press("Home")
+    page.wait_for_selector("#viewport[data-frame='1']")
+    assert np.array_equal(shown_pixels(page, "#result-image"), expected[1])
+    page.keyboard.press("ArrowRight")
+    page.wait_for_selector("#viewport[data-frame='2']")
+    assert page.text_content("#frame-label") == "2"
+    assert np.array_equal(shown_pixels(page, "#result-image"), expected[2])
+    live = shown_pixels(page, "#live-canvas")  # the canvas under the image: the same frame
+    assert np.array_equal(live, expected[2])
+    page.wait_for_function("document.querySelector('#download').download.endsWith('_0002.png')")
+    screenshot(page, "sequence-frame-2")
+    # the list: frame 3
+    page.click("#frame-list button[data-frame='3']")
+    page.wait_for_selector("#viewport[data-frame='3']")
+    assert np.array_equal(shown_pixels(page, "#result-image"), expected[3])
+
+    # the Jobs view: the row counts frames; Open shows the frames (no /image request)
+    page.click("#tab-jobs")
+    row = page.locator(f"#jobs-table tr[data-job-id='{job_id}'][data-status='done']")
+    row.wait_for()
+    assert row.locator(".tiles").inner_text() == "3/3 frames"
+    row.locator(".open-btn").click()
+    page.wait_for_selector("#job-image[data-frame='1']")
+    assert page.is_visible("#job-frame-viewer")
+    page.click("#job-frame-list button[data-frame='2']")
+    page.wait_for_selector("#job-image[data-frame='2']")
+    assert np.array_equal(shown_pixels(page, "#job-preview"), expected[2])
+    assert page.get_attribute("#job-download", "download").endswith("_0002.png")
+    screenshot(page, "jobs-view-sequence")
+    assert missing == [], missing
     assert page.page_errors == []
