@@ -31,6 +31,7 @@ const TOKEN_KEY = "tessera.token";
 const SCENE_KEY = "tessera.scene";
 const EXT = { png: "png", jpeg: "jpg", tiff: "tif", exr: "exr", hdr: "hdr" };
 const TERMINAL = new Set(["done", "failed", "canceled"]);
+const REQUEST_FIELDS = new Set(["frames", "chunk"]); // error paths of the job request, not the scene
 
 // --------------------------------------------------------------------------- HTTP
 
@@ -478,7 +479,8 @@ const editor = {
   showErrors(errors) {
     const text = this.textarea.value;
     const placed = errors.map((err) => {
-      const hit = this.spans ? locate(this.spans, err.path) : null;
+      // a request field beside the scene (frames, chunk): next to its input, not in the text
+      const hit = this.spans && !REQUEST_FIELDS.has(err.path) ? locate(this.spans, err.path) : null;
       if (!hit) return { ...err };
       const { line } = lineColumn(text, hit.span.keyStart);
       if (!this.errorLines.has(line)) this.errorLines.set(line, []);

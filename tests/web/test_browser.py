@@ -685,3 +685,23 @@ def test_sequence_job_shows_each_frame(page: Any, live_server: Any) -> None:
     screenshot(page, "jobs-view-sequence")
     assert missing == [], missing
     assert page.page_errors == []
+
+
+def test_a_bad_frame_list_is_shown_at_the_frames_field(page: Any, live_server: Any) -> None:
+    """The server's refusal of ``frames`` (a request field, not the scene's) is shown next to
+    the Frames input and listed, not placed on a line of the scene's text."""
+    open_page(page, live_server)
+    set_editor(page, animated_scene())
+    page.wait_for_selector("#sequence-settings:not([hidden])")
+    page.fill("#opt-frames", "3-1")
+    page.click("#render-btn")
+    msg = page.locator(".field-msg[data-for='frames']")
+    msg.wait_for()
+    assert "ends before it starts" in msg.inner_text()
+    assert "invalid" in (page.get_attribute("#opt-frames", "class") or "")
+    item = page.locator(".field-error[data-path='frames']")
+    assert "ends before it starts" in item.inner_text()
+    assert item.get_attribute("data-line") is None
+    assert page.eval_on_selector_all(".gutter .error", "els => els.length") == 0
+    assert page.is_hidden("#frame-viewer")
+    assert page.page_errors == []
