@@ -15,9 +15,9 @@ from collections import OrderedDict
 
 import numpy as np
 
+from .. import abi as L
 from ..passes import RAW_FIELDS as PASS_FLOATS  # floats a pixel in the passes buffer
 from ..scene.compile import CompiledScene
-from . import layout as L
 from .info import DeviceCounters, DeviceInfo
 from .program import BuiltProgram, ProgramCache
 

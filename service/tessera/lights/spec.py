@@ -22,7 +22,7 @@ class LightKind(KernelNamed):
 
     name: str  # the scene JSON "type"
     model_class: type  # its pydantic model (in its module; scene/model.py re-exports it)
-    # The kernel's Light record (device/layout.LIGHT) from the model, in the compiled
+    # The kernel's Light record (abi.LIGHT) from the model, in the compiled
     # scene's camera-relative space: (light, record, eye, scene scale S) -> None.
     pack: Callable[[Any, np.void, np.ndarray, float], None]
     # The float64 reference (reference/render.py): (light, points (n, 3)) -> (unit

@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..device.layout import BVH_NODE
+from ..abi import BVH_NODE
 
 LEAF_SIZE = 2
 MAX_DEPTH = 64  # levels (nodes on the longest root-to-leaf path); the kernel's stack is 64

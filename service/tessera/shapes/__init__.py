@@ -6,8 +6,8 @@ to the kernel's dispatch, its float64 reference intersection and (u, v), its POV
 export and the CS1230 primitive it imports from; its kernel code sits beside it in
 ``kernels/shapes/<name>.cl``. Everything that lists shapes reads :data:`SHAPES`: the
 kinds of ``scene/flat.py`` (the kernel codes are indices into it), ``SHAPE_TYPES``,
-``device/layout.SHAPE_CODES`` and the ``SHAPE_*`` constants generated for the kernels,
-the ``has_<shape>`` feature flags, the kernel source list and the dispatch switch.
+``CODES`` (the ``type`` of ``abi.OBJECT`` records) and the ``SHAPE_*`` constants
+generated for the kernels, the ``has_<shape>`` feature flags, the kernel source list and the dispatch switch.
 
 Adding a shape: a module here and its ``.cl`` file (see
 docs/architecture.md, "Adding a shape"), appended to ``_registry.SHAPES``;

@@ -4,7 +4,7 @@ Split by part, as LuxCore splits its compiled scene: ``geometry`` (object table,
 scale, BVHs, meshes), ``materials``, ``lights``, ``camera``, ``texels``; ``features`` holds
 the kernel feature set and the render options. The input is the one flattening of the
 scene (``scene/flat.py``: columns, no Python loop per primitive); the output the numpy
-structured arrays of ``device/layout.py``. No pyopencl import: unit-testable anywhere.
+structured arrays of ``abi/records.py``. No pyopencl import: unit-testable anywhere.
 
 Precision is the host's job. Everything is expressed relative to the camera and divided
 by a scene scale S (float64), so the kernel always works near the origin at unit scale:
@@ -45,7 +45,7 @@ __all__ = [
 
 @dataclass
 class CompiledScene:
-    """Everything a device needs for one scene, as flat arrays (layout.py dtypes)."""
+    """Everything a device needs for one scene, as flat arrays (abi/records.py dtypes)."""
 
     width: int
     height: int

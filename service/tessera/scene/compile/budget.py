@@ -11,7 +11,7 @@ at a few times this (temporaries of the columnar pipeline); see docs/robustness.
 
 from __future__ import annotations
 
-from ...device import layout as L
+from ... import abi as L
 from ...errors import FieldError, SceneTooLarge
 
 __all__ = ["DEFAULT_MAX_SCENE_BYTES", "SceneTooLarge", "check_budget", "estimate_bytes"]

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from ...device import layout as L
+from ... import abi as L
 from .. import model as M
 
 

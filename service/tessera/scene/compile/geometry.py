@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ...device import layout as L
+from ... import abi as L
 from ...shapes import SHAPES
 from .. import model as M
 from ..bvh import DEFAULT_WIDTH, WIDE_EMPTY, auto_width, build_bvh, collapse

@@ -5,14 +5,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from ...device import layout as L
-from ...lights import BY_NAME
+from ... import abi as L
+from ...lights import BY_NAME, CODES
 
 
 def light_table(lights: list, eye: np.ndarray, S: float) -> np.ndarray:
     out = np.zeros(max(1, len(lights)), dtype=L.LIGHT)
     for i, lt in enumerate(lights):
         rec = out[i]
-        rec["type"] = L.LIGHT_CODES[lt.type]
+        rec["type"] = CODES[lt.type]
         BY_NAME[lt.type].pack(lt, rec, eye, S)
     return out

@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ...device import layout as L
-from ...materials import BY_NAME
+from ... import abi as L
+from ...materials import BY_NAME, CODES
 from .. import model as M
 
 #: The kernel's codes of the texel filters (texture.cl: texture_lookup).
@@ -24,7 +24,7 @@ def material_table(scene: M.Scene, used: list[M.MaterialBase]) -> np.ndarray:
     materials = np.zeros(max(1, len(used)), dtype=L.MATERIAL)
     for i, m in enumerate(used):
         rec = materials[i]
-        rec["type"] = L.MATERIAL_CODES[m.type]
+        rec["type"] = CODES[m.type]
         BY_NAME[m.type].pack(m, rec, scene)
         rec["reflective"][:3] = m.reflective
         rec["transparent"][:3] = m.transparent

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ...device import layout as L
+from ... import abi as L
 from .. import model as M
 
 
