@@ -84,15 +84,10 @@ typedef struct {
     vreal x, y, z;
 } v3;
 
-/* Shape and light type codes, SHAPE_<NAME> and LIGHT_<KIND>, are generated from the
- * registries (tessera/shapes/, tessera/lights/; layout.py: SHAPE_CODES, LIGHT_CODES) right
- * after this file. */
-
-/* Object flags. */
-#define OBJ_IDENTITY 1u /* params are already in world (camera-relative) space */
-#define OBJ_CAPPED 2u   /* cylinder/cone: caps present (closed surface); mesh: closed */
-#define OBJ_SMOOTH 4u   /* mesh: interpolate vertex normals */
-#define OBJ_UV 8u       /* mesh: per-corner (u, v) in its attribute records */
+/* Shape, light and material type codes, SHAPE_<NAME>, LIGHT_<KIND> and MATERIAL_<MODEL>, are
+ * generated from the registries (tessera/shapes/, tessera/lights/, tessera/materials/: CODES)
+ * right after this file, and so are the Object flags OBJ_IDENTITY, OBJ_CAPPED, OBJ_SMOOTH and
+ * OBJ_UV (tessera/abi/flags.py). */
 
 /* A primitive. m0..m2: rows of the world->object affine map (camera-relative world).
  * p0: sphere (cx, cy, cz, r); box min (x, y, z, -); cylinder/cone (r, y0, y1, -);

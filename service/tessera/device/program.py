@@ -25,13 +25,13 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-from .. import lights, materials, shapes
+from .. import abi, lights, materials, shapes
 from ..scene.compile import KernelFeatures
 
 # The declared order of the sources: types, the generated shape, light and material constants,
 # helpers, shapes (the registry's .cl files, tessera/shapes/), dispatch, shading (the material
 # models' .cl files, tessera/materials/), camera, entry.
-GENERATED = "<generated from tessera/shapes, tessera/lights and tessera/materials>"
+GENERATED = "<generated from tessera/shapes, tessera/lights, tessera/materials and tessera/abi>"
 SOURCES = [
     "common/_types.cl",
     GENERATED,
@@ -57,11 +57,16 @@ MATERIAL_MARKER = "/* @material-cases */\n"  # where render.cl takes each model'
 
 
 def _generated() -> str:
-    """The shape, light and material codes and the check that every such flag is defined."""
+    """The shape, light and material codes, the check that every such flag is defined and
+    the Object flag bits (abi/flags.py)."""
     return (
         f"#if !({shapes.cl_flags_check()} && {lights.cl_flags_check()} && {materials.cl_flags_check()})\n"
         '#error "a TESSERA_HAS_<shape, light or material> flag is missing: the host must define every flag to 0 or 1"\n'
-        "#endif\n" + shapes.cl_codes() + lights.cl_codes() + materials.cl_codes()
+        "#endif\n"
+        + shapes.cl_codes()
+        + lights.cl_codes()
+        + materials.cl_codes()
+        + abi.cl_object_flags()
     )
 
 

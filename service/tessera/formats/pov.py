@@ -84,11 +84,12 @@ from pathlib import Path
 
 import numpy as np
 
+from ..abi import OBJ_CAPPED, OBJ_SMOOTH
 from ..lights import BY_NAME as LIGHT_KINDS
 from ..materials import of as material_model
 from ..scene import model as M
 from ..scene.animation import still
-from ..scene.flat import FLAG_CAPPED, FLAG_SMOOTH, FlatScene, flatten
+from ..scene.flat import FlatScene, flatten
 from ..scene.meshes import meshes_for
 from ..scene.model import Scene
 from ..shapes import get as get_shape
@@ -152,8 +153,8 @@ def _primitives(flat: FlatScene, meshes: list) -> list[_Flat]:
         if k >= 0:
             flags = int(flat.flags[i])
             f.mesh, f.data = k, meshes[k]
-            f.closed = bool(flags & FLAG_CAPPED)
-            f.smooth = bool(flags & FLAG_SMOOTH) and getattr(meshes[k], "normals", None) is not None
+            f.closed = bool(flags & OBJ_CAPPED)
+            f.smooth = bool(flags & OBJ_SMOOTH) and getattr(meshes[k], "normals", None) is not None
         out.append(f)
     return out
 

@@ -57,11 +57,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..abi import OBJ_CAPPED, OBJ_SMOOTH
 from ..lights import BY_NAME as LIGHT_KINDS
 from ..materials import CODES as MATERIAL_CODES
 from ..materials import MATERIALS
 from ..scene.animation import still
-from ..scene.flat import FLAG_CAPPED, FLAG_SMOOTH, KINDS, flatten
+from ..scene.flat import KINDS, flatten
 from ..scene.model import MaterialBase, Scene
 from ..shapes import get as get_shape
 from .mesh import MeshGeometry, intersect_mesh, mesh_normals, mesh_uv
@@ -245,11 +246,11 @@ def flatten_scene(scene: Scene, meshes=None, scene_dir: str | None = None) -> li
         if kind == "mesh":
             params = {
                 "mesh": geoms[int(flat.mesh[i])],
-                "smooth": bool(flags & FLAG_SMOOTH),
-                "closed": bool(flags & FLAG_CAPPED),
+                "smooth": bool(flags & OBJ_SMOOTH),
+                "closed": bool(flags & OBJ_CAPPED),
             }
         else:
-            params = _params(kind, flat.params[i], bool(flags & FLAG_CAPPED))
+            params = _params(kind, flat.params[i], bool(flags & OBJ_CAPPED))
         prims.append(Primitive(kind, params, flat.matrix[i], flat.materials[int(flat.material[i])]))
     return prims
 

@@ -29,13 +29,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import shapes as _shapes
+from ..abi import OBJ_CAPPED, OBJ_SMOOTH
 from . import model as M
 
 KINDS = _shapes.NAMES  # the registry's order: the kernel's shape codes
 KIND = {k: i for i, k in enumerate(KINDS)}
-
-FLAG_CAPPED = 1  # cylinder/cone caps present; mesh: closed
-FLAG_SMOOTH = 2  # mesh: interpolate vertex normals
 
 
 @dataclass
@@ -44,7 +42,7 @@ class FlatScene:
 
     kind: np.ndarray  # int8 (n,): index into KINDS
     params: np.ndarray  # float64 (n, 6)
-    flags: np.ndarray  # uint8 (n,): FLAG_*
+    flags: np.ndarray  # uint8 (n,): the kernel's Object.flags bits a scene states (abi.SCENE_FLAGS)
     matrix_id: np.ndarray  # int32 (n,): index into matrices
     matrices: np.ndarray  # float64 (k, 4, 4): the distinct object -> world maps
     material: np.ndarray  # int32 (n,): index into materials
@@ -91,7 +89,7 @@ class FlatScene:
         shape = _shapes.SHAPES[int(self.kind[i])]
         if shape.from_row is None:  # mesh: the shared model
             return self.meshes[int(self.mesh[i])]
-        return shape.from_row([float(x) for x in self.params[i]], bool(self.flags[i] & FLAG_CAPPED))
+        return shape.from_row([float(x) for x in self.params[i]], bool(self.flags[i] & OBJ_CAPPED))
 
     def to_objects(self, *, json: bool = True) -> list[dict]:
         """The primitives as scene objects, each with its composed matrix as its transform
@@ -105,8 +103,8 @@ class FlatScene:
         for i in range(len(self)):
             d = self.primitive(i).model_dump(mode=mode)
             if self.kind[i] == KIND["mesh"]:  # the shared mesh, this object's own settings
-                d["smooth"] = bool(self.flags[i] & FLAG_SMOOTH)
-                d["closed"] = bool(self.flags[i] & FLAG_CAPPED)
+                d["smooth"] = bool(self.flags[i] & OBJ_SMOOTH)
+                d["closed"] = bool(self.flags[i] & OBJ_CAPPED)
             m = self.matrix[i]
             d["transform"] = [] if np.array_equal(m, eye) else [{"matrix": m.tolist()}]
             d["material"] = ref_out[int(self.material[i])]

@@ -9,6 +9,7 @@ from typing import Literal
 import numpy as np
 from pydantic import Field, model_validator
 
+from ..abi import OBJ_CAPPED
 from ..scene.model_base import _Object
 from ._num import PART_CAP_BOTTOM, PART_CAP_TOP, PART_SIDE, caps, longitude_u, pick, stable_roots
 from .spec import Shape
@@ -84,8 +85,8 @@ def revolved_uv(p: np.ndarray, radius, y0, y1, part: np.ndarray) -> tuple[np.nda
 
 
 def row(o) -> tuple[list[float], int]:
-    """(params, flags) of a cylinder or cone model (FLAG_CAPPED = 1)."""
-    return [o.radius, o.y0, o.y1, 0.0, 0.0, 0.0], 1 if o.capped else 0
+    """(params, flags) of a cylinder or cone model (flags: OBJ_CAPPED when capped)."""
+    return [o.radius, o.y0, o.y1, 0.0, 0.0, 0.0], OBJ_CAPPED if o.capped else 0
 
 
 def _model(p, capped):
@@ -130,13 +131,13 @@ BULK_FIELDS = {
 
 
 def bulk_rows(cols, n):
-    """Cylinder and cone columns: radius > 0, y0 < y1; capped -> FLAG_CAPPED (1)."""
+    """Cylinder and cone columns: radius > 0, y0 < y1; capped -> OBJ_CAPPED."""
     if not (np.all(cols["radius"] > 0) and np.all(cols["y0"] < cols["y1"])):
         return None
     params = np.zeros((n, 6))
     flags = np.zeros(n, dtype=np.uint8)
     params[:, 0], params[:, 1], params[:, 2] = cols["radius"], cols["y0"], cols["y1"]
-    flags[cols["capped"]] = 1
+    flags[cols["capped"]] = OBJ_CAPPED
     return params, flags
 
 

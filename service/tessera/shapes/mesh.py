@@ -15,6 +15,7 @@ from pydantic import (
     model_validator,
 )
 
+from ..abi import OBJ_CAPPED, OBJ_SMOOTH
 from ..scene.model_base import (
     MeshFace,
     Vec3,
@@ -91,7 +92,7 @@ class Mesh(_Object):
 
 
 def _row(o) -> tuple[list[float], int]:
-    return [0.0] * 6, (1 if o.closed else 0) | (2 if o.smooth else 0)  # FLAG_CAPPED, FLAG_SMOOTH
+    return [0.0] * 6, (OBJ_CAPPED if o.closed else 0) | (OBJ_SMOOTH if o.smooth else 0)
 
 
 SHAPE = Shape(
@@ -101,6 +102,6 @@ SHAPE = Shape(
     kernel_deps=("shapes/bvh.cl",),  # its own BVH walk
     to_row=_row,
     from_row=None,  # the shared mesh model: FlatScene.meshes[flat.mesh[i]]
-    capped_flag=True,  # FLAG_CAPPED: closed
+    capped_flag=True,  # OBJ_CAPPED: closed
     closed=lambda p: bool(p["closed"]),
 )

@@ -17,7 +17,8 @@ class Shape(KernelNamed):
 
     The kernel code of a shape is its index in ``shapes.SHAPES``; the ``-D`` feature flag
     is ``TESSERA_HAS_<NAME>`` and the kernel constant ``SHAPE_<NAME>`` (both generated).
-    Flat rows (``scene/flat.py``): ``params[i, :6]`` and ``flags[i]`` (``FLAG_*``).
+    Flat rows (``scene/flat.py``): ``params[i, :6]`` and ``flags[i]`` (the kernel's ``OBJ_*`` bits,
+    ``abi/flags.py``).
     """
 
     name: str  # the scene JSON "type"
@@ -32,7 +33,7 @@ class Shape(KernelNamed):
     # the kernel record's (p0, p1) (m, 4) each; None: the compiler does it (mesh, plane).
     bounds: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None
     pack: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None
-    capped_flag: bool = False  # FLAG_CAPPED becomes the kernel's OBJ_CAPPED
+    capped_flag: bool = False  # the row's OBJ_CAPPED bit reaches the kernel's record
     # The float64 reference (reference/): parameter defaults, the row as parameters,
     # closed-ness, intersection (o, d, params, t_min) -> (t, n, part), (u, v) of a hit
     # (p_obj, params, part) and a bounding sphere (centre, radius) or None (unbounded).

@@ -19,13 +19,13 @@ from ... import abi as L
 from ...shapes import SHAPES
 from .. import model as M
 from ..bvh import DEFAULT_WIDTH, WIDE_EMPTY, auto_width, build_bvh, collapse
-from ..flat import FLAG_CAPPED, FLAG_SMOOTH, KIND, FlatScene
+from ..flat import KIND, FlatScene
 
 BVH_MIN_OBJECTS = 4  # below this a brute-force loop is as fast as the BVH walk (bench_scene, 5 bounded objects: the BVH is 1.2x faster)
 # The shapes this module treats apart: spheres and boxes it may bake into world space,
 # planes (unbounded, outside the BVH) and meshes (their own arrays); the rest is generic.
 _SPHERE, _BOX, _PLANE, _MESH = (KIND[k] for k in ("sphere", "box", "plane", "mesh"))
-_CAPPED_CODES = [KIND[s.name] for s in SHAPES if s.capped_flag]  # FLAG_CAPPED -> OBJ_CAPPED
+_CAPPED_CODES = [KIND[s.name] for s in SHAPES if s.capped_flag]  # whose OBJ_CAPPED is kept
 
 
 def _norm(v: np.ndarray) -> np.ndarray:
@@ -403,12 +403,12 @@ def _pack_bounded(
                 s_ = kk == code
                 p0[s_], p1[s_] = shape.pack(pk[s_])
         ob["p0"][keep], ob["p1"][keep] = p0, p1
-    capped = np.isin(kb, _CAPPED_CODES) & ((fl & FLAG_CAPPED) != 0)
+    capped = np.isin(kb, _CAPPED_CODES) & ((fl & L.OBJ_CAPPED) != 0)
     flags |= np.where(capped, L.OBJ_CAPPED, 0).astype(np.uint32)
     mb = kb == _MESH
     if mb.any():
         mi = mesh_id[mb]
-        smooth = ((fl[mb] & FLAG_SMOOTH) != 0) & pack.has_normals[mi]
+        smooth = ((fl[mb] & L.OBJ_SMOOTH) != 0) & pack.has_normals[mi]
         flags[mb] |= np.where(smooth, L.OBJ_SMOOTH, 0).astype(np.uint32)
         flags[mb] |= np.where(pack.has_uvs[mi], L.OBJ_UV, 0).astype(np.uint32)
     ob["flags"] = flags
