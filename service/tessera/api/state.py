@@ -52,44 +52,18 @@ SYNC_PRIORITY = 1_000_000
 
 
 def default_engine_factory(settings: Settings) -> Any:
-    """Open the OpenCL engine the settings describe (``tessera.engine.Engine``): the local
-    devices in a render worker process (default), in this process, or a Ray cluster's."""
-    from ..engine import DEFAULT_TILE, GPU_TILE_MIN, Engine
+    """Open the OpenCL engine the settings describe (``tessera.engine.Engine``) on the
+    scheduler they choose (``schedule/choice.open_scheduler``): the local devices in a render
+    worker process (default), in this process, or a Ray cluster's."""
+    from ..engine import DEFAULT_TILE, Engine
+    from ..schedule.choice import open_scheduler
 
-    tile = settings.tile_size or DEFAULT_TILE
-    scheduler = None
-    if settings.backend == "ray":
-        from ..schedule.cluster import REMOTE_TILE, RayScheduler
-        from ..schedule.tiles import TilePolicy
-
-        base = settings.tile_size or REMOTE_TILE  # fewer, larger tiles: each is an actor call
-        scheduler = RayScheduler(
-            settings.ray_address or "auto",
-            devices=settings.devices,
-            policy=TilePolicy(base=base, gpu_min=GPU_TILE_MIN),
-        )
-    elif settings.isolate_renders:
-        from ..schedule.isolated import ISOLATED_TILE, IsolatedScheduler
-        from ..schedule.tiles import TilePolicy
-
-        base = settings.tile_size or ISOLATED_TILE  # each tile is a call to the worker
-        scheduler = IsolatedScheduler(
-            settings.devices,
-            policy=TilePolicy(base=base, gpu_min=GPU_TILE_MIN),
-            memory_bytes=settings.limits.render_worker_memory_bytes,
-        )
-    engine = Engine(
+    return Engine(
         settings.devices,
-        tile_size=tile,
-        scheduler=scheduler,
+        tile_size=settings.tile_size or DEFAULT_TILE,
+        scheduler=open_scheduler(settings),
         max_scene_bytes=settings.limits.max_scene_bytes,
     )
-    health = getattr(engine.scheduler, "health", None)
-    if health is not None:  # a device failing too often is blocked (schedule/health.py)
-        from ..schedule.health import HealthPolicy
-
-        health.policy = HealthPolicy(**settings.device_health.model_dump())
-    return engine
 
 
 def encode_black(width: int, height: int, fmt: str, encoding: str) -> bytes:

@@ -157,12 +157,19 @@ def measure(sizes=SIZES, repeats: int = 5, scene: str = "bench") -> dict[str, An
     import numpy as np
 
     from ..engine import Engine
-    from ..schedule.cluster import RayScheduler
+    from ..schedule.choice import open_scheduler
+    from ..settings import Settings
     from .devices import load_scene_at
+
+    def engine(**choice: Any) -> Engine:
+        """An engine on the scheduler the service would open for these settings (the CPU
+        device; tile_size None: each backend's own tile)."""
+        settings = Settings(devices="cpu", tile_size=None, **choice)
+        return Engine(scheduler=open_scheduler(settings), stand_in=False)
 
     token = secrets.token_hex(32)
     os.environ["RAY_AUTH_TOKEN"] = token  # this process is the clusters' driver
-    local = Engine("cpu", stand_in=False)
+    local = engine(backend="local", isolate_renders=False)
     scenes = {f"{w}x{h}": local.compile(load_scene_at(scene, w, h)) for w, h in sizes}
     runs: dict[str, dict[str, list[dict]]] = {}
     images: dict[str, dict[str, Any]] = {}
@@ -173,9 +180,7 @@ def measure(sizes=SIZES, repeats: int = 5, scene: str = "bench") -> dict[str, An
         configs = {"ray-1": [None], "ray-2": ["0", "1"]}
         engines: dict[str, Any] = {"local": local}
         # The service's default: the same device in a render worker process.
-        from ..schedule.isolated import IsolatedScheduler
-
-        worker = engines["worker"] = Engine(scheduler=IsolatedScheduler("cpu"), stand_in=False)
+        worker = engines["worker"] = engine(backend="local", isolate_renders=True)
         for key, cs in scenes.items():
             images.setdefault(key, {})["worker"] = worker.render_compiled(cs).image
             worker.render_compiled(cs)
@@ -195,7 +200,7 @@ def measure(sizes=SIZES, repeats: int = 5, scene: str = "bench") -> dict[str, An
                 for c in cores[1:]:
                     nodes.worker(c)
                 nodes.wait_nodes(len(cores))
-                eng = Engine(scheduler=RayScheduler(nodes.address, devices="cpu"), stand_in=False)
+                eng = engine(backend="ray", ray_address=nodes.address)
                 engines[name] = eng
                 for key, cs in scenes.items():  # warm: build, launch shapes, scene upload
                     images.setdefault(key, {})[name] = eng.render_compiled(cs).image
