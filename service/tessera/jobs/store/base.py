@@ -173,8 +173,12 @@ class JobStore(ABC):
     # ------------------------------------------------------------ backend hooks
 
     @abstractmethod
-    def _transaction(self) -> Any:
-        """A context manager: one transaction, yielding an executor; commits on success."""
+    def _transaction(self, *, lossy: bool = False) -> Any:
+        """A context manager: one transaction, yielding an executor; commits on success.
+        ``lossy``: its writes may be lost if the database crashes soon after the commit
+        (PostgreSQL: ``synchronous_commit = off``, no wait for the WAL flush); only for
+        what the next write replaces anyway (progress counts), never for what a client
+        was told is accepted or finished."""
 
     @abstractmethod
     def _query(self, sql: str, args: Sequence[Any] = ()) -> list[tuple]:
@@ -222,9 +226,9 @@ class JobStore(ABC):
             raise
 
     @contextmanager
-    def _tx(self) -> Iterator[Executor]:
-        """A write transaction."""
-        with self._faults("write"), self._transaction() as ex:
+    def _tx(self, *, lossy: bool = False) -> Iterator[Executor]:
+        """A write transaction (``lossy``: see :meth:`_transaction`)."""
+        with self._faults("write"), self._transaction(lossy=lossy) as ex:
             yield ex
 
     def _statement(self, sql: str, args: Sequence[Any]) -> tuple[list[tuple], int]:
@@ -324,35 +328,44 @@ class JobStore(ABC):
         out: list[JobRecord] = []
         with self._tx() as ex:
             self._lock_submit(ex)
-            if client_token is not None:
+            # one statement: the queue's size, the tenant's queued jobs (when limited)
+            # and whether client_token was used already
+            tenant = (
+                "(SELECT COUNT(*) FROM jobs WHERE COALESCE(owner, '') = ? "
+                "AND status IN ('queued', 'waiting'))"
+                if self.quotas.max_queued is not None
+                else "0"
+            )
+            args: tuple = (owner_key(owner),) if self.quotas.max_queued is not None else ()
+            queued, tenant_queued, replay = ex.execute(
+                "SELECT (SELECT COUNT(*) FROM jobs WHERE status IN ('queued', 'waiting')), "
+                f"{tenant}, EXISTS (SELECT 1 FROM jobs WHERE COALESCE(owner, '') = "
+                "COALESCE(?, '') AND client_token = ?)",
+                (*args, owner, client_token),
+            ).fetchone()
+            if replay:
                 rows = ex.execute(
                     f"SELECT {COLUMNS}, request_hash FROM jobs WHERE COALESCE(owner, '') = "
                     "COALESCE(?, '') AND client_token = ? ORDER BY idx",
                     (owner, client_token),
                 ).fetchall()
-                if rows:
-                    if rows[0][-1] != request_hash:
-                        raise ClientTokenConflict(
-                            "client_token was already used for a different request"
-                        )
-                    return [record(r[:-1]) for r in rows], False
+                if rows[0][-1] != request_hash:
+                    raise ClientTokenConflict(
+                        "client_token was already used for a different request"
+                    )
+                return [record(r[:-1]) for r in rows], False
             deps = [self._resolve_after(ex, j, ids, owner) for j in jobs]
             to_queue = sum(
                 1 for j, d in zip(jobs, deps, strict=True) if d or j.cached_result is None
             )
-            if to_queue:
-                (queued,) = ex.execute(
-                    "SELECT COUNT(*) FROM jobs WHERE status IN ('queued', 'waiting')", ()
-                ).fetchone()
-                if queued + to_queue > max_queued:
-                    raise QueueFull(queued, max_queued)
-            check_queued(ex, owner, to_queue, self.quotas.max_queued, self.quota_retry_s)
+            if to_queue and queued + to_queue > max_queued:
+                raise QueueFull(queued, max_queued)
+            check_queued(tenant_queued, to_queue, self.quotas.max_queued, self.quota_retry_s)
             charge(
                 ex,
                 owner,
                 sum(job_pixels(j) for j in jobs),
                 self.quotas.pixels_per_day,
-                for_update=self.for_update,
                 now=now,
             )
             for i, (j, after) in enumerate(zip(jobs, deps, strict=True)):
@@ -545,9 +558,7 @@ class JobStore(ABC):
         """Count a synchronous render's pixels against its tenant's day (raises
         :class:`QuotaExceeded` past ``quotas.pixels_per_day``); the day's count after."""
         with self._tx() as ex:
-            return charge(
-                ex, owner, int(pixels), self.quotas.pixels_per_day, for_update=self.for_update
-            )
+            return charge(ex, owner, int(pixels), self.quotas.pixels_per_day)
 
     def usage(self, owner: str | None) -> dict[str, Any]:
         """The tenant's use of every quota now, counted in the store (so every server
@@ -590,12 +601,15 @@ class JobStore(ABC):
         return {r[0] for r in rows}
 
     def update_progress(self, job_id: str, tiles_done: int, tiles_total: int) -> None:
-        """Record progress of a job this server runs."""
-        self._write(
-            "UPDATE jobs SET tiles_done = ?, tiles_total = ? "
-            "WHERE id = ? AND status = 'running' AND lease_owner = ?",
-            (tiles_done, tiles_total, job_id, self.server_id),
-        )
+        """Record progress of a job this server runs. A lossy write (see
+        :meth:`_transaction`): the next progress write, the finish or a re-queue
+        replaces it, and a job's progress is not something a client was promised."""
+        with self._tx(lossy=True) as ex:
+            ex.execute(
+                "UPDATE jobs SET tiles_done = ?, tiles_total = ? "
+                "WHERE id = ? AND status = 'running' AND lease_owner = ?",
+                (tiles_done, tiles_total, job_id, self.server_id),
+            )
 
     def finish(
         self,
@@ -613,11 +627,13 @@ class JobStore(ABC):
         here any more (canceled, or its lease taken over)."""
         assert status in ("done", "failed", "canceled")
         with self._tx() as ex:
-            cur = ex.execute(
+            # the row as it is now (its webhook event's body) and whether jobs wait for it
+            rows = ex.execute(
                 "UPDATE jobs SET status = ?, finished_at = ?, error = ?, stats = ?, "
                 "result_path = ?, tiles_done = COALESCE(?, tiles_done), "
                 "tiles_total = COALESCE(?, tiles_total), result_sha256 = ?, lease_expires = NULL "
-                "WHERE id = ? AND status = 'running' AND lease_owner = ?",
+                "WHERE id = ? AND status = 'running' AND lease_owner = ? "
+                f"RETURNING {COLUMNS}, EXISTS (SELECT 1 FROM job_deps WHERE dep_id = jobs.id)",
                 (
                     status,
                     time.time(),
@@ -630,14 +646,14 @@ class JobStore(ABC):
                     job_id,
                     self.server_id,
                 ),
-            )
-            count = cur.rowcount
-            settled = ([], [])
-            if count == 1:
-                self._enqueue(ex, job_id, status)
-                settled = self._settle_after(ex, job_id)
+            ).fetchall()
+            settled: tuple[list[str], list[str]] = ([], [])
+            if rows:
+                self._enqueue(ex, job_id, status, rec=record(rows[0][:-1]))
+                if rows[0][-1]:
+                    settled = self._settle_after(ex, job_id)
         self._settled(*settled)
-        return count == 1
+        return bool(rows)
 
     def requeue(self, job_id: str, *, error: str | None = None) -> bool:
         """Put a job this server runs back in the queue (shutdown, transient device error)."""
@@ -879,15 +895,23 @@ class JobStore(ABC):
     # ------------------------------------------------------------------ webhooks
 
     def _enqueue(
-        self, ex: Executor, job_id: str, kind: str, progress: dict | None = None
+        self,
+        ex: Executor,
+        job_id: str,
+        kind: str,
+        progress: dict | None = None,
+        *,
+        rec: JobRecord | None = None,
     ) -> str | None:
         """Inside the transaction that made it: the webhook event ``kind`` of ``job_id``
         into the outbox, when the job's ``notify`` asks for it (its id, else None). The
-        body is fixed here (the job as it is now), so every attempt sends the same bytes."""
-        rows = ex.execute(f"SELECT {COLUMNS} FROM jobs WHERE id = ?", (job_id,)).fetchall()
-        if not rows:
-            return None
-        rec = record(rows[0])
+        body is fixed here (the job as it is now: ``rec`` when the caller has just read
+        it back), so every attempt sends the same bytes."""
+        if rec is None:
+            rows = ex.execute(f"SELECT {COLUMNS} FROM jobs WHERE id = ?", (job_id,)).fetchall()
+            if not rows:
+                return None
+            rec = record(rows[0])
         if not rec.notify or kind not in rec.notify.get("events", ()):
             return None
         if kind == "progress" and rec.status != "running":

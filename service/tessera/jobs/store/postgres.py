@@ -128,20 +128,143 @@ def describe(url: str) -> str:
     return f"postgresql://{user}{info.get('host', '')}{port}/{info.get('dbname', '')}"
 
 
-class _Probed(Exception):
-    """Ends the write probe's transaction (rolled back)."""
-
-
 class _Exec:
-    """A connection whose ``execute`` takes the ``?`` placeholders of :mod:`.base`."""
+    """One transaction on a pooled connection, in pipeline mode: each statement is sent
+    at once and the client waits for the server only when it needs a result (a row, a
+    row count), so ``BEGIN`` travels with the first statements and ``COMMIT`` with the
+    last ones. Statements take ``?`` placeholders (:mod:`.base`).
 
-    __slots__ = ("conn",)
+    Until a result has come back nothing of the transaction has run for sure: when that
+    first wait finds the connection dropped (a restart, a failover), the statements sent
+    so far go again on another connection, as a failed ``BEGIN`` did."""
 
-    def __init__(self, conn: psycopg.Connection):
-        self.conn = conn
+    def __init__(self, store: PostgresJobStore, *, lossy: bool = False):
+        self.store = store
+        self.lossy = lossy
+        self.conn: psycopg.Connection | None = None
+        self.pipe: psycopg.Pipeline | None = None
+        self._mode: Any = None  # conn.pipeline(): entered in _open, left by _leave
+        self.answered = False  # a result came back on this connection
+        self.sent: list[tuple[str, Sequence[Any], _Result]] = []  # until then
+        self._open()
 
-    def execute(self, sql: str, args: Sequence[Any] = ()) -> psycopg.Cursor:
-        return self.conn.execute(sql.replace("?", "%s"), args)  # type: ignore[arg-type]
+    def _open(self) -> None:
+        self.conn = self.store._pool.getconn()
+        try:
+            self._mode = self.conn.pipeline()
+            self.pipe = self._mode.__enter__()
+            self.conn.execute("BEGIN")
+            if self.lossy:  # a write that may be lost in a crash of the database (see docs)
+                self.conn.execute("SET LOCAL synchronous_commit = off")
+        except BaseException:
+            self.close()
+            raise
+
+    def execute(self, sql: str, args: Sequence[Any] = ()) -> _Result:
+        q = sql.replace("?", "%s")
+        assert self.conn is not None
+        res = _Result(self, self.conn.execute(q, args))  # type: ignore[arg-type]
+        if not self.answered:
+            self.sent.append((q, args, res))
+        return res
+
+    def wait(self) -> None:
+        """Send what is pending and read every result."""
+        for attempt in range(self.store._pool.max_size + 1):
+            assert self.pipe is not None and self.conn is not None
+            try:
+                self.pipe.sync()
+                break
+            except psycopg.OperationalError:
+                if self.answered or not self.conn.broken or attempt == self.store._pool.max_size:
+                    raise
+                self._again()
+        self.answered = True
+        self.sent = []
+
+    def _again(self) -> None:
+        """The connection was found dropped before anything ran: all of it on another."""
+        self.close()
+        self._open()
+        assert self.conn is not None
+        for q, args, res in self.sent:
+            res.cur = self.conn.execute(q, args)  # type: ignore[arg-type]
+
+    def commit(self) -> None:
+        assert self.conn is not None and self.pipe is not None
+        if not self.answered and not self.lossy:
+            # a COMMIT whose answer is lost may have committed: nothing is sent twice
+            # unless a result showed the connection alive (lossy writes: idempotent)
+            self.wait()
+        for attempt in range(self.store._pool.max_size + 1):
+            try:
+                self.conn.execute("COMMIT")
+                self._leave()  # the Sync: one round trip
+                return
+            except psycopg.OperationalError:
+                if self.answered or not self.conn.broken or attempt == self.store._pool.max_size:
+                    raise
+                self._again()
+
+    def rollback(self) -> None:
+        conn = self.conn
+        if conn is None:
+            return
+        try:
+            self._leave()
+        except psycopg.Error:
+            pass
+        if not conn.broken and conn.info.transaction_status != psycopg.pq.TransactionStatus.IDLE:
+            try:
+                conn.execute("ROLLBACK")
+            except psycopg.Error:
+                pass
+
+    def close(self) -> None:
+        """Give the connection back (a broken one is discarded by the pool)."""
+        conn, self.conn = self.conn, None
+        if conn is None:
+            return
+        try:
+            self._leave()
+        except psycopg.Error:
+            pass
+        self.store._pool.putconn(conn)
+
+    def _leave(self) -> None:
+        """Out of pipeline mode: what is pending is sent and its results read."""
+        mode, self._mode, self.pipe = self._mode, None, None
+        if mode is not None:
+            mode.__exit__(None, None, None)
+
+
+class _Result:
+    """A pipelined statement's cursor: reading it waits for the results sent so far."""
+
+    __slots__ = ("cur", "ex")
+
+    def __init__(self, ex: _Exec, cur: psycopg.Cursor):
+        self.ex = ex
+        self.cur = cur
+
+    def _ready(self) -> psycopg.Cursor:
+        if self.cur.pgresult is None:
+            self.ex.wait()
+        return self.cur
+
+    @property
+    def rowcount(self) -> int:
+        return self._ready().rowcount
+
+    @property
+    def description(self) -> Any:
+        return self._ready().description
+
+    def fetchall(self) -> list[tuple]:
+        return self._ready().fetchall()
+
+    def fetchone(self) -> tuple | None:
+        return self._ready().fetchone()
 
 
 class PostgresJobStore(JobStore):
@@ -221,37 +344,16 @@ class PostgresJobStore(JobStore):
         raise AssertionError("unreachable")
 
     @contextmanager
-    def _transaction(self) -> Iterator[Executor]:
-        conn = self._begin()
+    def _transaction(self, *, lossy: bool = False) -> Iterator[Executor]:
+        ex = _Exec(self, lossy=lossy)
         try:
-            yield _Exec(conn)
-            conn.execute("COMMIT")
+            yield ex
+            ex.commit()
         except BaseException:
-            if not conn.broken:
-                try:
-                    conn.execute("ROLLBACK")
-                except psycopg.Error:
-                    pass
+            ex.rollback()
             raise
         finally:
-            self._pool.putconn(conn)
-
-    def _begin(self) -> psycopg.Connection:
-        """A pooled connection in a transaction (the caller puts it back)."""
-        for attempt in range(self._pool.max_size + 1):
-            conn = self._pool.getconn()
-            try:
-                conn.execute("BEGIN")
-                return conn
-            except psycopg.OperationalError:
-                broken = conn.broken
-                self._pool.putconn(conn)
-                if not broken or attempt == self._pool.max_size:
-                    raise
-            except BaseException:
-                self._pool.putconn(conn)
-                raise
-        raise AssertionError("unreachable")
+            ex.close()
 
     def _query(self, sql: str, args: Sequence[Any] = ()) -> list[tuple]:
         return self._with_connection(
@@ -275,13 +377,12 @@ class PostgresJobStore(JobStore):
         ex.execute("SELECT pg_notify(?, ?)", (channel, payload))
 
     def writable(self) -> str | None:
-        """None when the database takes a write now (one, rolled back), else why not."""
+        """None when the database takes a write now, else why not: an UPDATE of no row,
+        which a read-only database (a standby, ``default_transaction_read_only``) or a
+        revoked grant refuses like any write, in one round trip, and which writes
+        nothing (no WAL, no flush, no ROLLBACK)."""
         try:
-            with self._transaction() as ex:
-                ex.execute("UPDATE tessera_schema SET applied_at = applied_at", ())
-                raise _Probed
-        except _Probed:
-            pass
+            self._statement("UPDATE tessera_schema SET applied_at = applied_at WHERE false", ())
         except Exception as e:  # noqa: BLE001 - any failure is the answer
             return (
                 f"the job store {self.where()} cannot write: {str(e).strip() or type(e).__name__}"

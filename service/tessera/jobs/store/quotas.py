@@ -99,42 +99,31 @@ def charge(
     pixels: int,
     limit: int | None,
     *,
-    for_update: str,
     now: float | None = None,
 ) -> int:
     """Inside a transaction: add ``pixels`` to the tenant's count of today, or raise
-    :class:`QuotaExceeded` when that would pass ``limit``; the count after."""
+    :class:`QuotaExceeded` when that would pass ``limit``; the count after. One
+    statement: the row is made or added to (and so locked until the commit: two servers
+    charge one after the other); raising rolls the addition back with the transaction."""
     now = time.time() if now is None else now
     key, day = owner_key(owner), utc_day(now)
-    ex.execute(
-        "INSERT INTO tenant_usage (owner, day, pixels) VALUES (?, ?, 0) "
-        "ON CONFLICT (owner, day) DO NOTHING",
-        (key, day),
-    )
-    (used,) = ex.execute(
-        "SELECT pixels FROM tenant_usage WHERE owner = ? AND day = ?" + for_update, (key, day)
+    (after,) = ex.execute(
+        "INSERT INTO tenant_usage (owner, day, pixels) VALUES (?, ?, ?) "
+        "ON CONFLICT (owner, day) DO UPDATE SET pixels = tenant_usage.pixels + excluded.pixels "
+        "RETURNING pixels",
+        (key, day, int(pixels)),
     ).fetchone()
-    used = int(used)
+    used = int(after) - int(pixels)
     if limit is not None and used + pixels > limit:
         raise QuotaExceeded("pixels_per_day", limit, used, pixels, seconds_to_day_end(now))
-    if pixels:
-        ex.execute(
-            "UPDATE tenant_usage SET pixels = pixels + ? WHERE owner = ? AND day = ?",
-            (int(pixels), key, day),
-        )
     return used + pixels
 
 
-def check_queued(ex: Any, owner: str | None, adding: int, limit: int | None, retry_s: int) -> None:
+def check_queued(queued: int, adding: int, limit: int | None, retry_s: int) -> None:
     """Inside a submit: :class:`QuotaExceeded` when ``adding`` more queued (or waiting)
-    jobs would take the tenant past ``limit``."""
+    jobs would take the tenant (with ``queued`` now) past ``limit``."""
     if limit is None or adding <= 0:
         return
-    (queued,) = ex.execute(
-        "SELECT COUNT(*) FROM jobs WHERE COALESCE(owner, '') = ? "
-        "AND status IN ('queued', 'waiting')",
-        (owner_key(owner),),
-    ).fetchone()
     if int(queued) + adding > limit:
         raise QuotaExceeded("max_queued", limit, int(queued), adding, retry_s)
 

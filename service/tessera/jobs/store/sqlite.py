@@ -184,7 +184,8 @@ class SQLiteJobStore(JobStore):
         return str(self.path)
 
     @contextmanager
-    def _transaction(self) -> Iterator[Executor]:
+    def _transaction(self, *, lossy: bool = False) -> Iterator[Executor]:
+        # lossy or not, every commit syncs the file (synchronous=FULL)
         with self._lock:
             self._db.execute("BEGIN IMMEDIATE")
             try:
