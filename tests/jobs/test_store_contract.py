@@ -293,6 +293,26 @@ def test_connections_dropped_by_the_database(backend) -> None:
     assert store.health()["backend"] == "postgresql"
 
 
+def test_transactions_after_dropped_connections(backend) -> None:
+    """PostgreSQL pipelines a transaction (BEGIN goes with its first statements): one
+    that finds its connection dropped before any answer runs again on another, for a
+    submit (answers read before COMMIT) and for a progress write (COMMIT sent with it)."""
+    if backend.name != "postgresql":
+        pytest.skip("SQLite has no server to drop connections")
+    store = backend.open()
+    (a,), _ = store.submit([_new(1)], max_queued=10)
+    assert store.claim_next().id == a.id
+    backend.drop_connections()
+    (b,), created = store.submit([_new(2)], max_queued=10, client_token="t", request_hash="h")
+    assert created and store.get(b.id).status == "queued"
+    backend.drop_connections()
+    store.update_progress(a.id, 3, 4)
+    assert backend.sql("SELECT tiles_done, tiles_total FROM jobs WHERE id = ?", a.id) == [(3, 4)]
+    backend.drop_connections()
+    assert store.finish(a.id, "done", result_path="r")
+    assert store.counts()["done"] == 1 and store.counts()["queued"] == 1
+
+
 def test_legacy_sqlite_file_is_migrated(tmp_path) -> None:
     """A file from before schema versions (no tessera_schema, no lease columns) opens."""
     import sqlite3

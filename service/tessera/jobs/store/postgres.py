@@ -149,6 +149,17 @@ class _Exec:
         self._open()
 
     def _open(self) -> None:
+        """A pooled connection in pipeline mode, BEGIN sent (another one when sending
+        finds it dropped)."""
+        for attempt in range(self.store._pool.max_size + 1):
+            try:
+                return self._open_one()
+            except psycopg.OperationalError:
+                if attempt == self.store._pool.max_size:
+                    raise
+        raise AssertionError("unreachable")
+
+    def _open_one(self) -> None:
         self.conn = self.store._pool.getconn()
         try:
             self._mode = self.conn.pipeline()
@@ -291,7 +302,9 @@ class PostgresJobStore(JobStore):
         self._follower: Follower | None = None
         self._pool = ConnectionPool(
             url,
-            min_size=1,
+            # opened at start: a connection made while a request waits is a submit's
+            # slowest moment (its p99); they are checked by use, not pinged (below)
+            min_size=min(4, max(2, pool_max)),
             max_size=max(2, pool_max),
             kwargs={"autocommit": True, "connect_timeout": max(1, int(connect_timeout_s))},
             timeout=connect_timeout_s,
