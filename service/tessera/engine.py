@@ -279,8 +279,8 @@ def default_engine() -> Engine:
     global _default
     with _default_lock:
         if _default is None:
-            from .settings import Settings
+            from .engine_settings import engine_settings
 
-            settings = Settings()
+            settings = engine_settings()
             _default = Engine(settings.devices, tile_size=settings.tile_size or DEFAULT_TILE)
         return _default

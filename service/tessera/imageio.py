@@ -56,10 +56,24 @@ from collections.abc import Iterable, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
-import OpenImageIO as oiio
+
+if TYPE_CHECKING:
+    import OpenImageIO as oiio
+else:
+
+    class _LazyOIIO:
+        """OpenImageIO, imported on first use: the PNG writer here needs none of it."""
+
+        def __getattr__(self, name: str) -> Any:
+            import OpenImageIO
+
+            globals()["oiio"] = OpenImageIO
+            return getattr(OpenImageIO, name)
+
+    oiio = _LazyOIIO()
 
 from . import __version__
 

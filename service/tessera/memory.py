@@ -24,7 +24,6 @@ margin; ``tests/unit/test_memory_budget.py`` checks them against real renders.
 
 from __future__ import annotations
 
-import asyncio
 import contextlib
 import ctypes
 import os
@@ -226,6 +225,8 @@ class MemoryBudget:
         self, need: Footprint, *, wait_s: float, what: str = "this render"
     ) -> Reservation:
         """:meth:`reserve` for the event loop: waits without holding a thread."""
+        import asyncio  # here: a local render (tessera render) has no event loop
+
         self.check(need, what)
         deadline = time.monotonic() + max(0.0, wait_s)
         delay = 0.01

@@ -11,7 +11,9 @@ Adding a subcommand: create ``tessera/cli/NAME.py`` with::
         ...
 
 and append ``"NAME"`` to :data:`COMMANDS`.  A module may register several
-subcommands.  Modules are imported when the parser is built; one that fails
+subcommands (``tessera NAME`` builds the parser of module ``NAME`` alone, ``-`` read as
+``_``, and falls back to every module when that one does not register ``NAME``).
+Modules are imported when the parser is built; one that fails
 to import does not break the others: its name (when the module name is the
 command name) still appears and answers with the import error, exit status 1.
 
@@ -104,10 +106,35 @@ def build_parser(commands: Sequence[str] | None = None) -> argparse.ArgumentPars
     return parser
 
 
+def _module_of(argv: Sequence[str]) -> str | None:
+    """The module of COMMANDS that registers the command ``argv`` starts with (a module
+    ``bench_http`` registers ``bench-http``), or None (no command first: ``--help``,
+    ``--version``, a typo)."""
+    if not argv:
+        return None
+    name = argv[0].replace("-", "_")
+    return name if name in COMMANDS and not argv[0].startswith("-") else None
+
+
+def _knows(parser: argparse.ArgumentParser, command: str) -> bool:
+    """Whether ``parser`` has the subcommand ``command``."""
+    return any(
+        isinstance(a, argparse._SubParsersAction) and command in a.choices for a in parser._actions
+    )
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line (``argv`` defaults to ``sys.argv[1:]``); returns the exit status."""
-    parser = build_parser()
-    args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
+    """Run the command line (``argv`` defaults to ``sys.argv[1:]``); returns the exit status.
+
+    A command named first builds the parser of its own module alone: ``tessera render``
+    does not import the server, the cluster or the benchmarks to register their flags
+    (``tessera --help`` and anything not starting with a command build them all)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    module = _module_of(argv)
+    parser = build_parser(None if module is None else [module])
+    if module is not None and not _knows(parser, argv[0]):  # registered under another name
+        parser = build_parser()
+    args = parser.parse_args(argv)
     func = getattr(args, "func", None)
     if func is None:
         parser.print_help(sys.stderr)

@@ -83,10 +83,11 @@ def _read(root, rel: str) -> str:
 
 def _settings():
     """The kernel settings (``cl_options``, ``packet``, ``kernel_cache_dir``), read from the
-    environment each time: a render worker or a Ray node reads its own."""
-    from ..settings import Settings
+    environment each time: a render worker or a Ray node reads its own (the defaults without
+    pydantic-settings where none is set: ``tessera/engine_settings.py``)."""
+    from ..engine_settings import engine_settings
 
-    return Settings()
+    return engine_settings()
 
 
 UNKNOWN_CPU_HINT = (

@@ -14,9 +14,12 @@ only it has, is used as asked.
 from __future__ import annotations
 
 import functools
+import hashlib
 import logging
+import os
 from dataclasses import dataclass
 from importlib import resources
+from pathlib import Path
 
 from .info import DeviceInfo
 from .program import configure_environment
@@ -238,17 +241,42 @@ def select_devices(spec: str | None) -> list[tuple[DeviceInfo, object]]:
     return chosen
 
 
+def _probe_marker(src: str, platform_version: str, device_name: str, device) -> Path | None:
+    """The file that records that this device, driver and PoCL environment built this
+    probe source (None where the driver version cannot be read)."""
+    from .program import cache_dir
+
+    try:
+        driver = str(device.driver_version)
+    except Exception:  # noqa: BLE001 - a driver quirk: probe every time, as before
+        return None
+    env = sorted((k, v) for k, v in os.environ.items() if k.startswith("POCL_"))
+    h = hashlib.sha256(repr((src, platform_version, device_name, driver, env)).encode())
+    return cache_dir() / "probe" / f"{h.hexdigest()[:24]}.ok"
+
+
 @functools.cache
 def _probe(platform_version: str, device_name: str, device) -> str | None:
-    """None when ``device`` builds the probe kernel, else why not (once per device)."""
+    """None when ``device`` builds the probe kernel, else why not (once per device; a
+    build that succeeded is recorded in the kernel cache folder, so a later process with
+    the same driver, PoCL settings and probe source does not build it again)."""
     import pyopencl as cl
 
     src = resources.files("tessera.kernels").joinpath("entry/probe.cl").read_text(encoding="utf-8")
+    marker = _probe_marker(src, platform_version, device_name, device)
+    if marker is not None and marker.is_file():
+        return None
     try:
         cl.Program(cl.Context([device]), src).build(devices=[device])
     except cl.Error as e:
         first = next((ln.strip() for ln in str(e).splitlines() if "error" in ln.lower()), str(e))
         return first[:300]
+    if marker is not None:
+        try:
+            marker.parent.mkdir(parents=True, exist_ok=True)
+            marker.touch()
+        except OSError:
+            pass  # an optimisation only
     return None
 
 
