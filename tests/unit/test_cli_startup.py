@@ -40,6 +40,8 @@ NOT_FOR_A_LOCAL_RENDER = (
     "tessera.cli.serve",
     "tessera.cli.bench",
     "tessera.cli.submit",
+    "tessera.formats.cs1230.importer",  # a Tessera scene file, not a course scenefile
+    "tessera.formats.cs1230.model",
 )
 
 

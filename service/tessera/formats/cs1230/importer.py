@@ -63,6 +63,7 @@ from ...errors import FieldError, SceneError
 from ...scene.model import PARALLEL_TOLERANCE
 from ...shapes import SHAPES
 from .assets import Resolver, mesh_resolver, texture_resolver
+from .detect import is_cs1230  # noqa: F401  (re-exported: importer.is_cs1230 as before)
 from .model import MESH, CameraData, Group, Light, Primitive, Scenefile, validate_scenefile
 from .settings import PRESETS, CourseSettings
 
@@ -100,15 +101,6 @@ UNIT_SHAPES: dict[str, dict[str, Any]] = {
 # templates; this bounds the size of the result (groups, lights and primitives counted),
 # which the renderer's memory budget bounds again when it compiles.
 MAX_PRIMITIVES = 64_000_000
-
-
-def is_cs1230(data: Any) -> bool:
-    """True when ``data`` is a CS1230 scenefile: a dict with ``globalData`` or ``cameraData``.
-
-    A Tessera scene can have neither key (unknown keys are an error there), so
-    the test cannot mistake one format for the other.
-    """
-    return isinstance(data, dict) and ("globalData" in data or "cameraData" in data)
 
 
 # --------------------------------------------------------------------------- the tree

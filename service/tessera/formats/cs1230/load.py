@@ -8,12 +8,15 @@ accepted wherever a Tessera scene is.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 from ...errors import FieldError, SceneError
 from ...scene.model import Scene
 from ...scene.parse import loads_json, parse_scene
-from .importer import DEFAULT_HEIGHT, DEFAULT_WIDTH, Stage, convert_cs1230, is_cs1230
+from .detect import is_cs1230
+
+if TYPE_CHECKING:
+    from .importer import Stage
 from .settings import CourseSettings, parse_course_settings, settings_from_mapping
 
 SceneKind = Literal["auto", "tessera", "cs1230"]
@@ -89,6 +92,8 @@ def load_any_scene(
                 [FieldError("course_settings", "course settings apply only to CS1230 scenefiles")]
             )
         return parse_scene(data)
+    from .importer import DEFAULT_HEIGHT, DEFAULT_WIDTH, convert_cs1230  # a course scenefile
+
     chosen = stage if stage is not None else default_stage
     if isinstance(course_settings, CourseSettings):
         settings = course_settings
