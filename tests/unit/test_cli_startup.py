@@ -214,3 +214,27 @@ def test_a_probe_that_failed_is_tried_again(tmp_path: Path, monkeypatch) -> None
         assert "unknown target CPU" in probe("OpenCL 3.0 PoCL 3.0", "cpu", _FakeDevice("3.0"))
     assert len(calls) == 2
     assert not (tmp_path / "probe").exists() or not any((tmp_path / "probe").iterdir())
+
+
+@pytest.mark.skipif(
+    not Path("/proc/self/task").is_dir() or (os.cpu_count() or 1) < 2,
+    reason="counts OpenBLAS's threads in /proc (one core: it starts none)",
+)
+@pytest.mark.parametrize(("user_setting", "threads"), [(None, 1), ("2", 2)])
+def test_render_imports_numpy_with_one_blas_thread_unless_the_user_chose(
+    user_setting: str | None, threads: int
+) -> None:
+    code = (
+        "import os, tessera.cli as cli\n"
+        "cli._one_blas_thread()\n"
+        "import numpy\n"
+        "print(len(os.listdir('/proc/self/task')), os.environ.get('OPENBLAS_NUM_THREADS'))\n"
+    )
+    env = {k: v for k, v in _clean_env().items() if k not in cli._BLAS_THREAD_VARS}
+    if user_setting is not None:
+        env["OPENBLAS_NUM_THREADS"] = user_setting
+    r = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=env
+    )
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == [str(threads), str(user_setting)]  # and not left set

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
@@ -116,6 +117,27 @@ def _module_of(argv: Sequence[str]) -> str | None:
     return name if name in COMMANDS and not argv[0].startswith("-") else None
 
 
+_BLAS_THREAD_VARS = ("OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS", "OMP_NUM_THREADS")
+
+
+def _one_blas_thread() -> None:
+    """Import NumPy with OpenBLAS on one thread, for a command that does no large linear
+    algebra (``tessera render`` on the OpenCL engine: 4x4 matrices). OpenBLAS starts a
+    thread per core at import, and they spin for a while: about 90 ms of CPU on two cores,
+    a third of a warm render's process (docs/bench/cli-startup.md). A thread count the
+    user set stands; the variable is removed again, so nothing this process starts
+    inherits it."""
+    if "numpy" in sys.modules or any(v in os.environ for v in _BLAS_THREAD_VARS):
+        return
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"
+    try:
+        import numpy  # noqa: F401
+    except ImportError:
+        pass
+    finally:
+        del os.environ["OPENBLAS_NUM_THREADS"]
+
+
 def _knows(parser: argparse.ArgumentParser, command: str) -> bool:
     """Whether ``parser`` has the subcommand ``command``."""
     return any(
@@ -131,6 +153,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     (``tessera --help`` and anything not starting with a command build them all)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     module = _module_of(argv)
+    if module == "render" and "--reference" not in argv:  # the NumPy renderer may use BLAS
+        _one_blas_thread()
     parser = build_parser(None if module is None else [module])
     if module is not None and not _knows(parser, argv[0]):  # registered under another name
         parser = build_parser()

@@ -223,7 +223,29 @@ def _output_format(args: argparse.Namespace) -> str:
     return format_for_path(args.output)
 
 
+def _keep_freed_memory() -> None:
+    """glibc: keep freed blocks of up to 32 MiB in the heap for the next allocation instead
+    of unmapping them (and re-faulting every page when NumPy asks again).
+
+    glibc raises these thresholds itself once a large block is freed, which the CPU probe
+    build happened to do before every render; with the probe recorded on disk the tile
+    assembly and the PNG bands page-faulted 50,000 times more (25 ms of system time on
+    the bench scene, docs/bench/cli-startup.md). A short-lived process, so the memory
+    kept is no concern; elsewhere (not glibc) this does nothing."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None)
+        libc.mallopt(-3, 32 << 20)  # M_MMAP_THRESHOLD
+        libc.mallopt(-1, 64 << 20)  # M_TRIM_THRESHOLD
+    except (OSError, AttributeError):  # no mallopt (not glibc): the allocator's defaults
+        pass
+
+
 def run(args: argparse.Namespace) -> int:
+    _keep_freed_memory()
     if (args.scene is None) == (args.example is None):
         print("tessera render: give a scene file or --example NAME (not both)", file=sys.stderr)
         return EXIT_USAGE
