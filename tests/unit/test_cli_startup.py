@@ -113,7 +113,10 @@ def test_the_one_command_parser_loads_only_that_command() -> None:
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
-    assert r.stderr.strip().splitlines()[-1] == "['tessera.cli._args', 'tessera.cli.render']"
+    # render's own module and the two helpers it shares (arguments, error report), no other command
+    assert r.stderr.strip().splitlines()[-1] == (
+        "['tessera.cli._args', 'tessera.cli._report', 'tessera.cli.render']"
+    )
 
 
 def test_a_command_first_still_reports_usage_errors_and_unknown_commands(capsys) -> None:
