@@ -482,20 +482,17 @@ def _render_progressive(
             sub = (
                 cs
                 if same
-                else dataclasses.replace(
-                    cs, params=params, samples=1, adaptive_threshold=None, key=f"{key}/r2/0"
-                )
+                else cs.derive(f"{key}/r2/0", params=params, samples=1, adaptive_threshold=None)
             )
         else:
             dx, dy = sample_offsets(n, n + 1)[0]
-            sub = dataclasses.replace(
-                cs,
+            sub = cs.derive(
+                f"{key}/r2/{n}/{rect}",
                 params=shifted_params(cs.params, dx, dy, rect),
                 width=rect[2],
                 height=rect[3],
                 samples=1,
                 adaptive_threshold=None,
-                key=f"{key}/r2/{n}/{rect}",
             )
         left = None if deadline is None else max(0.001, deadline - time.perf_counter())
         tiles = on_tile if n == 0 and rect == full else None

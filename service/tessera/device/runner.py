@@ -23,28 +23,55 @@ from .program import BuiltProgram, ProgramCache
 
 LOCAL = 8  # work-group edge: global sizes are padded to multiples of it
 SCENE_SLOTS = 4  # scenes whose buffers stay resident per device
+DERIVED_SLOTS = 16  # derived scenes (own params, a base's other buffers) kept per device
+# The buffers a derived scene takes from its base (CompiledScene.derive: SHARED_ARRAYS).
+SHARED_BUFFERS = (
+    "objects",
+    "materials",
+    "lights",
+    "nodes",
+    "order",
+    "texels",
+    "texinfo",
+    "geometry",
+)
 SCENE_ARGS = 9  # leading kernel arguments that are scene buffers (_SceneBuffers.args)
 
 
 class _SceneBuffers:
-    def __init__(self, ctx, cs: CompiledScene) -> None:
+    """A scene's device buffers. With ``share`` (its base scene's, CompiledScene.derive)
+    only ``params`` is uploaded and the rest are the base's; with ``params=False`` all but
+    ``params`` (a base first met through a derived scene: its own camera constants come
+    with its own first use, ``ensure_params``)."""
+
+    def __init__(
+        self, ctx, cs: CompiledScene, share: _SceneBuffers | None = None, params: bool = True
+    ) -> None:
+        self.ctx = ctx
+        self.base_key = ""  # a derived scene's base (its shared buffers' owner)
+        self.params = self._buf(cs.params) if params else None
+        if share is not None:
+            for name in SHARED_BUFFERS:
+                setattr(self, name, getattr(share, name))
+            return
+        self.objects = self._buf(cs.objects)
+        self.materials = self._buf(cs.materials)
+        self.lights = self._buf(cs.lights)
+        self.nodes = self._buf(cs.nodes)
+        self.order = self._buf(cs.order)
+        self.texels = self._buf(cs.texels)
+        self.texinfo = self._buf(cs.texture_info)
+        self.geometry = self._buf(cs.geometry)
+
+    def _buf(self, a: np.ndarray):
         import pyopencl as cl
 
-        mf = cl.mem_flags
-        ro = mf.READ_ONLY | mf.COPY_HOST_PTR
+        flags = cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR
+        return cl.Buffer(self.ctx, flags, hostbuf=np.ascontiguousarray(a))
 
-        def buf(a: np.ndarray):
-            return cl.Buffer(ctx, ro, hostbuf=np.ascontiguousarray(a))
-
-        self.params = buf(cs.params)
-        self.objects = buf(cs.objects)
-        self.materials = buf(cs.materials)
-        self.lights = buf(cs.lights)
-        self.nodes = buf(cs.nodes)
-        self.order = buf(cs.order)
-        self.texels = buf(cs.texels)
-        self.texinfo = buf(cs.texture_info)
-        self.geometry = buf(cs.geometry)
+    def ensure_params(self, cs: CompiledScene) -> None:
+        if self.params is None:
+            self.params = self._buf(cs.params)
 
     def args(self) -> tuple:
         """The scene's buffers in the order of the kernels' TRACE_ARGS (kernels/entry/render.cl)."""
@@ -85,6 +112,7 @@ class DeviceRunner:
         self.healthy = True
         self.error: str | None = None
         self._scenes: OrderedDict[str, _SceneBuffers] = OrderedDict()
+        self._derived: OrderedDict[str, _SceneBuffers] = OrderedDict()
         self._scene_lock = threading.Lock()
         self._local = threading.local()  # kernels and output buffers, per calling thread
         self._warm: set[tuple] = set()
@@ -166,15 +194,42 @@ class DeviceRunner:
             return self._scene_locked(cs)
 
     def _scene_locked(self, cs: CompiledScene) -> _SceneBuffers:
-        sb = self._scenes.get(cs.key)
-        if sb is None:
-            sb = _SceneBuffers(self.context, cs)
-            self._scenes[cs.key] = sb
-            while len(self._scenes) > SCENE_SLOTS:
-                self._scenes.popitem(last=False)
-        else:
-            self._scenes.move_to_end(cs.key)
+        """The scene's buffers, uploaded at its first use. A derived scene (a progressive
+        pass, an estimate's probe: CompiledScene.derive) uploads its ``params`` only and
+        takes the rest from its base's slot (made, without the base's params, if the base
+        is not resident), which it keeps fresh; derived scenes have slots of their own
+        (DERIVED_SLOTS), so passes never evict the scenes."""
+        derived = bool(cs.base_key) and cs.base_key != cs.key
+        if derived:
+            base = self._slot(self._scenes, SCENE_SLOTS, cs.base_key, cs, params=False)
+            sb = self._derived.get(cs.key)
+            if sb is None:
+                sb = _SceneBuffers(self.context, cs, share=base)
+                sb.base_key = cs.base_key
+                self._put(self._derived, DERIVED_SLOTS, cs.key, sb)
+            else:
+                self._derived.move_to_end(cs.key)
+            return sb
+        sb = self._slot(self._scenes, SCENE_SLOTS, cs.key, cs)
+        sb.ensure_params(cs)
         return sb
+
+    def _slot(self, slots, bound: int, key: str, cs: CompiledScene, params: bool = True):
+        sb = slots.get(key)
+        if sb is None:
+            sb = _SceneBuffers(self.context, cs, params=params)
+            self._put(slots, bound, key, sb)
+        else:
+            slots.move_to_end(key)
+        return sb
+
+    def _put(self, slots, bound: int, key: str, sb: _SceneBuffers) -> None:
+        slots[key] = sb
+        while len(slots) > bound:
+            gone, _ = slots.popitem(last=False)
+            if slots is self._scenes:  # its derived scenes go with it (they hold its buffers)
+                for k in [k for k, d in self._derived.items() if d.base_key == gone]:
+                    del self._derived[k]
 
     def _output(self, n: int):
         import pyopencl as cl

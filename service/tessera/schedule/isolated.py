@@ -35,7 +35,7 @@ import numpy as np
 
 from ..device.info import DeviceCounters, DeviceInfo
 from ..errors import DeviceError, NoDeviceError, RenderWorkerCrashed
-from ..scene.compile import CompiledScene
+from ..scene.compile import SHARED_ARRAYS, CompiledScene
 from .scheduler import TileScheduler, WorkItem
 from .shm import AttachedBuffers, ResultBuffers, pixel_bytes
 from .tiles import TilePolicy
@@ -43,6 +43,7 @@ from .tiles import TilePolicy
 log = logging.getLogger("tessera.isolated")
 
 SCENES_KEPT = 4  # compiled scenes the worker keeps (by key) between frames
+DERIVED_KEPT = 16  # derived scenes (progressive passes, probes: CompiledScene.derive) kept
 START_TIMEOUT_S = 120.0  # opening the devices in a new worker
 OUT_OF_MEMORY_EXIT = 70  # the worker's exit status after a MemoryError (EX_SOFTWARE)
 RESTART_BACKOFF_S = (0.5, 1.0, 2.0, 5.0, 10.0, 30.0)  # between tries to start a worker
@@ -54,6 +55,27 @@ ISOLATED_TILE = 256  # CPU tile edge: a call to the worker costs ~0.25 ms of CPU
 
 class SceneMissing(Exception):
     """The worker does not hold this scene (it was restarted, or evicted it)."""
+
+
+@dataclasses.dataclass
+class SceneDelta:
+    """A derived scene (CompiledScene.derive) sent to a worker that holds its base: without
+    the arrays it shares with the base (``scene``'s SHARED_ARRAYS are None), so a
+    progressive pass or a probe sends its camera constants, not the geometry again."""
+
+    base_key: str
+    scene: CompiledScene
+
+    @classmethod
+    def of(cls, cs: CompiledScene) -> SceneDelta:
+        return cls(cs.base_key, dataclasses.replace(cs, **dict.fromkeys(SHARED_ARRAYS)))
+
+    def on(self, base: CompiledScene) -> CompiledScene:
+        return dataclasses.replace(self.scene, **{a: getattr(base, a) for a in SHARED_ARRAYS})
+
+
+def _is_derived(cs: CompiledScene) -> bool:
+    return bool(cs.base_key) and cs.base_key != cs.key
 
 
 def _cause(exitcode: int | None) -> str:
@@ -90,19 +112,30 @@ class _Host:
             for k in range(len(self.runners))
         ]
         self.scenes: OrderedDict[str, CompiledScene] = OrderedDict()
+        self.derived: OrderedDict[str, CompiledScene] = OrderedDict()
         self.buffers = AttachedBuffers(untrack=False)  # a spawn child: the parent's tracker
         self.lock = threading.Lock()
 
-    def scene(self, key: str, cs: CompiledScene | None, features) -> CompiledScene:
+    def scene(self, key: str, cs: CompiledScene | SceneDelta | None, features) -> CompiledScene:
         with self.lock:
+            if isinstance(cs, SceneDelta):
+                base = self.scenes.get(cs.base_key)
+                if base is None:
+                    raise SceneMissing(cs.base_key)
+                self.scenes.move_to_end(cs.base_key)
+                cs = cs.on(base)
             if cs is not None:
-                self.scenes[key] = cs
-                while len(self.scenes) > SCENES_KEPT:
-                    self.scenes.popitem(last=False)
-            held = self.scenes.get(key)
+                slots, bound = (
+                    (self.derived, DERIVED_KEPT) if _is_derived(cs) else (self.scenes, SCENES_KEPT)
+                )
+                slots[key] = cs
+                while len(slots) > bound:
+                    slots.popitem(last=False)
+            slots = self.derived if key in self.derived else self.scenes
+            held = slots.get(key)
             if held is None:
                 raise SceneMissing(key)
-            self.scenes.move_to_end(key)
+            slots.move_to_end(key)
         return held if held.features == features else dataclasses.replace(held, features=features)
 
     def describe(self) -> dict:
@@ -384,6 +417,7 @@ class ProcessRunner:
         self.error: str | None = None
         self.counters = DeviceCounters()
         self._held: set[str] = set()
+        self._held_derived: set[str] = set()
         self._ready: set = set()
         self._warm: set = set()
         self._generation = worker.generation
@@ -394,6 +428,7 @@ class ProcessRunner:
     def _sync(self) -> None:
         if self._generation != self.worker.generation:  # a new worker has nothing yet
             self._held.clear()
+            self._held_derived.clear()
             self._ready.clear()
             self._warm.clear()
             self._generation = self.worker.generation
@@ -428,13 +463,21 @@ class ProcessRunner:
             except RenderWorkerCrashed as again:
                 again.fatal_to_frame = True
                 raise
-        self._held.add(cs.key)
         self._warm.add((cs.features, tile_size))
         self._ready.add(cs.features)
         return cache
 
     def _prepare_call(self, cs: CompiledScene, tile_size: int | None) -> str:
-        return self.worker.call("prepare", self.k, cs.key, self._scene(cs), cs.features, tile_size)
+        sent = self._scene(cs)
+        try:
+            cache = self.worker.call("prepare", self.k, cs.key, sent, cs.features, tile_size)
+        except SceneMissing:
+            if not isinstance(sent, SceneDelta):
+                raise
+            self._held.discard(cs.base_key)  # the worker let the base go: send it whole
+            cache = self.worker.call("prepare", self.k, cs.key, cs, cs.features, tile_size)
+        self._hold(cs)
+        return cache
 
     def prepare_in_background(self, cs: CompiledScene, tile_size: int) -> None:
         """``prepare`` on a daemon thread; no-op while one is under way for that variant and
@@ -460,9 +503,24 @@ class ProcessRunner:
             with self._prep_lock:
                 self._preparing.discard(key)
 
-    def _scene(self, cs: CompiledScene) -> CompiledScene | None:
-        """The scene for a call, or None once the worker holds it (sent once per key)."""
-        return None if cs.key in self._held else cs
+    def _scene(self, cs: CompiledScene) -> CompiledScene | SceneDelta | None:
+        """The scene for a call: None once the worker holds it (sent once per key), a
+        SceneDelta for a derived scene whose base it holds, else the whole scene."""
+        if cs.key in self._held or cs.key in self._held_derived:
+            return None
+        if _is_derived(cs) and cs.base_key in self._held:
+            return SceneDelta.of(cs)
+        return cs
+
+    def _hold(self, cs: CompiledScene) -> None:
+        """Note that the worker now holds ``cs`` (bounded as the worker bounds its own)."""
+        held, bound = (
+            (self._held_derived, DERIVED_KEPT) if _is_derived(cs) else (self._held, SCENES_KEPT)
+        )
+        held.add(cs.key)
+        if len(held) > bound:  # the worker evicted some: which, it says (SceneMissing)
+            held.clear()
+            held.add(cs.key)
 
     def render(
         self, cs: CompiledScene, item: WorkItem, tile_size: int, samples: int
@@ -475,13 +533,14 @@ class ProcessRunner:
                 "render", self.k, cs.key, sent, cs.features, item, tile_size, samples, buf.name
             )
         except SceneMissing:
-            if sent is not None:
+            if sent is not None and not isinstance(sent, SceneDelta):
                 raise
             self._held.discard(cs.key)
+            self._held_derived.discard(cs.key)
+            if isinstance(sent, SceneDelta):
+                self._held.discard(cs.base_key)  # the base went: send the scene whole
             return self.render(cs, item, tile_size, samples)
-        self._held.add(cs.key)
-        if len(self._held) > SCENES_KEPT:
-            self._held = {cs.key}
+        self._hold(cs)
         if kernel_s is not None:  # the worker's device time, in this side's counters
             self.counters.record_launches(1, kernel_s)
         return self.buffers.read(buf, shape), rays, kernel_s

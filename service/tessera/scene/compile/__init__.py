@@ -14,6 +14,7 @@ arrays as the original. Attenuation is rescaled to match (c2 S, c3 S^2).
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 from dataclasses import dataclass, field
 
@@ -38,9 +39,23 @@ __all__ = [
     "CompiledScene",
     "KernelFeatures",
     "RenderOptions",
+    "SHARED_ARRAYS",
     "compile_scene",
     "flatten",
 ]
+
+
+# A derived scene's arrays that are its base scene's (CompiledScene.derive).
+SHARED_ARRAYS = (
+    "objects",
+    "materials",
+    "lights",
+    "nodes",
+    "order",
+    "texels",
+    "texture_info",
+    "geometry",
+)
 
 
 @dataclass
@@ -68,6 +83,19 @@ class CompiledScene:
     stats: dict = field(default_factory=dict)
     passes: tuple[str, ...] = ("color",)  # image.passes asked (tessera/passes.py)
     pass_objects: np.ndarray | None = None  # object id per kernel tie priority (passes only)
+    # The key of the scene whose arrays other than ``params`` this one shares ("": its
+    # own); set by ``derive``, so a device keeps one copy of the geometry for all of them.
+    base_key: str = ""
+
+    def derive(self, key: str, **changes) -> CompiledScene:
+        """This scene with other camera constants, size or samples (a progressive pass, an
+        estimate's probe): a new ``key``, the same arrays in ``SHARED_ARRAYS``, which a
+        device then reuses instead of uploading them again. ``changes`` may not replace
+        a shared array."""
+        bad = sorted(set(changes) & set(SHARED_ARRAYS))
+        if bad:
+            raise ValueError(f"derive: {bad} are shared with the base scene")
+        return dataclasses.replace(self, key=key, base_key=self.base_key or self.key, **changes)
 
     def nbytes(self) -> int:
         """Bytes the arrays take on a device."""
