@@ -5,16 +5,18 @@ predicted) and a probe renders part of its frame on the engine's devices:
 
 * small frames (at most :data:`EXACT_PIXEL_SAMPLES` pixel-samples) are rendered whole, so
   the estimate is a measurement (``method`` "measured");
-* larger ones render :data:`PROBE_BLOCK`-pixel blocks spread over the frame (cells of the
-  tile grid picked by a low-discrepancy sequence, as many as make about
-  :data:`PROBE_SHARE` of the frame's work and at least :data:`EXACT_PIXEL_SAMPLES`),
-  each a launch of its own with the
-  scene's samples and adaptive refinement, plus one tiny launch that measures the fixed
-  cost of a frame (scheduling, upload). The frame's render time is that fixed cost, the
-  budgets' per-launch prior (``progressive.LAUNCH_S_PRIOR``) for each further tile, and
-  the probe's seconds per pixel times the frame's pixels (``method`` "probe"): the cost
-  model of the budgets (``progressive.CostModel``: seconds per launch and per pixel),
-  fitted on this scene's own content instead of the launches so far;
+* larger ones are rendered whole at 1/:data:`PROBE_SCALE` of their width and height (the
+  same camera and samples, each probe pixel PROBE_SCALE x PROBE_SCALE times larger: every
+  part of the picture, a quarter of its pixels, one render), after one tiny launch that
+  measures the fixed cost of a frame F (scheduling, upload). The probe's seconds per
+  pixel c come from its time less F and its own further launches; the frame's render
+  time is F, the budgets' per-launch prior (``progressive.LAUNCH_S_PRIOR``) for each
+  further tile, and c times the frame's pixels (``method`` "probe"): the cost model of
+  the budgets (``progressive.CostModel``: seconds per launch and per pixel), fitted on
+  this scene's own content instead of the launches so far. (Blocks of the frame at full
+  size, the earlier probe, missed where the cost is uneven: 9 of 15 within +-25%
+  against 11 of 15, docs/bench/estimate.md.) The probe's scenes share the scene's
+  device buffers (``CompiledScene.derive``): it uploads camera constants, not geometry;
 * ``image.budget_ms`` scenes cost their budget; ``image.quality`` scenes without one are
   refined progressively at a quarter of the width and height and the time scaled by the
   pixels (``method`` "progressive-probe"; per-pixel noise is higher at the smaller size, so
@@ -23,7 +25,7 @@ predicted) and a probe renders part of its frame on the engine's devices:
 Encoding is predicted per output pixel (``progressive.ENCODE_S_PER_PIXEL``). Animated
 scenes are probed at their first, middle and last frame of the selection and the mean is
 taken per frame. The measured error of the estimates (``tessera.bench.estimate``) is in
-docs/service.md.
+docs/bench/estimate.md and docs/api-contract.md (Estimate).
 """
 
 from __future__ import annotations
@@ -39,7 +41,6 @@ from .progressive import (
     LAUNCH_S_PRIOR,
     is_progressive,
     render_progressive,
-    sample_offsets,
     shifted_params,
 )
 from .scene.animation import scene_at
@@ -48,9 +49,9 @@ from .scene.model import Scene
 from .scene.prepared import PreparedScene
 
 EXACT_PIXEL_SAMPLES = 1 << 17  # frames with at most this much work are rendered whole
-PROBE_BLOCK = 128  # pixels per side of a probe block (the CPU tile)
-PROBE_SHARE = 0.05  # a probe renders about this share of the frame's pixel-samples
+PROBE_BLOCK = 128  # pixels per side of a tile (the CPU's): launches per frame
 FIXED_RECT = 8  # pixels per side of the launch that measures a frame's fixed cost
+PROBE_SCALE = 2  # the probe renders the whole frame at 1/PROBE_SCALE of its width and height
 
 
 @dataclass
@@ -96,29 +97,7 @@ def _rect_scene(cs: CompiledScene, rect: tuple[int, int, int, int], tag: str) ->
     for name in ("samples", "grid_n"):
         if name in params.dtype.names:
             params[0][name] = cs.params[0][name]
-    return dataclasses.replace(
-        cs, params=params, width=rect[2], height=rect[3], key=f"{cs.key}/{tag}/{rect}"
-    )
-
-
-def probe_blocks(width: int, height: int, work: int) -> list[tuple[int, int, int, int]]:
-    """The probe's blocks of the frame's PROBE_BLOCK grid: as many as make about
-    PROBE_SHARE of ``work`` pixel-samples of the whole frame (at least
-    EXACT_PIXEL_SAMPLES), chosen by the R2 low-discrepancy sequence over the grid (the
-    one the progressive passes sample pixels with), so they spread over rows and columns
-    alike; in row-major order."""
-    b = PROBE_BLOCK
-    nx, ny = -(-width // b), -(-height // b)
-    per_pixel = work / (width * height)
-    want = max(PROBE_SHARE * work, EXACT_PIXEL_SAMPLES) / per_pixel  # pixels to probe
-    count = min(nx * ny, max(1, round(want / (b * b))))
-    chosen: set[tuple[int, int]] = set()
-    for p in sample_offsets(0, 64 * nx * ny) + 0.5:  # points of [0, 1)^2
-        chosen.add((min(nx - 1, int(p[0] * nx)), min(ny - 1, int(p[1] * ny))))
-        if len(chosen) == count:
-            break
-    cells = sorted(chosen, key=lambda c: (c[1], c[0]))
-    return [(i * b, j * b, min(b, width - i * b), min(b, height - j * b)) for i, j in cells]
+    return cs.derive(f"{cs.key}/{tag}/{rect}", params=params, width=rect[2], height=rect[3])
 
 
 def estimate_frame(
@@ -162,21 +141,40 @@ def estimate_frame(
         t1 = time.perf_counter()
         engine.render_compiled(cs, priority=priority)
         return FrameEstimate(host, time.perf_counter() - t1, encode, "measured", 1.0)
-    blocks = probe_blocks(img.width, img.height, work)
-    # t = F + c p for a launch of p pixels: F (the fixed cost of a frame of one launch) and
-    # c (seconds per pixel) from the tiny launch and the blocks.
-    t_tiny = timed(tiny, "fixed")
-    p_tiny = tiny[2] * tiny[3]
-    spent, probed = 0.0, 0
-    for r in blocks:
-        spent += timed(r, "probe") - t_tiny
-        probed += r[2] * r[3] - p_tiny
-    per_pixel = max(0.0, spent / max(probed, 1))
-    fixed = max(0.0, t_tiny - per_pixel * p_tiny)
-    probed = sum(r[2] * r[3] for r in blocks)
     tiles = -(-img.width // PROBE_BLOCK) * -(-img.height // PROBE_BLOCK)
-    render = fixed + (tiles - 1) * LAUNCH_S_PRIOR + per_pixel * pixels
-    return FrameEstimate(host, render, encode, "probe", probed / pixels)
+    return _probe_estimate(engine, cs, host, encode, tiles, timed(tiny, "fixed"), priority)
+
+
+def _downscaled(cs: CompiledScene, k: int) -> CompiledScene:
+    """``cs`` rendered at 1/k of its width and height: the same camera and samples, each
+    pixel k x k times larger (the camera constants keep the image plane)."""
+    w, h = max(FIXED_RECT, -(-cs.width // k)), max(FIXED_RECT, -(-cs.height // k))
+    params = cs.params.copy()
+    params[0]["width"], params[0]["height"] = w, h
+    return cs.derive(f"{cs.key}/down{k}", params=params, width=w, height=h)
+
+
+def _probe_estimate(
+    engine: Engine,
+    cs: CompiledScene,
+    host: float,
+    encode: float,
+    tiles: int,
+    t_tiny: float,
+    priority: int,
+) -> FrameEstimate:
+    """The frame from its downscaled render: t = F + (tiles - 1) L + c p, with F the tiny
+    launch's time and c from the downscaled render's time less its own F and launches."""
+    small = _downscaled(cs, PROBE_SCALE)
+    t1 = time.perf_counter()
+    engine.render_compiled(small, priority=priority)
+    took = time.perf_counter() - t1
+    p_small = small.width * small.height
+    tiles_small = -(-small.width // PROBE_BLOCK) * -(-small.height // PROBE_BLOCK)
+    per_pixel = max(0.0, took - t_tiny - (tiles_small - 1) * LAUNCH_S_PRIOR) / p_small
+    pixels = cs.width * cs.height
+    render = t_tiny + (tiles - 1) * LAUNCH_S_PRIOR + per_pixel * pixels
+    return FrameEstimate(host, render, encode, "probe", p_small / pixels)
 
 
 def estimate(

@@ -48,32 +48,24 @@ def scene(w: int, h: int, samples: int = 1):
 
 def test_a_big_frame_is_predicted_from_the_probe(fake) -> None:
     fe = E.estimate_frame(fake, scene(1280, 720, 4))
-    tiles = 10 * 6
-    want = fake.F + (tiles - 1) * LAUNCH_S_PRIOR + fake.C * 1280 * 720 * 4
+    tiles, small_tiles = 10 * 6, 5 * 3
     assert fe.method == "probe"
+    # F: the 8x8 launch's time; c: the half-size frame's time less F and its further
+    # launches (the budgets' prior each), per pixel; then F + launches + c x pixels
+    t_tiny = fake.F + fake.C * 64 * 4
+    took = fake.F + fake.C * 640 * 360 * 4
+    c = (took - t_tiny - (small_tiles - 1) * LAUNCH_S_PRIOR) / (640 * 360)
+    want = t_tiny + (tiles - 1) * LAUNCH_S_PRIOR + c * 1280 * 720
     assert fe.render_seconds == pytest.approx(want, rel=1e-12)
-    # The probe: a warm-up and a timing launch of 8x8, then whole 128-pixel blocks.
-    assert fake.rects[:2] == [(8, 8), (8, 8)]
-    blocks = fake.rects[2:]
-    probed = sum(w * h for w, h in blocks)
-    assert probed * 4 >= E.EXACT_PIXEL_SAMPLES and fe.probe_fraction == probed / (1280 * 720)
-    assert fe.probe_fraction <= 0.25
+    # The probe: a warm-up and a timing launch of 8x8, then the frame at half its size.
+    assert fake.rects == [(8, 8), (8, 8), (640, 360)]
+    assert fe.probe_fraction == 0.25
 
 
 def test_a_small_frame_is_measured(fake) -> None:
     fe = E.estimate_frame(fake, scene(64, 48))
     assert fe.method == "measured" and fake.rects[-1] == (64, 48)
     assert fe.render_seconds == pytest.approx(fake.F + fake.C * 64 * 48)
-
-
-def test_probe_blocks_spread_over_rows_and_columns() -> None:
-    blocks = E.probe_blocks(3840, 2160, 3840 * 2160)
-    rows = {y for _, y, _, _ in blocks}
-    cols = {x for x, _, _, _ in blocks}
-    assert len(rows) >= 10 and len(cols) >= 10
-    assert all(w <= 128 and h <= 128 for *_, w, h in blocks)
-    px = sum(w * h for *_, w, h in blocks)
-    assert E.PROBE_SHARE * 3840 * 2160 - 128 * 128 <= px <= 2 * E.PROBE_SHARE * 3840 * 2160
 
 
 def test_a_budget_costs_its_budget(fake) -> None:
