@@ -208,6 +208,11 @@ class Engine:
                         raw.reshape(-1, raw.shape[2])[r.pixel_ids] = r.passes
                 handles.append(h2)
 
+        passes = {}
+        if raw is not None:  # before the stats: the whole call's time includes it
+            from .passes import assemble
+
+            passes = assemble(raw, cs, cs.passes)
         per_device: dict[str, int] = {}
         seconds: dict[str, float] = {}
         for h in handles:
@@ -237,11 +242,6 @@ class Engine:
             device_seconds={d: round(v, 6) for d, v in seconds.items()},
             kernel_seconds=sum(h.kernel_seconds for h in handles),
         )
-        passes = {}
-        if raw is not None:
-            from .passes import assemble
-
-            passes = assemble(raw, cs, cs.passes)
         return RenderResult(image, stats, passes)
 
     def prewarm(self) -> None:

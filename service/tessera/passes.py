@@ -81,15 +81,20 @@ def assemble(raw: np.ndarray, cs, names: tuple[str, ...]) -> dict[str, np.ndarra
         if name == "color":
             continue
         a = raw[..., _RAW[name]]
+        # (in place on one float64 copy: frame-sized temporaries are fresh pages each render)
         if name == "depth":
             t = a[..., 0].astype(np.float64)
-            out[name] = np.where(t >= np.finfo(np.float32).max, np.inf, t * cs.scale).astype(
-                np.float32
-            )
+            miss = t >= np.finfo(np.float32).max
+            t *= cs.scale
+            t[miss] = np.inf
+            out[name] = t.astype(np.float32)
         elif name == "position":
-            hit = raw[..., 1] < np.finfo(np.float32).max
-            p = cs.eye + a.astype(np.float64) * cs.scale
-            out[name] = np.where(hit[..., None], p, 0.0).astype(np.float32)
+            miss = raw[..., 1] >= np.finfo(np.float32).max
+            p = a.astype(np.float64)
+            p *= cs.scale
+            p += cs.eye
+            p[miss] = 0.0
+            out[name] = p.astype(np.float32)
         elif name == "object_id":
             slot = a[..., 0].astype(np.int64)
             table = cs.pass_objects if cs.pass_objects is not None else np.zeros(0, np.int64)
