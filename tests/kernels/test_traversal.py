@@ -255,3 +255,32 @@ def test_default_width_follows_the_largest_tree(cl_engine, monkeypatch):
     assert np.array_equal(cl_engine.render_compiled(cs).image, binary)
     monkeypatch.setattr(bvh, "WIDE_MIN_PRIMITIVES", len(f) + 1)
     assert cl_engine.compile(scene).features.bvh_width == bvh.DEFAULT_WIDTH
+
+
+def test_a_cached_meshs_wide_tree_is_collapsed_once(tmp_path, monkeypatch):
+    """Compiling the same mesh file again 4-wide reuses its collapsed tree (as it reuses its
+    binary build: the per-process mesh cache hands back the same mesh) and gives the same
+    node buffer; another width collapses anew."""
+    from tessera.engine import compile_with_assets
+    from tessera.scene.compile import geometry
+
+    rng = np.random.default_rng(12)
+    v, f = _closed_mesh(rng, 16, 32)
+    lines = [f"v {x} {y} {z}" for x, y, z in v] + [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in f]
+    (tmp_path / "bumpy.obj").write_text("\n".join(lines) + "\n")
+    scene = parse_scene(
+        {
+            "camera": {"eye": [0.5, 1.5, 6], "look_at": [0, 0, 0]},
+            "image": {"width": 32, "height": 24},
+            "objects": [{"type": "mesh", "file": "bumpy.obj"}],
+        }
+    )
+    calls = []
+    real = geometry.collapse
+    monkeypatch.setattr(geometry, "collapse", lambda t, w: calls.append(w) or real(t, w))
+    d = str(tmp_path)
+    first = compile_with_assets(scene, scene_dir=d, options=RenderOptions(bvh_width=4))
+    again = compile_with_assets(scene, scene_dir=d, options=RenderOptions(bvh_width=4))
+    assert first.nodes.tobytes() == again.nodes.tobytes()  # (empty slots' words are NaN bits)
+    compile_with_assets(scene, scene_dir=d, options=RenderOptions(bvh_width=8))
+    assert calls == [4, 8]

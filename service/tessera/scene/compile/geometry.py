@@ -269,6 +269,28 @@ def _packed(md) -> tuple:
     return out
 
 
+# (id(binary tree), width) -> the tree collapsed to wide nodes, for as long as the binary
+# tree (held by _PACKED) lives: a re-render of a cached 1M-triangle mesh skips the ~0.2 s
+# collapse as it skips the build.
+_COLLAPSED: dict[tuple[int, int], np.ndarray] = {}
+
+
+def _collapsed(tree: np.ndarray, width: int) -> np.ndarray:
+    """``collapse(tree, width)``, made once per binary tree object and width (read only:
+    callers copy before rebasing)."""
+    key = (id(tree), width)
+    hit = _COLLAPSED.get(key)
+    if hit is not None:
+        return hit
+    out = collapse(tree, width)
+    try:
+        weakref.finalize(tree, _COLLAPSED.pop, key, None)
+    except TypeError:  # not weakly referenceable: not cached
+        return out
+    _COLLAPSED[key] = out
+    return out
+
+
 def pack_meshes(meshes: list) -> MeshPack:
     """Re-centre each mesh (its vertices relative to its box centre keep float32 precision
     wherever the file places them), build its BVH over triangle boxes and lay out its
@@ -530,7 +552,7 @@ def build_geometry(
     for i, t in enumerate(pack.nodes):
         # Inner: children move with the block; leaf: triangles are global indices.
         t = _rebase(
-            collapse(t, bvh_width) if bvh_width > 2 else t.copy(),
+            _collapsed(t, bvh_width).copy() if bvh_width > 2 else t.copy(),
             bvh_width,
             base,
             int(pack.tri_base[i]),
