@@ -76,7 +76,7 @@ def test_a_derived_scene_uploads_only_its_params(local: Engine) -> None:
     _same(got, local, probe, full, RECT)
     base, sub = runner._scene(cs), runner._scene(probe)
     assert sub is not base and sub.params is not base.params
-    assert all(getattr(sub, n) is getattr(base, n) for n in ("geometry", "nodes", "objects"))
+    assert all(getattr(sub, n) is getattr(base, n) for n in SHARED_ARRAYS)
     # twenty passes later the base is still resident: derived scenes have slots of their own
     for k in range(20):
         local.render_compiled(_rect_scene(cs, (k, 0, 8, 8), "pass"))

@@ -101,7 +101,7 @@ def test_the_check_finds_a_cycle() -> None:
 # modules; every one of them is placed (test_every_package_has_a_layer).
 LAYERS: list[set[str]] = [
     # the ABI (numpy only) and the plain data everything reads
-    {"tessera", "abi", "registry", "errors", "settings", "engine_settings"},
+    {"tessera", "abi", "registry", "errors", "settings", "engine_settings", "lazy"},
     # the scene: its model, the registries whose entries carry its models, the flattening and
     # compiler, assets, file formats and the float64 reference, images and passes
     {

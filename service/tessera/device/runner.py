@@ -17,24 +17,13 @@ import numpy as np
 
 from .. import abi as L
 from ..passes import RAW_FIELDS as PASS_FLOATS  # floats a pixel in the passes buffer
-from ..scene.compile import CompiledScene
+from ..scene.compile import SHARED_ARRAYS, CompiledScene
 from .info import DeviceCounters, DeviceInfo
 from .program import BuiltProgram, ProgramCache
 
 LOCAL = 8  # work-group edge: global sizes are padded to multiples of it
 SCENE_SLOTS = 4  # scenes whose buffers stay resident per device
 DERIVED_SLOTS = 16  # derived scenes (own params, a base's other buffers) kept per device
-# The buffers a derived scene takes from its base (CompiledScene.derive: SHARED_ARRAYS).
-SHARED_BUFFERS = (
-    "objects",
-    "materials",
-    "lights",
-    "nodes",
-    "order",
-    "texels",
-    "texinfo",
-    "geometry",
-)
 SCENE_ARGS = 9  # leading kernel arguments that are scene buffers (_SceneBuffers.args)
 
 
@@ -50,18 +39,12 @@ class _SceneBuffers:
         self.ctx = ctx
         self.base_key = ""  # a derived scene's base (its shared buffers' owner)
         self.params = self._buf(cs.params) if params else None
-        if share is not None:
-            for name in SHARED_BUFFERS:
-                setattr(self, name, getattr(share, name))
-            return
-        self.objects = self._buf(cs.objects)
-        self.materials = self._buf(cs.materials)
-        self.lights = self._buf(cs.lights)
-        self.nodes = self._buf(cs.nodes)
-        self.order = self._buf(cs.order)
-        self.texels = self._buf(cs.texels)
-        self.texinfo = self._buf(cs.texture_info)
-        self.geometry = self._buf(cs.geometry)
+        for name in SHARED_ARRAYS:  # a derived scene's are its base's (CompiledScene.derive)
+            setattr(
+                self,
+                name,
+                getattr(share, name) if share is not None else self._buf(getattr(cs, name)),
+            )
 
     def _buf(self, a: np.ndarray):
         import pyopencl as cl
@@ -83,7 +66,7 @@ class _SceneBuffers:
             self.nodes,
             self.order,
             self.texels,
-            self.texinfo,
+            self.texture_info,
             self.geometry,
         )
 

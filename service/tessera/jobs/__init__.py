@@ -7,8 +7,9 @@ runner, the store and asyncio."""
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from ..lazy import lazy_exports
 
 if TYPE_CHECKING:
     from .events import Event, EventHub
@@ -40,7 +41,6 @@ _WHERE = {
     "QueueFull": "store",
     "open_store": "store",
 }
-_SUBMODULES = frozenset(_WHERE.values())
 
 __all__ = [
     "FINAL_STATUSES",
@@ -59,16 +59,5 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:
-    if name in _SUBMODULES:  # ``tessera.jobs.runner`` after ``import tessera.jobs``, as before
-        return importlib.import_module(f"{__name__}.{name}")
-    where = _WHERE.get(name)
-    if where is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"{__name__}.{where}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *__all__})
+# ``tessera.jobs.runner`` works after ``import tessera.jobs``, as before the names were lazy
+__getattr__, __dir__ = lazy_exports(__name__, _WHERE, __all__, submodules=True)
