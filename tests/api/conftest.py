@@ -200,3 +200,18 @@ def client(server: Server) -> Iterator[httpx.Client]:
     """A client of the shared server."""
     with server.client() as c:
         yield c
+
+
+@pytest.fixture
+def blocker(client: httpx.Client) -> Iterator[dict]:
+    """A long job that occupies the server's one job slot (running, tiles landing);
+    canceled after."""
+    from helpers import long_scene, submit, wait_job
+
+    job = submit(client, {"scene": long_scene(int(time.time() * 1000) % 997), "name": "blocker"})
+    job = wait_job(client, job["id"], ("running",), min_tiles=1)
+    try:
+        yield job
+    finally:
+        client.delete(f"/v1/jobs/{job['id']}")
+        wait_job(client, job["id"], ("canceled", "done"))

@@ -5,11 +5,10 @@ from __future__ import annotations
 
 import json
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 
 import httpx
 import numpy as np
-import pytest
 from conftest import Server
 from helpers import (
     compare_with_reference,
@@ -41,18 +40,6 @@ JOB_KEYS = {
     "height",
     "links",
 }
-
-
-@pytest.fixture
-def blocker(client: httpx.Client) -> Iterator[dict]:
-    """A long job that occupies the one job slot (running, tiles landing); canceled after."""
-    job = submit(client, {"scene": long_scene(int(time.time() * 1000) % 997), "name": "blocker"})
-    job = wait_job(client, job["id"], ("running",), min_tiles=1)
-    try:
-        yield job
-    finally:
-        client.delete(f"/v1/jobs/{job['id']}")
-        wait_job(client, job["id"], ("canceled", "done"))
 
 
 def test_submit_run_and_fetch(client: httpx.Client) -> None:

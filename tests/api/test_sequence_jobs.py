@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import copy
 import time
-from collections.abc import Iterator
 
 import httpx
 import numpy as np
@@ -17,7 +16,6 @@ import pytest
 from helpers import (
     compare_with_reference,
     decode,
-    long_scene,
     medium_scene,
     spec_scene,
     srgb_codes,
@@ -53,18 +51,6 @@ def by_hand(scene: dict, frame: int) -> dict:
     del out["animation"]
     out["camera"]["eye"] = EYES[frame]
     return out
-
-
-@pytest.fixture
-def blocker(client: httpx.Client) -> Iterator[dict]:
-    """A long job that occupies the server's one job slot; canceled after."""
-    job = submit(client, {"scene": long_scene(int(time.time() * 1000) % 991), "name": "blocker"})
-    job = wait_job(client, job["id"], ("running",), min_tiles=1)
-    try:
-        yield job
-    finally:
-        client.delete(f"/v1/jobs/{job['id']}")
-        wait_job(client, job["id"], ("canceled", "done"))
 
 
 def test_each_frame_is_the_render_of_that_frames_scene(client: httpx.Client, cl_engine) -> None:
